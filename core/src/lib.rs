@@ -1,0 +1,12 @@
+//! `catheter-core`: the physics twin of a magnetically actuated catheter rig, the paper's
+//! data-acquisition protocol and its trial logs.
+//!
+//! Pure and deterministic: no threads, no clock, no file system; randomness only from
+//! explicit seeds through [`rng::Rng`], transcendentals through `libm`. The same inputs give
+//! the same bits natively and in wasm.
+#![warn(missing_docs)]
+
+pub mod log;
+pub mod protocol;
+pub mod rig;
+pub mod rng;

@@ -1,0 +1,185 @@
+//! The paper's data-acquisition protocol (section II-B) as servo command sequences.
+//!
+//! Servo1 (Servo2 = Servo1 + 180 deg follows it) runs one of three profiles:
+//! - linear sweeps over its full range [-175, 85] deg at 10-30 deg/s, bouncing at the ends,
+//!   starting forward or reverse;
+//! - sinusoids `theta1(t) = c + A sin(2 pi f t + phi)`, A 30-90 deg, f 0.1-1 Hz, phi random;
+//!   the paper's form has `c = 0`; here `c` is drawn so that the whole sine stays inside the
+//!   range, which covers the range's lower half too;
+//! - steps of 10, 30 or 60 deg held for 1-3 s, in a random direction (reflected at the limits).
+//!
+//! Servo3 is discrete (held at one of 0, 8, ..., 88 deg) or continuous (10-50 deg/s, both
+//! ways, bouncing at 0 and 88). Trials last 10-30 s (train) or 10-24 s (test), at 10 Hz.
+//!
+//! The profiles are the paper's, so they are faster than the 5 deg per step that bounds a
+//! controller's actions (a 90 deg, 1 Hz sine turns 57 deg in one step, a step is a step): the
+//! servos (400 deg/s) follow them, and the data excite the dynamics the surrogate must learn.
+
+use crate::rig::{ServoCommand, PERIOD_S, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
+use crate::rng::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Which protocol set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ProtocolSet {
+    /// The training set: 160 trials of 10-30 s (about 32,000 samples).
+    Train,
+    /// The test set: 50 trials of at most 240 steps (10-24 s).
+    Test,
+}
+
+impl ProtocolSet {
+    /// Default number of trials.
+    pub fn default_trials(self) -> usize {
+        match self {
+            ProtocolSet::Train => 160,
+            ProtocolSet::Test => 50,
+        }
+    }
+    /// Range of trial durations in steps.
+    pub fn steps_range(self) -> (usize, usize) {
+        match self {
+            ProtocolSet::Train => (100, 300),
+            ProtocolSet::Test => (100, 240),
+        }
+    }
+    /// Mixed into seeds so that a train and a test set of the same seed share no trial.
+    pub fn salt(self) -> u64 {
+        match self {
+            ProtocolSet::Train => 0x7472_6169_6e00_0000,
+            ProtocolSet::Test => 0x7465_7374_0000_0000,
+        }
+    }
+    /// `train` or `test`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ProtocolSet::Train => "train",
+            ProtocolSet::Test => "test",
+        }
+    }
+    /// Parse `train` or `test`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "train" => Ok(ProtocolSet::Train),
+            "test" => Ok(ProtocolSet::Test),
+            _ => Err(format!("protocol must be 'train' or 'test', got '{s}'")),
+        }
+    }
+}
+
+/// One trial to run: a name saying what it excites, and its commands at 10 Hz.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialSpec {
+    /// E.g. `sweep-18dps-rev_s3-cont-32dps`.
+    pub name: String,
+    /// One command per 100 ms step; the twin settles at the first before recording.
+    pub commands: Vec<ServoCommand>,
+}
+
+/// A triangle wave between `lo` and `hi` stepping `step` per sample from `start`.
+fn bounce(n: usize, lo: f64, hi: f64, start: f64, step: f64) -> Vec<f64> {
+    let (mut x, mut d) = (start, step);
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        out.push(x);
+        let next = x + d;
+        if next > hi || next < lo {
+            d = -d;
+        }
+        x = (x + d).clamp(lo, hi);
+    }
+    out
+}
+
+/// Generate `trials` trials of `set` from `seed`. Trial `i` depends only on `(seed, i)`.
+pub fn generate(set: ProtocolSet, trials: usize, seed: u64) -> Vec<TrialSpec> {
+    (0..trials).map(|i| trial(set, seed, i)).collect()
+}
+
+fn trial(set: ProtocolSet, seed: u64, i: usize) -> TrialSpec {
+    let mut r = Rng::derive(seed ^ set.salt(), i as u64);
+    let (smin, smax) = set.steps_range();
+    let n = smin + r.below(smax - smin + 1);
+    let (lo1, hi1) = SERVO1_RANGE_DEG;
+    let (lo3, hi3) = SERVO3_RANGE_DEG;
+    let dt = PERIOD_S;
+    // Servo1 profile: the kinds take turns so every set has all three.
+    let (s1, name1): (Vec<f64>, String) = match i % 3 {
+        0 => {
+            let v = r.range(10.0, 30.0);
+            let forward = r.coin();
+            let start = if forward { lo1 } else { hi1 };
+            let step = if forward { v * dt } else { -v * dt };
+            (bounce(n, lo1, hi1, start, step), format!("sweep-{v:.0}dps-{}", if forward { "fwd" } else { "rev" }))
+        }
+        1 => {
+            let a = r.range(30.0, 90.0);
+            let f = r.range(0.1, 1.0);
+            let phi = r.range(0.0, 2.0 * core::f64::consts::PI);
+            let c = r.range(lo1 + a, hi1 - a);
+            let v = (0..n).map(|k| c + a * libm::sin(2.0 * core::f64::consts::PI * f * k as f64 * dt + phi)).collect();
+            (v, format!("sine-{a:.0}deg-{f:.2}hz"))
+        }
+        _ => {
+            let sizes = [10.0, 30.0, 60.0];
+            let mut x = r.range(lo1, hi1);
+            let mut hold = 10 + r.below(21);
+            let v = (0..n)
+                .map(|_| {
+                    if hold == 0 {
+                        let s = sizes[r.below(3)];
+                        let up = if x + s > hi1 { false } else if x - s < lo1 { true } else { r.coin() };
+                        x = if up { x + s } else { x - s };
+                        hold = 10 + r.below(21);
+                    }
+                    hold -= 1;
+                    x
+                })
+                .collect();
+            (v, "steps-10-30-60deg".to_string())
+        }
+    };
+    // Servo3: discrete and continuous take turns within each Servo1 kind.
+    let (s3, name3): (Vec<f64>, String) = if (i / 3) % 2 == 0 {
+        let level = 8.0 * r.below(12) as f64;
+        (vec![level; n], format!("s3-{level:.0}deg"))
+    } else {
+        let v = r.range(10.0, 50.0);
+        let start = r.range(lo3, hi3);
+        let step = if r.coin() { v * dt } else { -v * dt };
+        (bounce(n, lo3, hi3, start, step), format!("s3-cont-{v:.0}dps"))
+    };
+    let commands = s1.iter().zip(&s3).map(|(&a, &b)| ServoCommand::new(a, b)).collect();
+    TrialSpec { name: format!("{name1}_{name3}"), commands }
+}
+
+/// The configuration all three hysteresis-test paths end at: (-45, 135, 40) deg.
+pub const HYSTERESIS_TARGET: ServoCommand = ServoCommand { servo1_deg: -45.0, servo3_deg: 40.0 };
+
+/// The paper's three approaches to (-45, 135, 40) deg (section III-B), Servo3 held at 40:
+/// a forward sweep from -175 and a reverse sweep from 85 at 20 deg/s, and the sinusoid
+/// 60 sin(2 pi 0.5 t) from t = 0, sampled at 10 Hz, until it passes -45 while decreasing
+/// (t = 1.3 s), where the command is -45 itself. Each ends on the step that arrives at -45;
+/// the end point is the sample of that step.
+pub fn hysteresis_test_paths() -> [TrialSpec; 3] {
+    let s3 = HYSTERESIS_TARGET.servo3_deg;
+    let end = HYSTERESIS_TARGET.servo1_deg;
+    let ramp = |from: f64| -> Vec<ServoCommand> {
+        let n = ((end - from).abs() / 2.0).round() as usize;
+        (0..=n).map(|k| ServoCommand::new(from + (end - from) * k as f64 / n as f64, s3)).collect()
+    };
+    let theta = |k: usize| 60.0 * libm::sin(2.0 * core::f64::consts::PI * 0.5 * k as f64 * PERIOD_S);
+    let mut sine = vec![ServoCommand::new(theta(0), s3)];
+    for k in 1..100 {
+        if theta(k) < theta(k - 1) && theta(k) <= end {
+            sine.push(ServoCommand::new(end, s3));
+            break;
+        }
+        sine.push(ServoCommand::new(theta(k), s3));
+    }
+    [
+        TrialSpec { name: "forward-sweep".into(), commands: ramp(SERVO1_RANGE_DEG.0) },
+        TrialSpec { name: "reverse-sweep".into(), commands: ramp(SERVO1_RANGE_DEG.1) },
+        TrialSpec { name: "sinusoid".into(), commands: sine },
+    ]
+}

@@ -1,0 +1,21 @@
+//! Run with `wasm-pack test --headless --chrome core`: the twin compiled to wasm reproduces
+//! the fingerprint the native build committed.
+#![cfg(target_arch = "wasm32")]
+mod common;
+use wasm_bindgen_test::*;
+
+wasm_bindgen_test_configure!(run_in_browser);
+
+#[wasm_bindgen_test]
+fn wasm_run_matches_the_native_fingerprint() {
+    let got = format!("{:016x}", common::reference_fingerprint());
+    assert_eq!(got, common::EXPECTED.trim());
+}
+
+#[wasm_bindgen_test]
+fn wasm_parses_and_writes_logs() {
+    use catheter_core::log::TrialLog;
+    let log = TrialLog::parse("w.csv", "0,-45,135,40,15,0\n0.1,-44,136,40,15.2,0.1\n").unwrap();
+    assert_eq!(log.samples.len(), 2);
+    assert!(TrialLog::parse("w.csv", "0,-45,135,40,abc,0\n").unwrap_err().to_string().contains("column 5 (X)"));
+}

@@ -1,0 +1,94 @@
+//! `catheter check`: read every trial log in a folder, summarise, and report every error.
+
+use anyhow::{bail, Context, Result};
+use catheter_core::log::{Summary, TrialLog};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Read every *.csv in DIR as a trial log, print a summary (trials, samples, duration, servo
+/// and position ranges, sampling-interval jitter) and every error with file, line and
+/// column. Exits non-zero if any file has an error. Run it on a rig's logs before training.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Folder of trial logs (CSV: timestamp,Servo1,Servo2,Servo3,X,Y).
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// Also write the summary and errors as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// The CSV files of `dir`, sorted by name.
+pub fn csv_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading folder {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && p.extension().is_some_and(|x| x.eq_ignore_ascii_case("csv")))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let files = csv_files(&a.dir)?;
+    if files.is_empty() {
+        bail!("{} holds no .csv trial logs", a.dir.display());
+    }
+    let mut logs = Vec::new();
+    let mut errors = Vec::new();
+    for f in &files {
+        let name = f.display().to_string();
+        let bytes = std::fs::read(f).with_context(|| format!("reading {name}"))?;
+        let text = match String::from_utf8(bytes) {
+            Ok(t) => t,
+            Err(e) => {
+                errors.push(format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()));
+                continue;
+            }
+        };
+        match TrialLog::parse(&name, &text) {
+            Ok(l) => logs.push(l),
+            Err(e) => errors.push(e.to_string()),
+        }
+    }
+    let s = Summary::of(&logs);
+    println!("{}: {} files, {} read, {} with errors", a.dir.display(), files.len(), logs.len(), errors.len());
+    if !logs.is_empty() {
+        print_summary(&s);
+    }
+    for e in &errors {
+        println!("error: {e}");
+    }
+    if let Some(p) = &a.json {
+        crate::write_json(p, &serde_json::json!({"files": files.len(), "summary": s, "errors": errors}))?;
+    }
+    Ok(if errors.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}
+
+fn print_summary(s: &Summary) {
+    let (mean, sd, lo, hi) = s.interval_s;
+    println!("  trials          {}", s.trials);
+    println!("  samples         {}", s.samples);
+    println!(
+        "  duration        {:.1} s in all, trials {:.1}-{:.1} s",
+        s.total_duration_s, s.trial_duration_s.0, s.trial_duration_s.1
+    );
+    let names = ["Servo1 [deg]", "Servo2 [deg]", "Servo3 [deg]", "X [mm]", "Y [mm]"];
+    for (n, (lo, hi)) in names.iter().zip(s.ranges) {
+        println!("  {n:<15} {lo:9.2} .. {hi:9.2}");
+    }
+    println!(
+        "  interval        mean {:.1} ms, jitter (sd) {:.2} ms, min {:.1} ms, max {:.1} ms",
+        mean * 1e3,
+        sd * 1e3,
+        lo * 1e3,
+        hi * 1e3
+    );
+    println!(
+        "  largest step    Servo1 {:.1}, Servo2 {:.1}, Servo3 {:.1} deg per sample",
+        s.max_step_deg[0], s.max_step_deg[1], s.max_step_deg[2]
+    );
+    if s.uncoupled_rows > 0 {
+        println!("  warning: {} rows have Servo2 != Servo1 + 180 (+-0.5 deg)", s.uncoupled_rows);
+    }
+}

@@ -1,0 +1,111 @@
+//! `catheter collect`: run the paper's acquisition protocol on the twin and write the logs.
+
+use anyhow::{bail, Context, Result};
+use catheter_core::protocol::{self, ProtocolSet};
+use catheter_core::rig::effects::{Effects, EFFECT_NAMES};
+use catheter_core::rig::{RigParams, Twin};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Run the paper's acquisition protocol on the physics twin and write one CSV per trial.
+///
+/// The trials are linear sweeps, sinusoids and steps of Servo1 (Servo2 = Servo1 + 180), with
+/// Servo3 held at one of 0, 8, ..., 88 deg or moving continuously, at 10 Hz. The whole set is
+/// one session of the twin, so drift accumulates across trials and the timestamps run on.
+/// DIR also gets collect.json: the protocol, seed, effects and trial names.
+#[derive(clap::Args)]
+#[command(after_long_help = effects_help())]
+pub struct Args {
+    /// Folder to write the trial logs into (created if missing).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Which protocol: train (160 trials of 10-30 s) or test (50 trials of at most 240 steps).
+    #[arg(long, default_value = "train", value_parser = ProtocolSet::parse)]
+    protocol: ProtocolSet,
+    /// Seed of the protocol's random draws and of the twin's noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Number of trials [default: 160 for train, 50 for test].
+    #[arg(long)]
+    trials: Option<usize>,
+    /// The twin's effects: `nominal` (the lab: hysteresis), `none`, or a comma-separated
+    /// list of name[:key=value...]; see below.
+    #[arg(long, default_value = "nominal", value_parser = Effects::parse)]
+    effects: Effects,
+    /// Overwrite trial logs already in DIR.
+    #[arg(long)]
+    force: bool,
+}
+
+fn effects_help() -> String {
+    let mut s = String::from("Effects (with their defaults):\n");
+    for name in EFFECT_NAMES {
+        let e = catheter_core::rig::effects::Effect::default_of(name).expect("catalogue");
+        s.push_str(&format!("  {e}\n"));
+    }
+    s.push_str(
+        "\nExamples:\n  catheter collect --out data/train\n  catheter collect --out data/test --protocol test --seed 2\n  \
+         catheter collect --out data/lab2 --effects hysteresis,latency:steps=2,backlash:servo=3:deg=1.5\n  \
+         catheter collect --out data/ideal --effects none\n",
+    );
+    s
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let n = a.trials.unwrap_or(a.protocol.default_trials());
+    if n == 0 {
+        bail!("--trials must be at least 1");
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    if !a.force {
+        let existing = std::fs::read_dir(&a.out)?
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().extension().is_some_and(|x| x == "csv"))
+            .count();
+        if existing > 0 {
+            bail!("{} already holds {existing} trial logs; pass --force to overwrite them", a.out.display());
+        }
+    }
+    let specs = protocol::generate(a.protocol, n, a.seed);
+    let mut twin = Twin::new(RigParams::with_effects(&a.effects), a.seed ^ a.protocol.salt());
+    let bar = ProgressBar::new(n as u64).with_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, {msg} samples, {elapsed} (eta {eta})")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("collect {}", a.protocol.name()));
+    let start = Instant::now();
+    let mut samples = 0usize;
+    let mut names = Vec::with_capacity(n);
+    for (i, spec) in specs.iter().enumerate() {
+        let log = twin.run_trial(spec);
+        samples += log.samples.len();
+        let file = format!("trial_{i:03}_{}.csv", spec.name);
+        let path = a.out.join(&file);
+        std::fs::write(&path, log.to_csv()).with_context(|| format!("writing {}", path.display()))?;
+        names.push(serde_json::json!({"file": file, "samples": log.samples.len(), "fingerprint": format!("{:016x}", log.fingerprint())}));
+        bar.set_message(samples.to_string());
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    crate::write_json(
+        &a.out.join("collect.json"),
+        &serde_json::json!({
+            "protocol": a.protocol.name(),
+            "seed": a.seed,
+            "effects": a.effects.to_string(),
+            "trials": names,
+            "samples": samples,
+        }),
+    )?;
+    println!(
+        "wrote {n} trials, {samples} samples ({:.0} s of rig time) to {} in {secs:.1} s; effects: {}",
+        twin.session_time_s(),
+        a.out.display(),
+        a.effects
+    );
+    Ok(ExitCode::SUCCESS)
+}
