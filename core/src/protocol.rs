@@ -183,3 +183,18 @@ pub fn hysteresis_test_paths() -> [TrialSpec; 3] {
         TrialSpec { name: "sinusoid".into(), commands: sine },
     ]
 }
+
+/// The trial the page draws first: 30 s of Servo1 swinging 80 deg either side of mid-range
+/// at 0.1 Hz while Servo3 advances from 0 to 88 deg and back, so the tip sweeps the workspace.
+pub fn demo_trial() -> TrialSpec {
+    let n = 300;
+    let commands = (0..n)
+        .map(|k| {
+            let t = k as f64 * PERIOD_S;
+            let s1 = -45.0 + 80.0 * libm::sin(2.0 * core::f64::consts::PI * 0.1 * t);
+            let s3 = 88.0 * (1.0 - libm::cos(2.0 * core::f64::consts::PI * t / 30.0)) / 2.0;
+            ServoCommand::new(s1, s3)
+        })
+        .collect();
+    TrialSpec { name: "demo-sweep".into(), commands }
+}
