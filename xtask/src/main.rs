@@ -1,0 +1,207 @@
+//! `cargo xtask test`: install what the tests need, run every native test and the wasm tests
+//! in headless Chromium, print one summary line per suite.
+//! `cargo xtask demo`: build the page (wasm-bindgen, no downloads) and serve it with `bridge`.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
+
+const WASM_TARGET: &str = "wasm32-unknown-unknown";
+const WASM_PACK_VERSION: &str = "0.15.1";
+const DEMO_ADDR: &str = "127.0.0.1:8080";
+
+type Result<T> = std::result::Result<T, String>;
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let root = workspace_root();
+    if let Err(e) = std::env::set_current_dir(&root) {
+        eprintln!("xtask: cannot enter {}: {e}", root.display());
+        return ExitCode::FAILURE;
+    }
+    let r = match args.first().map(String::as_str) {
+        Some("test") => test(),
+        Some("demo") => demo(),
+        _ => {
+            eprintln!("usage: cargo xtask <test|demo>\n  test  install the test tools if missing, run native and wasm tests\n  demo  build the page and serve it at http://{DEMO_ADDR}/");
+            return ExitCode::from(2);
+        }
+    };
+    match r {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("xtask: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask sits in the workspace").to_path_buf()
+}
+
+fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("target"))
+}
+
+fn cargo() -> Command {
+    Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+}
+
+fn run(cmd: &mut Command) -> Result<()> {
+    let shown = format!("{cmd:?}");
+    let status = cmd.status().map_err(|e| format!("cannot start {shown}: {e}"))?;
+    if status.success() {
+        Ok(())
+    } else {
+        Err(format!("{shown} failed ({status})"))
+    }
+}
+
+fn output(cmd: &mut Command) -> Option<String> {
+    let o = cmd.output().ok()?;
+    o.status.success().then(|| String::from_utf8_lossy(&o.stdout).into_owned())
+}
+
+// ---------- tools ----------
+
+fn ensure_wasm_target() -> Result<()> {
+    let installed = output(Command::new("rustup").args(["target", "list", "--installed"])).unwrap_or_default();
+    if installed.lines().any(|l| l.trim() == WASM_TARGET) {
+        return Ok(());
+    }
+    println!("xtask: installing the {WASM_TARGET} target");
+    run(Command::new("rustup").args(["target", "add", WASM_TARGET]))
+}
+
+/// The wasm-bindgen version Cargo.lock pins (the CLI must match it exactly).
+fn locked_wasm_bindgen() -> Result<String> {
+    let lock = std::fs::read_to_string("Cargo.lock").map_err(|e| format!("reading Cargo.lock: {e}"))?;
+    let mut lines = lock.lines();
+    while let Some(l) = lines.next() {
+        if l.trim() == "name = \"wasm-bindgen\"" {
+            if let Some(v) = lines.next().and_then(|v| v.trim().strip_prefix("version = \"")) {
+                return Ok(v.trim_end_matches('"').to_string());
+            }
+        }
+    }
+    Err("Cargo.lock has no wasm-bindgen package".into())
+}
+
+fn ensure_cargo_tool(bin: &str, krate: &str, version: &str) -> Result<()> {
+    let have = output(Command::new(bin).arg("--version")).unwrap_or_default();
+    if have.split_whitespace().nth(1) == Some(version) {
+        return Ok(());
+    }
+    println!("xtask: installing {krate} {version} (found: {})", if have.is_empty() { "none" } else { have.trim() });
+    // Not --locked: one of wasm-bindgen-cli's locked dependencies is missing from the registry.
+    run(cargo().args(["install", krate, "--version", version]))
+}
+
+fn ensure_chromium() -> Result<()> {
+    let found = |b: &str| Path::new(&format!("/usr/bin/{b}")).exists();
+    if found("chromium") && found("chromedriver") {
+        return Ok(());
+    }
+    println!("xtask: installing Debian's chromium and chromium-driver");
+    run(Command::new("apt-get").arg("update").arg("-qq"))?;
+    run(Command::new("apt-get").args(["install", "-y", "-qq", "chromium", "chromium-driver"]).env("DEBIAN_FRONTEND", "noninteractive"))
+}
+
+fn ensure_web_tools() -> Result<()> {
+    ensure_wasm_target()?;
+    ensure_cargo_tool("wasm-bindgen", "wasm-bindgen-cli", &locked_wasm_bindgen()?)
+}
+
+// ---------- test ----------
+
+#[derive(Default, Clone, Copy)]
+struct Count {
+    passed: u64,
+    failed: u64,
+}
+
+/// Run `cmd`, echo its output, and add up the `test result:` lines of libtest and
+/// wasm-bindgen-test-runner.
+fn run_suite(name: &str, cmd: &mut Command) -> Result<(Count, bool)> {
+    println!("\n==> {name}: {cmd:?}");
+    let mut child = cmd.stdout(Stdio::piped()).spawn().map_err(|e| format!("cannot start {name}: {e}"))?;
+    let mut c = Count::default();
+    for line in BufReader::new(child.stdout.take().expect("piped")).lines() {
+        let line = line.map_err(|e| e.to_string())?;
+        println!("{line}");
+        if let Some(rest) = line.trim().strip_prefix("test result: ") {
+            let num = |word: &str| {
+                rest.split(';').find_map(|p| p.trim().strip_suffix(word).and_then(|n| n.trim().split_whitespace().last()?.parse::<u64>().ok()))
+            };
+            c.passed += num("passed").unwrap_or(0);
+            c.failed += num("failed").unwrap_or(0);
+        }
+    }
+    let ok = child.wait().map_err(|e| e.to_string())?.success();
+    Ok((c, ok))
+}
+
+fn test() -> Result<bool> {
+    ensure_web_tools()?;
+    ensure_cargo_tool("wasm-pack", "wasm-pack", WASM_PACK_VERSION)?;
+    ensure_chromium()?;
+    let wasm_test = |krate: &str, extra: &[&str]| {
+        let mut c = Command::new("wasm-pack");
+        c.args(["test", "--headless", "--chrome", "--chromedriver", "/usr/bin/chromedriver", krate]);
+        if !extra.is_empty() {
+            c.arg("--").args(extra);
+        }
+        c
+    };
+    let suites: Vec<(&str, Command)> = vec![
+        ("native", {
+            let mut c = cargo();
+            c.args(["test", "--workspace", "--exclude", "web", "--exclude", "xtask"]);
+            c
+        }),
+        ("wasm core (Chromium)", wasm_test("core", &["--test", "wasm"])),
+        ("wasm web (Chromium)", wasm_test("web", &[])),
+    ];
+    let mut lines = Vec::new();
+    let mut total = Count::default();
+    let mut all_ok = true;
+    for (name, mut cmd) in suites {
+        let (c, ok) = run_suite(name, &mut cmd)?;
+        let ok = ok && c.failed == 0 && c.passed > 0;
+        all_ok &= ok;
+        total.passed += c.passed;
+        total.failed += c.failed;
+        lines.push(format!("{name:<22} {} passed, {} failed{}", c.passed, c.failed, if ok { "" } else { "  <- FAILED" }));
+    }
+    println!("\n==> summary");
+    for l in &lines {
+        println!("{l}");
+    }
+    println!("{} passed, {} failed", total.passed, total.failed);
+    Ok(all_ok)
+}
+
+// ---------- demo ----------
+
+/// Build the page into `dist/`: the web crate for wasm32, then wasm-bindgen's JS glue.
+fn build_page() -> Result<PathBuf> {
+    ensure_web_tools()?;
+    run(cargo().args(["build", "--release", "--target", WASM_TARGET, "-p", "web"]))?;
+    let wasm = target_dir().join(WASM_TARGET).join("release").join("web.wasm");
+    let dist = workspace_root().join("dist");
+    std::fs::create_dir_all(dist.join("pkg")).map_err(|e| e.to_string())?;
+    run(Command::new("wasm-bindgen").arg("--target").arg("web").arg("--no-typescript").arg("--out-dir").arg(dist.join("pkg")).arg(&wasm))?;
+    std::fs::copy("index.html", dist.join("index.html")).map_err(|e| format!("copying index.html: {e}"))?;
+    Ok(dist)
+}
+
+fn demo() -> Result<bool> {
+    let dist = build_page()?;
+    run(cargo().args(["build", "--release", "-p", "bridge"]))?;
+    let bridge = target_dir().join("release").join("bridge");
+    println!("\nThe catheter lab is at http://{DEMO_ADDR}/  (Ctrl-C stops it)\n");
+    run(Command::new(bridge).arg("--www").arg(&dist).arg("--listen").arg(DEMO_ADDR))?;
+    Ok(true)
+}
