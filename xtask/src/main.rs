@@ -150,9 +150,8 @@ fn test() -> Result<bool> {
     let wasm_test = |krate: &str, extra: &[&str]| {
         let mut c = Command::new("wasm-pack");
         c.args(["test", "--headless", "--chrome", "--chromedriver", "/usr/bin/chromedriver", krate]);
-        if !extra.is_empty() {
-            c.arg("--").args(extra);
-        }
+        // Cargo options follow the crate (after a `--` they would go to the test runner).
+        c.args(extra);
         c
     };
     let suites: Vec<(&str, Command)> = vec![
