@@ -1,5 +1,5 @@
 //! `catheter-core`: the physics twin of a magnetically actuated catheter rig, the paper's
-//! data-acquisition protocol and its trial logs.
+//! data-acquisition protocol, its trial logs, and the LSTM surrogate (burn).
 //!
 //! Pure and deterministic: no threads, no clock, no file system; randomness only from
 //! explicit seeds through [`rng::Rng`], transcendentals through `libm`. The same inputs give
@@ -10,3 +10,4 @@ pub mod log;
 pub mod protocol;
 pub mod rig;
 pub mod rng;
+pub mod surrogate;

@@ -96,6 +96,18 @@ pub fn generate(set: ProtocolSet, trials: usize, seed: u64) -> Vec<TrialSpec> {
     (0..trials).map(|i| trial(set, seed, i)).collect()
 }
 
+/// The twin a data set is collected on: one session for the whole set, seeded from the set's
+/// seed, so `catheter collect` and the tests produce the same logs.
+pub fn collection_twin(set: ProtocolSet, seed: u64, effects: &crate::rig::effects::Effects) -> crate::rig::Twin {
+    crate::rig::Twin::new(crate::rig::RigParams::with_effects(effects), seed ^ set.salt())
+}
+
+/// Collect a whole set in memory: the same logs `catheter collect` writes.
+pub fn collect(set: ProtocolSet, trials: usize, seed: u64, effects: &crate::rig::effects::Effects) -> Vec<crate::log::TrialLog> {
+    let mut twin = collection_twin(set, seed, effects);
+    generate(set, trials, seed).iter().map(|s| twin.run_trial(s)).collect()
+}
+
 fn trial(set: ProtocolSet, seed: u64, i: usize) -> TrialSpec {
     let mut r = Rng::derive(seed ^ set.salt(), i as u64);
     let (smin, smax) = set.steps_range();

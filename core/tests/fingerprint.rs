@@ -13,6 +13,16 @@ fn native_run_matches_the_committed_fingerprint() {
 }
 
 #[test]
+fn native_plain_rust_lstm_matches_the_committed_fingerprint() {
+    let got = format!("{:016x}", common::lstm_fingerprint());
+    if std::env::var_os("UPDATE_FINGERPRINTS").is_some() {
+        std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/lstm_fingerprint.txt"), format!("{got}\n")).unwrap();
+        return;
+    }
+    assert_eq!(got, common::EXPECTED_LSTM.trim(), "the plain-Rust LSTM's numbers changed; if on purpose, rerun with UPDATE_FINGERPRINTS=1");
+}
+
+#[test]
 fn the_fingerprint_depends_on_the_seed() {
     use catheter_core::protocol::{generate, ProtocolSet};
     use catheter_core::rig::Twin;

@@ -1,5 +1,5 @@
 //! Run with `wasm-pack test --headless --chrome core`: the twin compiled to wasm reproduces
-//! the fingerprint the native build committed.
+//! the fingerprints the native build committed (the twin, and the plain-Rust LSTM pass).
 #![cfg(target_arch = "wasm32")]
 mod common;
 use wasm_bindgen_test::*;
@@ -10,6 +10,12 @@ wasm_bindgen_test_configure!(run_in_browser);
 fn wasm_run_matches_the_native_fingerprint() {
     let got = format!("{:016x}", common::reference_fingerprint());
     assert_eq!(got, common::EXPECTED.trim());
+}
+
+#[wasm_bindgen_test]
+fn wasm_plain_rust_lstm_matches_the_native_fingerprint() {
+    let got = format!("{:016x}", common::lstm_fingerprint());
+    assert_eq!(got, common::EXPECTED_LSTM.trim());
 }
 
 #[wasm_bindgen_test]

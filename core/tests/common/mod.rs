@@ -22,3 +22,33 @@ pub fn reference_fingerprint() -> u64 {
 
 /// The fingerprint the native build computed, committed beside the tests.
 pub const EXPECTED: &str = include_str!("../data/twin_fingerprint.txt");
+
+/// The plain-Rust LSTM forward pass on a freshly initialised network (seed 7) over the windows
+/// of one test-protocol trial: fingerprint of every output's bits.
+pub fn lstm_fingerprint() -> u64 {
+    use catheter_core::surrogate::fast::FastLstm;
+    use catheter_core::surrogate::windows::push_window;
+    use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, Scaling, WINDOW};
+    let net = LstmNet::init(&NetConfig { seed: 7, ..NetConfig::default() }, &cpu_device());
+    let fast = FastLstm::from_net(&net);
+    let spec = &protocol::generate(ProtocolSet::Test, 1, 7)[0];
+    let log = Twin::nominal(3).run_trial(spec);
+    let scaling = Scaling::fit(std::slice::from_ref(&log));
+    let x: Vec<[f32; 3]> = spec.commands.iter().map(|c| scaling.input(c)).collect();
+    let mut fp = catheter_core::log::Fingerprint::new();
+    let mut state = fast.zero_state();
+    for end in 0..x.len() {
+        let mut flat = Vec::new();
+        push_window(&x, end, &mut flat);
+        let win: [[f32; 3]; WINDOW] = core::array::from_fn(|k| [flat[3 * k], flat[3 * k + 1], flat[3 * k + 2]]);
+        let y = fast.window(&win);
+        let s = fast.step(x[end], &mut state);
+        for v in [y[0], y[1], s[0], s[1]] {
+            fp.add_f64(v as f64);
+        }
+    }
+    fp.finish()
+}
+
+/// The fingerprint of [`lstm_fingerprint`] the native build computed.
+pub const EXPECTED_LSTM: &str = include_str!("../data/lstm_fingerprint.txt");

@@ -1,0 +1,143 @@
+//! The LSTM surrogate of the rig (paper section III): servo commands in, tip position out.
+//!
+//! - [`net`]: the network in burn, exactly the paper's: input `[N, 10, 3]` (Servo1, Servo2,
+//!   Servo3 min-max scaled to [0, 1]), two stacked LSTM layers of 64 units with dropout 0.2
+//!   between them, a dense layer to 2 outputs, output `[N, 10, 2]` (X, Y scaled). Its
+//!   parameters use PyTorch's names and layout, so weights move to and from PyTorch as they are.
+//! - [`scaling`]: the min-max scaling, saved with the weights.
+//! - [`windows`]: sliding 10-step windows over trial logs, zero padded at a trial's start.
+//! - [`weights`]: the model file (safetensors, PyTorch names, scaling and provenance as metadata).
+//! - [`fast`]: the same forward pass in plain Rust, for hot loops and bit-identical wasm.
+//! - [`metrics`]: the paper's tables I-III and the hysteresis test.
+//! - `train` (feature `train`): the paper's training loop (Adam, ReduceLROnPlateau, early stopping).
+//!
+//! [`Surrogate`] ties the network and its scaling together and predicts in mm from commands in
+//! deg, in the paper's windowed mode or in a stateful single-step mode.
+
+pub mod fast;
+pub mod metrics;
+pub mod net;
+pub mod scaling;
+#[cfg(feature = "train")]
+pub mod train;
+pub mod weights;
+pub mod windows;
+
+use burn::prelude::*;
+use burn::tensor::TensorData;
+
+use crate::log::TrialLog;
+use crate::rig::ServoCommand;
+pub use net::{LstmNet, NetConfig, NetState};
+pub use scaling::Scaling;
+
+/// The CPU device the surrogate runs on by default: burn-ndarray in wasm (the page), flex
+/// natively (the faster of the two in `catheter bench`).
+#[allow(deprecated)]
+pub fn cpu_device() -> Device {
+    #[cfg(target_arch = "wasm32")]
+    {
+        Device::ndarray()
+    }
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        Device::flex()
+    }
+}
+
+/// Window length of the paper's model, steps (1 s at 10 Hz).
+pub const WINDOW: usize = 10;
+
+/// The surrogate: the network, its scaling and the device it runs on.
+#[derive(Debug, Clone)]
+pub struct Surrogate {
+    /// The network.
+    pub net: LstmNet,
+    /// Min-max scaling of inputs and outputs.
+    pub scaling: Scaling,
+    /// The device the network lives on.
+    pub device: Device,
+}
+
+impl Surrogate {
+    /// Predict the tip position (mm) after each command of a trial, each from the window of the
+    /// last [`WINDOW`] commands, zero padded before the first (the paper's environment).
+    pub fn predict_windows(&self, commands: &[ServoCommand]) -> Vec<[f64; 2]> {
+        self.predict_many(&[commands])
+    }
+
+    /// [`Self::predict_windows`] over many trials at once, batched; the results concatenated.
+    pub fn predict_many(&self, trials: &[&[ServoCommand]]) -> Vec<[f64; 2]> {
+        let scaled: Vec<Vec<[f32; 3]>> = trials.iter().map(|c| c.iter().map(|c| self.scaling.input(c)).collect()).collect();
+        self.predict_scaled(&scaled)
+    }
+
+    /// Predict every sample of the logs from the window of logged servo values ending at it
+    /// (Servo2 as logged); the results concatenated in log order.
+    pub fn predict_logs(&self, logs: &[TrialLog]) -> Vec<[f64; 2]> {
+        let scaled: Vec<Vec<[f32; 3]>> = logs
+            .iter()
+            .map(|l| l.samples.iter().map(|s| self.scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect())
+            .collect();
+        self.predict_scaled(&scaled)
+    }
+
+    /// Windowed prediction over trials of already scaled inputs.
+    pub fn predict_scaled(&self, trials: &[Vec<[f32; 3]>]) -> Vec<[f64; 2]> {
+        const CHUNK: usize = 2048;
+        let mut inputs: Vec<f32> = Vec::new();
+        let mut out = Vec::new();
+        let mut rows = 0;
+        for scaled in trials {
+            for end in 0..scaled.len() {
+                windows::push_window(scaled, end, &mut inputs);
+                rows += 1;
+                if rows == CHUNK {
+                    out.extend(self.run_last(&inputs, rows));
+                    inputs.clear();
+                    rows = 0;
+                }
+            }
+        }
+        if rows > 0 {
+            out.extend(self.run_last(&inputs, rows));
+        }
+        out
+    }
+
+    /// Run `rows` scaled windows (`rows * WINDOW * 3` values) and return each window's last
+    /// output, in mm.
+    pub fn run_last(&self, inputs: &[f32], rows: usize) -> Vec<[f64; 2]> {
+        let x = Tensor::<3>::from_data(TensorData::new(inputs.to_vec(), [rows, WINDOW, 3]), &self.device);
+        let y = self.net.forward(x).slice([0..rows, WINDOW - 1..WINDOW, 0..2]);
+        let v = y.into_data().try_to_vec::<f32>().expect("f32 output");
+        v.chunks_exact(2).map(|p| self.scaling.output_mm(p[0], p[1])).collect()
+    }
+
+    /// Stateful mode: feed one command, carrying the LSTM's (h, c) from the previous call
+    /// instead of re-reading a window. Start with `state = None`.
+    pub fn step(&self, command: &ServoCommand, state: Option<NetState>) -> ([f64; 2], NetState) {
+        self.step_scaled(self.scaling.input(command), state)
+    }
+
+    /// [`Self::step`] from already scaled inputs.
+    pub fn step_scaled(&self, input: [f32; 3], state: Option<NetState>) -> ([f64; 2], NetState) {
+        let x = Tensor::<2>::from_data(TensorData::new(input.to_vec(), [1, 3]), &self.device);
+        let (y, state) = self.net.step(x, state);
+        let v = y.into_data().try_to_vec::<f32>().expect("f32 output");
+        (self.scaling.output_mm(v[0], v[1]), state)
+    }
+
+    /// The stateful mode over a whole trial, from a zero state.
+    pub fn predict_stateful(&self, commands: &[ServoCommand]) -> Vec<[f64; 2]> {
+        let mut state = None;
+        commands
+            .iter()
+            .map(|c| {
+                let (p, s) = self.step(c, state.take());
+                state = Some(s);
+                p
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,175 @@
+//! The paper's network in burn: LSTM(3 -> 64) -> dropout 0.2 -> LSTM(64 -> 64) -> dense(64 -> 2),
+//! applied at every step of the window.
+//!
+//! Each LSTM layer is PyTorch's cell (gate order i, f, g, o):
+//! `[i f g o] = x W_ih^T + b_ih + h W_hh^T + b_hh`,
+//! `c' = sigmoid(f) * c + sigmoid(i) * tanh(g)`, `h' = sigmoid(o) * tanh(c')`.
+//! Parameters are stored in PyTorch's layout (`weight_ih: [4H, in]`, `weight_hh: [4H, H]`), and
+//! the input projection of all steps is one matmul before the recurrence.
+//! Dropout sits between the layers, as in `nn.LSTM(3, 64, num_layers=2, dropout=0.2)`.
+
+use burn::module::Param;
+use burn::nn::{Dropout, DropoutConfig};
+use burn::prelude::*;
+use burn::tensor::activation::sigmoid;
+use burn::tensor::TensorData;
+use serde::{Deserialize, Serialize};
+
+use crate::rng::Rng;
+
+/// The network's shape and the seed of its initial weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NetConfig {
+    /// Inputs per step (Servo1, Servo2, Servo3).
+    pub inputs: usize,
+    /// LSTM units per layer.
+    pub hidden: usize,
+    /// Outputs per step (X, Y).
+    pub outputs: usize,
+    /// Dropout probability between the LSTM layers.
+    pub dropout: f64,
+    /// Seed of the initial weights.
+    pub seed: u64,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        NetConfig { inputs: 3, hidden: 64, outputs: 2, dropout: 0.2, seed: 1 }
+    }
+}
+
+/// (h, c) of both layers, each `[N, H]`.
+pub type NetState = [(Tensor<2>, Tensor<2>); 2];
+
+/// One LSTM layer, PyTorch layout.
+#[derive(Module, Debug)]
+pub struct LstmLayer {
+    /// `[4H, in]`.
+    pub weight_ih: Param<Tensor<2>>,
+    /// `[4H, H]`.
+    pub weight_hh: Param<Tensor<2>>,
+    /// `[4H]`.
+    pub bias_ih: Param<Tensor<1>>,
+    /// `[4H]`.
+    pub bias_hh: Param<Tensor<1>>,
+}
+
+/// The paper's network.
+#[derive(Module, Debug)]
+pub struct LstmNet {
+    /// First LSTM layer.
+    pub l0: LstmLayer,
+    /// Second LSTM layer.
+    pub l1: LstmLayer,
+    /// Dropout between the layers (active only while training).
+    pub dropout: Dropout,
+    /// Dense layer, `[2, H]` (PyTorch `fc.weight`).
+    pub fc_weight: Param<Tensor<2>>,
+    /// `[2]`.
+    pub fc_bias: Param<Tensor<1>>,
+}
+
+fn uniform_param<const D: usize>(rng: &mut Rng, shape: [usize; D], bound: f64, device: &Device) -> Param<Tensor<D>> {
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| rng.range(-bound, bound) as f32).collect();
+    Param::from_tensor(Tensor::from_data(TensorData::new(v, shape), device))
+}
+
+impl LstmLayer {
+    /// PyTorch's initialisation: every weight and bias uniform in +-1/sqrt(H).
+    fn init(inputs: usize, hidden: usize, rng: &mut Rng, device: &Device) -> Self {
+        let b = 1.0 / (hidden as f64).sqrt();
+        LstmLayer {
+            weight_ih: uniform_param(rng, [4 * hidden, inputs], b, device),
+            weight_hh: uniform_param(rng, [4 * hidden, hidden], b, device),
+            bias_ih: uniform_param(rng, [4 * hidden], b, device),
+            bias_hh: uniform_param(rng, [4 * hidden], b, device),
+        }
+    }
+
+    fn hidden(&self) -> usize {
+        self.weight_hh.dims()[1]
+    }
+
+    /// The gates' pre-activations from the input alone, for all steps: `[N, T, 4H]`.
+    fn project(&self, x: Tensor<3>) -> Tensor<3> {
+        let [n, t, d] = x.dims();
+        let bias = (self.bias_ih.val() + self.bias_hh.val()).unsqueeze_dim::<2>(0);
+        x.reshape([n * t, d]).matmul(self.weight_ih.val().transpose()).add(bias).reshape([n, t, 4 * self.hidden()])
+    }
+
+    /// One cell update from the gates' input part `gx: [N, 4H]`.
+    fn cell(&self, gx: Tensor<2>, whh_t: Tensor<2>, h: Tensor<2>, c: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let g = gx + h.matmul(whh_t);
+        let mut gates = g.chunk(4, 1).into_iter();
+        let (i, f, gg, o) = (gates.next().unwrap(), gates.next().unwrap(), gates.next().unwrap(), gates.next().unwrap());
+        let c = sigmoid(f) * c + sigmoid(i) * gg.tanh();
+        let h = sigmoid(o) * c.clone().tanh();
+        (h, c)
+    }
+
+    /// The layer over a sequence `[N, T, in]` -> `[N, T, H]`, from `state` or zeros.
+    pub fn forward(&self, x: Tensor<3>, state: Option<(Tensor<2>, Tensor<2>)>) -> (Tensor<3>, (Tensor<2>, Tensor<2>)) {
+        let [n, t, _] = x.dims();
+        let hd = self.hidden();
+        let device = x.device();
+        let gx = self.project(x);
+        let whh_t = self.weight_hh.val().transpose();
+        let (mut h, mut c) = state.unwrap_or_else(|| (Tensor::zeros([n, hd], &device), Tensor::zeros([n, hd], &device)));
+        let mut outs = Vec::with_capacity(t);
+        for k in 0..t {
+            let gk = gx.clone().slice([0..n, k..k + 1, 0..4 * hd]).reshape([n, 4 * hd]);
+            (h, c) = self.cell(gk, whh_t.clone(), h, c);
+            outs.push(h.clone());
+        }
+        (Tensor::stack(outs, 1), (h, c))
+    }
+}
+
+impl LstmNet {
+    /// A freshly initialised network (PyTorch's default initialisation, from `cfg.seed`).
+    pub fn init(cfg: &NetConfig, device: &Device) -> Self {
+        let mut rng = Rng::derive(cfg.seed, 0x1575);
+        let l0 = LstmLayer::init(cfg.inputs, cfg.hidden, &mut rng, device);
+        let l1 = LstmLayer::init(cfg.hidden, cfg.hidden, &mut rng, device);
+        let b = 1.0 / (cfg.hidden as f64).sqrt();
+        LstmNet {
+            l0,
+            l1,
+            dropout: DropoutConfig::new(cfg.dropout).init(),
+            fc_weight: uniform_param(&mut rng, [cfg.outputs, cfg.hidden], b, device),
+            fc_bias: uniform_param(&mut rng, [cfg.outputs], b, device),
+        }
+    }
+
+    /// Units per LSTM layer.
+    pub fn hidden(&self) -> usize {
+        self.l0.hidden()
+    }
+
+    fn dense<const D: usize>(&self, h: Tensor<D>) -> Tensor<D> {
+        let w = self.fc_weight.val().transpose().unsqueeze::<D>();
+        let b = self.fc_bias.val().unsqueeze::<D>();
+        h.matmul(w) + b
+    }
+
+    /// The windowed forward pass: `[N, T, 3]` scaled commands -> `[N, T, 2]` scaled positions.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let (h0, _) = self.l0.forward(x, None);
+        let (h1, _) = self.l1.forward(self.dropout.forward(h0), None);
+        self.dense(h1)
+    }
+
+    /// One step `[N, 3]` -> `[N, 2]`, carrying both layers' (h, c).
+    pub fn step(&self, x: Tensor<2>, state: Option<NetState>) -> (Tensor<2>, NetState) {
+        let [n, _] = x.dims();
+        let (s0, s1) = match state {
+            Some([s0, s1]) => (Some(s0), Some(s1)),
+            None => (None, None),
+        };
+        let (h0, s0) = self.l0.forward(x.unsqueeze_dim::<3>(1), s0);
+        let (h1, s1) = self.l1.forward(h0, s1);
+        let y = self.dense(h1).reshape([n, 2]);
+        (y, [s0, s1])
+    }
+}

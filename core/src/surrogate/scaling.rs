@@ -1,0 +1,60 @@
+//! Min-max scaling (the paper's `MinMaxScaler`): each input and output to [0, 1].
+
+use serde::{Deserialize, Serialize};
+
+use crate::log::TrialLog;
+use crate::rig::{ServoCommand, SERVO1_RANGE_DEG, SERVO2_RANGE_DEG, SERVO3_RANGE_DEG};
+
+/// The ranges the network's inputs and outputs are scaled from. Saved with the weights.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Scaling {
+    /// Servo1, Servo2, Servo3 ranges, deg.
+    pub input_min_deg: [f64; 3],
+    /// Upper ends of the input ranges, deg.
+    pub input_max_deg: [f64; 3],
+    /// X, Y ranges, mm.
+    pub output_min_mm: [f64; 2],
+    /// Upper ends of the output ranges, mm.
+    pub output_max_mm: [f64; 2],
+}
+
+impl Scaling {
+    /// Inputs scaled over the servos' full ranges (so every command the env can send is in
+    /// [0, 1]); outputs over the positions seen in `logs`.
+    pub fn fit(logs: &[TrialLog]) -> Scaling {
+        let mut lo = [f64::INFINITY; 2];
+        let mut hi = [f64::NEG_INFINITY; 2];
+        for s in logs.iter().flat_map(|l| &l.samples) {
+            lo = [lo[0].min(s.x_mm), lo[1].min(s.y_mm)];
+            hi = [hi[0].max(s.x_mm), hi[1].max(s.y_mm)];
+        }
+        Scaling {
+            input_min_deg: [SERVO1_RANGE_DEG.0, SERVO2_RANGE_DEG.0, SERVO3_RANGE_DEG.0],
+            input_max_deg: [SERVO1_RANGE_DEG.1, SERVO2_RANGE_DEG.1, SERVO3_RANGE_DEG.1],
+            output_min_mm: lo,
+            output_max_mm: hi,
+        }
+    }
+
+    /// A command (Servo1, Servo2 = Servo1 + 180, Servo3) scaled to [0, 1].
+    pub fn input(&self, c: &ServoCommand) -> [f32; 3] {
+        self.input_raw([c.servo1_deg, c.servo2_deg(), c.servo3_deg])
+    }
+
+    /// Logged servo values (deg) scaled to [0, 1].
+    pub fn input_raw(&self, deg: [f64; 3]) -> [f32; 3] {
+        core::array::from_fn(|i| ((deg[i] - self.input_min_deg[i]) / (self.input_max_deg[i] - self.input_min_deg[i])) as f32)
+    }
+
+    /// A position (mm) scaled to [0, 1].
+    pub fn output(&self, x_mm: f64, y_mm: f64) -> [f32; 2] {
+        let p = [x_mm, y_mm];
+        core::array::from_fn(|i| ((p[i] - self.output_min_mm[i]) / (self.output_max_mm[i] - self.output_min_mm[i])) as f32)
+    }
+
+    /// A scaled output back to mm.
+    pub fn output_mm(&self, x: f32, y: f32) -> [f64; 2] {
+        let v = [x, y];
+        core::array::from_fn(|i| self.output_min_mm[i] + v[i] as f64 * (self.output_max_mm[i] - self.output_min_mm[i]))
+    }
+}

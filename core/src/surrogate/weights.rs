@@ -1,0 +1,157 @@
+//! The model file: safetensors with PyTorch's names and layout for
+//! `nn.LSTM(3, 64, num_layers=2, batch_first=True)` followed by `nn.Linear(64, 2)`:
+//! `lstm.weight_ih_l{k}` `[4H, in]`, `lstm.weight_hh_l{k}` `[4H, H]`, `lstm.bias_ih_l{k}`,
+//! `lstm.bias_hh_l{k}` `[4H]` (gate order i, f, g, o), `fc.weight` `[2, H]`, `fc.bias` `[2]`,
+//! all f32 little-endian. The metadata holds the scaling (`scaling`, JSON), and optionally the
+//! network config (`net`) and how the model was made (`provenance`), so the same file is the
+//! shipped model, the export for PyTorch, and what a PyTorch-trained model is imported from.
+
+use std::collections::{BTreeMap, HashMap};
+
+use burn::module::Param;
+use burn::nn::DropoutConfig;
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use safetensors::tensor::{Dtype, SafeTensors};
+
+use super::net::{LstmLayer, LstmNet, NetConfig};
+use super::{Scaling, Surrogate};
+
+/// Format tag in the metadata.
+pub const FORMAT: &str = "catheter-lstm/1";
+
+fn tensor_bytes<const D: usize>(p: &Param<Tensor<D>>) -> (Vec<usize>, Vec<u8>) {
+    let t = p.val();
+    let shape = t.dims().to_vec();
+    let v = t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 weights");
+    (shape, v.iter().flat_map(|x| x.to_le_bytes()).collect())
+}
+
+/// The network's tensors under PyTorch's names, in a fixed order.
+fn named(net: &LstmNet) -> Vec<(String, Vec<usize>, Vec<u8>)> {
+    let mut out = Vec::new();
+    for (k, l) in [&net.l0, &net.l1].into_iter().enumerate() {
+        for (name, (shape, bytes)) in [
+            ("weight_ih", tensor_bytes(&l.weight_ih)),
+            ("weight_hh", tensor_bytes(&l.weight_hh)),
+            ("bias_ih", tensor_bytes(&l.bias_ih)),
+            ("bias_hh", tensor_bytes(&l.bias_hh)),
+        ] {
+            out.push((format!("lstm.{name}_l{k}"), shape, bytes));
+        }
+    }
+    let (s, b) = tensor_bytes(&net.fc_weight);
+    out.push(("fc.weight".into(), s, b));
+    let (s, b) = tensor_bytes(&net.fc_bias);
+    out.push(("fc.bias".into(), s, b));
+    out
+}
+
+/// Serialise a surrogate; `extra` metadata (e.g. `provenance`) is added beside the scaling.
+/// The bytes depend only on the weights and the metadata (keys and tensors in name order).
+pub fn to_bytes(s: &Surrogate, net_cfg: Option<&NetConfig>, extra: &[(&str, String)]) -> Vec<u8> {
+    let mut meta = BTreeMap::new();
+    meta.insert("format".to_string(), FORMAT.to_string());
+    meta.insert("scaling".to_string(), serde_json::to_string(&s.scaling).expect("scaling serialises"));
+    if let Some(c) = net_cfg {
+        meta.insert("net".to_string(), serde_json::to_string(c).expect("config serialises"));
+    }
+    for (k, v) in extra {
+        meta.insert(k.to_string(), v.clone());
+    }
+    let mut tensors = named(&s.net);
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    serialize_f32(&tensors, &meta)
+}
+
+/// The safetensors layout: an 8-byte little-endian header length, a JSON header (padded with
+/// spaces to a multiple of 8) mapping each name to dtype, shape and byte offsets, then the data.
+fn serialize_f32(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: &BTreeMap<String, String>) -> Vec<u8> {
+    let mut header = serde_json::Map::new();
+    header.insert("__metadata__".into(), serde_json::to_value(meta).expect("strings"));
+    let mut offset = 0usize;
+    for (name, shape, bytes) in tensors {
+        header.insert(
+            name.clone(),
+            serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [offset, offset + bytes.len()]}),
+        );
+        offset += bytes.len();
+    }
+    let mut h = serde_json::to_string(&header).expect("header").into_bytes();
+    h.resize(h.len().next_multiple_of(8), b' ');
+    let mut out = Vec::with_capacity(8 + h.len() + offset);
+    out.extend_from_slice(&(h.len() as u64).to_le_bytes());
+    out.extend_from_slice(&h);
+    for (_, _, bytes) in tensors {
+        out.extend_from_slice(bytes);
+    }
+    out
+}
+
+/// What a model file holds besides the weights.
+#[derive(Clone, Debug, Default)]
+pub struct FileMeta {
+    /// All metadata entries.
+    pub entries: HashMap<String, String>,
+}
+
+fn read_tensor<const D: usize>(st: &SafeTensors<'_>, name: &str, shape: [usize; D], device: &Device) -> Result<Param<Tensor<D>>, String> {
+    let v = st.tensor(name).map_err(|_| format!("missing tensor '{name}'"))?;
+    if v.dtype() != Dtype::F32 {
+        return Err(format!("tensor '{name}' is {:?}, expected F32", v.dtype()));
+    }
+    if v.shape() != shape {
+        return Err(format!("tensor '{name}' has shape {:?}, expected {:?}", v.shape(), shape));
+    }
+    let data: Vec<f32> = v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+        return Err(format!("tensor '{name}' has a non-finite value at flat index {i}"));
+    }
+    Ok(Param::from_tensor(Tensor::from_data(TensorData::new(data, shape), device)))
+}
+
+/// Read a model file. The scaling comes from the metadata unless `scaling` is given (a
+/// PyTorch-made file may not carry it). Errors name the tensor or key at fault.
+pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>, device: &Device) -> Result<(Surrogate, FileMeta), String> {
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
+    let entries = header.metadata().clone().unwrap_or_default();
+    let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
+    let wih0 = st.tensor("lstm.weight_ih_l0").map_err(|_| "missing tensor 'lstm.weight_ih_l0'".to_string())?;
+    let (h4, inputs) = match wih0.shape() {
+        [a, b] if a % 4 == 0 => (*a, *b),
+        s => return Err(format!("tensor 'lstm.weight_ih_l0' has shape {s:?}, expected [4H, inputs]")),
+    };
+    let h = h4 / 4;
+    if st.names().iter().any(|n| n.ends_with("_l2")) {
+        return Err("the file has a third LSTM layer (lstm.*_l2); the paper's model has two".into());
+    }
+    let layer = |k: usize, inp: usize| -> Result<LstmLayer, String> {
+        Ok(LstmLayer {
+            weight_ih: read_tensor(&st, &format!("lstm.weight_ih_l{k}"), [h4, inp], device)?,
+            weight_hh: read_tensor(&st, &format!("lstm.weight_hh_l{k}"), [h4, h], device)?,
+            bias_ih: read_tensor(&st, &format!("lstm.bias_ih_l{k}"), [h4], device)?,
+            bias_hh: read_tensor(&st, &format!("lstm.bias_hh_l{k}"), [h4], device)?,
+        })
+    };
+    let net_cfg: NetConfig = match entries.get("net") {
+        Some(j) => serde_json::from_str(j).map_err(|e| format!("metadata 'net': {e}"))?,
+        None => NetConfig { inputs, hidden: h, ..NetConfig::default() },
+    };
+    let net = LstmNet {
+        l0: layer(0, inputs)?,
+        l1: layer(1, h)?,
+        dropout: DropoutConfig::new(net_cfg.dropout).init(),
+        fc_weight: read_tensor(&st, "fc.weight", [2, h], device)?,
+        fc_bias: read_tensor(&st, "fc.bias", [2], device)?,
+    };
+    let scaling = match scaling {
+        Some(s) => s,
+        None => {
+            let j = entries
+                .get("scaling")
+                .ok_or("metadata has no 'scaling' (the min-max ranges); give them with --scaling FILE.json")?;
+            serde_json::from_str(j).map_err(|e| format!("metadata 'scaling': {e}"))?
+        }
+    };
+    Ok((Surrogate { net, scaling, device: device.clone() }, FileMeta { entries }))
+}

@@ -1,0 +1,60 @@
+//! A tiny training run learns, splits by trial, and is deterministic from its seed.
+#![cfg(feature = "train")]
+
+use catheter_core::log::TrialLog;
+use catheter_core::protocol::{generate, ProtocolSet};
+use catheter_core::rig::Twin;
+use catheter_core::surrogate::metrics::Accuracy;
+use catheter_core::surrogate::train::{split_trials, train, TrainConfig};
+use catheter_core::surrogate::{cpu_device, NetConfig};
+
+fn logs(n: usize, seed: u64) -> Vec<TrialLog> {
+    let mut twin = Twin::nominal(seed);
+    generate(ProtocolSet::Test, n, seed).iter().map(|s| twin.run_trial(s)).collect()
+}
+
+fn tiny() -> (NetConfig, TrainConfig) {
+    (
+        NetConfig { hidden: 16, seed: 4, ..NetConfig::default() },
+        TrainConfig { batch: 64, lr: 5e-3, max_epochs: 12, early_stop_patience: 100, val_fraction: 0.25, seed: 4, ..TrainConfig::default() },
+    )
+}
+
+#[test]
+fn the_split_is_by_trial_and_covers_every_trial_once() {
+    let (tr, va) = split_trials(20, 0.15, 1);
+    assert_eq!(va.len(), 3);
+    let mut all: Vec<usize> = tr.iter().chain(&va).copied().collect();
+    all.sort();
+    assert_eq!(all, (0..20).collect::<Vec<_>>());
+    assert_ne!(split_trials(20, 0.15, 2).1, va, "another seed, another split");
+}
+
+#[test]
+fn a_tiny_training_run_learns_and_repeats_exactly() {
+    let data = logs(12, 3);
+    let held_out = logs(4, 11);
+    let (net, cfg) = tiny();
+    let device = cpu_device().autodiff();
+    let mut epochs = Vec::new();
+    let (model, report) = train(&data, &net, &cfg, &device, |e| epochs.push(e.val_loss)).unwrap();
+    assert_eq!(report.epochs, 12);
+    assert_eq!(report.train_trials + report.val_trials, 12);
+    assert!(report.history[0].train_loss > 2.0 * report.history.last().unwrap().train_loss, "{:?}", report.history);
+    let best = report.history.iter().map(|e| e.val_loss).fold(f64::INFINITY, f64::min);
+    assert_eq!(report.best_val_loss, best, "the best epoch is kept");
+    // On trials it never saw, it beats predicting the mean position by a wide margin.
+    let pred = model.predict_logs(&held_out);
+    let real: Vec<[f64; 2]> = held_out.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+    let n = real.len() as f64;
+    let mean = [real.iter().map(|p| p[0]).sum::<f64>() / n, real.iter().map(|p| p[1]).sum::<f64>() / n];
+    let acc = Accuracy::of(&pred, &real);
+    let base = Accuracy::of(&vec![mean; real.len()], &real);
+    assert!(acc.rmse_mm.overall < 0.5 * base.rmse_mm.overall, "model {:.2} mm vs mean {:.2} mm", acc.rmse_mm.overall, base.rmse_mm.overall);
+
+    // Same data, same seed: the same weights, bit for bit.
+    let cfg2 = TrainConfig { max_epochs: 2, ..cfg.clone() };
+    let (a, _) = train(&data, &net, &cfg2, &device, |_| {}).unwrap();
+    let (b, _) = train(&data, &net, &cfg2, &device, |_| {}).unwrap();
+    assert_eq!(a.predict_logs(&held_out), b.predict_logs(&held_out));
+}
