@@ -1,4 +1,4 @@
-//! `catheter bench`: speed of the twin and of data collection.
+//! `catheter bench`: speed of the twin, of data collection and of the LSTM surrogate.
 
 use anyhow::Result;
 use catheter_core::protocol::{self, ProtocolSet};
@@ -7,8 +7,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-/// Measure how fast the twin runs: one 10 Hz step (50 sub-steps of 2 ms) and the whole
-/// default train set (160 trials) without writing files. Single-threaded.
+/// Measure how fast things run, single-threaded: the twin (one 10 Hz step of 50 sub-steps
+/// of 2 ms, and the whole default train set without writing files), and the paper's LSTM on
+/// burn's flex and ndarray CPU backends (window inference at batch 1 and 256, a stateful step,
+/// training windows per second at batch 128). The full default training's wall time is read
+/// from models/manifest.json (made by `cargo xtask train-all`), not re-run.
 #[derive(clap::Args)]
 pub struct Args {
     /// Also write the figures as JSON.
@@ -36,9 +39,25 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let samples: usize = specs.iter().map(|s| twin.run_trial(s).samples.len()).sum();
     let collect_s = t.elapsed().as_secs_f64();
 
+    let lstm = lstm_figures();
     println!("twin step (10 Hz, 50 sub-steps)   {step_us:8.1} us");
     println!("twin steps per second             {:8.0}", 1e6 / step_us);
     println!("default train set (160 trials)    {collect_s:8.2} s for {samples} samples (settling included)");
+    for f in &lstm {
+        println!("lstm {:<8} window, batch 1        {:8.1} us", f.backend, f.window_b1_us);
+        println!("lstm {:<8} window, batch 256      {:8.1} us ({:.2} us per window)", f.backend, f.window_b256_us, f.window_b256_us / 256.0);
+        println!("lstm {:<8} stateful step, batch 1 {:8.1} us", f.backend, f.step_b1_us);
+        println!("lstm {:<8} training, batch 128    {:8.1} ms per batch ({:.0} windows/s)", f.backend, f.train_batch_ms, 128e3 / f.train_batch_ms);
+    }
+    let (fast_w, fast_s) = fast_figures();
+    println!("lstm plain-Rust window, batch 1        {fast_w:8.1} us");
+    println!("lstm plain-Rust stateful step, batch 1 {fast_s:8.1} us");
+    let manifest = std::fs::read_to_string("models/manifest.json").ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    let full = manifest.as_ref().and_then(|m| Some((m["lstm"]["wall_s"].as_f64()?, m["lstm"]["epochs"].as_u64()?)));
+    match full {
+        Some((s, e)) => println!("lstm full default training         {:8.0} s, {e} epochs (models/manifest.json)", s),
+        None => println!("lstm full default training         not recorded (run cargo xtask train-all)"),
+    }
     if let Some(p) = &a.json {
         crate::write_json(
             p,
@@ -47,8 +66,91 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 "twin_steps_per_s": 1e6 / step_us,
                 "collect_train_s": collect_s,
                 "collect_train_samples": samples,
+                "lstm": lstm.iter().map(|f| serde_json::json!({
+                    "backend": f.backend,
+                    "window_batch1_us": f.window_b1_us,
+                    "window_batch256_us": f.window_b256_us,
+                    "stateful_step_batch1_us": f.step_b1_us,
+                    "train_batch128_ms": f.train_batch_ms,
+                    "train_windows_per_s": 128e3 / f.train_batch_ms,
+                })).collect::<Vec<_>>(),
+                "lstm_full_training_s": full.map(|f| f.0),
+                "lstm_fast_window_batch1_us": fast_w,
+                "lstm_fast_stateful_step_batch1_us": fast_s,
             }),
         )?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The LSTM's speed on one backend.
+struct LstmFigures {
+    backend: &'static str,
+    window_b1_us: f64,
+    window_b256_us: f64,
+    step_b1_us: f64,
+    train_batch_ms: f64,
+}
+
+/// Mean time of `f` over `n` runs after `warm` runs, in us.
+fn time_us(warm: usize, n: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..warm {
+        f();
+    }
+    let t = Instant::now();
+    for _ in 0..n {
+        f();
+    }
+    t.elapsed().as_secs_f64() * 1e6 / n as f64
+}
+
+#[allow(deprecated)]
+fn lstm_figures() -> Vec<LstmFigures> {
+    use burn::prelude::*;
+    use catheter_core::surrogate::train::{self, TrainConfig};
+    use catheter_core::surrogate::{LstmNet, NetConfig, Scaling, Surrogate, WINDOW};
+    let logs = catheter_core::protocol::collect(ProtocolSet::Test, 4, 1, &catheter_core::rig::effects::Effects::nominal());
+    [("flex", Device::flex()), ("ndarray", Device::ndarray())]
+        .into_iter()
+        .map(|(backend, device)| {
+            let model = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(&logs), device: device.clone() };
+            let w1 = vec![0.5f32; WINDOW * 3];
+            let w256 = vec![0.5f32; 256 * WINDOW * 3];
+            let window_b1_us = time_us(20, 300, || {
+                std::hint::black_box(model.run_last(&w1, 1));
+            });
+            let window_b256_us = time_us(3, 30, || {
+                std::hint::black_box(model.run_last(&w256, 256));
+            });
+            let mut state = None;
+            let step_b1_us = time_us(20, 500, || {
+                let (p, s) = model.step_scaled([0.5, 0.5, 0.5], state.take());
+                state = Some(s);
+                std::hint::black_box(p);
+            });
+            // Training throughput: a few epochs' worth of batches on real windows.
+            let cfg = TrainConfig { max_epochs: 1, ..TrainConfig::default() };
+            let t = Instant::now();
+            let (_, report) = train::train(&logs, &NetConfig::default(), &cfg, &device.clone().autodiff(), |_| {}).expect("bench training");
+            let batches = report.train_windows.div_ceil(cfg.batch);
+            let train_batch_ms = t.elapsed().as_secs_f64() * 1e3 / batches as f64;
+            LstmFigures { backend, window_b1_us, window_b256_us, step_b1_us, train_batch_ms }
+        })
+        .collect()
+}
+
+/// The plain-Rust forward pass (`surrogate::fast`): a window and a stateful step, batch 1.
+fn fast_figures() -> (f64, f64) {
+    use catheter_core::surrogate::fast::FastLstm;
+    use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, WINDOW};
+    let fast = FastLstm::from_net(&LstmNet::init(&NetConfig::default(), &cpu_device()));
+    let w = [[0.5f32; 3]; WINDOW];
+    let window_us = time_us(100, 5000, || {
+        std::hint::black_box(fast.window(std::hint::black_box(&w)));
+    });
+    let mut s = fast.zero_state();
+    let step_us = time_us(100, 20000, || {
+        std::hint::black_box(fast.step(std::hint::black_box([0.5, 0.5, 0.5]), &mut s));
+    });
+    (window_us, step_us)
 }

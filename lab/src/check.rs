@@ -29,6 +29,15 @@ pub fn csv_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
+/// Read one trial log; the error names the file, line and column.
+pub fn read_log(path: &Path) -> std::result::Result<TrialLog, String> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))?;
+    TrialLog::parse(&name, &text).map_err(|e| e.to_string())
+}
+
 pub fn run(a: Args) -> Result<ExitCode> {
     let files = csv_files(&a.dir)?;
     if files.is_empty() {
@@ -37,18 +46,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut logs = Vec::new();
     let mut errors = Vec::new();
     for f in &files {
-        let name = f.display().to_string();
-        let bytes = std::fs::read(f).with_context(|| format!("reading {name}"))?;
-        let text = match String::from_utf8(bytes) {
-            Ok(t) => t,
-            Err(e) => {
-                errors.push(format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()));
-                continue;
-            }
-        };
-        match TrialLog::parse(&name, &text) {
+        match read_log(f) {
             Ok(l) => logs.push(l),
-            Err(e) => errors.push(e.to_string()),
+            Err(e) => errors.push(e),
         }
     }
     let s = Summary::of(&logs);

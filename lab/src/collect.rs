@@ -3,7 +3,6 @@
 use anyhow::{bail, Context, Result};
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::{Effects, EFFECT_NAMES};
-use catheter_core::rig::{RigParams, Twin};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -69,7 +68,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
     }
     let specs = protocol::generate(a.protocol, n, a.seed);
-    let mut twin = Twin::new(RigParams::with_effects(&a.effects), a.seed ^ a.protocol.salt());
+    let mut twin = protocol::collection_twin(a.protocol, a.seed, &a.effects);
     let bar = ProgressBar::new(n as u64).with_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, {msg} samples, {elapsed} (eta {eta})")
             .expect("template")

@@ -3,11 +3,13 @@
 mod bench;
 mod check;
 mod collect;
+mod lstm;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-/// Magnetic catheter lab: collect trial logs from the physics twin, check logs, benchmark.
+/// Magnetic catheter lab: collect trial logs from the physics twin, check them, train and
+/// validate the LSTM surrogate, move its weights to and from PyTorch, benchmark.
 ///
 /// Trial logs are the paper's CSV (timestamp,Servo1,Servo2,Servo3,X,Y; s, deg, mm), one file
 /// per trial. Every command that measures something takes --json FILE for machine-readable
@@ -24,6 +26,38 @@ enum Command {
     Collect(collect::Args),
     Check(check::Args),
     Bench(bench::Args),
+    #[command(subcommand)]
+    Train(TrainCmd),
+    #[command(subcommand)]
+    Validate(ValidateCmd),
+    #[command(subcommand)]
+    Export(ExportCmd),
+    #[command(subcommand)]
+    Import(ImportCmd),
+}
+
+/// Train a model.
+#[derive(Subcommand)]
+enum TrainCmd {
+    Lstm(lstm::TrainArgs),
+}
+
+/// Validate a model on trial logs (the paper's tables I-III and the hysteresis test).
+#[derive(Subcommand)]
+enum ValidateCmd {
+    Lstm(lstm::ValidateArgs),
+}
+
+/// Export a model's weights for PyTorch (safetensors).
+#[derive(Subcommand)]
+enum ExportCmd {
+    Lstm(lstm::ExportArgs),
+}
+
+/// Import weights trained in PyTorch (safetensors) as a model file.
+#[derive(Subcommand)]
+enum ImportCmd {
+    Lstm(lstm::ImportArgs),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +66,10 @@ fn main() -> ExitCode {
         Command::Collect(a) => collect::run(a),
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Train(TrainCmd::Lstm(a)) => lstm::run_train(a),
+        Command::Validate(ValidateCmd::Lstm(a)) => lstm::run_validate(a),
+        Command::Export(ExportCmd::Lstm(a)) => lstm::run_export(a),
+        Command::Import(ImportCmd::Lstm(a)) => lstm::run_import(a),
     };
     match result {
         Ok(code) => code,

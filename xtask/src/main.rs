@@ -1,6 +1,10 @@
 //! `cargo xtask test`: install what the tests need, run every native test and the wasm tests
 //! in headless Chromium, print one summary line per suite.
 //! `cargo xtask demo`: build the page (wasm-bindgen, no downloads) and serve it with `bridge`.
+//! `cargo xtask train-all`: remake the shipped models from the twin's data, with a manifest.
+
+mod train_all;
+use train_all::train_all;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -22,8 +26,9 @@ fn main() -> ExitCode {
     let r = match args.first().map(String::as_str) {
         Some("test") => test(),
         Some("demo") => demo(),
+        Some("train-all") => train_all(),
         _ => {
-            eprintln!("usage: cargo xtask <test|demo>\n  test  install the test tools if missing, run native and wasm tests\n  demo  build the page and serve it at http://{DEMO_ADDR}/");
+            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it at http://{DEMO_ADDR}/\n  train-all  remake the shipped models in models/ and models/manifest.json");
             return ExitCode::from(2);
         }
     };

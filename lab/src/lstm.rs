@@ -1,0 +1,285 @@
+//! `catheter train lstm`, `validate lstm`, `export lstm`, `import lstm`: the surrogate's life
+//! cycle over `catheter_core::surrogate`.
+
+use anyhow::{anyhow, bail, Context, Result};
+use catheter_core::log::TrialLog;
+use catheter_core::protocol::hysteresis_test_paths;
+use catheter_core::rig::effects::Effects;
+use catheter_core::rig::{RigParams, Twin};
+use catheter_core::surrogate::metrics::{Accuracy, HysteresisRow};
+use catheter_core::surrogate::train::{self, TrainConfig};
+use catheter_core::surrogate::{cpu_device, weights, NetConfig, Scaling, Surrogate};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// The shipped model.
+pub const DEFAULT_MODEL: &str = "models/lstm.safetensors";
+
+/// Train the paper's LSTM (2 x 64, dropout 0.2, dense 2) on a folder of trial logs.
+///
+/// Defaults are the paper's: batch 128, Adam at lr 1e-3, ReduceLROnPlateau (factor 0.5,
+/// patience 10) and early stopping (patience 30, at most 300 epochs) on the validation loss,
+/// keeping the best weights. The validation trials (15 %) are whole trials held out, never
+/// windows of a training trial. The same data and seed give the same weights.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Folder of trial logs (e.g. from `catheter collect`).
+    #[arg(long, value_name = "DIR")]
+    data: PathBuf,
+    /// Model file to write (safetensors, PyTorch names).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Most epochs.
+    #[arg(long, default_value_t = 300)]
+    epochs: usize,
+    /// Seed of the split, initial weights, batch order and dropout.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Windows per batch.
+    #[arg(long, default_value_t = 128)]
+    batch: usize,
+    /// Initial learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Early-stopping patience, epochs.
+    #[arg(long, default_value_t = 30)]
+    patience: usize,
+    /// LSTM units per layer (the paper: 64).
+    #[arg(long, default_value_t = 64)]
+    hidden: usize,
+    /// Also write the training report (hyperparameters, history, wall time) as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// Read every trial log of `dir`; the first malformed file is an error naming file, line and
+/// column (run `catheter check DIR` to see them all).
+pub fn load_logs(dir: &Path) -> Result<Vec<TrialLog>> {
+    let files = crate::check::csv_files(dir)?;
+    if files.is_empty() {
+        bail!("{} holds no .csv trial logs", dir.display());
+    }
+    files.iter().map(|f| crate::check::read_log(f).map_err(|e| anyhow!(e))).collect()
+}
+
+pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
+    let logs = load_logs(&a.data)?;
+    let samples: usize = logs.iter().map(|l| l.samples.len()).sum();
+    let cfg = TrainConfig {
+        batch: a.batch,
+        lr: a.lr,
+        early_stop_patience: a.patience,
+        max_epochs: a.epochs,
+        seed: a.seed,
+        ..TrainConfig::default()
+    };
+    let net_cfg = NetConfig { hidden: a.hidden, seed: a.seed, ..NetConfig::default() };
+    println!("training on {} trials, {samples} samples from {}", logs.len(), a.data.display());
+    let bar = ProgressBar::new(cfg.max_epochs as u64).with_style(
+        ProgressStyle::with_template("epoch {pos}/{len} [{bar:25}] {msg} {elapsed} (at most {eta} left)")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    let start = Instant::now();
+    // Without a terminal (CI logs, pipes) the bar is hidden: print every 10th epoch instead.
+    let plain = bar.is_hidden();
+    let (model, report) = train::train(&logs, &net_cfg, &cfg, &cpu_device().autodiff(), |e| {
+        let msg = format!(
+            "train {:.2e} val {:.2e} ({:.3} mm) lr {:.1e}{}",
+            e.train_loss,
+            e.val_loss,
+            e.val_rmse_mm,
+            e.lr,
+            if e.best { " *" } else { "" }
+        );
+        if plain && (e.epoch == 1 || e.epoch % 10 == 0) {
+            println!("epoch {:>3}: {msg}, {:.0} s", e.epoch, start.elapsed().as_secs_f64());
+        }
+        bar.set_message(msg);
+        bar.inc(1);
+    })
+    .map_err(|e| anyhow!(e))?;
+    bar.finish_and_clear();
+    let wall_s = start.elapsed().as_secs_f64();
+    let provenance = serde_json::json!({
+        "data": a.data.display().to_string(),
+        "trials": logs.len(),
+        "samples": samples,
+        "train": cfg,
+        "net": net_cfg,
+        "epochs": report.epochs,
+        "best_epoch": report.best_epoch,
+        "best_val_rmse_mm": report.best_val_rmse_mm,
+        "stopped": report.stopped,
+        "wall_s": wall_s,
+    });
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let bytes = weights::to_bytes(&model, Some(&net_cfg), &[("provenance", provenance.to_string())]);
+    std::fs::write(&a.out, bytes).with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "{} epochs ({}) in {wall_s:.0} s; kept epoch {}: validation RMSE {:.3} mm on {} held-out trials",
+        report.epochs, report.stopped, report.best_epoch, report.best_val_rmse_mm, report.val_trials
+    );
+    println!("wrote {}", a.out.display());
+    if let Some(p) = &a.json {
+        let mut v = provenance;
+        v["history"] = serde_json::to_value(&report.history)?;
+        v["train_windows"] = report.train_windows.into();
+        v["val_windows"] = report.val_windows.into();
+        crate::write_json(p, &v)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Read a model file.
+pub fn load_model(path: &Path) -> Result<Surrogate> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let (m, _) = weights::from_bytes(&bytes, None, &cpu_device()).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    Ok(m)
+}
+
+/// Validate a model on trial logs: the paper's tables I-III in mm, and the hysteresis test.
+///
+/// Each sample is predicted from the window of the last 10 commands ending at it (zero padded
+/// at a trial's start), as the paper's environment runs the model. The hysteresis test runs
+/// the paper's three approaches to (-45, 135, 40) deg on the twin and on the model. Give it
+/// logs the model was not trained on (e.g. `catheter collect --protocol test --seed 2`).
+#[derive(clap::Args)]
+pub struct ValidateArgs {
+    /// Model file.
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_MODEL)]
+    model: PathBuf,
+    /// Folder of trial logs to validate on.
+    #[arg(long, value_name = "DIR")]
+    data: PathBuf,
+    /// The twin's effects for the hysteresis test (as `catheter collect --effects`).
+    #[arg(long, default_value = "nominal", value_parser = Effects::parse)]
+    effects: Effects,
+    /// Seed of the twin in the hysteresis test.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Also write the figures as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// The three approaches run on the twin and predicted by the model.
+pub fn hysteresis_test(model: &Surrogate, effects: &Effects, seed: u64) -> Vec<HysteresisRow> {
+    hysteresis_test_paths()
+        .iter()
+        .map(|spec| {
+            let log = Twin::new(RigParams::with_effects(effects), seed).run_trial(spec);
+            let last = log.samples.last().expect("paths are not empty");
+            let pred = *model.predict_windows(&spec.commands).last().expect("one per command");
+            let real = [last.x_mm, last.y_mm];
+            HysteresisRow { path: spec.name.clone(), real_mm: real, pred_mm: pred, error_mm: (pred[0] - real[0]).hypot(pred[1] - real[1]) }
+        })
+        .collect()
+}
+
+/// Predict every sample of `logs` from its window; returns (predictions, measurements).
+pub fn predict_logs(model: &Surrogate, logs: &[TrialLog]) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+    let real = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+    (model.predict_logs(logs), real)
+}
+
+pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
+    let model = load_model(&a.model)?;
+    let logs = load_logs(&a.data)?;
+    let (pred, real) = predict_logs(&model, &logs);
+    let acc = Accuracy::of(&pred, &real);
+    let hyst = hysteresis_test(&model, &a.effects, a.seed);
+    println!("{} on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
+    println!();
+    println!("Table I: prediction error after inverse scaling      overall      X        Y   (paper: overall/X/Y)");
+    println!("  RMSE [mm]                                          {:7.3}  {:7.3}  {:7.3}   (0.42 / 0.38 / 0.45)", acc.rmse_mm.overall, acc.rmse_mm.x, acc.rmse_mm.y);
+    println!("  MAE  [mm]                                          {:7.3}  {:7.3}  {:7.3}   (0.31 / 0.28 / 0.33)", acc.mae_mm.overall, acc.mae_mm.x, acc.mae_mm.y);
+    println!();
+    println!("Table II: coverage within Euclidean error bands                (paper)");
+    println!("  <= 1 mm                                           {:7.1} %       (92.3 %)", 100.0 * acc.coverage.le_1mm);
+    println!("  <= 2 mm                                           {:7.1} %       (98.7 %)", 100.0 * acc.coverage.le_2mm);
+    println!("  <= 3 mm                                           {:7.1} %       (99.8 %)", 100.0 * acc.coverage.le_3mm);
+    println!("  max |error| [mm]                                  {:7.2}         (3.84)", acc.max_abs_error_mm);
+    println!();
+    println!("Table III: real vs predicted, first 5 steps of {}", a.data.display());
+    println!("  t [s]   real X   real Y   pred X   pred Y");
+    if let Some(first) = logs.first() {
+        for (k, s) in first.samples.iter().take(5).enumerate() {
+            println!("  {:5.1}  {:7.2}  {:7.2}  {:7.2}  {:7.2}", s.t_s - first.samples[0].t_s, s.x_mm, s.y_mm, pred[k][0], pred[k][1]);
+        }
+    }
+    println!();
+    println!("Hysteresis test: (-45, 135, 40) deg by three paths, twin ({}) vs model", a.effects);
+    println!("  path              real X   real Y   pred X   pred Y   error [mm]");
+    for h in &hyst {
+        println!(
+            "  {:<16} {:7.2}  {:7.2}  {:7.2}  {:7.2}   {:7.3}",
+            h.path, h.real_mm[0], h.real_mm[1], h.pred_mm[0], h.pred_mm[1], h.error_mm
+        );
+    }
+    if let Some(p) = &a.json {
+        let mut v = serde_json::to_value(&acc)?;
+        v["hysteresis"] = serde_json::to_value(&hyst)?;
+        v["model"] = a.model.display().to_string().into();
+        v["data"] = a.data.display().to_string().into();
+        crate::write_json(p, &v)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Write a model's weights for PyTorch: `nn.LSTM(3, 64, num_layers=2, batch_first=True)`
+/// then `nn.Linear(64, 2)`, names `lstm.weight_ih_l0` ... `fc.bias`, gate order i, f, g, o,
+/// with the scaling as metadata (`scaling`, JSON). In PyTorch:
+/// `sd = safetensors.torch.load_file(FILE); lstm.load_state_dict({k[5:]: v for k, v in sd.items() if k.startswith("lstm.")})`.
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    /// Model file.
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_MODEL)]
+    model: PathBuf,
+    /// safetensors file to write.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+}
+
+pub fn run_export(a: ExportArgs) -> Result<ExitCode> {
+    let model = load_model(&a.model)?;
+    std::fs::write(&a.out, weights::to_bytes(&model, None, &[])).with_context(|| format!("writing {}", a.out.display()))?;
+    println!("wrote {} (PyTorch names, gate order i,f,g,o; scaling in metadata)", a.out.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Read a PyTorch-made safetensors file (names as `catheter export lstm` writes them) into a
+/// model file the CLI and the page use. The scaling comes from its metadata or from --scaling.
+#[derive(clap::Args)]
+pub struct ImportArgs {
+    /// safetensors file with `lstm.*` and `fc.*` tensors.
+    #[arg(long = "in", value_name = "FILE")]
+    input: PathBuf,
+    /// JSON with input_min_deg, input_max_deg, output_min_mm, output_max_mm (if the file's
+    /// metadata has no `scaling`).
+    #[arg(long, value_name = "FILE")]
+    scaling: Option<PathBuf>,
+    /// Model file to write.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+}
+
+pub fn run_import(a: ImportArgs) -> Result<ExitCode> {
+    let bytes = std::fs::read(&a.input).with_context(|| format!("reading {}", a.input.display()))?;
+    let scaling: Option<Scaling> = match &a.scaling {
+        Some(p) => {
+            let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Some(serde_json::from_str(&t).with_context(|| format!("{}: not a scaling JSON", p.display()))?)
+        }
+        None => None,
+    };
+    let (model, _) = weights::from_bytes(&bytes, scaling, &cpu_device()).map_err(|e| anyhow!("{}: {e}", a.input.display()))?;
+    let src = serde_json::json!({"imported_from": a.input.display().to_string()}).to_string();
+    std::fs::write(&a.out, weights::to_bytes(&model, None, &[("provenance", src)])).with_context(|| format!("writing {}", a.out.display()))?;
+    println!("imported {} ({} units per layer) into {}", a.input.display(), model.net.hidden(), a.out.display());
+    Ok(ExitCode::SUCCESS)
+}
