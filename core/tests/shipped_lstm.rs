@@ -1,0 +1,82 @@
+//! The shipped LSTM (`models/lstm.safetensors`, made by `cargo xtask train-all`) against a
+//! fresh test set of another seed than its training data and than the manifest's test set.
+//!
+//! The paper's bar is RMSE <= 0.42 mm and coverage within 1 mm >= 92.3 %. The model shipped now
+//! does not reach it on the twin (0.470 mm and 88.7 % on this set; the manifest has the seed-2
+//! figures): these tests guard what it measured, so a worse retrain fails, and
+//! `PAPER_BAR_MET` turns the paper's bar on once a model meets it.
+
+use catheter_core::protocol::{collect, hysteresis_test_paths, ProtocolSet};
+use catheter_core::rig::effects::Effects;
+use catheter_core::rig::Twin;
+use catheter_core::surrogate::metrics::Accuracy;
+use catheter_core::surrogate::{cpu_device, weights, Surrogate};
+
+fn shipped() -> Surrogate {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm.safetensors");
+    let bytes = std::fs::read(path).expect("models/lstm.safetensors is committed");
+    weights::from_bytes(&bytes, None, &cpu_device()).expect("the shipped model decodes").0
+}
+
+/// Whether the shipped model is held to the paper's bar (see the module docs).
+const PAPER_BAR_MET: bool = false;
+/// RMSE and coverage-within-1-mm bars: the paper's, or the shipped model's measured figures
+/// with a small margin.
+const BARS: (f64, f64) = if PAPER_BAR_MET { (0.42, 0.923) } else { (0.48, 0.88) };
+
+#[test]
+fn shipped_lstm_holds_its_accuracy_on_a_fresh_test_set() {
+    let model = shipped();
+    // The test protocol with seed 3: neither the training set (seed 1) nor the test set the
+    // manifest reports (seed 2).
+    let logs = collect(ProtocolSet::Test, 50, 3, &Effects::nominal());
+    let pred = model.predict_logs(&logs);
+    let real: Vec<[f64; 2]> = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+    let acc = Accuracy::of(&pred, &real);
+    println!("{acc:?}");
+    assert!(acc.samples > 7000);
+    assert!(acc.rmse_mm.overall <= BARS.0, "RMSE {:.3} mm > {} mm", acc.rmse_mm.overall, BARS.0);
+    assert!(acc.coverage.le_1mm >= BARS.1, "coverage within 1 mm {:.3} < {}", acc.coverage.le_1mm, BARS.1);
+    assert!(acc.coverage.le_3mm >= 0.99, "coverage within 3 mm {:.3}", acc.coverage.le_3mm);
+}
+
+#[test]
+fn shipped_lstm_orders_the_three_hysteresis_paths_like_the_twin() {
+    let model = shipped();
+    let mut real = Vec::new();
+    let mut pred = Vec::new();
+    for spec in hysteresis_test_paths() {
+        let log = Twin::nominal(1).run_trial(&spec);
+        let s = log.samples.last().unwrap();
+        real.push([s.x_mm, s.y_mm]);
+        pred.push(*model.predict_windows(&spec.commands).last().unwrap());
+    }
+    for (r, p) in real.iter().zip(&pred) {
+        let e = (r[0] - p[0]).hypot(r[1] - p[1]);
+        assert!(e < 0.5, "end point error {e:.3} mm (real {r:?}, predicted {p:?})");
+    }
+    // Forward sweep ends furthest in X, the sinusoid least, on the twin and in the model. (The
+    // model's spread is about half the twin's: 0.7 vs 1.4 mm between the sweeps.)
+    assert!(real[0][0] > real[1][0] && real[1][0] > real[2][0], "{real:?}");
+    assert!(pred[0][0] > pred[1][0] && pred[1][0] > pred[2][0], "{pred:?}");
+}
+
+#[test]
+fn windowed_and_stateful_modes_agree_on_a_long_trial_within_a_bound() {
+    // The model is trained on 10-step windows; run statefully it carries (h, c) over the whole
+    // 30 s demo trial. This measures how far the two modes drift apart.
+    let model = shipped();
+    let spec = catheter_core::protocol::demo_trial();
+    let w = model.predict_windows(&spec.commands);
+    let s = model.predict_stateful(&spec.commands);
+    let d: Vec<f64> = w.iter().zip(&s).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).collect();
+    let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
+    let max = d.iter().cloned().fold(0.0, f64::max);
+    println!("windowed vs stateful over {} steps: rms {rms:.3} mm, max {max:.3} mm", d.len());
+    assert!(rms.is_finite() && max.is_finite());
+    assert!(rms < STATEFUL_RMS_BOUND_MM, "rms {rms:.3} mm");
+}
+
+/// The shipped model measured 0.37 mm rms (3.2 mm at worst) between the two modes over the
+/// 30 s demo trial; a retrained model that drifts further fails here.
+const STATEFUL_RMS_BOUND_MM: f64 = 0.5;
