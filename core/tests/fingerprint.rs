@@ -2,24 +2,24 @@
 //! file (tests/wasm.rs), so native and wasm agree bit for bit.
 mod common;
 
-#[test]
-fn native_run_matches_the_committed_fingerprint() {
-    let got = format!("{:016x}", common::reference_fingerprint());
+/// Compare `got` with the committed `expected`, or rewrite `file` with UPDATE_FINGERPRINTS=1.
+fn check_or_update(got: u64, expected: &str, file: &str, what: &str) {
+    let got = format!("{got:016x}");
     if std::env::var_os("UPDATE_FINGERPRINTS").is_some() {
-        std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/twin_fingerprint.txt"), format!("{got}\n")).unwrap();
+        std::fs::write(format!("{}/tests/data/{file}", env!("CARGO_MANIFEST_DIR")), format!("{got}\n")).unwrap();
         return;
     }
-    assert_eq!(got, common::EXPECTED.trim(), "the twin's numbers changed; if on purpose, rerun with UPDATE_FINGERPRINTS=1");
+    assert_eq!(got, expected.trim(), "{what}'s numbers changed; if on purpose, rerun with UPDATE_FINGERPRINTS=1");
+}
+
+#[test]
+fn native_run_matches_the_committed_fingerprint() {
+    check_or_update(common::reference_fingerprint(), common::EXPECTED, "twin_fingerprint.txt", "the twin");
 }
 
 #[test]
 fn native_plain_rust_lstm_matches_the_committed_fingerprint() {
-    let got = format!("{:016x}", common::lstm_fingerprint());
-    if std::env::var_os("UPDATE_FINGERPRINTS").is_some() {
-        std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/lstm_fingerprint.txt"), format!("{got}\n")).unwrap();
-        return;
-    }
-    assert_eq!(got, common::EXPECTED_LSTM.trim(), "the plain-Rust LSTM's numbers changed; if on purpose, rerun with UPDATE_FINGERPRINTS=1");
+    check_or_update(common::lstm_fingerprint(), common::EXPECTED_LSTM, "lstm_fingerprint.txt", "the plain-Rust LSTM");
 }
 
 #[test]

@@ -1,4 +1,4 @@
-//! `catheter collect` and `catheter check` end to end on a small set.
+//! The CLI end to end on small sets: collect, check, and the LSTM's train, validate, export, import.
 
 use std::process::Command;
 
@@ -48,4 +48,63 @@ fn bad_effects_are_refused_with_the_reason() {
     let o = catheter().args(["collect", "--out"]).arg(dir.path()).args(["--effects", "latency:steps=-1"]).output().unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("steps must be a whole number"));
+}
+
+#[test]
+fn train_validate_export_import_an_lstm_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    for (name, seed) in [("train", "5"), ("test", "6")] {
+        let o = catheter().args(["collect", "--protocol", "test", "--trials", "4", "--seed", seed, "--out"]).arg(p(name)).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = catheter()
+        .args(["train", "lstm", "--epochs", "2", "--hidden", "8", "--seed", "3", "--data"])
+        .arg(p("train"))
+        .arg("--out")
+        .arg(p("m.safetensors"))
+        .arg("--json")
+        .arg(p("train.json"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("train.json")).unwrap()).unwrap();
+    assert_eq!(t["epochs"], 2);
+    assert_eq!(t["history"].as_array().unwrap().len(), 2);
+
+    let o = catheter().args(["validate", "lstm", "--model"]).arg(p("m.safetensors")).arg("--data").arg(p("test")).arg("--json").arg(p("v.json")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("Table I") && out.contains("Hysteresis test"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("v.json")).unwrap()).unwrap();
+    for k in ["rmse_mm", "mae_mm"] {
+        for a in ["overall", "x", "y"] {
+            assert!(v[k][a].as_f64().unwrap() > 0.0, "{k}.{a}");
+        }
+    }
+    for k in ["le_1mm", "le_2mm", "le_3mm"] {
+        assert!((0.0..=1.0).contains(&v["coverage"][k].as_f64().unwrap()));
+    }
+    assert!(v["max_abs_error_mm"].as_f64().unwrap() > 0.0);
+    assert!(v["samples"].as_u64().unwrap() > 400);
+    let h = v["hysteresis"].as_array().unwrap();
+    assert_eq!(h.len(), 3);
+    assert!(h.iter().all(|r| r["path"].is_string() && r["real_mm"].is_array() && r["pred_mm"].is_array() && r["error_mm"].is_number()));
+
+    // Export, import, validate again: the same tables.
+    let o = catheter().args(["export", "lstm", "--model"]).arg(p("m.safetensors")).arg("--out").arg(p("torch.safetensors")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = catheter().args(["import", "lstm", "--in"]).arg(p("torch.safetensors")).arg("--out").arg(p("back.safetensors")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = catheter().args(["validate", "lstm", "--model"]).arg(p("back.safetensors")).arg("--data").arg(p("test")).arg("--json").arg(p("v2.json")).output().unwrap();
+    assert!(o.status.success());
+    let v2: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("v2.json")).unwrap()).unwrap();
+    assert_eq!(v["rmse_mm"], v2["rmse_mm"]);
+
+    // A model file that is not one: the error names the file.
+    std::fs::write(p("junk.safetensors"), b"junk").unwrap();
+    let o = catheter().args(["validate", "lstm", "--model"]).arg(p("junk.safetensors")).arg("--data").arg(p("test")).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("junk.safetensors") && err.contains("not a safetensors file"), "{err}");
 }
