@@ -33,3 +33,8 @@ fn the_fingerprint_depends_on_the_seed() {
     assert_eq!(a, b);
     assert_ne!(a, c);
 }
+
+#[test]
+fn native_control_loop_matches_the_committed_fingerprint() {
+    check_or_update(common::control_fingerprint(), common::EXPECTED_CONTROL, "control_fingerprint.txt", "the shipped TD3 on the shipped surrogate");
+}

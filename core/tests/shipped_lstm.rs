@@ -6,9 +6,8 @@
 //! figures): these tests guard what it measured, so a worse retrain fails, and
 //! `PAPER_BAR_MET` turns the paper's bar on once a model meets it.
 
-use catheter_core::protocol::{collect, hysteresis_test_paths, ProtocolSet};
+use catheter_core::protocol::{collect, ProtocolSet};
 use catheter_core::rig::effects::Effects;
-use catheter_core::rig::Twin;
 use catheter_core::surrogate::metrics::Accuracy;
 use catheter_core::surrogate::{cpu_device, weights, Surrogate};
 
@@ -42,19 +41,12 @@ fn shipped_lstm_holds_its_accuracy_on_a_fresh_test_set() {
 
 #[test]
 fn shipped_lstm_orders_the_three_hysteresis_paths_like_the_twin() {
-    let model = shipped();
-    let mut real = Vec::new();
-    let mut pred = Vec::new();
-    for spec in hysteresis_test_paths() {
-        let log = Twin::nominal(1).run_trial(&spec);
-        let s = log.samples.last().unwrap();
-        real.push([s.x_mm, s.y_mm]);
-        pred.push(*model.predict_windows(&spec.commands).last().unwrap());
+    let rows = catheter_core::surrogate::hysteresis_test(&shipped(), &Effects::nominal(), 1);
+    for r in &rows {
+        assert!(r.error_mm < 0.5, "{r:?}");
     }
-    for (r, p) in real.iter().zip(&pred) {
-        let e = (r[0] - p[0]).hypot(r[1] - p[1]);
-        assert!(e < 0.5, "end point error {e:.3} mm (real {r:?}, predicted {p:?})");
-    }
+    let real: Vec<[f64; 2]> = rows.iter().map(|r| r.real_mm).collect();
+    let pred: Vec<[f64; 2]> = rows.iter().map(|r| r.pred_mm).collect();
     // Forward sweep ends furthest in X, the sinusoid least, on the twin and in the model. (The
     // model's spread is about half the twin's: 0.7 vs 1.4 mm between the sweeps.)
     assert!(real[0][0] > real[1][0] && real[1][0] > real[2][0], "{real:?}");

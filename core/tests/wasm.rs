@@ -1,5 +1,6 @@
 //! Run with `wasm-pack test --headless --chrome core`: the twin compiled to wasm reproduces
-//! the fingerprints the native build committed (the twin, and the plain-Rust LSTM pass).
+//! the fingerprints the native build committed (the twin, the plain-Rust LSTM pass, and the
+//! shipped TD3 regulating on the shipped surrogate).
 #![cfg(target_arch = "wasm32")]
 mod common;
 use wasm_bindgen_test::*;
@@ -24,4 +25,10 @@ fn wasm_parses_and_writes_logs() {
     let log = TrialLog::parse("w.csv", "0,-45,135,40,15,0\n0.1,-44,136,40,15.2,0.1\n").unwrap();
     assert_eq!(log.samples.len(), 2);
     assert!(TrialLog::parse("w.csv", "0,-45,135,40,abc,0\n").unwrap_err().to_string().contains("column 5 (X)"));
+}
+
+#[wasm_bindgen_test]
+fn wasm_control_loop_matches_the_native_fingerprint() {
+    let got = format!("{:016x}", common::control_fingerprint());
+    assert_eq!(got, common::EXPECTED_CONTROL.trim());
 }

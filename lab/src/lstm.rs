@@ -3,11 +3,9 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::log::TrialLog;
-use catheter_core::protocol::hysteresis_test_paths;
 use catheter_core::rig::effects::Effects;
-use catheter_core::rig::{RigParams, Twin};
-use catheter_core::surrogate::metrics::{Accuracy, HysteresisRow};
-use catheter_core::surrogate::train::{self, TrainConfig};
+use catheter_core::surrogate::metrics::Accuracy;
+use catheter_core::surrogate::train::{self, LossSteps, TrainConfig};
 use catheter_core::surrogate::{cpu_device, weights, NetConfig, Scaling, Surrogate};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -49,6 +47,10 @@ pub struct TrainArgs {
     /// LSTM units per layer (the paper: 64).
     #[arg(long, default_value_t = 64)]
     hidden: usize,
+    /// Window steps the loss is taken over: `all` (the paper's sequence-to-sequence loss) or
+    /// `last` (only the last step, the prediction the environment and the tables use).
+    #[arg(long, default_value = "all", value_name = "all|last")]
+    loss: LossSteps,
     /// Also write the training report (hyperparameters, history, wall time) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -73,6 +75,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         early_stop_patience: a.patience,
         max_epochs: a.epochs,
         seed: a.seed,
+        loss: a.loss,
         ..TrainConfig::default()
     };
     let net_cfg = NetConfig { hidden: a.hidden, seed: a.seed, ..NetConfig::default() };
@@ -167,20 +170,6 @@ pub struct ValidateArgs {
     json: Option<PathBuf>,
 }
 
-/// The three approaches run on the twin and predicted by the model.
-pub fn hysteresis_test(model: &Surrogate, effects: &Effects, seed: u64) -> Vec<HysteresisRow> {
-    hysteresis_test_paths()
-        .iter()
-        .map(|spec| {
-            let log = Twin::new(RigParams::with_effects(effects), seed).run_trial(spec);
-            let last = log.samples.last().expect("paths are not empty");
-            let pred = *model.predict_windows(&spec.commands).last().expect("one per command");
-            let real = [last.x_mm, last.y_mm];
-            HysteresisRow { path: spec.name.clone(), real_mm: real, pred_mm: pred, error_mm: (pred[0] - real[0]).hypot(pred[1] - real[1]) }
-        })
-        .collect()
-}
-
 /// Predict every sample of `logs` from its window; returns (predictions, measurements).
 pub fn predict_logs(model: &Surrogate, logs: &[TrialLog]) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
     let real = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
@@ -192,7 +181,7 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let logs = load_logs(&a.data)?;
     let (pred, real) = predict_logs(&model, &logs);
     let acc = Accuracy::of(&pred, &real);
-    let hyst = hysteresis_test(&model, &a.effects, a.seed);
+    let hyst = catheter_core::surrogate::hysteresis_test(&model, &a.effects, a.seed);
     println!("{} on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
     println!();
     println!("Table I: prediction error after inverse scaling      overall      X        Y   (paper: overall/X/Y)");

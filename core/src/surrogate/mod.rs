@@ -28,6 +28,7 @@ use burn::tensor::TensorData;
 
 use crate::log::TrialLog;
 use crate::rig::ServoCommand;
+use metrics::HysteresisRow;
 pub use net::{LstmNet, NetConfig, NetState};
 pub use scaling::Scaling;
 
@@ -140,4 +141,21 @@ impl Surrogate {
             })
             .collect()
     }
+}
+
+/// The paper's hysteresis test: the three approaches to (-45, 135, 40) deg
+/// ([`crate::protocol::hysteresis_test_paths`]) run on a fresh twin with `effects` and `seed`,
+/// and predicted by `model` (windowed); the end points and their distance.
+pub fn hysteresis_test(model: &Surrogate, effects: &crate::rig::effects::Effects, seed: u64) -> Vec<HysteresisRow> {
+    use crate::rig::{RigParams, Twin};
+    crate::protocol::hysteresis_test_paths()
+        .iter()
+        .map(|spec| {
+            let log = Twin::new(RigParams::with_effects(effects), seed).run_trial(spec);
+            let last = log.samples.last().expect("paths are not empty");
+            let pred = *model.predict_windows(&spec.commands).last().expect("one per command");
+            let real = [last.x_mm, last.y_mm];
+            HysteresisRow { path: spec.name.clone(), real_mm: real, pred_mm: pred, error_mm: libm::hypot(pred[0] - real[0], pred[1] - real[1]) }
+        })
+        .collect()
 }

@@ -1,5 +1,6 @@
 //! The paper's training (section III-B), top to bottom: mini-batches of 128 windows, Adam at
-//! lr 1e-3 on the masked MSE over all steps of each window, ReduceLROnPlateau (factor 0.5,
+//! lr 1e-3 on the masked MSE over all steps of each window (or, with [`LossSteps::Last`], over
+//! the last step only, the one the environment and the tables read), ReduceLROnPlateau (factor 0.5,
 //! patience 10) and early stopping (patience 30, at most 300 epochs) on the validation loss,
 //! restoring the best weights. Validation windows come from whole trials held out of training.
 //! Deterministic given the seed: the split, the initial weights, the batch order and dropout.
@@ -14,6 +15,28 @@ use super::windows::WindowSet;
 use super::{Scaling, Surrogate, WINDOW};
 use crate::log::TrialLog;
 use crate::rng::Rng;
+
+/// Which steps of each window the loss (training and validation) is taken over.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum LossSteps {
+    /// Every real (unpadded) step: the paper's sequence-to-sequence loss.
+    #[default]
+    All,
+    /// Only the window's last step: the prediction the environment and tables I-III use.
+    Last,
+}
+
+impl std::str::FromStr for LossSteps {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "all" => Ok(LossSteps::All),
+            "last" => Ok(LossSteps::Last),
+            _ => Err(format!("unknown loss steps '{s}' (expected all or last)")),
+        }
+    }
+}
 
 /// Hyperparameters; the defaults are the paper's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -38,6 +61,9 @@ pub struct TrainConfig {
     pub min_rel_improvement: f64,
     /// Seed of the split, the initial weights, the batch order and dropout.
     pub seed: u64,
+    /// Steps of each window the loss is taken over.
+    #[serde(default)]
+    pub loss: LossSteps,
 }
 
 impl Default for TrainConfig {
@@ -53,6 +79,7 @@ impl Default for TrainConfig {
             val_fraction: 0.15,
             min_rel_improvement: 1e-4,
             seed: 1,
+            loss: LossSteps::All,
         }
     }
 }
@@ -115,9 +142,15 @@ fn masked_mse(pred: Tensor<3>, y: Tensor<3>, m: Tensor<3>) -> Tensor<1> {
     (d.clone() * d).sum() / (m.sum() * 2.0)
 }
 
-fn batch_tensors(ws: &WindowSet, idx: &[usize], device: &Device) -> (Tensor<3>, Tensor<3>, Tensor<3>) {
+fn batch_tensors(ws: &WindowSet, idx: &[usize], loss: LossSteps, device: &Device) -> (Tensor<3>, Tensor<3>, Tensor<3>) {
     let n = idx.len();
-    let (x, y, m) = ws.gather(idx);
+    let (x, y, mut m) = ws.gather(idx);
+    if loss == LossSteps::Last {
+        // The last step of a window is always real; weigh it alone.
+        for (k, w) in m.iter_mut().enumerate() {
+            *w = if k % WINDOW == WINDOW - 1 { 1.0 } else { 0.0 };
+        }
+    }
     (
         Tensor::from_data(TensorData::new(x, [n, WINDOW, 3]), device),
         Tensor::from_data(TensorData::new(y, [n, WINDOW, 2]), device),
@@ -125,12 +158,12 @@ fn batch_tensors(ws: &WindowSet, idx: &[usize], device: &Device) -> (Tensor<3>, 
     )
 }
 
-/// Validation loss (scaled MSE over all real steps) of `net` on `ws`.
-pub fn eval_loss(net: &LstmNet, ws: &WindowSet, device: &Device) -> f64 {
+/// Validation loss (scaled MSE over the `loss` steps) of `net` on `ws`.
+pub fn eval_loss(net: &LstmNet, ws: &WindowSet, loss: LossSteps, device: &Device) -> f64 {
     let (mut num, mut den) = (0.0f64, 0.0f64);
     let all: Vec<usize> = (0..ws.len()).collect();
     for chunk in all.chunks(2048) {
-        let (x, y, m) = batch_tensors(ws, chunk, device);
+        let (x, y, m) = batch_tensors(ws, chunk, loss, device);
         let d = (net.forward(x) - y) * m.clone();
         num += (d.clone() * d).sum().into_scalar::<f32>() as f64;
         den += 2.0 * m.sum().into_scalar::<f32>() as f64;
@@ -181,7 +214,7 @@ pub fn train(
         rng.shuffle(&mut order);
         let (mut loss_sum, mut batches) = (0.0f64, 0usize);
         for idx in order.chunks(cfg.batch) {
-            let (x, y, m) = batch_tensors(&train_ws, idx, device);
+            let (x, y, m) = batch_tensors(&train_ws, idx, cfg.loss, device);
             let loss = masked_mse(net.forward(x), y, m);
             loss_sum += loss.clone().into_scalar::<f32>() as f64;
             batches += 1;
@@ -189,7 +222,7 @@ pub fn train(
             net = optim.step(lr, net, grads);
         }
         let valid = net.valid();
-        let val_loss = eval_loss(&valid, &val_ws, &inner);
+        let val_loss = eval_loss(&valid, &val_ws, cfg.loss, &inner);
         let improved = best.as_ref().is_none_or(|b| val_loss < b.1 * (1.0 - cfg.min_rel_improvement));
         let report = EpochReport {
             epoch,

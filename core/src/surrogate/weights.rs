@@ -66,7 +66,7 @@ pub fn to_bytes(s: &Surrogate, net_cfg: Option<&NetConfig>, extra: &[(&str, Stri
 
 /// The safetensors layout: an 8-byte little-endian header length, a JSON header (padded with
 /// spaces to a multiple of 8) mapping each name to dtype, shape and byte offsets, then the data.
-fn serialize_f32(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: &BTreeMap<String, String>) -> Vec<u8> {
+pub(crate) fn serialize_f32(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: &BTreeMap<String, String>) -> Vec<u8> {
     let mut header = serde_json::Map::new();
     header.insert("__metadata__".into(), serde_json::to_value(meta).expect("strings"));
     let mut offset = 0usize;

@@ -6,10 +6,16 @@
 use super::{Scaling, WINDOW};
 use crate::log::TrialLog;
 
+/// The sample at step `k` (0-based) of the window ending at sample `end`, or `None` where the
+/// window reaches before the trial's first sample (padding).
+pub fn window_sample(end: usize, k: usize) -> Option<usize> {
+    (end + k + 1).checked_sub(WINDOW)
+}
+
 /// Append the window ending at `end` (zero padded before index 0) to `out`.
 pub fn push_window(scaled: &[[f32; 3]], end: usize, out: &mut Vec<f32>) {
     for k in 0..WINDOW {
-        match (end + k + 1).checked_sub(WINDOW) {
+        match window_sample(end, k) {
             Some(i) => out.extend_from_slice(&scaled[i]),
             None => out.extend_from_slice(&[0.0; 3]),
         }
@@ -42,7 +48,7 @@ impl WindowSet {
             for end in 0..x.len() {
                 push_window(&x, end, &mut w.inputs);
                 for k in 0..WINDOW {
-                    match (end + k + 1).checked_sub(WINDOW) {
+                    match window_sample(end, k) {
                         Some(i) => {
                             w.targets.extend_from_slice(&y[i]);
                             w.mask.push(1.0);

@@ -52,3 +52,34 @@ pub fn lstm_fingerprint() -> u64 {
 
 /// The fingerprint of [`lstm_fingerprint`] the native build computed.
 pub const EXPECTED_LSTM: &str = include_str!("../data/lstm_fingerprint.txt");
+
+/// The shipped TD3 policy regulating on the shipped surrogate (plain-Rust LSTM and MLP) from
+/// three of the evaluation's initial states, with the training noise on: fingerprint of every
+/// observed position and action. Both files are embedded, so the wasm build runs the same.
+pub fn control_fingerprint() -> u64 {
+    use catheter_core::agents::policy::{self, Policy};
+    use catheter_core::agents::Controller;
+    use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant};
+    use catheter_core::surrogate::{cpu_device, weights};
+    use catheter_core::tasks;
+    let lstm = include_bytes!("../../../models/lstm.safetensors");
+    let td3 = include_bytes!("../../../models/td3.safetensors");
+    let s = weights::from_bytes(lstm, None, &cpu_device()).unwrap().0;
+    let Policy::Td3(mut agent) = policy::from_bytes(td3).unwrap().policy else { panic!("td3.safetensors holds a TD3 actor") };
+    let mut env = CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random);
+    let mut fp = catheter_core::log::Fingerprint::new();
+    for (k, start) in tasks::initial_states(3, tasks::STARTS_SEED).into_iter().enumerate() {
+        let mut o = env.reset_to(start, tasks::REGULATION_GOAL_MM, k as u64);
+        for _ in 0..40 {
+            let a = Controller::act(&mut agent, &o);
+            o = env.step(a).obs;
+            for v in [a[0], a[1], o.position_mm[0], o.position_mm[1]] {
+                fp.add_f64(v);
+            }
+        }
+    }
+    fp.finish()
+}
+
+/// The fingerprint of [`control_fingerprint`] the native build computed.
+pub const EXPECTED_CONTROL: &str = include_str!("../data/control_fingerprint.txt");

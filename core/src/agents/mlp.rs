@@ -1,0 +1,229 @@
+//! A multilayer perceptron with ReLU hidden layers, its exact backward pass and Adam, in plain
+//! Rust: small networks at batch 1 to 256 are dominated by per-op overhead in a tensor
+//! framework, and the policies must give the same bits natively and in wasm.
+//!
+//! Single-sample inference ([`Mlp::forward`]) uses the fixed-order kernels of
+//! [`crate::kernels`] (bit-identical everywhere). Batched training passes use `matrixmultiply`'s
+//! sgemm (deterministic on one machine; its SIMD kernel is picked at run time, so the last bits
+//! of a training run may differ between CPUs of different SIMD generations).
+
+use crate::kernels::{axpy, tanh};
+use crate::rng::Rng;
+
+/// The output layer's activation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OutAct {
+    /// None (Q-values).
+    Identity,
+    /// tanh (a bounded action).
+    Tanh,
+}
+
+/// Weights of all layers in one flat vector: for each layer `W` as `[in, out]` row-major,
+/// then `b` `[out]` (so optimisers and target updates work on one slice).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mlp {
+    /// Layer widths, input first.
+    pub sizes: Vec<usize>,
+    /// Output activation.
+    pub out: OutAct,
+    /// All parameters.
+    pub params: Vec<f32>,
+}
+
+/// Activations of a batched forward pass, kept for the backward pass.
+#[derive(Clone, Debug, Default)]
+pub struct Cache {
+    n: usize,
+    /// `acts[0]` is the input, `acts[l]` the output of layer `l` (after its activation).
+    acts: Vec<Vec<f32>>,
+}
+
+impl Cache {
+    /// The network's outputs, `[n, out]`.
+    pub fn output(&self) -> &[f32] {
+        self.acts.last().map(|v| v.as_slice()).unwrap_or(&[])
+    }
+}
+
+/// `c = a b (+ c if accumulate)` with `a` `[m, k]`, `b` `[k, n]`, all row-major; `ta`/`tb` read
+/// `a`/`b` transposed (then `a` is stored `[k, m]`, `b` `[n, k]`).
+#[allow(clippy::too_many_arguments)]
+fn gemm(m: usize, k: usize, n: usize, a: &[f32], ta: bool, b: &[f32], tb: bool, c: &mut [f32], accumulate: bool) {
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    let (rsa, csa) = if ta { (1, m as isize) } else { (k as isize, 1) };
+    let (rsb, csb) = if tb { (1, k as isize) } else { (n as isize, 1) };
+    // SAFETY: the asserts above bound every index sgemm reads or writes.
+    unsafe {
+        matrixmultiply::sgemm(
+            m, k, n, 1.0, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb,
+            if accumulate { 1.0 } else { 0.0 },
+            c.as_mut_ptr(), n as isize, 1,
+        );
+    }
+}
+
+impl Mlp {
+    /// PyTorch's `nn.Linear` initialisation: `W` and `b` uniform in `±1/sqrt(in)`.
+    pub fn new(sizes: &[usize], out: OutAct, rng: &mut Rng) -> Self {
+        let mut params = Vec::new();
+        for w in sizes.windows(2) {
+            let bound = 1.0 / (w[0] as f64).sqrt();
+            for _ in 0..w[0] * w[1] + w[1] {
+                params.push(rng.range(-bound, bound) as f32);
+            }
+        }
+        Mlp { sizes: sizes.to_vec(), out, params }
+    }
+
+    /// Number of layers.
+    pub fn layers(&self) -> usize {
+        self.sizes.len() - 1
+    }
+
+    /// Offsets of layer `l`'s `W` and `b` in `params`.
+    fn offsets(&self, l: usize) -> (usize, usize) {
+        let mut o = 0;
+        for w in self.sizes.windows(2).take(l) {
+            o += w[0] * w[1] + w[1];
+        }
+        (o, o + self.sizes[l] * self.sizes[l + 1])
+    }
+
+    /// One sample through the network, fixed order (bit-identical on every target).
+    pub fn forward(&self, x: &[f32]) -> Vec<f32> {
+        assert_eq!(x.len(), self.sizes[0], "input width");
+        let mut a = x.to_vec();
+        for l in 0..self.layers() {
+            let (wo, bo) = self.offsets(l);
+            let (nin, nout) = (self.sizes[l], self.sizes[l + 1]);
+            let mut y = self.params[bo..bo + nout].to_vec();
+            for (i, &ai) in a.iter().enumerate() {
+                axpy(ai, &self.params[wo + i * nout..wo + (i + 1) * nout], &mut y);
+            }
+            debug_assert_eq!(a.len(), nin);
+            self.activate(l, &mut y);
+            a = y;
+        }
+        a
+    }
+
+    fn activate(&self, l: usize, y: &mut [f32]) {
+        if l + 1 < self.layers() {
+            y.iter_mut().for_each(|v| *v = v.max(0.0));
+        } else if self.out == OutAct::Tanh {
+            y.iter_mut().for_each(|v| *v = tanh(*v));
+        }
+    }
+
+    /// A batch `x` (`[n, in]`) through the network, keeping the activations in `cache`.
+    pub fn forward_batch(&self, x: &[f32], n: usize, cache: &mut Cache) {
+        assert_eq!(x.len(), n * self.sizes[0], "input shape");
+        cache.n = n;
+        cache.acts.resize(self.layers() + 1, Vec::new());
+        cache.acts[0].clear();
+        cache.acts[0].extend_from_slice(x);
+        for l in 0..self.layers() {
+            let (wo, bo) = self.offsets(l);
+            let (nin, nout) = (self.sizes[l], self.sizes[l + 1]);
+            let (prev, rest) = cache.acts.split_at_mut(l + 1);
+            let y = &mut rest[0];
+            y.clear();
+            for _ in 0..n {
+                y.extend_from_slice(&self.params[bo..bo + nout]);
+            }
+            gemm(n, nin, nout, &prev[l], false, &self.params[wo..bo], false, y, true);
+            self.activate(l, y);
+        }
+    }
+
+    /// Back-propagate `dy` (`dL/d output`, `[n, out]`) through the pass in `cache`: adds
+    /// `dL/d params` to `grad` (when given) and returns `dL/d input` (`[n, in]`) when `want_dx`.
+    pub fn backward(&self, cache: &Cache, dy: &[f32], mut grad: Option<&mut [f32]>, want_dx: bool) -> Option<Vec<f32>> {
+        let n = cache.n;
+        let mut delta = dy.to_vec();
+        if self.out == OutAct::Tanh {
+            for (d, y) in delta.iter_mut().zip(cache.output()) {
+                *d *= 1.0 - y * y;
+            }
+        }
+        for l in (0..self.layers()).rev() {
+            let (wo, bo) = self.offsets(l);
+            let (nin, nout) = (self.sizes[l], self.sizes[l + 1]);
+            let a = &cache.acts[l];
+            if let Some(g) = grad.as_deref_mut() {
+                // dW = aᵀ δ, db = Σ_rows δ.
+                gemm(nin, n, nout, a, true, &delta, false, &mut g[wo..bo], true);
+                for row in delta.chunks_exact(nout) {
+                    axpy(1.0, row, &mut g[bo..bo + nout]);
+                }
+            }
+            if l == 0 && !want_dx {
+                return None;
+            }
+            // δ_prev = δ Wᵀ, then through the ReLU of layer l - 1 (none for the input).
+            let mut prev = vec![0.0f32; n * nin];
+            gemm(n, nout, nin, &delta, false, &self.params[wo..bo], true, &mut prev, false);
+            if l > 0 {
+                for (d, v) in prev.iter_mut().zip(a) {
+                    if *v <= 0.0 {
+                        *d = 0.0;
+                    }
+                }
+            }
+            delta = prev;
+        }
+        Some(delta)
+    }
+
+    /// Polyak update of a target network: `self = τ src + (1 - τ) self`.
+    pub fn soft_update(&mut self, src: &Mlp, tau: f32) {
+        for (t, s) in self.params.iter_mut().zip(&src.params) {
+            *t = tau * s + (1.0 - tau) * *t;
+        }
+    }
+}
+
+/// Adam (Kingma & Ba, PyTorch's defaults β = (0.9, 0.999), ε = 1e-8), bias-corrected.
+#[derive(Clone, Debug)]
+pub struct Adam {
+    /// Learning rate.
+    pub lr: f32,
+    m: Vec<f32>,
+    v: Vec<f32>,
+    t: i32,
+}
+
+impl Adam {
+    /// An optimiser for `n` parameters.
+    pub fn new(n: usize, lr: f32) -> Self {
+        Adam { lr, m: vec![0.0; n], v: vec![0.0; n], t: 0 }
+    }
+
+    /// One step: `p -= lr m̂ / (sqrt(v̂) + ε)`.
+    pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
+        const B1: f32 = 0.9;
+        const B2: f32 = 0.999;
+        const EPS: f32 = 1e-8;
+        self.t += 1;
+        let c1 = 1.0 - B1.powi(self.t);
+        let c2 = 1.0 - B2.powi(self.t);
+        let step = self.lr / c1;
+        let c2s = c2.sqrt();
+        for ((p, g), (m, v)) in params.iter_mut().zip(grad).zip(self.m.iter_mut().zip(self.v.iter_mut())) {
+            *m = B1 * *m + (1.0 - B1) * g;
+            *v = B2 * *v + (1.0 - B2) * g * g;
+            *p -= step * *m / (v.sqrt() / c2s + EPS);
+        }
+    }
+}
+
+/// Scale `grad` so that its L2 norm is at most `max_norm` (PyTorch's `clip_grad_norm_`).
+pub fn clip_grad_norm(grad: &mut [f32], max_norm: f32) {
+    let norm = grad.iter().map(|g| (g * g) as f64).sum::<f64>().sqrt() as f32;
+    if norm > max_norm {
+        let s = max_norm / (norm + 1e-6);
+        grad.iter_mut().for_each(|g| *g *= s);
+    }
+}

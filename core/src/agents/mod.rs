@@ -1,0 +1,226 @@
+//! The controllers: DQN and TD3 (paper sections IV-C and IV-D), each readable top to bottom with
+//! its hyperparameters in one struct, the classical baseline a control engineer tries first, and
+//! gymnasium's CartPole and Pendulum to check the algorithms against published results.
+//!
+//! The algorithms train on any [`RlEnv`]; the catheter's environment is wrapped by
+//! [`CatheterRl`]. Actions cross the [`RlEnv`] boundary in the environment's units (deg for
+//! the catheter); the agents work internally in units scaled to [-1, 1] by `act_high`.
+
+pub mod baseline;
+pub mod dqn;
+pub mod gym;
+pub mod mlp;
+pub mod policy;
+pub mod replay;
+pub mod td3;
+
+use crate::env::{CatheterEnv, Plant};
+use crate::rig::MAX_STEP_DEG;
+
+/// What the training loops need of an environment (gymnasium's API).
+pub trait RlEnv {
+    /// Observation width.
+    fn obs_dim(&self) -> usize;
+    /// Action width (continuous).
+    fn act_dim(&self) -> usize;
+    /// Largest |action| per dimension, in the environment's units.
+    fn act_high(&self) -> Vec<f32>;
+    /// Start an episode; `seed` fixes it.
+    fn reset(&mut self, seed: u64) -> Vec<f32>;
+    /// One step: (observation, reward, terminated, truncated).
+    fn step(&mut self, action: &[f32]) -> (Vec<f32>, f64, bool, bool);
+}
+
+/// The catheter environment as an [`RlEnv`]: action (dθ1, dθ3) deg, with an optional schedule
+/// for the observation noise over the training steps.
+pub struct CatheterRl<P: Plant> {
+    /// The environment.
+    pub env: CatheterEnv<P>,
+    /// The noise schedule.
+    pub noise: NoiseSchedule,
+    steps: usize,
+}
+
+/// σ of the observation noise over a training run: `sigma_mm` until step `ramp_from`, then
+/// linearly down to 0 at step `ramp_to`, and 0 after (a noise-free finish in which the policy
+/// learns the precision the noise hides). `ramp_from = usize::MAX` keeps σ constant.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NoiseSchedule {
+    /// σ at the start, mm.
+    pub sigma_mm: f64,
+    /// Step the ramp starts.
+    pub ramp_from: usize,
+    /// Step σ reaches 0.
+    pub ramp_to: usize,
+}
+
+impl NoiseSchedule {
+    /// Constant σ.
+    pub fn constant(sigma_mm: f64) -> Self {
+        NoiseSchedule { sigma_mm, ramp_from: usize::MAX, ramp_to: usize::MAX }
+    }
+    /// σ at `step`, mm.
+    pub fn at(&self, step: usize) -> f64 {
+        if step <= self.ramp_from {
+            self.sigma_mm
+        } else if step >= self.ramp_to {
+            0.0
+        } else {
+            self.sigma_mm * (self.ramp_to - step) as f64 / (self.ramp_to - self.ramp_from) as f64
+        }
+    }
+}
+
+impl<P: Plant> CatheterRl<P> {
+    /// The environment under a noise schedule.
+    pub fn new(env: CatheterEnv<P>, noise: NoiseSchedule) -> Self {
+        CatheterRl { env, noise, steps: 0 }
+    }
+}
+
+impl<P: Plant> RlEnv for CatheterRl<P> {
+    fn obs_dim(&self) -> usize {
+        4
+    }
+    fn act_dim(&self) -> usize {
+        2
+    }
+    fn act_high(&self) -> Vec<f32> {
+        vec![MAX_STEP_DEG as f32; 2]
+    }
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        self.env.reset(seed).obs.to_vec()
+    }
+    fn step(&mut self, action: &[f32]) -> (Vec<f32>, f64, bool, bool) {
+        self.env.cfg.noise_mm = self.noise.at(self.steps);
+        self.steps += 1;
+        let r = self.env.step([action[0] as f64, action[1] as f64]);
+        (r.obs.obs.to_vec(), r.reward, r.terminated, r.truncated)
+    }
+}
+
+/// The DQN's discrete actions for the catheter: 11 levels per servo (-5..5 deg, 1 deg apart)
+/// for dθ1 (outer) and dθ3 (inner): index `11 i + j` is `(i - 5, j - 5)` deg.
+pub fn catheter_actions() -> Vec<Vec<f32>> {
+    (0..11).flat_map(|i| (0..11).map(move |j| vec![i as f32 - 5.0, j as f32 - 5.0])).collect()
+}
+
+/// Progress of a training run, reported after each episode.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Progress {
+    /// Environment steps so far.
+    pub step: usize,
+    /// Total steps of the run.
+    pub total_steps: usize,
+    /// Episodes finished.
+    pub episodes: usize,
+    /// Return of the last episode (unscaled rewards).
+    pub last_return: f64,
+    /// Mean return of the last 20 episodes.
+    pub mean_return: f64,
+    /// Fraction of the last 20 episodes that terminated (reached the goal).
+    pub success_rate: f64,
+}
+
+/// Rolling episode statistics shared by the training loops.
+#[derive(Clone, Debug, Default)]
+struct Episodes {
+    ret: f64,
+    recent: std::collections::VecDeque<(f64, bool)>,
+    count: usize,
+}
+
+impl Episodes {
+    fn add(&mut self, r: f64) {
+        self.ret += r;
+    }
+    /// Close the episode; returns the progress to report.
+    fn finish(&mut self, terminated: bool, step: usize, total_steps: usize) -> Progress {
+        self.recent.push_back((self.ret, terminated));
+        if self.recent.len() > 20 {
+            self.recent.pop_front();
+        }
+        self.count += 1;
+        let n = self.recent.len() as f64;
+        let p = Progress {
+            step,
+            total_steps,
+            episodes: self.count,
+            last_return: self.ret,
+            mean_return: self.recent.iter().map(|e| e.0).sum::<f64>() / n,
+            success_rate: self.recent.iter().filter(|e| e.1).count() as f64 / n,
+        };
+        self.ret = 0.0;
+        p
+    }
+}
+
+/// Model selection during training: every `every` env steps the current agent is scored by
+/// `score` (higher is better, e.g. on validation episodes that are not the evaluation's), and
+/// the best-scoring agent is what training returns (the last one without a selection).
+pub struct Selection<'a, A> {
+    /// Env steps between scorings.
+    pub every: usize,
+    /// The score of an agent.
+    pub score: Box<dyn FnMut(&A) -> f64 + 'a>,
+    best: Option<(f64, usize, A)>,
+}
+
+impl<'a, A: Clone> Selection<'a, A> {
+    /// Score every `every` steps with `score`.
+    pub fn new(every: usize, score: impl FnMut(&A) -> f64 + 'a) -> Self {
+        Selection { every, score: Box::new(score), best: None }
+    }
+    /// Score `agent` at `step` if it is time; keep it if it is the best so far.
+    pub fn offer(&mut self, step: usize, agent: impl FnOnce() -> A) {
+        if self.every == 0 || step % self.every != 0 {
+            return;
+        }
+        self.consider(step, agent());
+    }
+    /// Score `agent` now; keep it if it is the best so far.
+    pub fn consider(&mut self, step: usize, agent: A) {
+        let s = (self.score)(&agent);
+        if self.best.as_ref().is_none_or(|b| s > b.0) {
+            self.best = Some((s, step, agent));
+        }
+    }
+    /// The best (score, step, agent), if any was scored.
+    pub fn best(self) -> Option<(f64, usize, A)> {
+        self.best
+    }
+}
+
+/// Seed of training episode `k` of a run seeded `seed`.
+fn episode_seed(seed: u64, k: usize) -> u64 {
+    seed.wrapping_mul(1_000_003).wrapping_add(k as u64)
+}
+
+/// A controller of the catheter: from what it observes to `(dθ1, dθ3)` deg. The RL policies
+/// read only the paper's state `obs`; classical controllers may read the plain quantities.
+pub trait Controller {
+    /// Name for tables.
+    fn name(&self) -> &str;
+    /// The next action, deg.
+    fn act(&mut self, o: &crate::env::Observation) -> [f64; 2];
+}
+
+impl Controller for dqn::DqnAgent {
+    fn name(&self) -> &str {
+        "dqn"
+    }
+    fn act(&mut self, o: &crate::env::Observation) -> [f64; 2] {
+        let a = dqn::DqnAgent::act(self, &o.obs);
+        [a[0] as f64, a[1] as f64]
+    }
+}
+
+impl Controller for td3::Td3Agent {
+    fn name(&self) -> &str {
+        "td3"
+    }
+    fn act(&mut self, o: &crate::env::Observation) -> [f64; 2] {
+        let a = td3::Td3Agent::act(self, &o.obs);
+        [a[0] as f64, a[1] as f64]
+    }
+}

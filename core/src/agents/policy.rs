@@ -1,0 +1,152 @@
+//! The policy file: safetensors holding each layer as PyTorch's `nn.Linear` would
+//! (`l{k}.weight` `[out, in]`, `l{k}.bias` `[out]`, f32), with metadata naming the algorithm
+//! (`algorithm`: `dqn` or `td3`), the layer widths and output activation (`net`), the DQN's
+//! action table or the TD3's action bound (`actions` / `act_high`), the observation ranges the
+//! policy was trained with (`obs_range`), its hyperparameters (`config`) and `provenance`.
+
+use std::collections::BTreeMap;
+
+use safetensors::tensor::{Dtype, SafeTensors};
+use serde::{Deserialize, Serialize};
+
+use super::dqn::DqnAgent;
+use super::mlp::{Mlp, OutAct};
+use super::td3::Td3Agent;
+use crate::env::ObsRange;
+
+/// Format tag in the metadata.
+pub const FORMAT: &str = "catheter-policy/1";
+
+/// A trained policy of either kind.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Policy {
+    /// A Q-network over a discrete action table.
+    Dqn(DqnAgent),
+    /// A deterministic actor.
+    Td3(Td3Agent),
+}
+
+#[derive(Serialize, Deserialize)]
+struct NetMeta {
+    sizes: Vec<usize>,
+    out: OutAct,
+}
+
+/// A policy with what its file says besides the weights.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyFile {
+    /// The policy.
+    pub policy: Policy,
+    /// The observation ranges it was trained with.
+    pub obs_range: ObsRange,
+    /// Every metadata entry.
+    pub meta: BTreeMap<String, String>,
+}
+
+impl Policy {
+    /// `dqn` or `td3`.
+    pub fn algorithm(&self) -> &'static str {
+        match self {
+            Policy::Dqn(_) => "dqn",
+            Policy::Td3(_) => "td3",
+        }
+    }
+    fn net(&self) -> &Mlp {
+        match self {
+            Policy::Dqn(a) => &a.q,
+            Policy::Td3(a) => &a.actor,
+        }
+    }
+}
+
+/// Serialise `policy` with its observation ranges and extra metadata (`config`, `provenance`).
+pub fn to_bytes(policy: &Policy, obs_range: &ObsRange, extra: &[(&str, String)]) -> Vec<u8> {
+    let net = policy.net();
+    let mut meta = BTreeMap::new();
+    meta.insert("format".to_string(), FORMAT.to_string());
+    meta.insert("algorithm".to_string(), policy.algorithm().to_string());
+    meta.insert("net".to_string(), serde_json::to_string(&NetMeta { sizes: net.sizes.clone(), out: net.out }).expect("json"));
+    meta.insert("obs_range".to_string(), serde_json::to_string(obs_range).expect("json"));
+    match policy {
+        Policy::Dqn(a) => meta.insert("actions".to_string(), serde_json::to_string(&a.actions).expect("json")),
+        Policy::Td3(a) => meta.insert("act_high".to_string(), serde_json::to_string(&a.act_high).expect("json")),
+    };
+    for (k, v) in extra {
+        meta.insert(k.to_string(), v.clone());
+    }
+    let mut tensors = Vec::new();
+    let mut o = 0;
+    for (l, w) in net.sizes.windows(2).enumerate() {
+        let (nin, nout) = (w[0], w[1]);
+        // Stored [in, out]; PyTorch's Linear weight is [out, in].
+        let mut wt = Vec::with_capacity(nin * nout * 4);
+        for r in 0..nout {
+            for c in 0..nin {
+                wt.extend_from_slice(&net.params[o + c * nout + r].to_le_bytes());
+            }
+        }
+        o += nin * nout;
+        let b: Vec<u8> = net.params[o..o + nout].iter().flat_map(|v| v.to_le_bytes()).collect();
+        o += nout;
+        tensors.push((format!("l{l}.weight"), vec![nout, nin], wt));
+        tensors.push((format!("l{l}.bias"), vec![nout], b));
+    }
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    crate::surrogate::weights::serialize_f32(&tensors, &meta)
+}
+
+fn f32s(st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Vec<f32>, String> {
+    let v = st.tensor(name).map_err(|_| format!("missing tensor '{name}'"))?;
+    if v.dtype() != Dtype::F32 || v.shape() != shape {
+        return Err(format!("tensor '{name}' is {:?} {:?}, expected F32 {:?}", v.dtype(), v.shape(), shape));
+    }
+    let data: Vec<f32> = v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+    if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+        return Err(format!("tensor '{name}' has a non-finite value at flat index {i}"));
+    }
+    Ok(data)
+}
+
+/// Read a policy file; errors name the key or tensor at fault.
+pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, String> {
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
+    let meta: BTreeMap<String, String> = header.metadata().clone().unwrap_or_default().into_iter().collect();
+    let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
+    let get = |k: &str| meta.get(k).ok_or_else(|| format!("metadata has no '{k}' (not a policy file?)"));
+    if get("format")? != FORMAT {
+        return Err(format!("metadata 'format' is '{}', expected '{FORMAT}'", get("format")?));
+    }
+    let net: NetMeta = serde_json::from_str(get("net")?).map_err(|e| format!("metadata 'net': {e}"))?;
+    let obs_range: ObsRange = serde_json::from_str(get("obs_range")?).map_err(|e| format!("metadata 'obs_range': {e}"))?;
+    let mut params = Vec::new();
+    for (l, w) in net.sizes.windows(2).enumerate() {
+        let (nin, nout) = (w[0], w[1]);
+        let wt = f32s(&st, &format!("l{l}.weight"), &[nout, nin])?;
+        for c in 0..nin {
+            for r in 0..nout {
+                params.push(wt[r * nin + c]);
+            }
+        }
+        params.extend(f32s(&st, &format!("l{l}.bias"), &[nout])?);
+    }
+    let mlp = Mlp { sizes: net.sizes, out: net.out, params };
+    let out_dim = *mlp.sizes.last().ok_or("metadata 'net' has no sizes")?;
+    let policy = match get("algorithm")?.as_str() {
+        "dqn" => {
+            let actions: Vec<Vec<f32>> = serde_json::from_str(get("actions")?).map_err(|e| format!("metadata 'actions': {e}"))?;
+            if actions.len() != out_dim {
+                return Err(format!("metadata 'actions' lists {} actions, the network has {out_dim} outputs", actions.len()));
+            }
+            Policy::Dqn(DqnAgent { q: mlp, actions })
+        }
+        "td3" => {
+            let act_high: Vec<f32> = serde_json::from_str(get("act_high")?).map_err(|e| format!("metadata 'act_high': {e}"))?;
+            if act_high.len() != out_dim {
+                return Err(format!("metadata 'act_high' has {} entries, the network has {out_dim} outputs", act_high.len()));
+            }
+            Policy::Td3(Td3Agent { actor: mlp, act_high })
+        }
+        other => return Err(format!("metadata 'algorithm' is '{other}', expected dqn or td3")),
+    };
+    Ok(PolicyFile { policy, obs_range, meta })
+}

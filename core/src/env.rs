@@ -1,0 +1,328 @@
+//! `CatheterEnv`: the paper's RL environment (section IV-A/B) over a pluggable plant.
+//!
+//! - State `s = [X, Y, Xg, Yg]`, each min-max scaled to [0, 1] over the surrogate's output
+//!   ranges (the experimental data's ranges, as the paper scales them).
+//! - Action `(dθ1, dθ3)` in deg, clipped to ±[`MAX_STEP_DEG`]; `dθ2 = dθ1` (Servo2 follows
+//!   Servo1 + 180 deg); the servos are clamped to their ranges.
+//! - Reward `r = -‖x - xg‖ - λ (|dθ1| + |dθ2| + |dθ3|)` with the distance in mm and the applied
+//!   servo changes in deg, λ = 5e-3 per deg: a full 5 deg step on every servo costs 0.075, as
+//!   much as being 0.075 mm off the goal, so accuracy dominates and effort breaks ties.
+//! - The episode terminates when `‖x - xg‖ < ε` and is truncated at `t >= Tmax` = 150 steps.
+//! - Zero-mean Gaussian noise (σ = 0.3 mm during training) is added to the plant's position
+//!   the controller observes. The reward and the success test judge where the tip is (the
+//!   plant's noise-free position) unless `noisy_reward` is set: the noise models the tracker the
+//!   controller reads, and a reward of the noisy distance, `E‖d + n‖ ≈ sqrt(d² + 2σ²)` near the
+//!   goal, is flat where the last tenths of a millimetre are won.
+//!
+//! The plant is the LSTM surrogate over the last 10 commands, zero padded at the start of an
+//! episode ([`SurrogatePlant`], the paper's environment), the physics twin ([`TwinPlant`]), or
+//! later a live rig: anything implementing [`Plant`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::rig::{ServoCommand, Twin, MAX_STEP_DEG, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
+use crate::rng::Rng;
+use crate::surrogate::fast::{FastLstm, FastState};
+use crate::surrogate::{Scaling, Surrogate, WINDOW};
+
+/// What the controller drives: a rig, real or simulated, stepped at 10 Hz.
+pub trait Plant {
+    /// Put the servos at rest at `cmd` and return the tip position (mm) reported there.
+    fn reset(&mut self, cmd: ServoCommand) -> [f64; 2];
+    /// Send `cmd` for one 100 ms step and return the tip position (mm) at its end.
+    fn step(&mut self, cmd: ServoCommand) -> [f64; 2];
+    /// A short name for tables (`surrogate`, `twin`).
+    fn name(&self) -> &'static str;
+}
+
+/// The LSTM surrogate as a plant: each step runs the window of the last [`WINDOW`] commands,
+/// zero padded before the episode's first (the paper's environment), through the plain-Rust
+/// forward pass (bit-identical natively and in wasm).
+#[derive(Clone, Debug)]
+pub struct SurrogatePlant {
+    lstm: FastLstm,
+    scaling: Scaling,
+    window: [[f32; 3]; WINDOW],
+    scratch: FastState,
+}
+
+impl SurrogatePlant {
+    /// The plant of a trained surrogate.
+    pub fn new(s: &Surrogate) -> Self {
+        let lstm = FastLstm::from_net(&s.net);
+        let scratch = lstm.zero_state();
+        SurrogatePlant { lstm, scaling: s.scaling.clone(), window: [[0.0; 3]; WINDOW], scratch }
+    }
+
+    /// The scaling the surrogate was trained with (its output ranges scale the observations).
+    pub fn scaling(&self) -> &Scaling {
+        &self.scaling
+    }
+
+    /// Where the tip settles when the servos are held at `cmd` (a full window of it).
+    pub fn settled_mm(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        let x = [self.scaling.input(&cmd.clamped()); WINDOW];
+        let y = self.lstm.window_in(&x, &mut self.scratch);
+        self.scaling.output_mm(y[0], y[1])
+    }
+
+    fn predict(&mut self) -> [f64; 2] {
+        let y = self.lstm.window_in(&self.window, &mut self.scratch);
+        self.scaling.output_mm(y[0], y[1])
+    }
+}
+
+impl Plant for SurrogatePlant {
+    fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.window = [[0.0; 3]; WINDOW];
+        self.window[WINDOW - 1] = self.scaling.input(&cmd.clamped());
+        self.predict()
+    }
+    fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.window.copy_within(1.., 0);
+        self.window[WINDOW - 1] = self.scaling.input(&cmd.clamped());
+        self.predict()
+    }
+    fn name(&self) -> &'static str {
+        "surrogate"
+    }
+}
+
+/// The physics twin as a plant: servo dynamics, hysteresis and the tracker's noise included.
+#[derive(Clone, Debug)]
+pub struct TwinPlant {
+    /// The twin.
+    pub twin: Twin,
+}
+
+impl Plant for TwinPlant {
+    fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.twin.reset(cmd);
+        self.twin.step(cmd)
+    }
+    fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.twin.step(cmd)
+    }
+    fn name(&self) -> &'static str {
+        "twin"
+    }
+}
+
+/// The environment's constants; the defaults are the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvConfig {
+    /// λ, reward per deg of servo change.
+    pub lambda_per_deg: f64,
+    /// ε, success distance, mm.
+    pub epsilon_mm: f64,
+    /// Tmax, steps per episode.
+    pub t_max: usize,
+    /// σ of the Gaussian noise on the position, mm (0 for none).
+    pub noise_mm: f64,
+    /// Judge the reward and success on the noisy position instead of the true one.
+    #[serde(default)]
+    pub noisy_reward: bool,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig { lambda_per_deg: 5e-3, epsilon_mm: 0.02, t_max: 150, noise_mm: 0.3, noisy_reward: false }
+    }
+}
+
+/// Min-max ranges that scale positions into the observation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObsRange {
+    /// X, Y at 0, mm.
+    pub min_mm: [f64; 2],
+    /// X, Y at 1, mm.
+    pub max_mm: [f64; 2],
+}
+
+impl ObsRange {
+    /// The surrogate's output ranges.
+    pub fn of(s: &Scaling) -> Self {
+        ObsRange { min_mm: s.output_min_mm, max_mm: s.output_max_mm }
+    }
+    /// `[X, Y, Xg, Yg]` scaled to [0, 1].
+    pub fn observe(&self, pos_mm: [f64; 2], goal_mm: [f64; 2]) -> [f32; 4] {
+        let f = |v: f64, i: usize| ((v - self.min_mm[i]) / (self.max_mm[i] - self.min_mm[i])) as f32;
+        [f(pos_mm[0], 0), f(pos_mm[1], 1), f(goal_mm[0], 0), f(goal_mm[1], 1)]
+    }
+}
+
+/// What a controller may read at each step: the observation and, for classical controllers,
+/// the plain quantities behind it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    /// `[X, Y, Xg, Yg]`, scaled.
+    pub obs: [f32; 4],
+    /// Tip position as observed (noise included), mm.
+    pub position_mm: [f64; 2],
+    /// Goal, mm.
+    pub goal_mm: [f64; 2],
+    /// The servo command now held.
+    pub command: ServoCommand,
+    /// Steps taken in this episode.
+    pub t: usize,
+}
+
+impl Observation {
+    /// Distance to the goal, mm.
+    pub fn distance_mm(&self) -> f64 {
+        distance(self.position_mm, self.goal_mm)
+    }
+}
+
+/// One step's outcome (gymnasium's five values, the info as [`Observation`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepResult {
+    /// The new observation.
+    pub obs: Observation,
+    /// The reward.
+    pub reward: f64,
+    /// The goal was reached (no bootstrapping past it).
+    pub terminated: bool,
+    /// Tmax was hit (bootstrap: the state is not terminal).
+    pub truncated: bool,
+    /// The servo change applied after clipping and clamping, (dθ1, dθ3) deg.
+    pub applied_deg: [f64; 2],
+}
+
+/// How `reset(seed)` draws the goal.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum GoalMode {
+    /// Always this goal, mm.
+    Fixed([f64; 2]),
+    /// Where the surrogate settles at a random servo configuration (so every goal is reachable).
+    Random,
+}
+
+/// Euclidean distance, mm.
+pub fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    libm::hypot(a[0] - b[0], a[1] - b[1])
+}
+
+/// A random servo configuration, uniform over both servos' ranges.
+pub fn random_command(rng: &mut Rng) -> ServoCommand {
+    ServoCommand::new(rng.range(SERVO1_RANGE_DEG.0, SERVO1_RANGE_DEG.1), rng.range(SERVO3_RANGE_DEG.0, SERVO3_RANGE_DEG.1))
+}
+
+/// The paper's environment over plant `P`.
+#[derive(Clone, Debug)]
+pub struct CatheterEnv<P: Plant> {
+    /// The plant.
+    pub plant: P,
+    /// Constants.
+    pub cfg: EnvConfig,
+    /// Observation scaling.
+    pub range: ObsRange,
+    goal_mode: GoalMode,
+    goal_source: SurrogatePlant,
+    rng: Rng,
+    command: ServoCommand,
+    position_mm: [f64; 2],
+    true_position_mm: [f64; 2],
+    goal_mm: [f64; 2],
+    t: usize,
+}
+
+impl<P: Plant> CatheterEnv<P> {
+    /// An environment on `plant`; `surrogate` scales the observations and draws random goals.
+    pub fn new(plant: P, surrogate: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode) -> Self {
+        CatheterEnv {
+            plant,
+            cfg,
+            range: ObsRange::of(&surrogate.scaling),
+            goal_mode,
+            goal_source: SurrogatePlant::new(surrogate),
+            rng: Rng::new(0),
+            command: ServoCommand::new(0.0, 0.0),
+            position_mm: [0.0; 2],
+            true_position_mm: [0.0; 2],
+            goal_mm: [0.0; 2],
+            t: 0,
+        }
+    }
+
+    /// Start an episode from a random servo configuration and a goal drawn per the goal mode;
+    /// the seed fixes both and the episode's noise.
+    pub fn reset(&mut self, seed: u64) -> Observation {
+        let mut rng = Rng::derive(seed, 0xe4f);
+        let start = random_command(&mut rng);
+        let goal = match self.goal_mode {
+            GoalMode::Fixed(g) => g,
+            GoalMode::Random => {
+                let c = random_command(&mut rng);
+                self.goal_source.settled_mm(c)
+            }
+        };
+        self.reset_to(start, goal, seed)
+    }
+
+    /// Start an episode at rest at `start` with this goal; `seed` fixes the noise.
+    pub fn reset_to(&mut self, start: ServoCommand, goal_mm: [f64; 2], seed: u64) -> Observation {
+        self.rng = Rng::derive(seed, 0x9015e);
+        self.command = start.clamped();
+        self.goal_mm = goal_mm;
+        self.t = 0;
+        let p = self.plant.reset(self.command);
+        self.true_position_mm = p;
+        self.position_mm = self.noisy(p);
+        self.observation()
+    }
+
+    /// Move the goal without resetting the plant (path following), restarting the step count.
+    pub fn set_goal(&mut self, goal_mm: [f64; 2]) -> Observation {
+        self.goal_mm = goal_mm;
+        self.t = 0;
+        self.observation()
+    }
+
+    /// The plant's position before the noise, mm.
+    pub fn true_position_mm(&self) -> [f64; 2] {
+        self.true_position_mm
+    }
+
+    /// The current observation.
+    pub fn observation(&self) -> Observation {
+        Observation {
+            obs: self.range.observe(self.position_mm, self.goal_mm),
+            position_mm: self.position_mm,
+            goal_mm: self.goal_mm,
+            command: self.command,
+            t: self.t,
+        }
+    }
+
+    fn noisy(&mut self, p: [f64; 2]) -> [f64; 2] {
+        if self.cfg.noise_mm > 0.0 {
+            [p[0] + self.cfg.noise_mm * self.rng.normal(), p[1] + self.cfg.noise_mm * self.rng.normal()]
+        } else {
+            p
+        }
+    }
+
+    /// Apply `(dθ1, dθ3)` deg for one 100 ms step.
+    pub fn step(&mut self, action_deg: [f64; 2]) -> StepResult {
+        let a = action_deg.map(|v| if v.is_finite() { v.clamp(-MAX_STEP_DEG, MAX_STEP_DEG) } else { 0.0 });
+        let next = ServoCommand::new(self.command.servo1_deg + a[0], self.command.servo3_deg + a[1]).clamped();
+        let applied = [next.servo1_deg - self.command.servo1_deg, next.servo3_deg - self.command.servo3_deg];
+        self.command = next;
+        let p = self.plant.step(next);
+        self.true_position_mm = p;
+        self.position_mm = self.noisy(p);
+        self.t += 1;
+        let d = distance(if self.cfg.noisy_reward { self.position_mm } else { p }, self.goal_mm);
+        // dθ2 = dθ1, so it counts twice.
+        let effort_deg = 2.0 * applied[0].abs() + applied[1].abs();
+        let terminated = d < self.cfg.epsilon_mm;
+        StepResult {
+            obs: self.observation(),
+            reward: -d - self.cfg.lambda_per_deg * effort_deg,
+            terminated,
+            truncated: !terminated && self.t >= self.cfg.t_max,
+            applied_deg: applied,
+        }
+    }
+}

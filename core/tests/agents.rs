@@ -1,0 +1,126 @@
+//! The agents' building blocks: the MLP's backward pass against finite differences, Adam,
+//! the replay buffer, the policy file, and the environment's contract.
+
+use catheter_core::agents::mlp::{Adam, Cache, Mlp, OutAct};
+use catheter_core::agents::policy::{self, Policy};
+use catheter_core::agents::replay::{Batch, Replay};
+use catheter_core::agents::{catheter_actions, dqn::DqnAgent, td3::Td3Agent};
+use catheter_core::env::ObsRange;
+use catheter_core::rng::Rng;
+
+/// Loss `L = Σ c ⊙ f(x)` for fixed random `c`, in f64 from the f32 network.
+fn loss(net: &Mlp, x: &[f32], n: usize, c: &[f32]) -> f64 {
+    let mut cache = Cache::default();
+    net.forward_batch(x, n, &mut cache);
+    cache.output().iter().zip(c).map(|(y, c)| (*y as f64) * (*c as f64)).sum()
+}
+
+fn check_gradients(out: OutAct) {
+    let mut rng = Rng::new(7);
+    let net = Mlp::new(&[3, 5, 4, 2], out, &mut rng);
+    let n = 4;
+    let x: Vec<f32> = (0..n * 3).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+    let c: Vec<f32> = (0..n * 2).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+    let mut cache = Cache::default();
+    net.forward_batch(&x, n, &mut cache);
+    let mut grad = vec![0.0f32; net.params.len()];
+    let dx = net.backward(&cache, &c, Some(&mut grad), true).unwrap();
+    let h = 1e-2f32;
+    let mut worst = 0.0f64;
+    for k in 0..net.params.len() {
+        let (mut p, mut m) = (net.clone(), net.clone());
+        p.params[k] += h;
+        m.params[k] -= h;
+        let fd = (loss(&p, &x, n, &c) - loss(&m, &x, n, &c)) / (2.0 * h as f64);
+        worst = worst.max((fd - grad[k] as f64).abs());
+    }
+    for k in 0..x.len() {
+        let (mut xp, mut xm) = (x.clone(), x.clone());
+        xp[k] += h;
+        xm[k] -= h;
+        let fd = (loss(&net, &xp, n, &c) - loss(&net, &xm, n, &c)) / (2.0 * h as f64);
+        worst = worst.max((fd - dx[k] as f64).abs());
+    }
+    assert!(worst < 2e-3, "{out:?}: largest |analytic - finite difference| = {worst}");
+}
+
+#[test]
+fn mlp_gradients_match_finite_differences() {
+    check_gradients(OutAct::Identity);
+    check_gradients(OutAct::Tanh);
+}
+
+#[test]
+fn batched_and_single_forward_agree() {
+    let mut rng = Rng::new(3);
+    let net = Mlp::new(&[4, 32, 32, 3], OutAct::Tanh, &mut rng);
+    let x: Vec<f32> = (0..8 * 4).map(|_| rng.uniform() as f32).collect();
+    let mut cache = Cache::default();
+    net.forward_batch(&x, 8, &mut cache);
+    for i in 0..8 {
+        let y = net.forward(&x[i * 4..(i + 1) * 4]);
+        for (a, b) in y.iter().zip(&cache.output()[i * 3..(i + 1) * 3]) {
+            assert!((a - b).abs() < 1e-5, "row {i}: {a} vs {b}");
+        }
+    }
+}
+
+#[test]
+fn adam_minimises_a_quadratic() {
+    // f(p) = Σ (p - t)², gradient 2 (p - t).
+    let t = [1.5f32, -2.0, 0.25];
+    let mut p = vec![0.0f32; 3];
+    let mut opt = Adam::new(3, 0.05);
+    for _ in 0..2000 {
+        let g: Vec<f32> = p.iter().zip(&t).map(|(p, t)| 2.0 * (p - t)).collect();
+        opt.step(&mut p, &g);
+    }
+    for (p, t) in p.iter().zip(&t) {
+        assert!((p - t).abs() < 1e-2, "{p} vs {t}");
+    }
+}
+
+#[test]
+fn replay_keeps_the_newest_transitions() {
+    let mut r = Replay::new(3, 1, 1);
+    for k in 0..5 {
+        r.push(&[k as f32], &[0.0], k as f32, &[k as f32 + 1.0], k == 4);
+    }
+    assert_eq!(r.len(), 3);
+    let mut b = Batch::default();
+    r.sample(200, &mut Rng::new(1), &mut b);
+    assert!(b.rew.iter().all(|&v| v >= 2.0), "only transitions 2, 3, 4 remain");
+    for i in 0..200 {
+        assert_eq!(b.next[i], b.obs[i] + 1.0, "a transition's parts stay together");
+        assert_eq!(b.done[i], if b.rew[i] == 4.0 { 1.0 } else { 0.0 });
+    }
+}
+
+#[test]
+fn policy_files_round_trip_and_name_their_faults() {
+    let mut rng = Rng::new(5);
+    let range = ObsRange { min_mm: [-20.0, -30.0], max_mm: [50.0, 33.0] };
+    let dqn = Policy::Dqn(DqnAgent { q: Mlp::new(&[4, 8, 121], OutAct::Identity, &mut rng), actions: catheter_actions() });
+    let td3 = Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Tanh, &mut rng), act_high: vec![5.0, 5.0] });
+    for p in [dqn, td3] {
+        let bytes = policy::to_bytes(&p, &range, &[("provenance", "test".into())]);
+        let back = policy::from_bytes(&bytes).unwrap();
+        assert_eq!(back.policy, p);
+        assert_eq!(back.obs_range, range);
+        assert_eq!(back.meta["provenance"], "test");
+    }
+    let err = policy::from_bytes(b"not a file").unwrap_err();
+    assert!(err.contains("not a safetensors file"), "{err}");
+    let lstm = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm.safetensors")).unwrap();
+    let err = policy::from_bytes(&lstm).unwrap_err();
+    assert!(err.contains("format"), "{err}");
+}
+
+#[test]
+fn the_action_table_is_the_papers() {
+    let a = catheter_actions();
+    assert_eq!(a.len(), 121);
+    assert_eq!(a[0], vec![-5.0, -5.0]);
+    assert_eq!(a[60], vec![0.0, 0.0]);
+    assert_eq!(a[11 * 3 + 7], vec![-2.0, 2.0]);
+}
