@@ -1,4 +1,5 @@
-//! `catheter bench`: speed of the twin, of data collection and of the LSTM surrogate.
+//! `catheter bench`: speed of the twin, of data collection, of the LSTM surrogate, of the RL
+//! environment; `catheter bench rl-sanity`: the RL algorithms on gymnasium tasks.
 
 use anyhow::Result;
 use catheter_core::protocol::{self, ProtocolSet};
@@ -15,11 +16,21 @@ use std::time::Instant;
 #[derive(clap::Args)]
 pub struct Args {
     /// Also write the figures as JSON.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", global = true)]
     json: Option<PathBuf>,
+    #[command(subcommand)]
+    what: Option<BenchCmd>,
+}
+
+#[derive(clap::Subcommand)]
+enum BenchCmd {
+    RlSanity(crate::sanity::Args),
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
+    if let Some(BenchCmd::RlSanity(s)) = a.what {
+        return crate::sanity::run(s, a.json.as_deref());
+    }
     // One step of the nominal twin, over a sweep that bends the catheter both ways.
     let mut twin = Twin::nominal(1);
     let n = 20_000;
@@ -52,16 +63,30 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let (fast_w, fast_s) = fast_figures();
     println!("lstm plain-Rust window, batch 1        {fast_w:8.1} us");
     println!("lstm plain-Rust stateful step, batch 1 {fast_s:8.1} us");
+    let (env_sur_us, env_twin_us) = env_figures();
+    println!("env step, surrogate plant (window)  {env_sur_us:8.1} us ({:.0} steps/s)", 1e6 / env_sur_us);
+    println!("env step, twin plant                {env_twin_us:8.1} us ({:.0} steps/s)", 1e6 / env_twin_us);
     let manifest = std::fs::read_to_string("models/manifest.json").ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
     let full = manifest.as_ref().and_then(|m| Some((m["lstm"]["wall_s"].as_f64()?, m["lstm"]["epochs"].as_u64()?)));
     match full {
         Some((s, e)) => println!("lstm full default training         {:8.0} s, {e} epochs (models/manifest.json)", s),
         None => println!("lstm full default training         not recorded (run cargo xtask train-all)"),
     }
+    let policy_s = |k: &str| manifest.as_ref().and_then(|m| Some((m[k]["wall_s"].as_f64()?, m[k]["steps"].as_u64()?)));
+    for k in ["dqn", "td3"] {
+        match policy_s(k) {
+            Some((s, n)) => println!("{k} training on the surrogate        {s:8.0} s, {n} env steps (models/manifest.json)"),
+            None => println!("{k} training on the surrogate        not recorded (run cargo xtask train-all policies)"),
+        }
+    }
     if let Some(p) = &a.json {
         crate::write_json(
             p,
             &serde_json::json!({
+                "env_step_surrogate_us": env_sur_us,
+                "env_step_twin_us": env_twin_us,
+                "dqn_training_s": policy_s("dqn").map(|f| f.0),
+                "td3_training_s": policy_s("td3").map(|f| f.0),
                 "twin_step_us": step_us,
                 "twin_steps_per_s": 1e6 / step_us,
                 "collect_train_s": collect_s,
@@ -153,4 +178,29 @@ fn fast_figures() -> (f64, f64) {
         std::hint::black_box(fast.step(std::hint::black_box([0.5, 0.5, 0.5]), &mut s));
     });
     (window_us, step_us)
+}
+
+/// One `CatheterEnv` step on the surrogate plant (the plain-Rust window) and on the twin.
+fn env_figures() -> (f64, f64) {
+    use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant, TwinPlant};
+    use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, Scaling, Surrogate};
+    let logs = catheter_core::protocol::collect(ProtocolSet::Test, 2, 1, &catheter_core::rig::effects::Effects::nominal());
+    let device = cpu_device();
+    let s = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(&logs), device };
+    let mut k = 0usize;
+    let mut act = move || {
+        k += 1;
+        if k % 40 < 20 { [2.0, 1.0] } else { [-2.0, -1.0] }
+    };
+    let mut env = CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random);
+    env.reset(1);
+    let sur = time_us(100, 20000, || {
+        std::hint::black_box(env.step(act()));
+    });
+    let mut env = CatheterEnv::new(TwinPlant { twin: Twin::nominal(1) }, &s, EnvConfig::default(), GoalMode::Random);
+    env.reset(1);
+    let twin = time_us(100, 5000, || {
+        std::hint::black_box(env.step(act()));
+    });
+    (sur, twin)
 }

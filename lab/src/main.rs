@@ -4,12 +4,16 @@ mod bench;
 mod check;
 mod collect;
 mod lstm;
+mod rl;
+mod sanity;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 /// Magnetic catheter lab: collect trial logs from the physics twin, check them, train and
-/// validate the LSTM surrogate, move its weights to and from PyTorch, benchmark.
+/// validate the LSTM surrogate, move its weights to and from PyTorch, train the DQN and TD3
+/// controllers on it, evaluate them (regulation, path following) on the surrogate or the twin,
+/// benchmark.
 ///
 /// Trial logs are the paper's CSV (timestamp,Servo1,Servo2,Servo3,X,Y; s, deg, mm), one file
 /// per trial. Every command that measures something takes --json FILE for machine-readable
@@ -34,12 +38,23 @@ enum Command {
     Export(ExportCmd),
     #[command(subcommand)]
     Import(ImportCmd),
+    #[command(subcommand)]
+    Eval(EvalCmd),
+}
+
+/// Evaluate controllers (the paper's Table IV and path following).
+#[derive(Subcommand)]
+enum EvalCmd {
+    Regulation(rl::RegulationArgs),
+    Path(rl::PathArgs),
 }
 
 /// Train a model.
 #[derive(Subcommand)]
 enum TrainCmd {
     Lstm(lstm::TrainArgs),
+    Dqn(rl::TrainArgs),
+    Td3(rl::TrainArgs),
 }
 
 /// Validate a model on trial logs (the paper's tables I-III and the hysteresis test).
@@ -67,6 +82,10 @@ fn main() -> ExitCode {
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Train(TrainCmd::Lstm(a)) => lstm::run_train(a),
+        Command::Train(TrainCmd::Dqn(a)) => rl::run_train("dqn", a),
+        Command::Train(TrainCmd::Td3(a)) => rl::run_train("td3", a),
+        Command::Eval(EvalCmd::Regulation(a)) => rl::run_regulation(a),
+        Command::Eval(EvalCmd::Path(a)) => rl::run_path(a),
         Command::Validate(ValidateCmd::Lstm(a)) => lstm::run_validate(a),
         Command::Export(ExportCmd::Lstm(a)) => lstm::run_export(a),
         Command::Import(ImportCmd::Lstm(a)) => lstm::run_import(a),

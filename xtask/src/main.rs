@@ -26,9 +26,9 @@ fn main() -> ExitCode {
     let r = match args.first().map(String::as_str) {
         Some("test") => test(),
         Some("demo") => demo(),
-        Some("train-all") => train_all(),
+        Some("train-all") => train_all(args.get(1).map(String::as_str)),
         _ => {
-            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it at http://{DEMO_ADDR}/\n  train-all  remake the shipped models in models/ and models/manifest.json");
+            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it at http://{DEMO_ADDR}/\n  train-all [lstm|policies]  remake the shipped models in models/ and models/manifest.json");
             return ExitCode::from(2);
         }
     };

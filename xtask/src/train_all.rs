@@ -3,9 +3,12 @@
 //!
 //! LSTM: collect the default train set (seed 1) and a test set (seed 2) on the nominal twin,
 //! `catheter train lstm` on the first, `catheter validate lstm` on the second.
+//! Policies: `catheter train dqn` and `catheter train td3` on the shipped LSTM (seed 1), then
+//! `catheter eval regulation` and `catheter eval path` (both paths) for baseline, DQN and TD3 on
+//! the surrogate and on the twin, with and without the training noise.
+//! `cargo xtask train-all lstm` or `cargo xtask train-all policies` remakes one part.
 
 use super::{cargo, run, Result};
-use std::path::Path;
 
 const WORK: &str = "out/train-all";
 const TRAIN_SEED: u64 = 1;
@@ -22,7 +25,89 @@ fn read_json(path: &str) -> Result<serde_json::Value> {
     serde_json::from_str(&t).map_err(|e| format!("{path}: {e}"))
 }
 
-pub fn train_all() -> Result<bool> {
+const DQN_SEED: u64 = 1;
+const TD3_SEED: u64 = 1;
+
+pub fn train_all(part: Option<&str>) -> Result<bool> {
+    match part {
+        None => Ok(train_lstm()? && train_policies()?),
+        Some("lstm") => train_lstm(),
+        Some("policies") => train_policies(),
+        Some(p) => Err(format!("unknown part '{p}' (expected lstm or policies)")),
+    }
+}
+
+fn load_manifest() -> Result<serde_json::Value> {
+    match std::fs::read_to_string("models/manifest.json") {
+        Ok(t) => serde_json::from_str(&t).map_err(|e| format!("models/manifest.json: {e}")),
+        Err(_) => Ok(serde_json::json!({})),
+    }
+}
+
+fn save_manifest(manifest: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(manifest).map_err(|e| e.to_string())?;
+    std::fs::write("models/manifest.json", text + "\n").map_err(|e| format!("writing models/manifest.json: {e}"))
+}
+
+fn train_policies() -> Result<bool> {
+    std::fs::create_dir_all(WORK).map_err(|e| format!("creating {WORK}: {e}"))?;
+    let mut manifest = load_manifest()?;
+    for (algo, seed) in [("dqn", DQN_SEED), ("td3", TD3_SEED)] {
+        let out = format!("models/{algo}.safetensors");
+        let json = format!("{WORK}/{algo}-train.json");
+        let seed = seed.to_string();
+        catheter(&["train", algo, "--out", &out, "--seed", &seed, "--json", &json])?;
+        let tr = read_json(&json)?;
+        let last = tr["history"].as_array().and_then(|h| h.last().cloned()).unwrap_or_default();
+        manifest[algo] = serde_json::json!({
+            "file": out,
+            "made_by": "cargo xtask train-all",
+            "command": format!("catheter train {algo} --out {out} --seed {seed}"),
+            "surrogate": "models/lstm.safetensors",
+            "steps": tr["provenance"]["steps"],
+            "seed": tr["provenance"]["seed"],
+            "wall_s": tr["provenance"]["wall_s"],
+            "env": tr["provenance"]["env"],
+            "hyperparameters": tr["config"],
+            "episodes": last["episodes"],
+            "last_20_episodes": {"mean_return": last["mean_return"], "success_rate": last["success_rate"]},
+            "machine": machine(),
+        });
+    }
+    let mut evaluation = serde_json::Map::new();
+    for plant in ["surrogate", "twin"] {
+        for noise in [false, true] {
+            let tag = format!("{plant}{}", if noise { "_noise" } else { "" });
+            let args = |task: &[&str], file: &str| -> Result<serde_json::Value> {
+                let json = format!("{WORK}/eval-{file}-{tag}.json");
+                let mut a: Vec<&str> = vec!["eval"];
+                a.extend(task);
+                a.extend(["--plant", plant, "--json", &json]);
+                if noise {
+                    a.push("--noise");
+                }
+                catheter(&a)?;
+                let v = read_json(&json)?;
+                // Keep the tables, not the trajectories.
+                let rows: Vec<serde_json::Value> = v["results"]
+                    .as_array()
+                    .map(|r| r.iter().map(|x| serde_json::json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"]})).collect())
+                    .unwrap_or_default();
+                Ok(serde_json::Value::Array(rows))
+            };
+            let reg = args(&["regulation"], "regulation")?;
+            let line = args(&["path", "--path", "line"], "line")?;
+            let sine = args(&["path", "--path", "half-sine"], "half-sine")?;
+            evaluation.insert(tag, serde_json::json!({"regulation": reg, "path_line": line, "path_half_sine": sine}));
+        }
+    }
+    manifest["policy_evaluation"] = serde_json::Value::Object(evaluation);
+    save_manifest(&manifest)?;
+    println!("xtask: wrote models/dqn.safetensors, models/td3.safetensors and models/manifest.json");
+    Ok(true)
+}
+
+fn train_lstm() -> Result<bool> {
     let train_dir = format!("{WORK}/train");
     let test_dir = format!("{WORK}/test");
     let (s1, s2, s3) = (TRAIN_SEED.to_string(), TEST_SEED.to_string(), LSTM_SEED.to_string());
@@ -65,14 +150,9 @@ pub fn train_all() -> Result<bool> {
         "validation": read_json(&val_json)?,
         "machine": machine(),
     });
-    let path = Path::new("models/manifest.json");
-    let mut manifest = match std::fs::read_to_string(path) {
-        Ok(t) => serde_json::from_str(&t).map_err(|e| format!("models/manifest.json: {e}"))?,
-        Err(_) => serde_json::json!({}),
-    };
+    let mut manifest = load_manifest()?;
     manifest["lstm"] = lstm;
-    let text = serde_json::to_string_pretty(&manifest).map_err(|e| e.to_string())?;
-    std::fs::write(path, text + "\n").map_err(|e| format!("writing {}: {e}", path.display()))?;
+    save_manifest(&manifest)?;
     println!("xtask: wrote {model} and models/manifest.json");
     Ok(true)
 }

@@ -1,0 +1,350 @@
+//! `catheter train dqn|td3`, `catheter eval regulation|path`: thin front ends over
+//! `catheter_core::{env, agents, tasks}`.
+
+use anyhow::{anyhow, bail, Context, Result};
+use catheter_core::agents::baseline::JacobianController;
+use catheter_core::agents::dqn::{self, DqnConfig};
+use catheter_core::agents::policy::{self, Policy, PolicyFile};
+use catheter_core::agents::td3::{self, Td3Config};
+use catheter_core::agents::{catheter_actions, CatheterRl, Controller, NoiseSchedule, Progress, Selection};
+use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, Plant, SurrogatePlant, TwinPlant};
+use catheter_core::rig::effects::Effects;
+use catheter_core::rig::{RigParams, Twin};
+use catheter_core::surrogate::Surrogate;
+use catheter_core::tasks::{self, PathKind, PathRule, RegulationSummary};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// The shipped policies.
+pub const DEFAULT_DQN: &str = "models/dqn.safetensors";
+/// The shipped TD3 actor.
+pub const DEFAULT_TD3: &str = "models/td3.safetensors";
+
+/// Train a controller on the surrogate (the paper's environment: random start, random
+/// reachable goal, σ = 0.3 mm noise on the observed position, Tmax = 150 steps; 60,000 steps by
+/// default). Hyperparameters are the paper's where it gives them (see
+/// `catheter_core::agents::{dqn, td3}`). Every 5000 steps the policy is scored on 30
+/// noise-free validation episodes (their own seed, never the evaluation's) and the best by mean
+/// final distance is written; the policy file records the config, seed, selection and wall time.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Surrogate model file the environment runs.
+    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
+    surrogate: PathBuf,
+    /// Policy file to write (safetensors).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Environment steps.
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Seed of the weights, exploration, replay sampling and episodes.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Also write the training report (config, episodes, wall time) as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Observation noise: σ = 0.3 mm until this fraction of the steps, then down linearly to 0
+    /// at --noise-to; 1 keeps the paper's σ throughout.
+    #[arg(long, default_value_t = 1.0)]
+    noise_from: f64,
+    /// Fraction of the steps at which the noise reaches 0.
+    #[arg(long, default_value_t = 1.0)]
+    noise_to: f64,
+}
+
+/// Default environment steps.
+pub const DQN_STEPS: usize = 60_000;
+/// Default environment steps.
+pub const TD3_STEPS: usize = 60_000;
+
+fn bar(total: usize) -> ProgressBar {
+    ProgressBar::new(total as u64).with_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps {msg} [{elapsed_precise}, {eta} left]").expect("template"),
+    )
+}
+
+fn report(bar: &ProgressBar, p: &Progress, history: &mut Vec<Progress>) {
+    bar.set_position(p.step as u64);
+    bar.set_message(format!("ep {} return {:.1} (mean {:.1}) success {:.0} %", p.episodes, p.last_return, p.mean_return, 100.0 * p.success_rate));
+    if bar.is_hidden() && p.episodes % 50 == 0 {
+        println!(
+            "step {:>7}/{}: episode {:>5} return {:>9.1} mean of 20 {:>9.1} success {:>3.0} %",
+            p.step, p.total_steps, p.episodes, p.last_return, p.mean_return, 100.0 * p.success_rate
+        );
+    }
+    history.push(p.clone());
+}
+
+/// Validation episodes scored during training (random starts and goals from their own seed,
+/// no noise): the best policy by mean final distance is the one written.
+const VALIDATION_EPISODES: usize = 30;
+const VALIDATION_EVERY: usize = 5000;
+const VALIDATION_SEED: u64 = 0x7a11d;
+
+fn validation_score(s: &Surrogate, c: &mut dyn Controller) -> f64 {
+    let cfg = EnvConfig { noise_mm: 0.0, ..EnvConfig::default() };
+    let mut env = CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random);
+    let (_, dist) = tasks::validation(&mut env, c, VALIDATION_EPISODES, VALIDATION_SEED);
+    -dist
+}
+
+fn training_env(s: &Surrogate, noise: NoiseSchedule) -> CatheterRl<SurrogatePlant> {
+    CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, EnvConfig::default(), GoalMode::Random), noise)
+}
+
+fn schedule(a: &TrainArgs, steps: usize) -> NoiseSchedule {
+    let sigma = EnvConfig::default().noise_mm;
+    if a.noise_from >= 1.0 {
+        NoiseSchedule::constant(sigma)
+    } else {
+        NoiseSchedule { sigma_mm: sigma, ramp_from: (a.noise_from * steps as f64) as usize, ramp_to: (a.noise_to.max(a.noise_from) * steps as f64) as usize }
+    }
+}
+
+pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
+    let s = crate::lstm::load_model(&a.surrogate)?;
+    let steps = a.steps.unwrap_or(if algo == "dqn" { DQN_STEPS } else { TD3_STEPS });
+    let noise = schedule(&a, steps);
+    let mut env = training_env(&s, noise);
+    let mut history = Vec::new();
+    let t0 = Instant::now();
+    let selected: (usize, f64);
+    let (policy, steps, config) = match algo {
+        "dqn" => {
+            let cfg = DqnConfig { seed: a.seed, ..DqnConfig::paper() };
+            let b = bar(steps);
+            let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, &mut a.clone()));
+            let last = dqn::train(&mut env, catheter_actions(), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
+            b.finish_and_clear();
+            sel.consider(steps, last);
+            let (score, at, agent) = sel.best().expect("scored");
+            selected = (at, -score);
+            (Policy::Dqn(agent), steps, serde_json::to_value(&cfg)?)
+        }
+        "td3" => {
+            let cfg = Td3Config { seed: a.seed, ..Td3Config::paper() };
+            let b = bar(steps);
+            let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, &mut a.clone()));
+            let last = td3::train(&mut env, &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
+            b.finish_and_clear();
+            sel.consider(steps, last);
+            let (score, at, agent) = sel.best().expect("scored");
+            selected = (at, -score);
+            (Policy::Td3(agent), steps, serde_json::to_value(&cfg)?)
+        }
+        _ => unreachable!("clap only passes dqn or td3"),
+    };
+    let wall_s = t0.elapsed().as_secs_f64();
+    let provenance = serde_json::json!({
+        "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s,
+        "surrogate": a.surrogate.display().to_string(), "env": EnvConfig::default(), "noise_schedule": noise,
+        "selection": {
+            "rule": format!("every {VALIDATION_EVERY} steps, {VALIDATION_EPISODES} noise-free validation episodes (random start and goal, seed {VALIDATION_SEED}); kept the lowest mean final distance"),
+            "kept_step": selected.0, "validation_final_distance_mm": selected.1,
+        },
+    });
+    let bytes = policy::to_bytes(&policy, &ObsRange::of(&s.scaling), &[("config", config.to_string()), ("provenance", provenance.to_string())]);
+    std::fs::write(&a.out, bytes).with_context(|| format!("writing {}", a.out.display()))?;
+    let last = history.last().cloned().unwrap_or_default();
+    println!(
+        "{algo}: {steps} steps, {} episodes in {wall_s:.0} s; last 20 episodes: mean return {:.1}, success {:.0} %",
+        last.episodes, last.mean_return, 100.0 * last.success_rate
+    );
+    println!("kept the policy of step {} (validation: mean final distance {:.3} mm); wrote {}", selected.0, selected.1, a.out.display());
+    if let Some(p) = &a.json {
+        crate::write_json(p, &serde_json::json!({"provenance": provenance, "config": config, "history": history}))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Read a policy file.
+pub fn load_policy(path: &Path) -> Result<PolicyFile> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    policy::from_bytes(&bytes).map_err(|e| anyhow!("{}: {e}", path.display()))
+}
+
+/// Options shared by both evaluations.
+#[derive(clap::Args, Clone)]
+pub struct EvalCommon {
+    /// Controller: dqn, td3 (the shipped policies), baseline (the Jacobian controller), or a
+    /// policy FILE; repeat or comma-separate to compare several in one table.
+    #[arg(long, value_delimiter = ',', default_value = "baseline,dqn,td3")]
+    agent: Vec<String>,
+    /// The plant: the LSTM surrogate (the paper's evaluation) or the physics twin.
+    #[arg(long, default_value = "surrogate", value_name = "surrogate|twin")]
+    plant: String,
+    /// Surrogate model (the environment's plant and observation scaling, and the baseline's model).
+    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
+    surrogate: PathBuf,
+    /// Add the training noise (σ = 0.3 mm) to the observed position.
+    #[arg(long)]
+    noise: bool,
+    /// Effects of the twin plant (as `catheter collect --effects`).
+    #[arg(long, default_value = "nominal", value_parser = Effects::parse)]
+    effects: Effects,
+    /// Seed of the noise (episode k uses seed + k) and of the twin.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write the results (tables and trajectories) as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// The paper's Table IV: regulation to a fixed goal from the same randomised initial states
+/// (random servo configurations from a fixed seed) for every controller. An episode succeeds
+/// when the observed distance falls below ε before Tmax = 150 steps; the final errors are
+/// averaged over the successes.
+#[derive(clap::Args)]
+pub struct RegulationArgs {
+    #[command(flatten)]
+    common: EvalCommon,
+    /// Episodes (initial states).
+    #[arg(long, default_value_t = 100)]
+    episodes: usize,
+    /// Goal X,Y in mm.
+    #[arg(long, value_delimiter = ',', num_args = 2, default_values_t = [20.0, -10.0], allow_hyphen_values = true)]
+    goal: Vec<f64>,
+    /// Success distance ε, mm.
+    #[arg(long, default_value_t = 0.02)]
+    epsilon: f64,
+    /// Seed of the initial states.
+    #[arg(long, default_value_t = tasks::STARTS_SEED)]
+    starts_seed: u64,
+}
+
+/// The paper's path following: 60 waypoints along the line (20,-10)→(30,-30) mm or the
+/// half-sine X = 20 + 8 sin(πt), Y = -10 - 20t, from rest at (-45, 0) deg. The controller
+/// regulates to each waypoint in turn: a waypoint counts as reached within --reach-mm; the
+/// next one becomes the goal once it is reached or after --steps-per-waypoint steps (150 for
+/// the first). The error of a waypoint is the tip's distance to it when the next one starts;
+/// `mean_error_mm` is their mean (the paper's ē).
+#[derive(clap::Args)]
+pub struct PathArgs {
+    #[command(flatten)]
+    common: EvalCommon,
+    /// Which path.
+    #[arg(long, value_name = "line|half-sine")]
+    path: PathKind,
+    /// Waypoints.
+    #[arg(long, default_value_t = 60)]
+    waypoints: usize,
+    /// Distance that counts as reached, mm.
+    #[arg(long, default_value_t = PathRule::default().reach_mm)]
+    reach_mm: f64,
+    /// Step budget per waypoint after the first.
+    #[arg(long, default_value_t = PathRule::default().steps_per_waypoint)]
+    steps_per_waypoint: usize,
+}
+
+/// One controller of an evaluation.
+pub fn controller(name: &str, s: &Surrogate) -> Result<Box<dyn Controller>> {
+    Ok(match name {
+        "baseline" => Box::new(JacobianController::new(SurrogatePlant::new(s))),
+        "dqn" | "td3" => {
+            let path = if name == "dqn" { DEFAULT_DQN } else { DEFAULT_TD3 };
+            policy_controller(&load_policy(Path::new(path))?, s)?
+        }
+        file => policy_controller(&load_policy(Path::new(file))?, s)?,
+    })
+}
+
+fn policy_controller(f: &PolicyFile, s: &Surrogate) -> Result<Box<dyn Controller>> {
+    if f.obs_range != ObsRange::of(&s.scaling) {
+        eprintln!("warning: the policy was trained with observation ranges {:?}, the surrogate scales by {:?}", f.obs_range, ObsRange::of(&s.scaling));
+    }
+    Ok(match &f.policy {
+        Policy::Dqn(a) => Box::new(a.clone()),
+        Policy::Td3(a) => Box::new(a.clone()),
+    })
+}
+
+/// Run `f` on an environment over the chosen plant.
+fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn EnvRunner) -> T) -> Result<T> {
+    let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
+    Ok(match c.plant.as_str() {
+        "surrogate" => f(&mut CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random)),
+        "twin" => {
+            let twin = Twin::new(RigParams::with_effects(&c.effects), c.seed);
+            f(&mut CatheterEnv::new(TwinPlant { twin }, s, cfg, GoalMode::Random))
+        }
+        p => bail!("unknown plant '{p}' (expected surrogate or twin)"),
+    })
+}
+
+/// The evaluations over any plant, object-safe.
+pub trait EnvRunner {
+    /// Set ε.
+    fn set_epsilon(&mut self, eps: f64);
+    /// Table IV.
+    fn regulation(&mut self, c: &mut dyn Controller, starts: &[catheter_core::rig::ServoCommand], goal: [f64; 2], seed: u64) -> (RegulationSummary, Vec<tasks::Episode>);
+    /// A path.
+    fn path(&mut self, c: &mut dyn Controller, wps: &[[f64; 2]], rule: &PathRule, seed: u64) -> tasks::PathResult;
+}
+
+impl<P: Plant> EnvRunner for CatheterEnv<P> {
+    fn set_epsilon(&mut self, eps: f64) {
+        self.cfg.epsilon_mm = eps;
+    }
+    fn regulation(&mut self, c: &mut dyn Controller, starts: &[catheter_core::rig::ServoCommand], goal: [f64; 2], seed: u64) -> (RegulationSummary, Vec<tasks::Episode>) {
+        tasks::regulation(self, c, starts, goal, seed)
+    }
+    fn path(&mut self, c: &mut dyn Controller, wps: &[[f64; 2]], rule: &PathRule, seed: u64) -> tasks::PathResult {
+        tasks::follow_path(self, c, wps, tasks::PATH_START, rule, seed)
+    }
+}
+
+pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
+    let s = crate::lstm::load_model(&a.common.surrogate)?;
+    let goal = [a.goal[0], a.goal[1]];
+    let starts = tasks::initial_states(a.episodes, a.starts_seed);
+    let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s)).collect::<Result<Vec<_>>>()?;
+    let noise = if a.common.noise { "σ = 0.3 mm noise" } else { "no noise" };
+    println!(
+        "Regulation to ({}, {}) mm on the {}, {} initial states (seed {}), ε = {} mm, Tmax = 150, {noise}",
+        goal[0], goal[1], a.common.plant, a.episodes, a.starts_seed, a.epsilon
+    );
+    println!("{:<10} {:>9} {:>11} {:>10} {:>10} {:>10} {:>8}", "agent", "success", "avg steps", "|ex| mm", "|ey| mm", "|e| mm", "time s");
+    let mut out = Vec::new();
+    for (name, ctrl) in a.common.agent.iter().zip(ctrls.iter_mut()) {
+        let t = Instant::now();
+        let (sum, eps) = with_env(&a.common, &s, &mut |env| {
+            env.set_epsilon(a.epsilon);
+            env.regulation(ctrl.as_mut(), &starts, goal, a.common.seed)
+        })?;
+        let f = &sum.final_error_mm;
+        println!(
+            "{:<10} {:>8.1}% {:>11.2} {:>10.3} {:>10.3} {:>10.3} {:>8.1}",
+            name, 100.0 * sum.success_rate, sum.avg_steps_to_success, f.x, f.y, f.norm, t.elapsed().as_secs_f64()
+        );
+        out.push(serde_json::json!({"agent": name, "summary": sum, "episodes": eps}));
+    }
+    if let Some(p) = &a.common.json {
+        crate::write_json(p, &serde_json::json!({"plant": a.common.plant, "noise": a.common.noise, "epsilon_mm": a.epsilon, "goal_mm": goal, "results": out}))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub fn run_path(a: PathArgs) -> Result<ExitCode> {
+    let s = crate::lstm::load_model(&a.common.surrogate)?;
+    let wps = tasks::waypoints(a.path, a.waypoints);
+    let rule = PathRule { reach_mm: a.reach_mm, steps_per_waypoint: a.steps_per_waypoint, ..PathRule::default() };
+    let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s)).collect::<Result<Vec<_>>>()?;
+    let noise = if a.common.noise { "σ = 0.3 mm noise" } else { "no noise" };
+    println!(
+        "Path {} ({} waypoints) on the {}, reach {} mm, {} steps per waypoint, {noise}",
+        serde_json::to_value(a.path)?.as_str().unwrap_or("?"), a.waypoints, a.common.plant, rule.reach_mm, rule.steps_per_waypoint
+    );
+    println!("{:<10} {:>14} {:>12} {:>9} {:>7}", "agent", "mean error mm", "max error mm", "reached", "steps");
+    let mut out = Vec::new();
+    for (name, ctrl) in a.common.agent.iter().zip(ctrls.iter_mut()) {
+        let r = with_env(&a.common, &s, &mut |env| env.path(ctrl.as_mut(), &wps, &rule, a.common.seed))?;
+        println!("{:<10} {:>14.3} {:>12.3} {:>6}/{} {:>7}", name, r.mean_error_mm, r.max_error_mm, r.reached, wps.len(), r.steps);
+        out.push(serde_json::json!({"agent": name, "mean_error_mm": r.mean_error_mm, "result": r}));
+    }
+    if let Some(p) = &a.common.json {
+        crate::write_json(p, &serde_json::json!({"path": a.path, "plant": a.common.plant, "noise": a.common.noise, "rule": rule, "results": out}))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
