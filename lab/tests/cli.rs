@@ -1,4 +1,5 @@
-//! The CLI end to end on small sets: collect, check, and the LSTM's train, validate, export, import.
+//! The CLI end to end on small sets: collect, check, the LSTM's train, validate, export, import,
+//! and a policy's train and eval.
 
 use std::process::Command;
 
@@ -107,4 +108,34 @@ fn train_validate_export_import_an_lstm_end_to_end() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("junk.safetensors") && err.contains("not a safetensors file"), "{err}");
+}
+
+#[test]
+fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let dir = tempfile::tempdir().unwrap();
+    let policy = dir.path().join("p.safetensors");
+    let o = catheter().current_dir(root).args(["train", "td3", "--steps", "400", "--seed", "2", "--out"]).arg(&policy).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("400 steps"), "{}", String::from_utf8_lossy(&o.stdout));
+
+    let json = dir.path().join("reg.json");
+    let agents = format!("baseline,{}", policy.display());
+    let o = catheter().current_dir(root).args(["eval", "regulation", "--episodes", "3", "--agent", &agents, "--json"]).arg(&json).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["results"].as_array().unwrap().len(), 2);
+    assert_eq!(v["results"][0]["summary"]["success_rate"], 1.0, "the baseline reaches every start");
+    assert_eq!(v["results"][0]["episodes"].as_array().unwrap().len(), 3);
+
+    let o = catheter().current_dir(root).args(["eval", "path", "--path", "half-sine", "--agent", "td3", "--plant", "twin"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("half-sine") && out.contains("td3"), "{out}");
+
+    // A file that is not a policy is refused, naming the file and what is wrong.
+    let o = catheter().current_dir(root).args(["eval", "regulation", "--agent", "models/lstm.safetensors"]).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("models/lstm.safetensors") && err.contains("format"), "{err}");
 }
