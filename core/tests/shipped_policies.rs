@@ -58,7 +58,7 @@ const DQN_HALF_SINE_MM: f64 = 2.547;
 // shipped policies reach the goal in 0 % of the episodes (TD3 settles about 0.15 mm off it, DQN's
 // 1 deg steps dither around it), so the
 // paper's bar is not met (`PAPER_REGULATION_MET`); what is guarded is the measured success at
-// ε = 0.2 mm (TD3 93 %, DQN 24 %, `models/manifest.json`, `catheter eval regulation --epsilon 0.2`).
+// ε = 0.2 mm (TD3 93 %, DQN 24 %, printed by `catheter eval regulation --epsilon 0.2`, README).
 const PAPER_REGULATION_MET: bool = false;
 const LOOSE_EPSILON_MM: f64 = 0.2;
 const TD3_SUCCESS_LOOSE: f64 = 0.93;
