@@ -237,3 +237,26 @@ pub fn follow_path<P: Plant>(
         trajectory_mm: traj,
     }
 }
+
+/// The evaluations over an environment of any plant, behind one object (so a front end can
+/// pick the plant at run time).
+pub trait Evaluate {
+    /// Set ε, mm.
+    fn set_epsilon(&mut self, epsilon_mm: f64);
+    /// [`regulation`].
+    fn regulation(&mut self, ctrl: &mut dyn Controller, starts: &[ServoCommand], goal_mm: [f64; 2], seed: u64) -> (RegulationSummary, Vec<Episode>);
+    /// [`follow_path`].
+    fn path(&mut self, ctrl: &mut dyn Controller, wps: &[[f64; 2]], start: ServoCommand, rule: &PathRule, seed: u64) -> PathResult;
+}
+
+impl<P: Plant> Evaluate for CatheterEnv<P> {
+    fn set_epsilon(&mut self, epsilon_mm: f64) {
+        self.cfg.epsilon_mm = epsilon_mm;
+    }
+    fn regulation(&mut self, ctrl: &mut dyn Controller, starts: &[ServoCommand], goal_mm: [f64; 2], seed: u64) -> (RegulationSummary, Vec<Episode>) {
+        regulation(self, ctrl, starts, goal_mm, seed)
+    }
+    fn path(&mut self, ctrl: &mut dyn Controller, wps: &[[f64; 2]], start: ServoCommand, rule: &PathRule, seed: u64) -> PathResult {
+        follow_path(self, ctrl, wps, start, rule, seed)
+    }
+}

@@ -7,11 +7,11 @@ use catheter_core::agents::dqn::{self, DqnConfig};
 use catheter_core::agents::policy::{self, Policy, PolicyFile};
 use catheter_core::agents::td3::{self, Td3Config};
 use catheter_core::agents::{catheter_actions, CatheterRl, Controller, NoiseSchedule, Progress, Selection};
-use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, Plant, SurrogatePlant, TwinPlant};
+use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant, TwinPlant};
 use catheter_core::rig::effects::Effects;
 use catheter_core::rig::{RigParams, Twin};
 use catheter_core::surrogate::Surrogate;
-use catheter_core::tasks::{self, PathKind, PathRule, RegulationSummary};
+use catheter_core::tasks::{self, Evaluate, PathKind, PathRule};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -261,7 +261,7 @@ fn policy_controller(f: &PolicyFile, s: &Surrogate) -> Result<Box<dyn Controller
 }
 
 /// Run `f` on an environment over the chosen plant.
-fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn EnvRunner) -> T) -> Result<T> {
+fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn Evaluate) -> T) -> Result<T> {
     let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
     Ok(match c.plant.as_str() {
         "surrogate" => f(&mut CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random)),
@@ -271,28 +271,6 @@ fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn EnvRunn
         }
         p => bail!("unknown plant '{p}' (expected surrogate or twin)"),
     })
-}
-
-/// The evaluations over any plant, object-safe.
-pub trait EnvRunner {
-    /// Set ε.
-    fn set_epsilon(&mut self, eps: f64);
-    /// Table IV.
-    fn regulation(&mut self, c: &mut dyn Controller, starts: &[catheter_core::rig::ServoCommand], goal: [f64; 2], seed: u64) -> (RegulationSummary, Vec<tasks::Episode>);
-    /// A path.
-    fn path(&mut self, c: &mut dyn Controller, wps: &[[f64; 2]], rule: &PathRule, seed: u64) -> tasks::PathResult;
-}
-
-impl<P: Plant> EnvRunner for CatheterEnv<P> {
-    fn set_epsilon(&mut self, eps: f64) {
-        self.cfg.epsilon_mm = eps;
-    }
-    fn regulation(&mut self, c: &mut dyn Controller, starts: &[catheter_core::rig::ServoCommand], goal: [f64; 2], seed: u64) -> (RegulationSummary, Vec<tasks::Episode>) {
-        tasks::regulation(self, c, starts, goal, seed)
-    }
-    fn path(&mut self, c: &mut dyn Controller, wps: &[[f64; 2]], rule: &PathRule, seed: u64) -> tasks::PathResult {
-        tasks::follow_path(self, c, wps, tasks::PATH_START, rule, seed)
-    }
 }
 
 pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
@@ -339,7 +317,7 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
     println!("{:<10} {:>14} {:>12} {:>9} {:>7}", "agent", "mean error mm", "max error mm", "reached", "steps");
     let mut out = Vec::new();
     for (name, ctrl) in a.common.agent.iter().zip(ctrls.iter_mut()) {
-        let r = with_env(&a.common, &s, &mut |env| env.path(ctrl.as_mut(), &wps, &rule, a.common.seed))?;
+        let r = with_env(&a.common, &s, &mut |env| env.path(ctrl.as_mut(), &wps, tasks::PATH_START, &rule, a.common.seed))?;
         println!("{:<10} {:>14.3} {:>12.3} {:>6}/{} {:>7}", name, r.mean_error_mm, r.max_error_mm, r.reached, wps.len(), r.steps);
         out.push(serde_json::json!({"agent": name, "mean_error_mm": r.mean_error_mm, "result": r}));
     }
