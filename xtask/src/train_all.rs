@@ -69,6 +69,8 @@ fn train_policies() -> Result<bool> {
             "wall_s": tr["provenance"]["wall_s"],
             "env": tr["provenance"]["env"],
             "hyperparameters": tr["config"],
+            "noise_schedule": tr["provenance"]["noise_schedule"],
+            "selection": tr["provenance"]["selection"],
             "episodes": last["episodes"],
             "last_20_episodes": {"mean_return": last["mean_return"], "success_rate": last["success_rate"]},
             "machine": machine(),
@@ -96,9 +98,10 @@ fn train_policies() -> Result<bool> {
                 Ok(serde_json::Value::Array(rows))
             };
             let reg = args(&["regulation"], "regulation")?;
+            let reg_loose = args(&["regulation", "--epsilon", "0.2"], "regulation-eps0.2")?;
             let line = args(&["path", "--path", "line"], "line")?;
             let sine = args(&["path", "--path", "half-sine"], "half-sine")?;
-            evaluation.insert(tag, serde_json::json!({"regulation": reg, "path_line": line, "path_half_sine": sine}));
+            evaluation.insert(tag, serde_json::json!({"regulation": reg, "regulation_epsilon_0.2mm": reg_loose, "path_line": line, "path_half_sine": sine}));
         }
     }
     manifest["policy_evaluation"] = serde_json::Value::Object(evaluation);
