@@ -5,7 +5,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::log::TrialLog;
 use catheter_core::rig::effects::Effects;
 use catheter_core::surrogate::metrics::Accuracy;
-use catheter_core::surrogate::train::{self, LossSteps, TrainConfig};
+use catheter_core::surrogate::train::{self, Engine, LossSteps, TrainConfig};
 use catheter_core::surrogate::{cpu_device, weights, NetConfig, Scaling, Surrogate};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -51,6 +51,11 @@ pub struct TrainArgs {
     /// `last` (only the last step, the prediction the environment and the tables use).
     #[arg(long, default_value = "all", value_name = "all|last")]
     loss: LossSteps,
+    /// What computes the gradients: `fast` (plain-Rust back-propagation through time on two
+    /// threads) or `burn` (burn's autodiff on the flex backend). Same network, loss, optimiser
+    /// and schedule; fast is several times quicker (`catheter bench`).
+    #[arg(long, default_value = "fast", value_name = "fast|burn")]
+    engine: Engine,
     /// Also write the training report (hyperparameters, history, wall time) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -76,6 +81,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         max_epochs: a.epochs,
         seed: a.seed,
         loss: a.loss,
+        engine: a.engine,
         ..TrainConfig::default()
     };
     let net_cfg = NetConfig { hidden: a.hidden, seed: a.seed, ..NetConfig::default() };

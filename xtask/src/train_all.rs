@@ -119,7 +119,9 @@ fn train_lstm() -> Result<bool> {
     let model = "models/lstm.safetensors";
     let train_json = format!("{WORK}/lstm-train.json");
     let val_json = format!("{WORK}/lstm-validate.json");
-    catheter(&["train", "lstm", "--data", &train_dir, "--out", model, "--seed", &s3, "--json", &train_json])?;
+    // The shipped model is burn's (the engine it was first trained with); `--engine fast` trains
+    // the same network about six times faster (README, "Train and validate the LSTM").
+    catheter(&["train", "lstm", "--data", &train_dir, "--out", model, "--seed", &s3, "--engine", "burn", "--json", &train_json])?;
     catheter(&["validate", "lstm", "--model", model, "--data", &test_dir, "--json", &val_json])?;
 
     let tr = read_json(&train_json)?;
@@ -137,7 +139,7 @@ fn train_lstm() -> Result<bool> {
         "commands": [
             format!("catheter collect --out {train_dir} --protocol train --seed {s1}"),
             format!("catheter collect --out {test_dir} --protocol test --seed {s2}"),
-            format!("catheter train lstm --data {train_dir} --out {model} --seed {s3}"),
+            format!("catheter train lstm --data {train_dir} --out {model} --seed {s3} --engine burn"),
             format!("catheter validate lstm --model {model} --data {test_dir}"),
         ],
         "train_data": summary(&collect_train),

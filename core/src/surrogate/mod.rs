@@ -14,6 +14,8 @@
 //! [`Surrogate`] ties the network and its scaling together and predicts in mm from commands in
 //! deg, in the paper's windowed mode or in a stateful single-step mode.
 
+#[cfg(feature = "train")]
+pub mod bptt;
 pub mod fast;
 pub mod metrics;
 pub mod net;

@@ -10,7 +10,9 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use serde::{Deserialize, Serialize};
 
+use super::bptt::{FlatNet, Workspace, SHARDS};
 use super::net::{LstmNet, NetConfig};
+use crate::linalg::Adam;
 use super::windows::WindowSet;
 use super::{Scaling, Surrogate, WINDOW};
 use crate::log::TrialLog;
@@ -34,6 +36,37 @@ impl std::str::FromStr for LossSteps {
             "all" => Ok(LossSteps::All),
             "last" => Ok(LossSteps::Last),
             _ => Err(format!("unknown loss steps '{s}' (expected all or last)")),
+        }
+    }
+}
+
+/// Which implementation computes the gradients. Both run the same network, loss, Adam
+/// (burn's ε = 1e-5), schedule and data order; `core/tests/train.rs` checks that their
+/// gradients agree.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Engine {
+    /// burn's autodiff on the device given to [`train`].
+    Burn,
+    /// Plain-Rust back-propagation through time ([`super::bptt`]) on sgemm, on
+    /// [`super::bptt::SHARDS`] threads.
+    #[default]
+    Fast,
+}
+
+impl Engine {
+    fn burn() -> Self {
+        Engine::Burn
+    }
+}
+
+impl std::str::FromStr for Engine {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "burn" => Ok(Engine::Burn),
+            "fast" => Ok(Engine::Fast),
+            _ => Err(format!("unknown engine '{s}' (expected fast or burn)")),
         }
     }
 }
@@ -64,6 +97,10 @@ pub struct TrainConfig {
     /// Steps of each window the loss is taken over.
     #[serde(default)]
     pub loss: LossSteps,
+    /// The implementation that computes the gradients (files written before it existed were
+    /// trained by burn).
+    #[serde(default = "Engine::burn")]
+    pub engine: Engine,
 }
 
 impl Default for TrainConfig {
@@ -80,6 +117,7 @@ impl Default for TrainConfig {
             min_rel_improvement: 1e-4,
             seed: 1,
             loss: LossSteps::All,
+            engine: Engine::Fast,
         }
     }
 }
@@ -142,8 +180,8 @@ fn masked_mse(pred: Tensor<3>, y: Tensor<3>, m: Tensor<3>) -> Tensor<1> {
     (d.clone() * d).sum() / (m.sum() * 2.0)
 }
 
-fn batch_tensors(ws: &WindowSet, idx: &[usize], loss: LossSteps, device: &Device) -> (Tensor<3>, Tensor<3>, Tensor<3>) {
-    let n = idx.len();
+/// The windows at `idx` as (inputs, targets, mask), the mask keeping only the `loss` steps.
+fn gather(ws: &WindowSet, idx: &[usize], loss: LossSteps) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let (x, y, mut m) = ws.gather(idx);
     if loss == LossSteps::Last {
         // The last step of a window is always real; weigh it alone.
@@ -151,6 +189,12 @@ fn batch_tensors(ws: &WindowSet, idx: &[usize], loss: LossSteps, device: &Device
             *w = if k % WINDOW == WINDOW - 1 { 1.0 } else { 0.0 };
         }
     }
+    (x, y, m)
+}
+
+fn batch_tensors(ws: &WindowSet, idx: &[usize], loss: LossSteps, device: &Device) -> (Tensor<3>, Tensor<3>, Tensor<3>) {
+    let n = idx.len();
+    let (x, y, m) = gather(ws, idx, loss);
     (
         Tensor::from_data(TensorData::new(x, [n, WINDOW, 3]), device),
         Tensor::from_data(TensorData::new(y, [n, WINDOW, 2]), device),
@@ -171,8 +215,157 @@ pub fn eval_loss(net: &LstmNet, ws: &WindowSet, loss: LossSteps, device: &Device
     num / den.max(1.0)
 }
 
-/// Train on `logs` (split by trial) on `device` (an autodiff device), calling `progress`
-/// after each epoch. Returns the best model (on the inner device) and the report.
+/// One implementation of the training step, behind the schedule of [`train`].
+trait Step {
+    /// One epoch over `batches` at learning rate `lr`; the mean training loss.
+    fn epoch(&mut self, batches: &mut dyn Iterator<Item = &[usize]>, lr: f64) -> f64;
+    /// The validation loss of the current weights.
+    fn val_loss(&mut self) -> f64;
+    /// Remember the current weights as the best.
+    fn keep(&mut self);
+    /// The best weights, as a burn network on the inner (non-autodiff) device.
+    fn best(self: Box<Self>) -> LstmNet;
+}
+
+/// burn's autodiff.
+struct BurnStep<'a> {
+    /// Always `Some` between steps (taken while the optimiser consumes it).
+    net: Option<LstmNet>,
+    optim: burn::optim::ModuleOptimizer,
+    best: Option<LstmNet>,
+    valid: Option<LstmNet>,
+    train: &'a WindowSet,
+    val: &'a WindowSet,
+    loss: LossSteps,
+    device: Device,
+}
+
+impl Step for BurnStep<'_> {
+    fn epoch(&mut self, batches: &mut dyn Iterator<Item = &[usize]>, lr: f64) -> f64 {
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for idx in batches {
+            let (x, y, m) = batch_tensors(self.train, idx, self.loss, &self.device);
+            let net = self.net.take().expect("network");
+            let loss = masked_mse(net.forward(x), y, m);
+            sum += loss.clone().into_scalar::<f32>() as f64;
+            count += 1;
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            self.net = Some(self.optim.step(lr, net, grads));
+        }
+        sum / count.max(1) as f64
+    }
+    fn val_loss(&mut self) -> f64 {
+        let valid = self.net.as_ref().expect("network").valid();
+        let inner = self.device.clone().inner();
+        let l = eval_loss(&valid, self.val, self.loss, &inner);
+        self.valid = Some(valid);
+        l
+    }
+    fn keep(&mut self) {
+        self.best = self.valid.take();
+    }
+    fn best(self: Box<Self>) -> LstmNet {
+        self.best.expect("at least one epoch")
+    }
+}
+
+/// Plain-Rust back-propagation through time.
+struct FastStep<'a> {
+    net: FlatNet,
+    adam: Adam,
+    shards: Box<[Workspace; SHARDS]>,
+    dropout_rng: Rng,
+    best: Option<Vec<f32>>,
+    template: LstmNet,
+    train: &'a WindowSet,
+    val: &'a WindowSet,
+    loss: LossSteps,
+}
+
+impl Step for FastStep<'_> {
+    fn epoch(&mut self, batches: &mut dyn Iterator<Item = &[usize]>, lr: f64) -> f64 {
+        self.adam.lr = lr as f32;
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for idx in batches {
+            let (x, y, m) = gather(self.train, idx, self.loss);
+            let seed = self.dropout_rng.next_u64();
+            sum += self.net.loss_grad(&x, &y, &m, Some(seed), &mut self.shards);
+            count += 1;
+            self.adam.step(&mut self.net.params, &self.shards[0].grad);
+        }
+        sum / count.max(1) as f64
+    }
+    fn val_loss(&mut self) -> f64 {
+        let (mut num, mut den) = (0.0f64, 0.0f64);
+        let all: Vec<usize> = (0..self.val.len()).collect();
+        for chunk in all.chunks(512) {
+            let (x, y, m) = gather(self.val, chunk, self.loss);
+            let m_total: f32 = m.iter().sum();
+            num += self.net.loss_grad(&x, &y, &m, None, &mut self.shards) * 2.0 * m_total.max(1.0) as f64;
+            den += 2.0 * m_total as f64;
+        }
+        num / den.max(1.0)
+    }
+    fn keep(&mut self) {
+        self.best = Some(self.net.params.clone());
+    }
+    fn best(self: Box<Self>) -> LstmNet {
+        let net = FlatNet { params: self.best.expect("at least one epoch"), ..self.net };
+        net.to_net(self.template)
+    }
+}
+
+/// The engine `cfg.engine` over freshly initialised weights.
+fn make_step<'a>(net_cfg: &NetConfig, cfg: &TrainConfig, train_ws: &'a WindowSet, val_ws: &'a WindowSet, device: &Device) -> Box<dyn Step + 'a> {
+    let net = LstmNet::init(net_cfg, device);
+    match cfg.engine {
+        Engine::Burn => Box::new(BurnStep {
+            net: Some(net),
+            optim: AdamConfig::new().init(),
+            best: None,
+            valid: None,
+            train: train_ws,
+            val: val_ws,
+            loss: cfg.loss,
+            device: device.clone(),
+        }),
+        Engine::Fast => {
+            let flat = FlatNet::from_net(&net, net_cfg.dropout);
+            let n = flat.params.len();
+            Box::new(FastStep {
+                net: flat,
+                adam: Adam::with_eps(n, cfg.lr as f32, 1e-5),
+                shards: Box::default(),
+                dropout_rng: Rng::derive(cfg.seed, 0xd209),
+                best: None,
+                template: LstmNet::init(net_cfg, &device.clone().inner()),
+                train: train_ws,
+                val: val_ws,
+                loss: cfg.loss,
+            })
+        }
+    }
+}
+
+/// Milliseconds per training batch (forward, backward, Adam) of `cfg.engine`, over the first
+/// `batches` batches of `cfg.batch` windows of `logs` (for `catheter bench`; no validation).
+pub fn batch_ms(logs: &[TrialLog], net_cfg: &NetConfig, cfg: &TrainConfig, device: &Device, batches: usize) -> f64 {
+    device.seed(cfg.seed);
+    let scaling = Scaling::fit(logs);
+    let ws = WindowSet::build(&logs.iter().collect::<Vec<_>>(), &scaling);
+    let mut step = make_step(net_cfg, cfg, &ws, &ws, device);
+    let order: Vec<usize> = (0..ws.len()).collect();
+    let batches = batches.min(ws.len() / cfg.batch).max(1);
+    // One batch to warm up (allocations, thread start), then the timed ones.
+    step.epoch(&mut order.chunks(cfg.batch).take(1), cfg.lr);
+    let t = std::time::Instant::now();
+    step.epoch(&mut order.chunks(cfg.batch).take(batches), cfg.lr);
+    t.elapsed().as_secs_f64() * 1e3 / batches as f64
+}
+
+/// Train on `logs` (split by trial) with `cfg.engine`, calling `progress` after each epoch.
+/// `device` is an autodiff device (the burn engine trains on it; the fast engine only builds the
+/// returned network there). Returns the best model (on the inner device) and the report.
 pub fn train(
     logs: &[TrialLog],
     net_cfg: &NetConfig,
@@ -200,42 +393,26 @@ pub fn train(
         (mse * (span[0] * span[0] + span[1] * span[1]) / 2.0).sqrt()
     };
 
-    let mut net = LstmNet::init(net_cfg, device);
-    let mut optim = AdamConfig::new().init();
+    let mut step = make_step(net_cfg, cfg, &train_ws, &val_ws, device);
     let mut rng = Rng::derive(cfg.seed, 0xba7c);
     let mut order: Vec<usize> = (0..train_ws.len()).collect();
     let mut lr = cfg.lr;
-    let mut best: Option<(LstmNet, f64, usize)> = None;
+    let mut best: Option<(f64, usize)> = None;
     let (mut since_best, mut since_plateau_best, mut plateau_best) = (0usize, 0usize, f64::INFINITY);
     let mut history = Vec::new();
     let mut stopped = format!("reached the epoch limit ({})", cfg.max_epochs);
 
     for epoch in 1..=cfg.max_epochs {
         rng.shuffle(&mut order);
-        let (mut loss_sum, mut batches) = (0.0f64, 0usize);
-        for idx in order.chunks(cfg.batch) {
-            let (x, y, m) = batch_tensors(&train_ws, idx, cfg.loss, device);
-            let loss = masked_mse(net.forward(x), y, m);
-            loss_sum += loss.clone().into_scalar::<f32>() as f64;
-            batches += 1;
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = optim.step(lr, net, grads);
-        }
-        let valid = net.valid();
-        let val_loss = eval_loss(&valid, &val_ws, cfg.loss, &inner);
-        let improved = best.as_ref().is_none_or(|b| val_loss < b.1 * (1.0 - cfg.min_rel_improvement));
-        let report = EpochReport {
-            epoch,
-            train_loss: loss_sum / batches.max(1) as f64,
-            val_loss,
-            val_rmse_mm: to_rmse_mm(val_loss),
-            lr,
-            best: improved,
-        };
+        let train_loss = step.epoch(&mut order.chunks(cfg.batch), lr);
+        let val_loss = step.val_loss();
+        let improved = best.is_none_or(|b| val_loss < b.0 * (1.0 - cfg.min_rel_improvement));
+        let report = EpochReport { epoch, train_loss, val_loss, val_rmse_mm: to_rmse_mm(val_loss), lr, best: improved };
         progress(&report);
         history.push(report);
         if improved {
-            best = Some((valid, val_loss, epoch));
+            step.keep();
+            best = Some((val_loss, epoch));
             since_best = 0;
         } else {
             since_best += 1;
@@ -256,7 +433,8 @@ pub fn train(
             break;
         }
     }
-    let (net, best_val_loss, best_epoch) = best.expect("at least one epoch");
+    let (best_val_loss, best_epoch) = best.expect("at least one epoch");
+    let net = step.best();
     let report = TrainReport {
         epochs: history.len(),
         best_epoch,
