@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::rig::{ServoCommand, Twin, MAX_STEP_DEG, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use crate::rng::Rng;
-use crate::surrogate::fast::{FastLstm, FastState};
+use crate::surrogate::fast::{BatchState, FastLstm, FastState};
 use crate::surrogate::{Scaling, Surrogate, WINDOW};
 
 /// What the controller drives: a rig, real or simulated, stepped at 10 Hz.
@@ -66,6 +66,12 @@ impl SurrogatePlant {
         self.scaling.output_mm(y[0], y[1])
     }
 
+    /// Shift `cmd` into the window (without predicting).
+    fn push(&mut self, cmd: ServoCommand) {
+        self.window.copy_within(1.., 0);
+        self.window[WINDOW - 1] = self.scaling.input(&cmd.clamped());
+    }
+
     fn predict(&mut self) -> [f64; 2] {
         let y = self.lstm.window_in(&self.window, &mut self.scratch);
         self.scaling.output_mm(y[0], y[1])
@@ -79,8 +85,7 @@ impl Plant for SurrogatePlant {
         self.predict()
     }
     fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
-        self.window.copy_within(1.., 0);
-        self.window[WINDOW - 1] = self.scaling.input(&cmd.clamped());
+        self.push(cmd);
         self.predict()
     }
     fn name(&self) -> &'static str {
@@ -218,7 +223,8 @@ pub struct CatheterEnv<P: Plant> {
     /// Observation scaling.
     pub range: ObsRange,
     goal_mode: GoalMode,
-    goal_source: SurrogatePlant,
+    /// Where random goals come from (the surrogate's settled map); only for random goals.
+    goal_source: Option<SurrogatePlant>,
     rng: Rng,
     command: ServoCommand,
     position_mm: [f64; 2],
@@ -235,7 +241,7 @@ impl<P: Plant> CatheterEnv<P> {
             cfg,
             range: ObsRange::of(&surrogate.scaling),
             goal_mode,
-            goal_source: SurrogatePlant::new(surrogate),
+            goal_source: matches!(goal_mode, GoalMode::Random).then(|| SurrogatePlant::new(surrogate)),
             rng: Rng::new(0),
             command: ServoCommand::new(0.0, 0.0),
             position_mm: [0.0; 2],
@@ -254,7 +260,7 @@ impl<P: Plant> CatheterEnv<P> {
             GoalMode::Fixed(g) => g,
             GoalMode::Random => {
                 let c = random_command(&mut rng);
-                self.goal_source.settled_mm(c)
+                self.goal_source.as_mut().expect("built for random goals").settled_mm(c)
             }
         };
         self.reset_to(start, goal, seed)
@@ -305,11 +311,24 @@ impl<P: Plant> CatheterEnv<P> {
 
     /// Apply `(dθ1, dθ3)` deg for one 100 ms step.
     pub fn step(&mut self, action_deg: [f64; 2]) -> StepResult {
+        let applied = self.command_step(action_deg);
+        let p = self.plant.step(self.command);
+        self.finish_step(p, applied)
+    }
+
+    /// The first half of a step: clip the action, move (and clamp) the command; returns the
+    /// servo changes actually applied, deg.
+    fn command_step(&mut self, action_deg: [f64; 2]) -> [f64; 2] {
         let a = action_deg.map(|v| if v.is_finite() { v.clamp(-MAX_STEP_DEG, MAX_STEP_DEG) } else { 0.0 });
         let next = ServoCommand::new(self.command.servo1_deg + a[0], self.command.servo3_deg + a[1]).clamped();
         let applied = [next.servo1_deg - self.command.servo1_deg, next.servo3_deg - self.command.servo3_deg];
         self.command = next;
-        let p = self.plant.step(next);
+        applied
+    }
+
+    /// The second half: the plant's position `p` after the step gives the observation (with
+    /// noise), the reward, termination and truncation.
+    fn finish_step(&mut self, p: [f64; 2], applied: [f64; 2]) -> StepResult {
         self.true_position_mm = p;
         self.position_mm = self.noisy(p);
         self.t += 1;
@@ -324,5 +343,54 @@ impl<P: Plant> CatheterEnv<P> {
             truncated: !terminated && self.t >= self.cfg.t_max,
             applied_deg: applied,
         }
+    }
+}
+
+/// Many surrogate environments stepped as one batch: the windows of all of them go through
+/// the LSTM together ([`FastLstm::window_batch`]), which gives each the bits it would get alone,
+/// so `envs[k]` steps exactly as a lone [`CatheterEnv`] with the same seeds would.
+#[derive(Clone, Debug)]
+pub struct VecCatheterEnv {
+    /// The environments (their plants hold the windows; prediction happens here, in a batch).
+    pub envs: Vec<CatheterEnv<SurrogatePlant>>,
+    lstm: FastLstm,
+    windows: Vec<[[f32; 3]; WINDOW]>,
+    state: BatchState,
+    out: Vec<[f32; 2]>,
+}
+
+impl VecCatheterEnv {
+    /// `n` environments on the surrogate `s`.
+    pub fn new(n: usize, s: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode) -> Self {
+        let envs: Vec<_> = (0..n).map(|_| CatheterEnv::new(SurrogatePlant::new(s), s, cfg.clone(), goal_mode)).collect();
+        VecCatheterEnv { envs, lstm: FastLstm::from_net(&s.net), windows: Vec::new(), state: BatchState::default(), out: Vec::new() }
+    }
+
+    /// Reset environment `k` from `seed` (as [`CatheterEnv::reset`]).
+    pub fn reset(&mut self, k: usize, seed: u64) -> Observation {
+        self.envs[k].reset(seed)
+    }
+
+    /// Step every environment with its action (`actions[k]` for `envs[k]`), the plants as one
+    /// batch.
+    pub fn step(&mut self, actions: &[[f64; 2]]) -> Vec<StepResult> {
+        assert_eq!(actions.len(), self.envs.len(), "one action per environment");
+        let applied: Vec<[f64; 2]> = self.envs.iter_mut().zip(actions).map(|(e, a)| e.command_step(*a)).collect();
+        self.windows.clear();
+        for e in &mut self.envs {
+            let cmd = e.command;
+            e.plant.push(cmd);
+            self.windows.push(e.plant.window);
+        }
+        self.lstm.window_batch(&self.windows, &mut self.state, &mut self.out);
+        self.envs
+            .iter_mut()
+            .zip(&self.out)
+            .zip(applied)
+            .map(|((e, y), applied)| {
+                let p = e.plant.scaling.output_mm(y[0], y[1]);
+                e.finish_step(p, applied)
+            })
+            .collect()
     }
 }

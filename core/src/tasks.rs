@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::agents::Controller;
-use crate::env::{distance, random_command, CatheterEnv, Plant};
+use crate::env::{distance, random_command, CatheterEnv, Observation, Plant};
 use crate::rig::ServoCommand;
 use crate::rng::Rng;
 
@@ -59,6 +59,25 @@ pub struct RegulationSummary {
     pub final_error_mm: FinalError,
 }
 
+/// Run `ctrl` from the observation `o` until the episode terminates or is truncated; calls
+/// `visit` with the tip's true position after each step. Returns whether it terminated (the
+/// goal reached) and the last observation (its `t` is the steps taken).
+fn run_episode<P: Plant>(
+    env: &mut CatheterEnv<P>,
+    ctrl: &mut dyn Controller,
+    mut o: Observation,
+    mut visit: impl FnMut([f64; 2]),
+) -> (bool, Observation) {
+    loop {
+        let r = env.step(ctrl.act(&o));
+        o = r.obs;
+        visit(env.true_position_mm());
+        if r.terminated || r.truncated {
+            return (r.terminated, o);
+        }
+    }
+}
+
 /// Regulate from each of `starts` to `goal_mm`; episode `k` uses noise seed `seed + k`.
 pub fn regulation<P: Plant>(
     env: &mut CatheterEnv<P>,
@@ -69,16 +88,9 @@ pub fn regulation<P: Plant>(
 ) -> (RegulationSummary, Vec<Episode>) {
     let mut episodes = Vec::with_capacity(starts.len());
     for (k, &start) in starts.iter().enumerate() {
-        let mut o = env.reset_to(start, goal_mm, seed + k as u64);
+        let o = env.reset_to(start, goal_mm, seed + k as u64);
         let mut traj = vec![env.true_position_mm()];
-        let success = loop {
-            let r = env.step(ctrl.act(&o));
-            o = r.obs;
-            traj.push(env.true_position_mm());
-            if r.terminated || r.truncated {
-                break r.terminated;
-            }
-        };
+        let (success, o) = run_episode(env, ctrl, o, |p| traj.push(p));
         let p = env.true_position_mm();
         let e = [(p[0] - goal_mm[0]).abs(), (p[1] - goal_mm[1]).abs()];
         episodes.push(Episode { start, success, steps: o.t, final_error_mm: e, trajectory_mm: traj });
@@ -92,16 +104,10 @@ pub fn regulation<P: Plant>(
 pub fn validation<P: Plant>(env: &mut CatheterEnv<P>, ctrl: &mut dyn Controller, n: usize, seed: u64) -> (f64, f64) {
     let (mut ok, mut dist) = (0usize, 0.0);
     for k in 0..n {
-        let mut o = env.reset(seed + k as u64);
-        loop {
-            let r = env.step(ctrl.act(&o));
-            o = r.obs;
-            if r.terminated || r.truncated {
-                ok += usize::from(r.terminated);
-                dist += distance(env.true_position_mm(), o.goal_mm);
-                break;
-            }
-        }
+        let o = env.reset(seed + k as u64);
+        let (success, o) = run_episode(env, ctrl, o, |_| {});
+        ok += usize::from(success);
+        dist += distance(env.true_position_mm(), o.goal_mm);
     }
     (ok as f64 / n.max(1) as f64, dist / n.max(1) as f64)
 }

@@ -126,3 +126,29 @@ fn the_papers_paths() {
     assert_eq!(starts, tasks::initial_states(100, tasks::STARTS_SEED));
     assert!(starts.iter().all(|c| *c == c.clamped()));
 }
+
+#[test]
+fn the_vectorised_environment_steps_each_env_exactly_as_alone() {
+    use catheter_core::env::VecCatheterEnv;
+    use catheter_core::rng::Rng;
+    let s = shipped();
+    // 7 environments: a group of 4 that share weight tiles and 3 that go one by one.
+    let n = 7;
+    let cfg = EnvConfig { noise_mm: 0.3, ..EnvConfig::default() };
+    let mut vec_env = VecCatheterEnv::new(n, &s, cfg.clone(), GoalMode::Random);
+    let mut lone: Vec<_> = (0..n).map(|_| CatheterEnv::new(SurrogatePlant::new(&s), &s, cfg.clone(), GoalMode::Random)).collect();
+    for k in 0..n {
+        assert_eq!(vec_env.reset(k, 40 + k as u64), lone[k].reset(40 + k as u64));
+    }
+    let mut rng = Rng::new(9);
+    for _ in 0..30 {
+        let actions: Vec<[f64; 2]> = (0..n).map(|_| [rng.range(-6.0, 6.0), rng.range(-6.0, 6.0)]).collect();
+        let batched = vec_env.step(&actions);
+        for k in 0..n {
+            let alone = lone[k].step(actions[k]);
+            assert_eq!(batched[k].obs, alone.obs, "env {k}");
+            assert_eq!(batched[k].reward.to_bits(), alone.reward.to_bits(), "env {k}");
+            assert_eq!((batched[k].terminated, batched[k].truncated), (alone.terminated, alone.truncated));
+        }
+    }
+}

@@ -188,6 +188,10 @@ fn the_plain_rust_forward_pass_agrees_with_burn() {
         push_window(&s, end, &mut flat);
         let w: [[f32; 3]; WINDOW] = core::array::from_fn(|k| [flat[3 * k], flat[3 * k + 1], flat[3 * k + 2]]);
         let y = fast.window(&w);
+        // The window runs layer by layer; ten single steps from a zero state give the same bits.
+        let mut state = fast.zero_state();
+        let stepped = w.iter().fold([0.0; 2], |_, x| fast.step(*x, &mut state));
+        assert_eq!(y.map(f32::to_bits), stepped.map(f32::to_bits), "window ending at {end}");
         let mm = model.scaling.output_mm(y[0], y[1]);
         worst = worst.max((mm[0] - b[0]).abs()).max((mm[1] - b[1]).abs());
     }

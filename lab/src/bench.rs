@@ -8,10 +8,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-/// Measure how fast things run, single-threaded: the twin (one 10 Hz step of 50 sub-steps
-/// of 2 ms, and the whole default train set without writing files), and the paper's LSTM on
-/// burn's flex and ndarray CPU backends (window inference at batch 1 and 256, a stateful step,
-/// training windows per second at batch 128). The full default training's wall time is read
+/// Measure how fast things run: the twin (one 10 Hz step of 50 sub-steps of 2 ms, and the
+/// whole default train set without writing files), the paper's LSTM on burn's flex and ndarray
+/// CPU backends (window inference at batch 1 and 256, a stateful step, training batches of 128
+/// through burn's autodiff), the plain-Rust window, step and training batch (two threads), and
+/// the RL environment's step. The full default training's wall time is read
 /// from models/manifest.json (made by `cargo xtask train-all`), not re-run.
 #[derive(clap::Args)]
 pub struct Args {
@@ -63,8 +64,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let (fast_w, fast_s) = fast_figures();
     println!("lstm plain-Rust window, batch 1        {fast_w:8.1} us");
     println!("lstm plain-Rust stateful step, batch 1 {fast_s:8.1} us");
-    let (env_sur_us, env_twin_us) = env_figures();
+    let fast_train_ms = fast_training_ms();
+    println!(
+        "lstm plain-Rust training, batch 128    {fast_train_ms:8.1} ms per batch ({:.0} windows/s, {} threads)",
+        128e3 / fast_train_ms,
+        catheter_core::surrogate::bptt::SHARDS
+    );
+    let (env_sur_us, env_twin_us, env_vec_us) = env_figures();
     println!("env step, surrogate plant (window)  {env_sur_us:8.1} us ({:.0} steps/s)", 1e6 / env_sur_us);
+    println!("env step, {VEC_ENVS} surrogate envs batched {env_vec_us:8.1} us per env ({:.0} steps/s)", 1e6 / env_vec_us);
     println!("env step, twin plant                {env_twin_us:8.1} us ({:.0} steps/s)", 1e6 / env_twin_us);
     let manifest = std::fs::read_to_string("models/manifest.json").ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
     let full = manifest.as_ref().and_then(|m| Some((m["lstm"]["wall_s"].as_f64()?, m["lstm"]["epochs"].as_u64()?)));
@@ -85,6 +93,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
             &serde_json::json!({
                 "env_step_surrogate_us": env_sur_us,
                 "env_step_twin_us": env_twin_us,
+                "env_step_vectorised_us_per_env": env_vec_us,
+                "vectorised_envs": VEC_ENVS,
                 "dqn_training_s": policy_s("dqn").map(|f| f.0),
                 "td3_training_s": policy_s("td3").map(|f| f.0),
                 "twin_step_us": step_us,
@@ -102,6 +112,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 "lstm_full_training_s": full.map(|f| f.0),
                 "lstm_fast_window_batch1_us": fast_w,
                 "lstm_fast_stateful_step_batch1_us": fast_s,
+                "lstm_fast_train_batch128_ms": fast_train_ms,
+                "lstm_fast_train_windows_per_s": 128e3 / fast_train_ms,
             }),
         )?;
     }
@@ -132,9 +144,9 @@ fn time_us(warm: usize, n: usize, mut f: impl FnMut()) -> f64 {
 #[allow(deprecated)]
 fn lstm_figures() -> Vec<LstmFigures> {
     use burn::prelude::*;
-    use catheter_core::surrogate::train::{self, TrainConfig};
+    use catheter_core::surrogate::train::{self, Engine, TrainConfig};
     use catheter_core::surrogate::{LstmNet, NetConfig, Scaling, Surrogate, WINDOW};
-    let logs = catheter_core::protocol::collect(ProtocolSet::Test, 4, 1, &catheter_core::rig::effects::Effects::nominal());
+    let logs = bench_logs();
     [("flex", Device::flex()), ("ndarray", Device::ndarray())]
         .into_iter()
         .map(|(backend, device)| {
@@ -153,15 +165,25 @@ fn lstm_figures() -> Vec<LstmFigures> {
                 state = Some(s);
                 std::hint::black_box(p);
             });
-            // Training throughput: a few epochs' worth of batches on real windows.
-            let cfg = TrainConfig { max_epochs: 1, ..TrainConfig::default() };
-            let t = Instant::now();
-            let (_, report) = train::train(&logs, &NetConfig::default(), &cfg, &device.clone().autodiff(), |_| {}).expect("bench training");
-            let batches = report.train_windows.div_ceil(cfg.batch);
-            let train_batch_ms = t.elapsed().as_secs_f64() * 1e3 / batches as f64;
+            // Training throughput: batches of real windows through burn's autodiff.
+            let cfg = TrainConfig { engine: Engine::Burn, ..TrainConfig::default() };
+            let train_batch_ms = train::batch_ms(&logs, &NetConfig::default(), &cfg, &device.clone().autodiff(), 10);
             LstmFigures { backend, window_b1_us, window_b256_us, step_b1_us, train_batch_ms }
         })
         .collect()
+}
+
+/// Trial logs to time training on: 12 trials of the test protocol (about 18 batches of 128).
+fn bench_logs() -> Vec<catheter_core::log::TrialLog> {
+    catheter_core::protocol::collect(ProtocolSet::Test, 12, 1, &catheter_core::rig::effects::Effects::nominal())
+}
+
+/// Milliseconds per training batch of 128 with the plain-Rust back-propagation through time.
+fn fast_training_ms() -> f64 {
+    use catheter_core::surrogate::train::{self, Engine, TrainConfig};
+    use catheter_core::surrogate::{cpu_device, NetConfig};
+    let cfg = TrainConfig { engine: Engine::Fast, ..TrainConfig::default() };
+    train::batch_ms(&bench_logs(), &NetConfig::default(), &cfg, &cpu_device().autodiff(), 16)
 }
 
 /// The plain-Rust forward pass (`surrogate::fast`): a window and a stateful step, batch 1.
@@ -170,8 +192,10 @@ fn fast_figures() -> (f64, f64) {
     use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, WINDOW};
     let fast = FastLstm::from_net(&LstmNet::init(&NetConfig::default(), &cpu_device()));
     let w = [[0.5f32; 3]; WINDOW];
+    // As the environment runs it: in a scratch state kept from call to call.
+    let mut scratch = fast.zero_state();
     let window_us = time_us(100, 5000, || {
-        std::hint::black_box(fast.window(std::hint::black_box(&w)));
+        std::hint::black_box(fast.window_in(std::hint::black_box(&w), &mut scratch));
     });
     let mut s = fast.zero_state();
     let step_us = time_us(100, 20000, || {
@@ -180,8 +204,9 @@ fn fast_figures() -> (f64, f64) {
     (window_us, step_us)
 }
 
-/// One `CatheterEnv` step on the surrogate plant (the plain-Rust window) and on the twin.
-fn env_figures() -> (f64, f64) {
+/// One `CatheterEnv` step on the surrogate plant (the plain-Rust window) and on the twin, and
+/// one environment's share of a `VecCatheterEnv` step of 64 surrogate environments.
+fn env_figures() -> (f64, f64, f64) {
     use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant, TwinPlant};
     use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, Scaling, Surrogate};
     let logs = catheter_core::protocol::collect(ProtocolSet::Test, 2, 1, &catheter_core::rig::effects::Effects::nominal());
@@ -202,5 +227,18 @@ fn env_figures() -> (f64, f64) {
     let twin = time_us(100, 5000, || {
         std::hint::black_box(env.step(act()));
     });
-    (sur, twin)
+    // 64 surrogate environments stepped as one batch; the figure is per environment step.
+    let n = VEC_ENVS;
+    let mut venv = catheter_core::env::VecCatheterEnv::new(n, &s, EnvConfig::default(), GoalMode::Random);
+    for k in 0..n {
+        venv.reset(k, k as u64);
+    }
+    let vec_us = time_us(5, 300, || {
+        let a = act();
+        std::hint::black_box(venv.step(&vec![a; n]));
+    }) / n as f64;
+    (sur, twin, vec_us)
 }
+
+/// Environments in the vectorised figure.
+const VEC_ENVS: usize = 64;

@@ -76,6 +76,13 @@ enum ImportCmd {
 }
 
 fn main() -> ExitCode {
+    // Die quietly when the reader of our output goes away (`catheter eval ... | head`), as
+    // command-line tools do, instead of panicking on the failed write.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Collect(a) => collect::run(a),

@@ -7,7 +7,9 @@
 //! sgemm (deterministic on one machine; its SIMD kernel is picked at run time, so the last bits
 //! of a training run may differ between CPUs of different SIMD generations).
 
-use crate::kernels::{axpy, tanh};
+use crate::kernels::{axpy, gemv_acc, tanh};
+pub use crate::linalg::Adam;
+use crate::linalg::gemm;
 use crate::rng::Rng;
 
 /// The output layer's activation.
@@ -47,23 +49,6 @@ impl Cache {
     }
 }
 
-/// `c = a b (+ c if accumulate)` with `a` `[m, k]`, `b` `[k, n]`, all row-major; `ta`/`tb` read
-/// `a`/`b` transposed (then `a` is stored `[k, m]`, `b` `[n, k]`).
-#[allow(clippy::too_many_arguments)]
-fn gemm(m: usize, k: usize, n: usize, a: &[f32], ta: bool, b: &[f32], tb: bool, c: &mut [f32], accumulate: bool) {
-    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
-    let (rsa, csa) = if ta { (1, m as isize) } else { (k as isize, 1) };
-    let (rsb, csb) = if tb { (1, k as isize) } else { (n as isize, 1) };
-    // SAFETY: the asserts above bound every index sgemm reads or writes.
-    unsafe {
-        matrixmultiply::sgemm(
-            m, k, n, 1.0, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb,
-            if accumulate { 1.0 } else { 0.0 },
-            c.as_mut_ptr(), n as isize, 1,
-        );
-    }
-}
-
 impl Mlp {
     /// PyTorch's `nn.Linear` initialisation: `W` and `b` uniform in `±1/sqrt(in)`.
     pub fn new(sizes: &[usize], out: OutAct, rng: &mut Rng) -> Self {
@@ -99,10 +84,8 @@ impl Mlp {
             let (wo, bo) = self.offsets(l);
             let (nin, nout) = (self.sizes[l], self.sizes[l + 1]);
             let mut y = self.params[bo..bo + nout].to_vec();
-            for (i, &ai) in a.iter().enumerate() {
-                axpy(ai, &self.params[wo + i * nout..wo + (i + 1) * nout], &mut y);
-            }
             debug_assert_eq!(a.len(), nin);
+            gemv_acc(&a, &self.params[wo..bo], &mut y);
             self.activate(l, &mut y);
             a = y;
         }
@@ -181,40 +164,6 @@ impl Mlp {
     pub fn soft_update(&mut self, src: &Mlp, tau: f32) {
         for (t, s) in self.params.iter_mut().zip(&src.params) {
             *t = tau * s + (1.0 - tau) * *t;
-        }
-    }
-}
-
-/// Adam (Kingma & Ba, PyTorch's defaults β = (0.9, 0.999), ε = 1e-8), bias-corrected.
-#[derive(Clone, Debug)]
-pub struct Adam {
-    /// Learning rate.
-    pub lr: f32,
-    m: Vec<f32>,
-    v: Vec<f32>,
-    t: i32,
-}
-
-impl Adam {
-    /// An optimiser for `n` parameters.
-    pub fn new(n: usize, lr: f32) -> Self {
-        Adam { lr, m: vec![0.0; n], v: vec![0.0; n], t: 0 }
-    }
-
-    /// One step: `p -= lr m̂ / (sqrt(v̂) + ε)`.
-    pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
-        const B1: f32 = 0.9;
-        const B2: f32 = 0.999;
-        const EPS: f32 = 1e-8;
-        self.t += 1;
-        let c1 = 1.0 - B1.powi(self.t);
-        let c2 = 1.0 - B2.powi(self.t);
-        let step = self.lr / c1;
-        let c2s = c2.sqrt();
-        for ((p, g), (m, v)) in params.iter_mut().zip(grad).zip(self.m.iter_mut().zip(self.v.iter_mut())) {
-            *m = B1 * *m + (1.0 - B1) * g;
-            *v = B2 * *v + (1.0 - B2) * g * g;
-            *p -= step * *m / (v.sqrt() / c2s + EPS);
         }
     }
 }

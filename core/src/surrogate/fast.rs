@@ -7,7 +7,7 @@
 
 use super::net::LstmNet;
 use super::WINDOW;
-use crate::kernels::{axpy, dot, sigmoid, tanh};
+use crate::kernels::{dot, gemm_acc, gemv_acc, sigmoid, tanh};
 
 /// One LSTM layer's weights, transposed so that each input's column is contiguous.
 #[derive(Clone, Debug)]
@@ -19,6 +19,15 @@ struct Layer {
     w_hh_t: Vec<f32>,
     /// `b_ih + b_hh`, `[4H]`.
     bias: Vec<f32>,
+}
+
+/// Buffers of a batched window pass ([`FastLstm::window_batch`]), sized on first use.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BatchState {
+    x: Vec<f32>,
+    gates: Vec<f32>,
+    h: [Vec<f32>; 2],
+    c: [Vec<f32>; 2],
 }
 
 /// The network's weights as plain vectors.
@@ -37,6 +46,9 @@ pub struct FastState {
     h: [Vec<f32>; 2],
     c: [Vec<f32>; 2],
     gates: Vec<f32>,
+    /// A window's gates, `[WINDOW, 4H]`, and its first layer's outputs, `[WINDOW, H]`.
+    seq_gates: Vec<f32>,
+    seq_h: Vec<f32>,
 }
 
 impl FastState {
@@ -65,22 +77,46 @@ fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
 
 impl Layer {
     /// One cell update (PyTorch's equations, gates i, f, g, o), in place.
+    #[inline(always)]
     fn step(&self, x: &[f32], h: &mut [f32], c: &mut [f32], gates: &mut [f32]) {
-        let hd = self.hidden;
         gates.copy_from_slice(&self.bias);
-        for (xi, col) in x.iter().zip(self.w_ih_t.chunks_exact(4 * hd)) {
-            axpy(*xi, col, gates);
-        }
-        for (hj, col) in h.iter().zip(self.w_hh_t.chunks_exact(4 * hd)) {
-            axpy(*hj, col, gates);
-        }
+        gemv_acc(x, &self.w_ih_t, gates);
+        self.finish(h, c, gates);
+    }
+
+    /// The rest of a cell update once `gates` holds the bias and the input terms: the recurrent
+    /// terms, in the same order as [`Self::step`], then the activations.
+    #[inline(always)]
+    fn finish(&self, h: &mut [f32], c: &mut [f32], gates: &mut [f32]) {
+        gemv_acc(h, &self.w_hh_t, gates);
+        self.activate(h, c, gates);
+    }
+
+    /// The gates' activations and the cell update, once `gates` holds every term.
+    #[inline(always)]
+    fn activate(&self, h: &mut [f32], c: &mut [f32], gates: &[f32]) {
+        let hd = self.hidden;
+        // Every slice cut to `hd` first: the loop then runs without bounds checks, vectorised.
         let (gi, rest) = gates.split_at(hd);
         let (gf, rest) = rest.split_at(hd);
         let (gg, go) = rest.split_at(hd);
+        let (go, c, h) = (&go[..hd], &mut c[..hd], &mut h[..hd]);
         for j in 0..hd {
             let (i, f, g, o) = (sigmoid(gi[j]), sigmoid(gf[j]), tanh(gg[j]), sigmoid(go[j]));
             c[j] = f * c[j] + i * g;
             h[j] = o * tanh(c[j]);
+        }
+    }
+
+    /// The bias and input terms of every step of a window at once (`xs` `[WINDOW, in]` into
+    /// `gates` `[WINDOW, 4H]`), each gate summing its terms in the order [`Self::step`] does.
+    #[inline(always)]
+    fn project(&self, xs: &[f32], gates: &mut [f32]) {
+        let g4 = 4 * self.hidden;
+        let d = xs.len() / WINDOW;
+        for (g, x) in gates.chunks_exact_mut(g4).zip(xs.chunks_exact(d)) {
+            g.copy_from_slice(&self.bias);
+            gemv_acc(x, &self.w_ih_t, g);
         }
     }
 }
@@ -106,13 +142,51 @@ impl FastLstm {
     /// A zero state.
     pub fn zero_state(&self) -> FastState {
         let h = self.layers[0].hidden;
-        FastState { h: [vec![0.0; h], vec![0.0; h]], c: [vec![0.0; h], vec![0.0; h]], gates: vec![0.0; 4 * h] }
+        FastState {
+            h: [vec![0.0; h], vec![0.0; h]],
+            c: [vec![0.0; h], vec![0.0; h]],
+            gates: vec![0.0; 4 * h],
+            seq_gates: vec![0.0; WINDOW * 4 * h],
+            seq_h: vec![0.0; WINDOW * h],
+        }
     }
 
     /// One step from `state` (scaled inputs in, scaled X, Y out).
+    ///
+    /// On x86-64 CPUs with AVX-512 or AVX2 the same code runs compiled for those vector widths
+    /// (picked at run time): every lane does the same IEEE operations in the same order and no
+    /// multiply-add is fused, so the bits are those of the baseline and of wasm.
     pub fn step(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F.
+                return unsafe { self.step_avx512(x, state) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { self.step_avx2(x, state) };
+            }
+        }
+        self.step_portable(x, state)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn step_avx512(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] {
+        self.step_portable(x, state)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn step_avx2(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] {
+        self.step_portable(x, state)
+    }
+
+    #[inline(always)]
+    fn step_portable(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] {
         let hd = self.layers[0].hidden;
-        let FastState { h, c, gates } = state;
+        let FastState { h, c, gates, .. } = state;
         let [h0, h1] = h;
         let [c0, c1] = c;
         self.layers[0].step(&x, h0, c0, gates);
@@ -126,13 +200,113 @@ impl FastLstm {
         self.window_in(x, &mut self.zero_state())
     }
 
-    /// [`Self::window`] working in `scratch` (cleared first), allocating nothing.
+    /// [`Self::window`] working in `scratch` (cleared first), allocating nothing. Layer by layer
+    /// rather than step by step (the same sums in the same order, so the same bits as
+    /// [`Self::step`] ten times); vector widths as in [`Self::step`].
     pub fn window_in(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] {
-        scratch.clear();
-        let mut y = [0.0; 2];
-        for xk in x {
-            y = self.step(*xk, scratch);
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F.
+                return unsafe { self.window_avx512(x, scratch) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { self.window_avx2(x, scratch) };
+            }
         }
-        y
+        self.window_portable(x, scratch)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn window_avx512(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] {
+        self.window_portable(x, scratch)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn window_avx2(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] {
+        self.window_portable(x, scratch)
+    }
+
+    #[inline(always)]
+    fn window_portable(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] {
+        scratch.clear();
+        let hd = self.layers[0].hidden;
+        let FastState { h, c, seq_gates, seq_h, .. } = scratch;
+        let flat: [f32; 3 * WINDOW] = core::array::from_fn(|k| x[k / 3][k % 3]);
+        self.layers[0].project(&flat, seq_gates);
+        for (g, out) in seq_gates.chunks_exact_mut(4 * hd).zip(seq_h.chunks_exact_mut(hd)) {
+            self.layers[0].finish(&mut h[0], &mut c[0], g);
+            out.copy_from_slice(&h[0]);
+        }
+        self.layers[1].project(seq_h, seq_gates);
+        for g in seq_gates.chunks_exact_mut(4 * hd) {
+            self.layers[1].finish(&mut h[1], &mut c[1], g);
+        }
+        let h1 = &h[1];
+        [self.fc_b[0] + dot(&self.fc_w[..hd], h1), self.fc_b[1] + dot(&self.fc_w[hd..], h1)]
+    }
+
+    /// The windowed prediction of many windows at once: `out[b]` is [`Self::window`] of
+    /// `windows[b]`, bit for bit (each gate sums its terms in the same order), with every weight
+    /// tile shared by four windows while it is in registers. Vector widths as in [`Self::step`].
+    pub fn window_batch(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F.
+                return unsafe { self.window_batch_avx512(windows, state, out) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { self.window_batch_avx2(windows, state, out) };
+            }
+        }
+        self.window_batch_portable(windows, state, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn window_batch_avx512(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) {
+        self.window_batch_portable(windows, state, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn window_batch_avx2(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) {
+        self.window_batch_portable(windows, state, out)
+    }
+
+    #[inline(always)]
+    fn window_batch_portable(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) {
+        let (b, hd) = (windows.len(), self.layers[0].hidden);
+        let g4 = 4 * hd;
+        let BatchState { x, gates, h, c } = state;
+        gates.resize(b * g4, 0.0);
+        for v in h.iter_mut().chain(c.iter_mut()) {
+            v.clear();
+            v.resize(b * hd, 0.0);
+        }
+        for t in 0..WINDOW {
+            x.clear();
+            x.extend(windows.iter().flat_map(|w| w[t]));
+            for (l, layer) in self.layers.iter().enumerate() {
+                // bias, then the input terms, then the recurrent ones: the order of Layer::step.
+                for g in gates.chunks_exact_mut(g4) {
+                    g.copy_from_slice(&layer.bias);
+                }
+                let (input, d) = if l == 0 { (&x[..], 3) } else { (&h[0][..], hd) };
+                gemm_acc(input, d, &layer.w_ih_t, gates);
+                gemm_acc(&h[l], hd, &layer.w_hh_t, gates);
+                let (hl, cl) = (&mut h[l], &mut c[l]);
+                for ((g, hb), cb) in gates.chunks_exact(g4).zip(hl.chunks_exact_mut(hd)).zip(cl.chunks_exact_mut(hd)) {
+                    layer.activate(hb, cb, g);
+                }
+            }
+        }
+        out.clear();
+        out.extend(h[1].chunks_exact(hd).map(|h1| [self.fc_b[0] + dot(&self.fc_w[..hd], h1), self.fc_b[1] + dot(&self.fc_w[hd..], h1)]));
     }
 }
