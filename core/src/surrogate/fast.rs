@@ -21,6 +21,38 @@ struct Layer {
     bias: Vec<f32>,
 }
 
+/// A method that runs `$portable` (an `#[inline(always)]` method of [`FastLstm`] with the same
+/// arguments) compiled for AVX-512 or AVX2 when the CPU has them (picked at run time), else as
+/// built. The kernels do the same IEEE operations in the same order at every width and fuse no
+/// multiply-add, so every build gives the same bits (and those of wasm).
+macro_rules! simd_dispatch {
+    ($(#[$doc:meta])* $vis:vis fn $name:ident(&self $(, $arg:ident : $ty:ty)*) -> $ret:ty => $portable:ident) => {
+        $(#[$doc])*
+        $vis fn $name(&self $(, $arg: $ty)*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512(s: &FastLstm $(, $arg: $ty)*) -> $ret {
+                    s.$portable($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2(s: &FastLstm $(, $arg: $ty)*) -> $ret {
+                    s.$portable($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has AVX-512F.
+                    return unsafe { avx512(self $(, $arg)*) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2.
+                    return unsafe { avx2(self $(, $arg)*) };
+                }
+            }
+            self.$portable($($arg),*)
+        }
+    };
+}
+
 /// Buffers of a batched window pass ([`FastLstm::window_batch`]), sized on first use.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BatchState {
@@ -151,36 +183,13 @@ impl FastLstm {
         }
     }
 
-    /// One step from `state` (scaled inputs in, scaled X, Y out).
-    ///
-    /// On x86-64 CPUs with AVX-512 or AVX2 the same code runs compiled for those vector widths
-    /// (picked at run time): every lane does the same IEEE operations in the same order and no
-    /// multiply-add is fused, so the bits are those of the baseline and of wasm.
-    pub fn step(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F.
-                return unsafe { self.step_avx512(x, state) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2.
-                return unsafe { self.step_avx2(x, state) };
-            }
-        }
-        self.step_portable(x, state)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn step_avx512(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] {
-        self.step_portable(x, state)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn step_avx2(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] {
-        self.step_portable(x, state)
+    simd_dispatch! {
+        /// One step from `state` (scaled inputs in, scaled X, Y out).
+        ///
+        /// On x86-64 CPUs with AVX-512 or AVX2 the same code runs compiled for those vector widths
+        /// (picked at run time): every lane does the same IEEE operations in the same order and no
+        /// multiply-add is fused, so the bits are those of the baseline and of wasm.
+        pub fn step(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] => step_portable
     }
 
     #[inline(always)]
@@ -200,34 +209,11 @@ impl FastLstm {
         self.window_in(x, &mut self.zero_state())
     }
 
-    /// [`Self::window`] working in `scratch` (cleared first), allocating nothing. Layer by layer
-    /// rather than step by step (the same sums in the same order, so the same bits as
-    /// [`Self::step`] ten times); vector widths as in [`Self::step`].
-    pub fn window_in(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F.
-                return unsafe { self.window_avx512(x, scratch) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2.
-                return unsafe { self.window_avx2(x, scratch) };
-            }
-        }
-        self.window_portable(x, scratch)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn window_avx512(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] {
-        self.window_portable(x, scratch)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn window_avx2(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] {
-        self.window_portable(x, scratch)
+    simd_dispatch! {
+        /// [`Self::window`] working in `scratch` (cleared first), allocating nothing. Layer by layer
+        /// rather than step by step (the same sums in the same order, so the same bits as
+        /// [`Self::step`] ten times); vector widths as in [`Self::step`].
+        pub fn window_in(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] => window_portable
     }
 
     #[inline(always)]
@@ -249,34 +235,11 @@ impl FastLstm {
         [self.fc_b[0] + dot(&self.fc_w[..hd], h1), self.fc_b[1] + dot(&self.fc_w[hd..], h1)]
     }
 
-    /// The windowed prediction of many windows at once: `out[b]` is [`Self::window`] of
-    /// `windows[b]`, bit for bit (each gate sums its terms in the same order), with every weight
-    /// tile shared by four windows while it is in registers. Vector widths as in [`Self::step`].
-    pub fn window_batch(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F.
-                return unsafe { self.window_batch_avx512(windows, state, out) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2.
-                return unsafe { self.window_batch_avx2(windows, state, out) };
-            }
-        }
-        self.window_batch_portable(windows, state, out)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn window_batch_avx512(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) {
-        self.window_batch_portable(windows, state, out)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn window_batch_avx2(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) {
-        self.window_batch_portable(windows, state, out)
+    simd_dispatch! {
+        /// The windowed prediction of many windows at once: `out[b]` is [`Self::window`] of
+        /// `windows[b]`, bit for bit (each gate sums its terms in the same order), with every weight
+        /// tile shared by four windows while it is in registers. Vector widths as in [`Self::step`].
+        pub fn window_batch(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) -> () => window_batch_portable
     }
 
     #[inline(always)]
