@@ -57,9 +57,24 @@ impl Adam {
         let c2s = c2.sqrt();
         let eps = self.eps;
         for ((p, g), (m, v)) in params.iter_mut().zip(grad).zip(self.m.iter_mut().zip(self.v.iter_mut())) {
-            *m = B1 * *m + (1.0 - B1) * g;
-            *v = B2 * *v + (1.0 - B2) * g * g;
+            *m = flush(B1 * *m + (1.0 - B1) * g);
+            *v = flush(B2 * *v + (1.0 - B2) * g * g);
             *p -= step * *m / (v.sqrt() / c2s + eps);
         }
+    }
+}
+
+/// Moments below this are set to zero. A parameter whose gradient stays zero (a dead ReLU unit)
+/// has moments that decay by 0.9 and 0.999 per step into the subnormal range, where x86 floating
+/// point runs about a hundred times slower (Adam took 70 % of a CartPole DQN run); at 1e-30 a
+/// moment moves its parameter by less than 1e-20 per step.
+const TINY: f32 = 1e-30;
+
+#[inline(always)]
+fn flush(x: f32) -> f32 {
+    if x.abs() < TINY {
+        0.0
+    } else {
+        x
     }
 }
