@@ -49,7 +49,7 @@ pub fn gemm_acc(x: &[f32], d: usize, w: &[f32], y: &mut [f32]) {
     const ROWS: usize = 4;
     const TILE: usize = 64;
     let n = w.len() / d.max(1);
-    assert!(d > 0 && w.len() == d * n && x.len() % d == 0 && y.len() == x.len() / d * n, "gemm shape");
+    assert!(d > 0 && w.len() == d * n && x.len().is_multiple_of(d) && y.len() == x.len() / d * n, "gemm shape");
     let b = x.len() / d;
     let mut r0 = 0;
     while r0 + ROWS <= b {
