@@ -51,7 +51,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let samples: usize = specs.iter().map(|s| twin.run_trial(s).samples.len()).sum();
     let collect_s = t.elapsed().as_secs_f64();
 
-    let lstm = lstm_figures();
+    // Trial logs the LSTM figures scale by and train on.
+    let logs = bench_logs();
+    let lstm = lstm_figures(&logs);
     println!("twin step (10 Hz, 50 sub-steps)   {step_us:8.1} us");
     println!("twin steps per second             {:8.0}", 1e6 / step_us);
     println!("default train set (160 trials)    {collect_s:8.2} s for {samples} samples (settling included)");
@@ -64,7 +66,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let (fast_w, fast_s) = fast_figures();
     println!("lstm plain-Rust window, batch 1        {fast_w:8.1} us");
     println!("lstm plain-Rust stateful step, batch 1 {fast_s:8.1} us");
-    let fast_train_ms = fast_training_ms();
+    let fast_train_ms = fast_training_ms(&logs);
     println!(
         "lstm plain-Rust training, batch 128    {fast_train_ms:8.1} ms per batch ({:.0} windows/s, {} threads)",
         128e3 / fast_train_ms,
@@ -142,15 +144,14 @@ fn time_us(warm: usize, n: usize, mut f: impl FnMut()) -> f64 {
 }
 
 #[allow(deprecated)]
-fn lstm_figures() -> Vec<LstmFigures> {
+fn lstm_figures(logs: &[catheter_core::log::TrialLog]) -> Vec<LstmFigures> {
     use burn::prelude::*;
     use catheter_core::surrogate::train::{self, Engine, TrainConfig};
     use catheter_core::surrogate::{LstmNet, NetConfig, Scaling, Surrogate, WINDOW};
-    let logs = bench_logs();
     [("flex", Device::flex()), ("ndarray", Device::ndarray())]
         .into_iter()
         .map(|(backend, device)| {
-            let model = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(&logs), device: device.clone() };
+            let model = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(logs), device: device.clone() };
             let w1 = vec![0.5f32; WINDOW * 3];
             let w256 = vec![0.5f32; 256 * WINDOW * 3];
             let window_b1_us = time_us(20, 300, || {
@@ -167,7 +168,7 @@ fn lstm_figures() -> Vec<LstmFigures> {
             });
             // Training throughput: batches of real windows through burn's autodiff.
             let cfg = TrainConfig { engine: Engine::Burn, ..TrainConfig::default() };
-            let train_batch_ms = train::batch_ms(&logs, &NetConfig::default(), &cfg, &device.clone().autodiff(), 10);
+            let train_batch_ms = train::batch_ms(logs, &NetConfig::default(), &cfg, &device.clone().autodiff(), 10);
             LstmFigures { backend, window_b1_us, window_b256_us, step_b1_us, train_batch_ms }
         })
         .collect()
@@ -179,11 +180,11 @@ fn bench_logs() -> Vec<catheter_core::log::TrialLog> {
 }
 
 /// Milliseconds per training batch of 128 with the plain-Rust back-propagation through time.
-fn fast_training_ms() -> f64 {
+fn fast_training_ms(logs: &[catheter_core::log::TrialLog]) -> f64 {
     use catheter_core::surrogate::train::{self, Engine, TrainConfig};
     use catheter_core::surrogate::{cpu_device, NetConfig};
     let cfg = TrainConfig { engine: Engine::Fast, ..TrainConfig::default() };
-    train::batch_ms(&bench_logs(), &NetConfig::default(), &cfg, &cpu_device().autodiff(), 16)
+    train::batch_ms(logs, &NetConfig::default(), &cfg, &cpu_device().autodiff(), 16)
 }
 
 /// The plain-Rust forward pass (`surrogate::fast`): a window and a stateful step, batch 1.

@@ -337,6 +337,27 @@ impl FlatNet {
         &ws.out
     }
 
+    /// After [`Self::forward`]: the masked squared error `Σ m (p - y)²` of the outputs (`y`
+    /// `[n, T, outputs]` and `m` `[n, T]` batch-major), and its gradient's share
+    /// `m (p - y) / m_total` in `ws.d_out`.
+    pub fn output_error(&self, y: &[f32], m: &[f32], m_total: f32, ws: &mut Workspace) -> f64 {
+        let (n, outputs) = (ws.n, self.shape.outputs);
+        ws.d_out.clear();
+        ws.d_out.resize(WINDOW * n * outputs, 0.0);
+        let mut sum = 0.0f64;
+        for r in 0..n {
+            for s in 0..WINDOW {
+                let mk = m[r * WINDOW + s];
+                for k in 0..outputs {
+                    let e = ws.out[(s * n + r) * outputs + k] - y[(r * WINDOW + s) * outputs + k];
+                    sum += (mk * e * e) as f64;
+                    ws.d_out[(s * n + r) * outputs + k] = mk * e / m_total;
+                }
+            }
+        }
+        sum
+    }
+
     /// Loss and gradient of one shard after [`Self::forward`]: `Σ m (p - y)² / (2 m_total)` with
     /// `y` `[n, T, outputs]` and `m` `[n, T]` batch-major, `m_total` the mask's sum over the
     /// whole batch (so the shards' gradients add up to the batch's). The gradient goes to
@@ -347,19 +368,7 @@ impl FlatNet {
         let n = ws.n;
         ws.grad.clear();
         ws.grad.resize(len, 0.0);
-        ws.d_out.clear();
-        ws.d_out.resize(WINDOW * n * outputs, 0.0);
-        let mut loss = 0.0f64;
-        for r in 0..n {
-            for s in 0..WINDOW {
-                let mk = m[r * WINDOW + s];
-                for k in 0..outputs {
-                    let e = ws.out[(s * n + r) * outputs + k] - y[(r * WINDOW + s) * outputs + k];
-                    loss += (mk * e * e) as f64;
-                    ws.d_out[(s * n + r) * outputs + k] = mk * e / m_total;
-                }
-            }
-        }
+        let loss = self.output_error(y, m, m_total, ws);
         let (g_layers, g_fc) = ws.grad.split_at_mut(fc);
         let (g0, g1) = g_layers.split_at_mut(l1);
         let (fc_w, _) = self.params[fc..].split_at(outputs * hd);

@@ -111,9 +111,15 @@ impl Layer {
     /// One cell update (PyTorch's equations, gates i, f, g, o), in place.
     #[inline(always)]
     fn step(&self, x: &[f32], h: &mut [f32], c: &mut [f32], gates: &mut [f32]) {
+        self.input_terms(x, gates);
+        self.finish(h, c, gates);
+    }
+
+    /// The first part of a cell update: `gates` = the bias, then the input terms.
+    #[inline(always)]
+    fn input_terms(&self, x: &[f32], gates: &mut [f32]) {
         gates.copy_from_slice(&self.bias);
         gemv_acc(x, &self.w_ih_t, gates);
-        self.finish(h, c, gates);
     }
 
     /// The rest of a cell update once `gates` holds the bias and the input terms: the recurrent
@@ -147,8 +153,7 @@ impl Layer {
         let g4 = 4 * self.hidden;
         let d = xs.len() / WINDOW;
         for (g, x) in gates.chunks_exact_mut(g4).zip(xs.chunks_exact(d)) {
-            g.copy_from_slice(&self.bias);
-            gemv_acc(x, &self.w_ih_t, g);
+            self.input_terms(x, g);
         }
     }
 }

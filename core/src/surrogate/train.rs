@@ -41,7 +41,7 @@ impl std::str::FromStr for LossSteps {
 }
 
 /// Which implementation computes the gradients. Both run the same network, loss, Adam
-/// (burn's ε = 1e-5), schedule and data order; `core/tests/train.rs` checks that their
+/// (burn's ε = 1e-5), schedule and data order; `core/tests/bptt.rs` checks that their
 /// gradients agree.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -298,10 +298,13 @@ impl Step for FastStep<'_> {
     fn val_loss(&mut self) -> f64 {
         let (mut num, mut den) = (0.0f64, 0.0f64);
         let all: Vec<usize> = (0..self.val.len()).collect();
+        // Forward passes only (no dropout, no gradient).
+        let ws = &mut self.shards[0];
         for chunk in all.chunks(512) {
             let (x, y, m) = gather(self.val, chunk, self.loss);
             let m_total: f32 = m.iter().sum();
-            num += self.net.loss_grad(&x, &y, &m, None, &mut self.shards) * 2.0 * m_total.max(1.0) as f64;
+            self.net.forward(&x, chunk.len(), None, ws);
+            num += self.net.output_error(&y, &m, m_total.max(1.0), ws);
             den += 2.0 * m_total as f64;
         }
         num / den.max(1.0)
