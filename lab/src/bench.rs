@@ -19,6 +19,11 @@ pub struct Args {
     /// Also write the figures as JSON.
     #[arg(long, value_name = "FILE", global = true)]
     json: Option<PathBuf>,
+    /// Also time PyTorch on the same network, right after the plain-Rust figures: the Python
+    /// interpreter of an environment with torch installed (it runs
+    /// tools/pytorch_lstm_bench.py; see its docstring).
+    #[arg(long, value_name = "PYTHON")]
+    pytorch: Option<PathBuf>,
     #[command(subcommand)]
     what: Option<BenchCmd>,
 }
@@ -72,6 +77,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
         128e3 / fast_train_ms,
         catheter_core::surrogate::bptt::SHARDS
     );
+    let torch = match &a.pytorch {
+        Some(py) => {
+            let t = pytorch_figures(py)?;
+            println!("pytorch {} training, batch 128  {:8.1} ms per batch ({:.0} windows/s, {} threads)", t.version, t.train_ms, 128e3 / t.train_ms, t.threads);
+            println!("pytorch {} window, batch 1      {:8.1} us", t.version, t.window_us);
+            Some(t)
+        }
+        None => None,
+    };
     let (env_sur_us, env_twin_us, env_vec_us) = env_figures();
     println!("env step, surrogate plant (window)  {env_sur_us:8.1} us ({:.0} steps/s)", 1e6 / env_sur_us);
     println!("env step, {VEC_ENVS} surrogate envs batched {env_vec_us:8.1} us per env ({:.0} steps/s)", 1e6 / env_vec_us);
@@ -116,10 +130,48 @@ pub fn run(a: Args) -> Result<ExitCode> {
                 "lstm_fast_stateful_step_batch1_us": fast_s,
                 "lstm_fast_train_batch128_ms": fast_train_ms,
                 "lstm_fast_train_windows_per_s": 128e3 / fast_train_ms,
+                "pytorch": torch.as_ref().map(|t| serde_json::json!({
+                    "version": t.version,
+                    "threads": t.threads,
+                    "train_batch128_ms": t.train_ms,
+                    "window_batch1_us": t.window_us,
+                })),
             }),
         )?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// PyTorch's figures for the same network, from tools/pytorch_lstm_bench.py.
+struct TorchFigures {
+    version: String,
+    threads: u64,
+    train_ms: f64,
+    window_us: f64,
+}
+
+/// Run the PyTorch reference script with `python` and read the JSON line it ends with.
+fn pytorch_figures(python: &std::path::Path) -> Result<TorchFigures> {
+    use anyhow::{bail, Context};
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tools/pytorch_lstm_bench.py");
+    eprintln!("timing PyTorch ({} {script}) ...", python.display());
+    let out = std::process::Command::new(python)
+        .args([script, "--json"])
+        .output()
+        .with_context(|| format!("running {}", python.display()))?;
+    if !out.status.success() {
+        bail!("{} {script} failed ({}): {}", python.display(), out.status, String::from_utf8_lossy(&out.stderr).trim());
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().last().unwrap_or_default();
+    let v: serde_json::Value = serde_json::from_str(line).with_context(|| format!("reading the last line of {script}'s output: {line:?}"))?;
+    let num = |k: &str| v[k].as_f64().with_context(|| format!("{script}: no number {k:?} in {line}"));
+    Ok(TorchFigures {
+        version: v["torch"].as_str().unwrap_or("?").split('+').next().unwrap_or("?").to_string(),
+        threads: v["threads"].as_u64().unwrap_or(0),
+        train_ms: num("train_batch128_ms")?,
+        window_us: num("window_batch1_us")?,
+    })
 }
 
 /// The LSTM's speed on one backend.
