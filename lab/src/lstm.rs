@@ -174,6 +174,10 @@ pub struct ValidateArgs {
     /// Also write the figures as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Also write every sample's prediction as CSV (trial file, time, commands, measured and
+    /// predicted position, Euclidean error), to plot where the error lies.
+    #[arg(long, value_name = "FILE")]
+    residuals: Option<PathBuf>,
 }
 
 /// Predict every sample of `logs` from its window; returns (predictions, measurements).
@@ -182,11 +186,31 @@ pub fn predict_logs(model: &Surrogate, logs: &[TrialLog]) -> (Vec<[f64; 2]>, Vec
     (model.predict_logs(logs), real)
 }
 
+/// One CSV row per sample: `trial,t_s,Servo1,Servo2,Servo3,X,Y,pred_X,pred_Y,error_mm`.
+fn write_residuals(path: &Path, files: &[PathBuf], logs: &[TrialLog], pred: &[[f64; 2]]) -> Result<()> {
+    use std::fmt::Write as _;
+    let mut out = String::from("trial,t_s,Servo1,Servo2,Servo3,X,Y,pred_X,pred_Y,error_mm\n");
+    let rows = logs.iter().zip(files).flat_map(|(l, f)| l.samples.iter().map(move |s| (f, s)));
+    for ((f, s), p) in rows.zip(pred) {
+        let name = f.file_name().map(|n| n.to_string_lossy()).unwrap_or_default();
+        let e = (s.x_mm - p[0]).hypot(s.y_mm - p[1]);
+        writeln!(
+            out,
+            "{name},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            s.t_s, s.servo1_deg, s.servo2_deg, s.servo3_deg, s.x_mm, s.y_mm, p[0], p[1], e
+        )?;
+    }
+    std::fs::write(path, out).with_context(|| format!("writing {}", path.display()))
+}
+
 pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let model = load_model(&a.model)?;
     let logs = load_logs(&a.data)?;
     let (pred, real) = predict_logs(&model, &logs);
     let acc = Accuracy::of(&pred, &real);
+    if let Some(p) = &a.residuals {
+        write_residuals(p, &crate::check::csv_files(&a.data)?, &logs, &pred)?;
+    }
     let hyst = catheter_core::surrogate::hysteresis_test(&model, &a.effects, a.seed);
     println!("{} on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
     println!();

@@ -73,7 +73,7 @@ fn train_validate_export_import_an_lstm_end_to_end() {
     assert_eq!(t["epochs"], 2);
     assert_eq!(t["history"].as_array().unwrap().len(), 2);
 
-    let o = catheter().args(["validate", "lstm", "--model"]).arg(p("m.safetensors")).arg("--data").arg(p("test")).arg("--json").arg(p("v.json")).output().unwrap();
+    let o = catheter().args(["validate", "lstm", "--model"]).arg(p("m.safetensors")).arg("--data").arg(p("test")).arg("--json").arg(p("v.json")).arg("--residuals").arg(p("r.csv")).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("Table I") && out.contains("Hysteresis test"), "{out}");
@@ -88,6 +88,13 @@ fn train_validate_export_import_an_lstm_end_to_end() {
     }
     assert!(v["max_abs_error_mm"].as_f64().unwrap() > 0.0);
     assert!(v["samples"].as_u64().unwrap() > 400);
+    // One residual row per sample; their Euclidean errors give the table's overall RMSE
+    // (the mean over both axes of the squared error: half the mean squared Euclidean error).
+    let csv = std::fs::read_to_string(p("r.csv")).unwrap();
+    let errors: Vec<f64> = csv.lines().skip(1).map(|l| l.rsplit(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(errors.len() as u64, v["samples"].as_u64().unwrap());
+    let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / (2.0 * errors.len() as f64)).sqrt();
+    assert!((rmse - v["rmse_mm"]["overall"].as_f64().unwrap()).abs() < 1e-3, "{rmse} against {}", v["rmse_mm"]["overall"]);
     let h = v["hysteresis"].as_array().unwrap();
     assert_eq!(h.len(), 3);
     assert!(h.iter().all(|r| r["path"].is_string() && r["real_mm"].is_array() && r["pred_mm"].is_array() && r["error_mm"].is_number()));
