@@ -5,6 +5,46 @@
 //! machine but the last bits may differ between CPUs of different SIMD generations; the
 //! inference passes that must agree everywhere use [`crate::kernels`] instead.
 
+/// Run two independent closures, on two threads natively (rayon's pool) and one after the other
+/// in wasm. Each computes exactly what it would alone, so the results never depend on threads.
+pub fn join<A, B, RA, RB>(a: A, b: B) -> (RA, RB)
+where
+    A: FnOnce() -> RA + Send,
+    B: FnOnce() -> RB + Send,
+    RA: Send,
+    RB: Send,
+{
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        rayon::join(a, b)
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        (a(), b())
+    }
+}
+
+/// [`join`] when `parallel`, else the two closures in turn: waking a pool thread costs some
+/// tens of microseconds, more than a small product takes.
+pub fn join_if<A, B, RA, RB>(parallel: bool, a: A, b: B) -> (RA, RB)
+where
+    A: FnOnce() -> RA + Send,
+    B: FnOnce() -> RB + Send,
+    RA: Send,
+    RB: Send,
+{
+    if parallel {
+        join(a, b)
+    } else {
+        (a(), b())
+    }
+}
+
+/// Multiply-adds from which two products are worth two threads ([`join_if`]). On this project's
+/// 2-core machine TD3's critic passes (256 × 6-256-256-1, 17 M) gain 16 % of a training run;
+/// DQN's (64-128 × 33-68 k) gain nothing.
+pub const PARALLEL_WORK: usize = 1 << 23;
+
 /// `c = a b (+ c if accumulate)` with `a` `[m, k]`, `b` `[k, n]`, `c` `[m, n]`, all row-major;
 /// `ta`/`tb` read `a`/`b` transposed (then `a` is stored `[k, m]`, `b` `[n, k]`).
 #[allow(clippy::too_many_arguments)]
@@ -46,20 +86,70 @@ impl Adam {
         Adam { eps, ..Adam::new(n, lr) }
     }
 
-    /// One step over all parameters.
+    /// One step over all parameters (compiled for AVX-512 or AVX2 when the CPU has them, picked
+    /// at run time: each parameter's update is the same IEEE operations at every width, and
+    /// Rust fuses no multiply-add, so every build gives the same bits).
     pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
-        const B1: f32 = 0.9;
-        const B2: f32 = 0.999;
         self.t += 1;
-        let c1 = 1.0 - B1.powi(self.t);
-        let c2 = 1.0 - B2.powi(self.t);
-        let step = self.lr / c1;
-        let c2s = c2.sqrt();
-        let eps = self.eps;
-        for ((p, g), (m, v)) in params.iter_mut().zip(grad).zip(self.m.iter_mut().zip(self.v.iter_mut())) {
-            *m = flush(B1 * *m + (1.0 - B1) * g);
-            *v = flush(B2 * *v + (1.0 - B2) * g * g);
-            *p -= step * *m / (v.sqrt() / c2s + eps);
+        let n = params.len();
+        Coeffs::at(self.t, self.lr, self.eps).apply(params, grad, &mut self.m[..n], &mut self.v[..n]);
+    }
+}
+
+/// One Adam step's scalar factors.
+#[derive(Clone, Copy)]
+struct Coeffs {
+    step: f32,
+    c2s: f32,
+    eps: f32,
+}
+
+impl Coeffs {
+    const B1: f32 = 0.9;
+    const B2: f32 = 0.999;
+
+    fn at(t: i32, lr: f32, eps: f32) -> Self {
+        let c1 = 1.0 - Self::B1.powi(t);
+        let c2 = 1.0 - Self::B2.powi(t);
+        Coeffs { step: lr / c1, c2s: c2.sqrt(), eps }
+    }
+
+    fn apply(self, params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512(k: Coeffs, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+                k.portable(p, g, m, v)
+            }
+            #[target_feature(enable = "avx2")]
+            unsafe fn avx2(k: Coeffs, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+                k.portable(p, g, m, v)
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F.
+                return unsafe { avx512(self, params, grad, m, v) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { avx2(self, params, grad, m, v) };
+            }
+        }
+        self.portable(params, grad, m, v)
+    }
+
+    #[inline(always)]
+    fn portable(self, params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let Coeffs { step, c2s, eps } = self;
+        let (b1, b2) = (Self::B1, Self::B2);
+        let n = params.len();
+        let (grad, m, v) = (&grad[..n], &mut m[..n], &mut v[..n]);
+        for i in 0..n {
+            let g = grad[i];
+            let mi = flush(b1 * m[i] + (1.0 - b1) * g);
+            let vi = flush(b2 * v[i] + (1.0 - b2) * g * g);
+            m[i] = mi;
+            v[i] = vi;
+            params[i] -= step * mi / (vi.sqrt() / c2s + eps);
         }
     }
 }

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::agents::Controller;
 use crate::env::{distance, random_command, CatheterEnv, Observation, Plant};
-use crate::rig::ServoCommand;
+use crate::rig::{ServoCommand, MAX_STEP_DEG};
 use crate::rng::Rng;
 
 /// The paper's regulation goal, mm.
@@ -29,6 +29,9 @@ pub struct Episode {
     pub success: bool,
     /// Steps taken.
     pub steps: usize,
+    /// The fewest steps of at most [`MAX_STEP_DEG`] per servo from `start` to the configuration
+    /// the episode ended in: `ceil(max(|Δθ1|, |Δθ3|) / 5 deg)` (θ2 moves with θ1).
+    pub min_steps: usize,
     /// `|ex|, |ey|` at the end, mm (the tip's position, before any observation noise).
     pub final_error_mm: [f64; 2],
     /// Tip positions (before observation noise), mm, from the reset on.
@@ -55,6 +58,8 @@ pub struct RegulationSummary {
     pub success_rate: f64,
     /// Mean steps of the successful episodes.
     pub avg_steps_to_success: f64,
+    /// Mean of their [`Episode::min_steps`]: the 5 deg/step limit's lower bound on the steps.
+    pub avg_min_steps: f64,
     /// Over successes.
     pub final_error_mm: FinalError,
 }
@@ -93,9 +98,17 @@ pub fn regulation<P: Plant>(
         let (success, o) = run_episode(env, ctrl, o, |p| traj.push(p));
         let p = env.true_position_mm();
         let e = [(p[0] - goal_mm[0]).abs(), (p[1] - goal_mm[1]).abs()];
-        episodes.push(Episode { start, success, steps: o.t, final_error_mm: e, trajectory_mm: traj });
+        let min_steps = min_steps(start.clamped(), o.command);
+        episodes.push(Episode { start, success, steps: o.t, min_steps, final_error_mm: e, trajectory_mm: traj });
     }
     (summarise(&episodes), episodes)
+}
+
+/// The fewest steps of at most [`MAX_STEP_DEG`] per servo from `a` to `b`.
+pub fn min_steps(a: ServoCommand, b: ServoCommand) -> usize {
+    let d = (a.servo1_deg - b.servo1_deg).abs().max((a.servo3_deg - b.servo3_deg).abs());
+    // A hair below a whole step counts as that step (the servo sums carry rounding).
+    libm::ceil(d / MAX_STEP_DEG - 1e-9).max(0.0) as usize
 }
 
 /// Validation episodes (for model selection during training, never the evaluation's):
@@ -121,6 +134,7 @@ pub fn summarise(episodes: &[Episode]) -> RegulationSummary {
         episodes: episodes.len(),
         success_rate: ok.len() as f64 / episodes.len().max(1) as f64,
         avg_steps_to_success: mean(&|e| e.steps as f64),
+        avg_min_steps: mean(&|e| e.min_steps as f64),
         final_error_mm: FinalError {
             x: mean(&|e| e.final_error_mm[0]),
             y: mean(&|e| e.final_error_mm[1]),

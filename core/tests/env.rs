@@ -111,6 +111,23 @@ fn the_baseline_regulates_to_the_papers_goal() {
     let (sum, _) = tasks::regulation(&mut e, &mut c, &starts, tasks::REGULATION_GOAL_MM, 1);
     assert!(sum.success_rate >= 0.9, "{sum:?}");
     assert!(sum.final_error_mm.norm < 0.02, "{sum:?}");
+    // No controller beats the 5 deg/step bound to where it ended.
+    assert!(sum.avg_steps_to_success >= sum.avg_min_steps && sum.avg_min_steps > 0.0, "{sum:?}");
+}
+
+#[test]
+fn min_steps_is_the_5_deg_per_step_bound_of_the_larger_servo_move() {
+    let c = ServoCommand::new;
+    assert_eq!(tasks::min_steps(c(0.0, 0.0), c(0.0, 0.0)), 0);
+    assert_eq!(tasks::min_steps(c(0.0, 0.0), c(10.0, 0.0)), 2);
+    assert_eq!(tasks::min_steps(c(0.0, 0.0), c(-10.5, 3.0)), 3);
+    assert_eq!(tasks::min_steps(c(-40.0, 80.0), c(-38.0, 60.0)), 4);
+    // Ten steps of 5 deg summed in floating point still count as ten.
+    let mut a = -45.0;
+    for _ in 0..10 {
+        a += 5.0 * (1.0 - 1e-15);
+    }
+    assert_eq!(tasks::min_steps(c(-45.0, 0.0), c(a, 0.0)), 10);
 }
 
 #[test]

@@ -4,7 +4,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::log::TrialLog;
 use catheter_core::rig::effects::Effects;
-use catheter_core::surrogate::metrics::Accuracy;
+use catheter_core::surrogate::metrics::{Accuracy, ErrorSplit};
 use catheter_core::surrogate::train::{self, Engine, LossSteps, TrainConfig};
 use catheter_core::surrogate::{cpu_device, weights, NetConfig, Scaling, Surrogate};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -208,6 +208,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let logs = load_logs(&a.data)?;
     let (pred, real) = predict_logs(&model, &logs);
     let acc = Accuracy::of(&pred, &real);
+    let commands: Vec<[f64; 3]> = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect();
+    let starts: Vec<bool> = logs.iter().flat_map(|l| (0..l.samples.len()).map(|k| k == 0)).collect();
+    let split = ErrorSplit::of(&pred, &real, &commands, &starts);
     if let Some(p) = &a.residuals {
         write_residuals(p, &crate::check::csv_files(&a.data)?, &logs, &pred)?;
     }
@@ -223,6 +226,11 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     println!("  <= 2 mm                                           {:7.1} %       (98.7 %)", 100.0 * acc.coverage.le_2mm);
     println!("  <= 3 mm                                           {:7.1} %       (99.8 %)", 100.0 * acc.coverage.le_3mm);
     println!("  max |error| [mm]                                  {:7.2}         (3.84)", acc.max_abs_error_mm);
+    println!();
+    println!("Where the error lies                                 samples     RMSE [mm]");
+    println!("  window of 10 equal commands (held)                 {:7}     {:7.3}", split.held_samples, split.held_rmse_mm);
+    println!("  other samples (moving)                             {:7}     {:7.3}", split.moving_samples, split.moving_rmse_mm);
+    println!("  worst 1 % of samples: {:.1} % of the squared error", 100.0 * split.worst_1pct_share);
     println!();
     println!("Table III: real vs predicted, first 5 steps of {}", a.data.display());
     println!("  t [s]   real X   real Y   pred X   pred Y");
@@ -243,6 +251,7 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     if let Some(p) = &a.json {
         let mut v = serde_json::to_value(&acc)?;
         v["hysteresis"] = serde_json::to_value(&hyst)?;
+        v["error_split"] = serde_json::to_value(&split)?;
         v["model"] = a.model.display().to_string().into();
         v["data"] = a.data.display().to_string().into();
         crate::write_json(p, &v)?;

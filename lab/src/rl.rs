@@ -283,7 +283,10 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         "Regulation to ({}, {}) mm on the {}, {} initial states (seed {}), ε = {} mm, Tmax = 150, {noise}",
         goal[0], goal[1], a.common.plant, a.episodes, a.starts_seed, a.epsilon
     );
-    println!("{:<10} {:>9} {:>11} {:>10} {:>10} {:>10} {:>8}", "agent", "success", "avg steps", "|ex| mm", "|ey| mm", "|e| mm", "time s");
+    println!(
+        "{:<10} {:>9} {:>11} {:>7} {:>7} {:>10} {:>10} {:>10} {:>8}",
+        "agent", "success", "avg steps", "bound", "/bound", "|ex| mm", "|ey| mm", "|e| mm", "time s"
+    );
     let mut out = Vec::new();
     for (name, ctrl) in a.common.agent.iter().zip(ctrls.iter_mut()) {
         let t = Instant::now();
@@ -293,8 +296,16 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         })?;
         let f = &sum.final_error_mm;
         println!(
-            "{:<10} {:>8.1}% {:>11.2} {:>10.3} {:>10.3} {:>10.3} {:>8.1}",
-            name, 100.0 * sum.success_rate, sum.avg_steps_to_success, f.x, f.y, f.norm, t.elapsed().as_secs_f64()
+            "{:<10} {:>8.1}% {:>11.2} {:>7.2} {:>7.2} {:>10.3} {:>10.3} {:>10.3} {:>8.1}",
+            name,
+            100.0 * sum.success_rate,
+            sum.avg_steps_to_success,
+            sum.avg_min_steps,
+            sum.avg_steps_to_success / sum.avg_min_steps,
+            f.x,
+            f.y,
+            f.norm,
+            t.elapsed().as_secs_f64()
         );
         out.push(serde_json::json!({"agent": name, "summary": sum, "episodes": eps}));
     }

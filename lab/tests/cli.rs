@@ -88,6 +88,8 @@ fn train_validate_export_import_an_lstm_end_to_end() {
     }
     assert!(v["max_abs_error_mm"].as_f64().unwrap() > 0.0);
     assert!(v["samples"].as_u64().unwrap() > 400);
+    let split = &v["error_split"];
+    assert_eq!(split["held_samples"].as_u64().unwrap() + split["moving_samples"].as_u64().unwrap(), v["samples"].as_u64().unwrap());
     // One residual row per sample; their Euclidean errors give the table's overall RMSE
     // (the mean over both axes of the squared error: half the mean squared Euclidean error).
     let csv = std::fs::read_to_string(p("r.csv")).unwrap();

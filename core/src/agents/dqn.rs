@@ -9,6 +9,7 @@ use super::mlp::{clip_grad_norm, Adam, Cache, Mlp, OutAct};
 use super::replay::{Batch, Replay};
 use super::{episode_seed, Episodes, Progress, RlEnv, Selection};
 use crate::rng::Rng;
+use crate::linalg::{join_if, PARALLEL_WORK};
 
 /// Every hyperparameter of a DQN run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -169,8 +170,9 @@ pub fn train(
             for _ in 0..cfg.gradient_steps {
                 replay.sample(cfg.batch, &mut rng, &mut batch);
                 let n = cfg.batch;
-                target.forward_batch(&batch.next, n, &mut tcache);
-                q.forward_batch(&batch.obs, n, &mut cache);
+                // The target's and the online network's passes are independent: two threads.
+                let big = n * q.macs() >= PARALLEL_WORK;
+                join_if(big, || target.forward_batch(&batch.next, n, &mut tcache), || q.forward_batch(&batch.obs, n, &mut cache));
                 // dL/dQ: only the taken action's output gets a (Huber) gradient, mean over batch.
                 let mut dq = vec![0.0f32; n * n_act];
                 let (qs, qt) = (cache.output(), tcache.output());

@@ -9,7 +9,7 @@
 
 use crate::kernels::{axpy, gemv_acc, tanh};
 pub use crate::linalg::Adam;
-use crate::linalg::gemm;
+use crate::linalg::{gemm, join_if, PARALLEL_WORK};
 use crate::rng::Rng;
 
 /// The output layer's activation.
@@ -135,29 +135,45 @@ impl Mlp {
             let (wo, bo) = self.offsets(l);
             let (nin, nout) = (self.sizes[l], self.sizes[l + 1]);
             let a = &cache.acts[l];
-            if let Some(g) = grad.as_deref_mut() {
-                // dW = aᵀ δ, db = Σ_rows δ.
+            let w = &self.params[wo..bo];
+            // dW = aᵀ δ and db = Σ_rows δ; δ_prev = δ Wᵀ: independent, so on two threads.
+            let param_grad = |g: &mut [f32]| {
                 gemm(nin, n, nout, a, true, &delta, false, &mut g[wo..bo], true);
                 for row in delta.chunks_exact(nout) {
                     axpy(1.0, row, &mut g[bo..bo + nout]);
                 }
-            }
+            };
             if l == 0 && !want_dx {
+                if let Some(g) = grad.as_deref_mut() {
+                    param_grad(g);
+                }
                 return None;
             }
-            // δ_prev = δ Wᵀ, then through the ReLU of layer l - 1 (none for the input).
-            let mut prev = vec![0.0f32; n * nin];
-            gemm(n, nout, nin, &delta, false, &self.params[wo..bo], true, &mut prev, false);
-            if l > 0 {
-                for (d, v) in prev.iter_mut().zip(a) {
-                    if *v <= 0.0 {
-                        *d = 0.0;
+            let input_grad = || {
+                let mut prev = vec![0.0f32; n * nin];
+                gemm(n, nout, nin, &delta, false, w, true, &mut prev, false);
+                // Through the ReLU of layer l - 1 (none for the input).
+                if l > 0 {
+                    for (d, v) in prev.iter_mut().zip(a) {
+                        if *v <= 0.0 {
+                            *d = 0.0;
+                        }
                     }
                 }
-            }
+                prev
+            };
+            let prev = match grad.as_deref_mut() {
+                Some(g) => join_if(n * nin * nout >= PARALLEL_WORK, || param_grad(g), input_grad).1,
+                None => input_grad(),
+            };
             delta = prev;
         }
         Some(delta)
+    }
+
+    /// Multiply-adds of one sample's forward pass.
+    pub fn macs(&self) -> usize {
+        self.sizes.windows(2).map(|w| w[0] * w[1]).sum()
     }
 
     /// Polyak update of a target network: `self = τ src + (1 - τ) self`.
@@ -170,7 +186,17 @@ impl Mlp {
 
 /// Scale `grad` so that its L2 norm is at most `max_norm` (PyTorch's `clip_grad_norm_`).
 pub fn clip_grad_norm(grad: &mut [f32], max_norm: f32) {
-    let norm = grad.iter().map(|g| (g * g) as f64).sum::<f64>().sqrt() as f32;
+    // The squares summed in f64 over eight interleaved lanes (one sequential sum is a chain of
+    // dependent adds, 8 % of a CartPole run); the norm is rounded to f32 before it is used.
+    let mut lanes = [0.0f64; 8];
+    let chunks = grad.chunks_exact(8);
+    let tail: f64 = chunks.remainder().iter().map(|g| (g * g) as f64).sum();
+    for c in chunks {
+        for (l, g) in lanes.iter_mut().zip(c) {
+            *l += (g * g) as f64;
+        }
+    }
+    let norm = (lanes.iter().sum::<f64>() + tail).sqrt() as f32;
     if norm > max_norm {
         let s = max_norm / (norm + 1e-6);
         grad.iter_mut().for_each(|g| *g *= s);

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::mlp::{Adam, Cache, Mlp, OutAct};
 use super::replay::{Batch, Replay};
 use super::{episode_seed, Episodes, Progress, RlEnv, Selection};
+use crate::linalg::{join_if, PARALLEL_WORK};
 use crate::rng::Rng;
 
 /// Every hyperparameter of a TD3 run.
@@ -159,7 +160,7 @@ pub fn train(
     let mut replay = Replay::new(cfg.buffer, od, ad);
     let mut batch = Batch::default();
     let (mut ca, mut cq, mut ct) = (Cache::default(), [Cache::default(), Cache::default()], Cache::default());
-    let mut grad_c = vec![0.0f32; critics[0].params.len()];
+    let mut grad_c = [vec![0.0f32; critics[0].params.len()], vec![0.0f32; critics[1].params.len()]];
     let mut grad_a = vec![0.0f32; actor.params.len()];
     // Noise scales in the agent's [-1, 1] units (per dimension).
     let unit = |v: f32| -> Vec<f32> { high.iter().map(|h| v / h).collect() };
@@ -203,21 +204,24 @@ pub fn train(
             *a = (*a + eps).clamp(-1.0, 1.0);
         }
         let next_sa = concat(&batch.next, od, &next_a, ad, n);
-        critics_t[0].forward_batch(&next_sa, n, &mut cq[0]);
-        let q1t = cq[0].output().to_vec();
-        critics_t[1].forward_batch(&next_sa, n, &mut cq[1]);
+        // The two critics never read each other: each pair of passes runs on two threads.
+        let [cq0, cq1] = &mut cq;
+        let big = n * critics[0].macs() >= PARALLEL_WORK;
+        join_if(big, || critics_t[0].forward_batch(&next_sa, n, cq0), || critics_t[1].forward_batch(&next_sa, n, cq1));
         let y: Vec<f32> = (0..n)
-            .map(|i| batch.rew[i] + cfg.gamma * (1.0 - batch.done[i]) * q1t[i].min(cq[1].output()[i]))
+            .map(|i| batch.rew[i] + cfg.gamma * (1.0 - batch.done[i]) * cq0.output()[i].min(cq1.output()[i]))
             .collect();
         let sa = concat(&batch.obs, od, &batch.act, ad, n);
-        for c in 0..2 {
-            critics[c].forward_batch(&sa, n, &mut cq[c]);
+        let update = |critic: &mut Mlp, opt: &mut Adam, cache: &mut Cache, grad: &mut Vec<f32>| {
+            critic.forward_batch(&sa, n, cache);
             // MSE: dL/dQ = 2 (Q - y) / n.
-            let dq: Vec<f32> = cq[c].output().iter().zip(&y).map(|(q, y)| 2.0 * (q - y) / n as f32).collect();
-            grad_c.fill(0.0);
-            critics[c].backward(&cq[c], &dq, Some(&mut grad_c), false);
-            critic_opt[c].step(&mut critics[c].params, &grad_c);
-        }
+            let dq: Vec<f32> = cache.output().iter().zip(&y).map(|(q, y)| 2.0 * (q - y) / n as f32).collect();
+            grad.fill(0.0);
+            critic.backward(cache, &dq, Some(grad), false);
+            opt.step(&mut critic.params, grad);
+        };
+        let ([c0, c1], [o0, o1], [g0, g1]) = (&mut critics, &mut critic_opt, &mut grad_c);
+        join_if(big, || update(c0, o0, cq0, g0), || update(c1, o1, cq1, g1));
         updates += 1;
 
         // Delayed actor: maximise Q_1(s, μ(s)); then move the targets.

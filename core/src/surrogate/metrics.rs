@@ -68,6 +68,54 @@ impl Accuracy {
     }
 }
 
+/// Where the error lies: the samples whose whole window holds one command (a window model sees
+/// the same input for all of them, so what history does to the tip beyond the window shows up
+/// here as error no such model can remove) against the rest, and how concentrated the error is.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ErrorSplit {
+    /// Samples whose last [`super::WINDOW`] commands are all equal.
+    pub held_samples: usize,
+    /// Their RMSE (overall, as in [`Accuracy`]).
+    pub held_rmse_mm: f64,
+    /// The other samples.
+    pub moving_samples: usize,
+    /// Their RMSE.
+    pub moving_rmse_mm: f64,
+    /// Share of the summed squared error carried by the worst 1 % of samples.
+    pub worst_1pct_share: f64,
+}
+
+impl ErrorSplit {
+    /// Split the errors of `pred` against `real`; `commands[k]` is sample `k`'s servo command
+    /// and `trial_start[k]` whether it opens a trial (the window does not reach across trials).
+    pub fn of(pred: &[[f64; 2]], real: &[[f64; 2]], commands: &[[f64; 3]], trial_start: &[bool]) -> ErrorSplit {
+        assert!(pred.len() == real.len() && real.len() == commands.len() && commands.len() == trial_start.len());
+        let window = super::WINDOW;
+        let (mut held, mut moving) = ((0usize, 0.0f64), (0usize, 0.0f64));
+        let mut sq = Vec::with_capacity(pred.len());
+        let mut run = 0usize; // consecutive equal commands ending at k, within the trial
+        for k in 0..pred.len() {
+            run = if trial_start[k] || commands[k] != commands[k - 1] { 1 } else { run + 1 };
+            let e2 = (pred[k][0] - real[k][0]).powi(2) + (pred[k][1] - real[k][1]).powi(2);
+            let bin = if run >= window { &mut held } else { &mut moving };
+            bin.0 += 1;
+            bin.1 += e2;
+            sq.push(e2);
+        }
+        let rmse = |(n, s): (usize, f64)| if n == 0 { 0.0 } else { (s / (2.0 * n as f64)).sqrt() };
+        sq.sort_by(|a, b| b.total_cmp(a));
+        let total: f64 = sq.iter().sum();
+        let worst: f64 = sq[..sq.len() / 100].iter().sum();
+        ErrorSplit {
+            held_samples: held.0,
+            held_rmse_mm: rmse(held),
+            moving_samples: moving.0,
+            moving_rmse_mm: rmse(moving),
+            worst_1pct_share: if total > 0.0 { worst / total } else { 0.0 },
+        }
+    }
+}
+
 /// One approach of the hysteresis test: where the twin ended and where the model says.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HysteresisRow {
@@ -79,4 +127,32 @@ pub struct HysteresisRow {
     pub pred_mm: [f64; 2],
     /// Euclidean distance between them, mm.
     pub error_mm: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_split_bins_held_windows_per_trial_and_finds_the_worst_percent() {
+        // Two trials of 12 samples, one command each: samples 9, 10, 11 of each are held; a
+        // new trial restarts the count even with the same command.
+        let n = 24;
+        let commands = vec![[1.0, 2.0, 3.0]; n];
+        let starts: Vec<bool> = (0..n).map(|k| k % 12 == 0).collect();
+        let real = vec![[0.0, 0.0]; n];
+        // Held samples are 0.3 mm off in X, moving ones 0.1 mm, one moving sample 10 mm.
+        let pred: Vec<[f64; 2]> = (0..n).map(|k| [if k % 12 >= 9 { 0.3 } else if k == 4 { 10.0 } else { 0.1 }, 0.0]).collect();
+        let s = ErrorSplit::of(&pred, &real, &commands, &starts);
+        assert_eq!((s.held_samples, s.moving_samples), (6, 18));
+        assert!((s.held_rmse_mm - (0.09f64 / 2.0).sqrt()).abs() < 1e-12);
+        let moving = ((17.0 * 0.01 + 100.0) / 36.0f64).sqrt();
+        assert!((s.moving_rmse_mm - moving).abs() < 1e-12);
+        // 1 % of 24 samples rounds down to none.
+        assert_eq!(s.worst_1pct_share, 0.0);
+        let many = 200;
+        let p: Vec<[f64; 2]> = (0..many).map(|k| [if k < 2 { 3.0 } else { 1.0 }, 0.0]).collect();
+        let s = ErrorSplit::of(&p, &vec![[0.0; 2]; many], &vec![[0.0; 3]; many], &vec![false; many].iter().enumerate().map(|(k, _)| k == 0).collect::<Vec<_>>());
+        assert!((s.worst_1pct_share - 18.0 / (18.0 + 198.0)).abs() < 1e-12);
+    }
 }
