@@ -152,7 +152,7 @@ fn trial(set: ProtocolSet, seed: u64, i: usize) -> TrialSpec {
         }
     };
     // Servo3: discrete and continuous take turns within each Servo1 kind.
-    let (s3, name3): (Vec<f64>, String) = if (i / 3) % 2 == 0 {
+    let (s3, name3): (Vec<f64>, String) = if (i / 3).is_multiple_of(2) {
         let level = 8.0 * r.below(12) as f64;
         (vec![level; n], format!("s3-{level:.0}deg"))
     } else {

@@ -68,7 +68,7 @@ fn bar(total: usize) -> ProgressBar {
 fn report(bar: &ProgressBar, p: &Progress, history: &mut Vec<Progress>) {
     bar.set_position(p.step as u64);
     bar.set_message(format!("ep {} return {:.1} (mean {:.1}) success {:.0} %", p.episodes, p.last_return, p.mean_return, 100.0 * p.success_rate));
-    if bar.is_hidden() && p.episodes % 50 == 0 {
+    if bar.is_hidden() && p.episodes.is_multiple_of(50) {
         println!(
             "step {:>7}/{}: episode {:>5} return {:>9.1} mean of 20 {:>9.1} success {:>3.0} %",
             p.step, p.total_steps, p.episodes, p.last_return, p.mean_return, 100.0 * p.success_rate

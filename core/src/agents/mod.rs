@@ -173,7 +173,7 @@ impl<'a, A: Clone> Selection<'a, A> {
     }
     /// Score `agent` at `step` if it is time; keep it if it is the best so far.
     pub fn offer(&mut self, step: usize, agent: impl FnOnce() -> A) {
-        if self.every == 0 || step % self.every != 0 {
+        if self.every == 0 || !step.is_multiple_of(self.every) {
             return;
         }
         self.consider(step, agent());

@@ -225,7 +225,7 @@ pub fn train(
         updates += 1;
 
         // Delayed actor: maximise Q_1(s, μ(s)); then move the targets.
-        if updates % cfg.policy_delay == 0 {
+        if updates.is_multiple_of(cfg.policy_delay) {
             actor.forward_batch(&batch.obs, n, &mut ca);
             let sa_pi = concat(&batch.obs, od, ca.output(), ad, n);
             critics[0].forward_batch(&sa_pi, n, &mut cq[0]);

@@ -169,6 +169,7 @@ impl Chain {
     pub fn relax(&mut self, p: &CatheterParams, g: &[f64; LINKS], dt_s: f64) {
         let c = p.joint_stiffness() * p.relax_time_s;
         let a = dt_s / p.creep_time_s;
+        #[allow(clippy::needless_range_loop)] // q, r, g and the friction share the index
         for i in 0..LINKS {
             self.r[i] += a * (self.q[i] - self.r[i]);
             let f = p.friction_torque(i);
