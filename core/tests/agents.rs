@@ -24,7 +24,7 @@ fn check_gradients(out: OutAct) {
     let mut cache = Cache::default();
     net.forward_batch(&x, n, &mut cache);
     let mut grad = vec![0.0f32; net.params.len()];
-    let dx = net.backward(&cache, &c, Some(&mut grad), true).unwrap();
+    let dx = net.backward(&mut cache, &c, Some(&mut grad), true).unwrap().to_vec();
     let h = 1e-2f32;
     let mut worst = 0.0f64;
     for k in 0..net.params.len() {

@@ -184,7 +184,7 @@ pub fn train(
                     dq[k] = e.clamp(-1.0, 1.0) / n as f32;
                 }
                 grad.fill(0.0);
-                q.backward(&cache, &dq, Some(&mut grad), false);
+                q.backward(&mut cache, &dq, Some(&mut grad), false);
                 clip_grad_norm(&mut grad, cfg.max_grad_norm);
                 opt.step(&mut q.params, &grad);
             }

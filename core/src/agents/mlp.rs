@@ -40,6 +40,8 @@ pub struct Cache {
     n: usize,
     /// `acts[0]` is the input, `acts[l]` the output of layer `l` (after its activation).
     acts: Vec<Vec<f32>>,
+    /// The backward pass's gradients of two successive layers, reused from call to call.
+    delta: [Vec<f32>; 2],
 }
 
 impl Cache {
@@ -123,22 +125,25 @@ impl Mlp {
 
     /// Back-propagate `dy` (`dL/d output`, `[n, out]`) through the pass in `cache`: adds
     /// `dL/d params` to `grad` (when given) and returns `dL/d input` (`[n, in]`) when `want_dx`.
-    pub fn backward(&self, cache: &Cache, dy: &[f32], mut grad: Option<&mut [f32]>, want_dx: bool) -> Option<Vec<f32>> {
-        let n = cache.n;
-        let mut delta = dy.to_vec();
+    pub fn backward<'c>(&self, cache: &'c mut Cache, dy: &[f32], mut grad: Option<&mut [f32]>, want_dx: bool) -> Option<&'c [f32]> {
+        let Cache { n, acts, delta: [cur, next] } = cache;
+        let n = *n;
+        cur.clear();
+        cur.extend_from_slice(dy);
         if self.out == OutAct::Tanh {
-            for (d, y) in delta.iter_mut().zip(cache.output()) {
+            for (d, y) in cur.iter_mut().zip(acts.last().expect("a forward pass")) {
                 *d *= 1.0 - y * y;
             }
         }
         for l in (0..self.layers()).rev() {
             let (wo, bo) = self.offsets(l);
             let (nin, nout) = (self.sizes[l], self.sizes[l + 1]);
-            let a = &cache.acts[l];
+            let a = &acts[l];
             let w = &self.params[wo..bo];
+            let delta = &*cur;
             // dW = aᵀ δ and db = Σ_rows δ; δ_prev = δ Wᵀ: independent, so on two threads.
             let param_grad = |g: &mut [f32]| {
-                gemm(nin, n, nout, a, true, &delta, false, &mut g[wo..bo], true);
+                gemm(nin, n, nout, a, true, delta, false, &mut g[wo..bo], true);
                 for row in delta.chunks_exact(nout) {
                     axpy(1.0, row, &mut g[bo..bo + nout]);
                 }
@@ -149,9 +154,10 @@ impl Mlp {
                 }
                 return None;
             }
-            let input_grad = || {
-                let mut prev = vec![0.0f32; n * nin];
-                gemm(n, nout, nin, &delta, false, w, true, &mut prev, false);
+            let input_grad = |prev: &mut Vec<f32>| {
+                // Every element is written: the product does not read `prev` (β = 0).
+                prev.resize(n * nin, 0.0);
+                gemm(n, nout, nin, delta, false, w, true, prev, false);
                 // Through the ReLU of layer l - 1 (none for the input).
                 if l > 0 {
                     for (d, v) in prev.iter_mut().zip(a) {
@@ -160,15 +166,16 @@ impl Mlp {
                         }
                     }
                 }
-                prev
             };
-            let prev = match grad.as_deref_mut() {
-                Some(g) => join_if(n * nin * nout >= PARALLEL_WORK, || param_grad(g), input_grad).1,
-                None => input_grad(),
-            };
-            delta = prev;
+            match grad.as_deref_mut() {
+                Some(g) => {
+                    join_if(n * nin * nout >= PARALLEL_WORK, || param_grad(g), || input_grad(next));
+                }
+                None => input_grad(next),
+            }
+            std::mem::swap(cur, next);
         }
-        Some(delta)
+        Some(&cache.delta[0])
     }
 
     /// Multiply-adds of one sample's forward pass.

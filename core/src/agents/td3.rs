@@ -230,10 +230,10 @@ pub fn train(
             let sa_pi = concat(&batch.obs, od, ca.output(), ad, n);
             critics[0].forward_batch(&sa_pi, n, &mut cq[0]);
             let dq = vec![-1.0 / n as f32; n];
-            let dsa = critics[0].backward(&cq[0], &dq, None, true).expect("input gradient");
+            let dsa = critics[0].backward(&mut cq[0], &dq, None, true).expect("input gradient");
             let da: Vec<f32> = dsa.chunks_exact(od + ad).flat_map(|row| row[od..].to_vec()).collect();
             grad_a.fill(0.0);
-            actor.backward(&ca, &da, Some(&mut grad_a), false);
+            actor.backward(&mut ca, &da, Some(&mut grad_a), false);
             actor_opt.step(&mut actor.params, &grad_a);
             actor_t.soft_update(&actor, cfg.tau);
             for c in 0..2 {
