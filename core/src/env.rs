@@ -19,6 +19,7 @@
 //! later a live rig: anything implementing [`Plant`].
 
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 use crate::rig::{ServoCommand, Twin, MAX_STEP_DEG, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use crate::rng::Rng;
@@ -40,7 +41,8 @@ pub trait Plant {
 /// forward pass (bit-identical natively and in wasm).
 #[derive(Clone, Debug)]
 pub struct SurrogatePlant {
-    lstm: FastLstm,
+    /// The weights, shared by the clones of a plant (one copy for a whole [`VecCatheterEnv`]).
+    lstm: Arc<FastLstm>,
     scaling: Scaling,
     window: [[f32; 3]; WINDOW],
     scratch: FastState,
@@ -49,7 +51,7 @@ pub struct SurrogatePlant {
 impl SurrogatePlant {
     /// The plant of a trained surrogate.
     pub fn new(s: &Surrogate) -> Self {
-        let lstm = FastLstm::from_net(&s.net);
+        let lstm = Arc::new(FastLstm::from_net(&s.net));
         let scratch = lstm.zero_state();
         SurrogatePlant { lstm, scaling: s.scaling.clone(), window: [[0.0; 3]; WINDOW], scratch }
     }
@@ -353,7 +355,7 @@ impl<P: Plant> CatheterEnv<P> {
 pub struct VecCatheterEnv {
     /// The environments (their plants hold the windows; prediction happens here, in a batch).
     pub envs: Vec<CatheterEnv<SurrogatePlant>>,
-    lstm: FastLstm,
+    lstm: Arc<FastLstm>,
     windows: Vec<[[f32; 3]; WINDOW]>,
     state: BatchState,
     out: Vec<[f32; 2]>,
@@ -362,8 +364,17 @@ pub struct VecCatheterEnv {
 impl VecCatheterEnv {
     /// `n` environments on the surrogate `s`.
     pub fn new(n: usize, s: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode) -> Self {
-        let envs: Vec<_> = (0..n).map(|_| CatheterEnv::new(SurrogatePlant::new(s), s, cfg.clone(), goal_mode)).collect();
-        VecCatheterEnv { envs, lstm: FastLstm::from_net(&s.net), windows: Vec::new(), state: BatchState::default(), out: Vec::new() }
+        // One copy of the weights: every plant and goal source is a clone of this one.
+        let plant = SurrogatePlant::new(s);
+        let envs: Vec<_> = (0..n)
+            .map(|_| {
+                let mut e = CatheterEnv::new(plant.clone(), s, cfg.clone(), GoalMode::Fixed([0.0; 2]));
+                e.goal_mode = goal_mode;
+                e.goal_source = matches!(goal_mode, GoalMode::Random).then(|| plant.clone());
+                e
+            })
+            .collect();
+        VecCatheterEnv { envs, lstm: Arc::clone(&plant.lstm), windows: Vec::new(), state: BatchState::default(), out: Vec::new() }
     }
 
     /// Reset environment `k` from `seed` (as [`CatheterEnv::reset`]).
