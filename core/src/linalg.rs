@@ -41,7 +41,7 @@ where
 }
 
 /// Multiply-adds from which two products are worth two threads ([`join_if`]). On this project's
-/// 2-core machine TD3's critic passes (256 × 6-256-256-1, 17 M) gain 16 % of a training run;
+/// 2-core machine TD3's critic passes (256 × 6-256-256-1, 17 M) take 14-16 % off a training run;
 /// DQN's (64-128 × 33-68 k) gain nothing.
 pub const PARALLEL_WORK: usize = 1 << 23;
 
