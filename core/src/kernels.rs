@@ -3,6 +3,40 @@
 //! reordered sums, and an `exp` built from +, *, / and bit casts, so that every target (native
 //! and wasm) computes the same bits.
 
+/// Defines `$name`, which runs `$portable` (an `#[inline(always)]` method taking the same
+/// arguments) compiled for AVX-512 or AVX2 when the CPU has them (picked at run time), else as
+/// built. The kernels here do the same IEEE operations in the same order at every width and fuse
+/// no multiply-add, so every build gives the same bits (and those of wasm). The receiver is
+/// written with its type (`self: &FastLstm`), which the per-width functions take as an argument.
+macro_rules! simd_dispatch {
+    ($(#[$doc:meta])* $vis:vis fn $name:ident(self: $sty:ty $(, $arg:ident : $ty:ty)*) -> $ret:ty => $portable:ident) => {
+        $(#[$doc])*
+        $vis fn $name(self: $sty $(, $arg: $ty)*) -> $ret {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512(s: $sty $(, $arg: $ty)*) -> $ret {
+                    s.$portable($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2(s: $sty $(, $arg: $ty)*) -> $ret {
+                    s.$portable($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has AVX-512F.
+                    return unsafe { avx512(self $(, $arg)*) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2.
+                    return unsafe { avx2(self $(, $arg)*) };
+                }
+            }
+            self.$portable($($arg),*)
+        }
+    };
+}
+pub(crate) use simd_dispatch;
+
 /// `y += a x`: every `y_r` accumulates in the same order on every target, and the loop
 /// vectorises without reordering any sum.
 #[inline(always)]

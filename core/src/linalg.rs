@@ -5,6 +5,8 @@
 //! machine but the last bits may differ between CPUs of different SIMD generations; the
 //! inference passes that must agree everywhere use [`crate::kernels`] instead.
 
+use crate::kernels::simd_dispatch;
+
 /// Run two independent closures, on two threads natively (rayon's pool) and one after the other
 /// in wasm. Each computes exactly what it would alone, so the results never depend on threads.
 pub fn join<A, B, RA, RB>(a: A, b: B) -> (RA, RB)
@@ -87,8 +89,8 @@ impl Adam {
     }
 
     /// One step over all parameters (compiled for AVX-512 or AVX2 when the CPU has them, picked
-    /// at run time: each parameter's update is the same IEEE operations at every width, and
-    /// Rust fuses no multiply-add, so every build gives the same bits).
+    /// at run time by `kernels::simd_dispatch!`: each parameter's update is the same IEEE
+    /// operations at every width, so every build gives the same bits).
     pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
         self.t += 1;
         let n = params.len();
@@ -114,27 +116,9 @@ impl Coeffs {
         Coeffs { step: lr / c1, c2s: c2.sqrt(), eps }
     }
 
-    fn apply(self, params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx512f")]
-            unsafe fn avx512(k: Coeffs, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-                k.portable(p, g, m, v)
-            }
-            #[target_feature(enable = "avx2")]
-            unsafe fn avx2(k: Coeffs, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-                k.portable(p, g, m, v)
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F.
-                return unsafe { avx512(self, params, grad, m, v) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2.
-                return unsafe { avx2(self, params, grad, m, v) };
-            }
-        }
-        self.portable(params, grad, m, v)
+    simd_dispatch! {
+        /// Update `params` and the moments in place.
+        fn apply(self: Coeffs, params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) -> () => portable
     }
 
     #[inline(always)]

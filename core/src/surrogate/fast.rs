@@ -7,7 +7,7 @@
 
 use super::net::LstmNet;
 use super::WINDOW;
-use crate::kernels::{dot, gemm_acc, gemv_acc, sigmoid, tanh};
+use crate::kernels::{dot, gemm_acc, gemv_acc, sigmoid, simd_dispatch, tanh};
 
 /// One LSTM layer's weights, transposed so that each input's column is contiguous.
 #[derive(Clone, Debug)]
@@ -19,38 +19,6 @@ struct Layer {
     w_hh_t: Vec<f32>,
     /// `b_ih + b_hh`, `[4H]`.
     bias: Vec<f32>,
-}
-
-/// A method that runs `$portable` (an `#[inline(always)]` method of [`FastLstm`] with the same
-/// arguments) compiled for AVX-512 or AVX2 when the CPU has them (picked at run time), else as
-/// built. The kernels do the same IEEE operations in the same order at every width and fuse no
-/// multiply-add, so every build gives the same bits (and those of wasm).
-macro_rules! simd_dispatch {
-    ($(#[$doc:meta])* $vis:vis fn $name:ident(&self $(, $arg:ident : $ty:ty)*) -> $ret:ty => $portable:ident) => {
-        $(#[$doc])*
-        $vis fn $name(&self $(, $arg: $ty)*) -> $ret {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx512f")]
-                unsafe fn avx512(s: &FastLstm $(, $arg: $ty)*) -> $ret {
-                    s.$portable($($arg),*)
-                }
-                #[target_feature(enable = "avx2")]
-                unsafe fn avx2(s: &FastLstm $(, $arg: $ty)*) -> $ret {
-                    s.$portable($($arg),*)
-                }
-                if std::arch::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the CPU has AVX-512F.
-                    return unsafe { avx512(self $(, $arg)*) };
-                }
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU has AVX2.
-                    return unsafe { avx2(self $(, $arg)*) };
-                }
-            }
-            self.$portable($($arg),*)
-        }
-    };
 }
 
 /// Buffers of a batched window pass ([`FastLstm::window_batch`]), sized on first use.
@@ -194,7 +162,7 @@ impl FastLstm {
         /// On x86-64 CPUs with AVX-512 or AVX2 the same code runs compiled for those vector widths
         /// (picked at run time): every lane does the same IEEE operations in the same order and no
         /// multiply-add is fused, so the bits are those of the baseline and of wasm.
-        pub fn step(&self, x: [f32; 3], state: &mut FastState) -> [f32; 2] => step_portable
+        pub fn step(self: &FastLstm, x: [f32; 3], state: &mut FastState) -> [f32; 2] => step_portable
     }
 
     #[inline(always)]
@@ -218,7 +186,7 @@ impl FastLstm {
         /// [`Self::window`] working in `scratch` (cleared first), allocating nothing. Layer by layer
         /// rather than step by step (the same sums in the same order, so the same bits as
         /// [`Self::step`] ten times); vector widths as in [`Self::step`].
-        pub fn window_in(&self, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] => window_portable
+        pub fn window_in(self: &FastLstm, x: &[[f32; 3]; WINDOW], scratch: &mut FastState) -> [f32; 2] => window_portable
     }
 
     #[inline(always)]
@@ -244,7 +212,7 @@ impl FastLstm {
         /// The windowed prediction of many windows at once: `out[b]` is [`Self::window`] of
         /// `windows[b]`, bit for bit (each gate sums its terms in the same order), with every weight
         /// tile shared by four windows while it is in registers. Vector widths as in [`Self::step`].
-        pub fn window_batch(&self, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) -> () => window_batch_portable
+        pub fn window_batch(self: &FastLstm, windows: &[[[f32; 3]; WINDOW]], state: &mut BatchState, out: &mut Vec<[f32; 2]>) -> () => window_batch_portable
     }
 
     #[inline(always)]
