@@ -7,27 +7,10 @@
 
 use crate::kernels::simd_dispatch;
 
-/// Run two independent closures, on two threads natively (rayon's pool) and one after the other
-/// in wasm. Each computes exactly what it would alone, so the results never depend on threads.
-pub fn join<A, B, RA, RB>(a: A, b: B) -> (RA, RB)
-where
-    A: FnOnce() -> RA + Send,
-    B: FnOnce() -> RB + Send,
-    RA: Send,
-    RB: Send,
-{
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        rayon::join(a, b)
-    }
-    #[cfg(target_arch = "wasm32")]
-    {
-        (a(), b())
-    }
-}
-
-/// [`join`] when `parallel`, else the two closures in turn: waking a pool thread costs some
-/// tens of microseconds, more than a small product takes.
+/// Run two independent closures: when `parallel`, on two threads natively (rayon's pool; in
+/// turn in wasm), else one after the other, because waking a pool thread costs some tens of
+/// microseconds, more than a small product takes. Each computes exactly what it would alone, so
+/// the results never depend on threads.
 pub fn join_if<A, B, RA, RB>(parallel: bool, a: A, b: B) -> (RA, RB)
 where
     A: FnOnce() -> RA + Send,
@@ -35,11 +18,13 @@ where
     RA: Send,
     RB: Send,
 {
+    #[cfg(not(target_arch = "wasm32"))]
     if parallel {
-        join(a, b)
-    } else {
-        (a(), b())
+        return rayon::join(a, b);
     }
+    #[cfg(target_arch = "wasm32")]
+    let _ = parallel;
+    (a(), b())
 }
 
 /// Multiply-adds from which two products are worth two threads ([`join_if`]). On this project's

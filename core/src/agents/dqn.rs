@@ -151,6 +151,8 @@ pub fn train(
     let mut grad = vec![0.0f32; q.params.len()];
     let mut stats = Episodes::default();
     let mut obs = env.reset(episode_seed(cfg.seed, 0));
+    // Whether a batch's forward passes are worth two threads.
+    let big = cfg.batch * q.macs() >= PARALLEL_WORK;
 
     for step in 0..steps {
         // ε-greedy, ε decaying linearly.
@@ -171,7 +173,6 @@ pub fn train(
                 replay.sample(cfg.batch, &mut rng, &mut batch);
                 let n = cfg.batch;
                 // The target's and the online network's passes are independent: two threads.
-                let big = n * q.macs() >= PARALLEL_WORK;
                 join_if(big, || target.forward_batch(&batch.next, n, &mut tcache), || q.forward_batch(&batch.obs, n, &mut cache));
                 // dL/dQ: only the taken action's output gets a (Huber) gradient, mean over batch.
                 let mut dq = vec![0.0f32; n * n_act];

@@ -169,6 +169,8 @@ pub fn train(
     let mut obs = env.reset(episode_seed(cfg.seed, 0));
     let n = cfg.batch;
     let mut updates = 0usize;
+    // Whether a batch's critic passes are worth two threads.
+    let big = n * critics[0].macs() >= PARALLEL_WORK;
 
     for step in 0..steps {
         let sigma = (cfg.expl_noise * cfg.expl_decay.powi(stats.count as i32)).max(cfg.expl_min);
@@ -206,7 +208,6 @@ pub fn train(
         let next_sa = concat(&batch.next, od, &next_a, ad, n);
         // The two critics never read each other: each pair of passes runs on two threads.
         let [cq0, cq1] = &mut cq;
-        let big = n * critics[0].macs() >= PARALLEL_WORK;
         join_if(big, || critics_t[0].forward_batch(&next_sa, n, cq0), || critics_t[1].forward_batch(&next_sa, n, cq1));
         let y: Vec<f32> = (0..n)
             .map(|i| batch.rew[i] + cfg.gamma * (1.0 - batch.done[i]) * cq0.output()[i].min(cq1.output()[i]))
