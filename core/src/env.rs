@@ -238,12 +238,24 @@ pub struct CatheterEnv<P: Plant> {
 impl<P: Plant> CatheterEnv<P> {
     /// An environment on `plant`; `surrogate` scales the observations and draws random goals.
     pub fn new(plant: P, surrogate: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode) -> Self {
+        Self::with_goal_source(plant, surrogate, cfg, goal_mode, || SurrogatePlant::new(surrogate))
+    }
+
+    /// [`Self::new`] with random goals drawn from the plant `goal_source` makes (called only
+    /// for [`GoalMode::Random`]).
+    fn with_goal_source(
+        plant: P,
+        surrogate: &Surrogate,
+        cfg: EnvConfig,
+        goal_mode: GoalMode,
+        goal_source: impl FnOnce() -> SurrogatePlant,
+    ) -> Self {
         CatheterEnv {
             plant,
             cfg,
             range: ObsRange::of(&surrogate.scaling),
             goal_mode,
-            goal_source: matches!(goal_mode, GoalMode::Random).then(|| SurrogatePlant::new(surrogate)),
+            goal_source: matches!(goal_mode, GoalMode::Random).then(goal_source),
             rng: Rng::new(0),
             command: ServoCommand::new(0.0, 0.0),
             position_mm: [0.0; 2],
@@ -366,14 +378,7 @@ impl VecCatheterEnv {
     pub fn new(n: usize, s: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode) -> Self {
         // One copy of the weights: every plant and goal source is a clone of this one.
         let plant = SurrogatePlant::new(s);
-        let envs: Vec<_> = (0..n)
-            .map(|_| {
-                let mut e = CatheterEnv::new(plant.clone(), s, cfg.clone(), GoalMode::Fixed([0.0; 2]));
-                e.goal_mode = goal_mode;
-                e.goal_source = matches!(goal_mode, GoalMode::Random).then(|| plant.clone());
-                e
-            })
-            .collect();
+        let envs: Vec<_> = (0..n).map(|_| CatheterEnv::with_goal_source(plant.clone(), s, cfg.clone(), goal_mode, || plant.clone())).collect();
         VecCatheterEnv { envs, lstm: Arc::clone(&plant.lstm), windows: Vec::new(), state: BatchState::default(), out: Vec::new() }
     }
 
