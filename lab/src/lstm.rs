@@ -64,11 +64,17 @@ pub struct TrainArgs {
 /// Read every trial log of `dir`; the first malformed file is an error naming file, line and
 /// column (run `catheter check DIR` to see them all).
 pub fn load_logs(dir: &Path) -> Result<Vec<TrialLog>> {
+    Ok(load_named_logs(dir)?.1)
+}
+
+/// The trial logs of `dir` and their files, in the same order.
+fn load_named_logs(dir: &Path) -> Result<(Vec<PathBuf>, Vec<TrialLog>)> {
     let files = crate::check::csv_files(dir)?;
     if files.is_empty() {
         bail!("{} holds no .csv trial logs", dir.display());
     }
-    files.iter().map(|f| crate::check::read_log(f).map_err(|e| anyhow!(e))).collect()
+    let logs = files.iter().map(|f| crate::check::read_log(f).map_err(|e| anyhow!(e))).collect::<Result<_>>()?;
+    Ok((files, logs))
 }
 
 pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
@@ -205,14 +211,12 @@ fn write_residuals(path: &Path, files: &[PathBuf], logs: &[TrialLog], pred: &[[f
 
 pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let model = load_model(&a.model)?;
-    let logs = load_logs(&a.data)?;
+    let (files, logs) = load_named_logs(&a.data)?;
     let (pred, real) = predict_logs(&model, &logs);
     let acc = Accuracy::of(&pred, &real);
-    let commands: Vec<[f64; 3]> = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect();
-    let starts: Vec<bool> = logs.iter().flat_map(|l| (0..l.samples.len()).map(|k| k == 0)).collect();
-    let split = ErrorSplit::of(&pred, &real, &commands, &starts);
+    let split = ErrorSplit::of(&pred, &logs);
     if let Some(p) = &a.residuals {
-        write_residuals(p, &crate::check::csv_files(&a.data)?, &logs, &pred)?;
+        write_residuals(p, &files, &logs, &pred)?;
     }
     let hyst = catheter_core::surrogate::hysteresis_test(&model, &a.effects, a.seed);
     println!("{} on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());

@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::log::TrialLog;
+
 /// Per-axis and overall figures, mm.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Axes {
@@ -86,18 +88,21 @@ pub struct ErrorSplit {
 }
 
 impl ErrorSplit {
-    /// Split the errors of `pred` against `real`; `commands[k]` is sample `k`'s servo command
-    /// and `trial_start[k]` whether it opens a trial (the window does not reach across trials).
-    pub fn of(pred: &[[f64; 2]], real: &[[f64; 2]], commands: &[[f64; 3]], trial_start: &[bool]) -> ErrorSplit {
-        assert!(pred.len() == real.len() && real.len() == commands.len() && commands.len() == trial_start.len());
-        let window = super::WINDOW;
+    /// Split the errors of `pred` (one prediction per sample of `logs`, in order); a window
+    /// never reaches back across the start of a trial.
+    pub fn of(pred: &[[f64; 2]], logs: &[TrialLog]) -> ErrorSplit {
+        let samples = logs.iter().flat_map(|l| l.samples.iter().enumerate());
+        assert_eq!(pred.len(), logs.iter().map(|l| l.samples.len()).sum::<usize>(), "one prediction per sample");
         let (mut held, mut moving) = ((0usize, 0.0f64), (0usize, 0.0f64));
         let mut sq = Vec::with_capacity(pred.len());
-        let mut run = 0usize; // consecutive equal commands ending at k, within the trial
-        for k in 0..pred.len() {
-            run = if trial_start[k] || commands[k] != commands[k - 1] { 1 } else { run + 1 };
-            let e2 = (pred[k][0] - real[k][0]).powi(2) + (pred[k][1] - real[k][1]).powi(2);
-            let bin = if run >= window { &mut held } else { &mut moving };
+        // Consecutive samples of one command ending at this one, within its trial.
+        let (mut run, mut last) = (0usize, [f64::NAN; 3]);
+        for ((k, s), p) in samples.zip(pred) {
+            let cmd = [s.servo1_deg, s.servo2_deg, s.servo3_deg];
+            run = if k == 0 || cmd != last { 1 } else { run + 1 };
+            last = cmd;
+            let e2 = (p[0] - s.x_mm).powi(2) + (p[1] - s.y_mm).powi(2);
+            let bin = if run >= super::WINDOW { &mut held } else { &mut moving };
             bin.0 += 1;
             bin.1 += e2;
             sq.push(e2);
@@ -132,27 +137,30 @@ pub struct HysteresisRow {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::log::Sample;
+
+    /// A trial of `n` samples at one command, tip at the origin.
+    fn held_trial(n: usize) -> TrialLog {
+        let s = Sample { t_s: 0.0, servo1_deg: 1.0, servo2_deg: 2.0, servo3_deg: 3.0, x_mm: 0.0, y_mm: 0.0 };
+        TrialLog { samples: vec![s; n] }
+    }
 
     #[test]
     fn error_split_bins_held_windows_per_trial_and_finds_the_worst_percent() {
         // Two trials of 12 samples, one command each: samples 9, 10, 11 of each are held; a
         // new trial restarts the count even with the same command.
-        let n = 24;
-        let commands = vec![[1.0, 2.0, 3.0]; n];
-        let starts: Vec<bool> = (0..n).map(|k| k % 12 == 0).collect();
-        let real = vec![[0.0, 0.0]; n];
+        let logs = [held_trial(12), held_trial(12)];
         // Held samples are 0.3 mm off in X, moving ones 0.1 mm, one moving sample 10 mm.
-        let pred: Vec<[f64; 2]> = (0..n).map(|k| [if k % 12 >= 9 { 0.3 } else if k == 4 { 10.0 } else { 0.1 }, 0.0]).collect();
-        let s = ErrorSplit::of(&pred, &real, &commands, &starts);
+        let pred: Vec<[f64; 2]> = (0..24).map(|k| [if k % 12 >= 9 { 0.3 } else if k == 4 { 10.0 } else { 0.1 }, 0.0]).collect();
+        let s = ErrorSplit::of(&pred, &logs);
         assert_eq!((s.held_samples, s.moving_samples), (6, 18));
         assert!((s.held_rmse_mm - (0.09f64 / 2.0).sqrt()).abs() < 1e-12);
         let moving = ((17.0 * 0.01 + 100.0) / 36.0f64).sqrt();
         assert!((s.moving_rmse_mm - moving).abs() < 1e-12);
         // 1 % of 24 samples rounds down to none.
         assert_eq!(s.worst_1pct_share, 0.0);
-        let many = 200;
-        let p: Vec<[f64; 2]> = (0..many).map(|k| [if k < 2 { 3.0 } else { 1.0 }, 0.0]).collect();
-        let s = ErrorSplit::of(&p, &vec![[0.0; 2]; many], &vec![[0.0; 3]; many], &vec![false; many].iter().enumerate().map(|(k, _)| k == 0).collect::<Vec<_>>());
+        let p: Vec<[f64; 2]> = (0..200).map(|k| [if k < 2 { 3.0 } else { 1.0 }, 0.0]).collect();
+        let s = ErrorSplit::of(&p, &[held_trial(200)]);
         assert!((s.worst_1pct_share - 18.0 / (18.0 + 198.0)).abs() < 1e-12);
     }
 }
