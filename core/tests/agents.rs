@@ -4,7 +4,7 @@
 use catheter_core::agents::mlp::{Adam, Cache, Mlp, OutAct};
 use catheter_core::agents::policy::{self, Policy};
 use catheter_core::agents::replay::{Batch, Replay};
-use catheter_core::agents::{catheter_actions, dqn::DqnAgent, td3::Td3Agent};
+use catheter_core::agents::{catheter_actions, dqn::DqnAgent, td3::{Td3Agent, GOAL_ANCHOR}};
 use catheter_core::env::ObsRange;
 use catheter_core::rng::Rng;
 
@@ -101,14 +101,24 @@ fn policy_files_round_trip_and_name_their_faults() {
     let mut rng = Rng::new(5);
     let range = ObsRange { min_mm: [-20.0, -30.0], max_mm: [50.0, 33.0] };
     let dqn = Policy::Dqn(DqnAgent { q: Mlp::new(&[4, 8, 121], OutAct::Identity, &mut rng), actions: catheter_actions() });
-    let td3 = Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Tanh, &mut rng), act_high: vec![5.0, 5.0] });
-    for p in [dqn, td3] {
+    let td3 = Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Tanh, &mut rng), act_high: vec![5.0, 5.0], anchor: None });
+    let anchored = Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Identity, &mut rng), act_high: vec![5.0, 5.0], anchor: Some(GOAL_ANCHOR.to_vec()) });
+    for p in [dqn, td3, anchored.clone()] {
         let bytes = policy::to_bytes(&p, &range, &[("provenance", "test".into())]);
         let back = policy::from_bytes(&bytes).unwrap();
         assert_eq!(back.policy, p);
         assert_eq!(back.obs_range, range);
         assert_eq!(back.meta["provenance"], "test");
     }
+    // An anchor that is not a map of the inputs, or on a tanh network, is refused by name.
+    let Policy::Td3(mut bad) = anchored else { unreachable!() };
+    bad.anchor = Some(vec![2, 3, 2, 4]);
+    let err = policy::from_bytes(&policy::to_bytes(&Policy::Td3(bad.clone()), &range, &[])).unwrap_err();
+    assert!(err.contains("'anchor'") && err.contains("4 inputs"), "{err}");
+    bad.anchor = Some(GOAL_ANCHOR.to_vec());
+    bad.actor.out = OutAct::Tanh;
+    let err = policy::from_bytes(&policy::to_bytes(&Policy::Td3(bad), &range, &[])).unwrap_err();
+    assert!(err.contains("'anchor'") && err.contains("identity"), "{err}");
     let err = policy::from_bytes(b"not a file").unwrap_err();
     assert!(err.contains("not a safetensors file"), "{err}");
     let lstm = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm.safetensors")).unwrap();

@@ -52,6 +52,11 @@ pub struct TrainArgs {
     /// Fraction of the steps at which the noise reaches 0.
     #[arg(long, default_value_t = 1.0)]
     noise_to: f64,
+    /// TD3 only: anchor the actor at the goal, μ(s) = tanh(f(s) - f(s*)) with s* = [Xg, Yg,
+    /// Xg, Yg], so that the action at the goal is exactly zero (our addition to the paper's
+    /// actor; the same 4-256-256-2 network, run twice).
+    #[arg(long)]
+    anchor_goal: bool,
 }
 
 /// Default environment steps.
@@ -113,6 +118,9 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     let selected: (usize, f64);
     let (policy, steps, config) = match algo {
         "dqn" => {
+            if a.anchor_goal {
+                bail!("--anchor-goal applies to td3 only");
+            }
             let cfg = DqnConfig { seed: a.seed, ..DqnConfig::paper() };
             let b = bar(steps);
             let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, &mut a.clone()));
@@ -124,7 +132,8 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             (Policy::Dqn(agent), steps, serde_json::to_value(&cfg)?)
         }
         "td3" => {
-            let cfg = Td3Config { seed: a.seed, ..Td3Config::paper() };
+            let anchor = a.anchor_goal.then(|| td3::GOAL_ANCHOR.to_vec());
+            let cfg = Td3Config { seed: a.seed, anchor, ..Td3Config::paper() };
             let b = bar(steps);
             let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, &mut a.clone()));
             let last = td3::train(&mut env, &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));

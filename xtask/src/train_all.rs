@@ -3,7 +3,8 @@
 //!
 //! LSTM: collect the default train set (seed 1) and a test set (seed 2) on the nominal twin,
 //! `catheter train lstm` on the first, `catheter validate lstm` on the second.
-//! Policies: `catheter train dqn` and `catheter train td3` on the shipped LSTM (seed 1), then
+//! Policies: `catheter train dqn` and `catheter train td3 --anchor-goal` (the goal-anchored
+//! actor, README "Control") on the shipped LSTM (seed 1), then
 //! `catheter eval regulation` and `catheter eval path` (both paths) for baseline, DQN and TD3 on
 //! the surrogate and on the twin, with and without the training noise.
 //! `cargo xtask train-all lstm` or `cargo xtask train-all policies` remakes one part.
@@ -27,6 +28,9 @@ fn read_json(path: &str) -> Result<serde_json::Value> {
 
 const DQN_SEED: u64 = 1;
 const TD3_SEED: u64 = 1;
+/// Options beyond the defaults each shipped policy is trained with.
+const DQN_ARGS: &[&str] = &[];
+const TD3_ARGS: &[&str] = &["--anchor-goal"];
 
 pub fn train_all(part: Option<&str>) -> Result<bool> {
     match part {
@@ -52,17 +56,21 @@ fn save_manifest(manifest: &serde_json::Value) -> Result<()> {
 fn train_policies() -> Result<bool> {
     std::fs::create_dir_all(WORK).map_err(|e| format!("creating {WORK}: {e}"))?;
     let mut manifest = load_manifest()?;
-    for (algo, seed) in [("dqn", DQN_SEED), ("td3", TD3_SEED)] {
+    for (algo, seed, extra) in [("dqn", DQN_SEED, DQN_ARGS), ("td3", TD3_SEED, TD3_ARGS)] {
         let out = format!("models/{algo}.safetensors");
         let json = format!("{WORK}/{algo}-train.json");
         let seed = seed.to_string();
-        catheter(&["train", algo, "--out", &out, "--seed", &seed, "--json", &json])?;
+        let mut args = vec!["train", algo, "--out", &out, "--seed", &seed];
+        args.extend(extra);
+        let command = format!("catheter {}", args.join(" "));
+        args.extend(["--json", &json]);
+        catheter(&args)?;
         let tr = read_json(&json)?;
         let last = tr["history"].as_array().and_then(|h| h.last().cloned()).unwrap_or_default();
         manifest[algo] = serde_json::json!({
             "file": out,
             "made_by": "cargo xtask train-all",
-            "command": format!("catheter train {algo} --out {out} --seed {seed}"),
+            "command": command,
             "surrogate": "models/lstm.safetensors",
             "steps": tr["provenance"]["steps"],
             "seed": tr["provenance"]["seed"],

@@ -1,7 +1,8 @@
 //! The policy file: safetensors holding each layer as PyTorch's `nn.Linear` would
 //! (`l{k}.weight` `[out, in]`, `l{k}.bias` `[out]`, f32), with metadata naming the algorithm
 //! (`algorithm`: `dqn` or `td3`), the layer widths and output activation (`net`), the DQN's
-//! action table or the TD3's action bound (`actions` / `act_high`), the observation ranges the
+//! action table or the TD3's action bound (`actions` / `act_high`) and, for an anchored actor,
+//! its anchor map (`anchor`, see [`super::td3`]), the observation ranges the
 //! policy was trained with (`obs_range`), its hyperparameters (`config`) and `provenance`.
 
 use std::collections::BTreeMap;
@@ -69,7 +70,12 @@ pub fn to_bytes(policy: &Policy, obs_range: &ObsRange, extra: &[(&str, String)])
     meta.insert("obs_range".to_string(), serde_json::to_string(obs_range).expect("json"));
     match policy {
         Policy::Dqn(a) => meta.insert("actions".to_string(), serde_json::to_string(&a.actions).expect("json")),
-        Policy::Td3(a) => meta.insert("act_high".to_string(), serde_json::to_string(&a.act_high).expect("json")),
+        Policy::Td3(a) => {
+            if let Some(m) = &a.anchor {
+                meta.insert("anchor".to_string(), serde_json::to_string(m).expect("json"));
+            }
+            meta.insert("act_high".to_string(), serde_json::to_string(&a.act_high).expect("json"))
+        }
     };
     for (k, v) in extra {
         meta.insert(k.to_string(), v.clone());
@@ -144,7 +150,20 @@ pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, String> {
             if act_high.len() != out_dim {
                 return Err(format!("metadata 'act_high' has {} entries, the network has {out_dim} outputs", act_high.len()));
             }
-            Policy::Td3(Td3Agent { actor: mlp, act_high })
+            let anchor: Option<Vec<usize>> = match meta.get("anchor") {
+                None => None,
+                Some(v) => Some(serde_json::from_str(v).map_err(|e| format!("metadata 'anchor': {e}"))?),
+            };
+            if let Some(m) = &anchor {
+                let inputs = mlp.sizes[0];
+                if m.len() != inputs || m.iter().any(|&j| j >= inputs) {
+                    return Err(format!("metadata 'anchor' {m:?} is not a map of the network's {inputs} inputs"));
+                }
+                if mlp.out != OutAct::Identity {
+                    return Err("metadata 'anchor' needs the network's output activation to be identity".to_string());
+                }
+            }
+            Policy::Td3(Td3Agent { actor: mlp, act_high, anchor })
         }
         other => return Err(format!("metadata 'algorithm' is '{other}', expected dqn or td3")),
     };

@@ -2,10 +2,18 @@
 //! tanh actor, twin critics whose minimum forms the target, target policy smoothing, delayed
 //! actor and target updates. Actions are scaled to [-1, 1] inside the agent (`act_high` maps
 //! them to the environment's units); noise scales are given in the environment's units.
+//!
+//! Optionally the actor is *anchored* (our addition, off in [`Td3Config::paper`]): with an
+//! anchor map `m`, `μ(s) = tanh(f(s) - f(s*))` where `s*_i = s_{m_i}` is the state at its own
+//! goal (for the catheter `[Xg, Yg, Xg, Yg]`, `m = [2, 3, 2, 3]`). The same network `f` runs
+//! twice; the action at the goal is exactly zero, so the goal is a fixed point of the closed
+//! loop by construction instead of up to the network's fitting error (the plain actor's
+//! fixed points lie 0.2-0.6 mm from the goals).
 
 use serde::{Deserialize, Serialize};
 
 use super::mlp::{Adam, Cache, Mlp, OutAct};
+use crate::kernels::tanh;
 use super::replay::{Batch, Replay};
 use super::{episode_seed, Episodes, Progress, RlEnv, Selection};
 use crate::linalg::{join_if, PARALLEL_WORK};
@@ -48,6 +56,9 @@ pub struct Td3Config {
     pub reward_scale: f32,
     /// Seed of the weights, noise, replay sampling and episodes.
     pub seed: u64,
+    /// Anchor map of the actor (see the module's doc); `None` is the plain actor.
+    #[serde(default)]
+    pub anchor: Option<Vec<usize>>,
 }
 
 impl Td3Config {
@@ -75,6 +86,7 @@ impl Td3Config {
             learning_starts: 2000,
             reward_scale: 0.1,
             seed: 1,
+            anchor: None,
         }
     }
 
@@ -100,23 +112,99 @@ impl Td3Config {
             learning_starts: 1000,
             reward_scale: 1.0,
             seed: 1,
+            anchor: None,
         }
     }
 }
 
+/// The catheter's anchor map: the state `[X, Y, Xg, Yg]` at its goal is `[Xg, Yg, Xg, Yg]`.
+pub const GOAL_ANCHOR: [usize; 4] = [2, 3, 2, 3];
+
 /// A trained actor.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Td3Agent {
-    /// `μ(s)` in [-1, 1].
+    /// `μ(s)` in [-1, 1] (tanh output); anchored, `f` with an identity output.
     pub actor: Mlp,
     /// Largest |action| per dimension, environment units.
     pub act_high: Vec<f32>,
+    /// Anchor map (see the module's doc), `None` for the plain actor.
+    pub anchor: Option<Vec<usize>>,
+}
+
+/// `s*` of every row of `obs` (`[n, od]`) under the anchor map `m`.
+fn anchored_rows<'a>(obs: &'a [f32], od: usize, m: &'a [usize]) -> impl Iterator<Item = f32> + 'a {
+    obs.chunks_exact(od).flat_map(move |row| m.iter().map(move |&j| row[j]))
+}
+
+/// One observation's action in [-1, 1] (fixed-order kernels, the same bits everywhere).
+fn act_unit(actor: &Mlp, anchor: Option<&[usize]>, obs: &[f32]) -> Vec<f32> {
+    match anchor {
+        None => actor.forward(obs),
+        Some(m) => {
+            let at_goal: Vec<f32> = anchored_rows(obs, obs.len(), m).collect();
+            let (z, z0) = (actor.forward(obs), actor.forward(&at_goal));
+            z.iter().zip(&z0).map(|(a, b)| tanh(a - b)).collect()
+        }
+    }
 }
 
 impl Td3Agent {
+    /// The deterministic action in [-1, 1].
+    pub fn act_unit(&self, obs: &[f32]) -> Vec<f32> {
+        act_unit(&self.actor, self.anchor.as_deref(), obs)
+    }
+
     /// The deterministic action in the environment's units.
     pub fn act(&self, obs: &[f32]) -> Vec<f32> {
-        self.actor.forward(obs).iter().zip(&self.act_high).map(|(a, h)| a * h).collect()
+        self.act_unit(obs).iter().zip(&self.act_high).map(|(a, h)| a * h).collect()
+    }
+}
+
+/// A batched actor pass kept for its backward pass: plain, `tanh f(s)` over `n` rows;
+/// anchored, `f` over the `n` rows of `s` stacked on the `n` rows of `s*`.
+#[derive(Default)]
+struct ActorPass {
+    cache: Cache,
+    input: Vec<f32>,
+    action: Vec<f32>,
+    dy: Vec<f32>,
+}
+
+impl ActorPass {
+    /// `μ(obs)` for the `n` rows of `obs`, `[n, ad]` in [-1, 1].
+    fn forward(&mut self, actor: &Mlp, anchor: Option<&[usize]>, obs: &[f32], n: usize) -> &[f32] {
+        match anchor {
+            None => {
+                actor.forward_batch(obs, n, &mut self.cache);
+                self.action.clear();
+                self.action.extend_from_slice(self.cache.output());
+            }
+            Some(m) => {
+                self.input.clear();
+                self.input.extend_from_slice(obs);
+                self.input.extend(anchored_rows(obs, obs.len() / n, m));
+                actor.forward_batch(&self.input, 2 * n, &mut self.cache);
+                let (z, z0) = self.cache.output().split_at(self.cache.output().len() / 2);
+                self.action.clear();
+                self.action.extend(z.iter().zip(z0).map(|(a, b)| tanh(a - b)));
+            }
+        }
+        &self.action
+    }
+
+    /// Add `dL/d params` for `da = dL/dμ` (`[n, ad]`) to `grad`.
+    fn backward(&mut self, actor: &Mlp, anchor: Option<&[usize]>, da: &[f32], grad: &mut [f32]) {
+        if anchor.is_none() {
+            actor.backward(&mut self.cache, da, Some(grad), false);
+            return;
+        }
+        // μ = tanh(z - z0): dL/dz = da (1 - μ²) and dL/dz0 = -dL/dz.
+        self.dy.clear();
+        self.dy.extend(da.iter().zip(&self.action).map(|(d, a)| d * (1.0 - a * a)));
+        let n = self.dy.len();
+        self.dy.extend_from_within(..n);
+        self.dy[n..].iter_mut().for_each(|d| *d = -*d);
+        actor.backward(&mut self.cache, &self.dy, Some(grad), false);
     }
 }
 
@@ -148,7 +236,13 @@ pub fn train(
         s.push(out);
         s
     };
-    let mut actor = Mlp::new(&sizes(od, &cfg.actor_hidden, ad), OutAct::Tanh, &mut rng);
+    let anchor = cfg.anchor.as_deref();
+    if let Some(m) = anchor {
+        assert!(m.len() == od && m.iter().all(|&j| j < od), "anchor map {m:?} for {od} observations");
+    }
+    // Anchored, the network is f and tanh is applied to f(s) - f(s*).
+    let out_act = if anchor.is_some() { OutAct::Identity } else { OutAct::Tanh };
+    let mut actor = Mlp::new(&sizes(od, &cfg.actor_hidden, ad), out_act, &mut rng);
     let mut critics = [
         Mlp::new(&sizes(od + ad, &cfg.critic_hidden, 1), OutAct::Identity, &mut rng),
         Mlp::new(&sizes(od + ad, &cfg.critic_hidden, 1), OutAct::Identity, &mut rng),
@@ -159,12 +253,13 @@ pub fn train(
     let mut critic_opt = [Adam::new(critics[0].params.len(), cfg.critic_lr), Adam::new(critics[1].params.len(), cfg.critic_lr)];
     let mut replay = Replay::new(cfg.buffer, od, ad);
     let mut batch = Batch::default();
-    let (mut ca, mut cq, mut ct) = (Cache::default(), [Cache::default(), Cache::default()], Cache::default());
+    let (mut pa, mut cq, mut pt) = (ActorPass::default(), [Cache::default(), Cache::default()], ActorPass::default());
     let mut grad_c = [vec![0.0f32; critics[0].params.len()], vec![0.0f32; critics[1].params.len()]];
     let mut grad_a = vec![0.0f32; actor.params.len()];
     // Noise scales in the agent's [-1, 1] units (per dimension).
     let unit = |v: f32| -> Vec<f32> { high.iter().map(|h| v / h).collect() };
     let (t_noise, t_clip) = (unit(cfg.target_noise), unit(cfg.target_clip));
+    let agent = |actor: &Mlp| Td3Agent { actor: actor.clone(), act_high: high.clone(), anchor: cfg.anchor.clone() };
     let mut stats = Episodes::default();
     let mut obs = env.reset(episode_seed(cfg.seed, 0));
     let n = cfg.batch;
@@ -177,7 +272,7 @@ pub fn train(
         let a_unit: Vec<f32> = if step < cfg.learning_starts {
             (0..ad).map(|_| rng.range(-1.0, 1.0) as f32).collect()
         } else {
-            let mu = actor.forward(&obs);
+            let mu = act_unit(&actor, anchor, &obs);
             mu.iter().enumerate().map(|(i, m)| (m + sigma / high[i] * rng.normal() as f32).clamp(-1.0, 1.0)).collect()
         };
         let a_env: Vec<f32> = a_unit.iter().zip(&high).map(|(a, h)| a * h).collect();
@@ -190,7 +285,7 @@ pub fn train(
             obs = env.reset(episode_seed(cfg.seed, stats.count));
         }
         if let Some(sel) = selection.as_deref_mut() {
-            sel.offer(step + 1, || Td3Agent { actor: actor.clone(), act_high: high.clone() });
+            sel.offer(step + 1, || agent(&actor));
         }
         if step < cfg.learning_starts {
             continue;
@@ -198,8 +293,7 @@ pub fn train(
 
         // Critics: y = r + γ (1 - d) min_i Q_i'(s', clip(μ'(s') + clip(ε)))
         replay.sample(n, &mut rng, &mut batch);
-        actor_t.forward_batch(&batch.next, n, &mut ct);
-        let mut next_a = ct.output().to_vec();
+        let mut next_a = pt.forward(&actor_t, anchor, &batch.next, n).to_vec();
         for (k, a) in next_a.iter_mut().enumerate() {
             let d = k % ad;
             let eps = (t_noise[d] * rng.normal() as f32).clamp(-t_clip[d], t_clip[d]);
@@ -227,14 +321,13 @@ pub fn train(
 
         // Delayed actor: maximise Q_1(s, μ(s)); then move the targets.
         if updates.is_multiple_of(cfg.policy_delay) {
-            actor.forward_batch(&batch.obs, n, &mut ca);
-            let sa_pi = concat(&batch.obs, od, ca.output(), ad, n);
+            let sa_pi = concat(&batch.obs, od, pa.forward(&actor, anchor, &batch.obs, n), ad, n);
             critics[0].forward_batch(&sa_pi, n, &mut cq[0]);
             let dq = vec![-1.0 / n as f32; n];
             let dsa = critics[0].backward(&mut cq[0], &dq, None, true).expect("input gradient");
             let da: Vec<f32> = dsa.chunks_exact(od + ad).flat_map(|row| row[od..].to_vec()).collect();
             grad_a.fill(0.0);
-            actor.backward(&mut ca, &da, Some(&mut grad_a), false);
+            pa.backward(&actor, anchor, &da, &mut grad_a);
             actor_opt.step(&mut actor.params, &grad_a);
             actor_t.soft_update(&actor, cfg.tau);
             for c in 0..2 {
@@ -242,5 +335,63 @@ pub fn train(
             }
         }
     }
-    Td3Agent { actor, act_high: high }
+    agent(&actor)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn anchored(seed: u64) -> Td3Agent {
+        let mut rng = Rng::new(seed);
+        Td3Agent { actor: Mlp::new(&[4, 16, 16, 2], OutAct::Identity, &mut rng), act_high: vec![5.0, 5.0], anchor: Some(GOAL_ANCHOR.to_vec()) }
+    }
+
+    #[test]
+    fn an_anchored_actor_is_still_at_the_goal_and_only_there() {
+        let a = anchored(1);
+        let mut rng = Rng::new(2);
+        for _ in 0..20 {
+            let g = [rng.uniform() as f32, rng.uniform() as f32];
+            assert_eq!(a.act(&[g[0], g[1], g[0], g[1]]), vec![0.0, 0.0]);
+            let off = a.act(&[g[0] + 0.05, g[1] - 0.05, g[0], g[1]]);
+            assert!(off.iter().any(|v| v.abs() > 1e-4), "{off:?}");
+        }
+    }
+
+    #[test]
+    fn the_anchored_batch_pass_is_the_single_one_and_its_gradient_is_exact() {
+        let a = anchored(3);
+        let mut rng = Rng::new(4);
+        let n = 5;
+        let obs: Vec<f32> = (0..n * 4).map(|_| rng.uniform() as f32).collect();
+        let c: Vec<f32> = (0..n * 2).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+        let mut pass = ActorPass::default();
+        let mu = pass.forward(&a.actor, a.anchor.as_deref(), &obs, n).to_vec();
+        for (i, row) in obs.chunks_exact(4).enumerate() {
+            for (x, y) in a.act_unit(row).iter().zip(&mu[2 * i..2 * i + 2]) {
+                assert!((x - y).abs() < 1e-5, "row {i}: {x} vs {y}");
+            }
+        }
+        // L = Σ c ⊙ μ(obs): the analytic gradient against central differences.
+        let mut grad = vec![0.0f32; a.actor.params.len()];
+        pass.backward(&a.actor, a.anchor.as_deref(), &c, &mut grad);
+        let loss = |net: &Mlp| -> f64 {
+            let mut p = ActorPass::default();
+            p.forward(net, a.anchor.as_deref(), &obs, n).iter().zip(&c).map(|(m, c)| (*m as f64) * (*c as f64)).sum()
+        };
+        // Along random directions, with a step too small to cross a ReLU kink at these weights.
+        for _ in 0..8 {
+            let v: Vec<f32> = (0..grad.len()).map(|_| rng.normal() as f32).collect();
+            let shifted = |h: f32| {
+                let mut net = a.actor.clone();
+                net.params.iter_mut().zip(&v).for_each(|(p, v)| *p += h * v);
+                loss(&net)
+            };
+            let h = 1e-4f32;
+            let fd = (shifted(h) - shifted(-h)) / (2.0 * h as f64);
+            let exact: f64 = grad.iter().zip(&v).map(|(g, v)| (*g as f64) * (*v as f64)).sum();
+            assert!((fd - exact).abs() < 1e-2 * exact.abs().max(1.0), "along a direction: {fd} vs {exact}");
+        }
+    }
 }
