@@ -1,7 +1,7 @@
 //! The shipped DQN and TD3 policies (`cargo xtask train-all policies`) evaluated on the shipped
 //! surrogate, as `catheter eval` runs them: Table IV over the shared 100 initial states and the
 //! two paths. The bars are the paper's where the policies meet them; where they do not yet, the
-//! bars are the measured figures (so a regression fails) and `PAPER_BAR_MET_*` says so.
+//! bars are the measured figures (so a regression fails) and `DQN_PAPER_REGULATION_MET` says so.
 
 use catheter_core::agents::baseline::JacobianController;
 use catheter_core::agents::policy::{self, Policy};
@@ -54,31 +54,28 @@ const TD3_HALF_SINE_MM: f64 = 1.187;
 const DQN_LINE_MM: f64 = 1.898;
 const DQN_HALF_SINE_MM: f64 = 2.547;
 
-// Table IV: the paper has TD3 100 % and DQN 98 % successful. At the ε = 0.02 mm the
-// shipped policies reach the goal in 0 % of the episodes (TD3 settles about 0.15 mm off it, DQN's
-// 1 deg steps dither around it), so the
-// paper's bar is not met (`PAPER_REGULATION_MET`); what is guarded is the measured success at
-// ε = 0.2 mm (TD3 93 %, DQN 24 %, printed by `catheter eval regulation --epsilon 0.2`, README).
-const PAPER_REGULATION_MET: bool = false;
+// Table IV: the paper has TD3 100 % and DQN 98 % successful. The shipped TD3 (goal-anchored
+// actor) meets its bar at the ε = 0.02 mm. DQN does not: its 1 deg steps put a
+// configuration within 0.02 mm of only about 1 % of goals (README), so it reaches 0 % there;
+// what is guarded for DQN is its measured success at ε = 0.2 mm (24 %, printed by
+// `catheter eval regulation --epsilon 0.2`).
+const PAPER_EPSILON_MM: f64 = 0.02;
+const DQN_PAPER_REGULATION_MET: bool = false;
 const LOOSE_EPSILON_MM: f64 = 0.2;
-const TD3_SUCCESS_LOOSE: f64 = 0.93;
 const DQN_SUCCESS_LOOSE: f64 = 0.24;
 
 #[test]
-fn td3_regulation() {
-    if PAPER_REGULATION_MET {
-        let r = regulation("td3", 0.02);
-        assert!(r.success_rate >= 1.0, "TD3 at ε = 0.02 mm: {r:?}");
-    }
-    let r = regulation("td3", LOOSE_EPSILON_MM);
-    assert!(r.success_rate >= TD3_SUCCESS_LOOSE, "TD3 at ε = {LOOSE_EPSILON_MM} mm: {r:?}");
+fn td3_regulation_meets_table_iv() {
+    let r = regulation("td3", PAPER_EPSILON_MM);
+    assert!(r.success_rate >= 1.0, "TD3 at ε = {PAPER_EPSILON_MM} mm: {r:?}");
+    assert!(r.final_error_mm.norm < PAPER_EPSILON_MM && r.avg_steps_to_success >= r.avg_min_steps, "{r:?}");
 }
 
 #[test]
 fn dqn_regulation() {
-    if PAPER_REGULATION_MET {
-        let r = regulation("dqn", 0.02);
-        assert!(r.success_rate >= 0.98, "DQN at ε = 0.02 mm: {r:?}");
+    if DQN_PAPER_REGULATION_MET {
+        let r = regulation("dqn", PAPER_EPSILON_MM);
+        assert!(r.success_rate >= 0.98, "DQN at ε = {PAPER_EPSILON_MM} mm: {r:?}");
     }
     let r = regulation("dqn", LOOSE_EPSILON_MM);
     assert!(r.success_rate >= DQN_SUCCESS_LOOSE, "DQN at ε = {LOOSE_EPSILON_MM} mm: {r:?}");
@@ -90,10 +87,14 @@ fn the_baseline_regulates_every_start_to_the_papers_epsilon() {
     assert_eq!(r.success_rate, 1.0, "{r:?}");
 }
 
+/// The aim beyond the paper for TD3's mean path error, mm.
+const TD3_AIM_MM: f64 = 0.5;
+
 #[test]
-fn td3_follows_the_papers_paths() {
+fn td3_follows_the_papers_paths_within_the_aim() {
     let (l, h) = (path("td3", PathKind::Line), path("td3", PathKind::HalfSine));
     assert!(l <= TD3_LINE_MM && h <= TD3_HALF_SINE_MM, "TD3 mean path errors: line {l:.3}, half-sine {h:.3} mm");
+    assert!(l <= TD3_AIM_MM && h <= TD3_AIM_MM, "TD3 mean path errors: line {l:.3}, half-sine {h:.3} mm (aim {TD3_AIM_MM})");
 }
 
 #[test]
