@@ -138,7 +138,7 @@ fn run_suite(name: &str, cmd: &mut Command) -> Result<(Count, bool)> {
         println!("{line}");
         if let Some(rest) = line.trim().strip_prefix("test result: ") {
             let num = |word: &str| {
-                rest.split(';').find_map(|p| p.trim().strip_suffix(word).and_then(|n| n.trim().split_whitespace().last()?.parse::<u64>().ok()))
+                rest.split(';').find_map(|p| p.trim().strip_suffix(word).and_then(|n| n.split_whitespace().last()?.parse::<u64>().ok()))
             };
             c.passed += num("passed").unwrap_or(0);
             c.failed += num("failed").unwrap_or(0);

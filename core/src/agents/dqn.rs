@@ -147,12 +147,13 @@ pub fn train(
     let mut target = q.clone();
     let mut opt = Adam::new(q.params.len(), cfg.lr);
     let mut replay = Replay::new(cfg.buffer, obs_dim, 1);
-    let (mut batch, mut cache, mut tcache) = (Batch::default(), Cache::default(), Cache::default());
+    let (mut batch, mut cache, mut tcache) = (Batch::default(), Cache::default(), [Cache::default(), Cache::default()]);
     let mut grad = vec![0.0f32; q.params.len()];
     let mut stats = Episodes::default();
     let mut obs = env.reset(episode_seed(cfg.seed, 0));
-    // Whether a batch's forward passes are worth two threads.
-    let big = cfg.batch * q.macs() >= PARALLEL_WORK;
+    let (n, burst) = (cfg.batch, cfg.gradient_steps);
+    // Whether a burst's target passes are worth two threads.
+    let big = n * burst * q.macs() >= PARALLEL_WORK;
 
     for step in 0..steps {
         // ε-greedy, ε decaying linearly.
@@ -169,18 +170,29 @@ pub fn train(
         }
 
         if step >= cfg.learning_starts && step % cfg.train_every == 0 {
-            for _ in 0..cfg.gradient_steps {
-                replay.sample(cfg.batch, &mut rng, &mut batch);
-                let n = cfg.batch;
-                // The target's and the online network's passes are independent: two threads.
-                join_if(big, || target.forward_batch(&batch.next, n, &mut tcache), || q.forward_batch(&batch.obs, n, &mut cache));
+            // The target network is fixed within a burst of gradient steps, so its passes over
+            // all the burst's batches run at once (two halves on two threads when large): the
+            // same draws and outputs as batch by batch.
+            replay.sample(n * burst, &mut rng, &mut batch);
+            let half = if big { burst.div_ceil(2) * n } else { n * burst };
+            let (next0, next1) = batch.next.split_at(half * obs_dim);
+            let [t0, t1] = &mut tcache;
+            if big {
+                join_if(true, || target.forward_batch(next0, half, t0), || target.forward_batch(next1, n * burst - half, t1));
+            } else {
+                target.forward_batch(next0, half, t0);
+            }
+            for j in 0..burst {
+                let rows = j * n..(j + 1) * n;
+                q.forward_batch(&batch.obs[rows.start * obs_dim..rows.end * obs_dim], n, &mut cache);
                 // dL/dQ: only the taken action's output gets a (Huber) gradient, mean over batch.
                 let mut dq = vec![0.0f32; n * n_act];
-                let (qs, qt) = (cache.output(), tcache.output());
-                for i in 0..n {
-                    let next_max = qt[i * n_act..(i + 1) * n_act].iter().cloned().fold(f32::NEG_INFINITY, f32::max);
-                    let y = batch.rew[i] + cfg.gamma * (1.0 - batch.done[i]) * next_max;
-                    let k = i * n_act + batch.act[i] as usize;
+                let qs = cache.output();
+                for (i, b) in rows.enumerate() {
+                    let qt = if b < half { &t0.output()[b * n_act..] } else { &t1.output()[(b - half) * n_act..] };
+                    let next_max = qt[..n_act].iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+                    let y = batch.rew[b] + cfg.gamma * (1.0 - batch.done[b]) * next_max;
+                    let k = i * n_act + batch.act[b] as usize;
                     let e = qs[k] - y;
                     dq[k] = e.clamp(-1.0, 1.0) / n as f32;
                 }
