@@ -44,12 +44,15 @@ fn training_is_fixed_by_the_seed() {
     };
     assert_eq!(short(3), short(3));
     assert_ne!(short(3), short(4));
-    let short = |seed| {
-        let cfg = DqnConfig { hidden: vec![16], learning_starts: 300, train_every: 4, gradient_steps: 1, seed, ..DqnConfig::cartpole_zoo() };
+    let short = |seed, double| {
+        let cfg = DqnConfig { hidden: vec![16], learning_starts: 300, train_every: 4, gradient_steps: 1, seed, double, ..DqnConfig::cartpole_zoo() };
         dqn::train(&mut CartPole::default(), cartpole_actions(), &cfg, 1500, |_| {}, None).q.params
     };
-    assert_eq!(short(3), short(3));
-    assert_ne!(short(3), short(4));
+    assert_eq!(short(3, false), short(3, false));
+    assert_ne!(short(3, false), short(4, false));
+    // Double DQN's targets are its own (the same seed, other weights), and as repeatable.
+    assert_eq!(short(3, true), short(3, true));
+    assert_ne!(short(3, true), short(3, false));
 }
 
 #[test]

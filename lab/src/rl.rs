@@ -52,6 +52,14 @@ pub struct TrainArgs {
     /// Fraction of the steps at which the noise reaches 0.
     #[arg(long, default_value_t = 1.0)]
     noise_to: f64,
+    /// ε of the training episodes, mm: an episode terminates (and stops costing) once the tip
+    /// is this close to its goal. Validation and evaluation keep their own ε.
+    #[arg(long, value_name = "MM", default_value_t = EnvConfig::default().epsilon_mm)]
+    epsilon: f64,
+    /// DQN only: Double DQN targets (the online network picks the next action, the target
+    /// network values it).
+    #[arg(long)]
+    double: bool,
     /// TD3 only: anchor the actor at the goal, μ(s) = tanh(f(s) - f(s*)) with s* = [Xg, Yg,
     /// Xg, Yg], so that the action at the goal is exactly zero (our addition to the paper's
     /// actor; the same 4-256-256-2 network, run twice).
@@ -95,8 +103,8 @@ fn validation_score(s: &Surrogate, c: &mut dyn Controller) -> f64 {
     -dist
 }
 
-fn training_env(s: &Surrogate, noise: NoiseSchedule) -> CatheterRl<SurrogatePlant> {
-    CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, EnvConfig::default(), GoalMode::Random), noise)
+fn training_env(s: &Surrogate, cfg: EnvConfig, noise: NoiseSchedule) -> CatheterRl<SurrogatePlant> {
+    CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), noise)
 }
 
 fn schedule(a: &TrainArgs, steps: usize) -> NoiseSchedule {
@@ -112,7 +120,11 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     let s = crate::lstm::load_model(&a.surrogate)?;
     let steps = a.steps.unwrap_or(if algo == "dqn" { DQN_STEPS } else { TD3_STEPS });
     let noise = schedule(&a, steps);
-    let mut env = training_env(&s, noise);
+    if !(a.epsilon > 0.0 && a.epsilon.is_finite()) {
+        bail!("--epsilon must be a positive distance in mm, got {}", a.epsilon);
+    }
+    let env_cfg = EnvConfig { epsilon_mm: a.epsilon, ..EnvConfig::default() };
+    let mut env = training_env(&s, env_cfg.clone(), noise);
     let mut history = Vec::new();
     let t0 = Instant::now();
     let selected: (usize, f64);
@@ -121,7 +133,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             if a.anchor_goal {
                 bail!("--anchor-goal applies to td3 only");
             }
-            let cfg = DqnConfig { seed: a.seed, ..DqnConfig::paper() };
+            let cfg = DqnConfig { seed: a.seed, double: a.double, ..DqnConfig::paper() };
             let b = bar(steps);
             let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, &mut a.clone()));
             let last = dqn::train(&mut env, catheter_actions(), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
@@ -132,6 +144,9 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             (Policy::Dqn(agent), steps, serde_json::to_value(&cfg)?)
         }
         "td3" => {
+            if a.double {
+                bail!("--double applies to dqn only");
+            }
             let anchor = a.anchor_goal.then(|| td3::GOAL_ANCHOR.to_vec());
             let cfg = Td3Config { seed: a.seed, anchor, ..Td3Config::paper() };
             let b = bar(steps);
@@ -148,7 +163,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     let wall_s = t0.elapsed().as_secs_f64();
     let provenance = serde_json::json!({
         "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s,
-        "surrogate": a.surrogate.display().to_string(), "env": EnvConfig::default(), "noise_schedule": noise,
+        "surrogate": a.surrogate.display().to_string(), "env": env_cfg, "noise_schedule": noise,
         "selection": {
             "rule": format!("every {VALIDATION_EVERY} steps, {VALIDATION_EPISODES} noise-free validation episodes (random start and goal, seed {VALIDATION_SEED}); kept the lowest mean final distance"),
             "kept_step": selected.0, "validation_final_distance_mm": selected.1,

@@ -124,9 +124,22 @@ fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let dir = tempfile::tempdir().unwrap();
     let policy = dir.path().join("p.safetensors");
-    let o = catheter().current_dir(root).args(["train", "td3", "--steps", "400", "--seed", "2", "--out"]).arg(&policy).output().unwrap();
+    let o = catheter().current_dir(root).args(["train", "td3", "--steps", "400", "--seed", "2", "--anchor-goal", "--epsilon", "0.2", "--out"]).arg(&policy).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("400 steps"), "{}", String::from_utf8_lossy(&o.stdout));
+    // The file records the anchor and the training ε.
+    let f = catheter_core::agents::policy::from_bytes(&std::fs::read(&policy).unwrap()).unwrap();
+    let catheter_core::agents::policy::Policy::Td3(agent) = f.policy else { panic!("a TD3 file") };
+    assert_eq!(agent.anchor.as_deref(), Some(&catheter_core::agents::td3::GOAL_ANCHOR[..]));
+    let prov: serde_json::Value = serde_json::from_str(&f.meta["provenance"]).unwrap();
+    assert_eq!(prov["env"]["epsilon_mm"], 0.2);
+    // Options of the other algorithm, or a bad ε, are refused before any training.
+    for bad in [&["train", "dqn", "--anchor-goal"][..], &["train", "td3", "--double"], &["train", "td3", "--epsilon", "0"]] {
+        let o = catheter().current_dir(root).args(bad).arg("--out").arg(dir.path().join("x.safetensors")).output().unwrap();
+        assert!(!o.status.success(), "{bad:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("only") || err.contains("--epsilon"), "{bad:?}: {err}");
+    }
 
     let json = dir.path().join("reg.json");
     let agents = format!("baseline,{}", policy.display());

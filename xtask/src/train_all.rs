@@ -3,7 +3,7 @@
 //!
 //! LSTM: collect the default train set (seed 1) and a test set (seed 2) on the nominal twin,
 //! `catheter train lstm` on the first, `catheter validate lstm` on the second.
-//! Policies: `catheter train dqn` and `catheter train td3 --anchor-goal` (the goal-anchored
+//! Policies: `catheter train dqn --double --steps 150000` and `catheter train td3 --anchor-goal` (the goal-anchored
 //! actor, README "Control") on the shipped LSTM (seed 1), then
 //! `catheter eval regulation` and `catheter eval path` (both paths) for baseline, DQN and TD3 on
 //! the surrogate and on the twin, with and without the training noise.
@@ -29,7 +29,7 @@ fn read_json(path: &str) -> Result<serde_json::Value> {
 const DQN_SEED: u64 = 1;
 const TD3_SEED: u64 = 1;
 /// Options beyond the defaults each shipped policy is trained with.
-const DQN_ARGS: &[&str] = &[];
+const DQN_ARGS: &[&str] = &["--double", "--steps", "150000"];
 const TD3_ARGS: &[&str] = &["--anchor-goal"];
 
 pub fn train_all(part: Option<&str>) -> Result<bool> {

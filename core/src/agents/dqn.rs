@@ -44,6 +44,10 @@ pub struct DqnConfig {
     pub max_grad_norm: f32,
     /// Rewards are multiplied by this before they enter the replay (Q-values stay O(10)).
     pub reward_scale: f32,
+    /// Double DQN (van Hasselt et al. 2016): the online network picks the next action, the
+    /// target network values it, instead of the target's own maximum.
+    #[serde(default)]
+    pub double: bool,
     /// Seed of the weights, exploration, replay sampling and episodes.
     pub seed: u64,
 }
@@ -69,6 +73,7 @@ impl DqnConfig {
             gradient_steps: 1,
             max_grad_norm: 10.0,
             reward_scale: 0.1,
+            double: false,
             seed: 1,
         }
     }
@@ -92,6 +97,7 @@ impl DqnConfig {
             gradient_steps: 128,
             max_grad_norm: 10.0,
             reward_scale: 1.0,
+            double: false,
             seed: 1,
         }
     }
@@ -148,6 +154,7 @@ pub fn train(
     let mut opt = Adam::new(q.params.len(), cfg.lr);
     let mut replay = Replay::new(cfg.buffer, obs_dim, 1);
     let (mut batch, mut cache, mut tcache) = (Batch::default(), Cache::default(), [Cache::default(), Cache::default()]);
+    let mut ncache = Cache::default();
     let mut grad = vec![0.0f32; q.params.len()];
     let mut stats = Episodes::default();
     let mut obs = env.reset(episode_seed(cfg.seed, 0));
@@ -184,13 +191,20 @@ pub fn train(
             }
             for j in 0..burst {
                 let rows = j * n..(j + 1) * n;
+                if cfg.double {
+                    q.forward_batch(&batch.next[rows.start * obs_dim..rows.end * obs_dim], n, &mut ncache);
+                }
                 q.forward_batch(&batch.obs[rows.start * obs_dim..rows.end * obs_dim], n, &mut cache);
                 // dL/dQ: only the taken action's output gets a (Huber) gradient, mean over batch.
                 let mut dq = vec![0.0f32; n * n_act];
                 let qs = cache.output();
                 for (i, b) in rows.enumerate() {
                     let qt = if b < half { &t0.output()[b * n_act..] } else { &t1.output()[(b - half) * n_act..] };
-                    let next_max = qt[..n_act].iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+                    let next_max = if cfg.double {
+                        qt[argmax(&ncache.output()[i * n_act..(i + 1) * n_act])]
+                    } else {
+                        qt[..n_act].iter().cloned().fold(f32::NEG_INFINITY, f32::max)
+                    };
                     let y = batch.rew[b] + cfg.gamma * (1.0 - batch.done[b]) * next_max;
                     let k = i * n_act + batch.act[b] as usize;
                     let e = qs[k] - y;
