@@ -56,13 +56,13 @@ const DQN_HALF_SINE_MM: f64 = 2.547;
 
 // Table IV: the paper has TD3 100 % and DQN 98 % successful. The shipped TD3 (goal-anchored
 // actor) meets its bar at the ε = 0.02 mm. DQN does not: its 1 deg steps put a
-// configuration within 0.02 mm of only about 1 % of goals (README), so it reaches 0 % there;
-// what is guarded for DQN is its measured success at ε = 0.2 mm (24 %, printed by
+// configuration within 0.02 mm of only about 1 % of goals (README), and it reaches 1 % there;
+// what is guarded for DQN is its measured success at ε = 0.2 mm (46 %, printed by
 // `catheter eval regulation --epsilon 0.2`).
 const PAPER_EPSILON_MM: f64 = 0.02;
 const DQN_PAPER_REGULATION_MET: bool = false;
 const LOOSE_EPSILON_MM: f64 = 0.2;
-const DQN_SUCCESS_LOOSE: f64 = 0.24;
+const DQN_SUCCESS_LOOSE: f64 = 0.46;
 
 #[test]
 fn td3_regulation_meets_table_iv() {

@@ -3,8 +3,9 @@
 //!
 //! LSTM: collect the default train set (seed 1) and a test set (seed 2) on the nominal twin,
 //! `catheter train lstm` on the first, `catheter validate lstm` on the second.
-//! Policies: `catheter train dqn --double --steps 150000` and `catheter train td3 --anchor-goal` (the goal-anchored
-//! actor, README "Control") on the shipped LSTM (seed 1), then
+//! Policies: `catheter train dqn --double --steps 150000` (Double DQN) and
+//! `catheter train td3 --anchor-goal` (the goal-anchored actor, README "Control") on the shipped
+//! LSTM (seed 1), then
 //! `catheter eval regulation` and `catheter eval path` (both paths) for baseline, DQN and TD3 on
 //! the surrogate and on the twin, with and without the training noise.
 //! `cargo xtask train-all lstm` or `cargo xtask train-all policies` remakes one part.
