@@ -2,6 +2,7 @@
 //! table of discrete actions, experience replay, a Polyak-averaged target network and
 //! ε-greedy exploration decaying linearly. Loss: Huber (smooth L1) on the TD error
 //! `Q(s, a) - (r + γ (1 - terminated) max_a' Q_target(s', a'))`; truncated episodes bootstrap.
+//! With [`DqnConfig::double`] the target is Double DQN's, `Q_target(s', argmax_a' Q(s', a'))`.
 
 use serde::{Deserialize, Serialize};
 
@@ -200,12 +201,12 @@ pub fn train(
                 let qs = cache.output();
                 for (i, b) in rows.enumerate() {
                     let qt = if b < half { &t0.output()[b * n_act..] } else { &t1.output()[(b - half) * n_act..] };
-                    let next_max = if cfg.double {
+                    let next_value = if cfg.double {
                         qt[argmax(&ncache.output()[i * n_act..(i + 1) * n_act])]
                     } else {
                         qt[..n_act].iter().cloned().fold(f32::NEG_INFINITY, f32::max)
                     };
-                    let y = batch.rew[b] + cfg.gamma * (1.0 - batch.done[b]) * next_max;
+                    let y = batch.rew[b] + cfg.gamma * (1.0 - batch.done[b]) * next_value;
                     let k = i * n_act + batch.act[b] as usize;
                     let e = qs[k] - y;
                     dq[k] = e.clamp(-1.0, 1.0) / n as f32;

@@ -8,14 +8,14 @@
 //! goal (for the catheter `[Xg, Yg, Xg, Yg]`, `m = [2, 3, 2, 3]`). The same network `f` runs
 //! twice; the action at the goal is exactly zero, so the goal is a fixed point of the closed
 //! loop by construction instead of up to the network's fitting error (the plain actor's
-//! fixed points lie 0.2-0.6 mm from the goals).
+//! fixed points lie 0.15-0.6 mm from the goals).
 
 use serde::{Deserialize, Serialize};
 
 use super::mlp::{Adam, Cache, Mlp, OutAct};
-use crate::kernels::tanh;
 use super::replay::{Batch, Replay};
 use super::{episode_seed, Episodes, Progress, RlEnv, Selection};
+use crate::kernels::tanh;
 use crate::linalg::{join_if, PARALLEL_WORK};
 use crate::rng::Rng;
 
