@@ -29,7 +29,8 @@ where
 
 /// Multiply-adds from which two products are worth two threads ([`join_if`]). On this project's
 /// 2-core machine TD3's critic passes (256 × 6-256-256-1, 17 M) take 14-16 % off a training run;
-/// DQN's (64-128 × 33-68 k) gain nothing.
+/// one DQN batch's passes (64-128 × 33-68 k) gained nothing, so only a whole burst's target
+/// passes (128 × 64 × 67 k on CartPole) take two.
 pub const PARALLEL_WORK: usize = 1 << 23;
 
 /// `c = a b (+ c if accumulate)` with `a` `[m, k]`, `b` `[k, n]`, `c` `[m, n]`, all row-major;

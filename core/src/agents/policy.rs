@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use super::dqn::DqnAgent;
 use super::mlp::{Mlp, OutAct};
-use super::td3::Td3Agent;
+use super::td3::{self, Td3Agent};
 use crate::env::ObsRange;
 
 /// Format tag in the metadata.
@@ -150,18 +150,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, String> {
             if act_high.len() != out_dim {
                 return Err(format!("metadata 'act_high' has {} entries, the network has {out_dim} outputs", act_high.len()));
             }
-            let anchor: Option<Vec<usize>> = match meta.get("anchor") {
-                None => None,
-                Some(v) => Some(serde_json::from_str(v).map_err(|e| format!("metadata 'anchor': {e}"))?),
-            };
+            let anchor: Option<Vec<usize>> = meta.get("anchor").map(|v| serde_json::from_str(v)).transpose().map_err(|e| format!("metadata 'anchor': {e}"))?;
             if let Some(m) = &anchor {
-                let inputs = mlp.sizes[0];
-                if m.len() != inputs || m.iter().any(|&j| j >= inputs) {
-                    return Err(format!("metadata 'anchor' {m:?} is not a map of the network's {inputs} inputs"));
-                }
-                if mlp.out != OutAct::Identity {
-                    return Err("metadata 'anchor' needs the network's output activation to be identity".to_string());
-                }
+                td3::check_anchor(m, &mlp).map_err(|e| format!("metadata 'anchor': {e}"))?;
             }
             Policy::Td3(Td3Agent { actor: mlp, act_high, anchor })
         }

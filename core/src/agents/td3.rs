@@ -131,6 +131,19 @@ pub struct Td3Agent {
     pub anchor: Option<Vec<usize>>,
 }
 
+/// Whether `m` can anchor `actor`: one index per input, each naming an input, on a network
+/// with an identity output (tanh is applied to the difference).
+pub fn check_anchor(m: &[usize], actor: &Mlp) -> Result<(), String> {
+    let inputs = actor.sizes[0];
+    if m.len() != inputs || m.iter().any(|&j| j >= inputs) {
+        return Err(format!("anchor map {m:?} is not a map of the network's {inputs} inputs"));
+    }
+    if actor.out != OutAct::Identity {
+        return Err("an anchored actor needs the network's output activation to be identity".to_string());
+    }
+    Ok(())
+}
+
 /// `s*` of every row of `obs` (`[n, od]`) under the anchor map `m`.
 fn anchored_rows<'a>(obs: &'a [f32], od: usize, m: &'a [usize]) -> impl Iterator<Item = f32> + 'a {
     obs.chunks_exact(od).flat_map(move |row| m.iter().map(move |&j| row[j]))
@@ -237,12 +250,12 @@ pub fn train(
         s
     };
     let anchor = cfg.anchor.as_deref();
-    if let Some(m) = anchor {
-        assert!(m.len() == od && m.iter().all(|&j| j < od), "anchor map {m:?} for {od} observations");
-    }
     // Anchored, the network is f and tanh is applied to f(s) - f(s*).
     let out_act = if anchor.is_some() { OutAct::Identity } else { OutAct::Tanh };
     let mut actor = Mlp::new(&sizes(od, &cfg.actor_hidden, ad), out_act, &mut rng);
+    if let Some(m) = anchor {
+        check_anchor(m, &actor).unwrap_or_else(|e| panic!("Td3Config::anchor: {e}"));
+    }
     let mut critics = [
         Mlp::new(&sizes(od + ad, &cfg.critic_hidden, 1), OutAct::Identity, &mut rng),
         Mlp::new(&sizes(od + ad, &cfg.critic_hidden, 1), OutAct::Identity, &mut rng),
