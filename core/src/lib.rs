@@ -10,6 +10,7 @@
 pub mod agents;
 pub mod env;
 pub mod kernels;
+pub mod lattice;
 pub mod linalg;
 pub mod log;
 pub mod protocol;

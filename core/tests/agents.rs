@@ -4,7 +4,7 @@
 use catheter_core::agents::mlp::{Adam, Cache, Mlp, OutAct};
 use catheter_core::agents::policy::{self, Policy};
 use catheter_core::agents::replay::{Batch, Replay};
-use catheter_core::agents::{catheter_actions, dqn::DqnAgent, td3::{Td3Agent, GOAL_ANCHOR}};
+use catheter_core::agents::{catheter_actions, catheter_actions_with, check_levels, dqn::DqnAgent, PAPER_LEVELS_DEG, td3::{Td3Agent, GOAL_ANCHOR}};
 use catheter_core::env::ObsRange;
 use catheter_core::rng::Rng;
 
@@ -133,4 +133,13 @@ fn the_action_table_is_the_papers() {
     assert_eq!(a[0], vec![-5.0, -5.0]);
     assert_eq!(a[60], vec![0.0, 0.0]);
     assert_eq!(a[11 * 3 + 7], vec![-2.0, 2.0]);
+    // Other step sizes keep the layout: 0 in the middle, dθ1 outer, dθ3 inner.
+    let f = catheter_actions_with(&[0.05, 1.0]);
+    assert_eq!(f.len(), 25);
+    assert_eq!(f[12], vec![0.0, 0.0]);
+    assert_eq!(f[5 + 3], vec![-0.05, 0.05]);
+    assert!(check_levels(&PAPER_LEVELS_DEG).is_ok() && check_levels(&[0.05, 0.2, 1.0, 2.5, 5.0]).is_ok());
+    for bad in [&[][..], &[0.0, 1.0], &[2.0, 1.0], &[1.0, 6.0], &[f32::NAN]] {
+        assert!(check_levels(bad).is_err(), "{bad:?}");
+    }
 }

@@ -5,8 +5,9 @@
 
 use catheter_core::agents::baseline::JacobianController;
 use catheter_core::agents::policy::{self, Policy};
-use catheter_core::agents::Controller;
+use catheter_core::agents::{catheter_actions, Controller};
 use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant};
+use catheter_core::lattice;
 use catheter_core::surrogate::{cpu_device, weights, Surrogate};
 use catheter_core::tasks::{self, PathKind, PathRule, RegulationSummary};
 
@@ -55,14 +56,16 @@ const DQN_LINE_MM: f64 = 1.898;
 const DQN_HALF_SINE_MM: f64 = 2.547;
 
 // Table IV: the paper has TD3 100 % and DQN 98 % successful. The shipped TD3 (goal-anchored
-// actor) meets its bar at the ε = 0.02 mm. DQN does not: its 1 deg steps put a
-// configuration within 0.02 mm of only about 1 % of goals (README), and it reaches 1 % there;
-// what is guarded for DQN is its measured success at ε = 0.2 mm (46 %, printed by
-// `catheter eval regulation --epsilon 0.2`).
+// actor) meets its bar at the ε = 0.02 mm. DQN does not, and no controller on the
+// paper's 1 deg grid can: from none of the 100 starts does its lattice hold a command that
+// settles within 0.02 mm of the goal (`the_1_deg_grid_settles_within_0_02_mm_from_no_start`),
+// so it succeeds only while the tip still moves (1 %). The paper's DQN row cannot have been
+// measured at 0.02 mm either: it reports 0.170 mm of final error over successes, and a success
+// ends below ε. Guarded for DQN: its measured successes at ε = 0.2 mm (46 %) and at 0.6 mm, the
+// smallest ε of `catheter eval regulation --epsilon` 0.02-1.0 where it has the paper's 98 %.
 const PAPER_EPSILON_MM: f64 = 0.02;
 const DQN_PAPER_REGULATION_MET: bool = false;
-const LOOSE_EPSILON_MM: f64 = 0.2;
-const DQN_SUCCESS_LOOSE: f64 = 0.46;
+const DQN_SUCCESS_AT_MM: [(f64, f64); 2] = [(0.2, 0.46), (0.6, 0.98)];
 
 #[test]
 fn td3_regulation_meets_table_iv() {
@@ -77,8 +80,26 @@ fn dqn_regulation() {
         let r = regulation("dqn", PAPER_EPSILON_MM);
         assert!(r.success_rate >= 0.98, "DQN at ε = {PAPER_EPSILON_MM} mm: {r:?}");
     }
-    let r = regulation("dqn", LOOSE_EPSILON_MM);
-    assert!(r.success_rate >= DQN_SUCCESS_LOOSE, "DQN at ε = {LOOSE_EPSILON_MM} mm: {r:?}");
+    for (eps, bar) in DQN_SUCCESS_AT_MM {
+        let r = regulation("dqn", eps);
+        assert!(r.success_rate >= bar, "DQN at ε = {eps} mm: {r:?}");
+    }
+}
+
+#[test]
+fn the_1_deg_grid_settles_within_0_02_mm_from_no_start() {
+    let s = surrogate();
+    let starts = tasks::initial_states(100, tasks::STARTS_SEED);
+    let goal = tasks::REGULATION_GOAL_MM;
+    let mut plant = SurrogatePlant::new(&s);
+    let sols = lattice::settle_solutions(&mut |c| plant.settled_mm(c), goal);
+    assert!(!sols.is_empty());
+    let (spacing, gaps) = lattice::start_gaps_mm(&mut plant, &catheter_actions(), &starts, &sols, goal).unwrap();
+    assert_eq!(spacing, 1.0);
+    let min = gaps.iter().copied().fold(f64::INFINITY, f64::min);
+    let max = gaps.iter().copied().fold(0.0, f64::max);
+    // No start's lattice reaches 0.02 mm, yet every one comes within 0.3 mm.
+    assert!(min >= PAPER_EPSILON_MM && max < 0.3, "gaps {min:.3}-{max:.3} mm");
 }
 
 #[test]

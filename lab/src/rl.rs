@@ -6,7 +6,8 @@ use catheter_core::agents::baseline::JacobianController;
 use catheter_core::agents::dqn::{self, DqnConfig};
 use catheter_core::agents::policy::{self, Policy, PolicyFile};
 use catheter_core::agents::td3::{self, Td3Config};
-use catheter_core::agents::{catheter_actions, CatheterRl, Controller, NoiseSchedule, Progress, Selection};
+use catheter_core::agents::{catheter_actions_with, check_levels, CatheterRl, PAPER_LEVELS_DEG, Controller, NoiseSchedule, Progress, Selection};
+use catheter_core::lattice;
 use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant, TwinPlant};
 use catheter_core::rig::effects::Effects;
 use catheter_core::rig::{RigParams, Twin};
@@ -65,6 +66,11 @@ pub struct TrainArgs {
     /// actor; the same 4-256-256-2 network, run twice).
     #[arg(long)]
     anchor_goal: bool,
+    /// DQN only: the step sizes per servo, deg, ascending; each servo gets 0 and each size
+    /// either way (the paper's 1,2,3,4,5 gives its 11 levels, 1 deg apart). Finer sizes
+    /// (e.g. 0.05,0.2,1,2.5,5: still 11 levels and 121 actions) depart from the paper.
+    #[arg(long, value_name = "DEG,...", value_delimiter = ',', default_values_t = PAPER_LEVELS_DEG)]
+    levels: Vec<f32>,
 }
 
 /// Default environment steps.
@@ -133,10 +139,11 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             if a.anchor_goal {
                 bail!("--anchor-goal applies to td3 only");
             }
+            check_levels(&a.levels).map_err(|e| anyhow!("--levels: {e}"))?;
             let cfg = DqnConfig { seed: a.seed, double: a.double, ..DqnConfig::paper() };
             let b = bar(steps);
             let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, &mut a.clone()));
-            let last = dqn::train(&mut env, catheter_actions(), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
+            let last = dqn::train(&mut env, catheter_actions_with(&a.levels), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
             b.finish_and_clear();
             sel.consider(steps, last);
             let (score, at, agent) = sel.best().expect("scored");
@@ -146,6 +153,9 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
         "td3" => {
             if a.double {
                 bail!("--double applies to dqn only");
+            }
+            if a.levels != PAPER_LEVELS_DEG {
+                bail!("--levels applies to dqn only");
             }
             let anchor = a.anchor_goal.then(|| td3::GOAL_ANCHOR.to_vec());
             let cfg = Td3Config { seed: a.seed, anchor, ..Td3Config::paper() };
@@ -284,6 +294,16 @@ fn policy_controller(f: &PolicyFile, s: &Surrogate) -> Result<Box<dyn Controller
     })
 }
 
+/// `x` with `decimals` decimals, or `-` where it is undefined (a mean over no successes).
+fn fixed(x: f64, decimals: usize) -> String {
+    if x.is_finite() { format!("{x:.decimals$}") } else { "-".to_string() }
+}
+
+/// Width of the agent column: the longest name (a policy file's path), at least 10.
+fn name_width(names: &[String]) -> usize {
+    names.iter().map(|n| n.chars().count()).max().unwrap_or(0).max(10)
+}
+
 /// Run `f` on an environment over the chosen plant.
 fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn Evaluate) -> T) -> Result<T> {
     let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
@@ -302,17 +322,29 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
     let goal = [a.goal[0], a.goal[1]];
     let starts = tasks::initial_states(a.episodes, a.starts_seed);
     let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s)).collect::<Result<Vec<_>>>()?;
+    let w = name_width(&a.common.agent);
     let noise = if a.common.noise { "σ = 0.3 mm noise" } else { "no noise" };
     println!(
         "Regulation to ({}, {}) mm on the {}, {} initial states (seed {}), ε = {} mm, Tmax = 150, {noise}",
         goal[0], goal[1], a.common.plant, a.episodes, a.starts_seed, a.epsilon
     );
     println!(
-        "{:<10} {:>9} {:>11} {:>7} {:>7} {:>10} {:>10} {:>10} {:>8}",
-        "agent", "success", "avg steps", "bound", "/bound", "|ex| mm", "|ey| mm", "|e| mm", "time s"
+        "{:<w$} {:>9} {:>11} {:>7} {:>7} {:>10} {:>10} {:>10} {:>8} {:>8}",
+        "agent", "success", "avg steps", "bound", "/bound", "|ex| mm", "|ey| mm", "|e| mm", "lattice", "time s"
     );
     let mut out = Vec::new();
+    let mut solutions = None;
     for (name, ctrl) in a.common.agent.iter().zip(ctrls.iter_mut()) {
+        // A grid controller's settled-lattice bound, on the surrogate's settled map.
+        let lattice = match (ctrl.action_table(), a.common.plant.as_str()) {
+            (Some(acts), "surrogate") => {
+                let mut plant = SurrogatePlant::new(&s);
+                let sols = solutions.get_or_insert_with(|| lattice::settle_solutions(&mut |c| plant.settled_mm(c), goal));
+                lattice::start_gaps_mm(&mut plant, acts, &starts, sols, goal)
+            }
+            _ => None,
+        };
+        let within = lattice.as_ref().map(|(_, g)| g.iter().filter(|&&g| g < a.epsilon).count() as f64 / g.len().max(1) as f64);
         let t = Instant::now();
         let (sum, eps) = with_env(&a.common, &s, &mut |env| {
             env.set_epsilon(a.epsilon);
@@ -320,18 +352,23 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         })?;
         let f = &sum.final_error_mm;
         println!(
-            "{:<10} {:>8.1}% {:>11.2} {:>7.2} {:>7.2} {:>10.3} {:>10.3} {:>10.3} {:>8.1}",
+            "{:<w$} {:>8.1}% {:>11} {:>7} {:>7} {:>10} {:>10} {:>10} {:>8} {:>8.1}",
             name,
             100.0 * sum.success_rate,
-            sum.avg_steps_to_success,
-            sum.avg_min_steps,
-            sum.avg_steps_to_success / sum.avg_min_steps,
-            f.x,
-            f.y,
-            f.norm,
+            fixed(sum.avg_steps_to_success, 2),
+            fixed(sum.avg_min_steps, 2),
+            fixed(sum.avg_steps_to_success / sum.avg_min_steps, 2),
+            fixed(f.x, 3),
+            fixed(f.y, 3),
+            fixed(f.norm, 3),
+            within.map_or("-".to_string(), |w| format!("{:.0}%", 100.0 * w)),
             t.elapsed().as_secs_f64()
         );
-        out.push(serde_json::json!({"agent": name, "summary": sum, "episodes": eps}));
+        let lattice = lattice.map(|(spacing_deg, gaps_mm)| serde_json::json!({"spacing_deg": spacing_deg, "within_epsilon": within, "gap_mm": gaps_mm}));
+        out.push(serde_json::json!({"agent": name, "summary": sum, "episodes": eps, "lattice": lattice}));
+    }
+    if a.common.plant == "surrogate" && ctrls.iter().any(|c| c.action_table().is_some()) {
+        println!("lattice: starts whose action grid holds a command settling within ε (clamping at a servo limit included)");
     }
     if let Some(p) = &a.common.json {
         crate::write_json(p, &serde_json::json!({"plant": a.common.plant, "noise": a.common.noise, "epsilon_mm": a.epsilon, "goal_mm": goal, "results": out}))?;
@@ -344,16 +381,17 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
     let wps = tasks::waypoints(a.path, a.waypoints);
     let rule = PathRule { reach_mm: a.reach_mm, steps_per_waypoint: a.steps_per_waypoint, ..PathRule::default() };
     let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s)).collect::<Result<Vec<_>>>()?;
+    let w = name_width(&a.common.agent);
     let noise = if a.common.noise { "σ = 0.3 mm noise" } else { "no noise" };
     println!(
         "Path {} ({} waypoints) on the {}, reach {} mm, {} steps per waypoint, {noise}",
         serde_json::to_value(a.path)?.as_str().unwrap_or("?"), a.waypoints, a.common.plant, rule.reach_mm, rule.steps_per_waypoint
     );
-    println!("{:<10} {:>14} {:>12} {:>9} {:>7}", "agent", "mean error mm", "max error mm", "reached", "steps");
+    println!("{:<w$} {:>14} {:>12} {:>9} {:>7}", "agent", "mean error mm", "max error mm", "reached", "steps");
     let mut out = Vec::new();
     for (name, ctrl) in a.common.agent.iter().zip(ctrls.iter_mut()) {
         let r = with_env(&a.common, &s, &mut |env| env.path(ctrl.as_mut(), &wps, tasks::PATH_START, &rule, a.common.seed))?;
-        println!("{:<10} {:>14.3} {:>12.3} {:>6}/{} {:>7}", name, r.mean_error_mm, r.max_error_mm, r.reached, wps.len(), r.steps);
+        println!("{:<w$} {:>14.3} {:>12.3} {:>6}/{} {:>7}", name, r.mean_error_mm, r.max_error_mm, r.reached, wps.len(), r.steps);
         out.push(serde_json::json!({"agent": name, "mean_error_mm": r.mean_error_mm, "result": r}));
     }
     if let Some(p) = &a.common.json {

@@ -133,20 +133,32 @@ fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
     assert_eq!(agent.anchor.as_deref(), Some(&catheter_core::agents::td3::GOAL_ANCHOR[..]));
     let prov: serde_json::Value = serde_json::from_str(&f.meta["provenance"]).unwrap();
     assert_eq!(prov["env"]["epsilon_mm"], 0.2);
-    // Options of the other algorithm, or a bad ε, are refused before any training.
-    for bad in [&["train", "dqn", "--anchor-goal"][..], &["train", "td3", "--double"], &["train", "td3", "--epsilon", "0"]] {
+    // Options of the other algorithm, a bad ε or bad DQN step sizes are refused before any
+    // training.
+    for bad in [
+        &["train", "dqn", "--anchor-goal"][..],
+        &["train", "td3", "--double"],
+        &["train", "td3", "--epsilon", "0"],
+        &["train", "td3", "--levels", "1,2"],
+        &["train", "dqn", "--levels", "2,1"],
+        &["train", "dqn", "--levels", "0,1"],
+    ] {
         let o = catheter().current_dir(root).args(bad).arg("--out").arg(dir.path().join("x.safetensors")).output().unwrap();
         assert!(!o.status.success(), "{bad:?}");
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("only") || err.contains("--epsilon"), "{bad:?}: {err}");
+        assert!(err.contains("only") || err.contains("--epsilon") || err.contains("--levels: step size"), "{bad:?}: {err}");
     }
 
     let json = dir.path().join("reg.json");
-    let agents = format!("baseline,{}", policy.display());
+    let agents = format!("baseline,{},dqn", policy.display());
     let o = catheter().current_dir(root).args(["eval", "regulation", "--episodes", "3", "--agent", &agents, "--json"]).arg(&json).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    assert_eq!(v["results"].as_array().unwrap().len(), 2);
+    assert_eq!(v["results"].as_array().unwrap().len(), 3);
+    // The DQN's 1 deg grid gets its settled-lattice bound; continuous controllers none.
+    assert!(v["results"][0]["lattice"].is_null() && v["results"][1]["lattice"].is_null());
+    assert_eq!(v["results"][2]["lattice"]["spacing_deg"], 1.0);
+    assert_eq!(v["results"][2]["lattice"]["gap_mm"].as_array().unwrap().len(), 3);
     assert_eq!(v["results"][0]["summary"]["success_rate"], 1.0, "the baseline reaches every start");
     assert_eq!(v["results"][0]["episodes"].as_array().unwrap().len(), 3);
 

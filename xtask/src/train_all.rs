@@ -102,15 +102,17 @@ fn train_policies() -> Result<bool> {
                 // Keep the tables, not the trajectories.
                 let rows: Vec<serde_json::Value> = v["results"]
                     .as_array()
-                    .map(|r| r.iter().map(|x| serde_json::json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"]})).collect())
+                    .map(|r| r.iter().map(|x| serde_json::json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"], "lattice_within_epsilon": x["lattice"]["within_epsilon"]})).collect())
                     .unwrap_or_default();
                 Ok(serde_json::Value::Array(rows))
             };
             let reg = args(&["regulation"], "regulation")?;
             let reg_loose = args(&["regulation", "--epsilon", "0.2"], "regulation-eps0.2")?;
+            // Where the shipped DQN has the paper's 98 % (README, below the regulation table).
+            let reg_dqn98 = args(&["regulation", "--epsilon", "0.6"], "regulation-eps0.6")?;
             let line = args(&["path", "--path", "line"], "line")?;
             let sine = args(&["path", "--path", "half-sine"], "half-sine")?;
-            evaluation.insert(tag, serde_json::json!({"regulation": reg, "regulation_epsilon_0.2mm": reg_loose, "path_line": line, "path_half_sine": sine}));
+            evaluation.insert(tag, serde_json::json!({"regulation": reg, "regulation_epsilon_0.2mm": reg_loose, "regulation_epsilon_0.6mm": reg_dqn98, "path_line": line, "path_half_sine": sine}));
         }
     }
     manifest["policy_evaluation"] = serde_json::Value::Object(evaluation);

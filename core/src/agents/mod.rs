@@ -99,10 +99,37 @@ impl<P: Plant> RlEnv for CatheterRl<P> {
     }
 }
 
-/// The DQN's discrete actions for the catheter: 11 levels per servo (-5..5 deg, 1 deg apart)
-/// for dθ1 (outer) and dθ3 (inner): index `11 i + j` is `(i - 5, j - 5)` deg.
+/// The paper's DQN step sizes, deg: 1..5 each way, so 11 levels per servo, 1 deg apart.
+pub const PAPER_LEVELS_DEG: [f32; 5] = [1.0, 2.0, 3.0, 4.0, 5.0];
+
+/// The DQN's discrete actions for the catheter: the paper's 11 levels per servo (-5..5 deg,
+/// 1 deg apart) for dθ1 (outer) and dθ3 (inner): index `11 i + j` is `(i - 5, j - 5)` deg.
 pub fn catheter_actions() -> Vec<Vec<f32>> {
-    (0..11).flat_map(|i| (0..11).map(move |j| vec![i as f32 - 5.0, j as f32 - 5.0])).collect()
+    catheter_actions_with(&PAPER_LEVELS_DEG)
+}
+
+/// The DQN's discrete actions with the step sizes `levels_deg` (ascending, positive): per servo
+/// the `2 n + 1` levels `-levels[n-1] .. -levels[0], 0, levels[0] .. levels[n-1]`, for dθ1
+/// (outer) and dθ3 (inner). With [`PAPER_LEVELS_DEG`] it is [`catheter_actions`].
+pub fn catheter_actions_with(levels_deg: &[f32]) -> Vec<Vec<f32>> {
+    let per_servo: Vec<f32> = levels_deg.iter().rev().map(|l| -l).chain([0.0]).chain(levels_deg.iter().copied()).collect();
+    per_servo.iter().flat_map(|&a| per_servo.iter().map(move |&b| vec![a, b])).collect()
+}
+
+/// Check DQN step sizes: positive, strictly ascending and at most [`MAX_STEP_DEG`].
+pub fn check_levels(levels_deg: &[f32]) -> Result<(), String> {
+    if levels_deg.is_empty() {
+        return Err("no step sizes given".into());
+    }
+    for (k, &l) in levels_deg.iter().enumerate() {
+        if !(l > 0.0 && l <= MAX_STEP_DEG as f32) {
+            return Err(format!("step size {l} deg (number {}) is not in (0, {MAX_STEP_DEG}] deg", k + 1));
+        }
+        if k > 0 && l <= levels_deg[k - 1] {
+            return Err(format!("step sizes must ascend: {} deg then {l} deg", levels_deg[k - 1]));
+        }
+    }
+    Ok(())
 }
 
 /// Progress of a training run, reported after each episode.
@@ -203,6 +230,10 @@ pub trait Controller {
     fn name(&self) -> &str;
     /// The next action, deg.
     fn act(&mut self, o: &crate::env::Observation) -> [f64; 2];
+    /// The actions it chooses among, deg, if it has a discrete set (the DQN's grid).
+    fn action_table(&self) -> Option<&[Vec<f32>]> {
+        None
+    }
 }
 
 impl Controller for dqn::DqnAgent {
@@ -212,6 +243,9 @@ impl Controller for dqn::DqnAgent {
     fn act(&mut self, o: &crate::env::Observation) -> [f64; 2] {
         let a = dqn::DqnAgent::act(self, &o.obs);
         [a[0] as f64, a[1] as f64]
+    }
+    fn action_table(&self) -> Option<&[Vec<f32>]> {
+        Some(&self.actions)
     }
 }
 
