@@ -160,10 +160,9 @@ impl Mlp {
                 gemm(n, nout, nin, delta, false, w, true, prev, false);
                 // Through the ReLU of layer l - 1 (none for the input).
                 if l > 0 {
+                    // A select, not a branch, so that it vectorises.
                     for (d, v) in prev.iter_mut().zip(a) {
-                        if *v <= 0.0 {
-                            *d = 0.0;
-                        }
+                        *d = if *v <= 0.0 { 0.0 } else { *d };
                     }
                 }
             };
