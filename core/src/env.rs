@@ -215,6 +215,13 @@ pub fn random_command(rng: &mut Rng) -> ServoCommand {
     ServoCommand::new(rng.range(SERVO1_RANGE_DEG.0, SERVO1_RANGE_DEG.1), rng.range(SERVO3_RANGE_DEG.0, SERVO3_RANGE_DEG.1))
 }
 
+/// The command an action moves `cmd` to: `(dθ1, dθ3)` clipped to ±[`MAX_STEP_DEG`] (a
+/// non-finite one counts as 0), then the servos clamped to their ranges.
+pub fn next_command(cmd: ServoCommand, action_deg: [f64; 2]) -> ServoCommand {
+    let a = action_deg.map(|v| if v.is_finite() { v.clamp(-MAX_STEP_DEG, MAX_STEP_DEG) } else { 0.0 });
+    ServoCommand::new(cmd.servo1_deg + a[0], cmd.servo3_deg + a[1]).clamped()
+}
+
 /// The paper's environment over plant `P`.
 #[derive(Clone, Debug)]
 pub struct CatheterEnv<P: Plant> {
@@ -333,8 +340,7 @@ impl<P: Plant> CatheterEnv<P> {
     /// The first half of a step: clip the action, move (and clamp) the command; returns the
     /// servo changes actually applied, deg.
     fn command_step(&mut self, action_deg: [f64; 2]) -> [f64; 2] {
-        let a = action_deg.map(|v| if v.is_finite() { v.clamp(-MAX_STEP_DEG, MAX_STEP_DEG) } else { 0.0 });
-        let next = ServoCommand::new(self.command.servo1_deg + a[0], self.command.servo3_deg + a[1]).clamped();
+        let next = next_command(self.command, action_deg);
         let applied = [next.servo1_deg - self.command.servo1_deg, next.servo3_deg - self.command.servo3_deg];
         self.command = next;
         applied

@@ -63,6 +63,20 @@ pub fn settle_solutions(
     found
 }
 
+/// [`settle_solutions`] by Newton's method from `seeds` alone (the solutions for a nearby goal,
+/// as along a path); empty if none converges.
+pub fn settle_solutions_from(settled: &mut dyn FnMut(ServoCommand) -> [f64; 2], seeds: &[ServoCommand], goal_mm: [f64; 2]) -> Vec<ServoCommand> {
+    let mut found: Vec<ServoCommand> = Vec::new();
+    for &c0 in seeds {
+        if let Some(c) = newton(settled, c0, goal_mm) {
+            if !found.iter().any(|f| (f.servo1_deg - c.servo1_deg).abs() < 0.5 && (f.servo3_deg - c.servo3_deg).abs() < 0.5) {
+                found.push(c);
+            }
+        }
+    }
+    found
+}
+
 fn newton(
     settled: &mut dyn FnMut(ServoCommand) -> [f64; 2],
     mut c: ServoCommand,

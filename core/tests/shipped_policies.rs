@@ -5,6 +5,7 @@
 
 use catheter_core::agents::baseline::JacobianController;
 use catheter_core::agents::policy::{self, Policy};
+use catheter_core::agents::planner::{Planner, PlannerConfig};
 use catheter_core::agents::{catheter_actions, Controller};
 use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant};
 use catheter_core::lattice;
@@ -100,6 +101,28 @@ fn the_1_deg_grid_settles_within_0_02_mm_from_no_start() {
     let max = gaps.iter().copied().fold(0.0, f64::max);
     // No start's lattice reaches 0.02 mm, yet every one comes within 0.3 mm.
     assert!(min >= PAPER_EPSILON_MM && max < 0.3, "gaps {min:.3}-{max:.3} mm");
+}
+
+/// The aim beyond the paper: steps to success within 1.3x the 5 deg/step bound.
+const STEPS_AIM: f64 = 1.3;
+
+#[test]
+fn a_plan_on_the_surrogate_reaches_0_02_mm_within_the_steps_aim() {
+    // Not a feedback controller: it shows that the surrogate's lag does not stop the aim.
+    let s = surrogate();
+    let starts = tasks::initial_states(10, tasks::STARTS_SEED);
+    let mut env = quiet_env(&s);
+    let mut planner = Planner::new(SurrogatePlant::new(&s), PlannerConfig::default());
+    let (r, eps) = tasks::regulation(&mut env, &mut planner, &starts, tasks::REGULATION_GOAL_MM, 1);
+    assert_eq!(r.success_rate, 1.0, "{r:?}");
+    assert!(r.avg_steps_to_success >= r.avg_min_steps && r.avg_steps_to_success <= STEPS_AIM * r.avg_min_steps, "{r:?}");
+    assert!(eps.iter().all(|e| e.steps >= e.min_steps), "no episode beats the bound");
+    // Along a path the goal moves without a reset: the planner's model keeps the plant's window.
+    let wps = tasks::waypoints(PathKind::Line, 60);
+    let rule = PathRule::default();
+    let mut planner = Planner::new(SurrogatePlant::new(&s), PlannerConfig { epsilon_mm: rule.reach_mm, ..PlannerConfig::default() });
+    let p = tasks::follow_path(&mut quiet_env(&s), &mut planner, &wps, tasks::PATH_START, &rule, 1);
+    assert_eq!(p.reached, wps.len(), "{p:?}");
 }
 
 #[test]

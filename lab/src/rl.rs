@@ -3,6 +3,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::agents::baseline::JacobianController;
+use catheter_core::agents::planner::{Planner, PlannerConfig};
 use catheter_core::agents::dqn::{self, DqnConfig};
 use catheter_core::agents::policy::{self, Policy, PolicyFile};
 use catheter_core::agents::td3::{self, Td3Config};
@@ -202,8 +203,10 @@ pub fn load_policy(path: &Path) -> Result<PolicyFile> {
 /// Options shared by both evaluations.
 #[derive(clap::Args, Clone)]
 pub struct EvalCommon {
-    /// Controller: dqn, td3 (the shipped policies), baseline (the Jacobian controller), or a
-    /// policy FILE; repeat or comma-separate to compare several in one table.
+    /// Controller: dqn, td3 (the shipped policies), baseline (the Jacobian controller),
+    /// planner (an open-loop plan on the surrogate at each goal: a reference for how few steps
+    /// the goal takes, not a feedback controller), or a policy FILE; repeat or comma-separate
+    /// to compare several in one table.
     #[arg(long, value_delimiter = ',', default_value = "baseline,dqn,td3")]
     agent: Vec<String>,
     /// The plant: the LSTM surrogate (the paper's evaluation) or the physics twin.
@@ -273,9 +276,11 @@ pub struct PathArgs {
 }
 
 /// One controller of an evaluation.
-pub fn controller(name: &str, s: &Surrogate) -> Result<Box<dyn Controller>> {
+/// The controller `name` (see `--agent`); the planner plans to within `epsilon_mm`.
+pub fn controller(name: &str, s: &Surrogate, epsilon_mm: f64) -> Result<Box<dyn Controller>> {
     Ok(match name {
         "baseline" => Box::new(JacobianController::new(SurrogatePlant::new(s))),
+        "planner" => Box::new(Planner::new(SurrogatePlant::new(s), PlannerConfig { epsilon_mm, ..PlannerConfig::default() })),
         "dqn" | "td3" => {
             let path = if name == "dqn" { DEFAULT_DQN } else { DEFAULT_TD3 };
             policy_controller(&load_policy(Path::new(path))?, s)?
@@ -321,7 +326,7 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
     let s = crate::lstm::load_model(&a.common.surrogate)?;
     let goal = [a.goal[0], a.goal[1]];
     let starts = tasks::initial_states(a.episodes, a.starts_seed);
-    let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s)).collect::<Result<Vec<_>>>()?;
+    let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s, a.epsilon)).collect::<Result<Vec<_>>>()?;
     let w = name_width(&a.common.agent);
     let noise = if a.common.noise { "σ = 0.3 mm noise" } else { "no noise" };
     println!(
@@ -380,7 +385,7 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
     let s = crate::lstm::load_model(&a.common.surrogate)?;
     let wps = tasks::waypoints(a.path, a.waypoints);
     let rule = PathRule { reach_mm: a.reach_mm, steps_per_waypoint: a.steps_per_waypoint, ..PathRule::default() };
-    let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s)).collect::<Result<Vec<_>>>()?;
+    let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s, rule.reach_mm)).collect::<Result<Vec<_>>>()?;
     let w = name_width(&a.common.agent);
     let noise = if a.common.noise { "σ = 0.3 mm noise" } else { "no noise" };
     println!(

@@ -162,10 +162,10 @@ fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
     assert_eq!(v["results"][0]["summary"]["success_rate"], 1.0, "the baseline reaches every start");
     assert_eq!(v["results"][0]["episodes"].as_array().unwrap().len(), 3);
 
-    let o = catheter().current_dir(root).args(["eval", "path", "--path", "half-sine", "--agent", "td3", "--plant", "twin"]).output().unwrap();
+    let o = catheter().current_dir(root).args(["eval", "path", "--path", "half-sine", "--agent", "td3,planner", "--plant", "twin"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(out.contains("half-sine") && out.contains("td3"), "{out}");
+    assert!(out.contains("half-sine") && out.contains("td3") && out.contains("planner"), "{out}");
 
     // A file that is not a policy is refused, naming the file and what is wrong.
     let o = catheter().current_dir(root).args(["eval", "regulation", "--agent", "models/lstm.safetensors"]).output().unwrap();

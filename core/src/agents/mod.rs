@@ -10,6 +10,7 @@ pub mod baseline;
 pub mod dqn;
 pub mod gym;
 pub mod mlp;
+pub mod planner;
 pub mod policy;
 pub mod replay;
 pub mod td3;
