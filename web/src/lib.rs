@@ -56,7 +56,7 @@ pub fn app() -> Html {
     let cfg = use_state(RunConfig::default);
     let seed_ref = use_node_ref();
     let effects_ref = use_node_ref();
-    let result = use_memo((*cfg).clone(), |c| run_demo(c));
+    let result = use_memo((*cfg).clone(), run_demo);
     let model = use_memo((), |_| shipped_lstm());
     let pred = use_memo(((*result).clone(), ()), {
         let model = model.clone();

@@ -20,6 +20,9 @@ fn bounds(series: &[&[(f64, f64)]]) -> (f64, f64, f64, f64) {
     (x0 - px, x1 + px, y0 - py, y1 + py)
 }
 
+/// One series: (name, colour, points).
+pub type Series = (AttrValue, AttrValue, Vec<(f64, f64)>);
+
 /// Properties of a [`LinePlot`].
 #[derive(Properties, PartialEq, Clone)]
 pub struct PlotProps {
@@ -27,8 +30,8 @@ pub struct PlotProps {
     pub title: AttrValue,
     /// Axis labels (x, y), with units.
     pub labels: (AttrValue, AttrValue),
-    /// Series: (name, colour, points).
-    pub series: Vec<(AttrValue, AttrValue, Vec<(f64, f64)>)>,
+    /// The series drawn.
+    pub series: Vec<Series>,
     /// Keep x and y at the same scale (for positions).
     #[prop_or_default]
     pub equal_aspect: bool,
