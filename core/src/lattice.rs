@@ -9,6 +9,7 @@
 //! can only succeed while the tip is still moving (the surrogate's memory lags a step by up to
 //! its 10-step window), which is how a few do.
 
+use crate::linalg::solve2;
 use crate::rig::{ServoCommand, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 
 /// The spacing (deg) of the grid that every sum of `actions` lies on: the largest `s` with
@@ -16,51 +17,29 @@ use crate::rig::{ServoCommand, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 /// 1000 where `m` is the smallest nonzero component. `None` for no nonzero component or no
 /// such spacing (continuous actions).
 pub fn action_spacing_deg(actions: &[Vec<f32>]) -> Option<f64> {
-    let comps: Vec<f64> = actions
-        .iter()
-        .flatten()
-        .map(|&a| f64::from(a).abs())
-        .filter(|&a| a > 1e-6)
-        .collect();
+    let comps: Vec<f64> = actions.iter().flatten().map(|&a| f64::from(a).abs()).filter(|&a| a > 1e-6).collect();
     let m = comps.iter().copied().fold(f64::INFINITY, f64::min);
     if !m.is_finite() {
         return None;
     }
-    (1..=1000).map(|k| m / k as f64).find(|&s| {
-        comps
-            .iter()
-            .all(|&a| (a / s - libm::round(a / s)).abs() * s < 1e-4)
-    })
+    (1..=1000).map(|k| m / k as f64).find(|&s| comps.iter().all(|&a| (a / s - libm::round(a / s)).abs() * s < 1e-4))
 }
 
 /// The commands at which the tip settles exactly at `goal_mm` (to 1e-4 mm): Newton's method
 /// on `settled` (finite differences, 0.01 deg) from every point of a 2 deg grid over the servo
 /// ranges that settles within 2 mm of the goal; solutions closer than 0.5 deg are one.
-pub fn settle_solutions(
-    settled: &mut dyn FnMut(ServoCommand) -> [f64; 2],
-    goal_mm: [f64; 2],
-) -> Vec<ServoCommand> {
-    let mut found: Vec<ServoCommand> = Vec::new();
+pub fn settle_solutions(settled: &mut dyn FnMut(ServoCommand) -> [f64; 2], goal_mm: [f64; 2]) -> Vec<ServoCommand> {
     let (r1, r3) = (SERVO1_RANGE_DEG, SERVO3_RANGE_DEG);
+    let mut seeds = Vec::new();
     for a in ((r1.0 as i32)..=(r1.1 as i32)).step_by(2) {
         for b in ((r3.0 as i32)..=(r3.1 as i32)).step_by(2) {
-            let c0 = ServoCommand::new(f64::from(a), f64::from(b));
-            if crate::env::distance(settled(c0), goal_mm) >= 2.0 {
-                continue;
-            }
-            let Some(c) = newton(settled, c0, goal_mm) else {
-                continue;
-            };
-            let near = |f: &ServoCommand| {
-                (f.servo1_deg - c.servo1_deg).abs() < 0.5
-                    && (f.servo3_deg - c.servo3_deg).abs() < 0.5
-            };
-            if !found.iter().any(near) {
-                found.push(c);
+            let c = ServoCommand::new(f64::from(a), f64::from(b));
+            if crate::env::distance(settled(c), goal_mm) < 2.0 {
+                seeds.push(c);
             }
         }
     }
-    found
+    settle_solutions_from(settled, &seeds, goal_mm)
 }
 
 /// [`settle_solutions`] by Newton's method from `seeds` alone (the solutions for a nearby goal,
@@ -77,11 +56,7 @@ pub fn settle_solutions_from(settled: &mut dyn FnMut(ServoCommand) -> [f64; 2], 
     found
 }
 
-fn newton(
-    settled: &mut dyn FnMut(ServoCommand) -> [f64; 2],
-    mut c: ServoCommand,
-    goal_mm: [f64; 2],
-) -> Option<ServoCommand> {
+fn newton(settled: &mut dyn FnMut(ServoCommand) -> [f64; 2], mut c: ServoCommand, goal_mm: [f64; 2]) -> Option<ServoCommand> {
     const H_DEG: f64 = 0.01;
     for _ in 0..20 {
         let p = settled(c);
@@ -91,16 +66,11 @@ fn newton(
         }
         let p1 = settled(ServoCommand::new(c.servo1_deg + H_DEG, c.servo3_deg));
         let p3 = settled(ServoCommand::new(c.servo1_deg, c.servo3_deg + H_DEG));
-        let j = [
-            [(p1[0] - p[0]) / H_DEG, (p3[0] - p[0]) / H_DEG],
-            [(p1[1] - p[1]) / H_DEG, (p3[1] - p[1]) / H_DEG],
-        ];
-        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+        let j = [[(p1[0] - p[0]) / H_DEG, (p3[0] - p[0]) / H_DEG], [(p1[1] - p[1]) / H_DEG, (p3[1] - p[1]) / H_DEG]];
+        let ([d1, d3], det) = solve2(j, r);
         if det.abs() < 1e-12 {
             return None;
         }
-        let d1 = (j[1][1] * r[0] - j[0][1] * r[1]) / det;
-        let d3 = (j[0][0] * r[1] - j[1][0] * r[0]) / det;
         // At most 2 deg a step, and inside the ranges: a solution outside them is no solution.
         let k = (2.0 / d1.abs().max(d3.abs())).min(1.0);
         let next = ServoCommand::new(c.servo1_deg + k * d1, c.servo3_deg + k * d3);
@@ -130,10 +100,7 @@ pub fn lattice_gap_mm(
         let mut o: Vec<f64> = Vec::new();
         for x in xs {
             let r = x - libm::floor(x / spacing_deg) * spacing_deg;
-            if !o
-                .iter()
-                .any(|&p| (p - r).abs() < 1e-9 || (p - r).abs() > spacing_deg - 1e-9)
-            {
+            if !o.iter().any(|&p| (p - r).abs() < 1e-9 || (p - r).abs() > spacing_deg - 1e-9) {
                 o.push(r);
             }
         }
@@ -148,10 +115,7 @@ pub fn lattice_gap_mm(
                 let base3 = o3 + libm::floor((sol.servo3_deg - o3) / spacing_deg) * spacing_deg;
                 for i in -3..=4 {
                     for j in -3..=4 {
-                        let c = ServoCommand::new(
-                            base1 + f64::from(i) * spacing_deg,
-                            base3 + f64::from(j) * spacing_deg,
-                        );
+                        let c = ServoCommand::new(base1 + f64::from(i) * spacing_deg, base3 + f64::from(j) * spacing_deg);
                         if c.clamped() == c {
                             best = best.min(crate::env::distance(settled(c), goal_mm));
                         }
@@ -175,13 +139,7 @@ pub fn start_gaps_mm(
 ) -> Option<(f64, Vec<f64>)> {
     let spacing = action_spacing_deg(actions)?;
     let mut settled = |c: ServoCommand| plant.settled_mm(c);
-    Some((
-        spacing,
-        starts
-            .iter()
-            .map(|&c| lattice_gap_mm(&mut settled, c, spacing, solutions, goal_mm))
-            .collect(),
-    ))
+    Some((spacing, starts.iter().map(|&c| lattice_gap_mm(&mut settled, c, spacing, solutions, goal_mm)).collect()))
 }
 
 #[cfg(test)]
@@ -190,10 +148,7 @@ mod tests {
 
     /// A skewed linear map (about the surrogate's gains near (20, -10) mm).
     fn linear(c: ServoCommand) -> [f64; 2] {
-        [
-            0.23 * c.servo1_deg + 0.05 * c.servo3_deg + 25.0,
-            -0.1 * c.servo1_deg - 0.63 * c.servo3_deg + 12.0,
-        ]
+        [0.23 * c.servo1_deg + 0.05 * c.servo3_deg + 25.0, -0.1 * c.servo1_deg - 0.63 * c.servo3_deg + 12.0]
     }
 
     #[test]

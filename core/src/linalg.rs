@@ -1,11 +1,19 @@
 //! Dense linear algebra for the training passes (the agents' MLPs and the LSTM's
-//! back-propagation through time): row-major sgemm through `matrixmultiply` and Adam.
+//! back-propagation through time): row-major sgemm through `matrixmultiply` and Adam; and the
+//! 2 x 2 solve the controllers' Gauss-Newton steps share.
 //!
 //! `matrixmultiply` picks its SIMD kernel at run time, so results are deterministic on one
 //! machine but the last bits may differ between CPUs of different SIMD generations; the
 //! inference passes that must agree everywhere use [`crate::kernels`] instead.
 
 use crate::kernels::simd_dispatch;
+
+/// Solve the 2 x 2 system `m x = r` by Cramer's rule (plain f64, the same bits everywhere);
+/// returns `x` and `det m` (`x` is not finite where `det m` is 0).
+pub fn solve2(m: [[f64; 2]; 2], r: [f64; 2]) -> ([f64; 2], f64) {
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    ([(m[1][1] * r[0] - m[0][1] * r[1]) / det, (m[0][0] * r[1] - m[1][0] * r[0]) / det], det)
+}
 
 /// Run two independent closures: when `parallel`, on two threads natively (rayon's pool; in
 /// turn in wasm), else one after the other, because waking a pool thread costs some tens of

@@ -6,6 +6,7 @@
 
 use super::Controller;
 use crate::env::{Observation, SurrogatePlant};
+use crate::linalg::solve2;
 use crate::rig::{ServoCommand, MAX_STEP_DEG};
 
 /// The Jacobian controller.
@@ -53,8 +54,7 @@ impl Controller for JacobianController {
         let d = j[0][1] * j[0][1] + j[1][1] * j[1][1] + self.damping;
         let r0 = j[0][0] * e[0] + j[1][0] * e[1];
         let r1 = j[0][1] * e[0] + j[1][1] * e[1];
-        let det = a * d - b * b;
-        let step = [(d * r0 - b * r1) / det, (a * r1 - b * r0) / det];
+        let (step, _) = solve2([[a, b], [b, d]], [r0, r1]);
         step.map(|s| (self.gain * s).clamp(-MAX_STEP_DEG, MAX_STEP_DEG))
     }
 }
