@@ -275,8 +275,8 @@ pub struct PathArgs {
     steps_per_waypoint: usize,
 }
 
-/// One controller of an evaluation.
-/// The controller `name` (see `--agent`); the planner plans to within `epsilon_mm`.
+/// One controller of an evaluation, `name` as `--agent` takes it; the planner plans to within
+/// `epsilon_mm`.
 pub fn controller(name: &str, s: &Surrogate, epsilon_mm: f64) -> Result<Box<dyn Controller>> {
     Ok(match name {
         "baseline" => Box::new(JacobianController::new(SurrogatePlant::new(s))),

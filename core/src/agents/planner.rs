@@ -16,6 +16,7 @@ use crate::agents::baseline::JacobianController;
 use crate::agents::Controller;
 use crate::env::{distance, next_command, Observation, Plant, SurrogatePlant};
 use crate::lattice::{settle_solutions, settle_solutions_from};
+use crate::linalg::solve2;
 use crate::rig::{ServoCommand, MAX_STEP_DEG};
 use crate::surrogate::WINDOW;
 
@@ -71,18 +72,20 @@ impl Planner {
         self.solutions.as_ref().map(|(_, s)| s.clone()).unwrap_or_default()
     }
 
-    /// Tip positions after each action of `plan` from the model's state `from` holding `cmd`.
-    fn rollout(from: &SurrogatePlant, cmd: ServoCommand, plan: &[[f64; 2]]) -> (Vec<[f64; 2]>, Vec<(SurrogatePlant, ServoCommand)>) {
+    /// Tip positions after each action of `plan` from the model's state `from` holding `cmd`,
+    /// and the state (plant, command) just before action `keep`.
+    fn rollout(from: &SurrogatePlant, cmd: ServoCommand, plan: &[[f64; 2]], keep: usize) -> (Vec<[f64; 2]>, (SurrogatePlant, ServoCommand)) {
         let (mut p, mut c) = (from.clone(), cmd);
         let mut tips = Vec::with_capacity(plan.len());
-        let mut states = Vec::with_capacity(plan.len() + 1);
-        states.push((p.clone(), c));
-        for &a in plan {
+        let mut kept = None;
+        for (k, &a) in plan.iter().enumerate() {
+            if k == keep {
+                kept = Some((p.clone(), c));
+            }
             c = next_command(c, a);
             tips.push(p.step(c));
-            states.push((p.clone(), c));
         }
-        (tips, states)
+        (tips, kept.unwrap_or((p, c)))
     }
 
     /// The shortest plan found from the model's current state (holding `cmd`) to within ε of
@@ -97,19 +100,21 @@ impl Planner {
             let v = [(target.servo1_deg - cmd.servo1_deg) / bound as f64, (target.servo3_deg - cmd.servo3_deg) / bound as f64];
             let mut plan: Vec<[f64; 2]> = (0..t).map(|i| if i < bound { v } else { [0.0, 0.0] }).collect();
             for _ in 0..self.cfg.iterations {
-                let (tips, states) = Self::rollout(&self.model, cmd, &plan);
+                // The Jacobian's rollouts start where the tip's window at step t begins.
+                let (tips, window_start) = Self::rollout(&self.model, cmd, &plan, t.saturating_sub(WINDOW));
                 if let Some(k) = tips.iter().position(|&p| distance(p, goal_mm) < eps) {
                     plan.truncate(k + 1);
                     return Some(plan);
                 }
-                self.refine(&mut plan, &tips[t - 1], &states, goal_mm);
+                Self::refine(&mut plan, &tips[t - 1], &window_start, goal_mm);
             }
         }
         None
     }
 
-    /// One Gauss-Newton step on the tip's position after the last action, in place.
-    fn refine(&self, plan: &mut [[f64; 2]], tip: &[f64; 2], states: &[(SurrogatePlant, ServoCommand)], goal_mm: [f64; 2]) {
+    /// One Gauss-Newton step on the tip's position after the last action, in place; `from` is
+    /// the state just before action `plan.len() - WINDOW` (or the first).
+    fn refine(plan: &mut [[f64; 2]], tip: &[f64; 2], from: &(SurrogatePlant, ServoCommand), goal_mm: [f64; 2]) {
         const H_DEG: f64 = 1e-3;
         let t = plan.len();
         let s0 = t.saturating_sub(WINDOW);
@@ -119,7 +124,7 @@ impl Planner {
             for c in 0..2 {
                 let mut tail = plan[s0..].to_vec();
                 tail[i - s0][c] += H_DEG;
-                let (tips, _) = Self::rollout(&states[s0].0, states[s0].1, &tail);
+                let (tips, _) = Self::rollout(&from.0, from.1, &tail, tail.len());
                 let p = tips[t - s0 - 1];
                 cols[i - s0][c] = [(p[0] - tip[0]) / H_DEG, (p[1] - tip[1]) / H_DEG];
             }
@@ -137,8 +142,7 @@ impl Planner {
             }
         }
         jj[1][0] = jj[0][1];
-        let det = jj[0][0] * jj[1][1] - jj[0][1] * jj[1][0];
-        let y = [(jj[1][1] * r[0] - jj[0][1] * r[1]) / det, (jj[0][0] * r[1] - jj[1][0] * r[0]) / det];
+        let (y, _) = solve2(jj, r);
         for (i, a) in plan.iter_mut().enumerate() {
             for (c, v) in a.iter_mut().enumerate() {
                 let g = col(i, c);
