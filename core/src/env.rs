@@ -34,6 +34,10 @@ pub trait Plant {
     fn step(&mut self, cmd: ServoCommand) -> [f64; 2];
     /// A short name for tables (`surrogate`, `twin`).
     fn name(&self) -> &'static str;
+    /// Start the plant's own random streams and clocks afresh from `seed`, so that an episode
+    /// does not depend on the ones before it (the twin's camera phase and session clock). The
+    /// surrogate has none.
+    fn reseed(&mut self, _seed: u64) {}
 }
 
 /// The LSTM surrogate as a plant: each step runs the window of the last [`WINDOW`] commands,
@@ -112,6 +116,9 @@ impl Plant for TwinPlant {
     }
     fn name(&self) -> &'static str {
         "twin"
+    }
+    fn reseed(&mut self, seed: u64) {
+        self.twin.restart(seed);
     }
 }
 
@@ -287,9 +294,11 @@ impl<P: Plant> CatheterEnv<P> {
         self.reset_to(start, goal, seed)
     }
 
-    /// Start an episode at rest at `start` with this goal; `seed` fixes the noise.
+    /// Start an episode at rest at `start` with this goal; `seed` fixes the noise and reseeds
+    /// the plant ([`Plant::reseed`]), so the episode is the same whatever ran before it.
     pub fn reset_to(&mut self, start: ServoCommand, goal_mm: [f64; 2], seed: u64) -> Observation {
         self.rng = Rng::derive(seed, 0x9015e);
+        self.plant.reseed(seed);
         self.command = start.clamped();
         self.goal_mm = goal_mm;
         self.t = 0;

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::agents::Controller;
-use crate::env::{distance, random_command, CatheterEnv, Observation, Plant};
+use crate::env::{distance, random_command, CatheterEnv, Observation, Plant, StepResult};
 use crate::rig::{ServoCommand, MAX_STEP_DEG};
 use crate::rng::Rng;
 
@@ -64,21 +64,76 @@ pub struct RegulationSummary {
     pub final_error_mm: FinalError,
 }
 
-/// Run `ctrl` from the observation `o` until the episode terminates or is truncated; calls
-/// `visit` with the tip's true position after each step. Returns whether it terminated (the
-/// goal reached) and the last observation (its `t` is the steps taken).
-fn run_episode<P: Plant>(
-    env: &mut CatheterEnv<P>,
-    ctrl: &mut dyn Controller,
-    mut o: Observation,
-    mut visit: impl FnMut([f64; 2]),
-) -> (bool, Observation) {
-    loop {
-        let r = env.step(ctrl.act(&o));
-        o = r.obs;
-        visit(env.true_position_mm());
+/// One step of a task: the action the controller chose and what the environment did with it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TaskStep {
+    /// The controller's action, deg.
+    pub action_deg: [f64; 2],
+    /// The environment's outcome.
+    pub result: StepResult,
+    /// The tip's position after the step (before observation noise), mm.
+    pub true_mm: [f64; 2],
+}
+
+/// One regulation episode, stepped one step at a time (the page watches it; [`regulation`]
+/// runs it to the end). It always takes at least one step, then ends when the tip is within ε
+/// (success) or at Tmax.
+#[derive(Clone, Debug)]
+pub struct RegulationRun {
+    start: ServoCommand,
+    o: Observation,
+    trajectory_mm: Vec<[f64; 2]>,
+    steps: usize,
+    success: Option<bool>,
+}
+
+impl RegulationRun {
+    /// Reset `env` at rest at `start` with `goal_mm`; `seed` fixes the noise (and the twin).
+    pub fn new<P: Plant>(env: &mut CatheterEnv<P>, start: ServoCommand, goal_mm: [f64; 2], seed: u64) -> Self {
+        let o = env.reset_to(start, goal_mm, seed);
+        RegulationRun { start, o, trajectory_mm: vec![env.true_position_mm()], steps: 0, success: None }
+    }
+
+    /// One step of `ctrl`, or `None` once the episode has ended.
+    pub fn step<P: Plant>(&mut self, env: &mut CatheterEnv<P>, ctrl: &mut dyn Controller) -> Option<TaskStep> {
+        if self.success.is_some() {
+            return None;
+        }
+        let action_deg = ctrl.act(&self.o);
+        let r = env.step(action_deg);
+        self.o = r.obs;
+        self.steps += 1;
+        let true_mm = env.true_position_mm();
+        self.trajectory_mm.push(true_mm);
         if r.terminated || r.truncated {
-            return (r.terminated, o);
+            self.success = Some(r.terminated);
+        }
+        Some(TaskStep { action_deg, result: r, true_mm })
+    }
+
+    /// Move the goal mid-episode (a visitor dragging it): Tmax counts again from here.
+    pub fn retarget<P: Plant>(&mut self, env: &mut CatheterEnv<P>, goal_mm: [f64; 2]) {
+        if self.success.is_none() {
+            self.o = env.set_goal(goal_mm);
+        }
+    }
+
+    /// The episode has ended.
+    pub fn finished(&self) -> bool {
+        self.success.is_some()
+    }
+
+    /// The episode so far (its `success` is false until it has succeeded).
+    pub fn episode(&self) -> Episode {
+        let p = *self.trajectory_mm.last().expect("the reset position");
+        let g = self.o.goal_mm;
+        Episode {
+            start: self.start,
+            success: self.success == Some(true),
+            steps: self.steps,
+            min_steps: min_steps(self.start.clamped(), self.o.command),
+            final_error_mm: [(p[0] - g[0]).abs(), (p[1] - g[1]).abs()],
+            trajectory_mm: self.trajectory_mm.clone(),
         }
     }
 }
@@ -93,13 +148,9 @@ pub fn regulation<P: Plant>(
 ) -> (RegulationSummary, Vec<Episode>) {
     let mut episodes = Vec::with_capacity(starts.len());
     for (k, &start) in starts.iter().enumerate() {
-        let o = env.reset_to(start, goal_mm, seed + k as u64);
-        let mut traj = vec![env.true_position_mm()];
-        let (success, o) = run_episode(env, ctrl, o, |p| traj.push(p));
-        let p = env.true_position_mm();
-        let e = [(p[0] - goal_mm[0]).abs(), (p[1] - goal_mm[1]).abs()];
-        let min_steps = min_steps(start.clamped(), o.command);
-        episodes.push(Episode { start, success, steps: o.t, min_steps, final_error_mm: e, trajectory_mm: traj });
+        let mut run = RegulationRun::new(env, start, goal_mm, seed + k as u64);
+        while run.step(env, ctrl).is_some() {}
+        episodes.push(run.episode());
     }
     (summarise(&episodes), episodes)
 }
@@ -117,9 +168,15 @@ pub fn min_steps(a: ServoCommand, b: ServoCommand) -> usize {
 pub fn validation<P: Plant>(env: &mut CatheterEnv<P>, ctrl: &mut dyn Controller, n: usize, seed: u64) -> (f64, f64) {
     let (mut ok, mut dist) = (0usize, 0.0);
     for k in 0..n {
-        let o = env.reset(seed + k as u64);
-        let (success, o) = run_episode(env, ctrl, o, |_| {});
-        ok += usize::from(success);
+        let mut o = env.reset(seed + k as u64);
+        loop {
+            let r = env.step(ctrl.act(&o));
+            o = r.obs;
+            if r.terminated || r.truncated {
+                ok += usize::from(r.terminated);
+                break;
+            }
+        }
         dist += distance(env.true_position_mm(), o.goal_mm);
     }
     (ok as f64 / n.max(1) as f64, dist / n.max(1) as f64)
@@ -220,6 +277,82 @@ pub struct PathResult {
     pub steps: usize,
 }
 
+/// A path run, stepped one step at a time under the waypoint rule ([`follow_path`] runs it to
+/// the end).
+#[derive(Clone, Debug)]
+pub struct PathRun {
+    wps: Vec<[f64; 2]>,
+    rule: PathRule,
+    i: usize,
+    used: usize,
+    o: Observation,
+    errors: Vec<f64>,
+    reached: usize,
+    trajectory_mm: Vec<[f64; 2]>,
+}
+
+impl PathRun {
+    /// Reset `env` at rest at `start` with the first waypoint as the goal; `seed` fixes the
+    /// noise (and the twin). `wps` must not be empty.
+    pub fn new<P: Plant>(env: &mut CatheterEnv<P>, wps: &[[f64; 2]], start: ServoCommand, rule: &PathRule, seed: u64) -> Self {
+        assert!(!wps.is_empty(), "a path has at least one waypoint");
+        env.reset_to(start, wps[0], seed);
+        let o = env.set_goal(wps[0]);
+        PathRun { wps: wps.to_vec(), rule: *rule, i: 0, used: 0, o, errors: Vec::with_capacity(wps.len()), reached: 0, trajectory_mm: vec![env.true_position_mm()] }
+    }
+
+    /// One step of `ctrl` towards the current waypoint (closing the waypoints it has reached or
+    /// spent its budget on first), or `None` once the last waypoint is closed.
+    pub fn step<P: Plant>(&mut self, env: &mut CatheterEnv<P>, ctrl: &mut dyn Controller) -> Option<TaskStep> {
+        while self.i < self.wps.len() {
+            let w = self.wps[self.i];
+            let budget = if self.i == 0 { self.rule.first_steps } else { self.rule.steps_per_waypoint };
+            if distance(env.true_position_mm(), w) >= self.rule.reach_mm && self.used < budget {
+                let action_deg = ctrl.act(&self.o);
+                let result = env.step(action_deg);
+                self.o = result.obs;
+                self.used += 1;
+                let true_mm = env.true_position_mm();
+                self.trajectory_mm.push(true_mm);
+                return Some(TaskStep { action_deg, result, true_mm });
+            }
+            let e = distance(env.true_position_mm(), w);
+            self.reached += usize::from(e < self.rule.reach_mm);
+            self.errors.push(e);
+            self.i += 1;
+            if self.i < self.wps.len() {
+                self.o = env.set_goal(self.wps[self.i]);
+                self.used = 0;
+            }
+        }
+        None
+    }
+
+    /// The waypoint now aimed at (the last once the run has ended).
+    pub fn waypoint(&self) -> usize {
+        self.i.min(self.wps.len() - 1)
+    }
+
+    /// The run has closed its last waypoint.
+    pub fn finished(&self) -> bool {
+        self.i >= self.wps.len()
+    }
+
+    /// The run so far (over the waypoints closed).
+    pub fn result(&self) -> PathResult {
+        let n = self.errors.len().max(1) as f64;
+        PathResult {
+            mean_error_mm: self.errors.iter().sum::<f64>() / n,
+            max_error_mm: self.errors.iter().cloned().fold(0.0, f64::max),
+            reached: self.reached,
+            errors_mm: self.errors.clone(),
+            waypoints_mm: self.wps.clone(),
+            steps: self.trajectory_mm.len() - 1,
+            trajectory_mm: self.trajectory_mm.clone(),
+        }
+    }
+}
+
 /// Follow `wps` from rest at `start` under `rule`; `seed` fixes the noise.
 pub fn follow_path<P: Plant>(
     env: &mut CatheterEnv<P>,
@@ -229,33 +362,37 @@ pub fn follow_path<P: Plant>(
     rule: &PathRule,
     seed: u64,
 ) -> PathResult {
-    env.reset_to(start, wps[0], seed);
-    let mut traj = vec![env.true_position_mm()];
-    let mut errors = Vec::with_capacity(wps.len());
-    let mut reached = 0;
-    for (i, &w) in wps.iter().enumerate() {
-        let mut o = env.set_goal(w);
-        let budget = if i == 0 { rule.first_steps } else { rule.steps_per_waypoint };
-        let mut used = 0;
-        while distance(env.true_position_mm(), w) >= rule.reach_mm && used < budget {
-            o = env.step(ctrl.act(&o)).obs;
-            traj.push(env.true_position_mm());
-            used += 1;
-        }
-        let e = distance(env.true_position_mm(), w);
-        reached += usize::from(e < rule.reach_mm);
-        errors.push(e);
+    let mut run = PathRun::new(env, wps, start, rule, seed);
+    while run.step(env, ctrl).is_some() {}
+    run.result()
+}
+
+/// `n` waypoints equally spaced by arc length along the polyline `points` (a path drawn by
+/// hand), each rounded to 0.01 mm so that a link holds them exactly; the first and last are the
+/// polyline's ends. Fewer than two distinct points give the points as they are.
+pub fn resample_path(points: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
+    let round = |p: [f64; 2]| p.map(|v| libm::round(v * 100.0) / 100.0);
+    let mut cum = vec![0.0];
+    for w in points.windows(2) {
+        cum.push(cum.last().unwrap() + distance(w[0], w[1]));
     }
-    let n = errors.len().max(1) as f64;
-    PathResult {
-        mean_error_mm: errors.iter().sum::<f64>() / n,
-        max_error_mm: errors.iter().cloned().fold(0.0, f64::max),
-        reached,
-        errors_mm: errors,
-        waypoints_mm: wps.to_vec(),
-        steps: traj.len() - 1,
-        trajectory_mm: traj,
+    let total = *cum.last().unwrap_or(&0.0);
+    if points.len() < 2 || total <= 0.0 || n < 2 {
+        return points.iter().map(|&p| round(p)).collect();
     }
+    let mut seg = 0;
+    (0..n)
+        .map(|k| {
+            let s = total * k as f64 / (n - 1) as f64;
+            while seg + 2 < cum.len() && cum[seg + 1] < s {
+                seg += 1;
+            }
+            let len = cum[seg + 1] - cum[seg];
+            let f = if len > 0.0 { ((s - cum[seg]) / len).clamp(0.0, 1.0) } else { 0.0 };
+            let (a, b) = (points[seg], points[seg + 1]);
+            round([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])])
+        })
+        .collect()
 }
 
 /// The evaluations over an environment of any plant, behind one object (so a front end can

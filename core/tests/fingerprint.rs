@@ -38,3 +38,15 @@ fn the_fingerprint_depends_on_the_seed() {
 fn native_control_loop_matches_the_committed_fingerprint() {
     check_or_update(common::control_fingerprint(), common::EXPECTED_CONTROL, "control_fingerprint.txt", "the shipped TD3 on the shipped surrogate");
 }
+
+#[test]
+fn native_playground_runs_match_the_committed_table() {
+    // Every agent x plant x task of the page through `runner::Runner`; tests/wasm.rs runs the
+    // same setups in Chromium against the same file.
+    let got = common::playground_table();
+    if std::env::var_os("UPDATE_FINGERPRINTS").is_some() {
+        std::fs::write(format!("{}/tests/data/playground_fingerprints.txt", env!("CARGO_MANIFEST_DIR")), &got).unwrap();
+        return;
+    }
+    assert_eq!(got, common::EXPECTED_PLAYGROUND, "the playground's runs changed; if on purpose, rerun with UPDATE_FINGERPRINTS=1");
+}

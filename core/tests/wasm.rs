@@ -32,3 +32,22 @@ fn wasm_control_loop_matches_the_native_fingerprint() {
     let got = format!("{:016x}", common::control_fingerprint());
     assert_eq!(got, common::EXPECTED_CONTROL.trim());
 }
+
+#[wasm_bindgen_test]
+fn wasm_playground_runs_match_the_native_table() {
+    // Every agent x plant x task the page offers, through the runner the page uses.
+    let got = common::playground_table();
+    for (g, w) in got.lines().zip(common::EXPECTED_PLAYGROUND.lines()) {
+        assert_eq!(g, w);
+    }
+    assert_eq!(got.lines().count(), common::EXPECTED_PLAYGROUND.lines().count());
+}
+
+#[wasm_bindgen_test]
+fn wasm_links_round_trip() {
+    for s in catheter_core::link::generated_setups(300, 11) {
+        let (back, notices) = catheter_core::link::Setup::from_link(&s.to_link("http://127.0.0.1:8080/"));
+        assert!(notices.is_empty(), "{notices:?}");
+        assert_eq!(back, s);
+    }
+}

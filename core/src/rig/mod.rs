@@ -257,6 +257,28 @@ impl Twin {
         self.session_time_s
     }
 
+    /// A fresh session from `seed`: the random streams restart and the session clock (which
+    /// drift follows) returns to 0. The next [`Twin::reset`] settles the catheter.
+    pub fn restart(&mut self, seed: u64) {
+        self.rng = Rng::new(seed);
+        self.session_time_s = 0.0;
+    }
+
+    /// The catheter's shape as the camera would see it without error: the clamp and the link
+    /// ends, base to tip, in the image frame, mm.
+    pub fn shape_mm(&self) -> Vec<[f64; 2]> {
+        let clamp = self.params.clamp(self.servo3.output_deg());
+        self.chain.pose(&self.params.catheter, &clamp).points_m.iter().map(|&p| self.params.camera.ideal_mm(p)).collect()
+    }
+
+    /// Direction of the actuating field at the tip, rad from the X axis (the image frame is
+    /// the plate frame shifted, so the angle is the same in both).
+    pub fn field_direction_rad(&self) -> f64 {
+        let tip = self.tip_plate_m();
+        let f = self.params.field_at(self.servo1.output_deg(), self.params.remanence(self.session_time_s), tip);
+        libm::atan2(f.b_t[1], f.b_t[0])
+    }
+
     /// Start a trial: servos at rest at `cmd`, the catheter straight, then `SETTLE_S` of
     /// settling (not recorded, session time does not run). Draws a new camera phase.
     pub fn reset(&mut self, cmd: ServoCommand) {

@@ -83,3 +83,58 @@ pub fn control_fingerprint() -> u64 {
 
 /// The fingerprint of [`control_fingerprint`] the native build computed.
 pub const EXPECTED_CONTROL: &str = include_str!("../data/control_fingerprint.txt");
+
+/// The playground's table: every agent x plant x task, as links (the twin with backlash, noise
+/// on the regulation runs, a manual run's 40 scripted actions, a drawn S of 12 waypoints).
+#[allow(dead_code)]
+pub fn playground_setups() -> Vec<catheter_core::link::Setup> {
+    use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
+    let drawn: Vec<[f64; 2]> = (0..12).map(|i| {
+        let t = i as f64 / 11.0;
+        [22.0 + 6.0 * libm::sin(2.0 * core::f64::consts::PI * t), -5.0 - 20.0 * t]
+    }).collect();
+    let manual: Vec<[f64; 2]> = (0..40).map(|k| [if k % 7 < 4 { 5.0 } else { -1.0 }, if k % 3 == 0 { 2.0 } else { 0.0 }]).collect();
+    let mut out = Vec::new();
+    for &plant in &[PlantKind::Surrogate, PlantKind::Twin] {
+        for &task in TaskKind::ALL {
+            for &agent in AgentKind::ALL {
+                out.push(Setup {
+                    agent,
+                    plant,
+                    task,
+                    effects: catheter_core::rig::effects::Effects::parse("hysteresis,backlash").unwrap(),
+                    noise: task == TaskKind::Regulation,
+                    start_deg: [-60.0, 10.0],
+                    seed: 7,
+                    path_mm: if task == TaskKind::Drawn { drawn.clone() } else { Vec::new() },
+                    actions: if agent == AgentKind::Manual { manual.clone() } else { Vec::new() },
+                    ..Setup::default()
+                });
+            }
+        }
+    }
+    out
+}
+
+/// One line per setup of [`playground_setups`]: its run's fingerprint, steps, and the link.
+#[allow(dead_code)]
+pub fn playground_table() -> String {
+    use catheter_core::runner::{Models, Runner};
+    let models = Models::decode(
+        include_bytes!("../../../models/lstm.safetensors"),
+        include_bytes!("../../../models/dqn.safetensors"),
+        include_bytes!("../../../models/td3.safetensors"),
+    )
+    .unwrap();
+    let mut out = String::new();
+    for s in playground_setups() {
+        let mut r = Runner::primary(&s, &models).unwrap();
+        r.run_to_end();
+        out.push_str(&format!("{:016x} {:>4} {}\n", r.fingerprint(), r.trace().steps(), s.to_pairs()));
+    }
+    out
+}
+
+/// The table the native build computed.
+#[allow(dead_code)]
+pub const EXPECTED_PLAYGROUND: &str = include_str!("../data/playground_fingerprints.txt");
