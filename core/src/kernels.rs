@@ -52,7 +52,10 @@ pub fn axpy(a: f32, x: &[f32], y: &mut [f32]) {
 /// per row.
 #[inline(always)]
 pub fn gemv_acc(x: &[f32], w: &[f32], y: &mut [f32]) {
-    const TILE: usize = 128;
+    // A tile is as wide as the registers hold: 8 x 16 lanes natively (AVX-512's 32 registers),
+    // 4 x 4 lanes in wasm (128-bit SIMD, whose engines map to 16 registers). The width changes
+    // which products are in flight together, never the order of any one sum.
+    const TILE: usize = if cfg!(target_arch = "wasm32") { 16 } else { 128 };
     let n = y.len();
     assert_eq!(w.len(), x.len() * n, "gemv shape");
     let mut j0 = 0;
