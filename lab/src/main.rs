@@ -5,6 +5,7 @@ mod check;
 mod collect;
 mod lstm;
 mod rl;
+mod run;
 mod sanity;
 
 use clap::{Parser, Subcommand};
@@ -13,7 +14,7 @@ use std::process::ExitCode;
 /// Magnetic catheter lab: collect trial logs from the physics twin, check them, train and
 /// validate the LSTM surrogate, move its weights to and from PyTorch, train the DQN and TD3
 /// controllers on it, evaluate them (regulation, path following) on the surrogate or the twin,
-/// benchmark.
+/// replay the playground's share links, benchmark.
 ///
 /// Trial logs are the paper's CSV (timestamp,Servo1,Servo2,Servo3,X,Y; s, deg, mm), one file
 /// per trial. Every command that measures something takes --json FILE for machine-readable
@@ -40,6 +41,7 @@ enum Command {
     Import(ImportCmd),
     #[command(subcommand)]
     Eval(EvalCmd),
+    Run(run::Args),
 }
 
 /// Evaluate controllers (the paper's Table IV and path following).
@@ -93,6 +95,7 @@ fn main() -> ExitCode {
         Command::Train(TrainCmd::Td3(a)) => rl::run_train("td3", a),
         Command::Eval(EvalCmd::Regulation(a)) => rl::run_regulation(a),
         Command::Eval(EvalCmd::Path(a)) => rl::run_path(a),
+        Command::Run(a) => run::run(a),
         Command::Validate(ValidateCmd::Lstm(a)) => lstm::run_validate(a),
         Command::Export(ExportCmd::Lstm(a)) => lstm::run_export(a),
         Command::Import(ImportCmd::Lstm(a)) => lstm::run_import(a),

@@ -2,16 +2,15 @@
 //! `catheter_core::{env, agents, tasks}`.
 
 use anyhow::{anyhow, bail, Context, Result};
-use catheter_core::agents::baseline::JacobianController;
-use catheter_core::agents::planner::{Planner, PlannerConfig};
 use catheter_core::agents::dqn::{self, DqnConfig};
 use catheter_core::agents::policy::{self, Policy, PolicyFile};
+use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
+use catheter_core::runner::{self, AnyPlant};
 use catheter_core::agents::td3::{self, Td3Config};
 use catheter_core::agents::{catheter_actions_with, check_levels, CatheterRl, PAPER_LEVELS_DEG, Controller, NoiseSchedule, Progress, Selection};
 use catheter_core::lattice;
-use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant, TwinPlant};
+use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant};
 use catheter_core::rig::effects::Effects;
-use catheter_core::rig::{RigParams, Twin};
 use catheter_core::surrogate::Surrogate;
 use catheter_core::tasks::{self, Evaluate, PathKind, PathRule};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -227,6 +226,35 @@ pub struct EvalCommon {
     /// Write the results (tables and trajectories) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Also print, for each agent, the share link that replays episode N of this evaluation in
+    /// the page (regulation: the N-th initial state, from 0; a path has the one episode 0).
+    #[arg(long, value_name = "N")]
+    link: Option<usize>,
+    /// The page's address the printed links open.
+    #[arg(long, value_name = "URL", default_value = "http://127.0.0.1:8080/")]
+    link_base: String,
+}
+
+impl EvalCommon {
+    /// The setup every link of this evaluation shares (the agent, task and episode are set by
+    /// the caller).
+    fn link_setup(&self) -> Result<Setup> {
+        if self.surrogate != Path::new(crate::lstm::DEFAULT_MODEL) {
+            eprintln!("warning: the page runs the shipped surrogate, not {}", self.surrogate.display());
+        }
+        let plant = self.plant.parse::<PlantKind>().map_err(|e| anyhow!("--plant: {e}"))?;
+        Ok(Setup { plant, effects: self.effects.clone(), noise: self.noise, ..Setup::default() })
+    }
+
+    /// Print the links of `setup` for every agent that a link can name.
+    fn print_links(&self, setup: &Setup, episode: usize) {
+        for name in &self.agent {
+            match name.parse::<AgentKind>() {
+                Ok(agent) => println!("link, {name}, episode {episode}: {}", Setup { agent, ..setup.clone() }.to_link(&self.link_base)),
+                Err(_) => println!("link, {name}: a policy file cannot travel in a link (the page has the shipped td3 and dqn)"),
+            }
+        }
+    }
 }
 
 /// The paper's Table IV: regulation to a fixed goal from the same randomised initial states
@@ -278,25 +306,18 @@ pub struct PathArgs {
 /// One controller of an evaluation, `name` as `--agent` takes it; the planner plans to within
 /// `epsilon_mm`.
 pub fn controller(name: &str, s: &Surrogate, epsilon_mm: f64) -> Result<Box<dyn Controller>> {
-    Ok(match name {
-        "baseline" => Box::new(JacobianController::new(SurrogatePlant::new(s))),
-        "planner" => Box::new(Planner::new(SurrogatePlant::new(s), PlannerConfig { epsilon_mm, ..PlannerConfig::default() })),
-        "dqn" | "td3" => {
-            let path = if name == "dqn" { DEFAULT_DQN } else { DEFAULT_TD3 };
-            policy_controller(&load_policy(Path::new(path))?, s)?
-        }
-        file => policy_controller(&load_policy(Path::new(file))?, s)?,
-    })
-}
-
-fn policy_controller(f: &PolicyFile, s: &Surrogate) -> Result<Box<dyn Controller>> {
+    let file = match name.parse::<AgentKind>() {
+        Ok(AgentKind::Manual) => bail!("--agent manual: a manual run is played in the page (or replayed with catheter run --link)"),
+        Ok(AgentKind::Dqn) => DEFAULT_DQN,
+        Ok(AgentKind::Td3) => DEFAULT_TD3,
+        Ok(kind) => return Ok(runner::model_controller(kind, SurrogatePlant::new(s), epsilon_mm).expect("a model-based agent")),
+        Err(_) => name,
+    };
+    let f = load_policy(Path::new(file))?;
     if f.obs_range != ObsRange::of(&s.scaling) {
         eprintln!("warning: the policy was trained with observation ranges {:?}, the surrogate scales by {:?}", f.obs_range, ObsRange::of(&s.scaling));
     }
-    Ok(match &f.policy {
-        Policy::Dqn(a) => Box::new(a.clone()),
-        Policy::Td3(a) => Box::new(a.clone()),
-    })
+    Ok(runner::policy_controller(&f))
 }
 
 /// `x` with `decimals` decimals, or `-` where it is undefined (a mean over no successes).
@@ -312,14 +333,12 @@ fn name_width(names: &[String]) -> usize {
 /// Run `f` on an environment over the chosen plant.
 fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn Evaluate) -> T) -> Result<T> {
     let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
-    Ok(match c.plant.as_str() {
-        "surrogate" => f(&mut CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random)),
-        "twin" => {
-            let twin = Twin::new(RigParams::with_effects(&c.effects), c.seed);
-            f(&mut CatheterEnv::new(TwinPlant { twin }, s, cfg, GoalMode::Random))
-        }
-        p => bail!("unknown plant '{p}' (expected surrogate or twin)"),
-    })
+    let kind = match c.plant.parse::<PlantKind>() {
+        Ok(k @ (PlantKind::Surrogate | PlantKind::Twin)) => k,
+        _ => bail!("unknown plant '{}' (expected surrogate or twin)", c.plant),
+    };
+    let plant = AnyPlant::of(kind, &c.effects, c.seed, SurrogatePlant::new(s)).map_err(|e| anyhow!(e))?;
+    Ok(f(&mut CatheterEnv::new(plant, s, cfg, GoalMode::Random)))
 }
 
 pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
@@ -372,6 +391,18 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         let lattice = lattice.map(|(spacing_deg, gaps_mm)| serde_json::json!({"spacing_deg": spacing_deg, "within_epsilon": within, "gap_mm": gaps_mm}));
         out.push(serde_json::json!({"agent": name, "summary": sum, "episodes": eps, "lattice": lattice}));
     }
+    if let Some(n) = a.common.link {
+        let Some(start) = starts.get(n) else { bail!("--link {n}: the evaluation has episodes 0..{}", starts.len()) };
+        let setup = Setup {
+            task: TaskKind::Regulation,
+            goal_mm: goal,
+            start_deg: [start.servo1_deg, start.servo3_deg],
+            eps_mm: a.epsilon,
+            seed: a.common.seed + n as u64,
+            ..a.common.link_setup()?
+        };
+        a.common.print_links(&setup, n);
+    }
     if a.common.plant == "surrogate" && ctrls.iter().any(|c| c.action_table().is_some()) {
         println!("lattice: starts whose action grid holds a command settling within ε (clamping at a servo limit included)");
     }
@@ -398,6 +429,24 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
         let r = with_env(&a.common, &s, &mut |env| env.path(ctrl.as_mut(), &wps, tasks::PATH_START, &rule, a.common.seed))?;
         println!("{:<w$} {:>14.3} {:>12.3} {:>6}/{} {:>7}", name, r.mean_error_mm, r.max_error_mm, r.reached, wps.len(), r.steps);
         out.push(serde_json::json!({"agent": name, "mean_error_mm": r.mean_error_mm, "result": r}));
+    }
+    if let Some(n) = a.common.link {
+        if n != 0 {
+            bail!("--link {n}: a path evaluation has one episode, 0");
+        }
+        let setup = Setup {
+            task: match a.path {
+                PathKind::Line => TaskKind::Line,
+                PathKind::HalfSine => TaskKind::HalfSine,
+            },
+            start_deg: [tasks::PATH_START.servo1_deg, tasks::PATH_START.servo3_deg],
+            waypoints: a.waypoints,
+            reach_mm: rule.reach_mm,
+            wp_steps: rule.steps_per_waypoint,
+            seed: a.common.seed,
+            ..a.common.link_setup()?
+        };
+        a.common.print_links(&setup, 0);
     }
     if let Some(p) = &a.common.json {
         crate::write_json(p, &serde_json::json!({"path": a.path, "plant": a.common.plant, "noise": a.common.noise, "rule": rule, "results": out}))?;

@@ -173,3 +173,41 @@ fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("models/lstm.safetensors") && err.contains("format"), "{err}");
 }
+
+#[test]
+fn eval_prints_the_link_of_an_episode_and_run_replays_it() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("reg.json");
+    let o = catheter()
+        .current_dir(root)
+        .args(["eval", "regulation", "--episodes", "4", "--agent", "baseline,td3", "--plant", "twin", "--effects", "hysteresis,backlash", "--noise", "--seed", "3", "--link", "2", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let reg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for (i, agent) in ["baseline", "td3"].iter().enumerate() {
+        let line = out.lines().find(|l| l.starts_with(&format!("link, {agent}, episode 2: "))).unwrap_or_else(|| panic!("{out}"));
+        let url = line.split(": ").nth(1).unwrap();
+        assert!(url.starts_with("http://127.0.0.1:8080/#agent=") && url.contains("effects=hysteresis,backlash") && url.contains("seed=5"), "{url}");
+        let run_json = dir.path().join(format!("{agent}.json"));
+        let o = catheter().current_dir(root).args(["run", "--link", url, "--json"]).arg(&run_json).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&run_json).unwrap()).unwrap();
+        assert!(stdout.contains(run["fingerprint"].as_str().unwrap()), "{stdout}");
+        let ep = &reg["results"][i]["episodes"][2];
+        assert_eq!(run["steps"], ep["steps"], "{agent}");
+        assert_eq!(run["success"], ep["success"], "{agent}");
+        assert_eq!(run["final_abs_error_mm"], ep["final_error_mm"], "{agent}");
+    }
+    // A path evaluation has one episode; a link's bad keys are warned about and skipped.
+    let o = catheter().current_dir(root).args(["eval", "path", "--path", "line", "--agent", "td3", "--link", "1"]).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("one episode"));
+    let o = catheter().current_dir(root).args(["run", "--link", "#agent=baseline&task=line&colour=red"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("warning: link 'colour=red': unknown key"));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("reached"));
+}

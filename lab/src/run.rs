@@ -1,0 +1,96 @@
+//! `catheter run --link URL`: replay a share link natively, through the same
+//! `catheter_core::runner` the page runs, and print its fingerprint and metrics.
+
+use anyhow::{anyhow, Context, Result};
+use catheter_core::link::Setup;
+use catheter_core::runner::{Models, Runner, Status};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Replay a share link of the playground natively: the same setup, the same steps, the same
+/// fingerprint as the page shows in its `#fingerprint` element.
+///
+/// The link is the page's URL (or only its `key=value&...` pairs); keys it cannot apply are
+/// listed as warnings and ignored, as the page does. The run uses the models in --models (the
+/// shipped ones by default, which the page embeds).
+#[derive(clap::Args)]
+pub struct Args {
+    /// The share link, e.g. 'http://127.0.0.1:8080/#agent=td3&plant=twin&task=half-sine'.
+    #[arg(long, value_name = "URL")]
+    link: String,
+    /// Folder holding lstm.safetensors, dqn.safetensors and td3.safetensors.
+    #[arg(long, value_name = "DIR", default_value = "models")]
+    models: PathBuf,
+    /// Write the fingerprint and metrics as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+/// Read the three shipped models from `dir`.
+pub fn load_models(dir: &Path) -> Result<Models> {
+    let read = |n: &str| {
+        let p = dir.join(n);
+        std::fs::read(&p).with_context(|| format!("reading {}", p.display()))
+    };
+    Models::decode(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?).map_err(|e| anyhow!("{}: {e}", dir.display()))
+}
+
+fn one(setup: &Setup, r: &Runner) -> serde_json::Value {
+    let m = r.metrics();
+    serde_json::json!({
+        "agent": r.agent.as_str(), "plant": r.plant.as_str(),
+        "fingerprint": format!("{:016x}", r.fingerprint()),
+        "success": m.success, "steps": m.steps,
+        "final_error_mm": m.final_error_mm, "final_abs_error_mm": m.final_abs_error_mm,
+        "mean_error_mm": m.mean_error_mm, "max_error_mm": m.max_error_mm,
+        "waypoints": m.waypoints, "reached": m.reached,
+        "status": if r.status() == Status::Finished { "finished" } else { "out of actions" },
+        "task": setup.task.as_str(),
+    })
+}
+
+fn print(r: &Runner) {
+    let m = r.metrics();
+    let what = format!("{} on the {}", r.agent, r.plant);
+    if m.waypoints > 1 {
+        println!(
+            "{what:<24} fingerprint {:016x}  reached {}/{}  mean error {:.3} mm  max {:.3} mm  steps {}",
+            r.fingerprint(), m.reached, m.waypoints, m.mean_error_mm, m.max_error_mm, m.steps
+        );
+    } else {
+        println!(
+            "{what:<24} fingerprint {:016x}  success {}  steps {}  final |ex| {:.3} |ey| {:.3} |e| {:.3} mm",
+            r.fingerprint(), if m.success { "yes" } else { "no" }, m.steps, m.final_abs_error_mm[0], m.final_abs_error_mm[1], m.final_error_mm
+        );
+    }
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let (setup, notices) = Setup::from_link(&a.link);
+    for n in &notices {
+        eprintln!("warning: link {n}");
+    }
+    let models = load_models(&a.models)?;
+    let mut runs = vec![Runner::primary(&setup, &models).map_err(|e| anyhow!(e))?];
+    if let Some(c) = Runner::comparison(&setup, &models) {
+        runs.push(c.map_err(|e| anyhow!("the comparison: {e}"))?);
+    }
+    println!("{}", setup.to_pairs());
+    for r in &mut runs {
+        r.run_to_end();
+        print(r);
+    }
+    if runs[0].agent == catheter_core::link::AgentKind::Manual && runs[0].status() != Status::Finished {
+        println!("(the manual run ends where its {} actions end)", runs[0].actions().len());
+    }
+    if let Some(p) = &a.json {
+        let mut v = one(&setup, &runs[0]);
+        v["link"] = serde_json::Value::String(setup.to_pairs());
+        v["notices"] = notices.iter().map(|n| n.to_string()).collect::<Vec<_>>().into();
+        if let Some(c) = runs.get(1) {
+            v["compare"] = one(&setup, c);
+        }
+        crate::write_json(p, &v)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
