@@ -1,46 +1,99 @@
-//! The page renders the twin's demo run: plots and the run's fingerprint.
+//! The playground in the browser: a link opened in the page runs to the fingerprint the runner
+//! gives for the same setup; bad links give notices and a working page; the embedded models
+//! decode.
 #![cfg(target_arch = "wasm32")]
 use std::time::Duration;
+
+use catheter_core::link::Setup;
+use catheter_core::runner::Runner;
 use wasm_bindgen_test::*;
-use web::{run_demo, App, RunConfig};
+use web::App;
 
 wasm_bindgen_test_configure!(run_in_browser);
 
-#[wasm_bindgen_test]
-async fn page_draws_the_trajectory_and_shows_the_fingerprint() {
-    let doc = web_sys::window().unwrap().document().unwrap();
+/// Render the page as if opened at `#fragment`, in a fresh root.
+fn open(fragment: &str) -> web_sys::Element {
+    let w = web_sys::window().unwrap();
+    w.history().unwrap().replace_state_with_url(&wasm_bindgen::JsValue::NULL, "", Some(&format!("#{fragment}"))).unwrap();
+    let doc = w.document().unwrap();
     let root = doc.create_element("div").unwrap();
     doc.body().unwrap().append_child(&root).unwrap();
     yew::Renderer::<App>::with_root(root.clone()).render();
+    root
+}
+
+fn text(root: &web_sys::Element, sel: &str) -> Option<String> {
+    root.query_selector(sel).unwrap().and_then(|e| e.text_content())
+}
+
+async fn until_done(root: &web_sys::Element) {
+    for _ in 0..600 {
+        yew::platform::time::sleep(Duration::from_millis(50)).await;
+        let done = root.query_selector("#run-status").unwrap().and_then(|e| e.get_attribute("data-done"));
+        if done.as_deref() == Some("true") {
+            return;
+        }
+    }
+    panic!("the run did not end in 30 s: {:?}", text(root, "#run-status"));
+}
+
+fn expected(fragment: &str) -> (String, Option<String>) {
+    let m = web::models().unwrap();
+    let (s, _) = Setup::from_link(fragment);
+    let mut r = Runner::primary(&s, &m).unwrap();
+    r.run_to_end();
+    let c = Runner::comparison(&s, &m).map(|c| {
+        let mut c = c.unwrap();
+        c.run_to_end();
+        format!("{:016x}", c.fingerprint())
+    });
+    (format!("{:016x}", r.fingerprint()), c)
+}
+
+#[wasm_bindgen_test]
+async fn a_link_runs_in_the_page_to_the_runners_fingerprint() {
+    let link = "agent=td3&plant=twin&effects=hysteresis,backlash&task=line&speed=max&compare=baseline&seed=2";
+    let root = open(link);
+    until_done(&root).await;
+    let (want, want_c) = expected(link);
+    assert_eq!(text(&root, "#fingerprint").unwrap(), want);
+    assert_eq!(text(&root, "#fingerprint-compare"), want_c);
+    // The workspace shows both trails, the reference path, the catheter and the field.
+    assert_eq!(root.query_selector_all("#workspace polyline.trail").unwrap().length(), 2);
+    assert!(root.query_selector("#reference").unwrap().is_some());
+    assert!(root.query_selector("#catheter").unwrap().is_some() && root.query_selector("#field-arrow").unwrap().is_some());
+    assert!(root.query_selector("#reachable").unwrap().is_some());
+    // The path metrics, one column per run.
+    assert_eq!(root.query_selector_all("#metrics td[data-key=reached]").unwrap().length(), 2);
+    let sps = root.query_selector("#steps-per-second").unwrap().unwrap().get_attribute("data-value").unwrap();
+    assert!(sps.parse::<f64>().unwrap() > 0.0, "the page timed its steps: {sps}");
+}
+
+#[wasm_bindgen_test]
+async fn a_bad_link_gives_notices_and_a_working_page() {
+    let root = open("agent=baseline&colour=red&goal=abc&seed=-3&speed=max&eps=%3Cb%3E");
+    until_done(&root).await;
+    let notices = text(&root, "#notices").unwrap();
+    for key in ["'colour=red'", "'goal=abc'", "'seed=-3'", "'eps=<b>'"] {
+        assert!(notices.contains(key), "{key} in {notices}");
+    }
+    assert!(root.query_selector("#notices b").unwrap().is_none(), "values are shown as text, not markup");
+    let (want, _) = expected("agent=baseline&speed=max");
+    assert_eq!(text(&root, "#fingerprint").unwrap(), want);
+}
+
+#[wasm_bindgen_test]
+async fn the_rig_without_a_bridge_says_so() {
+    let root = open("plant=rig");
     yew::platform::time::sleep(Duration::from_millis(100)).await;
-    let series = root.query_selector_all("polyline.series").unwrap();
-    assert_eq!(series.length(), 6, "tip, LSTM, Servo1, Servo3, X, Y");
-    let want = format!("{:016x}", run_demo(&RunConfig::default()).unwrap().fingerprint());
-    let shown = root.query_selector("#fingerprint").unwrap().unwrap().text_content().unwrap();
-    assert_eq!(shown, want);
-    let tip = root.query_selector("polyline[data-name=tip]").unwrap().unwrap();
-    assert_eq!(tip.get_attribute("points").unwrap().split_whitespace().count(), 300);
-    let lstm = root.query_selector("polyline[data-name=LSTM]").unwrap().unwrap();
-    assert_eq!(lstm.get_attribute("points").unwrap().split_whitespace().count(), 300);
-    let line = root.query_selector("#lstm-accuracy").unwrap().unwrap().text_content().unwrap();
-    assert!(line.starts_with("LSTM surrogate vs twin on this run: RMSE"), "{line}");
+    assert!(text(&root, "#rig-panel").unwrap().contains("no bridge connected"));
+    assert!(text(&root, "#run-error").unwrap().contains("no bridge connected"));
 }
 
 #[wasm_bindgen_test]
-fn the_embedded_lstm_decodes_and_predicts_in_wasm() {
-    let model = web::shipped_lstm().expect("embedded model decodes");
-    assert_eq!(model.net.hidden(), 64);
-    let log = run_demo(&RunConfig::default()).unwrap();
-    let pred = web::predict_demo(&model, &log);
-    assert_eq!(pred.len(), log.samples.len());
-    // The surrogate follows the twin on the demo run (burn-ndarray in wasm).
-    let real: Vec<[f64; 2]> = log.samples.iter().map(|s| [s.x_mm, s.y_mm]).collect();
-    let acc = catheter_core::surrogate::metrics::Accuracy::of(&pred, &real);
-    assert!(acc.rmse_mm.overall < 1.0, "{acc:?}");
-}
-
-#[wasm_bindgen_test]
-fn bad_effects_are_reported_not_run() {
-    let e = run_demo(&RunConfig { seed: 1, effects: "wobble".into() }).unwrap_err();
-    assert!(e.contains("unknown effect 'wobble'"));
+fn the_embedded_models_decode_in_wasm() {
+    let m = web::models().expect("embedded models decode");
+    assert_eq!(m.surrogate.net.hidden(), 64);
+    assert_eq!(m.td3.policy.algorithm(), "td3");
+    assert_eq!(m.dqn.policy.algorithm(), "dqn");
 }

@@ -1,0 +1,351 @@
+//! The page: reads the link it was opened with, runs it, and wires the panels to the session.
+
+use std::rc::Rc;
+
+use catheter_core::lattice;
+use catheter_core::link::{AgentKind, Notice, Setup, TaskKind};
+use catheter_core::rig::ServoCommand;
+use catheter_core::runner::{settled_outline_mm, Models, Status};
+use catheter_core::tasks;
+use wasm_bindgen::closure::Closure;
+use wasm_bindgen::JsCast;
+use yew::prelude::*;
+
+use super::charts::{Charts, MetricsTable, RunView};
+use super::controls::Controls;
+use super::workspace::{Trail, Workspace};
+use crate::run_loop::RunLoop;
+use crate::session::Session;
+
+/// The decoded models, compared by identity (they never change while the page is open).
+#[derive(Clone)]
+pub struct ModelsRef(pub Rc<Models>);
+
+impl PartialEq for ModelsRef {
+    fn eq(&self, o: &Self) -> bool {
+        Rc::ptr_eq(&self.0, &o.0)
+    }
+}
+
+/// The page's root: decodes the embedded models once, then shows the playground.
+#[function_component(App)]
+pub fn app() -> Html {
+    let models = use_memo((), |_| crate::models());
+    match &*models {
+        Ok(m) => html! { <Playground models={ModelsRef(m.clone())}/> },
+        Err(e) => html! { <main><p id="load-error" class="error">{format!("The embedded models do not decode: {e}")}</p></main> },
+    }
+}
+
+/// The page's address without its fragment or query.
+fn page_base() -> String {
+    web_sys::window()
+        .map(|w| w.location())
+        .and_then(|l| Some(format!("{}{}", l.origin().ok()?, l.pathname().ok()?)))
+        .unwrap_or_default()
+}
+
+/// The setup of the URL the page was opened with, and its notices.
+fn opening_setup() -> (Setup, Vec<Notice>) {
+    let href = web_sys::window().and_then(|w| w.location().href().ok()).unwrap_or_default();
+    Setup::from_link(&href)
+}
+
+fn show_in_address_bar(link: &str) {
+    if let Some(h) = web_sys::window().and_then(|w| w.history().ok()) {
+        let _ = h.replace_state_with_url(&wasm_bindgen::JsValue::NULL, "", Some(link));
+    }
+}
+
+/// Properties of [`Playground`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct PlaygroundProps {
+    /// The shipped models.
+    pub models: ModelsRef,
+}
+
+const COLOURS: [&str; 2] = ["#c0392b", "#2980b9"];
+
+/// The playground (see the crate doc).
+#[function_component(Playground)]
+pub fn playground(p: &PlaygroundProps) -> Html {
+    let models = p.models.0.clone();
+    let session = {
+        let models = models.clone();
+        use_mut_ref(move || {
+            let (setup, notices) = opening_setup();
+            let mut s = Session::new(setup, &models);
+            s.notices = notices;
+            s.playing = s.error.is_none() && !s.idle();
+            s
+        })
+    };
+    let run_loop = use_mut_ref(RunLoop::default);
+    let drawing = use_state(|| false);
+    let link = use_state(|| None::<AttrValue>);
+    let update = use_force_update();
+    let redraw: Rc<dyn Fn()> = Rc::new(move || update.force_update());
+    let outline = {
+        let models = models.clone();
+        use_memo((), move |_| settled_outline_mm(&mut models.surrogate_plant(), 40))
+    };
+    let ensure: Rc<dyn Fn()> = {
+        let (session, run_loop, redraw) = (session.clone(), run_loop.clone(), redraw.clone());
+        Rc::new(move || {
+            if session.borrow().playing {
+                run_loop.borrow().ensure(session.clone(), redraw.clone());
+            }
+            redraw();
+        })
+    };
+    let restart = {
+        let (session, models, ensure) = (session.clone(), models.clone(), ensure.clone());
+        Rc::new(move |setup: Setup| {
+            {
+                let mut s = session.borrow_mut();
+                s.setup = setup;
+                s.rebuild(&models);
+                s.playing = s.error.is_none() && !s.idle();
+                show_in_address_bar(&s.link_setup().to_link(&page_base()));
+            }
+            ensure();
+        })
+    };
+    // Start playing the opening link; listen to the arrow keys for the manual controller.
+    {
+        let (ensure, session, redraw, restart) = (ensure.clone(), session.clone(), redraw.clone(), restart.clone());
+        use_effect_with((), move |_| {
+            ensure();
+            // A new link pasted into the address bar of the open page (the fragment alone
+            // changes, so the page does not reload): run it.
+            let hash = {
+                let session = session.clone();
+                Closure::<dyn FnMut()>::new(move || {
+                    let (setup, notices) = opening_setup();
+                    {
+                        let mut s = session.borrow_mut();
+                        s.notices = notices;
+                        s.timing = Default::default();
+                    }
+                    restart(setup);
+                })
+            };
+            let keys = Closure::<dyn FnMut(KeyboardEvent)>::new(move |e: KeyboardEvent| {
+                let in_field = e.target().and_then(|t| t.dyn_into::<web_sys::Element>().ok()).is_some_and(|t| matches!(t.tag_name().as_str(), "INPUT" | "SELECT" | "TEXTAREA"));
+                if in_field || session.borrow().setup.agent != AgentKind::Manual {
+                    return;
+                }
+                let k = if e.shift_key() { 5.0 } else { 1.0 };
+                let a = match e.key().as_str() {
+                    "ArrowLeft" => [-k, 0.0],
+                    "ArrowRight" => [k, 0.0],
+                    "ArrowUp" => [0.0, k],
+                    "ArrowDown" => [0.0, -k],
+                    _ => return,
+                };
+                e.prevent_default();
+                session.borrow_mut().act(a);
+                redraw();
+            });
+            let window = web_sys::window();
+            if let Some(w) = &window {
+                let _ = w.add_event_listener_with_callback("keydown", keys.as_ref().unchecked_ref());
+                let _ = w.add_event_listener_with_callback("hashchange", hash.as_ref().unchecked_ref());
+            }
+            move || {
+                if let Some(w) = window {
+                    let _ = w.remove_event_listener_with_callback("keydown", keys.as_ref().unchecked_ref());
+                    let _ = w.remove_event_listener_with_callback("hashchange", hash.as_ref().unchecked_ref());
+                }
+                drop((keys, hash));
+            }
+        });
+    }
+    let on_change = {
+        let restart = restart.clone();
+        Callback::from(move |s: Setup| restart(s))
+    };
+    let on_play = {
+        let (session, models, ensure) = (session.clone(), models.clone(), ensure.clone());
+        Callback::from(move |on: bool| {
+            {
+                let mut s = session.borrow_mut();
+                if on && s.finished() {
+                    s.rebuild(&models);
+                }
+                s.playing = on && !s.idle();
+            }
+            ensure();
+        })
+    };
+    let on_step = {
+        let (session, redraw) = (session.clone(), redraw.clone());
+        Callback::from(move |_| {
+            {
+                let mut s = session.borrow_mut();
+                s.playing = false;
+                s.step();
+            }
+            redraw();
+        })
+    };
+    let on_reset = {
+        let (session, models, redraw) = (session.clone(), models.clone(), redraw.clone());
+        Callback::from(move |_| {
+            {
+                let mut s = session.borrow_mut();
+                s.playing = false;
+                s.rebuild(&models);
+            }
+            redraw();
+        })
+    };
+    let on_share = {
+        let (session, link) = (session.clone(), link.clone());
+        Callback::from(move |_| {
+            let l = session.borrow().link_setup().to_link(&page_base());
+            show_in_address_bar(&l);
+            if let Some(w) = web_sys::window() {
+                // Without a secure context or permission the copy fails; the link is shown anyway.
+                let _ = w.navigator().clipboard().write_text(&l);
+            }
+            link.set(Some(l.into()));
+        })
+    };
+    let on_act = {
+        let (session, redraw) = (session.clone(), redraw.clone());
+        Callback::from(move |a: [f64; 2]| {
+            session.borrow_mut().act(a);
+            redraw();
+        })
+    };
+    let on_goal = {
+        let (session, models, ensure) = (session.clone(), models.clone(), ensure.clone());
+        Callback::from(move |g: [f64; 2]| {
+            {
+                let mut s = session.borrow_mut();
+                let was_playing = s.playing;
+                s.move_goal(g, &models);
+                s.playing = (was_playing || s.runs.first().is_some_and(|r| r.trace().steps() == 0)) && !s.idle();
+                show_in_address_bar(&s.link_setup().to_link(&page_base()));
+            }
+            ensure();
+        })
+    };
+    let on_start = {
+        let (session, models, restart) = (session.clone(), models.clone(), restart.clone());
+        Callback::from(move |at: [f64; 2]| {
+            let mut setup = session.borrow().setup.clone();
+            let mut plant = models.surrogate_plant();
+            let sols = lattice::settle_solutions(&mut |c| plant.settled_mm(c), at);
+            let now = ServoCommand::new(setup.start_deg[0], setup.start_deg[1]);
+            let d = |c: &ServoCommand| libm::hypot(c.servo1_deg - now.servo1_deg, c.servo3_deg - now.servo3_deg);
+            match sols.iter().min_by(|a, b| d(a).total_cmp(&d(b))) {
+                Some(c) => {
+                    setup.start_deg = [libm::round(c.servo1_deg * 100.0) / 100.0, libm::round(c.servo3_deg * 100.0) / 100.0];
+                    setup.actions.clear();
+                    setup.retarget.clear();
+                    restart(setup);
+                }
+                None => {
+                    session.borrow_mut().notices.push(Notice {
+                        key: "start".into(),
+                        value: format!("{:.1},{:.1} mm", at[0], at[1]),
+                        problem: "the surrogate's tip cannot settle there".into(),
+                    });
+                    restart(setup);
+                }
+            }
+        })
+    };
+    let on_draw = {
+        let drawing = drawing.clone();
+        Callback::from(move |on: bool| drawing.set(on))
+    };
+    let on_path = {
+        let (session, restart, drawing) = (session.clone(), restart.clone(), drawing.clone());
+        Callback::from(move |pts: Vec<[f64; 2]>| {
+            let mut setup = session.borrow().setup.clone();
+            let wps = tasks::resample_path(&pts, setup.waypoints);
+            drawing.set(false);
+            if wps.len() >= 2 && wps.first() != wps.last() {
+                setup.task = TaskKind::Drawn;
+                setup.path_mm = wps;
+                restart(setup);
+            }
+        })
+    };
+
+    let s = session.borrow();
+    let path_task = s.setup.task != TaskKind::Regulation;
+    let views: Vec<RunView> = s
+        .runs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| RunView {
+            label: format!("{} on the {}", r.agent, r.plant).into(),
+            colour: COLOURS[i.min(1)].into(),
+            trace: Rc::new(r.trace().clone()),
+            metrics: r.metrics(),
+        })
+        .collect();
+    let trails: Vec<Trail> = views.iter().map(|v| (v.label.clone(), v.colour.clone(), Rc::new(v.trace.true_mm.clone()))).collect();
+    let main = s.runs.first();
+    let status = |r: Option<&catheter_core::runner::Runner>| match r.map(|r| r.status()) {
+        Some(Status::Finished) => "finished",
+        Some(Status::Waiting) => "waiting",
+        Some(Status::Running) if s.playing => "running",
+        Some(Status::Running) => "paused",
+        None => "error",
+    };
+    let status_text = match status(main) {
+        "waiting" => "waiting for your action (arrow keys or the sliders)".to_string(),
+        "finished" if s.runs.len() > 1 && s.runs[1].status() != Status::Finished => "running the comparison".to_string(),
+        st => st.to_string(),
+    };
+    let all_done = s.finished() || (main.is_some_and(|r| r.status() == Status::Waiting) && s.idle());
+    let fingerprint = |r: Option<&catheter_core::runner::Runner>, id: &'static str| {
+        r.map(|r| html! { <code id={id} data-status={status(Some(r))}>{format!("{:016x}", r.fingerprint())}</code> })
+    };
+    let timing = &s.timing;
+    let notices = (!s.notices.is_empty()).then(|| html! {
+        <div id="notices" class="notice">
+            <strong>{"Some of the link was ignored:"}</strong>
+            <ul>{ for s.notices.iter().map(|n| html! { <li>{n.to_string()}</li> }) }</ul>
+        </div>
+    });
+    let error = s.error.as_ref().map(|e| html! { <p id="run-error" class="error">{e.clone()}</p> });
+    let goal = main.map(|r| r.trace().goal_mm.last().copied().unwrap_or(s.setup.goal_mm));
+    let plant_name = s.setup.plant.to_string();
+    html! {
+        <main>
+            <h1>{"Magnetic catheter lab — playground"}</h1>
+            <p class="lede">{"Try the paper's controllers on the LSTM surrogate or on the physics twin of the rig, watch them as the paper's figures, \
+                and share a link that replays the run bit for bit (here, in another browser, or with "}<code>{"catheter run --link"}</code>{")."}</p>
+            { for notices }
+            <Controls setup={s.setup.clone()} playing={s.playing} on_change={on_change} on_play={on_play} on_step={on_step} on_reset={on_reset}
+                on_share={on_share} link={(*link).clone()} on_act={on_act} drawing={*drawing} on_draw={on_draw}/>
+            { for error }
+            <p class="status">{"run: "}<span id="run-status" data-done={all_done.to_string()}>{status_text}</span>
+                {" · fingerprint "}{ for fingerprint(main, "fingerprint") }
+                { for fingerprint(s.runs.get(1), "fingerprint-compare").map(|f| html! { <>{" · comparison "}{f}</> }) }</p>
+            <div class="top">
+                <Workspace trails={trails} outline={outline.clone()} reference={if path_task { main.map(|r| r.reference_mm().to_vec()).unwrap_or_default() } else { Vec::new() }}
+                    goal={goal} start={main.map(|r| r.trace().true_mm[0])} shape={main.and_then(|r| r.shape_mm())} field_rad={main.and_then(|r| r.field_direction_rad())}
+                    drawing={*drawing} on_goal={on_goal} on_start={on_start} on_path={on_path}/>
+                <div class="side">
+                    <MetricsTable runs={views.clone()} path={path_task}/>
+                </div>
+            </div>
+            <Charts runs={views} path={path_task}/>
+            <footer>
+                <span id="steps-per-second" data-value={timing.steps_per_second().map(|v| format!("{v:.0}")).unwrap_or_default()}>
+                    { timing.steps_per_second().map_or("steps per second: run at max speed to measure".to_string(), |v| format!("{v:.0} env steps per second at max speed ({plant_name})")) }</span>
+                {" · longest frame "}<span id="longest-frame-ms">{format!("{:.1}", timing.longest_frame_ms)}</span>{" ms"}
+                {" · longest burst "}<span id="longest-burst-ms">{format!("{:.1}", timing.longest_burst_ms)}</span>{" ms"}
+                {" · frames over 17 ms "}<span id="slow-frames">{format!("{}/{}", timing.slow_frames, timing.frames)}</span>
+                {" · first frame at "}<span id="first-frame-ms">{timing.first_frame_ms.map(|v| format!("{v:.0}")).unwrap_or_default()}</span>{" ms"}
+            </footer>
+        </main>
+    }
+}

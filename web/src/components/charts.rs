@@ -1,0 +1,101 @@
+//! The paper's regulation and path-following figures for the runs: X and Y against time with
+//! the goal, the error against time, the actions against time; and the metrics table, laid out
+//! as the paper's tables (one column per run).
+
+use std::rc::Rc;
+
+use catheter_core::rig::PERIOD_S;
+use catheter_core::runner::{Metrics, Trace};
+use yew::prelude::*;
+
+use crate::plot::{LinePlot, Series};
+
+/// One run as the charts see it.
+#[derive(Clone, PartialEq)]
+pub struct RunView {
+    /// `td3 on the twin`.
+    pub label: AttrValue,
+    /// Its colour.
+    pub colour: AttrValue,
+    /// What happened.
+    pub trace: Rc<Trace>,
+    /// Its figures.
+    pub metrics: Metrics,
+}
+
+/// Properties of [`Charts`] and [`MetricsTable`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct ChartsProps {
+    /// The runs, main first.
+    pub runs: Vec<RunView>,
+    /// A path task (the table shows the path figures).
+    pub path: bool,
+}
+
+fn over_time(t: &Trace, f: impl Fn(usize) -> f64) -> Vec<(f64, f64)> {
+    (0..t.true_mm.len()).map(|k| (k as f64 * PERIOD_S, f(k))).collect()
+}
+
+const SECOND: [&str; 4] = ["#2980b9", "#16a085", "#8e44ad", "#7f8c8d"];
+
+/// The three time plots.
+#[function_component(Charts)]
+pub fn charts(p: &ChartsProps) -> Html {
+    let mut xy: Vec<Series> = Vec::new();
+    let mut err: Vec<Series> = Vec::new();
+    let mut act: Vec<Series> = Vec::new();
+    let mut dashed: Vec<AttrValue> = vec!["goal X".into(), "goal Y".into()];
+    for (i, r) in p.runs.iter().enumerate() {
+        let t = &r.trace;
+        let tag = if i == 0 { String::new() } else { format!(" ({})", r.label) };
+        let (cx, cy) = if i == 0 { ("#8e44ad", "#d35400") } else { (SECOND[0], SECOND[1]) };
+        xy.push((format!("X{tag}").into(), cx.into(), over_time(t, |k| t.true_mm[k][0])));
+        xy.push((format!("Y{tag}").into(), cy.into(), over_time(t, |k| t.true_mm[k][1])));
+        if i == 0 {
+            xy.push(("goal X".into(), "#bbb".into(), over_time(t, |k| t.goal_mm[k][0])));
+            xy.push(("goal Y".into(), "#999".into(), over_time(t, |k| t.goal_mm[k][1])));
+        }
+        err.push((r.label.clone(), r.colour.clone(), over_time(t, |k| t.error_mm[k])));
+        let (c1, c3) = if i == 0 { ("#2c3e50", "#27ae60") } else { (SECOND[2], SECOND[3]) };
+        let a1: AttrValue = format!("dθ1{tag}").into();
+        let a3: AttrValue = format!("dθ3{tag}").into();
+        if i > 0 {
+            dashed.push(a1.clone());
+            dashed.push(a3.clone());
+        }
+        act.push((a1, c1.into(), over_time(t, |k| t.action_deg[k][0])));
+        act.push((a3, c3.into(), over_time(t, |k| t.action_deg[k][1])));
+    }
+    html! {
+        <div class="plots">
+            <LinePlot id="plot-xy" title="Tip X and Y against time, with the goal" labels={("t [s]".into(), "[mm]".into())} series={xy} dashed={dashed.clone()}/>
+            <LinePlot id="plot-error" title="Distance to the goal" labels={("t [s]".into(), "|e| [mm]".into())} series={err}/>
+            <LinePlot id="plot-actions" title="Actions" labels={("t [s]".into(), "[deg per step]".into())} series={act} dashed={dashed}/>
+        </div>
+    }
+}
+
+/// The metrics, as the paper's tables: one column per run.
+#[function_component(MetricsTable)]
+pub fn metrics_table(p: &ChartsProps) -> Html {
+    let row = |name: &str, key: &'static str, f: &dyn Fn(&Metrics) -> String| {
+        html! { <tr><th>{name.to_string()}</th>{ for p.runs.iter().map(|r| html! { <td data-key={key}>{f(&r.metrics)}</td> }) }</tr> }
+    };
+    let mm = |v: f64| format!("{v:.3}");
+    html! {
+        <table id="metrics" class="metrics">
+            <tr><th></th>{ for p.runs.iter().map(|r| html! { <th style={format!("color: {}", r.colour)}>{r.label.clone()}</th> }) }</tr>
+            { row("success", "success", &|m| if m.success { "yes".into() } else { "no".into() }) }
+            { row("steps", "steps", &|m| m.steps.to_string()) }
+            { if p.path { html! { <>
+                { row("mean error ē [mm]", "mean_error_mm", &|m| mm(m.mean_error_mm)) }
+                { row("max error [mm]", "max_error_mm", &|m| mm(m.max_error_mm)) }
+                { row("waypoints reached", "reached", &|m| format!("{}/{}", m.reached, m.waypoints)) }
+            </> } } else { html! {} } }
+            { row("final |ex| [mm]", "final_ex_mm", &|m| mm(m.final_abs_error_mm[0])) }
+            { row("final |ey| [mm]", "final_ey_mm", &|m| mm(m.final_abs_error_mm[1])) }
+            { row("final |e| [mm]", "final_error_mm", &|m| mm(m.final_error_mm)) }
+            { if p.path { html! {} } else { row("mean |e| [mm]", "mean_error_mm", &|m| mm(m.mean_error_mm)) } }
+        </table>
+    }
+}

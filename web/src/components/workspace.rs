@@ -1,0 +1,222 @@
+//! The workspace view: the camera frame in mm, with the tip's trails, the start and goal
+//! markers (dragged with the pointer), the reference path, the outline of where the surrogate's
+//! tip can settle and, on the twin, the catheter's links and the field's direction. A path is
+//! drawn on it with the pointer in drawing mode.
+
+use std::rc::Rc;
+
+use web_sys::Element;
+use yew::prelude::*;
+
+/// The view's extent, mm: X from `X0` to `X1`, Y from `Y0` to `Y1` (Y up).
+const X0: f64 = -25.0;
+const X1: f64 = 55.0;
+const Y0: f64 = -40.0;
+const Y1: f64 = 40.0;
+/// Pixels per mm in the view box.
+const PX: f64 = 6.0;
+
+fn px(p: [f64; 2]) -> (f64, f64) {
+    ((p[0] - X0) * PX, (Y1 - p[1]) * PX)
+}
+
+fn points(ps: &[[f64; 2]]) -> String {
+    crate::plot::decimated(ps, 4 * crate::plot::MAX_DRAWN_POINTS).map(|&p| px(p)).map(|(x, y)| format!("{x:.1},{y:.1} ")).collect()
+}
+
+/// One trail drawn: label, colour, tip positions (mm).
+pub type Trail = (AttrValue, AttrValue, Rc<Vec<[f64; 2]>>);
+
+/// Properties of [`Workspace`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct WorkspaceProps {
+    /// The runs' trails (main run first).
+    pub trails: Vec<Trail>,
+    /// Where the surrogate's tip settles along the servos' range limits.
+    pub outline: Rc<Vec<[f64; 2]>>,
+    /// A path's waypoints (empty for regulation).
+    pub reference: Vec<[f64; 2]>,
+    /// The regulation goal (or the waypoint aimed at).
+    pub goal: Option<[f64; 2]>,
+    /// The tip at the start.
+    pub start: Option<[f64; 2]>,
+    /// The twin's catheter, clamp to tip.
+    pub shape: Option<Vec<[f64; 2]>>,
+    /// The twin's field direction at the tip, rad.
+    pub field_rad: Option<f64>,
+    /// Drawing a path with the pointer.
+    pub drawing: bool,
+    /// The goal was dropped here (mm).
+    pub on_goal: Callback<[f64; 2]>,
+    /// The start marker was dropped here (mm).
+    pub on_start: Callback<[f64; 2]>,
+    /// A path was drawn (mm, as the pointer went).
+    pub on_path: Callback<Vec<[f64; 2]>>,
+}
+
+#[derive(Clone, PartialEq)]
+enum Drag {
+    Goal([f64; 2]),
+    Start([f64; 2]),
+    Path(Vec<[f64; 2]>),
+}
+
+/// The workspace view.
+#[function_component(Workspace)]
+pub fn workspace(p: &WorkspaceProps) -> Html {
+    let svg = use_node_ref();
+    let drag = use_state(|| None::<Drag>);
+    let (w, h) = ((X1 - X0) * PX, (Y1 - Y0) * PX);
+    let to_mm = {
+        let svg = svg.clone();
+        move |e: &PointerEvent| -> Option<[f64; 2]> {
+            let r = svg.cast::<Element>()?.get_bounding_client_rect();
+            if r.width() <= 0.0 || r.height() <= 0.0 {
+                return None;
+            }
+            let vx = (e.client_x() as f64 - r.left()) * w / r.width();
+            let vy = (e.client_y() as f64 - r.top()) * h / r.height();
+            Some([X0 + vx / PX, Y1 - vy / PX])
+        }
+    };
+    let ondown_goal = {
+        let (drag, to_mm) = (drag.clone(), to_mm.clone());
+        Callback::from(move |e: PointerEvent| {
+            e.stop_propagation();
+            if let Some(m) = to_mm(&e) {
+                drag.set(Some(Drag::Goal(m)));
+            }
+        })
+    };
+    let ondown_start = {
+        let (drag, to_mm) = (drag.clone(), to_mm.clone());
+        Callback::from(move |e: PointerEvent| {
+            e.stop_propagation();
+            if let Some(m) = to_mm(&e) {
+                drag.set(Some(Drag::Start(m)));
+            }
+        })
+    };
+    let ondown = {
+        let (drag, to_mm, drawing) = (drag.clone(), to_mm.clone(), p.drawing);
+        Callback::from(move |e: PointerEvent| {
+            if drawing {
+                e.prevent_default();
+                if let Some(m) = to_mm(&e) {
+                    drag.set(Some(Drag::Path(vec![m])));
+                }
+            }
+        })
+    };
+    let onmove = {
+        let (drag, to_mm) = (drag.clone(), to_mm.clone());
+        Callback::from(move |e: PointerEvent| {
+            let Some(m) = to_mm(&e) else { return };
+            match &*drag {
+                Some(Drag::Goal(_)) => drag.set(Some(Drag::Goal(m))),
+                Some(Drag::Start(_)) => drag.set(Some(Drag::Start(m))),
+                Some(Drag::Path(v)) => {
+                    if v.last().is_none_or(|l| libm::hypot(l[0] - m[0], l[1] - m[1]) > 0.2) {
+                        let mut v = v.clone();
+                        v.push(m);
+                        drag.set(Some(Drag::Path(v)));
+                    }
+                }
+                None => {}
+            }
+        })
+    };
+    let onup = {
+        let (drag, on_goal, on_start, on_path) = (drag.clone(), p.on_goal.clone(), p.on_start.clone(), p.on_path.clone());
+        Callback::from(move |_e: PointerEvent| {
+            match (*drag).clone() {
+                Some(Drag::Goal(m)) => on_goal.emit(m),
+                Some(Drag::Start(m)) => on_start.emit(m),
+                Some(Drag::Path(v)) => on_path.emit(v),
+                None => return,
+            }
+            drag.set(None);
+        })
+    };
+    let goal = match &*drag {
+        Some(Drag::Goal(m)) => Some(*m),
+        _ => p.goal,
+    };
+    let start = match &*drag {
+        Some(Drag::Start(m)) => Some(*m),
+        _ => p.start,
+    };
+    let drawn = match &*drag {
+        Some(Drag::Path(v)) => html! { <polyline id="drawn-path" points={points(v)} fill="none" stroke="#8e44ad" stroke-width="2"/> },
+        _ => html! {},
+    };
+    let grid = (-2..=5).map(|k| {
+        let x = px([k as f64 * 10.0, 0.0]).0;
+        html! { <><line x1={x.to_string()} y1="0" x2={x.to_string()} y2={h.to_string()} stroke="#eee"/>
+            <text x={(x + 2.0).to_string()} y={(h - 4.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
+    });
+    let hgrid = (-3..=3).map(|k| {
+        let y = px([0.0, k as f64 * 10.0]).1;
+        html! { <><line x1="0" y1={y.to_string()} x2={w.to_string()} y2={y.to_string()} stroke="#eee"/>
+            <text x="2" y={(y - 2.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
+    });
+    let trails = p.trails.iter().map(|(name, colour, pts)| {
+        let tip = pts.last().map(|&t| px(t));
+        html! { <>
+            <polyline class="trail" data-name={name.clone()} points={points(pts)} fill="none" stroke={colour.clone()} stroke-width="1.6"/>
+            { for tip.map(|(x, y)| html! { <circle cx={x.to_string()} cy={y.to_string()} r="3.5" fill={colour.clone()}/> }) }
+        </> }
+    });
+    let shape = p.shape.as_ref().map(|s| html! {
+        <polyline id="catheter" points={points(s)} fill="none" stroke="#7f8c8d" stroke-width="4" stroke-linecap="round" stroke-linejoin="round" opacity="0.55"/>
+    });
+    let field = match (p.field_rad, p.shape.as_ref().and_then(|s| s.last())) {
+        (Some(a), Some(&tip)) => {
+            let (x, y) = px(tip);
+            let (dx, dy) = (40.0 * libm::cos(a), -40.0 * libm::sin(a));
+            html! { <line id="field-arrow" x1={x.to_string()} y1={y.to_string()} x2={(x + dx).to_string()} y2={(y + dy).to_string()} stroke="#16a085" stroke-width="2" marker-end="url(#arrow)"/> }
+        }
+        _ => html! {},
+    };
+    let reference = (p.reference.len() > 1).then(|| {
+        // Waypoint dots while they are few enough to see apart.
+        let dots = p.reference.iter().take(if p.reference.len() <= 120 { usize::MAX } else { 0 }).map(|&q| {
+            let (x, y) = px(q);
+            html! { <circle class="waypoint" cx={x.to_string()} cy={y.to_string()} r="1.6" fill="#555"/> }
+        });
+        html! { <g id="reference"><polyline points={points(&p.reference)} fill="none" stroke="#555" stroke-dasharray="4 3"/>{ for dots }</g> }
+    });
+    let goal = goal.map(|g| {
+        let (x, y) = px(g);
+        html! { <g id="goal-marker" onpointerdown={ondown_goal} style="cursor: grab" data-mm={format!("{:.3},{:.3}", g[0], g[1])}>
+            <circle cx={x.to_string()} cy={y.to_string()} r="9" fill="rgba(192,57,43,0.12)" stroke="#c0392b"/>
+            <line x1={(x - 7.0).to_string()} y1={y.to_string()} x2={(x + 7.0).to_string()} y2={y.to_string()} stroke="#c0392b" stroke-width="1.5"/>
+            <line x1={x.to_string()} y1={(y - 7.0).to_string()} x2={x.to_string()} y2={(y + 7.0).to_string()} stroke="#c0392b" stroke-width="1.5"/>
+        </g> }
+    });
+    let start = start.map(|s| {
+        let (x, y) = px(s);
+        html! { <rect id="start-marker" onpointerdown={ondown_start} style="cursor: grab" x={(x - 6.0).to_string()} y={(y - 6.0).to_string()} width="12" height="12"
+            fill="rgba(39,174,96,0.15)" stroke="#27ae60" stroke-width="1.5" data-mm={format!("{:.3},{:.3}", s[0], s[1])}/> }
+    });
+    html! {
+        <figure class="plot workspace">
+            <figcaption>{"Workspace (camera frame, mm)"}{ if p.drawing { " — drawing: press and drag to draw a path" } else { "" } }</figcaption>
+            <svg id="workspace" ref={svg} viewBox={format!("0 0 {w} {h}")} width={w.to_string()} height={h.to_string()}
+                onpointerdown={ondown} onpointermove={onmove} onpointerup={onup.clone()} onpointerleave={onup}
+                style={if p.drawing { "cursor: crosshair; touch-action: none" } else { "touch-action: none" }}>
+                <defs><marker id="arrow" viewBox="0 0 10 10" refX="9" refY="5" markerWidth="6" markerHeight="6" orient="auto-start-reverse"><path d="M 0 0 L 10 5 L 0 10 z" fill="#16a085"/></marker></defs>
+                <rect x="0" y="0" width={w.to_string()} height={h.to_string()} fill="#fbfbfd" stroke="#bbb"/>
+                { for grid }{ for hgrid }
+                <polygon id="reachable" points={points(&p.outline)} fill="rgba(41,128,185,0.05)" stroke="#2980b9" stroke-dasharray="2 3" stroke-width="1"/>
+                { for shape }
+                { field }
+                { for reference }
+                { for trails }
+                { drawn }
+                { for start }
+                { for goal }
+            </svg>
+        </figure>
+    }
+}
