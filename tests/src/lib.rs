@@ -1,1 +1,4 @@
-//! Cross-crate tests live in `tests/`.
+//! Cross-crate tests live in `tests/`; this library holds what they share: a small WebDriver
+//! client for the browser end-to-end test.
+
+pub mod webdriver;

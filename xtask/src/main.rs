@@ -28,7 +28,8 @@ fn main() -> ExitCode {
         Some("demo") => demo(),
         Some("train-all") => train_all(args.get(1).map(String::as_str)),
         _ => {
-            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it at http://{DEMO_ADDR}/\n  train-all [lstm|policies]  remake the shipped models in models/ and models/manifest.json");
+            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it at http://{DEMO_ADDR}/\n  train-all [lstm|policies|eval]  remake the shipped models in models/ and models/manifest.json
+                 (eval: rerun only the policies' evaluation)");
             return ExitCode::from(2);
         }
     };
@@ -162,12 +163,14 @@ fn test() -> Result<bool> {
     let suites: Vec<(&str, Command)> = vec![
         ("native", {
             let mut c = cargo();
-            c.args(["test", "--workspace", "--exclude", "web", "--exclude", "xtask"]);
+            c.arg("test").args(NATIVE);
             c
         }),
         ("wasm core (Chromium)", wasm_test("core", &["--test", "wasm"])),
         ("wasm web (Chromium)", wasm_test("web", &[])),
     ];
+    let mut suites = suites;
+    suites.push(("e2e (Chromium, WebDriver)", e2e_suite()?));
     let mut lines = Vec::new();
     let mut total = Count::default();
     let mut all_ok = true;
@@ -187,6 +190,23 @@ fn test() -> Result<bool> {
     Ok(all_ok)
 }
 
+/// The packages of the native suite: the e2e test builds with the same set, so that cargo
+/// unifies the same features and reuses the native suite's build (burn's features differ with
+/// `-p tests` alone, which would rebuild burn).
+const NATIVE: [&str; 5] = ["--workspace", "--exclude", "web", "--exclude", "xtask"];
+
+/// The browser end-to-end test: the page built into `dist/`, then the ignored test that drives
+/// Chromium over WebDriver, with the `catheter` binary the native suite built.
+fn e2e_suite() -> Result<Command> {
+    let dist = build_page()?;
+    let mut c = cargo();
+    c.arg("test").args(NATIVE).args(["--test", "playground_e2e", "--", "--ignored", "--nocapture"])
+        .env("CATHETER_DIST", &dist)
+        .env("CATHETER_BIN", target_dir().join("debug").join("catheter"))
+        .env("E2E_OUT", target_dir().join("e2e"));
+    Ok(c)
+}
+
 // ---------- demo ----------
 
 /// Build the page into `dist/`: the web crate for wasm32, then wasm-bindgen's JS glue.
@@ -198,7 +218,58 @@ fn build_page() -> Result<PathBuf> {
     std::fs::create_dir_all(dist.join("pkg")).map_err(|e| e.to_string())?;
     run(Command::new("wasm-bindgen").arg("--target").arg("web").arg("--no-typescript").arg("--out-dir").arg(dist.join("pkg")).arg(&wasm))?;
     std::fs::copy("index.html", dist.join("index.html")).map_err(|e| format!("copying index.html: {e}"))?;
+    optimise_wasm(&dist.join("pkg").join("web_bg.wasm"));
+    print_bundle_size(&dist.join("pkg"));
     Ok(dist)
+}
+
+/// binaryen's version from npm (Debian's is too old for this rustc's output).
+const BINARYEN_VERSION: &str = "132";
+
+/// `wasm-opt -O` on the bundle, from npm's `binaryen` (installed under the target dir when
+/// missing). Without npm the bundle stays as rustc wrote it, which works the same, larger.
+fn optimise_wasm(wasm: &Path) {
+    let tools = target_dir().join("tools");
+    let bin = tools.join("node_modules").join(".bin").join("wasm-opt");
+    let have = output(Command::new(&bin).arg("--version")).unwrap_or_default();
+    if !have.contains(&format!("version {BINARYEN_VERSION}")) {
+        println!("xtask: installing binaryen {BINARYEN_VERSION} (wasm-opt) from npm into {}", tools.display());
+        let _ = std::fs::create_dir_all(&tools);
+        let ok = Command::new("npm")
+            .args(["install", "--silent", "--no-audit", "--no-fund", "--prefix"])
+            .arg(&tools)
+            .arg(format!("binaryen@{BINARYEN_VERSION}"))
+            .status()
+            .is_ok_and(|s| s.success());
+        if !ok {
+            println!("xtask: warning: npm could not install binaryen; the page's wasm is left unoptimised");
+            return;
+        }
+    }
+    // The features rustc's wasm32 output (with 128-bit SIMD) uses.
+    let features = ["--enable-simd", "--enable-bulk-memory", "--enable-nontrapping-float-to-int", "--enable-sign-ext", "--enable-mutable-globals", "--enable-reference-types", "--enable-multivalue"];
+    let tmp = wasm.with_extension("opt.wasm");
+    let ok = Command::new(&bin).arg("-O").args(features).arg(wasm).arg("-o").arg(&tmp).status().is_ok_and(|s| s.success());
+    if ok && std::fs::rename(&tmp, wasm).is_ok() {
+        println!("xtask: optimised the wasm with wasm-opt -O");
+    } else {
+        println!("xtask: warning: wasm-opt failed; the page's wasm is left unoptimised");
+    }
+}
+
+/// Print the page's bundle: each file's size and its gzip -9 size (what a server sends
+/// compressed).
+fn print_bundle_size(pkg: &Path) {
+    let gz = |p: &Path| output(Command::new("sh").arg("-c").arg(format!("gzip -9 -c '{}' | wc -c", p.display()))).and_then(|s| s.trim().parse::<u64>().ok());
+    let mut total = (0, 0);
+    for name in ["web_bg.wasm", "web.js"] {
+        let p = pkg.join(name);
+        let raw = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+        let z = gz(&p).unwrap_or(0);
+        total = (total.0 + raw, total.1 + z);
+        println!("xtask: bundle {name:<12} {:>8.1} kB ({:.1} kB gzipped)", raw as f64 / 1e3, z as f64 / 1e3);
+    }
+    println!("xtask: bundle total        {:>8.1} kB ({:.1} kB gzipped)", total.0 as f64 / 1e3, total.1 as f64 / 1e3);
 }
 
 fn demo() -> Result<bool> {

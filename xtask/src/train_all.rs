@@ -8,7 +8,8 @@
 //! LSTM (seed 1), then
 //! `catheter eval regulation` and `catheter eval path` (both paths) for baseline, DQN and TD3 on
 //! the surrogate and on the twin, with and without the training noise.
-//! `cargo xtask train-all lstm` or `cargo xtask train-all policies` remakes one part.
+//! `cargo xtask train-all lstm` or `cargo xtask train-all policies` remakes one part;
+//! `cargo xtask train-all eval` reruns only the policies' evaluation.
 
 use super::{cargo, run, Result};
 
@@ -38,7 +39,8 @@ pub fn train_all(part: Option<&str>) -> Result<bool> {
         None => Ok(train_lstm()? && train_policies()?),
         Some("lstm") => train_lstm(),
         Some("policies") => train_policies(),
-        Some(p) => Err(format!("unknown part '{p}' (expected lstm or policies)")),
+        Some("eval") => evaluate_policies(),
+        Some(p) => Err(format!("unknown part '{p}' (expected lstm, policies or eval)")),
     }
 }
 
@@ -85,6 +87,17 @@ fn train_policies() -> Result<bool> {
             "machine": machine(),
         });
     }
+    save_manifest(&manifest)?;
+    evaluate_policies()?;
+    println!("xtask: wrote models/dqn.safetensors, models/td3.safetensors and models/manifest.json");
+    Ok(true)
+}
+
+/// `catheter eval regulation` and `eval path` of the shipped policies on both plants, with and
+/// without the training noise, into the manifest's `policy_evaluation` (the tables, not the
+/// trajectories). `cargo xtask train-all eval` reruns this alone.
+fn evaluate_policies() -> Result<bool> {
+    std::fs::create_dir_all(WORK).map_err(|e| format!("creating {WORK}: {e}"))?;
     let mut evaluation = serde_json::Map::new();
     for plant in ["surrogate", "twin"] {
         for noise in [false, true] {
@@ -115,9 +128,10 @@ fn train_policies() -> Result<bool> {
             evaluation.insert(tag, serde_json::json!({"regulation": reg, "regulation_epsilon_0.2mm": reg_loose, "regulation_epsilon_0.6mm": reg_dqn98, "path_line": line, "path_half_sine": sine}));
         }
     }
+    let mut manifest = load_manifest()?;
     manifest["policy_evaluation"] = serde_json::Value::Object(evaluation);
     save_manifest(&manifest)?;
-    println!("xtask: wrote models/dqn.safetensors, models/td3.safetensors and models/manifest.json");
+    println!("xtask: wrote the policies' evaluation to models/manifest.json");
     Ok(true)
 }
 

@@ -1,0 +1,235 @@
+//! The playground end to end in a real browser (headless Chromium over WebDriver): open a share
+//! link and compare its fingerprint and metrics with `catheter run --link`; the same link in a
+//! second browser; drag the goal; draw a path; a manual run with the arrow keys, shared and
+//! replayed; a corpus of bad links. Prints the page's speed and frame figures beside the native
+//! ones, and saves screenshots.
+//!
+//! `cargo xtask test` builds the page and runs this with `--ignored`, setting CATHETER_DIST (the
+//! built page), CATHETER_BIN (the `catheter` binary) and E2E_OUT (where screenshots go).
+
+use serde_json::{json, Value};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use tests::webdriver::{Driver, Session, ELEMENT};
+
+const WAIT: Duration = Duration::from_secs(90);
+
+fn env_path(key: &str) -> PathBuf {
+    PathBuf::from(std::env::var_os(key).unwrap_or_else(|| panic!("{key} is not set: run this test through `cargo xtask test`")))
+}
+
+/// Serve the built page on a loopback port with the bridge; its base URL.
+fn serve(dist: PathBuf) -> String {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    listener.set_nonblocking(true).unwrap();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(async move {
+            let l = tokio::net::TcpListener::from_std(listener).unwrap();
+            bridge::serve(l, dist).await.unwrap();
+        });
+    });
+    format!("http://{addr}/")
+}
+
+/// `catheter run --link URL --json`: the native replay.
+fn native(url: &str) -> Value {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("run.json");
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let o = std::process::Command::new(env_path("CATHETER_BIN")).current_dir(root).args(["run", "--link", url, "--json"]).arg(&json).output().unwrap();
+    assert!(o.status.success(), "catheter run --link {url}: {}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+}
+
+/// Wait for the page's runs to end; (fingerprint, status, the metric cells by key).
+fn finished(s: &Session) -> (String, Value) {
+    s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", WAIT).unwrap();
+    let v = s
+        .js(
+            "const cells = {}; for (const td of document.querySelectorAll('#metrics td[data-key]')) { if (!(td.dataset.key in cells)) cells[td.dataset.key] = td.textContent; }
+             return {fingerprint: document.getElementById('fingerprint').textContent, cells, href: location.href,
+                     sps: document.getElementById('steps-per-second').dataset.value, longest: document.getElementById('longest-frame-ms').textContent,
+                     burst: document.getElementById('longest-burst-ms').textContent, first: document.getElementById('first-frame-ms').textContent,
+                     slow: document.getElementById('slow-frames').textContent};",
+            vec![],
+        )
+        .unwrap();
+    (v["fingerprint"].as_str().unwrap().to_string(), v)
+}
+
+fn shot(s: &Session, name: &str) {
+    let out = env_path("E2E_OUT");
+    std::fs::create_dir_all(&out).unwrap();
+    let png = s.screenshot().unwrap();
+    assert!(png.starts_with(b"\x89PNG"), "a PNG screenshot");
+    std::fs::write(out.join(name), png).unwrap();
+}
+
+/// The native env steps per second of a setup's run (run to the end, best of three).
+fn native_steps_per_second(pairs: &str) -> f64 {
+    use catheter_core::link::Setup;
+    use catheter_core::runner::{Models, Runner};
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/");
+    let read = |n: &str| std::fs::read(format!("{root}{n}")).unwrap();
+    let m = Models::decode(&read("lstm.safetensors"), &read("dqn.safetensors"), &read("td3.safetensors")).unwrap();
+    let (s, _) = Setup::from_link(pairs);
+    (0..3)
+        .map(|_| {
+            let mut r = Runner::primary(&s, &m).unwrap();
+            let t = Instant::now();
+            let n = r.run_to_end();
+            n as f64 / t.elapsed().as_secs_f64()
+        })
+        .fold(0.0, f64::max)
+}
+
+fn pointer(moves: Vec<Value>) -> Value {
+    json!([{"type": "pointer", "id": "mouse", "parameters": {"pointerType": "mouse"}, "actions": moves}])
+}
+
+#[test]
+#[ignore = "needs the built page and chromedriver: cargo xtask test runs it"]
+fn the_playground_in_a_real_browser() {
+    let base = serve(env_path("CATHETER_DIST"));
+    let driver = Driver::start().unwrap();
+    let s = driver.session(1400, 1500).unwrap();
+
+    // 1. A share link: TD3 on the half-sine, the twin with backlash, at max speed.
+    let pairs = "agent=td3&plant=twin&effects=hysteresis,backlash&task=half-sine&speed=max&seed=3";
+    let url = format!("{base}#{pairs}");
+    let t0 = Instant::now();
+    s.goto(&url).unwrap();
+    let (fp, page) = finished(&s);
+    println!("half-sine on the twin: page finished {:.1} s after opening", t0.elapsed().as_secs_f64());
+    let nat = native(&url);
+    assert_eq!(fp, nat["fingerprint"], "the page and catheter run --link replay the link alike");
+    assert_eq!(page["cells"]["steps"], nat["steps"].to_string());
+    assert_eq!(page["cells"]["mean_error_mm"], format!("{:.3}", nat["mean_error_mm"].as_f64().unwrap()));
+    assert_eq!(page["cells"]["reached"], format!("{}/{}", nat["reached"], nat["waypoints"]));
+    shot(&s, "half-sine-twin.png");
+    // Another browser opens the same link.
+    {
+        let other = driver.session(1200, 1000).unwrap();
+        other.goto(&url).unwrap();
+        assert_eq!(finished(&other).0, fp, "a second browser gives the same fingerprint");
+    }
+
+    // Speed, responsiveness and start, each setup opened afresh at max speed (the regulation
+    // runs are 50 episodes' worth of steps: a long path).
+    println!("setup                              Chromium steps/s   native steps/s   ratio   longest frame   frames > 17 ms   longest burst   first frame");
+    for pairs in [
+        "agent=baseline&plant=surrogate&task=half-sine&speed=max&waypoints=300&reach=0.001",
+        "agent=td3&plant=surrogate&task=half-sine&speed=max&waypoints=300&reach=0.001",
+        "agent=baseline&plant=twin&task=half-sine&speed=max&waypoints=300&reach=0.001",
+        "agent=td3&plant=twin&task=half-sine&speed=max&waypoints=300&reach=0.001",
+    ] {
+        s.goto("about:blank").unwrap();
+        s.goto(&format!("{base}#{pairs}")).unwrap();
+        let (fp, page) = finished(&s);
+        assert_eq!(fp, native(&format!("{base}#{pairs}"))["fingerprint"], "{pairs}");
+        let browser: f64 = page["sps"].as_str().unwrap().parse().unwrap();
+        let native = native_steps_per_second(pairs);
+        let name = pairs.split("&task").next().unwrap();
+        println!(
+            "{name:<34} {browser:>16.0} {native:>16.0} {:>7.2} {:>12} ms {:>16} {:>12} ms {:>10} ms",
+            browser / native, page["longest"].as_str().unwrap(), page["slow"].as_str().unwrap(), page["burst"].as_str().unwrap(), page["first"].as_str().unwrap()
+        );
+    }
+
+    // 2. Drag the goal before the run starts (speed 1x; paused by the reset button).
+    s.goto(&format!("{base}#agent=baseline&speed=max&seed=2")).unwrap();
+    finished(&s);
+    s.click(&s.find("#reset").unwrap()).unwrap();
+    let goal = s.find("#goal-marker").unwrap();
+    let before = s.js("return document.getElementById('goal-marker').dataset.mm;", vec![]).unwrap();
+    s.actions(pointer(vec![
+        json!({"type": "pointerMove", "origin": {ELEMENT: goal[ELEMENT].clone()}, "x": 0, "y": 0}),
+        json!({"type": "pointerDown", "button": 0}),
+        json!({"type": "pointerMove", "origin": "pointer", "x": 20, "y": 10, "duration": 100}),
+        json!({"type": "pointerMove", "origin": "pointer", "x": 16, "y": 14, "duration": 100}),
+        json!({"type": "pointerUp", "button": 0}),
+    ]))
+    .unwrap();
+    let (fp, page) = finished(&s);
+    let after = s.js("return document.getElementById('goal-marker').dataset.mm;", vec![]).unwrap();
+    assert_ne!(before, after, "the goal moved");
+    let href = page["href"].as_str().unwrap().to_string();
+    assert!(!href.contains("goal=20,-10"), "the link holds the new goal: {href}");
+    assert_eq!(fp, native(&href)["fingerprint"], "the dragged goal's run replays natively");
+    println!("dragged the goal from {before} to {after} mm");
+
+    // 3. Draw a path and run it.
+    s.click(&s.find("#draw").unwrap()).unwrap();
+    let ws = s.find("#workspace").unwrap();
+    let mut moves = vec![json!({"type": "pointerMove", "origin": {ELEMENT: ws[ELEMENT].clone()}, "x": 0, "y": -60}), json!({"type": "pointerDown", "button": 0})];
+    for k in 1..=12 {
+        moves.push(json!({"type": "pointerMove", "origin": "pointer", "x": if k % 4 < 2 { 6 } else { -4 }, "y": 9, "duration": 30}));
+    }
+    moves.push(json!({"type": "pointerUp", "button": 0}));
+    s.actions(pointer(moves)).unwrap();
+    s.wait_for("return location.href.includes('task=drawn');", WAIT).unwrap();
+    s.js("const e = document.getElementById('speed'); e.value = 'max'; e.dispatchEvent(new Event('change', {bubbles: true}));", vec![]).unwrap();
+    let (fp, page) = finished(&s);
+    let href = page["href"].as_str().unwrap().to_string();
+    assert!(href.contains("task=drawn") && href.contains("path="), "{href}");
+    let nat = native(&href);
+    assert_eq!(fp, nat["fingerprint"], "the drawn path's run replays natively");
+    println!("drew a path of {} waypoints: reached {}", nat["waypoints"], nat["reached"]);
+    shot(&s, "drawn-path.png");
+
+    // 4. A manual run with the arrow keys, shared and replayed.
+    s.goto(&format!("{base}#agent=manual&plant=twin&seed=4")).unwrap();
+    s.wait_for("return document.getElementById('run-status').textContent.startsWith('waiting');", WAIT).unwrap();
+    let keys = |v: &[&str]| {
+        let mut acts = Vec::new();
+        for k in v {
+            acts.push(json!({"type": "keyDown", "value": k}));
+            acts.push(json!({"type": "keyUp", "value": k}));
+        }
+        json!([{"type": "key", "id": "keyboard", "actions": acts}])
+    };
+    let (right, up, down) = ("\u{E014}", "\u{E013}", "\u{E015}");
+    s.actions(keys(&[right, right, right, up, up, down, right])).unwrap();
+    // Shift + ArrowLeft: a 5 deg step.
+    s.actions(json!([{"type": "key", "id": "keyboard", "actions": [
+        {"type": "keyDown", "value": "\u{E008}"}, {"type": "keyDown", "value": "\u{E012}"}, {"type": "keyUp", "value": "\u{E012}"}, {"type": "keyUp", "value": "\u{E008}"}]}]))
+    .unwrap();
+    s.wait_for("return document.querySelector('#metrics td[data-key=steps]').textContent === '8';", WAIT).unwrap();
+    let live = s.js("return document.getElementById('fingerprint').textContent;", vec![]).unwrap();
+    s.click(&s.find("#share").unwrap()).unwrap();
+    let link = s.wait_for("const e = document.getElementById('share-link'); return e && e.value;", WAIT).unwrap();
+    let link = link.as_str().unwrap().to_string();
+    assert!(link.contains("actions=1,0;1,0;1,0;0,1;0,1;0,-1;1,0;-5,0"), "{link}");
+    s.goto("about:blank").unwrap();
+    s.goto(&link).unwrap();
+    let (fp, _) = finished(&s);
+    assert_eq!(fp, live.as_str().unwrap(), "the shared manual run replays");
+    assert_eq!(fp, native(&link)["fingerprint"]);
+
+    // 5. Bad links: a notice naming the key, and a working page.
+    let long = format!("agent=dqn&path={}", "1,2;".repeat(25_000));
+    let bad = [
+        ("agent=dqn&colour=red&speed=max", "colour"),
+        ("agent=dqn&goal=abc&speed=max", "goal"),
+        ("agent=dqn&goal=1e300,2&speed=max", "goal"),
+        ("agent=dqn&seed=99999999999999999999999&speed=max", "seed"),
+        ("agent=dqn&effects=%3Cscript%3Ealert(1)%3C/script%3E&speed=max", "effects"),
+        ("agent=dqn&eps=<img src=x onerror=alert(1)>&speed=max", "eps"),
+        (long.as_str(), "path"),
+        ("%zz=1&agent=dqn&speed=max", "%zz"),
+    ];
+    for (pairs, key) in bad {
+        s.goto("about:blank").unwrap();
+        s.goto(&format!("{base}#{pairs}")).unwrap();
+        let notice = s.wait_for("const n = document.getElementById('notices'); return n && n.textContent;", WAIT).unwrap();
+        assert!(notice.as_str().unwrap().contains(&format!("'{key}")), "{key}: {notice}");
+        assert_eq!(s.js("return document.querySelectorAll('#app img').length;", vec![]).unwrap(), 0, "no markup from the link ({key})");
+        let agent = s.js("return document.getElementById('agent').value;", vec![]).unwrap();
+        assert_eq!(agent, "dqn", "the rest of the link applied ({key})");
+        s.wait_for("return document.getElementById('fingerprint') !== null;", WAIT).unwrap();
+    }
+    shot(&s, "bad-link.png");
+    println!("bad links: {} each gave a notice and a working page", bad.len());
+}
