@@ -75,6 +75,19 @@ pub struct TaskStep {
     pub true_mm: [f64; 2],
 }
 
+impl TaskStep {
+    /// `ctrl` acts on `o`, the environment steps; `o` becomes the new observation and the tip's
+    /// position joins `trajectory_mm`.
+    fn take<P: Plant>(env: &mut CatheterEnv<P>, ctrl: &mut dyn Controller, o: &mut Observation, trajectory_mm: &mut Vec<[f64; 2]>) -> TaskStep {
+        let action_deg = ctrl.act(o);
+        let result = env.step(action_deg);
+        *o = result.obs;
+        let true_mm = env.true_position_mm();
+        trajectory_mm.push(true_mm);
+        TaskStep { action_deg, result, true_mm }
+    }
+}
+
 /// One regulation episode, stepped one step at a time (the page watches it; [`regulation`]
 /// runs it to the end). It always takes at least one step, then ends when the tip is within ε
 /// (success) or at Tmax.
@@ -99,16 +112,12 @@ impl RegulationRun {
         if self.success.is_some() {
             return None;
         }
-        let action_deg = ctrl.act(&self.o);
-        let r = env.step(action_deg);
-        self.o = r.obs;
+        let s = TaskStep::take(env, ctrl, &mut self.o, &mut self.trajectory_mm);
         self.steps += 1;
-        let true_mm = env.true_position_mm();
-        self.trajectory_mm.push(true_mm);
-        if r.terminated || r.truncated {
-            self.success = Some(r.terminated);
+        if s.result.terminated || s.result.truncated {
+            self.success = Some(s.result.terminated);
         }
-        Some(TaskStep { action_deg, result: r, true_mm })
+        Some(s)
     }
 
     /// Move the goal mid-episode (a visitor dragging it): Tmax counts again from here.
@@ -308,13 +317,8 @@ impl PathRun {
             let w = self.wps[self.i];
             let budget = if self.i == 0 { self.rule.first_steps } else { self.rule.steps_per_waypoint };
             if distance(env.true_position_mm(), w) >= self.rule.reach_mm && self.used < budget {
-                let action_deg = ctrl.act(&self.o);
-                let result = env.step(action_deg);
-                self.o = result.obs;
                 self.used += 1;
-                let true_mm = env.true_position_mm();
-                self.trajectory_mm.push(true_mm);
-                return Some(TaskStep { action_deg, result, true_mm });
+                return Some(TaskStep::take(env, ctrl, &mut self.o, &mut self.trajectory_mm));
             }
             let e = distance(env.true_position_mm(), w);
             self.reached += usize::from(e < self.rule.reach_mm);

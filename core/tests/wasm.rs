@@ -33,14 +33,37 @@ fn wasm_control_loop_matches_the_native_fingerprint() {
     assert_eq!(got, common::EXPECTED_CONTROL.trim());
 }
 
+/// Hand the page's event loop a turn (a `setTimeout` of 0): the test runner polls the page
+/// between them, and a test that held the thread for long would stall it.
+async fn yield_to_the_page() {
+    let promise = js_sys::Promise::new(&mut |resolve, _| {
+        let set_timeout: js_sys::Function = js_sys::Reflect::get(&js_sys::global(), &"setTimeout".into()).unwrap().into();
+        set_timeout.call2(&wasm_bindgen::JsValue::NULL, &resolve, &0.into()).unwrap();
+    });
+    wasm_bindgen_futures::JsFuture::from(promise).await.unwrap();
+}
+
+/// Every agent x plant x task the page offers, through the runner the page uses, in slices of
+/// five setups, one setup per turn of the page's event loop.
+macro_rules! playground_slice {
+    ($($name:ident: $from:literal),+) => {$(
+        #[wasm_bindgen_test]
+        async fn $name() {
+            let want: Vec<&str> = common::EXPECTED_PLAYGROUND.lines().skip($from).take(5).collect();
+            for (k, want) in want.iter().enumerate() {
+                yield_to_the_page().await;
+                let got = common::playground_rows($from + k..$from + k + 1);
+                assert_eq!(got.trim_end(), *want);
+            }
+        }
+    )+};
+}
+playground_slice!(wasm_playground_0: 0, wasm_playground_5: 5, wasm_playground_10: 10, wasm_playground_15: 15, wasm_playground_20: 20, wasm_playground_25: 25, wasm_playground_30: 30, wasm_playground_35: 35);
+
 #[wasm_bindgen_test]
-fn wasm_playground_runs_match_the_native_table() {
-    // Every agent x plant x task the page offers, through the runner the page uses.
-    let got = common::playground_table();
-    for (g, w) in got.lines().zip(common::EXPECTED_PLAYGROUND.lines()) {
-        assert_eq!(g, w);
-    }
-    assert_eq!(got.lines().count(), common::EXPECTED_PLAYGROUND.lines().count());
+fn wasm_playground_table_has_every_combination() {
+    assert_eq!(common::playground_setups().len(), 40);
+    assert_eq!(common::EXPECTED_PLAYGROUND.lines().count(), 40);
 }
 
 #[wasm_bindgen_test]

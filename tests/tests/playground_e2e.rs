@@ -49,7 +49,8 @@ fn finished(s: &Session) -> (String, Value) {
     let v = s
         .js(
             "const cells = {}; for (const td of document.querySelectorAll('#metrics td[data-key]')) { if (!(td.dataset.key in cells)) cells[td.dataset.key] = td.textContent; }
-             return {fingerprint: document.getElementById('fingerprint').textContent, cells, href: location.href,
+             const c = document.getElementById('fingerprint-compare');
+             return {fingerprint: document.getElementById('fingerprint').textContent, compare: c && c.textContent, cells, href: location.href,
                      sps: document.getElementById('steps-per-second').dataset.value, longest: document.getElementById('longest-frame-ms').textContent,
                      burst: document.getElementById('longest-burst-ms').textContent, first: document.getElementById('first-frame-ms').textContent,
                      slow: document.getElementById('slow-frames').textContent};",
@@ -97,7 +98,7 @@ fn the_playground_in_a_real_browser() {
     let s = driver.session(1400, 1500).unwrap();
 
     // 1. A share link: TD3 on the half-sine, the twin with backlash, at max speed.
-    let pairs = "agent=td3&plant=twin&effects=hysteresis,backlash&task=half-sine&speed=max&seed=3";
+    let pairs = "agent=td3&plant=twin&effects=hysteresis,backlash&task=half-sine&speed=max&seed=3&compare=surrogate";
     let url = format!("{base}#{pairs}");
     let t0 = Instant::now();
     s.goto(&url).unwrap();
@@ -105,6 +106,7 @@ fn the_playground_in_a_real_browser() {
     println!("half-sine on the twin: page finished {:.1} s after opening", t0.elapsed().as_secs_f64());
     let nat = native(&url);
     assert_eq!(fp, nat["fingerprint"], "the page and catheter run --link replay the link alike");
+    assert_eq!(page["compare"], nat["compare"]["fingerprint"], "and its comparison");
     assert_eq!(page["cells"]["steps"], nat["steps"].to_string());
     assert_eq!(page["cells"]["mean_error_mm"], format!("{:.3}", nat["mean_error_mm"].as_f64().unwrap()));
     assert_eq!(page["cells"]["reached"], format!("{}/{}", nat["reached"], nat["waypoints"]));

@@ -158,6 +158,8 @@ fn test() -> Result<bool> {
         c.args(["test", "--headless", "--chrome", "--chromedriver", "/usr/bin/chromedriver", krate]);
         // Cargo options follow the crate (after a `--` they would go to the test runner).
         c.args(extra);
+        // The runner gives a whole suite 20 s by default; the playground's table takes longer.
+        c.env("WASM_BINDGEN_TEST_TIMEOUT", "600");
         c
     };
     let suites: Vec<(&str, Command)> = vec![

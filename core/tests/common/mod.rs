@@ -119,6 +119,13 @@ pub fn playground_setups() -> Vec<catheter_core::link::Setup> {
 /// One line per setup of [`playground_setups`]: its run's fingerprint, steps, and the link.
 #[allow(dead_code)]
 pub fn playground_table() -> String {
+    playground_rows(0..playground_setups().len())
+}
+
+/// The lines of [`playground_table`] for the setups `range` (the browser checks the table in
+/// slices: a test that holds the page's thread for long stalls its runner).
+#[allow(dead_code)]
+pub fn playground_rows(range: core::ops::Range<usize>) -> String {
     use catheter_core::runner::{Models, Runner};
     let models = Models::decode(
         include_bytes!("../../../models/lstm.safetensors"),
@@ -127,8 +134,8 @@ pub fn playground_table() -> String {
     )
     .unwrap();
     let mut out = String::new();
-    for s in playground_setups() {
-        let mut r = Runner::primary(&s, &models).unwrap();
+    for s in &playground_setups()[range] {
+        let mut r = Runner::primary(s, &models).unwrap();
         r.run_to_end();
         out.push_str(&format!("{:016x} {:>4} {}\n", r.fingerprint(), r.trace().steps(), s.to_pairs()));
     }

@@ -79,24 +79,17 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
             Some([X0 + vx / PX, Y1 - vy / PX])
         }
     };
-    let ondown_goal = {
+    // Pressing a marker starts dragging it.
+    let grab = |which: fn([f64; 2]) -> Drag| {
         let (drag, to_mm) = (drag.clone(), to_mm.clone());
         Callback::from(move |e: PointerEvent| {
             e.stop_propagation();
             if let Some(m) = to_mm(&e) {
-                drag.set(Some(Drag::Goal(m)));
+                drag.set(Some(which(m)));
             }
         })
     };
-    let ondown_start = {
-        let (drag, to_mm) = (drag.clone(), to_mm.clone());
-        Callback::from(move |e: PointerEvent| {
-            e.stop_propagation();
-            if let Some(m) = to_mm(&e) {
-                drag.set(Some(Drag::Start(m)));
-            }
-        })
-    };
+    let (ondown_goal, ondown_start) = (grab(Drag::Goal), grab(Drag::Start));
     let ondown = {
         let (drag, to_mm, drawing) = (drag.clone(), to_mm.clone(), p.drawing);
         Callback::from(move |e: PointerEvent| {
