@@ -64,16 +64,21 @@ pub fn frame(s: &mut Session, gap_ms: Option<f64>, burst_ms: f64) -> bool {
             // At most 100 ms of owed time per frame (a hidden tab comes back without a burst).
             s.owed_steps += rate * gap_ms.unwrap_or(1000.0 / 60.0).min(100.0) / 1000.0;
             while s.owed_steps >= 1.0 && now_ms() - t0 < burst_ms {
-                if !s.step() {
+                if s.step() == 0 {
                     break;
                 }
                 s.owed_steps -= 1.0;
             }
         }
         None => {
+            // Env steps: a comparison steps two runs at a time.
             let mut n = 0u64;
-            while now_ms() - t0 < burst_ms && s.step() {
-                n += 1;
+            while now_ms() - t0 < burst_ms {
+                let k = s.step() as u64;
+                if k == 0 {
+                    break;
+                }
+                n += k;
             }
             s.timing.max_speed_steps += n;
             s.timing.max_speed_ms += now_ms() - t0;

@@ -84,13 +84,9 @@ impl Session {
         }
     }
 
-    /// Step every run that can step, once; true if any did.
-    pub fn step(&mut self) -> bool {
-        let mut any = false;
-        for r in &mut self.runs {
-            any |= r.step();
-        }
-        any
+    /// Step every run that can step, once; the number of runs that stepped (env steps taken).
+    pub fn step(&mut self) -> usize {
+        self.runs.iter_mut().map(|r| usize::from(r.step())).sum()
     }
 
     /// No run can step on its own any more (ended, or a manual run waiting for an action).
