@@ -98,6 +98,8 @@ impl Controller for Scripted {
 }
 
 /// The surrogate or the twin behind one type.
+// One plant per run, never stored in bulk: the twin's size does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum AnyPlant {
     /// The LSTM surrogate.

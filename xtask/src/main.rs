@@ -43,8 +43,16 @@ fn main() -> ExitCode {
     }
 }
 
+/// The workspace: above the xtask crate that `cargo run` says it runs (a binary reused from a
+/// clone elsewhere, with a shared target dir, carries that clone's build-time path), else the
+/// build-time one.
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask sits in the workspace").to_path_buf()
+    let above = |d: PathBuf| d.parent().map(Path::to_path_buf);
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .filter(|d| d.join("Cargo.toml").is_file())
+        .and_then(above)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask sits in the workspace").to_path_buf())
 }
 
 fn target_dir() -> PathBuf {

@@ -108,14 +108,13 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
             match &*drag {
                 Some(Drag::Goal(_)) => drag.set(Some(Drag::Goal(m))),
                 Some(Drag::Start(_)) => drag.set(Some(Drag::Start(m))),
-                Some(Drag::Path(v)) => {
-                    if v.last().is_none_or(|l| libm::hypot(l[0] - m[0], l[1] - m[1]) > 0.2) {
-                        let mut v = v.clone();
-                        v.push(m);
-                        drag.set(Some(Drag::Path(v)));
-                    }
+                // A new point once the pointer has moved 0.2 mm from the last.
+                Some(Drag::Path(v)) if v.last().is_none_or(|l| libm::hypot(l[0] - m[0], l[1] - m[1]) > 0.2) => {
+                    let mut v = v.clone();
+                    v.push(m);
+                    drag.set(Some(Drag::Path(v)));
                 }
-                None => {}
+                Some(Drag::Path(_)) | None => {}
             }
         })
     };
