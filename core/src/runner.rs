@@ -239,7 +239,6 @@ pub struct Runner {
     actions: Vec<[f64; 2]>,
     retarget: Vec<Retarget>,
     next_retarget: usize,
-    reference_mm: Vec<[f64; 2]>,
     trace: Trace,
     fp: Fingerprint,
 }
@@ -287,9 +286,9 @@ impl Runner {
         let rule = setup.path_rule();
         let plan_eps = if wps.is_some() { rule.reach_mm } else { setup.eps_mm };
         let ctrl = models.controller(agent, plan_eps);
-        let (task, reference_mm) = match wps {
-            None => (TaskRun::Regulation(RegulationRun::new(&mut env, start, setup.goal_mm, setup.seed)), vec![setup.goal_mm]),
-            Some(w) => (TaskRun::Path(PathRun::new(&mut env, &w, start, &rule, setup.seed)), w),
+        let task = match &wps {
+            None => TaskRun::Regulation(RegulationRun::new(&mut env, start, setup.goal_mm, setup.seed)),
+            Some(w) => TaskRun::Path(PathRun::new(&mut env, w, start, &rule, setup.seed)),
         };
         let mut r = Runner {
             env,
@@ -299,9 +298,9 @@ impl Runner {
             agent,
             plant,
             actions: if agent == AgentKind::Manual { setup.actions.clone() } else { Vec::new() },
-            retarget: if reference_mm.len() == 1 { setup.retarget.clone() } else { Vec::new() },
+            // Goal moves apply to regulation only.
+            retarget: if wps.is_none() { setup.retarget.clone() } else { Vec::new() },
             next_retarget: 0,
-            reference_mm,
             trace: Trace::default(),
             fp: Fingerprint::new(),
         };
@@ -338,7 +337,6 @@ impl Runner {
         while let Some(r) = self.retarget.get(self.next_retarget).filter(|r| r.step <= k).copied() {
             if let TaskRun::Regulation(run) = &mut self.task {
                 run.retarget(&mut self.env, r.goal_mm);
-                self.reference_mm = vec![r.goal_mm];
             }
             self.next_retarget += 1;
         }
@@ -382,7 +380,7 @@ impl Runner {
     /// Move a regulation's goal from the next step on (recorded for the link); ignored on a
     /// path or once the run has ended.
     pub fn retarget_now(&mut self, goal_mm: [f64; 2]) {
-        if self.reference_mm.len() != 1 || self.status() == Status::Finished {
+        if !matches!(self.task, TaskRun::Regulation(_)) || self.status() == Status::Finished {
             return;
         }
         let step = self.trace.steps();
@@ -400,9 +398,12 @@ impl Runner {
         &self.retarget
     }
 
-    /// The waypoints (a path) or the current goal (regulation), mm.
-    pub fn reference_mm(&self) -> &[[f64; 2]] {
-        &self.reference_mm
+    /// A path's waypoints, mm (`None` for regulation).
+    pub fn waypoints_mm(&self) -> Option<&[[f64; 2]]> {
+        match &self.task {
+            TaskRun::Path(p) => Some(p.waypoints_mm()),
+            TaskRun::Regulation(_) => None,
+        }
     }
 
     /// Everything that happened so far.
@@ -416,41 +417,26 @@ impl Runner {
         self.fp.finish()
     }
 
-    /// The run's figures so far.
+    /// The run's figures so far (the trace's, with the task's own success and errors; nothing
+    /// is copied, so the page can ask on every frame).
     pub fn metrics(&self) -> Metrics {
         let t = &self.trace;
         let last = t.steps();
         let (p, g) = (t.true_mm[last], t.goal_mm[last]);
         let abs = [(p[0] - g[0]).abs(), (p[1] - g[1]).abs()];
-        match &self.task {
+        let (success, mean_error_mm, max_error_mm, waypoints, reached) = match &self.task {
             TaskRun::Regulation(r) => {
-                let e = r.episode();
                 let d = &t.error_mm[1..];
-                Metrics {
-                    success: e.success,
-                    steps: e.steps,
-                    final_abs_error_mm: e.final_error_mm,
-                    final_error_mm: libm::hypot(e.final_error_mm[0], e.final_error_mm[1]),
-                    mean_error_mm: if d.is_empty() { t.error_mm[0] } else { d.iter().sum::<f64>() / d.len() as f64 },
-                    max_error_mm: d.iter().cloned().fold(0.0, f64::max),
-                    waypoints: 1,
-                    reached: usize::from(e.success),
-                }
+                let mean = if d.is_empty() { t.error_mm[0] } else { d.iter().sum::<f64>() / d.len() as f64 };
+                (r.succeeded(), mean, d.iter().cloned().fold(0.0, f64::max), 1, usize::from(r.succeeded()))
             }
             TaskRun::Path(run) => {
-                let r = run.result();
-                Metrics {
-                    success: run.finished() && r.reached == r.waypoints_mm.len(),
-                    steps: r.steps,
-                    final_abs_error_mm: abs,
-                    final_error_mm: libm::hypot(abs[0], abs[1]),
-                    mean_error_mm: r.mean_error_mm,
-                    max_error_mm: r.max_error_mm,
-                    waypoints: r.waypoints_mm.len(),
-                    reached: r.reached,
-                }
+                let (mean, max, reached) = run.errors();
+                let n = run.waypoints_mm().len();
+                (run.finished() && reached == n, mean, max, n, reached)
             }
-        }
+        };
+        Metrics { success, steps: last, final_abs_error_mm: abs, final_error_mm: libm::hypot(abs[0], abs[1]), mean_error_mm, max_error_mm, waypoints, reached }
     }
 
     /// The twin's catheter shape (clamp to tip, mm), on the twin.

@@ -104,7 +104,14 @@ impl RegulationRun {
     /// Reset `env` at rest at `start` with `goal_mm`; `seed` fixes the noise (and the twin).
     pub fn new<P: Plant>(env: &mut CatheterEnv<P>, start: ServoCommand, goal_mm: [f64; 2], seed: u64) -> Self {
         let o = env.reset_to(start, goal_mm, seed);
-        RegulationRun { start, o, trajectory_mm: vec![env.true_position_mm()], steps: 0, success: None }
+        // The start as given (the observation holds it clamped).
+        RegulationRun { start, ..Self::from_reset(env, o) }
+    }
+
+    /// The episode of an environment just reset (by [`CatheterEnv::reset`] or
+    /// [`CatheterEnv::reset_to`]) to the observation `o`.
+    pub fn from_reset<P: Plant>(env: &CatheterEnv<P>, o: Observation) -> Self {
+        RegulationRun { start: o.command, o, trajectory_mm: vec![env.true_position_mm()], steps: 0, success: None }
     }
 
     /// One step of `ctrl`, or `None` once the episode has ended.
@@ -132,13 +139,23 @@ impl RegulationRun {
         self.success.is_some()
     }
 
+    /// The episode has ended within ε of the goal.
+    pub fn succeeded(&self) -> bool {
+        self.success == Some(true)
+    }
+
+    /// The goal now (it moves when the episode is re-targeted), mm.
+    pub fn goal_mm(&self) -> [f64; 2] {
+        self.o.goal_mm
+    }
+
     /// The episode so far (its `success` is false until it has succeeded).
     pub fn episode(&self) -> Episode {
         let p = *self.trajectory_mm.last().expect("the reset position");
         let g = self.o.goal_mm;
         Episode {
             start: self.start,
-            success: self.success == Some(true),
+            success: self.succeeded(),
             steps: self.steps,
             min_steps: min_steps(self.start.clamped(), self.o.command),
             final_error_mm: [(p[0] - g[0]).abs(), (p[1] - g[1]).abs()],
@@ -177,16 +194,11 @@ pub fn min_steps(a: ServoCommand, b: ServoCommand) -> usize {
 pub fn validation<P: Plant>(env: &mut CatheterEnv<P>, ctrl: &mut dyn Controller, n: usize, seed: u64) -> (f64, f64) {
     let (mut ok, mut dist) = (0usize, 0.0);
     for k in 0..n {
-        let mut o = env.reset(seed + k as u64);
-        loop {
-            let r = env.step(ctrl.act(&o));
-            o = r.obs;
-            if r.terminated || r.truncated {
-                ok += usize::from(r.terminated);
-                break;
-            }
-        }
-        dist += distance(env.true_position_mm(), o.goal_mm);
+        let o = env.reset(seed + k as u64);
+        let mut run = RegulationRun::from_reset(env, o);
+        while run.step(env, ctrl).is_some() {}
+        ok += usize::from(run.succeeded());
+        dist += distance(env.true_position_mm(), run.goal_mm());
     }
     (ok as f64 / n.max(1) as f64, dist / n.max(1) as f64)
 }
@@ -332,9 +344,15 @@ impl PathRun {
         None
     }
 
-    /// The waypoint now aimed at (the last once the run has ended).
-    pub fn waypoint(&self) -> usize {
-        self.i.min(self.wps.len() - 1)
+    /// The waypoints, mm.
+    pub fn waypoints_mm(&self) -> &[[f64; 2]] {
+        &self.wps
+    }
+
+    /// `(ē, the largest error, waypoints reached)` over the waypoints closed so far, mm.
+    pub fn errors(&self) -> (f64, f64, usize) {
+        let n = self.errors.len().max(1) as f64;
+        (self.errors.iter().sum::<f64>() / n, self.errors.iter().cloned().fold(0.0, f64::max), self.reached)
     }
 
     /// The run has closed its last waypoint.
@@ -344,11 +362,11 @@ impl PathRun {
 
     /// The run so far (over the waypoints closed).
     pub fn result(&self) -> PathResult {
-        let n = self.errors.len().max(1) as f64;
+        let (mean_error_mm, max_error_mm, reached) = self.errors();
         PathResult {
-            mean_error_mm: self.errors.iter().sum::<f64>() / n,
-            max_error_mm: self.errors.iter().cloned().fold(0.0, f64::max),
-            reached: self.reached,
+            mean_error_mm,
+            max_error_mm,
+            reached,
             errors_mm: self.errors.clone(),
             waypoints_mm: self.wps.clone(),
             steps: self.trajectory_mm.len() - 1,

@@ -245,17 +245,15 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                     setup.start_deg = [libm::round(c.servo1_deg * 100.0) / 100.0, libm::round(c.servo3_deg * 100.0) / 100.0];
                     setup.actions.clear();
                     setup.retarget.clear();
-                    restart(setup);
                 }
-                None => {
-                    session.borrow_mut().notices.push(Notice {
-                        key: "start".into(),
-                        value: format!("{:.1},{:.1} mm", at[0], at[1]),
-                        problem: "the surrogate's tip cannot settle there".into(),
-                    });
-                    restart(setup);
-                }
+                None => session.borrow_mut().notices.push(Notice {
+                    key: "start".into(),
+                    value: format!("{:.1},{:.1} mm", at[0], at[1]),
+                    problem: "the surrogate's tip cannot settle there".into(),
+                }),
             }
+            // Unreachable, the runs restart as they were (the marker goes back).
+            restart(setup);
         })
     };
     let on_draw = {
@@ -289,7 +287,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
             metrics: r.metrics(),
         })
         .collect();
-    let trails: Vec<Trail> = views.iter().map(|v| (v.label.clone(), v.colour.clone(), Rc::new(v.trace.true_mm.clone()))).collect();
+    let trails: Vec<Trail> = views.iter().map(|v| (v.label.clone(), v.colour.clone(), v.trace.clone())).collect();
     let main = s.runs.first();
     let status = |r: Option<&catheter_core::runner::Runner>| match r.map(|r| r.status()) {
         Some(Status::Finished) => "finished",
@@ -330,7 +328,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                 {" · fingerprint "}{ for fingerprint(main, "fingerprint") }
                 { for fingerprint(s.runs.get(1), "fingerprint-compare").map(|f| html! { <>{" · comparison "}{f}</> }) }</p>
             <div class="top">
-                <Workspace trails={trails} outline={outline.clone()} reference={if path_task { main.map(|r| r.reference_mm().to_vec()).unwrap_or_default() } else { Vec::new() }}
+                <Workspace trails={trails} outline={outline.clone()} reference={main.and_then(|r| r.waypoints_mm()).map(<[_]>::to_vec).unwrap_or_default()}
                     goal={goal} start={main.map(|r| r.trace().true_mm[0])} shape={main.and_then(|r| r.shape_mm())} field_rad={main.and_then(|r| r.field_direction_rad())}
                     drawing={*drawing} on_goal={on_goal} on_start={on_start} on_path={on_path}/>
                 <div class="side">

@@ -5,6 +5,7 @@
 
 use std::rc::Rc;
 
+use catheter_core::runner::Trace;
 use web_sys::Element;
 use yew::prelude::*;
 
@@ -24,8 +25,8 @@ fn points(ps: &[[f64; 2]]) -> String {
     crate::plot::decimated(ps, 4 * crate::plot::MAX_DRAWN_POINTS).map(|&p| px(p)).map(|(x, y)| format!("{x:.1},{y:.1} ")).collect()
 }
 
-/// One trail drawn: label, colour, tip positions (mm).
-pub type Trail = (AttrValue, AttrValue, Rc<Vec<[f64; 2]>>);
+/// One trail drawn: label, colour, and the run's trace (its tip positions, mm).
+pub type Trail = (AttrValue, AttrValue, Rc<Trace>);
 
 /// Properties of [`Workspace`].
 #[derive(Properties, PartialEq, Clone)]
@@ -152,7 +153,8 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
         html! { <><line x1="0" y1={y.to_string()} x2={w.to_string()} y2={y.to_string()} stroke="#eee"/>
             <text x="2" y={(y - 2.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
     });
-    let trails = p.trails.iter().map(|(name, colour, pts)| {
+    let trails = p.trails.iter().map(|(name, colour, trace)| {
+        let pts = &trace.true_mm;
         let tip = pts.last().map(|&t| px(t));
         html! { <>
             <polyline class="trail" data-name={name.clone()} points={points(pts)} fill="none" stroke={colour.clone()} stroke-width="1.6"/>
