@@ -226,8 +226,8 @@ pub const MAX_COORD_MM: f64 = 200.0;
 pub const MAX_PATH_POINTS: usize = 500;
 /// Most manual actions (or goal moves) a link may hold.
 pub const MAX_ACTIONS: usize = 20_000;
-/// Longest value read, characters (a longer one is refused, not parsed).
-pub const MAX_VALUE_CHARS: usize = 400_000;
+/// Longest value read, bytes as written in the link (a longer one is refused, not parsed).
+pub const MAX_VALUE_BYTES: usize = 400_000;
 
 fn number(v: &str) -> Result<f64, String> {
     let x: f64 = v.trim().parse().map_err(|_| format!("'{}' is not a number", short(v)))?;
@@ -273,6 +273,12 @@ fn in_range(x: f64, lo: f64, hi: f64, what: &str) -> Result<f64, String> {
     if (lo..=hi).contains(&x) { Ok(x) } else { Err(format!("{what} must be in [{lo}, {hi}]")) }
 }
 
+/// A distance in (0, 10] mm (ε, the waypoint reach).
+fn up_to_10_mm(v: &str, what: &str) -> Result<f64, String> {
+    let x = number(v)?;
+    if x > 0.0 && x <= 10.0 { Ok(x) } else { Err(format!("{what} must be in (0, 10] mm")) }
+}
+
 fn whole(v: &str, lo: usize, hi: usize) -> Result<usize, String> {
     let n: usize = v.trim().parse().map_err(|_| format!("'{}' is not a whole number", short(v)))?;
     if (lo..=hi).contains(&n) { Ok(n) } else { Err(format!("must be in {lo}..={hi}")) }
@@ -285,7 +291,8 @@ fn percent_decode(s: &str) -> Result<String, String> {
     let mut i = 0;
     while i < b.len() {
         if b[i] == b'%' {
-            let hex = b.get(i + 1..i + 3).and_then(|h| core::str::from_utf8(h).ok()).and_then(|h| u8::from_str_radix(h, 16).ok());
+            // Two hex digits exactly (`from_str_radix` alone would take a sign, as in `%+1`).
+            let hex = b.get(i + 1..i + 3).filter(|h| h.iter().all(u8::is_ascii_hexdigit)).and_then(|h| u8::from_str_radix(core::str::from_utf8(h).ok()?, 16).ok());
             match hex {
                 Some(byte) => {
                     out.push(byte);
@@ -372,8 +379,8 @@ impl Setup {
                     continue;
                 }
             };
-            if raw_value.len() > MAX_VALUE_CHARS {
-                notices.push(note(&key, raw_value, format!("value of {} characters, at most {MAX_VALUE_CHARS}", raw_value.len())));
+            if raw_value.len() > MAX_VALUE_BYTES {
+                notices.push(note(&key, raw_value, format!("value of {} bytes, at most {MAX_VALUE_BYTES}", raw_value.len())));
                 continue;
             }
             let value = match percent_decode(raw_value) {
@@ -410,13 +417,7 @@ impl Setup {
                 in_range(t3, SERVO3_RANGE_DEG.0, SERVO3_RANGE_DEG.1, "T3 (Servo3, deg)")?;
                 self.start_deg = [t1, t3];
             }
-            "eps" => {
-                let e = number(v)?;
-                if !(e > 0.0 && e <= 10.0) {
-                    return Err("ε must be in (0, 10] mm".into());
-                }
-                self.eps_mm = e;
-            }
+            "eps" => self.eps_mm = up_to_10_mm(v, "ε")?,
             "seed" => self.seed = v.trim().parse().map_err(|_| format!("'{}' is not a seed (a whole number below 2^64)", short(v)))?,
             "speed" => self.speed = v.parse()?,
             "path" => {
@@ -427,13 +428,7 @@ impl Setup {
                 self.path_mm = p;
             }
             "waypoints" => self.waypoints = whole(v, 2, MAX_PATH_POINTS)?,
-            "reach" => {
-                let r = number(v)?;
-                if !(r > 0.0 && r <= 10.0) {
-                    return Err("reach must be in (0, 10] mm".into());
-                }
-                self.reach_mm = r;
-            }
+            "reach" => self.reach_mm = up_to_10_mm(v, "reach")?,
             "wp_steps" => self.wp_steps = whole(v, 1, 1000)?,
             "compare" => self.compare = if v.is_empty() || v == "none" { None } else { Some(v.parse()?) },
             "actions" => {
@@ -531,14 +526,13 @@ pub fn generated_setups(n: usize, seed: u64) -> Vec<Setup> {
     use crate::rig::effects::EFFECT_NAMES;
     use crate::rng::Rng;
     let mut r = Rng::new(seed);
-    let pick = |r: &mut Rng, k: usize| r.below(k);
     (0..n)
         .map(|_| {
             let mut s = Setup {
-                agent: AgentKind::ALL[pick(&mut r, AgentKind::ALL.len())],
-                plant: PlantKind::ALL[pick(&mut r, PlantKind::ALL.len())],
-                task: TaskKind::ALL[pick(&mut r, TaskKind::ALL.len())],
-                speed: Speed::ALL[pick(&mut r, Speed::ALL.len())],
+                agent: AgentKind::ALL[r.below(AgentKind::ALL.len())],
+                plant: PlantKind::ALL[r.below(PlantKind::ALL.len())],
+                task: TaskKind::ALL[r.below(TaskKind::ALL.len())],
+                speed: Speed::ALL[r.below(Speed::ALL.len())],
                 noise: r.coin(),
                 goal_mm: [r.range(-30.0, 60.0), r.range(-40.0, 40.0)],
                 start_deg: [r.range(SERVO1_RANGE_DEG.0, SERVO1_RANGE_DEG.1), r.range(SERVO3_RANGE_DEG.0, SERVO3_RANGE_DEG.1)],
@@ -546,10 +540,10 @@ pub fn generated_setups(n: usize, seed: u64) -> Vec<Setup> {
                 seed: r.next_u64(),
                 ..Setup::default()
             };
-            let k = pick(&mut r, 4);
+            let k = r.below(4);
             let mut effects = Vec::new();
             for _ in 0..k {
-                let mut e = Effect::default_of(EFFECT_NAMES[pick(&mut r, EFFECT_NAMES.len())]).expect("catalogue");
+                let mut e = Effect::default_of(EFFECT_NAMES[r.below(EFFECT_NAMES.len())]).expect("catalogue");
                 if r.coin() {
                     // A non-default magnitude, written as the parser reads it.
                     let first = e.params().into_iter().find(|(k, _)| *k != "servo" && *k != "steps");
@@ -562,31 +556,31 @@ pub fn generated_setups(n: usize, seed: u64) -> Vec<Setup> {
             }
             s.effects = Effects(effects);
             if s.task == TaskKind::Drawn || r.coin() {
-                s.path_mm = (0..2 + pick(&mut r, 40)).map(|_| [r.range(-20.0, 50.0), r.range(-35.0, 35.0)]).collect();
+                s.path_mm = (0..2 + r.below(40)).map(|_| [r.range(-20.0, 50.0), r.range(-35.0, 35.0)]).collect();
             }
             if s.task == TaskKind::Drawn && s.path_mm.len() < 2 {
                 s.task = TaskKind::Regulation;
             }
             if r.coin() {
-                s.waypoints = 2 + pick(&mut r, 200);
+                s.waypoints = 2 + r.below(200);
                 s.reach_mm = r.range(0.01, 1.0);
-                s.wp_steps = 1 + pick(&mut r, 50);
+                s.wp_steps = 1 + r.below(50);
             }
             if r.coin() {
                 let c = [Compare::Agent(AgentKind::Td3), Compare::Agent(AgentKind::Dqn), Compare::Agent(AgentKind::Planner), Compare::Plant(PlantKind::Twin), Compare::Plant(PlantKind::Surrogate)];
-                let c = c[pick(&mut r, c.len())];
+                let c = c[r.below(c.len())];
                 if c != Compare::Agent(s.agent) && c != Compare::Plant(s.plant) {
                     s.compare = Some(c);
                 }
             }
             if s.agent == AgentKind::Manual {
-                s.actions = (0..pick(&mut r, 60)).map(|_| [r.range(-5.0, 5.0), (r.range(-5.0, 5.0) * 2.0).round() / 2.0]).collect();
+                s.actions = (0..r.below(60)).map(|_| [r.range(-5.0, 5.0), (r.range(-5.0, 5.0) * 2.0).round() / 2.0]).collect();
             }
             if r.coin() {
                 let mut step = 0;
-                s.retarget = (0..pick(&mut r, 5))
+                s.retarget = (0..r.below(5))
                     .map(|_| {
-                        step += pick(&mut r, 30);
+                        step += r.below(30);
                         Retarget { step, goal_mm: [r.range(-20.0, 50.0), r.range(-35.0, 35.0)] }
                     })
                     .collect();
@@ -667,5 +661,8 @@ mod tests {
         assert_eq!(s.effects, Effects::parse("latency:steps=2").unwrap());
         assert_eq!(n.len(), 1);
         assert!(n[0].problem.contains("hex"));
+        // A sign is not a hex digit.
+        let (_, n) = Setup::from_link("#seed=1%+1");
+        assert!(n.len() == 1 && n[0].problem.contains("hex"), "{n:?}");
     }
 }
