@@ -35,18 +35,15 @@ pub fn load_models(dir: &Path) -> Result<Models> {
     Models::decode(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?).map_err(|e| anyhow!("{}: {e}", dir.display()))
 }
 
-fn one(setup: &Setup, r: &Runner) -> serde_json::Value {
-    let m = r.metrics();
-    serde_json::json!({
-        "agent": r.agent.as_str(), "plant": r.plant.as_str(),
-        "fingerprint": format!("{:016x}", r.fingerprint()),
-        "success": m.success, "steps": m.steps,
-        "final_error_mm": m.final_error_mm, "final_abs_error_mm": m.final_abs_error_mm,
-        "mean_error_mm": m.mean_error_mm, "max_error_mm": m.max_error_mm,
-        "waypoints": m.waypoints, "reached": m.reached,
-        "status": if r.status() == Status::Finished { "finished" } else { "out of actions" },
-        "task": setup.task.as_str(),
-    })
+/// A run as JSON: its metrics' fields, with the fingerprint and what ran.
+fn one(setup: &Setup, r: &Runner) -> Result<serde_json::Value> {
+    let mut v = serde_json::to_value(r.metrics())?;
+    v["agent"] = r.agent.as_str().into();
+    v["plant"] = r.plant.as_str().into();
+    v["task"] = setup.task.as_str().into();
+    v["fingerprint"] = format!("{:016x}", r.fingerprint()).into();
+    v["status"] = if r.status() == Status::Finished { "finished" } else { "out of actions" }.into();
+    Ok(v)
 }
 
 fn print(r: &Runner) {
@@ -84,11 +81,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
         println!("(the manual run ends where its {} actions end)", runs[0].actions().len());
     }
     if let Some(p) = &a.json {
-        let mut v = one(&setup, &runs[0]);
+        let mut v = one(&setup, &runs[0])?;
         v["link"] = serde_json::Value::String(setup.to_pairs());
         v["notices"] = notices.iter().map(|n| n.to_string()).collect::<Vec<_>>().into();
         if let Some(c) = runs.get(1) {
-            v["compare"] = one(&setup, c);
+            v["compare"] = one(&setup, c)?;
         }
         crate::write_json(p, &v)?;
     }
