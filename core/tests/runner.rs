@@ -6,17 +6,11 @@ use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
 use catheter_core::rig::effects::Effects;
 use catheter_core::rig::{RigParams, Twin};
 use catheter_core::rng::Rng;
-use catheter_core::runner::{Models, Runner, Status};
+use catheter_core::runner::{Runner, Status};
 use catheter_core::tasks::{self, PathKind, PathRule};
 
-fn models() -> Models {
-    Models::decode(
-        include_bytes!("../../models/lstm.safetensors"),
-        include_bytes!("../../models/dqn.safetensors"),
-        include_bytes!("../../models/td3.safetensors"),
-    )
-    .unwrap()
-}
+mod common;
+use common::shipped_models as models;
 
 #[test]
 fn a_links_regulation_run_is_the_evaluations_episode() {

@@ -1,4 +1,5 @@
-//! Shared by the native and the wasm fingerprint tests.
+//! Shared by the native and the wasm fingerprint tests and the runner's tests (each uses a part).
+#![allow(dead_code)]
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::Effects;
 use catheter_core::rig::{RigParams, Twin};
@@ -86,7 +87,6 @@ pub const EXPECTED_CONTROL: &str = include_str!("../data/control_fingerprint.txt
 
 /// The playground's table: every agent x plant x task, as links (the twin with backlash, noise
 /// on the regulation runs, a manual run's 40 scripted actions, a drawn S of 12 waypoints).
-#[allow(dead_code)]
 pub fn playground_setups() -> Vec<catheter_core::link::Setup> {
     use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
     let drawn: Vec<[f64; 2]> = (0..12).map(|i| {
@@ -117,22 +117,15 @@ pub fn playground_setups() -> Vec<catheter_core::link::Setup> {
 }
 
 /// One line per setup of [`playground_setups`]: its run's fingerprint, steps, and the link.
-#[allow(dead_code)]
 pub fn playground_table() -> String {
     playground_rows(0..playground_setups().len())
 }
 
 /// The lines of [`playground_table`] for the setups `range` (the browser checks the table in
 /// slices: a test that holds the page's thread for long stalls its runner).
-#[allow(dead_code)]
 pub fn playground_rows(range: core::ops::Range<usize>) -> String {
-    use catheter_core::runner::{Models, Runner};
-    let models = Models::decode(
-        include_bytes!("../../../models/lstm.safetensors"),
-        include_bytes!("../../../models/dqn.safetensors"),
-        include_bytes!("../../../models/td3.safetensors"),
-    )
-    .unwrap();
+    use catheter_core::runner::Runner;
+    let models = shipped_models();
     let mut out = String::new();
     for s in &playground_setups()[range] {
         let mut r = Runner::primary(s, &models).unwrap();
@@ -142,6 +135,15 @@ pub fn playground_rows(range: core::ops::Range<usize>) -> String {
     out
 }
 
+/// The three shipped models, embedded.
+pub fn shipped_models() -> catheter_core::runner::Models {
+    catheter_core::runner::Models::decode(
+        include_bytes!("../../../models/lstm.safetensors"),
+        include_bytes!("../../../models/dqn.safetensors"),
+        include_bytes!("../../../models/td3.safetensors"),
+    )
+    .unwrap()
+}
+
 /// The table the native build computed.
-#[allow(dead_code)]
 pub const EXPECTED_PLAYGROUND: &str = include_str!("../data/playground_fingerprints.txt");
