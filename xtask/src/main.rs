@@ -170,22 +170,29 @@ fn test() -> Result<bool> {
         c.env("WASM_BINDGEN_TEST_TIMEOUT", "600");
         c
     };
-    let suites: Vec<(&str, Command)> = vec![
-        ("native", {
+    // Each suite's command is made when its turn comes (the e2e suite builds the page first).
+    type Suite<'a> = (&'a str, Box<dyn FnOnce() -> Result<Command> + 'a>);
+    let suites: Vec<Suite> = vec![
+        ("native", Box::new(|| {
             let mut c = cargo();
             c.arg("test").args(NATIVE);
-            c
-        }),
-        ("wasm core (Chromium)", wasm_test("core", &["--test", "wasm"])),
-        ("wasm web (Chromium)", wasm_test("web", &[])),
+            Ok(c)
+        })),
+        ("wasm core (Chromium)", Box::new(|| Ok(wasm_test("core", &["--test", "wasm"])))),
+        ("wasm web (Chromium)", Box::new(|| Ok(wasm_test("web", &[])))),
+        ("e2e (Chromium, WebDriver)", Box::new(e2e_suite)),
     ];
-    let mut suites = suites;
-    suites.push(("e2e (Chromium, WebDriver)", e2e_suite()?));
     let mut lines = Vec::new();
     let mut total = Count::default();
     let mut all_ok = true;
-    for (name, mut cmd) in suites {
-        let (c, ok) = run_suite(name, &mut cmd)?;
+    for (name, make) in suites {
+        let (c, ok) = match make() {
+            Ok(mut cmd) => run_suite(name, &mut cmd)?,
+            Err(e) => {
+                eprintln!("\n==> {name}: {e}");
+                (Count::default(), false)
+            }
+        };
         let ok = ok && c.failed == 0 && c.passed > 0;
         all_ok &= ok;
         total.passed += c.passed;
