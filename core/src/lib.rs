@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod agents;
+pub mod diagnose;
 pub mod env;
 pub mod kernels;
 pub mod lattice;

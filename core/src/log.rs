@@ -101,8 +101,10 @@ impl TrialLog {
         h.finish()
     }
 
-    /// Parse the CSV text of one trial. `file` names it in errors.
+    /// Parse the CSV text of one trial. `file` names it in errors. A leading UTF-8
+    /// byte-order mark (as spreadsheet exports write) is skipped.
     pub fn parse(file: &str, text: &str) -> Result<TrialLog, LogError> {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let err = |line: usize, column: Option<usize>, message: String| LogError {
             file: file.to_string(),
             line,

@@ -26,6 +26,9 @@ fn header_is_optional_and_crlf_is_fine() {
     let a = TrialLog::parse("a.csv", "0,-45,135,40,15,0\n0.1,-44,136,40,15.2,0.1\n").unwrap();
     let b = TrialLog::parse("b.csv", &format!("{HEADER}\r\n0,-45,135,40,15,0\r\n0.1,-44,136,40,15.2,0.1")).unwrap();
     assert_eq!(a, b);
+    // A spreadsheet export's byte-order mark is read, not refused.
+    let c = TrialLog::parse("c.csv", &format!("\u{feff}{HEADER}\r\n0,-45,135,40,15,0\r\n0.1,-44,136,40,15.2,0.1\r\n")).unwrap();
+    assert_eq!(a, c);
 }
 
 #[test]

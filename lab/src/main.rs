@@ -3,6 +3,8 @@
 mod bench;
 mod check;
 mod collect;
+mod diagnose;
+mod diagnose_bench;
 mod lstm;
 mod rl;
 mod run;
@@ -14,7 +16,7 @@ use std::process::ExitCode;
 /// Magnetic catheter lab: collect trial logs from the physics twin, check them, train and
 /// validate the LSTM surrogate, move its weights to and from PyTorch, train the DQN and TD3
 /// controllers on it, evaluate them (regulation, path following) on the surrogate or the twin,
-/// replay the playground's share links, benchmark.
+/// replay the playground's share links, diagnose the sim-to-real gap, benchmark.
 ///
 /// Trial logs are the paper's CSV (timestamp,Servo1,Servo2,Servo3,X,Y; s, deg, mm), one file
 /// per trial. Every command that measures something takes --json FILE for machine-readable
@@ -42,6 +44,8 @@ enum Command {
     #[command(subcommand)]
     Eval(EvalCmd),
     Run(run::Args),
+    Diagnose(diagnose::Args),
+    DiagnoseBench(diagnose_bench::Args),
 }
 
 /// Evaluate controllers (the paper's Table IV and path following).
@@ -96,6 +100,8 @@ fn main() -> ExitCode {
         Command::Eval(EvalCmd::Regulation(a)) => rl::run_regulation(a),
         Command::Eval(EvalCmd::Path(a)) => rl::run_path(a),
         Command::Run(a) => run::run(a),
+        Command::Diagnose(a) => diagnose::run(a),
+        Command::DiagnoseBench(a) => diagnose_bench::run(a),
         Command::Validate(ValidateCmd::Lstm(a)) => lstm::run_validate(a),
         Command::Export(ExportCmd::Lstm(a)) => lstm::run_export(a),
         Command::Import(ImportCmd::Lstm(a)) => lstm::run_import(a),

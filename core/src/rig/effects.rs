@@ -185,6 +185,32 @@ impl Effect {
         }
     }
 
+    /// The effect with its magnitude multiplied by `m` (servos, time constants and ramps kept;
+    /// a latency rounds to whole steps).
+    pub fn scaled(&self, m: f64) -> Effect {
+        let mut e = self.clone();
+        match &mut e {
+            Effect::Hysteresis { mu, creep, .. } => {
+                *mu *= m;
+                *creep *= m;
+            }
+            Effect::Latency { steps } => *steps = (*steps as f64 * m).round() as u32,
+            Effect::Backlash { deg, .. } | Effect::Deadband { deg, .. } | Effect::Offset { deg, .. } | Effect::CameraRotation { deg } => *deg *= m,
+            Effect::Gain { pct, .. } | Effect::CameraScale { pct } => *pct *= m,
+            Effect::CameraOffset { x_mm, y_mm } => {
+                *x_mm *= m;
+                *y_mm *= m;
+            }
+            Effect::LensDistortion { k1, k2 } => {
+                *k1 *= m;
+                *k2 *= m;
+            }
+            Effect::Drift { kelvin, .. } => *kelvin *= m,
+            Effect::Noise { sigma_mm } => *sigma_mm *= m,
+        }
+        e
+    }
+
     /// `(key, value)` pairs of this effect's parameters, in the order `parse` accepts them.
     pub fn params(&self) -> Vec<(&'static str, f64)> {
         match *self {

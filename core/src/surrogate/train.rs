@@ -319,7 +319,14 @@ impl Step for FastStep<'_> {
 }
 
 /// The engine `cfg.engine` over freshly initialised weights.
-fn make_step<'a>(net_cfg: &NetConfig, cfg: &TrainConfig, train_ws: &'a WindowSet, val_ws: &'a WindowSet, device: &Device) -> Box<dyn Step + 'a> {
+fn make_step<'a>(
+    net_cfg: &NetConfig,
+    cfg: &TrainConfig,
+    train_ws: &'a WindowSet,
+    val_ws: &'a WindowSet,
+    device: &Device,
+    init: Option<&LstmNet>,
+) -> Box<dyn Step + 'a> {
     let net = LstmNet::init(net_cfg, device);
     match cfg.engine {
         Engine::Burn => Box::new(BurnStep {
@@ -333,7 +340,7 @@ fn make_step<'a>(net_cfg: &NetConfig, cfg: &TrainConfig, train_ws: &'a WindowSet
             device: device.clone(),
         }),
         Engine::Fast => {
-            let flat = FlatNet::from_net(&net, net_cfg.dropout);
+            let flat = FlatNet::from_net(init.unwrap_or(&net), net_cfg.dropout);
             let n = flat.params.len();
             Box::new(FastStep {
                 net: flat,
@@ -356,7 +363,7 @@ pub fn batch_ms(logs: &[TrialLog], net_cfg: &NetConfig, cfg: &TrainConfig, devic
     device.seed(cfg.seed);
     let scaling = Scaling::fit(logs);
     let ws = WindowSet::build(&logs.iter().collect::<Vec<_>>(), &scaling);
-    let mut step = make_step(net_cfg, cfg, &ws, &ws, device);
+    let mut step = make_step(net_cfg, cfg, &ws, &ws, device, None);
     let order: Vec<usize> = (0..ws.len()).collect();
     let batches = batches.min(ws.len() / cfg.batch).max(1);
     // One batch to warm up (allocations, thread start), then the timed ones.
@@ -374,13 +381,40 @@ pub fn train(
     net_cfg: &NetConfig,
     cfg: &TrainConfig,
     device: &Device,
+    progress: impl FnMut(&EpochReport),
+) -> Result<(Surrogate, TrainReport), String> {
+    train_from(logs, net_cfg, cfg, device, None, progress)
+}
+
+/// [`train`] starting from `init`'s weights and keeping its scaling (fine-tuning, e.g. on a
+/// rig with an effect on or off); the fast engine only.
+pub fn fine_tune(
+    logs: &[TrialLog],
+    init: &Surrogate,
+    net_cfg: &NetConfig,
+    cfg: &TrainConfig,
+    device: &Device,
+    progress: impl FnMut(&EpochReport),
+) -> Result<(Surrogate, TrainReport), String> {
+    if cfg.engine != Engine::Fast {
+        return Err("fine-tuning runs on the fast engine only".into());
+    }
+    train_from(logs, net_cfg, cfg, device, Some(init), progress)
+}
+
+fn train_from(
+    logs: &[TrialLog],
+    net_cfg: &NetConfig,
+    cfg: &TrainConfig,
+    device: &Device,
+    init: Option<&Surrogate>,
     mut progress: impl FnMut(&EpochReport),
 ) -> Result<(Surrogate, TrainReport), String> {
     if logs.len() < 2 {
         return Err(format!("need at least 2 trials to split by trial, got {}", logs.len()));
     }
     device.seed(cfg.seed);
-    let scaling = Scaling::fit(logs);
+    let scaling = init.map(|m| m.scaling.clone()).unwrap_or_else(|| Scaling::fit(logs));
     let (tr, va) = split_trials(logs.len(), cfg.val_fraction, cfg.seed);
     let train_ws = WindowSet::build(&tr.iter().map(|&i| &logs[i]).collect::<Vec<_>>(), &scaling);
     let val_ws = WindowSet::build(&va.iter().map(|&i| &logs[i]).collect::<Vec<_>>(), &scaling);
@@ -396,7 +430,7 @@ pub fn train(
         (mse * (span[0] * span[0] + span[1] * span[1]) / 2.0).sqrt()
     };
 
-    let mut step = make_step(net_cfg, cfg, &train_ws, &val_ws, device);
+    let mut step = make_step(net_cfg, cfg, &train_ws, &val_ws, device, init.map(|m| &m.net));
     let mut rng = Rng::derive(cfg.seed, 0xba7c);
     let mut order: Vec<usize> = (0..train_ws.len()).collect();
     let mut lr = cfg.lr;

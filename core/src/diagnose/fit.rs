@@ -1,0 +1,492 @@
+//! Fitting the candidate operators on the fitting trials and judging them on the held-out ones.
+//!
+//! A command operator changes the surrogate's input, so its exact effect needs the surrogate
+//! run again. To search its parameter cheaply the prediction is first linearised:
+//! `p'(k) ~ p(k) + J_s(k) Delta_s(k)`, where `J_s(k)` (mm/deg) is the response at sample `k`
+//! to the servo's whole window shifted by one degree (central differences, two extra runs per
+//! servo) and `Delta_s(k)` the operator's change of that servo's command at `k`. A grid over
+//! the linearised objective finds the basin; a golden-section search on the exact surrogate
+//! polishes the parameter. Position operators are linear in their parameters and fitted by
+//! least squares. Every candidate is then judged by its exact error on the held-out trials.
+
+use super::data::{Predictor, Trial};
+use super::operators::{self, PositionKind};
+use crate::rig::effects::ServoId;
+
+/// Shift of a servo for the response `J_s`, deg (central differences at +-this).
+const JACOBIAN_STEP_DEG: f64 = 1.0;
+/// Golden-section iterations of the exact polish.
+const POLISH_ITERATIONS: usize = 7;
+
+/// What the fit works on: the trials, the surrogate, its prediction and its response to each
+/// servo, and which trials fit and which judge.
+pub struct Context {
+    /// The surrogate.
+    pub predictor: Predictor,
+    /// Every trial.
+    pub trials: Vec<Trial>,
+    /// The surrogate's prediction of every sample, mm.
+    pub base: Vec<Vec<[f64; 2]>>,
+    /// `J_s(k)` for Servo1 (with Servo2) and Servo3, mm/deg.
+    pub response: [Vec<Vec<[f64; 2]>>; 2],
+    /// Trials the parameters are fitted on.
+    pub fit: Vec<usize>,
+    /// Trials the candidates are judged on.
+    pub held: Vec<usize>,
+    /// The surrogate's residual's integrated autocorrelation time on the held-out trials,
+    /// samples: how many samples make one independent one.
+    pub correlation_samples: f64,
+}
+
+
+/// The mid-range of a servo from the model's input scaling (the neutral pulse of a hobby servo).
+pub fn mid_range_deg(p: &Predictor, s: ServoId) -> f64 {
+    let c = if s == ServoId::S1 { 0 } else { 2 };
+    0.5 * (p.scaling.input_min_deg[c] + p.scaling.input_max_deg[c])
+}
+
+impl Context {
+    /// Predict every trial and the response to each servo.
+    pub fn new(predictor: Predictor, trials: Vec<Trial>, fit: Vec<usize>, held: Vec<usize>) -> Self {
+        let cmds: Vec<Vec<[f64; 3]>> = trials.iter().map(|t| t.cmd_deg.clone()).collect();
+        let base = predictor.predict(&cmds);
+        let response = [ServoId::S1, ServoId::S3].map(|s| {
+            let shifted = |d: f64| -> Vec<Vec<[f64; 2]>> {
+                let moved: Vec<Vec<[f64; 3]>> = cmds
+                    .iter()
+                    .map(|c| {
+                        let z: Vec<f64> = operators::servo_sequence(c, s).iter().map(|u| u + d).collect();
+                        operators::with_sequence(c, s, &z)
+                    })
+                    .collect();
+                predictor.predict(&moved)
+            };
+            let (up, down) = (shifted(JACOBIAN_STEP_DEG), shifted(-JACOBIAN_STEP_DEG));
+            up.iter()
+                .zip(&down)
+                .map(|(u, d)| {
+                    u.iter().zip(d).map(|(a, b)| core::array::from_fn(|i| (a[i] - b[i]) / (2.0 * JACOBIAN_STEP_DEG))).collect()
+                })
+                .collect()
+        });
+        let correlation_samples = autocorrelation_samples(&trials, &base, &held);
+        Context { predictor, trials, base, response, fit, held, correlation_samples }
+    }
+
+    /// Sum of squared errors of `pred` (one per sample of the trials `idx`) and the sample count.
+    pub fn sse(&self, idx: &[usize], pred: &[Vec<[f64; 2]>]) -> (f64, usize) {
+        let mut s = 0.0;
+        let mut n = 0;
+        for (&i, p) in idx.iter().zip(pred) {
+            for (o, q) in self.trials[i].obs_mm.iter().zip(p) {
+                s += (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2);
+                n += 1;
+            }
+        }
+        (s, n)
+    }
+
+    /// The surrogate's prediction of trials `idx` unchanged.
+    pub fn base_of(&self, idx: &[usize]) -> Vec<Vec<[f64; 2]>> {
+        idx.iter().map(|&i| self.base[i].clone()).collect()
+    }
+}
+
+/// The integrated autocorrelation time `1 + 2 sum_l rho(l)` of the residual (both axes,
+/// each trial's mean removed), summed while `rho(l)` stays above 0.05 (at most 100 lags).
+pub fn autocorrelation_samples(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) -> f64 {
+    let res: Vec<Vec<[f64; 2]>> = idx
+        .iter()
+        .map(|&i| {
+            let r: Vec<[f64; 2]> = trials[i].obs_mm.iter().zip(&pred[i]).map(|(o, p)| [o[0] - p[0], o[1] - p[1]]).collect();
+            let n = r.len().max(1) as f64;
+            let m = [r.iter().map(|v| v[0]).sum::<f64>() / n, r.iter().map(|v| v[1]).sum::<f64>() / n];
+            r.iter().map(|v| [v[0] - m[0], v[1] - m[1]]).collect()
+        })
+        .collect();
+    let c = |lag: usize| -> f64 {
+        res.iter().map(|r| (lag..r.len()).map(|k| r[k][0] * r[k - lag][0] + r[k][1] * r[k - lag][1]).sum::<f64>()).sum()
+    };
+    let c0 = c(0);
+    if c0 <= 0.0 {
+        return 1.0;
+    }
+    let mut tau = 1.0;
+    for lag in 1..=100 {
+        let rho = c(lag) / c0;
+        if rho < 0.05 {
+            break;
+        }
+        tau += 2.0 * rho;
+    }
+    tau
+}
+
+/// Which command operator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CommandKind {
+    /// Delay of every servo, s.
+    Latency,
+    /// Gear play of total width, deg.
+    Backlash,
+    /// Dead band half-width, deg.
+    Deadband,
+    /// Gain error, percent about mid-range.
+    Gain,
+    /// Offset, deg.
+    Offset,
+}
+
+impl CommandKind {
+    /// The grid the linearised search scans: (lowest, highest, step).
+    fn grid(self) -> (f64, f64, f64) {
+        match self {
+            CommandKind::Latency => (0.0, 0.6, 0.025),
+            CommandKind::Backlash => (0.0, 12.0, 0.25),
+            CommandKind::Deadband => (0.0, 6.0, 0.125),
+            CommandKind::Gain => (-25.0, 25.0, 0.5),
+            CommandKind::Offset => (-10.0, 10.0, 0.25),
+        }
+    }
+}
+
+/// A fitted operator: enough to predict any trial with it in place.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Operator {
+    /// Nothing: the surrogate as it is.
+    Identity,
+    /// A command operator with its parameter (on `servo`, or every servo for latency).
+    Command {
+        /// Which operator.
+        kind: CommandKind,
+        /// Its servo (`None`: all, the latency).
+        servo: Option<ServoId>,
+        /// Its parameter (s, deg or percent, see [`CommandKind`]).
+        theta: f64,
+        /// The servo's mid-range (gain), deg.
+        mid_deg: f64,
+    },
+    /// Prandtl-Ishlinskii hysteresis on each servo's command: weights per threshold.
+    Hysteresis {
+        /// Play half-widths, deg.
+        thresholds_deg: Vec<f64>,
+        /// Weights for Servo1 and Servo3, one per threshold.
+        weights: [Vec<f64>; 2],
+    },
+    /// A position operator: coefficients of [`operators::features`] and its centre.
+    Position {
+        /// Which operator.
+        kind: PositionKind,
+        /// Coefficients.
+        theta: Vec<f64>,
+        /// Centre of the distortion, mm.
+        centre_mm: [f64; 2],
+    },
+}
+
+impl Operator {
+    /// The commands of a trial with the operator in place (command operators only).
+    pub fn commands(&self, t: &Trial) -> Option<Vec<[f64; 3]>> {
+        match self {
+            Operator::Command { kind, servo, theta, mid_deg } => Some(match (kind, servo) {
+                (CommandKind::Latency, _) | (_, None) => operators::delay(&t.t_s, &t.cmd_deg, *theta),
+                (k, Some(s)) => {
+                    let u = operators::servo_sequence(&t.cmd_deg, *s);
+                    let z = command_change(*k, &u, *theta, *mid_deg);
+                    operators::with_sequence(&t.cmd_deg, *s, &z)
+                }
+            }),
+            Operator::Hysteresis { thresholds_deg, weights } => {
+                let mut c = t.cmd_deg.clone();
+                for (s, w) in [ServoId::S1, ServoId::S3].into_iter().zip(weights) {
+                    let u = operators::servo_sequence(&c, s);
+                    let z = pi_sequence(&u, thresholds_deg, w);
+                    c = operators::with_sequence(&c, s, &z);
+                }
+                Some(c)
+            }
+            _ => None,
+        }
+    }
+
+    /// The prediction of trials `idx` with the operator in place, exactly.
+    pub fn predict(&self, ctx: &Context, idx: &[usize]) -> Vec<Vec<[f64; 2]>> {
+        match self {
+            Operator::Identity => ctx.base_of(idx),
+            Operator::Position { kind, theta, centre_mm } => idx
+                .iter()
+                .map(|&i| {
+                    let t = &ctx.trials[i];
+                    ctx.base[i].iter().zip(&t.t_s).map(|(p, &ts)| position_corrected(*kind, theta, *centre_mm, *p, ts)).collect()
+                })
+                .collect(),
+            _ => {
+                let cmds: Vec<Vec<[f64; 3]>> = idx.iter().map(|&i| self.commands(&ctx.trials[i]).expect("command operator")).collect();
+                ctx.predictor.predict(&cmds)
+            }
+        }
+    }
+}
+
+/// `p` with a position operator's correction added.
+pub fn position_corrected(kind: PositionKind, theta: &[f64], c: [f64; 2], p: [f64; 2], t_s: f64) -> [f64; 2] {
+    let f = operators::features(kind, p, t_s, c);
+    let mut q = p;
+    for (th, fj) in theta.iter().zip(&f) {
+        q[0] += th * fj[0];
+        q[1] += th * fj[1];
+    }
+    q
+}
+
+/// A servo's sequence after a one-servo command operator.
+fn command_change(kind: CommandKind, u: &[f64], theta: f64, mid_deg: f64) -> Vec<f64> {
+    match kind {
+        CommandKind::Backlash => operators::play(u, theta),
+        CommandKind::Deadband => operators::deadband(u, theta),
+        CommandKind::Gain => u.iter().map(|x| mid_deg + (1.0 + theta / 100.0) * (x - mid_deg)).collect(),
+        CommandKind::Offset => u.iter().map(|x| x + theta).collect(),
+        CommandKind::Latency => u.to_vec(),
+    }
+}
+
+/// `u + sum_i w_i (play_{2 r_i}(u) - u)`.
+fn pi_sequence(u: &[f64], thresholds: &[f64], w: &[f64]) -> Vec<f64> {
+    let mut z = u.to_vec();
+    for (r, wi) in thresholds.iter().zip(w) {
+        for (zk, (pk, uk)) in z.iter_mut().zip(operators::play(u, 2.0 * r).iter().zip(u)) {
+            *zk += wi * (pk - uk);
+        }
+    }
+    z
+}
+
+/// Linearised sum of squared errors over the fitting trials of a change of the commands:
+/// `sum |obs - base - J_1 D_1 - J_3 D_3|^2`, `D_s` the change of servo `s` per sample.
+fn linear_sse(ctx: &Context, change: impl Fn(&Trial) -> [Vec<f64>; 2]) -> f64 {
+    let mut s = 0.0;
+    for &i in &ctx.fit {
+        let t = &ctx.trials[i];
+        let d = change(t);
+        for k in 0..t.len() {
+            let mut q = ctx.base[i][k];
+            for (si, ds) in d.iter().enumerate() {
+                if let Some(&dk) = ds.get(k) {
+                    let j = ctx.response[si][i][k];
+                    q = [q[0] + j[0] * dk, q[1] + j[1] * dk];
+                }
+            }
+            s += (t.obs_mm[k][0] - q[0]).powi(2) + (t.obs_mm[k][1] - q[1]).powi(2);
+        }
+    }
+    s
+}
+
+/// The change of each servo's command a command operator makes on a trial.
+fn command_delta(kind: CommandKind, servo: Option<ServoId>, theta: f64, mid_deg: f64, t: &Trial) -> [Vec<f64>; 2] {
+    match (kind, servo) {
+        (CommandKind::Latency, _) | (_, None) => {
+            let d = operators::delay(&t.t_s, &t.cmd_deg, theta);
+            [d.iter().zip(&t.cmd_deg).map(|(a, b)| a[0] - b[0]).collect(), d.iter().zip(&t.cmd_deg).map(|(a, b)| a[2] - b[2]).collect()]
+        }
+        (k, Some(s)) => {
+            let u = operators::servo_sequence(&t.cmd_deg, s);
+            let z = command_change(k, &u, theta, mid_deg);
+            let d: Vec<f64> = z.iter().zip(&u).map(|(a, b)| a - b).collect();
+            if s == ServoId::S1 {
+                [d, Vec::new()]
+            } else {
+                [Vec::new(), d]
+            }
+        }
+    }
+}
+
+/// Fit a one-parameter command operator: the linearised grid, then the exact golden section.
+pub fn fit_command(ctx: &Context, kind: CommandKind, servo: Option<ServoId>) -> (Operator, f64) {
+    let mid_deg = servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0);
+    let (lo, hi, step) = kind.grid();
+    let n = ((hi - lo) / step).round() as usize;
+    let mut best = (f64::INFINITY, 0.0);
+    for g in 0..=n {
+        let theta = lo + step * g as f64;
+        let s = linear_sse(ctx, |t| command_delta(kind, servo, theta, mid_deg, t));
+        if s < best.0 {
+            best = (s, theta);
+        }
+    }
+    let op = |theta: f64| Operator::Command { kind, servo, theta, mid_deg };
+    let exact = |theta: f64| ctx.sse(&ctx.fit, &op(theta).predict(ctx, &ctx.fit)).0;
+    let (a, b) = ((best.1 - step).max(lo), (best.1 + step).min(hi));
+    let theta = golden(a, b, POLISH_ITERATIONS, exact);
+    (op(theta), exact(theta))
+}
+
+/// Golden-section search for the minimum of `f` on `[a, b]`; the best point seen.
+fn golden(mut a: f64, mut b: f64, iterations: usize, f: impl Fn(f64) -> f64) -> f64 {
+    const R: f64 = 0.618_033_988_749_894_8;
+    let (mut c, mut d) = (b - R * (b - a), a + R * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
+    for _ in 0..iterations {
+        if fc < fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - R * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + R * (b - a);
+            fd = f(d);
+        }
+    }
+    if fc < fd {
+        c
+    } else {
+        d
+    }
+}
+
+/// Least squares `min |A x - y|^2` by the normal equations (small `x`), with a tiny ridge so
+/// that a column of zeros gives zero rather than a failure.
+pub fn least_squares(rows: impl Iterator<Item = (Vec<f64>, f64)>, m: usize) -> Vec<f64> {
+    let mut ata = vec![0.0; m * m];
+    let mut aty = vec![0.0; m];
+    for (a, y) in rows {
+        for i in 0..m {
+            aty[i] += a[i] * y;
+            for j in 0..m {
+                ata[i * m + j] += a[i] * a[j];
+            }
+        }
+    }
+    let scale = (0..m).map(|i| ata[i * m + i]).fold(0.0, f64::max).max(1e-300);
+    for i in 0..m {
+        ata[i * m + i] += 1e-12 * scale;
+    }
+    solve(ata, aty, m)
+}
+
+/// Solve the symmetric positive system `a x = b` (Gaussian elimination with partial pivoting).
+fn solve(mut a: Vec<f64>, mut b: Vec<f64>, m: usize) -> Vec<f64> {
+    for col in 0..m {
+        let piv = (col..m).max_by(|&i, &j| a[i * m + col].abs().total_cmp(&a[j * m + col].abs())).expect("rows");
+        if a[piv * m + col].abs() < 1e-300 {
+            continue;
+        }
+        for k in 0..m {
+            a.swap(col * m + k, piv * m + k);
+        }
+        b.swap(col, piv);
+        for r in col + 1..m {
+            let f = a[r * m + col] / a[col * m + col];
+            for k in col..m {
+                a[r * m + k] -= f * a[col * m + k];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut x = vec![0.0; m];
+    for r in (0..m).rev() {
+        let s: f64 = (r + 1..m).map(|k| a[r * m + k] * x[k]).sum();
+        x[r] = if a[r * m + r].abs() < 1e-300 { 0.0 } else { (b[r] - s) / a[r * m + r] };
+    }
+    x
+}
+
+/// Fit the Prandtl-Ishlinskii weights of both servos by linearised least squares.
+pub fn fit_hysteresis(ctx: &Context, thresholds_deg: &[f64]) -> Operator {
+    let m = thresholds_deg.len();
+    let mut rows: Vec<(Vec<f64>, f64)> = Vec::new();
+    for &i in &ctx.fit {
+        let t = &ctx.trials[i];
+        let plays: Vec<Vec<Vec<f64>>> = [ServoId::S1, ServoId::S3]
+            .iter()
+            .map(|&s| {
+                let u = operators::servo_sequence(&t.cmd_deg, s);
+                thresholds_deg.iter().map(|r| operators::play(&u, 2.0 * r).iter().zip(&u).map(|(p, x)| p - x).collect()).collect()
+            })
+            .collect();
+        for k in 0..t.len() {
+            for axis in 0..2 {
+                let mut a = Vec::with_capacity(2 * m);
+                for (si, sp) in plays.iter().enumerate() {
+                    let j = ctx.response[si][i][k][axis];
+                    a.extend(sp.iter().map(|d| j * d[k]));
+                }
+                rows.push((a, t.obs_mm[k][axis] - ctx.base[i][k][axis]));
+            }
+        }
+    }
+    let x = least_squares(rows.into_iter(), 2 * m);
+    Operator::Hysteresis { thresholds_deg: thresholds_deg.to_vec(), weights: [x[..m].to_vec(), x[m..].to_vec()] }
+}
+
+/// Fit a position operator by least squares on the fitting trials; the distortion's centre
+/// by a shrinking pattern search around the middle of the predicted workspace.
+pub fn fit_position(ctx: &Context, kind: PositionKind) -> Operator {
+    let fit_at = |c: [f64; 2]| -> (Vec<f64>, f64) {
+        let m = operators::features(kind, [0.0, 0.0], 0.0, c).len();
+        let rows = ctx.fit.iter().flat_map(|&i| {
+            let t = &ctx.trials[i];
+            (0..t.len()).flat_map(move |k| {
+                let p = ctx.base[i][k];
+                let f = operators::features(kind, p, t.t_s[k], c);
+                (0..2).map(move |axis| (f.iter().map(|v| v[axis]).collect::<Vec<f64>>(), t.obs_mm[k][axis] - p[axis]))
+            })
+        });
+        let theta = least_squares(rows, m);
+        let mut s = 0.0;
+        for &i in &ctx.fit {
+            let t = &ctx.trials[i];
+            for k in 0..t.len() {
+                let q = position_corrected(kind, &theta, c, ctx.base[i][k], t.t_s[k]);
+                s += (t.obs_mm[k][0] - q[0]).powi(2) + (t.obs_mm[k][1] - q[1]).powi(2);
+            }
+        }
+        (theta, s)
+    };
+    let mut centre = [0.0, 0.0];
+    if kind == PositionKind::Distortion {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for &i in &ctx.fit {
+            for p in &ctx.base[i] {
+                for a in 0..2 {
+                    lo[a] = lo[a].min(p[a]);
+                    hi[a] = hi[a].max(p[a]);
+                }
+            }
+        }
+        centre = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+        // The centre stays within the workspace widened by half its size on each side (a
+        // vanishing distortion is as good anywhere, and must not walk away).
+        let size = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(1.0);
+        let inside = |c: [f64; 2]| (0..2).all(|a| c[a] >= lo[a] - 0.5 * size && c[a] <= hi[a] + 0.5 * size);
+        let mut step = 0.25 * size;
+        let mut best = fit_at(centre).1;
+        let mut moves = 0;
+        while step > 0.05 && moves < 200 {
+            let mut moved = false;
+            for d in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
+                let c = [centre[0] + step * d[0], centre[1] + step * d[1]];
+                if !inside(c) {
+                    continue;
+                }
+                moves += 1;
+                let s = fit_at(c).1;
+                if s < best {
+                    best = s;
+                    centre = c;
+                    moved = true;
+                }
+            }
+            if !moved {
+                step *= 0.5;
+            }
+        }
+    }
+    let (theta, _) = fit_at(centre);
+    Operator::Position { kind, theta, centre_mm: centre }
+}

@@ -1,0 +1,580 @@
+//! The sim-to-real gap diagnosis: where the surrogate's error on real logs lies, which
+//! unmodelled effect causes it, and how far it shrinks once that effect is added.
+//!
+//! Inputs are a surrogate and trial logs, nothing else, so the candidates are generic
+//! operators fitted to the data ([`operators`]), never the twin's code:
+//! 1. **Where** ([`regions`]): the residual (logged minus predicted) broken down by Servo1
+//!    angle, Servo3, direction and speed of Servo1, held against moving commands, time since
+//!    the last reversal and since the trial's start, the workspace cell; its lag correlation
+//!    with the commands' motion and its spectrum.
+//! 2. **Which** ([`fit`]): one candidate per effect of the catalogue, fitted on a split of the
+//!    trials and judged on the others by `n ln(MSE) + k ln(n)` (BIC: `k` the fitted
+//!    parameters, `n` the held-out samples over the residual's integrated autocorrelation
+//!    time, since neighbouring samples' errors are not independent). The verdict is the best
+//!    candidate, or `none` when none beats the surrogate as it is by [`STRONG_EVIDENCE`]. With
+//!    reference logs (the surrogate's own rig) the winner must also beat the reference's own
+//!    fit of the same operator on the real trials: what the surrogate lacked already is not a
+//!    difference between the rigs, and the parameters reported are the difference of the fits.
+//! 3. **How far**: the held-out RMSE before and after, overall and per region.
+
+pub mod data;
+pub mod fit;
+pub mod operators;
+pub mod regions;
+pub mod report;
+
+use serde::Serialize;
+
+use crate::log::TrialLog;
+use crate::rig::effects::ServoId;
+use crate::rng::Rng;
+use crate::surrogate::{Surrogate, WINDOW};
+use data::{Predictor, Trial};
+use fit::{CommandKind, Context, Operator};
+use operators::PositionKind;
+pub use regions::Region;
+
+/// Settings of a diagnosis.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DiagnoseConfig {
+    /// Seed of the split of trials into fitting and held-out ones.
+    pub seed: u64,
+    /// Share of the trials held out to judge the candidates.
+    pub held_fraction: f64,
+    /// Focal length of the camera in plate mm, to express the distortion as a normalised `k1`.
+    pub focal_mm: f64,
+    /// Play half-widths of the Prandtl-Ishlinskii hysteresis operator, deg.
+    pub hysteresis_thresholds_deg: Vec<f64>,
+}
+
+impl Default for DiagnoseConfig {
+    fn default() -> Self {
+        DiagnoseConfig { seed: 1, held_fraction: 0.5, focal_mm: 83.0, hysteresis_thresholds_deg: vec![0.5, 1.0, 2.0, 4.0, 8.0] }
+    }
+}
+
+/// Fewest trials a diagnosis accepts: two to fit and two to judge.
+pub const MIN_TRIALS: usize = 4;
+
+/// One candidate effect, fitted and judged.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EffectFit {
+    /// Catalogue name.
+    pub name: String,
+    /// Fitted parameters (units in the names).
+    pub params: serde_json::Map<String, serde_json::Value>,
+    /// Number of fitted parameters.
+    pub k: usize,
+    /// Held-out RMSE with the operator in place, mm.
+    pub rmse_after_mm: f64,
+    /// `1 - after / before` on the held-out trials.
+    pub shrink: f64,
+    /// The BIC-like score relative to the surrogate as it is (negative: better).
+    pub score: f64,
+    /// With reference logs: the shrink the same candidate reaches on them.
+    pub reference_shrink: Option<f64>,
+    /// With reference logs: the BIC-like score of the real fit against the reference's fit,
+    /// both on the real held-out trials (negative: the rig differs from the surrogate's own
+    /// rig in this effect by more than refitting explains).
+    pub gap_score: Option<f64>,
+    /// With reference logs: the real fit's parameters minus the reference fit's (what the
+    /// rig adds to what the surrogate already lacked on its own rig).
+    pub params_gap: Option<serde_json::Map<String, serde_json::Value>>,
+    /// Whether it qualifies as the verdict: score below `-STRONG_EVIDENCE` (and, with
+    /// reference logs, gap_score too).
+    pub passes: bool,
+    /// The fitted operator.
+    #[serde(skip)]
+    pub operator: Operator,
+}
+
+/// The diagnosis: JSON keys as DESIGN.md and the issue give them.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Diagnosis {
+    /// RMSE of the surrogate on the held-out trials, mm.
+    pub baseline_rmse_mm: f64,
+    /// RMSE over every trial, mm.
+    pub all_trials_rmse_mm: f64,
+    /// With reference logs: the surrogate's held-out RMSE on them, mm.
+    pub reference_rmse_mm: Option<f64>,
+    /// Regions, ranked by their share of the squared error (every trial).
+    pub regions: Vec<Region>,
+    /// The candidates, best first.
+    pub effects: Vec<EffectFit>,
+    /// The winner's name, or `none`.
+    pub verdict: String,
+    /// The winner's parameters (empty for `none`).
+    pub verdict_params: serde_json::Map<String, serde_json::Value>,
+    /// The residual's correlation with each servo's motion at lags, per axis.
+    pub lag_correlation: Vec<regions::LagCorrelation>,
+    /// Power of the residual per frequency band.
+    pub spectrum: Vec<regions::Band>,
+    /// Held-out regions before and after the verdict's operator.
+    pub regions_after: Vec<regions::RegionChange>,
+    /// Which trials fitted and which judged (file names).
+    pub fit_trials: Vec<String>,
+    /// Held-out trial names.
+    pub held_trials: Vec<String>,
+    /// Number of samples.
+    pub samples: usize,
+    /// The residual's integrated autocorrelation time on the held-out trials, samples (the
+    /// BIC counts held-out samples over it).
+    pub correlation_samples: f64,
+    /// The settings.
+    pub config: DiagnoseConfig,
+    /// Where the time went: (stage, seconds), filled by front ends that have a clock.
+    pub timings_s: Vec<(String, f64)>,
+    /// A trace for the report: one held-out trial's time, commands, residual before and after.
+    #[serde(skip)]
+    pub trace: regions::Trace,
+}
+
+/// Why no diagnosis could be made.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DiagnoseError(pub String);
+
+impl core::fmt::Display for DiagnoseError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for DiagnoseError {}
+
+/// Parsed logs with their names, checked against the model: enough trials and positions that
+/// the model's output scaling covers.
+pub fn check_inputs(model: &Surrogate, logs: &[(String, TrialLog)]) -> Result<Vec<Trial>, DiagnoseError> {
+    if logs.len() < MIN_TRIALS {
+        return Err(DiagnoseError(format!(
+            "{} trial log(s): a diagnosis needs at least {MIN_TRIALS}, to fit candidates on some trials and judge them on others",
+            logs.len()
+        )));
+    }
+    let s = &model.scaling;
+    let span = [s.output_max_mm[0] - s.output_min_mm[0], s.output_max_mm[1] - s.output_min_mm[1]];
+    for (name, log) in logs {
+        if log.samples.len() < 2 * WINDOW {
+            return Err(DiagnoseError(format!(
+                "{name}: {} samples; a trial needs at least {} (two windows of the model)",
+                log.samples.len(),
+                2 * WINDOW
+            )));
+        }
+        let outside: Vec<usize> = log
+            .samples
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| {
+                [p.x_mm, p.y_mm].iter().enumerate().any(|(a, &v)| v < s.output_min_mm[a] - 0.25 * span[a] || v > s.output_max_mm[a] + 0.25 * span[a])
+            })
+            .map(|(k, _)| k)
+            .collect();
+        if outside.len() * 20 > log.samples.len() {
+            let k = outside[0];
+            let p = log.samples[k];
+            return Err(DiagnoseError(format!(
+                "{name}:{}: the tip ({:.1}, {:.1}) mm and {} more samples lie outside the positions the model was trained on \
+                 (X {:.1}..{:.1}, Y {:.1}..{:.1} mm): logs of another rig or in other units?",
+                k + 2,
+                p.x_mm,
+                p.y_mm,
+                outside.len() - 1,
+                s.output_min_mm[0],
+                s.output_max_mm[0],
+                s.output_min_mm[1],
+                s.output_max_mm[1]
+            )));
+        }
+    }
+    Ok(logs.iter().map(|(n, l)| Trial::of(n, l)).collect())
+}
+
+/// Split trial indices into (fitting, held-out) by a seeded shuffle.
+pub fn split(n: usize, cfg: &DiagnoseConfig) -> (Vec<usize>, Vec<usize>) {
+    let mut idx: Vec<usize> = (0..n).collect();
+    Rng::derive(cfg.seed, 0xd1a9).shuffle(&mut idx);
+    let held = ((n as f64 * cfg.held_fraction).round() as usize).clamp(2, n - 2);
+    let mut h = idx[..held].to_vec();
+    let mut f = idx[held..].to_vec();
+    h.sort_unstable();
+    f.sort_unstable();
+    (f, h)
+}
+
+/// The stages of a diagnosis, so that a front end can show progress and the page can yield
+/// between them.
+pub const STAGES: [&str; 13] = [
+    "surrogate and its response",
+    "latency",
+    "backlash",
+    "deadband",
+    "gain",
+    "offset",
+    "hysteresis",
+    "camera_offset",
+    "camera_scale",
+    "camera_rotation",
+    "lens_distortion",
+    "drift",
+    "noise",
+];
+
+/// A diagnosis in progress: [`Diagnoser::step`] runs one stage of [`STAGES`].
+pub struct Diagnoser {
+    cfg: DiagnoseConfig,
+    inputs: Option<(Predictor, Vec<Trial>, Option<Vec<Trial>>)>,
+    ctx: Option<Context>,
+    reference: Option<Context>,
+    stage: usize,
+    fits: Vec<Fitted>,
+    reference_fits: Vec<Fitted>,
+}
+
+/// One stage's fit: name, parameters, parameter count, operator.
+type Fitted = (String, serde_json::Map<String, serde_json::Value>, usize, Operator);
+
+fn params(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
+    pairs.iter().map(|(k, v)| (k.to_string(), serde_json::json!(round6(*v)))).collect()
+}
+
+fn round6(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
+impl Diagnoser {
+    /// Start a diagnosis of `trials` (from [`check_inputs`]). `reference`: logs of the rig
+    /// the surrogate is known to fit (its own validation logs); with them every candidate is
+    /// also fitted there, and an effect is the gap's cause only where it explains more on the
+    /// real trials than on the reference ones (a deficit the surrogate has on its own rig is
+    /// not a difference between the rigs).
+    pub fn new(predictor: Predictor, trials: Vec<Trial>, reference: Option<Vec<Trial>>, cfg: DiagnoseConfig) -> Self {
+        Diagnoser {
+            cfg,
+            inputs: Some((predictor, trials, reference)),
+            ctx: None,
+            reference: None,
+            stage: 0,
+            fits: Vec::new(),
+            reference_fits: Vec::new(),
+        }
+    }
+
+    /// The stage the next [`Self::step`] runs, or `None` when done.
+    pub fn next_stage(&self) -> Option<&'static str> {
+        STAGES.get(self.stage).copied()
+    }
+
+    /// Run the next stage. Returns false once every stage has run.
+    pub fn step(&mut self) -> bool {
+        if self.stage >= STAGES.len() {
+            return false;
+        }
+        if self.stage == 0 {
+            let (predictor, trials, reference) = self.inputs.take().expect("stage 0 runs once");
+            if let Some(r) = reference {
+                let (f, h) = split(r.len(), &self.cfg);
+                self.reference = Some(Context::new(predictor.clone(), r, f, h));
+            }
+            let (f, h) = split(trials.len(), &self.cfg);
+            self.ctx = Some(Context::new(predictor, trials, f, h));
+        } else {
+            let ctx = self.ctx.as_ref().expect("stage 0 ran");
+            let fitted = self.fit_stage(ctx, STAGES[self.stage]);
+            self.fits.push(fitted);
+            if let Some(r) = &self.reference {
+                let fitted = self.fit_stage(r, STAGES[self.stage]);
+                self.reference_fits.push(fitted);
+            }
+        }
+        self.stage += 1;
+        true
+    }
+
+    fn fit_stage(&self, ctx: &Context, name: &str) -> Fitted {
+        let dt = median_interval_s(&ctx.trials);
+        let best_servo = |kind: CommandKind| {
+            let a = fit::fit_command(ctx, kind, Some(ServoId::S1));
+            let b = fit::fit_command(ctx, kind, Some(ServoId::S3));
+            if a.1 <= b.1 {
+                a.0
+            } else {
+                b.0
+            }
+        };
+        let command = |op: &Operator, key: &str| -> serde_json::Map<String, serde_json::Value> {
+            match op {
+                Operator::Command { servo: Some(s), theta, .. } => params(&[("servo", s.number() as f64), (key, *theta)]),
+                _ => unreachable!("a one-servo command operator"),
+            }
+        };
+        let name = name.to_string();
+        match name.as_str() {
+            "latency" => {
+                let (op, _) = fit::fit_command(ctx, CommandKind::Latency, None);
+                let Operator::Command { theta, .. } = op else { unreachable!() };
+                (name, params(&[("s", theta), ("steps", theta / dt)]), 1, op)
+            }
+            "backlash" | "deadband" | "offset" => {
+                let kind = match name.as_str() {
+                    "backlash" => CommandKind::Backlash,
+                    "deadband" => CommandKind::Deadband,
+                    _ => CommandKind::Offset,
+                };
+                let op = best_servo(kind);
+                let p = command(&op, "deg");
+                (name, p, 1, op)
+            }
+            "gain" => {
+                let op = best_servo(CommandKind::Gain);
+                let p = command(&op, "pct");
+                (name, p, 1, op)
+            }
+            "hysteresis" => {
+                let op = fit::fit_hysteresis(ctx, &self.cfg.hysteresis_thresholds_deg);
+                let Operator::Hysteresis { thresholds_deg, weights } = &op else { unreachable!() };
+                // The loop a full reversal opens: sum_i w_i 2 r_i, per servo.
+                let lw = |w: &[f64]| -> f64 { w.iter().zip(thresholds_deg).map(|(w, r)| 2.0 * w * r).sum() };
+                let p = params(&[("servo1_loop_deg", lw(&weights[0])), ("servo3_loop_deg", lw(&weights[1]))]);
+                let k = 2 * thresholds_deg.len();
+                (name, p, k, op)
+            }
+            "camera_offset" | "camera_scale" | "camera_rotation" | "lens_distortion" | "drift" => {
+                let kind = match name.as_str() {
+                    "camera_offset" => PositionKind::Offset,
+                    "camera_scale" => PositionKind::Scale,
+                    "camera_rotation" => PositionKind::Rotation,
+                    "lens_distortion" => PositionKind::Distortion,
+                    _ => PositionKind::Drift,
+                };
+                let op = fit::fit_position(ctx, kind);
+                let Operator::Position { theta, centre_mm, .. } = &op else { unreachable!() };
+                let centre = |b: [f64; 2], s: f64| if s.abs() > 1e-9 { [-b[0] / s, -b[1] / s] } else { [0.0, 0.0] };
+                let (p, k) = match kind {
+                    PositionKind::Offset => (params(&[("x_mm", theta[0]), ("y_mm", theta[1])]), 2),
+                    PositionKind::Scale => {
+                        let c = centre([theta[1], theta[2]], theta[0]);
+                        (params(&[("pct", 100.0 * theta[0]), ("centre_x_mm", c[0]), ("centre_y_mm", c[1])]), 3)
+                    }
+                    PositionKind::Rotation => {
+                        let th = theta[0];
+                        let c = if th.abs() > 1e-9 { operators::quarter_turn([theta[1] / th, theta[2] / th]) } else { [0.0, 0.0] };
+                        (params(&[("deg", th.to_degrees()), ("centre_x_mm", c[0]), ("centre_y_mm", c[1])]), 3)
+                    }
+                    PositionKind::Distortion => {
+                        let f2 = self.cfg.focal_mm * self.cfg.focal_mm;
+                        (params(&[("k1", theta[0] * f2), ("centre_x_mm", centre_mm[0]), ("centre_y_mm", centre_mm[1])]), 3)
+                    }
+                    PositionKind::Drift => {
+                        let pct = 50.0 * (theta[0] + theta[3]);
+                        (params(&[("pct_per_h", pct), ("x_mm_per_h", theta[4]), ("y_mm_per_h", theta[5])]), 6)
+                    }
+                };
+                (name, p, k, op)
+            }
+            "noise" => {
+                let s = white_noise_mm(ctx, &ctx.fit);
+                (name, params(&[("sigma_mm", s)]), 1, Operator::Identity)
+            }
+            _ => unreachable!("a stage of STAGES"),
+        }
+    }
+
+    /// The diagnosis, once every stage has run.
+    pub fn finish(self) -> Diagnosis {
+        assert!(self.stage >= STAGES.len(), "every stage must run first");
+        let ctx = self.ctx.as_ref().expect("stage 0 ran");
+        let real: Vec<Judged> = self.fits.iter().map(|f| judge(ctx, f)).collect();
+        let reference: Option<Vec<Judged>> = self.reference.as_ref().map(|r| self.reference_fits.iter().map(|f| judge(r, f)).collect());
+        let mse0 = real.first().map(|j| j.mse0).unwrap_or(0.0);
+        let mut effects: Vec<EffectFit> = self
+            .fits
+            .iter()
+            .enumerate()
+            .map(|(i, (name, p, k, op))| {
+                let j = &real[i];
+                let mut e = EffectFit {
+                    name: name.clone(),
+                    params: p.clone(),
+                    k: *k,
+                    rmse_after_mm: j.mse.sqrt(),
+                    shrink: 1.0 - (j.mse / mse0).sqrt(),
+                    score: j.score,
+                    reference_shrink: None,
+                    gap_score: None,
+                    params_gap: None,
+                    passes: j.score < -STRONG_EVIDENCE,
+                    operator: op.clone(),
+                };
+                if let (Some(refs), Some(rf)) = (&reference, self.reference_fits.get(i)) {
+                    let r = &refs[i];
+                    e.reference_shrink = Some(1.0 - (r.mse / r.mse0).sqrt());
+                    // The real trials with the reference's fit in place: what the surrogate
+                    // lacks on its own rig, corrected. The real fit must beat that.
+                    let on_real = judge(ctx, rf);
+                    let n_eff = j.n_eff;
+                    let gap = n_eff * (j.mse.max(1e-300) / on_real.mse.max(1e-300)).ln() + *k as f64 * n_eff.ln();
+                    e.gap_score = Some(gap);
+                    // A parameter of another servo is no reference for this one.
+                    let same_servo = p.get("servo") == rf.1.get("servo");
+                    e.params_gap = Some(
+                        p.iter()
+                            .filter(|(key, _)| key.as_str() != "servo" && !key.starts_with("centre"))
+                            .map(|(key, v)| {
+                                let a = v.as_f64().unwrap_or(0.0);
+                                let b = if same_servo { rf.1.get(key).and_then(|v| v.as_f64()).unwrap_or(0.0) } else { 0.0 };
+                                // Independent noises add in variance.
+                                let gap = if name == "noise" { (a * a - b * b).max(0.0).sqrt() } else { a - b };
+                                (key.clone(), serde_json::json!(round6(gap)))
+                            })
+                            .collect(),
+                    );
+                    e.passes = e.passes && gap < -STRONG_EVIDENCE;
+                }
+                e
+            })
+            .collect();
+        effects.sort_by(|a, b| b.passes.cmp(&a.passes).then(a.score.total_cmp(&b.score)));
+        let winner = effects.first().filter(|e| e.passes).cloned();
+        let all: Vec<usize> = (0..ctx.trials.len()).collect();
+        let (sse_all, n_all) = ctx.sse(&all, &ctx.base_of(&all));
+        let regions = regions::regions(&ctx.trials, &ctx.base, &all);
+        let after_op = winner.as_ref().map(|w| w.operator.clone()).unwrap_or(Operator::Identity);
+        let after = after_op.predict(ctx, &ctx.held);
+        let before = ctx.base_of(&ctx.held);
+        let regions_after = regions::changes(&ctx.trials, &ctx.held, &before, &after);
+        let worst = (0..ctx.held.len())
+            .max_by(|&a, &b| ctx.sse(&[ctx.held[a]], &before[a..a + 1]).0.total_cmp(&ctx.sse(&[ctx.held[b]], &before[b..b + 1]).0))
+            .expect("held-out trials");
+        let trace = regions::Trace::of(&ctx.trials[ctx.held[worst]], &before[worst], &after[worst]);
+        let verdict_params = match &winner {
+            Some(w) => w.params_gap.as_ref().map(|g| {
+                let mut m = w.params.clone();
+                m.extend(g.clone());
+                m
+            }),
+            None => None,
+        };
+        Diagnosis {
+            baseline_rmse_mm: mse0.sqrt(),
+            all_trials_rmse_mm: (sse_all / (2 * n_all) as f64).sqrt(),
+            reference_rmse_mm: reference.as_ref().and_then(|r| r.first()).map(|j| j.mse0.sqrt()),
+            regions,
+            verdict: winner.as_ref().map(|w| w.name.clone()).unwrap_or_else(|| "none".into()),
+            verdict_params: verdict_params.or_else(|| winner.as_ref().map(|w| w.params.clone())).unwrap_or_default(),
+            effects,
+            lag_correlation: regions::lag_correlation(&ctx.trials, &ctx.base, &all),
+            spectrum: regions::spectrum(&ctx.trials, &ctx.base, &all),
+            regions_after,
+            fit_trials: ctx.fit.iter().map(|&i| ctx.trials[i].name.clone()).collect(),
+            held_trials: ctx.held.iter().map(|&i| ctx.trials[i].name.clone()).collect(),
+            samples: n_all,
+            correlation_samples: ctx.correlation_samples,
+            config: self.cfg.clone(),
+            timings_s: Vec::new(),
+            trace,
+        }
+    }
+}
+
+/// How much better than its rival a candidate must score to count, in BIC units: 6 is
+/// "strong evidence" on Kass and Raftery's scale (a likelihood ratio of about 20).
+pub const STRONG_EVIDENCE: f64 = 6.0;
+
+/// A candidate judged on the held-out trials of one set.
+struct Judged {
+    /// MSE per axis before, mm^2.
+    mse0: f64,
+    /// After.
+    mse: f64,
+    /// BIC-like score against the surrogate as it is.
+    score: f64,
+    /// Effective number of independent held-out samples (samples over the window length).
+    n_eff: f64,
+}
+
+fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
+    let before = ctx.base_of(&ctx.held);
+    let after = if name == "noise" { before.clone() } else { op.predict(ctx, &ctx.held) };
+    let sigma = if name == "noise" { p["sigma_mm"].as_f64().unwrap_or(0.0) } else { 0.0 };
+    let (mut s0, mut s1, mut n) = (0.0, 0.0, 0usize);
+    for (j, &i) in ctx.held.iter().enumerate() {
+        let (a, m) = ctx.sse(&[i], &before[j..j + 1]);
+        // The noise is not a correction of the prediction: it explains 2 sigma^2 per sample.
+        let b = if name == "noise" { (a - 2.0 * m as f64 * sigma * sigma).max(0.0) } else { ctx.sse(&[i], &after[j..j + 1]).0 };
+        s0 += a;
+        s1 += b;
+        n += m;
+    }
+    let (mse0, mse) = (s0 / (2 * n) as f64, s1 / (2 * n) as f64);
+    let n_eff = (n as f64 / ctx.correlation_samples).max(1.0);
+    let score = n_eff * (mse.max(1e-300) / mse0).ln() + *k as f64 * n_eff.ln();
+    Judged { mse0, mse, score, n_eff }
+}
+
+/// Run every stage: the whole diagnosis of `logs` (name, parsed log) with `model`, against
+/// the `reference` logs if given (see [`Diagnoser::new`]).
+pub fn diagnose(
+    model: &Surrogate,
+    logs: &[(String, TrialLog)],
+    reference: Option<&[(String, TrialLog)]>,
+    cfg: DiagnoseConfig,
+) -> Result<Diagnosis, DiagnoseError> {
+    let trials = check_inputs(model, logs)?;
+    let reference = match reference {
+        Some(r) => Some(check_inputs(model, r).map_err(|e| DiagnoseError(format!("reference logs: {e}")))?),
+        None => None,
+    };
+    let mut d = Diagnoser::new(Predictor::new(model), trials, reference, cfg);
+    while d.step() {}
+    Ok(d.finish())
+}
+
+/// The surrogate's RMSE (mm) on the trials [`split`] holds out of `logs` (the "before" of a
+/// diagnosis of logs with as many trials).
+pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &DiagnoseConfig) -> f64 {
+    let (_, held) = split(logs.len(), cfg);
+    let trials: Vec<Trial> = held.iter().map(|&i| Trial::of(&logs[i].0, &logs[i].1)).collect();
+    let pred = Predictor::new(model).predict(&trials.iter().map(|t| t.cmd_deg.clone()).collect::<Vec<_>>());
+    let (mut s, mut n) = (0.0, 0usize);
+    for (t, p) in trials.iter().zip(&pred) {
+        for (o, q) in t.obs_mm.iter().zip(p) {
+            s += (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2);
+            n += 2;
+        }
+    }
+    (s / n.max(1) as f64).sqrt()
+}
+
+/// Median sampling interval, s.
+fn median_interval_s(trials: &[Trial]) -> f64 {
+    let mut dts: Vec<f64> = trials.iter().flat_map(|t| t.t_s.windows(2).map(|w| w[1] - w[0])).collect();
+    if dts.is_empty() {
+        return 0.1;
+    }
+    dts.sort_by(f64::total_cmp);
+    dts[dts.len() / 2]
+}
+
+/// The tracker's white noise (mm per axis) from the logs alone: over pairs of consecutive
+/// samples whose windows hold one command throughout (so the surrogate predicts the same tip
+/// for both), half the mean squared change of the tracked tip.
+pub fn white_noise_mm(ctx: &Context, idx: &[usize]) -> f64 {
+    let (mut s, mut n) = (0.0, 0usize);
+    for &i in idx {
+        let t = &ctx.trials[i];
+        let mut run = 0usize;
+        for k in 0..t.len() {
+            run = if k > 0 && t.cmd_deg[k] == t.cmd_deg[k - 1] { run + 1 } else { 1 };
+            if run > WINDOW {
+                let (a, b) = (t.obs_mm[k], t.obs_mm[k - 1]);
+                s += (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+                n += 2;
+            }
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        (s / n as f64 / 2.0).sqrt()
+    }
+}

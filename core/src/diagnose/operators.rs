@@ -1,0 +1,169 @@
+//! The candidate effects as small parametric operators, generic rather than the twin's code.
+//!
+//! Command operators act on a servo's logged sequence before the surrogate sees it (a servo
+//! effect on Servo1 moves Servo2 with it: the two are coupled mechanically):
+//! - latency `d`: `u'(t) = u(t - d)`, linearly interpolated, held at the first sample before it;
+//! - gear play (backlash) of total width `w`: `z_k = clamp(z_{k-1}, u_k - w/2, u_k + w/2)`;
+//! - dead band of half-width `b`: `z_k = u_k` if `|u_k - z_{k-1}| > b`, else `z_{k-1}`;
+//! - gain `g` about the servo's mid-range `c`: `c + (1 + g)(u - c)`; offset `o`: `u + o`;
+//! - Prandtl-Ishlinskii hysteresis: `u + sum_i a_i (play_{r_i}(u) - u)` over fixed thresholds.
+//!
+//! Position operators act on the predicted tip `p` (mm) after the surrogate. Each is linear in
+//! its parameters given a centre, so it is fitted by least squares ([`features`]):
+//! - camera offset `b`: `p + b`;
+//! - camera scale `s` about a centre `c`: `c + (1 + s)(p - c)`, i.e. `p + s p + b` with `b = -s c`;
+//! - camera rotation `th` about `c`: `c + R(th)(p - c)`, to first order `p + th J p + b`,
+//!   `J` the quarter turn, `c = J b / th`;
+//! - radial lens distortion about `c`: `p + k (p - c) |p - c|^2` (`k = k1 / f^2` for a
+//!   focal length `f` in plate mm);
+//! - drift: a mapping that changes linearly with session time, `p + t (A p + b)`.
+
+use crate::rig::effects::ServoId;
+
+/// The columns of the logged commands a servo's effect moves: Servo1 moves Servo2 with it.
+fn columns(servo: ServoId) -> &'static [usize] {
+    match servo {
+        ServoId::S1 => &[0, 1],
+        ServoId::S3 => &[2],
+    }
+}
+
+/// The sequence of the servo's own column (Servo1 or Servo3).
+pub fn servo_sequence(cmd: &[[f64; 3]], servo: ServoId) -> Vec<f64> {
+    let c = columns(servo)[0];
+    cmd.iter().map(|u| u[c]).collect()
+}
+
+/// `cmd` with the servo's sequence replaced by `z` (Servo2 follows Servo1's change).
+pub fn with_sequence(cmd: &[[f64; 3]], servo: ServoId, z: &[f64]) -> Vec<[f64; 3]> {
+    let cols = columns(servo);
+    cmd.iter()
+        .zip(z)
+        .map(|(u, &z)| {
+            let mut v = *u;
+            let d = z - u[cols[0]];
+            for &c in cols {
+                v[c] += d;
+            }
+            v
+        })
+        .collect()
+}
+
+/// A play operator of total width `w` (deg) over `u`, starting at rest on the first value.
+pub fn play(u: &[f64], w: f64) -> Vec<f64> {
+    let r = 0.5 * w;
+    let mut z = u.first().copied().unwrap_or(0.0);
+    u.iter()
+        .map(|&x| {
+            z = z.clamp(x - r, x + r);
+            z
+        })
+        .collect()
+}
+
+/// A dead band of half-width `b` (deg): a new value closer than `b` to the held one is ignored.
+pub fn deadband(u: &[f64], b: f64) -> Vec<f64> {
+    let mut z = u.first().copied().unwrap_or(0.0);
+    u.iter()
+        .map(|&x| {
+            if (x - z).abs() > b {
+                z = x;
+            }
+            z
+        })
+        .collect()
+}
+
+/// Every column delayed by `d_s` seconds: `u(t - d)`, linear between samples, the first
+/// sample's value before it.
+pub fn delay(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64) -> Vec<[f64; 3]> {
+    let mut j = 0;
+    t_s.iter()
+        .map(|&t| {
+            let tq = t - d_s;
+            if tq <= t_s[0] {
+                return cmd[0];
+            }
+            while j + 1 < t_s.len() && t_s[j + 1] <= tq {
+                j += 1;
+            }
+            if j + 1 >= t_s.len() {
+                return cmd[j];
+            }
+            let a = (tq - t_s[j]) / (t_s[j + 1] - t_s[j]);
+            core::array::from_fn(|c| cmd[j][c] + a * (cmd[j + 1][c] - cmd[j][c]))
+        })
+        .collect()
+}
+
+/// The quarter turn `J p = (-p_y, p_x)`.
+pub fn quarter_turn(p: [f64; 2]) -> [f64; 2] {
+    [-p[1], p[0]]
+}
+
+/// The regressors of a position operator at one sample: the operator's correction is
+/// `sum_j theta_j f_j`, each `f_j` a 2-vector, for the predicted tip `p` (mm), session time
+/// `t_s` and, for the distortion, a centre `c`.
+pub fn features(kind: PositionKind, p: [f64; 2], t_s: f64, c: [f64; 2]) -> Vec<[f64; 2]> {
+    const EX: [f64; 2] = [1.0, 0.0];
+    const EY: [f64; 2] = [0.0, 1.0];
+    match kind {
+        PositionKind::Offset => vec![EX, EY],
+        PositionKind::Scale => vec![p, EX, EY],
+        PositionKind::Rotation => vec![quarter_turn(p), EX, EY],
+        PositionKind::Distortion => {
+            let d = [p[0] - c[0], p[1] - c[1]];
+            let r2 = d[0] * d[0] + d[1] * d[1];
+            vec![[d[0] * r2, d[1] * r2]]
+        }
+        PositionKind::Drift => {
+            let h = t_s / 3600.0;
+            vec![[h * p[0], 0.0], [h * p[1], 0.0], [0.0, h * p[0]], [0.0, h * p[1]], [h, 0.0], [0.0, h]]
+        }
+    }
+}
+
+/// The position operators of the library.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PositionKind {
+    /// Camera offset.
+    Offset,
+    /// Camera scale about a centre.
+    Scale,
+    /// Camera rotation about a centre.
+    Rotation,
+    /// Radial lens distortion about a centre.
+    Distortion,
+    /// Linear drift with session time (hours in the regressors).
+    Drift,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn play_lags_by_half_its_width_and_holds_on_reversal() {
+        let u = [0.0, 2.0, 4.0, 3.0, 2.0, 0.0];
+        assert_eq!(play(&u, 2.0), vec![0.0, 1.0, 3.0, 3.0, 3.0, 1.0]);
+        assert_eq!(deadband(&[0.0, 0.5, 1.5, 1.0, 3.0], 1.0), vec![0.0, 0.0, 1.5, 1.5, 3.0]);
+    }
+
+    #[test]
+    fn delay_interpolates_and_holds_the_first_value() {
+        let t = [0.0, 0.1, 0.2, 0.3];
+        let cmd: Vec<[f64; 3]> = (0..4).map(|k| [k as f64, 0.0, 10.0 * k as f64]).collect();
+        let d = delay(&t, &cmd, 0.15);
+        assert_eq!(d[0], cmd[0]);
+        assert_eq!(d[1], cmd[0]);
+        assert!((d[2][0] - 0.5).abs() < 1e-12 && (d[3][2] - 15.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn servo1_moves_servo2_with_it() {
+        let cmd = [[-45.0, 135.0, 40.0]];
+        assert_eq!(with_sequence(&cmd, ServoId::S1, &[-40.0]), vec![[-40.0, 140.0, 40.0]]);
+        assert_eq!(with_sequence(&cmd, ServoId::S3, &[42.0]), vec![[-45.0, 135.0, 42.0]]);
+    }
+}

@@ -1,0 +1,108 @@
+//! `catheter diagnose`: where a surrogate's error on real logs lies, which unmodelled effect
+//! causes it, and how far it shrinks once that effect is added.
+
+use anyhow::{anyhow, Context, Result};
+use catheter_core::diagnose::{self, data::Predictor, DiagnoseConfig, Diagnoser, Diagnosis};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Diagnose the sim-to-real gap of a surrogate on trial logs from a rig.
+///
+/// The residual (logged minus predicted) is broken down by what it depends on; then one
+/// candidate per effect of the catalogue (latency, backlash, deadband, gain, offset per servo,
+/// hysteresis, camera offset, scale, rotation and lens distortion about their own centre,
+/// drift, noise) is fitted on half of the trials and judged on the other half, ranked by
+/// held-out error with a penalty per parameter (BIC). The verdict names the winner and its
+/// parameters, or `none` when no candidate beats the surrogate as it is.
+///
+/// Example: catheter collect --out real --protocol test --seed 2 --effects hysteresis,latency
+///          catheter diagnose --model models/lstm.safetensors --real real --report gap.html
+#[derive(clap::Args)]
+pub struct Args {
+    /// Surrogate model file.
+    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
+    model: PathBuf,
+    /// Folder of trial logs from the rig (the paper's CSV, one file per trial; at least 4).
+    #[arg(long, value_name = "DIR")]
+    real: PathBuf,
+    /// Reference logs: trials of the rig the surrogate is known to fit (its own validation
+    /// logs). With them an effect is the cause of the gap only where it explains more of the
+    /// real trials' error than of the reference trials' (a deficit the surrogate has on its
+    /// own rig is not a difference between the rigs), and its parameters are the difference
+    /// of the two fits. Without them such a deficit reads as an effect.
+    #[arg(long, value_name = "DIR")]
+    sim: Option<PathBuf>,
+    /// Seed of the split into fitting and held-out trials.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Focal length of the camera in plate mm, to express lens distortion as a normalised k1.
+    #[arg(long, default_value_t = 83.0)]
+    focal_mm: f64,
+    /// Write the diagnosis as JSON.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Write a self-contained HTML report (inline SVG figures).
+    #[arg(long, value_name = "FILE.html")]
+    report: Option<PathBuf>,
+}
+
+/// Read every trial log of `dir` with its file name.
+pub fn named_logs(dir: &Path) -> Result<Vec<(String, catheter_core::log::TrialLog)>> {
+    let files = crate::check::csv_files(dir)?;
+    if files.is_empty() {
+        anyhow::bail!("{} holds no .csv trial logs", dir.display());
+    }
+    files
+        .iter()
+        .map(|f| {
+            let log = crate::check::read_log(f).map_err(|e| anyhow!(e))?;
+            Ok((f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), log))
+        })
+        .collect()
+}
+
+/// Run a diagnosis with a progress bar, timing each stage.
+pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: DiagnoseConfig, quiet: bool) -> Result<Diagnosis> {
+    let start = Instant::now();
+    let model = crate::lstm::load_model(model_path)?;
+    let logs = named_logs(real)?;
+    let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", real.display()))?;
+    let reference = match sim {
+        Some(dir) => Some(diagnose::check_inputs(&model, &named_logs(dir)?).map_err(|e| anyhow!("{}: {e}", dir.display()))?),
+        None => None,
+    };
+    let mut timings = vec![("read model and logs".to_string(), start.elapsed().as_secs_f64())];
+    let mut d = Diagnoser::new(Predictor::new(&model), trials, reference, cfg);
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(diagnose::STAGES.len() as u64) };
+    bar.set_style(ProgressStyle::with_template("diagnose [{bar:30}] {pos}/{len} {msg} {elapsed}").expect("template").progress_chars("=> "));
+    while let Some(stage) = d.next_stage() {
+        bar.set_message(stage);
+        let t = Instant::now();
+        d.step();
+        timings.push((stage.to_string(), t.elapsed().as_secs_f64()));
+        bar.inc(1);
+    }
+    let t = Instant::now();
+    let mut out = d.finish();
+    bar.finish_and_clear();
+    timings.push(("judge on held-out trials, regions".to_string(), t.elapsed().as_secs_f64()));
+    timings.push(("total".to_string(), start.elapsed().as_secs_f64()));
+    out.timings_s = timings;
+    Ok(out)
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let cfg = DiagnoseConfig { seed: a.seed, focal_mm: a.focal_mm, ..Default::default() };
+    let d = run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg, false)?;
+    print!("{}", diagnose::report::text(&d));
+    if let Some(p) = &a.json {
+        crate::write_json(p, &serde_json::to_value(&d)?)?;
+    }
+    if let Some(p) = &a.report {
+        std::fs::write(p, diagnose::report::html(&d)).with_context(|| format!("writing {}", p.display()))?;
+        println!("report: {}", p.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
