@@ -74,3 +74,9 @@ fn wasm_links_round_trip() {
         assert_eq!(back, s);
     }
 }
+
+#[wasm_bindgen_test]
+fn wasm_diagnosis_is_the_native_one() {
+    // The page's diagnosis runs this code: it must print what `catheter diagnose` prints.
+    assert_eq!(common::small_diagnosis_json(), common::EXPECTED_DIAGNOSIS.trim_end());
+}

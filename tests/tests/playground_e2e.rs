@@ -235,3 +235,65 @@ fn the_playground_in_a_real_browser() {
     shot(&s, "bad-link.png");
     println!("bad links: {} each gave a notice and a working page", bad.len());
 }
+
+/// Write logs as `catheter collect` names them.
+fn write_logs(dir: &std::path::Path, logs: &[catheter_core::log::TrialLog]) {
+    std::fs::create_dir_all(dir).unwrap();
+    for (i, l) in logs.iter().enumerate() {
+        std::fs::write(dir.join(format!("trial_{i:03}.csv")), l.to_csv()).unwrap();
+    }
+}
+
+#[test]
+#[ignore = "needs the built page and chromedriver: cargo xtask test runs it"]
+fn the_diagnosis_in_a_real_browser_is_the_clis() {
+    use catheter_core::protocol::{collect, ProtocolSet};
+    use catheter_core::rig::effects::Effects;
+    let base = serve(env_path("CATHETER_DIST"));
+    let driver = Driver::start().unwrap();
+    let s = driver.session(1400, 2400).unwrap();
+    // A link that runs nothing long, then the example: the twin with a latency of 2 steps.
+    s.goto(&format!("{base}#agent=baseline&plant=twin&task=regulation")).unwrap();
+    s.wait_for("return !!document.getElementById('diagnose-example');", WAIT).unwrap();
+    s.js("const e = document.getElementById('diagnose-effects'); e.value = 'latency:steps=2'; e.dispatchEvent(new Event('change', {bubbles: true}));", vec![]).unwrap();
+    let t0 = Instant::now();
+    let button = s.find("#diagnose-example").unwrap();
+    s.click(&button).unwrap();
+    // The diagnosis runs in a worker: the page answers every poll meanwhile (a busy main
+    // thread would time the WebDriver script out and fail here).
+    s.wait_for("return !!document.getElementById('diagnosis-verdict') || !!document.getElementById('diagnosis-error');", Duration::from_secs(400)).unwrap();
+    let page_s = t0.elapsed().as_secs_f64();
+    let v = s.js("const e = document.getElementById('diagnosis-error'); return {error: e && e.textContent, json: document.getElementById('diagnosis-json').textContent, verdict: document.getElementById('diagnosis-verdict').dataset.verdict};", vec![]).unwrap();
+    assert!(v["error"].is_null(), "{}", v["error"]);
+    let timings = s.js("const n = document.querySelector('#diagnosis-report .note:last-of-type'); return n && n.textContent;", vec![]).unwrap();
+    println!("the page's timings: {timings}");
+    assert_eq!(v["verdict"], "latency");
+    shot(&s, "diagnosis.png");
+    // The CLI on the same logs, written as files.
+    let dir = tempfile::tempdir().unwrap();
+    let n = ProtocolSet::Test.default_trials();
+    write_logs(&dir.path().join("real"), &collect(ProtocolSet::Test, n, 3, &Effects::parse("hysteresis,latency:steps=2").unwrap()));
+    write_logs(&dir.path().join("sim"), &collect(ProtocolSet::Test, n, 2, &Effects::nominal()));
+    let json = dir.path().join("d.json");
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let t1 = Instant::now();
+    let o = std::process::Command::new(env_path("CATHETER_BIN"))
+        .current_dir(root)
+        .args(["diagnose", "--real"])
+        .arg(dir.path().join("real"))
+        .arg("--sim")
+        .arg(dir.path().join("sim"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let native_s = t1.elapsed().as_secs_f64();
+    let mut cli: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let mut page: Value = serde_json::from_str(v["json"].as_str().unwrap()).unwrap();
+    for d in [&mut cli, &mut page] {
+        d.as_object_mut().unwrap().remove("timings_s");
+    }
+    assert_eq!(page, cli, "the page's diagnosis is the CLI's");
+    println!("diagnosis of 50 + 50 trials: {page_s:.1} s in Chromium (from the click, logs made on the twin included), {native_s:.1} s for catheter diagnose (debug build)");
+}

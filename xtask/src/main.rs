@@ -217,7 +217,7 @@ const NATIVE: [&str; 5] = ["--workspace", "--exclude", "web", "--exclude", "xtas
 fn e2e_suite() -> Result<Command> {
     let dist = build_page()?;
     let mut c = cargo();
-    c.arg("test").args(NATIVE).args(["--test", "playground_e2e", "--", "--ignored", "--nocapture"])
+    c.arg("test").args(NATIVE).args(["--test", "playground_e2e", "--", "--ignored", "--nocapture", "--test-threads=1"])
         .env("CATHETER_DIST", &dist)
         .env("CATHETER_BIN", target_dir().join("debug").join("catheter"))
         .env("E2E_OUT", target_dir().join("e2e"));
@@ -234,7 +234,9 @@ fn build_page() -> Result<PathBuf> {
     let dist = workspace_root().join("dist");
     std::fs::create_dir_all(dist.join("pkg")).map_err(|e| e.to_string())?;
     run(Command::new("wasm-bindgen").arg("--target").arg("web").arg("--no-typescript").arg("--out-dir").arg(dist.join("pkg")).arg(&wasm))?;
-    std::fs::copy("index.html", dist.join("index.html")).map_err(|e| format!("copying index.html: {e}"))?;
+    for file in ["index.html", "worker.js"] {
+        std::fs::copy(file, dist.join(file)).map_err(|e| format!("copying {file}: {e}"))?;
+    }
     optimise_wasm(&dist.join("pkg").join("web_bg.wasm"));
     print_bundle_size(&dist.join("pkg"));
     Ok(dist)

@@ -5,10 +5,11 @@
 //! `p'(k) ~ p(k) + J_s(k) Delta_s(k)`, where `J_s(k)` (mm/deg) is the response at sample `k`
 //! to the servo's whole window shifted by one degree (central differences, two extra runs per
 //! servo) and `Delta_s(k)` the operator's change of that servo's command at `k`. A grid over
-//! the linearised objective finds the basin; a golden-section search on the exact surrogate
-//! polishes the parameter. Position operators are linear in their parameters and fitted by
+//! the linearised objective finds the basin (and, for a servo effect, the servo); a
+//! golden-section search on the exact surrogate polishes the parameter. Position operators are linear in their parameters and fitted by
 //! least squares. Every candidate is then judged by its exact error on the held-out trials.
 
+use super::sq;
 use super::data::{Predictor, Trial};
 use super::operators::{self, PositionKind};
 use crate::rig::effects::ServoId;
@@ -79,7 +80,7 @@ impl Context {
         let mut n = 0;
         for (&i, p) in idx.iter().zip(pred) {
             for (o, q) in self.trials[i].obs_mm.iter().zip(p) {
-                s += (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2);
+                s += sq(o[0] - q[0]) + sq(o[1] - q[1]);
                 n += 1;
             }
         }
@@ -276,7 +277,7 @@ fn linear_sse(ctx: &Context, change: impl Fn(&Trial) -> [Vec<f64>; 2]) -> f64 {
                     q = [q[0] + j[0] * dk, q[1] + j[1] * dk];
                 }
             }
-            s += (t.obs_mm[k][0] - q[0]).powi(2) + (t.obs_mm[k][1] - q[1]).powi(2);
+            s += sq(t.obs_mm[k][0] - q[0]) + sq(t.obs_mm[k][1] - q[1]);
         }
     }
     s
@@ -302,8 +303,8 @@ fn command_delta(kind: CommandKind, servo: Option<ServoId>, theta: f64, mid_deg:
     }
 }
 
-/// Fit a one-parameter command operator: the linearised grid, then the exact golden section.
-pub fn fit_command(ctx: &Context, kind: CommandKind, servo: Option<ServoId>) -> (Operator, f64) {
+/// The linearised grid search of a one-parameter command operator: (linearised SSE, parameter).
+pub fn linear_fit(ctx: &Context, kind: CommandKind, servo: Option<ServoId>) -> (f64, f64) {
     let mid_deg = servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0);
     let (lo, hi, step) = kind.grid();
     let n = ((hi - lo) / step).round() as usize;
@@ -315,11 +316,28 @@ pub fn fit_command(ctx: &Context, kind: CommandKind, servo: Option<ServoId>) -> 
             best = (s, theta);
         }
     }
+    best
+}
+
+/// Polish a linearised fit with a golden-section search on the exact surrogate, within one
+/// grid step of it.
+pub fn polish(ctx: &Context, kind: CommandKind, servo: Option<ServoId>, theta0: f64) -> Operator {
+    let mid_deg = servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0);
+    let (lo, hi, step) = kind.grid();
     let op = |theta: f64| Operator::Command { kind, servo, theta, mid_deg };
     let exact = |theta: f64| ctx.sse(&ctx.fit, &op(theta).predict(ctx, &ctx.fit)).0;
-    let (a, b) = ((best.1 - step).max(lo), (best.1 + step).min(hi));
-    let theta = golden(a, b, POLISH_ITERATIONS, exact);
-    (op(theta), exact(theta))
+    op(golden((theta0 - step).max(lo), (theta0 + step).min(hi), POLISH_ITERATIONS, exact))
+}
+
+/// Fit a command operator on the servo (or, for the latency, all servos) where its
+/// linearised fit is best, then polish it.
+pub fn fit_command(ctx: &Context, kind: CommandKind, servos: &[Option<ServoId>]) -> Operator {
+    let (servo, (_, theta)) = servos
+        .iter()
+        .map(|&s| (s, linear_fit(ctx, kind, s)))
+        .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0))
+        .expect("at least one servo");
+    polish(ctx, kind, servo, theta)
 }
 
 /// Golden-section search for the minimum of `f` on `[a, b]`; the best point seen.
@@ -443,7 +461,7 @@ pub fn fit_position(ctx: &Context, kind: PositionKind) -> Operator {
             let t = &ctx.trials[i];
             for k in 0..t.len() {
                 let q = position_corrected(kind, &theta, c, ctx.base[i][k], t.t_s[k]);
-                s += (t.obs_mm[k][0] - q[0]).powi(2) + (t.obs_mm[k][1] - q[1]).powi(2);
+                s += sq(t.obs_mm[k][0] - q[0]) + sq(t.obs_mm[k][1] - q[1]);
             }
         }
         (theta, s)

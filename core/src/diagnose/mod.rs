@@ -237,6 +237,11 @@ fn params(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
     pairs.iter().map(|(k, v)| (k.to_string(), serde_json::json!(round6(*v)))).collect()
 }
 
+/// `x * x` (not `powi`, whose result may differ between targets).
+pub(crate) fn sq(x: f64) -> f64 {
+    x * x
+}
+
 fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }
@@ -292,15 +297,7 @@ impl Diagnoser {
 
     fn fit_stage(&self, ctx: &Context, name: &str) -> Fitted {
         let dt = median_interval_s(&ctx.trials);
-        let best_servo = |kind: CommandKind| {
-            let a = fit::fit_command(ctx, kind, Some(ServoId::S1));
-            let b = fit::fit_command(ctx, kind, Some(ServoId::S3));
-            if a.1 <= b.1 {
-                a.0
-            } else {
-                b.0
-            }
-        };
+        let best_servo = |kind: CommandKind| fit::fit_command(ctx, kind, &[Some(ServoId::S1), Some(ServoId::S3)]);
         let command = |op: &Operator, key: &str| -> serde_json::Map<String, serde_json::Value> {
             match op {
                 Operator::Command { servo: Some(s), theta, .. } => params(&[("servo", s.number() as f64), (key, *theta)]),
@@ -310,7 +307,7 @@ impl Diagnoser {
         let name = name.to_string();
         match name.as_str() {
             "latency" => {
-                let (op, _) = fit::fit_command(ctx, CommandKind::Latency, None);
+                let op = fit::fit_command(ctx, CommandKind::Latency, &[None]);
                 let Operator::Command { theta, .. } = op else { unreachable!() };
                 (name, params(&[("s", theta), ("steps", theta / dt)]), 1, op)
             }
@@ -412,7 +409,7 @@ impl Diagnoser {
                     // lacks on its own rig, corrected. The real fit must beat that.
                     let on_real = judge(ctx, rf);
                     let n_eff = j.n_eff;
-                    let gap = n_eff * (j.mse.max(1e-300) / on_real.mse.max(1e-300)).ln() + *k as f64 * n_eff.ln();
+                    let gap = n_eff * libm::log(j.mse.max(1e-300) / on_real.mse.max(1e-300)) + *k as f64 * libm::log(n_eff);
                     e.gap_score = Some(gap);
                     // A parameter of another servo is no reference for this one.
                     let same_servo = p.get("servo") == rf.1.get("servo");
@@ -507,7 +504,7 @@ fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
     }
     let (mse0, mse) = (s0 / (2 * n) as f64, s1 / (2 * n) as f64);
     let n_eff = (n as f64 / ctx.correlation_samples).max(1.0);
-    let score = n_eff * (mse.max(1e-300) / mse0).ln() + *k as f64 * n_eff.ln();
+    let score = n_eff * libm::log(mse.max(1e-300) / mse0) + *k as f64 * libm::log(n_eff);
     Judged { mse0, mse, score, n_eff }
 }
 
@@ -538,7 +535,7 @@ pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &Diagno
     let (mut s, mut n) = (0.0, 0usize);
     for (t, p) in trials.iter().zip(&pred) {
         for (o, q) in t.obs_mm.iter().zip(p) {
-            s += (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2);
+            s += sq(o[0] - q[0]) + sq(o[1] - q[1]);
             n += 2;
         }
     }
@@ -567,7 +564,7 @@ pub fn white_noise_mm(ctx: &Context, idx: &[usize]) -> f64 {
             run = if k > 0 && t.cmd_deg[k] == t.cmd_deg[k - 1] { run + 1 } else { 1 };
             if run > WINDOW {
                 let (a, b) = (t.obs_mm[k], t.obs_mm[k - 1]);
-                s += (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+                s += sq(a[0] - b[0]) + sq(a[1] - b[1]);
                 n += 2;
             }
         }

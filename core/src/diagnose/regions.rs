@@ -3,6 +3,7 @@
 
 use serde::Serialize;
 
+use super::sq;
 use super::data::Trial;
 use crate::surrogate::WINDOW;
 
@@ -146,7 +147,7 @@ fn walk(trials: &[Trial], idx: &[usize], preds: &[&[Vec<[f64; 2]>]], mut f: impl
                 }
             }
             let o = t.obs_mm[k];
-            let e: Vec<f64> = preds.iter().map(|p| (o[0] - p[j][k][0]).powi(2) + (o[1] - p[j][k][1]).powi(2)).collect();
+            let e: Vec<f64> = preds.iter().map(|p| sq(o[0] - p[j][k][0]) + sq(o[1] - p[j][k][1])).collect();
             f(sample_bins(t, k, run, rev_t.map(|r| t.t_s[k] - r)), e);
         }
     }
@@ -246,7 +247,7 @@ pub fn lag_correlation(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) 
                     }
                 }
                 let cov = sxy / n - sx / n * sy / n;
-                let den = ((sxx / n - (sx / n).powi(2)) * (syy / n - (sy / n).powi(2))).sqrt();
+                let den = ((sxx / n - sq(sx / n)) * (syy / n - sq(sy / n))).sqrt();
                 corr.push(if n > 1.0 && den > 0.0 { cov / den } else { 0.0 });
             }
             let (peak, &pc) = corr.iter().enumerate().max_by(|a, b| a.1.abs().total_cmp(&b.1.abs())).expect("lags");

@@ -147,3 +147,26 @@ pub fn shipped_models() -> catheter_core::runner::Models {
 
 /// The table the native build computed.
 pub const EXPECTED_PLAYGROUND: &str = include_str!("../data/playground_fingerprints.txt");
+
+/// Trial logs with names, from the test protocol on the twin with `effects`.
+pub fn named_logs(trials: usize, seed: u64, effects: &str) -> Vec<(String, catheter_core::log::TrialLog)> {
+    let effects = Effects::parse(effects).unwrap();
+    protocol::collect(ProtocolSet::Test, trials, seed, &effects)
+        .into_iter()
+        .enumerate()
+        .map(|(i, l)| (format!("trial_{i:03}.csv"), l))
+        .collect()
+}
+
+/// A small diagnosis (8 trials with a latency of 2 steps, 8 reference trials) as JSON: the
+/// native tests and the browser's must print the same text.
+pub fn small_diagnosis_json() -> String {
+    let model = shipped_models().surrogate;
+    let real = named_logs(8, 3, "hysteresis,latency:steps=2");
+    let reference = named_logs(8, 2, "nominal");
+    let d = catheter_core::diagnose::diagnose(&model, &real, Some(&reference), Default::default()).unwrap();
+    serde_json::to_string_pretty(&d).unwrap()
+}
+
+/// What the native build printed for [`small_diagnosis_json`].
+pub const EXPECTED_DIAGNOSIS: &str = include_str!("../data/diagnosis_small.json");

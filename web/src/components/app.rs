@@ -13,6 +13,7 @@ use yew::prelude::*;
 
 use super::charts::{Charts, MetricsTable, RunView};
 use super::controls::Controls;
+use super::diagnosis::DiagnosisPanel;
 use super::workspace::{Trail, Workspace};
 use crate::run_loop::RunLoop;
 use crate::session::Session;
@@ -336,6 +337,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                 </div>
             </div>
             <Charts runs={views} path={path_task}/>
+            <DiagnosisPanel/>
             <footer>
                 <span id="steps-per-second" data-value={timing.steps_per_second().map(|v| format!("{v:.0}")).unwrap_or_default()}>
                     { timing.steps_per_second().map_or("steps per second: run at max speed to measure".to_string(), |v| format!("{v:.0} env steps per second at max speed ({plant_name})")) }</span>

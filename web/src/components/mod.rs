@@ -1,7 +1,9 @@
 //! The page's Yew function components: the root ([`app`]), the setup panel ([`controls`]), the
-//! workspace view ([`workspace`]) and the paper's figures and tables ([`charts`]).
+//! workspace view ([`workspace`]), the paper's figures and tables ([`charts`]) and the
+//! sim-to-real diagnosis ([`diagnosis`]).
 
 pub mod app;
 pub mod charts;
 pub mod controls;
+pub mod diagnosis;
 pub mod workspace;

@@ -1,0 +1,152 @@
+//! The diagnosis panel: drop trial logs from the rig (and, optionally, reference logs the
+//! surrogate is known to fit), or make example logs on the twin, and see the report
+//! `catheter diagnose --report` writes, computed in the browser (in a Web Worker, by
+//! [`crate::diagnosis`]) with the same code.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use catheter_core::diagnose::report;
+use wasm_bindgen::closure::Closure;
+use wasm_bindgen::JsCast;
+use wasm_bindgen_futures::JsFuture;
+use yew::prelude::*;
+
+use crate::diagnosis::{Answer, Request};
+
+/// What the panel shows.
+#[derive(Clone, PartialEq, Default)]
+enum State {
+    #[default]
+    Idle,
+    Running(String),
+    Done { body: String, json: String },
+    Failed(String),
+}
+
+/// The chosen files of an `<input type=file multiple>`: (name, text).
+async fn read_files(input: Option<web_sys::HtmlInputElement>) -> Result<Vec<(String, String)>, String> {
+    let Some(files) = input.and_then(|i| i.files()) else { return Ok(Vec::new()) };
+    let mut out = Vec::new();
+    for k in 0..files.length() {
+        let Some(f) = files.get(k) else { continue };
+        let name = f.name();
+        let text = JsFuture::from(f.text()).await.map_err(|_| format!("{name}: could not be read"))?;
+        out.push((name.clone(), text.as_string().ok_or_else(|| format!("{name}: not text"))?));
+    }
+    Ok(out)
+}
+
+/// The worker and the closure that hears it (kept alive together).
+type Worker = (web_sys::Worker, Closure<dyn FnMut(web_sys::MessageEvent)>);
+
+/// Send `req` to the worker (started on first use); its messages update `state`.
+fn ask(worker: &Rc<RefCell<Option<Worker>>>, req: &Request, state: UseStateHandle<State>) {
+    let mut slot = worker.borrow_mut();
+    if slot.is_none() {
+        let opts = web_sys::WorkerOptions::new();
+        opts.set_type(web_sys::WorkerType::Module);
+        let w = match web_sys::Worker::new_with_options("worker.js", &opts) {
+            Ok(w) => w,
+            Err(_) => return state.set(State::Failed("this browser cannot start the diagnosis worker (module workers)".into())),
+        };
+        let st = state.clone();
+        let on = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
+            let data = e.data();
+            let get = |k: &str| js_sys::Reflect::get(&data, &k.into()).ok().and_then(|v| v.as_string());
+            if let Some(p) = get("progress") {
+                st.set(State::Running(p));
+            } else if let Some(done) = get("done") {
+                st.set(match serde_json::from_str::<Answer>(&done) {
+                    Ok(Answer::Done { body, json }) => State::Done { body, json },
+                    Ok(Answer::Failed(e)) => State::Failed(e),
+                    Err(e) => State::Failed(format!("the worker's answer: {e}")),
+                });
+            }
+        });
+        w.set_onmessage(Some(on.as_ref().unchecked_ref()));
+        *slot = Some((w, on));
+    }
+    let (w, _) = slot.as_ref().expect("started");
+    let text = serde_json::to_string(req).unwrap_or_default();
+    if w.post_message(&text.into()).is_err() {
+        state.set(State::Failed("could not reach the diagnosis worker".into()));
+    }
+}
+
+/// The diagnosis panel.
+#[function_component(DiagnosisPanel)]
+pub fn diagnosis_panel() -> Html {
+    let state = use_state(State::default);
+    let worker = use_mut_ref(|| None::<Worker>);
+    let real_ref = use_node_ref();
+    let reference_ref = use_node_ref();
+    let effects = use_state(|| "latency".to_string());
+    let on_files = {
+        let (state, worker, real_ref, reference_ref) = (state.clone(), worker.clone(), real_ref.clone(), reference_ref.clone());
+        Callback::from(move |_: MouseEvent| {
+            let (state, worker) = (state.clone(), worker.clone());
+            let real = real_ref.cast::<web_sys::HtmlInputElement>();
+            let reference = reference_ref.cast::<web_sys::HtmlInputElement>();
+            state.set(State::Running("reading the logs".into()));
+            wasm_bindgen_futures::spawn_local(async move {
+                let (real, reference) = match (read_files(real).await, read_files(reference).await) {
+                    (Ok(a), Ok(b)) => (a, b),
+                    (Err(e), _) | (_, Err(e)) => return state.set(State::Failed(e)),
+                };
+                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), example: None };
+                ask(&worker, &req, state);
+            });
+        })
+    };
+    let on_example = {
+        let (state, worker, effects) = (state.clone(), worker.clone(), effects.clone());
+        Callback::from(move |_: MouseEvent| {
+            state.set(State::Running("starting".into()));
+            ask(&worker, &Request { example: Some((*effects).clone()), ..Request::default() }, state.clone());
+        })
+    };
+    let on_effects = {
+        let effects = effects.clone();
+        Callback::from(move |e: Event| {
+            if let Some(i) = e.target().and_then(|t| t.dyn_into::<web_sys::HtmlInputElement>().ok()) {
+                effects.set(i.value());
+            }
+        })
+    };
+    let busy = matches!(*state, State::Running(_));
+    let shown = match &*state {
+        State::Idle => html! {},
+        State::Running(s) => html! { <p id="diagnosis-progress">{format!("diagnosing… {s}")}</p> },
+        State::Failed(e) => html! { <p id="diagnosis-error" class="error">{e.clone()}</p> },
+        State::Done { body, json } => html! {
+            <div id="diagnosis-report">
+                { Html::from_html_unchecked(AttrValue::from(body.clone())) }
+                <pre id="diagnosis-json" hidden=true>{json.clone()}</pre>
+            </div>
+        },
+    };
+    html! {
+        <section class="diagnosis">
+            <style>{report::STYLE}</style>
+            <h2>{"Why does it miss on the rig? Diagnose the sim-to-real gap"}</h2>
+            <p class="lede">{"Give trial logs from your rig (the paper's CSV, one file per trial, at least 4) and, if you have them, reference logs the surrogate is known to fit. \
+                One generic operator per unmodelled effect is fitted on half of the trials and judged on the other half; the verdict names the cause with its parameters, or none. \
+                Nothing leaves the browser; "}<code>{"catheter diagnose --real DIR --sim DIR"}</code>{" gives the same numbers."}</p>
+            <div class="controls">
+                <div class="row">
+                    <label>{"rig logs "}<input id="diagnose-real" type="file" multiple=true accept=".csv" ref={real_ref}/></label>
+                    <label>{"reference logs (optional) "}<input id="diagnose-reference" type="file" multiple=true accept=".csv" ref={reference_ref}/></label>
+                    <button id="diagnose-files" onclick={on_files} disabled={busy}>{"diagnose"}</button>
+                </div>
+                <div class="row">
+                    <span class="label">{"or an example:"}</span>
+                    <label>{"the twin with "}<input id="diagnose-effects" type="text" value={(*effects).clone()} onchange={on_effects}/></label>
+                    <button id="diagnose-example" onclick={on_example} disabled={busy}>{"make logs and diagnose"}</button>
+                    <span class="hint">{"50 test trials with these effects on the nominal twin, against 50 trials of the nominal twin with other commands, as catheter diagnose-bench makes them"}</span>
+                </div>
+            </div>
+            { shown }
+        </section>
+    }
+}
