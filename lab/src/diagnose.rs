@@ -15,7 +15,8 @@ use std::time::Instant;
 /// hysteresis, camera offset, scale, rotation and lens distortion about their own centre,
 /// drift, noise) is fitted on half of the trials and judged on the other half, ranked by
 /// held-out error with a penalty per parameter (BIC). The verdict names the winner and its
-/// parameters, or `none` when no candidate beats the surrogate as it is.
+/// parameters, or `none` when no candidate beats the surrogate as it is. Then the grey box:
+/// the surrogate fine-tuned with the winner in place, against the same fine-tuning without it.
 ///
 /// Example: catheter collect --out real --protocol test --seed 2 --effects hysteresis,latency
 ///          catheter diagnose --model models/lstm.safetensors --real real --report gap.html
@@ -28,10 +29,10 @@ pub struct Args {
     #[arg(long, value_name = "DIR")]
     real: PathBuf,
     /// Reference logs: trials of the rig the surrogate is known to fit (its own validation
-    /// logs). With them an effect is the cause of the gap only where it explains more of the
-    /// real trials' error than of the reference trials' (a deficit the surrogate has on its
-    /// own rig is not a difference between the rigs), and its parameters are the difference
-    /// of the two fits. Without them such a deficit reads as an effect.
+    /// logs). The candidates are fitted there first; the best one that passes is what the
+    /// surrogate lacks on its own rig, and it stays in place while the real logs are
+    /// diagnosed (a deficit of the surrogate is not a difference between the rigs). Without
+    /// them such a deficit reads as an effect.
     #[arg(long, value_name = "DIR")]
     sim: Option<PathBuf>,
     /// Seed of the split into fitting and held-out trials.
@@ -40,6 +41,10 @@ pub struct Args {
     /// Focal length of the camera in plate mm, to express lens distortion as a normalised k1.
     #[arg(long, default_value_t = 83.0)]
     focal_mm: f64,
+    /// Fine-tuning epochs of the grey-box stage (the surrogate fine-tuned on the fitting
+    /// trials with the verdict's operator in place, against the same without it); 0 skips it.
+    #[arg(long, default_value_t = 30)]
+    grey_box_epochs: usize,
     /// Write the diagnosis as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -64,10 +69,11 @@ pub fn named_logs(dir: &Path) -> Result<Vec<(String, catheter_core::log::TrialLo
 }
 
 /// Run a diagnosis with a progress bar, timing each stage.
-pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: DiagnoseConfig, quiet: bool) -> Result<Diagnosis> {
+pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: DiagnoseConfig, grey_box_epochs: usize, quiet: bool) -> Result<Diagnosis> {
     let start = Instant::now();
     let model = crate::lstm::load_model(model_path)?;
     let logs = named_logs(real)?;
+    let cfg_kept = cfg.clone();
     let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", real.display()))?;
     let reference = match sim {
         Some(dir) => Some(diagnose::check_inputs(&model, &named_logs(dir)?).map_err(|e| anyhow!("{}: {e}", dir.display()))?),
@@ -75,19 +81,25 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: Di
     };
     let mut timings = vec![("read model and logs".to_string(), start.elapsed().as_secs_f64())];
     let mut d = Diagnoser::new(Predictor::new(&model), trials, reference, cfg);
-    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(diagnose::STAGES.len() as u64) };
+    let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(d.stages() as u64) };
     bar.set_style(ProgressStyle::with_template("diagnose [{bar:30}] {pos}/{len} {msg} {elapsed}").expect("template").progress_chars("=> "));
     while let Some(stage) = d.next_stage() {
-        bar.set_message(stage);
+        bar.set_message(stage.clone());
         let t = Instant::now();
         d.step();
-        timings.push((stage.to_string(), t.elapsed().as_secs_f64()));
+        timings.push((stage, t.elapsed().as_secs_f64()));
         bar.inc(1);
     }
     let t = Instant::now();
     let mut out = d.finish();
-    bar.finish_and_clear();
     timings.push(("judge on held-out trials, regions".to_string(), t.elapsed().as_secs_f64()));
+    if grey_box_epochs > 0 {
+        bar.set_message("grey box: fine-tuning with and without the operator");
+        let t = Instant::now();
+        out.grey_box = Some(diagnose::grey_box::grey_box(&model, &logs, &out, &cfg_kept, grey_box_epochs).map_err(|e| anyhow!(e))?);
+        timings.push(("grey box (two fine-tunings)".to_string(), t.elapsed().as_secs_f64()));
+    }
+    bar.finish_and_clear();
     timings.push(("total".to_string(), start.elapsed().as_secs_f64()));
     out.timings_s = timings;
     Ok(out)
@@ -95,7 +107,7 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: Di
 
 pub fn run(a: Args) -> Result<ExitCode> {
     let cfg = DiagnoseConfig { seed: a.seed, focal_mm: a.focal_mm, ..Default::default() };
-    let d = run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg, false)?;
+    let d = run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg, a.grey_box_epochs, false)?;
     print!("{}", diagnose::report::text(&d));
     if let Some(p) = &a.json {
         crate::write_json(p, &serde_json::to_value(&d)?)?;

@@ -23,7 +23,7 @@ use std::time::Instant;
 /// its score: is the withheld effect the verdict, is its fitted parameter within 25 % of the
 /// truth, how much of the gap (the held-out MSE above the surrogate's own on the same commands
 /// without the effect) does it remove. Also the null case (nothing withheld: `none`) and
-/// pairs (both in the top three).
+/// pairs (both among the first three effects named, round after round).
 #[derive(clap::Args)]
 pub struct Args {
     /// The surrogate (trained on the nominal twin).
@@ -138,12 +138,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let t = Instant::now();
         let d: Diagnosis = diagnose::diagnose(model, &real, Some(reference), cfg.clone()).map_err(|e| anyhow!(e))?;
         diag_s.push(t.elapsed().as_secs_f64());
-        let floor_rmse = diagnose::held_rmse_mm(model, &floor, &cfg);
+        let prior: Vec<_> = d.reference_correction.iter().map(|c| c.operator.clone()).collect();
+        let floor_rmse = diagnose::held_rmse_mm(model, &floor, &cfg, prior);
+        let named_all: Vec<&str> = std::iter::once(d.verdict.as_str()).chain(d.further.iter().map(|e| e.name.as_str())).collect();
         let mut per_effect = Vec::new();
         for w in &c.withheld {
-            let fit = d.effects.iter().find(|e| e.name == w.name()).expect("every effect has a candidate");
+            // Its fit in the round that named it, else in the first round.
+            let fit = d.further.iter().find(|e| e.name == w.name()).or_else(|| d.effects.iter().find(|e| e.name == w.name())).expect("every effect has a candidate");
             let rank = d.effects.iter().position(|e| e.name == w.name()).expect("ranked");
-            let gap = fit.params_gap.clone().unwrap_or_default();
+            let gap = fit.params.clone();
             let checks: Vec<(String, f64, f64)> =
                 truth(w).into_iter().map(|(k, v)| (k.to_string(), gap.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN), v)).collect();
             let param_ok = if checks.is_empty() { None } else { Some(checks.iter().all(|(_, f, t)| (f - t).abs() <= 0.25 * t.abs())) };
@@ -165,7 +168,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let named_ok = match c.withheld.len() {
             0 => d.verdict == "none",
             1 => d.verdict == c.withheld[0].name(),
-            _ => per_effect.iter().all(|p| p["rank"].as_u64().unwrap_or(99) <= 3 && p["passes"].as_bool().unwrap_or(false)),
+            // Both among the first three effects named, round after round.
+            _ => c.withheld.iter().all(|w| named_all.iter().take(3).any(|n| *n == w.name())),
         };
         let first = per_effect.first();
         let fmt_opt = |v: Option<&serde_json::Value>, k: &str| v.and_then(|p| p[k].as_f64()).map(|x| format!("{:.0} %", 100.0 * x)).unwrap_or("-".into());
@@ -173,7 +177,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         table.push_str(&format!(
             "| {label} | {}x | {} | {} | {} | {} | {} | {:.3} -> {:.3} (floor {:.3}) |\n",
             c.magnitude,
-            d.verdict,
+            named_all.join(", then "),
             if named_ok { "yes" } else { "no" },
             first.and_then(|p| p["param_ok"].as_bool()).map(|b| if b { "yes" } else { "no" }).unwrap_or("-"),
             fmt_opt(first, "gap_shrink"),
@@ -187,6 +191,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "magnitude": c.magnitude,
             "effects": c.withheld.iter().map(|e| e.to_string()).collect::<Vec<_>>(),
             "verdict": d.verdict,
+            "named_in_rounds": named_all,
             "params": d.verdict_params,
             "shrink": d.effects.first().map(|e| e.shrink),
             "named": named_ok,
@@ -224,7 +229,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         matrices.insert(format!("{m}x"), json!({"labels": names, "counts": mat}));
     }
     let hits = |m: f64| rows.iter().filter(|r| r["magnitude"].as_f64() == Some(m) && !r["withheld"].as_str().unwrap_or("").contains('+') && r["withheld"] != "none" && r["named"] == true).count();
-    println!("| withheld | magnitude | verdict | named | parameter within 25 % | gap removed | fitted (real minus reference) | held-out RMSE before -> after, mm |");
+    println!("| withheld | magnitude | verdict | named | parameter within 25 % | gap removed | fitted | held-out RMSE before -> after, mm |");
     println!("|---|---|---|---|---|---|---|---|");
     print!("{table}");
     print!("{text}");

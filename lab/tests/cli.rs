@@ -211,3 +211,59 @@ fn eval_prints_the_link_of_an_episode_and_run_replays_it() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("warning: link 'colour=red': unknown key"));
     assert!(String::from_utf8_lossy(&o.stdout).contains("reached"));
 }
+
+#[test]
+fn diagnose_names_a_latency_writes_json_and_report_and_refuses_bad_logs() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    for (name, seed, effects) in [("real", "3", "hysteresis,latency:steps=2"), ("sim", "2", "nominal")] {
+        let o = catheter().args(["collect", "--protocol", "test", "--trials", "24", "--seed", seed, "--effects", effects, "--out"]).arg(p(name)).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    // A spreadsheet's byte-order mark on one log is read, not refused.
+    let first = p("real").join("trial_000_sweep-up-30dps_s3-fixed-80.csv");
+    let first = if first.exists() { first } else { std::fs::read_dir(p("real")).unwrap().map(|e| e.unwrap().path()).find(|f| f.extension().is_some_and(|x| x == "csv")).unwrap() };
+    let text = std::fs::read_to_string(&first).unwrap();
+    std::fs::write(&first, format!("\u{feff}{text}")).unwrap();
+    let o = catheter()
+        .current_dir(root)
+        .args(["diagnose", "--real"])
+        .arg(p("real"))
+        .arg("--sim")
+        .arg(p("sim"))
+        .args(["--grey-box-epochs", "2", "--json"])
+        .arg(p("d.json"))
+        .arg("--report")
+        .arg(p("d.html"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("verdict: latency"), "{stdout}");
+    let d: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("d.json")).unwrap()).unwrap();
+    assert_eq!(d["verdict"], "latency");
+    assert!((d["verdict_params"]["steps"].as_f64().unwrap() - 2.0).abs() < 0.5);
+    for key in ["baseline_rmse_mm", "regions", "effects", "verdict_params", "grey_box"] {
+        assert!(!d[key].is_null(), "{key}");
+    }
+    let e0 = &d["effects"][0];
+    assert!(e0["name"] == "latency" && e0["shrink"].as_f64().unwrap() > 0.5 && e0["params"].is_object() && e0["rmse_after_mm"].is_number());
+    let html = std::fs::read_to_string(p("d.html")).unwrap();
+    assert!(html.starts_with("<!doctype html>") && html.contains("<svg") && html.contains("data-verdict=\"latency\"") && !html.contains("<script"));
+
+    // Too few trials, and a log of another layout: an error naming the file, no verdict.
+    let few = p("few");
+    std::fs::create_dir(&few).unwrap();
+    for f in std::fs::read_dir(p("sim")).unwrap().map(|e| e.unwrap().path()).filter(|f| f.extension().is_some_and(|x| x == "csv")).take(3) {
+        std::fs::copy(&f, few.join(f.file_name().unwrap())).unwrap();
+    }
+    let o = catheter().current_dir(root).args(["diagnose", "--real"]).arg(&few).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("3 trial log(s): a diagnosis needs at least 4"), "{err}");
+    std::fs::write(few.join("wide.csv"), "timestamp,Servo1,Servo2,Servo3,X,Y,Z\n0,-45,135,40,15,0,1\n").unwrap();
+    let o = catheter().current_dir(root).args(["diagnose", "--real"]).arg(&few).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("wide.csv:1: expected 6 columns (timestamp,Servo1,Servo2,Servo3,X,Y), found 7"), "{err}");
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("verdict"));
+}

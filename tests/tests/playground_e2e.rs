@@ -292,7 +292,10 @@ fn the_diagnosis_in_a_real_browser_is_the_clis() {
     let mut cli: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let mut page: Value = serde_json::from_str(v["json"].as_str().unwrap()).unwrap();
     for d in [&mut cli, &mut page] {
+        // Where the time went differs; the grey box is the CLI's second stage (the page does
+        // not train).
         d.as_object_mut().unwrap().remove("timings_s");
+        d.as_object_mut().unwrap().remove("grey_box");
     }
     assert_eq!(page, cli, "the page's diagnosis is the CLI's");
     println!("diagnosis of 50 + 50 trials: {page_s:.1} s in Chromium (from the click, logs made on the twin included), {native_s:.1} s for catheter diagnose (debug build)");

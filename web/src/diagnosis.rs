@@ -82,10 +82,10 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str)) -> Result<(String
     let mut k = 0;
     while let Some(stage) = d.next_stage() {
         k += 1;
-        progress(&format!("{k}/{}: {stage}", diagnose::STAGES.len()));
+        progress(&format!("{k}/{}: {stage}", d.stages()));
         let t = now_s();
         d.step();
-        timings.push((stage.to_string(), now_s() - t));
+        timings.push((stage, now_s() - t));
     }
     let t = now_s();
     let mut out = d.finish();

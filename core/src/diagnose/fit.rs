@@ -37,6 +37,10 @@ pub struct Context {
     /// The surrogate's residual's integrated autocorrelation time on the held-out trials,
     /// samples: how many samples make one independent one.
     pub correlation_samples: f64,
+    /// Operators always in place after the candidate: effects named in earlier rounds, then
+    /// what the surrogate lacks on its own rig (fitted on reference logs). Commands pass them
+    /// in this order; predicted positions in the reverse one.
+    pub prior: Vec<Operator>,
 }
 
 
@@ -47,10 +51,12 @@ pub fn mid_range_deg(p: &Predictor, s: ServoId) -> f64 {
 }
 
 impl Context {
-    /// Predict every trial and the response to each servo.
-    pub fn new(predictor: Predictor, trials: Vec<Trial>, fit: Vec<usize>, held: Vec<usize>) -> Self {
+    /// Predict every trial and the response to each servo, with `prior` in place.
+    pub fn new(predictor: Predictor, trials: Vec<Trial>, fit: Vec<usize>, held: Vec<usize>, prior: Vec<Operator>) -> Self {
+        let all: Vec<usize> = (0..trials.len()).collect();
         let cmds: Vec<Vec<[f64; 3]>> = trials.iter().map(|t| t.cmd_deg.clone()).collect();
-        let base = predictor.predict(&cmds);
+        let mut ctx = Context { predictor, trials, base: Vec::new(), response: [Vec::new(), Vec::new()], fit, held, correlation_samples: 1.0, prior };
+        ctx.base = ctx.predict_commands(&all, &cmds);
         let response = [ServoId::S1, ServoId::S3].map(|s| {
             let shifted = |d: f64| -> Vec<Vec<[f64; 2]>> {
                 let moved: Vec<Vec<[f64; 3]>> = cmds
@@ -60,7 +66,7 @@ impl Context {
                         operators::with_sequence(c, s, &z)
                     })
                     .collect();
-                predictor.predict(&moved)
+                ctx.predict_commands(&all, &moved)
             };
             let (up, down) = (shifted(JACOBIAN_STEP_DEG), shifted(-JACOBIAN_STEP_DEG));
             up.iter()
@@ -70,8 +76,31 @@ impl Context {
                 })
                 .collect()
         });
-        let correlation_samples = autocorrelation_samples(&trials, &base, &held);
-        Context { predictor, trials, base, response, fit, held, correlation_samples }
+        ctx.response = response;
+        let white = sq(super::white_noise_mm(&ctx, &ctx.held));
+        ctx.correlation_samples = autocorrelation_samples(&ctx.trials, &ctx.base, &ctx.held, white);
+        ctx
+    }
+
+    /// The surrogate's prediction of trials `idx` from commands `cmds` (one sequence per
+    /// trial of `idx`), with the prior operators in place after them.
+    pub fn predict_commands(&self, idx: &[usize], cmds: &[Vec<[f64; 3]>]) -> Vec<Vec<[f64; 2]>> {
+        let through: Vec<Vec<[f64; 3]>> = idx
+            .iter()
+            .zip(cmds)
+            .map(|(&i, c)| self.prior.iter().fold(c.clone(), |c, op| op.commands(&self.trials[i].t_s, &c).unwrap_or(c)))
+            .collect();
+        let mut pred = self.predictor.predict(&through);
+        for op in self.prior.iter().rev() {
+            if let Operator::Position { kind, theta, centre_mm } = op {
+                for (&i, p) in idx.iter().zip(pred.iter_mut()) {
+                    for (q, &ts) in p.iter_mut().zip(&self.trials[i].t_s) {
+                        *q = position_corrected(*kind, theta, *centre_mm, *q, ts);
+                    }
+                }
+            }
+        }
+        pred
     }
 
     /// Sum of squared errors of `pred` (one per sample of the trials `idx`) and the sample count.
@@ -93,9 +122,11 @@ impl Context {
     }
 }
 
-/// The integrated autocorrelation time `1 + 2 sum_l rho(l)` of the residual (both axes,
-/// each trial's mean removed), summed while `rho(l)` stays above 0.05 (at most 100 lags).
-pub fn autocorrelation_samples(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) -> f64 {
+/// The integrated autocorrelation time `1 + 2 sum_l rho(l)` of the residual's smooth part
+/// (both axes, each trial's mean removed; `rho` normalised by the variance less the tracker's
+/// white variance `white_mm2` per axis, so that white noise does not shorten it), summed while
+/// `rho(l)` stays above 0.05 (at most 100 lags).
+pub fn autocorrelation_samples(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize], white_mm2: f64) -> f64 {
     let res: Vec<Vec<[f64; 2]>> = idx
         .iter()
         .map(|&i| {
@@ -108,7 +139,8 @@ pub fn autocorrelation_samples(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[
     let c = |lag: usize| -> f64 {
         res.iter().map(|r| (lag..r.len()).map(|k| r[k][0] * r[k - lag][0] + r[k][1] * r[k - lag][1]).sum::<f64>()).sum()
     };
-    let c0 = c(0);
+    let samples: usize = res.iter().map(Vec::len).sum();
+    let c0 = c(0) - 2.0 * white_mm2 * samples as f64;
     if c0 <= 0.0 {
         return 1.0;
     }
@@ -143,7 +175,7 @@ impl CommandKind {
     fn grid(self) -> (f64, f64, f64) {
         match self {
             CommandKind::Latency => (0.0, 0.6, 0.025),
-            CommandKind::Backlash => (0.0, 12.0, 0.25),
+            CommandKind::Backlash => (0.0, 20.0, 0.25),
             CommandKind::Deadband => (0.0, 6.0, 0.125),
             CommandKind::Gain => (-25.0, 25.0, 0.5),
             CommandKind::Offset => (-10.0, 10.0, 0.25),
@@ -186,19 +218,19 @@ pub enum Operator {
 }
 
 impl Operator {
-    /// The commands of a trial with the operator in place (command operators only).
-    pub fn commands(&self, t: &Trial) -> Option<Vec<[f64; 3]>> {
+    /// Commands `cmd` at times `t_s` with the operator in place (command operators only).
+    pub fn commands(&self, t_s: &[f64], cmd: &[[f64; 3]]) -> Option<Vec<[f64; 3]>> {
         match self {
             Operator::Command { kind, servo, theta, mid_deg } => Some(match (kind, servo) {
-                (CommandKind::Latency, _) | (_, None) => operators::delay(&t.t_s, &t.cmd_deg, *theta),
+                (CommandKind::Latency, _) | (_, None) => operators::delay(t_s, cmd, *theta),
                 (k, Some(s)) => {
-                    let u = operators::servo_sequence(&t.cmd_deg, *s);
+                    let u = operators::servo_sequence(cmd, *s);
                     let z = command_change(*k, &u, *theta, *mid_deg);
-                    operators::with_sequence(&t.cmd_deg, *s, &z)
+                    operators::with_sequence(cmd, *s, &z)
                 }
             }),
             Operator::Hysteresis { thresholds_deg, weights } => {
-                let mut c = t.cmd_deg.clone();
+                let mut c = cmd.to_vec();
                 for (s, w) in [ServoId::S1, ServoId::S3].into_iter().zip(weights) {
                     let u = operators::servo_sequence(&c, s);
                     let z = pi_sequence(&u, thresholds_deg, w);
@@ -210,7 +242,8 @@ impl Operator {
         }
     }
 
-    /// The prediction of trials `idx` with the operator in place, exactly.
+    /// The prediction of trials `idx` with the operator in place (before the context's prior),
+    /// exactly.
     pub fn predict(&self, ctx: &Context, idx: &[usize]) -> Vec<Vec<[f64; 2]>> {
         match self {
             Operator::Identity => ctx.base_of(idx),
@@ -222,8 +255,9 @@ impl Operator {
                 })
                 .collect(),
             _ => {
-                let cmds: Vec<Vec<[f64; 3]>> = idx.iter().map(|&i| self.commands(&ctx.trials[i]).expect("command operator")).collect();
-                ctx.predictor.predict(&cmds)
+                let cmds: Vec<Vec<[f64; 3]>> =
+                    idx.iter().map(|&i| self.commands(&ctx.trials[i].t_s, &ctx.trials[i].cmd_deg).expect("command operator")).collect();
+                ctx.predict_commands(idx, &cmds)
             }
         }
     }
@@ -414,32 +448,32 @@ fn solve(mut a: Vec<f64>, mut b: Vec<f64>, m: usize) -> Vec<f64> {
     x
 }
 
-/// Fit the Prandtl-Ishlinskii weights of both servos by linearised least squares.
+/// Fit Prandtl-Ishlinskii weights by linearised least squares on each servo, and keep the
+/// servo where they fit best (the other's weights are zero).
 pub fn fit_hysteresis(ctx: &Context, thresholds_deg: &[f64]) -> Operator {
     let m = thresholds_deg.len();
-    let mut rows: Vec<(Vec<f64>, f64)> = Vec::new();
-    for &i in &ctx.fit {
-        let t = &ctx.trials[i];
-        let plays: Vec<Vec<Vec<f64>>> = [ServoId::S1, ServoId::S3]
-            .iter()
-            .map(|&s| {
-                let u = operators::servo_sequence(&t.cmd_deg, s);
-                thresholds_deg.iter().map(|r| operators::play(&u, 2.0 * r).iter().zip(&u).map(|(p, x)| p - x).collect()).collect()
-            })
-            .collect();
-        for k in 0..t.len() {
-            for axis in 0..2 {
-                let mut a = Vec::with_capacity(2 * m);
-                for (si, sp) in plays.iter().enumerate() {
+    let fit_servo = |si: usize, servo: ServoId| -> (Vec<f64>, f64) {
+        let mut rows: Vec<(Vec<f64>, f64)> = Vec::new();
+        for &i in &ctx.fit {
+            let t = &ctx.trials[i];
+            let u = operators::servo_sequence(&t.cmd_deg, servo);
+            let plays: Vec<Vec<f64>> =
+                thresholds_deg.iter().map(|r| operators::play(&u, 2.0 * r).iter().zip(&u).map(|(p, x)| p - x).collect()).collect();
+            for k in 0..t.len() {
+                for axis in 0..2 {
                     let j = ctx.response[si][i][k][axis];
-                    a.extend(sp.iter().map(|d| j * d[k]));
+                    rows.push((plays.iter().map(|d| j * d[k]).collect(), t.obs_mm[k][axis] - ctx.base[i][k][axis]));
                 }
-                rows.push((a, t.obs_mm[k][axis] - ctx.base[i][k][axis]));
             }
         }
-    }
-    let x = least_squares(rows.into_iter(), 2 * m);
-    Operator::Hysteresis { thresholds_deg: thresholds_deg.to_vec(), weights: [x[..m].to_vec(), x[m..].to_vec()] }
+        let x = least_squares(rows.iter().cloned(), m);
+        let sse: f64 = rows.iter().map(|(a, y)| sq(y - a.iter().zip(&x).map(|(a, w)| a * w).sum::<f64>())).sum();
+        (x, sse)
+    };
+    let (w1, s1) = fit_servo(0, ServoId::S1);
+    let (w3, s3) = fit_servo(1, ServoId::S3);
+    let weights = if s1 <= s3 { [w1, vec![0.0; m]] } else { [vec![0.0; m], w3] };
+    Operator::Hysteresis { thresholds_deg: thresholds_deg.to_vec(), weights }
 }
 
 /// Fit a position operator by least squares on the fitting trials; the distortion's centre

@@ -12,13 +12,17 @@
 //!    parameters, `n` the held-out samples over the residual's integrated autocorrelation
 //!    time, since neighbouring samples' errors are not independent). The verdict is the best
 //!    candidate, or `none` when none beats the surrogate as it is by [`STRONG_EVIDENCE`]. With
-//!    reference logs (the surrogate's own rig) the winner must also beat the reference's own
-//!    fit of the same operator on the real trials: what the surrogate lacked already is not a
-//!    difference between the rigs, and the parameters reported are the difference of the fits.
-//! 3. **How far**: the held-out RMSE before and after, overall and per region.
+//!    reference logs (the surrogate's own rig) the candidates are first fitted there, and the
+//!    best one that passes (what the surrogate lacks on its own rig) stays in place while the
+//!    real logs are diagnosed: a deficit of the surrogate is not a difference between rigs.
+//! 3. **How far**: the held-out RMSE before and after, overall and per region; natively, a
+//!    second stage fine-tunes the surrogate with the verdict's operator in place (grey box,
+//!    feature `train`).
 
 pub mod data;
 pub mod fit;
+#[cfg(feature = "train")]
+pub mod grey_box;
 pub mod operators;
 pub mod regions;
 pub mod report;
@@ -43,13 +47,17 @@ pub struct DiagnoseConfig {
     pub held_fraction: f64,
     /// Focal length of the camera in plate mm, to express the distortion as a normalised `k1`.
     pub focal_mm: f64,
-    /// Play half-widths of the Prandtl-Ishlinskii hysteresis operator, deg.
+    /// Play half-widths of the Prandtl-Ishlinskii hysteresis operator (on the servo where it
+    /// fits best), deg.
     pub hysteresis_thresholds_deg: Vec<f64>,
+    /// Most effects named: after each round the winner stays in place and the candidates are
+    /// fitted again on what is left (forward selection), until none passes.
+    pub rounds: usize,
 }
 
 impl Default for DiagnoseConfig {
     fn default() -> Self {
-        DiagnoseConfig { seed: 1, held_fraction: 0.5, focal_mm: 83.0, hysteresis_thresholds_deg: vec![0.5, 1.0, 2.0, 4.0, 8.0] }
+        DiagnoseConfig { seed: 1, held_fraction: 0.5, focal_mm: 83.0, hysteresis_thresholds_deg: vec![1.0, 2.0, 4.0, 8.0], rounds: 3 }
     }
 }
 
@@ -71,17 +79,7 @@ pub struct EffectFit {
     pub shrink: f64,
     /// The BIC-like score relative to the surrogate as it is (negative: better).
     pub score: f64,
-    /// With reference logs: the shrink the same candidate reaches on them.
-    pub reference_shrink: Option<f64>,
-    /// With reference logs: the BIC-like score of the real fit against the reference's fit,
-    /// both on the real held-out trials (negative: the rig differs from the surrogate's own
-    /// rig in this effect by more than refitting explains).
-    pub gap_score: Option<f64>,
-    /// With reference logs: the real fit's parameters minus the reference fit's (what the
-    /// rig adds to what the surrogate already lacked on its own rig).
-    pub params_gap: Option<serde_json::Map<String, serde_json::Value>>,
-    /// Whether it qualifies as the verdict: score below `-STRONG_EVIDENCE` (and, with
-    /// reference logs, gap_score too).
+    /// Whether it qualifies as the verdict: score below `-STRONG_EVIDENCE`.
     pub passes: bool,
     /// The fitted operator.
     #[serde(skip)]
@@ -97,6 +95,9 @@ pub struct Diagnosis {
     pub all_trials_rmse_mm: f64,
     /// With reference logs: the surrogate's held-out RMSE on them, mm.
     pub reference_rmse_mm: Option<f64>,
+    /// With reference logs: what the surrogate lacks on its own rig (the best candidate that
+    /// passes there), kept in place while the real logs are diagnosed; `None` if nothing passed.
+    pub reference_correction: Option<EffectFit>,
     /// Regions, ranked by their share of the squared error (every trial).
     pub regions: Vec<Region>,
     /// The candidates, best first.
@@ -105,6 +106,10 @@ pub struct Diagnosis {
     pub verdict: String,
     /// The winner's parameters (empty for `none`).
     pub verdict_params: serde_json::Map<String, serde_json::Value>,
+    /// Effects named in later rounds, with the earlier ones in place (forward selection): a
+    /// second cause, when the rig has more than one. Their figures are on the residual the
+    /// earlier ones leave.
+    pub further: Vec<EffectFit>,
     /// The residual's correlation with each servo's motion at lags, per axis.
     pub lag_correlation: Vec<regions::LagCorrelation>,
     /// Power of the residual per frequency band.
@@ -124,9 +129,27 @@ pub struct Diagnosis {
     pub config: DiagnoseConfig,
     /// Where the time went: (stage, seconds), filled by front ends that have a clock.
     pub timings_s: Vec<(String, f64)>,
+    /// The grey-box stage, where a front end ran it (`catheter diagnose`; the page does not
+    /// train).
+    pub grey_box: Option<GreyBox>,
     /// A trace for the report: one held-out trial's time, commands, residual before and after.
     #[serde(skip)]
     pub trace: regions::Trace,
+}
+
+/// The grey-box stage's figures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GreyBox {
+    /// The operators in place (the verdict, then the reference's correction).
+    pub operators: Vec<String>,
+    /// Most fine-tuning epochs (Adam at 1e-4, early stopping on 15 % of the fitting trials).
+    pub epochs: usize,
+    /// Held-out RMSE of the fine-tuned surrogate with the operators in place, mm.
+    pub rmse_mm: f64,
+    /// Held-out RMSE of the surrogate fine-tuned the same way without them, mm.
+    pub black_box_rmse_mm: f64,
+    /// Held-out RMSE of the operators on the surrogate as shipped (the diagnosis's "after"), mm.
+    pub operators_only_rmse_mm: f64,
 }
 
 /// Why no diagnosis could be made.
@@ -201,8 +224,8 @@ pub fn split(n: usize, cfg: &DiagnoseConfig) -> (Vec<usize>, Vec<usize>) {
     (f, h)
 }
 
-/// The stages of a diagnosis, so that a front end can show progress and the page can yield
-/// between them.
+/// The candidates' stages, after the first (predicting the trials and the response to each
+/// servo). With reference logs every stage runs on them first.
 pub const STAGES: [&str; 13] = [
     "surrogate and its response",
     "latency",
@@ -219,15 +242,30 @@ pub const STAGES: [&str; 13] = [
     "noise",
 ];
 
-/// A diagnosis in progress: [`Diagnoser::step`] runs one stage of [`STAGES`].
+/// A diagnosis in progress: [`Diagnoser::step`] runs one stage (of [`STAGES`]): on the
+/// reference logs first if given, then on the real ones, round after round.
 pub struct Diagnoser {
     cfg: DiagnoseConfig,
-    inputs: Option<(Predictor, Vec<Trial>, Option<Vec<Trial>>)>,
+    predictor: Predictor,
+    pending: Option<Vec<Trial>>,
+    pending_reference: Option<Vec<Trial>>,
+    /// The first real round's context (the diagnosis's figures come from it).
     ctx: Option<Context>,
+    /// A later round's context.
+    round_ctx: Option<Context>,
     reference: Option<Context>,
+    /// Stage within the current set or round.
     stage: usize,
+    /// `None`: on the reference logs; `Some(r)`: real round `r`.
+    round: Option<usize>,
+    done: bool,
     fits: Vec<Fitted>,
+    first_fits: Vec<Fitted>,
     reference_fits: Vec<Fitted>,
+    correction: Option<EffectFit>,
+    winners: Vec<EffectFit>,
+    reference_rmse_mm: Option<f64>,
+    reference_noise_mm: f64,
 }
 
 /// One stage's fit: name, parameters, parameter count, operator.
@@ -248,51 +286,129 @@ fn round6(v: f64) -> f64 {
 
 impl Diagnoser {
     /// Start a diagnosis of `trials` (from [`check_inputs`]). `reference`: logs of the rig
-    /// the surrogate is known to fit (its own validation logs); with them every candidate is
-    /// also fitted there, and an effect is the gap's cause only where it explains more on the
-    /// real trials than on the reference ones (a deficit the surrogate has on its own rig is
-    /// not a difference between the rigs).
+    /// the surrogate is known to fit (its own validation logs). With them the candidates are
+    /// first fitted there; the best one that passes is what the surrogate lacks on its own
+    /// rig, and it stays in place (after each candidate) while the real logs are diagnosed,
+    /// so that a deficit of the surrogate is not called a difference between the rigs.
     pub fn new(predictor: Predictor, trials: Vec<Trial>, reference: Option<Vec<Trial>>, cfg: DiagnoseConfig) -> Self {
+        let round = if reference.is_some() { None } else { Some(0) };
         Diagnoser {
             cfg,
-            inputs: Some((predictor, trials, reference)),
+            predictor,
+            pending: Some(trials),
+            pending_reference: reference,
             ctx: None,
+            round_ctx: None,
             reference: None,
             stage: 0,
+            round,
+            done: false,
             fits: Vec::new(),
+            first_fits: Vec::new(),
             reference_fits: Vec::new(),
+            correction: None,
+            winners: Vec::new(),
+            reference_rmse_mm: None,
+            reference_noise_mm: 0.0,
         }
     }
 
+    /// The most stages a diagnosis can take (rounds stop early once nothing passes).
+    pub fn stages(&self) -> usize {
+        STAGES.len() * (self.cfg.rounds.max(1) + usize::from(self.pending_reference.is_some() || self.reference.is_some()))
+    }
+
     /// The stage the next [`Self::step`] runs, or `None` when done.
-    pub fn next_stage(&self) -> Option<&'static str> {
-        STAGES.get(self.stage).copied()
+    pub fn next_stage(&self) -> Option<String> {
+        if self.done {
+            return None;
+        }
+        let name = STAGES[self.stage];
+        Some(match self.round {
+            None => format!("reference logs: {name}"),
+            Some(0) => name.to_string(),
+            Some(r) => format!("round {}: {name}", r + 1),
+        })
+    }
+
+    /// The prior operators of real round `r`: earlier winners, then the reference's correction.
+    fn prior(&self) -> Vec<Operator> {
+        self.winners.iter().map(|w| w.operator.clone()).chain(self.correction.iter().map(|c| c.operator.clone())).collect()
     }
 
     /// Run the next stage. Returns false once every stage has run.
     pub fn step(&mut self) -> bool {
-        if self.stage >= STAGES.len() {
+        if self.done {
             return false;
         }
         if self.stage == 0 {
-            let (predictor, trials, reference) = self.inputs.take().expect("stage 0 runs once");
-            if let Some(r) = reference {
-                let (f, h) = split(r.len(), &self.cfg);
-                self.reference = Some(Context::new(predictor.clone(), r, f, h));
-            }
+            let trials = match self.round {
+                None => self.pending_reference.take().expect("the reference set starts once"),
+                Some(0) => self.pending.take().expect("the first round starts once"),
+                Some(_) => self.ctx.as_ref().expect("round 1 ran").trials.clone(),
+            };
             let (f, h) = split(trials.len(), &self.cfg);
-            self.ctx = Some(Context::new(predictor, trials, f, h));
+            let prior = if self.round.is_none() { Vec::new() } else { self.prior() };
+            let ctx = Context::new(self.predictor.clone(), trials, f, h, prior);
+            match self.round {
+                None => self.reference = Some(ctx),
+                Some(0) => self.ctx = Some(ctx),
+                Some(_) => self.round_ctx = Some(ctx),
+            }
         } else {
-            let ctx = self.ctx.as_ref().expect("stage 0 ran");
+            let ctx = match self.round {
+                None => self.reference.as_ref(),
+                Some(0) => self.ctx.as_ref(),
+                Some(_) => self.round_ctx.as_ref(),
+            }
+            .expect("stage 0 ran");
             let fitted = self.fit_stage(ctx, STAGES[self.stage]);
-            self.fits.push(fitted);
-            if let Some(r) = &self.reference {
-                let fitted = self.fit_stage(r, STAGES[self.stage]);
+            if self.round.is_none() {
                 self.reference_fits.push(fitted);
+            } else {
+                self.fits.push(fitted);
             }
         }
         self.stage += 1;
+        if self.stage == STAGES.len() {
+            self.stage = 0;
+            match self.round {
+                None => {
+                    self.choose_correction();
+                    self.round = Some(0);
+                }
+                Some(r) => {
+                    let ctx = if r == 0 { self.ctx.as_ref() } else { self.round_ctx.as_ref() }.expect("the round ran");
+                    let fits = std::mem::take(&mut self.fits);
+                    let winner = rank(ctx, &fits).0.into_iter().find(|e| e.passes && !self.winners.iter().any(|w| w.name == e.name));
+                    if r == 0 {
+                        self.first_fits = fits;
+                    }
+                    match winner {
+                        Some(w) if r + 1 < self.cfg.rounds && w.name != "noise" => {
+                            self.winners.push(w);
+                            self.round = Some(r + 1);
+                        }
+                        Some(w) => {
+                            self.winners.push(w);
+                            self.done = true;
+                        }
+                        None => self.done = true,
+                    }
+                }
+            }
+        }
         true
+    }
+
+    /// After the reference stages: the best passing candidate there becomes the prior.
+    fn choose_correction(&mut self) {
+        let r = self.reference.as_ref().expect("reference stages ran");
+        let all: Vec<usize> = (0..r.trials.len()).collect();
+        self.reference_noise_mm = white_noise_mm(r, &all);
+        let judged = rank(r, &self.reference_fits);
+        self.reference_rmse_mm = Some(judged.1.sqrt());
+        self.correction = judged.0.into_iter().find(|e| e.passes && e.name != "noise");
     }
 
     fn fit_stage(&self, ctx: &Context, name: &str) -> Fitted {
@@ -331,8 +447,9 @@ impl Diagnoser {
                 let Operator::Hysteresis { thresholds_deg, weights } = &op else { unreachable!() };
                 // The loop a full reversal opens: sum_i w_i 2 r_i, per servo.
                 let lw = |w: &[f64]| -> f64 { w.iter().zip(thresholds_deg).map(|(w, r)| 2.0 * w * r).sum() };
-                let p = params(&[("servo1_loop_deg", lw(&weights[0])), ("servo3_loop_deg", lw(&weights[1]))]);
-                let k = 2 * thresholds_deg.len();
+                let on3 = weights[0].iter().all(|w| *w == 0.0);
+                let p = params(&[("servo", if on3 { 3.0 } else { 1.0 }), ("loop_deg", lw(&weights[usize::from(on3)]))]);
+                let k = thresholds_deg.len();
                 (name, p, k, op)
             }
             "camera_offset" | "camera_scale" | "camera_rotation" | "lens_distortion" | "drift" => {
@@ -369,8 +486,11 @@ impl Diagnoser {
                 (name, p, k, op)
             }
             "noise" => {
+                // Beyond the tracker noise of the reference logs (which the surrogate was
+                // trained with): independent noises add in variance.
                 let s = white_noise_mm(ctx, &ctx.fit);
-                (name, params(&[("sigma_mm", s)]), 1, Operator::Identity)
+                let extra = if self.reference.is_none() { s } else { (sq(s) - sq(self.reference_noise_mm)).max(0.0).sqrt() };
+                (name, params(&[("sigma_mm", extra)]), 1, Operator::Identity)
             }
             _ => unreachable!("a stage of STAGES"),
         }
@@ -378,59 +498,9 @@ impl Diagnoser {
 
     /// The diagnosis, once every stage has run.
     pub fn finish(self) -> Diagnosis {
-        assert!(self.stage >= STAGES.len(), "every stage must run first");
-        let ctx = self.ctx.as_ref().expect("stage 0 ran");
-        let real: Vec<Judged> = self.fits.iter().map(|f| judge(ctx, f)).collect();
-        let reference: Option<Vec<Judged>> = self.reference.as_ref().map(|r| self.reference_fits.iter().map(|f| judge(r, f)).collect());
-        let mse0 = real.first().map(|j| j.mse0).unwrap_or(0.0);
-        let mut effects: Vec<EffectFit> = self
-            .fits
-            .iter()
-            .enumerate()
-            .map(|(i, (name, p, k, op))| {
-                let j = &real[i];
-                let mut e = EffectFit {
-                    name: name.clone(),
-                    params: p.clone(),
-                    k: *k,
-                    rmse_after_mm: j.mse.sqrt(),
-                    shrink: 1.0 - (j.mse / mse0).sqrt(),
-                    score: j.score,
-                    reference_shrink: None,
-                    gap_score: None,
-                    params_gap: None,
-                    passes: j.score < -STRONG_EVIDENCE,
-                    operator: op.clone(),
-                };
-                if let (Some(refs), Some(rf)) = (&reference, self.reference_fits.get(i)) {
-                    let r = &refs[i];
-                    e.reference_shrink = Some(1.0 - (r.mse / r.mse0).sqrt());
-                    // The real trials with the reference's fit in place: what the surrogate
-                    // lacks on its own rig, corrected. The real fit must beat that.
-                    let on_real = judge(ctx, rf);
-                    let n_eff = j.n_eff;
-                    let gap = n_eff * libm::log(j.mse.max(1e-300) / on_real.mse.max(1e-300)) + *k as f64 * libm::log(n_eff);
-                    e.gap_score = Some(gap);
-                    // A parameter of another servo is no reference for this one.
-                    let same_servo = p.get("servo") == rf.1.get("servo");
-                    e.params_gap = Some(
-                        p.iter()
-                            .filter(|(key, _)| key.as_str() != "servo" && !key.starts_with("centre"))
-                            .map(|(key, v)| {
-                                let a = v.as_f64().unwrap_or(0.0);
-                                let b = if same_servo { rf.1.get(key).and_then(|v| v.as_f64()).unwrap_or(0.0) } else { 0.0 };
-                                // Independent noises add in variance.
-                                let gap = if name == "noise" { (a * a - b * b).max(0.0).sqrt() } else { a - b };
-                                (key.clone(), serde_json::json!(round6(gap)))
-                            })
-                            .collect(),
-                    );
-                    e.passes = e.passes && gap < -STRONG_EVIDENCE;
-                }
-                e
-            })
-            .collect();
-        effects.sort_by(|a, b| b.passes.cmp(&a.passes).then(a.score.total_cmp(&b.score)));
+        assert!(self.done, "every stage must run first");
+        let ctx = self.ctx.as_ref().expect("the first round ran");
+        let (effects, mse0) = rank(ctx, &self.first_fits);
         let winner = effects.first().filter(|e| e.passes).cloned();
         let all: Vec<usize> = (0..ctx.trials.len()).collect();
         let (sse_all, n_all) = ctx.sse(&all, &ctx.base_of(&all));
@@ -443,21 +513,15 @@ impl Diagnoser {
             .max_by(|&a, &b| ctx.sse(&[ctx.held[a]], &before[a..a + 1]).0.total_cmp(&ctx.sse(&[ctx.held[b]], &before[b..b + 1]).0))
             .expect("held-out trials");
         let trace = regions::Trace::of(&ctx.trials[ctx.held[worst]], &before[worst], &after[worst]);
-        let verdict_params = match &winner {
-            Some(w) => w.params_gap.as_ref().map(|g| {
-                let mut m = w.params.clone();
-                m.extend(g.clone());
-                m
-            }),
-            None => None,
-        };
         Diagnosis {
             baseline_rmse_mm: mse0.sqrt(),
             all_trials_rmse_mm: (sse_all / (2 * n_all) as f64).sqrt(),
-            reference_rmse_mm: reference.as_ref().and_then(|r| r.first()).map(|j| j.mse0.sqrt()),
+            reference_rmse_mm: self.reference_rmse_mm,
+            reference_correction: self.correction.clone(),
             regions,
             verdict: winner.as_ref().map(|w| w.name.clone()).unwrap_or_else(|| "none".into()),
-            verdict_params: verdict_params.or_else(|| winner.as_ref().map(|w| w.params.clone())).unwrap_or_default(),
+            verdict_params: winner.as_ref().map(|w| w.params.clone()).unwrap_or_default(),
+            further: self.winners.iter().skip(1).cloned().collect(),
             effects,
             lag_correlation: regions::lag_correlation(&ctx.trials, &ctx.base, &all),
             spectrum: regions::spectrum(&ctx.trials, &ctx.base, &all),
@@ -468,9 +532,32 @@ impl Diagnoser {
             correlation_samples: ctx.correlation_samples,
             config: self.cfg.clone(),
             timings_s: Vec::new(),
+            grey_box: None,
             trace,
         }
     }
+}
+
+/// Judge every fit on the held-out trials of `ctx`, best first; and the MSE before.
+fn rank(ctx: &Context, fits: &[Fitted]) -> (Vec<EffectFit>, f64) {
+    let judged: Vec<Judged> = fits.iter().map(|f| judge(ctx, f)).collect();
+    let mse0 = judged.first().map(|j| j.mse0).unwrap_or(0.0);
+    let mut effects: Vec<EffectFit> = fits
+        .iter()
+        .zip(&judged)
+        .map(|((name, p, k, op), j)| EffectFit {
+            name: name.clone(),
+            params: p.clone(),
+            k: *k,
+            rmse_after_mm: j.mse.sqrt(),
+            shrink: 1.0 - (j.mse / mse0).sqrt(),
+            score: j.score,
+            passes: j.score < -STRONG_EVIDENCE,
+            operator: op.clone(),
+        })
+        .collect();
+    effects.sort_by(|a, b| b.passes.cmp(&a.passes).then(a.score.total_cmp(&b.score)));
+    (effects, mse0)
 }
 
 /// How much better than its rival a candidate must score to count, in BIC units: 6 is
@@ -485,8 +572,6 @@ struct Judged {
     mse: f64,
     /// BIC-like score against the surrogate as it is.
     score: f64,
-    /// Effective number of independent held-out samples (samples over the window length).
-    n_eff: f64,
 }
 
 fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
@@ -505,7 +590,7 @@ fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
     let (mse0, mse) = (s0 / (2 * n) as f64, s1 / (2 * n) as f64);
     let n_eff = (n as f64 / ctx.correlation_samples).max(1.0);
     let score = n_eff * libm::log(mse.max(1e-300) / mse0) + *k as f64 * libm::log(n_eff);
-    Judged { mse0, mse, score, n_eff }
+    Judged { mse0, mse, score }
 }
 
 /// Run every stage: the whole diagnosis of `logs` (name, parsed log) with `model`, against
@@ -526,20 +611,14 @@ pub fn diagnose(
     Ok(d.finish())
 }
 
-/// The surrogate's RMSE (mm) on the trials [`split`] holds out of `logs` (the "before" of a
-/// diagnosis of logs with as many trials).
-pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &DiagnoseConfig) -> f64 {
-    let (_, held) = split(logs.len(), cfg);
-    let trials: Vec<Trial> = held.iter().map(|&i| Trial::of(&logs[i].0, &logs[i].1)).collect();
-    let pred = Predictor::new(model).predict(&trials.iter().map(|t| t.cmd_deg.clone()).collect::<Vec<_>>());
-    let (mut s, mut n) = (0.0, 0usize);
-    for (t, p) in trials.iter().zip(&pred) {
-        for (o, q) in t.obs_mm.iter().zip(p) {
-            s += sq(o[0] - q[0]) + sq(o[1] - q[1]);
-            n += 2;
-        }
-    }
-    (s / n.max(1) as f64).sqrt()
+/// The surrogate's RMSE (mm) on the trials [`split`] holds out of `logs`, with `prior` in
+/// place (a diagnosis's reference correction): the "before" of a diagnosis of such logs.
+pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &DiagnoseConfig, prior: Vec<Operator>) -> f64 {
+    let (fit, held) = split(logs.len(), cfg);
+    let trials: Vec<Trial> = logs.iter().map(|(n, l)| Trial::of(n, l)).collect();
+    let ctx = Context::new(Predictor::new(model), trials, fit, held, prior);
+    let (s, n) = ctx.sse(&ctx.held, &ctx.base_of(&ctx.held));
+    (s / (2 * n).max(1) as f64).sqrt()
 }
 
 /// Median sampling interval, s.

@@ -153,8 +153,28 @@ pub fn body(d: &Diagnosis) -> String {
         d.samples,
         d.reference_rmse_mm.map(|r| format!("; on the reference logs the surrogate's RMSE is {r:.3} mm")).unwrap_or_default()
     );
-    if d.reference_rmse_mm.is_none() {
-        s.push_str("<p class=\"note\">No reference logs were given: an error the surrogate already makes on its own rig reads here as an effect of the real one.</p>");
+    for (i, e) in d.further.iter().enumerate() {
+        let _ = write!(
+            s,
+            "<p>Then, with the earlier ones in place (round {}): <b class=\"further\">{}</b> {} (held-out RMSE to {:.3} mm).</p>",
+            i + 2,
+            esc(&e.name),
+            esc(&params_text(&e.params)),
+            e.rmse_after_mm
+        );
+    }
+    match (&d.reference_rmse_mm, &d.reference_correction) {
+        (None, _) => s.push_str("<p class=\"note\">No reference logs were given: an error the surrogate already makes on its own rig reads here as an effect of the real one.</p>"),
+        (Some(_), Some(c)) => {
+            let _ = write!(
+                s,
+                "<p class=\"note\">On the reference logs the surrogate already lacks <b>{}</b> {} (it takes their RMSE to {:.3} mm); that stays in place, after each candidate, while the rig's logs are diagnosed.</p>",
+                esc(&c.name),
+                esc(&params_text(&c.params)),
+                c.rmse_after_mm
+            );
+        }
+        (Some(_), None) => s.push_str("<p class=\"note\">On the reference logs no candidate improves the surrogate: it is diagnosed on the rig's logs as it is.</p>"),
     }
     // Ranking.
     let bars: Vec<(String, f64, bool)> = d.effects.iter().map(|e| (e.name.clone(), 100.0 * e.shrink, e.passes)).collect();
@@ -180,9 +200,6 @@ pub fn body(d: &Diagnosis) -> String {
     }
     // Candidates table.
     s.push_str("<h3>Candidates, best first</h3><table id=\"diagnosis-effects\"><tr><th>effect</th><th>parameters (real fit)</th><th>k</th><th>RMSE after, mm</th><th>shrink</th><th>score</th>");
-    if d.reference_rmse_mm.is_some() {
-        s.push_str("<th>shrink on reference</th><th>gap score</th><th>real minus reference</th>");
-    }
     s.push_str("</tr>");
     for e in &d.effects {
         let _ = write!(
@@ -196,9 +213,6 @@ pub fn body(d: &Diagnosis) -> String {
             100.0 * e.shrink,
             e.score
         );
-        if let (Some(r), Some(g)) = (e.reference_shrink, e.gap_score) {
-            let _ = write!(s, "<td>{:.1} %</td><td>{:.1}</td><td>{}</td>", 100.0 * r, g, esc(&e.params_gap.as_ref().map(params_text).unwrap_or_default()));
-        }
         s.push_str("</tr>");
     }
     s.push_str("</table>");
@@ -221,6 +235,20 @@ pub fn body(d: &Diagnosis) -> String {
     let bands: Vec<(String, f64, bool)> = d.spectrum.iter().map(|b| (format!("{:.2}-{:.2} Hz", b.from_hz, b.to_hz), 100.0 * b.power_mm2 / total, false)).collect();
     s.push_str(&bar_chart("Residual power by frequency band", &bands, 440.0));
     s.push_str("</div>");
+    match &d.grey_box {
+        Some(g) => {
+            let _ = write!(
+                s,
+                "<h3>Grey box</h3><p>The surrogate fine-tuned on the fitting trials (at most {} epochs) with {} in place: held-out RMSE <b>{:.3} mm</b>; fine-tuned the same way without: {:.3} mm; the operators alone on the surrogate as it is: {:.3} mm.</p>",
+                g.epochs,
+                esc(&if g.operators.is_empty() { "nothing".to_string() } else { g.operators.join(" and ") }),
+                g.rmse_mm,
+                g.black_box_rmse_mm,
+                g.operators_only_rmse_mm
+            );
+        }
+        None => s.push_str("<p class=\"note\">Grey box (the surrogate fine-tuned with the operator in place): run <code>catheter diagnose</code>; the page does not train.</p>"),
+    }
     if !d.timings_s.is_empty() {
         let t: Vec<String> = d.timings_s.iter().map(|(k, v)| format!("{} {v:.2} s", esc(k))).collect();
         let _ = write!(s, "<p class=\"note\">Time: {}.</p>", t.join(", "));
@@ -249,21 +277,44 @@ pub fn text(d: &Diagnosis) -> String {
     for r in d.regions.iter().filter(|r| r.share > r.sample_share).take(8) {
         let _ = writeln!(s, "  {:<20} {:<22} {:>5.1} % of error, {:>5.1} % of samples, RMSE {:.3} mm", r.by, r.bin, 100.0 * r.share, 100.0 * r.sample_share, r.rmse_mm);
     }
-    if let Some(r) = d.reference_rmse_mm {
-        let _ = writeln!(s, "reference logs: surrogate RMSE {r:.3} mm on their held-out trials");
+    match (d.reference_rmse_mm, &d.reference_correction) {
+        (None, _) => {
+            let _ = writeln!(s, "no reference logs (--sim): an error the surrogate already makes on its own rig reads as an effect");
+        }
+        (Some(r), Some(c)) => {
+            let _ = writeln!(
+                s,
+                "reference logs: surrogate RMSE {r:.3} mm; it already lacks {} {} there ({:.3} mm with it), kept in place below",
+                c.name,
+                params_text(&c.params),
+                c.rmse_after_mm
+            );
+        }
+        (Some(r), None) => {
+            let _ = writeln!(s, "reference logs: surrogate RMSE {r:.3} mm; no candidate improves it there");
+        }
     }
-    let _ = writeln!(s, "\ncandidates, best first (held-out RMSE after; shrink = 1 - after/before; score = BIC against none{}):", if d.reference_rmse_mm.is_some() { "; shrink on the reference; gap score = BIC of the real fit against the reference's fit" } else { "" });
+    let _ = writeln!(s, "\ncandidates, best first (held-out RMSE after; shrink = 1 - after/before; score = BIC against none; * passes):");
     for e in &d.effects {
-        let p: Vec<String> = e.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
-        let r = match (e.reference_shrink, e.gap_score) {
-            (Some(r), Some(t)) => format!(" {:>6.1} % {:>8.1}", 100.0 * r, t),
-            _ => String::new(),
-        };
         let mark = if e.passes { '*' } else { ' ' };
-        let _ = writeln!(s, " {mark}{:<16} {:>7.3} mm {:>6.1} % {:>9.1}{r}  {}", e.name, e.rmse_after_mm, 100.0 * e.shrink, e.score, p.join(" "));
+        let _ = writeln!(s, " {mark}{:<16} {:>7.3} mm {:>6.1} % {:>9.1}  {}", e.name, e.rmse_after_mm, 100.0 * e.shrink, e.score, params_text(&e.params));
     }
     let p: Vec<String> = d.verdict_params.iter().map(|(k, v)| format!("{k}={v}")).collect();
     let _ = writeln!(s, "\nverdict: {} {}", d.verdict, p.join(" "));
+    for (i, e) in d.further.iter().enumerate() {
+        let _ = writeln!(s, "then, with the earlier ones in place (round {}): {} {} (RMSE to {:.3} mm)", i + 2, e.name, params_text(&e.params), e.rmse_after_mm);
+    }
+    if let Some(g) = &d.grey_box {
+        let _ = writeln!(
+            s,
+            "grey box ({} epochs at most): fine-tuned with {} in place {:.3} mm, fine-tuned without {:.3} mm, the operators alone {:.3} mm",
+            g.epochs,
+            if g.operators.is_empty() { "nothing".to_string() } else { g.operators.join(" and ") },
+            g.rmse_mm,
+            g.black_box_rmse_mm,
+            g.operators_only_rmse_mm
+        );
+    }
     if !d.timings_s.is_empty() {
         let t: Vec<String> = d.timings_s.iter().map(|(k, v)| format!("{k} {v:.2} s")).collect();
         let _ = writeln!(s, "time: {}", t.join(", "));

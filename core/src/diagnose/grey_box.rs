@@ -1,0 +1,101 @@
+//! The second stage: the surrogate fine-tuned with the verdict's operator in place (grey box),
+//! against the same fine-tuning without it (black box), both judged on the held-out trials.
+//!
+//! For a command operator the network learns the tracked tip from the operated commands; for
+//! a position operator from the tracked tip with the operator undone to first order
+//! (`y - (T(y) - y)`), and the operator is applied to its outputs. Native only (training).
+
+use super::data::{Predictor, Trial};
+use super::fit::{position_corrected, Operator};
+use super::{split, sq, DiagnoseConfig, DiagnoseError, Diagnosis, GreyBox};
+use crate::log::{Sample, TrialLog};
+use crate::surrogate::train::{fine_tune, Engine, TrainConfig};
+use crate::surrogate::{NetConfig, Surrogate};
+
+/// The chain of operators: commands through each command operator in turn, outputs through
+/// each position operator.
+struct Chain(Vec<Operator>);
+
+impl Chain {
+    fn commands(&self, t: &Trial) -> Vec<[f64; 3]> {
+        let mut c = t.cmd_deg.clone();
+        for op in &self.0 {
+            if let Some(next) = op.commands(&t.t_s, &c) {
+                c = next;
+            }
+        }
+        c
+    }
+    fn forward(&self, p: [f64; 2], t_s: f64) -> [f64; 2] {
+        self.0.iter().fold(p, |q, op| match op {
+            Operator::Position { kind, theta, centre_mm } => position_corrected(*kind, theta, *centre_mm, q, t_s),
+            _ => q,
+        })
+    }
+    /// First-order inverse of [`Self::forward`].
+    fn backward(&self, y: [f64; 2], t_s: f64) -> [f64; 2] {
+        let f = self.forward(y, t_s);
+        [2.0 * y[0] - f[0], 2.0 * y[1] - f[1]]
+    }
+}
+
+fn as_log(t: &Trial, cmds: &[[f64; 3]], targets: &[[f64; 2]]) -> TrialLog {
+    TrialLog {
+        samples: (0..t.len())
+            .map(|k| Sample {
+                t_s: t.t_s[k],
+                servo1_deg: cmds[k][0],
+                servo2_deg: cmds[k][1],
+                servo3_deg: cmds[k][2],
+                x_mm: targets[k][0],
+                y_mm: targets[k][1],
+            })
+            .collect(),
+    }
+}
+
+/// Fine-tune `model` on the fitting trials through `chain` and return its held-out RMSE.
+fn tuned_rmse(model: &Surrogate, trials: &[Trial], fit: &[usize], held: &[usize], chain: &Chain, cfg: &TrainConfig) -> Result<f64, DiagnoseError> {
+    let logs: Vec<TrialLog> = fit
+        .iter()
+        .map(|&i| {
+            let t = &trials[i];
+            let targets: Vec<[f64; 2]> = t.obs_mm.iter().zip(&t.t_s).map(|(y, &ts)| chain.backward(*y, ts)).collect();
+            as_log(t, &chain.commands(t), &targets)
+        })
+        .collect();
+    let (tuned, _) = fine_tune(&logs, model, &NetConfig::default(), cfg, &crate::surrogate::cpu_device().autodiff(), |_| {}).map_err(DiagnoseError)?;
+    let p = Predictor::new(&tuned);
+    let pred = p.predict(&held.iter().map(|&i| chain.commands(&trials[i])).collect::<Vec<_>>());
+    let (mut s, mut n) = (0.0, 0usize);
+    for (&i, pr) in held.iter().zip(&pred) {
+        let t = &trials[i];
+        for k in 0..t.len() {
+            let q = chain.forward(pr[k], t.t_s[k]);
+            s += sq(t.obs_mm[k][0] - q[0]) + sq(t.obs_mm[k][1] - q[1]);
+            n += 2;
+        }
+    }
+    Ok((s / n.max(1) as f64).sqrt())
+}
+
+/// The grey-box stage of diagnosis `d` of `logs` (the same logs, model and settings).
+pub fn grey_box(model: &Surrogate, logs: &[(String, TrialLog)], d: &Diagnosis, cfg: &DiagnoseConfig, epochs: usize) -> Result<GreyBox, DiagnoseError> {
+    let trials = super::check_inputs(model, logs)?;
+    let (fit, held) = split(trials.len(), cfg);
+    let mut ops = Vec::new();
+    let mut names = Vec::new();
+    if let Some(w) = d.effects.iter().find(|e| e.name == d.verdict) {
+        ops.push(w.operator.clone());
+        names.push(w.name.clone());
+    }
+    if let Some(c) = &d.reference_correction {
+        ops.push(c.operator.clone());
+        names.push(format!("{} (reference)", c.name));
+    }
+    let train = TrainConfig { max_epochs: epochs, lr: 1e-4, early_stop_patience: 10, engine: Engine::Fast, seed: cfg.seed, ..TrainConfig::default() };
+    let rmse_mm = tuned_rmse(model, &trials, &fit, &held, &Chain(ops.clone()), &train)?;
+    let black_box_rmse_mm = tuned_rmse(model, &trials, &fit, &held, &Chain(Vec::new()), &train)?;
+    let operators_only_rmse_mm = d.effects.iter().find(|e| e.name == d.verdict).map(|e| e.rmse_after_mm).unwrap_or(d.baseline_rmse_mm);
+    Ok(GreyBox { operators: names, epochs, rmse_mm, black_box_rmse_mm, operators_only_rmse_mm })
+}
