@@ -5,13 +5,14 @@ mod common;
 
 use catheter_core::diagnose::{self, DiagnoseConfig, Diagnosis};
 
-/// Diagnose 24 trials with `effects` on top of the nominal twin (other commands: seed 3)
-/// against 24 reference trials of the nominal twin (seed 2).
+/// Diagnose the 50 test trials with `effects` on top of the nominal twin (other commands:
+/// seed 3) against the 50 reference trials of the nominal twin (seed 2), as the bench does
+/// (with 24 the null case already mistakes the commands' own variation for a play).
 fn diagnosis(effects: &str) -> Diagnosis {
     let model = common::shipped_models().surrogate;
     let list = if effects.is_empty() { "nominal".to_string() } else { format!("hysteresis,{effects}") };
-    let real = common::named_logs(24, 3, &list);
-    let reference = common::named_logs(24, 2, "nominal");
+    let real = common::named_logs(50, 3, &list);
+    let reference = common::named_logs(50, 2, "nominal");
     diagnose::diagnose(&model, &real, Some(&reference), DiagnoseConfig::default()).unwrap()
 }
 

@@ -220,11 +220,23 @@ pub fn run(a: Args) -> Result<ExitCode> {
             };
             mat[i][j] += 1;
         }
-        text.push_str(&format!("\nconfusion at {m}x the default magnitude (rows: withheld, columns: verdict; none = the null case)\n"));
-        let short: Vec<String> = names.iter().map(|n| n.chars().take(6).collect()).collect();
-        text.push_str(&format!("{:<16}{}\n", "", short.iter().map(|s| format!("{s:>7}")).collect::<String>()));
+        let short = |n: &str| match n {
+            "hysteresis" => "hyst",
+            "latency" => "lat",
+            "backlash" => "back",
+            "deadband" => "dead",
+            "camera_offset" => "c.off",
+            "camera_scale" => "c.scale",
+            "camera_rotation" => "c.rot",
+            "lens_distortion" => "lens",
+            other => other,
+        }
+        .to_string();
+        text.push_str(&format!("\nconfusion at {m}x the default magnitude (rows: withheld; columns: verdict; `none` row: the null case)\n\n"));
+        text.push_str(&format!("| withheld | {} |\n|---|{}\n", names.iter().map(|n| short(n)).collect::<Vec<_>>().join(" | "), "---|".repeat(names.len())));
         for (i, row) in mat.iter().enumerate() {
-            text.push_str(&format!("{:<16}{}\n", names[i], row.iter().map(|c| format!("{:>7}", if *c == 0 { ".".to_string() } else { c.to_string() })).collect::<String>()));
+            let cells: Vec<String> = row.iter().enumerate().map(|(j, c)| if *c == 0 { ".".into() } else if i == j { format!("**{c}**") } else { c.to_string() }).collect();
+            text.push_str(&format!("| {} | {} |\n", names[i], cells.join(" | ")));
         }
         matrices.insert(format!("{m}x"), json!({"labels": names, "counts": mat}));
     }

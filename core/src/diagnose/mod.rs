@@ -30,7 +30,7 @@ pub mod report;
 use serde::Serialize;
 
 use crate::log::TrialLog;
-use crate::rig::effects::ServoId;
+use crate::rig::effects::{ServoId, EFFECT_NAMES};
 use crate::rng::Rng;
 use crate::surrogate::{Surrogate, WINDOW};
 use data::{Predictor, Trial};
@@ -224,25 +224,20 @@ pub fn split(n: usize, cfg: &DiagnoseConfig) -> (Vec<usize>, Vec<usize>) {
     (f, h)
 }
 
-/// The candidates' stages, after the first (predicting the trials and the response to each
-/// servo). With reference logs every stage runs on them first.
-pub const STAGES: [&str; 13] = [
-    "surrogate and its response",
-    "latency",
-    "backlash",
-    "deadband",
-    "gain",
-    "offset",
-    "hysteresis",
-    "camera_offset",
-    "camera_scale",
-    "camera_rotation",
-    "lens_distortion",
-    "drift",
-    "noise",
-];
+/// Stages per set of logs and round: the prediction with each servo's response, then one per
+/// effect of the catalogue.
+pub const STAGE_COUNT: usize = 1 + EFFECT_NAMES.len();
 
-/// A diagnosis in progress: [`Diagnoser::step`] runs one stage (of [`STAGES`]): on the
+/// The name of stage `k` (0: predicting the trials; then the effects in the catalogue's order).
+pub fn stage_name(k: usize) -> &'static str {
+    if k == 0 {
+        "surrogate and its response"
+    } else {
+        EFFECT_NAMES[k - 1]
+    }
+}
+
+/// A diagnosis in progress: [`Diagnoser::step`] runs one stage ([`stage_name`]): on the
 /// reference logs first if given, then on the real ones, round after round.
 pub struct Diagnoser {
     cfg: DiagnoseConfig,
@@ -315,7 +310,7 @@ impl Diagnoser {
 
     /// The most stages a diagnosis can take (rounds stop early once nothing passes).
     pub fn stages(&self) -> usize {
-        STAGES.len() * (self.cfg.rounds.max(1) + usize::from(self.pending_reference.is_some() || self.reference.is_some()))
+        STAGE_COUNT * (self.cfg.rounds.max(1) + usize::from(self.pending_reference.is_some() || self.reference.is_some()))
     }
 
     /// The stage the next [`Self::step`] runs, or `None` when done.
@@ -323,7 +318,7 @@ impl Diagnoser {
         if self.done {
             return None;
         }
-        let name = STAGES[self.stage];
+        let name = stage_name(self.stage);
         Some(match self.round {
             None => format!("reference logs: {name}"),
             Some(0) => name.to_string(),
@@ -362,7 +357,7 @@ impl Diagnoser {
                 Some(_) => self.round_ctx.as_ref(),
             }
             .expect("stage 0 ran");
-            let fitted = self.fit_stage(ctx, STAGES[self.stage]);
+            let fitted = self.fit_stage(ctx, stage_name(self.stage));
             if self.round.is_none() {
                 self.reference_fits.push(fitted);
             } else {
@@ -370,7 +365,7 @@ impl Diagnoser {
             }
         }
         self.stage += 1;
-        if self.stage == STAGES.len() {
+        if self.stage == STAGE_COUNT {
             self.stage = 0;
             match self.round {
                 None => {
@@ -492,7 +487,7 @@ impl Diagnoser {
                 let extra = if self.reference.is_none() { s } else { (sq(s) - sq(self.reference_noise_mm)).max(0.0).sqrt() };
                 (name, params(&[("sigma_mm", extra)]), 1, Operator::Identity)
             }
-            _ => unreachable!("a stage of STAGES"),
+            _ => unreachable!("an effect of the catalogue"),
         }
     }
 
