@@ -70,9 +70,9 @@ fn tuned_rmse(model: &Surrogate, trials: &[Trial], fit: &[usize], held: &[usize]
     let (mut s, mut n) = (0.0, 0usize);
     for (&i, pr) in held.iter().zip(&pred) {
         let t = &trials[i];
-        for k in 0..t.len() {
-            let q = chain.forward(pr[k], t.t_s[k]);
-            s += sq(t.obs_mm[k][0] - q[0]) + sq(t.obs_mm[k][1] - q[1]);
+        for ((p, &ts), o) in pr.iter().zip(&t.t_s).zip(&t.obs_mm) {
+            let q = chain.forward(*p, ts);
+            s += sq(o[0] - q[0]) + sq(o[1] - q[1]);
             n += 2;
         }
     }

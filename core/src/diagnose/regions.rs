@@ -277,7 +277,7 @@ pub fn spectrum(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) -> Vec<
         let t = &trials[i];
         let n = t.len();
         for a in 0..2 {
-            let r: Vec<f64> = (0..n).map(|k| t.obs_mm[k][a] - pred[i][k][a]).collect();
+            let r: Vec<f64> = t.obs_mm.iter().zip(&pred[i]).map(|(o, p)| o[a] - p[a]).collect();
             let mean = r.iter().sum::<f64>() / n as f64;
             for f in 0..n {
                 let (mut re, mut im) = (0.0, 0.0);

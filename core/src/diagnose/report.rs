@@ -121,13 +121,12 @@ fn heat_map(d: &Diagnosis, w: f64) -> String {
 
 /// The report's HTML: self-contained (inline SVG and style, no script).
 pub fn html(d: &Diagnosis) -> String {
-    use core::fmt::Write;
     let mut s = String::new();
     s.push_str(r#"<!doctype html><html lang="en"><head><meta charset="utf-8"><title>Sim-to-real gap diagnosis</title><style>body{font-family:system-ui,sans-serif;margin:1.5em;color:#222}"#);
     s.push_str(STYLE);
     s.push_str("</style></head><body>");
     s.push_str(&body(d));
-    let _ = write!(s, "</body></html>\n");
+    s.push_str("</body></html>\n");
     s
 }
 
