@@ -108,6 +108,12 @@ pub fn collect(set: ProtocolSet, trials: usize, seed: u64, effects: &crate::rig:
     generate(set, trials, seed).iter().map(|s| twin.run_trial(s)).collect()
 }
 
+/// [`collect`], each log named `trial_000.csv`, `trial_001.csv`, ... (as the diagnosis's bench
+/// and the page's example name them).
+pub fn collect_named(set: ProtocolSet, trials: usize, seed: u64, effects: &crate::rig::effects::Effects) -> Vec<(String, crate::log::TrialLog)> {
+    collect(set, trials, seed, effects).into_iter().enumerate().map(|(i, l)| (format!("trial_{i:03}.csv"), l)).collect()
+}
+
 fn trial(set: ProtocolSet, seed: u64, i: usize) -> TrialSpec {
     let mut r = Rng::derive(seed ^ set.salt(), i as u64);
     let (smin, smax) = set.steps_range();

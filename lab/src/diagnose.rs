@@ -55,17 +55,8 @@ pub struct Args {
 
 /// Read every trial log of `dir` with its file name.
 pub fn named_logs(dir: &Path) -> Result<Vec<(String, catheter_core::log::TrialLog)>> {
-    let files = crate::check::csv_files(dir)?;
-    if files.is_empty() {
-        anyhow::bail!("{} holds no .csv trial logs", dir.display());
-    }
-    files
-        .iter()
-        .map(|f| {
-            let log = crate::check::read_log(f).map_err(|e| anyhow!(e))?;
-            Ok((f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), log))
-        })
-        .collect()
+    let (files, logs) = crate::lstm::load_named_logs(dir)?;
+    Ok(files.iter().map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()).zip(logs).collect())
 }
 
 /// Run a diagnosis with a progress bar, timing each stage.
@@ -73,14 +64,13 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: Di
     let start = Instant::now();
     let model = crate::lstm::load_model(model_path)?;
     let logs = named_logs(real)?;
-    let cfg_kept = cfg.clone();
     let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", real.display()))?;
     let reference = match sim {
         Some(dir) => Some(diagnose::check_inputs(&model, &named_logs(dir)?).map_err(|e| anyhow!("{}: {e}", dir.display()))?),
         None => None,
     };
     let mut timings = vec![("read model and logs".to_string(), start.elapsed().as_secs_f64())];
-    let mut d = Diagnoser::new(Predictor::new(&model), trials, reference, cfg);
+    let mut d = Diagnoser::new(Predictor::new(&model), trials, reference, cfg.clone());
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(d.stages() as u64) };
     bar.set_style(ProgressStyle::with_template("diagnose [{bar:30}] {pos}/{len} {msg} {elapsed}").expect("template").progress_chars("=> "));
     while let Some(stage) = d.next_stage() {
@@ -96,7 +86,7 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: Di
     if grey_box_epochs > 0 {
         bar.set_message("grey box: fine-tuning with and without the operator");
         let t = Instant::now();
-        out.grey_box = Some(diagnose::grey_box::grey_box(&model, &logs, &out, &cfg_kept, grey_box_epochs).map_err(|e| anyhow!(e))?);
+        out.grey_box = Some(diagnose::grey_box::grey_box(&model, &logs, &out, &cfg, grey_box_epochs).map_err(|e| anyhow!(e))?);
         timings.push(("grey box (two fine-tunings)".to_string(), t.elapsed().as_secs_f64()));
     }
     bar.finish_and_clear();

@@ -2,7 +2,6 @@
 
 use anyhow::{anyhow, Context, Result};
 use catheter_core::diagnose::{self, DiagnoseConfig, Diagnosis};
-use catheter_core::log::TrialLog;
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::{Effect, Effects, EFFECT_NAMES};
 use catheter_core::surrogate::train::{self, Engine, TrainConfig};
@@ -38,10 +37,6 @@ pub struct Args {
     /// Write the cases and the confusion matrices as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
-}
-
-fn named(logs: Vec<TrialLog>) -> Vec<(String, TrialLog)> {
-    logs.into_iter().enumerate().map(|(i, l)| (format!("trial_{i:03}.csv"), l)).collect()
 }
 
 /// The truth to compare a fitted parameter with: (key in the fit, value).
@@ -119,8 +114,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         cases.push(Case { withheld: vec![default(x).scaled(2.0), default(y).scaled(2.0)], magnitude: 2.0 });
     }
     let cfg = DiagnoseConfig::default();
-    let nominal_ref = named(protocol::collect(ProtocolSet::Test, n, 2, &Effects::nominal()));
-    let free_ref = named(protocol::collect(ProtocolSet::Test, n, 2, &Effects::none()));
+    let nominal_ref = protocol::collect_named(ProtocolSet::Test, n, 2, &Effects::nominal());
+    let free_ref = protocol::collect_named(ProtocolSet::Test, n, 2, &Effects::none());
     let bar = ProgressBar::new(cases.len() as u64)
         .with_style(ProgressStyle::with_template("diagnose-bench [{bar:30}] {pos}/{len} {msg} {elapsed} (eta {eta})").expect("template"));
     let mut rows = Vec::new();
@@ -133,8 +128,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let (model, reference, base) = if hyst { (&free, &free_ref, Effects::none()) } else { (&shipped, &nominal_ref, Effects::nominal()) };
         let mut real_effects = base.clone();
         real_effects.0.extend(c.withheld.iter().cloned());
-        let real = named(protocol::collect(ProtocolSet::Test, n, 3, &real_effects));
-        let floor = named(protocol::collect(ProtocolSet::Test, n, 3, &base));
+        let real = protocol::collect_named(ProtocolSet::Test, n, 3, &real_effects);
+        let floor = protocol::collect_named(ProtocolSet::Test, n, 3, &base);
         let t = Instant::now();
         let d: Diagnosis = diagnose::diagnose(model, &real, Some(reference), cfg.clone()).map_err(|e| anyhow!(e))?;
         diag_s.push(t.elapsed().as_secs_f64());

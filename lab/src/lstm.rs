@@ -68,7 +68,7 @@ pub fn load_logs(dir: &Path) -> Result<Vec<TrialLog>> {
 }
 
 /// The trial logs of `dir` and their files, in the same order.
-fn load_named_logs(dir: &Path) -> Result<(Vec<PathBuf>, Vec<TrialLog>)> {
+pub(crate) fn load_named_logs(dir: &Path) -> Result<(Vec<PathBuf>, Vec<TrialLog>)> {
     let files = crate::check::csv_files(dir)?;
     if files.is_empty() {
         bail!("{} holds no .csv trial logs", dir.display());

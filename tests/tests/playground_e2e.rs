@@ -236,18 +236,18 @@ fn the_playground_in_a_real_browser() {
     println!("bad links: {} each gave a notice and a working page", bad.len());
 }
 
-/// Write logs as `catheter collect` names them.
-fn write_logs(dir: &std::path::Path, logs: &[catheter_core::log::TrialLog]) {
+/// Write named logs into `dir`.
+fn write_logs(dir: &std::path::Path, logs: &[(String, catheter_core::log::TrialLog)]) {
     std::fs::create_dir_all(dir).unwrap();
-    for (i, l) in logs.iter().enumerate() {
-        std::fs::write(dir.join(format!("trial_{i:03}.csv")), l.to_csv()).unwrap();
+    for (name, l) in logs {
+        std::fs::write(dir.join(name), l.to_csv()).unwrap();
     }
 }
 
 #[test]
 #[ignore = "needs the built page and chromedriver: cargo xtask test runs it"]
 fn the_diagnosis_in_a_real_browser_is_the_clis() {
-    use catheter_core::protocol::{collect, ProtocolSet};
+    use catheter_core::protocol::{collect_named, ProtocolSet};
     use catheter_core::rig::effects::Effects;
     let base = serve(env_path("CATHETER_DIST"));
     let driver = Driver::start().unwrap();
@@ -272,8 +272,8 @@ fn the_diagnosis_in_a_real_browser_is_the_clis() {
     // The CLI on the same logs, written as files.
     let dir = tempfile::tempdir().unwrap();
     let n = ProtocolSet::Test.default_trials();
-    write_logs(&dir.path().join("real"), &collect(ProtocolSet::Test, n, 3, &Effects::parse("hysteresis,latency:steps=2").unwrap()));
-    write_logs(&dir.path().join("sim"), &collect(ProtocolSet::Test, n, 2, &Effects::nominal()));
+    write_logs(&dir.path().join("real"), &collect_named(ProtocolSet::Test, n, 3, &Effects::parse("hysteresis,latency:steps=2").unwrap()));
+    write_logs(&dir.path().join("sim"), &collect_named(ProtocolSet::Test, n, 2, &Effects::nominal()));
     let json = dir.path().join("d.json");
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let t1 = Instant::now();

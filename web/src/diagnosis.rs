@@ -42,10 +42,10 @@ fn parse_all(files: &[(String, String)]) -> Result<Logs, String> {
     Ok(logs)
 }
 
-/// The logs as `catheter collect` writes them (named by trial, numbers rounded as in the CSV),
-/// so that `catheter diagnose` on the written files gives the same numbers.
-fn as_written(logs: Vec<TrialLog>) -> Vec<(String, String)> {
-    logs.into_iter().enumerate().map(|(i, l)| (format!("trial_{i:03}.csv"), l.to_csv())).collect()
+/// The logs as CSV text (numbers rounded as in the files), so that `catheter diagnose` on the
+/// written files gives the same numbers.
+fn as_written(logs: Vec<(String, TrialLog)>) -> Vec<(String, String)> {
+    logs.into_iter().map(|(n, l)| (n, l.to_csv())).collect()
 }
 
 /// Run a request; `progress` hears each stage's name.
@@ -61,8 +61,8 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str)) -> Result<(String
         progress("making the example logs on the twin");
         let effects = Effects::parse(&format!("hysteresis,{list}")).map_err(|e| format!("effects: {e}"))?;
         let n = ProtocolSet::Test.default_trials();
-        req.real = as_written(protocol::collect(ProtocolSet::Test, n, 3, &effects));
-        req.reference = Some(as_written(protocol::collect(ProtocolSet::Test, n, 2, &Effects::nominal())));
+        req.real = as_written(protocol::collect_named(ProtocolSet::Test, n, 3, &effects));
+        req.reference = Some(as_written(protocol::collect_named(ProtocolSet::Test, n, 2, &Effects::nominal())));
     }
     if req.real.is_empty() {
         return Err("choose the rig's trial logs (CSV) first".into());

@@ -8,6 +8,7 @@
 
 use crate::log::TrialLog;
 use crate::surrogate::fast::{BatchState, FastLstm};
+use crate::surrogate::windows::window_sample;
 use crate::surrogate::{Scaling, Surrogate, WINDOW};
 
 /// One trial log: per sample the time (s), the three servo values as logged (deg) and the
@@ -44,6 +45,17 @@ impl Trial {
     pub fn is_empty(&self) -> bool {
         self.t_s.is_empty()
     }
+
+    /// Per sample, how many consecutive samples up to it hold its command (1 where it changed).
+    pub fn held_runs(&self) -> Vec<usize> {
+        let mut run = 0;
+        (0..self.len())
+            .map(|k| {
+                run = if k > 0 && self.cmd_deg[k] == self.cmd_deg[k - 1] { run + 1 } else { 1 };
+                run
+            })
+            .collect()
+    }
 }
 
 /// The surrogate's windowed prediction, ready to be run many times.
@@ -70,10 +82,7 @@ impl Predictor {
         for cmds in trials {
             let scaled: Vec<[f32; 3]> = cmds.iter().map(|c| self.scaling.input_raw(*c)).collect();
             for end in 0..scaled.len() {
-                windows.push(core::array::from_fn(|k| match (end + k + 1).checked_sub(WINDOW) {
-                    Some(i) => scaled[i],
-                    None => [0.0; 3],
-                }));
+                windows.push(core::array::from_fn(|k| window_sample(end, k).map_or([0.0; 3], |i| scaled[i])));
             }
         }
         let flat = self.run(&windows);

@@ -51,12 +51,21 @@ pub fn mid_range_deg(p: &Predictor, s: ServoId) -> f64 {
 }
 
 impl Context {
-    /// Predict every trial and the response to each servo, with `prior` in place.
-    pub fn new(predictor: Predictor, trials: Vec<Trial>, fit: Vec<usize>, held: Vec<usize>, prior: Vec<Operator>) -> Self {
+    /// The trials predicted with `prior` in place, without the servos' responses (enough
+    /// for [`Self::sse`] of the surrogate as it is).
+    pub fn predicted(predictor: Predictor, trials: Vec<Trial>, fit: Vec<usize>, held: Vec<usize>, prior: Vec<Operator>) -> Self {
         let all: Vec<usize> = (0..trials.len()).collect();
         let cmds: Vec<Vec<[f64; 3]>> = trials.iter().map(|t| t.cmd_deg.clone()).collect();
         let mut ctx = Context { predictor, trials, base: Vec::new(), response: [Vec::new(), Vec::new()], fit, held, correlation_samples: 1.0, prior };
         ctx.base = ctx.predict_commands(&all, &cmds);
+        ctx
+    }
+
+    /// Predict every trial and the response to each servo, with `prior` in place.
+    pub fn new(predictor: Predictor, trials: Vec<Trial>, fit: Vec<usize>, held: Vec<usize>, prior: Vec<Operator>) -> Self {
+        let mut ctx = Context::predicted(predictor, trials, fit, held, prior);
+        let all: Vec<usize> = (0..ctx.trials.len()).collect();
+        let cmds: Vec<Vec<[f64; 3]>> = ctx.trials.iter().map(|t| t.cmd_deg.clone()).collect();
         let response = [ServoId::S1, ServoId::S3].map(|s| {
             let shifted = |d: f64| -> Vec<Vec<[f64; 2]>> {
                 let moved: Vec<Vec<[f64; 3]>> = cmds

@@ -407,7 +407,6 @@ impl Diagnoser {
     }
 
     fn fit_stage(&self, ctx: &Context, name: &str) -> Fitted {
-        let dt = median_interval_s(&ctx.trials);
         let best_servo = |kind: CommandKind| fit::fit_command(ctx, kind, &[Some(ServoId::S1), Some(ServoId::S3)]);
         let command = |op: &Operator, key: &str| -> serde_json::Map<String, serde_json::Value> {
             match op {
@@ -420,7 +419,7 @@ impl Diagnoser {
             "latency" => {
                 let op = fit::fit_command(ctx, CommandKind::Latency, &[None]);
                 let Operator::Command { theta, .. } = op else { unreachable!() };
-                (name, params(&[("s", theta), ("steps", theta / dt)]), 1, op)
+                (name, params(&[("s", theta), ("steps", theta / median_interval_s(&ctx.trials))]), 1, op)
             }
             "backlash" | "deadband" | "offset" => {
                 let kind = match name.as_str() {
@@ -571,13 +570,16 @@ struct Judged {
 
 fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
     let before = ctx.base_of(&ctx.held);
-    let after = if name == "noise" { before.clone() } else { op.predict(ctx, &ctx.held) };
-    let sigma = if name == "noise" { p["sigma_mm"].as_f64().unwrap_or(0.0) } else { 0.0 };
+    // The noise is not a correction of the prediction: it explains 2 sigma^2 per sample.
+    let noise = (name == "noise").then(|| p["sigma_mm"].as_f64().unwrap_or(0.0));
+    let after = if noise.is_some() { Vec::new() } else { op.predict(ctx, &ctx.held) };
     let (mut s0, mut s1, mut n) = (0.0, 0.0, 0usize);
     for (j, &i) in ctx.held.iter().enumerate() {
         let (a, m) = ctx.sse(&[i], &before[j..j + 1]);
-        // The noise is not a correction of the prediction: it explains 2 sigma^2 per sample.
-        let b = if name == "noise" { (a - 2.0 * m as f64 * sigma * sigma).max(0.0) } else { ctx.sse(&[i], &after[j..j + 1]).0 };
+        let b = match noise {
+            Some(sigma) => (a - 2.0 * m as f64 * sigma * sigma).max(0.0),
+            None => ctx.sse(&[i], &after[j..j + 1]).0,
+        };
         s0 += a;
         s1 += b;
         n += m;
@@ -611,7 +613,7 @@ pub fn diagnose(
 pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &DiagnoseConfig, prior: Vec<Operator>) -> f64 {
     let (fit, held) = split(logs.len(), cfg);
     let trials: Vec<Trial> = logs.iter().map(|(n, l)| Trial::of(n, l)).collect();
-    let ctx = Context::new(Predictor::new(model), trials, fit, held, prior);
+    let ctx = Context::predicted(Predictor::new(model), trials, fit, held, prior);
     let (s, n) = ctx.sse(&ctx.held, &ctx.base_of(&ctx.held));
     (s / (2 * n).max(1) as f64).sqrt()
 }
@@ -633,9 +635,7 @@ pub fn white_noise_mm(ctx: &Context, idx: &[usize]) -> f64 {
     let (mut s, mut n) = (0.0, 0usize);
     for &i in idx {
         let t = &ctx.trials[i];
-        let mut run = 0usize;
-        for k in 0..t.len() {
-            run = if k > 0 && t.cmd_deg[k] == t.cmd_deg[k - 1] { run + 1 } else { 1 };
+        for (k, run) in t.held_runs().into_iter().enumerate() {
             if run > WINDOW {
                 let (a, b) = (t.obs_mm[k], t.obs_mm[k - 1]);
                 s += sq(a[0] - b[0]) + sq(a[1] - b[1]);

@@ -1,6 +1,8 @@
 //! Where the gap lies: the residual (logged minus predicted, mm) broken down by what it may
 //! depend on, its correlation with the commands' motion at lags, and its spectrum.
 
+use std::collections::BTreeMap;
+
 use serde::Serialize;
 
 use super::sq;
@@ -134,9 +136,9 @@ fn sample_bins(t: &Trial, k: usize, run: usize, since_rev: Option<f64>) -> Vec<(
 fn walk(trials: &[Trial], idx: &[usize], preds: &[&[Vec<[f64; 2]>]], mut f: impl FnMut(Vec<(&'static str, String)>, Vec<f64>)) {
     for (j, &i) in idx.iter().enumerate() {
         let t = &trials[i];
-        let (mut run, mut last_dir, mut rev_t) = (0usize, 0.0f64, None::<f64>);
-        for k in 0..t.len() {
-            run = if k > 0 && t.cmd_deg[k] == t.cmd_deg[k - 1] { run + 1 } else { 1 };
+        let runs = t.held_runs();
+        let (mut last_dir, mut rev_t) = (0.0f64, None::<f64>);
+        for (k, &run) in runs.iter().enumerate() {
             if k > 0 {
                 let du = t.cmd_deg[k][0] - t.cmd_deg[k - 1][0];
                 if du != 0.0 {
@@ -153,33 +155,47 @@ fn walk(trials: &[Trial], idx: &[usize], preds: &[&[Vec<[f64; 2]>]], mut f: impl
     }
 }
 
+/// (breakdown, bin) -> (samples, summed squared error per prediction set).
+type Tally = BTreeMap<(&'static str, String), (usize, Vec<f64>)>;
+
+/// Per bin of every breakdown over trials `idx`: its samples and the summed squared error of
+/// each prediction set (`preds` indexed like `idx`); the sample count and the first set's
+/// summed squared error.
+fn tally(trials: &[Trial], idx: &[usize], preds: &[&[Vec<[f64; 2]>]]) -> (Tally, usize, f64) {
+    let mut acc = Tally::new();
+    let (mut n, mut total) = (0, 0.0);
+    walk(trials, idx, preds, |bins, e| {
+        n += 1;
+        total += e[0];
+        for b in bins {
+            let a = acc.entry(b).or_insert_with(|| (0, vec![0.0; e.len()]));
+            a.0 += 1;
+            for (s, x) in a.1.iter_mut().zip(&e) {
+                *s += x;
+            }
+        }
+    });
+    (acc, n, total)
+}
+
+/// RMSE (both axes) of `m` samples summing `sse`.
+fn rmse(sse: f64, m: usize) -> f64 {
+    (sse / (2 * m) as f64).sqrt()
+}
+
 /// Every breakdown's bins over trials `idx` (`pred` indexed like the trials), ranked by
 /// their share of the squared error.
 pub fn regions(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) -> Vec<Region> {
     let p: Vec<Vec<[f64; 2]>> = idx.iter().map(|&i| pred[i].clone()).collect();
-    let mut acc: Vec<((&'static str, String), usize, f64)> = Vec::new();
-    let (mut total, mut n) = (0.0, 0usize);
-    walk(trials, idx, &[&p], |bins, e| {
-        total += e[0];
-        n += 1;
-        for b in bins {
-            match acc.iter_mut().find(|a| a.0 == b) {
-                Some(a) => {
-                    a.1 += 1;
-                    a.2 += e[0];
-                }
-                None => acc.push((b, 1, e[0])),
-            }
-        }
-    });
+    let (acc, n, total) = tally(trials, idx, &[&p]);
     let mut out: Vec<Region> = acc
         .into_iter()
-        .map(|((by, bin), m, s)| Region {
+        .map(|((by, bin), (m, s))| Region {
             by: by.to_string(),
             bin,
             samples: m,
-            rmse_mm: (s / (2 * m) as f64).sqrt(),
-            share: if total > 0.0 { s / total } else { 0.0 },
+            rmse_mm: rmse(s[0], m),
+            share: if total > 0.0 { s[0] / total } else { 0.0 },
             sample_share: m as f64 / n.max(1) as f64,
         })
         .collect();
@@ -187,33 +203,14 @@ pub fn regions(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) -> Vec<R
     out
 }
 
-/// Every bin's RMSE before and after over trials `idx` (`before`, `after` indexed like `idx`).
+/// Every bin's RMSE before and after over trials `idx` (`before`, `after` indexed like `idx`),
+/// by breakdown and bin.
 pub fn changes(trials: &[Trial], idx: &[usize], before: &[Vec<[f64; 2]>], after: &[Vec<[f64; 2]>]) -> Vec<RegionChange> {
-    let mut acc: Vec<((&'static str, String), usize, f64, f64)> = Vec::new();
-    walk(trials, idx, &[before, after], |bins, e| {
-        for b in bins {
-            match acc.iter_mut().find(|a| a.0 == b) {
-                Some(a) => {
-                    a.1 += 1;
-                    a.2 += e[0];
-                    a.3 += e[1];
-                }
-                None => acc.push((b, 1, e[0], e[1])),
-            }
-        }
-    });
-    let mut out: Vec<RegionChange> = acc
+    tally(trials, idx, &[before, after])
+        .0
         .into_iter()
-        .map(|((by, bin), m, b, a)| RegionChange {
-            by: by.to_string(),
-            bin,
-            samples: m,
-            rmse_before_mm: (b / (2 * m) as f64).sqrt(),
-            rmse_after_mm: (a / (2 * m) as f64).sqrt(),
-        })
-        .collect();
-    out.sort_by(|a, b| a.by.cmp(&b.by).then_with(|| a.bin.cmp(&b.bin)));
-    out
+        .map(|((by, bin), (m, s))| RegionChange { by: by.to_string(), bin, samples: m, rmse_before_mm: rmse(s[0], m), rmse_after_mm: rmse(s[1], m) })
+        .collect()
 }
 
 /// Lags of the correlation, samples.

@@ -298,8 +298,7 @@ pub fn text(d: &Diagnosis) -> String {
         let mark = if e.passes { '*' } else { ' ' };
         let _ = writeln!(s, " {mark}{:<16} {:>7.3} mm {:>6.1} % {:>9.1}  {}", e.name, e.rmse_after_mm, 100.0 * e.shrink, e.score, params_text(&e.params));
     }
-    let p: Vec<String> = d.verdict_params.iter().map(|(k, v)| format!("{k}={v}")).collect();
-    let _ = writeln!(s, "\nverdict: {} {}", d.verdict, p.join(" "));
+    let _ = writeln!(s, "\nverdict: {} {}", d.verdict, params_text(&d.verdict_params));
     for (i, e) in d.further.iter().enumerate() {
         let _ = writeln!(s, "then, with the earlier ones in place (round {}): {} {} (RMSE to {:.3} mm)", i + 2, e.name, params_text(&e.params), e.rmse_after_mm);
     }

@@ -150,12 +150,7 @@ pub const EXPECTED_PLAYGROUND: &str = include_str!("../data/playground_fingerpri
 
 /// Trial logs with names, from the test protocol on the twin with `effects`.
 pub fn named_logs(trials: usize, seed: u64, effects: &str) -> Vec<(String, catheter_core::log::TrialLog)> {
-    let effects = Effects::parse(effects).unwrap();
-    protocol::collect(ProtocolSet::Test, trials, seed, &effects)
-        .into_iter()
-        .enumerate()
-        .map(|(i, l)| (format!("trial_{i:03}.csv"), l))
-        .collect()
+    protocol::collect_named(ProtocolSet::Test, trials, seed, &Effects::parse(effects).unwrap())
 }
 
 /// A small diagnosis (8 trials with a latency of 2 steps, 8 reference trials) as JSON: the
