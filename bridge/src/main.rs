@@ -1,42 +1,136 @@
-//! `bridge`: serves the page (and, in its own issue, relays the page's commands to the rig).
+//! `bridge`: serves the page and relays its commands to the rig (see the library's docs and
+//! `bridge/PROTOCOL.md`).
 
+use bridge::board::Calibration;
+use bridge::safety::Limits;
+use bridge::{Config, RigSpec, TrackerSpec};
+use catheter_core::rig::effects::Effects;
 use clap::Parser;
 use std::path::PathBuf;
 
-/// Serve the built page of the catheter lab.
+/// Relay the catheter lab's page to the rig: servo board over serial, tip positions from the
+/// camera tracker over UDP, the page and its websocket on one address.
 ///
-/// `cargo xtask demo` builds the page into dist/ and starts this binary on it. The websocket
-/// relay to the servo board and tracker (--rig, --tracker, --token, --record) is not built
-/// yet; this version only serves files.
+/// Examples:
+///   bridge --rig virtual                       the twin behind a virtual Maestro (no hardware)
+///   bridge --rig maestro:/dev/ttyACM0 --tracker udp:0.0.0.0:5005 --record logs/
+///   bridge --rig ascii:/dev/ttyUSB0 --calibration cal.json
+///
+/// Without --token a random one is made; open the URL printed at start. Safety: targets are
+/// clamped to the servo ranges and to 5 deg per 100 ms, Servo2 = Servo1 + 180; a controller
+/// silent for 0.5 s (or gone) makes the rig hold, then go to the safe pose; e-stop latches.
 #[derive(Parser)]
-#[command(name = "bridge", version)]
+#[command(name = "bridge", version, verbatim_doc_comment)]
 struct Args {
-    /// Address to listen on.
+    /// The rig: virtual (the physics twin on a pty), maestro:PORT (Pololu Maestro, compact
+    /// protocol) or ascii:PORT (the line protocol of bridge/firmware/).
+    #[arg(long, default_value = "virtual")]
+    rig: RigSpec,
+    /// The board's angle-to-pulse calibration (JSON; see PROTOCOL.md). Default: channels 0-2,
+    /// each servo's range over 574-2426 us (Servo3: 1500-1989 us).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// Tip positions: virtual (with --rig virtual), or udp:ADDR:PORT where the tracker sends
+    /// JSON datagrams. Default: virtual with the virtual rig, udp:127.0.0.1:5005 otherwise.
+    #[arg(long)]
+    tracker: Option<TrackerSpec>,
+    /// Address for the page (/) and the websocket (/ws).
     #[arg(long, default_value = "127.0.0.1:8080")]
     listen: String,
-    /// Folder holding the built page (index.html and pkg/).
+    /// The token clients must send (default: a random one, printed in the URL).
+    #[arg(long)]
+    token: Option<String>,
+    /// Write every session's trials here, as the paper's CSV (flushed row by row).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Another origin (e.g. http://pi.local:8080) allowed to open the websocket; repeatable.
+    /// The bridge's own address is always allowed.
+    #[arg(long = "allow-origin")]
+    allow_origin: Vec<String>,
+    /// The safe pose (Servo1,Servo3 in deg) the rig goes to after a deadman hold.
+    #[arg(long, default_value = "-45,0", value_parser = pose)]
+    safe_pose: [f64; 2],
+    /// The built page (index.html and pkg/); cargo xtask demo builds it.
     #[arg(long, default_value = "dist")]
     www: PathBuf,
+    /// The virtual rig's unmodelled effects (catheter effects syntax, e.g. backlash,latency).
+    #[arg(long, default_value = "nominal")]
+    effects: String,
+    /// The virtual twin's seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn pose(s: &str) -> Result<[f64; 2], String> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>().map_err(|e| format!("'{x}': {e}"))).collect::<Result<_, _>>()?;
+    match v[..] {
+        [a, b] if a.is_finite() && b.is_finite() => Ok([a, b]),
+        _ => Err(format!("'{s}': expected T1,T3 in deg, e.g. -45,0")),
+    }
+}
+
+fn fail(msg: String) -> std::process::ExitCode {
+    eprintln!("error: {msg}");
+    std::process::ExitCode::FAILURE
 }
 
 #[tokio::main(flavor = "current_thread")]
 async fn main() -> std::process::ExitCode {
     let a = Args::parse();
-    if !a.www.join("index.html").is_file() {
-        eprintln!("error: {} has no index.html; build the page first (cargo xtask demo does)", a.www.display());
-        return std::process::ExitCode::FAILURE;
+    let calibration = match &a.calibration {
+        Some(p) => match Calibration::load(p) {
+            Ok(c) => c,
+            Err(e) => return fail(e),
+        },
+        None => Calibration::default(),
+    };
+    let effects = match a.effects.as_str() {
+        "nominal" => Effects::nominal(),
+        s => match Effects::parse(s) {
+            Ok(e) => e,
+            Err(e) => return fail(format!("--effects: {e}")),
+        },
+    };
+    let limits = Limits::default();
+    let safe = limits.clamp(a.safe_pose);
+    if safe != a.safe_pose {
+        return fail(format!("--safe-pose {},{} is outside the servo ranges (Servo1 {:?}, Servo3 {:?} deg)", a.safe_pose[0], a.safe_pose[1], limits.servo1_deg, limits.servo3_deg));
+    }
+    let tracker = a.tracker.clone().unwrap_or(match a.rig {
+        RigSpec::Virtual => TrackerSpec::Virtual,
+        RigSpec::Board(..) => TrackerSpec::Udp("127.0.0.1:5005".parse().expect("an address")),
+    });
+    let token = match a.token.clone() {
+        Some(t) if !t.is_empty() => t,
+        Some(_) => return fail("--token must not be empty".into()),
+        None => match bridge::random_token() {
+            Ok(t) => t,
+            Err(e) => return fail(format!("cannot make a token: {e}")),
+        },
+    };
+    let www = a.www.join("index.html").is_file().then(|| a.www.clone());
+    if www.is_none() {
+        eprintln!("note: {} has no index.html: serving the websocket only (cargo xtask demo builds the page)", a.www.display());
     }
     let listener = match tokio::net::TcpListener::bind(&a.listen).await {
         Ok(l) => l,
-        Err(e) => {
-            eprintln!("error: cannot listen on {}: {e}", a.listen);
-            return std::process::ExitCode::FAILURE;
-        }
+        Err(e) => return fail(format!("cannot listen on {}: {e}", a.listen)),
     };
-    println!("serving {} at http://{}/", a.www.display(), listener.local_addr().map(|a| a.to_string()).unwrap_or(a.listen));
-    if let Err(e) = bridge::serve(listener, a.www).await {
-        eprintln!("error: {e}");
-        return std::process::ExitCode::FAILURE;
+    let cfg = Config { rig: a.rig.clone(), calibration, tracker, token: token.clone(), record: a.record.clone(), allow_origins: a.allow_origin.clone(), limits: Limits { safe_pose_deg: safe, ..limits }, www, effects, seed: a.seed };
+    let b = match bridge::start(cfg, listener).await {
+        Ok(b) => b,
+        Err(e) => return fail(e),
+    };
+    let rig = match &a.rig {
+        RigSpec::Virtual => format!("the virtual rig (twin on {})", b.app.virtual_rig.as_ref().map(|v| v.port_path.as_str()).unwrap_or("?")),
+        RigSpec::Board(_, p) => p.clone(),
+    };
+    println!("bridge: {rig}; tracker on udp:{}", b.tracker_addr);
+    if let Some(d) = &a.record {
+        println!("bridge: recording sessions to {}", d.display());
     }
+    println!("bridge: open http://{}/?token={token}", b.addr);
+    // Serve until killed.
+    std::future::pending::<()>().await;
     std::process::ExitCode::SUCCESS
 }

@@ -8,7 +8,7 @@ use crate::agents::baseline::JacobianController;
 use crate::agents::planner::{Planner, PlannerConfig};
 use crate::agents::policy::{self, Policy, PolicyFile};
 use crate::agents::Controller;
-use crate::env::{distance, CatheterEnv, EnvConfig, GoalMode, Observation, Plant, SurrogatePlant, TwinPlant};
+use crate::env::{distance, next_command, CatheterEnv, EnvConfig, GoalMode, Observation, Plant, RigPlant, SurrogatePlant, TwinPlant};
 use crate::link::{AgentKind, Compare, PlantKind, Retarget, Setup, TaskKind};
 use crate::log::Fingerprint;
 use crate::rig::effects::Effects;
@@ -106,11 +106,13 @@ pub enum AnyPlant {
     Surrogate(SurrogatePlant),
     /// The physics twin.
     Twin(TwinPlant),
+    /// A live rig, stepped from outside ([`Runner::prepare`], [`Runner::measured`]).
+    Rig(RigPlant),
 }
 
 impl AnyPlant {
     /// The plant `kind`: the surrogate `surrogate`, or a twin with `effects` seeded `seed`; the
-    /// rig runs only through the bridge.
+    /// rig runs only through the bridge ([`Runner::on_rig`]).
     pub fn of(kind: PlantKind, effects: &Effects, seed: u64, surrogate: SurrogatePlant) -> Result<AnyPlant, String> {
         match kind {
             PlantKind::Surrogate => Ok(AnyPlant::Surrogate(surrogate)),
@@ -123,7 +125,7 @@ impl AnyPlant {
     pub fn twin(&self) -> Option<&Twin> {
         match self {
             AnyPlant::Twin(t) => Some(&t.twin),
-            AnyPlant::Surrogate(_) => None,
+            AnyPlant::Surrogate(_) | AnyPlant::Rig(_) => None,
         }
     }
 }
@@ -133,24 +135,28 @@ impl Plant for AnyPlant {
         match self {
             AnyPlant::Surrogate(p) => p.reset(cmd),
             AnyPlant::Twin(p) => p.reset(cmd),
+            AnyPlant::Rig(p) => p.reset(cmd),
         }
     }
     fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
         match self {
             AnyPlant::Surrogate(p) => p.step(cmd),
             AnyPlant::Twin(p) => p.step(cmd),
+            AnyPlant::Rig(p) => p.step(cmd),
         }
     }
     fn name(&self) -> &'static str {
         match self {
             AnyPlant::Surrogate(p) => p.name(),
             AnyPlant::Twin(p) => p.name(),
+            AnyPlant::Rig(p) => p.name(),
         }
     }
     fn reseed(&mut self, seed: u64) {
         match self {
             AnyPlant::Surrogate(p) => p.reseed(seed),
             AnyPlant::Twin(p) => p.reseed(seed),
+            AnyPlant::Rig(p) => p.reseed(seed),
         }
     }
 }
@@ -239,6 +245,8 @@ pub struct Runner {
     actions: Vec<[f64; 2]>,
     retarget: Vec<Retarget>,
     next_retarget: usize,
+    /// The action [`Runner::prepare`] chose for the next step.
+    prepared: Option<[f64; 2]>,
     trace: Trace,
     fp: Fingerprint,
 }
@@ -274,13 +282,24 @@ impl Runner {
 
     /// The run of `setup` with this controller on this plant, reset and ready to step.
     pub fn new(setup: &Setup, agent: AgentKind, plant: PlantKind, models: &Models) -> Result<Runner, String> {
+        let any = AnyPlant::of(plant, &setup.effects, setup.seed, models.surrogate_plant())?;
+        Runner::with_plant(setup, agent, plant, any, models)
+    }
+
+    /// The setup's main run on a live rig whose tracker last saw the tip at `tip_mm` (the rig
+    /// has been brought to the setup's start). Step it with [`Runner::prepare`], then
+    /// [`Runner::measured`] and [`Runner::step`] once the rig has held the command.
+    pub fn on_rig(setup: &Setup, models: &Models, tip_mm: [f64; 2]) -> Result<Runner, String> {
+        Runner::with_plant(setup, setup.agent, PlantKind::Rig, AnyPlant::Rig(RigPlant::at(tip_mm)), models)
+    }
+
+    fn with_plant(setup: &Setup, agent: AgentKind, plant: PlantKind, any: AnyPlant, models: &Models) -> Result<Runner, String> {
         let wps = Runner::waypoints(setup);
         if wps.as_ref().is_some_and(|w| w.is_empty()) {
             return Err("the drawn path has no waypoints".into());
         }
         let s = &models.surrogate;
         let cfg = EnvConfig { noise_mm: if setup.noise { EnvConfig::default().noise_mm } else { 0.0 }, epsilon_mm: setup.eps_mm, ..EnvConfig::default() };
-        let any = AnyPlant::of(plant, &setup.effects, setup.seed, models.surrogate_plant())?;
         let mut env = CatheterEnv::new(any, s, cfg, GoalMode::Fixed(setup.goal_mm));
         let start = ServoCommand::new(setup.start_deg[0], setup.start_deg[1]);
         let rule = setup.path_rule();
@@ -301,6 +320,7 @@ impl Runner {
             // Goal moves apply to regulation only.
             retarget: if wps.is_none() { setup.retarget.clone() } else { Vec::new() },
             next_retarget: 0,
+            prepared: None,
             trace: Trace::default(),
             fp: Fingerprint::new(),
         };
@@ -333,14 +353,12 @@ impl Runner {
         if self.status() != Status::Running {
             return false;
         }
+        self.apply_retargets();
         let k = self.trace.steps();
-        while let Some(r) = self.retarget.get(self.next_retarget).filter(|r| r.step <= k).copied() {
-            if let TaskRun::Regulation(run) = &mut self.task {
-                run.retarget(&mut self.env, r.goal_mm);
-            }
-            self.next_retarget += 1;
-        }
-        let ctrl: &mut dyn Controller = if self.agent == AgentKind::Manual {
+        let ctrl: &mut dyn Controller = if let Some(a) = self.prepared.take() {
+            self.manual.next_deg = a;
+            &mut self.manual
+        } else if self.agent == AgentKind::Manual {
             self.manual.next_deg = self.actions[k];
             &mut self.manual
         } else {
@@ -356,6 +374,53 @@ impl Runner {
             self.fp.add_f64(v);
         }
         true
+    }
+
+    /// The goal moves due by this step.
+    fn apply_retargets(&mut self) {
+        let k = self.trace.steps();
+        while let Some(r) = self.retarget.get(self.next_retarget).filter(|r| r.step <= k).copied() {
+            if let TaskRun::Regulation(run) = &mut self.task {
+                run.retarget(&mut self.env, r.goal_mm);
+            }
+            self.next_retarget += 1;
+        }
+    }
+
+    /// Choose the next step's action now and return the servo command it leads to (for a live
+    /// rig: send it, let the rig hold it for a period, hand the tracker's position to
+    /// [`Runner::measured`], then [`Runner::step`] plays this action). `None` if the run cannot
+    /// step. Asking again before the step returns the same command.
+    pub fn prepare(&mut self) -> Option<ServoCommand> {
+        if self.status() != Status::Running {
+            return None;
+        }
+        self.apply_retargets();
+        let k = self.trace.steps();
+        let o = match &mut self.task {
+            TaskRun::Regulation(r) => *r.observation(),
+            TaskRun::Path(p) => {
+                if !p.advance(&mut self.env) {
+                    return None;
+                }
+                *p.observation()
+            }
+        };
+        let action = match self.prepared {
+            Some(a) => a,
+            None if self.agent == AgentKind::Manual => self.actions[k],
+            None => self.ctrl.act(&o),
+        };
+        self.prepared = Some(action);
+        Some(next_command(o.command, action))
+    }
+
+    /// A live rig's tracker position after the prepared command was held (ignored on the
+    /// twin and the surrogate).
+    pub fn measured(&mut self, tip_mm: [f64; 2]) {
+        if let AnyPlant::Rig(r) = &mut self.env.plant {
+            r.measured(tip_mm);
+        }
     }
 
     /// Step until the run ends (or a manual run runs out of actions); returns the steps taken.

@@ -139,6 +139,11 @@ impl RegulationRun {
         self.success.is_some()
     }
 
+    /// What the controller observes before the next step.
+    pub fn observation(&self) -> &Observation {
+        &self.o
+    }
+
     /// The episode has ended within ε of the goal.
     pub fn succeeded(&self) -> bool {
         self.success == Some(true)
@@ -325,12 +330,22 @@ impl PathRun {
     /// One step of `ctrl` towards the current waypoint (closing the waypoints it has reached or
     /// spent its budget on first), or `None` once the last waypoint is closed.
     pub fn step<P: Plant>(&mut self, env: &mut CatheterEnv<P>, ctrl: &mut dyn Controller) -> Option<TaskStep> {
+        if !self.advance(env) {
+            return None;
+        }
+        self.used += 1;
+        Some(TaskStep::take(env, ctrl, &mut self.o, &mut self.trajectory_mm))
+    }
+
+    /// Close the waypoints the tip has reached or spent its budget on; whether a waypoint is
+    /// left to step towards. Calling it again without a step changes nothing, so a live rig
+    /// can ask for the next action ([`Self::observation`]) before the step that plays it.
+    pub fn advance<P: Plant>(&mut self, env: &mut CatheterEnv<P>) -> bool {
         while self.i < self.wps.len() {
             let w = self.wps[self.i];
             let budget = if self.i == 0 { self.rule.first_steps } else { self.rule.steps_per_waypoint };
             if distance(env.true_position_mm(), w) >= self.rule.reach_mm && self.used < budget {
-                self.used += 1;
-                return Some(TaskStep::take(env, ctrl, &mut self.o, &mut self.trajectory_mm));
+                return true;
             }
             let e = distance(env.true_position_mm(), w);
             self.reached += usize::from(e < self.rule.reach_mm);
@@ -341,7 +356,12 @@ impl PathRun {
                 self.used = 0;
             }
         }
-        None
+        false
+    }
+
+    /// What the controller observes before the next step.
+    pub fn observation(&self) -> &Observation {
+        &self.o
     }
 
     /// The waypoints, mm.

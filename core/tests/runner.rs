@@ -184,3 +184,39 @@ fn a_drawn_path_is_resampled_evenly_with_its_ends_kept() {
         assert!((d - 1.0).abs() < 0.02, "{d}");
     }
 }
+
+/// Drive `r`, a run on a live rig, with `twin` standing in for the rig: send each prepared
+/// command, let the twin hold it for a period, hand back what its tracker saw, step.
+fn drive_rig(r: &mut Runner, twin: &mut Twin) {
+    while let Some(cmd) = r.prepare() {
+        // Asking twice before the step gives the same command.
+        assert_eq!(r.prepare(), Some(cmd));
+        let tip = twin.step(cmd);
+        r.measured(tip);
+        assert!(r.step());
+    }
+}
+
+#[test]
+fn a_run_on_a_rig_stepped_from_outside_is_the_same_run_on_the_twin() {
+    let m = models();
+    let effects = Effects::parse("hysteresis,backlash").unwrap();
+    for (agent, task) in [(AgentKind::Td3, TaskKind::Regulation), (AgentKind::Baseline, TaskKind::Line), (AgentKind::Dqn, TaskKind::Regulation)] {
+        let s = Setup { agent, task, effects: effects.clone(), seed: 11, waypoints: 20, ..Setup::default() };
+        let mut on_twin = Runner::new(&s, agent, PlantKind::Twin, &m).unwrap();
+        on_twin.run_to_end();
+        // The rig's side: the same twin, brought to the start as the plant's reset does.
+        let mut twin = Twin::new(RigParams::with_effects(&effects), s.seed);
+        twin.restart(s.seed);
+        let start = catheter_core::rig::ServoCommand::new(s.start_deg[0], s.start_deg[1]).clamped();
+        twin.reset(start);
+        let tip = twin.step(start);
+        let mut on_rig = Runner::on_rig(&s, &m, tip).unwrap();
+        drive_rig(&mut on_rig, &mut twin);
+        assert_eq!(on_rig.status(), Status::Finished, "{agent} {task}");
+        assert_eq!(on_rig.trace().true_mm, on_twin.trace().true_mm, "{agent} {task}");
+        assert_eq!(on_rig.trace().action_deg, on_twin.trace().action_deg, "{agent} {task}");
+        assert_eq!(on_rig.fingerprint(), on_twin.fingerprint(), "{agent} {task}");
+        assert!(on_rig.trace().steps() > 1);
+    }
+}

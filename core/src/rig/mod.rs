@@ -271,6 +271,12 @@ impl Twin {
         self.chain.pose(&self.params.catheter, &clamp).points_m.iter().map(|&p| self.params.camera.ideal_mm(p)).collect()
     }
 
+    /// Where the servos are now (Servo1, Servo3), deg: what a board with position feedback
+    /// reports.
+    pub fn servo_deg(&self) -> [f64; 2] {
+        [self.servo1.output_deg(), self.servo3.output_deg()]
+    }
+
     /// Direction of the actuating field at the tip, rad from the X axis (the image frame is
     /// the plate frame shifted, so the angle is the same in both).
     pub fn field_direction_rad(&self) -> f64 {

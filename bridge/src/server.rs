@@ -1,0 +1,509 @@
+//! The relay: the page at `/`, the websocket at `/ws` (axum over hyper; its websocket is
+//! tokio-tungstenite), the 10 ms safety clock, the 10 Hz state stream and the recorder.
+//!
+//! One [`Hub`] behind a mutex holds what must change together (the safety state, who
+//! controls, the recorder); the board thread ([`crate::board::run`]) owns the serial port and
+//! the tracker task the UDP socket. Every path into the hub is a parsed [`ClientMsg`].
+
+use crate::board::{self, BoardKind, BoardStatus, Calibration, Latencies, Write3};
+use crate::protocol::{self, ClientMsg, ProtoError, Role, MAX_FRAME_BYTES, MAX_MESSAGE_BYTES, PROTOCOL};
+use crate::recorder::Recorder;
+use crate::safety::{Limits, Safety};
+use crate::tracker::{self, Latest, STALE_S};
+use crate::virtual_rig::VirtualRig;
+use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::State;
+use axum::http::{header, HeaderMap, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::Router;
+use catheter_core::rig::effects::Effects;
+use serde_json::json;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::broadcast;
+
+/// Which rig (`--rig`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum RigSpec {
+    /// The twin behind a virtual Maestro on a pty.
+    Virtual,
+    /// A real board on a serial port.
+    Board(BoardKind, String),
+}
+
+impl std::str::FromStr for RigSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.split_once(':') {
+            _ if s == "virtual" => Ok(RigSpec::Virtual),
+            Some(("maestro", p)) if !p.is_empty() => Ok(RigSpec::Board(BoardKind::Maestro, p.into())),
+            Some(("ascii", p)) if !p.is_empty() => Ok(RigSpec::Board(BoardKind::Ascii, p.into())),
+            _ => Err(format!("'{s}': expected virtual, maestro:PORT or ascii:PORT (e.g. maestro:/dev/ttyACM0)")),
+        }
+    }
+}
+
+/// Where the tracker's samples come from (`--tracker`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum TrackerSpec {
+    /// The virtual rig's own tracker (only with `--rig virtual`).
+    Virtual,
+    /// UDP datagrams arriving at this address.
+    Udp(SocketAddr),
+}
+
+impl std::str::FromStr for TrackerSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "virtual" {
+            return Ok(TrackerSpec::Virtual);
+        }
+        match s.strip_prefix("udp:").map(str::parse::<SocketAddr>) {
+            Some(Ok(a)) => Ok(TrackerSpec::Udp(a)),
+            _ => Err(format!("'{s}': expected virtual or udp:ADDR:PORT (e.g. udp:0.0.0.0:5005)")),
+        }
+    }
+}
+
+/// Everything the bridge is started with.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// The rig.
+    pub rig: RigSpec,
+    /// The board's angle-to-pulse calibration.
+    pub calibration: Calibration,
+    /// The tracker.
+    pub tracker: TrackerSpec,
+    /// The token clients must present.
+    pub token: String,
+    /// Record each session's trials here.
+    pub record: Option<PathBuf>,
+    /// Origins allowed besides the bridge's own address.
+    pub allow_origins: Vec<String>,
+    /// The safety limits (the safe pose among them).
+    pub limits: Limits,
+    /// The built page, if any.
+    pub www: Option<PathBuf>,
+    /// The virtual rig's effects and seed.
+    pub effects: Effects,
+    /// The virtual twin's seed.
+    pub seed: u64,
+}
+
+/// What must change together.
+struct Hub {
+    safety: Safety,
+    controller: Option<u64>,
+    next_client: u64,
+    observers: usize,
+    last_seq: Option<u64>,
+    recording_wanted: bool,
+    recorder: Option<Recorder>,
+    record_error: Option<String>,
+}
+
+/// The bridge's shared state.
+pub struct App {
+    cfg: Config,
+    origins: Vec<String>,
+    hello: String,
+    session: String,
+    hub: Mutex<Hub>,
+    board_tx: Mutex<mpsc::Sender<Write3>>,
+    /// The board's side.
+    pub board: Arc<Mutex<BoardStatus>>,
+    /// Command latencies.
+    pub latencies: Arc<Mutex<Latencies>>,
+    tracker: Arc<Mutex<Latest>>,
+    states: broadcast::Sender<Utf8Bytes>,
+    t0: Instant,
+    /// The virtual rig, when there is one.
+    pub virtual_rig: Option<VirtualRig>,
+}
+
+/// A running bridge.
+pub struct Bridge {
+    /// Its address.
+    pub addr: SocketAddr,
+    /// The tracker's UDP address.
+    pub tracker_addr: SocketAddr,
+    /// Its state.
+    pub app: Arc<App>,
+}
+
+fn now_s(app: &App) -> f64 {
+    app.t0.elapsed().as_secs_f64()
+}
+
+impl App {
+    fn write(&self, t: [f64; 2], received: Option<Instant>) {
+        let w = Write3 { targets_deg: self.cfg.limits.board_targets(t), received };
+        let _ = self.board_tx.lock().unwrap().send(w);
+    }
+
+    fn origin_allowed(&self, origin: &str) -> bool {
+        self.origins.iter().any(|o| o.eq_ignore_ascii_case(origin))
+    }
+
+    /// The 10 Hz state message (and the recorder's period).
+    fn state(&self, seq: u64) -> String {
+        let now = Instant::now();
+        let t = now_s(self);
+        let (sample, age, health) = {
+            let l = self.tracker.lock().unwrap();
+            (l.sample, l.age_s(now), l.health(now))
+        };
+        let board = self.board.lock().unwrap().clone();
+        let mut hub = self.hub.lock().unwrap();
+        let written = hub.safety.written().map(|w| self.cfg.limits.board_targets(w));
+        let fresh_tip = sample.filter(|_| age.is_some_and(|a| a <= STALE_S)).map(|s| [s.x_mm, s.y_mm]);
+        let mut recording = serde_json::Value::Null;
+        if let Some(r) = hub.recorder.as_mut() {
+            if let Err(e) = r.period(t, written, fresh_tip) {
+                hub.record_error = Some(format!("{}: {e}", r.path().display()));
+                hub.recorder = None;
+            } else {
+                recording = json!({"file": r.path().display().to_string(), "rows": r.rows()});
+            }
+        }
+        json!({
+            "op": "state",
+            "seq": seq,
+            "t_s": t,
+            "safety": hub.safety.mode(),
+            "targets_deg": written,
+            "goal_deg": hub.safety.written().map(|_| hub.safety.goal()),
+            "actual_deg": board.positions_deg,
+            "tip": sample,
+            "tracker": health,
+            "tracker_age_s": age,
+            "board": if board.connected { "ok" } else { "disconnected" },
+            "board_problem": board.problem,
+            "controller": hub.controller.is_some(),
+            "observers": hub.observers,
+            "last_seq": hub.last_seq,
+            "recording": recording,
+            "record_error": hub.record_error,
+        })
+        .to_string()
+    }
+}
+
+/// The clock: the safety tick every 10 ms, the state every 100 ms.
+async fn clock(app: Arc<App>) {
+    let mut tick = tokio::time::interval(Duration::from_millis(10));
+    let mut state = tokio::time::interval(Duration::from_millis(100));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut seq = 0u64;
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                let w = app.hub.lock().unwrap().safety.tick(now_s(&app));
+                if let Some(w) = w {
+                    app.write(w, None);
+                }
+            }
+            _ = state.tick() => {
+                seq += 1;
+                let s = app.state(seq);
+                let _ = app.states.send(Utf8Bytes::from(s));
+            }
+        }
+    }
+}
+
+fn reply(m: serde_json::Value) -> Message {
+    Message::Text(Utf8Bytes::from(m.to_string()))
+}
+
+fn error(code: &'static str, message: impl Into<String>) -> Message {
+    Message::Text(Utf8Bytes::from(ProtoError::new(code, message).to_json()))
+}
+
+/// Tokens compared without an early exit.
+fn same_token(a: &str, b: &str) -> bool {
+    a.len() == b.len() && a.bytes().zip(b.bytes()).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// One client's connection.
+async fn client(mut socket: WebSocket, app: Arc<App>) {
+    if socket.send(Message::Text(Utf8Bytes::from(app.hello.clone()))).await.is_err() {
+        return;
+    }
+    let id = {
+        let mut h = app.hub.lock().unwrap();
+        h.next_client += 1;
+        h.next_client
+    };
+    let mut role: Option<Role> = None;
+    let mut states: Option<broadcast::Receiver<Utf8Bytes>> = None;
+    let auth_deadline = tokio::time::sleep(Duration::from_secs(10));
+    tokio::pin!(auth_deadline);
+    loop {
+        let state = async {
+            match states.as_mut() {
+                Some(rx) => rx.recv().await,
+                None => std::future::pending().await,
+            }
+        };
+        let out: Option<Message> = tokio::select! {
+            m = socket.recv() => {
+                let received = Instant::now();
+                match m {
+                    Some(Ok(Message::Text(t))) => Some(handle(&app, id, &mut role, &mut states, t.as_str(), received)),
+                    Some(Ok(Message::Binary(_))) => Some(error("bad_json", "binary messages are not part of the protocol; send JSON text")),
+                    Some(Ok(_)) => None,
+                    Some(Err(_)) | None => break,
+                }
+            }
+            s = state => match s {
+                Ok(s) => Some(Message::Text(s)),
+                Err(broadcast::error::RecvError::Lagged(_)) => None,
+                Err(broadcast::error::RecvError::Closed) => break,
+            },
+            _ = &mut auth_deadline, if role.is_none() => {
+                let _ = socket.send(error("not_authed", "no auth within 10 s")).await;
+                break;
+            }
+        };
+        if let Some(m) = out {
+            if socket.send(m).await.is_err() {
+                break;
+            }
+        }
+    }
+    let mut h = app.hub.lock().unwrap();
+    match role {
+        Some(Role::Control) if h.controller == Some(id) => {
+            h.controller = None;
+            h.recorder = None;
+            let now = now_s(&app);
+            h.safety.set_controller(false, now);
+        }
+        Some(Role::Observe) => h.observers -= 1,
+        _ => {}
+    }
+}
+
+/// Act on one text message from client `id`; the reply.
+fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<broadcast::Receiver<Utf8Bytes>>, text: &str, received: Instant) -> Message {
+    let msg = match protocol::parse(text) {
+        Ok(m) => m,
+        Err(e) => return Message::Text(Utf8Bytes::from(e.to_json())),
+    };
+    let now = now_s(app);
+    let mut h = app.hub.lock().unwrap();
+    let controls = h.controller == Some(id);
+    match (msg, *role) {
+        (ClientMsg::Auth { token, role: want }, None) => {
+            if !same_token(&token, &app.cfg.token) {
+                return error("bad_token", "wrong token: use the one the bridge printed at start (or gave with --token)");
+            }
+            if want == Role::Control {
+                if h.controller.is_some() {
+                    return error("controller_taken", "another client controls the rig; connect as an observer, or ask it to leave");
+                }
+                h.controller = Some(id);
+                h.safety.set_controller(true, now);
+                if h.recording_wanted {
+                    start_recording(app, &mut h);
+                }
+            } else {
+                h.observers += 1;
+            }
+            *role = Some(want);
+            *states = Some(app.states.subscribe());
+            reply(json!({"op": "authed", "role": want, "client": id}))
+        }
+        (ClientMsg::Auth { .. }, Some(_)) => error("bad_field", "already authenticated"),
+        (_, None) => error("not_authed", "the first message must be {\"op\":\"auth\",\"token\":...,\"role\":...}"),
+        (ClientMsg::Ping { t }, _) => reply(json!({"op": "pong", "t": t})),
+        (ClientMsg::Stats, _) => {
+            let (n, p50, p99, max) = app.latencies.lock().unwrap().summary();
+            reply(json!({"op": "stats", "commands": n, "latency_p50_us": p50, "latency_p99_us": p99, "latency_max_us": max, "board_reopened": app.board.lock().unwrap().reopened}))
+        }
+        (ClientMsg::Estop, _) => {
+            h.safety.estop(now);
+            reply(json!({"op": "estopped", "by": id}))
+        }
+        (_, Some(_)) if !controls => error("not_controller", "only the controlling client may do that"),
+        (ClientMsg::Command { seq, servo1, servo3 }, _) => {
+            if !app.board.lock().unwrap().connected {
+                return error("board_disconnected", "the servo board is not connected; the command was not applied");
+            }
+            match h.safety.command([servo1, servo3], now) {
+                Ok((a, write)) => {
+                    h.last_seq = Some(seq);
+                    drop(h);
+                    if let Some(w) = write {
+                        app.write(w, Some(received));
+                    }
+                    let b = app.cfg.limits.board_targets(a.now_deg);
+                    reply(json!({"op": "ack", "seq": seq, "servo1": b[0], "servo2": b[1], "servo3": b[2], "goal_servo1": a.goal_deg[0], "goal_servo3": a.goal_deg[1], "clamped": a.clamped, "rate_limited": a.rate_limited}))
+                }
+                Err(_) => error("estopped", "e-stopped: send {\"op\":\"arm\"} to release"),
+            }
+        }
+        (ClientMsg::Arm, _) => {
+            let w = h.safety.arm(now);
+            drop(h);
+            if let Some(w) = w {
+                app.write(w, None);
+            }
+            reply(json!({"op": "armed"}))
+        }
+        (ClientMsg::Record { on }, _) => {
+            if app.cfg.record.is_none() {
+                return error("no_recording", "the bridge was started without --record DIR");
+            }
+            h.recording_wanted = on;
+            h.recorder = None;
+            if on {
+                start_recording(app, &mut h);
+            }
+            let file = h.recorder.as_ref().map(|r| r.path().display().to_string());
+            reply(json!({"op": "recording", "on": on, "file": file, "error": h.record_error}))
+        }
+    }
+}
+
+fn start_recording(app: &App, h: &mut Hub) {
+    let Some(dir) = &app.cfg.record else { return };
+    match Recorder::start(dir, &app.session) {
+        Ok(r) => {
+            h.recorder = Some(r);
+            h.record_error = None;
+        }
+        Err(e) => h.record_error = Some(format!("{}: {e}", dir.display())),
+    }
+}
+
+async fn ws(ws: WebSocketUpgrade, headers: HeaderMap, State(app): State<Arc<App>>) -> Response {
+    if let Some(o) = headers.get(header::ORIGIN) {
+        let origin = o.to_str().unwrap_or("");
+        if !app.origin_allowed(origin) {
+            return (StatusCode::FORBIDDEN, format!("origin '{origin}' is not allowed; start the bridge with --allow-origin {origin} to allow it\n")).into_response();
+        }
+    }
+    ws.max_message_size(MAX_FRAME_BYTES).max_frame_size(MAX_FRAME_BYTES).on_upgrade(move |s| client(s, app))
+}
+
+/// The static files of `www`.
+fn page(www: Option<PathBuf>) -> Router {
+    match www {
+        Some(dir) => Router::new().fallback_service(tower_http::services::ServeDir::new(dir)),
+        None => Router::new().fallback(|| async { (StatusCode::NOT_FOUND, "this bridge serves no page (start it with --www DIR)\n") }),
+    }
+}
+
+/// Serve only the files of `root` on `listener` (no rig).
+pub async fn serve(listener: tokio::net::TcpListener, root: PathBuf) -> std::io::Result<()> {
+    axum::serve(listener, page(Some(root))).await
+}
+
+/// The session's name: the start time, UTC.
+fn session_name() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("session-{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem / 60 % 60, rem % 60)
+}
+
+/// Start the bridge on `listener`: the tracker, the rig (virtual or real), the board thread,
+/// the clock; serve until the runtime ends.
+pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bridge, String> {
+    let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let tracker_bind = match (&cfg.tracker, &cfg.rig) {
+        (TrackerSpec::Udp(a), _) => *a,
+        (TrackerSpec::Virtual, RigSpec::Virtual) => "127.0.0.1:0".parse().expect("an address"),
+        (TrackerSpec::Virtual, RigSpec::Board(..)) => return Err("--tracker virtual needs --rig virtual; a real rig's tracker is udp:ADDR:PORT".into()),
+    };
+    let udp = tokio::net::UdpSocket::bind(tracker_bind).await.map_err(|e| format!("tracker: cannot listen on udp:{tracker_bind}: {e}"))?;
+    let tracker_addr = udp.local_addr().map_err(|e| e.to_string())?;
+    let (virtual_rig, kind, path) = match &cfg.rig {
+        RigSpec::Virtual => {
+            let to = if tracker_addr.ip().is_unspecified() { SocketAddr::from(([127, 0, 0, 1], tracker_addr.port())) } else { tracker_addr };
+            let v = VirtualRig::start(BoardKind::Maestro, cfg.calibration.clone(), &cfg.effects, cfg.seed, to).map_err(|e| format!("the virtual rig: {e}"))?;
+            let p = v.port_path.clone();
+            (Some(v), BoardKind::Maestro, p)
+        }
+        RigSpec::Board(k, p) => (None, k.clone(), p.clone()),
+    };
+    let latest = Arc::new(Mutex::new(Latest::default()));
+    tokio::spawn(tracker::listen(udp, latest.clone()));
+    let (tx, rx) = mpsc::channel();
+    let status = Arc::new(Mutex::new(BoardStatus { problem: Some("opening".into()), ..BoardStatus::default() }));
+    let lat = Arc::new(Mutex::new(Latencies::default()));
+    let (s2, l2, cal) = (status.clone(), lat.clone(), cfg.calibration.clone());
+    std::thread::spawn(move || board::run(kind, path, cal, rx, s2, l2, Duration::from_millis(100)));
+    let mut origins = vec![format!("http://{addr}")];
+    if addr.ip().is_loopback() {
+        origins.push(format!("http://localhost:{}", addr.port()));
+    }
+    origins.extend(cfg.allow_origins.iter().map(|o| o.trim_end_matches('/').to_string()));
+    let session = session_name();
+    let rig = match &cfg.rig {
+        RigSpec::Virtual => json!({"kind": "virtual", "board": "maestro", "effects": catheter_core::link::effects_compact(&cfg.effects)}),
+        RigSpec::Board(k, p) => json!({"kind": if *k == BoardKind::Maestro { "maestro" } else { "ascii" }, "port": p}),
+    };
+    let hello = json!({
+        "op": "hello",
+        "protocol": PROTOCOL,
+        "rig": rig,
+        "tracker": match cfg.tracker { TrackerSpec::Virtual => "virtual".to_string(), TrackerSpec::Udp(a) => format!("udp:{a}") },
+        "limits": cfg.limits,
+        "session": session,
+        "recording": cfg.record.is_some(),
+        "max_message_bytes": MAX_MESSAGE_BYTES,
+        "state_period_s": 0.1,
+    })
+    .to_string();
+    let hub = Hub {
+        safety: Safety::new(cfg.limits.clone()),
+        controller: None,
+        next_client: 0,
+        observers: 0,
+        last_seq: None,
+        recording_wanted: cfg.record.is_some(),
+        recorder: None,
+        record_error: None,
+    };
+    let (states, _) = broadcast::channel(16);
+    let www = cfg.www.clone();
+    let app = Arc::new(App { cfg, origins, hello, session, hub: Mutex::new(hub), board_tx: Mutex::new(tx), board: status, latencies: lat, tracker: latest, states, t0: Instant::now(), virtual_rig });
+    tokio::spawn(clock(app.clone()));
+    let router = Router::new().route("/ws", get(ws)).with_state(app.clone()).merge(page(www));
+    tokio::spawn(async move {
+        let _ = axum::serve(listener, router).await;
+    });
+    Ok(Bridge { addr, tracker_addr, app })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn specs_parse_and_name_the_accepted_forms() {
+        assert_eq!("virtual".parse::<RigSpec>(), Ok(RigSpec::Virtual));
+        assert_eq!("maestro:/dev/ttyACM0".parse::<RigSpec>(), Ok(RigSpec::Board(BoardKind::Maestro, "/dev/ttyACM0".into())));
+        assert!("maestro:".parse::<RigSpec>().unwrap_err().contains("maestro:PORT"));
+        assert_eq!("udp:0.0.0.0:5005".parse::<TrackerSpec>(), Ok(TrackerSpec::Udp("0.0.0.0:5005".parse().unwrap())));
+        assert!("udp:nowhere".parse::<TrackerSpec>().is_err());
+        assert!(same_token("abc", "abc") && !same_token("abc", "abd") && !same_token("abc", "ab"));
+        assert!(session_name().starts_with("session-20"));
+    }
+}

@@ -1,0 +1,202 @@
+//! What the bridge's tests share: the bridge in-process or as its own process, and a
+//! websocket client that speaks its protocol.
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{json, Value};
+use std::io::BufRead;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+use tokio_tungstenite::tungstenite::Message;
+
+/// The token the tests start bridges with.
+pub const TOKEN: &str = "test-token";
+
+/// The built `bridge` binary, next to this test's executable (`cargo build -p bridge` makes
+/// it; `cargo xtask test` does that first).
+pub fn bridge_binary() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test's path");
+    let dir = exe.parent().and_then(|d| d.parent()).expect("target/<profile>");
+    let bin = dir.join("bridge");
+    assert!(bin.is_file(), "{} is missing: run `cargo build -p bridge` first (cargo xtask test does)", bin.display());
+    bin
+}
+
+/// A bridge in its own process, killed on drop.
+pub struct BridgeProcess {
+    /// The process.
+    pub child: Child,
+    /// `127.0.0.1:PORT`.
+    pub addr: String,
+    /// What it printed.
+    pub printed: Vec<String>,
+}
+
+impl BridgeProcess {
+    /// Start `bridge --listen 127.0.0.1:0 --token TOKEN <args>` and wait for its URL.
+    pub fn start(args: &[&str]) -> BridgeProcess {
+        let mut child = Command::new(bridge_binary())
+            .args(["--listen", "127.0.0.1:0", "--token", TOKEN])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("the bridge starts");
+        let mut lines = std::io::BufReader::new(child.stdout.take().expect("stdout")).lines();
+        let mut printed = Vec::new();
+        let addr = loop {
+            let l = lines.next().expect("the bridge printed its URL").expect("a line");
+            printed.push(l.clone());
+            if let Some(rest) = l.strip_prefix("bridge: open http://") {
+                break rest.split('/').next().expect("an address").to_string();
+            }
+        };
+        // Keep reading its stdout so it never blocks on a full pipe.
+        std::thread::spawn(move || for _ in lines {});
+        BridgeProcess { child, addr, printed }
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// The process's user + system CPU time so far, s (Linux `/proc`).
+    pub fn cpu_s(&self) -> f64 {
+        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid())).expect("/proc/PID/stat");
+        let after = &stat[stat.rfind(')').expect("a comm field") + 2..];
+        let f: Vec<&str> = after.split_whitespace().collect();
+        let ticks: f64 = f[11].parse::<f64>().unwrap() + f[12].parse::<f64>().unwrap();
+        // USER_HZ is 100 on Linux.
+        ticks / 100.0
+    }
+}
+
+impl Drop for BridgeProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// A websocket client of the bridge.
+pub struct Client {
+    ws: Ws,
+    /// The bridge's `hello`.
+    pub hello: Value,
+}
+
+/// Why a connection failed: the HTTP status of a refused handshake, if that.
+pub fn refused_status(e: &tokio_tungstenite::tungstenite::Error) -> Option<u16> {
+    match e {
+        tokio_tungstenite::tungstenite::Error::Http(r) => Some(r.status().as_u16()),
+        _ => None,
+    }
+}
+
+impl Client {
+    /// Connect to `ws://addr/ws` (with this Origin header, if any) and read the `hello`.
+    pub async fn connect(addr: &str, origin: Option<&str>) -> Result<Client, tokio_tungstenite::tungstenite::Error> {
+        let mut req = format!("ws://{addr}/ws").into_client_request()?;
+        if let Some(o) = origin {
+            req.headers_mut().insert("Origin", o.parse().expect("a header value"));
+        }
+        let (ws, _) = tokio_tungstenite::connect_async(req).await?;
+        let mut c = Client { ws, hello: Value::Null };
+        c.hello = c.next().await.expect("a hello");
+        assert_eq!(c.hello["op"], "hello", "{}", c.hello);
+        Ok(c)
+    }
+
+    /// Connect and authenticate with `role`; panics unless `authed`.
+    pub async fn authed(addr: &str, role: &str) -> Client {
+        let mut c = Client::connect(addr, None).await.expect("connects");
+        let r = c.ask(json!({"op": "auth", "token": TOKEN, "role": role})).await;
+        assert_eq!(r["op"], "authed", "{r}");
+        c
+    }
+
+    /// Send raw text.
+    pub async fn send_text(&mut self, t: &str) {
+        self.ws.send(Message::Text(t.to_string().into())).await.expect("sent");
+    }
+
+    /// Send a message.
+    pub async fn send(&mut self, v: Value) {
+        self.send_text(&v.to_string()).await;
+    }
+
+    /// The next message (within 5 s), `None` if the socket closed.
+    pub async fn next(&mut self) -> Option<Value> {
+        loop {
+            let m = tokio::time::timeout(Duration::from_secs(5), self.ws.next()).await.expect("a message within 5 s")?;
+            match m {
+                Ok(Message::Text(t)) => return Some(serde_json::from_str(t.as_str()).expect("JSON from the bridge")),
+                Ok(Message::Close(_)) | Err(_) => return None,
+                Ok(_) => continue,
+            }
+        }
+    }
+
+    /// The next message, `None` once the socket has closed (within 5 s).
+    pub async fn next_or_closed(&mut self) -> Option<Value> {
+        self.next().await
+    }
+
+    /// Send raw text and wait for its reply (states skipped).
+    pub async fn ask_text(&mut self, t: &str) -> Value {
+        self.send_text(t).await;
+        self.reply().await
+    }
+
+    /// The next message that is not a `state`.
+    pub async fn reply(&mut self) -> Value {
+        loop {
+            let v = self.next().await.expect("a reply before the socket closed");
+            if v["op"] != "state" {
+                return v;
+            }
+        }
+    }
+
+    /// Send `v` and wait for its reply (states skipped).
+    pub async fn ask(&mut self, v: Value) -> Value {
+        self.send(v).await;
+        self.reply().await
+    }
+
+    /// The next `state` message.
+    pub async fn state(&mut self) -> Value {
+        loop {
+            let v = self.next().await.expect("a state before the socket closed");
+            if v["op"] == "state" {
+                return v;
+            }
+        }
+    }
+
+    /// States until `pred` holds (within `secs`); the one where it did.
+    pub async fn state_until(&mut self, secs: f64, pred: impl Fn(&Value) -> bool) -> Value {
+        let end = tokio::time::Instant::now() + Duration::from_secs_f64(secs);
+        loop {
+            let s = self.state().await;
+            if pred(&s) {
+                return s;
+            }
+            assert!(tokio::time::Instant::now() < end, "no state within {secs} s satisfied the test; last: {s}");
+        }
+    }
+
+    /// Close the socket.
+    pub async fn close(mut self) {
+        let _ = self.ws.close(None).await;
+    }
+
+    /// Drop the TCP connection without a close frame.
+    pub fn drop_socket(self) {
+        drop(self.ws);
+    }
+}
