@@ -62,8 +62,9 @@ pub struct Calibration {
 }
 
 impl Default for Calibration {
-    /// Channels 0-2, each servo's range over 500-2500 us (a 270 deg servo for Servo1 and
-    /// Servo2, whose ranges are 260 deg wide; a 180 deg servo for Servo3, 88 deg of it used).
+    /// Channels 0-2. Servo1 and Servo2 are 270 deg servos on 500-2500 us, of which their
+    /// 260 deg ranges use 574-2426 us; Servo3 is a 180 deg servo (11.1 us per deg) whose
+    /// 0-88 deg are 1500-2478 us.
     fn default() -> Self {
         Calibration {
             servo1: Channel { channel: 0, deg: [-175.0, 85.0], us: [574.1, 2425.9] },
@@ -163,7 +164,7 @@ impl Latencies {
 
 /// Parse the positions an ASCII board reported in `line` (`A s1 s2 s3`).
 pub fn parse_ascii_answer(line: &str) -> Option<Positions> {
-    let mut it = line.trim().split_whitespace();
+    let mut it = line.split_whitespace();
     if it.next()? != "A" {
         return None;
     }

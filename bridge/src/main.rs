@@ -27,7 +27,8 @@ struct Args {
     #[arg(long, default_value = "virtual")]
     rig: RigSpec,
     /// The board's angle-to-pulse calibration (JSON; see PROTOCOL.md). Default: channels 0-2,
-    /// each servo's range over 574-2426 us (Servo3: 1500-1989 us).
+    /// Servo1 and Servo2 over 574-2426 us (270 deg servos), Servo3 over 1500-2478 us (0-88 deg
+    /// of a 180 deg servo).
     #[arg(long)]
     calibration: Option<PathBuf>,
     /// Tip positions: virtual (with --rig virtual), or udp:ADDR:PORT where the tracker sends

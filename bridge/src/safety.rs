@@ -151,8 +151,8 @@ impl Safety {
             // The first write: the safe pose (the servos' position is unknown before it).
             let p = self.limits.clamp(self.limits.safe_pose_deg);
             self.written = Some(p);
-            for i in 0..2 {
-                self.history[i].push_back((now_s, p[i]));
+            for (h, v) in self.history.iter_mut().zip(p) {
+                h.push_back((now_s, v));
             }
             return Some(p);
         };

@@ -450,6 +450,9 @@ impl Setup {
                 }
                 self.retarget = r;
             }
+            // The bridge's token (`?token=` in the URL the bridge prints): the page's rig panel
+            // reads it; it is never part of a setup or written into a link.
+            "token" => {}
             _ => return Err("unknown key".into()),
         }
         Ok(())

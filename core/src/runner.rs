@@ -442,6 +442,17 @@ impl Runner {
         self.step()
     }
 
+    /// A manual run on a live rig: queue `action_deg` as the next step's action without
+    /// stepping ([`Runner::prepare`] then plays it). False if the run is not manual or has ended.
+    pub fn push_action(&mut self, action_deg: [f64; 2]) -> bool {
+        if self.agent != AgentKind::Manual || self.status() == Status::Finished || self.prepared.is_some() {
+            return false;
+        }
+        self.actions.truncate(self.trace.steps());
+        self.actions.push(action_deg);
+        true
+    }
+
     /// Move a regulation's goal from the next step on (recorded for the link); ignored on a
     /// path or once the run has ended.
     pub fn retarget_now(&mut self, goal_mm: [f64; 2]) {

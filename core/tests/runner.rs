@@ -220,3 +220,27 @@ fn a_run_on_a_rig_stepped_from_outside_is_the_same_run_on_the_twin() {
         assert!(on_rig.trace().steps() > 1);
     }
 }
+
+#[test]
+fn a_manual_run_on_a_rig_plays_each_queued_action_in_its_period() {
+    let m = models();
+    let actions: Vec<[f64; 2]> = (0..12).map(|k| [if k % 3 == 0 { 5.0 } else { -1.0 }, (k % 4) as f64]).collect();
+    let s = Setup { agent: AgentKind::Manual, plant: PlantKind::Twin, actions: actions.clone(), seed: 4, ..Setup::default() };
+    let mut on_twin = Runner::primary(&s, &m).unwrap();
+    on_twin.run_to_end();
+    assert_eq!(on_twin.status(), Status::Waiting);
+    let mut twin = Twin::new(RigParams::with_effects(&s.effects), s.seed);
+    twin.restart(s.seed);
+    let start = catheter_core::rig::ServoCommand::new(s.start_deg[0], s.start_deg[1]).clamped();
+    twin.reset(start);
+    let tip = twin.step(start);
+    let mut on_rig = Runner::on_rig(&Setup { actions: Vec::new(), ..s.clone() }, &m, tip).unwrap();
+    assert_eq!(on_rig.prepare(), None, "waiting for an action");
+    for a in &actions {
+        assert!(on_rig.push_action(*a));
+        drive_rig(&mut on_rig, &mut twin);
+        assert_eq!(on_rig.status(), Status::Waiting);
+    }
+    assert_eq!(on_rig.trace().true_mm, on_twin.trace().true_mm);
+    assert_eq!(on_rig.fingerprint(), on_twin.fingerprint());
+}

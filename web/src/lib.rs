@@ -6,11 +6,13 @@
 //! from the URL is the single source of truth for what runs, [`catheter_core::runner::Runner`]
 //! runs it (the same type `catheter run --link` uses), [`session::Session`] holds the page's
 //! runs, [`run_loop`] steps them in bursts per animation frame, and [`components`] draws them.
-//! [`diagnosis`] runs `catheter_core::diagnose` in a Web Worker (`worker.js`).
+//! [`diagnosis`] runs `catheter_core::diagnose` in a Web Worker (`worker.js`); [`rig`] drives
+//! the real (or virtual) rig through the bridge's websocket.
 
 pub mod components;
 pub mod diagnosis;
 pub mod plot;
+pub mod rig;
 pub mod run_loop;
 pub mod session;
 

@@ -1,7 +1,7 @@
 //! What the page is running: the setup, its run (and the comparison's), and the play state.
 //! No DOM here: the run loop (`run_loop`) and the components drive and read it.
 
-use catheter_core::link::{AgentKind, Notice, Setup, Speed, TaskKind};
+use catheter_core::link::{AgentKind, Notice, PlantKind, Setup, Speed, TaskKind};
 use catheter_core::runner::{Models, Runner, Status};
 
 /// Steps per second of real time at each speed (`None`: as fast as the frame budget allows).
@@ -71,6 +71,10 @@ impl Session {
         self.runs.clear();
         self.error = None;
         self.owed_steps = 0.0;
+        if self.setup.plant == PlantKind::Rig {
+            // The rig's run is built once the rig is at the start (`crate::rig`).
+            return;
+        }
         match Runner::primary(&self.setup, models) {
             Ok(r) => self.runs.push(r),
             Err(e) => self.error = Some(e),
@@ -102,6 +106,10 @@ impl Session {
     /// A manual step: the main run plays `action_deg`; a comparison steps alongside.
     pub fn act(&mut self, action_deg: [f64; 2]) -> bool {
         let Some(main) = self.runs.first_mut() else { return false };
+        if self.setup.plant == PlantKind::Rig {
+            // The rig's loop plays it in its next period (`crate::rig`).
+            return main.push_action(action_deg);
+        }
         let stepped = main.act(action_deg);
         if stepped {
             for r in self.runs.iter_mut().skip(1) {

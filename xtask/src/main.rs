@@ -28,7 +28,7 @@ fn main() -> ExitCode {
         Some("demo") => demo(),
         Some("train-all") => train_all(args.get(1).map(String::as_str)),
         _ => {
-            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it at http://{DEMO_ADDR}/\n  train-all [lstm|policies|eval]  remake the shipped models in models/ and models/manifest.json
+            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  train-all [lstm|policies|eval]  remake the shipped models in models/ and models/manifest.json
                  (eval: rerun only the policies' evaluation)");
             return ExitCode::from(2);
         }
@@ -81,12 +81,19 @@ fn output(cmd: &mut Command) -> Option<String> {
 // ---------- tools ----------
 
 fn ensure_wasm_target() -> Result<()> {
+    ensure_target(WASM_TARGET)
+}
+
+/// The Raspberry Pi's target: the bridge must build for it.
+const PI_TARGET: &str = "aarch64-unknown-linux-gnu";
+
+fn ensure_target(target: &str) -> Result<()> {
     let installed = output(Command::new("rustup").args(["target", "list", "--installed"])).unwrap_or_default();
-    if installed.lines().any(|l| l.trim() == WASM_TARGET) {
+    if installed.lines().any(|l| l.trim() == target) {
         return Ok(());
     }
-    println!("xtask: installing the {WASM_TARGET} target");
-    run(Command::new("rustup").args(["target", "add", WASM_TARGET]))
+    println!("xtask: installing the {target} target");
+    run(Command::new("rustup").args(["target", "add", target]))
 }
 
 /// The wasm-bindgen version Cargo.lock pins (the CLI must match it exactly).
@@ -181,6 +188,12 @@ fn test() -> Result<bool> {
         ("wasm core (Chromium)", Box::new(|| Ok(wasm_test("core", &["--test", "wasm"])))),
         ("wasm web (Chromium)", Box::new(|| Ok(wasm_test("web", &[])))),
         ("e2e (Chromium, WebDriver)", Box::new(e2e_suite)),
+        ("bridge for the Pi", Box::new(|| {
+            ensure_target(PI_TARGET)?;
+            let mut c = cargo();
+            c.args(["check", "-p", "bridge", "--target", PI_TARGET]);
+            Ok(c)
+        })),
     ];
     let mut lines = Vec::new();
     let mut total = Count::default();
@@ -193,6 +206,8 @@ fn test() -> Result<bool> {
                 (Count::default(), false)
             }
         };
+        // A build check has no test count: it passes as one.
+        let c = if name == "bridge for the Pi" { Count { passed: u64::from(ok), failed: u64::from(!ok) } } else { c };
         let ok = ok && c.failed == 0 && c.passed > 0;
         all_ok &= ok;
         total.passed += c.passed;
@@ -212,12 +227,12 @@ fn test() -> Result<bool> {
 /// `-p tests` alone, which would rebuild burn).
 const NATIVE: [&str; 5] = ["--workspace", "--exclude", "web", "--exclude", "xtask"];
 
-/// The browser end-to-end test: the page built into `dist/`, then the ignored test that drives
-/// Chromium over WebDriver, with the `catheter` binary the native suite built.
+/// The browser end-to-end tests: the page built into `dist/`, then the ignored tests that drive
+/// Chromium over WebDriver, with the `catheter` and `bridge` binaries the native suite built.
 fn e2e_suite() -> Result<Command> {
     let dist = build_page()?;
     let mut c = cargo();
-    c.arg("test").args(NATIVE).args(["--test", "playground_e2e", "--", "--ignored", "--nocapture", "--test-threads=1"])
+    c.arg("test").args(NATIVE).args(["--test", "playground_e2e", "--test", "rig_e2e", "--", "--ignored", "--nocapture", "--test-threads=1"])
         .env("CATHETER_DIST", &dist)
         .env("CATHETER_BIN", target_dir().join("debug").join("catheter"))
         .env("E2E_OUT", target_dir().join("e2e"));
@@ -295,7 +310,9 @@ fn demo() -> Result<bool> {
     let dist = build_page()?;
     run(cargo().args(["build", "--release", "-p", "bridge"]))?;
     let bridge = target_dir().join("release").join("bridge");
-    println!("\nThe catheter lab is at http://{DEMO_ADDR}/  (Ctrl-C stops it)\n");
-    run(Command::new(bridge).arg("--www").arg(&dist).arg("--listen").arg(DEMO_ADDR))?;
+    let sessions = workspace_root().join("out").join("sessions");
+    println!("\nThe catheter lab: open the URL the bridge prints below (its token lets the page drive the");
+    println!("virtual rig: plant = rig). Runs on the rig are recorded in {}. Ctrl-C stops it.\n", sessions.display());
+    run(Command::new(bridge).args(["--rig", "virtual", "--listen", DEMO_ADDR, "--record"]).arg(&sessions).arg("--www").arg(&dist))?;
     Ok(true)
 }

@@ -3,7 +3,7 @@
 use std::rc::Rc;
 
 use catheter_core::lattice;
-use catheter_core::link::{AgentKind, Notice, Setup, TaskKind};
+use catheter_core::link::{AgentKind, Notice, PlantKind, Setup, TaskKind};
 use catheter_core::rig::ServoCommand;
 use catheter_core::runner::{settled_outline_mm, Models, Status};
 use catheter_core::tasks;
@@ -14,7 +14,9 @@ use yew::prelude::*;
 use super::charts::{Charts, MetricsTable, RunView};
 use super::controls::Controls;
 use super::diagnosis::DiagnosisPanel;
+use super::rig::{rig_panel, RigActions};
 use super::workspace::{Trail, Workspace};
+use crate::rig::{self as bridge, Drive, RigLink};
 use crate::run_loop::RunLoop;
 use crate::session::Session;
 
@@ -82,6 +84,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
         })
     };
     let run_loop = use_mut_ref(RunLoop::default);
+    let rig = use_mut_ref(RigLink::default);
     let drawing = use_state(|| false);
     let link = use_state(|| None::<AttrValue>);
     let update = use_force_update();
@@ -93,15 +96,22 @@ pub fn playground(p: &PlaygroundProps) -> Html {
     let ensure: Rc<dyn Fn()> = {
         let (session, run_loop, redraw) = (session.clone(), run_loop.clone(), redraw.clone());
         Rc::new(move || {
-            if session.borrow().playing {
+            // A run on the rig is paced by the bridge's states (`crate::rig`), not by frames.
+            if session.borrow().playing && session.borrow().setup.plant != PlantKind::Rig {
                 run_loop.borrow().ensure(session.clone(), redraw.clone());
             }
             redraw();
         })
     };
+    let connect: Rc<dyn Fn()> = {
+        let (rig, session, models, redraw) = (rig.clone(), session.clone(), models.clone(), redraw.clone());
+        Rc::new(move || bridge::connect(&rig, session.clone(), models.clone(), redraw.clone()))
+    };
     let restart = {
-        let (session, models, ensure) = (session.clone(), models.clone(), ensure.clone());
+        let (session, models, ensure, rig, connect) = (session.clone(), models.clone(), ensure.clone(), rig.clone(), connect.clone());
         Rc::new(move |setup: Setup| {
+            rig.borrow_mut().drive = Drive::Idle;
+            let to_rig = setup.plant == PlantKind::Rig;
             {
                 let mut s = session.borrow_mut();
                 s.setup = setup;
@@ -109,14 +119,30 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                 s.playing = s.error.is_none() && !s.idle();
                 show_in_address_bar(&s.link_setup().to_link(&page_base()));
             }
+            let auto = {
+                let r = rig.borrow();
+                to_rig && matches!(r.conn, bridge::Conn::Closed(None)) && !r.url.is_empty() && !r.token.is_empty()
+            };
+            if auto {
+                connect();
+            }
             ensure();
         })
     };
     // Start playing the opening link; listen to the arrow keys for the manual controller.
     {
-        let (ensure, session, redraw, restart) = (ensure.clone(), session.clone(), redraw.clone(), restart.clone());
+        let (ensure, session, redraw, restart, rig, connect) = (ensure.clone(), session.clone(), redraw.clone(), restart.clone(), rig.clone(), connect.clone());
         use_effect_with((), move |_| {
             ensure();
+            // Opened on the rig from the bridge's URL (it holds the token): connect. The run
+            // itself waits for the visitor's click.
+            let auto = {
+                let r = rig.borrow();
+                session.borrow().setup.plant == PlantKind::Rig && !r.url.is_empty() && !r.token.is_empty()
+            };
+            if auto {
+                connect();
+            }
             // A new link pasted into the address bar of the open page (the fragment alone
             // changes, so the page does not reload): run it.
             let hash = {
@@ -132,6 +158,12 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                 })
             };
             let keys = Closure::<dyn FnMut(KeyboardEvent)>::new(move |e: KeyboardEvent| {
+                if e.key() == "Escape" && session.borrow().setup.plant == PlantKind::Rig {
+                    rig.borrow_mut().estop();
+                    session.borrow_mut().playing = false;
+                    redraw();
+                    return;
+                }
                 let in_field = e.target().and_then(|t| t.dyn_into::<web_sys::Element>().ok()).is_some_and(|t| matches!(t.tag_name().as_str(), "INPUT" | "SELECT" | "TEXTAREA"));
                 if in_field || session.borrow().setup.agent != AgentKind::Manual {
                     return;
@@ -167,8 +199,25 @@ pub fn playground(p: &PlaygroundProps) -> Html {
         Callback::from(move |s: Setup| restart(s))
     };
     let on_play = {
-        let (session, models, ensure) = (session.clone(), models.clone(), ensure.clone());
+        let (session, models, ensure, rig) = (session.clone(), models.clone(), ensure.clone(), rig.clone());
         Callback::from(move |on: bool| {
+            if session.borrow().setup.plant == PlantKind::Rig {
+                {
+                    let mut s = session.borrow_mut();
+                    let mut l = rig.borrow_mut();
+                    s.playing = false;
+                    if !on {
+                        l.drive = Drive::Idle;
+                    } else {
+                        match l.begin() {
+                            Ok(()) => s.playing = true,
+                            Err(e) => l.error = Some(e),
+                        }
+                    }
+                }
+                ensure();
+                return;
+            }
             {
                 let mut s = session.borrow_mut();
                 if on && s.finished() {
@@ -185,7 +234,10 @@ pub fn playground(p: &PlaygroundProps) -> Html {
             {
                 let mut s = session.borrow_mut();
                 s.playing = false;
-                s.step();
+                // On the rig a step is one period of the bridge's loop: run or pause it there.
+                if s.setup.plant != PlantKind::Rig {
+                    s.step();
+                }
             }
             redraw();
         })
@@ -275,6 +327,30 @@ pub fn playground(p: &PlaygroundProps) -> Html {
         })
     };
 
+    let rig_actions = {
+        let (r1, r2, r3, r4) = (rig.clone(), rig.clone(), rig.clone(), rig.clone());
+        let (s2, red2, red4, connect) = (session.clone(), redraw.clone(), redraw.clone(), connect.clone());
+        RigActions {
+            connect: Callback::from(move |(url, token): (String, String)| {
+                {
+                    let mut l = r1.borrow_mut();
+                    l.url = url;
+                    l.token = token;
+                }
+                connect();
+            }),
+            estop: Callback::from(move |_| {
+                r2.borrow_mut().estop();
+                s2.borrow_mut().playing = false;
+                red2();
+            }),
+            arm: Callback::from(move |_| r3.borrow().arm()),
+            record: Callback::from(move |on: bool| {
+                r4.borrow_mut().record = on;
+                red4();
+            }),
+        }
+    };
     let s = session.borrow();
     let path_task = s.setup.task != TaskKind::Regulation;
     let views: Vec<RunView> = s
@@ -297,10 +373,15 @@ pub fn playground(p: &PlaygroundProps) -> Html {
         Some(Status::Running) => "paused",
         None => "error",
     };
-    let status_text = match status(main) {
-        "waiting" => "waiting for your action (arrow keys or the sliders)".to_string(),
-        "finished" if s.runs.len() > 1 && s.runs[1].status() != Status::Finished => "running the comparison".to_string(),
-        st => st.to_string(),
+    let rig_drive = (s.setup.plant == PlantKind::Rig).then(|| rig.borrow().drive.clone());
+    let status_text = match (status(main), &rig_drive) {
+        (_, Some(Drive::ToStart(_))) => "moving the rig to the start".to_string(),
+        (_, Some(Drive::Running(Some(_)))) => "running on the rig".to_string(),
+        (_, Some(Drive::Running(None))) => "waiting for your action on the rig (arrow keys or the sliders)".to_string(),
+        ("error", Some(Drive::Idle)) => "ready: connect to the bridge, then run".to_string(),
+        ("waiting", _) => "waiting for your action (arrow keys or the sliders)".to_string(),
+        ("finished", _) if s.runs.len() > 1 && s.runs[1].status() != Status::Finished => "running the comparison".to_string(),
+        (st, _) => st.to_string(),
     };
     let all_done = s.finished() || (main.is_some_and(|r| r.status() == Status::Waiting) && s.idle());
     let fingerprint = |r: Option<&catheter_core::runner::Runner>, id: &'static str| {
@@ -324,6 +405,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
             { for notices }
             <Controls setup={s.setup.clone()} playing={s.playing} on_change={on_change} on_play={on_play} on_step={on_step} on_reset={on_reset}
                 on_share={on_share} link={(*link).clone()} on_act={on_act} drawing={*drawing} on_draw={on_draw}/>
+            { for (s.setup.plant == PlantKind::Rig).then(|| rig_panel(&rig.borrow(), &rig_actions)) }
             { for error }
             <p class="status">{"run: "}<span id="run-status" data-done={all_done.to_string()}>{status_text}</span>
                 {" · fingerprint "}{ for fingerprint(main, "fingerprint") }

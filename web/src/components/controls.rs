@@ -127,9 +127,6 @@ pub fn controls(p: &ControlsProps) -> Html {
         Callback::from(move |_| on.emit(!d))
     };
     let manual = (s.agent == AgentKind::Manual).then(|| html! { <Manual on_act={p.on_act.clone()}/> });
-    let rig = (s.plant == PlantKind::Rig).then(|| html! {
-        <p id="rig-panel" class="notice">{"Rig: no bridge connected. Start "}<code>{"bridge --rig ..."}</code>{" on the machine wired to the servo board and open the page it serves."}</p>
-    });
     let twin_opts = (s.plant == PlantKind::Twin || s.compare == Some(Compare::Plant(PlantKind::Twin))).then(|| html! {
         <div class="row">
             <span class="label">{"effects"}</span>{ for effect_boxes }
@@ -153,7 +150,6 @@ pub fn controls(p: &ControlsProps) -> Html {
                 </label>
             </div>
             { for twin_opts }
-            { for rig }
             <div class="row">
                 <button id="play" onclick={play}>{ if p.playing { "pause" } else { "run" } }</button>
                 <button id="step" onclick={step}>{"step"}</button>

@@ -1,0 +1,65 @@
+//! The page drives the virtual rig through the bridge, in headless Chromium: the bridge
+//! serves the page, the page connects with the token of the URL the bridge printed, a click
+//! runs TD3 on the rig (to the start, then one step per 100 ms period), the bridge records
+//! the run as a trial log, and the e-stop latches until armed. Saves a screenshot.
+//!
+//! `cargo xtask test` runs it with `--ignored`, setting CATHETER_DIST and E2E_OUT.
+
+use std::path::PathBuf;
+use std::time::Duration;
+use tests::rig::{BridgeProcess, TOKEN};
+use tests::webdriver::Driver;
+
+fn env_path(key: &str) -> PathBuf {
+    PathBuf::from(std::env::var_os(key).unwrap_or_else(|| panic!("{key} is not set: run this test through `cargo xtask test`")))
+}
+
+#[test]
+#[ignore = "needs the built page and chromedriver: cargo xtask test runs it"]
+fn the_page_drives_the_virtual_rig_through_the_bridge() {
+    let dist = env_path("CATHETER_DIST");
+    let rec = tempfile::tempdir().unwrap();
+    let p = BridgeProcess::start(&["--rig", "virtual", "--www", dist.to_str().unwrap(), "--record", rec.path().to_str().unwrap()]);
+    let driver = Driver::start().unwrap();
+    let s = driver.session(1400, 1500).unwrap();
+    s.goto(&format!("http://{}/?token={TOKEN}#plant=rig&agent=td3&eps=0.3&goal=12,-8", p.addr)).unwrap();
+    let open = "const e = document.getElementById('rig-status'); return e && e.dataset.conn === 'open' && e.dataset.role === 'control' && e.dataset.tracker === 'ok';";
+    s.wait_for(open, Duration::from_secs(30)).unwrap();
+    // Nothing moves until the visitor runs it.
+    assert_eq!(s.js("return document.getElementById('rig-status').dataset.safety;", vec![]).unwrap(), "idle");
+    let play = s.find("#play").unwrap();
+    s.click(&play).unwrap();
+    s.wait_for("return document.getElementById('run-status').textContent.includes('on the rig') || document.getElementById('run-status').textContent.includes('rig to the start');", Duration::from_secs(10)).unwrap();
+    s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", Duration::from_secs(120)).unwrap();
+    let v = s
+        .js(
+            "const cells = {}; for (const td of document.querySelectorAll('#metrics td[data-key]')) { if (!(td.dataset.key in cells)) cells[td.dataset.key] = td.textContent; }
+             return {cells, status: document.getElementById('rig-status').textContent, fp: document.getElementById('fingerprint').textContent};",
+            vec![],
+        )
+        .unwrap();
+    let steps: usize = v["cells"]["steps"].as_str().unwrap().parse().unwrap();
+    println!("TD3 on the virtual rig through the bridge: {steps} steps, final error {} mm; {}", v["cells"]["final_error_mm"], v["status"]);
+    assert!(steps >= 1, "{v}");
+    let png = s.screenshot().unwrap();
+    let out = env_path("E2E_OUT");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("rig.png"), png).unwrap();
+    // The run is a trial log the diagnosis reads: one row per step, as on the paper's rig.
+    std::thread::sleep(Duration::from_millis(300));
+    // The session's first file holds what came before the run (the move to the start); the
+    // page asked for a new one for the run, and closed it at the end.
+    let mut files: Vec<_> = std::fs::read_dir(rec.path()).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    assert_eq!(files.len(), 2, "{files:?}");
+    let text = std::fs::read_to_string(&files[1]).unwrap();
+    let log = catheter_core::log::TrialLog::parse("rig.csv", &text).unwrap_or_else(|e| panic!("{e}"));
+    assert!(log.samples.len() + 15 >= steps, "{} rows for {steps} steps", log.samples.len());
+    // The e-stop latches until armed.
+    let estop = s.find("#rig-estop").unwrap();
+    s.click(&estop).unwrap();
+    s.wait_for("return document.getElementById('rig-status').dataset.safety === 'estop';", Duration::from_secs(5)).unwrap();
+    let arm = s.find("#rig-arm").unwrap();
+    s.click(&arm).unwrap();
+    s.wait_for("return document.getElementById('rig-status').dataset.safety !== 'estop';", Duration::from_secs(5)).unwrap();
+}
