@@ -1,5 +1,6 @@
 //! The relay: the page at `/`, the websocket at `/ws` (axum over hyper; its websocket is
-//! tokio-tungstenite), the 10 ms safety clock, the 10 Hz state stream and the recorder.
+//! tokio-tungstenite), the recorded trial logs at `/sessions` (with the token), the 10 ms
+//! safety clock, the 10 Hz state stream and the recorder.
 //!
 //! One [`Hub`] behind a mutex holds what must change together (the safety state, who
 //! controls, the recorder); the board thread ([`crate::board::run`]) owns the serial port and
@@ -392,6 +393,46 @@ async fn ws(ws: WebSocketUpgrade, headers: HeaderMap, State(app): State<Arc<App>
     ws.max_message_size(MAX_FRAME_BYTES).max_frame_size(MAX_FRAME_BYTES).on_upgrade(move |s| client(s, app))
 }
 
+/// The value of `key` in a query string.
+fn query_value<'a>(query: Option<&'a str>, key: &str) -> Option<&'a str> {
+    query?.split('&').find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+}
+
+/// `GET /sessions?token=T`: the recorded trial logs, newest first, as
+/// `{"files":[{"name":...,"bytes":...}]}` (the page's diagnosis reads them).
+async fn sessions(uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response {
+    if !query_value(uri.query(), "token").is_some_and(|t| same_token(t, &app.cfg.token)) {
+        return (StatusCode::UNAUTHORIZED, "the token is missing or wrong\n").into_response();
+    }
+    let Some(dir) = &app.cfg.record else { return (StatusCode::NOT_FOUND, "this bridge records nothing (start it with --record DIR)\n").into_response() };
+    let mut files: Vec<(String, u64)> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter_map(|e| Some((e.file_name().into_string().ok()?, e.metadata().ok()?.len())))
+                .filter(|(n, _)| n.ends_with(".csv"))
+                .collect()
+        })
+        .unwrap_or_default();
+    files.sort_by(|a, b| b.0.cmp(&a.0));
+    let list: Vec<_> = files.into_iter().map(|(name, bytes)| json!({"name": name, "bytes": bytes})).collect();
+    ([(header::CONTENT_TYPE, "application/json")], json!({"files": list}).to_string()).into_response()
+}
+
+/// `GET /sessions/NAME?token=T`: one recorded trial log.
+async fn session_file(axum::extract::Path(name): axum::extract::Path<String>, uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response {
+    if !query_value(uri.query(), "token").is_some_and(|t| same_token(t, &app.cfg.token)) {
+        return (StatusCode::UNAUTHORIZED, "the token is missing or wrong\n").into_response();
+    }
+    let ok_name = name.ends_with(".csv") && !name.contains(['/', '\\']) && !name.starts_with('.');
+    match (&app.cfg.record, ok_name) {
+        (Some(dir), true) => match std::fs::read_to_string(dir.join(&name)) {
+            Ok(t) => ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], t).into_response(),
+            Err(_) => (StatusCode::NOT_FOUND, "no such recording\n").into_response(),
+        },
+        _ => (StatusCode::NOT_FOUND, "no such recording\n").into_response(),
+    }
+}
+
 /// The static files of `www`.
 fn page(www: Option<PathBuf>) -> Router {
     match www {
@@ -485,7 +526,12 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let www = cfg.www.clone();
     let app = Arc::new(App { cfg, origins, hello, session, hub: Mutex::new(hub), board_tx: Mutex::new(tx), board: status, latencies: lat, tracker: latest, states, t0: Instant::now(), virtual_rig });
     tokio::spawn(clock(app.clone()));
-    let router = Router::new().route("/ws", get(ws)).with_state(app.clone()).merge(page(www));
+    let router = Router::new()
+        .route("/ws", get(ws))
+        .route("/sessions", get(sessions))
+        .route("/sessions/{name}", get(session_file))
+        .with_state(app.clone())
+        .merge(page(www));
     tokio::spawn(async move {
         let _ = axum::serve(listener, router).await;
     });
@@ -504,6 +550,8 @@ mod tests {
         assert_eq!("udp:0.0.0.0:5005".parse::<TrackerSpec>(), Ok(TrackerSpec::Udp("0.0.0.0:5005".parse().unwrap())));
         assert!("udp:nowhere".parse::<TrackerSpec>().is_err());
         assert!(same_token("abc", "abc") && !same_token("abc", "abd") && !same_token("abc", "ab"));
+        assert_eq!(query_value(Some("a=1&token=xy"), "token"), Some("xy"));
+        assert_eq!(query_value(Some("tokens=1"), "token"), None);
         assert!(session_name().starts_with("session-20"));
     }
 }

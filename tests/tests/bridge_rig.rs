@@ -352,3 +352,41 @@ async fn a_recording_is_a_valid_trial_log_after_the_bridge_is_killed() {
     }
     assert!(log.samples.iter().any(|r| r.servo3_deg > 20.0), "the commands are in the log");
 }
+
+async fn http_get(addr: &str, path: &str) -> String {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    s.write_all(format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").as_bytes()).await.unwrap();
+    let mut out = Vec::new();
+    s.read_to_end(&mut out).await.unwrap();
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[tokio::test]
+async fn the_recorded_runs_are_served_to_the_token_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let b = bridge::start(Config { record: Some(dir.path().to_path_buf()), ..config(RigSpec::Virtual, TrackerSpec::Virtual) }, l).await.unwrap();
+    let addr = b.addr.to_string();
+    let mut c = Client::authed(&addr, "control").await;
+    ready(&mut c).await;
+    for k in 0..8 {
+        c.ask(json!({"op": "command", "seq": k, "servo1": -45.0 + k as f64, "servo3": 0.0})).await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let r = c.ask(json!({"op": "record", "on": true})).await;
+    assert_eq!(r["op"], "recording", "{r}");
+    let list = http_get(&addr, &format!("/sessions?token={TOKEN}")).await;
+    assert!(list.starts_with("HTTP/1.1 200"), "{list}");
+    let body: Value = serde_json::from_str(list.split("\r\n\r\n").nth(1).unwrap()).unwrap();
+    let names: Vec<&str> = body["files"].as_array().unwrap().iter().map(|f| f["name"].as_str().unwrap()).collect();
+    assert_eq!(names.len(), 2, "{body}");
+    assert!(names[0] > names[1], "newest first: {names:?}");
+    let first = http_get(&addr, &format!("/sessions/{}?token={TOKEN}", names[1])).await;
+    let csv = first.split("\r\n\r\n").nth(1).unwrap();
+    let log = catheter_core::log::TrialLog::parse(names[1], csv).unwrap();
+    assert!(log.samples.len() >= 5, "{csv}");
+    assert!(http_get(&addr, "/sessions?token=nope").await.starts_with("HTTP/1.1 401"));
+    assert!(http_get(&addr, &format!("/sessions/{}", names[1])).await.starts_with("HTTP/1.1 401"));
+    assert!(http_get(&addr, &format!("/sessions/..%2Fx.csv?token={TOKEN}")).await.starts_with("HTTP/1.1 404"));
+}

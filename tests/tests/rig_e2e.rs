@@ -1,7 +1,8 @@
 //! The page drives the virtual rig through the bridge, in headless Chromium: the bridge
 //! serves the page, the page connects with the token of the URL the bridge printed, a click
 //! runs TD3 on the rig (to the start, then one step per 100 ms period), the bridge records
-//! the run as a trial log, and the e-stop latches until armed. Saves a screenshot.
+//! the run as a trial log, the diagnosis panel reads the bridge's recordings, and the e-stop
+//! latches until armed. Saves a screenshot.
 //!
 //! `cargo xtask test` runs it with `--ignored`, setting CATHETER_DIST and E2E_OUT.
 
@@ -55,6 +56,13 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     let text = std::fs::read_to_string(&files[1]).unwrap();
     let log = catheter_core::log::TrialLog::parse("rig.csv", &text).unwrap_or_else(|e| panic!("{e}"));
     assert!(log.samples.len() + 15 >= steps, "{} rows for {steps} steps", log.samples.len());
+    // The diagnosis panel reads the bridge's recordings: one short run is too little, and it
+    // says so.
+    let diagnose = s.find("#diagnose-bridge").unwrap();
+    s.click(&diagnose).unwrap();
+    s.wait_for("return !!document.getElementById('diagnosis-error');", Duration::from_secs(60)).unwrap();
+    let e = s.js("return document.getElementById('diagnosis-error').textContent;", vec![]).unwrap();
+    assert!(e.as_str().unwrap().contains("the bridge has 2 recorded runs"), "{e}");
     // The e-stop latches until armed.
     let estop = s.find("#rig-estop").unwrap();
     s.click(&estop).unwrap();

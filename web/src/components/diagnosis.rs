@@ -37,6 +37,36 @@ async fn read_files(input: Option<web_sys::HtmlInputElement>) -> Result<Vec<(Str
     Ok(out)
 }
 
+/// GET `url` as text.
+async fn fetch_text(url: &str) -> Result<String, String> {
+    let w = web_sys::window().ok_or("no window")?;
+    let r: web_sys::Response = JsFuture::from(w.fetch_with_str(url)).await.map_err(|_| format!("{url}: the bridge did not answer"))?.unchecked_into();
+    if !r.ok() {
+        return Err(format!("{url}: HTTP {}", r.status()));
+    }
+    let t = JsFuture::from(r.text().map_err(|_| format!("{url}: no body"))?).await.map_err(|_| format!("{url}: could not be read"))?;
+    t.as_string().ok_or_else(|| format!("{url}: not text"))
+}
+
+/// The trial logs the bridge that served the page recorded (`/sessions`), those long enough
+/// for the diagnosis (two windows); and how many were too short.
+async fn bridge_logs(token: &str) -> Result<(Vec<(String, String)>, usize), String> {
+    let list: serde_json::Value = serde_json::from_str(&fetch_text(&format!("sessions?token={token}")).await?).map_err(|e| format!("the bridge's list: {e}"))?;
+    let mut out = Vec::new();
+    let mut short = 0;
+    for f in list["files"].as_array().into_iter().flatten() {
+        let Some(name) = f["name"].as_str() else { continue };
+        let text = fetch_text(&format!("sessions/{name}?token={token}")).await?;
+        // The header, then at least two windows of rows.
+        if text.lines().filter(|l| !l.trim().is_empty()).count() > 2 * catheter_core::surrogate::WINDOW {
+            out.push((name.to_string(), text));
+        } else {
+            short += 1;
+        }
+    }
+    Ok((out, short))
+}
+
 /// The worker and the closure that hears it (kept alive together).
 type Worker = (web_sys::Worker, Closure<dyn FnMut(web_sys::MessageEvent)>);
 
@@ -78,6 +108,7 @@ fn ask(worker: &Rc<RefCell<Option<Worker>>>, req: &Request, state: UseStateHandl
 #[function_component(DiagnosisPanel)]
 pub fn diagnosis_panel() -> Html {
     let state = use_state(State::default);
+    let busy = matches!(*state, State::Running(_));
     let worker = use_mut_ref(|| None::<Worker>);
     let real_ref = use_node_ref();
     let reference_ref = use_node_ref();
@@ -99,6 +130,34 @@ pub fn diagnosis_panel() -> Html {
             });
         })
     };
+    let token = crate::rig::default_address().1;
+    let on_bridge = {
+        let (state, worker, token) = (state.clone(), worker.clone(), token.clone());
+        Callback::from(move |_: MouseEvent| {
+            let (state, worker, token) = (state.clone(), worker.clone(), token.clone());
+            state.set(State::Running("fetching the bridge's recorded runs".into()));
+            wasm_bindgen_futures::spawn_local(async move {
+                match bridge_logs(&token).await {
+                    Ok((real, short)) if real.is_empty() => state.set(State::Failed(format!(
+                        "the bridge has {short} recorded runs and none has the {} rows a diagnosis needs at least: record longer runs (a smaller ε, or a path)",
+                        2 * catheter_core::surrogate::WINDOW + 1
+                    ))),
+                    Ok((real, short)) => {
+                        state.set(State::Running(format!("{} recorded runs ({short} too short to use)", real.len())));
+                        ask(&worker, &Request { real, reference: None, example: None }, state);
+                    }
+                    Err(e) => state.set(State::Failed(e)),
+                }
+            });
+        })
+    };
+    let from_bridge = (!token.is_empty()).then(|| html! {
+        <div class="row">
+            <span class="label">{"or the runs this bridge recorded:"}</span>
+            <button id="diagnose-bridge" onclick={on_bridge} disabled={busy}>{"diagnose the recorded runs"}</button>
+            <span class="hint">{"every trial log the bridge wrote with --record, as the rig logs"}</span>
+        </div>
+    });
     let on_example = {
         let (state, worker, effects) = (state.clone(), worker.clone(), effects.clone());
         Callback::from(move |_: MouseEvent| {
@@ -114,7 +173,6 @@ pub fn diagnosis_panel() -> Html {
             }
         })
     };
-    let busy = matches!(*state, State::Running(_));
     let shown = match &*state {
         State::Idle => html! {},
         State::Running(s) => html! { <p id="diagnosis-progress">{format!("diagnosing… {s}")}</p> },
@@ -139,6 +197,7 @@ pub fn diagnosis_panel() -> Html {
                     <label>{"reference logs (optional) "}<input id="diagnose-reference" type="file" multiple=true accept=".csv" ref={reference_ref}/></label>
                     <button id="diagnose-files" onclick={on_files} disabled={busy}>{"diagnose"}</button>
                 </div>
+                { for from_bridge }
                 <div class="row">
                     <span class="label">{"or an example:"}</span>
                     <label>{"the twin with "}<input id="diagnose-effects" type="text" value={(*effects).clone()} onchange={on_effects}/></label>
