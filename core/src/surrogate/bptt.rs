@@ -1,6 +1,7 @@
-//! The paper's network trained in plain Rust: a batched forward pass over windows that keeps
-//! every gate, back-propagation through time, and the exact gradient of the masked MSE, with
-//! every matrix product through sgemm ([`crate::linalg::gemm`]).
+//! The paper's network trained in plain Rust: a batched forward pass over windows (or over
+//! chunks of whole trials, each from the state the previous chunk ended in) that keeps every
+//! gate, back-propagation through time (truncated at a chunk's start), and the exact gradient
+//! of the masked MSE, with every matrix product through sgemm ([`crate::linalg::gemm`]).
 //!
 //! Same equations as [`super::net`] (PyTorch's cell, gate order i, f, g, o; inverted dropout
 //! between the layers; dense layer at every step), same parameters in PyTorch's layout, so a
@@ -105,6 +106,8 @@ struct LayerCache {
 #[derive(Clone, Debug, Default)]
 pub struct Workspace {
     n: usize,
+    t: usize,
+    init: Option<SeqState>,
     x: Vec<f32>,
     l0: LayerCache,
     mask: Vec<f32>,
@@ -121,9 +124,23 @@ pub struct Workspace {
     pub grad: Vec<f32>,
 }
 
-/// `inp` `[T N, d]` through one layer from a zero state.
-fn layer_forward(n: usize, d: usize, hd: usize, inp: &[f32], w: &Layer<&[f32]>, cache: &mut LayerCache) {
-    let (g4, rows) = (4 * hd, WINDOW * n);
+/// One layer's state `(h, c)` for each of `n` sequences, `[n, H]` each: where a chunk of a
+/// trial starts (truncated back-propagation: no gradient flows into it).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LayerState {
+    /// Outputs `h`.
+    pub h: Vec<f32>,
+    /// Cell states `c`.
+    pub c: Vec<f32>,
+}
+
+/// Both layers' states.
+pub type SeqState = [LayerState; 2];
+
+/// `inp` `[T N, d]` through one layer of `t` steps, from `init` or a zero state.
+#[allow(clippy::too_many_arguments)]
+fn layer_forward(n: usize, t: usize, d: usize, hd: usize, inp: &[f32], w: &Layer<&[f32]>, cache: &mut LayerCache, init: Option<&LayerState>) {
+    let (g4, rows) = (4 * hd, t * n);
     cache.gates.clear();
     for _ in 0..rows {
         cache.gates.extend(w.b_ih.iter().zip(w.b_hh).map(|(a, b)| a + b));
@@ -134,10 +151,12 @@ fn layer_forward(n: usize, d: usize, hd: usize, inp: &[f32], w: &Layer<&[f32]>, 
         v.clear();
         v.resize(rows * hd, 0.0);
     }
-    for s in 0..WINDOW {
+    for s in 0..t {
         if s > 0 {
             let (h_prev, gates) = (&cache.h[(s - 1) * n * hd..s * n * hd], &mut cache.gates[s * n * g4..(s + 1) * n * g4]);
             gemm(n, hd, g4, h_prev, false, w.w_hh, true, gates, true);
+        } else if let Some(st) = init {
+            gemm(n, hd, g4, &st.h, false, w.w_hh, true, &mut cache.gates[..n * g4], true);
         }
         for row in s * n..(s + 1) * n {
             // Activate in place (plain maps over slices, which vectorise), then the cell.
@@ -149,7 +168,11 @@ fn layer_forward(n: usize, d: usize, hd: usize, inp: &[f32], w: &Layer<&[f32]>, 
             let (gi, gf) = if_.split_at(hd);
             let (c_before, c_rest) = cache.c.split_at_mut(row * hd);
             let c = &mut c_rest[..hd];
-            let c_prev: &[f32] = if s > 0 { &c_before[(row - n) * hd..(row - n + 1) * hd] } else { &ZEROS[..hd] };
+            let c_prev: &[f32] = match (s, init) {
+                (0, Some(st)) => &st.c[row * hd..(row + 1) * hd],
+                (0, None) => &ZEROS[..hd],
+                _ => &c_before[(row - n) * hd..(row - n + 1) * hd],
+            };
             let tc = &mut cache.tc[row * hd..(row + 1) * hd];
             let h = &mut cache.h[row * hd..(row + 1) * hd];
             for (((((c, tc), h), cp), (i, f)), (gv, o)) in
@@ -172,6 +195,8 @@ static ZEROS: [f32; 1024] = [0.0; 1024];
 #[allow(clippy::too_many_arguments)]
 fn layer_backward(
     n: usize,
+    t: usize,
+    init: Option<&LayerState>,
     d: usize,
     hd: usize,
     inp: &[f32],
@@ -184,14 +209,14 @@ fn layer_backward(
     d_h_next: &mut Vec<f32>,
     d_c_next: &mut Vec<f32>,
 ) {
-    let (g4, rows) = (4 * hd, WINDOW * n);
+    let (g4, rows) = (4 * hd, t * n);
     d_gates.clear();
     d_gates.resize(rows * g4, 0.0);
     for v in [&mut *d_h_next, &mut *d_c_next] {
         v.clear();
         v.resize(n * hd, 0.0);
     }
-    for s in (0..WINDOW).rev() {
+    for s in (0..t).rev() {
         for (r, row) in (s * n..(s + 1) * n).enumerate() {
             // Every slice cut to length `hd` first, so the loop runs without bounds checks.
             let a = &cache.gates[row * g4..(row + 1) * g4];
@@ -202,7 +227,11 @@ fn layer_backward(
             let (dag, dao) = rest.split_at_mut(hd);
             let (dag, dao) = (&mut dag[..hd], &mut dao[..hd]);
             let tc = &cache.tc[row * hd..(row + 1) * hd];
-            let c_prev = if s > 0 { &cache.c[(row - n) * hd..(row - n + 1) * hd] } else { &ZEROS[..hd] };
+            let c_prev = match (s, init) {
+                (0, Some(st)) => &st.c[r * hd..(r + 1) * hd],
+                (0, None) => &ZEROS[..hd],
+                _ => &cache.c[(row - n) * hd..(row - n + 1) * hd],
+            };
             let dho = &d_h_out[row * hd..(row + 1) * hd];
             let dhn = &d_h_next[r * hd..(r + 1) * hd];
             let dcn = &mut d_c_next[r * hd..(r + 1) * hd];
@@ -221,8 +250,12 @@ fn layer_backward(
             gemm(n, g4, hd, &d_gates[s * n * g4..(s + 1) * n * g4], false, w.w_hh, false, d_h_next, false);
         }
     }
-    // h of step s - 1 feeds the gates of step s; step 0 starts from h = 0.
-    gemm(g4, (WINDOW - 1) * n, hd, &d_gates[n * g4..], true, &cache.h[..(WINDOW - 1) * n * hd], false, g.w_hh, true);
+    // h of step s - 1 feeds the gates of step s; step 0 starts from the initial h (zero
+    // without one).
+    gemm(g4, (t - 1) * n, hd, &d_gates[n * g4..], true, &cache.h[..(t - 1) * n * hd], false, g.w_hh, true);
+    if let Some(st) = init {
+        gemm(g4, n, hd, &d_gates[..n * g4], true, &st.h, false, g.w_hh, true);
+    }
     gemm(g4, rows, d, d_gates, true, inp, false, g.w_ih, true);
     for row in d_gates.chunks_exact(g4) {
         axpy(1.0, row, g.b_ih);
@@ -296,28 +329,41 @@ impl FlatNet {
     /// `dropout_rng`, dropout is drawn from it (training), otherwise off. Returns the outputs
     /// time-major, `[T n, outputs]`.
     pub fn forward<'w>(&self, x: &[f32], n: usize, dropout_rng: Option<&mut Rng>, ws: &'w mut Workspace) -> &'w [f32] {
+        self.forward_seq(x, n, WINDOW, None, dropout_rng, ws)
+    }
+
+    /// The forward pass of `n` sequences of `t` steps (`x` batch-major `[n, t, inputs]`), each
+    /// from its row of `init` (both layers' `(h, c)`, `[n, H]`) or from zeros. Returns the
+    /// outputs time-major, `[t n, outputs]`; [`Self::final_state`] gives where they end.
+    pub fn forward_seq<'w>(&self, x: &[f32], n: usize, t: usize, init: Option<&SeqState>, dropout_rng: Option<&mut Rng>, ws: &'w mut Workspace) -> &'w [f32] {
         let Shape { inputs, hidden: hd, outputs } = self.shape;
         let (l1, fc, _) = self.shape.offsets();
-        assert_eq!(x.len(), n * WINDOW * inputs, "input shape");
+        assert_eq!(x.len(), n * t * inputs, "input shape");
         assert!(hd <= ZEROS.len(), "at most {} units per layer", ZEROS.len());
+        assert!(t >= 1, "at least one step");
+        if let Some(st) = init {
+            assert!(st.iter().all(|l| l.h.len() == n * hd && l.c.len() == n * hd), "one initial state per sequence");
+        }
         ws.n = n;
+        ws.t = t;
+        ws.init = init.cloned();
         // Batch-major to time-major.
         ws.x.clear();
-        ws.x.resize(WINDOW * n * inputs, 0.0);
+        ws.x.resize(t * n * inputs, 0.0);
         for r in 0..n {
-            for s in 0..WINDOW {
-                let (src, dst) = ((r * WINDOW + s) * inputs, (s * n + r) * inputs);
+            for s in 0..t {
+                let (src, dst) = ((r * t + s) * inputs, (s * n + r) * inputs);
                 ws.x[dst..dst + inputs].copy_from_slice(&x[src..src + inputs]);
             }
         }
         let w0 = split_layer(&self.params[..l1], inputs, hd);
-        layer_forward(n, inputs, hd, &ws.x, &w0, &mut ws.l0);
+        layer_forward(n, t, inputs, hd, &ws.x, &w0, &mut ws.l0, init.map(|s| &s[0]));
         ws.mask.clear();
         match dropout_rng {
             Some(rng) if self.dropout > 0.0 => {
                 let keep = 1.0 / (1.0 - self.dropout);
                 let p = self.dropout as f64;
-                ws.mask.extend((0..WINDOW * n * hd).map(|_| if rng.uniform() < p { 0.0 } else { keep }));
+                ws.mask.extend((0..t * n * hd).map(|_| if rng.uniform() < p { 0.0 } else { keep }));
                 ws.in1.clear();
                 ws.in1.extend(ws.l0.h.iter().zip(&ws.mask).map(|(h, m)| h * m));
             }
@@ -327,29 +373,36 @@ impl FlatNet {
             }
         }
         let w1 = split_layer(&self.params[l1..fc], hd, hd);
-        layer_forward(n, hd, hd, &ws.in1, &w1, &mut ws.l1);
+        layer_forward(n, t, hd, hd, &ws.in1, &w1, &mut ws.l1, init.map(|s| &s[1]));
         let (fc_w, fc_b) = self.params[fc..].split_at(outputs * hd);
         ws.out.clear();
-        for _ in 0..WINDOW * n {
+        for _ in 0..t * n {
             ws.out.extend_from_slice(fc_b);
         }
-        gemm(WINDOW * n, hd, outputs, &ws.l1.h, false, fc_w, true, &mut ws.out, true);
+        gemm(t * n, hd, outputs, &ws.l1.h, false, fc_w, true, &mut ws.out, true);
         &ws.out
+    }
+
+    /// After [`Self::forward_seq`]: both layers' `(h, c)` after the last step, `[n, H]` each.
+    pub fn final_state(&self, ws: &Workspace) -> SeqState {
+        let (n, t, hd) = (ws.n, ws.t, self.shape.hidden);
+        let last = |v: &[f32]| v[(t - 1) * n * hd..t * n * hd].to_vec();
+        [LayerState { h: last(&ws.l0.h), c: last(&ws.l0.c) }, LayerState { h: last(&ws.l1.h), c: last(&ws.l1.c) }]
     }
 
     /// After [`Self::forward`]: the masked squared error `Σ m (p - y)²` of the outputs (`y`
     /// `[n, T, outputs]` and `m` `[n, T]` batch-major), and its gradient's share
     /// `m (p - y) / m_total` in `ws.d_out`.
     pub fn output_error(&self, y: &[f32], m: &[f32], m_total: f32, ws: &mut Workspace) -> f64 {
-        let (n, outputs) = (ws.n, self.shape.outputs);
+        let (n, t, outputs) = (ws.n, ws.t, self.shape.outputs);
         ws.d_out.clear();
-        ws.d_out.resize(WINDOW * n * outputs, 0.0);
+        ws.d_out.resize(t * n * outputs, 0.0);
         let mut sum = 0.0f64;
         for r in 0..n {
-            for s in 0..WINDOW {
-                let mk = m[r * WINDOW + s];
+            for s in 0..t {
+                let mk = m[r * t + s];
                 for k in 0..outputs {
-                    let e = ws.out[(s * n + r) * outputs + k] - y[(r * WINDOW + s) * outputs + k];
+                    let e = ws.out[(s * n + r) * outputs + k] - y[(r * t + s) * outputs + k];
                     sum += (mk * e * e) as f64;
                     ws.d_out[(s * n + r) * outputs + k] = mk * e / m_total;
                 }
@@ -361,11 +414,12 @@ impl FlatNet {
     /// Loss and gradient of one shard after [`Self::forward`]: `Σ m (p - y)² / (2 m_total)` with
     /// `y` `[n, T, outputs]` and `m` `[n, T]` batch-major, `m_total` the mask's sum over the
     /// whole batch (so the shards' gradients add up to the batch's). The gradient goes to
-    /// `ws.grad`; returns the shard's share of the loss.
+    /// `ws.grad`; returns the shard's share of the loss. The initial states get no gradient
+    /// (truncated back-propagation through time).
     pub fn backward(&self, y: &[f32], m: &[f32], m_total: f32, ws: &mut Workspace) -> f64 {
         let Shape { inputs, hidden: hd, outputs } = self.shape;
         let (l1, fc, len) = self.shape.offsets();
-        let n = ws.n;
+        let (n, t) = (ws.n, ws.t);
         ws.grad.clear();
         ws.grad.resize(len, 0.0);
         let loss = self.output_error(y, m, m_total, ws);
@@ -373,60 +427,81 @@ impl FlatNet {
         let (g0, g1) = g_layers.split_at_mut(l1);
         let (fc_w, _) = self.params[fc..].split_at(outputs * hd);
         let (g_fc_w, g_fc_b) = g_fc.split_at_mut(outputs * hd);
-        gemm(outputs, WINDOW * n, hd, &ws.d_out, true, &ws.l1.h, false, g_fc_w, true);
+        gemm(outputs, t * n, hd, &ws.d_out, true, &ws.l1.h, false, g_fc_w, true);
         for row in ws.d_out.chunks_exact(outputs) {
             axpy(1.0, row, g_fc_b);
         }
         ws.d_h.clear();
-        ws.d_h.resize(WINDOW * n * hd, 0.0);
-        gemm(WINDOW * n, outputs, hd, &ws.d_out, false, fc_w, false, &mut ws.d_h, false);
+        ws.d_h.resize(t * n * hd, 0.0);
+        gemm(t * n, outputs, hd, &ws.d_out, false, fc_w, false, &mut ws.d_h, false);
 
         let w1 = split_layer(&self.params[l1..fc], hd, hd);
-        let Workspace { l0, l1: c1, in1, mask, d_h, d_in, d_gates, d_h_next, d_c_next, x, .. } = ws;
-        layer_backward(n, hd, hd, in1, &w1, c1, d_h, split_layer_mut(g1, hd, hd), Some(d_in), d_gates, d_h_next, d_c_next);
+        let Workspace { l0, l1: c1, in1, mask, d_h, d_in, d_gates, d_h_next, d_c_next, x, init, .. } = ws;
+        let (i0, i1) = (init.as_ref().map(|s| &s[0]), init.as_ref().map(|s| &s[1]));
+        layer_backward(n, t, i1, hd, hd, in1, &w1, c1, d_h, split_layer_mut(g1, hd, hd), Some(d_in), d_gates, d_h_next, d_c_next);
         if !mask.is_empty() {
             d_in.iter_mut().zip(mask.iter()).for_each(|(d, m)| *d *= m);
         }
         let w0 = split_layer(&self.params[..l1], inputs, hd);
-        layer_backward(n, inputs, hd, x, &w0, l0, d_in, split_layer_mut(g0, inputs, hd), None, d_gates, d_h_next, d_c_next);
+        layer_backward(n, t, i0, inputs, hd, x, &w0, l0, d_in, split_layer_mut(g0, inputs, hd), None, d_gates, d_h_next, d_c_next);
         loss / (2.0 * m_total as f64)
     }
 
-    /// Loss and gradient of a batch (`x` `[n, T, inputs]`, `y` `[n, T, outputs]`, `m` `[n, T]`,
-    /// batch-major), split into [`SHARDS`] shards on their own threads; the gradient lands in
-    /// `shards[0].grad`. `seed` draws the dropout masks (shard `k` from stream `k`).
+    /// Loss and gradient of a batch of windows (`x` `[n, T, inputs]`, `y` `[n, T, outputs]`,
+    /// `m` `[n, T]`, batch-major), split into [`SHARDS`] shards on their own threads; the
+    /// gradient lands in `shards[0].grad`. `seed` draws the dropout masks (shard `k` from
+    /// stream `k`).
     pub fn loss_grad(&self, x: &[f32], y: &[f32], m: &[f32], seed: Option<u64>, shards: &mut [Workspace; SHARDS]) -> f64 {
-        let (inputs, outputs) = (self.shape.inputs, self.shape.outputs);
-        let n = m.len() / WINDOW;
+        self.loss_grad_seq(x, y, m, WINDOW, None, seed, shards).0
+    }
+
+    /// [`Self::loss_grad`] over sequences of `t` steps, each from its row of `init` (or zeros);
+    /// also returns where each sequence ends (the next chunk's `init`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn loss_grad_seq(&self, x: &[f32], y: &[f32], m: &[f32], t: usize, init: Option<&SeqState>, seed: Option<u64>, shards: &mut [Workspace; SHARDS]) -> (f64, SeqState) {
+        let (inputs, outputs, hd) = (self.shape.inputs, self.shape.outputs, self.shape.hidden);
+        let n = m.len() / t;
         let m_total: f32 = m.iter().sum::<f32>().max(1.0);
         let per = n.div_ceil(SHARDS);
-        let run = |k: usize, ws: &mut Workspace| -> f64 {
+        let rows = |st: &LayerState, lo: usize, hi: usize| LayerState { h: st.h[lo * hd..hi * hd].to_vec(), c: st.c[lo * hd..hi * hd].to_vec() };
+        let run = |k: usize, ws: &mut Workspace| -> (f64, Option<SeqState>) {
             let (lo, hi) = ((k * per).min(n), ((k + 1) * per).min(n));
             if lo == hi {
                 ws.grad.clear();
                 ws.grad.resize(self.shape.len(), 0.0);
-                return 0.0;
+                return (0.0, None);
             }
             let mut rng = seed.map(|s| Rng::derive(s, k as u64));
-            self.forward(&x[lo * WINDOW * inputs..hi * WINDOW * inputs], hi - lo, rng.as_mut(), ws);
-            self.backward(&y[lo * WINDOW * outputs..hi * WINDOW * outputs], &m[lo * WINDOW..hi * WINDOW], m_total, ws)
+            let part = init.map(|st| [rows(&st[0], lo, hi), rows(&st[1], lo, hi)]);
+            self.forward_seq(&x[lo * t * inputs..hi * t * inputs], hi - lo, t, part.as_ref(), rng.as_mut(), ws);
+            let loss = self.backward(&y[lo * t * outputs..hi * t * outputs], &m[lo * t..hi * t], m_total, ws);
+            (loss, Some(self.final_state(ws)))
         };
-        let losses: Vec<f64> = if cfg!(target_arch = "wasm32") {
+        let results: Vec<(f64, Option<SeqState>)> = if cfg!(target_arch = "wasm32") {
             shards.iter_mut().enumerate().map(|(k, ws)| run(k, ws)).collect()
         } else {
             std::thread::scope(|scope| {
                 let run = &run;
                 let (first, rest) = shards.split_at_mut(1);
                 let others: Vec<_> = rest.iter_mut().enumerate().map(|(k, ws)| scope.spawn(move || run(k + 1, ws))).collect();
-                let mut losses = vec![run(0, &mut first[0])];
-                losses.extend(others.into_iter().map(|h| h.join().expect("shard thread")));
-                losses
+                let mut results = vec![run(0, &mut first[0])];
+                results.extend(others.into_iter().map(|h| h.join().expect("shard thread")));
+                results
             })
         };
         let (first, rest) = shards.split_at_mut(1);
         for ws in rest.iter() {
             axpy(1.0, &ws.grad, &mut first[0].grad);
         }
-        losses.iter().sum()
+        let mut end: SeqState = Default::default();
+        for (_, st) in results.iter() {
+            if let Some(st) = st {
+                for (e, l) in end.iter_mut().zip(st) {
+                    e.h.extend_from_slice(&l.h);
+                    e.c.extend_from_slice(&l.c);
+                }
+            }
+        }
+        (results.iter().map(|r| r.0).sum(), end)
     }
 }
