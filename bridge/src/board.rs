@@ -6,7 +6,10 @@
 //!   of the pulse width in quarter-microseconds; Get Position `0x90, channel`, answered by two
 //!   bytes (little endian, quarter-microseconds).
 //! - **ASCII lines** (`bridge/firmware/`): the bridge writes `T <servo1> <servo2> <servo3>\n`
-//!   in degrees; the board answers each with `A <servo1> <servo2> <servo3>\n`, what it wrote.
+//!   in degrees and polls with `P\n`; the board answers each with `A <servo1> <servo2>
+//!   <servo3>\n`, what it wrote (`R\n` before its first target, `E <why>\n` for a refusal).
+//! - A Maestro gets Set Speed `0x87, channel, low 7 bits, high 7 bits` (0.25 us per 10 ms) at
+//!   every open: the rate limit enforced by the board itself.
 
 use serde::Deserialize;
 use std::io::Write;
@@ -79,6 +82,10 @@ impl Calibration {
     pub fn load(path: &Path) -> Result<Calibration, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
         let c: Calibration = serde_json::from_str(&text).map_err(|e| format!("{}:{}: {e}", path.display(), e.line()))?;
+        let chans = [c.servo1.channel, c.servo2.channel, c.servo3.channel];
+        if chans.iter().any(|&k| k > 23) || chans[0] == chans[1] || chans[1] == chans[2] || chans[0] == chans[2] {
+            return Err(format!("{}: the channels must be three different numbers from 0 to 23 (a Maestro has at most 24), got {chans:?}", path.display()));
+        }
         for (name, ch) in [("servo1", &c.servo1), ("servo2", &c.servo2), ("servo3", &c.servo3)] {
             if ch.deg[0] == ch.deg[1] || ch.us[0] == ch.us[1] || ch.us.iter().any(|u| !(400.0..=2600.0).contains(u)) {
                 return Err(format!("{}: {name}: needs two different angles and two different pulse widths within 400-2600 us", path.display()));
@@ -117,16 +124,19 @@ pub type Positions = [f64; 3];
 /// The board's side as the bridge sees it.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BoardStatus {
-    /// The port is open and answering.
+    /// The port is open and the board answers its polls.
     pub connected: bool,
     /// Why not, when not.
     pub problem: Option<String>,
     /// The positions it reported last, deg.
     pub positions_deg: Option<Positions>,
-    /// Targets written (Servo1, Servo2, Servo3), deg.
-    pub written_deg: Option<[f64; 3]>,
-    /// Times the port was reopened.
+    /// The targets last written to the board successfully (Servo1, Servo2, Servo3), deg: what
+    /// the servos hold.
+    pub sent_deg: Option<[f64; 3]>,
+    /// Times the port was reopened after it had been lost.
     pub reopened: u32,
+    /// The board's last refusal (an ASCII board's `E` line).
+    pub refusal: Option<String>,
 }
 
 /// Something for the board thread to write.
@@ -138,38 +148,85 @@ pub struct Write3 {
     pub received: Option<Instant>,
 }
 
-/// Command latencies, websocket receipt to the bytes written and flushed, us.
+/// Command latencies, websocket receipt to the bytes written and flushed, us: the latest
+/// [`Latencies::MAX`] of them.
 #[derive(Debug, Default)]
 pub struct Latencies {
     samples_us: Vec<u32>,
+    next: usize,
+    count: u64,
 }
 
 impl Latencies {
-    /// Keep at most this many.
-    const MAX: usize = 1_000_000;
+    /// Keep this many.
+    pub const MAX: usize = 100_000;
     /// Record one.
     pub fn push(&mut self, d: Duration) {
+        let v = d.as_micros().min(u32::MAX as u128) as u32;
         if self.samples_us.len() < Self::MAX {
-            self.samples_us.push(d.as_micros().min(u32::MAX as u128) as u32);
+            self.samples_us.push(v);
+        } else {
+            self.samples_us[self.next] = v;
+            self.next = (self.next + 1) % Self::MAX;
         }
+        self.count += 1;
     }
-    /// (count, p50, p99, max), us.
-    pub fn summary(&self) -> (usize, u32, u32, u32) {
-        let mut v = self.samples_us.clone();
-        v.sort_unstable();
-        let q = |f: f64| v.get(((v.len() as f64 - 1.0) * f).round() as usize).copied().unwrap_or(0);
-        (v.len(), q(0.5), q(0.99), v.last().copied().unwrap_or(0))
+    /// The samples kept, and how many were recorded in all.
+    pub fn snapshot(&self) -> (Vec<u32>, u64) {
+        (self.samples_us.clone(), self.count)
     }
 }
 
-/// Parse the positions an ASCII board reported in `line` (`A s1 s2 s3`).
-pub fn parse_ascii_answer(line: &str) -> Option<Positions> {
+/// (count, p50, p99, max) of latency samples, us.
+pub fn latency_summary(mut v: Vec<u32>) -> (usize, u32, u32, u32) {
+    v.sort_unstable();
+    let q = |f: f64| v.get(((v.len() as f64 - 1.0) * f).round() as usize).copied().unwrap_or(0);
+    (v.len(), q(0.5), q(0.99), v.last().copied().unwrap_or(0))
+}
+
+/// What an ASCII board said in one line.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AsciiAnswer {
+    /// `A s1 s2 s3`: the positions written.
+    Positions(Positions),
+    /// `R`: ready, nothing written yet.
+    Ready,
+    /// `E text`: a refusal.
+    Refused(String),
+}
+
+/// Parse one line from an ASCII board.
+pub fn parse_ascii_answer(line: &str) -> Option<AsciiAnswer> {
+    let line = line.trim();
     let mut it = line.split_whitespace();
-    if it.next()? != "A" {
-        return None;
+    match it.next()? {
+        "A" => {
+            let v: Vec<f64> = it.map(|x| x.parse::<f64>()).collect::<Result<_, _>>().ok()?;
+            (v.len() == 3 && v.iter().all(|x| x.is_finite())).then(|| AsciiAnswer::Positions([v[0], v[1], v[2]]))
+        }
+        "R" => Some(AsciiAnswer::Ready),
+        "E" => Some(AsciiAnswer::Refused(line[1..].trim().to_string())),
+        _ => None,
     }
-    let v: Vec<f64> = it.map(|x| x.parse::<f64>()).collect::<Result<_, _>>().ok()?;
-    (v.len() == 3 && v.iter().all(|x| x.is_finite())).then(|| [v[0], v[1], v[2]])
+}
+
+/// The Maestro's Set Speed for `channel`: at most `units` quarter-microseconds per 10 ms.
+pub fn maestro_set_speed(channel: u8, units: u16) -> [u8; 4] {
+    [0x87, channel, (units & 0x7f) as u8, ((units >> 7) & 0x7f) as u8]
+}
+
+/// The Set Speed commands that hold each servo to `max_deg_per_s` in the board itself, so
+/// that no write can move a servo faster (whatever reaches the board, and when).
+pub fn maestro_speed_limits(cal: &Calibration, max_deg_per_s: f64) -> Vec<u8> {
+    cal.channels()
+        .iter()
+        .flat_map(|ch| {
+            let us_per_deg = ((ch.us[1] - ch.us[0]) / (ch.deg[1] - ch.deg[0])).abs();
+            // Units of 0.25 us per 10 ms; at least 1 (0 would mean unlimited).
+            let units = (max_deg_per_s * us_per_deg * 4.0 / 100.0).floor().max(1.0) as u16;
+            maestro_set_speed(ch.channel, units)
+        })
+        .collect()
 }
 
 fn open(path: &str) -> Result<Box<dyn serialport::SerialPort>, String> {
@@ -185,16 +242,24 @@ fn maestro_positions(port: &mut dyn serialport::SerialPort, cal: &Calibration) -
     Ok([0, 1, 2].map(|i| ch[i].angle_deg(u16::from_le_bytes([b[2 * i], b[2 * i + 1]]) as f64 / 4.0)))
 }
 
-/// The board thread: owns the port at `path`, writes what arrives on `rx`, polls positions
-/// every `poll`, and on any I/O error marks the board disconnected and tries to reopen it
-/// every 250 ms (rewriting the last targets when it is back). Ends when `rx` closes.
-pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus>>, lat: Arc<Mutex<Latencies>>, poll: Duration) {
+/// An ASCII board that has not answered for this long is shown disconnected.
+const ASCII_SILENCE: Duration = Duration::from_millis(500);
+
+/// The board thread: owns the port at `path`, writes what arrives on `rx`, polls the board
+/// every `poll` (Get Position on a Maestro, `P` on an ASCII board: the polls also keep a
+/// board's own serial timeout from firing while the bridge lives), and on an I/O error (or an
+/// ASCII board silent for 0.5 s) shows the board disconnected and reopens the port every
+/// 250 ms. A Maestro gets its per-channel speed limit (`max_deg_per_s`) at every open; after a
+/// reopen the last targets it held are written again. Ends when `rx` closes.
+#[allow(clippy::too_many_arguments)]
+pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus>>, lat: Arc<Mutex<Latencies>>, poll: Duration, max_deg_per_s: f64) {
     let mut port: Option<Box<dyn serialport::SerialPort>> = None;
-    let mut last: Option<[f64; 3]> = None;
     let mut next_poll = Instant::now();
     let mut next_open = Instant::now();
+    let mut last_answer = Instant::now();
+    let mut ever_connected = false;
     let mut line = Vec::<u8>::new();
-    let fail = |port: &mut Option<Box<dyn serialport::SerialPort>>, e: String| {
+    let lost = |port: &mut Option<Box<dyn serialport::SerialPort>>, e: String| {
         *port = None;
         let mut s = status.lock().unwrap();
         s.connected = false;
@@ -206,12 +271,19 @@ pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>
             next_open = Instant::now() + Duration::from_millis(250);
             match open(&path) {
                 Ok(mut p) => {
-                    let ok = last.map(|t| p.write_all(&encode_targets(&kind, &cal, t)).and_then(|_| p.flush())).unwrap_or(Ok(()));
-                    if ok.is_ok() {
+                    let sent = status.lock().unwrap().sent_deg;
+                    let mut first = if kind == BoardKind::Maestro { maestro_speed_limits(&cal, max_deg_per_s) } else { Vec::new() };
+                    if let Some(t) = sent {
+                        first.extend(encode_targets(&kind, &cal, t));
+                    }
+                    if p.write_all(&first).and_then(|_| p.flush()).is_ok() {
                         let mut s = status.lock().unwrap();
-                        s.reopened += u32::from(s.problem.is_some());
-                        s.connected = true;
-                        s.problem = None;
+                        s.reopened += u32::from(ever_connected);
+                        ever_connected = true;
+                        // A Maestro is taken as there once open; an ASCII board once it answers.
+                        s.connected = kind == BoardKind::Maestro;
+                        s.problem = (kind == BoardKind::Ascii).then(|| "waiting for the board's first answer".to_string());
+                        last_answer = Instant::now();
                         port = Some(p);
                     }
                 }
@@ -225,17 +297,16 @@ pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>
         let wait = next_poll.saturating_duration_since(Instant::now()).min(Duration::from_millis(250));
         match rx.recv_timeout(wait) {
             Ok(w) => {
-                last = Some(w.targets_deg);
-                status.lock().unwrap().written_deg = Some(w.targets_deg);
                 if let Some(p) = port.as_mut() {
                     let bytes = encode_targets(&kind, &cal, w.targets_deg);
                     match p.write_all(&bytes).and_then(|_| p.flush()) {
                         Ok(()) => {
+                            status.lock().unwrap().sent_deg = Some(w.targets_deg);
                             if let Some(r) = w.received {
                                 lat.lock().unwrap().push(r.elapsed());
                             }
                         }
-                        Err(e) => fail(&mut port, format!("{path}: write: {e}")),
+                        Err(e) => lost(&mut port, format!("{path}: write: {e}")),
                     }
                 }
             }
@@ -245,38 +316,59 @@ pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>
         if Instant::now() >= next_poll {
             next_poll = Instant::now() + poll;
             let Some(p) = port.as_mut() else { continue };
-            let got = match kind {
-                BoardKind::Maestro => maestro_positions(p.as_mut(), &cal).map(Some),
-                BoardKind::Ascii => read_ascii(p.as_mut(), &mut line),
-            };
-            match got {
-                Ok(Some(pos)) => status.lock().unwrap().positions_deg = Some(pos),
-                Ok(None) => {}
-                // A Maestro that does not answer in time has gone.
-                Err(e) => fail(&mut port, format!("{path}: read: {e}")),
+            match kind {
+                BoardKind::Maestro => match maestro_positions(p.as_mut(), &cal) {
+                    Ok(pos) => status.lock().unwrap().positions_deg = Some(pos),
+                    // A Maestro that does not answer in time has gone.
+                    Err(e) => lost(&mut port, format!("{path}: read: {e}")),
+                },
+                BoardKind::Ascii => {
+                    let asked = p.write_all(b"P\n").and_then(|_| p.flush());
+                    match asked.and_then(|_| read_ascii(p.as_mut(), &mut line)) {
+                        Ok(answers) => {
+                            let mut s = status.lock().unwrap();
+                            for a in &answers {
+                                match a {
+                                    AsciiAnswer::Positions(pos) => s.positions_deg = Some(*pos),
+                                    AsciiAnswer::Ready => {}
+                                    AsciiAnswer::Refused(e) => s.refusal = Some(e.clone()),
+                                }
+                            }
+                            if !answers.is_empty() {
+                                last_answer = Instant::now();
+                                s.connected = true;
+                                s.problem = None;
+                            } else if last_answer.elapsed() > ASCII_SILENCE {
+                                s.connected = false;
+                                s.problem = Some(format!("{path}: the board has not answered for {:.1} s (is bridge/firmware/bridge_ascii on it?)", last_answer.elapsed().as_secs_f64()));
+                            }
+                        }
+                        Err(e) => lost(&mut port, format!("{path}: {e}")),
+                    }
+                }
             }
         }
     }
 }
 
-/// Read what an ASCII board has sent; its latest answer, if any.
-fn read_ascii(p: &mut dyn serialport::SerialPort, line: &mut Vec<u8>) -> std::io::Result<Option<Positions>> {
+/// Read what an ASCII board has sent; the answers it holds.
+fn read_ascii(p: &mut dyn serialport::SerialPort, line: &mut Vec<u8>) -> std::io::Result<Vec<AsciiAnswer>> {
     let n = p.bytes_to_read().map_err(std::io::Error::other)? as usize;
-    let mut latest = None;
+    let mut out = Vec::new();
     if n == 0 {
-        return Ok(None);
+        return Ok(out);
     }
     let mut buf = vec![0u8; n.min(4096)];
     let k = p.read(&mut buf)?;
     for &b in &buf[..k] {
         if b == b'\n' {
-            latest = parse_ascii_answer(&String::from_utf8_lossy(line)).or(latest);
+            out.extend(parse_ascii_answer(&String::from_utf8_lossy(line)));
             line.clear();
         } else if line.len() < 256 {
             line.push(b);
         }
     }
-    Ok(latest)
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -295,7 +387,12 @@ mod tests {
         assert_eq!(b.len(), 12);
         assert_eq!(&b[8..], &maestro_set_target(2, 6000));
         assert_eq!(encode_targets(&BoardKind::Ascii, &c, [-45.0, 135.0, 1.234]), b"T -45.00 135.00 1.23\n");
-        assert_eq!(parse_ascii_answer("A -45 135 1.5\r"), Some([-45.0, 135.0, 1.5]));
+        assert_eq!(parse_ascii_answer("A -45 135 1.5\r"), Some(AsciiAnswer::Positions([-45.0, 135.0, 1.5])));
         assert_eq!(parse_ascii_answer("A 1 2"), None);
+        assert_eq!(parse_ascii_answer("E line too long"), Some(AsciiAnswer::Refused("line too long".into())));
+        // 5 deg per 100 ms: Servo1 at 7.12 us per deg is 14 units of 0.25 us per 10 ms.
+        let sp = maestro_speed_limits(&c, 50.0);
+        assert_eq!(&sp[..4], &maestro_set_speed(0, 14));
+        assert_eq!(&sp[8..], &maestro_set_speed(2, 22));
     }
 }

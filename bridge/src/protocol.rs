@@ -101,6 +101,18 @@ pub fn parse(text: &str) -> Result<ClientMsg, ProtoError> {
         let shown: String = op.chars().take(40).collect();
         return Err(ProtoError::new("unknown_op", format!("unknown op '{shown}'; expected one of {}", OPS.join(", "))));
     }
+    // serde ignores extra fields of a variant without fields: check every op's keys here.
+    let fields: &[&str] = match op.as_str() {
+        "auth" => &["token", "role"],
+        "command" => &["seq", "servo1", "servo3"],
+        "record" => &["on"],
+        "ping" => &["t"],
+        _ => &[],
+    };
+    if let Some(extra) = v.as_object().and_then(|o| o.keys().find(|k| *k != "op" && !fields.contains(&k.as_str()))) {
+        let shown: String = extra.chars().take(40).collect();
+        return Err(ProtoError::new("bad_field", format!("{op}: unknown field `{shown}`")));
+    }
     let msg: ClientMsg = serde_json::from_value(v).map_err(|e| ProtoError::new("bad_field", format!("{op}: {e}")))?;
     if let ClientMsg::Command { servo1, servo3, .. } = &msg {
         if !servo1.is_finite() || !servo3.is_finite() {
@@ -128,6 +140,8 @@ mod tests {
         assert_eq!(code(r#"{"op":"command","seq":-1,"servo1":1,"servo3":0}"#), "bad_field");
         assert_eq!(code(r#"{"op":"command","seq":1,"servo1":1e999,"servo3":0}"#), "bad_json");
         assert_eq!(code(r#"{"op":"auth","token":"a","role":"god"}"#), "bad_field");
+        assert_eq!(code(r#"{"op":"arm","x":1}"#), "bad_field");
+        assert_eq!(code(r#"{"op":"estop","servo1":0}"#), "bad_field");
         assert_eq!(code(&" ".repeat(MAX_MESSAGE_BYTES + 1)), "too_large");
     }
 }

@@ -1,16 +1,32 @@
 //! `--record DIR`: every recorded stretch of a session is one trial log in the paper's CSV
 //! (`catheter_core::log::HEADER`), so `catheter check` and `catheter diagnose` read it as it is.
 //!
-//! As in the paper's send-wait-read loop (and the twin's `run_trial`), row `k` holds the time
-//! the targets of period `k` were in force from, those targets, and the tip the tracker saw at
-//! the end of the period. A period whose tracker sample is stale is left out (the row would
-//! pair the targets with an old tip). Each row is flushed as it is written, so a crash loses
-//! at most the period in progress.
+//! Row `k` holds what the paper's send-wait-read loop (and the twin's `run_trial`) holds: the
+//! time targets `k` were sent, those targets, and the tip the tracker saw at the end of their
+//! period. A period ends at the controller's next command, or after [`HOLD_PERIOD_S`] without
+//! one; while the rig holds, a period is a tick of the 10 Hz state clock. The tip is the latest tracker
+//! sample, and only one that arrived after the targets were sent: a period without one is left
+//! out rather than paired with a tip from before the move. Each row is flushed as it is
+//! written, so a crash loses at most the period in progress.
 
 use catheter_core::log::HEADER;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+
+/// Without a next command for this long, a command's period ends, s.
+pub const HOLD_PERIOD_S: f64 = 0.15;
+
+/// While the rig holds (no commands), a period is one tick of the state clock, s (less a
+/// margin for the clock's jitter).
+pub const HELD_PERIOD_S: f64 = 0.095;
+
+/// A held period younger than this, when a command comes, is not a period at all, s.
+const SLIVER_S: f64 = 0.05;
+
+/// A tracker sample as the recorder sees it: when it arrived (the bridge's clock, s) and the
+/// tip, mm.
+pub type Tip = (f64, [f64; 2]);
 
 /// One open trial file.
 pub struct Recorder {
@@ -18,7 +34,9 @@ pub struct Recorder {
     out: BufWriter<File>,
     t0_s: f64,
     last_t_s: f64,
-    pending: Option<(f64, [f64; 3])>,
+    /// The open period: when its targets went out, the targets, and whether a command sent
+    /// them (or the rig is holding).
+    pending: Option<(f64, [f64; 3], bool)>,
     rows: u64,
 }
 
@@ -50,23 +68,72 @@ impl Recorder {
         self.rows
     }
 
-    /// The end of a period at `now_s`: write the previous period's row with `tip_mm` (if
-    /// fresh), then start the next period with the board targets in force, if any.
-    pub fn period(&mut self, now_s: f64, targets_deg: Option<[f64; 3]>, tip_mm: Option<[f64; 2]>) -> std::io::Result<()> {
-        if let (Some((t, c)), Some(p)) = (self.pending.take(), tip_mm) {
-            if self.t0_s.is_nan() {
-                self.t0_s = t;
-            }
-            let ts = t - self.t0_s;
-            // Timestamps strictly increase at the precision written (1 ms).
-            if (ts * 1000.0).round() > (self.last_t_s * 1000.0).round() {
-                writeln!(self.out, "{:.3},{:.3},{:.3},{:.3},{:.4},{:.4}", ts, c[0], c[1], c[2], p[0], p[1])?;
-                self.out.flush()?;
-                self.last_t_s = ts;
-                self.rows += 1;
-            }
+    /// Close the open period with `tip`, if it arrived after the period's targets were sent.
+    fn close(&mut self, tip: Option<Tip>) -> std::io::Result<()> {
+        let (Some((t, c, _)), Some((arrived, p))) = (self.pending.take(), tip) else { return Ok(()) };
+        if arrived <= t {
+            return Ok(());
         }
-        self.pending = targets_deg.map(|c| (now_s, c));
+        if self.t0_s.is_nan() {
+            self.t0_s = t;
+        }
+        let ts = t - self.t0_s;
+        // Timestamps strictly increase at the precision written (1 ms).
+        if (ts * 1000.0).round() > (self.last_t_s * 1000.0).round() {
+            writeln!(self.out, "{:.3},{:.3},{:.3},{:.3},{:.4},{:.4}", ts, c[0], c[1], c[2], p[0], p[1])?;
+            self.out.flush()?;
+            self.last_t_s = ts;
+            self.rows += 1;
+        }
         Ok(())
+    }
+
+    /// The controller's command at `now_s`: the previous period ends with `tip`, and the
+    /// board targets `targets_deg` start the next.
+    pub fn command(&mut self, now_s: f64, targets_deg: [f64; 3], tip: Option<Tip>) -> std::io::Result<()> {
+        match self.pending {
+            Some((t, _, false)) if now_s - t < SLIVER_S => {}
+            _ => self.close(tip)?,
+        }
+        self.pending = Some((now_s, targets_deg, true));
+        Ok(())
+    }
+
+    /// The state clock at `now_s`, with the targets the board holds: a period without a
+    /// command for [`HOLD_PERIOD_S`] ends with `tip`, and the held targets start the next.
+    pub fn tick(&mut self, now_s: f64, held_deg: Option<[f64; 3]>, tip: Option<Tip>) -> std::io::Result<()> {
+        let ended = match self.pending {
+            Some((t, _, true)) => now_s - t >= HOLD_PERIOD_S,
+            Some((t, _, false)) => now_s - t >= HELD_PERIOD_S,
+            None => true,
+        };
+        if ended {
+            self.close(tip)?;
+            self.pending = held_deg.map(|c| (now_s, c, false));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rows_pair_each_command_with_the_tip_seen_after_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = Recorder::start(dir.path(), "s").unwrap();
+        let c = |a: f64| [a, a + 180.0, 1.0];
+        r.command(1.0, c(-40.0), None).unwrap();
+        // The next command at 1.1 s closes the first with the tip that arrived at 1.08 s.
+        r.command(1.1, c(-39.0), Some((1.08, [5.0, 6.0]))).unwrap();
+        // A tip from before the command was sent does not close its period: no row.
+        r.command(1.2, c(-38.0), Some((1.05, [7.0, 8.0]))).unwrap();
+        // Holding: the state clock ends the period after 0.15 s, then one per period.
+        r.tick(1.3, Some(c(-38.0)), Some((1.29, [9.0, 9.5]))).unwrap();
+        r.tick(1.36, Some(c(-38.0)), Some((1.35, [9.0, 9.5]))).unwrap();
+        r.tick(1.46, Some(c(-38.0)), Some((1.45, [9.1, 9.6]))).unwrap();
+        let text = std::fs::read_to_string(r.path()).unwrap();
+        assert_eq!(text, format!("{HEADER}\n0.000,-40.000,140.000,1.000,5.0000,6.0000\n0.200,-38.000,142.000,1.000,9.0000,9.5000\n0.360,-38.000,142.000,1.000,9.1000,9.6000\n"));
     }
 }

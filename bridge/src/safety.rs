@@ -227,6 +227,37 @@ impl Safety {
         None
     }
 
+    /// The board is gone: hold (an approach resumed later starts from what the board holds).
+    pub fn board_lost(&mut self, now_s: f64) {
+        if matches!(self.mode, Mode::Armed | Mode::SafePose) {
+            self.hold(Mode::DeadmanHold, now_s);
+        }
+    }
+
+    /// The board is back, holding `sent` (Servo1, Servo3; `None` if nothing was ever written
+    /// to it): start again from there, holding (a command resumes; without one, the deadman
+    /// goes on to the safe pose under the rate limit).
+    pub fn board_back(&mut self, sent: Option<[f64; 2]>, now_s: f64) {
+        self.written = sent;
+        for (h, v) in self.history.iter_mut().zip(sent.unwrap_or_default()) {
+            h.clear();
+            if sent.is_some() {
+                h.push_back((now_s, v));
+            }
+        }
+        match sent {
+            None => {
+                if self.mode != Mode::Estop {
+                    self.mode = Mode::Idle;
+                }
+                self.goal = self.limits.safe_pose_deg;
+            }
+            Some(_) if self.mode == Mode::Estop => self.hold(Mode::Estop, now_s),
+            Some(_) if self.mode == Mode::Idle => self.goal = sent.expect("some"),
+            Some(_) => self.hold(Mode::DeadmanHold, now_s),
+        }
+    }
+
     /// Run the clock: the deadman, the hold, and the rate-limited approach to the goal. The
     /// new targets if something is to be written.
     pub fn tick(&mut self, now_s: f64) -> Option<[f64; 2]> {
@@ -311,5 +342,38 @@ mod tests {
         assert_eq!(s.tick(3.0), None);
         s.arm(3.1);
         assert!(s.command([-44.0, 0.0], 3.2).is_ok());
+    }
+
+    #[test]
+    fn a_board_that_comes_back_starts_from_what_it_holds() {
+        let mut s = armed_at([-45.0, 0.0]);
+        s.command([0.0, 0.0], 0.1).unwrap();
+        assert_eq!(s.written(), Some([-40.0, 0.0]));
+        s.board_lost(0.15);
+        assert_eq!(s.mode(), Mode::DeadmanHold);
+        // It had received only the first step; what was decided after is forgotten.
+        s.board_back(Some([-45.0, 0.0]), 5.0);
+        assert_eq!((s.written(), s.goal(), s.mode()), (Some([-45.0, 0.0]), [-45.0, 0.0], Mode::DeadmanHold));
+        let (a, w) = s.command([0.0, 0.0], 5.01).unwrap();
+        assert_eq!((a.now_deg, w), ([-40.0, 0.0], Some([-40.0, 0.0])), "5 deg from what the board holds");
+        // A board that never got a target comes back idle.
+        let mut s = Safety::new(Limits::default());
+        s.board_back(None, 1.0);
+        assert_eq!(s.mode(), Mode::Idle);
+    }
+
+    #[test]
+    fn an_estop_mid_approach_stops_the_approach() {
+        let mut s = armed_at([-45.0, 0.0]);
+        s.command([40.0, 80.0], 0.1).unwrap();
+        assert_eq!(s.tick(0.21), Some([-35.0, 10.0]));
+        s.estop(0.25);
+        for k in 0..100 {
+            assert_eq!(s.tick(0.3 + 0.01 * k as f64), None, "nothing written in an e-stop");
+        }
+        assert_eq!(s.written(), Some([-35.0, 10.0]));
+        // Arming does not resume the old goal.
+        s.arm(2.0);
+        assert_eq!(s.tick(2.2), None);
     }
 }

@@ -105,6 +105,20 @@ struct Hub {
     recording_wanted: bool,
     recorder: Option<Recorder>,
     record_error: Option<String>,
+    /// The board was gone at the last tick: the safety logic is frozen until it returns.
+    board_lost: bool,
+}
+
+impl Hub {
+    /// Apply `f` to the recorder, if one is open; an error closes it and is shown.
+    fn record(&mut self, f: impl FnOnce(&mut Recorder) -> std::io::Result<()>) {
+        if let Some(r) = self.recorder.as_mut() {
+            if let Err(e) = f(r) {
+                self.record_error = Some(format!("{}: {e}", r.path().display()));
+                self.recorder = None;
+            }
+        }
+    }
 }
 
 /// The bridge's shared state.
@@ -141,9 +155,19 @@ fn now_s(app: &App) -> f64 {
 }
 
 impl App {
+    /// Queue targets for the board. Called with the hub locked, so that the board gets the
+    /// writes in the order the safety logic decided them.
     fn write(&self, t: [f64; 2], received: Option<Instant>) {
         let w = Write3 { targets_deg: self.cfg.limits.board_targets(t), received };
         let _ = self.board_tx.lock().unwrap().send(w);
+    }
+
+    /// The latest tracker sample, as the recorder takes it: arrival (s on the bridge's clock)
+    /// and the tip.
+    fn tip_for_record(&self) -> Option<crate::recorder::Tip> {
+        let l = self.tracker.lock().unwrap();
+        let (s, at) = (l.sample?, l.at?);
+        Some((at.saturating_duration_since(self.t0).as_secs_f64(), [s.x_mm, s.y_mm]))
     }
 
     fn origin_allowed(&self, origin: &str) -> bool {
@@ -158,32 +182,29 @@ impl App {
             let l = self.tracker.lock().unwrap();
             (l.sample, l.age_s(now), l.health(now))
         };
+        let rejected = self.tracker.lock().unwrap().rejected;
+        let tip = self.tip_for_record().filter(|_| age.is_some_and(|a| a <= STALE_S));
         let board = self.board.lock().unwrap().clone();
         let mut hub = self.hub.lock().unwrap();
-        let written = hub.safety.written().map(|w| self.cfg.limits.board_targets(w));
-        let fresh_tip = sample.filter(|_| age.is_some_and(|a| a <= STALE_S)).map(|s| [s.x_mm, s.y_mm]);
-        let mut recording = serde_json::Value::Null;
-        if let Some(r) = hub.recorder.as_mut() {
-            if let Err(e) = r.period(t, written, fresh_tip) {
-                hub.record_error = Some(format!("{}: {e}", r.path().display()));
-                hub.recorder = None;
-            } else {
-                recording = json!({"file": r.path().display().to_string(), "rows": r.rows()});
-            }
-        }
+        // What the board holds: the targets last written to it.
+        let held = board.sent_deg;
+        hub.record(|r| r.tick(t, held, tip));
+        let recording = hub.recorder.as_ref().map_or(serde_json::Value::Null, |r| json!({"file": r.path().display().to_string(), "rows": r.rows()}));
         json!({
             "op": "state",
             "seq": seq,
             "t_s": t,
             "safety": hub.safety.mode(),
-            "targets_deg": written,
+            "targets_deg": held,
             "goal_deg": hub.safety.written().map(|_| hub.safety.goal()),
             "actual_deg": board.positions_deg,
             "tip": sample,
             "tracker": health,
             "tracker_age_s": age,
+            "tracker_rejected": rejected,
             "board": if board.connected { "ok" } else { "disconnected" },
             "board_problem": board.problem,
+            "board_refusal": board.refusal,
             "controller": hub.controller.is_some(),
             "observers": hub.observers,
             "last_seq": hub.last_seq,
@@ -199,12 +220,32 @@ async fn clock(app: Arc<App>) {
     let mut tick = tokio::time::interval(Duration::from_millis(10));
     let mut state = tokio::time::interval(Duration::from_millis(100));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    // After a stall, the next state comes a full period later (no burst of states).
+    state.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut seq = 0u64;
     loop {
         tokio::select! {
             _ = tick.tick() => {
-                let w = app.hub.lock().unwrap().safety.tick(now_s(&app));
-                if let Some(w) = w {
+                let (connected, sent) = {
+                    let b = app.board.lock().unwrap();
+                    (b.connected, b.sent_deg)
+                };
+                let now = now_s(&app);
+                let mut hub = app.hub.lock().unwrap();
+                if !connected {
+                    // Nothing reaches the servos: decide nothing (no deadman approach queued
+                    // up to be written in one go when the board returns).
+                    if !hub.board_lost {
+                        hub.board_lost = true;
+                        hub.safety.board_lost(now);
+                    }
+                    continue;
+                }
+                if hub.board_lost {
+                    hub.board_lost = false;
+                    hub.safety.board_back(sent.map(|s| [s[0], s[2]]), now);
+                }
+                if let Some(w) = hub.safety.tick(now) {
                     app.write(w, None);
                 }
             }
@@ -297,6 +338,17 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
         Err(e) => return Message::Text(Utf8Bytes::from(e.to_json())),
     };
     let now = now_s(app);
+    // The replies that need no hub (a stats request never holds up the safety clock).
+    match (&msg, *role) {
+        (ClientMsg::Ping { t }, Some(_)) => return reply(json!({"op": "pong", "t": t})),
+        (ClientMsg::Stats, Some(_)) => {
+            let (samples, count) = app.latencies.lock().unwrap().snapshot();
+            let (kept, p50, p99, max) = board::latency_summary(samples);
+            let reopened = app.board.lock().unwrap().reopened;
+            return reply(json!({"op": "stats", "commands": count, "latency_samples": kept, "latency_p50_us": p50, "latency_p99_us": p99, "latency_max_us": max, "board_reopened": reopened}));
+        }
+        _ => {}
+    }
     let mut h = app.hub.lock().unwrap();
     let controls = h.controller == Some(id);
     match (msg, *role) {
@@ -322,11 +374,8 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
         }
         (ClientMsg::Auth { .. }, Some(_)) => error("bad_field", "already authenticated"),
         (_, None) => error("not_authed", "the first message must be {\"op\":\"auth\",\"token\":...,\"role\":...}"),
-        (ClientMsg::Ping { t }, _) => reply(json!({"op": "pong", "t": t})),
-        (ClientMsg::Stats, _) => {
-            let (n, p50, p99, max) = app.latencies.lock().unwrap().summary();
-            reply(json!({"op": "stats", "commands": n, "latency_p50_us": p50, "latency_p99_us": p99, "latency_max_us": max, "board_reopened": app.board.lock().unwrap().reopened}))
-        }
+        // Answered before the hub was locked.
+        (ClientMsg::Ping { .. } | ClientMsg::Stats, _) => error("bad_field", "ping and stats are answered without the hub"),
         (ClientMsg::Estop, _) => {
             h.safety.estop(now);
             reply(json!({"op": "estopped", "by": id}))
@@ -339,20 +388,19 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
             match h.safety.command([servo1, servo3], now) {
                 Ok((a, write)) => {
                     h.last_seq = Some(seq);
-                    drop(h);
                     if let Some(w) = write {
                         app.write(w, Some(received));
                     }
                     let b = app.cfg.limits.board_targets(a.now_deg);
+                    let tip = app.tip_for_record();
+                    h.record(|r| r.command(now, b, tip));
                     reply(json!({"op": "ack", "seq": seq, "servo1": b[0], "servo2": b[1], "servo3": b[2], "goal_servo1": a.goal_deg[0], "goal_servo3": a.goal_deg[1], "clamped": a.clamped, "rate_limited": a.rate_limited}))
                 }
                 Err(_) => error("estopped", "e-stopped: send {\"op\":\"arm\"} to release"),
             }
         }
         (ClientMsg::Arm, _) => {
-            let w = h.safety.arm(now);
-            drop(h);
-            if let Some(w) = w {
+            if let Some(w) = h.safety.arm(now) {
                 app.write(w, None);
             }
             reply(json!({"op": "armed"}))
@@ -486,10 +534,11 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let latest = Arc::new(Mutex::new(Latest::default()));
     tokio::spawn(tracker::listen(udp, latest.clone()));
     let (tx, rx) = mpsc::channel();
-    let status = Arc::new(Mutex::new(BoardStatus { problem: Some("opening".into()), ..BoardStatus::default() }));
+    let status = Arc::new(Mutex::new(BoardStatus { problem: Some("opening the port".into()), ..BoardStatus::default() }));
     let lat = Arc::new(Mutex::new(Latencies::default()));
     let (s2, l2, cal) = (status.clone(), lat.clone(), cfg.calibration.clone());
-    std::thread::spawn(move || board::run(kind, path, cal, rx, s2, l2, Duration::from_millis(100)));
+    let max_deg_per_s = cfg.limits.max_step_deg / cfg.limits.window_s;
+    std::thread::spawn(move || board::run(kind, path, cal, rx, s2, l2, Duration::from_millis(100), max_deg_per_s));
     let mut origins = vec![format!("http://{addr}")];
     if addr.ip().is_loopback() {
         origins.push(format!("http://localhost:{}", addr.port()));
@@ -521,6 +570,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         recording_wanted: cfg.record.is_some(),
         recorder: None,
         record_error: None,
+        board_lost: true,
     };
     let (states, _) = broadcast::channel(16);
     let www = cfg.www.clone();

@@ -27,6 +27,8 @@ pub struct BoardLog {
     pub writes: Vec<(Instant, [f64; 3])>,
     /// Bytes that were not part of a command.
     pub junk_bytes: u64,
+    /// The Maestro speed limits set, per servo (0.25 us per 10 ms).
+    pub speeds: [Option<u16>; 3],
 }
 
 /// A byte-level decoder of either protocol.
@@ -43,8 +45,10 @@ pub struct Decoder {
 pub enum Decoded {
     /// New targets for all three servos (deg, after the calibration), complete.
     Targets([f64; 3]),
-    /// A position request for these servos (indices 0-2).
-    Position(usize),
+    /// A position request: one servo's (a Maestro, index 0-2), or all (`None`, ASCII `P`).
+    Position(Option<usize>),
+    /// A Maestro speed limit for a servo (index 0-2), 0.25 us per 10 ms.
+    Speed(usize, u16),
     /// Bytes that are not a command.
     Junk(usize),
 }
@@ -77,7 +81,7 @@ impl Decoder {
                 out.push(Decoded::Junk(self.buf.len()));
             }
             self.buf.clear();
-            if b != 0x84 && b != 0x90 {
+            if b != 0x84 && b != 0x87 && b != 0x90 {
                 out.push(Decoded::Junk(1));
                 return;
             }
@@ -89,7 +93,13 @@ impl Decoder {
         match (self.buf[0], self.buf.len()) {
             (0x90, 2) => {
                 if let Some(i) = self.servo_of(self.buf[1]) {
-                    out.push(Decoded::Position(i));
+                    out.push(Decoded::Position(Some(i)));
+                }
+                self.buf.clear();
+            }
+            (0x87, 4) => {
+                if let Some(i) = self.servo_of(self.buf[1]) {
+                    out.push(Decoded::Speed(i, self.buf[2] as u16 | (self.buf[3] as u16) << 7));
                 }
                 self.buf.clear();
             }
@@ -121,6 +131,10 @@ impl Decoder {
         let line = String::from_utf8_lossy(&self.buf).trim().to_string();
         let n = self.buf.len() + 1;
         self.buf.clear();
+        if line == "P" {
+            out.push(Decoded::Position(None));
+            return;
+        }
         let mut it = line.split_whitespace();
         let v: Option<Vec<f64>> = match it.next() {
             Some("T") => it.map(|x| x.parse().ok().filter(|v: &f64| v.is_finite())).collect(),
@@ -143,8 +157,13 @@ pub struct VirtualBoard {
 }
 
 impl VirtualBoard {
-    /// Serve `master` on a thread until [`VirtualBoard::stop`] or the pty closes.
-    pub fn spawn(mut master: serialport::TTYPort, kind: BoardKind, cal: Calibration, start_deg: [f64; 3]) -> VirtualBoard {
+    /// Serve `master` on a thread until [`VirtualBoard::stop`] or the pty closes. Alone (no
+    /// twin moving its servos), its positions are its targets as soon as they are set.
+    pub fn spawn(master: serialport::TTYPort, kind: BoardKind, cal: Calibration, start_deg: [f64; 3]) -> VirtualBoard {
+        Self::spawn_with(master, kind, cal, start_deg, true)
+    }
+
+    fn spawn_with(mut master: serialport::TTYPort, kind: BoardKind, cal: Calibration, start_deg: [f64; 3], alone: bool) -> VirtualBoard {
         let log = Arc::new(Mutex::new(BoardLog::default()));
         let positions = Arc::new(Mutex::new(start_deg));
         let stop = Arc::new(AtomicBool::new(false));
@@ -171,15 +190,29 @@ impl VirtualBoard {
                             let mut g = l.lock().unwrap();
                             g.targets_deg = Some(t);
                             g.writes.push((now, t));
+                            if alone {
+                                *p.lock().unwrap() = t;
+                            }
                             if kind == BoardKind::Ascii {
                                 let _ = master.write_all(format!("A {:.2} {:.2} {:.2}\n", t[0], t[1], t[2]).as_bytes());
                             }
                         }
-                        Decoded::Position(i) => {
+                        Decoded::Position(Some(i)) => {
                             let deg = p.lock().unwrap()[i];
                             let q = (cal.channels()[i].pulse_us(deg) * 4.0).round() as u16;
                             let _ = master.write_all(&q.to_le_bytes());
                         }
+                        Decoded::Position(None) => {
+                            let answer = match l.lock().unwrap().targets_deg {
+                                None => "R\n".to_string(),
+                                Some(_) => {
+                                    let d = *p.lock().unwrap();
+                                    format!("A {:.2} {:.2} {:.2}\n", d[0], d[1], d[2])
+                                }
+                            };
+                            let _ = master.write_all(answer.as_bytes());
+                        }
+                        Decoded::Speed(i, v) => l.lock().unwrap().speeds[i] = Some(v),
                         Decoded::Junk(k) => l.lock().unwrap().junk_bytes += k as u64,
                     }
                 }
@@ -214,7 +247,7 @@ impl VirtualRig {
         let port_path = serialport::SerialPort::name(&slave).ok_or_else(|| std::io::Error::other("the pty has no name"))?;
         let mut twin = Twin::new(RigParams::with_effects(effects), seed);
         let rest = twin.servo_deg();
-        let board = VirtualBoard::spawn(master, kind, cal, [rest[0], rest[0] + 180.0, rest[1]]);
+        let board = VirtualBoard::spawn_with(master, kind, cal, [rest[0], rest[0] + 180.0, rest[1]], false);
         let stop = Arc::new(AtomicBool::new(false));
         let steps = Arc::new(AtomicU64::new(0));
         let (log, positions, s, n) = (board.log.clone(), board.positions_deg.clone(), stop.clone(), steps.clone());
@@ -270,7 +303,9 @@ mod tests {
             }
             assert!(got.iter().any(|g| matches!(g, Decoded::Junk(_))), "{kind:?}");
         }
-        let mut d = Decoder::new(BoardKind::Maestro, cal);
-        assert_eq!(d.feed(&[0x90, 2]), vec![Decoded::Position(2)]);
+        let mut d = Decoder::new(BoardKind::Maestro, cal.clone());
+        assert_eq!(d.feed(&[0x90, 2]), vec![Decoded::Position(Some(2))]);
+        assert_eq!(d.feed(&crate::board::maestro_set_speed(1, 300)), vec![Decoded::Speed(1, 300)]);
+        assert_eq!(Decoder::new(BoardKind::Ascii, cal).feed(b"P\n"), vec![Decoded::Position(None)]);
     }
 }

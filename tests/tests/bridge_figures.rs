@@ -50,7 +50,16 @@ async fn figures_latency_jitter_and_cpu_with_fifty_observers() {
         }
     }
     let cpu = (p.cpu_s() - cpu0) / t0.elapsed().as_secs_f64();
-    let stats = c.ask(json!({"op": "stats"})).await;
+    c.send(json!({"op": "stats"})).await;
+    // The last acks may come before the stats.
+    let stats = loop {
+        let v = c.next_or_closed().await.expect("the stats");
+        match v["op"].as_str() {
+            Some("ack") => acks += 1,
+            Some("stats") => break v,
+            _ => {}
+        }
+    };
     let mut gaps_ms = Vec::new();
     for h in observers {
         let a = h.await.unwrap();

@@ -68,9 +68,14 @@ async fn hello_auth_and_the_state_stream() {
     }
     assert_eq!(s["safety"], "idle");
     assert!(s["tip"]["x_mm"].as_f64().is_some(), "{s}");
-    let (a, b) = (c.state().await, c.state().await);
-    let dt = b["t_s"].as_f64().unwrap() - a["t_s"].as_f64().unwrap();
-    assert!((0.05..0.2).contains(&dt), "states {dt} s apart");
+    let a = c.state().await;
+    let mut b = a.clone();
+    for _ in 0..5 {
+        b = c.state().await;
+    }
+    let dt = (b["t_s"].as_f64().unwrap() - a["t_s"].as_f64().unwrap()) / 5.0;
+    assert!((0.08..0.15).contains(&dt), "states {dt} s apart on average");
+    assert_eq!(b["seq"].as_u64().unwrap() - a["seq"].as_u64().unwrap(), 5, "consecutive states");
     assert_eq!(c.ask(json!({"op": "ping", "t": 12.5})).await, json!({"op": "pong", "t": 12.5}));
 }
 
@@ -96,6 +101,8 @@ async fn a_command_reaches_the_boards_bytes_clamped_and_rate_limited() {
     assert_eq!((a["clamped"].as_bool(), a["rate_limited"].as_bool()), (Some(false), Some(false)));
     tokio::time::sleep(Duration::from_millis(50)).await;
     assert!(near(parsed(&b).unwrap(), [-42.5, 137.5, 3.0]), "{:?}", parsed(&b));
+    // The board itself holds each servo to 5 deg per 100 ms (Set Speed, 0.25 us per 10 ms).
+    assert_eq!(b.app.virtual_rig.as_ref().unwrap().board.log.lock().unwrap().speeds, [Some(14), Some(14), Some(22)]);
     // Outside the ranges: clamped, and reached 5 deg per 100 ms.
     let a = c.ask(json!({"op": "command", "seq": 8, "servo1": 300.0, "servo3": -20.0})).await;
     assert_eq!((a["goal_servo1"].as_f64(), a["goal_servo3"].as_f64()), (Some(85.0), Some(0.0)), "{a}");
@@ -130,7 +137,7 @@ async fn a_command_reaches_the_boards_bytes_clamped_and_rate_limited() {
 
 #[tokio::test]
 async fn one_controller_any_observers_and_any_client_may_estop() {
-    let (_b, addr) = virtual_bridge().await;
+    let (bridge, addr) = virtual_bridge().await;
     let mut a = Client::authed(&addr, "control").await;
     let mut b = Client::connect(&addr, None).await.unwrap();
     assert_eq!(b.ask(json!({"op": "auth", "token": TOKEN, "role": "control"})).await["code"], "controller_taken");
@@ -147,6 +154,16 @@ async fn one_controller_any_observers_and_any_client_may_estop() {
     assert_eq!(a.state().await["targets_deg"], s["targets_deg"], "nothing moves in an e-stop");
     assert_eq!(a.ask(json!({"op": "arm"})).await["op"], "armed");
     assert_eq!(a.ask(json!({"op": "command", "seq": 3, "servo1": -40, "servo3": 0})).await["op"], "ack");
+    // An e-stop in the middle of an approach: nothing more reaches the board.
+    a.ask(json!({"op": "command", "seq": 4, "servo1": 60, "servo3": 80})).await;
+    tokio::time::sleep(Duration::from_millis(250)).await;
+    assert_eq!(b.ask(json!({"op": "estop"})).await["op"], "estopped");
+    let stopped = Instant::now();
+    let n = writes(&bridge).len();
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let after: Vec<_> = writes(&bridge).into_iter().skip(n).collect();
+    assert!(after.iter().all(|(t, _)| t.duration_since(stopped) < Duration::from_millis(20)), "written after the e-stop: {after:?}");
+    assert!(writes(&bridge).last().unwrap().1[0] < 0.0, "stopped short of the goal");
     // When the controller leaves, another client may take control.
     a.close().await;
     let mut c = Client::connect(&addr, None).await.unwrap();
@@ -168,13 +185,22 @@ async fn deadman(leave: impl FnOnce(Client) -> Option<Client>) {
     let _kept = leave(c);
     let left = Instant::now();
     let held = obs.state_until(2.0, |s| s["safety"] == "deadman-hold").await;
+    let held_at = Instant::now();
     assert!(left.elapsed() < Duration::from_millis(800), "held after {:?}", left.elapsed());
     assert_eq!(held["targets_deg"][0].as_f64(), Some(-33.0), "{held}");
+    // It holds for a second before it moves.
+    let n = writes(&b).len();
+    let moving = obs.state_until(3.0, |s| s["safety"] == "safe-pose").await;
+    assert!(held_at.elapsed() >= Duration::from_millis(850), "held only {:?}", held_at.elapsed());
+    assert!(writes(&b)[n..].iter().all(|(t, _)| t.duration_since(held_at) >= Duration::from_millis(850)), "moved while holding");
+    assert_eq!(moving["goal_deg"], json!([-45.0, 0.0]));
     let back = obs.state_until(4.0, |s| s["safety"] == "safe-pose" && s["targets_deg"][0].as_f64() == Some(-45.0)).await;
     assert_eq!(back["targets_deg"][2].as_f64(), Some(0.0));
     let w = writes(&b);
-    let tail: Vec<f64> = w.iter().rev().take(4).map(|(_, v)| v[0]).collect();
-    assert!(tail.windows(2).all(|p| (p[0] - p[1]).abs() <= 5.05), "steps back to the safe pose: {tail:?}");
+    let tail: Vec<(Instant, f64)> = w.iter().rev().take(4).map(|(t, v)| (*t, v[0])).collect();
+    for p in tail.windows(2) {
+        assert!((p[0].1 - p[1].1).abs() <= 5.05 && p[0].0.duration_since(p[1].0) >= Duration::from_millis(90), "steps back to the safe pose: {tail:?}");
+    }
 }
 
 #[tokio::test]
@@ -231,7 +257,11 @@ async fn malformed_and_oversized_messages_get_errors_and_move_nothing() {
         let n = (rng.uniform() * 80.0) as usize;
         corpus.push((0..n).map(|_| char::from_u32(32 + (rng.uniform() * 95.0) as u32).unwrap()).collect());
     }
-    for m in &corpus {
+    for (k, m) in corpus.iter().enumerate() {
+        if k % 20 == 0 {
+            // The same target again: the controller stays alive (no deadman), nothing moves.
+            c.ask(json!({"op": "command", "seq": 2 + k, "servo1": -44, "servo3": 1})).await;
+        }
         let r = c.ask_text(m).await;
         assert_eq!(r["op"], "error", "{m:?} -> {r}");
         assert!(r["code"].as_str().is_some_and(|c| !c.is_empty()), "{r}");

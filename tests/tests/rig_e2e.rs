@@ -55,7 +55,7 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     assert_eq!(files.len(), 2, "{files:?}");
     let text = std::fs::read_to_string(&files[1]).unwrap();
     let log = catheter_core::log::TrialLog::parse("rig.csv", &text).unwrap_or_else(|e| panic!("{e}"));
-    assert!(log.samples.len() + 15 >= steps, "{} rows for {steps} steps", log.samples.len());
+    assert!(log.samples.len() + 2 >= steps && log.samples.len() <= steps + 2, "{} rows for {steps} steps", log.samples.len());
     // The diagnosis panel reads the bridge's recordings: one short run is too little, and it
     // says so.
     let diagnose = s.find("#diagnose-bridge").unwrap();
@@ -63,10 +63,15 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     s.wait_for("return !!document.getElementById('diagnosis-error');", Duration::from_secs(60)).unwrap();
     let e = s.js("return document.getElementById('diagnosis-error').textContent;", vec![]).unwrap();
     assert!(e.as_str().unwrap().contains("the bridge has 2 recorded runs"), "{e}");
-    // The e-stop latches until armed.
+    // A second run, e-stopped while it moves: it ends, and the stop latches until armed.
+    let play = s.find("#play").unwrap();
+    s.click(&play).unwrap();
+    s.wait_for("return document.getElementById('rig-status').dataset.safety === 'armed' && !!document.getElementById('rig-phase');", Duration::from_secs(10)).unwrap();
     let estop = s.find("#rig-estop").unwrap();
     s.click(&estop).unwrap();
-    s.wait_for("return document.getElementById('rig-status').dataset.safety === 'estop';", Duration::from_secs(5)).unwrap();
+    s.wait_for("return document.getElementById('rig-status').dataset.safety === 'estop' && !document.getElementById('rig-phase');", Duration::from_secs(5)).unwrap();
+    let e = s.js("const e = document.getElementById('rig-error'); return e && e.textContent;", vec![]).unwrap();
+    assert!(e.as_str().is_some_and(|t| t.contains("e-stopped")), "{e}");
     let arm = s.find("#rig-arm").unwrap();
     s.click(&arm).unwrap();
     s.wait_for("return document.getElementById('rig-status').dataset.safety !== 'estop';", Duration::from_secs(5)).unwrap();

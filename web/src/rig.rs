@@ -2,15 +2,18 @@
 //! the page (or one typed in), and the loop that drives a run on the live rig.
 //!
 //! A run on the rig goes in two phases, both paced by the bridge's 10 Hz state stream:
-//! 1. **to the start**: the setup's start command is sent until the board's targets are there,
-//!    the servos report it and the tracker has seen the tip settle for [`SETTLE_MS`];
+//! 1. **to the start**: the setup's start command is sent until the board holds it, the servos
+//!    report it and the tracker has seen the tip rest for [`SETTLE_MS`];
 //! 2. **running**: the [`Runner`] (built with [`Runner::on_rig`] on the tracker's tip) chooses
-//!    its action ahead ([`Runner::prepare`]); the command goes out; the first state at least
-//!    [`PERIOD_MS`] later gives the tip ([`Runner::measured`]) and the step is taken, so a
-//!    step is one period as on the paper's rig. The actions are computed in the page.
+//!    its action ahead ([`Runner::prepare`]) and the command goes out. The first state at least
+//!    [`PERIOD_MS`] later in which the bridge has applied it and whose tracker sample arrived
+//!    after it was sent gives the tip ([`Runner::measured`]), and the step is taken: a step is
+//!    one period, as on the paper's rig. The actions are computed in the page.
 //!
-//! A stale or missing tracker pauses the loop (the bridge's deadman then holds the rig);
-//! nothing is made up.
+//! The run ends, with the reason shown, when the bridge refuses one of its commands, stops
+//! following it (e-stop, deadman) or the tracker gives no fresh tip for [`NO_TIP_MS`]; nothing
+//! is made up. A manual run waiting for the visitor's action sends the held targets again each
+//! period, so the bridge's deadman does not take the rig away meanwhile.
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -25,12 +28,14 @@ use web_sys::{MessageEvent, WebSocket};
 use crate::run_loop::now_ms;
 use crate::session::Session;
 
-/// The rig's control period, ms.
+/// The rig's control period (less a margin for the state clock's jitter), ms.
 pub const PERIOD_MS: f64 = 95.0;
 /// How long the tip must rest at the start before a run begins, ms.
 pub const SETTLE_MS: f64 = 1000.0;
 /// The servos are at the start when they report it within this, deg.
 pub const AT_START_DEG: f64 = 1.0;
+/// A run without a fresh tip for this long ends, ms.
+pub const NO_TIP_MS: f64 = 2000.0;
 
 /// Where the connection stands.
 #[derive(Clone, Debug, PartialEq)]
@@ -71,40 +76,27 @@ pub struct RigLink {
     /// The round trip of the latest ping, ms.
     pub rtt_ms: Option<f64>,
     last_ping_ms: f64,
-    /// The latest error the bridge sent.
+    /// The latest error, from the bridge or the loop.
     pub error: Option<String>,
     /// Record each run as a trial (when the bridge records).
     pub record: bool,
     /// The run's phase.
     pub drive: Drive,
     seq: u64,
-    _handlers: Vec<Closure<dyn FnMut(MessageEvent)>>,
-    _others: Vec<Closure<dyn FnMut(web_sys::Event)>>,
+    /// The command of the step in progress.
+    in_flight: Option<ServoCommand>,
+    _on_message: Option<Closure<dyn FnMut(MessageEvent)>>,
+    _on_close: Option<Closure<dyn FnMut(web_sys::Event)>>,
 }
 
 /// The bridge that served this page: `ws://HOST/ws`, and the `token` of the page's URL.
 pub fn default_address() -> (String, String) {
     let loc = web_sys::window().map(|w| w.location());
     let host = loc.as_ref().and_then(|l| l.host().ok()).unwrap_or_default();
-    let scheme = if loc.as_ref().and_then(|l| l.protocol().ok()).as_deref() == Some("https:") {
-        "wss"
-    } else {
-        "ws"
-    };
+    let scheme = if loc.as_ref().and_then(|l| l.protocol().ok()).as_deref() == Some("https:") { "wss" } else { "ws" };
     let href = loc.and_then(|l| l.href().ok()).unwrap_or_default();
-    let token = href
-        .split(['?', '#', '&'])
-        .find_map(|kv| kv.strip_prefix("token="))
-        .map(|t| t.split('&').next().unwrap_or("").to_string())
-        .unwrap_or_default();
-    (
-        if host.is_empty() {
-            String::new()
-        } else {
-            format!("{scheme}://{host}/ws")
-        },
-        token,
-    )
+    let token = href.split(['?', '#', '&']).find_map(|kv| kv.strip_prefix("token=")).unwrap_or("").to_string();
+    (if host.is_empty() { String::new() } else { format!("{scheme}://{host}/ws") }, token)
 }
 
 impl Default for RigLink {
@@ -123,19 +115,22 @@ impl Default for RigLink {
             record: true,
             drive: Drive::Idle,
             seq: 0,
-            _handlers: Vec::new(),
-            _others: Vec::new(),
+            in_flight: None,
+            _on_message: None,
+            _on_close: None,
         }
     }
 }
 
 impl RigLink {
+    fn is_open(&self) -> bool {
+        self.ws.as_ref().is_some_and(|ws| ws.ready_state() == WebSocket::OPEN)
+    }
+
     /// Send a message, if open.
     pub fn send(&self, v: Value) {
-        if let Some(ws) = &self.ws {
-            if ws.ready_state() == WebSocket::OPEN {
-                let _ = ws.send_with_str(&v.to_string());
-            }
+        if let (true, Some(ws)) = (self.is_open(), &self.ws) {
+            let _ = ws.send_with_str(&v.to_string());
         }
     }
 
@@ -144,9 +139,17 @@ impl RigLink {
         self.send(json!({"op": "command", "seq": self.seq, "servo1": c.servo1_deg, "servo3": c.servo3_deg}));
     }
 
-    /// E-stop: the bridge holds and latches; the page's run stops.
+    /// E-stop: the bridge holds and latches; the page's run stops. Says so when it could not
+    /// be sent.
     pub fn estop(&mut self) {
-        self.send(json!({"op": "estop"}));
+        if self.is_open() {
+            self.send(json!({"op": "estop"}));
+            if self.drive != Drive::Idle {
+                self.error = Some("e-stopped: the run ended (arm, then run again)".into());
+            }
+        } else {
+            self.error = Some("E-STOP NOT SENT: there is no connection to the bridge. Stop the rig at the bridge (Ctrl-C) or at its power.".into());
+        }
         self.drive = Drive::Idle;
     }
 
@@ -165,12 +168,30 @@ impl RigLink {
         self.conn == Conn::Open("control".into())
     }
 
-    /// The tip of the latest state, if the tracker is fresh.
-    fn fresh_tip(&self) -> Option<[f64; 2]> {
+    /// The tip of the latest state if the tracker is fresh and, with `within_ms`, its sample
+    /// arrived at the bridge less than that long ago (after the command was sent).
+    fn fresh_tip(&self, within_ms: Option<f64>) -> Option<[f64; 2]> {
         let s = self.state.as_ref()?;
-        (s["tracker"] == "ok")
-            .then(|| Some([s["tip"]["x_mm"].as_f64()?, s["tip"]["y_mm"].as_f64()?]))
-            .flatten()
+        let age_ms = s["tracker_age_s"].as_f64()? * 1000.0;
+        if s["tracker"] != "ok" || within_ms.is_some_and(|w| age_ms >= w) {
+            return None;
+        }
+        Some([s["tip"]["x_mm"].as_f64()?, s["tip"]["y_mm"].as_f64()?])
+    }
+
+    /// The bridge has applied our last command (its state says so).
+    fn applied(&self) -> bool {
+        self.state.as_ref().is_some_and(|s| s["last_seq"].as_u64() == Some(self.seq))
+    }
+
+    /// Stop driving, with the reason shown.
+    fn abort(&mut self, session: &mut Session, why: String) {
+        self.error = Some(why);
+        self.drive = Drive::Idle;
+        session.playing = false;
+        if self.bridge_records() {
+            self.send(json!({"op": "record", "on": false}));
+        }
     }
 
     /// Start a run of the session's setup: first to its start.
@@ -181,6 +202,7 @@ impl RigLink {
         if self.state.as_ref().is_some_and(|s| s["safety"] == "estop") {
             return Err("the rig is e-stopped: arm it first".into());
         }
+        self.error = None;
         self.drive = Drive::ToStart(None);
         Ok(())
     }
@@ -193,55 +215,35 @@ impl RigLink {
             self.send(json!({"op": "ping", "t": now}));
         }
         let Some(st) = self.state.clone() else { return };
-        if st["safety"] == "estop" {
-            self.drive = Drive::Idle;
-            session.playing = false;
+        if st["safety"] == "estop" && self.drive != Drive::Idle {
+            return self.abort(session, "e-stopped: the run ended".into());
         }
         match self.drive.clone() {
             Drive::Idle => {}
-            Drive::ToStart(since) => {
-                let start =
-                    ServoCommand::new(session.setup.start_deg[0], session.setup.start_deg[1])
-                        .clamped();
-                self.command(start);
-                let near = |v: &Value, tol: f64| {
-                    v[0].as_f64()
-                        .is_some_and(|a| (a - start.servo1_deg).abs() <= tol)
-                        && v[2]
-                            .as_f64()
-                            .is_some_and(|a| (a - start.servo3_deg).abs() <= tol)
-                };
-                let there = near(&st["targets_deg"], 1e-6) && near(&st["actual_deg"], AT_START_DEG);
-                match (there, self.fresh_tip(), since) {
-                    (true, Some(_), None) => self.drive = Drive::ToStart(Some(now)),
-                    (true, Some(tip), Some(t)) if now - t >= SETTLE_MS => {
-                        match Runner::on_rig(&session.setup, models, tip) {
-                            Ok(r) => {
-                                session.runs = vec![r];
-                                session.error = None;
-                                if let Some(Ok(c)) = Runner::comparison(&session.setup, models) {
-                                    session.runs.push(c);
-                                }
-                                if self.record && self.bridge_records() {
-                                    self.send(json!({"op": "record", "on": true}));
-                                }
-                                self.next_command(session, now);
-                            }
-                            Err(e) => {
-                                session.error = Some(e);
-                                self.drive = Drive::Idle;
-                            }
-                        }
-                    }
-                    (true, Some(_), Some(_)) => {}
-                    _ => self.drive = Drive::ToStart(None),
-                }
-            }
+            Drive::ToStart(since) => self.bring_to_start(session, models, &st, since, now),
             Drive::Running(Some(sent)) => {
-                let Some(tip) = self.fresh_tip() else { return };
+                let safety = st["safety"].as_str().unwrap_or("");
+                if safety != "armed" {
+                    return self.abort(session, format!("the bridge stopped following the run (safety: {safety}); the run ended"));
+                }
                 if now - sent < PERIOD_MS {
                     return;
                 }
+                // The rig holds the command until the bridge has applied it and the tracker
+                // has seen the tip since.
+                let tip = if self.applied() { self.fresh_tip(Some(now - sent)) } else { None };
+                let Some(tip) = tip else {
+                    // The same command again meanwhile: the rig holds it and the bridge's
+                    // deadman stays quiet.
+                    if let Some(c) = self.in_flight {
+                        self.command(c);
+                    }
+                    if now - sent > NO_TIP_MS {
+                        let tracker = st["tracker"].as_str().unwrap_or("?");
+                        self.abort(session, format!("no fresh tip for {:.1} s (tracker: {tracker}); the run ended", (now - sent) / 1000.0));
+                    }
+                    return;
+                };
                 if let Some(r) = session.runs.first_mut() {
                     r.measured(tip);
                 }
@@ -252,17 +254,46 @@ impl RigLink {
         }
     }
 
+    /// Phase 1: the start command until the rig rests there, then the run.
+    fn bring_to_start(&mut self, session: &mut Session, models: &Models, st: &Value, since: Option<f64>, now: f64) {
+        let start = ServoCommand::new(session.setup.start_deg[0], session.setup.start_deg[1]).clamped();
+        self.command(start);
+        let near = |v: &Value, tol: f64| {
+            v[0].as_f64().is_some_and(|a| (a - start.servo1_deg).abs() <= tol) && v[2].as_f64().is_some_and(|a| (a - start.servo3_deg).abs() <= tol)
+        };
+        let there = near(&st["targets_deg"], 1e-6) && near(&st["actual_deg"], AT_START_DEG);
+        match (there, self.fresh_tip(None), since) {
+            (true, Some(_), None) => self.drive = Drive::ToStart(Some(now)),
+            (true, Some(tip), Some(t)) if now - t >= SETTLE_MS => match Runner::on_rig(&session.setup, models, tip) {
+                Ok(r) => {
+                    session.runs = vec![r];
+                    session.error = None;
+                    if let Some(Ok(c)) = Runner::comparison(&session.setup, models) {
+                        session.runs.push(c);
+                    }
+                    if self.record && self.bridge_records() {
+                        self.send(json!({"op": "record", "on": true}));
+                    }
+                    self.next_command(session, now);
+                }
+                Err(e) => self.abort(session, e),
+            },
+            (true, Some(_), Some(_)) => {}
+            _ => self.drive = Drive::ToStart(None),
+        }
+    }
+
     fn next_command(&mut self, session: &mut Session, now: f64) {
         let main = session.runs.first_mut();
         let waiting = main.as_ref().is_some_and(|r| r.status() == Status::Waiting);
         match main.and_then(Runner::prepare) {
             Some(c) => {
                 self.command(c);
+                self.in_flight = Some(c);
                 self.drive = Drive::Running(Some(now));
             }
             None if waiting => {
-                // The same targets again: the rig holds, and the bridge's deadman stays quiet
-                // while the visitor chooses.
+                // The held targets again while the visitor chooses.
                 if let Some(c) = session.runs.first().map(|r| r.env.observation().command) {
                     self.command(c);
                 }
@@ -281,62 +312,57 @@ impl RigLink {
             }
         }
     }
+
+    /// One message from the bridge.
+    fn heard(&mut self, v: Value, session: &Rc<RefCell<Session>>, models: &Models) {
+        match v["op"].as_str().unwrap_or("") {
+            "hello" => {
+                self.hello = Some(v.clone());
+                let token = self.token.clone();
+                self.send(json!({"op": "auth", "token": token, "role": "control"}));
+            }
+            "authed" => self.conn = Conn::Open(v["role"].as_str().unwrap_or("").to_string()),
+            "state" => {
+                self.state = Some(v);
+                self.tick(&mut session.borrow_mut(), models);
+            }
+            "pong" => self.rtt_ms = v["t"].as_f64().map(|t| now_ms() - t),
+            "error" => {
+                let code = v["code"].as_str().unwrap_or("");
+                if code == "controller_taken" {
+                    let token = self.token.clone();
+                    self.send(json!({"op": "auth", "token": token, "role": "observe"}));
+                }
+                let msg = format!("{code}: {}", v["message"].as_str().unwrap_or(""));
+                if matches!(code, "estopped" | "board_disconnected" | "not_controller") && self.drive != Drive::Idle {
+                    // A command of the run was refused: the run cannot go on as if it ran.
+                    self.abort(&mut session.borrow_mut(), format!("the bridge refused a command of the run ({msg}); the run ended"));
+                } else {
+                    self.error = Some(msg);
+                }
+            }
+            _ => {}
+        }
+    }
 }
 
 /// Open the websocket `link.url`, authenticate as the controller (or observer if another
 /// client controls), and drive `session` on each state; `redraw` after each message.
-pub fn connect(
-    link: &Rc<RefCell<RigLink>>,
-    session: Rc<RefCell<Session>>,
-    models: Rc<Models>,
-    redraw: Rc<dyn Fn()>,
-) {
+pub fn connect(link: &Rc<RefCell<RigLink>>, session: Rc<RefCell<Session>>, models: Rc<Models>, redraw: Rc<dyn Fn()>) {
     let url = link.borrow().url.clone();
     let ws = match WebSocket::new(&url) {
         Ok(ws) => ws,
         Err(e) => {
-            link.borrow_mut().conn = Conn::Closed(Some(format!(
-                "cannot open {url}: {}",
-                e.as_string().unwrap_or_else(|| "bad address".into())
-            )));
+            link.borrow_mut().conn = Conn::Closed(Some(format!("cannot open {url}: {}", e.as_string().unwrap_or_else(|| "bad address".into()))));
             redraw();
             return;
         }
     };
     let on_message = {
-        let (link, redraw) = (link.clone(), redraw.clone());
+        let (link, redraw, session) = (link.clone(), redraw.clone(), session.clone());
         Closure::<dyn FnMut(MessageEvent)>::new(move |e: MessageEvent| {
-            let Some(text) = e.data().as_string() else {
-                return;
-            };
-            let Ok(v) = serde_json::from_str::<Value>(&text) else {
-                return;
-            };
-            {
-                let mut l = link.borrow_mut();
-                match v["op"].as_str().unwrap_or("") {
-                    "hello" => {
-                        l.hello = Some(v.clone());
-                        let token = l.token.clone();
-                        l.send(json!({"op": "auth", "token": token, "role": "control"}));
-                    }
-                    "authed" => l.conn = Conn::Open(v["role"].as_str().unwrap_or("").to_string()),
-                    "state" => {
-                        l.state = Some(v);
-                        l.tick(&mut session.borrow_mut(), &models);
-                    }
-                    "pong" => l.rtt_ms = v["t"].as_f64().map(|t| now_ms() - t),
-                    "error" => {
-                        let code = v["code"].as_str().unwrap_or("");
-                        if code == "controller_taken" {
-                            let token = l.token.clone();
-                            l.send(json!({"op": "auth", "token": token, "role": "observe"}));
-                        }
-                        l.error = Some(format!("{code}: {}", v["message"].as_str().unwrap_or("")));
-                    }
-                    _ => {}
-                }
-            }
+            let Some(v) = e.data().as_string().and_then(|t| serde_json::from_str::<Value>(&t).ok()) else { return };
+            link.borrow_mut().heard(v, &session, &models);
             redraw();
         })
     };
@@ -345,14 +371,11 @@ pub fn connect(
         Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| {
             {
                 let mut l = link.borrow_mut();
-                let why = if l.conn == Conn::Connecting {
-                    format!("could not connect to {}", l.url)
-                } else {
-                    "the bridge closed the connection".to_string()
-                };
+                let why = if l.conn == Conn::Connecting { format!("could not connect to {}", l.url) } else { "the bridge closed the connection".to_string() };
                 l.conn = Conn::Closed(Some(why));
                 l.drive = Drive::Idle;
                 l.ws = None;
+                session.borrow_mut().playing = false;
             }
             redraw();
         })
@@ -361,11 +384,14 @@ pub fn connect(
     ws.set_onclose(Some(on_close.as_ref().unchecked_ref()));
     let mut l = link.borrow_mut();
     if let Some(old) = l.ws.take() {
+        // Its handlers are dropped below: detach them first, as it may still fire.
+        old.set_onmessage(None);
+        old.set_onclose(None);
         let _ = old.close();
     }
     l.ws = Some(ws);
     l.conn = Conn::Connecting;
     l.error = None;
-    l._handlers = vec![on_message];
-    l._others = vec![on_close];
+    l._on_message = Some(on_message);
+    l._on_close = Some(on_close);
 }

@@ -4,9 +4,12 @@
 //   bridge --rig ascii:/dev/ttyACM0 --tracker udp:0.0.0.0:5005
 //
 // Protocol (115200 baud, 8N1, lines end with '\n'; see bridge/PROTOCOL.md):
-//   bridge -> board   T <servo1_deg> <servo2_deg> <servo3_deg>
-//   board -> bridge   A <servo1_deg> <servo2_deg> <servo3_deg>   (what was written, after clamping)
-// Anything else is answered with "E <what>". The bridge clamps and rate-limits before it
+//   bridge -> board   T <servo1_deg> <servo2_deg> <servo3_deg>     new targets
+//   bridge -> board   P                                            a poll (every 100 ms)
+//   board -> bridge   A <servo1_deg> <servo2_deg> <servo3_deg>     what was written, after clamping
+//   board -> bridge   R                                            ready, nothing written yet
+// Anything else is answered with "E <what>". The bridge shows the board disconnected when it
+// has not answered for 0.5 s. The bridge clamps and rate-limits before it
 // sends; the board clamps again to its own ranges, so a stray line cannot drive a servo past
 // its end stops.
 //
@@ -40,9 +43,26 @@ void write_servo(int i, float deg) {
   written[i] = deg;
 }
 
+void report() {
+  if (!attached) {
+    Serial.println("R");
+    return;
+  }
+  Serial.print("A ");
+  for (int i = 0; i < 3; i++) {
+    Serial.print(written[i], 2);
+    Serial.print(i < 2 ? ' ' : '\n');
+  }
+}
+
 void handle(char *s) {
   float v[3];
   char *p = s;
+  if (p[0] == 'P' && p[1] == 0) {
+    last_line_ms = millis();
+    report();
+    return;
+  }
   if (*p != 'T') {
     Serial.println("E expected T <servo1> <servo2> <servo3>");
     return;
@@ -64,16 +84,14 @@ void handle(char *s) {
   }
   for (int i = 0; i < 3; i++) write_servo(i, v[i]);
   last_line_ms = millis();
-  Serial.print("A ");
-  for (int i = 0; i < 3; i++) {
-    Serial.print(written[i], 2);
-    Serial.print(i < 2 ? ' ' : '\n');
-  }
+  report();
 }
 
 void setup() {
   Serial.begin(115200);
   pinMode(LED_BUILTIN, OUTPUT);
+  // Opening the port resets an Uno: say it is up (the bridge also polls until it answers).
+  Serial.println("R");
 }
 
 void loop() {
