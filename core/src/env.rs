@@ -15,8 +15,9 @@
 //!   goal, is flat where the last tenths of a millimetre are won.
 //!
 //! The plant is the LSTM surrogate over the last 10 commands, zero padded at the start of an
-//! episode ([`SurrogatePlant`], the paper's environment), the physics twin ([`TwinPlant`]), or
-//! later a live rig: anything implementing [`Plant`].
+//! episode ([`SurrogatePlant`], the paper's environment), the stateful surrogate carried from
+//! the episode's start ([`SurrogateTrialPlant`]), the physics twin ([`TwinPlant`]), or a live
+//! rig ([`RigPlant`]): anything implementing [`Plant`].
 
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -96,6 +97,43 @@ impl Plant for SurrogatePlant {
     }
     fn name(&self) -> &'static str {
         "surrogate"
+    }
+}
+
+/// The stateful surrogate (`--context trial`, [`crate::surrogate::trial`]) as a plant: an
+/// episode starts as a trial does (a zero state, the start command held for the warm-up),
+/// then each step is one LSTM step carrying the state, a tenth of a window's work.
+#[derive(Clone, Debug)]
+pub struct SurrogateTrialPlant {
+    lstm: Arc<FastLstm>,
+    scaling: Scaling,
+    run: Option<crate::surrogate::trial::TrialRun>,
+}
+
+impl SurrogateTrialPlant {
+    /// The plant of a trained stateful surrogate.
+    pub fn new(s: &Surrogate) -> Self {
+        SurrogateTrialPlant { lstm: Arc::new(FastLstm::from_net(&s.net)), scaling: s.scaling.clone(), run: None }
+    }
+}
+
+impl Plant for SurrogateTrialPlant {
+    fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        let (run, y) = crate::surrogate::trial::TrialRun::start(&self.lstm, self.scaling.input(&cmd.clamped()));
+        self.run = Some(run);
+        self.scaling.output_mm(y[0], y[1])
+    }
+    fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        let x = self.scaling.input(&cmd.clamped());
+        let y = match self.run.as_mut() {
+            Some(r) => r.step(&self.lstm, x),
+            // Stepped before a reset: start the trial here.
+            None => return self.reset(cmd),
+        };
+        self.scaling.output_mm(y[0], y[1])
+    }
+    fn name(&self) -> &'static str {
+        "surrogate-trial"
     }
 }
 

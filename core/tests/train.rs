@@ -95,3 +95,36 @@ fn training_repeats_exactly_from_its_seed_on_both_engines() {
         assert_eq!(a.predict_logs(&held_out), b.predict_logs(&held_out), "{engine:?}");
     }
 }
+
+/// The stateful model (`--context trial`): a tiny run over whole trials learns, its report
+/// counts trials, it repeats bit for bit from its seed, and the plant the environment steps
+/// predicts what the model predicts over the same trial.
+#[test]
+fn a_tiny_trial_context_run_learns_and_repeats() {
+    use catheter_core::env::{Plant, SurrogateTrialPlant};
+    use catheter_core::rig::ServoCommand;
+    use catheter_core::surrogate::train::train_trials;
+    use catheter_core::surrogate::trial::Context;
+    let data = logs(12, 3);
+    let held_out = logs(4, 11);
+    let net = NetConfig { hidden: 16, seed: 4, ..NetConfig::default() };
+    let cfg = TrainConfig { batch: 4, lr: 5e-3, max_epochs: 25, early_stop_patience: 100, val_fraction: 0.25, seed: 4, chunk: 60, ..TrainConfig::trial() };
+    let device = cpu_device().autodiff();
+    let (model, report) = train_trials(&data, &net, &cfg, &device, |_| {}).unwrap();
+    assert_eq!((report.epochs, report.train_trials + report.val_trials), (25, 12));
+    assert!(report.history[0].train_loss > 3.0 * report.history.last().unwrap().train_loss, "{:?}", report.history);
+    let pred = model.predict_logs_in(Context::Trial, &held_out);
+    let real: Vec<[f64; 2]> = held_out.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+    let n = real.len() as f64;
+    let mean = [real.iter().map(|p| p[0]).sum::<f64>() / n, real.iter().map(|p| p[1]).sum::<f64>() / n];
+    let (acc, base) = (Accuracy::of(&pred, &real), Accuracy::of(&vec![mean; real.len()], &real));
+    assert!(acc.rmse_mm.overall < 0.5 * base.rmse_mm.overall, "model {:.2} mm vs mean {:.2} mm", acc.rmse_mm.overall, base.rmse_mm.overall);
+    let (again, _) = train_trials(&data, &net, &cfg, &device, |_| {}).unwrap();
+    assert_eq!(again.predict_logs_in(Context::Trial, &held_out), pred, "the same seed, the same model");
+    // The environment's plant: reset at the first command, then one step per command.
+    let cmds: Vec<ServoCommand> = held_out[0].samples.iter().map(|s| ServoCommand::new(s.servo1_deg, s.servo3_deg)).collect();
+    let mut plant = SurrogateTrialPlant::new(&model);
+    let mut stepped = vec![plant.reset(cmds[0])];
+    stepped.extend(cmds[1..].iter().map(|c| plant.step(*c)));
+    assert_eq!(stepped, model.predict_in(Context::Trial, &cmds));
+}

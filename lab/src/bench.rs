@@ -86,8 +86,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
         None => None,
     };
-    let (env_sur_us, env_twin_us, env_vec_us) = env_figures();
+    let (env_sur_us, env_twin_us, env_vec_us, env_trial_us) = env_figures();
     println!("env step, surrogate plant (window)  {env_sur_us:8.1} us ({:.0} steps/s)", 1e6 / env_sur_us);
+    println!("env step, surrogate plant (trial)   {env_trial_us:8.1} us ({:.0} steps/s)", 1e6 / env_trial_us);
     println!("env step, {VEC_ENVS} surrogate envs batched {env_vec_us:8.1} us per env ({:.0} steps/s)", 1e6 / env_vec_us);
     println!("env step, twin plant                {env_twin_us:8.1} us ({:.0} steps/s)", 1e6 / env_twin_us);
     let manifest = std::fs::read_to_string("models/manifest.json").ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
@@ -95,6 +96,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
     match full {
         Some((s, e)) => println!("lstm full default training         {:8.0} s, {e} epochs (models/manifest.json)", s),
         None => println!("lstm full default training         not recorded (run cargo xtask train-all)"),
+    }
+    let full_trial = manifest.as_ref().and_then(|m| Some((m["lstm_trial"]["wall_s"].as_f64()?, m["lstm_trial"]["epochs"].as_u64()?)));
+    match full_trial {
+        Some((s, e)) => println!("lstm full default training (trial) {:8.0} s, {e} epochs (models/manifest.json)", s),
+        None => println!("lstm full default training (trial) not recorded (run cargo xtask train-all lstm-trial)"),
     }
     let policy_s = |k: &str| manifest.as_ref().and_then(|m| Some((m[k]["wall_s"].as_f64()?, m[k]["steps"].as_u64()?)));
     for k in ["dqn", "td3"] {
@@ -108,9 +114,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
             p,
             &serde_json::json!({
                 "env_step_surrogate_us": env_sur_us,
+                "env_step_surrogate_trial_us": env_trial_us,
                 "env_step_twin_us": env_twin_us,
                 "env_step_vectorised_us_per_env": env_vec_us,
                 "vectorised_envs": VEC_ENVS,
+                "lstm_trial_training_s": full_trial.map(|f| f.0),
                 "dqn_training_s": policy_s("dqn").map(|f| f.0),
                 "td3_training_s": policy_s("td3").map(|f| f.0),
                 "twin_step_us": step_us,
@@ -259,7 +267,7 @@ fn fast_figures() -> (f64, f64) {
 
 /// One `CatheterEnv` step on the surrogate plant (the plain-Rust window) and on the twin, and
 /// one environment's share of a `VecCatheterEnv` step of 64 surrogate environments.
-fn env_figures() -> (f64, f64, f64) {
+fn env_figures() -> (f64, f64, f64, f64) {
     use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant, TwinPlant};
     use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, Scaling, Surrogate};
     let logs = catheter_core::protocol::collect(ProtocolSet::Test, 2, 1, &catheter_core::rig::effects::Effects::nominal());
@@ -290,7 +298,13 @@ fn env_figures() -> (f64, f64, f64) {
         let a = act();
         std::hint::black_box(venv.step(&vec![a; n]));
     }) / n as f64;
-    (sur, twin, vec_us)
+    // The stateful surrogate as the plant: one LSTM step per env step.
+    let mut env = CatheterEnv::new(catheter_core::env::SurrogateTrialPlant::new(&s), &s, EnvConfig::default(), GoalMode::Random);
+    env.reset(1);
+    let trial = time_us(100, 20000, || {
+        std::hint::black_box(env.step(act()));
+    });
+    (sur, twin, vec_us, trial)
 }
 
 /// Environments in the vectorised figure.

@@ -6,6 +6,7 @@ use catheter_core::log::TrialLog;
 use catheter_core::rig::effects::Effects;
 use catheter_core::surrogate::metrics::{Accuracy, ErrorSplit};
 use catheter_core::surrogate::train::{self, Engine, LossSteps, TrainConfig};
+use catheter_core::surrogate::trial::{self, Context as ModelContext};
 use catheter_core::surrogate::{cpu_device, weights, NetConfig, Scaling, Surrogate};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -17,10 +18,24 @@ pub const DEFAULT_MODEL: &str = "models/lstm.safetensors";
 
 /// Train the paper's LSTM (2 x 64, dropout 0.2, dense 2) on a folder of trial logs.
 ///
-/// Defaults are the paper's: batch 128, Adam at lr 1e-3, ReduceLROnPlateau (factor 0.5,
-/// patience 10) and early stopping (patience 30, at most 300 epochs) on the validation loss,
-/// keeping the best weights. The validation trials (15 %) are whole trials held out, never
+/// Two contexts:
+/// - `--context window` (the paper's): each prediction from the last 10 commands. Defaults:
+///   batch 128 windows, Adam at lr 1e-3, ReduceLROnPlateau (factor 0.5, patience 10), early
+///   stopping (patience 30, at most 300 epochs).
+/// - `--context trial`: the state carried over a whole trial from its start, trained by
+///   truncated back-propagation through time over chunks of `--chunk` steps. Defaults: batch
+///   8 trials, lr 2e-3, patience 40, at most 400 epochs.
+///
+/// Both keep the best weights on the validation loss of whole trials held out (15 %), never
 /// windows of a training trial. The same data and seed give the same weights.
+///
+/// The data: a folder of trial logs in the paper's CSV (`timestamp,Servo1,Servo2,Servo3,X,Y`,
+/// one file per trial, 10 Hz, as `catheter collect` or `bridge --record` writes them), at
+/// least 2 trials (more than 7 for a 15 % validation split to hold one). Each trial should
+/// start with the rig at rest at its first command, as the protocol does (the trial model
+/// starts every trial from there). Few, short trials (ten of 20 s), other ranges and a servo
+/// that never moves all train: the scaling is fitted to the data, a constant servo scales to
+/// zero.
 #[derive(clap::Args)]
 pub struct TrainArgs {
     /// Folder of trial logs (e.g. from `catheter collect`).
@@ -29,21 +44,27 @@ pub struct TrainArgs {
     /// Model file to write (safetensors, PyTorch names).
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
-    /// Most epochs.
-    #[arg(long, default_value_t = 300)]
-    epochs: usize,
+    /// What the model remembers: `window` (the paper's 10 steps) or `trial` (the whole trial).
+    #[arg(long, default_value = "window", value_name = "window|trial")]
+    context: ModelContext,
+    /// With `--context trial`: steps per chunk of truncated back-propagation through time.
+    #[arg(long, default_value_t = 100)]
+    chunk: usize,
+    /// Most epochs [default: 300, or 400 with --context trial].
+    #[arg(long)]
+    epochs: Option<usize>,
     /// Seed of the split, initial weights, batch order and dropout.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Windows per batch.
-    #[arg(long, default_value_t = 128)]
-    batch: usize,
-    /// Initial learning rate.
-    #[arg(long, default_value_t = 1e-3)]
-    lr: f64,
-    /// Early-stopping patience, epochs.
-    #[arg(long, default_value_t = 30)]
-    patience: usize,
+    /// Windows per batch, or trials with --context trial [default: 128, or 8].
+    #[arg(long)]
+    batch: Option<usize>,
+    /// Initial learning rate [default: 1e-3, or 2e-3 with --context trial].
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Early-stopping patience, epochs [default: 30, or 40 with --context trial].
+    #[arg(long)]
+    patience: Option<usize>,
     /// LSTM units per layer (the paper: 64).
     #[arg(long, default_value_t = 64)]
     hidden: usize,
@@ -80,15 +101,23 @@ pub(crate) fn load_named_logs(dir: &Path) -> Result<(Vec<PathBuf>, Vec<TrialLog>
 pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     let logs = load_logs(&a.data)?;
     let samples: usize = logs.iter().map(|l| l.samples.len()).sum();
+    let base = match a.context {
+        ModelContext::Window => TrainConfig::default(),
+        ModelContext::Trial => TrainConfig::trial(),
+    };
+    if a.context == ModelContext::Trial && a.engine != Engine::Fast {
+        bail!("--context trial trains on the fast engine only");
+    }
     let cfg = TrainConfig {
-        batch: a.batch,
-        lr: a.lr,
-        early_stop_patience: a.patience,
-        max_epochs: a.epochs,
+        batch: a.batch.unwrap_or(base.batch),
+        lr: a.lr.unwrap_or(base.lr),
+        early_stop_patience: a.patience.unwrap_or(base.early_stop_patience),
+        max_epochs: a.epochs.unwrap_or(base.max_epochs),
         seed: a.seed,
         loss: a.loss,
         engine: a.engine,
-        ..TrainConfig::default()
+        chunk: a.chunk,
+        ..base
     };
     let net_cfg = NetConfig { hidden: a.hidden, seed: a.seed, ..NetConfig::default() };
     println!("training on {} trials, {samples} samples from {}", logs.len(), a.data.display());
@@ -100,7 +129,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     let start = Instant::now();
     // Without a terminal (CI logs, pipes) the bar is hidden: print every 10th epoch instead.
     let plain = bar.is_hidden();
-    let (model, report) = train::train(&logs, &net_cfg, &cfg, &cpu_device().autodiff(), |e| {
+    let on_epoch = |e: &train::EpochReport| {
         let msg = format!(
             "train {:.2e} val {:.2e} ({:.3} mm) lr {:.1e}{}",
             e.train_loss,
@@ -114,7 +143,12 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         }
         bar.set_message(msg);
         bar.inc(1);
-    })
+    };
+    let device = cpu_device().autodiff();
+    let (model, report) = match cfg.context {
+        ModelContext::Window => train::train(&logs, &net_cfg, &cfg, &device, on_epoch),
+        ModelContext::Trial => train::train_trials(&logs, &net_cfg, &cfg, &device, on_epoch),
+    }
     .map_err(|e| anyhow!(e))?;
     bar.finish_and_clear();
     let wall_s = start.elapsed().as_secs_f64();
@@ -133,7 +167,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let bytes = weights::to_bytes(&model, Some(&net_cfg), &[("provenance", provenance.to_string())]);
+    let bytes = weights::to_bytes(&model, Some(&net_cfg), &[("provenance", provenance.to_string()), (trial::META_KEY, cfg.context.to_string())]);
     std::fs::write(&a.out, bytes).with_context(|| format!("writing {}", a.out.display()))?;
     println!(
         "{} epochs ({}) in {wall_s:.0} s; kept epoch {}: validation RMSE {:.3} mm on {} held-out trials",
@@ -152,15 +186,23 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
 
 /// Read a model file.
 pub fn load_model(path: &Path) -> Result<Surrogate> {
+    Ok(load_model_in(path)?.0)
+}
+
+/// Read a model file and the context it declares.
+pub fn load_model_in(path: &Path) -> Result<(Surrogate, ModelContext)> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let (m, _) = weights::from_bytes(&bytes, None, &cpu_device()).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    Ok(m)
+    let (m, meta) = weights::from_bytes(&bytes, None, &cpu_device()).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let context = trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    Ok((m, context))
 }
 
 /// Validate a model on trial logs: the paper's tables I-III in mm, and the hysteresis test.
 ///
-/// Each sample is predicted from the window of the last 10 commands ending at it (zero padded
-/// at a trial's start), as the paper's environment runs the model. The hysteresis test runs
+/// Each sample is predicted as the model's context says (the file records it): a window model
+/// from the last 10 commands ending at it (zero padded at a trial's start), as the paper's
+/// environment runs it; a trial model sample by sample from the trial's start, and its first
+/// second (where its state is still settling) is also reported apart. The hysteresis test runs
 /// the paper's three approaches to (-45, 135, 40) deg on the twin and on the model. Give it
 /// logs the model was not trained on (e.g. `catheter collect --protocol test --seed 2`).
 #[derive(clap::Args)]
@@ -186,10 +228,10 @@ pub struct ValidateArgs {
     residuals: Option<PathBuf>,
 }
 
-/// Predict every sample of `logs` from its window; returns (predictions, measurements).
-pub fn predict_logs(model: &Surrogate, logs: &[TrialLog]) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+/// Predict every sample of `logs` as `context` runs the model; (predictions, measurements).
+pub fn predict_logs_in(model: &Surrogate, context: ModelContext, logs: &[TrialLog]) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
     let real = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
-    (model.predict_logs(logs), real)
+    (model.predict_logs_in(context, logs), real)
 }
 
 /// One CSV row per sample: `trial,t_s,Servo1,Servo2,Servo3,X,Y,pred_X,pred_Y,error_mm`.
@@ -210,16 +252,24 @@ fn write_residuals(path: &Path, files: &[PathBuf], logs: &[TrialLog], pred: &[[f
 }
 
 pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
-    let model = load_model(&a.model)?;
+    let (model, context) = load_model_in(&a.model)?;
     let (files, logs) = load_named_logs(&a.data)?;
-    let (pred, real) = predict_logs(&model, &logs);
+    let (pred, real) = predict_logs_in(&model, context, &logs);
     let acc = Accuracy::of(&pred, &real);
+    // The first second of each trial apart (a trial model's state is still settling there).
+    let first_s: Vec<bool> = logs.iter().flat_map(|l| (0..l.samples.len()).map(|k| k < 10)).collect();
+    let pick = |first: bool| -> (Vec<[f64; 2]>, Vec<[f64; 2]>) { pred.iter().zip(&real).zip(&first_s).filter(|(_, f)| **f == first).map(|((p, r), _)| (*p, *r)).unzip() };
+    let (acc_first, acc_rest) = {
+        let (p1, r1) = pick(true);
+        let (p2, r2) = pick(false);
+        (Accuracy::of(&p1, &r1), Accuracy::of(&p2, &r2))
+    };
     let split = ErrorSplit::of(&pred, &logs);
     if let Some(p) = &a.residuals {
         write_residuals(p, &files, &logs, &pred)?;
     }
-    let hyst = catheter_core::surrogate::hysteresis_test(&model, &a.effects, a.seed);
-    println!("{} on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
+    let hyst = catheter_core::surrogate::hysteresis_test_in(&model, context, &a.effects, a.seed);
+    println!("{} ({context} context) on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
     println!();
     println!("Table I: prediction error after inverse scaling      overall      X        Y   (paper: overall/X/Y)");
     println!("  RMSE [mm]                                          {:7.3}  {:7.3}  {:7.3}   (0.42 / 0.38 / 0.45)", acc.rmse_mm.overall, acc.rmse_mm.x, acc.rmse_mm.y);
@@ -235,6 +285,8 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     println!("  window of 10 equal commands (held)                 {:7}     {:7.3}", split.held_samples, split.held_rmse_mm);
     println!("  other samples (moving)                             {:7}     {:7.3}", split.moving_samples, split.moving_rmse_mm);
     println!("  worst 1 % of samples: {:.1} % of the squared error", 100.0 * split.worst_1pct_share);
+    println!("  first second of each trial                         {:7}     {:7.3}", acc_first.samples, acc_first.rmse_mm.overall);
+    println!("  after it                                           {:7}     {:7.3}", acc_rest.samples, acc_rest.rmse_mm.overall);
     println!();
     println!("Table III: real vs predicted, first 5 steps of {}", a.data.display());
     println!("  t [s]   real X   real Y   pred X   pred Y");
@@ -256,6 +308,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         let mut v = serde_json::to_value(&acc)?;
         v["hysteresis"] = serde_json::to_value(&hyst)?;
         v["error_split"] = serde_json::to_value(&split)?;
+        v["context"] = context.to_string().into();
+        v["first_second"] = serde_json::to_value(&acc_first)?;
+        v["after_first_second"] = serde_json::to_value(&acc_rest)?;
         v["model"] = a.model.display().to_string().into();
         v["data"] = a.data.display().to_string().into();
         crate::write_json(p, &v)?;
@@ -265,7 +320,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
 
 /// Write a model's weights for PyTorch: `nn.LSTM(3, 64, num_layers=2, batch_first=True)`
 /// then `nn.Linear(64, 2)`, names `lstm.weight_ih_l0` ... `fc.bias`, gate order i, f, g, o,
-/// with the scaling as metadata (`scaling`, JSON). In PyTorch:
+/// with the scaling (`scaling`, JSON) and the context (`context`: `window` runs it on 10-step
+/// windows from a zero state, `trial` over a whole trial from its start, after holding the
+/// first command for 30 steps) as metadata. In PyTorch:
 /// `sd = safetensors.torch.load_file(FILE); lstm.load_state_dict({k[5:]: v for k, v in sd.items() if k.startswith("lstm.")})`.
 #[derive(clap::Args)]
 pub struct ExportArgs {
@@ -278,14 +335,15 @@ pub struct ExportArgs {
 }
 
 pub fn run_export(a: ExportArgs) -> Result<ExitCode> {
-    let model = load_model(&a.model)?;
-    std::fs::write(&a.out, weights::to_bytes(&model, None, &[])).with_context(|| format!("writing {}", a.out.display()))?;
-    println!("wrote {} (PyTorch names, gate order i,f,g,o; scaling in metadata)", a.out.display());
+    let (model, context) = load_model_in(&a.model)?;
+    std::fs::write(&a.out, weights::to_bytes(&model, None, &[(trial::META_KEY, context.to_string())])).with_context(|| format!("writing {}", a.out.display()))?;
+    println!("wrote {} (PyTorch names, gate order i,f,g,o; scaling and context ({context}) in metadata)", a.out.display());
     Ok(ExitCode::SUCCESS)
 }
 
 /// Read a PyTorch-made safetensors file (names as `catheter export lstm` writes them) into a
-/// model file the CLI and the page use. The scaling comes from its metadata or from --scaling.
+/// model file the CLI and the page use. The scaling comes from its metadata or from --scaling;
+/// the context from its metadata (`context`, `window` if absent) or from --context.
 #[derive(clap::Args)]
 pub struct ImportArgs {
     /// safetensors file with `lstm.*` and `fc.*` tensors.
@@ -298,6 +356,9 @@ pub struct ImportArgs {
     /// Model file to write.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
+    /// How the model is run, if the file does not say: `window` or `trial`.
+    #[arg(long, value_name = "window|trial")]
+    context: Option<ModelContext>,
 }
 
 pub fn run_import(a: ImportArgs) -> Result<ExitCode> {
@@ -309,9 +370,13 @@ pub fn run_import(a: ImportArgs) -> Result<ExitCode> {
         }
         None => None,
     };
-    let (model, _) = weights::from_bytes(&bytes, scaling, &cpu_device()).map_err(|e| anyhow!("{}: {e}", a.input.display()))?;
+    let (model, meta) = weights::from_bytes(&bytes, scaling, &cpu_device()).map_err(|e| anyhow!("{}: {e}", a.input.display()))?;
+    let context = match a.context {
+        Some(c) => c,
+        None => trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.input.display()))?,
+    };
     let src = serde_json::json!({"imported_from": a.input.display().to_string()}).to_string();
-    std::fs::write(&a.out, weights::to_bytes(&model, None, &[("provenance", src)])).with_context(|| format!("writing {}", a.out.display()))?;
+    std::fs::write(&a.out, weights::to_bytes(&model, None, &[("provenance", src), (trial::META_KEY, context.to_string())])).with_context(|| format!("writing {}", a.out.display()))?;
     println!("imported {} ({} units per layer) into {}", a.input.display(), model.net.hidden(), a.out.display());
     Ok(ExitCode::SUCCESS)
 }

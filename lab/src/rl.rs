@@ -208,8 +208,10 @@ pub struct EvalCommon {
     /// to compare several in one table.
     #[arg(long, value_delimiter = ',', default_value = "baseline,dqn,td3")]
     agent: Vec<String>,
-    /// The plant: the LSTM surrogate (the paper's evaluation) or the physics twin.
-    #[arg(long, default_value = "surrogate", value_name = "surrogate|twin")]
+    /// The plant: the LSTM surrogate (the paper's evaluation), the stateful surrogate
+    /// (`surrogate-trial`: give a `--context trial` model with --surrogate, e.g.
+    /// models/lstm_trial.safetensors) or the physics twin.
+    #[arg(long, default_value = "surrogate", value_name = "surrogate|surrogate-trial|twin")]
     plant: String,
     /// Surrogate model (the environment's plant and observation scaling, and the baseline's model).
     #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
@@ -330,19 +332,34 @@ fn name_width(names: &[String]) -> usize {
     names.iter().map(|n| n.chars().count()).max().unwrap_or(0).max(10)
 }
 
+/// The surrogate of `--surrogate`, checked against the plant: `surrogate-trial` runs a trial
+/// model, the others read a window model's windows.
+fn load_surrogate(c: &EvalCommon) -> Result<Surrogate> {
+    use catheter_core::surrogate::trial::Context;
+    let (s, context) = crate::lstm::load_model_in(&c.surrogate)?;
+    match (c.plant.as_str(), context) {
+        ("surrogate-trial", Context::Window) => bail!("--plant surrogate-trial needs a trial-context model; {} is a window model (try --surrogate models/lstm_trial.safetensors)", c.surrogate.display()),
+        ("surrogate-trial", Context::Trial) | (_, Context::Window) => Ok(s),
+        (p, Context::Trial) => bail!("{} is a trial-context model: use it with --plant surrogate-trial, not {p}", c.surrogate.display()),
+    }
+}
+
 /// Run `f` on an environment over the chosen plant.
 fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn Evaluate) -> T) -> Result<T> {
     let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
+    if c.plant == "surrogate-trial" {
+        return Ok(f(&mut CatheterEnv::new(catheter_core::env::SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random)));
+    }
     let kind = match c.plant.parse::<PlantKind>() {
         Ok(k @ (PlantKind::Surrogate | PlantKind::Twin)) => k,
-        _ => bail!("unknown plant '{}' (expected surrogate or twin)", c.plant),
+        _ => bail!("unknown plant '{}' (expected surrogate, surrogate-trial or twin)", c.plant),
     };
     let plant = AnyPlant::of(kind, &c.effects, c.seed, SurrogatePlant::new(s)).map_err(|e| anyhow!(e))?;
     Ok(f(&mut CatheterEnv::new(plant, s, cfg, GoalMode::Random)))
 }
 
 pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
-    let s = crate::lstm::load_model(&a.common.surrogate)?;
+    let s = load_surrogate(&a.common)?;
     let goal = [a.goal[0], a.goal[1]];
     let starts = tasks::initial_states(a.episodes, a.starts_seed);
     let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s, a.epsilon)).collect::<Result<Vec<_>>>()?;
@@ -413,7 +430,7 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
 }
 
 pub fn run_path(a: PathArgs) -> Result<ExitCode> {
-    let s = crate::lstm::load_model(&a.common.surrogate)?;
+    let s = load_surrogate(&a.common)?;
     let wps = tasks::waypoints(a.path, a.waypoints);
     let rule = PathRule { reach_mm: a.reach_mm, steps_per_waypoint: a.steps_per_waypoint, ..PathRule::default() };
     let mut ctrls = a.common.agent.iter().map(|n| controller(n, &s, rule.reach_mm)).collect::<Result<Vec<_>>>()?;

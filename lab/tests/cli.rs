@@ -120,6 +120,38 @@ fn train_validate_export_import_an_lstm_end_to_end() {
 }
 
 #[test]
+fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    for (name, seed) in [("train", "5"), ("test", "6")] {
+        let o = catheter().args(["collect", "--protocol", "test", "--trials", "4", "--seed", seed, "--out"]).arg(p(name)).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = catheter().args(["train", "lstm", "--context", "trial", "--epochs", "2", "--hidden", "8", "--data"]).arg(p("train")).arg("--out").arg(p("t.safetensors")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let validate = |model: &str, json: &str| {
+        let o = catheter().args(["validate", "lstm", "--model"]).arg(p(model)).arg("--data").arg(p("test")).arg("--json").arg(p(json)).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(out.contains("(trial context)") && out.contains("first second of each trial"), "{out}");
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p(json)).unwrap()).unwrap();
+        assert_eq!(v["context"], "trial");
+        assert_eq!(v["first_second"]["samples"].as_u64().unwrap() + v["after_first_second"]["samples"].as_u64().unwrap(), v["samples"].as_u64().unwrap());
+        v["rmse_mm"]["overall"].as_f64().unwrap()
+    };
+    let rmse = validate("t.safetensors", "v.json");
+    // The context travels through the PyTorch export and back.
+    let o = catheter().args(["export", "lstm", "--model"]).arg(p("t.safetensors")).arg("--out").arg(p("torch.safetensors")).output().unwrap();
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("context (trial)"), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = catheter().args(["import", "lstm", "--in"]).arg(p("torch.safetensors")).arg("--out").arg(p("back.safetensors")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(validate("back.safetensors", "v2.json"), rmse);
+    // A trial model is not a window plant.
+    let o = catheter().args(["eval", "regulation", "--agent", "baseline", "--episodes", "1", "--surrogate"]).arg(p("t.safetensors")).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--plant surrogate-trial"), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
 fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let dir = tempfile::tempdir().unwrap();

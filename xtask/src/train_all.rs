@@ -8,7 +8,9 @@
 //! LSTM (seed 1), then
 //! `catheter eval regulation` and `catheter eval path` (both paths) for baseline, DQN and TD3 on
 //! the surrogate and on the twin, with and without the training noise.
-//! `cargo xtask train-all lstm` or `cargo xtask train-all policies` remakes one part;
+//! The stateful LSTM (`lstm-trial`): `catheter train lstm --context trial` on the same train
+//! set, validated on three test sets (seeds 2, 7 and 4242).
+//! `cargo xtask train-all lstm`, `lstm-trial` or `policies` remakes one part;
 //! `cargo xtask train-all eval` reruns only the policies' evaluation.
 
 use super::{cargo, run, Result};
@@ -36,11 +38,12 @@ const TD3_ARGS: &[&str] = &["--anchor-goal"];
 
 pub fn train_all(part: Option<&str>) -> Result<bool> {
     match part {
-        None => Ok(train_lstm()? && train_policies()?),
+        None => Ok(train_lstm()? && train_lstm_trial()? && train_policies()?),
         Some("lstm") => train_lstm(),
+        Some("lstm-trial") => train_lstm_trial(),
         Some("policies") => train_policies(),
         Some("eval") => evaluate_policies(),
-        Some(p) => Err(format!("unknown part '{p}' (expected lstm, policies or eval)")),
+        Some(p) => Err(format!("unknown part '{p}' (expected lstm, lstm-trial, policies or eval)")),
     }
 }
 
@@ -182,6 +185,53 @@ fn train_lstm() -> Result<bool> {
     });
     let mut manifest = load_manifest()?;
     manifest["lstm"] = lstm;
+    save_manifest(&manifest)?;
+    println!("xtask: wrote {model} and models/manifest.json");
+    Ok(true)
+}
+
+/// The stateful model's seed, and the test sets it is validated on (the bar holds on any seed).
+const LSTM_TRIAL_SEED: u64 = 1;
+const TRIAL_TEST_SEEDS: [u64; 3] = [2, 7, 4242];
+
+fn train_lstm_trial() -> Result<bool> {
+    let train_dir = format!("{WORK}/train");
+    let (s1, s3) = (TRAIN_SEED.to_string(), LSTM_TRIAL_SEED.to_string());
+    catheter(&["collect", "--out", &train_dir, "--protocol", "train", "--seed", &s1, "--force"])?;
+    let model = "models/lstm_trial.safetensors";
+    let train_json = format!("{WORK}/lstm-trial-train.json");
+    catheter(&["train", "lstm", "--context", "trial", "--data", &train_dir, "--out", model, "--seed", &s3, "--json", &train_json])?;
+    let mut commands = vec![
+        format!("catheter collect --out {train_dir} --protocol train --seed {s1}"),
+        format!("catheter train lstm --context trial --data {train_dir} --out {model} --seed {s3}"),
+    ];
+    let mut validation = serde_json::Map::new();
+    for seed in TRIAL_TEST_SEEDS {
+        let dir = format!("{WORK}/test-seed{seed}");
+        let json = format!("{WORK}/lstm-trial-validate-seed{seed}.json");
+        catheter(&["collect", "--out", &dir, "--protocol", "test", "--seed", &seed.to_string(), "--force"])?;
+        catheter(&["validate", "lstm", "--model", model, "--data", &dir, "--json", &json])?;
+        commands.push(format!("catheter collect --out {dir} --protocol test --seed {seed}"));
+        commands.push(format!("catheter validate lstm --model {model} --data {dir}"));
+        validation.insert(format!("seed_{seed}"), read_json(&json)?);
+    }
+    let tr = read_json(&train_json)?;
+    let entry = serde_json::json!({
+        "file": model,
+        "context": "trial",
+        "made_by": "cargo xtask train-all lstm-trial",
+        "commands": commands,
+        "hyperparameters": {"net": tr["net"], "train": tr["train"]},
+        "epochs": tr["epochs"],
+        "best_epoch": tr["best_epoch"],
+        "stopped": tr["stopped"],
+        "wall_s": tr["wall_s"],
+        "best_val_rmse_mm": tr["best_val_rmse_mm"],
+        "validation": validation,
+        "machine": machine(),
+    });
+    let mut manifest = load_manifest()?;
+    manifest["lstm_trial"] = entry;
     save_manifest(&manifest)?;
     println!("xtask: wrote {model} and models/manifest.json");
     Ok(true)

@@ -10,6 +10,7 @@
 //! - [`fast`]: the same forward pass in plain Rust, for hot loops and bit-identical wasm.
 //! - [`metrics`]: the paper's tables I-III and the hysteresis test.
 //! - `train` (feature `train`): the paper's training loop (Adam, ReduceLROnPlateau, early stopping).
+//! - [`trial`]: the stateful surrogate, run over a whole trial from its start (`--context trial`).
 //!
 //! [`Surrogate`] ties the network and its scaling together and predicts in mm from commands in
 //! deg, in the paper's windowed mode or in a stateful single-step mode.
@@ -22,6 +23,7 @@ pub mod net;
 pub mod scaling;
 #[cfg(feature = "train")]
 pub mod train;
+pub mod trial;
 pub mod weights;
 pub mod windows;
 
@@ -73,6 +75,31 @@ impl Surrogate {
     pub fn predict_many(&self, trials: &[&[ServoCommand]]) -> Vec<[f64; 2]> {
         let scaled: Vec<Vec<[f32; 3]>> = trials.iter().map(|c| c.iter().map(|c| self.scaling.input(c)).collect()).collect();
         self.predict_scaled(&scaled)
+    }
+
+    /// Predict every sample of the logs as a model of `context` runs: from the window ending
+    /// at it, or from the trial's start ([`trial`]); Servo2 as logged; concatenated in order.
+    pub fn predict_logs_in(&self, context: trial::Context, logs: &[TrialLog]) -> Vec<[f64; 2]> {
+        match context {
+            trial::Context::Window => self.predict_logs(logs),
+            trial::Context::Trial => {
+                let lstm = fast::FastLstm::from_net(&self.net);
+                logs.iter()
+                    .flat_map(|l| {
+                        let x: Vec<[f32; 3]> = l.samples.iter().map(|s| self.scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect();
+                        trial::predict_scaled(&lstm, &x).into_iter().map(|y| self.scaling.output_mm(y[0], y[1]))
+                    })
+                    .collect()
+            }
+        }
+    }
+
+    /// Predict the tip after each command of a trial as a model of `context` runs.
+    pub fn predict_in(&self, context: trial::Context, commands: &[ServoCommand]) -> Vec<[f64; 2]> {
+        match context {
+            trial::Context::Window => self.predict_windows(commands),
+            trial::Context::Trial => trial::predict_commands(&fast::FastLstm::from_net(&self.net), &self.scaling, &[commands]),
+        }
     }
 
     /// Predict every sample of the logs from the window of logged servo values ending at it
@@ -149,13 +176,18 @@ impl Surrogate {
 /// ([`crate::protocol::hysteresis_test_paths`]) run on a fresh twin with `effects` and `seed`,
 /// and predicted by `model` (windowed); the end points and their distance.
 pub fn hysteresis_test(model: &Surrogate, effects: &crate::rig::effects::Effects, seed: u64) -> Vec<HysteresisRow> {
+    hysteresis_test_in(model, trial::Context::Window, effects, seed)
+}
+
+/// [`hysteresis_test`] with the model run as `context` says (each path a trial).
+pub fn hysteresis_test_in(model: &Surrogate, context: trial::Context, effects: &crate::rig::effects::Effects, seed: u64) -> Vec<HysteresisRow> {
     use crate::rig::{RigParams, Twin};
     crate::protocol::hysteresis_test_paths()
         .iter()
         .map(|spec| {
             let log = Twin::new(RigParams::with_effects(effects), seed).run_trial(spec);
             let last = log.samples.last().expect("paths are not empty");
-            let pred = *model.predict_windows(&spec.commands).last().expect("one per command");
+            let pred = *model.predict_in(context, &spec.commands).last().expect("one per command");
             let real = [last.x_mm, last.y_mm];
             HysteresisRow { path: spec.name.clone(), real_mm: real, pred_mm: pred, error_mm: libm::hypot(pred[0] - real[0], pred[1] - real[1]) }
         })

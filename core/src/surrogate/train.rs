@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use super::bptt::{FlatNet, Workspace, SHARDS};
 use super::net::{LstmNet, NetConfig};
 use crate::linalg::Adam;
+use super::trial::{self, Context};
 use super::windows::WindowSet;
 use super::{Scaling, Surrogate, WINDOW};
 use crate::log::TrialLog;
@@ -101,6 +102,17 @@ pub struct TrainConfig {
     /// trained by burn).
     #[serde(default = "Engine::burn")]
     pub engine: Engine,
+    /// What the model remembers: the paper's windows, or whole trials ([`train_trials`]).
+    #[serde(default)]
+    pub context: Context,
+    /// With [`Context::Trial`]: steps per chunk of truncated back-propagation through time
+    /// (the state carries across chunks; the gradient stops at a chunk's start).
+    #[serde(default = "default_chunk")]
+    pub chunk: usize,
+}
+
+fn default_chunk() -> usize {
+    100
 }
 
 impl Default for TrainConfig {
@@ -118,7 +130,17 @@ impl Default for TrainConfig {
             seed: 1,
             loss: LossSteps::All,
             engine: Engine::Fast,
+            context: Context::Window,
+            chunk: default_chunk(),
         }
+    }
+}
+
+impl TrainConfig {
+    /// The defaults for the stateful model: batches of 8 whole trials, chunks of 100 steps,
+    /// Adam at 2e-3, and more patience (an epoch is a few dozen updates, not hundreds).
+    pub fn trial() -> Self {
+        TrainConfig { batch: 8, lr: 2e-3, plateau_patience: 15, early_stop_patience: 40, max_epochs: 400, context: Context::Trial, ..TrainConfig::default() }
     }
 }
 
@@ -419,20 +441,192 @@ fn train_from(
     let train_ws = WindowSet::build(&tr.iter().map(|&i| &logs[i]).collect::<Vec<_>>(), &scaling);
     let val_ws = WindowSet::build(&va.iter().map(|&i| &logs[i]).collect::<Vec<_>>(), &scaling);
     let inner = device.clone().inner();
-    // The mm scale of the MSE (both axes), to report an RMSE in mm.
-    let span = [
-        scaling.output_max_mm[0] - scaling.output_min_mm[0],
-        scaling.output_max_mm[1] - scaling.output_min_mm[1],
-    ];
-    let to_rmse_mm = |mse: f64| -> f64 {
-        // mse is the mean over both axes of the scaled squared error; undo each axis' scale
-        // with the mean of the two squared spans (exact when they are equal).
-        (mse * (span[0] * span[0] + span[1] * span[1]) / 2.0).sqrt()
-    };
+    let to_rmse_mm = rmse_mm(&scaling);
 
     let mut step = make_step(net_cfg, cfg, &train_ws, &val_ws, device, init.map(|m| &m.net));
+    let fit = schedule(step.as_mut(), train_ws.len(), cfg, &to_rmse_mm, &mut progress);
+    let net = step.best();
+    let report = fit.report(&to_rmse_mm, tr.len(), va.len(), train_ws.len(), val_ws.len());
+    Ok((Surrogate { net, scaling, device: inner }, report))
+}
+
+/// The RMSE in mm of a scaled MSE (the mean over both axes of the scaled squared error): each
+/// axis' scale undone with the mean of the two squared spans (exact when they are equal).
+fn rmse_mm(scaling: &Scaling) -> impl Fn(f64) -> f64 {
+    let span = [scaling.output_max_mm[0] - scaling.output_min_mm[0], scaling.output_max_mm[1] - scaling.output_min_mm[1]];
+    move |mse: f64| (mse * (span[0] * span[0] + span[1] * span[1]) / 2.0).sqrt()
+}
+
+/// Whole trials as training sequences ([`trial::sequence`]: the warm-up, then the samples).
+struct Sequences {
+    x: Vec<Vec<[f32; 3]>>,
+    y: Vec<Vec<[f32; 2]>>,
+    m: Vec<Vec<f32>>,
+}
+
+impl Sequences {
+    fn build(logs: &[&TrialLog], scaling: &Scaling) -> Sequences {
+        let mut s = Sequences { x: Vec::new(), y: Vec::new(), m: Vec::new() };
+        for log in logs {
+            let x: Vec<[f32; 3]> = log.samples.iter().map(|r| scaling.input_raw([r.servo1_deg, r.servo2_deg, r.servo3_deg])).collect();
+            let y: Vec<[f32; 2]> = log.samples.iter().map(|r| scaling.output(r.x_mm, r.y_mm)).collect();
+            let (x, y, m) = trial::sequence(&x, &y);
+            s.x.push(x);
+            s.y.push(y);
+            s.m.push(m);
+        }
+        s
+    }
+
+    fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Steps `from..to` of the sequences `idx`, batch-major (`[n, to - from, ·]`); a
+    /// sequence shorter than `to` is padded with its last input and mask 0.
+    fn gather(&self, idx: &[usize], from: usize, to: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let (mut x, mut y, mut m) = (Vec::new(), Vec::new(), Vec::new());
+        for &i in idx {
+            let last = *self.x[i].last().expect("a sequence is never empty");
+            for k in from..to {
+                x.extend_from_slice(self.x[i].get(k).unwrap_or(&last));
+                y.extend_from_slice(self.y[i].get(k).unwrap_or(&[0.0; 2]));
+                m.push(self.m[i].get(k).copied().unwrap_or(0.0));
+            }
+        }
+        (x, y, m)
+    }
+
+    fn longest(&self, idx: &[usize]) -> usize {
+        idx.iter().map(|&i| self.x[i].len()).max().unwrap_or(0)
+    }
+}
+
+/// Truncated back-propagation through time over whole trials: each batch of trials runs
+/// chunk by chunk from a zero state, the state carried from chunk to chunk, an Adam step
+/// after each chunk.
+struct TrialStep<'a> {
+    net: FlatNet,
+    adam: Adam,
+    shards: Box<[Workspace; SHARDS]>,
+    dropout_rng: Rng,
+    best: Option<Vec<f32>>,
+    template: LstmNet,
+    train: &'a Sequences,
+    val: &'a Sequences,
+    chunk: usize,
+}
+
+impl Step for TrialStep<'_> {
+    fn epoch(&mut self, batches: &mut dyn Iterator<Item = &[usize]>, lr: f64) -> f64 {
+        self.adam.lr = lr as f32;
+        let (mut sum, mut count) = (0.0f64, 0usize);
+        for idx in batches {
+            let steps = self.train.longest(idx);
+            let mut state = None;
+            for from in (0..steps).step_by(self.chunk) {
+                let to = (from + self.chunk).min(steps);
+                let (x, y, m) = self.train.gather(idx, from, to);
+                let seed = self.dropout_rng.next_u64();
+                let (loss, end) = self.net.loss_grad_seq(&x, &y, &m, to - from, state.as_ref(), Some(seed), &mut self.shards);
+                state = Some(end);
+                // A chunk of warm-up only has nothing to learn from.
+                if m.iter().any(|&v| v > 0.0) {
+                    self.adam.step(&mut self.net.params, &self.shards[0].grad);
+                    sum += loss;
+                    count += 1;
+                }
+            }
+        }
+        sum / count.max(1) as f64
+    }
+    fn val_loss(&mut self) -> f64 {
+        let all: Vec<usize> = (0..self.val.len()).collect();
+        let steps = self.val.longest(&all);
+        let (x, y, m) = self.val.gather(&all, 0, steps);
+        let m_total: f32 = m.iter().sum();
+        let ws = &mut self.shards[0];
+        self.net.forward_seq(&x, all.len(), steps, None, None, ws);
+        self.net.output_error(&y, &m, m_total.max(1.0), ws) / (2.0 * m_total.max(1.0) as f64)
+    }
+    fn keep(&mut self) {
+        self.best = Some(self.net.params.clone());
+    }
+    fn best(self: Box<Self>) -> LstmNet {
+        let net = FlatNet { params: self.best.expect("at least one epoch"), ..self.net };
+        net.to_net(self.template)
+    }
+}
+
+/// Train the stateful surrogate ([`trial`]) on `logs`, split by trial, with the fast engine:
+/// the paper's network, loss on every sample of a trial run from its start, `cfg.batch`
+/// trials per batch, chunks of `cfg.chunk` steps. Returns the best model and the report
+/// (its `*_windows` count samples).
+pub fn train_trials(logs: &[TrialLog], net_cfg: &NetConfig, cfg: &TrainConfig, device: &Device, mut progress: impl FnMut(&EpochReport)) -> Result<(Surrogate, TrainReport), String> {
+    if logs.len() < 2 {
+        return Err(format!("need at least 2 trials to split by trial, got {}", logs.len()));
+    }
+    if cfg.chunk < 1 {
+        return Err("the chunk must be at least one step".into());
+    }
+    device.seed(cfg.seed);
+    let scaling = Scaling::fit(logs);
+    let (tr, va) = split_trials(logs.len(), cfg.val_fraction, cfg.seed);
+    let pick = |idx: &[usize]| idx.iter().map(|&i| &logs[i]).collect::<Vec<_>>();
+    let (train, val) = (Sequences::build(&pick(&tr), &scaling), Sequences::build(&pick(&va), &scaling));
+    let samples = |idx: &[usize]| idx.iter().map(|&i| logs[i].samples.len()).sum::<usize>();
+    let net = LstmNet::init(net_cfg, device);
+    let flat = FlatNet::from_net(&net, net_cfg.dropout);
+    let n = flat.params.len();
+    let inner = device.clone().inner();
+    let mut step = Box::new(TrialStep {
+        net: flat,
+        adam: Adam::with_eps(n, cfg.lr as f32, 1e-5),
+        shards: Box::default(),
+        dropout_rng: Rng::derive(cfg.seed, 0xd209),
+        best: None,
+        template: LstmNet::init(net_cfg, &inner),
+        train: &train,
+        val: &val,
+        chunk: cfg.chunk,
+    });
+    let to_rmse_mm = rmse_mm(&scaling);
+    let fit = schedule(step.as_mut(), train.len(), cfg, &to_rmse_mm, &mut progress);
+    let net = step.best();
+    let report = fit.report(&to_rmse_mm, tr.len(), va.len(), samples(&tr), samples(&va));
+    Ok((Surrogate { net, scaling, device: inner }, report))
+}
+
+/// What the schedule did.
+struct Fit {
+    best_val_loss: f64,
+    best_epoch: usize,
+    history: Vec<EpochReport>,
+    stopped: String,
+}
+
+impl Fit {
+    fn report(self, to_rmse_mm: &dyn Fn(f64) -> f64, train_trials: usize, val_trials: usize, train_windows: usize, val_windows: usize) -> TrainReport {
+        TrainReport {
+            epochs: self.history.len(),
+            best_epoch: self.best_epoch,
+            best_val_loss: self.best_val_loss,
+            best_val_rmse_mm: to_rmse_mm(self.best_val_loss),
+            train_trials,
+            val_trials,
+            train_windows,
+            val_windows,
+            stopped: self.stopped,
+            history: self.history,
+        }
+    }
+}
+
+/// The paper's schedule over `items` training items (windows or trials): shuffled batches,
+/// ReduceLROnPlateau and early stopping on the validation loss, the best weights kept.
+fn schedule(step: &mut dyn Step, items: usize, cfg: &TrainConfig, to_rmse_mm: &dyn Fn(f64) -> f64, progress: &mut dyn FnMut(&EpochReport)) -> Fit {
     let mut rng = Rng::derive(cfg.seed, 0xba7c);
-    let mut order: Vec<usize> = (0..train_ws.len()).collect();
+    let mut order: Vec<usize> = (0..items).collect();
     let mut lr = cfg.lr;
     let mut best: Option<(f64, usize)> = None;
     let (mut since_best, mut since_plateau_best, mut plateau_best) = (0usize, 0usize, f64::INFINITY);
@@ -471,18 +665,5 @@ fn train_from(
         }
     }
     let (best_val_loss, best_epoch) = best.expect("at least one epoch");
-    let net = step.best();
-    let report = TrainReport {
-        epochs: history.len(),
-        best_epoch,
-        best_val_loss,
-        best_val_rmse_mm: to_rmse_mm(best_val_loss),
-        train_trials: tr.len(),
-        val_trials: va.len(),
-        train_windows: train_ws.len(),
-        val_windows: val_ws.len(),
-        stopped,
-        history,
-    };
-    Ok((Surrogate { net, scaling, device: inner }, report))
+    Fit { best_val_loss, best_epoch, history, stopped }
 }

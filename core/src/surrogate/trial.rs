@@ -1,0 +1,117 @@
+//! The stateful surrogate (`--context trial`): the paper's network run over a whole trial with
+//! its `(h, c)` carried from the trial's start, instead of restarted on every 10-step window.
+//! The window model cannot hold memory beyond its 1 s window (plate friction, creep, the
+//! branch of a snap-through); this one can, and a step costs one LSTM step instead of ten.
+//!
+//! A trial's starting state is unknown, as on a real rig (its history before the log starts
+//! is not in the log). The protocol starts every trial the same way, though: the rig settles
+//! at the first command before logging starts (the twin for `SETTLE_S` = 3 s). So a trial's
+//! run starts from a zero state and holds the first logged command for [`WARMUP_STEPS`]
+//! steps before the first sample; training runs the same warm-up (outside the loss), so the
+//! model learns what that settling leaves behind.
+
+use super::fast::{FastLstm, FastState};
+use super::weights::FileMeta;
+use super::Scaling;
+use crate::rig::ServoCommand;
+
+/// What the model remembers (the model file's `context` metadata).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Context {
+    /// The paper's: each prediction from the last 10 commands, zero padded.
+    #[default]
+    Window,
+    /// The whole trial, from its start (this module).
+    Trial,
+}
+
+impl std::str::FromStr for Context {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "window" => Ok(Context::Window),
+            "trial" => Ok(Context::Trial),
+            _ => Err(format!("unknown context '{s}' (expected window or trial)")),
+        }
+    }
+}
+
+impl std::fmt::Display for Context {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Context::Window => "window",
+            Context::Trial => "trial",
+        })
+    }
+}
+
+/// The metadata key of the context in a model file.
+pub const META_KEY: &str = "context";
+
+/// Steps the first command is held from a zero state before a trial's first sample (3 s, the
+/// protocol's settling).
+pub const WARMUP_STEPS: usize = 30;
+
+/// The context a model file declares (files without one are the paper's window models).
+pub fn context_of(meta: &FileMeta) -> Result<Context, String> {
+    meta.entries.get(META_KEY).map_or(Ok(Context::Window), |v| v.parse().map_err(|e: String| format!("model file metadata `{META_KEY}`: {e}")))
+}
+
+/// One trial in progress on the stateful model.
+#[derive(Clone, Debug)]
+pub struct TrialRun {
+    state: FastState,
+}
+
+impl TrialRun {
+    /// A trial starting at `first` (scaled): the warm-up from a zero state, then the first
+    /// sample's prediction (scaled).
+    pub fn start(lstm: &FastLstm, first: [f32; 3]) -> (TrialRun, [f32; 2]) {
+        let mut state = lstm.zero_state();
+        for _ in 0..WARMUP_STEPS {
+            lstm.step(first, &mut state);
+        }
+        let y = lstm.step(first, &mut state);
+        (TrialRun { state }, y)
+    }
+
+    /// The next sample's command (scaled) in, its prediction (scaled) out.
+    pub fn step(&mut self, lstm: &FastLstm, x: [f32; 3]) -> [f32; 2] {
+        lstm.step(x, &mut self.state)
+    }
+}
+
+/// Predict every sample of a trial of scaled inputs from its start (warm-up included).
+pub fn predict_scaled(lstm: &FastLstm, inputs: &[[f32; 3]]) -> Vec<[f32; 2]> {
+    let Some(first) = inputs.first() else { return Vec::new() };
+    let (mut run, y0) = TrialRun::start(lstm, *first);
+    let mut out = Vec::with_capacity(inputs.len());
+    out.push(y0);
+    out.extend(inputs[1..].iter().map(|x| run.step(lstm, *x)));
+    out
+}
+
+/// Predict every sample of each trial of commands (deg), in mm; the results concatenated.
+pub fn predict_commands(lstm: &FastLstm, scaling: &Scaling, trials: &[&[ServoCommand]]) -> Vec<[f64; 2]> {
+    trials
+        .iter()
+        .flat_map(|t| {
+            let x: Vec<[f32; 3]> = t.iter().map(|c| scaling.input(c)).collect();
+            predict_scaled(lstm, &x).into_iter().map(|y| scaling.output_mm(y[0], y[1]))
+        })
+        .collect()
+}
+
+/// The training sequence of one trial: the warm-up at its first command (targets and mask
+/// zero), then its samples (mask 1). Inputs `[T, 3]`, targets `[T, 2]`, mask `[T]`.
+pub fn sequence(inputs: &[[f32; 3]], targets: &[[f32; 2]]) -> (Vec<[f32; 3]>, Vec<[f32; 2]>, Vec<f32>) {
+    let first = inputs.first().copied().unwrap_or_default();
+    let mut x = vec![first; WARMUP_STEPS];
+    x.extend_from_slice(inputs);
+    let mut y = vec![[0.0; 2]; WARMUP_STEPS];
+    y.extend_from_slice(targets);
+    let mut m = vec![0.0; WARMUP_STEPS];
+    m.extend(std::iter::repeat_n(1.0, inputs.len()));
+    (x, y, m)
+}
