@@ -33,6 +33,9 @@ pub enum AgentKind {
 pub enum PlantKind {
     /// The shipped LSTM surrogate (the paper's environment).
     Surrogate,
+    /// The shipped stateful surrogate, carried over the whole episode
+    /// (`models/lstm_trial.safetensors`).
+    SurrogateTrial,
     /// The physics twin with the setup's effects.
     Twin,
     /// The real rig through the bridge (needs a connected bridge).
@@ -100,7 +103,7 @@ macro_rules! names {
 }
 
 names!(AgentKind, AgentKind::Td3 => "td3", AgentKind::Dqn => "dqn", AgentKind::Baseline => "baseline", AgentKind::Planner => "planner", AgentKind::Manual => "manual");
-names!(PlantKind, PlantKind::Surrogate => "surrogate", PlantKind::Twin => "twin", PlantKind::Rig => "rig");
+names!(PlantKind, PlantKind::Surrogate => "surrogate", PlantKind::SurrogateTrial => "surrogate-trial", PlantKind::Twin => "twin", PlantKind::Rig => "rig");
 names!(TaskKind, TaskKind::Regulation => "regulation", TaskKind::Line => "line", TaskKind::HalfSine => "half-sine", TaskKind::Drawn => "drawn");
 names!(Speed, Speed::X1 => "1", Speed::X10 => "10", Speed::Max => "max");
 
@@ -122,7 +125,7 @@ impl core::str::FromStr for Compare {
         match s.parse::<AgentKind>() {
             Ok(AgentKind::Manual) => Err("a manual run cannot be the second run of a comparison".into()),
             Ok(a) => Ok(Compare::Agent(a)),
-            Err(_) => Err("expected an agent (td3, dqn, baseline, planner) or a plant (surrogate, twin)".into()),
+            Err(_) => Err("expected an agent (td3, dqn, baseline, planner) or a plant (surrogate, surrogate-trial, twin)".into()),
         }
     }
 }

@@ -8,7 +8,7 @@ use crate::agents::baseline::JacobianController;
 use crate::agents::planner::{Planner, PlannerConfig};
 use crate::agents::policy::{self, Policy, PolicyFile};
 use crate::agents::Controller;
-use crate::env::{distance, next_command, CatheterEnv, EnvConfig, GoalMode, Observation, Plant, RigPlant, SurrogatePlant, TwinPlant};
+use crate::env::{distance, next_command, CatheterEnv, EnvConfig, GoalMode, Observation, Plant, RigPlant, SurrogatePlant, SurrogateTrialPlant, TwinPlant};
 use crate::link::{AgentKind, Compare, PlantKind, Retarget, Setup, TaskKind};
 use crate::log::Fingerprint;
 use crate::rig::effects::Effects;
@@ -26,6 +26,8 @@ pub struct Models {
     pub dqn: PolicyFile,
     /// The TD3 policy file.
     pub td3: PolicyFile,
+    /// The stateful surrogate's plant, when its model was given ([`Models::with_trial`]).
+    trial: Option<SurrogateTrialPlant>,
 }
 
 impl Models {
@@ -40,7 +42,23 @@ impl Models {
     /// From models already decoded.
     pub fn new(surrogate: Surrogate, dqn: PolicyFile, td3: PolicyFile) -> Models {
         let plant = SurrogatePlant::new(&surrogate);
-        Models { surrogate, plant, dqn, td3 }
+        Models { surrogate, plant, dqn, td3, trial: None }
+    }
+
+    /// Add the stateful surrogate (a `--context trial` model file's bytes) as the plant
+    /// `surrogate-trial`. Its observations keep the window model's scaling.
+    pub fn with_trial(mut self, lstm_trial: &[u8]) -> Result<Models, String> {
+        let (m, meta) = weights::from_bytes(lstm_trial, None, &cpu_device()).map_err(|e| format!("the stateful surrogate: {e}"))?;
+        if crate::surrogate::trial::context_of(&meta)? != crate::surrogate::trial::Context::Trial {
+            return Err("the stateful surrogate's file is not a trial-context model".into());
+        }
+        self.trial = Some(SurrogateTrialPlant::new(&m));
+        Ok(self)
+    }
+
+    /// A fresh stateful surrogate plant, if its model was given.
+    pub fn trial_plant(&self) -> Result<SurrogateTrialPlant, String> {
+        self.trial.clone().ok_or_else(|| "the stateful surrogate (models/lstm_trial.safetensors) is not loaded".to_string())
     }
 
     /// A fresh surrogate plant (sharing the weights).
@@ -104,6 +122,8 @@ impl Controller for Scripted {
 pub enum AnyPlant {
     /// The LSTM surrogate.
     Surrogate(SurrogatePlant),
+    /// The stateful LSTM surrogate.
+    SurrogateTrial(SurrogateTrialPlant),
     /// The physics twin.
     Twin(TwinPlant),
     /// A live rig, stepped from outside ([`Runner::prepare`], [`Runner::measured`]).
@@ -116,6 +136,7 @@ impl AnyPlant {
     pub fn of(kind: PlantKind, effects: &Effects, seed: u64, surrogate: SurrogatePlant) -> Result<AnyPlant, String> {
         match kind {
             PlantKind::Surrogate => Ok(AnyPlant::Surrogate(surrogate)),
+            PlantKind::SurrogateTrial => Err("the stateful surrogate's plant comes from Models::trial_plant".into()),
             PlantKind::Twin => Ok(AnyPlant::Twin(TwinPlant { twin: Twin::new(RigParams::with_effects(effects), seed) })),
             PlantKind::Rig => Err("no bridge connected: the rig plant runs through the bridge".into()),
         }
@@ -125,7 +146,7 @@ impl AnyPlant {
     pub fn twin(&self) -> Option<&Twin> {
         match self {
             AnyPlant::Twin(t) => Some(&t.twin),
-            AnyPlant::Surrogate(_) | AnyPlant::Rig(_) => None,
+            AnyPlant::Surrogate(_) | AnyPlant::SurrogateTrial(_) | AnyPlant::Rig(_) => None,
         }
     }
 }
@@ -134,6 +155,7 @@ impl Plant for AnyPlant {
     fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
         match self {
             AnyPlant::Surrogate(p) => p.reset(cmd),
+            AnyPlant::SurrogateTrial(p) => p.reset(cmd),
             AnyPlant::Twin(p) => p.reset(cmd),
             AnyPlant::Rig(p) => p.reset(cmd),
         }
@@ -141,6 +163,7 @@ impl Plant for AnyPlant {
     fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
         match self {
             AnyPlant::Surrogate(p) => p.step(cmd),
+            AnyPlant::SurrogateTrial(p) => p.step(cmd),
             AnyPlant::Twin(p) => p.step(cmd),
             AnyPlant::Rig(p) => p.step(cmd),
         }
@@ -148,6 +171,7 @@ impl Plant for AnyPlant {
     fn name(&self) -> &'static str {
         match self {
             AnyPlant::Surrogate(p) => p.name(),
+            AnyPlant::SurrogateTrial(p) => p.name(),
             AnyPlant::Twin(p) => p.name(),
             AnyPlant::Rig(p) => p.name(),
         }
@@ -155,6 +179,7 @@ impl Plant for AnyPlant {
     fn reseed(&mut self, seed: u64) {
         match self {
             AnyPlant::Surrogate(p) => p.reseed(seed),
+            AnyPlant::SurrogateTrial(p) => p.reseed(seed),
             AnyPlant::Twin(p) => p.reseed(seed),
             AnyPlant::Rig(p) => p.reseed(seed),
         }
@@ -282,7 +307,10 @@ impl Runner {
 
     /// The run of `setup` with this controller on this plant, reset and ready to step.
     pub fn new(setup: &Setup, agent: AgentKind, plant: PlantKind, models: &Models) -> Result<Runner, String> {
-        let any = AnyPlant::of(plant, &setup.effects, setup.seed, models.surrogate_plant())?;
+        let any = match plant {
+            PlantKind::SurrogateTrial => AnyPlant::SurrogateTrial(models.trial_plant()?),
+            _ => AnyPlant::of(plant, &setup.effects, setup.seed, models.surrogate_plant())?,
+        };
         Runner::with_plant(setup, agent, plant, any, models)
     }
 

@@ -72,3 +72,43 @@ fn windowed_and_stateful_modes_agree_on_a_long_trial_within_a_bound() {
 /// The shipped model measured 0.37 mm rms (3.2 mm at worst) between the two modes over the
 /// 30 s demo trial; a retrained model that drifts further fails here.
 const STATEFUL_RMS_BOUND_MM: f64 = 0.5;
+
+/// The shipped stateful surrogate (`models/lstm_trial.safetensors`, `cargo xtask train-all
+/// lstm-trial`), run over each trial from its start.
+fn shipped_trial() -> Surrogate {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm_trial.safetensors");
+    let bytes = std::fs::read(path).expect("models/lstm_trial.safetensors is committed");
+    let (m, meta) = weights::from_bytes(&bytes, None, &cpu_device()).expect("the shipped model decodes");
+    assert_eq!(catheter_core::surrogate::trial::context_of(&meta), Ok(catheter_core::surrogate::trial::Context::Trial));
+    m
+}
+
+/// Issue 15's bar on the default test set (seed 2, 50 trials): RMSE <= 0.42 mm, >= 92.3 %
+/// within 1 mm, max |error| <= 3.84 mm, the hysteresis test under 0.16 mm. The shipped model
+/// meets the first two on seed 2 (0.354 mm, 95.5 %), not the maximum (4.09 mm) nor the
+/// forward sweep (0.196 mm), and on seeds 7 and 4242 only the coverage (manifest,
+/// `lstm_trial.validation`). Guarded: its measured figures with a small margin, so a worse
+/// retrain fails; `TRIAL_BAR_MET` turns the whole bar on once a model meets it.
+const TRIAL_BAR_MET: bool = false;
+const TRIAL_BARS: (f64, f64, f64, f64) = if TRIAL_BAR_MET { (0.42, 0.923, 3.84, 0.16) } else { (0.37, 0.95, 4.3, 0.21) };
+
+#[test]
+fn shipped_trial_lstm_holds_its_accuracy_on_the_default_test_set() {
+    use catheter_core::surrogate::trial::Context;
+    let model = shipped_trial();
+    let logs = collect(ProtocolSet::Test, 50, 2, &Effects::nominal());
+    let pred = model.predict_logs_in(Context::Trial, &logs);
+    let real: Vec<[f64; 2]> = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+    let acc = Accuracy::of(&pred, &real);
+    println!("{acc:?}");
+    let (rmse, within_1mm, max, hyst) = TRIAL_BARS;
+    assert!(acc.rmse_mm.overall <= rmse, "RMSE {:.3} mm > {rmse} mm", acc.rmse_mm.overall);
+    assert!(acc.coverage.le_1mm >= within_1mm, "within 1 mm {:.3} < {within_1mm}", acc.coverage.le_1mm);
+    assert!(acc.max_abs_error_mm <= max, "max |error| {:.2} mm > {max} mm", acc.max_abs_error_mm);
+    // Better than the window model on the same set, sample by sample in the RMSE.
+    let window = Accuracy::of(&shipped().predict_logs(&logs), &real);
+    assert!(acc.rmse_mm.overall < window.rmse_mm.overall, "trial {:.3} vs window {:.3}", acc.rmse_mm.overall, window.rmse_mm.overall);
+    for r in catheter_core::surrogate::hysteresis_test_in(&model, Context::Trial, &Effects::nominal(), 1) {
+        assert!(r.error_mm < hyst, "{r:?}");
+    }
+}

@@ -57,15 +57,14 @@ const DQN_LINE_MM: f64 = 1.898;
 const DQN_HALF_SINE_MM: f64 = 2.547;
 
 // Table IV: the paper has TD3 100 % and DQN 98 % successful. The shipped TD3 (goal-anchored
-// actor) meets its bar at the issue's ε = 0.02 mm. DQN does not, and no controller on the
-// paper's 1 deg grid can: from none of the 100 starts does its lattice hold a command that
-// settles within 0.02 mm of the goal (`the_1_deg_grid_settles_within_0_02_mm_from_no_start`),
-// so it succeeds only while the tip still moves (1 %). The paper's DQN row cannot have been
-// measured at 0.02 mm either: it reports 0.170 mm of final error over successes, and a success
-// ends below ε. Guarded for DQN: its measured successes at ε = 0.2 mm (46 %) and at 0.6 mm, the
-// smallest ε of `catheter eval regulation --epsilon` 0.02-1.0 where it has the paper's 98 %.
+// actor) meets its bar at the issue's ε = 0.02 mm. For DQN, the decision of issue 15 stands:
+// its Table IV bar is 98 % at ε = 0.6 mm (with the paper's path errors, `dqn_follows_the_papers_paths`). No
+// controller on the paper's 1 deg grid can settle within 0.02 mm: from none of the 100 starts
+// does its lattice hold a command that settles there
+// (`the_1_deg_grid_settles_within_0_02_mm_from_no_start`), and the paper's own DQN row (0.170
+// mm of final error over successes) cannot have been measured at that ε. Also guarded: its
+// measured 46 % at ε = 0.2 mm.
 const PAPER_EPSILON_MM: f64 = 0.02;
-const DQN_PAPER_REGULATION_MET: bool = false;
 const DQN_SUCCESS_AT_MM: [(f64, f64); 2] = [(0.2, 0.46), (0.6, 0.98)];
 
 #[test]
@@ -76,11 +75,7 @@ fn td3_regulation_meets_table_iv() {
 }
 
 #[test]
-fn dqn_regulation() {
-    if DQN_PAPER_REGULATION_MET {
-        let r = regulation("dqn", PAPER_EPSILON_MM);
-        assert!(r.success_rate >= 0.98, "DQN at ε = {PAPER_EPSILON_MM} mm: {r:?}");
-    }
+fn dqn_regulation_meets_its_bar_at_0_6_mm() {
     for (eps, bar) in DQN_SUCCESS_AT_MM {
         let r = regulation("dqn", eps);
         assert!(r.success_rate >= bar, "DQN at ε = {eps} mm: {r:?}");

@@ -58,12 +58,15 @@ macro_rules! playground_slice {
         }
     )+};
 }
-playground_slice!(wasm_playground_0: 0, wasm_playground_5: 5, wasm_playground_10: 10, wasm_playground_15: 15, wasm_playground_20: 20, wasm_playground_25: 25, wasm_playground_30: 30, wasm_playground_35: 35);
+playground_slice!(
+    wasm_playground_0: 0, wasm_playground_5: 5, wasm_playground_10: 10, wasm_playground_15: 15, wasm_playground_20: 20, wasm_playground_25: 25, wasm_playground_30: 30, wasm_playground_35: 35,
+    wasm_playground_40: 40, wasm_playground_45: 45, wasm_playground_50: 50, wasm_playground_55: 55
+);
 
 #[wasm_bindgen_test]
 fn wasm_playground_table_has_every_combination() {
-    assert_eq!(common::playground_setups().len(), 40);
-    assert_eq!(common::EXPECTED_PLAYGROUND.lines().count(), 40);
+    assert_eq!(common::playground_setups().len(), 60);
+    assert_eq!(common::EXPECTED_PLAYGROUND.lines().count(), 60);
 }
 
 #[wasm_bindgen_test]

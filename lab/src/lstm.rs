@@ -24,7 +24,7 @@ pub const DEFAULT_MODEL: &str = "models/lstm.safetensors";
 ///   stopping (patience 30, at most 300 epochs).
 /// - `--context trial`: the state carried over a whole trial from its start, trained by
 ///   truncated back-propagation through time over chunks of `--chunk` steps. Defaults: batch
-///   8 trials, lr 2e-3, patience 40, at most 400 epochs.
+///   8 trials, chunks of 50 steps, lr 2e-3, no dropout, patience 40, at most 400 epochs.
 ///
 /// Both keep the best weights on the validation loss of whole trials held out (15 %), never
 /// windows of a training trial. The same data and seed give the same weights.
@@ -48,7 +48,7 @@ pub struct TrainArgs {
     #[arg(long, default_value = "window", value_name = "window|trial")]
     context: ModelContext,
     /// With `--context trial`: steps per chunk of truncated back-propagation through time.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 50)]
     chunk: usize,
     /// Most epochs [default: 300, or 400 with --context trial].
     #[arg(long)]
@@ -68,6 +68,10 @@ pub struct TrainArgs {
     /// LSTM units per layer (the paper: 64).
     #[arg(long, default_value_t = 64)]
     hidden: usize,
+    /// Dropout between the two LSTM layers while training [default: 0.2, the paper's, or 0
+    /// with --context trial].
+    #[arg(long)]
+    dropout: Option<f64>,
     /// Window steps the loss is taken over: `all` (the paper's sequence-to-sequence loss) or
     /// `last` (only the last step, the prediction the environment and the tables use).
     #[arg(long, default_value = "all", value_name = "all|last")]
@@ -119,7 +123,11 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         chunk: a.chunk,
         ..base
     };
-    let net_cfg = NetConfig { hidden: a.hidden, seed: a.seed, ..NetConfig::default() };
+    let dropout = a.dropout.unwrap_or(if a.context == ModelContext::Trial { 0.0 } else { NetConfig::default().dropout });
+    if !(0.0..1.0).contains(&dropout) {
+        bail!("--dropout {dropout} must be in [0, 1)");
+    }
+    let net_cfg = NetConfig { hidden: a.hidden, dropout, seed: a.seed, ..NetConfig::default() };
     println!("training on {} trials, {samples} samples from {}", logs.len(), a.data.display());
     let bar = ProgressBar::new(cfg.max_epochs as u64).with_style(
         ProgressStyle::with_template("epoch {pos}/{len} [{bar:25}] {msg} {elapsed} (at most {eta} left)")
@@ -138,7 +146,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
             e.lr,
             if e.best { " *" } else { "" }
         );
-        if plain && (e.epoch == 1 || e.epoch % 10 == 0) {
+        if plain && (e.epoch == 1 || e.epoch.is_multiple_of(10)) {
             println!("epoch {:>3}: {msg}, {:.0} s", e.epoch, start.elapsed().as_secs_f64());
         }
         bar.set_message(msg);

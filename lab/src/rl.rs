@@ -7,9 +7,9 @@ use catheter_core::agents::policy::{self, Policy, PolicyFile};
 use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
 use catheter_core::runner::{self, AnyPlant};
 use catheter_core::agents::td3::{self, Td3Config};
-use catheter_core::agents::{catheter_actions_with, check_levels, CatheterRl, PAPER_LEVELS_DEG, Controller, NoiseSchedule, Progress, Selection};
+use catheter_core::agents::{catheter_actions_with, check_levels, CatheterRl, PAPER_LEVELS_DEG, Controller, NoiseSchedule, Progress, RlEnv, Selection};
 use catheter_core::lattice;
-use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant};
+use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant, SurrogateTrialPlant};
 use catheter_core::rig::effects::Effects;
 use catheter_core::surrogate::Surrogate;
 use catheter_core::tasks::{self, Evaluate, PathKind, PathRule};
@@ -102,15 +102,24 @@ const VALIDATION_EPISODES: usize = 30;
 const VALIDATION_EVERY: usize = 5000;
 const VALIDATION_SEED: u64 = 0x7a11d;
 
-fn validation_score(s: &Surrogate, c: &mut dyn Controller) -> f64 {
+fn validation_score(s: &Surrogate, trial: bool, c: &mut dyn Controller) -> f64 {
     let cfg = EnvConfig { noise_mm: 0.0, ..EnvConfig::default() };
-    let mut env = CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random);
-    let (_, dist) = tasks::validation(&mut env, c, VALIDATION_EPISODES, VALIDATION_SEED);
+    let (_, dist) = if trial {
+        tasks::validation(&mut CatheterEnv::new(SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED)
+    } else {
+        tasks::validation(&mut CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED)
+    };
     -dist
 }
 
-fn training_env(s: &Surrogate, cfg: EnvConfig, noise: NoiseSchedule) -> CatheterRl<SurrogatePlant> {
-    CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), noise)
+/// The training environment on the surrogate as its context runs it: the paper's windows, or
+/// the stateful surrogate of a trial model.
+fn training_env(s: &Surrogate, trial: bool, cfg: EnvConfig, noise: NoiseSchedule) -> Box<dyn RlEnv> {
+    if trial {
+        Box::new(CatheterRl::new(CatheterEnv::new(SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random), noise))
+    } else {
+        Box::new(CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), noise))
+    }
 }
 
 fn schedule(a: &TrainArgs, steps: usize) -> NoiseSchedule {
@@ -123,14 +132,15 @@ fn schedule(a: &TrainArgs, steps: usize) -> NoiseSchedule {
 }
 
 pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
-    let s = crate::lstm::load_model(&a.surrogate)?;
+    let (s, context) = crate::lstm::load_model_in(&a.surrogate)?;
+    let trial = context == catheter_core::surrogate::trial::Context::Trial;
     let steps = a.steps.unwrap_or(if algo == "dqn" { DQN_STEPS } else { TD3_STEPS });
     let noise = schedule(&a, steps);
     if !(a.epsilon > 0.0 && a.epsilon.is_finite()) {
         bail!("--epsilon must be a positive distance in mm, got {}", a.epsilon);
     }
     let env_cfg = EnvConfig { epsilon_mm: a.epsilon, ..EnvConfig::default() };
-    let mut env = training_env(&s, env_cfg.clone(), noise);
+    let mut env = training_env(&s, trial, env_cfg.clone(), noise);
     let mut history = Vec::new();
     let t0 = Instant::now();
     let selected: (usize, f64);
@@ -142,8 +152,8 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             check_levels(&a.levels).map_err(|e| anyhow!("--levels: {e}"))?;
             let cfg = DqnConfig { seed: a.seed, double: a.double, ..DqnConfig::paper() };
             let b = bar(steps);
-            let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, &mut a.clone()));
-            let last = dqn::train(&mut env, catheter_actions_with(&a.levels), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
+            let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, trial, &mut a.clone()));
+            let last = dqn::train(env.as_mut(), catheter_actions_with(&a.levels), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
             b.finish_and_clear();
             sel.consider(steps, last);
             let (score, at, agent) = sel.best().expect("scored");
@@ -160,8 +170,8 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             let anchor = a.anchor_goal.then(|| td3::GOAL_ANCHOR.to_vec());
             let cfg = Td3Config { seed: a.seed, anchor, ..Td3Config::paper() };
             let b = bar(steps);
-            let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, &mut a.clone()));
-            let last = td3::train(&mut env, &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
+            let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, trial, &mut a.clone()));
+            let last = td3::train(env.as_mut(), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
             b.finish_and_clear();
             sel.consider(steps, last);
             let (score, at, agent) = sel.best().expect("scored");
@@ -173,7 +183,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     let wall_s = t0.elapsed().as_secs_f64();
     let provenance = serde_json::json!({
         "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s,
-        "surrogate": a.surrogate.display().to_string(), "env": env_cfg, "noise_schedule": noise,
+        "surrogate": a.surrogate.display().to_string(), "surrogate_context": context.to_string(), "env": env_cfg, "noise_schedule": noise,
         "selection": {
             "rule": format!("every {VALIDATION_EVERY} steps, {VALIDATION_EPISODES} noise-free validation episodes (random start and goal, seed {VALIDATION_SEED}); kept the lowest mean final distance"),
             "kept_step": selected.0, "validation_final_distance_mm": selected.1,

@@ -26,13 +26,15 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
-/// Read the three shipped models from `dir`.
+/// Read the shipped models from `dir`: the surrogate, DQN and TD3, and the stateful surrogate
+/// (the plant `surrogate-trial`).
 pub fn load_models(dir: &Path) -> Result<Models> {
     let read = |n: &str| {
         let p = dir.join(n);
         std::fs::read(&p).with_context(|| format!("reading {}", p.display()))
     };
-    Models::decode(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?).map_err(|e| anyhow!("{}: {e}", dir.display()))
+    let m = Models::decode(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+    m.with_trial(&read("lstm_trial.safetensors")?).map_err(|e| anyhow!("{}: {e}", dir.display()))
 }
 
 /// A run as JSON: its metrics' fields, with the fingerprint and what ran.

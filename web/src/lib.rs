@@ -29,9 +29,11 @@ pub const LSTM_MODEL: &[u8] = include_bytes!("../../models/lstm.safetensors");
 pub const DQN_MODEL: &[u8] = include_bytes!("../../models/dqn.safetensors");
 /// The shipped TD3 actor (`models/td3.safetensors`).
 pub const TD3_MODEL: &[u8] = include_bytes!("../../models/td3.safetensors");
+/// The shipped stateful surrogate (`models/lstm_trial.safetensors`), the plant `surrogate-trial`.
+pub const LSTM_TRIAL_MODEL: &[u8] = include_bytes!("../../models/lstm_trial.safetensors");
 
 thread_local! {
-    static MODELS: Result<Rc<Models>, String> = Models::decode(LSTM_MODEL, DQN_MODEL, TD3_MODEL).map(Rc::new);
+    static MODELS: Result<Rc<Models>, String> = Models::decode(LSTM_MODEL, DQN_MODEL, TD3_MODEL).and_then(|m| m.with_trial(LSTM_TRIAL_MODEL)).map(Rc::new);
 }
 
 /// The embedded models, decoded once per page.

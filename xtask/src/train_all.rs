@@ -10,6 +10,9 @@
 //! the surrogate and on the twin, with and without the training noise.
 //! The stateful LSTM (`lstm-trial`): `catheter train lstm --context trial` on the same train
 //! set, validated on three test sets (seeds 2, 7 and 4242).
+//! `cargo xtask train-all transfer`: TD3 trained (as the shipped one) on the stateful
+//! surrogate, and both TD3s evaluated on both surrogates and on the twin (the README's
+//! transfer table, in the manifest's `transfer`).
 //! `cargo xtask train-all lstm`, `lstm-trial` or `policies` remakes one part;
 //! `cargo xtask train-all eval` reruns only the policies' evaluation.
 
@@ -43,7 +46,8 @@ pub fn train_all(part: Option<&str>) -> Result<bool> {
         Some("lstm-trial") => train_lstm_trial(),
         Some("policies") => train_policies(),
         Some("eval") => evaluate_policies(),
-        Some(p) => Err(format!("unknown part '{p}' (expected lstm, lstm-trial, policies or eval)")),
+        Some("transfer") => transfer(),
+        Some(p) => Err(format!("unknown part '{p}' (expected lstm, lstm-trial, policies, eval or transfer)")),
     }
 }
 
@@ -234,6 +238,52 @@ fn train_lstm_trial() -> Result<bool> {
     manifest["lstm_trial"] = entry;
     save_manifest(&manifest)?;
     println!("xtask: wrote {model} and models/manifest.json");
+    Ok(true)
+}
+
+/// The transfer table: the shipped TD3 (trained on the window surrogate) and a TD3 trained the
+/// same way on the stateful surrogate, each evaluated on both surrogates and on the twin:
+/// Table IV at the paper's ε = 0.02 mm and the two paths.
+fn transfer() -> Result<bool> {
+    std::fs::create_dir_all(WORK).map_err(|e| format!("creating {WORK}: {e}"))?;
+    let trial_model = "models/lstm_trial.safetensors";
+    let td3_trial = format!("{WORK}/td3_trial.safetensors");
+    let json = format!("{WORK}/td3_trial-train.json");
+    let seed = TD3_SEED.to_string();
+    let mut args = vec!["train", "td3", "--surrogate", trial_model, "--out", &td3_trial, "--seed", &seed];
+    args.extend(TD3_ARGS);
+    let command = format!("catheter {}", args.join(" "));
+    args.extend(["--json", &json]);
+    catheter(&args)?;
+    let tr = read_json(&json)?;
+    let agents = format!("models/td3.safetensors,{td3_trial}");
+    let mut table = serde_json::Map::new();
+    for (plant, surrogate) in [("surrogate", "models/lstm.safetensors"), ("surrogate-trial", trial_model), ("twin", "models/lstm.safetensors")] {
+        let run = |task: &[&str], file: &str| -> Result<serde_json::Value> {
+            let out = format!("{WORK}/transfer-{file}-{plant}.json");
+            let mut a: Vec<&str> = vec!["eval"];
+            a.extend(task);
+            a.extend(["--agent", &agents, "--plant", plant, "--surrogate", surrogate, "--json", &out]);
+            catheter(&a)?;
+            let v = read_json(&out)?;
+            let rows: Vec<serde_json::Value> =
+                v["results"].as_array().map(|r| r.iter().map(|x| serde_json::json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"]})).collect()).unwrap_or_default();
+            Ok(serde_json::Value::Array(rows))
+        };
+        let reg = run(&["regulation"], "regulation")?;
+        let line = run(&["path", "--path", "line"], "line")?;
+        let sine = run(&["path", "--path", "half-sine"], "half-sine")?;
+        table.insert(plant.to_string(), serde_json::json!({"regulation": reg, "path_line": line, "path_half_sine": sine}));
+    }
+    let mut manifest = load_manifest()?;
+    manifest["transfer"] = serde_json::json!({
+        "made_by": "cargo xtask train-all transfer",
+        "td3_trial": {"file": td3_trial, "command": command, "wall_s": tr["provenance"]["wall_s"], "steps": tr["provenance"]["steps"], "selection": tr["provenance"]["selection"]},
+        "evaluation": table,
+        "machine": machine(),
+    });
+    save_manifest(&manifest)?;
+    println!("xtask: wrote the transfer table to models/manifest.json");
     Ok(true)
 }
 

@@ -95,7 +95,7 @@ pub fn playground_setups() -> Vec<catheter_core::link::Setup> {
     }).collect();
     let manual: Vec<[f64; 2]> = (0..40).map(|k| [if k % 7 < 4 { 5.0 } else { -1.0 }, if k % 3 == 0 { 2.0 } else { 0.0 }]).collect();
     let mut out = Vec::new();
-    for &plant in &[PlantKind::Surrogate, PlantKind::Twin] {
+    for &plant in &[PlantKind::Surrogate, PlantKind::Twin, PlantKind::SurrogateTrial] {
         for &task in TaskKind::ALL {
             for &agent in AgentKind::ALL {
                 out.push(Setup {
@@ -142,6 +142,8 @@ pub fn shipped_models() -> catheter_core::runner::Models {
         include_bytes!("../../../models/dqn.safetensors"),
         include_bytes!("../../../models/td3.safetensors"),
     )
+    .unwrap()
+    .with_trial(include_bytes!("../../../models/lstm_trial.safetensors"))
     .unwrap()
 }
 

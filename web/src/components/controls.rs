@@ -88,7 +88,7 @@ pub fn controls(p: &ControlsProps) -> Html {
     };
     let compares: Vec<Option<Compare>> = std::iter::once(None)
         .chain(AgentKind::ALL.iter().filter(|a| **a != AgentKind::Manual).map(|a| Some(Compare::Agent(*a))))
-        .chain([Some(Compare::Plant(PlantKind::Surrogate)), Some(Compare::Plant(PlantKind::Twin))])
+        .chain([Some(Compare::Plant(PlantKind::Surrogate)), Some(Compare::Plant(PlantKind::SurrogateTrial)), Some(Compare::Plant(PlantKind::Twin))])
         .collect();
     let on_compare = {
         let (setup, on, all) = (s.clone(), p.on_change.clone(), compares.clone());
