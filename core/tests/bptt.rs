@@ -34,7 +34,11 @@ fn grads_of_burn(net: &LstmNet, x: &[f32], y: &[f32], m: &[f32], device: &Device
     let yt = Tensor::<3>::from_data(TensorData::new(y.to_vec(), [n, WINDOW, 2]), device);
     let mt = Tensor::<3>::from_data(TensorData::new(m.to_vec(), [n, WINDOW, 1]), device);
     let d = (net.forward(xt) - yt) * mt.clone();
-    let loss = (d.clone() * d).sum() / (mt.sum() * 2.0);
+    loss_and_grads(net, (d.clone() * d).sum() / (mt.sum() * 2.0))
+}
+
+/// The loss's value and its gradient for every parameter, in the flat network's order.
+fn loss_and_grads(net: &LstmNet, loss: Tensor<1>) -> (f64, Vec<f32>) {
     let value = loss.clone().into_scalar::<f32>() as f64;
     let grads = loss.backward();
     let v2 = |p: &burn::module::Param<Tensor<2>>| p.val().grad(&grads).unwrap().into_data().convert::<f32>().try_to_vec::<f32>().unwrap();
@@ -110,21 +114,7 @@ fn grads_of_burn_seq(net: &LstmNet, x: &[f32], y: &[f32], m: &[f32], t: usize, i
     let w = net.fc_weight.val().transpose().unsqueeze::<3>();
     let p = h1.matmul(w) + net.fc_bias.val().unsqueeze::<3>();
     let d = (p - yt) * mt.clone();
-    let loss = (d.clone() * d).sum() / (mt.sum() * 2.0);
-    let value = loss.clone().into_scalar::<f32>() as f64;
-    let grads = loss.backward();
-    let v2 = |p: &burn::module::Param<Tensor<2>>| p.val().grad(&grads).unwrap().into_data().convert::<f32>().try_to_vec::<f32>().unwrap();
-    let v1 = |p: &burn::module::Param<Tensor<1>>| p.val().grad(&grads).unwrap().into_data().convert::<f32>().try_to_vec::<f32>().unwrap();
-    let mut g = Vec::new();
-    for l in [&net.l0, &net.l1] {
-        g.extend(v2(&l.weight_ih));
-        g.extend(v2(&l.weight_hh));
-        g.extend(v1(&l.bias_ih));
-        g.extend(v1(&l.bias_hh));
-    }
-    g.extend(v2(&net.fc_weight));
-    g.extend(v1(&net.fc_bias));
-    (value, g)
+    loss_and_grads(net, (d.clone() * d).sum() / (mt.sum() * 2.0))
 }
 
 #[test]

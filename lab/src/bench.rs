@@ -160,20 +160,9 @@ struct TorchFigures {
 
 /// Run the PyTorch reference script with `python` and read the JSON line it ends with.
 fn pytorch_figures(python: &std::path::Path) -> Result<TorchFigures> {
-    use anyhow::{bail, Context};
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tools/pytorch_lstm_bench.py");
-    eprintln!("timing PyTorch ({} {script}) ...", python.display());
-    let out = std::process::Command::new(python)
-        .args([script, "--json"])
-        .output()
-        .with_context(|| format!("running {}", python.display()))?;
-    if !out.status.success() {
-        bail!("{} {script} failed ({}): {}", python.display(), out.status, String::from_utf8_lossy(&out.stderr).trim());
-    }
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let line = stdout.lines().last().unwrap_or_default();
-    let v: serde_json::Value = serde_json::from_str(line).with_context(|| format!("reading the last line of {script}'s output: {line:?}"))?;
-    let num = |k: &str| v[k].as_f64().with_context(|| format!("{script}: no number {k:?} in {line}"));
+    use anyhow::Context;
+    let v = crate::python_json(python, "pytorch_lstm_bench.py", &["--json"])?;
+    let num = |k: &str| v[k].as_f64().with_context(|| format!("pytorch_lstm_bench.py: no number {k:?} in {v}"));
     Ok(TorchFigures {
         version: v["torch"].as_str().unwrap_or("?").split('+').next().unwrap_or("?").to_string(),
         threads: v["threads"].as_u64().unwrap_or(0),

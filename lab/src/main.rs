@@ -115,6 +115,21 @@ fn main() -> ExitCode {
     }
 }
 
+/// Run `python tools/<script> <args>` (a peer's benchmark, e.g. PyTorch or SB3) and read the
+/// last line it prints as JSON.
+pub(crate) fn python_json(python: &std::path::Path, script: &str, args: &[&str]) -> anyhow::Result<serde_json::Value> {
+    use anyhow::{bail, Context};
+    let path = format!("{}/../tools/{script}", env!("CARGO_MANIFEST_DIR"));
+    eprintln!("running {} {path} ...", python.display());
+    let out = std::process::Command::new(python).arg(&path).args(args).output().with_context(|| format!("running {}", python.display()))?;
+    if !out.status.success() {
+        bail!("{} {path} failed ({}): {}", python.display(), out.status, String::from_utf8_lossy(&out.stderr).trim());
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(line).with_context(|| format!("reading the last line of {path}'s output: {line:?}"))
+}
+
 /// Write `value` as pretty JSON to `path`.
 pub(crate) fn write_json(path: &std::path::Path, value: &serde_json::Value) -> anyhow::Result<()> {
     use anyhow::Context;

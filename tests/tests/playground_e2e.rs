@@ -74,7 +74,7 @@ fn native_steps_per_second(pairs: &str) -> f64 {
     use catheter_core::runner::{Models, Runner};
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/");
     let read = |n: &str| std::fs::read(format!("{root}{n}")).unwrap();
-    let m = Models::decode(&read("lstm.safetensors"), &read("dqn.safetensors"), &read("td3.safetensors")).unwrap();
+    let m = Models::decode(&read("lstm.safetensors"), &read("dqn.safetensors"), &read("td3.safetensors")).unwrap().with_trial(&read("lstm_trial.safetensors")).unwrap();
     let (s, _) = Setup::from_link(pairs);
     (0..3)
         .map(|_| {
@@ -124,6 +124,7 @@ fn the_playground_in_a_real_browser() {
     for pairs in [
         "agent=baseline&plant=surrogate&task=half-sine&speed=max&waypoints=300&reach=0.001",
         "agent=td3&plant=surrogate&task=half-sine&speed=max&waypoints=300&reach=0.001",
+        "agent=td3&plant=surrogate-trial&task=half-sine&speed=max&waypoints=300&reach=0.001",
         "agent=baseline&plant=twin&task=half-sine&speed=max&waypoints=300&reach=0.001",
         "agent=td3&plant=twin&task=half-sine&speed=max&waypoints=300&reach=0.001",
     ] {

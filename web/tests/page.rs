@@ -87,7 +87,10 @@ async fn the_rig_without_a_bridge_says_so() {
     let root = open("plant=rig");
     yew::platform::time::sleep(Duration::from_millis(100)).await;
     assert!(text(&root, "#rig-panel").unwrap().contains("no bridge connected"));
-    assert!(text(&root, "#run-error").unwrap().contains("no bridge connected"));
+    // Nothing runs: the status says what to do; the e-stop and the connect button are there.
+    assert!(text(&root, "#run-status").unwrap().contains("connect to the bridge"));
+    assert!(root.query_selector("#rig-estop").unwrap().is_some() && root.query_selector("#rig-connect").unwrap().is_some());
+    assert!(root.query_selector("#fingerprint").unwrap().is_none(), "no run without a bridge");
 }
 
 #[wasm_bindgen_test]

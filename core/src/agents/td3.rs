@@ -90,6 +90,12 @@ impl Td3Config {
         }
     }
 
+    /// Pendulum-v1 (torque ±2) as rl-baselines3-zoo trains it: [`Self::pendulum`] with its
+    /// 400-300 networks and 10,000 random steps before learning (the work SB3's figure is for).
+    pub fn pendulum_zoo() -> Self {
+        Td3Config { actor_hidden: vec![400, 300], critic_hidden: vec![400, 300], learning_starts: 10_000, ..Self::pendulum() }
+    }
+
     /// Pendulum-v1 (torque ±2): rl-baselines3-zoo's TD3 settings (γ = 0.98, lr 1e-3, noise
     /// σ = 0.1 of the range, smoothing 0.2/0.5 of the range) with smaller 64-64 networks and
     /// 1000 random steps instead of 10,000 (our choice, for speed at the same return).

@@ -294,14 +294,40 @@ impl Step for BurnStep<'_> {
     }
 }
 
-/// Plain-Rust back-propagation through time.
-struct FastStep<'a> {
+/// What both plain-Rust steps hold: the flat network, Adam, the shards' buffers, the dropout
+/// stream, the best weights so far and a network to write them into.
+struct Flat {
     net: FlatNet,
     adam: Adam,
     shards: Box<[Workspace; SHARDS]>,
     dropout_rng: Rng,
     best: Option<Vec<f32>>,
     template: LstmNet,
+}
+
+impl Flat {
+    /// From `init`'s weights, Adam at `cfg.lr` (burn's ε = 1e-5); the returned network is
+    /// built on `device`'s inner (non-autodiff) device.
+    fn new(net_cfg: &NetConfig, cfg: &TrainConfig, device: &Device, init: &LstmNet) -> Flat {
+        let fresh = LstmNet::init(net_cfg, &device.clone().inner());
+        let net = FlatNet::from_net(init, net_cfg.dropout);
+        let n = net.params.len();
+        Flat { net, adam: Adam::with_eps(n, cfg.lr as f32, 1e-5), shards: Box::default(), dropout_rng: Rng::derive(cfg.seed, 0xd209), best: None, template: fresh }
+    }
+
+    fn keep(&mut self) {
+        self.best = Some(self.net.params.clone());
+    }
+
+    fn best(self) -> LstmNet {
+        let net = FlatNet { params: self.best.expect("at least one epoch"), ..self.net };
+        net.to_net(self.template)
+    }
+}
+
+/// Plain-Rust back-propagation through time.
+struct FastStep<'a> {
+    flat: Flat,
     train: &'a WindowSet,
     val: &'a WindowSet,
     loss: LossSteps,
@@ -309,14 +335,14 @@ struct FastStep<'a> {
 
 impl Step for FastStep<'_> {
     fn epoch(&mut self, batches: &mut dyn Iterator<Item = &[usize]>, lr: f64) -> f64 {
-        self.adam.lr = lr as f32;
+        self.flat.adam.lr = lr as f32;
         let (mut sum, mut count) = (0.0f64, 0usize);
         for idx in batches {
             let (x, y, m) = gather(self.train, idx, self.loss);
-            let seed = self.dropout_rng.next_u64();
-            sum += self.net.loss_grad(&x, &y, &m, Some(seed), &mut self.shards);
+            let seed = self.flat.dropout_rng.next_u64();
+            sum += self.flat.net.loss_grad(&x, &y, &m, Some(seed), &mut self.flat.shards);
             count += 1;
-            self.adam.step(&mut self.net.params, &self.shards[0].grad);
+            self.flat.adam.step(&mut self.flat.net.params, &self.flat.shards[0].grad);
         }
         sum / count.max(1) as f64
     }
@@ -324,22 +350,21 @@ impl Step for FastStep<'_> {
         let (mut num, mut den) = (0.0f64, 0.0f64);
         let all: Vec<usize> = (0..self.val.len()).collect();
         // Forward passes only (no dropout, no gradient).
-        let ws = &mut self.shards[0];
+        let ws = &mut self.flat.shards[0];
         for chunk in all.chunks(512) {
             let (x, y, m) = gather(self.val, chunk, self.loss);
             let m_total: f32 = m.iter().sum();
-            self.net.forward(&x, chunk.len(), None, ws);
-            num += self.net.output_error(&y, &m, m_total.max(1.0), ws);
+            self.flat.net.forward(&x, chunk.len(), None, ws);
+            num += self.flat.net.output_error(&y, &m, m_total.max(1.0), ws);
             den += 2.0 * m_total as f64;
         }
         num / den.max(1.0)
     }
     fn keep(&mut self) {
-        self.best = Some(self.net.params.clone());
+        self.flat.keep();
     }
     fn best(self: Box<Self>) -> LstmNet {
-        let net = FlatNet { params: self.best.expect("at least one epoch"), ..self.net };
-        net.to_net(self.template)
+        self.flat.best()
     }
 }
 
@@ -364,21 +389,7 @@ fn make_step<'a>(
             loss: cfg.loss,
             device: device.clone(),
         }),
-        Engine::Fast => {
-            let flat = FlatNet::from_net(init.unwrap_or(&net), net_cfg.dropout);
-            let n = flat.params.len();
-            Box::new(FastStep {
-                net: flat,
-                adam: Adam::with_eps(n, cfg.lr as f32, 1e-5),
-                shards: Box::default(),
-                dropout_rng: Rng::derive(cfg.seed, 0xd209),
-                best: None,
-                template: LstmNet::init(net_cfg, &device.clone().inner()),
-                train: train_ws,
-                val: val_ws,
-                loss: cfg.loss,
-            })
-        }
+        Engine::Fast => Box::new(FastStep { flat: Flat::new(net_cfg, cfg, device, init.unwrap_or(&net)), train: train_ws, val: val_ws, loss: cfg.loss }),
     }
 }
 
@@ -509,12 +520,7 @@ impl Sequences {
 /// chunk by chunk from a zero state, the state carried from chunk to chunk, an Adam step
 /// after each chunk.
 struct TrialStep<'a> {
-    net: FlatNet,
-    adam: Adam,
-    shards: Box<[Workspace; SHARDS]>,
-    dropout_rng: Rng,
-    best: Option<Vec<f32>>,
-    template: LstmNet,
+    flat: Flat,
     train: &'a Sequences,
     val: &'a Sequences,
     chunk: usize,
@@ -522,7 +528,7 @@ struct TrialStep<'a> {
 
 impl Step for TrialStep<'_> {
     fn epoch(&mut self, batches: &mut dyn Iterator<Item = &[usize]>, lr: f64) -> f64 {
-        self.adam.lr = lr as f32;
+        self.flat.adam.lr = lr as f32;
         let (mut sum, mut count) = (0.0f64, 0usize);
         for idx in batches {
             let steps = self.train.longest(idx);
@@ -530,12 +536,12 @@ impl Step for TrialStep<'_> {
             for from in (0..steps).step_by(self.chunk) {
                 let to = (from + self.chunk).min(steps);
                 let (x, y, m) = self.train.gather(idx, from, to);
-                let seed = self.dropout_rng.next_u64();
-                let (loss, end) = self.net.loss_grad_seq(&x, &y, &m, to - from, state.as_ref(), Some(seed), &mut self.shards);
+                let seed = self.flat.dropout_rng.next_u64();
+                let (loss, end) = self.flat.net.loss_grad_seq(&x, &y, &m, to - from, state.as_ref(), Some(seed), &mut self.flat.shards);
                 state = Some(end);
                 // A chunk of warm-up only has nothing to learn from.
                 if m.iter().any(|&v| v > 0.0) {
-                    self.adam.step(&mut self.net.params, &self.shards[0].grad);
+                    self.flat.adam.step(&mut self.flat.net.params, &self.flat.shards[0].grad);
                     sum += loss;
                     count += 1;
                 }
@@ -548,16 +554,15 @@ impl Step for TrialStep<'_> {
         let steps = self.val.longest(&all);
         let (x, y, m) = self.val.gather(&all, 0, steps);
         let m_total: f32 = m.iter().sum();
-        let ws = &mut self.shards[0];
-        self.net.forward_seq(&x, all.len(), steps, None, None, ws);
-        self.net.output_error(&y, &m, m_total.max(1.0), ws) / (2.0 * m_total.max(1.0) as f64)
+        let ws = &mut self.flat.shards[0];
+        self.flat.net.forward_seq(&x, all.len(), steps, None, None, ws);
+        self.flat.net.output_error(&y, &m, m_total.max(1.0), ws) / (2.0 * m_total.max(1.0) as f64)
     }
     fn keep(&mut self) {
-        self.best = Some(self.net.params.clone());
+        self.flat.keep();
     }
     fn best(self: Box<Self>) -> LstmNet {
-        let net = FlatNet { params: self.best.expect("at least one epoch"), ..self.net };
-        net.to_net(self.template)
+        self.flat.best()
     }
 }
 
@@ -578,21 +583,8 @@ pub fn train_trials(logs: &[TrialLog], net_cfg: &NetConfig, cfg: &TrainConfig, d
     let pick = |idx: &[usize]| idx.iter().map(|&i| &logs[i]).collect::<Vec<_>>();
     let (train, val) = (Sequences::build(&pick(&tr), &scaling), Sequences::build(&pick(&va), &scaling));
     let samples = |idx: &[usize]| idx.iter().map(|&i| logs[i].samples.len()).sum::<usize>();
-    let net = LstmNet::init(net_cfg, device);
-    let flat = FlatNet::from_net(&net, net_cfg.dropout);
-    let n = flat.params.len();
     let inner = device.clone().inner();
-    let mut step = Box::new(TrialStep {
-        net: flat,
-        adam: Adam::with_eps(n, cfg.lr as f32, 1e-5),
-        shards: Box::default(),
-        dropout_rng: Rng::derive(cfg.seed, 0xd209),
-        best: None,
-        template: LstmNet::init(net_cfg, &inner),
-        train: &train,
-        val: &val,
-        chunk: cfg.chunk,
-    });
+    let mut step = Box::new(TrialStep { flat: Flat::new(net_cfg, cfg, device, &LstmNet::init(net_cfg, device)), train: &train, val: &val, chunk: cfg.chunk });
     let to_rmse_mm = rmse_mm(&scaling);
     let fit = schedule(step.as_mut(), train.len(), cfg, &to_rmse_mm, &mut progress);
     let net = step.best();
