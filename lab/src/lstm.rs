@@ -234,12 +234,17 @@ pub struct ValidateArgs {
     /// predicted position, Euclidean error), to plot where the error lies.
     #[arg(long, value_name = "FILE")]
     residuals: Option<PathBuf>,
+    /// A trial model's unknown starting state: `warmup` (the first command held for 30 steps
+    /// from a zero state) or `estimate` (also fitted to each trial's first logged position).
+    #[arg(long, default_value = "warmup", value_name = "warmup|estimate")]
+    trial_start: trial::Start,
 }
 
-/// Predict every sample of `logs` as `context` runs the model; (predictions, measurements).
-pub fn predict_logs_in(model: &Surrogate, context: ModelContext, logs: &[TrialLog]) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+/// Predict every sample of `logs` as `context` runs the model (a trial model's start as
+/// `start` sets it); (predictions, measurements).
+pub fn predict_logs_in(model: &Surrogate, context: ModelContext, start: trial::Start, logs: &[TrialLog]) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
     let real = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
-    (model.predict_logs_in(context, logs), real)
+    (model.predict_logs_from(context, start, logs), real)
 }
 
 /// One CSV row per sample: `trial,t_s,Servo1,Servo2,Servo3,X,Y,pred_X,pred_Y,error_mm`.
@@ -262,7 +267,7 @@ fn write_residuals(path: &Path, files: &[PathBuf], logs: &[TrialLog], pred: &[[f
 pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let (model, context) = load_model_in(&a.model)?;
     let (files, logs) = load_named_logs(&a.data)?;
-    let (pred, real) = predict_logs_in(&model, context, &logs);
+    let (pred, real) = predict_logs_in(&model, context, a.trial_start, &logs);
     let acc = Accuracy::of(&pred, &real);
     // The first second of each trial apart (a trial model's state is still settling there).
     let first_s: Vec<bool> = logs.iter().flat_map(|l| (0..l.samples.len()).map(|k| k < 10)).collect();

@@ -140,6 +140,9 @@ fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
         v["rmse_mm"]["overall"].as_f64().unwrap()
     };
     let rmse = validate("t.safetensors", "v.json");
+    // The other start: a state estimated from each trial's first logged position.
+    let o = catheter().args(["validate", "lstm", "--trial-start", "estimate", "--model"]).arg(p("t.safetensors")).arg("--data").arg(p("test")).output().unwrap();
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("Table I"), "{}", String::from_utf8_lossy(&o.stderr));
     // The context travels through the PyTorch export and back.
     let o = catheter().args(["export", "lstm", "--model"]).arg(p("t.safetensors")).arg("--out").arg(p("torch.safetensors")).output().unwrap();
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("context (trial)"), "{}", String::from_utf8_lossy(&o.stderr));

@@ -80,6 +80,11 @@ impl Surrogate {
     /// Predict every sample of the logs as a model of `context` runs: from the window ending
     /// at it, or from the trial's start ([`trial`]); Servo2 as logged; concatenated in order.
     pub fn predict_logs_in(&self, context: trial::Context, logs: &[TrialLog]) -> Vec<[f64; 2]> {
+        self.predict_logs_from(context, trial::Start::Warmup, logs)
+    }
+
+    /// [`Self::predict_logs_in`], a trial model's starting state set as `start` says.
+    pub fn predict_logs_from(&self, context: trial::Context, start: trial::Start, logs: &[TrialLog]) -> Vec<[f64; 2]> {
         match context {
             trial::Context::Window => self.predict_logs(logs),
             trial::Context::Trial => {
@@ -87,7 +92,8 @@ impl Surrogate {
                 logs.iter()
                     .flat_map(|l| {
                         let x: Vec<[f32; 3]> = l.samples.iter().map(|s| self.scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect();
-                        trial::predict_scaled(&lstm, &x).into_iter().map(|y| self.scaling.output_mm(y[0], y[1]))
+                        let y0 = l.samples.first().map_or([0.0; 2], |s| self.scaling.output(s.x_mm, s.y_mm));
+                        trial::predict_scaled_from(&lstm, &x, start, y0).into_iter().map(|y| self.scaling.output_mm(y[0], y[1]))
                     })
                     .collect()
             }

@@ -82,6 +82,74 @@ impl TrialRun {
     }
 }
 
+/// How a trial's unknown starting state is set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Start {
+    /// The warm-up: the first command held for [`WARMUP_STEPS`] from a zero state.
+    #[default]
+    Warmup,
+    /// A state estimated from the trial's first logged position: of several short histories
+    /// before the warm-up (the servos coming to the first command from either side), the one
+    /// whose first prediction lies nearest the first logged position.
+    Estimate,
+}
+
+impl std::str::FromStr for Start {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "warmup" => Ok(Start::Warmup),
+            "estimate" => Ok(Start::Estimate),
+            _ => Err(format!("unknown start '{s}' (expected warmup or estimate)")),
+        }
+    }
+}
+
+/// The histories [`Start::Estimate`] tries: offsets of the scaled (Servo1 and Servo2, Servo3)
+/// commands held for [`HISTORY_STEPS`] before the warm-up.
+const HISTORY_OFFSETS: [[f32; 2]; 9] = [[0.0, 0.0], [0.15, 0.0], [-0.15, 0.0], [0.0, 0.15], [0.0, -0.15], [0.15, 0.15], [-0.15, -0.15], [0.15, -0.15], [-0.15, 0.15]];
+const HISTORY_STEPS: usize = 20;
+
+impl TrialRun {
+    /// [`TrialRun::start`] after the history of [`HISTORY_OFFSETS`] whose first prediction
+    /// is nearest `first_y` (the first logged position, scaled).
+    pub fn start_estimated(lstm: &FastLstm, first: [f32; 3], first_y: [f32; 2]) -> (TrialRun, [f32; 2]) {
+        let mut best: Option<(f32, TrialRun, [f32; 2])> = None;
+        for off in HISTORY_OFFSETS {
+            let mut state = lstm.zero_state();
+            let before = [(first[0] + off[0]).clamp(0.0, 1.0), (first[1] + off[0]).clamp(0.0, 1.0), (first[2] + off[1]).clamp(0.0, 1.0)];
+            for _ in 0..HISTORY_STEPS {
+                lstm.step(before, &mut state);
+            }
+            for _ in 0..WARMUP_STEPS {
+                lstm.step(first, &mut state);
+            }
+            let y = lstm.step(first, &mut state);
+            let d = (y[0] - first_y[0]) * (y[0] - first_y[0]) + (y[1] - first_y[1]) * (y[1] - first_y[1]);
+            if best.as_ref().is_none_or(|b| d < b.0) {
+                best = Some((d, TrialRun { state }, y));
+            }
+        }
+        let (_, run, y) = best.expect("at least one history");
+        (run, y)
+    }
+}
+
+/// Predict every sample of a trial of scaled inputs from its start as `start` sets it
+/// (`first_y`, the first logged position scaled, for [`Start::Estimate`]).
+pub fn predict_scaled_from(lstm: &FastLstm, inputs: &[[f32; 3]], start: Start, first_y: [f32; 2]) -> Vec<[f32; 2]> {
+    let Some(first) = inputs.first() else { return Vec::new() };
+    let (mut run, y0) = match start {
+        Start::Warmup => TrialRun::start(lstm, *first),
+        Start::Estimate => TrialRun::start_estimated(lstm, *first, first_y),
+    };
+    let mut out = Vec::with_capacity(inputs.len());
+    out.push(y0);
+    out.extend(inputs[1..].iter().map(|x| run.step(lstm, *x)));
+    out
+}
+
 /// Predict every sample of a trial of scaled inputs from its start (warm-up included).
 pub fn predict_scaled(lstm: &FastLstm, inputs: &[[f32; 3]]) -> Vec<[f32; 2]> {
     let Some(first) = inputs.first() else { return Vec::new() };
