@@ -446,11 +446,20 @@ fn query_value<'a>(query: Option<&'a str>, key: &str) -> Option<&'a str> {
     query?.split('&').find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
 }
 
+/// Whether the request's `?token=` is the bridge's.
+fn token_in(uri: &axum::http::Uri, app: &App) -> bool {
+    query_value(uri.query(), "token").is_some_and(|t| same_token(t, &app.cfg.token))
+}
+
+fn unauthorised() -> Response {
+    (StatusCode::UNAUTHORIZED, "the token is missing or wrong\n").into_response()
+}
+
 /// `GET /sessions?token=T`: the recorded trial logs, newest first, as
 /// `{"files":[{"name":...,"bytes":...}]}` (the page's diagnosis reads them).
 async fn sessions(uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response {
-    if !query_value(uri.query(), "token").is_some_and(|t| same_token(t, &app.cfg.token)) {
-        return (StatusCode::UNAUTHORIZED, "the token is missing or wrong\n").into_response();
+    if !token_in(&uri, &app) {
+        return unauthorised();
     }
     let Some(dir) = &app.cfg.record else { return (StatusCode::NOT_FOUND, "this bridge records nothing (start it with --record DIR)\n").into_response() };
     let mut files: Vec<(String, u64)> = std::fs::read_dir(dir)
@@ -468,8 +477,8 @@ async fn sessions(uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response
 
 /// `GET /sessions/NAME?token=T`: one recorded trial log.
 async fn session_file(axum::extract::Path(name): axum::extract::Path<String>, uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response {
-    if !query_value(uri.query(), "token").is_some_and(|t| same_token(t, &app.cfg.token)) {
-        return (StatusCode::UNAUTHORIZED, "the token is missing or wrong\n").into_response();
+    if !token_in(&uri, &app) {
+        return unauthorised();
     }
     let ok_name = name.ends_with(".csv") && !name.contains(['/', '\\']) && !name.starts_with('.');
     match (&app.cfg.record, ok_name) {

@@ -161,35 +161,21 @@ impl Plant for TwinPlant {
 }
 
 /// A live rig as a plant, driven from outside: whoever talks to the rig (the page, over the
-/// bridge) sends [`RigPlant::sent`] and, once the rig has held it for a period, hands back the
-/// tracker's position with [`RigPlant::measured`] before the step that reads it
-/// ([`crate::runner::Runner::prepare`] gives the command ahead of that step).
+/// bridge) sends the command [`crate::runner::Runner::prepare`] gives ahead of the step and,
+/// once the rig has held it for a period, hands back the tracker's position
+/// ([`crate::runner::Runner::measured`], which sets [`RigPlant::latest_mm`]) before the step
+/// that reads it.
 #[derive(Clone, Debug, Default)]
 pub struct RigPlant {
     /// The tracker's latest position, mm.
     pub latest_mm: [f64; 2],
-    /// The last command the environment sent.
-    pub sent: Option<ServoCommand>,
-}
-
-impl RigPlant {
-    /// A rig whose tip the tracker last saw at `tip_mm`.
-    pub fn at(tip_mm: [f64; 2]) -> Self {
-        RigPlant { latest_mm: tip_mm, sent: None }
-    }
-    /// The tracker's position after the last command was held.
-    pub fn measured(&mut self, tip_mm: [f64; 2]) {
-        self.latest_mm = tip_mm;
-    }
 }
 
 impl Plant for RigPlant {
-    fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
-        self.sent = Some(cmd);
+    fn reset(&mut self, _cmd: ServoCommand) -> [f64; 2] {
         self.latest_mm
     }
-    fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
-        self.sent = Some(cmd);
+    fn step(&mut self, _cmd: ServoCommand) -> [f64; 2] {
         self.latest_mm
     }
     fn name(&self) -> &'static str {

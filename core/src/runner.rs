@@ -56,10 +56,6 @@ impl Models {
         Ok(self)
     }
 
-    /// A fresh stateful surrogate plant, if its model was given.
-    pub fn trial_plant(&self) -> Result<SurrogateTrialPlant, String> {
-        self.trial.clone().ok_or_else(|| "the stateful surrogate (models/lstm_trial.safetensors) is not loaded".to_string())
-    }
 
     /// A fresh surrogate plant (sharing the weights).
     pub fn surrogate_plant(&self) -> SurrogatePlant {
@@ -131,12 +127,13 @@ pub enum AnyPlant {
 }
 
 impl AnyPlant {
-    /// The plant `kind`: the surrogate `surrogate`, or a twin with `effects` seeded `seed`; the
-    /// rig runs only through the bridge ([`Runner::on_rig`]).
-    pub fn of(kind: PlantKind, effects: &Effects, seed: u64, surrogate: SurrogatePlant) -> Result<AnyPlant, String> {
+    /// The plant `kind`: the surrogate `surrogate`, the stateful surrogate `trial` (if there
+    /// is one), or a twin with `effects` seeded `seed`; the rig runs only through the bridge
+    /// ([`Runner::on_rig`]).
+    pub fn of(kind: PlantKind, effects: &Effects, seed: u64, surrogate: SurrogatePlant, trial: Option<SurrogateTrialPlant>) -> Result<AnyPlant, String> {
         match kind {
             PlantKind::Surrogate => Ok(AnyPlant::Surrogate(surrogate)),
-            PlantKind::SurrogateTrial => Err("the stateful surrogate's plant comes from Models::trial_plant".into()),
+            PlantKind::SurrogateTrial => trial.map(AnyPlant::SurrogateTrial).ok_or_else(|| "the stateful surrogate (models/lstm_trial.safetensors) is not loaded".into()),
             PlantKind::Twin => Ok(AnyPlant::Twin(TwinPlant { twin: Twin::new(RigParams::with_effects(effects), seed) })),
             PlantKind::Rig => Err("no bridge connected: the rig plant runs through the bridge".into()),
         }
@@ -307,10 +304,7 @@ impl Runner {
 
     /// The run of `setup` with this controller on this plant, reset and ready to step.
     pub fn new(setup: &Setup, agent: AgentKind, plant: PlantKind, models: &Models) -> Result<Runner, String> {
-        let any = match plant {
-            PlantKind::SurrogateTrial => AnyPlant::SurrogateTrial(models.trial_plant()?),
-            _ => AnyPlant::of(plant, &setup.effects, setup.seed, models.surrogate_plant())?,
-        };
+        let any = AnyPlant::of(plant, &setup.effects, setup.seed, models.surrogate_plant(), models.trial.clone())?;
         Runner::with_plant(setup, agent, plant, any, models)
     }
 
@@ -318,7 +312,7 @@ impl Runner {
     /// has been brought to the setup's start). Step it with [`Runner::prepare`], then
     /// [`Runner::measured`] and [`Runner::step`] once the rig has held the command.
     pub fn on_rig(setup: &Setup, models: &Models, tip_mm: [f64; 2]) -> Result<Runner, String> {
-        Runner::with_plant(setup, setup.agent, PlantKind::Rig, AnyPlant::Rig(RigPlant::at(tip_mm)), models)
+        Runner::with_plant(setup, setup.agent, PlantKind::Rig, AnyPlant::Rig(RigPlant { latest_mm: tip_mm }), models)
     }
 
     fn with_plant(setup: &Setup, agent: AgentKind, plant: PlantKind, any: AnyPlant, models: &Models) -> Result<Runner, String> {
@@ -447,7 +441,7 @@ impl Runner {
     /// twin and the surrogate).
     pub fn measured(&mut self, tip_mm: [f64; 2]) {
         if let AnyPlant::Rig(r) = &mut self.env.plant {
-            r.measured(tip_mm);
+            r.latest_mm = tip_mm;
         }
     }
 

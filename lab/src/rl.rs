@@ -357,14 +357,13 @@ fn load_surrogate(c: &EvalCommon) -> Result<Surrogate> {
 /// Run `f` on an environment over the chosen plant.
 fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn Evaluate) -> T) -> Result<T> {
     let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
-    if c.plant == "surrogate-trial" {
-        return Ok(f(&mut CatheterEnv::new(catheter_core::env::SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random)));
-    }
     let kind = match c.plant.parse::<PlantKind>() {
-        Ok(k @ (PlantKind::Surrogate | PlantKind::Twin)) => k,
+        Ok(k @ (PlantKind::Surrogate | PlantKind::SurrogateTrial | PlantKind::Twin)) => k,
         _ => bail!("unknown plant '{}' (expected surrogate, surrogate-trial or twin)", c.plant),
     };
-    let plant = AnyPlant::of(kind, &c.effects, c.seed, SurrogatePlant::new(s)).map_err(|e| anyhow!(e))?;
+    // `load_surrogate` has checked that a trial model goes with `surrogate-trial` only.
+    let trial = (kind == PlantKind::SurrogateTrial).then(|| SurrogateTrialPlant::new(s));
+    let plant = AnyPlant::of(kind, &c.effects, c.seed, SurrogatePlant::new(s), trial).map_err(|e| anyhow!(e))?;
     Ok(f(&mut CatheterEnv::new(plant, s, cfg, GoalMode::Random)))
 }
 

@@ -152,12 +152,7 @@ pub fn predict_scaled_from(lstm: &FastLstm, inputs: &[[f32; 3]], start: Start, f
 
 /// Predict every sample of a trial of scaled inputs from its start (warm-up included).
 pub fn predict_scaled(lstm: &FastLstm, inputs: &[[f32; 3]]) -> Vec<[f32; 2]> {
-    let Some(first) = inputs.first() else { return Vec::new() };
-    let (mut run, y0) = TrialRun::start(lstm, *first);
-    let mut out = Vec::with_capacity(inputs.len());
-    out.push(y0);
-    out.extend(inputs[1..].iter().map(|x| run.step(lstm, *x)));
-    out
+    predict_scaled_from(lstm, inputs, Start::Warmup, [0.0; 2])
 }
 
 /// Predict every sample of each trial of commands (deg), in mm; the results concatenated.
