@@ -116,6 +116,9 @@ pub struct Chain {
     pub q: [f64; LINKS],
     /// Rest angles r_i of the viscoelastic (Maxwell) arms, rad.
     pub r: [f64; LINKS],
+    /// The last sub-step's generalised force and joint step (see [`Chain::relax`]).
+    last_g: [f64; LINKS],
+    last_dq: [f64; LINKS],
 }
 
 /// Joint positions and the tip's pose for a given `q`.
@@ -164,8 +167,16 @@ impl Chain {
         out
     }
 
-    /// One explicit step of the overdamped stick-slip dynamics and of the creep arms,
-    /// `dr_i/dt = (q_i - r_i) / T_creep`.
+    /// One step of the overdamped stick-slip dynamics `c dq_i/dt = g_i` (beyond the plate's
+    /// friction) and of the creep arms, `dr_i/dt = (q_i - r_i) / T_creep`.
+    ///
+    /// The step is explicit while it is stable. An overdamped joint never overshoots, so a
+    /// force that changed sign since the last step says the step was too long for the local
+    /// stiffness `s_i = -dg_i/dq_i` (near the magnets at full extension the magnetic stiffness
+    /// exceeds the `2 c / dt` that explicit Euler tolerates, and the chain flipped between two
+    /// shapes every sub-step). Then the step is the linearly implicit one,
+    /// `dq_i = dt g_i / (c + dt s_i)`, with `s_i` the secant over the last step: stable at any
+    /// stiffness, and the same as explicit where the force keeps its sign.
     pub fn relax(&mut self, p: &CatheterParams, g: &[f64; LINKS], dt_s: f64) {
         let c = p.joint_stiffness() * p.relax_time_s;
         let a = dt_s / p.creep_time_s;
@@ -174,9 +185,19 @@ impl Chain {
             self.r[i] += a * (self.q[i] - self.r[i]);
             let f = p.friction_torque(i);
             let excess = g[i].abs() - f;
+            let mut dq = 0.0;
             if excess > 0.0 {
-                self.q[i] += dt_s / c * excess * g[i].signum();
+                let overshot = g[i] * self.last_g[i] < 0.0 && self.last_dq[i] != 0.0;
+                dq = if overshot {
+                    let stiffness = ((self.last_g[i] - g[i]) / self.last_dq[i]).max(0.0);
+                    dt_s * excess * g[i].signum() / (c + dt_s * stiffness)
+                } else {
+                    dt_s / c * excess * g[i].signum()
+                };
+                self.q[i] += dq;
             }
+            self.last_g[i] = g[i];
+            self.last_dq[i] = dq;
         }
     }
 }

@@ -375,6 +375,30 @@ impl Twin {
 mod tests {
     use super::*;
 
+    /// The chain is overdamped, so at rest it sits still from one 2 ms sub-step to the next. At
+    /// full extension (Servo3 88 deg, the tip nearest the magnets) with Servo1 between -85 and
+    /// -10 deg, explicit Euler once flipped it between two shapes 15 mm apart every sub-step,
+    /// and the tracker saw one or the other by its frame's phase.
+    #[test]
+    fn the_chain_at_rest_does_not_flip_between_sub_steps() {
+        let mut twin = Twin::nominal(5);
+        for s3 in [0.0, 44.0, 80.0, 86.0, 88.0] {
+            for k in 0..=52 {
+                let c = ServoCommand::new(-175.0 + 5.0 * k as f64, s3);
+                twin.reset(c);
+                for _ in 0..5 {
+                    twin.step(c);
+                }
+                let rem = twin.params.remanence(twin.session_time_s);
+                let a = twin.tip_mm();
+                twin.substep(rem);
+                let b = twin.tip_mm();
+                let d = (a[0] - b[0]).hypot(a[1] - b[1]);
+                assert!(d < 0.01, "at {c:?} the tip moved {d:.3} mm in one sub-step at rest");
+            }
+        }
+    }
+
     #[test]
     fn deterministic_from_seed() {
         let run = |seed| {
