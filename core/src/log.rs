@@ -36,6 +36,64 @@ impl Sample {
     }
 }
 
+/// The ranges a log's servo columns must lie in, deg: the paper's rig's by default, another
+/// rig's when its logs are trained on (`catheter train lstm --servo-ranges`). A trained model
+/// keeps them as its input scaling, so its logs are checked against the same ranges.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ServoRanges {
+    /// Lower ends, Servo1, Servo2, Servo3, deg.
+    pub min_deg: [f64; 3],
+    /// Upper ends, deg.
+    pub max_deg: [f64; 3],
+}
+
+impl ServoRanges {
+    /// The paper's rig (DESIGN.md): Servo1 [-175, 85], Servo2 [5, 265], Servo3 [0, 88] deg.
+    pub const RIG: ServoRanges = ServoRanges {
+        min_deg: [SERVO1_RANGE_DEG.0, SERVO2_RANGE_DEG.0, SERVO3_RANGE_DEG.0],
+        max_deg: [SERVO1_RANGE_DEG.1, SERVO2_RANGE_DEG.1, SERVO3_RANGE_DEG.1],
+    };
+
+    /// Whether these are the paper's rig's.
+    pub fn is_rig(&self) -> bool {
+        *self == ServoRanges::RIG
+    }
+
+    /// `LO:HI,LO:HI,LO:HI` (Servo1, Servo2, Servo3, deg), each `LO < HI`.
+    pub fn parse(s: &str) -> Result<ServoRanges, String> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        if parts.len() != 3 {
+            return Err(format!("'{s}': expected three ranges LO:HI,LO:HI,LO:HI (Servo1, Servo2, Servo3, deg), found {}", parts.len()));
+        }
+        let mut r = ServoRanges { min_deg: [0.0; 3], max_deg: [0.0; 3] };
+        for (i, p) in parts.iter().enumerate() {
+            let servo = i + 1;
+            let (lo, hi) = p.split_once(':').ok_or_else(|| format!("Servo{servo}'s range '{p}': expected LO:HI"))?;
+            let num = |v: &str| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| format!("Servo{servo}'s range '{p}': '{v}' is not a finite number"));
+            let (lo, hi) = (num(lo)?, num(hi)?);
+            if lo >= hi {
+                return Err(format!("Servo{servo}'s range '{p}': the lower end must be below the upper"));
+            }
+            r.min_deg[i] = lo;
+            r.max_deg[i] = hi;
+        }
+        Ok(r)
+    }
+}
+
+impl Default for ServoRanges {
+    fn default() -> Self {
+        ServoRanges::RIG
+    }
+}
+
+impl fmt::Display for ServoRanges {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let r = |i: usize| format!("{}:{}", self.min_deg[i], self.max_deg[i]);
+        write!(f, "{},{},{}", r(0), r(1), r(2))
+    }
+}
+
 /// One trial: its samples in time order.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TrialLog {
@@ -101,9 +159,14 @@ impl TrialLog {
         h.finish()
     }
 
-    /// Parse the CSV text of one trial. `file` names it in errors. A leading UTF-8
-    /// byte-order mark (as spreadsheet exports write) is skipped.
+    /// Parse the CSV text of one trial of the paper's rig. `file` names it in errors. A
+    /// leading UTF-8 byte-order mark (as spreadsheet exports write) is skipped.
     pub fn parse(file: &str, text: &str) -> Result<TrialLog, LogError> {
+        TrialLog::parse_in(file, text, &ServoRanges::RIG)
+    }
+
+    /// [`TrialLog::parse`] for a rig whose servos span `ranges`.
+    pub fn parse_in(file: &str, text: &str, ranges: &ServoRanges) -> Result<TrialLog, LogError> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let err = |line: usize, column: Option<usize>, message: String| LogError {
             file: file.to_string(),
@@ -171,10 +234,8 @@ impl TrialLog {
                     return Err(err(line_no, Some(1), msg));
                 }
             }
-            for (c, (val, (lo, hi))) in [(s.servo1_deg, SERVO1_RANGE_DEG), (s.servo2_deg, SERVO2_RANGE_DEG), (s.servo3_deg, SERVO3_RANGE_DEG)]
-                .into_iter()
-                .enumerate()
-            {
+            for (c, val) in [s.servo1_deg, s.servo2_deg, s.servo3_deg].into_iter().enumerate() {
+                let (lo, hi) = (ranges.min_deg[c], ranges.max_deg[c]);
                 if val < lo || val > hi {
                     return Err(err(line_no, Some(c + 2), format!("{val} deg is outside the servo's range [{lo}, {hi}]")));
                 }

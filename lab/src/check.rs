@@ -1,7 +1,7 @@
 //! `catheter check`: read every trial log in a folder, summarise, and report every error.
 
 use anyhow::{bail, Context, Result};
-use catheter_core::log::{Summary, TrialLog};
+use catheter_core::log::{ServoRanges, Summary, TrialLog};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -31,11 +31,16 @@ pub fn csv_files(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Read one trial log; the error names the file, line and column.
 pub fn read_log(path: &Path) -> std::result::Result<TrialLog, String> {
+    read_log_in(path, &ServoRanges::RIG)
+}
+
+/// [`read_log`] for a rig whose servos span `ranges`.
+pub fn read_log_in(path: &Path, ranges: &ServoRanges) -> std::result::Result<TrialLog, String> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
     let text = String::from_utf8(bytes)
         .map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))?;
-    TrialLog::parse(&name, &text).map_err(|e| e.to_string())
+    TrialLog::parse_in(&name, &text, ranges).map_err(|e| e.to_string())
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {

@@ -2,7 +2,7 @@
 //! cycle over `catheter_core::surrogate`.
 
 use anyhow::{anyhow, bail, Context, Result};
-use catheter_core::log::TrialLog;
+use catheter_core::log::{ServoRanges, TrialLog};
 use catheter_core::rig::effects::Effects;
 use catheter_core::surrogate::metrics::{Accuracy, ErrorSplit};
 use catheter_core::surrogate::train::{self, Engine, LossSteps, TrainConfig};
@@ -33,9 +33,10 @@ pub const DEFAULT_MODEL: &str = "models/lstm.safetensors";
 /// one file per trial, 10 Hz, as `catheter collect` or `bridge --record` writes them), at
 /// least 2 trials (more than 7 for a 15 % validation split to hold one). Each trial should
 /// start with the rig at rest at its first command, as the protocol does (the trial model
-/// starts every trial from there). Few, short trials (ten of 20 s), other ranges and a servo
-/// that never moves all train: the scaling is fitted to the data, a constant servo scales to
-/// zero.
+/// starts every trial from there). Few, short trials (ten of 20 s) and a servo that never moves
+/// train: the inputs are scaled over the servos' ranges, not over the data, so a held servo is
+/// a constant input. Another rig's servos: give their ranges with `--servo-ranges`; every
+/// logged angle is checked against them, and the model keeps them.
 #[derive(clap::Args)]
 pub struct TrainArgs {
     /// Folder of trial logs (e.g. from `catheter collect`).
@@ -81,29 +82,35 @@ pub struct TrainArgs {
     /// and schedule; fast is several times quicker (`catheter bench`).
     #[arg(long, default_value = "fast", value_name = "fast|burn")]
     engine: Engine,
+    /// The servo ranges of the rig the logs come from, `LO:HI,LO:HI,LO:HI` (Servo1, Servo2,
+    /// Servo3, deg); the inputs are scaled over them [default: the paper's rig,
+    /// -175:85,5:265,0:88].
+    #[arg(long, value_name = "RANGES", value_parser = ServoRanges::parse)]
+    servo_ranges: Option<ServoRanges>,
     /// Also write the training report (hyperparameters, history, wall time) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
 }
 
-/// Read every trial log of `dir`; the first malformed file is an error naming file, line and
-/// column (run `catheter check DIR` to see them all).
-pub fn load_logs(dir: &Path) -> Result<Vec<TrialLog>> {
-    Ok(load_named_logs(dir)?.1)
+/// The trial logs of `dir` and their files, in the same order; the first malformed file is an
+/// error naming file, line and column (run `catheter check DIR` to see them all).
+pub(crate) fn load_named_logs(dir: &Path) -> Result<(Vec<PathBuf>, Vec<TrialLog>)> {
+    load_named_logs_in(dir, &ServoRanges::RIG)
 }
 
-/// The trial logs of `dir` and their files, in the same order.
-pub(crate) fn load_named_logs(dir: &Path) -> Result<(Vec<PathBuf>, Vec<TrialLog>)> {
+/// [`load_named_logs`] for a rig whose servos span `ranges`.
+pub(crate) fn load_named_logs_in(dir: &Path, ranges: &ServoRanges) -> Result<(Vec<PathBuf>, Vec<TrialLog>)> {
     let files = crate::check::csv_files(dir)?;
     if files.is_empty() {
         bail!("{} holds no .csv trial logs", dir.display());
     }
-    let logs = files.iter().map(|f| crate::check::read_log(f).map_err(|e| anyhow!(e))).collect::<Result<_>>()?;
+    let logs = files.iter().map(|f| crate::check::read_log_in(f, ranges).map_err(|e| anyhow!(e))).collect::<Result<_>>()?;
     Ok((files, logs))
 }
 
 pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
-    let logs = load_logs(&a.data)?;
+    let servo_ranges = a.servo_ranges.unwrap_or(ServoRanges::RIG);
+    let logs = load_named_logs_in(&a.data, &servo_ranges)?.1;
     let samples: usize = logs.iter().map(|l| l.samples.len()).sum();
     let base = match a.context {
         ModelContext::Window => TrainConfig::default(),
@@ -121,6 +128,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         loss: a.loss,
         engine: a.engine,
         chunk: a.chunk,
+        servo_ranges,
         ..base
     };
     let dropout = a.dropout.unwrap_or(if a.context == ModelContext::Trial { 0.0 } else { NetConfig::default().dropout });
@@ -266,7 +274,8 @@ fn write_residuals(path: &Path, files: &[PathBuf], logs: &[TrialLog], pred: &[[f
 
 pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let (model, context) = load_model_in(&a.model)?;
-    let (files, logs) = load_named_logs(&a.data)?;
+    // Logged angles are checked against the ranges of the rig the model was trained for.
+    let (files, logs) = load_named_logs_in(&a.data, &model.scaling.servo_ranges())?;
     let (pred, real) = predict_logs_in(&model, context, a.trial_start, &logs);
     let acc = Accuracy::of(&pred, &real);
     // The first second of each trial apart (a trial model's state is still settling there).

@@ -2,8 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::log::TrialLog;
-use crate::rig::{ServoCommand, SERVO1_RANGE_DEG, SERVO2_RANGE_DEG, SERVO3_RANGE_DEG};
+use crate::log::{ServoRanges, TrialLog};
+use crate::rig::ServoCommand;
 
 /// The ranges the network's inputs and outputs are scaled from. Saved with the weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -19,9 +19,15 @@ pub struct Scaling {
 }
 
 impl Scaling {
-    /// Inputs scaled over the servos' full ranges (so every command the env can send is in
-    /// [0, 1]); outputs over the positions seen in `logs`.
+    /// Inputs scaled over the paper's rig's full servo ranges (so every command the env can
+    /// send is in [0, 1]); outputs over the positions seen in `logs`.
     pub fn fit(logs: &[TrialLog]) -> Scaling {
+        Scaling::fit_in(logs, &ServoRanges::RIG)
+    }
+
+    /// [`Scaling::fit`] for a rig whose servos span `ranges`: a servo that never moves scales
+    /// to a constant, as it should, instead of dividing by its zero spread.
+    pub fn fit_in(logs: &[TrialLog], ranges: &ServoRanges) -> Scaling {
         let mut lo = [f64::INFINITY; 2];
         let mut hi = [f64::NEG_INFINITY; 2];
         for s in logs.iter().flat_map(|l| &l.samples) {
@@ -29,8 +35,8 @@ impl Scaling {
             hi = [hi[0].max(s.x_mm), hi[1].max(s.y_mm)];
         }
         Scaling {
-            input_min_deg: [SERVO1_RANGE_DEG.0, SERVO2_RANGE_DEG.0, SERVO3_RANGE_DEG.0],
-            input_max_deg: [SERVO1_RANGE_DEG.1, SERVO2_RANGE_DEG.1, SERVO3_RANGE_DEG.1],
+            input_min_deg: ranges.min_deg,
+            input_max_deg: ranges.max_deg,
             output_min_mm: lo,
             output_max_mm: hi,
         }
@@ -44,6 +50,11 @@ impl Scaling {
     /// Logged servo values (deg) scaled to [0, 1].
     pub fn input_raw(&self, deg: [f64; 3]) -> [f32; 3] {
         core::array::from_fn(|i| ((deg[i] - self.input_min_deg[i]) / (self.input_max_deg[i] - self.input_min_deg[i])) as f32)
+    }
+
+    /// The servo ranges the inputs are scaled over (the rig the model was trained for).
+    pub fn servo_ranges(&self) -> ServoRanges {
+        ServoRanges { min_deg: self.input_min_deg, max_deg: self.input_max_deg }
     }
 
     /// A position (mm) scaled to [0, 1].

@@ -16,7 +16,7 @@ use crate::linalg::Adam;
 use super::trial::{self, Context};
 use super::windows::WindowSet;
 use super::{Scaling, Surrogate, WINDOW};
-use crate::log::TrialLog;
+use crate::log::{ServoRanges, TrialLog};
 use crate::rng::Rng;
 
 /// Which steps of each window the loss (training and validation) is taken over.
@@ -109,6 +109,10 @@ pub struct TrainConfig {
     /// (the state carries across chunks; the gradient stops at a chunk's start).
     #[serde(default = "default_chunk")]
     pub chunk: usize,
+    /// The servo ranges the inputs are scaled over: the paper's rig's unless the logs come
+    /// from another rig (written to files only when they differ).
+    #[serde(default, skip_serializing_if = "ServoRanges::is_rig")]
+    pub servo_ranges: ServoRanges,
 }
 
 fn default_chunk() -> usize {
@@ -132,6 +136,7 @@ impl Default for TrainConfig {
             engine: Engine::Fast,
             context: Context::Window,
             chunk: default_chunk(),
+            servo_ranges: ServoRanges::RIG,
         }
     }
 }
@@ -397,7 +402,7 @@ fn make_step<'a>(
 /// `batches` batches of `cfg.batch` windows of `logs` (for `catheter bench`; no validation).
 pub fn batch_ms(logs: &[TrialLog], net_cfg: &NetConfig, cfg: &TrainConfig, device: &Device, batches: usize) -> f64 {
     device.seed(cfg.seed);
-    let scaling = Scaling::fit(logs);
+    let scaling = Scaling::fit_in(logs, &cfg.servo_ranges);
     let ws = WindowSet::build(&logs.iter().collect::<Vec<_>>(), &scaling);
     let mut step = make_step(net_cfg, cfg, &ws, &ws, device, None);
     let order: Vec<usize> = (0..ws.len()).collect();
@@ -450,7 +455,7 @@ fn train_from(
         return Err(format!("need at least 2 trials to split by trial, got {}", logs.len()));
     }
     device.seed(cfg.seed);
-    let scaling = init.map(|m| m.scaling.clone()).unwrap_or_else(|| Scaling::fit(logs));
+    let scaling = init.map(|m| m.scaling.clone()).unwrap_or_else(|| Scaling::fit_in(logs, &cfg.servo_ranges));
     let (tr, va) = split_trials(logs.len(), cfg.val_fraction, cfg.seed);
     let train_ws = WindowSet::build(&tr.iter().map(|&i| &logs[i]).collect::<Vec<_>>(), &scaling);
     let val_ws = WindowSet::build(&va.iter().map(|&i| &logs[i]).collect::<Vec<_>>(), &scaling);
@@ -578,7 +583,7 @@ pub fn train_trials(logs: &[TrialLog], net_cfg: &NetConfig, cfg: &TrainConfig, d
         return Err("the chunk must be at least one step".into());
     }
     device.seed(cfg.seed);
-    let scaling = Scaling::fit(logs);
+    let scaling = Scaling::fit_in(logs, &cfg.servo_ranges);
     let (tr, va) = split_trials(logs.len(), cfg.val_fraction, cfg.seed);
     let pick = |idx: &[usize]| idx.iter().map(|&i| &logs[i]).collect::<Vec<_>>();
     let (train, val) = (Sequences::build(&pick(&tr), &scaling), Sequences::build(&pick(&va), &scaling));
