@@ -128,3 +128,79 @@ fn a_tiny_trial_context_run_learns_and_repeats() {
     stepped.extend(cmds[1..].iter().map(|c| plant.step(*c)));
     assert_eq!(stepped, model.predict_in(Context::Trial, &cmds));
 }
+
+/// Another lab's rig, as the issue describes its data: ten trials of 20 s or less, one
+/// actuator moving slowly (Servo1), the others held, and servo angles on other ranges. The
+/// logs come from the twin with Servo1 re-zeroed (+175 deg) and Servo2 held at 90 deg, so the
+/// paper's rig's ranges refuse them; declared ranges read them, the stateful model trains on
+/// them, keeps the ranges, and predicts held-out trials of the same kind better than a lookup
+/// table that knows the direction of motion (the bar the issue sets the window model against).
+#[test]
+fn a_stateful_model_trains_on_few_short_one_actuator_trials_of_another_rig() {
+    use catheter_core::log::ServoRanges;
+    use catheter_core::protocol::TrialSpec;
+    use catheter_core::rig::ServoCommand;
+    use catheter_core::surrogate::train::train_trials;
+    use catheter_core::surrogate::trial::Context;
+    let other = ServoRanges::parse("0:260,0:180,0:120").unwrap();
+    let trials = |n: usize, seed: u64| -> Vec<TrialLog> {
+        let mut twin = Twin::nominal(seed);
+        (0..n)
+            .map(|i| {
+                let (f_hz, amp_deg, phase) = (0.05 + 0.015 * i as f64, 60.0 + 4.0 * i as f64, 0.7 * (seed + i as u64) as f64);
+                let steps = 120 + 8 * i;
+                let commands = (0..steps).map(|k| ServoCommand::new(-45.0 + amp_deg * (2.0 * std::f64::consts::PI * f_hz * k as f64 * 0.1 + phase).sin(), 40.0)).collect();
+                let log = twin.run_trial(&TrialSpec { name: format!("slow-{i}"), commands });
+                let original = log.to_csv();
+                let csv = original.lines().enumerate().map(|(k, l)| {
+                    if k == 0 {
+                        return l.to_string();
+                    }
+                    let f: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+                    format!("{},{},90,{},{},{}", f[0], f[1] + 175.0, f[3], f[4], f[5])
+                });
+                let text = csv.collect::<Vec<_>>().join("\n") + "\n";
+                let err = TrialLog::parse("other.csv", &text).unwrap_err().to_string();
+                assert!(err.contains("column 2 (Servo1)") && err.contains("outside the servo's range"), "{err}");
+                TrialLog::parse_in("other.csv", &text, &other).unwrap()
+            })
+            .collect()
+    };
+    let (data, held_out) = (trials(10, 1), trials(3, 9));
+    let samples: usize = data.iter().map(|l| l.samples.len()).sum();
+    assert!((1500..=1800).contains(&samples), "{samples} samples");
+    let net = NetConfig { hidden: 16, seed: 4, dropout: 0.0, ..NetConfig::default() };
+    let cfg = TrainConfig { max_epochs: 200, seed: 4, servo_ranges: other, ..TrainConfig::trial() };
+    let (model, report) = train_trials(&data, &net, &cfg, &cpu_device().autodiff(), |_| {}).unwrap();
+    assert_eq!(model.scaling.servo_ranges(), other);
+    assert!(report.history.iter().all(|e| e.train_loss.is_finite() && e.val_loss.is_finite()));
+    let pred = model.predict_logs_in(Context::Trial, &held_out);
+    let real: Vec<[f64; 2]> = held_out.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+    let n = real.len() as f64;
+    let mean = [real.iter().map(|p| p[0]).sum::<f64>() / n, real.iter().map(|p| p[1]).sum::<f64>() / n];
+    let (acc, base) = (Accuracy::of(&pred, &real), Accuracy::of(&vec![mean; real.len()], &real));
+    // The lookup table that knows the direction of motion: the mean position of the training
+    // samples in each 5 deg bin of Servo1 and each direction it last moved in.
+    let key = |log: &TrialLog| -> Vec<(i64, bool)> {
+        let mut up = true;
+        log.samples.iter().enumerate().map(|(k, s)| {
+            if k > 0 && s.servo1_deg != log.samples[k - 1].servo1_deg {
+                up = s.servo1_deg > log.samples[k - 1].servo1_deg;
+            }
+            ((s.servo1_deg / 5.0).floor() as i64, up)
+        }).collect()
+    };
+    let mut table: std::collections::BTreeMap<(i64, bool), ([f64; 2], f64)> = Default::default();
+    for log in &data {
+        for (k, s) in key(log).into_iter().zip(&log.samples) {
+            let e = table.entry(k).or_insert(([0.0; 2], 0.0));
+            e.0[0] += s.x_mm;
+            e.0[1] += s.y_mm;
+            e.1 += 1.0;
+        }
+    }
+    let lookup: Vec<[f64; 2]> = held_out.iter().flat_map(|l| key(l)).map(|k| table.get(&k).map_or(mean, |(sum, n)| [sum[0] / n, sum[1] / n])).collect();
+    let table_acc = Accuracy::of(&lookup, &real);
+    eprintln!("other rig: model {:.3} mm, lookup {:.3} mm, mean {:.3} mm", acc.rmse_mm.overall, table_acc.rmse_mm.overall, base.rmse_mm.overall);
+    assert!(acc.rmse_mm.overall < 0.8 * table_acc.rmse_mm.overall, "model {:.2} mm vs lookup table {:.2} mm", acc.rmse_mm.overall, table_acc.rmse_mm.overall);
+}

@@ -13,6 +13,11 @@ pub struct Args {
     /// Folder of trial logs (CSV: timestamp,Servo1,Servo2,Servo3,X,Y).
     #[arg(value_name = "DIR")]
     dir: PathBuf,
+    /// The servo ranges of the rig the logs come from, `LO:HI,LO:HI,LO:HI` (Servo1, Servo2,
+    /// Servo3, deg), as `catheter train lstm --servo-ranges` takes them [default: the paper's
+    /// rig, -175:85,5:265,0:88].
+    #[arg(long, value_name = "RANGES", value_parser = ServoRanges::parse)]
+    servo_ranges: Option<ServoRanges>,
     /// Also write the summary and errors as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -29,12 +34,8 @@ pub fn csv_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// Read one trial log; the error names the file, line and column.
-pub fn read_log(path: &Path) -> std::result::Result<TrialLog, String> {
-    read_log_in(path, &ServoRanges::RIG)
-}
-
-/// [`read_log`] for a rig whose servos span `ranges`.
+/// Read one trial log of a rig whose servos span `ranges`; the error names the file, line and
+/// column.
 pub fn read_log_in(path: &Path, ranges: &ServoRanges) -> std::result::Result<TrialLog, String> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
@@ -50,8 +51,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let mut logs = Vec::new();
     let mut errors = Vec::new();
+    let ranges = a.servo_ranges.unwrap_or(ServoRanges::RIG);
     for f in &files {
-        match read_log(f) {
+        match read_log_in(f, &ranges) {
             Ok(l) => logs.push(l),
             Err(e) => errors.push(e),
         }

@@ -302,3 +302,52 @@ fn diagnose_names_a_latency_writes_json_and_report_and_refuses_bad_logs() {
     assert!(!o.status.success() && err.contains("wide.csv:1: expected 6 columns (timestamp,Servo1,Servo2,Servo3,X,Y), found 7"), "{err}");
     assert!(!String::from_utf8_lossy(&o.stdout).contains("verdict"));
 }
+
+/// Logs of another rig: angles outside the paper's rig's ranges are refused by name, and train
+/// with their ranges; validate checks its data against the ranges the model keeps.
+#[test]
+fn another_rigs_servo_ranges_train_and_validate() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    for (name, seed) in [("train", "5"), ("test", "6")] {
+        let o = catheter().args(["collect", "--protocol", "test", "--trials", "3", "--seed", seed, "--out"]).arg(p(name)).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        // Re-zero Servo1 (+175 deg) and hold Servo2 at 90 deg, as on a rig wired another way.
+        for f in std::fs::read_dir(p(name)).unwrap().map(|e| e.unwrap().path()).filter(|f| f.extension().is_some_and(|e| e == "csv")) {
+            let text = std::fs::read_to_string(&f).unwrap();
+            let rows: Vec<String> = text.lines().enumerate().map(|(k, l)| {
+                if k == 0 {
+                    return l.to_string();
+                }
+                let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+                format!("{},{},90,{},{},{}", v[0], v[1] + 175.0, v[3], v[4], v[5])
+            }).collect();
+            std::fs::write(&f, rows.join("\n") + "\n").unwrap();
+        }
+    }
+    let train = |ranges: Option<&str>, out: &str| {
+        let mut c = catheter();
+        c.args(["train", "lstm", "--context", "trial", "--epochs", "2", "--hidden", "8", "--data"]).arg(p("train")).arg("--out").arg(p(out));
+        if let Some(r) = ranges {
+            c.args(["--servo-ranges", r]);
+        }
+        c.output().unwrap()
+    };
+    let o = catheter().arg("check").arg(p("train")).args(["--servo-ranges", "0:260,0:180,0:88"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let o = train(None, "rig.safetensors");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains(":2: column 2 (Servo1)") && err.contains("outside the servo's range [-175, 85]"), "{err}");
+    let o = train(Some("0:260,0:180,0:88"), "other.safetensors");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = catheter().args(["validate", "lstm", "--model"]).arg(p("other.safetensors")).arg("--data").arg(p("test")).output().unwrap();
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("Table I"), "{}", String::from_utf8_lossy(&o.stderr));
+    // The shipped model was trained for the paper's rig: it refuses these logs by name.
+    let o = catheter().args(["validate", "lstm", "--model", concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm_trial.safetensors"), "--data"]).arg(p("test")).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("column 2 (Servo1)"), "{}", String::from_utf8_lossy(&o.stderr));
+    for (bad, says) in [("0:260,0:180", "expected three ranges"), ("0:260,180:0,0:88", "Servo2's range '180:0': the lower end must be below the upper"), ("0:x,0:180,0:88", "'x' is not a finite number")] {
+        let o = train(Some(bad), "bad.safetensors");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(says), "{bad}: {err}");
+    }
+}
