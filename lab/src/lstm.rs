@@ -24,7 +24,7 @@ pub const DEFAULT_MODEL: &str = "models/lstm.safetensors";
 ///   stopping (patience 30, at most 300 epochs).
 /// - `--context trial`: the state carried over a whole trial from its start, trained by
 ///   truncated back-propagation through time over chunks of `--chunk` steps. Defaults: batch
-///   8 trials, chunks of 50 steps, lr 2e-3, no dropout, patience 40, at most 400 epochs.
+///   4 trials, chunks of 25 steps, lr 2e-3, no dropout, patience 40, at most 400 epochs.
 ///
 /// Both keep the best weights on the validation loss of whole trials held out (15 %), never
 /// windows of a training trial. The same data and seed give the same weights.
@@ -48,16 +48,17 @@ pub struct TrainArgs {
     /// What the model remembers: `window` (the paper's 10 steps) or `trial` (the whole trial).
     #[arg(long, default_value = "window", value_name = "window|trial")]
     context: ModelContext,
-    /// With `--context trial`: steps per chunk of truncated back-propagation through time.
-    #[arg(long, default_value_t = 50)]
-    chunk: usize,
+    /// With `--context trial`: steps per chunk of truncated back-propagation through time
+    /// [default: 25].
+    #[arg(long)]
+    chunk: Option<usize>,
     /// Most epochs [default: 300, or 400 with --context trial].
     #[arg(long)]
     epochs: Option<usize>,
     /// Seed of the split, initial weights, batch order and dropout.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Windows per batch, or trials with --context trial [default: 128, or 8].
+    /// Windows per batch, or trials with --context trial [default: 128, or 4].
     #[arg(long)]
     batch: Option<usize>,
     /// Initial learning rate [default: 1e-3, or 2e-3 with --context trial].
@@ -127,7 +128,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         seed: a.seed,
         loss: a.loss,
         engine: a.engine,
-        chunk: a.chunk,
+        chunk: a.chunk.unwrap_or(base.chunk),
         servo_ranges,
         ..base
     };
