@@ -220,7 +220,8 @@ pub fn load_model_in(path: &Path) -> Result<(Surrogate, ModelContext)> {
 /// from the last 10 commands ending at it (zero padded at a trial's start), as the paper's
 /// environment runs it; a trial model sample by sample from the trial's start, and its first
 /// second (where its state is still settling) is also reported apart. The hysteresis test runs
-/// the paper's three approaches to (-45, 135, 40) deg on the twin and on the model. Give it
+/// the paper's three approaches to (-45, 135, 40) deg on the model and on ten runs of the twin
+/// (scored against their mean: tracker noise and frame phase are not the model's to predict). Give it
 /// logs the model was not trained on (e.g. `catheter collect --protocol test --seed 2`).
 #[derive(clap::Args)]
 pub struct ValidateArgs {
@@ -233,7 +234,7 @@ pub struct ValidateArgs {
     /// The twin's effects for the hysteresis test (as `catheter collect --effects`).
     #[arg(long, default_value = "nominal", value_parser = Effects::parse)]
     effects: Effects,
-    /// Seed of the twin in the hysteresis test.
+    /// Seed of the first of the hysteresis test's twins (the next runs take the next seeds).
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Also write the figures as JSON.
@@ -319,12 +320,17 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         }
     }
     println!();
-    println!("Hysteresis test: (-45, 135, 40) deg by three paths, twin ({}) vs model", a.effects);
-    println!("  path              real X   real Y   pred X   pred Y   error [mm]");
+    println!(
+        "Hysteresis test: (-45, 135, 40) deg by three paths, twin ({}, mean of {} runs from seed {}) vs model",
+        a.effects,
+        catheter_core::surrogate::HYSTERESIS_RUNS,
+        a.seed
+    );
+    println!("  path              real X   real Y  (runs within)  pred X   pred Y   error [mm]");
     for h in &hyst {
         println!(
-            "  {:<16} {:7.2}  {:7.2}  {:7.2}  {:7.2}   {:7.3}",
-            h.path, h.real_mm[0], h.real_mm[1], h.pred_mm[0], h.pred_mm[1], h.error_mm
+            "  {:<16} {:7.2}  {:7.2}   ({:5.3} mm)    {:7.2}  {:7.2}   {:7.3}",
+            h.path, h.real_mm[0], h.real_mm[1], h.real_spread_mm, h.pred_mm[0], h.pred_mm[1], h.error_mm
         );
     }
     if let Some(p) = &a.json {

@@ -126,8 +126,10 @@ impl ErrorSplit {
 pub struct HysteresisRow {
     /// Path name (forward sweep, reverse sweep, sinusoid).
     pub path: String,
-    /// The twin's end point, mm.
+    /// The twin's end point, mm: the mean over [`super::HYSTERESIS_RUNS`] runs.
     pub real_mm: [f64; 2],
+    /// The largest distance of one run's end point from that mean, mm.
+    pub real_spread_mm: f64,
     /// The model's end point, mm.
     pub pred_mm: [f64; 2],
     /// Euclidean distance between them, mm.

@@ -178,9 +178,15 @@ impl Surrogate {
     }
 }
 
+/// Runs of the twin the hysteresis test averages: one reading differs from the next by the
+/// tracker's noise and the frame's phase (0.05-0.1 mm at the end of a sweep), which no model
+/// predicts, so the model is scored against the mean, as a lab repeats a measurement.
+pub const HYSTERESIS_RUNS: u64 = 10;
+
 /// The paper's hysteresis test: the three approaches to (-45, 135, 40) deg
-/// ([`crate::protocol::hysteresis_test_paths`]) run on a fresh twin with `effects` and `seed`,
-/// and predicted by `model` (windowed); the end points and their distance.
+/// ([`crate::protocol::hysteresis_test_paths`]) run on [`HYSTERESIS_RUNS`] fresh twins with
+/// `effects` and seeds `seed`, `seed + 1`, ..., and predicted by `model` (windowed); the mean
+/// end point, its spread over the runs, and the model's distance from it.
 pub fn hysteresis_test(model: &Surrogate, effects: &crate::rig::effects::Effects, seed: u64) -> Vec<HysteresisRow> {
     hysteresis_test_in(model, trial::Context::Window, effects, seed)
 }
@@ -191,11 +197,18 @@ pub fn hysteresis_test_in(model: &Surrogate, context: trial::Context, effects: &
     crate::protocol::hysteresis_test_paths()
         .iter()
         .map(|spec| {
-            let log = Twin::new(RigParams::with_effects(effects), seed).run_trial(spec);
-            let last = log.samples.last().expect("paths are not empty");
+            let ends: Vec<[f64; 2]> = (0..HYSTERESIS_RUNS)
+                .map(|k| {
+                    let log = Twin::new(RigParams::with_effects(effects), seed.wrapping_add(k)).run_trial(spec);
+                    let last = log.samples.last().expect("paths are not empty");
+                    [last.x_mm, last.y_mm]
+                })
+                .collect();
+            let n = ends.len() as f64;
+            let real = [ends.iter().map(|e| e[0]).sum::<f64>() / n, ends.iter().map(|e| e[1]).sum::<f64>() / n];
+            let spread = ends.iter().map(|e| libm::hypot(e[0] - real[0], e[1] - real[1])).fold(0.0, f64::max);
             let pred = *model.predict_in(context, &spec.commands).last().expect("one per command");
-            let real = [last.x_mm, last.y_mm];
-            HysteresisRow { path: spec.name.clone(), real_mm: real, pred_mm: pred, error_mm: libm::hypot(pred[0] - real[0], pred[1] - real[1]) }
+            HysteresisRow { path: spec.name.clone(), real_mm: real, real_spread_mm: spread, pred_mm: pred, error_mm: libm::hypot(pred[0] - real[0], pred[1] - real[1]) }
         })
         .collect()
 }
