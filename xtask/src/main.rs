@@ -28,7 +28,7 @@ fn main() -> ExitCode {
         Some("demo") => demo(),
         Some("train-all") => train_all(args.get(1).map(String::as_str)),
         _ => {
-            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  train-all [lstm|lstm-trial|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
+            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  train-all [lstm|lstm-validate|lstm-trial|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
                  (eval: rerun only the policies' evaluation)");
             return ExitCode::from(2);
         }

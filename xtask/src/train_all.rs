@@ -9,12 +9,13 @@
 //! `catheter eval regulation` and `catheter eval path` (both paths) for baseline, DQN and TD3 on
 //! the surrogate and on the twin, with and without the training noise.
 //! The stateful LSTM (`lstm-trial`): `catheter train lstm --context trial` on the same train
-//! set, validated on three test sets (seeds 2, 7 and 4242).
+//! set, validated on five test sets (seeds 2, 7, 4242, 99 and 1234).
 //! `cargo xtask train-all transfer`: TD3 trained (as the shipped one) on the stateful
 //! surrogate, and both TD3s evaluated on both surrogates and on the twin (the README's
 //! transfer table, in the manifest's `transfer`).
 //! `cargo xtask train-all lstm`, `lstm-trial` or `policies` remakes one part;
-//! `cargo xtask train-all eval` reruns only the policies' evaluation.
+//! `cargo xtask train-all eval` reruns only the policies' evaluation, `lstm-validate` only the
+//! window model's validation (on the same five test sets).
 
 use super::{cargo, run, Result};
 
@@ -41,13 +42,14 @@ const TD3_ARGS: &[&str] = &["--anchor-goal"];
 
 pub fn train_all(part: Option<&str>) -> Result<bool> {
     match part {
-        None => Ok(train_lstm()? && train_lstm_trial()? && train_policies()?),
+        None => Ok(train_lstm()? && validate_lstm()? && train_lstm_trial()? && train_policies()?),
         Some("lstm") => train_lstm(),
         Some("lstm-trial") => train_lstm_trial(),
+        Some("lstm-validate") => validate_lstm(),
         Some("policies") => train_policies(),
         Some("eval") => evaluate_policies(),
         Some("transfer") => transfer(),
-        Some(p) => Err(format!("unknown part '{p}' (expected lstm, lstm-trial, policies, eval or transfer)")),
+        Some(p) => Err(format!("unknown part '{p}' (expected lstm, lstm-validate, lstm-trial, policies, eval or transfer)")),
     }
 }
 
@@ -194,9 +196,44 @@ fn train_lstm() -> Result<bool> {
     Ok(true)
 }
 
-/// The stateful model's seed, and the test sets it is validated on (the bar holds on any seed).
+/// The stateful model's seed, and the test sets it is validated on (the bar holds on any
+/// seed): 2, 7 and 4242 were looked at while its defaults were chosen; 99 and 1234 were not.
 const LSTM_TRIAL_SEED: u64 = 1;
-const TRIAL_TEST_SEEDS: [u64; 3] = [2, 7, 4242];
+const TRIAL_TEST_SEEDS: [u64; 5] = [2, 7, 4242, 99, 1234];
+
+/// Validate `model` on a test set of each of [`TRIAL_TEST_SEEDS`]; the commands are added to
+/// `commands`, the figures returned by `seed_N`.
+fn validate_on_seeds(model: &str, tag: &str, commands: &mut Vec<String>) -> Result<serde_json::Map<String, serde_json::Value>> {
+    let mut validation = serde_json::Map::new();
+    for seed in TRIAL_TEST_SEEDS {
+        let dir = format!("{WORK}/test-seed{seed}");
+        let json = format!("{WORK}/{tag}-validate-seed{seed}.json");
+        catheter(&["collect", "--out", &dir, "--protocol", "test", "--seed", &seed.to_string(), "--force"])?;
+        catheter(&["validate", "lstm", "--model", model, "--data", &dir, "--json", &json])?;
+        commands.push(format!("catheter collect --out {dir} --protocol test --seed {seed}"));
+        commands.push(format!("catheter validate lstm --model {model} --data {dir}"));
+        validation.insert(format!("seed_{seed}"), read_json(&json)?);
+    }
+    Ok(validation)
+}
+
+/// Validate the shipped window model again (the manifest's `lstm.validation`, seed 2, and
+/// `lstm.validation_seeds` on every test set the stateful model meets) without retraining it.
+fn validate_lstm() -> Result<bool> {
+    let model = "models/lstm.safetensors";
+    let test_dir = format!("{WORK}/test");
+    let val_json = format!("{WORK}/lstm-validate.json");
+    catheter(&["collect", "--out", &test_dir, "--protocol", "test", "--seed", &TEST_SEED.to_string(), "--force"])?;
+    catheter(&["validate", "lstm", "--model", model, "--data", &test_dir, "--json", &val_json])?;
+    let mut commands = Vec::new();
+    let seeds = validate_on_seeds(model, "lstm", &mut commands)?;
+    let mut manifest = load_manifest()?;
+    manifest["lstm"]["validation"] = read_json(&val_json)?;
+    manifest["lstm"]["validation_seeds"] = serde_json::json!({"made_by": "cargo xtask train-all lstm-validate", "commands": commands, "sets": seeds});
+    save_manifest(&manifest)?;
+    println!("xtask: validated {model} again into models/manifest.json");
+    Ok(true)
+}
 
 fn train_lstm_trial() -> Result<bool> {
     let train_dir = format!("{WORK}/train");
@@ -209,16 +246,7 @@ fn train_lstm_trial() -> Result<bool> {
         format!("catheter collect --out {train_dir} --protocol train --seed {s1}"),
         format!("catheter train lstm --context trial --data {train_dir} --out {model} --seed {s3}"),
     ];
-    let mut validation = serde_json::Map::new();
-    for seed in TRIAL_TEST_SEEDS {
-        let dir = format!("{WORK}/test-seed{seed}");
-        let json = format!("{WORK}/lstm-trial-validate-seed{seed}.json");
-        catheter(&["collect", "--out", &dir, "--protocol", "test", "--seed", &seed.to_string(), "--force"])?;
-        catheter(&["validate", "lstm", "--model", model, "--data", &dir, "--json", &json])?;
-        commands.push(format!("catheter collect --out {dir} --protocol test --seed {seed}"));
-        commands.push(format!("catheter validate lstm --model {model} --data {dir}"));
-        validation.insert(format!("seed_{seed}"), read_json(&json)?);
-    }
+    let validation = validate_on_seeds(model, "lstm-trial", &mut commands)?;
     let tr = read_json(&train_json)?;
     let entry = serde_json::json!({
         "file": model,
