@@ -99,13 +99,37 @@ pub fn generate(set: ProtocolSet, trials: usize, seed: u64) -> Vec<TrialSpec> {
 /// The twin a data set is collected on: one session for the whole set, seeded from the set's
 /// seed, so `catheter collect` and the tests produce the same logs.
 pub fn collection_twin(set: ProtocolSet, seed: u64, effects: &crate::rig::effects::Effects) -> crate::rig::Twin {
-    crate::rig::Twin::new(crate::rig::RigParams::with_effects(effects), seed ^ set.salt())
+    repeat_twin(set, seed, effects, 0)
 }
 
 /// Collect a whole set in memory: the same logs `catheter collect` writes.
 pub fn collect(set: ProtocolSet, trials: usize, seed: u64, effects: &crate::rig::effects::Effects) -> Vec<crate::log::TrialLog> {
     let mut twin = collection_twin(set, seed, effects);
     generate(set, trials, seed).iter().map(|s| twin.run_trial(s)).collect()
+}
+
+/// The twin of run `r` of a repeated collection ([`mean_of_runs`]): run 0 is
+/// [`collection_twin`], run `r` the same rig seeded `r` further on.
+pub fn repeat_twin(set: ProtocolSet, seed: u64, effects: &crate::rig::effects::Effects, r: u64) -> crate::rig::Twin {
+    crate::rig::Twin::new(crate::rig::RigParams::with_effects(effects), (seed ^ set.salt()).wrapping_add(r))
+}
+
+/// Each sample the mean of the same trial's sample over `runs` (same commands and times; the
+/// tracker's noise and frame phase differ from run to run): what a lab measures by repeating a
+/// trial, and the part of the tip's position that the commands determine.
+pub fn mean_of_runs(runs: &[crate::log::TrialLog]) -> crate::log::TrialLog {
+    let Some(first) = runs.first() else { return crate::log::TrialLog::default() };
+    let n = runs.len() as f64;
+    let samples = first
+        .samples
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let (x, y) = runs.iter().fold((0.0, 0.0), |(x, y), r| (x + r.samples[k].x_mm, y + r.samples[k].y_mm));
+            crate::log::Sample { x_mm: x / n, y_mm: y / n, ..*s }
+        })
+        .collect();
+    crate::log::TrialLog { samples }
 }
 
 /// [`collect`], each log named `trial_000.csv`, `trial_001.csv`, ... (as the diagnosis's bench

@@ -87,3 +87,25 @@ fn hysteresis_paths_approach_from_three_histories() {
         assert!(p.commands.iter().all(|c| c.servo3_deg == 40.0));
     }
 }
+
+/// A repeated collection: run 0 is the plain one; the mean keeps run 0's times and commands,
+/// and its positions are the runs' means, which differ from any one run by the tracker's noise
+/// and the frame's phase only.
+#[test]
+fn repeated_runs_average_the_same_commands() {
+    use catheter_core::protocol::{collect, generate, mean_of_runs, repeat_twin, ProtocolSet};
+    use catheter_core::rig::effects::Effects;
+    let fx = Effects::nominal();
+    let specs = generate(ProtocolSet::Test, 2, 5);
+    let runs: Vec<Vec<_>> = (0..4).map(|r| { let mut t = repeat_twin(ProtocolSet::Test, 5, &fx, r); specs.iter().map(|s| t.run_trial(s)).collect() }).collect();
+    assert_eq!(runs[0], collect(ProtocolSet::Test, 2, 5, &fx));
+    assert_ne!(runs[1][0], runs[0][0], "another seed, another noise and phase");
+    let mean = mean_of_runs(&runs.iter().map(|r| r[1].clone()).collect::<Vec<_>>());
+    for (k, s) in mean.samples.iter().enumerate() {
+        let one = &runs[0][1].samples[k];
+        assert_eq!((s.t_s, s.servo1_deg, s.servo2_deg, s.servo3_deg), (one.t_s, one.servo1_deg, one.servo2_deg, one.servo3_deg));
+        let x = runs.iter().map(|r| r[1].samples[k].x_mm).sum::<f64>() / 4.0;
+        assert!((s.x_mm - x).abs() < 1e-12);
+        assert!((s.x_mm - one.x_mm).abs() < 3.0 && (s.y_mm - one.y_mm).abs() < 3.0);
+    }
+}

@@ -33,6 +33,11 @@ pub struct Args {
     /// list of name[:key=value...]; see below.
     #[arg(long, default_value = "nominal", value_parser = Effects::parse)]
     effects: Effects,
+    /// Run the set this many times on twins of the next seeds (same commands; the tracker's
+    /// noise and frame phase differ) and write each sample's mean position: the part of the
+    /// tip's position a surrogate can predict from the commands.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    repeats: u64,
     /// Overwrite trial logs already in DIR.
     #[arg(long)]
     force: bool,
@@ -57,6 +62,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if n == 0 {
         bail!("--trials must be at least 1");
     }
+    if a.repeats == 0 {
+        bail!("--repeats must be at least 1");
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     if !a.force {
         let existing = std::fs::read_dir(&a.out)?
@@ -68,7 +76,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
     }
     let specs = protocol::generate(a.protocol, n, a.seed);
-    let mut twin = protocol::collection_twin(a.protocol, a.seed, &a.effects);
+    let mut twins: Vec<_> = (0..a.repeats).map(|r| protocol::repeat_twin(a.protocol, a.seed, &a.effects, r)).collect();
     let bar = ProgressBar::new(n as u64).with_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, {msg} samples, {elapsed} (eta {eta})")
             .expect("template")
@@ -79,7 +87,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut samples = 0usize;
     let mut names = Vec::with_capacity(n);
     for (i, spec) in specs.iter().enumerate() {
-        let log = twin.run_trial(spec);
+        let runs: Vec<_> = twins.iter_mut().map(|t| t.run_trial(spec)).collect();
+        let log = if runs.len() == 1 { runs.into_iter().next().expect("one run") } else { protocol::mean_of_runs(&runs) };
         samples += log.samples.len();
         let file = format!("trial_{i:03}_{}.csv", spec.name);
         let path = a.out.join(&file);
@@ -96,13 +105,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "protocol": a.protocol.name(),
             "seed": a.seed,
             "effects": a.effects.to_string(),
+            "repeats": a.repeats,
             "trials": names,
             "samples": samples,
         }),
     )?;
+    let mean = if a.repeats > 1 { format!(", each sample the mean of {} runs", a.repeats) } else { String::new() };
     println!(
-        "wrote {n} trials, {samples} samples ({:.0} s of rig time) to {} in {secs:.1} s; effects: {}",
-        twin.session_time_s(),
+        "wrote {n} trials, {samples} samples ({:.0} s of rig time{mean}) to {} in {secs:.1} s; effects: {}",
+        twins[0].session_time_s(),
         a.out.display(),
         a.effects
     );

@@ -201,21 +201,30 @@ fn train_lstm() -> Result<bool> {
 const LSTM_TRIAL_SEED: u64 = 1;
 const TRIAL_TEST_SEEDS: [u64; 5] = [2, 7, 4242, 99, 1234];
 
-/// Validate `model` on a test set of each of [`TRIAL_TEST_SEEDS`]; the commands are added to
+/// Validate `model` on a test set of each of [`TRIAL_TEST_SEEDS`], each sample the mean of
+/// `repeats` runs of the twin (1: the logged run itself); the commands are added to
 /// `commands`, the figures returned by `seed_N`.
-fn validate_on_seeds(model: &str, tag: &str, commands: &mut Vec<String>) -> Result<serde_json::Map<String, serde_json::Value>> {
+fn validate_on_seeds(model: &str, tag: &str, repeats: u64, commands: &mut Vec<String>) -> Result<serde_json::Map<String, serde_json::Value>> {
     let mut validation = serde_json::Map::new();
     for seed in TRIAL_TEST_SEEDS {
-        let dir = format!("{WORK}/test-seed{seed}");
-        let json = format!("{WORK}/{tag}-validate-seed{seed}.json");
-        catheter(&["collect", "--out", &dir, "--protocol", "test", "--seed", &seed.to_string(), "--force"])?;
+        let (dir, json, more) = if repeats == 1 {
+            (format!("{WORK}/test-seed{seed}"), format!("{WORK}/{tag}-validate-seed{seed}.json"), String::new())
+        } else {
+            (format!("{WORK}/test-seed{seed}-mean{repeats}"), format!("{WORK}/{tag}-validate-seed{seed}-mean{repeats}.json"), format!(" --repeats {repeats}"))
+        };
+        let (s, r) = (seed.to_string(), repeats.to_string());
+        catheter(&["collect", "--out", &dir, "--protocol", "test", "--seed", &s, "--repeats", &r, "--force"])?;
         catheter(&["validate", "lstm", "--model", model, "--data", &dir, "--json", &json])?;
-        commands.push(format!("catheter collect --out {dir} --protocol test --seed {seed}"));
+        commands.push(format!("catheter collect --out {dir} --protocol test --seed {seed}{more}"));
         commands.push(format!("catheter validate lstm --model {model} --data {dir}"));
         validation.insert(format!("seed_{seed}"), read_json(&json)?);
     }
     Ok(validation)
 }
+
+/// Runs of the twin the stateful model is also validated against the mean of (`catheter collect
+/// --repeats`): one run's frame phase and tracker noise are not the commands' to predict.
+const MEAN_OF_RUNS: u64 = 10;
 
 /// Validate the shipped window model again (the manifest's `lstm.validation`, seed 2, and
 /// `lstm.validation_seeds` on every test set the stateful model meets) without retraining it.
@@ -226,7 +235,7 @@ fn validate_lstm() -> Result<bool> {
     catheter(&["collect", "--out", &test_dir, "--protocol", "test", "--seed", &TEST_SEED.to_string(), "--force"])?;
     catheter(&["validate", "lstm", "--model", model, "--data", &test_dir, "--json", &val_json])?;
     let mut commands = Vec::new();
-    let seeds = validate_on_seeds(model, "lstm", &mut commands)?;
+    let seeds = validate_on_seeds(model, "lstm", 1, &mut commands)?;
     let mut manifest = load_manifest()?;
     manifest["lstm"]["validation"] = read_json(&val_json)?;
     manifest["lstm"]["validation_seeds"] = serde_json::json!({"made_by": "cargo xtask train-all lstm-validate", "commands": commands, "sets": seeds});
@@ -246,7 +255,8 @@ fn train_lstm_trial() -> Result<bool> {
         format!("catheter collect --out {train_dir} --protocol train --seed {s1}"),
         format!("catheter train lstm --context trial --data {train_dir} --out {model} --seed {s3}"),
     ];
-    let validation = validate_on_seeds(model, "lstm-trial", &mut commands)?;
+    let validation = validate_on_seeds(model, "lstm-trial", 1, &mut commands)?;
+    let validation_mean = validate_on_seeds(model, "lstm-trial", MEAN_OF_RUNS, &mut commands)?;
     let tr = read_json(&train_json)?;
     let entry = serde_json::json!({
         "file": model,
@@ -260,6 +270,7 @@ fn train_lstm_trial() -> Result<bool> {
         "wall_s": tr["wall_s"],
         "best_val_rmse_mm": tr["best_val_rmse_mm"],
         "validation": validation,
+        "validation_mean_of_10_runs": validation_mean,
         "machine": machine(),
     });
     let mut manifest = load_manifest()?;
