@@ -84,13 +84,14 @@ fn shipped_trial() -> Surrogate {
 }
 
 /// Issue 15's bar on the default test set (seed 2, 50 trials): RMSE <= 0.42 mm, >= 92.3 %
-/// within 1 mm, max |error| <= 3.84 mm, the hysteresis test under 0.16 mm. The shipped model
-/// meets the first two on seed 2 (0.354 mm, 95.5 %), not the maximum (4.09 mm) nor the
-/// forward sweep (0.196 mm), and on seeds 7 and 4242 only the coverage (manifest,
-/// `lstm_trial.validation`). Guarded: its measured figures with a small margin, so a worse
-/// retrain fails; `TRIAL_BAR_MET` turns the whole bar on once a model meets it.
+/// within 1 mm, max |error| <= 3.84 mm, the hysteresis test under 0.16 mm (against the mean of
+/// ten twin runs). The shipped model meets all four on seed 2 (0.301 mm, 97.3 %, 3.73 mm,
+/// 0.144 mm), and on the four other test sets of the manifest (`lstm_trial.validation`) all but
+/// the maximum (3.93-4.57 mm). Guarded: its measured figures with a small margin, the maximum
+/// and the hysteresis test at the bar, so a worse retrain fails; `TRIAL_BAR_MET` turns the whole
+/// bar on once a model meets it on every set.
 const TRIAL_BAR_MET: bool = false;
-const TRIAL_BARS: (f64, f64, f64, f64) = if TRIAL_BAR_MET { (0.42, 0.923, 3.84, 0.16) } else { (0.37, 0.95, 4.3, 0.21) };
+const TRIAL_BARS: (f64, f64, f64, f64) = if TRIAL_BAR_MET { (0.42, 0.923, 3.84, 0.16) } else { (0.32, 0.965, 3.84, 0.16) };
 
 #[test]
 fn shipped_trial_lstm_holds_its_accuracy_on_the_default_test_set() {

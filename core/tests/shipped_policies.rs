@@ -63,9 +63,10 @@ const DQN_HALF_SINE_MM: f64 = 2.547;
 // does its lattice hold a command that settles there
 // (`the_1_deg_grid_settles_within_0_02_mm_from_no_start`), and the paper's own DQN row (0.170
 // mm of final error over successes) cannot have been measured at that ε. Also guarded: its
-// measured 46 % at ε = 0.2 mm.
+// measured 22 % at ε = 0.2 mm (the DQN made by the same command before the twin's fix of
+// 2026-12-15 reached 46 %; docs/control.md).
 const PAPER_EPSILON_MM: f64 = 0.02;
-const DQN_SUCCESS_AT_MM: [(f64, f64); 2] = [(0.2, 0.46), (0.6, 0.98)];
+const DQN_SUCCESS_AT_MM: [(f64, f64); 2] = [(0.2, 0.22), (0.6, 0.98)];
 
 #[test]
 fn td3_regulation_meets_table_iv() {

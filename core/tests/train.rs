@@ -31,7 +31,8 @@ fn the_split_is_by_trial_and_covers_every_trial_once() {
 }
 
 /// burn draws dropout from one RNG per device, shared by every thread: tests that train with
-/// burn hold this lock so that concurrent tests do not draw from each other's sequence.
+/// burn, or seed that RNG (every training run does), hold this lock so that concurrent tests do
+/// not draw from each other's sequence.
 static BURN_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// A tiny run with `engine` learns: the training loss falls, the best epoch is kept, and on
@@ -110,6 +111,7 @@ fn a_tiny_trial_context_run_learns_and_repeats() {
     let net = NetConfig { hidden: 16, seed: 4, ..NetConfig::default() };
     let cfg = TrainConfig { batch: 4, lr: 5e-3, max_epochs: 25, early_stop_patience: 100, val_fraction: 0.25, seed: 4, chunk: 60, ..TrainConfig::trial() };
     let device = cpu_device().autodiff();
+    let _burn = BURN_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let (model, report) = train_trials(&data, &net, &cfg, &device, |_| {}).unwrap();
     assert_eq!((report.epochs, report.train_trials + report.val_trials), (25, 12));
     assert!(report.history[0].train_loss > 3.0 * report.history.last().unwrap().train_loss, "{:?}", report.history);
@@ -171,6 +173,8 @@ fn a_stateful_model_trains_on_few_short_one_actuator_trials_of_another_rig() {
     assert!((1500..=1800).contains(&samples), "{samples} samples");
     let net = NetConfig { hidden: 16, seed: 4, dropout: 0.0, ..NetConfig::default() };
     let cfg = TrainConfig { max_epochs: 200, seed: 4, servo_ranges: other, ..TrainConfig::trial() };
+    // train_trials seeds the device's RNG, which a concurrent burn run draws from.
+    let _burn = BURN_RNG.lock().unwrap_or_else(|e| e.into_inner());
     let (model, report) = train_trials(&data, &net, &cfg, &cpu_device().autodiff(), |_| {}).unwrap();
     assert_eq!(model.scaling.servo_ranges(), other);
     assert!(report.history.iter().all(|e| e.train_loss.is_finite() && e.val_loss.is_finite()));
