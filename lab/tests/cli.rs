@@ -7,6 +7,14 @@ fn catheter() -> Command {
     Command::new(env!("CARGO_BIN_EXE_catheter"))
 }
 
+/// `trials` test-protocol trials of the twin in `dir/train` (seed 5) and `dir/test` (seed 6).
+fn collect_train_and_test(dir: &std::path::Path, trials: usize) {
+    for (name, seed) in [("train", "5"), ("test", "6")] {
+        let o = catheter().args(["collect", "--protocol", "test", "--trials", &trials.to_string(), "--seed", seed, "--out"]).arg(dir.join(name)).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+}
+
 #[test]
 fn collect_then_check_then_catch_a_corrupted_log() {
     let dir = tempfile::tempdir().unwrap();
@@ -55,10 +63,7 @@ fn bad_effects_are_refused_with_the_reason() {
 fn train_validate_export_import_an_lstm_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
-    for (name, seed) in [("train", "5"), ("test", "6")] {
-        let o = catheter().args(["collect", "--protocol", "test", "--trials", "4", "--seed", seed, "--out"]).arg(p(name)).output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    }
+    collect_train_and_test(dir.path(), 4);
     let o = catheter()
         .args(["train", "lstm", "--epochs", "2", "--hidden", "8", "--seed", "3", "--data"])
         .arg(p("train"))
@@ -123,10 +128,7 @@ fn train_validate_export_import_an_lstm_end_to_end() {
 fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
-    for (name, seed) in [("train", "5"), ("test", "6")] {
-        let o = catheter().args(["collect", "--protocol", "test", "--trials", "4", "--seed", seed, "--out"]).arg(p(name)).output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    }
+    collect_train_and_test(dir.path(), 4);
     let o = catheter().args(["train", "lstm", "--context", "trial", "--epochs", "2", "--hidden", "8", "--data"]).arg(p("train")).arg("--out").arg(p("t.safetensors")).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let validate = |model: &str, json: &str| {
@@ -309,9 +311,8 @@ fn diagnose_names_a_latency_writes_json_and_report_and_refuses_bad_logs() {
 fn another_rigs_servo_ranges_train_and_validate() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
-    for (name, seed) in [("train", "5"), ("test", "6")] {
-        let o = catheter().args(["collect", "--protocol", "test", "--trials", "3", "--seed", seed, "--out"]).arg(p(name)).output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    collect_train_and_test(dir.path(), 3);
+    for name in ["train", "test"] {
         // Re-zero Servo1 (+175 deg) and hold Servo2 at 90 deg, as on a rig wired another way.
         for f in std::fs::read_dir(p(name)).unwrap().map(|e| e.unwrap().path()).filter(|f| f.extension().is_some_and(|e| e == "csv")) {
             let text = std::fs::read_to_string(&f).unwrap();
