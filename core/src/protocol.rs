@@ -117,8 +117,17 @@ pub fn repeat_twin(set: ProtocolSet, seed: u64, effects: &crate::rig::effects::E
 /// Each sample the mean of the same trial's sample over `runs` (same commands and times; the
 /// tracker's noise and frame phase differ from run to run): what a lab measures by repeating a
 /// trial, and the part of the tip's position that the commands determine.
+///
+/// # Panics
+/// If the runs differ in length or in a sample's time: they are not runs of one trial.
 pub fn mean_of_runs(runs: &[crate::log::TrialLog]) -> crate::log::TrialLog {
     let Some(first) = runs.first() else { return crate::log::TrialLog::default() };
+    for r in runs {
+        assert!(
+            r.samples.len() == first.samples.len() && r.samples.iter().zip(&first.samples).all(|(a, b)| a.t_s == b.t_s),
+            "mean_of_runs: the runs are not of the same trial"
+        );
+    }
     let n = runs.len() as f64;
     let samples = first
         .samples

@@ -101,11 +101,14 @@ fn repeated_runs_average_the_same_commands() {
     assert_eq!(runs[0], collect(ProtocolSet::Test, 2, 5, &fx));
     assert_ne!(runs[1][0], runs[0][0], "another seed, another noise and phase");
     let mean = mean_of_runs(&runs.iter().map(|r| r[1].clone()).collect::<Vec<_>>());
+    assert_eq!(mean.samples.len(), runs[0][1].samples.len());
     for (k, s) in mean.samples.iter().enumerate() {
-        let one = &runs[0][1].samples[k];
-        assert_eq!((s.t_s, s.servo1_deg, s.servo2_deg, s.servo3_deg), (one.t_s, one.servo1_deg, one.servo2_deg, one.servo3_deg));
+        for r in &runs {
+            let one = &r[1].samples[k];
+            assert_eq!((s.t_s, s.servo1_deg, s.servo2_deg, s.servo3_deg), (one.t_s, one.servo1_deg, one.servo2_deg, one.servo3_deg), "every run has the same times and commands");
+        }
         let x = runs.iter().map(|r| r[1].samples[k].x_mm).sum::<f64>() / 4.0;
-        assert!((s.x_mm - x).abs() < 1e-12);
-        assert!((s.x_mm - one.x_mm).abs() < 3.0 && (s.y_mm - one.y_mm).abs() < 3.0);
+        let y = runs.iter().map(|r| r[1].samples[k].y_mm).sum::<f64>() / 4.0;
+        assert!((s.x_mm - x).abs() < 1e-12 && (s.y_mm - y).abs() < 1e-12, "sample {k}");
     }
 }

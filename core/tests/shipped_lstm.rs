@@ -86,12 +86,27 @@ fn shipped_trial() -> Surrogate {
 /// Issue 15's bar on the default test set (seed 2, 50 trials): RMSE <= 0.42 mm, >= 92.3 %
 /// within 1 mm, max |error| <= 3.84 mm, the hysteresis test under 0.16 mm (against the mean of
 /// ten twin runs). The shipped model meets all four on seed 2 (0.301 mm, 97.3 %, 3.73 mm,
-/// 0.144 mm), and on the four other test sets of the manifest (`lstm_trial.validation`) all but
-/// the maximum (3.93-4.57 mm). Guarded: its measured figures with a small margin, the maximum
-/// and the hysteresis test at the bar, so a worse retrain fails; `TRIAL_BAR_MET` turns the whole
-/// bar on once a model meets it on every set.
-const TRIAL_BAR_MET: bool = false;
-const TRIAL_BARS: (f64, f64, f64, f64) = if TRIAL_BAR_MET { (0.42, 0.923, 3.84, 0.16) } else { (0.32, 0.965, 3.84, 0.16) };
+/// 0.144 mm). Guarded here: the maximum and the hysteresis test at the bar, the RMSE and the
+/// coverage at the shipped figures with a small margin (tighter than the bar), so a worse
+/// retrain fails.
+const TRIAL_BARS: (f64, f64, f64, f64) = (0.32, 0.965, 3.84, 0.16);
+
+/// The bar's RMSE and coverage hold on any seed: the four other test sets of the manifest
+/// (`lstm_trial.validation`; 0.308-0.367 mm, 95.6-97.1 %). Their maximum (3.93-4.57 mm) does
+/// not meet the bar's 3.84 mm (README, issue 15's status).
+const OTHER_TEST_SEEDS: [u64; 4] = [7, 4242, 99, 1234];
+
+#[test]
+fn shipped_trial_lstm_meets_the_bars_rmse_and_coverage_on_other_test_sets() {
+    use catheter_core::surrogate::trial::Context;
+    let model = shipped_trial();
+    for seed in OTHER_TEST_SEEDS {
+        let logs = collect(ProtocolSet::Test, 50, seed, &Effects::nominal());
+        let real: Vec<[f64; 2]> = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+        let acc = Accuracy::of(&model.predict_logs_in(Context::Trial, &logs), &real);
+        assert!(acc.rmse_mm.overall <= 0.42 && acc.coverage.le_1mm >= 0.923, "seed {seed}: RMSE {:.3} mm, {:.3} within 1 mm", acc.rmse_mm.overall, acc.coverage.le_1mm);
+    }
+}
 
 #[test]
 fn shipped_trial_lstm_holds_its_accuracy_on_the_default_test_set() {

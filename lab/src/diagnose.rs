@@ -53,9 +53,10 @@ pub struct Args {
     report: Option<PathBuf>,
 }
 
-/// Read every trial log of `dir` with its file name.
-pub fn named_logs(dir: &Path) -> Result<Vec<(String, catheter_core::log::TrialLog)>> {
-    let (files, logs) = crate::lstm::load_named_logs(dir)?;
+/// Read every trial log of `dir` with its file name, its angles checked against `ranges` (the
+/// servo ranges of the rig the surrogate was trained for).
+pub fn named_logs(dir: &Path, ranges: &catheter_core::log::ServoRanges) -> Result<Vec<(String, catheter_core::log::TrialLog)>> {
+    let (files, logs) = crate::lstm::load_named_logs_in(dir, ranges)?;
     Ok(files.iter().map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()).zip(logs).collect())
 }
 
@@ -63,10 +64,11 @@ pub fn named_logs(dir: &Path) -> Result<Vec<(String, catheter_core::log::TrialLo
 pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: DiagnoseConfig, grey_box_epochs: usize, quiet: bool) -> Result<Diagnosis> {
     let start = Instant::now();
     let model = crate::lstm::load_model(model_path)?;
-    let logs = named_logs(real)?;
+    let ranges = model.scaling.servo_ranges();
+    let logs = named_logs(real, &ranges)?;
     let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", real.display()))?;
     let reference = match sim {
-        Some(dir) => Some(diagnose::check_inputs(&model, &named_logs(dir)?).map_err(|e| anyhow!("{}: {e}", dir.display()))?),
+        Some(dir) => Some(diagnose::check_inputs(&model, &named_logs(dir, &ranges)?).map_err(|e| anyhow!("{}: {e}", dir.display()))?),
         None => None,
     };
     let mut timings = vec![("read model and logs".to_string(), start.elapsed().as_secs_f64())];

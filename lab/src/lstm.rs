@@ -93,13 +93,9 @@ pub struct TrainArgs {
     json: Option<PathBuf>,
 }
 
-/// The trial logs of `dir` and their files, in the same order; the first malformed file is an
-/// error naming file, line and column (run `catheter check DIR` to see them all).
-pub(crate) fn load_named_logs(dir: &Path) -> Result<(Vec<PathBuf>, Vec<TrialLog>)> {
-    load_named_logs_in(dir, &ServoRanges::RIG)
-}
-
-/// [`load_named_logs`] for a rig whose servos span `ranges`.
+/// The trial logs of `dir` and their files, in the same order, their angles checked against the
+/// servo ranges of the rig (`ranges`); the first malformed file is an error naming file, line
+/// and column (run `catheter check DIR` to see them all).
 pub(crate) fn load_named_logs_in(dir: &Path, ranges: &ServoRanges) -> Result<(Vec<PathBuf>, Vec<TrialLog>)> {
     let files = crate::check::csv_files(dir)?;
     if files.is_empty() {
@@ -292,7 +288,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     if let Some(p) = &a.residuals {
         write_residuals(p, &files, &logs, &pred)?;
     }
-    let hyst = catheter_core::surrogate::hysteresis_test_in(&model, context, &a.effects, a.seed);
+    // The hysteresis test drives the paper's rig's twin: it says nothing of a model of another rig.
+    let own_rig = model.scaling.servo_ranges().is_rig();
+    let hyst = if own_rig { catheter_core::surrogate::hysteresis_test_in(&model, context, &a.effects, a.seed) } else { Vec::new() };
     println!("{} ({context} context) on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
     println!();
     println!("Table I: prediction error after inverse scaling      overall      X        Y   (paper: overall/X/Y)");
@@ -320,18 +318,22 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         }
     }
     println!();
-    println!(
-        "Hysteresis test: (-45, 135, 40) deg by three paths, twin ({}, mean of {} runs from seed {}) vs model",
-        a.effects,
-        catheter_core::surrogate::HYSTERESIS_RUNS,
-        a.seed
-    );
-    println!("  path              real X   real Y  (runs within)  pred X   pred Y   error [mm]");
-    for h in &hyst {
+    if own_rig {
         println!(
-            "  {:<16} {:7.2}  {:7.2}   ({:5.3} mm)    {:7.2}  {:7.2}   {:7.3}",
-            h.path, h.real_mm[0], h.real_mm[1], h.real_spread_mm, h.pred_mm[0], h.pred_mm[1], h.error_mm
+            "Hysteresis test: (-45, 135, 40) deg by three paths, twin ({}, mean of {} runs from seed {}) vs model",
+            a.effects,
+            catheter_core::surrogate::HYSTERESIS_RUNS,
+            a.seed
         );
+        println!("  path              real X   real Y  (runs within)  pred X   pred Y   error [mm]");
+        for h in &hyst {
+            println!(
+                "  {:<16} {:7.2}  {:7.2}   ({:5.3} mm)    {:7.2}  {:7.2}   {:7.3}",
+                h.path, h.real_mm[0], h.real_mm[1], h.real_spread_mm, h.pred_mm[0], h.pred_mm[1], h.error_mm
+            );
+        }
+    } else {
+        println!("Hysteresis test: skipped: the model is for another rig's servo ranges ({}), the test drives the paper's rig's twin", model.scaling.servo_ranges());
     }
     if let Some(p) = &a.json {
         let mut v = serde_json::to_value(&acc)?;

@@ -175,8 +175,10 @@ impl Chain {
     /// stiffness `s_i = -dg_i/dq_i` (near the magnets at full extension the magnetic stiffness
     /// exceeds the `2 c / dt` that explicit Euler tolerates, and the chain flipped between two
     /// shapes every sub-step). Then the step is the linearly implicit one,
-    /// `dq_i = dt g_i / (c + dt s_i)`, with `s_i` the secant over the last step: stable at any
-    /// stiffness, and the same as explicit where the force keeps its sign.
+    /// `dq_i = dt g_i / (c + dt s_i)`, with `s_i` the secant over the last step, which lands
+    /// short of the equilibrium instead of past it; where the force keeps its sign the step is
+    /// the explicit one. The twin's tests hold the tip still at rest and free of back-and-forth
+    /// between sub-steps while the servos move near full extension.
     pub fn relax(&mut self, p: &CatheterParams, g: &[f64; LINKS], dt_s: f64) {
         let c = p.joint_stiffness() * p.relax_time_s;
         let a = dt_s / p.creep_time_s;

@@ -399,6 +399,33 @@ mod tests {
         }
     }
 
+    /// While the servos move at full speed near full extension (where the chain once flipped),
+    /// the tip never turns back between two sub-steps: the implicit step, once taken, does not
+    /// leave an explicit one to overshoot again.
+    #[test]
+    fn the_moving_chain_does_not_zigzag_between_sub_steps() {
+        let mut twin = Twin::nominal(5);
+        let moves = [((-175.0, 85.0), (88.0, 88.0)), ((85.0, -175.0), (86.0, 86.0)), ((-85.0, -10.0), (88.0, 88.0)), ((-10.0, -85.0), (80.0, 88.0)), ((-50.0, -50.0), (60.0, 88.0)), ((-20.0, -20.0), (88.0, 0.0))];
+        for ((s1, s1_to), (s3, s3_to)) in moves {
+            twin.reset(ServoCommand::new(s1, s3));
+            twin.servo1.command(s1_to);
+            twin.servo3.command(s3_to);
+            let rem = twin.params.remanence(twin.session_time_s);
+            let mut tips = vec![twin.tip_mm()];
+            for _ in 0..500 {
+                twin.substep(rem);
+                tips.push(twin.tip_mm());
+            }
+            for (k, w) in tips.windows(3).enumerate() {
+                let d0 = [w[1][0] - w[0][0], w[1][1] - w[0][1]];
+                let d1 = [w[2][0] - w[1][0], w[2][1] - w[1][1]];
+                let back = d0[0] * d1[0] + d0[1] * d1[1] < 0.0;
+                let zig = d0[0].hypot(d0[1]).min(d1[0].hypot(d1[1]));
+                assert!(!back || zig < 0.005, "servo1 {s1} -> {s1_to}, servo3 {s3} -> {s3_to}: the tip turned back by {zig:.3} mm at sub-step {k}");
+            }
+        }
+    }
+
     #[test]
     fn deterministic_from_seed() {
         let run = |seed| {
@@ -435,3 +462,4 @@ mod tests {
         assert!(total.abs() > 180.0, "{angles:?}");
     }
 }
+

@@ -19,6 +19,22 @@ pub struct Scaling {
 }
 
 impl Scaling {
+    /// Every range finite, each servo's lower end below its upper, each output's not above it
+    /// (what a model file must hold for the scaling to be invertible).
+    pub fn check(&self) -> Result<(), String> {
+        for (k, (lo, hi)) in self.input_min_deg.iter().zip(&self.input_max_deg).enumerate() {
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(format!("Servo{}'s range [{lo}, {hi}] deg: the lower end must be below the upper, both finite", k + 1));
+            }
+        }
+        for (name, (lo, hi)) in ["X", "Y"].iter().zip(self.output_min_mm.iter().zip(&self.output_max_mm)) {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(format!("{name}'s range [{lo}, {hi}] mm: the lower end must not be above the upper, both finite"));
+            }
+        }
+        Ok(())
+    }
+
     /// Inputs scaled over the paper's rig's full servo ranges (so every command the env can
     /// send is in [0, 1]); outputs over the positions seen in `logs`.
     pub fn fit(logs: &[TrialLog]) -> Scaling {
@@ -26,7 +42,7 @@ impl Scaling {
     }
 
     /// [`Scaling::fit`] for a rig whose servos span `ranges`: a servo that never moves scales
-    /// to a constant, as it should, instead of dividing by its zero spread.
+    /// to a constant input (the inputs are scaled over the ranges, never over the data).
     pub fn fit_in(logs: &[TrialLog], ranges: &ServoRanges) -> Scaling {
         let mut lo = [f64::INFINITY; 2];
         let mut hi = [f64::NEG_INFINITY; 2];
@@ -67,5 +83,20 @@ impl Scaling {
     pub fn output_mm(&self, x: f32, y: f32) -> [f64; 2] {
         let v = [x, y];
         core::array::from_fn(|i| self.output_min_mm[i] + v[i] as f64 * (self.output_max_mm[i] - self.output_min_mm[i]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn check_refuses_reversed_and_non_finite_ranges() {
+        let ok = Scaling { input_min_deg: [-175.0, 0.0, 0.0], input_max_deg: [85.0, 180.0, 88.0], output_min_mm: [-20.0, -35.0], output_max_mm: [50.0, 35.0] };
+        assert_eq!(ok.check(), Ok(()));
+        let reversed = Scaling { input_min_deg: [-175.0, 180.0, 0.0], input_max_deg: [85.0, 0.0, 88.0], ..ok.clone() };
+        assert_eq!(reversed.check(), Err("Servo2's range [180, 0] deg: the lower end must be below the upper, both finite".to_string()));
+        let nan = Scaling { output_max_mm: [50.0, f64::NAN], ..ok };
+        assert!(nan.check().unwrap_err().starts_with("Y's range"));
     }
 }

@@ -153,5 +153,6 @@ pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>, device: &Device) -> Re
             serde_json::from_str(j).map_err(|e| format!("metadata 'scaling': {e}"))?
         }
     };
+    scaling.check().map_err(|e| format!("scaling: {e}"))?;
     Ok((Surrogate { net, scaling, device: device.clone() }, FileMeta { entries }))
 }
