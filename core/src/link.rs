@@ -4,8 +4,7 @@
 //! link opened anywhere runs the same setup.
 //!
 //! Parsing never fails: an unknown key or a malformed value becomes a [`Notice`] and is
-//! ignored, and the rest of the link still applies. The keys are a public contract (README,
-//! "Share links").
+//! ignored, and the rest of the link still applies. The keys are a public contract (docs/share-links.md).
 
 use core::fmt;
 

@@ -93,7 +93,7 @@ const TRIAL_BARS: (f64, f64, f64, f64) = (0.32, 0.965, 3.84, 0.16);
 
 /// The bar's RMSE and coverage hold on any seed: the four other test sets of the manifest
 /// (`lstm_trial.validation`; 0.308-0.367 mm, 95.6-97.1 %). Their maximum (3.93-4.57 mm) does
-/// not meet the bar's 3.84 mm (README, issue 15's status).
+/// not meet the bar's 3.84 mm (docs/status.md, issue 15).
 const OTHER_TEST_SEEDS: [u64; 4] = [7, 4242, 99, 1234];
 
 #[test]
