@@ -230,14 +230,12 @@ const MEAN_OF_RUNS: u64 = 10;
 /// `lstm.validation_seeds` on every test set the stateful model meets) without retraining it.
 fn validate_lstm() -> Result<bool> {
     let model = "models/lstm.safetensors";
-    let test_dir = format!("{WORK}/test");
-    let val_json = format!("{WORK}/lstm-validate.json");
-    catheter(&["collect", "--out", &test_dir, "--protocol", "test", "--seed", &TEST_SEED.to_string(), "--force"])?;
-    catheter(&["validate", "lstm", "--model", model, "--data", &test_dir, "--json", &val_json])?;
     let mut commands = Vec::new();
     let seeds = validate_on_seeds(model, "lstm", 1, &mut commands)?;
+    // The default test set is one of them: the same collect command, the same logs.
+    let default_set = seeds.get(&format!("seed_{TEST_SEED}")).cloned().ok_or("TRIAL_TEST_SEEDS holds the default test seed")?;
     let mut manifest = load_manifest()?;
-    manifest["lstm"]["validation"] = read_json(&val_json)?;
+    manifest["lstm"]["validation"] = default_set;
     manifest["lstm"]["validation_seeds"] = serde_json::json!({"made_by": "cargo xtask train-all lstm-validate", "commands": commands, "sets": seeds});
     save_manifest(&manifest)?;
     println!("xtask: validated {model} again into models/manifest.json");

@@ -197,16 +197,10 @@ pub fn hysteresis_test_in(model: &Surrogate, context: trial::Context, effects: &
     crate::protocol::hysteresis_test_paths()
         .iter()
         .map(|spec| {
-            let ends: Vec<[f64; 2]> = (0..HYSTERESIS_RUNS)
-                .map(|k| {
-                    let log = Twin::new(RigParams::with_effects(effects), seed.wrapping_add(k)).run_trial(spec);
-                    let last = log.samples.last().expect("paths are not empty");
-                    [last.x_mm, last.y_mm]
-                })
-                .collect();
-            let n = ends.len() as f64;
-            let real = [ends.iter().map(|e| e[0]).sum::<f64>() / n, ends.iter().map(|e| e[1]).sum::<f64>() / n];
-            let spread = ends.iter().map(|e| libm::hypot(e[0] - real[0], e[1] - real[1])).fold(0.0, f64::max);
+            let runs: Vec<TrialLog> = (0..HYSTERESIS_RUNS).map(|k| Twin::new(RigParams::with_effects(effects), seed.wrapping_add(k)).run_trial(spec)).collect();
+            let end = |log: &TrialLog| log.samples.last().map(|s| [s.x_mm, s.y_mm]).expect("paths are not empty");
+            let real = end(&crate::protocol::mean_of_runs(&runs));
+            let spread = runs.iter().map(|log| { let e = end(log); libm::hypot(e[0] - real[0], e[1] - real[1]) }).fold(0.0, f64::max);
             let pred = *model.predict_in(context, &spec.commands).last().expect("one per command");
             HysteresisRow { path: spec.name.clone(), real_mm: real, real_spread_mm: spread, pred_mm: pred, error_mm: libm::hypot(pred[0] - real[0], pred[1] - real[1]) }
         })
