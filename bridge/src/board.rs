@@ -9,7 +9,11 @@
 //!   in degrees and polls with `P\n`; the board answers each with `A <servo1> <servo2>
 //!   <servo3>\n`, what it wrote (`R\n` before its first target, `E <why>\n` for a refusal).
 //! - A Maestro gets Set Speed `0x87, channel, low 7 bits, high 7 bits` (0.25 us per 10 ms) at
-//!   every open: the rate limit enforced by the board itself.
+//!   every open: the rate limit enforced by the board itself, for every move but the first
+//!   after power-up (a channel that is off reports position 0, and jumps to its first target).
+//! - A channel the board holds away from its target once the move should have ended (a
+//!   Maestro's channel limits, 992-2000 us from the factory, clamp targets silently) is
+//!   reported as a [`BoardLimit`].
 
 use serde::Deserialize;
 use std::io::Write;
@@ -118,25 +122,51 @@ pub fn encode_targets(kind: &BoardKind, cal: &Calibration, targets_deg: [f64; 3]
     }
 }
 
-/// What the board reports: each servo's position, deg.
-pub type Positions = [f64; 3];
+/// What the board reports: each servo's position, deg; `None` for a channel that is off (a
+/// Maestro reports 0 before a channel's first target, an ASCII board `R`).
+pub type Positions = [Option<f64>; 3];
+
+/// A Maestro's channel limits as they leave the factory, us: targets outside are clamped to
+/// them without a word.
+pub const MAESTRO_FACTORY_US: (f64, f64) = (992.0, 2000.0);
+
+/// A servo the board holds away from its target after the move should have ended.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct BoardLimit {
+    /// Servo 1, 2 or 3.
+    pub servo: u8,
+    /// Its board channel.
+    pub channel: u8,
+    /// The target written, deg.
+    pub target_deg: f64,
+    /// Where the board holds it, deg.
+    pub actual_deg: f64,
+}
 
 /// The board's side as the bridge sees it.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BoardStatus {
-    /// The port is open and the board answers its polls.
+    /// The port is open and the board has answered a poll since.
     pub connected: bool,
     /// Why not, when not.
     pub problem: Option<String>,
     /// The positions it reported last, deg.
     pub positions_deg: Option<Positions>,
-    /// The targets last written to the board successfully (Servo1, Servo2, Servo3), deg: what
-    /// the servos hold.
+    /// The targets last written to the board since the port was (re)opened (Servo1, Servo2,
+    /// Servo3), deg: what the servos hold. A board that answers its first poll with every
+    /// channel on holds the positions it reports.
     pub sent_deg: Option<[f64; 3]>,
+    /// The last targets ever written (this run, or an earlier one's state file), deg: where
+    /// the servos most likely rest when the board comes back with its channels off.
+    pub last_sent_deg: Option<[f64; 3]>,
     /// Times the port was reopened after it had been lost.
     pub reopened: u32,
+    /// Writes of targets to the board.
+    pub writes: u64,
     /// The board's last refusal (an ASCII board's `E` line).
     pub refusal: Option<String>,
+    /// Servos held away from their targets ([`BoardLimit`]).
+    pub limits: Vec<BoardLimit>,
 }
 
 /// Something for the board thread to write.
@@ -187,8 +217,8 @@ pub fn latency_summary(mut v: Vec<u32>) -> (usize, u32, u32, u32) {
 /// What an ASCII board said in one line.
 #[derive(Clone, Debug, PartialEq)]
 pub enum AsciiAnswer {
-    /// `A s1 s2 s3`: the positions written.
-    Positions(Positions),
+    /// `A s1 s2 s3`: the positions written, deg.
+    Positions([f64; 3]),
     /// `R`: ready, nothing written yet.
     Ready,
     /// `E text`: a refusal.
@@ -233,57 +263,146 @@ fn open(path: &str) -> Result<Box<dyn serialport::SerialPort>, String> {
     serialport::new(path, 115_200).timeout(Duration::from_millis(20)).open().map_err(|e| format!("{path}: {e}"))
 }
 
-/// Read the Maestro's three positions.
+/// Read the Maestro's three positions (0, a channel that is off, is `None`).
 fn maestro_positions(port: &mut dyn serialport::SerialPort, cal: &Calibration) -> std::io::Result<Positions> {
     let ch = cal.channels();
     port.write_all(&[0x90, ch[0].channel, 0x90, ch[1].channel, 0x90, ch[2].channel])?;
     let mut b = [0u8; 6];
     port.read_exact(&mut b)?;
-    Ok([0, 1, 2].map(|i| ch[i].angle_deg(u16::from_le_bytes([b[2 * i], b[2 * i + 1]]) as f64 / 4.0)))
+    Ok([0, 1, 2].map(|i| {
+        let q = u16::from_le_bytes([b[2 * i], b[2 * i + 1]]);
+        (q != 0).then(|| ch[i].angle_deg(q as f64 / 4.0))
+    }))
+}
+
+/// The calibrated pulse widths a servo's range of angles needs, us (lowest, highest).
+pub fn pulse_range_us(ch: &Channel, range_deg: (f64, f64)) -> (f64, f64) {
+    let (a, b) = (ch.pulse_us(range_deg.0), ch.pulse_us(range_deg.1));
+    (a.min(b), a.max(b))
+}
+
+/// For a Maestro left at its factory channel limits: each servo whose range (Servo1, Servo2,
+/// Servo3, deg) needs pulses outside them, as a line for the user.
+pub fn outside_factory_limits(cal: &Calibration, ranges_deg: [(f64, f64); 3]) -> Vec<String> {
+    let (lo, hi) = MAESTRO_FACTORY_US;
+    cal.channels()
+        .iter()
+        .zip(ranges_deg)
+        .enumerate()
+        .filter_map(|(i, (ch, r))| {
+            let (a, b) = pulse_range_us(ch, r);
+            (a < lo - 0.5 || b > hi + 0.5).then(|| format!("servo{} (channel {}) needs {a:.0}-{b:.0} us for {:.0}..{:.0} deg", i + 1, ch.channel, r.0, r.1))
+        })
+        .collect()
 }
 
 /// An ASCII board that has not answered for this long is shown disconnected.
 const ASCII_SILENCE: Duration = Duration::from_millis(500);
 
-/// The board thread: owns the port at `path`, writes what arrives on `rx`, polls the board
-/// every `poll` (Get Position on a Maestro, `P` on an ASCII board: the polls also keep a
-/// board's own serial timeout from firing while the bridge lives), and on an I/O error (or an
-/// ASCII board silent for 0.5 s) shows the board disconnected and reopens the port every
-/// 250 ms. A Maestro gets its per-channel speed limit (`max_deg_per_s`) at every open; after a
-/// reopen the last targets it held are written again. Ends when `rx` closes.
-#[allow(clippy::too_many_arguments)]
-pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus>>, lat: Arc<Mutex<Latencies>>, poll: Duration, max_deg_per_s: f64) {
+/// A servo is at its target when the board reports it within this, deg (a quarter
+/// microsecond is 0.035 deg on the default calibration).
+pub const AT_TARGET_DEG: f64 = 0.5;
+
+/// After the time a move needs at the board's speed limit, this long more before a servo away
+/// from its target is a [`BoardLimit`] (a poll period and the board's own lag).
+const SETTLE_MARGIN: Duration = Duration::from_millis(300);
+
+/// What the board thread is started with.
+#[derive(Clone, Debug)]
+pub struct BoardConfig {
+    /// The board's protocol.
+    pub kind: BoardKind,
+    /// Its serial port.
+    pub path: String,
+    /// The angle-to-pulse calibration.
+    pub cal: Calibration,
+    /// Poll the board's positions this often.
+    pub poll: Duration,
+    /// The rate limit, deg/s: a Maestro's speed limit, and how long a move takes.
+    pub max_deg_per_s: f64,
+    /// Keep the last targets written here ([`crate::last_targets`]).
+    pub state_file: Option<std::path::PathBuf>,
+}
+
+/// The servos' moves in progress, to tell a move still under way from a board that holds a
+/// servo short ([`BoardLimit`]).
+#[derive(Default)]
+struct Settling {
+    /// Per servo: the target, and when the move should have ended.
+    due: [Option<(f64, Instant)>; 3],
+}
+
+impl Settling {
+    /// Targets were written at `now`, with the servos last reported at `from`.
+    fn wrote(&mut self, targets_deg: [f64; 3], from: Option<Positions>, deg_per_s: f64, now: Instant) {
+        for i in 0..3 {
+            // From a channel that was off, the board jumps.
+            let moving_s = from.and_then(|p| p[i]).map_or(0.0, |p| (targets_deg[i] - p).abs() / deg_per_s);
+            self.due[i] = Some((targets_deg[i], now + Duration::from_secs_f64(moving_s.min(60.0)) + SETTLE_MARGIN));
+        }
+    }
+
+    /// The servos held away from their targets at `now`, by what the board reports.
+    fn limits(&self, cal: &Calibration, pos: &Positions, now: Instant) -> Vec<BoardLimit> {
+        let ch = cal.channels();
+        (0..3)
+            .filter_map(|i| {
+                let (t, due) = self.due[i]?;
+                let p = pos[i]?;
+                (now >= due && (p - t).abs() > AT_TARGET_DEG).then_some(BoardLimit { servo: i as u8 + 1, channel: ch[i].channel, target_deg: t, actual_deg: p })
+            })
+            .collect()
+    }
+}
+
+/// The board thread: owns the port, writes what arrives on `rx`, polls the board every
+/// `cfg.poll` (Get Position on a Maestro, `P` on an ASCII board: the polls also keep a board's
+/// own serial timeout from firing while the bridge lives), and on an I/O error (or an ASCII
+/// board silent for 0.5 s) shows the board disconnected and reopens the port every 250 ms.
+///
+/// A Maestro gets its per-channel speed limit at every open. Nothing else is written at an
+/// open: the board counts as connected once it has answered a poll, and the server's safety
+/// logic then starts from what it reports (a channel that is off needs a confirmed first
+/// move). Every target written is kept in `cfg.state_file` (at most every 250 ms, and the
+/// last one always). Ends when `rx` closes.
+pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus>>, lat: Arc<Mutex<Latencies>>) {
+    let BoardConfig { kind, path, cal, poll, max_deg_per_s, state_file } = cfg;
+    // An ASCII board writes its targets at once.
+    let deg_per_s = if kind == BoardKind::Maestro { max_deg_per_s } else { f64::INFINITY };
     let mut port: Option<Box<dyn serialport::SerialPort>> = None;
     let mut next_poll = Instant::now();
     let mut next_open = Instant::now();
     let mut last_answer = Instant::now();
     let mut ever_connected = false;
     let mut line = Vec::<u8>::new();
+    let mut settling = Settling::default();
+    let mut unsaved: Option<[f64; 3]> = None;
+    let mut last_save = Instant::now() - Duration::from_secs(1);
     let lost = |port: &mut Option<Box<dyn serialport::SerialPort>>, e: String| {
         *port = None;
         let mut s = status.lock().unwrap();
         s.connected = false;
         s.problem = Some(e);
         s.positions_deg = None;
+        s.limits.clear();
     };
     loop {
         if port.is_none() && Instant::now() >= next_open {
             next_open = Instant::now() + Duration::from_millis(250);
             match open(&path) {
                 Ok(mut p) => {
-                    let sent = status.lock().unwrap().sent_deg;
-                    let mut first = if kind == BoardKind::Maestro { maestro_speed_limits(&cal, max_deg_per_s) } else { Vec::new() };
-                    if let Some(t) = sent {
-                        first.extend(encode_targets(&kind, &cal, t));
-                    }
+                    let first = if kind == BoardKind::Maestro { maestro_speed_limits(&cal, max_deg_per_s) } else { Vec::new() };
                     if p.write_all(&first).and_then(|_| p.flush()).is_ok() {
                         let mut s = status.lock().unwrap();
                         s.reopened += u32::from(ever_connected);
                         ever_connected = true;
-                        // A Maestro is taken as there once open; an ASCII board once it answers.
-                        s.connected = kind == BoardKind::Maestro;
-                        s.problem = (kind == BoardKind::Ascii).then(|| "waiting for the board's first answer".to_string());
+                        s.connected = false;
+                        s.sent_deg = None;
+                        s.problem = Some("waiting for the board's first answer".to_string());
                         last_answer = Instant::now();
+                        settling = Settling::default();
+                        // Poll at once: the board counts as there once it has said what it holds.
+                        next_poll = Instant::now();
                         port = Some(p);
                     }
                 }
@@ -301,7 +420,13 @@ pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>
                     let bytes = encode_targets(&kind, &cal, w.targets_deg);
                     match p.write_all(&bytes).and_then(|_| p.flush()) {
                         Ok(()) => {
-                            status.lock().unwrap().sent_deg = Some(w.targets_deg);
+                            let mut s = status.lock().unwrap();
+                            s.sent_deg = Some(w.targets_deg);
+                            s.last_sent_deg = Some(w.targets_deg);
+                            s.writes += 1;
+                            settling.wrote(w.targets_deg, s.positions_deg, deg_per_s, Instant::now());
+                            drop(s);
+                            unsaved = Some(w.targets_deg);
                             if let Some(r) = w.received {
                                 lat.lock().unwrap().push(r.elapsed());
                             }
@@ -311,14 +436,32 @@ pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => return,
+            Err(RecvTimeoutError::Disconnected) => {
+                if let (Some(f), Some(t)) = (&state_file, unsaved) {
+                    let _ = crate::last_targets::save(f, t, &path);
+                }
+                return;
+            }
+        }
+        if let (Some(f), Some(t)) = (&state_file, unsaved) {
+            if last_save.elapsed() >= Duration::from_millis(250) {
+                last_save = Instant::now();
+                match crate::last_targets::save(f, t, &path) {
+                    Ok(()) => unsaved = None,
+                    Err(e) => eprintln!("bridge: warning: cannot keep the last targets in {}: {e}", f.display()),
+                }
+            }
         }
         if Instant::now() >= next_poll {
             next_poll = Instant::now() + poll;
             let Some(p) = port.as_mut() else { continue };
             match kind {
                 BoardKind::Maestro => match maestro_positions(p.as_mut(), &cal) {
-                    Ok(pos) => status.lock().unwrap().positions_deg = Some(pos),
+                    Ok(pos) => {
+                        let mut s = status.lock().unwrap();
+                        answered(&mut s, pos);
+                        s.limits = settling.limits(&cal, &pos, Instant::now());
+                    }
                     // A Maestro that does not answer in time has gone.
                     Err(e) => lost(&mut port, format!("{path}: read: {e}")),
                 },
@@ -329,15 +472,20 @@ pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>
                             let mut s = status.lock().unwrap();
                             for a in &answers {
                                 match a {
-                                    AsciiAnswer::Positions(pos) => s.positions_deg = Some(*pos),
-                                    AsciiAnswer::Ready => {}
+                                    AsciiAnswer::Positions(pos) => {
+                                        answered(&mut s, pos.map(Some));
+                                        s.limits = settling.limits(&cal, &pos.map(Some), Instant::now());
+                                    }
+                                    AsciiAnswer::Ready => answered(&mut s, [None; 3]),
                                     AsciiAnswer::Refused(e) => s.refusal = Some(e.clone()),
                                 }
                             }
                             if !answers.is_empty() {
                                 last_answer = Instant::now();
-                                s.connected = true;
-                                s.problem = None;
+                                if !s.connected {
+                                    let pos = s.positions_deg.unwrap_or([None; 3]);
+                                    answered(&mut s, pos);
+                                }
                             } else if last_answer.elapsed() > ASCII_SILENCE {
                                 s.connected = false;
                                 s.problem = Some(format!("{path}: the board has not answered for {:.1} s (is bridge/firmware/bridge_ascii on it?)", last_answer.elapsed().as_secs_f64()));
@@ -349,6 +497,19 @@ pub fn run(kind: BoardKind, path: String, cal: Calibration, rx: Receiver<Write3>
             }
         }
     }
+}
+
+/// The board answered a poll with `pos`: it is there. At its first answer since the port
+/// opened, a board with every channel on holds what it reports.
+fn answered(s: &mut BoardStatus, pos: Positions) {
+    if !s.connected {
+        s.connected = true;
+        s.problem = None;
+        if let [Some(a), Some(b), Some(c)] = pos {
+            s.sent_deg = Some([a, b, c]);
+        }
+    }
+    s.positions_deg = Some(pos);
 }
 
 /// Read what an ASCII board has sent; the answers it holds.

@@ -7,11 +7,13 @@
 //! - [`board`]: the Maestro and ASCII byte protocols, the calibration, the serial thread;
 //! - [`tracker`]: tip samples over UDP;
 //! - [`recorder`]: the paper's CSV, flushed row by row;
+//! - [`last_targets`]: the last targets written, kept across runs for the first move;
 //! - [`virtual_rig`]: the twin behind a virtual board on a pty and a virtual tracker;
 //! - [`server`]: axum: `/` and `/ws`, the hub, the 10 Hz state stream.
 #![warn(missing_docs)]
 
 pub mod board;
+pub mod last_targets;
 pub mod protocol;
 pub mod recorder;
 pub mod safety;

@@ -3,9 +3,11 @@
 
 use bridge::board::Calibration;
 use bridge::safety::Limits;
+use bridge::virtual_rig::MaestroSettings;
 use bridge::{Config, RigSpec, TrackerSpec};
 use catheter_core::rig::effects::Effects;
 use clap::Parser;
+use tokio::signal::unix::{signal, SignalKind};
 use std::path::PathBuf;
 
 /// Relay the catheter lab's page to the rig: servo board over serial, tip positions from the
@@ -19,6 +21,10 @@ use std::path::PathBuf;
 /// Without --token a random one is made; open the URL printed at start. Safety: targets are
 /// clamped to the servo ranges and to 5 deg per 100 ms, Servo2 = Servo1 + 180; a controller
 /// silent for 0.5 s (or gone) makes the rig hold, then go to the safe pose; e-stop latches.
+/// A board that powered up cannot limit its first move: nothing is written until the first
+/// move (to the last targets written, kept in --state-file, or to the safe pose) is confirmed
+/// in the page. Ctrl-C (or SIGTERM) takes the rig to the safe pose under the rate limit, closes
+/// the recording and exits; a second one exits at once.
 #[derive(Parser)]
 #[command(name = "bridge", version, verbatim_doc_comment)]
 struct Args {
@@ -60,6 +66,20 @@ struct Args {
     /// The virtual twin's seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Keep the last targets written in this file, and make the first move after the board
+    /// powers up to them. Default: DIR/bridge-state.json with --record DIR on a real board;
+    /// none on the virtual rig (its twin starts at the safe pose each time).
+    #[arg(long)]
+    state_file: Option<PathBuf>,
+    /// The first move after the board powers up (or is reset), which the board cannot
+    /// rate-limit: ask (the page shows a button; commands wait) or auto (made at once: only
+    /// for a rig parked where it goes, e.g. by the bridge's own stop).
+    #[arg(long, default_value = "ask", value_parser = ["ask", "auto"])]
+    first_move: String,
+    /// The virtual Maestro's channel limits: widened (400-2600 us, as PROTOCOL.md asks of a
+    /// real board) or factory (992-2000 us: it holds servos short, as a new board does).
+    #[arg(long, default_value = "widened", value_parser = ["widened", "factory"])]
+    virtual_limits: String,
 }
 
 fn pose(s: &str) -> Result<[f64; 2], String> {
@@ -117,7 +137,34 @@ async fn main() -> std::process::ExitCode {
         Ok(l) => l,
         Err(e) => return fail(format!("cannot listen on {}: {e}", a.listen)),
     };
-    let cfg = Config { rig: a.rig.clone(), calibration, tracker, token: token.clone(), record: a.record.clone(), allow_origins: a.allow_origin.clone(), limits: Limits { safe_pose_deg: safe, ..limits }, www, effects, seed: a.seed };
+    let state_file = a.state_file.clone().or_else(|| match (&a.rig, &a.record) {
+        (RigSpec::Board(..), Some(d)) => Some(d.join("bridge-state.json")),
+        _ => None,
+    });
+    if state_file.is_none() && a.rig != RigSpec::Virtual {
+        eprintln!("note: no --state-file (nor --record DIR): the first move after the board powers up goes to the safe pose; park the rig there before power-off (Ctrl-C does)");
+    }
+    let virtual_maestro = if a.virtual_limits == "factory" { MaestroSettings::factory() } else { MaestroSettings::widened() };
+    let cfg = Config {
+        rig: a.rig.clone(),
+        calibration: calibration.clone(),
+        tracker,
+        token: token.clone(),
+        record: a.record.clone(),
+        allow_origins: a.allow_origin.clone(),
+        limits: Limits { safe_pose_deg: safe, ..limits.clone() },
+        www,
+        effects,
+        seed: a.seed,
+        virtual_maestro,
+        state_file,
+        first_move_auto: a.first_move == "auto",
+    };
+    if matches!(&a.rig, RigSpec::Board(bridge::board::BoardKind::Maestro, _)) {
+        for l in bridge::board::outside_factory_limits(&calibration, limits.board_ranges_deg()) {
+            eprintln!("note: {l}, outside a Maestro's factory limits (992-2000 us): widen the channel's Min and Max in the Maestro Control Center, or the board holds the servo short (the state's board_limit says so)");
+        }
+    }
     let b = match bridge::start(cfg, listener).await {
         Ok(b) => b,
         Err(e) => return fail(e),
@@ -131,7 +178,27 @@ async fn main() -> std::process::ExitCode {
         println!("bridge: recording sessions to {}", d.display());
     }
     println!("bridge: open http://{}/?token={token}", b.addr);
-    // Serve until killed.
-    std::future::pending::<()>().await;
-    std::process::ExitCode::SUCCESS
+    // Serve until a signal; then stop safely, unless a second signal comes first.
+    let (mut int, mut term) = match (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) {
+        (Ok(i), Ok(t)) => (i, t),
+        (Err(e), _) | (_, Err(e)) => return fail(format!("cannot listen for signals: {e}")),
+    };
+    tokio::select! {
+        _ = int.recv() => {}
+        _ = term.recv() => {}
+    }
+    println!("bridge: stopping: the rig goes to the safe pose under the rate limit (a second Ctrl-C exits at once)");
+    tokio::select! {
+        outcome = b.app.stop(std::time::Duration::from_secs(60)) => {
+            println!("bridge: stopped: {outcome}");
+            std::process::ExitCode::SUCCESS
+        }
+        _ = int.recv() => second_signal(),
+        _ = term.recv() => second_signal(),
+    }
+}
+
+fn second_signal() -> std::process::ExitCode {
+    println!("bridge: a second signal: exiting at once, the servos where they are");
+    std::process::ExitCode::from(130)
 }

@@ -50,6 +50,10 @@ pub enum ClientMsg {
     Estop,
     /// Release an e-stop (the controller only).
     Arm,
+    /// Confirm the first move after the board powered up (the controller only): the bridge
+    /// writes the targets the state's `first_move` names, which the board cannot rate-limit.
+    #[serde(rename = "first_move")]
+    FirstMove,
     /// Start (`on: true`, a new trial file) or stop recording (the controller only).
     Record {
         /// Recording on or off.
@@ -96,7 +100,7 @@ pub fn parse(text: &str) -> Result<ClientMsg, ProtoError> {
         Some(_) => return Err(ProtoError::new("bad_field", "`op` must be a string")),
         None => return Err(ProtoError::new("bad_field", "no `op` field")),
     };
-    const OPS: [&str; 7] = ["auth", "command", "estop", "arm", "record", "ping", "stats"];
+    const OPS: [&str; 8] = ["auth", "command", "estop", "arm", "first_move", "record", "ping", "stats"];
     if !OPS.contains(&op.as_str()) {
         let shown: String = op.chars().take(40).collect();
         return Err(ProtoError::new("unknown_op", format!("unknown op '{shown}'; expected one of {}", OPS.join(", "))));
@@ -131,6 +135,7 @@ mod tests {
         assert_eq!(parse(r#"{"op":"command","seq":3,"servo1":-40.5,"servo3":10}"#), Ok(ClientMsg::Command { seq: 3, servo1: -40.5, servo3: 10.0 }));
         assert_eq!(parse(r#"{"op":"auth","token":"ab","role":"observe"}"#), Ok(ClientMsg::Auth { token: "ab".into(), role: Role::Observe }));
         assert_eq!(parse(r#"{"op":"estop"}"#), Ok(ClientMsg::Estop));
+        assert_eq!(parse(r#"{"op":"first_move"}"#), Ok(ClientMsg::FirstMove));
         let code = |t: &str| parse(t).unwrap_err().code;
         assert_eq!(code("{"), "bad_json");
         assert_eq!(code(r#"{"op":"fly"}"#), "unknown_op");

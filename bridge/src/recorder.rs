@@ -2,12 +2,15 @@
 //! (`catheter_core::log::HEADER`), so `catheter check` and `catheter diagnose` read it as it is.
 //!
 //! Row `k` holds what the paper's send-wait-read loop (and the twin's `run_trial`) holds: the
-//! time targets `k` were sent, those targets, and the tip the tracker saw at the end of their
-//! period. A period ends at the controller's next command, or after [`HOLD_PERIOD_S`] without
-//! one; while the rig holds, a period is a tick of the 10 Hz state clock. The tip is the latest tracker
-//! sample, and only one that arrived after the targets were sent: a period without one is left
-//! out rather than paired with a tip from before the move. Each row is flushed as it is
-//! written, so a crash loses at most the period in progress.
+//! time period `k` began, the targets that reached the board in it, and the tip the tracker
+//! saw at its end. A period begins with a command and ends at the controller's next command,
+//! or after [`HOLD_PERIOD_S`] without one; while the rig holds, a period is a tick of the 10 Hz
+//! state clock. Under the rate limit a command often writes nothing at once and the next step
+//! goes out a few milliseconds later, on the safety clock's tick: the row holds that step
+//! ([`Recorder::wrote`]), the last write of its period. The tip is the latest tracker sample,
+//! and only one that arrived after that write: a period without one is left out rather than
+//! paired with a tip from before the move. Each row is flushed as it is written, so a crash
+//! loses at most the period in progress.
 
 use catheter_core::log::HEADER;
 use std::fs::File;
@@ -28,15 +31,26 @@ const SLIVER_S: f64 = 0.05;
 /// tip, mm.
 pub type Tip = (f64, [f64; 2]);
 
+/// The open period of a [`Recorder`].
+#[derive(Clone, Copy, Debug)]
+struct Period {
+    /// When it began, s.
+    start_s: f64,
+    /// The targets the board holds: those in force when it began, or its last write.
+    targets_deg: [f64; 3],
+    /// When they reached the board (its start, if nothing was written in it), s.
+    written_s: f64,
+    /// A command began it (or the rig is holding).
+    by_command: bool,
+}
+
 /// One open trial file.
 pub struct Recorder {
     path: PathBuf,
     out: BufWriter<File>,
     t0_s: f64,
     last_t_s: f64,
-    /// The open period: when its targets went out, the targets, and whether a command sent
-    /// them (or the rig is holding).
-    pending: Option<(f64, [f64; 3], bool)>,
+    pending: Option<Period>,
     rows: u64,
 }
 
@@ -68,10 +82,17 @@ impl Recorder {
         self.rows
     }
 
-    /// Close the open period with `tip`, if it arrived after the period's targets were sent.
+    /// The time of the first row on the caller's clock, s (its rows' timestamps count from
+    /// it); `None` before the first row.
+    pub fn t0_s(&self) -> Option<f64> {
+        (!self.t0_s.is_nan()).then_some(self.t0_s)
+    }
+
+    /// Close the open period with `tip`, if it arrived after the period's targets reached the
+    /// board.
     fn close(&mut self, tip: Option<Tip>) -> std::io::Result<()> {
-        let (Some((t, c, _)), Some((arrived, p))) = (self.pending.take(), tip) else { return Ok(()) };
-        if arrived <= t {
+        let (Some(Period { start_s: t, targets_deg: c, written_s, .. }), Some((arrived, p))) = (self.pending.take(), tip) else { return Ok(()) };
+        if arrived <= written_s {
             return Ok(());
         }
         if self.t0_s.is_nan() {
@@ -88,28 +109,41 @@ impl Recorder {
         Ok(())
     }
 
-    /// The controller's command at `now_s`: the previous period ends with `tip`, and the
-    /// board targets `targets_deg` start the next.
+    /// The controller's command at `now_s`: the previous period ends with `tip`, and the next
+    /// begins with the board holding `targets_deg`.
     pub fn command(&mut self, now_s: f64, targets_deg: [f64; 3], tip: Option<Tip>) -> std::io::Result<()> {
         match self.pending {
-            Some((t, _, false)) if now_s - t < SLIVER_S => {}
+            Some(Period { start_s, by_command: false, .. }) if now_s - start_s < SLIVER_S => {}
             _ => self.close(tip)?,
         }
-        self.pending = Some((now_s, targets_deg, true));
+        self.pending = Some(Period { start_s: now_s, targets_deg, written_s: now_s, by_command: true });
         Ok(())
+    }
+
+    /// Close the open period with `tip` (the recording ends).
+    pub fn finish(&mut self, tip: Option<Tip>) -> std::io::Result<()> {
+        self.close(tip)
+    }
+
+    /// Targets written to the board at `now_s`: the open period holds them from now.
+    pub fn wrote(&mut self, now_s: f64, targets_deg: [f64; 3]) {
+        if let Some(p) = self.pending.as_mut() {
+            p.targets_deg = targets_deg;
+            p.written_s = now_s;
+        }
     }
 
     /// The state clock at `now_s`, with the targets the board holds: a period without a
     /// command for [`HOLD_PERIOD_S`] ends with `tip`, and the held targets start the next.
     pub fn tick(&mut self, now_s: f64, held_deg: Option<[f64; 3]>, tip: Option<Tip>) -> std::io::Result<()> {
         let ended = match self.pending {
-            Some((t, _, true)) => now_s - t >= HOLD_PERIOD_S,
-            Some((t, _, false)) => now_s - t >= HELD_PERIOD_S,
+            Some(Period { start_s, by_command: true, .. }) => now_s - start_s >= HOLD_PERIOD_S,
+            Some(Period { start_s, by_command: false, .. }) => now_s - start_s >= HELD_PERIOD_S,
             None => true,
         };
         if ended {
             self.close(tip)?;
-            self.pending = held_deg.map(|c| (now_s, c, false));
+            self.pending = held_deg.map(|c| Period { start_s: now_s, targets_deg: c, written_s: now_s, by_command: false });
         }
         Ok(())
     }
@@ -135,5 +169,24 @@ mod tests {
         r.tick(1.46, Some(c(-38.0)), Some((1.45, [9.1, 9.6]))).unwrap();
         let text = std::fs::read_to_string(r.path()).unwrap();
         assert_eq!(text, format!("{HEADER}\n0.000,-40.000,140.000,1.000,5.0000,6.0000\n0.200,-38.000,142.000,1.000,9.0000,9.5000\n0.360,-38.000,142.000,1.000,9.1000,9.6000\n"));
+        assert_eq!(r.t0_s(), Some(1.0));
+    }
+
+    #[test]
+    fn a_row_holds_the_step_the_rate_limit_wrote_after_its_command() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = Recorder::start(dir.path(), "s").unwrap();
+        let c = |a: f64| [a, a + 180.0, 1.0];
+        // A command at 1.000 s writes nothing at once (the window is 5 ms from opening); the
+        // tick writes the step at 1.006 s. The row is that step, with the tip after it.
+        r.command(1.0, c(-40.0), None).unwrap();
+        r.wrote(1.006, c(-35.0));
+        r.command(1.1, c(-35.0), Some((1.09, [5.0, 6.0]))).unwrap();
+        r.wrote(1.104, c(-30.0));
+        // A tip that arrived before the period's write is not its tip: no row.
+        r.command(1.2, c(-30.0), Some((1.102, [7.0, 8.0]))).unwrap();
+        r.command(1.3, c(-30.0), Some((1.29, [9.0, 9.5]))).unwrap();
+        let text = std::fs::read_to_string(r.path()).unwrap();
+        assert_eq!(text, format!("{HEADER}\n0.000,-35.000,145.000,1.000,5.0000,6.0000\n0.200,-30.000,150.000,1.000,9.0000,9.5000\n"));
     }
 }

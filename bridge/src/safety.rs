@@ -11,8 +11,12 @@
 //!   rate limit;
 //! - e-stop holds and latches until an explicit arm.
 //!
-//! Nothing is written before the first command or arm; the first write is the safe pose or
-//! within one rate-limited step of it.
+//! - the first move: a board cannot limit the speed of the first target a channel gets after
+//!   power-up (it does not know where the servo is), so while a channel is off nothing is
+//!   written until a first move, to where the servo most likely rests (the last targets
+//!   written, kept across runs in a state file, or the safe pose), is confirmed; a board whose
+//!   channels are on is taken from the positions it reports, and its speed limit holds;
+//! - stopping (a signal to the bridge): the safe pose under the rate limit, commands refused.
 
 use catheter_core::rig::{MAX_STEP_DEG, PERIOD_S, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use serde::Serialize;
@@ -60,6 +64,12 @@ impl Limits {
         [t[0].clamp(self.servo1_deg.0, self.servo1_deg.1), t[1].clamp(self.servo3_deg.0, self.servo3_deg.1)]
     }
 
+    /// The ranges of the three board targets (Servo1, Servo2, Servo3), deg.
+    pub fn board_ranges_deg(&self) -> [(f64, f64); 3] {
+        let o = self.servo2_offset_deg;
+        [self.servo1_deg, (self.servo1_deg.0 + o, self.servo1_deg.1 + o), self.servo3_deg]
+    }
+
     /// The three board targets (Servo1, Servo2, Servo3) of `[t1, t3]`, deg.
     pub fn board_targets(&self, t: [f64; 2]) -> [f64; 3] {
         [t[0], t[0] + self.servo2_offset_deg, t[1]]
@@ -87,12 +97,32 @@ pub enum Mode {
 pub struct Applied {
     /// The goal after clamping (Servo1, Servo3), deg.
     pub goal_deg: [f64; 2],
-    /// Written now (Servo1, Servo3), deg: the goal, or as far towards it as the rate allows.
+    /// What the board holds after this command (Servo1, Servo3), deg: the goal, or as far
+    /// towards it as the rate allows now.
     pub now_deg: [f64; 2],
+    /// This command wrote to the board at once (otherwise the rate limit writes the next step
+    /// when its window opens, within [`Applied::next_step_in_s`] and one 10 ms tick).
+    pub written: bool,
     /// The command was outside the ranges.
     pub clamped: bool,
     /// The rate limit holds part of the move for later periods.
     pub rate_limited: bool,
+    /// When rate limited: how long until the rate limit lets the next step out, s.
+    pub next_step_in_s: Option<f64>,
+}
+
+/// Why the safety logic refused a command.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Refusal {
+    /// E-stopped: commands wait for `arm`.
+    Estopped,
+    /// The board has not yet reported what it holds since it (re)connected.
+    NotReady,
+    /// The board cannot limit its first move (a channel is off): the first move, to these
+    /// targets (Servo1, Servo3, deg), must be confirmed first.
+    FirstMove([f64; 2]),
+    /// The bridge is stopping: it takes the rig to the safe pose and exits.
+    Stopping,
 }
 
 /// The safety state (see the module doc). Times are seconds on any monotonic clock.
@@ -109,13 +139,19 @@ pub struct Safety {
     last_command_s: f64,
     held_since_s: f64,
     controller: bool,
+    /// The board has reported what it holds since it (re)connected.
+    ready: bool,
+    /// The first move, waiting for its confirmation (Servo1, Servo3), deg.
+    first_move: Option<[f64; 2]>,
+    /// Stopping: heading for the safe pose, commands refused.
+    parking: bool,
 }
 
 impl Safety {
-    /// Nothing written yet.
+    /// Nothing written yet; the board has not reported.
     pub fn new(limits: Limits) -> Self {
         let goal = limits.safe_pose_deg;
-        Safety { limits, mode: Mode::Idle, goal, written: None, history: Default::default(), last_command_s: 0.0, held_since_s: 0.0, controller: false }
+        Safety { limits, mode: Mode::Idle, goal, written: None, history: Default::default(), last_command_s: 0.0, held_since_s: 0.0, controller: false, ready: false, first_move: None, parking: false }
     }
 
     /// The mode.
@@ -123,7 +159,7 @@ impl Safety {
         self.mode
     }
 
-    /// The targets written last (Servo1, Servo3), deg.
+    /// The targets written last (Servo1, Servo3), deg: what the board holds.
     pub fn written(&self) -> Option<[f64; 2]> {
         self.written
     }
@@ -131,6 +167,21 @@ impl Safety {
     /// Where the servos are headed (Servo1, Servo3), deg.
     pub fn goal(&self) -> [f64; 2] {
         self.goal
+    }
+
+    /// The first move waiting for its confirmation (Servo1, Servo3), deg.
+    pub fn first_move(&self) -> Option<[f64; 2]> {
+        self.first_move
+    }
+
+    /// Stopping ([`Safety::park`]).
+    pub fn parking(&self) -> bool {
+        self.parking
+    }
+
+    /// Parked: stopping, and the safe pose written.
+    pub fn parked(&self) -> bool {
+        self.parking && self.written == Some(self.limits.clamp(self.limits.safe_pose_deg))
     }
 
     /// The range servo `i` may be written within at `now_s` under the rate limit.
@@ -145,17 +196,21 @@ impl Safety {
         (hi - self.limits.max_step_deg, lo + self.limits.max_step_deg)
     }
 
+    /// How long until the rate limit lets a servo short of its goal move again, s (`None` at
+    /// the goal): the moment the value before its last step leaves the window.
+    fn next_step_in_s(&self, now_s: f64) -> Option<f64> {
+        let w = self.written?;
+        (0..2)
+            .filter(|&i| w[i] != self.goal[i])
+            .map(|i| self.history[i].get(1).map_or(0.0, |&(t, _)| (t + self.limits.window_s - now_s).max(0.0)))
+            .reduce(f64::min)
+    }
+
     /// Write as far towards the goal as the rate allows; the new targets if they changed.
+    /// Nothing is written before the board holds something ([`Safety::board_ready`],
+    /// [`Safety::confirm_first_move`]).
     fn advance(&mut self, now_s: f64) -> Option<[f64; 2]> {
-        let Some(w) = self.written else {
-            // The first write: the safe pose (the servos' position is unknown before it).
-            let p = self.limits.clamp(self.limits.safe_pose_deg);
-            self.written = Some(p);
-            for (h, v) in self.history.iter_mut().zip(p) {
-                h.push_back((now_s, v));
-            }
-            return Some(p);
-        };
+        let w = self.written?;
         let mut next = w;
         for (i, n) in next.iter_mut().enumerate() {
             let (lo, hi) = self.allowed(i, now_s);
@@ -171,6 +226,16 @@ impl Safety {
         }
         self.written = Some(next);
         Some(next)
+    }
+
+    /// Start the rate limit's history afresh from what the board holds.
+    fn restart_history(&mut self, now_s: f64) {
+        for (i, h) in self.history.iter_mut().enumerate() {
+            h.clear();
+            if let Some(w) = self.written {
+                h.push_back((now_s, w[i]));
+            }
+        }
     }
 
     /// A controller took control (or left, `false`: the deadman holds).
@@ -190,26 +255,58 @@ impl Safety {
         }
     }
 
+    /// Why a command (or a first move) cannot be taken now, if it cannot.
+    fn refusal(&self) -> Option<Refusal> {
+        if self.parking {
+            Some(Refusal::Stopping)
+        } else if self.mode == Mode::Estop {
+            Some(Refusal::Estopped)
+        } else if !self.ready {
+            Some(Refusal::NotReady)
+        } else {
+            None
+        }
+    }
+
     /// The controller's targets `[t1, t3]`: the goal becomes them, clamped, and as much of
-    /// the move as the rate allows is written now. `Err` in an e-stop. The new board targets
-    /// come back with the result when something is to be written.
-    pub fn command(&mut self, t_deg: [f64; 2], now_s: f64) -> Result<(Applied, Option<[f64; 2]>), &'static str> {
-        if self.mode == Mode::Estop {
-            return Err("estopped");
+    /// the move as the rate allows is written now. The new board targets come back with the
+    /// result when something is to be written.
+    pub fn command(&mut self, t_deg: [f64; 2], now_s: f64) -> Result<(Applied, Option<[f64; 2]>), Refusal> {
+        if let Some(r) = self.refusal() {
+            return Err(r);
+        }
+        if let Some(f) = self.first_move {
+            return Err(Refusal::FirstMove(f));
+        }
+        if self.written.is_none() {
+            return Err(Refusal::NotReady);
         }
         let goal = self.limits.clamp(t_deg);
         let clamped = goal != t_deg;
         self.mode = Mode::Armed;
         self.goal = goal;
         self.last_command_s = now_s;
-        let first = self.written.is_none();
-        let mut write = self.advance(now_s);
-        if first {
-            // The first step starts from the safe pose (the servos' position is unknown).
-            write = self.advance(now_s).or(write);
+        let write = self.advance(now_s);
+        let now_deg = self.written.expect("checked above");
+        let rate_limited = now_deg != goal;
+        let applied = Applied { goal_deg: goal, now_deg, written: write.is_some(), clamped, rate_limited, next_step_in_s: if rate_limited { self.next_step_in_s(now_s) } else { None } };
+        Ok((applied, write))
+    }
+
+    /// Make the first move that [`Safety::board_ready`] left waiting: its targets, written at
+    /// once (the board cannot limit this move), then held as after a command. `Ok(None)` when
+    /// no first move is waiting.
+    pub fn confirm_first_move(&mut self, now_s: f64) -> Result<Option<[f64; 2]>, Refusal> {
+        if let Some(r) = self.refusal() {
+            return Err(r);
         }
-        let now_deg = self.written.expect("written above");
-        Ok((Applied { goal_deg: goal, now_deg, clamped, rate_limited: now_deg != goal }, write))
+        let Some(t) = self.first_move.take() else { return Ok(None) };
+        self.written = Some(t);
+        self.restart_history(now_s);
+        self.goal = t;
+        self.mode = Mode::Armed;
+        self.last_command_s = now_s;
+        Ok(Some(t))
     }
 
     /// Hold and latch until [`Safety::arm`].
@@ -217,45 +314,77 @@ impl Safety {
         self.hold(Mode::Estop, now_s);
     }
 
-    /// Release an e-stop: hold where the servos are until the next command.
-    pub fn arm(&mut self, now_s: f64) -> Option<[f64; 2]> {
+    /// Release an e-stop (or arm an idle rig): hold where the servos are until the next
+    /// command. Writes nothing; refused while a first move waits for its confirmation.
+    pub fn arm(&mut self, now_s: f64) -> Result<(), Refusal> {
+        if self.parking {
+            return Err(Refusal::Stopping);
+        }
         if matches!(self.mode, Mode::Estop | Mode::Idle) {
+            if self.written.is_none() {
+                self.mode = Mode::Idle;
+                return self.first_move.map_or(Ok(()), |f| Err(Refusal::FirstMove(f)));
+            }
             self.hold(Mode::Armed, now_s);
             self.last_command_s = now_s;
-            return if self.written.is_none() { self.advance(now_s) } else { None };
         }
-        None
+        Ok(())
     }
 
     /// The board is gone: hold (an approach resumed later starts from what the board holds).
     pub fn board_lost(&mut self, now_s: f64) {
+        self.ready = false;
         if matches!(self.mode, Mode::Armed | Mode::SafePose) {
             self.hold(Mode::DeadmanHold, now_s);
         }
     }
 
-    /// The board is back, holding `sent` (Servo1, Servo3; `None` if nothing was ever written
-    /// to it): start again from there, holding (a command resumes; without one, the deadman
-    /// goes on to the safe pose under the rate limit).
-    pub fn board_back(&mut self, sent: Option<[f64; 2]>, now_s: f64) {
-        self.written = sent;
-        for (h, v) in self.history.iter_mut().zip(sent.unwrap_or_default()) {
-            h.clear();
-            if sent.is_some() {
-                h.push_back((now_s, v));
+    /// The board (re)connected and reported, per servo (Servo1, Servo3), the position it is
+    /// driving, or `None` for a channel that is off (after power-up, or a reset). `last` is
+    /// where the servos were last sent, if known (this run, or an earlier one's state file).
+    ///
+    /// With every channel on, the board applies its speed limit from where it is: start from
+    /// there (holding, as after the board was lost). With a channel off, the board would move
+    /// that servo at full speed to whatever it is sent first: nothing is written until the
+    /// first move, to `last` (or the safe pose) where the servo most likely rests, is
+    /// confirmed ([`Safety::confirm_first_move`]).
+    pub fn board_ready(&mut self, on: [Option<f64>; 2], last: Option<[f64; 2]>, now_s: f64) {
+        self.ready = true;
+        if let [Some(a), Some(b)] = on {
+            self.written = Some([a, b]);
+            self.first_move = None;
+            self.restart_history(now_s);
+            match self.mode {
+                Mode::Estop => self.hold(Mode::Estop, now_s),
+                Mode::Idle => self.goal = [a, b],
+                _ if self.parking => self.goal = self.limits.clamp(self.limits.safe_pose_deg),
+                _ => self.hold(Mode::DeadmanHold, now_s),
             }
+            return;
         }
-        match sent {
-            None => {
-                if self.mode != Mode::Estop {
-                    self.mode = Mode::Idle;
-                }
-                self.goal = self.limits.safe_pose_deg;
-            }
-            Some(_) if self.mode == Mode::Estop => self.hold(Mode::Estop, now_s),
-            Some(_) if self.mode == Mode::Idle => self.goal = sent.expect("some"),
-            Some(_) => self.hold(Mode::DeadmanHold, now_s),
+        let from = self.limits.clamp(last.unwrap_or(self.limits.safe_pose_deg));
+        let first = self.limits.clamp([on[0].unwrap_or(from[0]), on[1].unwrap_or(from[1])]);
+        self.written = None;
+        self.restart_history(now_s);
+        self.first_move = Some(first);
+        self.goal = first;
+        if self.mode != Mode::Estop {
+            self.mode = Mode::Idle;
         }
+    }
+
+    /// Stop: head for the safe pose under the rate limit and refuse commands from now on.
+    /// `false` (nothing will move) in an e-stop, or when the board holds nothing.
+    pub fn park(&mut self, now_s: f64) -> bool {
+        self.parking = true;
+        self.first_move = None;
+        if self.mode == Mode::Estop || self.written.is_none() {
+            return false;
+        }
+        self.mode = Mode::SafePose;
+        self.held_since_s = now_s;
+        self.goal = self.limits.clamp(self.limits.safe_pose_deg);
+        true
     }
 
     /// Run the clock: the deadman, the hold, and the rate-limited approach to the goal. The
@@ -278,8 +407,10 @@ impl Safety {
 mod tests {
     use super::*;
 
+    /// A board that reports its channels on at `p`, then a command to stay there.
     fn armed_at(p: [f64; 2]) -> Safety {
         let mut s = Safety::new(Limits { safe_pose_deg: p, ..Limits::default() });
+        s.board_ready([Some(p[0]), Some(p[1])], None, 0.0);
         s.command(p, 0.0).unwrap();
         s
     }
@@ -338,9 +469,9 @@ mod tests {
         assert_eq!(s.tick(1.83), Some([-45.0, 0.0]));
         // E-stop latches: commands refused until arm.
         s.estop(2.0);
-        assert_eq!(s.command([-44.0, 0.0], 2.1), Err("estopped"));
+        assert_eq!(s.command([-44.0, 0.0], 2.1), Err(Refusal::Estopped));
         assert_eq!(s.tick(3.0), None);
-        s.arm(3.1);
+        s.arm(3.1).unwrap();
         assert!(s.command([-44.0, 0.0], 3.2).is_ok());
     }
 
@@ -352,14 +483,15 @@ mod tests {
         s.board_lost(0.15);
         assert_eq!(s.mode(), Mode::DeadmanHold);
         // It had received only the first step; what was decided after is forgotten.
-        s.board_back(Some([-45.0, 0.0]), 5.0);
+        assert_eq!(s.command([0.0, 0.0], 0.2), Err(Refusal::NotReady));
+        s.board_ready([Some(-45.0), Some(0.0)], Some([-40.0, 0.0]), 5.0);
         assert_eq!((s.written(), s.goal(), s.mode()), (Some([-45.0, 0.0]), [-45.0, 0.0], Mode::DeadmanHold));
         let (a, w) = s.command([0.0, 0.0], 5.01).unwrap();
-        assert_eq!((a.now_deg, w), ([-40.0, 0.0], Some([-40.0, 0.0])), "5 deg from what the board holds");
-        // A board that never got a target comes back idle.
-        let mut s = Safety::new(Limits::default());
-        s.board_back(None, 1.0);
-        assert_eq!(s.mode(), Mode::Idle);
+        assert_eq!((a.now_deg, w), ([-40.0, 0.0], Some([-40.0, 0.0])), "5 deg from what the board reports");
+        // A board that comes back with its channels off (it was reset) waits for a first move.
+        s.board_lost(5.05);
+        s.board_ready([None, None], Some([-40.0, 0.0]), 6.0);
+        assert_eq!((s.written(), s.first_move(), s.mode()), (None, Some([-40.0, 0.0]), Mode::Idle));
     }
 
     #[test]
@@ -373,7 +505,66 @@ mod tests {
         }
         assert_eq!(s.written(), Some([-35.0, 10.0]));
         // Arming does not resume the old goal.
-        s.arm(2.0);
+        s.arm(2.0).unwrap();
         assert_eq!(s.tick(2.2), None);
+    }
+
+    #[test]
+    fn nothing_moves_at_full_speed_until_the_first_move_is_confirmed() {
+        // A board just powered up: every channel off. The last run left the servos at (-20, 30).
+        let mut s = Safety::new(Limits::default());
+        assert_eq!(s.command([-44.0, 0.0], 0.0), Err(Refusal::NotReady), "before the board reports");
+        s.board_ready([None, None], Some([-20.0, 30.0]), 0.1);
+        assert_eq!(s.command([-44.0, 0.0], 0.2), Err(Refusal::FirstMove([-20.0, 30.0])));
+        assert_eq!(s.arm(0.2), Err(Refusal::FirstMove([-20.0, 30.0])));
+        for k in 0..50 {
+            assert_eq!(s.tick(0.2 + 0.01 * k as f64), None, "nothing written before the first move");
+        }
+        // Confirmed: one write, to where the servos rest; then the rate limit from there.
+        assert_eq!(s.confirm_first_move(1.0), Ok(Some([-20.0, 30.0])));
+        assert_eq!(s.confirm_first_move(1.0), Ok(None), "only once");
+        let (a, w) = s.command([-44.0, 0.0], 1.01).unwrap();
+        assert_eq!((w, a.written, a.rate_limited), (Some([-25.0, 25.0]), true, true));
+        assert!((a.next_step_in_s.unwrap() - 0.1).abs() < 1e-9, "{a:?}");
+        assert_eq!(s.tick(1.05), None);
+        assert_eq!(s.tick(1.11), Some([-30.0, 20.0]));
+        // Without a state file the first move is the safe pose; a channel that is on keeps its
+        // position.
+        let mut s = Safety::new(Limits::default());
+        s.board_ready([Some(-30.0), None], None, 0.0);
+        assert_eq!(s.first_move(), Some([-30.0, 0.0]));
+        // A last position outside the ranges is clamped.
+        s.board_ready([None, None], Some([-500.0, 99.0]), 0.0);
+        assert_eq!(s.first_move(), Some([-175.0, 88.0]));
+        // An e-stop holds through it all: no first move until armed.
+        s.estop(0.1);
+        assert_eq!(s.confirm_first_move(0.2), Err(Refusal::Estopped));
+    }
+
+    #[test]
+    fn stopping_goes_to_the_safe_pose_under_the_rate_limit_and_refuses_commands() {
+        let mut s = armed_at([-45.0, 0.0]);
+        for k in 1..=4 {
+            s.command([-45.0 + 5.0 * k as f64, 5.0 * k as f64], 0.1 * k as f64 + 0.001).unwrap();
+        }
+        assert_eq!(s.written(), Some([-25.0, 20.0]));
+        assert!(s.park(0.5));
+        assert_eq!(s.command([0.0, 0.0], 0.51), Err(Refusal::Stopping));
+        let mut t = 0.5;
+        let mut last = s.written().unwrap();
+        while !s.parked() {
+            t += 0.01;
+            if let Some(w) = s.tick(t) {
+                assert!((w[0] - last[0]).abs() <= 5.0 && (w[1] - last[1]).abs() <= 5.0, "{last:?} -> {w:?}");
+                last = w;
+            }
+            assert!(t < 2.0, "not parked by {t} s");
+        }
+        assert_eq!(s.written(), Some([-45.0, 0.0]));
+        // In an e-stop, stopping moves nothing.
+        let mut s = armed_at([-40.0, 0.0]);
+        s.estop(0.1);
+        assert!(!s.park(0.2));
+        assert_eq!(s.tick(1.0), None);
     }
 }

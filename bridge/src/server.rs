@@ -6,12 +6,12 @@
 //! controls, the recorder); the board thread ([`crate::board::run`]) owns the serial port and
 //! the tracker task the UDP socket. Every path into the hub is a parsed [`ClientMsg`].
 
-use crate::board::{self, BoardKind, BoardStatus, Calibration, Latencies, Write3};
+use crate::board::{self, BoardConfig, BoardKind, BoardStatus, Calibration, Latencies, Write3};
 use crate::protocol::{self, ClientMsg, ProtoError, Role, MAX_FRAME_BYTES, MAX_MESSAGE_BYTES, PROTOCOL};
 use crate::recorder::Recorder;
-use crate::safety::{Limits, Safety};
+use crate::safety::{Limits, Refusal, Safety};
 use crate::tracker::{self, Latest, STALE_S};
-use crate::virtual_rig::VirtualRig;
+use crate::virtual_rig::{MaestroSettings, VirtualRig};
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
 use axum::http::{header, HeaderMap, StatusCode};
@@ -23,6 +23,7 @@ use serde_json::json;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::mpsc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast;
@@ -93,6 +94,14 @@ pub struct Config {
     pub effects: Effects,
     /// The virtual twin's seed.
     pub seed: u64,
+    /// How the virtual rig's Maestro is set up (only with [`RigSpec::Virtual`]).
+    pub virtual_maestro: MaestroSettings,
+    /// Keep the last targets written here, and make the first move after power-up to them
+    /// ([`crate::last_targets`]).
+    pub state_file: Option<PathBuf>,
+    /// Make the first move without asking (`--first-move auto`): for a rig parked where the
+    /// first move goes.
+    pub first_move_auto: bool,
 }
 
 /// What must change together.
@@ -107,6 +116,8 @@ struct Hub {
     record_error: Option<String>,
     /// The board was gone at the last tick: the safety logic is frozen until it returns.
     board_lost: bool,
+    /// Where the waiting first move's targets come from: `last-written` or `safe-pose`.
+    first_move_from: &'static str,
 }
 
 impl Hub {
@@ -138,6 +149,10 @@ pub struct App {
     t0: Instant,
     /// The virtual rig, when there is one.
     pub virtual_rig: Option<VirtualRig>,
+    /// Commands accepted (written at once or not).
+    commands: AtomicU64,
+    /// The board's port.
+    board_path: String,
 }
 
 /// A running bridge.
@@ -155,11 +170,20 @@ fn now_s(app: &App) -> f64 {
 }
 
 impl App {
-    /// Queue targets for the board. Called with the hub locked, so that the board gets the
-    /// writes in the order the safety logic decided them.
-    fn write(&self, t: [f64; 2], received: Option<Instant>) {
+    /// Queue targets for the board at `now_s`, and tell the recorder: the period open now
+    /// holds them. Called with the hub locked, so that the board gets the writes in the order
+    /// the safety logic decided them.
+    fn write(&self, h: &mut Hub, t: [f64; 2], received: Option<Instant>, now_s: f64) {
         let w = Write3 { targets_deg: self.cfg.limits.board_targets(t), received };
         let _ = self.board_tx.lock().unwrap().send(w);
+        if let Some(r) = h.recorder.as_mut() {
+            r.wrote(now_s, w.targets_deg);
+        }
+    }
+
+    /// The bridge's clock at `t`, s (the state's `t_s`).
+    pub fn clock_s(&self, t: Instant) -> f64 {
+        t.saturating_duration_since(self.t0).as_secs_f64()
     }
 
     /// The latest tracker sample, as the recorder takes it: arrival (s on the bridge's clock)
@@ -189,7 +213,8 @@ impl App {
         // What the board holds: the targets last written to it.
         let held = board.sent_deg;
         hub.record(|r| r.tick(t, held, tip));
-        let recording = hub.recorder.as_ref().map_or(serde_json::Value::Null, |r| json!({"file": r.path().display().to_string(), "rows": r.rows()}));
+        let recording = hub.recorder.as_ref().map_or(serde_json::Value::Null, |r| json!({"file": r.path().display().to_string(), "rows": r.rows(), "t0_s": r.t0_s()}));
+        let first_move = hub.safety.first_move().map(|f| json!({"targets_deg": self.cfg.limits.board_targets(f), "from": hub.first_move_from}));
         json!({
             "op": "state",
             "seq": seq,
@@ -205,6 +230,9 @@ impl App {
             "board": if board.connected { "ok" } else { "disconnected" },
             "board_problem": board.problem,
             "board_refusal": board.refusal,
+            "board_limit": (!board.limits.is_empty()).then_some(&board.limits),
+            "first_move": first_move,
+            "stopping": hub.safety.parking(),
             "controller": hub.controller.is_some(),
             "observers": hub.observers,
             "last_seq": hub.last_seq,
@@ -226,9 +254,9 @@ async fn clock(app: Arc<App>) {
     loop {
         tokio::select! {
             _ = tick.tick() => {
-                let (connected, sent) = {
+                let (connected, positions, last) = {
                     let b = app.board.lock().unwrap();
-                    (b.connected, b.sent_deg)
+                    (b.connected, b.positions_deg, b.last_sent_deg)
                 };
                 let now = now_s(&app);
                 let mut hub = app.hub.lock().unwrap();
@@ -243,10 +271,19 @@ async fn clock(app: Arc<App>) {
                 }
                 if hub.board_lost {
                     hub.board_lost = false;
-                    hub.safety.board_back(sent.map(|s| [s[0], s[2]]), now);
+                    // Servo1 counts as on only with Servo2 (its partner) on too.
+                    let p = positions.unwrap_or([None; 3]);
+                    let on = [p[0].filter(|_| p[1].is_some()), p[2]];
+                    hub.first_move_from = if last.is_some() { "last-written" } else { "safe-pose" };
+                    hub.safety.board_ready(on, last.map(|s| [s[0], s[2]]), now);
+                    if app.cfg.first_move_auto {
+                        if let Ok(Some(w)) = hub.safety.confirm_first_move(now) {
+                            app.write(&mut hub, w, None, now);
+                        }
+                    }
                 }
                 if let Some(w) = hub.safety.tick(now) {
-                    app.write(w, None);
+                    app.write(&mut hub, w, None, now);
                 }
             }
             _ = state.tick() => {
@@ -255,6 +292,58 @@ async fn clock(app: Arc<App>) {
                 let _ = app.states.send(Utf8Bytes::from(s));
             }
         }
+    }
+}
+
+impl App {
+    /// Stop, as on a signal: refuse commands, take the rig to the safe pose under the rate
+    /// limit (nothing moves in an e-stop, or when the board holds nothing), wait until the
+    /// board reports the servos there (at most `timeout`), then close the recording and keep
+    /// the last targets in the state file. What happened, for the user.
+    pub async fn stop(&self, timeout: Duration) -> String {
+        let moving = self.hub.lock().unwrap().safety.park(now_s(self));
+        let safe = self.cfg.limits.board_targets(self.cfg.limits.clamp(self.cfg.limits.safe_pose_deg));
+        let t0 = Instant::now();
+        let outcome = loop {
+            if !moving {
+                break "nothing moved (e-stopped, or nothing was ever written to the board)".to_string();
+            }
+            let (connected, pos) = {
+                let b = self.board.lock().unwrap();
+                (b.connected, b.positions_deg)
+            };
+            let written = self.hub.lock().unwrap().safety.parked();
+            let there = pos.is_some_and(|p| (0..3).all(|i| p[i].is_some_and(|v| (v - safe[i]).abs() <= board::AT_TARGET_DEG)));
+            if written && there {
+                break format!("parked at the safe pose in {:.1} s", t0.elapsed().as_secs_f64());
+            }
+            if !connected {
+                break "the board is disconnected: the servos stay where they are".to_string();
+            }
+            if t0.elapsed() > timeout {
+                break format!("not at the safe pose after {:.0} s: the servos stay where they are", timeout.as_secs_f64());
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        };
+        // The recording's last period ends with a tip seen after the servos got there.
+        let end = now_s(self);
+        let wait = Instant::now();
+        while self.tip_for_record().is_some_and(|(arrived, _)| arrived <= end) && wait.elapsed() < Duration::from_millis(300) {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let tip = self.tip_for_record();
+        {
+            let mut h = self.hub.lock().unwrap();
+            h.record(|r| r.finish(tip));
+            h.recording_wanted = false;
+            h.recorder = None;
+        }
+        if let (Some(f), Some(t)) = (&self.cfg.state_file, self.board.lock().unwrap().last_sent_deg) {
+            if let Err(e) = crate::last_targets::save(f, t, &self.board_path) {
+                return format!("{outcome}; cannot keep the last targets in {}: {e}", f.display());
+            }
+        }
+        outcome
     }
 }
 
@@ -342,10 +431,14 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
     match (&msg, *role) {
         (ClientMsg::Ping { t }, Some(_)) => return reply(json!({"op": "pong", "t": t})),
         (ClientMsg::Stats, Some(_)) => {
-            let (samples, count) = app.latencies.lock().unwrap().snapshot();
+            let (samples, written_at_once) = app.latencies.lock().unwrap().snapshot();
             let (kept, p50, p99, max) = board::latency_summary(samples);
-            let reopened = app.board.lock().unwrap().reopened;
-            return reply(json!({"op": "stats", "commands": count, "latency_samples": kept, "latency_p50_us": p50, "latency_p99_us": p99, "latency_max_us": max, "board_reopened": reopened}));
+            let (reopened, writes) = {
+                let b = app.board.lock().unwrap();
+                (b.reopened, b.writes)
+            };
+            let commands = app.commands.load(Ordering::Relaxed);
+            return reply(json!({"op": "stats", "commands": commands, "commands_written_at_once": written_at_once, "writes": writes, "latency_samples": kept, "latency_p50_us": p50, "latency_p99_us": p99, "latency_max_us": max, "board_reopened": reopened}));
         }
         _ => {}
     }
@@ -388,23 +481,39 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
             match h.safety.command([servo1, servo3], now) {
                 Ok((a, write)) => {
                     h.last_seq = Some(seq);
-                    if let Some(w) = write {
-                        app.write(w, Some(received));
-                    }
+                    app.commands.fetch_add(1, Ordering::Relaxed);
+                    // The period of the last command ends here; this one's starts with what the
+                    // board holds, and with what the rate limit writes to it later in the period.
                     let b = app.cfg.limits.board_targets(a.now_deg);
                     let tip = app.tip_for_record();
                     h.record(|r| r.command(now, b, tip));
-                    reply(json!({"op": "ack", "seq": seq, "servo1": b[0], "servo2": b[1], "servo3": b[2], "goal_servo1": a.goal_deg[0], "goal_servo3": a.goal_deg[1], "clamped": a.clamped, "rate_limited": a.rate_limited}))
+                    if let Some(w) = write {
+                        app.write(&mut h, w, Some(received), now);
+                    }
+                    reply(json!({"op": "ack", "seq": seq, "servo1": b[0], "servo2": b[1], "servo3": b[2], "goal_servo1": a.goal_deg[0], "goal_servo3": a.goal_deg[1], "written": a.written, "clamped": a.clamped, "rate_limited": a.rate_limited, "next_step_in_s": a.next_step_in_s}))
                 }
-                Err(_) => error("estopped", "e-stopped: send {\"op\":\"arm\"} to release"),
+                Err(r) => refused(r, &app.cfg.limits),
             }
         }
-        (ClientMsg::Arm, _) => {
-            if let Some(w) = h.safety.arm(now) {
-                app.write(w, None);
+        (ClientMsg::FirstMove, _) => {
+            if !app.board.lock().unwrap().connected {
+                return error("board_disconnected", "the servo board is not connected; nothing was written");
             }
-            reply(json!({"op": "armed"}))
+            match h.safety.confirm_first_move(now) {
+                Ok(w) => {
+                    if let Some(w) = w {
+                        app.write(&mut h, w, None, now);
+                    }
+                    let b = h.safety.written().map(|w| app.cfg.limits.board_targets(w));
+                    reply(json!({"op": "first_moved", "targets_deg": b, "moved": w.is_some()}))
+                }
+                Err(r) => refused(r, &app.cfg.limits),
+            }
         }
+        (ClientMsg::Arm, _) => match h.safety.arm(now) {
+            Ok(()) => reply(json!({"op": "armed"})),
+            Err(r) => refused(r, &app.cfg.limits),
+        },
         (ClientMsg::Record { on }, _) => {
             if app.cfg.record.is_none() {
                 return error("no_recording", "the bridge was started without --record DIR");
@@ -416,6 +525,25 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
             }
             let file = h.recorder.as_ref().map(|r| r.path().display().to_string());
             reply(json!({"op": "recording", "on": on, "file": file, "error": h.record_error}))
+        }
+    }
+}
+
+/// The error for a refusal of the safety logic.
+fn refused(r: Refusal, limits: &Limits) -> Message {
+    match r {
+        Refusal::Estopped => error("estopped", "e-stopped: send {\"op\":\"arm\"} to release"),
+        Refusal::NotReady => error("board_disconnected", "the servo board has not reported its positions yet; nothing was written"),
+        Refusal::Stopping => error("stopping", "the bridge is stopping: it takes the rig to the safe pose and exits"),
+        Refusal::FirstMove(f) => {
+            let b = limits.board_targets(f);
+            error(
+                "first_move",
+                format!(
+                    "the board cannot limit its first move after power-up (a channel is off): confirm the first move to Servo1 {:.1}, Servo2 {:.1}, Servo3 {:.1} deg (the page's first-move button, or {{\"op\":\"first_move\"}}) once the servos rest there, or park them there by hand",
+                    b[0], b[1], b[2]
+                ),
+            )
         }
     }
 }
@@ -534,7 +662,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let (virtual_rig, kind, path) = match &cfg.rig {
         RigSpec::Virtual => {
             let to = if tracker_addr.ip().is_unspecified() { SocketAddr::from(([127, 0, 0, 1], tracker_addr.port())) } else { tracker_addr };
-            let v = VirtualRig::start(BoardKind::Maestro, cfg.calibration.clone(), &cfg.effects, cfg.seed, to).map_err(|e| format!("the virtual rig: {e}"))?;
+            let v = VirtualRig::start(cfg.calibration.clone(), cfg.virtual_maestro.clone(), &cfg.effects, cfg.seed, to).map_err(|e| format!("the virtual rig: {e}"))?;
             let p = v.port_path.clone();
             (Some(v), BoardKind::Maestro, p)
         }
@@ -543,11 +671,23 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let latest = Arc::new(Mutex::new(Latest::default()));
     tokio::spawn(tracker::listen(udp, latest.clone()));
     let (tx, rx) = mpsc::channel();
-    let status = Arc::new(Mutex::new(BoardStatus { problem: Some("opening the port".into()), ..BoardStatus::default() }));
+    let last_sent_deg = match &cfg.state_file {
+        Some(f) => crate::last_targets::load(f)?,
+        None => None,
+    };
+    let status = Arc::new(Mutex::new(BoardStatus { problem: Some("opening the port".into()), last_sent_deg, ..BoardStatus::default() }));
     let lat = Arc::new(Mutex::new(Latencies::default()));
-    let (s2, l2, cal) = (status.clone(), lat.clone(), cfg.calibration.clone());
-    let max_deg_per_s = cfg.limits.max_step_deg / cfg.limits.window_s;
-    std::thread::spawn(move || board::run(kind, path, cal, rx, s2, l2, Duration::from_millis(100), max_deg_per_s));
+    let board_path = path.clone();
+    let board_cfg = BoardConfig {
+        kind: kind.clone(),
+        path,
+        cal: cfg.calibration.clone(),
+        poll: Duration::from_millis(100),
+        max_deg_per_s: cfg.limits.max_step_deg / cfg.limits.window_s,
+        state_file: cfg.state_file.clone(),
+    };
+    let (s2, l2) = (status.clone(), lat.clone());
+    std::thread::spawn(move || board::run(board_cfg, rx, s2, l2));
     let mut origins = vec![format!("http://{addr}")];
     if addr.ip().is_loopback() {
         origins.push(format!("http://localhost:{}", addr.port()));
@@ -568,6 +708,9 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         "recording": cfg.record.is_some(),
         "max_message_bytes": MAX_MESSAGE_BYTES,
         "state_period_s": 0.1,
+        "first_move": if cfg.first_move_auto { "auto" } else { "ask" },
+        "pulse_range_us": ([0, 1, 2].map(|i| board::pulse_range_us(cfg.calibration.channels()[i], cfg.limits.board_ranges_deg()[i]))),
+        "outside_factory_limits": if kind == BoardKind::Maestro { board::outside_factory_limits(&cfg.calibration, cfg.limits.board_ranges_deg()) } else { Vec::new() },
     })
     .to_string();
     let hub = Hub {
@@ -580,10 +723,26 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         recorder: None,
         record_error: None,
         board_lost: true,
+        first_move_from: "safe-pose",
     };
     let (states, _) = broadcast::channel(16);
     let www = cfg.www.clone();
-    let app = Arc::new(App { cfg, origins, hello, session, hub: Mutex::new(hub), board_tx: Mutex::new(tx), board: status, latencies: lat, tracker: latest, states, t0: Instant::now(), virtual_rig });
+    let app = Arc::new(App {
+        cfg,
+        origins,
+        hello,
+        session,
+        hub: Mutex::new(hub),
+        board_tx: Mutex::new(tx),
+        board: status,
+        latencies: lat,
+        tracker: latest,
+        states,
+        t0: Instant::now(),
+        virtual_rig,
+        commands: AtomicU64::new(0),
+        board_path,
+    });
     tokio::spawn(clock(app.clone()));
     let router = Router::new()
         .route("/ws", get(ws))

@@ -3,13 +3,19 @@
 //!
 //! - [`VirtualBoard`] reads the real bytes from the pty's master side ([`Decoder`]: the
 //!   Maestro's compact protocol, or the ASCII lines), keeps the targets, and answers position
-//!   requests with where the twin's servos are.
-//! - The twin steps every 100 ms of wall time with the targets in force and sends what its
+//!   requests.
+//! - As a Maestro it behaves as Pololu's user's guide says a real one does ([`MaestroChannel`]):
+//!   a channel is off (position 0) until its first target; the first target after power-up is
+//!   reached at once, as the board cannot limit a move from a position it does not know; later
+//!   targets are approached at the channel's speed limit (Set Speed); targets outside the
+//!   channel's limits (992-2000 us from the factory, unless widened as PROTOCOL.md asks) are
+//!   clamped to them without a word; Get Position reports the pulse it sends.
+//! - The twin steps every 100 ms of wall time with the board's outputs and sends what its
 //!   tracker reports (camera noise included) to the bridge's tracker port as the Pi would.
 //!
 //! The bridge opens the pty's slave side by its path, as it would a USB serial port.
 
-use crate::board::{BoardKind, Calibration};
+use crate::board::{BoardKind, Calibration, MAESTRO_FACTORY_US};
 use crate::tracker::TipSample;
 use catheter_core::rig::{effects::Effects, RigParams, ServoCommand, Twin, PERIOD_S};
 use std::io::{Read, Write};
@@ -45,6 +51,8 @@ pub struct Decoder {
 pub enum Decoded {
     /// New targets for all three servos (deg, after the calibration), complete.
     Targets([f64; 3]),
+    /// A Maestro's Set Target for a servo (index 0-2), quarter-microseconds (0: off).
+    SetTarget(usize, u16),
     /// A position request: one servo's (a Maestro, index 0-2), or all (`None`, ASCII `P`).
     Position(Option<usize>),
     /// A Maestro speed limit for a servo (index 0-2), 0.25 us per 10 ms.
@@ -106,6 +114,7 @@ impl Decoder {
             (0x84, 4) => {
                 let q = self.buf[2] as u16 | (self.buf[3] as u16) << 7;
                 if let Some(i) = self.servo_of(self.buf[1]) {
+                    out.push(Decoded::SetTarget(i, q));
                     let ch = self.cal.channels()[i];
                     self.targets[i] = Some(ch.angle_deg(q as f64 / 4.0));
                     if let [Some(a), Some(b), Some(c)] = self.targets {
@@ -147,27 +156,108 @@ impl Decoder {
     }
 }
 
+/// How a virtual Maestro is set up.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MaestroSettings {
+    /// Each servo's channel limits (min, max), us.
+    pub limits_us: [(f64, f64); 3],
+    /// The channels are on at these positions (Servo1, Servo2, Servo3, deg) when the bridge
+    /// opens the port (a board that kept its power while the port went away); `None`: off, as
+    /// after power-up.
+    pub on_at_deg: Option<[f64; 3]>,
+}
+
+impl MaestroSettings {
+    /// Fresh from the factory: limits 992-2000 us, channels off.
+    pub fn factory() -> Self {
+        MaestroSettings { limits_us: [MAESTRO_FACTORY_US; 3], on_at_deg: None }
+    }
+
+    /// Limits widened to 400-2600 us in the Control Center (what PROTOCOL.md asks), channels off.
+    pub fn widened() -> Self {
+        MaestroSettings { limits_us: [(400.0, 2600.0); 3], on_at_deg: None }
+    }
+}
+
+/// One Maestro channel: its target, the pulse it sends, its speed limit and its limits, all in
+/// quarter-microseconds, as the Maestro keeps them.
+#[derive(Clone, Copy, Debug)]
+pub struct MaestroChannel {
+    min_q: f64,
+    max_q: f64,
+    /// 0: off.
+    target_q: f64,
+    /// The pulse sent at `at`; 0: off.
+    pos_q: f64,
+    /// Quarter-microseconds per 10 ms; 0: no limit.
+    speed: u16,
+    at: Instant,
+}
+
+impl MaestroChannel {
+    /// A channel with these limits (us), off, or on at `on_q` quarter-microseconds.
+    pub fn new(limits_us: (f64, f64), on_q: Option<f64>, now: Instant) -> Self {
+        let (min_q, max_q) = (limits_us.0 * 4.0, limits_us.1 * 4.0);
+        let q = on_q.map_or(0.0, |q| q.clamp(min_q, max_q));
+        MaestroChannel { min_q, max_q, target_q: q, pos_q: q, speed: 0, at: now }
+    }
+
+    /// The pulse sent at `t` (not before the last change), quarter-microseconds: the output
+    /// moves towards the target at the speed limit.
+    pub fn pulse_q_at(&self, t: Instant) -> f64 {
+        if self.target_q == 0.0 || self.speed == 0 {
+            return self.target_q;
+        }
+        let max_move = self.speed as f64 * t.saturating_duration_since(self.at).as_secs_f64() / 0.01;
+        self.pos_q + (self.target_q - self.pos_q).clamp(-max_move, max_move)
+    }
+
+    /// Set Target at `now`: clamped to the limits; from off, reached at once; 0 turns it off.
+    pub fn set_target(&mut self, q: u16, now: Instant) {
+        self.pos_q = self.pulse_q_at(now);
+        self.at = now;
+        if q == 0 {
+            self.target_q = 0.0;
+            self.pos_q = 0.0;
+            return;
+        }
+        self.target_q = (q as f64).clamp(self.min_q, self.max_q);
+        if self.pos_q == 0.0 {
+            // The first target after power-up: the Maestro does not know where the servo is.
+            self.pos_q = self.target_q;
+        }
+    }
+
+    /// Set Speed at `now`.
+    pub fn set_speed(&mut self, units: u16, now: Instant) {
+        self.pos_q = self.pulse_q_at(now);
+        self.at = now;
+        self.speed = units;
+    }
+}
+
 /// A virtual board on the master side of a pty; see the module doc.
 pub struct VirtualBoard {
     /// What it has parsed.
     pub log: Arc<Mutex<BoardLog>>,
-    /// Where its servos are (Servo1, Servo2, Servo3), deg: set by whoever moves them.
-    pub positions_deg: Arc<Mutex<[f64; 3]>>,
+    /// A Maestro's channels (Servo1, Servo2, Servo3).
+    pub channels: Arc<Mutex<[MaestroChannel; 3]>>,
     stop: Arc<AtomicBool>,
 }
 
 impl VirtualBoard {
-    /// Serve `master` on a thread until [`VirtualBoard::stop`] or the pty closes. Alone (no
-    /// twin moving its servos), its positions are its targets as soon as they are set.
-    pub fn spawn(master: serialport::TTYPort, kind: BoardKind, cal: Calibration, start_deg: [f64; 3]) -> VirtualBoard {
-        Self::spawn_with(master, kind, cal, start_deg, true)
-    }
-
-    fn spawn_with(mut master: serialport::TTYPort, kind: BoardKind, cal: Calibration, start_deg: [f64; 3], alone: bool) -> VirtualBoard {
+    /// Serve `master` on a thread until [`VirtualBoard::stop`] or the pty closes. As a
+    /// Maestro it is set up by `settings`; an ASCII board answers `R` until its first target,
+    /// then the targets it was sent.
+    pub fn spawn(mut master: serialport::TTYPort, kind: BoardKind, cal: Calibration, settings: MaestroSettings) -> VirtualBoard {
+        let now = Instant::now();
+        let ch = cal.channels();
+        let channels = Arc::new(Mutex::new([0, 1, 2].map(|i| MaestroChannel::new(settings.limits_us[i], settings.on_at_deg.map(|d| ch[i].pulse_us(d[i]) * 4.0), now))));
         let log = Arc::new(Mutex::new(BoardLog::default()));
-        let positions = Arc::new(Mutex::new(start_deg));
+        // An ASCII board's positions (Servo1, Servo2, Servo3), deg: its targets, once set.
+        let positions = Arc::new(Mutex::new([0.0; 3]));
         let stop = Arc::new(AtomicBool::new(false));
-        let (l, p, s) = (log.clone(), positions.clone(), stop.clone());
+        let (l, c, p, s) = (log.clone(), channels.clone(), positions.clone(), stop.clone());
         use serialport::SerialPort;
         let _ = master.set_timeout(Duration::from_millis(20));
         std::thread::spawn(move || {
@@ -190,16 +280,14 @@ impl VirtualBoard {
                             let mut g = l.lock().unwrap();
                             g.targets_deg = Some(t);
                             g.writes.push((now, t));
-                            if alone {
-                                *p.lock().unwrap() = t;
-                            }
                             if kind == BoardKind::Ascii {
+                                *p.lock().unwrap() = t;
                                 let _ = master.write_all(format!("A {:.2} {:.2} {:.2}\n", t[0], t[1], t[2]).as_bytes());
                             }
                         }
+                        Decoded::SetTarget(i, q) => c.lock().unwrap()[i].set_target(q, now),
                         Decoded::Position(Some(i)) => {
-                            let deg = p.lock().unwrap()[i];
-                            let q = (cal.channels()[i].pulse_us(deg) * 4.0).round() as u16;
+                            let q = c.lock().unwrap()[i].pulse_q_at(now).round() as u16;
                             let _ = master.write_all(&q.to_le_bytes());
                         }
                         Decoded::Position(None) => {
@@ -212,13 +300,27 @@ impl VirtualBoard {
                             };
                             let _ = master.write_all(answer.as_bytes());
                         }
-                        Decoded::Speed(i, v) => l.lock().unwrap().speeds[i] = Some(v),
+                        Decoded::Speed(i, v) => {
+                            c.lock().unwrap()[i].set_speed(v, now);
+                            l.lock().unwrap().speeds[i] = Some(v);
+                        }
                         Decoded::Junk(k) => l.lock().unwrap().junk_bytes += k as u64,
                     }
                 }
             }
         });
-        VirtualBoard { log, positions_deg: positions, stop }
+        VirtualBoard { log, channels, stop }
+    }
+
+    /// A Maestro's outputs at `t` (Servo1, Servo2, Servo3), deg; `None` for a channel that is
+    /// off.
+    pub fn outputs_deg_at(&self, cal: &Calibration, t: Instant) -> [Option<f64>; 3] {
+        let c = self.channels.lock().unwrap();
+        let ch = cal.channels();
+        [0, 1, 2].map(|i| {
+            let q = c[i].pulse_q_at(t);
+            (q != 0.0).then(|| ch[i].angle_deg(q / 4.0))
+        })
     }
 
     /// Stop serving (the pty stays open until its owner drops it).
@@ -240,17 +342,20 @@ pub struct VirtualRig {
 }
 
 impl VirtualRig {
-    /// Start a twin with `effects` (seeded `seed`) behind a virtual `kind` board; its tracker
-    /// sends to `tracker_to`.
-    pub fn start(kind: BoardKind, cal: Calibration, effects: &Effects, seed: u64, tracker_to: SocketAddr) -> std::io::Result<VirtualRig> {
+    /// Start a twin with `effects` (seeded `seed`) behind a virtual Maestro set up by
+    /// `settings`; its tracker sends to `tracker_to`. The twin rests at the safe pose (-45, 0
+    /// deg) until the board's channels come on; each 100 ms step it is commanded where the
+    /// board's pulses will be halfway through the step (a Maestro's speed-limited ramp is one
+    /// command a step to the twin).
+    pub fn start(cal: Calibration, settings: MaestroSettings, effects: &Effects, seed: u64, tracker_to: SocketAddr) -> std::io::Result<VirtualRig> {
         let (master, slave) = serialport::TTYPort::pair().map_err(std::io::Error::other)?;
         let port_path = serialport::SerialPort::name(&slave).ok_or_else(|| std::io::Error::other("the pty has no name"))?;
         let mut twin = Twin::new(RigParams::with_effects(effects), seed);
         let rest = twin.servo_deg();
-        let board = VirtualBoard::spawn_with(master, kind, cal, [rest[0], rest[0] + 180.0, rest[1]], false);
+        let board = VirtualBoard::spawn(master, BoardKind::Maestro, cal.clone(), settings);
         let stop = Arc::new(AtomicBool::new(false));
         let steps = Arc::new(AtomicU64::new(0));
-        let (log, positions, s, n) = (board.log.clone(), board.positions_deg.clone(), stop.clone(), steps.clone());
+        let (channels, s, n) = (board.channels.clone(), stop.clone(), steps.clone());
         let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
         socket.connect(tracker_to)?;
         std::thread::spawn(move || {
@@ -258,15 +363,23 @@ impl VirtualRig {
             let period = Duration::from_secs_f64(PERIOD_S);
             let mut cmd = ServoCommand::new(rest[0], rest[1]);
             let mut k = 0u32;
+            let ch = cal.channels();
             while !s.load(Ordering::Relaxed) {
                 k += 1;
-                if let Some(t) = log.lock().unwrap().targets_deg {
-                    cmd = ServoCommand::new(t[0], t[2]);
+                let mid = Instant::now() + period / 2;
+                let out = {
+                    let c = channels.lock().unwrap();
+                    [c[0].pulse_q_at(mid), c[2].pulse_q_at(mid)]
+                };
+                // A channel that is off sends no pulse: its servo stays where it is.
+                if out[0] != 0.0 {
+                    cmd.servo1_deg = ch[0].angle_deg(out[0] / 4.0);
+                }
+                if out[1] != 0.0 {
+                    cmd.servo3_deg = ch[2].angle_deg(out[1] / 4.0);
                 }
                 let tip = twin.step(cmd);
                 n.fetch_add(1, Ordering::Relaxed);
-                let sd = twin.servo_deg();
-                *positions.lock().unwrap() = [sd[0], sd[0] + 180.0, sd[1]];
                 let sample = TipSample { t_s: twin.session_time_s(), x_mm: tip[0], y_mm: tip[1], confidence: Some(1.0) };
                 let _ = socket.send(serde_json::to_string(&sample).expect("a sample").as_bytes());
                 let next = t0 + period * k;
@@ -307,5 +420,26 @@ mod tests {
         assert_eq!(d.feed(&[0x90, 2]), vec![Decoded::Position(Some(2))]);
         assert_eq!(d.feed(&crate::board::maestro_set_speed(1, 300)), vec![Decoded::Speed(1, 300)]);
         assert_eq!(Decoder::new(BoardKind::Ascii, cal).feed(b"P\n"), vec![Decoded::Position(None)]);
+    }
+
+    #[test]
+    fn a_maestro_channel_is_off_then_jumps_then_ramps_within_its_limits() {
+        let t0 = Instant::now();
+        let ms = |m: u64| t0 + Duration::from_millis(m);
+        let mut c = MaestroChannel::new(MAESTRO_FACTORY_US, None, t0);
+        assert_eq!(c.pulse_q_at(ms(5)), 0.0, "off before its first target");
+        c.set_speed(14, t0);
+        // The first target: reached at once, whatever the speed limit.
+        c.set_target(6000, ms(10));
+        assert_eq!(c.pulse_q_at(ms(10)), 6000.0);
+        // The next: 14 quarter-us per 10 ms.
+        c.set_target(7000, ms(100));
+        assert_eq!(c.pulse_q_at(ms(200)), 6000.0 + 140.0);
+        assert_eq!(c.pulse_q_at(ms(2000)), 7000.0);
+        // Beyond the factory's 2000 us: held at 2000 us.
+        c.set_target(9000, ms(2000));
+        assert_eq!(c.pulse_q_at(ms(60_000)), 8000.0);
+        c.set_target(0, ms(60_000));
+        assert_eq!(c.pulse_q_at(ms(60_001)), 0.0, "0 turns it off");
     }
 }

@@ -190,6 +190,16 @@ impl Client {
         }
     }
 
+    /// Wait until the board waits for its first move (within 5 s), confirm it, and return
+    /// the targets it names (Servo1, Servo2, Servo3, deg).
+    pub async fn first_move(&mut self) -> [f64; 3] {
+        let s = self.state_until(5.0, |s| s["first_move"].is_object()).await;
+        let t = &s["first_move"]["targets_deg"];
+        let r = self.ask(json!({"op": "first_move"})).await;
+        assert_eq!((r["op"].as_str(), r["moved"].as_bool()), (Some("first_moved"), Some(true)), "{r}");
+        [0, 1, 2].map(|i| t[i].as_f64().expect("a first-move target"))
+    }
+
     /// Close the socket.
     pub async fn close(mut self) {
         let _ = self.ws.close(None).await;

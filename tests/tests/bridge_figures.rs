@@ -16,6 +16,7 @@ async fn figures_latency_jitter_and_cpu_with_fifty_observers() {
     let p = BridgeProcess::start(&["--rig", "virtual"]);
     let mut c = Client::authed(&p.addr, "control").await;
     c.state_until(5.0, |s| s["board"] == "ok" && s["tracker"] == "ok").await;
+    c.first_move().await;
     let mut observers = Vec::new();
     for _ in 0..50 {
         let mut o = Client::authed(&p.addr, "observe").await;
@@ -78,10 +79,11 @@ async fn figures_latency_jitter_and_cpu_with_fifty_observers() {
     let missed = states.windows(2).filter(|w| w[1] != w[0] + 1).count();
     println!(
         "bridge figures ({secs:.0} s, 50 observers + 1 controller, loopback): command latency receipt -> board p50 {} us, p99 {} us, max {} us ({} commands); state period jitter p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} periods); controller missed {missed} of {} states; bridge CPU {:.1} % of one core",
-        stats["latency_p50_us"], stats["latency_p99_us"], stats["latency_max_us"], stats["commands"],
+        stats["latency_p50_us"], stats["latency_p99_us"], stats["latency_max_us"], stats["commands_written_at_once"],
         q(&jitter, 0.5), q(&jitter, 0.99), jitter.last().unwrap(), jitter.len(), states.len(), 100.0 * cpu
     );
     assert_eq!(acks, seq, "every command acknowledged");
+    assert_eq!(stats["commands"].as_u64(), Some(seq), "every accepted command counted: {stats}");
     assert_eq!(missed, 0, "the controller missed state frames: {states:?}");
     assert!(states.len() as f64 >= secs * 10.0 - 3.0);
 }

@@ -1,10 +1,12 @@
 //! The bridge on the virtual rig, over a real websocket: the handshake and its refusals, a
 //! command down to the bytes the virtual Maestro parsed, every safety rule, malformed input,
 //! a board that vanishes and returns, and a recording that survives the bridge being killed.
+//! The virtual Maestro answers as a real one does: position 0 before a channel's first target,
+//! no speed limit on that first move, its factory channel limits unless widened.
 
 use bridge::board::{BoardKind, Calibration};
 use bridge::safety::Limits;
-use bridge::virtual_rig::VirtualBoard;
+use bridge::virtual_rig::{MaestroSettings, VirtualBoard};
 use bridge::{Config, RigSpec, TrackerSpec};
 use catheter_core::rig::effects::Effects;
 use serde_json::{json, Value};
@@ -23,6 +25,9 @@ fn config(rig: RigSpec, tracker: TrackerSpec) -> Config {
         www: None,
         effects: Effects::nominal(),
         seed: 1,
+        virtual_maestro: MaestroSettings::widened(),
+        state_file: None,
+        first_move_auto: false,
     }
 }
 
@@ -51,6 +56,12 @@ async fn ready(c: &mut Client) -> Value {
     c.state_until(5.0, |s| s["board"] == "ok" && s["tracker"] == "ok").await
 }
 
+/// Ready, and the first move (to the safe pose) made.
+async fn moved(c: &mut Client) {
+    ready(c).await;
+    assert_eq!(c.first_move().await, [-45.0, 135.0, 0.0]);
+}
+
 #[tokio::test]
 async fn hello_auth_and_the_state_stream() {
     let (_b, addr) = virtual_bridge().await;
@@ -68,6 +79,8 @@ async fn hello_auth_and_the_state_stream() {
     }
     assert_eq!(s["safety"], "idle");
     assert!(s["tip"]["x_mm"].as_f64().is_some(), "{s}");
+    assert_eq!(s["board_limit"], Value::Null, "{s}");
+    assert_eq!(s["stopping"], false, "{s}");
     let a = c.state().await;
     let mut b = a.clone();
     for _ in 0..5 {
@@ -93,12 +106,17 @@ async fn a_command_reaches_the_boards_bytes_clamped_and_rate_limited() {
     let (b, addr) = virtual_bridge().await;
     let mut c = Client::authed(&addr, "control").await;
     ready(&mut c).await;
-    assert_eq!(parsed(&b), None, "nothing is written before the first command");
+    assert_eq!(c.ask(json!({"op": "command", "seq": 6, "servo1": -42.5, "servo3": 3.0})).await["code"], "first_move");
+    assert_eq!(parsed(&b), None, "nothing is written before the first move");
+    assert_eq!(c.first_move().await, [-45.0, 135.0, 0.0]);
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert_eq!(writes(&b).len(), 1, "the first move is one write");
+    assert!(near(parsed(&b).unwrap(), [-45.0, 135.0, 0.0]));
     // Within a step of the safe pose (-45, 0): applied at once, Servo2 = Servo1 + 180.
     let a = c.ask(json!({"op": "command", "seq": 7, "servo1": -42.5, "servo3": 3.0})).await;
     assert_eq!((a["op"].as_str(), a["seq"].as_u64()), (Some("ack"), Some(7)), "{a}");
     assert_eq!([a["servo1"].as_f64().unwrap(), a["servo2"].as_f64().unwrap(), a["servo3"].as_f64().unwrap()], [-42.5, 137.5, 3.0]);
-    assert_eq!((a["clamped"].as_bool(), a["rate_limited"].as_bool()), (Some(false), Some(false)));
+    assert_eq!((a["clamped"].as_bool(), a["rate_limited"].as_bool(), a["written"].as_bool()), (Some(false), Some(false), Some(true)));
     tokio::time::sleep(Duration::from_millis(50)).await;
     assert!(near(parsed(&b).unwrap(), [-42.5, 137.5, 3.0]), "{:?}", parsed(&b));
     // The board itself holds each servo to 5 deg per 100 ms (Set Speed, 0.25 us per 10 ms).
@@ -144,7 +162,8 @@ async fn one_controller_any_observers_and_any_client_may_estop() {
     assert_eq!(b.ask(json!({"op": "auth", "token": TOKEN, "role": "observe"})).await["op"], "authed");
     assert_eq!(b.ask(json!({"op": "command", "seq": 1, "servo1": -45, "servo3": 0})).await["code"], "not_controller");
     assert_eq!(b.ask(json!({"op": "arm"})).await["code"], "not_controller");
-    ready(&mut a).await;
+    moved(&mut a).await;
+    assert_eq!(b.ask(json!({"op": "first_move"})).await["code"], "not_controller");
     assert_eq!(a.ask(json!({"op": "command", "seq": 1, "servo1": -44, "servo3": 0})).await["op"], "ack");
     // The observer stops the rig; the stop latches for the controller until it arms.
     assert_eq!(b.ask(json!({"op": "estop"})).await["op"], "estopped");
@@ -177,7 +196,7 @@ async fn deadman(leave: impl FnOnce(Client) -> Option<Client>) {
     let (b, addr) = virtual_bridge().await;
     let mut obs = Client::authed(&addr, "observe").await;
     let mut c = Client::authed(&addr, "control").await;
-    ready(&mut c).await;
+    moved(&mut c).await;
     for (k, t1) in [-41.0, -37.0, -33.0].into_iter().enumerate() {
         c.ask(json!({"op": "command", "seq": k, "servo1": t1, "servo3": 4.0 * (k + 1) as f64})).await;
         tokio::time::sleep(Duration::from_millis(110)).await;
@@ -245,7 +264,7 @@ const MALFORMED: &[&str] = &[
 async fn malformed_and_oversized_messages_get_errors_and_move_nothing() {
     let (b, addr) = virtual_bridge().await;
     let mut c = Client::authed(&addr, "control").await;
-    ready(&mut c).await;
+    moved(&mut c).await;
     c.ask(json!({"op": "command", "seq": 1, "servo1": -44, "servo3": 1})).await;
     tokio::time::sleep(Duration::from_millis(100)).await;
     let before = writes(&b).len();
@@ -303,27 +322,46 @@ fn the_message_parser_survives_a_fuzz_of_ten_thousand_inputs() {
     }
 }
 
-#[tokio::test]
-async fn a_board_that_vanishes_is_reported_and_reopened_when_it_returns() {
-    let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("maestro");
-    let plug = || {
+/// A board on a pty behind a symlink that tests can unplug and plug back.
+struct Socket {
+    link: std::path::PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl Socket {
+    fn new() -> Socket {
+        let dir = tempfile::tempdir().unwrap();
+        Socket { link: dir.path().join("maestro"), _dir: dir }
+    }
+
+    /// Plug in a virtual Maestro set up by `settings`.
+    fn plug(&self, settings: MaestroSettings) -> (VirtualBoard, serialport::TTYPort) {
         let (master, slave) = serialport::TTYPort::pair().unwrap();
         let name = serialport::SerialPort::name(&slave).unwrap();
-        let _ = std::fs::remove_file(&link);
-        std::os::unix::fs::symlink(&name, &link).unwrap();
-        let board = VirtualBoard::spawn(master, BoardKind::Maestro, Calibration::default(), [-45.0, 135.0, 0.0]);
-        (board, slave)
-    };
-    let (board, slave) = plug();
-    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let cfg = config(RigSpec::Board(BoardKind::Maestro, link.display().to_string()), TrackerSpec::Udp("127.0.0.1:0".parse().unwrap()));
-    let b = bridge::start(cfg, l).await.unwrap();
+        let _ = std::fs::remove_file(&self.link);
+        std::os::unix::fs::symlink(&name, &self.link).unwrap();
+        (VirtualBoard::spawn(master, BoardKind::Maestro, Calibration::default(), settings), slave)
+    }
+
+    /// A bridge on it, with no tracker sending.
+    async fn bridge(&self) -> bridge::Bridge {
+        let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let c = config(RigSpec::Board(BoardKind::Maestro, self.link.display().to_string()), TrackerSpec::Udp("127.0.0.1:0".parse().unwrap()));
+        bridge::start(c, l).await.unwrap()
+    }
+}
+
+#[tokio::test]
+async fn a_board_that_vanishes_is_reported_and_reopened_when_it_returns() {
+    let socket = Socket::new();
+    let (board, slave) = socket.plug(MaestroSettings::widened());
+    let b = socket.bridge().await;
     let addr = b.addr.to_string();
     let mut c = Client::authed(&addr, "control").await;
     let s = c.state_until(3.0, |s| s["board"] == "ok").await;
     // No tracker sends here: shown as missing, never made up.
     assert_eq!((s["tracker"].as_str(), s["tip"].is_null()), (Some("missing"), true), "{s}");
+    assert_eq!(c.first_move().await, [-45.0, 135.0, 0.0]);
     c.ask(json!({"op": "command", "seq": 1, "servo1": -41, "servo3": 2})).await;
     tokio::time::sleep(Duration::from_millis(100)).await;
     assert!(near(board.log.lock().unwrap().targets_deg.unwrap(), [-41.0, 139.0, 2.0]));
@@ -331,28 +369,55 @@ async fn a_board_that_vanishes_is_reported_and_reopened_when_it_returns() {
     board.stop();
     drop(slave);
     drop(board);
-    std::fs::remove_file(&link).unwrap();
+    std::fs::remove_file(&socket.link).unwrap();
     let s = c.state_until(3.0, |s| s["board"] == "disconnected").await;
     assert!(s["board_problem"].as_str().is_some(), "{s}");
     assert_eq!(c.ask(json!({"op": "command", "seq": 2, "servo1": -40, "servo3": 2})).await["code"], "board_disconnected");
-    // Plugged back in: reopened, and the last targets written again.
-    let (board, _slave) = plug();
-    c.state_until(3.0, |s| s["board"] == "ok").await;
+    // Plugged back in, reset (its channels off): reopened, and nothing written until the
+    // first move, to the targets it last received, is confirmed.
+    let (board, _slave) = socket.plug(MaestroSettings::widened());
+    let s = c.state_until(3.0, |s| s["board"] == "ok" && s["first_move"].is_object()).await;
+    assert_eq!(s["first_move"]["from"], "last-written", "{s}");
+    assert_eq!(s["actual_deg"], json!([null, null, null]), "a channel that is off has no position: {s}");
+    assert_eq!(s["targets_deg"], Value::Null, "the reset board holds nothing: {s}");
+    assert_eq!(c.ask(json!({"op": "command", "seq": 3, "servo1": -40, "servo3": 2})).await["code"], "first_move");
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(board.log.lock().unwrap().targets_deg, None, "nothing written before the first move");
+    assert!(board.log.lock().unwrap().speeds.iter().all(|v| v.is_some()), "the speed limits are set at the open");
+    let to = c.first_move().await;
+    assert!(near(to, [-41.0, 139.0, 2.0]), "{to:?}");
     tokio::time::sleep(Duration::from_millis(100)).await;
-    assert!(near(board.log.lock().unwrap().targets_deg.expect("rewritten"), [-41.0, 139.0, 2.0]));
-    assert_eq!(c.ask(json!({"op": "command", "seq": 3, "servo1": -40, "servo3": 2})).await["op"], "ack");
+    assert!(near(board.log.lock().unwrap().targets_deg.expect("the first move"), [-41.0, 139.0, 2.0]));
+    assert_eq!(c.ask(json!({"op": "command", "seq": 4, "servo1": -40, "servo3": 2})).await["op"], "ack");
     assert!(c.ask(json!({"op": "stats"})).await["board_reopened"].as_u64() >= Some(1));
+    // A board that kept its power (its channels on) is taken from what it reports: no first
+    // move, and the rate limit from there.
+    board.stop();
+    drop(board);
+    std::fs::remove_file(&socket.link).unwrap();
+    c.state_until(3.0, |s| s["board"] == "disconnected").await;
+    let (board, _slave) = socket.plug(MaestroSettings { on_at_deg: Some([-40.0, 140.0, 2.0]), ..MaestroSettings::widened() });
+    let s = c.state_until(3.0, |s| s["board"] == "ok" && s["actual_deg"][0].is_number()).await;
+    assert_eq!(s["first_move"], Value::Null, "{s}");
+    let a = c.ask(json!({"op": "command", "seq": 5, "servo1": -20, "servo3": 2})).await;
+    assert_eq!(a["op"], "ack", "{a}");
+    assert!((a["servo1"].as_f64().unwrap() + 35.0).abs() < 0.05, "5 deg from where the board is: {a}");
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert!(near(board.log.lock().unwrap().targets_deg.unwrap(), [-35.0, 145.0, 2.0]), "{:?}", board.log.lock().unwrap().targets_deg);
 }
 
 #[tokio::test]
 async fn an_ascii_board_gets_its_lines_and_reports_back() {
     let (master, slave) = serialport::TTYPort::pair().unwrap();
     let name = serialport::SerialPort::name(&slave).unwrap();
-    let board = VirtualBoard::spawn(master, BoardKind::Ascii, Calibration::default(), [-45.0, 135.0, 0.0]);
+    let board = VirtualBoard::spawn(master, BoardKind::Ascii, Calibration::default(), MaestroSettings::widened());
     let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let b = bridge::start(config(RigSpec::Board(BoardKind::Ascii, name), TrackerSpec::Udp("127.0.0.1:0".parse().unwrap())), l).await.unwrap();
     let mut c = Client::authed(&b.addr.to_string(), "control").await;
-    c.state_until(3.0, |s| s["board"] == "ok").await;
+    let s = c.state_until(3.0, |s| s["board"] == "ok").await;
+    // `R`: nothing written yet, so no positions, and a first move to confirm.
+    assert_eq!(s["actual_deg"], json!([null, null, null]), "{s}");
+    assert_eq!(c.first_move().await, [-45.0, 135.0, 0.0]);
     c.ask(json!({"op": "command", "seq": 1, "servo1": -43.25, "servo3": 1.5})).await;
     let s = c.state_until(2.0, |s| s["actual_deg"][0].as_f64() == Some(-43.25)).await;
     assert_eq!(s["actual_deg"], json!([-43.25, 136.75, 1.5]));
@@ -360,11 +425,150 @@ async fn an_ascii_board_gets_its_lines_and_reports_back() {
 }
 
 #[tokio::test]
+async fn positions_are_unknown_until_the_first_move_and_it_goes_where_the_last_run_left_the_servos() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("bridge-state.json");
+    bridge::last_targets::save(&state, [-20.0, 160.0, 30.0], "an earlier run").unwrap();
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let cfg = Config { state_file: Some(state.clone()), record: Some(dir.path().join("rec")), ..config(RigSpec::Virtual, TrackerSpec::Virtual) };
+    let b = bridge::start(cfg, l).await.unwrap();
+    let mut c = Client::authed(&b.addr.to_string(), "control").await;
+    let s = ready(&mut c).await;
+    // A Maestro reports 0 for a channel that is off: no position, not -255.6 deg.
+    assert_eq!(s["actual_deg"], json!([null, null, null]), "{s}");
+    assert_eq!(s["targets_deg"], Value::Null, "{s}");
+    assert_eq!(s["first_move"], json!({"targets_deg": [-20.0, 160.0, 30.0], "from": "last-written"}), "{s}");
+    assert_eq!(c.ask(json!({"op": "arm"})).await["code"], "first_move");
+    assert_eq!(c.ask(json!({"op": "command", "seq": 1, "servo1": -44, "servo3": 0})).await["code"], "first_move");
+    // Nothing is recorded while nothing is written.
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    assert_eq!(c.state().await["recording"]["rows"].as_u64(), Some(0));
+    assert!(writes(&b).is_empty());
+    let to = c.first_move().await;
+    assert_eq!(to, [-20.0, 160.0, 30.0]);
+    let s = c.state_until(1.0, |s| s["actual_deg"][0].is_number()).await;
+    let actual: Vec<f64> = (0..3).map(|i| s["actual_deg"][i].as_f64().unwrap()).collect();
+    assert!(near([actual[0], actual[1], actual[2]], [-20.0, 160.0, 30.0]), "the first target is reached at once: {s}");
+    assert!(near(writes(&b)[0].1, [-20.0, 160.0, 30.0]));
+    // The last targets are kept for the next run.
+    for k in 0..5 {
+        c.ask(json!({"op": "command", "seq": 2 + k, "servo1": -20.0 - 2.0 * k as f64, "servo3": 30.0})).await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    assert_eq!(bridge::last_targets::load(&state).unwrap(), Some([-28.0, 152.0, 30.0]));
+    // With --first-move auto the bridge makes it without asking.
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let b = bridge::start(Config { first_move_auto: true, ..config(RigSpec::Virtual, TrackerSpec::Virtual) }, l).await.unwrap();
+    let mut c = Client::authed(&b.addr.to_string(), "observe").await;
+    let s = c.state_until(3.0, |s| s["targets_deg"].is_array()).await;
+    assert_eq!((s["targets_deg"].clone(), s["first_move"].clone()), (json!([-45.0, 135.0, 0.0]), Value::Null), "{s}");
+}
+
+#[tokio::test]
+async fn a_board_at_its_factory_limits_is_reported_holding_the_servos_short() {
+    for (settings, short) in [(MaestroSettings::factory(), true), (MaestroSettings::widened(), false)] {
+        let socket = Socket::new();
+        let (board, _slave) = socket.plug(settings);
+        let b = socket.bridge().await;
+        let mut c = Client::authed(&b.addr.to_string(), "control").await;
+        c.state_until(3.0, |s| s["board"] == "ok").await;
+        // The default calibration needs more than 992-2000 us: the bridge says so at the start.
+        let outside = c.hello["outside_factory_limits"].as_array().unwrap().len();
+        assert_eq!(outside, 3, "{}", c.hello);
+        c.first_move().await;
+        // Hold -120, 80 until the rate-limited move has ended (75 deg at 5 deg per 100 ms).
+        for k in 0..25 {
+            c.ask(json!({"op": "command", "seq": k, "servo1": -120.0, "servo3": 80.0})).await;
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let s = c.state_until(2.0, |s| s["targets_deg"][0].as_f64().is_some_and(|v| (v + 120.0).abs() < 1e-9)).await;
+        assert_eq!(s["targets_deg"], json!([-120.0, 60.0, 80.0]));
+        let s = c.state_until(2.0, |s| if short { s["board_limit"].as_array().is_some_and(|l| l.len() == 3) } else { s["board_limit"].is_null() }).await;
+        if short {
+            // 992 us on Servo1 and Servo2, 2000 us on Servo3: each servo, with its channel.
+            let l = s["board_limit"].as_array().unwrap();
+            let got: Vec<(u64, u64, f64)> = l.iter().map(|b| (b["servo"].as_u64().unwrap(), b["channel"].as_u64().unwrap(), b["actual_deg"].as_f64().unwrap())).collect();
+            assert_eq!(got.len(), 3, "{s}");
+            for ((servo, channel, actual), want) in got.into_iter().zip([-116.3, 63.7, 45.0]) {
+                assert_eq!(channel + 1, servo);
+                assert!((actual - want).abs() < 0.1, "servo{servo} held at {actual}, not {want}: {s}");
+            }
+        } else {
+            assert!((s["actual_deg"][2].as_f64().unwrap() - 80.0).abs() < 0.1, "{s}");
+        }
+        drop(board);
+    }
+}
+
+#[tokio::test]
+async fn recorded_rows_hold_what_reached_the_board_during_slews() {
+    let dir = tempfile::tempdir().unwrap();
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let b = bridge::start(Config { record: Some(dir.path().to_path_buf()), ..config(RigSpec::Virtual, TrackerSpec::Virtual) }, l).await.unwrap();
+    let mut c = Client::authed(&b.addr.to_string(), "control").await;
+    moved(&mut c).await;
+    let file = c.ask(json!({"op": "record", "on": true})).await["file"].as_str().unwrap().to_string();
+    // Slews of 40 deg at 10 Hz, each command a little under 100 ms after the last: the rate
+    // limit often writes its step a few milliseconds after the command, on the safety tick.
+    let t0 = Instant::now();
+    let (mut sent, mut not_at_once) = (0u64, 0u64);
+    for k in 0..60u32 {
+        let goal = if (k / 15) % 2 == 0 { -5.0 } else { -45.0 };
+        let a = c.ask(json!({"op": "command", "seq": k, "servo1": goal, "servo3": 10.0})).await;
+        assert_eq!(a["op"], "ack", "{a}");
+        sent += 1;
+        if a["written"] == false && a["rate_limited"] == true {
+            not_at_once += 1;
+            assert!(a["next_step_in_s"].as_f64().is_some_and(|t| (0.0..=0.1).contains(&t)), "{a}");
+        }
+        let next = t0 + Duration::from_millis(97 * (k as u64 + 1));
+        tokio::time::sleep(next.saturating_duration_since(Instant::now())).await;
+    }
+    let t0_s = c.state().await["recording"]["t0_s"].as_f64().expect("the recording's first row");
+    let stats = c.ask(json!({"op": "stats"})).await;
+    c.ask(json!({"op": "record", "on": false})).await;
+    // Every accepted command counts, whether it wrote at once or not.
+    assert_eq!(stats["commands"].as_u64(), Some(sent), "{stats}");
+    assert!(stats["commands_written_at_once"].as_u64().unwrap() < sent, "{stats}");
+    assert!(stats["writes"].as_u64().unwrap() > 20, "{stats}");
+    assert!(not_at_once > 10, "only {not_at_once} commands waited for the rate limit");
+    let log = catheter_core::log::TrialLog::parse(&file, &std::fs::read_to_string(&file).unwrap()).unwrap();
+    let w = writes(&b);
+    // The targets in force on the board at `t_s` (the bridge's clock), by what it logged.
+    let in_force = |t_s: f64| w.iter().rev().find(|(at, _)| b.app.clock_s(*at) <= t_s).map(|(_, v)| *v).unwrap();
+    let (mut checked, mut stepped_within) = (0, 0);
+    for r in log.samples.windows(2) {
+        if r[1].t_s - r[0].t_s > 0.15 {
+            continue;
+        }
+        // Row k's period runs from its time to the next row's; the board parses a write a
+        // fraction of a millisecond after the bridge decides it.
+        let (start, end) = (t0_s + r[0].t_s, t0_s + r[1].t_s);
+        let row = [r[0].servo1_deg, r[0].servo2_deg, r[0].servo3_deg];
+        assert!(
+            near(row, in_force(end - 0.001)) || near(row, in_force(end + 0.003)),
+            "row at {:.3} s holds {row:?}; the board held {:?} at the end of its period (and {:?} at its start)",
+            r[0].t_s,
+            in_force(end - 0.001),
+            in_force(start + 0.001)
+        );
+        checked += 1;
+        stepped_within += usize::from(!near(in_force(start + 0.003), in_force(end - 0.001)));
+    }
+    // The virtual tracker sends one sample per 100 ms twin step, so a period whose step went
+    // out after its last sample has no tip of its own, and is left out.
+    println!("{} rows of {sent} periods; {checked} checked against the board, {stepped_within} of them stepped after their command", log.samples.len());
+    assert!(checked >= 20, "{checked} rows checked of {}", log.samples.len());
+    assert!(stepped_within >= 5, "only {stepped_within} periods had their step written after their command");
+}
+
+#[tokio::test]
 async fn a_recording_is_a_valid_trial_log_after_the_bridge_is_killed() {
     let dir = tempfile::tempdir().unwrap();
     let mut p = BridgeProcess::start(&["--rig", "virtual", "--record", dir.path().to_str().unwrap()]);
     let mut c = Client::authed(&p.addr, "control").await;
-    ready(&mut c).await;
+    moved(&mut c).await;
     for k in 0..25 {
         c.ask(json!({"op": "command", "seq": k, "servo1": -45.0 + 2.0 * (k % 10) as f64, "servo3": k as f64})).await;
         tokio::time::sleep(Duration::from_millis(100)).await;
@@ -383,6 +587,82 @@ async fn a_recording_is_a_valid_trial_log_after_the_bridge_is_killed() {
     assert!(log.samples.iter().any(|r| r.servo3_deg > 20.0), "the commands are in the log");
 }
 
+/// Send `sig` to the bridge.
+fn signal(p: &BridgeProcess, sig: &str) {
+    let ok = std::process::Command::new("kill").args([sig, &p.pid().to_string()]).status().unwrap().success();
+    assert!(ok, "kill {sig}");
+}
+
+/// Wait (at most `secs`) for the bridge to exit; its exit code.
+fn exited(p: &mut BridgeProcess, secs: f64) -> Option<i32> {
+    let end = Instant::now() + Duration::from_secs_f64(secs);
+    while Instant::now() < end {
+        if let Some(s) = p.child.try_wait().unwrap() {
+            return Some(s.code().unwrap_or(-1));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+/// A bridge process with a controller that has moved the rig to (-25, 20) and an observer.
+async fn away_from_the_safe_pose(dir: &std::path::Path) -> (BridgeProcess, Client, Client) {
+    let state = dir.join("state.json");
+    let p = BridgeProcess::start(&["--rig", "virtual", "--record", dir.join("rec").to_str().unwrap(), "--state-file", state.to_str().unwrap()]);
+    let obs = Client::authed(&p.addr, "observe").await;
+    let mut c = Client::authed(&p.addr, "control").await;
+    moved(&mut c).await;
+    for k in 0..8 {
+        c.ask(json!({"op": "command", "seq": k, "servo1": -25.0, "servo3": 20.0})).await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    (p, c, obs)
+}
+
+#[tokio::test]
+async fn a_signal_takes_the_rig_to_the_safe_pose_under_the_rate_limit_then_exits() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut p, mut c, mut obs) = away_from_the_safe_pose(dir.path()).await;
+    let s = obs.state_until(1.0, |s| s["targets_deg"][0].as_f64() == Some(-25.0)).await;
+    assert_eq!(s["targets_deg"], json!([-25.0, 155.0, 20.0]));
+    signal(&p, "-TERM");
+    let stopped = Instant::now();
+    let first = obs.state_until(1.0, |s| s["stopping"] == true).await;
+    assert_eq!(first["goal_deg"], json!([-45.0, 0.0]), "{first}");
+    assert_eq!(c.ask(json!({"op": "command", "seq": 99, "servo1": 0, "servo3": 0})).await["code"], "stopping");
+    // States until the bridge closes: every step under the rate limit.
+    let mut seen = vec![first];
+    while let Some(v) = obs.next_or_closed().await {
+        if v["op"] == "state" {
+            seen.push(v);
+        }
+    }
+    let t1: Vec<f64> = seen.iter().filter_map(|s| s["targets_deg"][0].as_f64()).collect();
+    for w in t1.windows(2) {
+        assert!((w[1] - w[0]).abs() <= 10.0 + 1e-9, "two states 100 ms apart hold at most two steps: {t1:?}");
+    }
+    assert_eq!(t1.last().copied(), Some(-45.0), "{t1:?}");
+    assert_eq!(exited(&mut p, 10.0), Some(0), "a clean stop exits 0");
+    // 20 deg takes four 5 deg steps, at least three windows of 100 ms.
+    assert!(stopped.elapsed() >= Duration::from_millis(300), "{:?}", stopped.elapsed());
+    // The recording is closed with the way back in it; the state file says the safe pose.
+    let rec: Vec<_> = std::fs::read_dir(dir.path().join("rec")).unwrap().map(|e| e.unwrap().path()).collect();
+    let text = std::fs::read_to_string(&rec[0]).unwrap();
+    let log = catheter_core::log::TrialLog::parse("rec.csv", &text).unwrap();
+    assert_eq!(log.samples.last().map(|r| (r.servo1_deg, r.servo3_deg)), Some((-45.0, 0.0)), "{text}");
+    assert_eq!(bridge::last_targets::load(&dir.path().join("state.json")).unwrap(), Some([-45.0, 135.0, 0.0]));
+}
+
+#[tokio::test]
+async fn a_second_signal_exits_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mut p, _c, mut obs) = away_from_the_safe_pose(dir.path()).await;
+    signal(&p, "-INT");
+    obs.state_until(1.0, |s| s["stopping"] == true).await;
+    signal(&p, "-INT");
+    assert_eq!(exited(&mut p, 1.0), Some(130), "a second signal exits at once, with 130");
+}
+
 async fn http_get(addr: &str, path: &str) -> String {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
@@ -399,7 +679,7 @@ async fn the_recorded_runs_are_served_to_the_token_only() {
     let b = bridge::start(Config { record: Some(dir.path().to_path_buf()), ..config(RigSpec::Virtual, TrackerSpec::Virtual) }, l).await.unwrap();
     let addr = b.addr.to_string();
     let mut c = Client::authed(&addr, "control").await;
-    ready(&mut c).await;
+    moved(&mut c).await;
     for k in 0..8 {
         c.ask(json!({"op": "command", "seq": k, "servo1": -45.0 + k as f64, "servo3": 0.0})).await;
         tokio::time::sleep(Duration::from_millis(100)).await;

@@ -1,6 +1,6 @@
 //! The page drives the virtual rig through the bridge, in headless Chromium: the bridge
 //! serves the page, the page connects with the token of the URL the bridge printed, a click
-//! runs TD3 on the rig (to the start, then one step per 100 ms period), the bridge records
+//! makes the board's first move, runs TD3 on the rig (to the start, then one step per 100 ms period), the bridge records
 //! the run as a trial log, the diagnosis panel reads the bridge's recordings, and the e-stop
 //! latches until armed. Saves a screenshot.
 //!
@@ -26,8 +26,15 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     s.goto(&format!("http://{}/?token={TOKEN}#plant=rig&agent=td3&eps=0.3&goal=12,-8", p.addr)).unwrap();
     let open = "const e = document.getElementById('rig-status'); return e && e.dataset.conn === 'open' && e.dataset.role === 'control' && e.dataset.tracker === 'ok';";
     s.wait_for(open, Duration::from_secs(30)).unwrap();
-    // Nothing moves until the visitor runs it.
+    // Nothing moves until the visitor makes the first move, which the board cannot limit,
+    // and then runs it.
     assert_eq!(s.js("return document.getElementById('rig-status').dataset.safety;", vec![]).unwrap(), "idle");
+    s.wait_for("return !!document.getElementById('rig-first-move');", Duration::from_secs(10)).unwrap();
+    let text = s.js("return document.getElementById('rig-first-move-needed').textContent;", vec![]).unwrap();
+    assert!(text.as_str().is_some_and(|t| t.contains("Servo1 -45.0, Servo2 135.0, Servo3 0.0 deg")), "{text}");
+    let first = s.find("#rig-first-move").unwrap();
+    s.click(&first).unwrap();
+    s.wait_for("return !document.getElementById('rig-first-move');", Duration::from_secs(5)).unwrap();
     let play = s.find("#play").unwrap();
     s.click(&play).unwrap();
     s.wait_for("return document.getElementById('run-status').textContent.includes('on the rig') || document.getElementById('run-status').textContent.includes('rig to the start');", Duration::from_secs(10)).unwrap();

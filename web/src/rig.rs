@@ -10,6 +10,10 @@
 //!    after it was sent gives the tip ([`Runner::measured`]), and the step is taken: a step is
 //!    one period, as on the paper's rig. The actions are computed in the page.
 //!
+//! A board that has just powered up cannot rate-limit its first move: the bridge then names it
+//! in its state (`first_move`), the panel shows it with a button, and no run starts until the
+//! visitor has made it.
+//!
 //! The run ends, with the reason shown, when the bridge refuses one of its commands, stops
 //! following it (e-stop, deadman) or the tracker gives no fresh tip for [`NO_TIP_MS`]; nothing
 //! is made up. A manual run waiting for the visitor's action sends the held targets again each
@@ -158,6 +162,16 @@ impl RigLink {
         self.send(json!({"op": "arm"}));
     }
 
+    /// Confirm the first move after the board powered up (the state's `first_move`).
+    pub fn first_move(&self) {
+        self.send(json!({"op": "first_move"}));
+    }
+
+    /// The board waits for its first move to be confirmed.
+    fn first_move_waits(&self) -> bool {
+        self.state.as_ref().is_some_and(|s| s["first_move"].is_object())
+    }
+
     /// The bridge records sessions.
     pub fn bridge_records(&self) -> bool {
         self.hello.as_ref().is_some_and(|h| h["recording"] == true)
@@ -201,6 +215,9 @@ impl RigLink {
         }
         if self.state.as_ref().is_some_and(|s| s["safety"] == "estop") {
             return Err("the rig is e-stopped: arm it first".into());
+        }
+        if self.first_move_waits() {
+            return Err("the servo board has just powered up: make its first move first (the button in the rig panel)".into());
         }
         self.error = None;
         self.drive = Drive::ToStart(None);
@@ -322,6 +339,7 @@ impl RigLink {
                 self.send(json!({"op": "auth", "token": token, "role": "control"}));
             }
             "authed" => self.conn = Conn::Open(v["role"].as_str().unwrap_or("").to_string()),
+            "first_moved" => self.error = None,
             "state" => {
                 self.state = Some(v);
                 self.tick(&mut session.borrow_mut(), models);
@@ -334,7 +352,7 @@ impl RigLink {
                     self.send(json!({"op": "auth", "token": token, "role": "observe"}));
                 }
                 let msg = format!("{code}: {}", v["message"].as_str().unwrap_or(""));
-                if matches!(code, "estopped" | "board_disconnected" | "not_controller") && self.drive != Drive::Idle {
+                if matches!(code, "estopped" | "board_disconnected" | "not_controller" | "first_move" | "stopping") && self.drive != Drive::Idle {
                     // A command of the run was refused: the run cannot go on as if it ran.
                     self.abort(&mut session.borrow_mut(), format!("the bridge refused a command of the run ({msg}); the run ended"));
                 } else {

@@ -328,7 +328,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
     };
 
     let rig_actions = {
-        let (r1, r2, r3, r4) = (rig.clone(), rig.clone(), rig.clone(), rig.clone());
+        let (r1, r2, r3, r4, r5) = (rig.clone(), rig.clone(), rig.clone(), rig.clone(), rig.clone());
         let (s2, red2, red4, connect) = (session.clone(), redraw.clone(), redraw.clone(), connect.clone());
         RigActions {
             connect: Callback::from(move |(url, token): (String, String)| {
@@ -345,6 +345,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                 red2();
             }),
             arm: Callback::from(move |_| r3.borrow().arm()),
+            first_move: Callback::from(move |_| r5.borrow().first_move()),
             record: Callback::from(move |on: bool| {
                 r4.borrow_mut().record = on;
                 red4();

@@ -1,6 +1,7 @@
 //! The rig panel: the bridge's address and token, the connection's status (role, round trip,
 //! rig, tracker age, board, safety, recording), a large e-stop that works in every state, arm,
-//! and recording on or off.
+//! the first move after the board powered up (which it cannot rate-limit), servos the board
+//! holds short of their targets, and recording on or off.
 
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
@@ -16,6 +17,8 @@ pub struct RigActions {
     pub estop: Callback<()>,
     /// Arm after an e-stop.
     pub arm: Callback<()>,
+    /// Confirm the first move after the board powered up.
+    pub first_move: Callback<()>,
     /// Record runs or not.
     pub record: Callback<bool>,
 }
@@ -87,6 +90,26 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
         Drive::Running(None) => Some("holding: waiting for your action (arrow keys or the sliders)"),
     };
     let estopped = st.is_some_and(|s| s["safety"] == "estop");
+    let first_move = st.and_then(|s| s["first_move"]["targets_deg"].as_array()).map(|t| {
+        let deg = |i: usize| t.get(i).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+        let from = st.and_then(|s| s["first_move"]["from"].as_str()).unwrap_or("");
+        let whence = if from == "last-written" { "where the bridge last sent them" } else { "the safe pose" };
+        let go = a.first_move.reform(|_| ());
+        html! {
+            <p id="rig-first-move-needed" class="warning">
+                {format!("The servo board has just powered up: it cannot limit the speed of its first move. The servos should rest at {whence}: Servo1 {:.1}, Servo2 {:.1}, Servo3 {:.1} deg. Check that they do, then ", deg(0), deg(1), deg(2))}
+                <button id="rig-first-move" onclick={go} disabled={!l.controls() || estopped}>{"make the first move"}</button>
+            </p>
+        }
+    });
+    let limits = st.and_then(|s| s["board_limit"].as_array()).filter(|v| !v.is_empty()).map(|v| {
+        let text: Vec<String> = v
+            .iter()
+            .map(|b| format!("Servo{} (channel {}) held at {:.1} deg, target {:.1} deg", b["servo"], b["channel"], b["actual_deg"].as_f64().unwrap_or(f64::NAN), b["target_deg"].as_f64().unwrap_or(f64::NAN)))
+            .collect();
+        html! { <p id="rig-board-limit" class="error">{format!("The board holds servos short of their targets: {}. Widen the channels' limits in the Maestro Control Center (see PROTOCOL.md).", text.join("; "))}</p> }
+    });
+    let stopping = st.is_some_and(|s| s["stopping"] == true).then(|| html! { <p id="rig-stopping" class="warning">{"The bridge is stopping: the rig goes to the safe pose, then the bridge exits."}</p> });
     html! {
         <div id="rig-panel">
             <div class="row">
@@ -101,6 +124,9 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
                 <label class="check"><input id="rig-record" type="checkbox" checked={l.record} disabled={!l.bridge_records()} onchange={record}/>
                     { if l.bridge_records() { "record each run as a trial log" } else { "recording: start the bridge with --record DIR" } }</label>
             </div>
+            { for stopping }
+            { for first_move }
+            { for limits }
             { for phase.map(|p| html! { <p id="rig-phase">{p}</p> }) }
             { for l.error.clone().map(|e| html! { <p id="rig-error" class="error">{e}</p> }) }
         </div>
