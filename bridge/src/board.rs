@@ -167,6 +167,10 @@ pub struct BoardStatus {
     pub refusal: Option<String>,
     /// Servos held away from their targets ([`BoardLimit`]).
     pub limits: Vec<BoardLimit>,
+    /// Counts the times the board became ready anew: its first answer after the port opened,
+    /// or a reset seen while the port stayed open (a channel written to reports off again).
+    /// The safety logic starts again from what the board reports at each.
+    pub generation: u64,
 }
 
 /// Something for the board thread to write.
@@ -176,6 +180,9 @@ pub struct Write3 {
     pub targets_deg: [f64; 3],
     /// When the command behind it arrived (for the latency figure), if a command.
     pub received: Option<Instant>,
+    /// The [`BoardStatus::generation`] it was decided for: a write for an earlier one (a board
+    /// since reset or reopened) is dropped, never sent.
+    pub generation: u64,
 }
 
 /// Command latencies, websocket receipt to the bytes written and flushed, us: the latest
@@ -299,6 +306,9 @@ pub fn outside_factory_limits(cal: &Calibration, ranges_deg: [(f64, f64); 3]) ->
 /// An ASCII board that has not answered for this long is shown disconnected.
 const ASCII_SILENCE: Duration = Duration::from_millis(500);
 
+/// Polls a Maestro may miss in a row (20 ms each) before it counts as gone.
+const MAX_MISSED_POLLS: u32 = 3;
+
 /// A servo is at its target when the board reports it within this, deg (a quarter
 /// microsecond is 0.035 deg on the default calibration).
 pub const AT_TARGET_DEG: f64 = 0.5;
@@ -363,8 +373,9 @@ impl Settling {
 /// A Maestro gets its per-channel speed limit at every open. Nothing else is written at an
 /// open: the board counts as connected once it has answered a poll, and the server's safety
 /// logic then starts from what it reports (a channel that is off needs a confirmed first
-/// move). Every target written is kept in `cfg.state_file` (at most every 250 ms, and the
-/// last one always). Ends when `rx` closes.
+/// move). A write decided for an earlier [`BoardStatus::generation`], or arriving before the
+/// board's first answer, is dropped. Every target written is kept in `cfg.state_file`. Ends
+/// when `rx` closes.
 pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus>>, lat: Arc<Mutex<Latencies>>) {
     let BoardConfig { kind, path, cal, poll, max_deg_per_s, state_file } = cfg;
     // An ASCII board writes its targets at once.
@@ -376,8 +387,7 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
     let mut ever_connected = false;
     let mut line = Vec::<u8>::new();
     let mut settling = Settling::default();
-    let mut unsaved: Option<[f64; 3]> = None;
-    let mut last_save = Instant::now() - Duration::from_secs(1);
+    let mut missed = 0;
     let lost = |port: &mut Option<Box<dyn serialport::SerialPort>>, e: String| {
         *port = None;
         let mut s = status.lock().unwrap();
@@ -392,6 +402,11 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
             match open(&path) {
                 Ok(mut p) => {
                     let first = if kind == BoardKind::Maestro { maestro_speed_limits(&cal, max_deg_per_s) } else { Vec::new() };
+                    // Nothing decided before this open reaches the board; nor a late answer
+                    // that an earlier open left in the port.
+                    while rx.try_recv().is_ok() {}
+                    let _ = p.clear(serialport::ClearBuffer::Input);
+                    missed = 0;
                     if p.write_all(&first).and_then(|_| p.flush()).is_ok() {
                         let mut s = status.lock().unwrap();
                         s.reopened += u32::from(ever_connected);
@@ -416,7 +431,11 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
         let wait = next_poll.saturating_duration_since(Instant::now()).min(Duration::from_millis(250));
         match rx.recv_timeout(wait) {
             Ok(w) => {
-                if let Some(p) = port.as_mut() {
+                let current = {
+                    let s = status.lock().unwrap();
+                    s.connected && s.generation == w.generation
+                };
+                if let (Some(p), true) = (port.as_mut(), current) {
                     let bytes = encode_targets(&kind, &cal, w.targets_deg);
                     match p.write_all(&bytes).and_then(|_| p.flush()) {
                         Ok(()) => {
@@ -426,7 +445,11 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                             s.writes += 1;
                             settling.wrote(w.targets_deg, s.positions_deg, deg_per_s, Instant::now());
                             drop(s);
-                            unsaved = Some(w.targets_deg);
+                            if let Some(f) = &state_file {
+                                if let Err(e) = crate::last_targets::save(f, w.targets_deg, &path) {
+                                    eprintln!("bridge: warning: cannot keep the last targets in {}: {e}", f.display());
+                                }
+                            }
                             if let Some(r) = w.received {
                                 lat.lock().unwrap().push(r.elapsed());
                             }
@@ -436,21 +459,7 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                 }
             }
             Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => {
-                if let (Some(f), Some(t)) = (&state_file, unsaved) {
-                    let _ = crate::last_targets::save(f, t, &path);
-                }
-                return;
-            }
-        }
-        if let (Some(f), Some(t)) = (&state_file, unsaved) {
-            if last_save.elapsed() >= Duration::from_millis(250) {
-                last_save = Instant::now();
-                match crate::last_targets::save(f, t, &path) {
-                    Ok(()) => unsaved = None,
-                    Err(e) => eprintln!("bridge: warning: cannot keep the last targets in {}: {e}", f.display()),
-                }
-            }
+            Err(RecvTimeoutError::Disconnected) => return,
         }
         if Instant::now() >= next_poll {
             next_poll = Instant::now() + poll;
@@ -458,11 +467,17 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
             match kind {
                 BoardKind::Maestro => match maestro_positions(p.as_mut(), &cal) {
                     Ok(pos) => {
+                        missed = 0;
                         let mut s = status.lock().unwrap();
                         answered(&mut s, pos);
                         s.limits = settling.limits(&cal, &pos, Instant::now());
                     }
-                    // A Maestro that does not answer in time has gone.
+                    // A late answer is dropped with the port's input; a Maestro that misses
+                    // several polls in a row has gone.
+                    Err(e) if e.kind() == std::io::ErrorKind::TimedOut && missed + 1 < MAX_MISSED_POLLS => {
+                        missed += 1;
+                        let _ = p.clear(serialport::ClearBuffer::Input);
+                    }
                     Err(e) => lost(&mut port, format!("{path}: read: {e}")),
                 },
                 BoardKind::Ascii => {
@@ -500,14 +515,15 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
 }
 
 /// The board answered a poll with `pos`: it is there. At its first answer since the port
-/// opened, a board with every channel on holds what it reports.
+/// opened it is ready anew (a new generation), and so it is when a channel written to since
+/// reports off again (the board was reset while the port stayed open): it holds nothing then.
 fn answered(s: &mut BoardStatus, pos: Positions) {
-    if !s.connected {
+    let reset = s.connected && s.sent_deg.is_some() && pos.iter().any(Option::is_none);
+    if !s.connected || reset {
         s.connected = true;
         s.problem = None;
-        if let [Some(a), Some(b), Some(c)] = pos {
-            s.sent_deg = Some([a, b, c]);
-        }
+        s.generation += 1;
+        s.sent_deg = None;
     }
     s.positions_deg = Some(pos);
 }

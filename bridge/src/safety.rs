@@ -294,8 +294,8 @@ impl Safety {
     }
 
     /// Make the first move that [`Safety::board_ready`] left waiting: its targets, written at
-    /// once (the board cannot limit this move), then held as after a command. `Ok(None)` when
-    /// no first move is waiting.
+    /// once (the board cannot limit this move), then held there, idle (nothing more moves until
+    /// a command). `Ok(None)` when no first move is waiting.
     pub fn confirm_first_move(&mut self, now_s: f64) -> Result<Option<[f64; 2]>, Refusal> {
         if let Some(r) = self.refusal() {
             return Err(r);
@@ -304,8 +304,7 @@ impl Safety {
         self.written = Some(t);
         self.restart_history(now_s);
         self.goal = t;
-        self.mode = Mode::Armed;
-        self.last_command_s = now_s;
+        self.mode = Mode::Idle;
         Ok(Some(t))
     }
 
@@ -320,13 +319,15 @@ impl Safety {
         if self.parking {
             return Err(Refusal::Stopping);
         }
-        if matches!(self.mode, Mode::Estop | Mode::Idle) {
-            if self.written.is_none() {
-                self.mode = Mode::Idle;
-                return self.first_move.map_or(Ok(()), |f| Err(Refusal::FirstMove(f)));
+        match (self.mode, self.written, self.first_move) {
+            // Released; the first move still waits (the state says so).
+            (Mode::Estop, None, _) => self.mode = Mode::Idle,
+            (Mode::Idle, None, Some(f)) => return Err(Refusal::FirstMove(f)),
+            (Mode::Estop | Mode::Idle, Some(_), _) => {
+                self.hold(Mode::Armed, now_s);
+                self.last_command_s = now_s;
             }
-            self.hold(Mode::Armed, now_s);
-            self.last_command_s = now_s;
+            _ => {}
         }
         Ok(())
     }
@@ -339,18 +340,22 @@ impl Safety {
         }
     }
 
-    /// The board (re)connected and reported, per servo (Servo1, Servo3), the position it is
-    /// driving, or `None` for a channel that is off (after power-up, or a reset). `last` is
-    /// where the servos were last sent, if known (this run, or an earlier one's state file).
+    /// The board (re)connected, or was found reset, and reported `pos`: the position each
+    /// servo's channel is driving (Servo1, Servo2, Servo3), `None` for a channel that is off
+    /// (after power-up, or a reset). `last` is where the servos were last sent (Servo1,
+    /// Servo3), if known (this run, or an earlier one's state file).
     ///
     /// With every channel on, the board applies its speed limit from where it is: start from
-    /// there (holding, as after the board was lost). With a channel off, the board would move
-    /// that servo at full speed to whatever it is sent first: nothing is written until the
-    /// first move, to `last` (or the safe pose) where the servo most likely rests, is
-    /// confirmed ([`Safety::confirm_first_move`]).
-    pub fn board_ready(&mut self, on: [Option<f64>; 2], last: Option<[f64; 2]>, now_s: f64) {
+    /// there, holding (as after the board was lost); the targets to write at once come back
+    /// (the positions, so that the board stops a move it may still be making). With a channel
+    /// off, the board would move that servo at full speed to whatever it is sent first: nothing
+    /// is written until the first move, to where the servos most likely rest, is confirmed
+    /// ([`Safety::confirm_first_move`]): a channel that is on stays where it is (Servo1 where
+    /// its partner Servo2 is, if only that one is on), the others go to `last`, or to the safe
+    /// pose.
+    pub fn board_ready(&mut self, pos: [Option<f64>; 3], last: Option<[f64; 2]>, now_s: f64) -> Option<[f64; 2]> {
         self.ready = true;
-        if let [Some(a), Some(b)] = on {
+        if let [Some(a), Some(_), Some(b)] = pos {
             self.written = Some([a, b]);
             self.first_move = None;
             self.restart_history(now_s);
@@ -360,10 +365,11 @@ impl Safety {
                 _ if self.parking => self.goal = self.limits.clamp(self.limits.safe_pose_deg),
                 _ => self.hold(Mode::DeadmanHold, now_s),
             }
-            return;
+            return Some([a, b]);
         }
         let from = self.limits.clamp(last.unwrap_or(self.limits.safe_pose_deg));
-        let first = self.limits.clamp([on[0].unwrap_or(from[0]), on[1].unwrap_or(from[1])]);
+        let servo1 = pos[0].or(pos[1].map(|s2| s2 - self.limits.servo2_offset_deg));
+        let first = self.limits.clamp([servo1.unwrap_or(from[0]), pos[2].unwrap_or(from[1])]);
         self.written = None;
         self.restart_history(now_s);
         self.first_move = Some(first);
@@ -371,6 +377,7 @@ impl Safety {
         if self.mode != Mode::Estop {
             self.mode = Mode::Idle;
         }
+        None
     }
 
     /// Stop: head for the safe pose under the rate limit and refuse commands from now on.
@@ -410,7 +417,7 @@ mod tests {
     /// A board that reports its channels on at `p`, then a command to stay there.
     fn armed_at(p: [f64; 2]) -> Safety {
         let mut s = Safety::new(Limits { safe_pose_deg: p, ..Limits::default() });
-        s.board_ready([Some(p[0]), Some(p[1])], None, 0.0);
+        s.board_ready([Some(p[0]), Some(p[0] + 180.0), Some(p[1])], None, 0.0);
         s.command(p, 0.0).unwrap();
         s
     }
@@ -484,13 +491,13 @@ mod tests {
         assert_eq!(s.mode(), Mode::DeadmanHold);
         // It had received only the first step; what was decided after is forgotten.
         assert_eq!(s.command([0.0, 0.0], 0.2), Err(Refusal::NotReady));
-        s.board_ready([Some(-45.0), Some(0.0)], Some([-40.0, 0.0]), 5.0);
+        assert_eq!(s.board_ready([Some(-45.0), Some(135.0), Some(0.0)], Some([-40.0, 0.0]), 5.0), Some([-45.0, 0.0]), "the positions written back");
         assert_eq!((s.written(), s.goal(), s.mode()), (Some([-45.0, 0.0]), [-45.0, 0.0], Mode::DeadmanHold));
         let (a, w) = s.command([0.0, 0.0], 5.01).unwrap();
         assert_eq!((a.now_deg, w), ([-40.0, 0.0], Some([-40.0, 0.0])), "5 deg from what the board reports");
         // A board that comes back with its channels off (it was reset) waits for a first move.
         s.board_lost(5.05);
-        s.board_ready([None, None], Some([-40.0, 0.0]), 6.0);
+        assert_eq!(s.board_ready([None, None, None], Some([-40.0, 0.0]), 6.0), None);
         assert_eq!((s.written(), s.first_move(), s.mode()), (None, Some([-40.0, 0.0]), Mode::Idle));
     }
 
@@ -514,15 +521,17 @@ mod tests {
         // A board just powered up: every channel off. The last run left the servos at (-20, 30).
         let mut s = Safety::new(Limits::default());
         assert_eq!(s.command([-44.0, 0.0], 0.0), Err(Refusal::NotReady), "before the board reports");
-        s.board_ready([None, None], Some([-20.0, 30.0]), 0.1);
+        s.board_ready([None, None, None], Some([-20.0, 30.0]), 0.1);
         assert_eq!(s.command([-44.0, 0.0], 0.2), Err(Refusal::FirstMove([-20.0, 30.0])));
         assert_eq!(s.arm(0.2), Err(Refusal::FirstMove([-20.0, 30.0])));
         for k in 0..50 {
             assert_eq!(s.tick(0.2 + 0.01 * k as f64), None, "nothing written before the first move");
         }
-        // Confirmed: one write, to where the servos rest; then the rate limit from there.
+        // Confirmed: one write, to where the servos rest, then idle there; then the rate
+        // limit from there.
         assert_eq!(s.confirm_first_move(1.0), Ok(Some([-20.0, 30.0])));
         assert_eq!(s.confirm_first_move(1.0), Ok(None), "only once");
+        assert_eq!((s.mode(), s.tick(1.005)), (Mode::Idle, None));
         let (a, w) = s.command([-44.0, 0.0], 1.01).unwrap();
         assert_eq!((w, a.written, a.rate_limited), (Some([-25.0, 25.0]), true, true));
         assert!((a.next_step_in_s.unwrap() - 0.1).abs() < 1e-9, "{a:?}");
@@ -531,14 +540,20 @@ mod tests {
         // Without a state file the first move is the safe pose; a channel that is on keeps its
         // position.
         let mut s = Safety::new(Limits::default());
-        s.board_ready([Some(-30.0), None], None, 0.0);
+        s.board_ready([Some(-30.0), Some(150.0), None], None, 0.0);
         assert_eq!(s.first_move(), Some([-30.0, 0.0]));
+        // Servo2 on alone: Servo1 goes where its partner is.
+        s.board_ready([None, Some(150.0), None], Some([-20.0, 30.0]), 0.0);
+        assert_eq!(s.first_move(), Some([-30.0, 30.0]));
         // A last position outside the ranges is clamped.
-        s.board_ready([None, None], Some([-500.0, 99.0]), 0.0);
+        s.board_ready([None, None, None], Some([-500.0, 99.0]), 0.0);
         assert_eq!(s.first_move(), Some([-175.0, 88.0]));
-        // An e-stop holds through it all: no first move until armed.
+        // An e-stop holds through it all: no first move until armed; arming releases it, and
+        // the first move still waits.
         s.estop(0.1);
         assert_eq!(s.confirm_first_move(0.2), Err(Refusal::Estopped));
+        assert_eq!(s.arm(0.3), Ok(()));
+        assert_eq!((s.mode(), s.first_move()), (Mode::Idle, Some([-175.0, 88.0])));
     }
 
     #[test]

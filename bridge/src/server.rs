@@ -116,6 +116,9 @@ struct Hub {
     record_error: Option<String>,
     /// The board was gone at the last tick: the safety logic is frozen until it returns.
     board_lost: bool,
+    /// The board's [`BoardStatus::generation`] the safety logic started from: a newer one (the
+    /// board reopened, or reset) starts it again; writes are tagged with it.
+    board_gen: u64,
     /// Where the waiting first move's targets come from: `last-written` or `safe-pose`.
     first_move_from: &'static str,
 }
@@ -174,7 +177,7 @@ impl App {
     /// holds them. Called with the hub locked, so that the board gets the writes in the order
     /// the safety logic decided them.
     fn write(&self, h: &mut Hub, t: [f64; 2], received: Option<Instant>, now_s: f64) {
-        let w = Write3 { targets_deg: self.cfg.limits.board_targets(t), received };
+        let w = Write3 { targets_deg: self.cfg.limits.board_targets(t), received, generation: h.board_gen };
         let _ = self.board_tx.lock().unwrap().send(w);
         if let Some(r) = h.recorder.as_mut() {
             r.wrote(now_s, w.targets_deg);
@@ -210,8 +213,9 @@ impl App {
         let tip = self.tip_for_record().filter(|_| age.is_some_and(|a| a <= STALE_S));
         let board = self.board.lock().unwrap().clone();
         let mut hub = self.hub.lock().unwrap();
-        // What the board holds: the targets last written to it.
-        let held = board.sent_deg;
+        // What the board holds: the targets last written to it (as the safety logic decided
+        // them: the board thread may not have taken the last one yet); nothing while it is gone.
+        let held = hub.safety.written().filter(|_| !hub.board_lost).map(|w| self.cfg.limits.board_targets(w));
         hub.record(|r| r.tick(t, held, tip));
         let recording = hub.recorder.as_ref().map_or(serde_json::Value::Null, |r| json!({"file": r.path().display().to_string(), "rows": r.rows(), "t0_s": r.t0_s()}));
         let first_move = hub.safety.first_move().map(|f| json!({"targets_deg": self.cfg.limits.board_targets(f), "from": hub.first_move_from}));
@@ -227,7 +231,8 @@ impl App {
             "tracker": health,
             "tracker_age_s": age,
             "tracker_rejected": rejected,
-            "board": if board.connected { "ok" } else { "disconnected" },
+            // Ok once the safety logic has started from what the board reported.
+            "board": if board.connected && hub.board_gen == board.generation { "ok" } else { "disconnected" },
             "board_problem": board.problem,
             "board_refusal": board.refusal,
             "board_limit": (!board.limits.is_empty()).then_some(&board.limits),
@@ -254,9 +259,9 @@ async fn clock(app: Arc<App>) {
     loop {
         tokio::select! {
             _ = tick.tick() => {
-                let (connected, positions, last) = {
+                let (connected, generation, positions, last) = {
                     let b = app.board.lock().unwrap();
-                    (b.connected, b.positions_deg, b.last_sent_deg)
+                    (b.connected, b.generation, b.positions_deg, b.last_sent_deg)
                 };
                 let now = now_s(&app);
                 let mut hub = app.hub.lock().unwrap();
@@ -269,13 +274,18 @@ async fn clock(app: Arc<App>) {
                     }
                     continue;
                 }
-                if hub.board_lost {
+                if hub.board_gen != generation {
+                    // The board is back, or was reset with the port open: start again from
+                    // what it reports.
+                    if !hub.board_lost {
+                        hub.safety.board_lost(now);
+                    }
                     hub.board_lost = false;
-                    // Servo1 counts as on only with Servo2 (its partner) on too.
-                    let p = positions.unwrap_or([None; 3]);
-                    let on = [p[0].filter(|_| p[1].is_some()), p[2]];
+                    hub.board_gen = generation;
                     hub.first_move_from = if last.is_some() { "last-written" } else { "safe-pose" };
-                    hub.safety.board_ready(on, last.map(|s| [s[0], s[2]]), now);
+                    if let Some(w) = hub.safety.board_ready(positions.unwrap_or([None; 3]), last.map(|s| [s[0], s[2]]), now) {
+                        app.write(&mut hub, w, None, now);
+                    }
                     if app.cfg.first_move_auto {
                         if let Ok(Some(w)) = hub.safety.confirm_first_move(now) {
                             app.write(&mut hub, w, None, now);
@@ -304,24 +314,36 @@ impl App {
         let moving = self.hub.lock().unwrap().safety.park(now_s(self));
         let safe = self.cfg.limits.board_targets(self.cfg.limits.clamp(self.cfg.limits.safe_pose_deg));
         let t0 = Instant::now();
+        let mut connected_at = Instant::now();
         let outcome = loop {
             if !moving {
-                break "nothing moved (e-stopped, or nothing was ever written to the board)".to_string();
+                break "nothing moved (e-stopped, or the board holds nothing)".to_string();
             }
-            let (connected, pos) = {
+            let (connected, pos, limited) = {
                 let b = self.board.lock().unwrap();
-                (b.connected, b.positions_deg)
+                (b.connected, b.positions_deg, !b.limits.is_empty())
             };
-            let written = self.hub.lock().unwrap().safety.parked();
+            let (written, mode, first_move) = {
+                let h = self.hub.lock().unwrap();
+                (h.safety.parked(), h.safety.mode(), h.safety.first_move().is_some())
+            };
             let there = pos.is_some_and(|p| (0..3).all(|i| p[i].is_some_and(|v| (v - safe[i]).abs() <= board::AT_TARGET_DEG)));
+            if connected {
+                connected_at = Instant::now();
+            }
             if written && there {
                 break format!("parked at the safe pose in {:.1} s", t0.elapsed().as_secs_f64());
             }
-            if !connected {
-                break "the board is disconnected: the servos stay where they are".to_string();
-            }
-            if t0.elapsed() > timeout {
-                break format!("not at the safe pose after {:.0} s: the servos stay where they are", timeout.as_secs_f64());
+            let stuck = match () {
+                _ if mode == crate::safety::Mode::Estop => Some("e-stopped on the way"),
+                _ if first_move => Some("the board was reset on the way (its channels are off)"),
+                _ if written && limited => Some("the board holds a servo short of the safe pose (board_limit)"),
+                _ if connected_at.elapsed() > Duration::from_secs(2) => Some("the board is disconnected"),
+                _ if t0.elapsed() > timeout => Some("not there in time"),
+                _ => None,
+            };
+            if let Some(why) = stuck {
+                break format!("not parked: {why}; the servos stay where they are");
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         };
@@ -723,6 +745,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         recorder: None,
         record_error: None,
         board_lost: true,
+        board_gen: 0,
         first_move_from: "safe-pose",
     };
     let (states, _) = broadcast::channel(16);

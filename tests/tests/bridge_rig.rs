@@ -397,13 +397,17 @@ async fn a_board_that_vanishes_is_reported_and_reopened_when_it_returns() {
     std::fs::remove_file(&socket.link).unwrap();
     c.state_until(3.0, |s| s["board"] == "disconnected").await;
     let (board, _slave) = socket.plug(MaestroSettings { on_at_deg: Some([-40.0, 140.0, 2.0]), ..MaestroSettings::widened() });
-    let s = c.state_until(3.0, |s| s["board"] == "ok" && s["actual_deg"][0].is_number()).await;
+    // The bridge writes back what the board reports (stopping any move it was making).
+    let s = c.state_until(3.0, |s| s["board"] == "ok" && s["targets_deg"].is_array()).await;
     assert_eq!(s["first_move"], Value::Null, "{s}");
+    let base = s["targets_deg"][0].as_f64().unwrap();
+    assert!((base + 40.0).abs() < 0.05, "{s}");
     let a = c.ask(json!({"op": "command", "seq": 5, "servo1": -20, "servo3": 2})).await;
     assert_eq!(a["op"], "ack", "{a}");
-    assert!((a["servo1"].as_f64().unwrap() + 35.0).abs() < 0.05, "5 deg from where the board is: {a}");
+    let t1 = a["servo1"].as_f64().unwrap();
+    assert!((t1 - base - 5.0).abs() < 0.05, "5 deg from where the board is: {a}");
     tokio::time::sleep(Duration::from_millis(50)).await;
-    assert!(near(board.log.lock().unwrap().targets_deg.unwrap(), [-35.0, 145.0, 2.0]), "{:?}", board.log.lock().unwrap().targets_deg);
+    assert!(near(board.log.lock().unwrap().targets_deg.unwrap(), [t1, t1 + 180.0, 2.0]), "{:?}", board.log.lock().unwrap().targets_deg);
 }
 
 #[tokio::test]
@@ -511,10 +515,11 @@ async fn recorded_rows_hold_what_reached_the_board_during_slews() {
     let file = c.ask(json!({"op": "record", "on": true})).await["file"].as_str().unwrap().to_string();
     // Slews of 40 deg at 10 Hz, each command a little under 100 ms after the last: the rate
     // limit often writes its step a few milliseconds after the command, on the safety tick.
+    // Then the deadman's way back to the safe pose, in periods of the state clock.
     let t0 = Instant::now();
     let (mut sent, mut not_at_once) = (0u64, 0u64);
-    for k in 0..60u32 {
-        let goal = if (k / 15) % 2 == 0 { -5.0 } else { -45.0 };
+    for k in 0..50u32 {
+        let goal = if (k / 10) % 2 == 0 { -5.0 } else { -45.0 };
         let a = c.ask(json!({"op": "command", "seq": k, "servo1": goal, "servo3": 10.0})).await;
         assert_eq!(a["op"], "ack", "{a}");
         sent += 1;
@@ -525,6 +530,8 @@ async fn recorded_rows_hold_what_reached_the_board_during_slews() {
         let next = t0 + Duration::from_millis(97 * (k as u64 + 1));
         tokio::time::sleep(next.saturating_duration_since(Instant::now())).await;
     }
+    c.state_until(4.0, |s| s["safety"] == "safe-pose" && s["targets_deg"] == json!([-45.0, 135.0, 0.0])).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
     let t0_s = c.state().await["recording"]["t0_s"].as_f64().expect("the recording's first row");
     let stats = c.ask(json!({"op": "stats"})).await;
     c.ask(json!({"op": "record", "on": false})).await;
@@ -537,7 +544,8 @@ async fn recorded_rows_hold_what_reached_the_board_during_slews() {
     let w = writes(&b);
     // The targets in force on the board at `t_s` (the bridge's clock), by what it logged.
     let in_force = |t_s: f64| w.iter().rev().find(|(at, _)| b.app.clock_s(*at) <= t_s).map(|(_, v)| *v).unwrap();
-    let (mut checked, mut stepped_within) = (0, 0);
+    let (mut checked, mut stepped_within, mut held) = (0, 0, 0);
+    let last_command_s = b.app.clock_s(t0 + Duration::from_millis(97 * 50));
     for r in log.samples.windows(2) {
         if r[1].t_s - r[0].t_s > 0.15 {
             continue;
@@ -555,12 +563,14 @@ async fn recorded_rows_hold_what_reached_the_board_during_slews() {
         );
         checked += 1;
         stepped_within += usize::from(!near(in_force(start + 0.003), in_force(end - 0.001)));
+        held += usize::from(start > last_command_s + 0.2 && !near(in_force(start + 0.001), in_force(end - 0.001)));
     }
     // The virtual tracker sends one sample per 100 ms twin step, so a period whose step went
     // out after its last sample has no tip of its own, and is left out.
-    println!("{} rows of {sent} periods; {checked} checked against the board, {stepped_within} of them stepped after their command", log.samples.len());
-    assert!(checked >= 20, "{checked} rows checked of {}", log.samples.len());
-    assert!(stepped_within >= 5, "only {stepped_within} periods had their step written after their command");
+    println!("{} rows; {checked} checked against the board, {stepped_within} of them stepped after their start, {held} of those on the deadman's way back", log.samples.len());
+    assert!(checked >= 30, "{checked} rows checked of {}", log.samples.len());
+    assert!(stepped_within >= 5, "only {stepped_within} periods had their step written after their start");
+    assert!(held >= 2, "only {held} periods of the way back stepped within them");
 }
 
 #[tokio::test]
@@ -637,10 +647,13 @@ async fn a_signal_takes_the_rig_to_the_safe_pose_under_the_rate_limit_then_exits
             seen.push(v);
         }
     }
-    let t1: Vec<f64> = seen.iter().filter_map(|s| s["targets_deg"][0].as_f64()).collect();
+    let t1: Vec<(f64, f64)> = seen.iter().filter_map(|s| Some((s["t_s"].as_f64()?, s["targets_deg"][0].as_f64()?))).collect();
     for w in t1.windows(2) {
-        assert!((w[1] - w[0]).abs() <= 10.0 + 1e-9, "two states 100 ms apart hold at most two steps: {t1:?}");
+        // Within dt, at most one step per 100 ms window, and one more at its edge.
+        let steps = (w[1].0 - w[0].0) / 0.1 + 1.0;
+        assert!((w[1].1 - w[0].1).abs() <= 5.0 * steps + 1e-9, "too fast for the rate limit: {t1:?}");
     }
+    let t1: Vec<f64> = t1.into_iter().map(|(_, v)| v).collect();
     assert_eq!(t1.last().copied(), Some(-45.0), "{t1:?}");
     assert_eq!(exited(&mut p, 10.0), Some(0), "a clean stop exits 0");
     // 20 deg takes four 5 deg steps, at least three windows of 100 ms.
