@@ -17,6 +17,7 @@ pub mod link;
 pub mod log;
 pub mod protocol;
 pub mod rig;
+pub mod rig_loop;
 pub mod rng;
 pub mod runner;
 pub mod surrogate;

@@ -6,6 +6,7 @@ mod collect;
 mod diagnose;
 mod diagnose_bench;
 mod lstm;
+mod rig_client;
 mod rl;
 mod run;
 mod sanity;

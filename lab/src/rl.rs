@@ -220,9 +220,13 @@ pub struct EvalCommon {
     agent: Vec<String>,
     /// The plant: the LSTM surrogate (the paper's evaluation), the stateful surrogate
     /// (`surrogate-trial`: give a `--context trial` model with --surrogate, e.g.
-    /// models/lstm_trial.safetensors) or the physics twin.
-    #[arg(long, default_value = "surrogate", value_name = "surrogate|surrogate-trial|twin")]
+    /// models/lstm_trial.safetensors), the physics twin, or a live rig through its bridge
+    /// (`rig`, with --bridge and --token: each episode first drives to its initial state under
+    /// the bridge's rate limit; a step is one 100 ms period of the rig).
+    #[arg(long, default_value = "surrogate", value_name = "surrogate|surrogate-trial|twin|rig")]
     plant: String,
+    #[command(flatten)]
+    bridge: crate::rig_client::BridgeArgs,
     /// Surrogate model (the environment's plant and observation scaling, and the baseline's model).
     #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
     surrogate: PathBuf,
@@ -359,7 +363,7 @@ fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn Evaluat
     let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
     let kind = match c.plant.parse::<PlantKind>() {
         Ok(k @ (PlantKind::Surrogate | PlantKind::SurrogateTrial | PlantKind::Twin)) => k,
-        _ => bail!("unknown plant '{}' (expected surrogate, surrogate-trial or twin)", c.plant),
+        _ => bail!("unknown plant '{}' (expected surrogate, surrogate-trial, twin or rig)", c.plant),
     };
     // `load_surrogate` has checked that a trial model goes with `surrogate-trial` only.
     let trial = (kind == PlantKind::SurrogateTrial).then(|| SurrogateTrialPlant::new(s));
@@ -384,6 +388,8 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
     );
     let mut out = Vec::new();
     let mut solutions = None;
+    let mut rig = open_rig(&a.common, &s)?;
+    let mut stopped = None;
     for (name, ctrl) in a.common.agent.iter().zip(ctrls.iter_mut()) {
         // A grid controller's settled-lattice bound, on the surrogate's settled map.
         let lattice = match (ctrl.action_table(), a.common.plant.as_str()) {
@@ -396,10 +402,17 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         };
         let within = lattice.as_ref().map(|(_, g)| g.iter().filter(|&&g| g < a.epsilon).count() as f64 / g.len().max(1) as f64);
         let t = Instant::now();
-        let (sum, eps) = with_env(&a.common, &s, &mut |env| {
-            env.set_epsilon(a.epsilon);
-            env.regulation(ctrl.as_mut(), &starts, goal, a.common.seed)
-        })?;
+        let (sum, eps) = match rig.as_mut() {
+            Some(env) => {
+                let (eps, why) = rig_regulation(env, ctrl.as_mut(), &starts, goal, a.epsilon, a.common.seed);
+                stopped = why.map(|w| format!("{name}: {w}"));
+                (tasks::summarise(&eps), eps)
+            }
+            None => with_env(&a.common, &s, &mut |env| {
+                env.set_epsilon(a.epsilon);
+                env.regulation(ctrl.as_mut(), &starts, goal, a.common.seed)
+            })?,
+        };
         let f = &sum.final_error_mm;
         println!(
             "{:<w$} {:>8.1}% {:>11} {:>7} {:>7} {:>10} {:>10} {:>10} {:>8} {:>8.1}",
@@ -416,6 +429,13 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         );
         let lattice = lattice.map(|(spacing_deg, gaps_mm)| serde_json::json!({"spacing_deg": spacing_deg, "within_epsilon": within, "gap_mm": gaps_mm}));
         out.push(serde_json::json!({"agent": name, "summary": sum, "episodes": eps, "lattice": lattice}));
+        if let Some(why) = &stopped {
+            eprintln!("stopped on the rig after {} of {} episodes ({why}); the table holds the episodes that ran", eps.len(), starts.len());
+            break;
+        }
+    }
+    if let Some(env) = rig {
+        env.plant.close();
     }
     if let Some(n) = a.common.link {
         let Some(start) = starts.get(n) else { bail!("--link {n}: the evaluation has episodes 0..{}", starts.len()) };
@@ -433,9 +453,38 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         println!("lattice: starts whose action grid holds a command settling within ε (clamping at a servo limit included)");
     }
     if let Some(p) = &a.common.json {
-        crate::write_json(p, &serde_json::json!({"plant": a.common.plant, "noise": a.common.noise, "epsilon_mm": a.epsilon, "goal_mm": goal, "results": out}))?;
+        crate::write_json(p, &serde_json::json!({"plant": a.common.plant, "noise": a.common.noise, "epsilon_mm": a.epsilon, "goal_mm": goal, "results": out, "stopped": stopped}))?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(if stopped.is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+}
+
+/// The environment on a live rig through its bridge, when `--plant rig`.
+fn open_rig(c: &EvalCommon, s: &Surrogate) -> Result<Option<CatheterEnv<crate::rig_client::RigPlant>>> {
+    if c.plant != "rig" {
+        return Ok(None);
+    }
+    if c.noise {
+        eprintln!("note: --noise adds simulated noise to the rig's tracker positions");
+    }
+    let plant = crate::rig_client::RigPlant::connect(&c.bridge)?;
+    let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
+    Ok(Some(CatheterEnv::new(plant, s, cfg, GoalMode::Random)))
+}
+
+/// Regulation episodes on the rig, one at a time: the episodes that ran, and why the rig
+/// stopped before the last, if it did (that episode is left out).
+fn rig_regulation(env: &mut CatheterEnv<crate::rig_client::RigPlant>, ctrl: &mut dyn Controller, starts: &[catheter_core::rig::ServoCommand], goal: [f64; 2], epsilon: f64, seed: u64) -> (Vec<tasks::Episode>, Option<String>) {
+    env.set_epsilon(epsilon);
+    let mut episodes = Vec::new();
+    for (k, &start) in starts.iter().enumerate() {
+        let mut run = tasks::RegulationRun::new(env, start, goal, seed + k as u64);
+        while env.plant.failure().is_none() && run.step(env, ctrl).is_some() {}
+        if let Some(why) = env.plant.failure() {
+            return (episodes, Some(format!("episode {k}: {why}")));
+        }
+        episodes.push(run.episode());
+    }
+    (episodes, None)
 }
 
 pub fn run_path(a: PathArgs) -> Result<ExitCode> {
@@ -451,8 +500,21 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
     );
     println!("{:<w$} {:>14} {:>12} {:>9} {:>7}", "agent", "mean error mm", "max error mm", "reached", "steps");
     let mut out = Vec::new();
+    let mut rig = open_rig(&a.common, &s)?;
+    let mut stopped = None;
     for (name, ctrl) in a.common.agent.iter().zip(ctrls.iter_mut()) {
-        let r = with_env(&a.common, &s, &mut |env| env.path(ctrl.as_mut(), &wps, tasks::PATH_START, &rule, a.common.seed))?;
+        let r = match rig.as_mut() {
+            Some(env) => {
+                let r = env.path(ctrl.as_mut(), &wps, tasks::PATH_START, &rule, a.common.seed);
+                if let Some(why) = env.plant.failure() {
+                    stopped = Some(format!("{name}: {why}"));
+                    eprintln!("stopped on the rig ({name}: {why}); its path is left out");
+                    break;
+                }
+                r
+            }
+            None => with_env(&a.common, &s, &mut |env| env.path(ctrl.as_mut(), &wps, tasks::PATH_START, &rule, a.common.seed))?,
+        };
         println!("{:<w$} {:>14.3} {:>12.3} {:>6}/{} {:>7}", name, r.mean_error_mm, r.max_error_mm, r.reached, wps.len(), r.steps);
         out.push(serde_json::json!({"agent": name, "mean_error_mm": r.mean_error_mm, "result": r}));
     }
@@ -474,8 +536,11 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
         };
         a.common.print_links(&setup, 0);
     }
-    if let Some(p) = &a.common.json {
-        crate::write_json(p, &serde_json::json!({"path": a.path, "plant": a.common.plant, "noise": a.common.noise, "rule": rule, "results": out}))?;
+    if let Some(env) = rig {
+        env.plant.close();
     }
-    Ok(ExitCode::SUCCESS)
+    if let Some(p) = &a.common.json {
+        crate::write_json(p, &serde_json::json!({"path": a.path, "plant": a.common.plant, "noise": a.common.noise, "rule": rule, "results": out, "stopped": stopped}))?;
+    }
+    Ok(if stopped.is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }

@@ -1,5 +1,6 @@
 //! `catheter run --link URL`: replay a share link natively, through the same
-//! `catheter_core::runner` the page runs, and print its fingerprint and metrics.
+//! `catheter_core::runner` the page runs, and print its fingerprint and metrics; with
+//! `--bridge`, run the link's setup on a live rig, as the page does.
 
 use anyhow::{anyhow, Context, Result};
 use catheter_core::link::Setup;
@@ -24,6 +25,10 @@ pub struct Args {
     /// Write the fingerprint and metrics as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Run the setup on the rig behind this bridge instead (to the start under the rate
+    /// limit, then one step per 100 ms period; the comparison, if any, on its own plant).
+    #[command(flatten)]
+    bridge: crate::rig_client::BridgeArgs,
 }
 
 /// Read the shipped models from `dir`: the surrogate, DQN and TD3, and the stateful surrogate
@@ -70,7 +75,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
         eprintln!("warning: link {n}");
     }
     let models = load_models(&a.models)?;
-    let mut runs = vec![Runner::primary(&setup, &models).map_err(|e| anyhow!(e))?];
+    let mut stopped = None;
+    let mut runs = match a.bridge.bridge {
+        Some(_) => {
+            let (r, why) = on_rig(&setup, &models, &a.bridge)?;
+            stopped = why;
+            vec![r]
+        }
+        None => vec![Runner::primary(&setup, &models).map_err(|e| anyhow!(e))?],
+    };
     if let Some(c) = Runner::comparison(&setup, &models) {
         runs.push(c.map_err(|e| anyhow!("the comparison: {e}"))?);
     }
@@ -78,6 +91,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     for r in &mut runs {
         r.run_to_end();
         print(r);
+    }
+    if let Some(why) = &stopped {
+        eprintln!("stopped on the rig after {} steps: {why}", runs[0].trace().steps());
     }
     if runs[0].agent == catheter_core::link::AgentKind::Manual && runs[0].status() != Status::Finished {
         println!("(the manual run ends where its {} actions end)", runs[0].actions().len());
@@ -89,7 +105,33 @@ pub fn run(a: Args) -> Result<ExitCode> {
         if let Some(c) = runs.get(1) {
             v["compare"] = one(&setup, c)?;
         }
+        v["stopped"] = stopped.clone().into();
         crate::write_json(p, &v)?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(if stopped.is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+}
+
+/// The setup's main run on the rig behind `bridge`, stepped as the page steps it
+/// ([`Runner::prepare`], the rig holds the command a period, [`Runner::measured`],
+/// [`Runner::step`]); why it stopped early, if it did (the steps before are kept).
+fn on_rig(setup: &Setup, models: &Models, bridge: &crate::rig_client::BridgeArgs) -> Result<(Runner, Option<String>)> {
+    let mut client = crate::rig_client::BridgeClient::connect(bridge)?;
+    let start = catheter_core::rig::ServoCommand::new(setup.start_deg[0], setup.start_deg[1]);
+    let tip = client.go_to(start)?;
+    let mut r = Runner::on_rig(setup, models, tip).map_err(|e| anyhow!(e))?;
+    let mut stopped = None;
+    while let Some(c) = r.prepare() {
+        match client.step(c) {
+            Ok(tip) => {
+                r.measured(tip);
+                r.step();
+            }
+            Err(e) => {
+                stopped = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    client.close();
+    Ok((r, stopped))
 }

@@ -23,6 +23,14 @@ pub fn bridge_binary() -> PathBuf {
     bin
 }
 
+/// The built `catheter` binary, next to this test's executable (the native suite builds it).
+pub fn catheter_binary() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test's path");
+    let bin = exe.parent().and_then(|d| d.parent()).expect("target/<profile>").join("catheter");
+    assert!(bin.is_file(), "{} is missing: run `cargo build -p lab` first (cargo xtask test does)", bin.display());
+    bin
+}
+
 /// A bridge in its own process, killed on drop.
 pub struct BridgeProcess {
     /// The process.

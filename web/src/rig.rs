@@ -1,14 +1,15 @@
 //! The page's side of the bridge (`bridge/PROTOCOL.md`): a websocket to the bridge that served
 //! the page (or one typed in), and the loop that drives a run on the live rig.
 //!
-//! A run on the rig goes in two phases, both paced by the bridge's 10 Hz state stream:
-//! 1. **to the start**: the setup's start command is sent until the board holds it, the servos
-//!    report it and the tracker has seen the tip rest for [`SETTLE_MS`];
+//! A run on the rig goes in two phases, both paced by the bridge's 10 Hz state stream as
+//! `catheter_core::rig_loop` paces them (the command line's `--plant rig` alike):
+//! 1. **to the start** ([`ToStart`]): the setup's start command is sent until the board holds
+//!    it, the servos report it and the tracker has seen the tip rest there;
 //! 2. **running**: the [`Runner`] (built with [`Runner::on_rig`] on the tracker's tip) chooses
-//!    its action ahead ([`Runner::prepare`]) and the command goes out. The first state at least
-//!    [`PERIOD_MS`] later in which the bridge has applied it and whose tracker sample arrived
-//!    after it was sent gives the tip ([`Runner::measured`]), and the step is taken: a step is
-//!    one period, as on the paper's rig. The actions are computed in the page.
+//!    its action ahead ([`Runner::prepare`]) and the command goes out. The first state a
+//!    period later in which the bridge has applied it and whose tracker sample arrived after
+//!    it was sent gives the tip ([`StepWait`], then [`Runner::measured`]), and the step is
+//!    taken: a step is one period, as on the paper's rig. The actions are computed in the page.
 //!
 //! A board that has just powered up cannot rate-limit its first move: the bridge then names it
 //! in its state (`first_move`), the panel shows it with a button, and no run starts until the
@@ -23,6 +24,7 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 use catheter_core::rig::ServoCommand;
+use catheter_core::rig_loop::{BridgeState, Next, StepWait, ToStart};
 use catheter_core::runner::{Models, Runner, Status};
 use serde_json::{json, Value};
 use wasm_bindgen::closure::Closure;
@@ -31,15 +33,6 @@ use web_sys::{MessageEvent, WebSocket};
 
 use crate::run_loop::now_ms;
 use crate::session::Session;
-
-/// The rig's control period (less a margin for the state clock's jitter), ms.
-pub const PERIOD_MS: f64 = 95.0;
-/// How long the tip must rest at the start before a run begins, ms.
-pub const SETTLE_MS: f64 = 1000.0;
-/// The servos are at the start when they report it within this, deg.
-pub const AT_START_DEG: f64 = 1.0;
-/// A run without a fresh tip for this long ends, ms.
-pub const NO_TIP_MS: f64 = 2000.0;
 
 /// Where the connection stands.
 #[derive(Clone, Debug, PartialEq)]
@@ -57,11 +50,11 @@ pub enum Conn {
 pub enum Drive {
     /// Not driving.
     Idle,
-    /// Bringing the rig to the setup's start; since when it has rested there, ms.
-    ToStart(Option<f64>),
-    /// A command went out at this time (ms), waiting for the tip a period later; `None`: a
-    /// manual run waiting for the visitor's next action (the rig holds).
-    Running(Option<f64>),
+    /// Bringing the rig to the setup's start (`None`: not begun).
+    ToStart(Option<ToStart>),
+    /// A command went out, waiting for the tip a period later; `None`: a manual run waiting
+    /// for the visitor's next action (the rig holds).
+    Running(Option<StepWait>),
 }
 
 /// The connection and what it last heard.
@@ -87,8 +80,6 @@ pub struct RigLink {
     /// The run's phase.
     pub drive: Drive,
     seq: u64,
-    /// The command of the step in progress.
-    in_flight: Option<ServoCommand>,
     _on_message: Option<Closure<dyn FnMut(MessageEvent)>>,
     _on_close: Option<Closure<dyn FnMut(web_sys::Event)>>,
 }
@@ -119,7 +110,6 @@ impl Default for RigLink {
             record: true,
             drive: Drive::Idle,
             seq: 0,
-            in_flight: None,
             _on_message: None,
             _on_close: None,
         }
@@ -182,22 +172,6 @@ impl RigLink {
         self.conn == Conn::Open("control".into())
     }
 
-    /// The tip of the latest state if the tracker is fresh and, with `within_ms`, its sample
-    /// arrived at the bridge less than that long ago (after the command was sent).
-    fn fresh_tip(&self, within_ms: Option<f64>) -> Option<[f64; 2]> {
-        let s = self.state.as_ref()?;
-        let age_ms = s["tracker_age_s"].as_f64()? * 1000.0;
-        if s["tracker"] != "ok" || within_ms.is_some_and(|w| age_ms >= w) {
-            return None;
-        }
-        Some([s["tip"]["x_mm"].as_f64()?, s["tip"]["y_mm"].as_f64()?])
-    }
-
-    /// The bridge has applied our last command (its state says so).
-    fn applied(&self) -> bool {
-        self.state.as_ref().is_some_and(|s| s["last_seq"].as_u64() == Some(self.seq))
-    }
-
     /// Stop driving, with the reason shown.
     fn abort(&mut self, session: &mut Session, why: String) {
         self.error = Some(why);
@@ -231,57 +205,46 @@ impl RigLink {
             self.last_ping_ms = now;
             self.send(json!({"op": "ping", "t": now}));
         }
-        let Some(st) = self.state.clone() else { return };
-        if st["safety"] == "estop" && self.drive != Drive::Idle {
+        let Some(st) = self.state.as_ref().and_then(BridgeState::parse) else { return };
+        if st.safety == "estop" && self.drive != Drive::Idle {
             return self.abort(session, "e-stopped: the run ended".into());
         }
         match self.drive.clone() {
             Drive::Idle => {}
-            Drive::ToStart(since) => self.bring_to_start(session, models, &st, since, now),
-            Drive::Running(Some(sent)) => {
-                let safety = st["safety"].as_str().unwrap_or("");
-                if safety != "armed" {
-                    return self.abort(session, format!("the bridge stopped following the run (safety: {safety}); the run ended"));
+            Drive::ToStart(t) => self.bring_to_start(session, models, &st, t, now),
+            Drive::Running(Some(w)) => match w.on_state(&st, now) {
+                Next::Wait => {}
+                // The same command again meanwhile: the rig holds it and the bridge's deadman
+                // stays quiet.
+                Next::Send(c) => {
+                    self.command(c);
+                    self.drive = Drive::Running(Some(StepWait { seq: self.seq, ..w }));
                 }
-                if now - sent < PERIOD_MS {
-                    return;
-                }
-                // The rig holds the command until the bridge has applied it and the tracker
-                // has seen the tip since.
-                let tip = if self.applied() { self.fresh_tip(Some(now - sent)) } else { None };
-                let Some(tip) = tip else {
-                    // The same command again meanwhile: the rig holds it and the bridge's
-                    // deadman stays quiet.
-                    if let Some(c) = self.in_flight {
-                        self.command(c);
+                Next::Tip(tip) => {
+                    if let Some(r) = session.runs.first_mut() {
+                        r.measured(tip);
                     }
-                    if now - sent > NO_TIP_MS {
-                        let tracker = st["tracker"].as_str().unwrap_or("?");
-                        self.abort(session, format!("no fresh tip for {:.1} s (tracker: {tracker}); the run ended", (now - sent) / 1000.0));
-                    }
-                    return;
-                };
-                if let Some(r) = session.runs.first_mut() {
-                    r.measured(tip);
+                    session.step();
+                    self.next_command(session, now);
                 }
-                session.step();
-                self.next_command(session, now);
-            }
+                Next::Fail(why) => self.abort(session, format!("{why}; the run ended")),
+            },
             Drive::Running(None) => self.next_command(session, now),
         }
     }
 
     /// Phase 1: the start command until the rig rests there, then the run.
-    fn bring_to_start(&mut self, session: &mut Session, models: &Models, st: &Value, since: Option<f64>, now: f64) {
-        let start = ServoCommand::new(session.setup.start_deg[0], session.setup.start_deg[1]).clamped();
-        self.command(start);
-        let near = |v: &Value, tol: f64| {
-            v[0].as_f64().is_some_and(|a| (a - start.servo1_deg).abs() <= tol) && v[2].as_f64().is_some_and(|a| (a - start.servo3_deg).abs() <= tol)
-        };
-        let there = near(&st["targets_deg"], 1e-6) && near(&st["actual_deg"], AT_START_DEG);
-        match (there, self.fresh_tip(None), since) {
-            (true, Some(_), None) => self.drive = Drive::ToStart(Some(now)),
-            (true, Some(tip), Some(t)) if now - t >= SETTLE_MS => match Runner::on_rig(&session.setup, models, tip) {
+    fn bring_to_start(&mut self, session: &mut Session, models: &Models, st: &BridgeState, t: Option<ToStart>, now: f64) {
+        let start = ServoCommand::new(session.setup.start_deg[0], session.setup.start_deg[1]);
+        let mut t = t.unwrap_or_else(|| ToStart::new(start, now));
+        match t.on_state(st, now) {
+            Next::Send(c) => {
+                self.command(c);
+                self.drive = Drive::ToStart(Some(t));
+            }
+            Next::Wait => self.drive = Drive::ToStart(Some(t)),
+            Next::Fail(why) => self.abort(session, format!("{why}; the run ended")),
+            Next::Tip(tip) => match Runner::on_rig(&session.setup, models, tip) {
                 Ok(r) => {
                     session.runs = vec![r];
                     session.error = None;
@@ -295,8 +258,6 @@ impl RigLink {
                 }
                 Err(e) => self.abort(session, e),
             },
-            (true, Some(_), Some(_)) => {}
-            _ => self.drive = Drive::ToStart(None),
         }
     }
 
@@ -306,8 +267,7 @@ impl RigLink {
         match main.and_then(Runner::prepare) {
             Some(c) => {
                 self.command(c);
-                self.in_flight = Some(c);
-                self.drive = Drive::Running(Some(now));
+                self.drive = Drive::Running(Some(StepWait { command: c, seq: self.seq, sent_ms: now }));
             }
             None if waiting => {
                 // The held targets again while the visitor chooses.

@@ -1,0 +1,247 @@
+//! How a controller client paces a run on a live rig through the bridge: the page and the
+//! command line alike, so that both run a controller on the rig the same way. No I/O: each
+//! client feeds in the bridge's 10 Hz `state` messages ([`BridgeState`]) with its own clock,
+//! and sends what comes out.
+//!
+//! 1. **To a start pose** ([`ToStart`]): the start command is sent with every state until the
+//!    board holds it, the servos report it within [`AT_START_DEG`] and the tracker has seen the
+//!    tip rest there for [`SETTLE_MS`]; the bridge's rate limit paces the move.
+//! 2. **One step** ([`StepWait`]): a command goes out; the first state at least [`PERIOD_MS`]
+//!    later in which the bridge has applied it (its `last_seq`) and whose tracker sample arrived
+//!    after it was sent gives the tip. Until then the same command is sent again with each
+//!    state (the rig holds it, the bridge's deadman stays quiet); after [`NO_TIP_MS`] without
+//!    such a tip the step fails. A step is one period, as on the paper's rig.
+//!
+//! A state that says the bridge stopped following (an e-stop, the deadman, a stop, a first
+//! move that waits, a board that is gone) ends the run with that reason ([`BridgeState::halt`]).
+
+use crate::rig::ServoCommand;
+use serde::Deserialize;
+
+/// The rig's control period (less a margin for the state clock's jitter), ms.
+pub const PERIOD_MS: f64 = 95.0;
+/// How long the tip must rest at a start pose before a run begins, ms.
+pub const SETTLE_MS: f64 = 1000.0;
+/// The servos are at a start pose when they report it within this, deg.
+pub const AT_START_DEG: f64 = 1.0;
+/// A step without a fresh tip for this long fails, ms.
+pub const NO_TIP_MS: f64 = 2000.0;
+/// A move to a start pose that has not settled after this long fails, ms (the longest move,
+/// 260 deg at 5 deg per 100 ms, takes 5.2 s).
+pub const TO_START_MS: f64 = 20_000.0;
+
+/// The tracker's sample in a state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
+pub struct TipSample {
+    /// Tip X, mm.
+    pub x_mm: f64,
+    /// Tip Y, mm.
+    pub y_mm: f64,
+}
+
+/// The bridge's `state` message as a controller reads it (`bridge/PROTOCOL.md`).
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(default)]
+pub struct BridgeState {
+    /// `idle`, `armed`, `deadman-hold`, `safe-pose` or `estop`.
+    pub safety: String,
+    /// What the board holds (Servo1, Servo2, Servo3), deg.
+    pub targets_deg: Option<[f64; 3]>,
+    /// What the board reports, per servo, deg.
+    pub actual_deg: Option<[Option<f64>; 3]>,
+    /// The latest tracker sample.
+    pub tip: Option<TipSample>,
+    /// `ok`, `stale` or `missing`.
+    pub tracker: String,
+    /// How long ago the sample arrived, s.
+    pub tracker_age_s: Option<f64>,
+    /// The last command the bridge applied.
+    pub last_seq: Option<u64>,
+    /// `ok` or `disconnected`.
+    pub board: String,
+    /// A first move that waits for its confirmation.
+    pub first_move: Option<serde_json::Value>,
+    /// The bridge is stopping.
+    pub stopping: bool,
+}
+
+impl BridgeState {
+    /// Read a `state` message; `None` for anything else.
+    pub fn parse(v: &serde_json::Value) -> Option<BridgeState> {
+        (v.get("op")?.as_str()? == "state").then(|| serde_json::from_value(v.clone()).ok())?
+    }
+
+    /// The tip if the tracker is fresh and, with `within_ms`, its sample arrived at the bridge
+    /// less than that long ago.
+    pub fn fresh_tip(&self, within_ms: Option<f64>) -> Option<[f64; 2]> {
+        let age_ms = self.tracker_age_s? * 1000.0;
+        if self.tracker != "ok" || within_ms.is_some_and(|w| age_ms >= w) {
+            return None;
+        }
+        self.tip.map(|t| [t.x_mm, t.y_mm])
+    }
+
+    /// The board holds `c` and the servos report it within [`AT_START_DEG`].
+    pub fn holds(&self, c: ServoCommand) -> bool {
+        let near = |v: [Option<f64>; 3], tol: f64| v[0].is_some_and(|a| (a - c.servo1_deg).abs() <= tol) && v[2].is_some_and(|a| (a - c.servo3_deg).abs() <= tol);
+        self.targets_deg.is_some_and(|t| near(t.map(Some), 1e-6)) && self.actual_deg.is_some_and(|a| near(a, AT_START_DEG))
+    }
+
+    /// Why a run cannot go on with this state, if it cannot: the bridge e-stopped, is
+    /// stopping, waits for a first move, or has lost the board. `following`: the run has sent
+    /// commands that the bridge should still be following (then a deadman hold ends it too).
+    pub fn halt(&self, following: bool) -> Option<String> {
+        if self.safety == "estop" {
+            Some("e-stopped".into())
+        } else if self.stopping {
+            Some("the bridge is stopping".into())
+        } else if self.first_move.as_ref().is_some_and(|f| !f.is_null()) {
+            Some("the board has just powered up and waits for its first move (confirm it in the page, or run with --first-move)".into())
+        } else if self.board != "ok" {
+            Some("the servo board is disconnected".into())
+        } else if following && matches!(self.safety.as_str(), "deadman-hold" | "safe-pose") {
+            Some(format!("the bridge stopped following the run (safety: {})", self.safety))
+        } else {
+            None
+        }
+    }
+}
+
+/// What a client does next with a run it paces.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Next {
+    /// Send this command (again).
+    Send(ServoCommand),
+    /// Nothing to send with this state.
+    Wait,
+    /// Done: the tip, mm.
+    Tip([f64; 2]),
+    /// The run cannot go on, and why.
+    Fail(String),
+}
+
+/// Bringing the rig to a start pose (see the module doc).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ToStart {
+    start: ServoCommand,
+    began_ms: f64,
+    resting_since_ms: Option<f64>,
+}
+
+impl ToStart {
+    /// Head for `start` (clamped to the servo ranges) from `now_ms`.
+    pub fn new(start: ServoCommand, now_ms: f64) -> ToStart {
+        ToStart { start: start.clamped(), began_ms: now_ms, resting_since_ms: None }
+    }
+
+    /// The start pose.
+    pub fn start(&self) -> ServoCommand {
+        self.start
+    }
+
+    /// One state at `now_ms`: the start command again, or the tip once it has rested there.
+    pub fn on_state(&mut self, st: &BridgeState, now_ms: f64) -> Next {
+        if let Some(why) = st.halt(false) {
+            return Next::Fail(why);
+        }
+        let there = st.holds(self.start);
+        match (there, st.fresh_tip(None), self.resting_since_ms) {
+            (true, Some(tip), Some(t)) if now_ms - t >= SETTLE_MS => return Next::Tip(tip),
+            (true, Some(_), None) => self.resting_since_ms = Some(now_ms),
+            (true, Some(_), Some(_)) => {}
+            _ => self.resting_since_ms = None,
+        }
+        if now_ms - self.began_ms > TO_START_MS {
+            return Next::Fail(format!("the rig did not settle at Servo1 {:.1}, Servo3 {:.1} deg within {:.0} s (tracker: {})", self.start.servo1_deg, self.start.servo3_deg, TO_START_MS / 1000.0, st.tracker));
+        }
+        Next::Send(self.start)
+    }
+}
+
+/// One step of a run: the command `seq` sent at `sent_ms` (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepWait {
+    /// The command.
+    pub command: ServoCommand,
+    /// Its sequence number.
+    pub seq: u64,
+    /// When it was sent, ms.
+    pub sent_ms: f64,
+}
+
+impl StepWait {
+    /// One state at `now_ms`: the tip once the rig has held the command for a period, the
+    /// command again meanwhile.
+    pub fn on_state(&self, st: &BridgeState, now_ms: f64) -> Next {
+        if let Some(why) = st.halt(true) {
+            return Next::Fail(why);
+        }
+        let waited = now_ms - self.sent_ms;
+        if waited < PERIOD_MS {
+            return Next::Wait;
+        }
+        // The rig holds the command until the bridge has applied it and the tracker has seen
+        // the tip since.
+        if st.last_seq == Some(self.seq) {
+            if let Some(tip) = st.fresh_tip(Some(waited)) {
+                return Next::Tip(tip);
+            }
+        }
+        if waited > NO_TIP_MS {
+            return Next::Fail(format!("no fresh tip for {:.1} s (tracker: {})", waited / 1000.0, st.tracker));
+        }
+        Next::Send(self.command)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(seq: u64, age_s: f64, at: [f64; 2]) -> BridgeState {
+        BridgeState {
+            safety: "armed".into(),
+            targets_deg: Some([at[0], at[0] + 180.0, at[1]]),
+            actual_deg: Some([Some(at[0]), Some(at[0] + 180.0), Some(at[1])]),
+            tip: Some(TipSample { x_mm: 1.0, y_mm: 2.0 }),
+            tracker: "ok".into(),
+            tracker_age_s: Some(age_s),
+            last_seq: Some(seq),
+            board: "ok".into(),
+            first_move: None,
+            stopping: false,
+        }
+    }
+
+    #[test]
+    fn a_step_takes_the_first_tip_seen_after_its_command_was_applied() {
+        let w = StepWait { command: ServoCommand::new(-40.0, 5.0), seq: 7, sent_ms: 1000.0 };
+        assert_eq!(w.on_state(&state(7, 0.01, [-40.0, 5.0]), 1050.0), Next::Wait, "within the period");
+        assert_eq!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 1100.0), Next::Send(w.command), "not applied yet");
+        assert_eq!(w.on_state(&state(7, 0.2, [-40.0, 5.0]), 1100.0), Next::Send(w.command), "the sample is from before the command");
+        assert_eq!(w.on_state(&state(7, 0.05, [-40.0, 5.0]), 1100.0), Next::Tip([1.0, 2.0]));
+        assert!(matches!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 3100.0), Next::Fail(_)));
+        let mut e = state(7, 0.05, [-40.0, 5.0]);
+        e.safety = "deadman-hold".into();
+        assert!(matches!(w.on_state(&e, 1100.0), Next::Fail(m) if m.contains("stopped following")));
+        e.safety = "estop".into();
+        assert_eq!(w.on_state(&e, 1100.0), Next::Fail("e-stopped".into()));
+    }
+
+    #[test]
+    fn the_start_is_reached_when_held_and_settled() {
+        let mut t = ToStart::new(ServoCommand::new(-30.0, 10.0), 0.0);
+        assert_eq!(t.on_state(&state(1, 0.01, [-35.0, 5.0]), 100.0), Next::Send(t.start()));
+        assert_eq!(t.on_state(&state(1, 0.01, [-30.0, 10.0]), 200.0), Next::Send(t.start()), "resting from now");
+        assert_eq!(t.on_state(&state(1, 0.01, [-30.0, 10.0]), 1100.0), Next::Send(t.start()));
+        assert_eq!(t.on_state(&state(1, 0.01, [-30.0, 10.0]), 1200.0), Next::Tip([1.0, 2.0]));
+        let mut idle = state(1, 0.01, [-45.0, 0.0]);
+        idle.safety = "idle".into();
+        idle.first_move = Some(serde_json::json!({"targets_deg": [-45, 135, 0]}));
+        assert!(matches!(t.on_state(&idle, 1300.0), Next::Fail(m) if m.contains("first move")));
+        let v = serde_json::json!({"op": "state", "safety": "idle", "targets_deg": null, "actual_deg": [null, null, null], "tip": null, "tracker": "missing", "tracker_age_s": null, "last_seq": null, "board": "ok", "first_move": null, "stopping": false, "seq": 3});
+        let s = BridgeState::parse(&v).expect("a state");
+        assert_eq!((s.actual_deg, s.fresh_tip(None)), (Some([None, None, None]), None));
+        assert_eq!(BridgeState::parse(&serde_json::json!({"op": "ack"})), None);
+    }
+}

@@ -1,0 +1,235 @@
+//! The plant `rig`: the command line as the bridge's controller client (`bridge/PROTOCOL.md`),
+//! over a websocket (tokio-tungstenite). Each [`Plant::step`] sends one command and returns
+//! the tip the tracker saw a period later; [`Plant::reset`] drives the rig to a start pose
+//! under the bridge's rate limit and lets the tip settle. Both are paced by
+//! `catheter_core::rig_loop`, as the page paces a run, so the page and the command line run a
+//! controller on the rig the same way.
+//!
+//! The plant never makes a position up. When the bridge e-stops, stops following (the
+//! deadman), loses its board, goes away, or the tracker gives no fresh tip for 2 s, the plant
+//! fails: it sends nothing more, [`RigPlant::failure`] says why, and the caller keeps what ran
+//! before.
+
+use anyhow::{anyhow, bail, Result};
+use catheter_core::env::Plant;
+use catheter_core::rig::ServoCommand;
+use catheter_core::rig_loop::{BridgeState, Next, StepWait, ToStart};
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{json, Value};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// Where the bridge is (`--bridge`, `--token`) and whether the CLI may make the board's first
+/// move (`--first-move`).
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct BridgeArgs {
+    /// The bridge's websocket, e.g. ws://127.0.0.1:8080/ws (the plant `rig`).
+    #[arg(long, value_name = "URL")]
+    pub bridge: Option<String>,
+    /// The token the bridge printed at start (its URL's ?token=).
+    #[arg(long, value_name = "T", default_value = "")]
+    pub token: String,
+    /// If the servo board has just powered up, make its first move (which the board cannot
+    /// rate-limit: to the last targets the bridge wrote, or its safe pose). Only when the
+    /// servos rest there.
+    #[arg(long)]
+    pub first_move: bool,
+}
+
+/// A controller's connection to the bridge.
+pub struct BridgeClient {
+    rt: tokio::runtime::Runtime,
+    ws: Ws,
+    seq: u64,
+    t0: Instant,
+    /// The bridge's `hello`.
+    pub hello: Value,
+}
+
+/// A state can be this long in coming before the bridge counts as gone.
+const SILENCE: Duration = Duration::from_secs(2);
+
+impl BridgeClient {
+    /// Connect to `a.bridge` as the controller; make the first move if it waits and
+    /// `a.first_move` allows it.
+    pub fn connect(a: &BridgeArgs) -> Result<BridgeClient> {
+        let url = a.bridge.clone().ok_or_else(|| anyhow!("the plant rig needs --bridge ws://HOST:PORT/ws (and --token)"))?;
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+        let ws = rt
+            .block_on(async { tokio::time::timeout(Duration::from_secs(10), tokio_tungstenite::connect_async(url.as_str())).await })
+            .map_err(|_| anyhow!("{url}: no answer within 10 s"))?
+            .map_err(|e| anyhow!("{url}: cannot connect: {e} (is the bridge running?)"))?
+            .0;
+        let mut c = BridgeClient { rt, ws, seq: 0, t0: Instant::now(), hello: Value::Null };
+        c.hello = c.next_message()?;
+        if c.hello["op"] != "hello" {
+            bail!("{url}: not a bridge (it said {})", c.hello);
+        }
+        c.send(json!({"op": "auth", "token": a.token, "role": "control"}))?;
+        let r = c.reply()?;
+        if r["op"] != "authed" {
+            bail!("{url}: {} ({})", r["message"].as_str().unwrap_or("refused"), r["code"].as_str().unwrap_or("?"));
+        }
+        let st = c.state()?;
+        if st.first_move.as_ref().is_some_and(|f| !f.is_null()) {
+            let f = st.first_move.as_ref().expect("checked");
+            if !a.first_move {
+                bail!("the servo board has just powered up and cannot rate-limit its first move, to {} deg ({}): check that the servos rest there, then run again with --first-move (or confirm it in the page)", f["targets_deg"], f["from"].as_str().unwrap_or("?"));
+            }
+            c.send(json!({"op": "first_move"}))?;
+            let r = c.reply()?;
+            if r["op"] != "first_moved" {
+                bail!("the first move was refused: {}", r["message"].as_str().unwrap_or("?"));
+            }
+            eprintln!("first move made: the servos to {} deg", r["targets_deg"]);
+        }
+        Ok(c)
+    }
+
+    fn now_ms(&self) -> f64 {
+        self.t0.elapsed().as_secs_f64() * 1000.0
+    }
+
+    fn send(&mut self, v: Value) -> Result<()> {
+        let text = v.to_string();
+        self.rt.block_on(self.ws.send(Message::Text(text.into()))).map_err(|e| anyhow!("the bridge went away: {e}"))
+    }
+
+    /// The next message as JSON (within [`SILENCE`]).
+    fn next_message(&mut self) -> Result<Value> {
+        loop {
+            let m = self.rt.block_on(async { tokio::time::timeout(SILENCE, self.ws.next()).await });
+            match m {
+                Err(_) => bail!("the bridge went silent (nothing for {:.0} s)", SILENCE.as_secs_f64()),
+                Ok(None) | Ok(Some(Ok(Message::Close(_)))) => bail!("the bridge closed the connection"),
+                Ok(Some(Err(e))) => bail!("the bridge went away: {e}"),
+                Ok(Some(Ok(Message::Text(t)))) => return serde_json::from_str(t.as_str()).map_err(|e| anyhow!("the bridge sent what is not JSON: {e}")),
+                Ok(Some(Ok(_))) => {}
+            }
+        }
+    }
+
+    /// The next reply that is not a state (an `ack` is skipped too).
+    fn reply(&mut self) -> Result<Value> {
+        loop {
+            let v = self.next_message()?;
+            if !matches!(v["op"].as_str(), Some("state" | "ack" | "pong")) {
+                return Ok(v);
+            }
+        }
+    }
+
+    /// The next state. A refused command is an error (the run cannot go on as if it ran).
+    fn state(&mut self) -> Result<BridgeState> {
+        loop {
+            let v = self.next_message()?;
+            match v["op"].as_str() {
+                Some("state") => return BridgeState::parse(&v).ok_or_else(|| anyhow!("a state the client cannot read: {v}")),
+                Some("error") => bail!("the bridge refused a command: {} ({})", v["message"].as_str().unwrap_or("?"), v["code"].as_str().unwrap_or("?")),
+                _ => {}
+            }
+        }
+    }
+
+    fn command(&mut self, c: ServoCommand) -> Result<u64> {
+        self.seq += 1;
+        self.send(json!({"op": "command", "seq": self.seq, "servo1": c.servo1_deg, "servo3": c.servo3_deg}))?;
+        Ok(self.seq)
+    }
+
+    /// Drive to `start` under the rate limit, let the tip settle there, and return it.
+    pub fn go_to(&mut self, start: ServoCommand) -> Result<[f64; 2]> {
+        let mut t = ToStart::new(start, self.now_ms());
+        loop {
+            let st = self.state()?;
+            match t.on_state(&st, self.now_ms()) {
+                Next::Send(c) => {
+                    self.command(c)?;
+                }
+                Next::Wait => {}
+                Next::Tip(tip) => return Ok(tip),
+                Next::Fail(why) => bail!("{why}"),
+            }
+        }
+    }
+
+    /// Send `c`, hold it one period, and return the tip the tracker saw after it.
+    pub fn step(&mut self, c: ServoCommand) -> Result<[f64; 2]> {
+        let seq = self.command(c)?;
+        let mut w = StepWait { command: c, seq, sent_ms: self.now_ms() };
+        loop {
+            let st = self.state()?;
+            match w.on_state(&st, self.now_ms()) {
+                // The same command again: the rig holds it and the deadman stays quiet; the
+                // tip must follow the copy the bridge applied last.
+                Next::Send(c) => w.seq = self.command(c)?,
+                Next::Wait => {}
+                Next::Tip(tip) => return Ok(tip),
+                Next::Fail(why) => bail!("{why}"),
+            }
+        }
+    }
+
+    /// Close the connection (the bridge's deadman then holds the rig and parks it).
+    pub fn close(mut self) {
+        let _ = self.rt.block_on(self.ws.close(None));
+    }
+}
+
+/// A [`BridgeClient`] as the environment's plant (see the module doc).
+pub struct RigPlant {
+    client: Option<BridgeClient>,
+    failure: Option<String>,
+    last_mm: [f64; 2],
+    /// Steps taken on the rig.
+    pub steps: u64,
+}
+
+impl RigPlant {
+    /// A plant on the bridge `a` names.
+    pub fn connect(a: &BridgeArgs) -> Result<RigPlant> {
+        Ok(RigPlant { client: Some(BridgeClient::connect(a)?), failure: None, last_mm: [0.0; 2], steps: 0 })
+    }
+
+    /// Why the plant stopped, if it did.
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.as_deref()
+    }
+
+    fn run(&mut self, f: impl FnOnce(&mut BridgeClient) -> Result<[f64; 2]>) -> [f64; 2] {
+        let Some(c) = self.client.as_mut() else { return self.last_mm };
+        match f(c) {
+            Ok(tip) => self.last_mm = tip,
+            Err(e) => {
+                self.failure = Some(e.to_string());
+                if let Some(c) = self.client.take() {
+                    c.close();
+                }
+            }
+        }
+        self.last_mm
+    }
+
+    /// Close the connection.
+    pub fn close(mut self) {
+        if let Some(c) = self.client.take() {
+            c.close();
+        }
+    }
+}
+
+impl Plant for RigPlant {
+    fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.run(|c| c.go_to(cmd))
+    }
+    fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.steps += 1;
+        self.run(|c| c.step(cmd))
+    }
+    fn name(&self) -> &'static str {
+        "rig"
+    }
+    fn reseed(&mut self, _seed: u64) {}
+}
