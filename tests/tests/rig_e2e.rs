@@ -1,8 +1,9 @@
 //! The page drives the virtual rig through the bridge, in headless Chromium: the bridge
 //! serves the page, the page connects with the token of the URL the bridge printed, a click
-//! makes the board's first move, runs TD3 on the rig (to the start, then one step per 100 ms period), the bridge records
-//! the run as a trial log, the diagnosis panel reads the bridge's recordings, and the e-stop
-//! latches until armed. Saves a screenshot.
+//! makes the board's first move, another runs TD3 on the rig (to the start, then one step per
+//! 100 ms period), the bridge records the run as a trial log, the diagnosis panel reads the
+//! bridge's recordings, and the e-stop latches until armed. Saves screenshots (the first-move
+//! prompt, and the page after the run).
 //!
 //! `cargo xtask test` runs it with `--ignored`, setting CATHETER_DIST and E2E_OUT.
 
@@ -32,12 +33,27 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     s.wait_for("return !!document.getElementById('rig-first-move');", Duration::from_secs(10)).unwrap();
     let text = s.js("return document.getElementById('rig-first-move-needed').textContent;", vec![]).unwrap();
     assert!(text.as_str().is_some_and(|t| t.contains("Servo1 -45.0, Servo2 135.0, Servo3 0.0 deg")), "{text}");
+    let out = env_path("E2E_OUT");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("rig-first-move.png"), s.screenshot().unwrap()).unwrap();
     let first = s.find("#rig-first-move").unwrap();
     s.click(&first).unwrap();
     s.wait_for("return !document.getElementById('rig-first-move');", Duration::from_secs(5)).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let started = "return document.getElementById('run-status').textContent.includes('on the rig') || document.getElementById('run-status').textContent.includes('rig to the start');";
+    let shown = "const e = document.getElementById('rig-error'); return [document.getElementById('run-status').textContent, document.getElementById('rig-status').textContent, e && e.textContent];";
     let play = s.find("#play").unwrap();
     s.click(&play).unwrap();
-    s.wait_for("return document.getElementById('run-status').textContent.includes('on the rig') || document.getElementById('run-status').textContent.includes('rig to the start');", Duration::from_secs(10)).unwrap();
+    if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
+        // Once, in a full suite run on a loaded machine, the click started nothing: say what
+        // the page showed, and click once more.
+        println!("the run did not start after a click ({e}); the page showed {}", s.js(shown, vec![]).unwrap());
+        let play = s.find("#play").unwrap();
+        s.click(&play).unwrap();
+        if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
+            panic!("{e}: {}", s.js(shown, vec![]).unwrap());
+        }
+    }
     s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", Duration::from_secs(120)).unwrap();
     let v = s
         .js(
@@ -50,8 +66,6 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     println!("TD3 on the virtual rig through the bridge: {steps} steps, final error {} mm; {}", v["cells"]["final_error_mm"], v["status"]);
     assert!(steps >= 1, "{v}");
     let png = s.screenshot().unwrap();
-    let out = env_path("E2E_OUT");
-    std::fs::create_dir_all(&out).unwrap();
     std::fs::write(out.join("rig.png"), png).unwrap();
     // The run is a trial log the diagnosis reads: one row per step, as on the paper's rig.
     std::thread::sleep(Duration::from_millis(300));
