@@ -445,13 +445,14 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                             s.writes += 1;
                             settling.wrote(w.targets_deg, s.positions_deg, deg_per_s, Instant::now());
                             drop(s);
+                            // The latency is to the bytes flushed, not to the state file.
+                            if let Some(r) = w.received {
+                                lat.lock().unwrap().push(r.elapsed());
+                            }
                             if let Some(f) = &state_file {
                                 if let Err(e) = crate::last_targets::save(f, w.targets_deg, &path) {
                                     eprintln!("bridge: warning: cannot keep the last targets in {}: {e}", f.display());
                                 }
-                            }
-                            if let Some(r) = w.received {
-                                lat.lock().unwrap().push(r.elapsed());
                             }
                         }
                         Err(e) => lost(&mut port, format!("{path}: write: {e}")),
