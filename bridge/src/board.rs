@@ -112,12 +112,9 @@ pub fn maestro_set_target(channel: u8, quarter_us: u16) -> [u8; 4] {
 /// The bytes that set all three servos to `targets_deg` (Servo1, Servo2, Servo3).
 pub fn encode_targets(kind: &BoardKind, cal: &Calibration, targets_deg: [f64; 3]) -> Vec<u8> {
     match kind {
-        BoardKind::Maestro => cal
-            .channels()
-            .iter()
-            .zip(targets_deg)
-            .flat_map(|(ch, d)| maestro_set_target(ch.channel, (ch.pulse_us(d) * 4.0).round() as u16))
-            .collect(),
+        BoardKind::Maestro => {
+            cal.channels().iter().zip(targets_deg).flat_map(|(ch, d)| maestro_set_target(ch.channel, (ch.pulse_us(d) * 4.0).round() as u16)).collect()
+        }
         BoardKind::Ascii => format!("T {:.2} {:.2} {:.2}\n", targets_deg[0], targets_deg[1], targets_deg[2]).into_bytes(),
     }
 }
@@ -504,7 +501,10 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                                 }
                             } else if last_answer.elapsed() > ASCII_SILENCE {
                                 s.connected = false;
-                                s.problem = Some(format!("{path}: the board has not answered for {:.1} s (is bridge/firmware/bridge_ascii on it?)", last_answer.elapsed().as_secs_f64()));
+                                s.problem = Some(format!(
+                                    "{path}: the board has not answered for {:.1} s (is bridge/firmware/bridge_ascii on it?)",
+                                    last_answer.elapsed().as_secs_f64()
+                                ));
                             }
                         }
                         Err(e) => lost(&mut port, format!("{path}: {e}")),

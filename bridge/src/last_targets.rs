@@ -25,7 +25,8 @@ pub fn load(path: &Path) -> Result<Option<[f64; 3]>, String> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
         Err(e) => return Err(format!("{}: {e}", path.display())),
     };
-    let s: Saved = serde_json::from_str(&text).map_err(|e| format!("{}:{}: {e} (delete the file to make the first move to the safe pose)", path.display(), e.line()))?;
+    let s: Saved =
+        serde_json::from_str(&text).map_err(|e| format!("{}:{}: {e} (delete the file to make the first move to the safe pose)", path.display(), e.line()))?;
     if s.targets_deg.iter().any(|v| !v.is_finite()) {
         return Err(format!("{}: targets_deg must be finite numbers", path.display()));
     }

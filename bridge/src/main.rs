@@ -7,8 +7,8 @@ use bridge::virtual_rig::MaestroSettings;
 use bridge::{Config, RigSpec, TrackerSpec};
 use catheter_core::rig::effects::Effects;
 use clap::Parser;
-use tokio::signal::unix::{signal, SignalKind};
 use std::path::PathBuf;
+use tokio::signal::unix::{signal, SignalKind};
 
 /// Relay the catheter lab's page to the rig: servo board over serial, tip positions from the
 /// camera tracker over UDP, the page and its websocket on one address.
@@ -115,7 +115,10 @@ async fn main() -> std::process::ExitCode {
     let limits = Limits::default();
     let safe = limits.clamp(a.safe_pose);
     if safe != a.safe_pose {
-        return fail(format!("--safe-pose {},{} is outside the servo ranges (Servo1 {:?}, Servo3 {:?} deg)", a.safe_pose[0], a.safe_pose[1], limits.servo1_deg, limits.servo3_deg));
+        return fail(format!(
+            "--safe-pose {},{} is outside the servo ranges (Servo1 {:?}, Servo3 {:?} deg)",
+            a.safe_pose[0], a.safe_pose[1], limits.servo1_deg, limits.servo3_deg
+        ));
     }
     let tracker = a.tracker.clone().unwrap_or(match a.rig {
         RigSpec::Virtual => TrackerSpec::Virtual,

@@ -151,7 +151,19 @@ impl Safety {
     /// Nothing written yet; the board has not reported.
     pub fn new(limits: Limits) -> Self {
         let goal = limits.safe_pose_deg;
-        Safety { limits, mode: Mode::Idle, goal, written: None, history: Default::default(), last_command_s: 0.0, held_since_s: 0.0, controller: false, ready: false, first_move: None, parking: false }
+        Safety {
+            limits,
+            mode: Mode::Idle,
+            goal,
+            written: None,
+            history: Default::default(),
+            last_command_s: 0.0,
+            held_since_s: 0.0,
+            controller: false,
+            ready: false,
+            first_move: None,
+            parking: false,
+        }
     }
 
     /// The mode.
@@ -289,7 +301,14 @@ impl Safety {
         let write = self.advance(now_s);
         let now_deg = self.written.expect("checked above");
         let rate_limited = now_deg != goal;
-        let applied = Applied { goal_deg: goal, now_deg, written: write.is_some(), clamped, rate_limited, next_step_in_s: if rate_limited { self.next_step_in_s(now_s) } else { None } };
+        let applied = Applied {
+            goal_deg: goal,
+            now_deg,
+            written: write.is_some(),
+            clamped,
+            rate_limited,
+            next_step_in_s: if rate_limited { self.next_step_in_s(now_s) } else { None },
+        };
         Ok((applied, write))
     }
 

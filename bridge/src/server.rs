@@ -22,8 +22,8 @@ use catheter_core::rig::effects::Effects;
 use serde_json::json;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::mpsc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast;
@@ -217,7 +217,8 @@ impl App {
         // them: the board thread may not have taken the last one yet); nothing while it is gone.
         let held = hub.safety.written().filter(|_| !hub.board_lost).map(|w| self.cfg.limits.board_targets(w));
         hub.record(|r| r.tick(t, held, tip));
-        let recording = hub.recorder.as_ref().map_or(serde_json::Value::Null, |r| json!({"file": r.path().display().to_string(), "rows": r.rows(), "t0_s": r.t0_s()}));
+        let recording =
+            hub.recorder.as_ref().map_or(serde_json::Value::Null, |r| json!({"file": r.path().display().to_string(), "rows": r.rows(), "t0_s": r.t0_s()}));
         let first_move = hub.safety.first_move().map(|f| json!({"targets_deg": self.cfg.limits.board_targets(f), "from": hub.first_move_from}));
         json!({
             "op": "state",
@@ -460,7 +461,9 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
                 (b.reopened, b.writes)
             };
             let commands = app.commands.load(Ordering::Relaxed);
-            return reply(json!({"op": "stats", "commands": commands, "commands_written_at_once": written_at_once, "writes": writes, "latency_samples": kept, "latency_p50_us": p50, "latency_p99_us": p99, "latency_max_us": max, "board_reopened": reopened}));
+            return reply(
+                json!({"op": "stats", "commands": commands, "commands_written_at_once": written_at_once, "writes": writes, "latency_samples": kept, "latency_p50_us": p50, "latency_p99_us": p99, "latency_max_us": max, "board_reopened": reopened}),
+            );
         }
         _ => {}
     }
@@ -512,7 +515,9 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
                     if let Some(w) = write {
                         app.write(&mut h, w, Some(received), now);
                     }
-                    reply(json!({"op": "ack", "seq": seq, "servo1": b[0], "servo2": b[1], "servo3": b[2], "goal_servo1": a.goal_deg[0], "goal_servo3": a.goal_deg[1], "written": a.written, "clamped": a.clamped, "rate_limited": a.rate_limited, "next_step_in_s": a.next_step_in_s}))
+                    reply(
+                        json!({"op": "ack", "seq": seq, "servo1": b[0], "servo2": b[1], "servo3": b[2], "goal_servo1": a.goal_deg[0], "goal_servo3": a.goal_deg[1], "written": a.written, "clamped": a.clamped, "rate_limited": a.rate_limited, "next_step_in_s": a.next_step_in_s}),
+                    )
                 }
                 Err(r) => refused(r, &app.cfg.limits),
             }
@@ -585,7 +590,8 @@ async fn ws(ws: WebSocketUpgrade, headers: HeaderMap, State(app): State<Arc<App>
     if let Some(o) = headers.get(header::ORIGIN) {
         let origin = o.to_str().unwrap_or("");
         if !app.origin_allowed(origin) {
-            return (StatusCode::FORBIDDEN, format!("origin '{origin}' is not allowed; start the bridge with --allow-origin {origin} to allow it\n")).into_response();
+            return (StatusCode::FORBIDDEN, format!("origin '{origin}' is not allowed; start the bridge with --allow-origin {origin} to allow it\n"))
+                .into_response();
         }
     }
     ws.max_message_size(MAX_FRAME_BYTES).max_frame_size(MAX_FRAME_BYTES).on_upgrade(move |s| client(s, app))
@@ -684,7 +690,8 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let (virtual_rig, kind, path) = match &cfg.rig {
         RigSpec::Virtual => {
             let to = if tracker_addr.ip().is_unspecified() { SocketAddr::from(([127, 0, 0, 1], tracker_addr.port())) } else { tracker_addr };
-            let v = VirtualRig::start(cfg.calibration.clone(), cfg.virtual_maestro.clone(), &cfg.effects, cfg.seed, to).map_err(|e| format!("the virtual rig: {e}"))?;
+            let v = VirtualRig::start(cfg.calibration.clone(), cfg.virtual_maestro.clone(), &cfg.effects, cfg.seed, to)
+                .map_err(|e| format!("the virtual rig: {e}"))?;
             let p = v.port_path.clone();
             (Some(v), BoardKind::Maestro, p)
         }

@@ -252,7 +252,8 @@ impl VirtualBoard {
     pub fn spawn(mut master: serialport::TTYPort, kind: BoardKind, cal: Calibration, settings: MaestroSettings) -> VirtualBoard {
         let now = Instant::now();
         let ch = cal.channels();
-        let channels = Arc::new(Mutex::new([0, 1, 2].map(|i| MaestroChannel::new(settings.limits_us[i], settings.on_at_deg.map(|d| ch[i].pulse_us(d[i]) * 4.0), now))));
+        let channels =
+            Arc::new(Mutex::new([0, 1, 2].map(|i| MaestroChannel::new(settings.limits_us[i], settings.on_at_deg.map(|d| ch[i].pulse_us(d[i]) * 4.0), now))));
         let log = Arc::new(Mutex::new(BoardLog::default()));
         // An ASCII board's positions (Servo1, Servo2, Servo3), deg: its targets, once set.
         let positions = Arc::new(Mutex::new([0.0; 3]));

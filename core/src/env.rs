@@ -318,13 +318,7 @@ impl<P: Plant> CatheterEnv<P> {
 
     /// [`Self::new`] with random goals drawn from the plant `goal_source` makes (called only
     /// for [`GoalMode::Random`]).
-    fn with_goal_source(
-        plant: P,
-        surrogate: &Surrogate,
-        cfg: EnvConfig,
-        goal_mode: GoalMode,
-        goal_source: impl FnOnce() -> SurrogatePlant,
-    ) -> Self {
+    fn with_goal_source(plant: P, surrogate: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode, goal_source: impl FnOnce() -> SurrogatePlant) -> Self {
         CatheterEnv {
             plant,
             cfg,

@@ -153,17 +153,10 @@ mod tests {
 
     #[test]
     fn spacing_of_action_tables() {
-        assert_eq!(
-            action_spacing_deg(&crate::agents::catheter_actions()),
-            Some(1.0)
-        );
+        assert_eq!(action_spacing_deg(&crate::agents::catheter_actions()), Some(1.0));
         let fine = crate::agents::catheter_actions_with(&[0.05, 0.2, 1.0, 2.5, 5.0]);
         assert!((action_spacing_deg(&fine).unwrap() - 0.05).abs() < 1e-6);
-        assert!(
-            (action_spacing_deg(&crate::agents::catheter_actions_with(&[1.5, 2.5])).unwrap() - 0.5)
-                .abs()
-                < 1e-6
-        );
+        assert!((action_spacing_deg(&crate::agents::catheter_actions_with(&[1.5, 2.5])).unwrap() - 0.5).abs() < 1e-6);
         assert_eq!(action_spacing_deg(&[vec![0.0, 0.0]]), None);
     }
 
@@ -173,36 +166,22 @@ mod tests {
         let sols = settle_solutions(&mut linear, goal);
         assert_eq!(sols.len(), 1);
         assert!(crate::env::distance(linear(sols[0]), goal) < 1e-4);
-        for start in [
-            ServoCommand::new(-60.3, 40.7),
-            ServoCommand::new(10.55, 3.21),
-            ServoCommand::new(-100.0, 80.0),
-        ] {
+        for start in [ServoCommand::new(-60.3, 40.7), ServoCommand::new(10.55, 3.21), ServoCommand::new(-100.0, 80.0)] {
             let gap = lattice_gap_mm(&mut linear, start, 1.0, &sols, goal);
             // Brute force over the start's own lattice and the limits' (whole degrees here).
             let mut brute = f64::INFINITY;
-            for (o1, o3) in [
-                (start.servo1_deg, start.servo3_deg),
-                (0.0, start.servo3_deg),
-                (start.servo1_deg, 0.0),
-                (0.0, 0.0),
-            ] {
+            for (o1, o3) in [(start.servo1_deg, start.servo3_deg), (0.0, start.servo3_deg), (start.servo1_deg, 0.0), (0.0, 0.0)] {
                 for i in -60..=60 {
                     for j in -60..=60 {
-                        let c = ServoCommand::new(
-                            o1.fract() + sols[0].servo1_deg.trunc() + f64::from(i),
-                            o3.fract() + sols[0].servo3_deg.trunc() + f64::from(j),
-                        );
+                        let c =
+                            ServoCommand::new(o1.fract() + sols[0].servo1_deg.trunc() + f64::from(i), o3.fract() + sols[0].servo3_deg.trunc() + f64::from(j));
                         if c.clamped() == c {
                             brute = brute.min(crate::env::distance(linear(c), goal));
                         }
                     }
                 }
             }
-            assert!(
-                (gap - brute).abs() < 1e-9,
-                "start {start:?}: gap {gap} brute {brute}"
-            );
+            assert!((gap - brute).abs() < 1e-9, "start {start:?}: gap {gap} brute {brute}");
             assert!(gap > 0.0 && gap < 0.4, "{gap}");
         }
         // A finer grid gets closer.

@@ -50,11 +50,7 @@ pub fn gemm(m: usize, k: usize, n: usize, a: &[f32], ta: bool, b: &[f32], tb: bo
     let (rsb, csb) = if tb { (1, k as isize) } else { (n as isize, 1) };
     // SAFETY: the assert above bounds every index sgemm reads or writes.
     unsafe {
-        matrixmultiply::sgemm(
-            m, k, n, 1.0, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb,
-            if accumulate { 1.0 } else { 0.0 },
-            c.as_mut_ptr(), n as isize, 1,
-        );
+        matrixmultiply::sgemm(m, k, n, 1.0, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, if accumulate { 1.0 } else { 0.0 }, c.as_mut_ptr(), n as isize, 1);
     }
 }
 

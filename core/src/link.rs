@@ -233,7 +233,11 @@ pub const MAX_VALUE_BYTES: usize = 400_000;
 
 fn number(v: &str) -> Result<f64, String> {
     let x: f64 = v.trim().parse().map_err(|_| format!("'{}' is not a number", short(v)))?;
-    if x.is_finite() { Ok(x) } else { Err("not a finite number".into()) }
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err("not a finite number".into())
+    }
 }
 
 fn pair(v: &str, what: &str) -> Result<[f64; 2], String> {
@@ -272,18 +276,30 @@ fn short(v: &str) -> String {
 }
 
 fn in_range(x: f64, lo: f64, hi: f64, what: &str) -> Result<f64, String> {
-    if (lo..=hi).contains(&x) { Ok(x) } else { Err(format!("{what} must be in [{lo}, {hi}]")) }
+    if (lo..=hi).contains(&x) {
+        Ok(x)
+    } else {
+        Err(format!("{what} must be in [{lo}, {hi}]"))
+    }
 }
 
 /// A distance in (0, 10] mm (ε, the waypoint reach).
 fn up_to_10_mm(v: &str, what: &str) -> Result<f64, String> {
     let x = number(v)?;
-    if x > 0.0 && x <= 10.0 { Ok(x) } else { Err(format!("{what} must be in (0, 10] mm")) }
+    if x > 0.0 && x <= 10.0 {
+        Ok(x)
+    } else {
+        Err(format!("{what} must be in (0, 10] mm"))
+    }
 }
 
 fn whole(v: &str, lo: usize, hi: usize) -> Result<usize, String> {
     let n: usize = v.trim().parse().map_err(|_| format!("'{}' is not a whole number", short(v)))?;
-    if (lo..=hi).contains(&n) { Ok(n) } else { Err(format!("must be in {lo}..={hi}")) }
+    if (lo..=hi).contains(&n) {
+        Ok(n)
+    } else {
+        Err(format!("must be in {lo}..={hi}"))
+    }
 }
 
 /// `%XX` decoding (a `+` stays a `+`: fragments carry no form encoding).
@@ -294,7 +310,8 @@ fn percent_decode(s: &str) -> Result<String, String> {
     while i < b.len() {
         if b[i] == b'%' {
             // Two hex digits exactly (`from_str_radix` alone would take a sign, as in `%+1`).
-            let hex = b.get(i + 1..i + 3).filter(|h| h.iter().all(u8::is_ascii_hexdigit)).and_then(|h| u8::from_str_radix(core::str::from_utf8(h).ok()?, 16).ok());
+            let hex =
+                b.get(i + 1..i + 3).filter(|h| h.iter().all(u8::is_ascii_hexdigit)).and_then(|h| u8::from_str_radix(core::str::from_utf8(h).ok()?, 16).ok());
             match hex {
                 Some(byte) => {
                     out.push(byte);
@@ -335,10 +352,7 @@ pub fn effects_compact(e: &Effects) -> String {
     if e.0.is_empty() {
         return "none".into();
     }
-    e.iter()
-        .map(|x| if Effect::default_of(x.name()).as_ref() == Some(x) { x.name().to_string() } else { x.to_string() })
-        .collect::<Vec<_>>()
-        .join(",")
+    e.iter().map(|x| if Effect::default_of(x.name()).as_ref() == Some(x) { x.name().to_string() } else { x.to_string() }).collect::<Vec<_>>().join(",")
 }
 
 fn pairs(v: &[[f64; 2]]) -> String {
@@ -463,7 +477,11 @@ impl Setup {
     /// Settle combinations that cannot run as written (each with a notice).
     fn check_consistency(&mut self, notices: &mut Vec<Notice>) {
         if self.task == TaskKind::Drawn && self.path_mm.len() < 2 {
-            notices.push(Notice { key: "task".into(), value: "drawn".into(), problem: "a drawn task needs a 'path' of two or more waypoints; running regulation".into() });
+            notices.push(Notice {
+                key: "task".into(),
+                value: "drawn".into(),
+                problem: "a drawn task needs a 'path' of two or more waypoints; running regulation".into(),
+            });
             self.task = TaskKind::Regulation;
         }
         if self.compare == Some(Compare::Agent(self.agent)) || self.compare == Some(Compare::Plant(self.plant)) {
@@ -572,7 +590,13 @@ pub fn generated_setups(n: usize, seed: u64) -> Vec<Setup> {
                 s.wp_steps = 1 + r.below(50);
             }
             if r.coin() {
-                let c = [Compare::Agent(AgentKind::Td3), Compare::Agent(AgentKind::Dqn), Compare::Agent(AgentKind::Planner), Compare::Plant(PlantKind::Twin), Compare::Plant(PlantKind::Surrogate)];
+                let c = [
+                    Compare::Agent(AgentKind::Td3),
+                    Compare::Agent(AgentKind::Dqn),
+                    Compare::Agent(AgentKind::Planner),
+                    Compare::Plant(PlantKind::Twin),
+                    Compare::Plant(PlantKind::Surrogate),
+                ];
                 let c = c[r.below(c.len())];
                 if c != Compare::Agent(s.agent) && c != Compare::Plant(s.plant) {
                     s.compare = Some(c);
@@ -603,7 +627,10 @@ mod tests {
     fn default_round_trips_and_reads_the_main_keys() {
         let s = Setup::default();
         let link = s.to_link("http://127.0.0.1:8080/");
-        assert_eq!(link, "http://127.0.0.1:8080/#agent=td3&plant=surrogate&effects=nominal&noise=0&task=regulation&goal=20,-10&start=-45,0&eps=0.02&seed=1&speed=1");
+        assert_eq!(
+            link,
+            "http://127.0.0.1:8080/#agent=td3&plant=surrogate&effects=nominal&noise=0&task=regulation&goal=20,-10&start=-45,0&eps=0.02&seed=1&speed=1"
+        );
         let (back, notes) = Setup::from_link(&link);
         assert_eq!(back, s);
         assert!(notes.is_empty());

@@ -69,7 +69,9 @@ impl ServoRanges {
         for (i, p) in parts.iter().enumerate() {
             let servo = i + 1;
             let (lo, hi) = p.split_once(':').ok_or_else(|| format!("Servo{servo}'s range '{p}': expected LO:HI"))?;
-            let num = |v: &str| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| format!("Servo{servo}'s range '{p}': '{v}' is not a finite number"));
+            let num = |v: &str| {
+                v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| format!("Servo{servo}'s range '{p}': '{v}' is not a finite number"))
+            };
             let (lo, hi) = (num(lo)?, num(hi)?);
             if lo >= hi {
                 return Err(format!("Servo{servo}'s range '{p}': the lower end must be below the upper"));
@@ -132,10 +134,7 @@ impl TrialLog {
         s.push_str(HEADER);
         s.push('\n');
         for r in &self.samples {
-            s.push_str(&format!(
-                "{:.3},{:.3},{:.3},{:.3},{:.4},{:.4}\n",
-                r.t_s, r.servo1_deg, r.servo2_deg, r.servo3_deg, r.x_mm, r.y_mm
-            ));
+            s.push_str(&format!("{:.3},{:.3},{:.3},{:.3},{:.4},{:.4}\n", r.t_s, r.servo1_deg, r.servo2_deg, r.servo3_deg, r.x_mm, r.y_mm));
         }
         s
     }
@@ -168,12 +167,7 @@ impl TrialLog {
     /// [`TrialLog::parse`] for a rig whose servos span `ranges`.
     pub fn parse_in(file: &str, text: &str, ranges: &ServoRanges) -> Result<TrialLog, LogError> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-        let err = |line: usize, column: Option<usize>, message: String| LogError {
-            file: file.to_string(),
-            line,
-            column,
-            message,
-        };
+        let err = |line: usize, column: Option<usize>, message: String| LogError { file: file.to_string(), line, column, message };
         if text.trim().is_empty() {
             return Err(err(1, None, "empty file: no header and no samples".into()));
         }
@@ -194,8 +188,7 @@ impl TrialLog {
             }
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             if idx == 0 && fields[0].parse::<f64>().is_err() {
-                let is_header = fields.len() == 6
-                    && fields.iter().zip(COLUMNS).all(|(a, b)| a.eq_ignore_ascii_case(b));
+                let is_header = fields.len() == 6 && fields.iter().zip(COLUMNS).all(|(a, b)| a.eq_ignore_ascii_case(b));
                 if is_header {
                     continue;
                 }

@@ -179,7 +179,13 @@ fn trial(set: ProtocolSet, seed: u64, i: usize) -> TrialSpec {
                 .map(|_| {
                     if hold == 0 {
                         let s = sizes[r.below(3)];
-                        let up = if x + s > hi1 { false } else if x - s < lo1 { true } else { r.coin() };
+                        let up = if x + s > hi1 {
+                            false
+                        } else if x - s < lo1 {
+                            true
+                        } else {
+                            r.coin()
+                        };
                         x = if up { x + s } else { x - s };
                         hold = 10 + r.below(21);
                     }

@@ -83,7 +83,8 @@ impl BridgeState {
 
     /// The board holds `c` and the servos report it within [`AT_START_DEG`].
     pub fn holds(&self, c: ServoCommand) -> bool {
-        let near = |v: [Option<f64>; 3], tol: f64| v[0].is_some_and(|a| (a - c.servo1_deg).abs() <= tol) && v[2].is_some_and(|a| (a - c.servo3_deg).abs() <= tol);
+        let near =
+            |v: [Option<f64>; 3], tol: f64| v[0].is_some_and(|a| (a - c.servo1_deg).abs() <= tol) && v[2].is_some_and(|a| (a - c.servo3_deg).abs() <= tol);
         self.targets_deg.is_some_and(|t| near(t.map(Some), 1e-6)) && self.actual_deg.is_some_and(|a| near(a, AT_START_DEG))
     }
 
@@ -152,7 +153,13 @@ impl ToStart {
             _ => self.resting_since_ms = None,
         }
         if now_ms - self.began_ms > TO_START_MS {
-            return Next::Fail(format!("the rig did not settle at Servo1 {:.1}, Servo3 {:.1} deg within {:.0} s (tracker: {})", self.start.servo1_deg, self.start.servo3_deg, TO_START_MS / 1000.0, st.tracker));
+            return Next::Fail(format!(
+                "the rig did not settle at Servo1 {:.1}, Servo3 {:.1} deg within {:.0} s (tracker: {})",
+                self.start.servo1_deg,
+                self.start.servo3_deg,
+                TO_START_MS / 1000.0,
+                st.tracker
+            ));
         }
         Next::Send(self.start)
     }

@@ -56,7 +56,6 @@ impl Models {
         Ok(self)
     }
 
-
     /// A fresh surrogate plant (sharing the weights).
     pub fn surrogate_plant(&self) -> SurrogatePlant {
         self.plant.clone()
@@ -133,7 +132,9 @@ impl AnyPlant {
     pub fn of(kind: PlantKind, effects: &Effects, seed: u64, surrogate: SurrogatePlant, trial: Option<SurrogateTrialPlant>) -> Result<AnyPlant, String> {
         match kind {
             PlantKind::Surrogate => Ok(AnyPlant::Surrogate(surrogate)),
-            PlantKind::SurrogateTrial => trial.map(AnyPlant::SurrogateTrial).ok_or_else(|| "the stateful surrogate (models/lstm_trial.safetensors) is not loaded".into()),
+            PlantKind::SurrogateTrial => {
+                trial.map(AnyPlant::SurrogateTrial).ok_or_else(|| "the stateful surrogate (models/lstm_trial.safetensors) is not loaded".into())
+            }
             PlantKind::Twin => Ok(AnyPlant::Twin(TwinPlant { twin: Twin::new(RigParams::with_effects(effects), seed) })),
             PlantKind::Rig => Err("no bridge connected: the rig plant runs through the bridge".into()),
         }

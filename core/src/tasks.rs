@@ -324,7 +324,16 @@ impl PathRun {
         assert!(!wps.is_empty(), "a path has at least one waypoint");
         env.reset_to(start, wps[0], seed);
         let o = env.set_goal(wps[0]);
-        PathRun { wps: wps.to_vec(), rule: *rule, i: 0, used: 0, o, errors: Vec::with_capacity(wps.len()), reached: 0, trajectory_mm: vec![env.true_position_mm()] }
+        PathRun {
+            wps: wps.to_vec(),
+            rule: *rule,
+            i: 0,
+            used: 0,
+            o,
+            errors: Vec::with_capacity(wps.len()),
+            reached: 0,
+            trajectory_mm: vec![env.true_position_mm()],
+        }
     }
 
     /// One step of `ctrl` towards the current waypoint (closing the waypoints it has reached or

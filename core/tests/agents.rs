@@ -4,7 +4,12 @@
 use catheter_core::agents::mlp::{Adam, Cache, Mlp, OutAct};
 use catheter_core::agents::policy::{self, Policy};
 use catheter_core::agents::replay::{Batch, Replay};
-use catheter_core::agents::{catheter_actions, catheter_actions_with, check_levels, dqn::DqnAgent, PAPER_LEVELS_DEG, td3::{Td3Agent, GOAL_ANCHOR}};
+use catheter_core::agents::{
+    catheter_actions, catheter_actions_with, check_levels,
+    dqn::DqnAgent,
+    td3::{Td3Agent, GOAL_ANCHOR},
+    PAPER_LEVELS_DEG,
+};
 use catheter_core::env::ObsRange;
 use catheter_core::rng::Rng;
 
@@ -102,7 +107,8 @@ fn policy_files_round_trip_and_name_their_faults() {
     let range = ObsRange { min_mm: [-20.0, -30.0], max_mm: [50.0, 33.0] };
     let dqn = Policy::Dqn(DqnAgent { q: Mlp::new(&[4, 8, 121], OutAct::Identity, &mut rng), actions: catheter_actions() });
     let td3 = Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Tanh, &mut rng), act_high: vec![5.0, 5.0], anchor: None });
-    let anchored = Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Identity, &mut rng), act_high: vec![5.0, 5.0], anchor: Some(GOAL_ANCHOR.to_vec()) });
+    let anchored =
+        Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Identity, &mut rng), act_high: vec![5.0, 5.0], anchor: Some(GOAL_ANCHOR.to_vec()) });
     for p in [dqn, td3, anchored.clone()] {
         let bytes = policy::to_bytes(&p, &range, &[("provenance", "test".into())]);
         let back = policy::from_bytes(&bytes).unwrap();

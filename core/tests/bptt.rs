@@ -102,7 +102,15 @@ fn the_flat_network_round_trips_through_burn_and_dropout_repeats_from_its_seed()
 
 /// burn's autodiff over `t`-step sequences from the initial state `init` (the state itself
 /// held constant: truncated back-propagation).
-fn grads_of_burn_seq(net: &LstmNet, x: &[f32], y: &[f32], m: &[f32], t: usize, init: &catheter_core::surrogate::bptt::SeqState, device: &Device) -> (f64, Vec<f32>) {
+fn grads_of_burn_seq(
+    net: &LstmNet,
+    x: &[f32],
+    y: &[f32],
+    m: &[f32],
+    t: usize,
+    init: &catheter_core::surrogate::bptt::SeqState,
+    device: &Device,
+) -> (f64, Vec<f32>) {
     let n = m.len() / t;
     let hd = net.hidden();
     let xt = Tensor::<3>::from_data(TensorData::new(x.to_vec(), [n, t, 3]), device);

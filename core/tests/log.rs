@@ -51,7 +51,10 @@ fn every_bad_input_names_file_line_and_column() {
         (format!("{h}{ok}0.1,-45,270,40,1,2\n"), "e.csv:3: column 3 (Servo2): 270 deg is outside the servo's range [5, 265]"),
         (format!("{h}{ok}0.1,-45,135,95,1,2\n"), "e.csv:3: column 4 (Servo3): 95 deg is outside the servo's range [0, 88]"),
         (format!("{h}{ok}\n0.1,-45,135,40,1,2\n"), "e.csv:3: blank line inside the log"),
-        ("time,Servo1,Servo2,Servo3,X,Y\n0,0,180,0,0,0\n".to_string(), "e.csv:1: unexpected header 'time,Servo1,Servo2,Servo3,X,Y', expected 'timestamp,Servo1,Servo2,Servo3,X,Y'"),
+        (
+            "time,Servo1,Servo2,Servo3,X,Y\n0,0,180,0,0,0\n".to_string(),
+            "e.csv:1: unexpected header 'time,Servo1,Servo2,Servo3,X,Y', expected 'timestamp,Servo1,Servo2,Servo3,X,Y'",
+        ),
     ];
     for (text, want) in cases {
         let e = TrialLog::parse("e.csv", &text).expect_err(want);

@@ -97,7 +97,12 @@ fn repeated_runs_average_the_same_commands() {
     use catheter_core::rig::effects::Effects;
     let fx = Effects::nominal();
     let specs = generate(ProtocolSet::Test, 2, 5);
-    let runs: Vec<Vec<_>> = (0..4).map(|r| { let mut t = repeat_twin(ProtocolSet::Test, 5, &fx, r); specs.iter().map(|s| t.run_trial(s)).collect() }).collect();
+    let runs: Vec<Vec<_>> = (0..4)
+        .map(|r| {
+            let mut t = repeat_twin(ProtocolSet::Test, 5, &fx, r);
+            specs.iter().map(|s| t.run_trial(s)).collect()
+        })
+        .collect();
     assert_eq!(runs[0], collect(ProtocolSet::Test, 2, 5, &fx));
     assert_ne!(runs[1][0], runs[0][0], "another seed, another noise and phase");
     let mean = mean_of_runs(&runs.iter().map(|r| r[1].clone()).collect::<Vec<_>>());
@@ -105,7 +110,11 @@ fn repeated_runs_average_the_same_commands() {
     for (k, s) in mean.samples.iter().enumerate() {
         for r in &runs {
             let one = &r[1].samples[k];
-            assert_eq!((s.t_s, s.servo1_deg, s.servo2_deg, s.servo3_deg), (one.t_s, one.servo1_deg, one.servo2_deg, one.servo3_deg), "every run has the same times and commands");
+            assert_eq!(
+                (s.t_s, s.servo1_deg, s.servo2_deg, s.servo3_deg),
+                (one.t_s, one.servo1_deg, one.servo2_deg, one.servo3_deg),
+                "every run has the same times and commands"
+            );
         }
         let x = runs.iter().map(|r| r[1].samples[k].x_mm).sum::<f64>() / 4.0;
         let y = runs.iter().map(|r| r[1].samples[k].y_mm).sum::<f64>() / 4.0;

@@ -33,7 +33,14 @@ fn a_links_regulation_run_is_the_evaluations_episode() {
         };
         // Episode k of the evaluation, seeded 5 + k, is the link with that start and seed.
         for (k, e) in episodes.iter().enumerate() {
-            let s = Setup { plant, effects: effects.clone(), noise: true, start_deg: [starts[k].servo1_deg, starts[k].servo3_deg], seed: 5 + k as u64, ..Setup::default() };
+            let s = Setup {
+                plant,
+                effects: effects.clone(),
+                noise: true,
+                start_deg: [starts[k].servo1_deg, starts[k].servo3_deg],
+                seed: 5 + k as u64,
+                ..Setup::default()
+            };
             let mut r = Runner::primary(&s, &m).unwrap();
             r.run_to_end();
             let got = r.metrics();
@@ -154,7 +161,25 @@ fn bad_links_give_notices_and_the_rest_applies() {
 #[test]
 fn no_string_makes_the_link_parser_panic() {
     let alphabet: Vec<char> = "=&#?%;,:.-+e0123456789abcdefghijklmnopqrstuvwxyz_<>\"' é\u{0}".chars().collect();
-    let keys = ["agent", "plant", "effects", "noise", "task", "goal", "start", "eps", "seed", "speed", "path", "compare", "actions", "retarget", "waypoints", "reach", "wp_steps"];
+    let keys = [
+        "agent",
+        "plant",
+        "effects",
+        "noise",
+        "task",
+        "goal",
+        "start",
+        "eps",
+        "seed",
+        "speed",
+        "path",
+        "compare",
+        "actions",
+        "retarget",
+        "waypoints",
+        "reach",
+        "wp_steps",
+    ];
     let mut rng = Rng::new(9);
     for _ in 0..20_000 {
         let mut s = String::from("#");

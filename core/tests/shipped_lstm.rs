@@ -104,7 +104,12 @@ fn shipped_trial_lstm_meets_the_bars_rmse_and_coverage_on_other_test_sets() {
         let logs = collect(ProtocolSet::Test, 50, seed, &Effects::nominal());
         let real: Vec<[f64; 2]> = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
         let acc = Accuracy::of(&model.predict_logs_in(Context::Trial, &logs), &real);
-        assert!(acc.rmse_mm.overall <= 0.42 && acc.coverage.le_1mm >= 0.923, "seed {seed}: RMSE {:.3} mm, {:.3} within 1 mm", acc.rmse_mm.overall, acc.coverage.le_1mm);
+        assert!(
+            acc.rmse_mm.overall <= 0.42 && acc.coverage.le_1mm >= 0.923,
+            "seed {seed}: RMSE {:.3} mm, {:.3} within 1 mm",
+            acc.rmse_mm.overall,
+            acc.coverage.le_1mm
+        );
     }
 }
 

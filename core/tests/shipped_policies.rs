@@ -4,8 +4,8 @@
 //! bars are the measured figures (so a regression fails) and `DQN_PAPER_REGULATION_MET` says so.
 
 use catheter_core::agents::baseline::JacobianController;
-use catheter_core::agents::policy::{self, Policy};
 use catheter_core::agents::planner::{Planner, PlannerConfig};
+use catheter_core::agents::policy::{self, Policy};
 use catheter_core::agents::{catheter_actions, Controller};
 use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant};
 use catheter_core::lattice;

@@ -34,10 +34,8 @@ fn hand_file() -> Vec<u8> {
     t.push(("lstm.bias_hh_l1".into(), vec![4], vec![0.0, 0.0, 0.0, 0.0]));
     t.push(("fc.weight".into(), vec![2, h], vec![2.0, -1.5]));
     t.push(("fc.bias".into(), vec![2], vec![0.25, 0.5]));
-    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> =
-        t.into_iter().map(|(n, s, v)| (n, s, v.iter().flat_map(|x| x.to_le_bytes()).collect())).collect();
-    let views: Vec<(String, TensorView<'_>)> =
-        bytes.iter().map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = t.into_iter().map(|(n, s, v)| (n, s, v.iter().flat_map(|x| x.to_le_bytes()).collect())).collect();
+    let views: Vec<(String, TensorView<'_>)> = bytes.iter().map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
     let mut meta = HashMap::new();
     meta.insert("scaling".to_string(), serde_json::to_string(&unit_scaling()).unwrap());
     safetensors::serialize(views, Some(meta)).unwrap()
@@ -78,7 +76,11 @@ fn gate_order_and_names_follow_pytorch() {
 fn model_file_round_trips_bit_for_bit() {
     let device = cpu_device();
     let logs = small_logs(3, 5);
-    let model = Surrogate { net: LstmNet::init(&NetConfig { hidden: 8, seed: 3, ..NetConfig::default() }, &device), scaling: Scaling::fit(&logs), device: device.clone() };
+    let model = Surrogate {
+        net: LstmNet::init(&NetConfig { hidden: 8, seed: 3, ..NetConfig::default() }, &device),
+        scaling: Scaling::fit(&logs),
+        device: device.clone(),
+    };
     let bytes = weights::to_bytes(&model, None, &[("provenance", "{\"test\":1}".into())]);
     let (back, meta) = weights::from_bytes(&bytes, None, &device).unwrap();
     assert_eq!(back.scaling, model.scaling);
@@ -107,10 +109,8 @@ fn bad_model_files_name_what_is_wrong() {
     let views: Vec<(String, TensorView<'_>)> = t.iter().map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
     let only_one = safetensors::serialize(views, None).unwrap();
     assert_eq!(err(&only_one, Some(unit_scaling())), "missing tensor 'lstm.weight_hh_l0'");
-    let t2: Vec<(String, Vec<usize>, Vec<u8>)> = vec![
-        ("lstm.weight_ih_l0".into(), vec![4, 3], vec![0; 48]),
-        ("lstm.weight_hh_l0".into(), vec![4, 2], vec![0; 32]),
-    ];
+    let t2: Vec<(String, Vec<usize>, Vec<u8>)> =
+        vec![("lstm.weight_ih_l0".into(), vec![4, 3], vec![0; 48]), ("lstm.weight_hh_l0".into(), vec![4, 2], vec![0; 32])];
     let views: Vec<(String, TensorView<'_>)> = t2.iter().map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
     let bad_shape = safetensors::serialize(views, None).unwrap();
     assert_eq!(err(&bad_shape, Some(unit_scaling())), "tensor 'lstm.weight_hh_l0' has shape [4, 2], expected [4, 1]");
@@ -147,9 +147,7 @@ fn windows_are_zero_padded_at_the_start_and_masked() {
     assert_eq!(w[WINDOW * 3 - 3], 11.0);
 
     let log = TrialLog {
-        samples: (0..4)
-            .map(|k| Sample { t_s: k as f64 * 0.1, servo1_deg: 0.0, servo2_deg: 180.0, servo3_deg: 0.0, x_mm: k as f64, y_mm: 0.0 })
-            .collect(),
+        samples: (0..4).map(|k| Sample { t_s: k as f64 * 0.1, servo1_deg: 0.0, servo2_deg: 180.0, servo3_deg: 0.0, x_mm: k as f64, y_mm: 0.0 }).collect(),
     };
     let ws = WindowSet::build(&[&log], &Scaling::fit(std::slice::from_ref(&log)));
     assert_eq!(ws.len(), 4);

@@ -151,7 +151,8 @@ fn a_stateful_model_trains_on_few_short_one_actuator_trials_of_another_rig() {
             .map(|i| {
                 let (f_hz, amp_deg, phase) = (0.05 + 0.015 * i as f64, 60.0 + 4.0 * i as f64, 0.7 * (seed + i as u64) as f64);
                 let steps = 120 + 8 * i;
-                let commands = (0..steps).map(|k| ServoCommand::new(-45.0 + amp_deg * (2.0 * std::f64::consts::PI * f_hz * k as f64 * 0.1 + phase).sin(), 40.0)).collect();
+                let commands =
+                    (0..steps).map(|k| ServoCommand::new(-45.0 + amp_deg * (2.0 * std::f64::consts::PI * f_hz * k as f64 * 0.1 + phase).sin(), 40.0)).collect();
                 let log = twin.run_trial(&TrialSpec { name: format!("slow-{i}"), commands });
                 let original = log.to_csv();
                 let csv = original.lines().enumerate().map(|(k, l)| {
@@ -187,12 +188,16 @@ fn a_stateful_model_trains_on_few_short_one_actuator_trials_of_another_rig() {
     // samples in each 5 deg bin of Servo1 and each direction it last moved in.
     let key = |log: &TrialLog| -> Vec<(i64, bool)> {
         let mut up = true;
-        log.samples.iter().enumerate().map(|(k, s)| {
-            if k > 0 && s.servo1_deg != log.samples[k - 1].servo1_deg {
-                up = s.servo1_deg > log.samples[k - 1].servo1_deg;
-            }
-            ((s.servo1_deg / 5.0).floor() as i64, up)
-        }).collect()
+        log.samples
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                if k > 0 && s.servo1_deg != log.samples[k - 1].servo1_deg {
+                    up = s.servo1_deg > log.samples[k - 1].servo1_deg;
+                }
+                ((s.servo1_deg / 5.0).floor() as i64, up)
+            })
+            .collect()
     };
     let mut table: std::collections::BTreeMap<(i64, bool), ([f64; 2], f64)> = Default::default();
     for log in &data {

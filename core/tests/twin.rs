@@ -150,10 +150,7 @@ fn backlash_opens_a_loop_at_reversals_of_its_own_servo() {
     let (w3, _) = loop_width("backlash:servo=3:deg=4");
     let predicted = 4.0 * slope;
     assert!(w0 < 0.5 * predicted, "no backlash, loop {w0:.3} mm (dynamic lag only)");
-    assert!(
-        (w1 - w0 - predicted).abs() < 0.35 * predicted,
-        "backlash loop {w1:.3} mm, predicted {predicted:.3} + {w0:.3}"
-    );
+    assert!((w1 - w0 - predicted).abs() < 0.35 * predicted, "backlash loop {w1:.3} mm, predicted {predicted:.3} + {w0:.3}");
     assert!((w3 - w0).abs() < 0.1 * predicted, "Servo3's backlash must not open a Servo1 loop: {w3} vs {w0}");
 }
 

@@ -265,7 +265,11 @@ fn env_figures() -> (f64, f64, f64, f64) {
     let mut k = 0usize;
     let mut act = move || {
         k += 1;
-        if k % 40 < 20 { [2.0, 1.0] } else { [-2.0, -1.0] }
+        if k % 40 < 20 {
+            [2.0, 1.0]
+        } else {
+            [-2.0, -1.0]
+        }
     };
     let mut env = CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random);
     env.reset(1);

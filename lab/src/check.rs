@@ -39,8 +39,7 @@ pub fn csv_files(dir: &Path) -> Result<Vec<PathBuf>> {
 pub fn read_log_in(path: &Path, ranges: &ServoRanges) -> std::result::Result<TrialLog, String> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))?;
+    let text = String::from_utf8(bytes).map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))?;
     TrialLog::parse_in(&name, &text, ranges).map_err(|e| e.to_string())
 }
 
@@ -76,25 +75,13 @@ fn print_summary(s: &Summary) {
     let (mean, sd, lo, hi) = s.interval_s;
     println!("  trials          {}", s.trials);
     println!("  samples         {}", s.samples);
-    println!(
-        "  duration        {:.1} s in all, trials {:.1}-{:.1} s",
-        s.total_duration_s, s.trial_duration_s.0, s.trial_duration_s.1
-    );
+    println!("  duration        {:.1} s in all, trials {:.1}-{:.1} s", s.total_duration_s, s.trial_duration_s.0, s.trial_duration_s.1);
     let names = ["Servo1 [deg]", "Servo2 [deg]", "Servo3 [deg]", "X [mm]", "Y [mm]"];
     for (n, (lo, hi)) in names.iter().zip(s.ranges) {
         println!("  {n:<15} {lo:9.2} .. {hi:9.2}");
     }
-    println!(
-        "  interval        mean {:.1} ms, jitter (sd) {:.2} ms, min {:.1} ms, max {:.1} ms",
-        mean * 1e3,
-        sd * 1e3,
-        lo * 1e3,
-        hi * 1e3
-    );
-    println!(
-        "  largest step    Servo1 {:.1}, Servo2 {:.1}, Servo3 {:.1} deg per sample",
-        s.max_step_deg[0], s.max_step_deg[1], s.max_step_deg[2]
-    );
+    println!("  interval        mean {:.1} ms, jitter (sd) {:.2} ms, min {:.1} ms, max {:.1} ms", mean * 1e3, sd * 1e3, lo * 1e3, hi * 1e3);
+    println!("  largest step    Servo1 {:.1}, Servo2 {:.1}, Servo3 {:.1} deg per sample", s.max_step_deg[0], s.max_step_deg[1], s.max_step_deg[2]);
     if s.uncoupled_rows > 0 {
         println!("  warning: {} rows have Servo2 != Servo1 + 180 (+-0.5 deg)", s.uncoupled_rows);
     }

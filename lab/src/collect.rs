@@ -67,10 +67,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     if !a.force {
-        let existing = std::fs::read_dir(&a.out)?
-            .filter_map(|e| e.ok())
-            .filter(|e| e.path().extension().is_some_and(|x| x == "csv"))
-            .count();
+        let existing = std::fs::read_dir(&a.out)?.filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "csv")).count();
         if existing > 0 {
             bail!("{} already holds {existing} trial logs; pass --force to overwrite them", a.out.display());
         }
@@ -78,9 +75,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let specs = protocol::generate(a.protocol, n, a.seed);
     let mut twins: Vec<_> = (0..a.repeats).map(|r| protocol::repeat_twin(a.protocol, a.seed, &a.effects, r)).collect();
     let bar = ProgressBar::new(n as u64).with_style(
-        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, {msg} samples, {elapsed} (eta {eta})")
-            .expect("template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, {msg} samples, {elapsed} (eta {eta})").expect("template").progress_chars("=> "),
     );
     bar.set_prefix(format!("collect {}", a.protocol.name()));
     let start = Instant::now();

@@ -139,7 +139,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let mut per_effect = Vec::new();
         for w in &c.withheld {
             // Its fit in the round that named it, else in the first round.
-            let fit = d.further.iter().find(|e| e.name == w.name()).or_else(|| d.effects.iter().find(|e| e.name == w.name())).expect("every effect has a candidate");
+            let fit =
+                d.further.iter().find(|e| e.name == w.name()).or_else(|| d.effects.iter().find(|e| e.name == w.name())).expect("every effect has a candidate");
             let rank = d.effects.iter().position(|e| e.name == w.name()).expect("ranked");
             let gap = fit.params.clone();
             let checks: Vec<(String, f64, f64)> =
@@ -215,27 +216,47 @@ pub fn run(a: Args) -> Result<ExitCode> {
             };
             mat[i][j] += 1;
         }
-        let short = |n: &str| match n {
-            "hysteresis" => "hyst",
-            "latency" => "lat",
-            "backlash" => "back",
-            "deadband" => "dead",
-            "camera_offset" => "c.off",
-            "camera_scale" => "c.scale",
-            "camera_rotation" => "c.rot",
-            "lens_distortion" => "lens",
-            other => other,
-        }
-        .to_string();
+        let short = |n: &str| {
+            match n {
+                "hysteresis" => "hyst",
+                "latency" => "lat",
+                "backlash" => "back",
+                "deadband" => "dead",
+                "camera_offset" => "c.off",
+                "camera_scale" => "c.scale",
+                "camera_rotation" => "c.rot",
+                "lens_distortion" => "lens",
+                other => other,
+            }
+            .to_string()
+        };
         text.push_str(&format!("\nconfusion at {m}x the default magnitude (rows: withheld; columns: verdict; `none` row: the null case)\n\n"));
         text.push_str(&format!("| withheld | {} |\n|---|{}\n", names.iter().map(|n| short(n)).collect::<Vec<_>>().join(" | "), "---|".repeat(names.len())));
         for (i, row) in mat.iter().enumerate() {
-            let cells: Vec<String> = row.iter().enumerate().map(|(j, c)| if *c == 0 { ".".into() } else if i == j { format!("**{c}**") } else { c.to_string() }).collect();
+            let cells: Vec<String> = row
+                .iter()
+                .enumerate()
+                .map(|(j, c)| {
+                    if *c == 0 {
+                        ".".into()
+                    } else if i == j {
+                        format!("**{c}**")
+                    } else {
+                        c.to_string()
+                    }
+                })
+                .collect();
             text.push_str(&format!("| {} | {} |\n", names[i], cells.join(" | ")));
         }
         matrices.insert(format!("{m}x"), json!({"labels": names, "counts": mat}));
     }
-    let hits = |m: f64| rows.iter().filter(|r| r["magnitude"].as_f64() == Some(m) && !r["withheld"].as_str().unwrap_or("").contains('+') && r["withheld"] != "none" && r["named"] == true).count();
+    let hits = |m: f64| {
+        rows.iter()
+            .filter(|r| {
+                r["magnitude"].as_f64() == Some(m) && !r["withheld"].as_str().unwrap_or("").contains('+') && r["withheld"] != "none" && r["named"] == true
+            })
+            .count()
+    };
     println!("| withheld | magnitude | verdict | named | parameter within 25 % | gap removed | fitted | held-out RMSE before -> after, mm |");
     println!("|---|---|---|---|---|---|---|---|");
     print!("{table}");

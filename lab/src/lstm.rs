@@ -134,23 +134,13 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     }
     let net_cfg = NetConfig { hidden: a.hidden, dropout, seed: a.seed, ..NetConfig::default() };
     println!("training on {} trials, {samples} samples from {}", logs.len(), a.data.display());
-    let bar = ProgressBar::new(cfg.max_epochs as u64).with_style(
-        ProgressStyle::with_template("epoch {pos}/{len} [{bar:25}] {msg} {elapsed} (at most {eta} left)")
-            .expect("template")
-            .progress_chars("=> "),
-    );
+    let bar = ProgressBar::new(cfg.max_epochs as u64)
+        .with_style(ProgressStyle::with_template("epoch {pos}/{len} [{bar:25}] {msg} {elapsed} (at most {eta} left)").expect("template").progress_chars("=> "));
     let start = Instant::now();
     // Without a terminal (CI logs, pipes) the bar is hidden: print every 10th epoch instead.
     let plain = bar.is_hidden();
     let on_epoch = |e: &train::EpochReport| {
-        let msg = format!(
-            "train {:.2e} val {:.2e} ({:.3} mm) lr {:.1e}{}",
-            e.train_loss,
-            e.val_loss,
-            e.val_rmse_mm,
-            e.lr,
-            if e.best { " *" } else { "" }
-        );
+        let msg = format!("train {:.2e} val {:.2e} ({:.3} mm) lr {:.1e}{}", e.train_loss, e.val_loss, e.val_rmse_mm, e.lr, if e.best { " *" } else { "" });
         if plain && (e.epoch == 1 || e.epoch.is_multiple_of(10)) {
             println!("epoch {:>3}: {msg}, {:.0} s", e.epoch, start.elapsed().as_secs_f64());
         }
@@ -278,7 +268,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let acc = Accuracy::of(&pred, &real);
     // The first second of each trial apart (a trial model's state is still settling there).
     let first_s: Vec<bool> = logs.iter().flat_map(|l| (0..l.samples.len()).map(|k| k < 10)).collect();
-    let pick = |first: bool| -> (Vec<[f64; 2]>, Vec<[f64; 2]>) { pred.iter().zip(&real).zip(&first_s).filter(|(_, f)| **f == first).map(|((p, r), _)| (*p, *r)).unzip() };
+    let pick = |first: bool| -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+        pred.iter().zip(&real).zip(&first_s).filter(|(_, f)| **f == first).map(|((p, r), _)| (*p, *r)).unzip()
+    };
     let (acc_first, acc_rest) = {
         let (p1, r1) = pick(true);
         let (p2, r2) = pick(false);
@@ -294,8 +286,14 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     println!("{} ({context} context) on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
     println!();
     println!("Table I: prediction error after inverse scaling      overall      X        Y   (paper: overall/X/Y)");
-    println!("  RMSE [mm]                                          {:7.3}  {:7.3}  {:7.3}   (0.42 / 0.38 / 0.45)", acc.rmse_mm.overall, acc.rmse_mm.x, acc.rmse_mm.y);
-    println!("  MAE  [mm]                                          {:7.3}  {:7.3}  {:7.3}   (0.31 / 0.28 / 0.33)", acc.mae_mm.overall, acc.mae_mm.x, acc.mae_mm.y);
+    println!(
+        "  RMSE [mm]                                          {:7.3}  {:7.3}  {:7.3}   (0.42 / 0.38 / 0.45)",
+        acc.rmse_mm.overall, acc.rmse_mm.x, acc.rmse_mm.y
+    );
+    println!(
+        "  MAE  [mm]                                          {:7.3}  {:7.3}  {:7.3}   (0.31 / 0.28 / 0.33)",
+        acc.mae_mm.overall, acc.mae_mm.x, acc.mae_mm.y
+    );
     println!();
     println!("Table II: coverage within Euclidean error bands                (paper)");
     println!("  <= 1 mm                                           {:7.1} %       (92.3 %)", 100.0 * acc.coverage.le_1mm);
@@ -333,7 +331,10 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
             );
         }
     } else {
-        println!("Hysteresis test: skipped: the model is for another rig's servo ranges ({}), the test drives the paper's rig's twin", model.scaling.servo_ranges());
+        println!(
+            "Hysteresis test: skipped: the model is for another rig's servo ranges ({}), the test drives the paper's rig's twin",
+            model.scaling.servo_ranges()
+        );
     }
     if let Some(p) = &a.json {
         let mut v = serde_json::to_value(&acc)?;
@@ -367,7 +368,8 @@ pub struct ExportArgs {
 
 pub fn run_export(a: ExportArgs) -> Result<ExitCode> {
     let (model, context) = load_model_in(&a.model)?;
-    std::fs::write(&a.out, weights::to_bytes(&model, None, &[(trial::META_KEY, context.to_string())])).with_context(|| format!("writing {}", a.out.display()))?;
+    std::fs::write(&a.out, weights::to_bytes(&model, None, &[(trial::META_KEY, context.to_string())]))
+        .with_context(|| format!("writing {}", a.out.display()))?;
     println!("wrote {} (PyTorch names, gate order i,f,g,o; scaling and context ({context}) in metadata)", a.out.display());
     Ok(ExitCode::SUCCESS)
 }
@@ -407,7 +409,8 @@ pub fn run_import(a: ImportArgs) -> Result<ExitCode> {
         None => trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.input.display()))?,
     };
     let src = serde_json::json!({"imported_from": a.input.display().to_string()}).to_string();
-    std::fs::write(&a.out, weights::to_bytes(&model, None, &[("provenance", src), (trial::META_KEY, context.to_string())])).with_context(|| format!("writing {}", a.out.display()))?;
+    std::fs::write(&a.out, weights::to_bytes(&model, None, &[("provenance", src), (trial::META_KEY, context.to_string())]))
+        .with_context(|| format!("writing {}", a.out.display()))?;
     println!("imported {} ({} units per layer) into {}", a.input.display(), model.net.hidden(), a.out.display());
     Ok(ExitCode::SUCCESS)
 }

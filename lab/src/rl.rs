@@ -4,13 +4,13 @@
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::agents::dqn::{self, DqnConfig};
 use catheter_core::agents::policy::{self, Policy, PolicyFile};
-use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
-use catheter_core::runner::{self, AnyPlant};
 use catheter_core::agents::td3::{self, Td3Config};
-use catheter_core::agents::{catheter_actions_with, check_levels, CatheterRl, PAPER_LEVELS_DEG, Controller, NoiseSchedule, Progress, RlEnv, Selection};
-use catheter_core::lattice;
+use catheter_core::agents::{catheter_actions_with, check_levels, CatheterRl, Controller, NoiseSchedule, Progress, RlEnv, Selection, PAPER_LEVELS_DEG};
 use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant, SurrogateTrialPlant};
+use catheter_core::lattice;
+use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
 use catheter_core::rig::effects::Effects;
+use catheter_core::runner::{self, AnyPlant};
 use catheter_core::surrogate::Surrogate;
 use catheter_core::tasks::{self, Evaluate, PathKind, PathRule};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -79,9 +79,8 @@ pub const DQN_STEPS: usize = 60_000;
 pub const TD3_STEPS: usize = 60_000;
 
 fn bar(total: usize) -> ProgressBar {
-    ProgressBar::new(total as u64).with_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} steps {msg} [{elapsed_precise}, {eta} left]").expect("template"),
-    )
+    ProgressBar::new(total as u64)
+        .with_style(ProgressStyle::with_template("{bar:30} {pos}/{len} steps {msg} [{elapsed_precise}, {eta} left]").expect("template"))
 }
 
 fn report(bar: &ProgressBar, p: &Progress, history: &mut Vec<Progress>) {
@@ -90,7 +89,12 @@ fn report(bar: &ProgressBar, p: &Progress, history: &mut Vec<Progress>) {
     if bar.is_hidden() && p.episodes.is_multiple_of(50) {
         println!(
             "step {:>7}/{}: episode {:>5} return {:>9.1} mean of 20 {:>9.1} success {:>3.0} %",
-            p.step, p.total_steps, p.episodes, p.last_return, p.mean_return, 100.0 * p.success_rate
+            p.step,
+            p.total_steps,
+            p.episodes,
+            p.last_return,
+            p.mean_return,
+            100.0 * p.success_rate
         );
     }
     history.push(p.clone());
@@ -194,7 +198,9 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     let last = history.last().cloned().unwrap_or_default();
     println!(
         "{algo}: {steps} steps, {} episodes in {wall_s:.0} s; last 20 episodes: mean return {:.1}, success {:.0} %",
-        last.episodes, last.mean_return, 100.0 * last.success_rate
+        last.episodes,
+        last.mean_return,
+        100.0 * last.success_rate
     );
     println!("kept the policy of step {} (validation: mean final distance {:.3} mm); wrote {}", selected.0, selected.1, a.out.display());
     if let Some(p) = &a.json {
@@ -338,7 +344,11 @@ pub fn controller(name: &str, s: &Surrogate, epsilon_mm: f64) -> Result<Box<dyn 
 
 /// `x` with `decimals` decimals, or `-` where it is undefined (a mean over no successes).
 fn fixed(x: f64, decimals: usize) -> String {
-    if x.is_finite() { format!("{x:.decimals$}") } else { "-".to_string() }
+    if x.is_finite() {
+        format!("{x:.decimals$}")
+    } else {
+        "-".to_string()
+    }
 }
 
 /// Width of the agent column: the longest name (a policy file's path), at least 10.
@@ -352,7 +362,10 @@ fn load_surrogate(c: &EvalCommon) -> Result<Surrogate> {
     use catheter_core::surrogate::trial::Context;
     let (s, context) = crate::lstm::load_model_in(&c.surrogate)?;
     match (c.plant.as_str(), context) {
-        ("surrogate-trial", Context::Window) => bail!("--plant surrogate-trial needs a trial-context model; {} is a window model (try --surrogate models/lstm_trial.safetensors)", c.surrogate.display()),
+        ("surrogate-trial", Context::Window) => bail!(
+            "--plant surrogate-trial needs a trial-context model; {} is a window model (try --surrogate models/lstm_trial.safetensors)",
+            c.surrogate.display()
+        ),
         ("surrogate-trial", Context::Trial) | (_, Context::Window) => Ok(s),
         (p, Context::Trial) => bail!("{} is a trial-context model: use it with --plant surrogate-trial, not {p}", c.surrogate.display()),
     }
@@ -453,7 +466,10 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         println!("lattice: starts whose action grid holds a command settling within ε (clamping at a servo limit included)");
     }
     if let Some(p) = &a.common.json {
-        crate::write_json(p, &serde_json::json!({"plant": a.common.plant, "noise": a.common.noise, "epsilon_mm": a.epsilon, "goal_mm": goal, "results": out, "stopped": stopped}))?;
+        crate::write_json(
+            p,
+            &serde_json::json!({"plant": a.common.plant, "noise": a.common.noise, "epsilon_mm": a.epsilon, "goal_mm": goal, "results": out, "stopped": stopped}),
+        )?;
     }
     Ok(if stopped.is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
@@ -473,7 +489,14 @@ fn open_rig(c: &EvalCommon, s: &Surrogate) -> Result<Option<CatheterEnv<crate::r
 
 /// Regulation episodes on the rig, one at a time: the episodes that ran, and why the rig
 /// stopped before the last, if it did (that episode is left out).
-fn rig_regulation(env: &mut CatheterEnv<crate::rig_client::RigPlant>, ctrl: &mut dyn Controller, starts: &[catheter_core::rig::ServoCommand], goal: [f64; 2], epsilon: f64, seed: u64) -> (Vec<tasks::Episode>, Option<String>) {
+fn rig_regulation(
+    env: &mut CatheterEnv<crate::rig_client::RigPlant>,
+    ctrl: &mut dyn Controller,
+    starts: &[catheter_core::rig::ServoCommand],
+    goal: [f64; 2],
+    epsilon: f64,
+    seed: u64,
+) -> (Vec<tasks::Episode>, Option<String>) {
     env.set_epsilon(epsilon);
     let mut episodes = Vec::new();
     for (k, &start) in starts.iter().enumerate() {
@@ -496,7 +519,11 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
     let noise = if a.common.noise { "σ = 0.3 mm noise" } else { "no noise" };
     println!(
         "Path {} ({} waypoints) on the {}, reach {} mm, {} steps per waypoint, {noise}",
-        serde_json::to_value(a.path)?.as_str().unwrap_or("?"), a.waypoints, a.common.plant, rule.reach_mm, rule.steps_per_waypoint
+        serde_json::to_value(a.path)?.as_str().unwrap_or("?"),
+        a.waypoints,
+        a.common.plant,
+        rule.reach_mm,
+        rule.steps_per_waypoint
     );
     println!("{:<w$} {:>14} {:>12} {:>9} {:>7}", "agent", "mean error mm", "max error mm", "reached", "steps");
     let mut out = Vec::new();
@@ -540,7 +567,10 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
         env.plant.close();
     }
     if let Some(p) = &a.common.json {
-        crate::write_json(p, &serde_json::json!({"path": a.path, "plant": a.common.plant, "noise": a.common.noise, "rule": rule, "results": out, "stopped": stopped}))?;
+        crate::write_json(
+            p,
+            &serde_json::json!({"path": a.path, "plant": a.common.plant, "noise": a.common.noise, "rule": rule, "results": out, "stopped": stopped}),
+        )?;
     }
     Ok(if stopped.is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }

@@ -59,12 +59,22 @@ fn print(r: &Runner) {
     if m.waypoints > 1 {
         println!(
             "{what:<24} fingerprint {:016x}  reached {}/{}  mean error {:.3} mm  max {:.3} mm  steps {}",
-            r.fingerprint(), m.reached, m.waypoints, m.mean_error_mm, m.max_error_mm, m.steps
+            r.fingerprint(),
+            m.reached,
+            m.waypoints,
+            m.mean_error_mm,
+            m.max_error_mm,
+            m.steps
         );
     } else {
         println!(
             "{what:<24} fingerprint {:016x}  success {}  steps {}  final |ex| {:.3} |ey| {:.3} |e| {:.3} mm",
-            r.fingerprint(), if m.success { "yes" } else { "no" }, m.steps, m.final_abs_error_mm[0], m.final_abs_error_mm[1], m.final_error_mm
+            r.fingerprint(),
+            if m.success { "yes" } else { "no" },
+            m.steps,
+            m.final_abs_error_mm[0],
+            m.final_abs_error_mm[1],
+            m.final_error_mm
         );
     }
 }

@@ -68,7 +68,13 @@ pub fn run(a: Args, json: Option<&Path>) -> Result<ExitCode> {
     }
     if a.only.iter().any(|o| o == "pendulum") {
         let t = Instant::now();
-        let cfg = td3::Td3Config { seed: a.seed, actor_hidden: a.td3_hidden.clone(), critic_hidden: a.td3_hidden.clone(), learning_starts: a.td3_learning_starts, ..td3::Td3Config::pendulum_zoo() };
+        let cfg = td3::Td3Config {
+            seed: a.seed,
+            actor_hidden: a.td3_hidden.clone(),
+            critic_hidden: a.td3_hidden.clone(),
+            learning_starts: a.td3_learning_starts,
+            ..td3::Td3Config::pendulum_zoo()
+        };
         let agent = td3::train(&mut Pendulum::default(), &cfg, a.pendulum_steps, |_| {}, None);
         let wall_s = t.elapsed().as_secs_f64();
         let ret = mean_return(&mut Pendulum::default(), 20, 10_000, |o| agent.act(o));
@@ -88,7 +94,11 @@ pub fn run(a: Args, json: Option<&Path>) -> Result<ExitCode> {
             if let (Some(a_s), Some(b_s)) = (ours["wall_s"].as_f64(), theirs["wall_s"].as_f64()) {
                 println!(
                     "{name}: SB3 {} {:6.1} s, mean return {:7.1}; this project {a_s:6.1} s, {:7.1}: {:.1}x",
-                    sb3["sb3"].as_str().unwrap_or("?"), b_s, theirs["mean_return"].as_f64().unwrap_or(f64::NAN), ours["mean_return"].as_f64().unwrap_or(f64::NAN), b_s / a_s
+                    sb3["sb3"].as_str().unwrap_or("?"),
+                    b_s,
+                    theirs["mean_return"].as_f64().unwrap_or(f64::NAN),
+                    ours["mean_return"].as_f64().unwrap_or(f64::NAN),
+                    b_s / a_s
                 );
             }
         }

@@ -10,7 +10,8 @@ fn catheter() -> Command {
 /// `trials` test-protocol trials of the twin in `dir/train` (seed 5) and `dir/test` (seed 6).
 fn collect_train_and_test(dir: &std::path::Path, trials: usize) {
     for (name, seed) in [("train", "5"), ("test", "6")] {
-        let o = catheter().args(["collect", "--protocol", "test", "--trials", &trials.to_string(), "--seed", seed, "--out"]).arg(dir.join(name)).output().unwrap();
+        let o =
+            catheter().args(["collect", "--protocol", "test", "--trials", &trials.to_string(), "--seed", seed, "--out"]).arg(dir.join(name)).output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
 }
@@ -78,7 +79,17 @@ fn train_validate_export_import_an_lstm_end_to_end() {
     assert_eq!(t["epochs"], 2);
     assert_eq!(t["history"].as_array().unwrap().len(), 2);
 
-    let o = catheter().args(["validate", "lstm", "--model"]).arg(p("m.safetensors")).arg("--data").arg(p("test")).arg("--json").arg(p("v.json")).arg("--residuals").arg(p("r.csv")).output().unwrap();
+    let o = catheter()
+        .args(["validate", "lstm", "--model"])
+        .arg(p("m.safetensors"))
+        .arg("--data")
+        .arg(p("test"))
+        .arg("--json")
+        .arg(p("v.json"))
+        .arg("--residuals")
+        .arg(p("r.csv"))
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("Table I") && out.contains("Hysteresis test"), "{out}");
@@ -111,7 +122,15 @@ fn train_validate_export_import_an_lstm_end_to_end() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = catheter().args(["import", "lstm", "--in"]).arg(p("torch.safetensors")).arg("--out").arg(p("back.safetensors")).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let o = catheter().args(["validate", "lstm", "--model"]).arg(p("back.safetensors")).arg("--data").arg(p("test")).arg("--json").arg(p("v2.json")).output().unwrap();
+    let o = catheter()
+        .args(["validate", "lstm", "--model"])
+        .arg(p("back.safetensors"))
+        .arg("--data")
+        .arg(p("test"))
+        .arg("--json")
+        .arg(p("v2.json"))
+        .output()
+        .unwrap();
     assert!(o.status.success());
     let v2: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("v2.json")).unwrap()).unwrap();
     assert_eq!(v["rmse_mm"], v2["rmse_mm"]);
@@ -129,7 +148,13 @@ fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
     collect_train_and_test(dir.path(), 4);
-    let o = catheter().args(["train", "lstm", "--context", "trial", "--epochs", "2", "--hidden", "8", "--data"]).arg(p("train")).arg("--out").arg(p("t.safetensors")).output().unwrap();
+    let o = catheter()
+        .args(["train", "lstm", "--context", "trial", "--epochs", "2", "--hidden", "8", "--data"])
+        .arg(p("train"))
+        .arg("--out")
+        .arg(p("t.safetensors"))
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let validate = |model: &str, json: &str| {
         let o = catheter().args(["validate", "lstm", "--model"]).arg(p(model)).arg("--data").arg(p("test")).arg("--json").arg(p(json)).output().unwrap();
@@ -143,7 +168,8 @@ fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
     };
     let rmse = validate("t.safetensors", "v.json");
     // The other start: a state estimated from each trial's first logged position.
-    let o = catheter().args(["validate", "lstm", "--trial-start", "estimate", "--model"]).arg(p("t.safetensors")).arg("--data").arg(p("test")).output().unwrap();
+    let o =
+        catheter().args(["validate", "lstm", "--trial-start", "estimate", "--model"]).arg(p("t.safetensors")).arg("--data").arg(p("test")).output().unwrap();
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("Table I"), "{}", String::from_utf8_lossy(&o.stderr));
     // The context travels through the PyTorch export and back.
     let o = catheter().args(["export", "lstm", "--model"]).arg(p("t.safetensors")).arg("--out").arg(p("torch.safetensors")).output().unwrap();
@@ -161,7 +187,12 @@ fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let dir = tempfile::tempdir().unwrap();
     let policy = dir.path().join("p.safetensors");
-    let o = catheter().current_dir(root).args(["train", "td3", "--steps", "400", "--seed", "2", "--anchor-goal", "--epsilon", "0.2", "--out"]).arg(&policy).output().unwrap();
+    let o = catheter()
+        .current_dir(root)
+        .args(["train", "td3", "--steps", "400", "--seed", "2", "--anchor-goal", "--epsilon", "0.2", "--out"])
+        .arg(&policy)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("400 steps"), "{}", String::from_utf8_lossy(&o.stdout));
     // The file records the anchor and the training ε.
@@ -218,7 +249,24 @@ fn eval_prints_the_link_of_an_episode_and_run_replays_it() {
     let json = dir.path().join("reg.json");
     let o = catheter()
         .current_dir(root)
-        .args(["eval", "regulation", "--episodes", "4", "--agent", "baseline,td3", "--plant", "twin", "--effects", "hysteresis,backlash", "--noise", "--seed", "3", "--link", "2", "--json"])
+        .args([
+            "eval",
+            "regulation",
+            "--episodes",
+            "4",
+            "--agent",
+            "baseline,td3",
+            "--plant",
+            "twin",
+            "--effects",
+            "hysteresis,backlash",
+            "--noise",
+            "--seed",
+            "3",
+            "--link",
+            "2",
+            "--json",
+        ])
         .arg(&json)
         .output()
         .unwrap();
@@ -255,12 +303,17 @@ fn diagnose_names_a_latency_writes_json_and_report_and_refuses_bad_logs() {
     let p = |n: &str| dir.path().join(n);
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     for (name, seed, effects) in [("real", "3", "hysteresis,latency:steps=2"), ("sim", "2", "nominal")] {
-        let o = catheter().args(["collect", "--protocol", "test", "--trials", "24", "--seed", seed, "--effects", effects, "--out"]).arg(p(name)).output().unwrap();
+        let o =
+            catheter().args(["collect", "--protocol", "test", "--trials", "24", "--seed", seed, "--effects", effects, "--out"]).arg(p(name)).output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     // A spreadsheet's byte-order mark on one log is read, not refused.
     let first = p("real").join("trial_000_sweep-up-30dps_s3-fixed-80.csv");
-    let first = if first.exists() { first } else { std::fs::read_dir(p("real")).unwrap().map(|e| e.unwrap().path()).find(|f| f.extension().is_some_and(|x| x == "csv")).unwrap() };
+    let first = if first.exists() {
+        first
+    } else {
+        std::fs::read_dir(p("real")).unwrap().map(|e| e.unwrap().path()).find(|f| f.extension().is_some_and(|x| x == "csv")).unwrap()
+    };
     let text = std::fs::read_to_string(&first).unwrap();
     std::fs::write(&first, format!("\u{feff}{text}")).unwrap();
     let o = catheter()
@@ -316,13 +369,17 @@ fn another_rigs_servo_ranges_train_and_validate() {
         // Re-zero Servo1 (+175 deg) and hold Servo2 at 90 deg, as on a rig wired another way.
         for f in std::fs::read_dir(p(name)).unwrap().map(|e| e.unwrap().path()).filter(|f| f.extension().is_some_and(|e| e == "csv")) {
             let text = std::fs::read_to_string(&f).unwrap();
-            let rows: Vec<String> = text.lines().enumerate().map(|(k, l)| {
-                if k == 0 {
-                    return l.to_string();
-                }
-                let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
-                format!("{},{},90,{},{},{}", v[0], v[1] + 175.0, v[3], v[4], v[5])
-            }).collect();
+            let rows: Vec<String> = text
+                .lines()
+                .enumerate()
+                .map(|(k, l)| {
+                    if k == 0 {
+                        return l.to_string();
+                    }
+                    let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+                    format!("{},{},90,{},{},{}", v[0], v[1] + 175.0, v[3], v[4], v[5])
+                })
+                .collect();
             std::fs::write(&f, rows.join("\n") + "\n").unwrap();
         }
     }
@@ -346,9 +403,17 @@ fn another_rigs_servo_ranges_train_and_validate() {
     assert!(o.status.success() && out.contains("Table I"), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.contains("Hysteresis test: skipped: the model is for another rig's servo ranges"), "{out}");
     // The shipped model was trained for the paper's rig: it refuses these logs by name.
-    let o = catheter().args(["validate", "lstm", "--model", concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm_trial.safetensors"), "--data"]).arg(p("test")).output().unwrap();
+    let o = catheter()
+        .args(["validate", "lstm", "--model", concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm_trial.safetensors"), "--data"])
+        .arg(p("test"))
+        .output()
+        .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("column 2 (Servo1)"), "{}", String::from_utf8_lossy(&o.stderr));
-    for (bad, says) in [("0:260,0:180", "expected three ranges"), ("0:260,180:0,0:88", "Servo2's range '180:0': the lower end must be below the upper"), ("0:x,0:180,0:88", "'x' is not a finite number")] {
+    for (bad, says) in [
+        ("0:260,0:180", "expected three ranges"),
+        ("0:260,180:0,0:88", "Servo2's range '180:0': the lower end must be below the upper"),
+        ("0:x,0:180,0:88", "'x' is not a finite number"),
+    ] {
         let o = train(Some(bad), "bad.safetensors");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.contains(says), "{bad}: {err}");

@@ -26,7 +26,10 @@ fn http(port: u16, method: &str, path: &str, body: Option<&Value>) -> Result<Val
     let mut s = TcpStream::connect(("127.0.0.1", port)).map_err(|e| format!("connecting to chromedriver: {e}"))?;
     s.set_read_timeout(Some(Duration::from_secs(120))).ok();
     let body = body.map(|b| b.to_string()).unwrap_or_default();
-    let req = format!("{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len());
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
     s.write_all(req.as_bytes()).map_err(|e| e.to_string())?;
     // chromedriver keeps the connection open: read the head, then exactly the body it announces.
     let mut raw = Vec::new();

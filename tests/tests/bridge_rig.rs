@@ -296,7 +296,12 @@ async fn malformed_and_oversized_messages_get_errors_and_move_nothing() {
 #[test]
 fn the_message_parser_survives_a_fuzz_of_ten_thousand_inputs() {
     let mut rng = catheter_core::rng::Rng::new(9);
-    let seeds = [r#"{"op":"command","seq":1,"servo1":-40.5,"servo3":10}"#, r#"{"op":"auth","token":"x","role":"observe"}"#, r#"{"op":"record","on":true}"#, r#"{"op":"ping","t":1}"#];
+    let seeds = [
+        r#"{"op":"command","seq":1,"servo1":-40.5,"servo3":10}"#,
+        r#"{"op":"auth","token":"x","role":"observe"}"#,
+        r#"{"op":"record","on":true}"#,
+        r#"{"op":"ping","t":1}"#,
+    ];
     for i in 0..10_000 {
         let mut b: Vec<u8> = seeds[i % seeds.len()].as_bytes().to_vec();
         for _ in 0..1 + (rng.uniform() * 6.0) as usize {
@@ -492,7 +497,8 @@ async fn a_board_at_its_factory_limits_is_reported_holding_the_servos_short() {
         if short {
             // 992 us on Servo1 and Servo2, 2000 us on Servo3: each servo, with its channel.
             let l = s["board_limit"].as_array().unwrap();
-            let got: Vec<(u64, u64, f64)> = l.iter().map(|b| (b["servo"].as_u64().unwrap(), b["channel"].as_u64().unwrap(), b["actual_deg"].as_f64().unwrap())).collect();
+            let got: Vec<(u64, u64, f64)> =
+                l.iter().map(|b| (b["servo"].as_u64().unwrap(), b["channel"].as_u64().unwrap(), b["actual_deg"].as_f64().unwrap())).collect();
             assert_eq!(got.len(), 3, "{s}");
             for ((servo, channel, actual), want) in got.into_iter().zip([-116.3, 63.7, 45.0]) {
                 assert_eq!(channel + 1, servo);
@@ -567,7 +573,10 @@ async fn recorded_rows_hold_what_reached_the_board_during_slews() {
     }
     // The virtual tracker sends one sample per 100 ms twin step, so a period whose step went
     // out after its last sample has no tip of its own, and is left out.
-    println!("{} rows; {checked} checked against the board, {stepped_within} of them stepped after their start, {held} of those on the deadman's way back", log.samples.len());
+    println!(
+        "{} rows; {checked} checked against the board, {stepped_within} of them stepped after their start, {held} of those on the deadman's way back",
+        log.samples.len()
+    );
     assert!(checked >= 30, "{checked} rows checked of {}", log.samples.len());
     assert!(stepped_within >= 5, "only {stepped_within} periods had their step written after their start");
     assert!(held >= 2, "only {held} periods of the way back stepped within them");

@@ -74,7 +74,10 @@ fn native_steps_per_second(pairs: &str) -> f64 {
     use catheter_core::runner::{Models, Runner};
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/");
     let read = |n: &str| std::fs::read(format!("{root}{n}")).unwrap();
-    let m = Models::decode(&read("lstm.safetensors"), &read("dqn.safetensors"), &read("td3.safetensors")).unwrap().with_trial(&read("lstm_trial.safetensors")).unwrap();
+    let m = Models::decode(&read("lstm.safetensors"), &read("dqn.safetensors"), &read("td3.safetensors"))
+        .unwrap()
+        .with_trial(&read("lstm_trial.safetensors"))
+        .unwrap();
     let (s, _) = Setup::from_link(pairs);
     (0..3)
         .map(|_| {
@@ -137,7 +140,11 @@ fn the_playground_in_a_real_browser() {
         let name = pairs.split("&task").next().unwrap();
         println!(
             "{name:<34} {browser:>16.0} {native:>16.0} {:>7.2} {:>12} ms {:>16} {:>12} ms {:>10} ms",
-            browser / native, page["longest"].as_str().unwrap(), page["slow"].as_str().unwrap(), page["burst"].as_str().unwrap(), page["first"].as_str().unwrap()
+            browser / native,
+            page["longest"].as_str().unwrap(),
+            page["slow"].as_str().unwrap(),
+            page["burst"].as_str().unwrap(),
+            page["first"].as_str().unwrap()
         );
     }
 
@@ -166,7 +173,8 @@ fn the_playground_in_a_real_browser() {
     // 3. Draw a path and run it.
     s.click(&s.find("#draw").unwrap()).unwrap();
     let ws = s.find("#workspace").unwrap();
-    let mut moves = vec![json!({"type": "pointerMove", "origin": {ELEMENT: ws[ELEMENT].clone()}, "x": 0, "y": -60}), json!({"type": "pointerDown", "button": 0})];
+    let mut moves =
+        vec![json!({"type": "pointerMove", "origin": {ELEMENT: ws[ELEMENT].clone()}, "x": 0, "y": -60}), json!({"type": "pointerDown", "button": 0})];
     for k in 1..=12 {
         moves.push(json!({"type": "pointerMove", "origin": "pointer", "x": if k % 4 < 2 { 6 } else { -4 }, "y": 9, "duration": 30}));
     }
@@ -256,7 +264,8 @@ fn the_diagnosis_in_a_real_browser_is_the_clis() {
     // A link that runs nothing long, then the example: the twin with a latency of 2 steps.
     s.goto(&format!("{base}#agent=baseline&plant=twin&task=regulation")).unwrap();
     s.wait_for("return !!document.getElementById('diagnose-example');", WAIT).unwrap();
-    s.js("const e = document.getElementById('diagnose-effects'); e.value = 'latency:steps=2'; e.dispatchEvent(new Event('change', {bubbles: true}));", vec![]).unwrap();
+    s.js("const e = document.getElementById('diagnose-effects'); e.value = 'latency:steps=2'; e.dispatchEvent(new Event('change', {bubbles: true}));", vec![])
+        .unwrap();
     let t0 = Instant::now();
     let button = s.find("#diagnose-example").unwrap();
     s.click(&button).unwrap();

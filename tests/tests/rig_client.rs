@@ -58,7 +58,9 @@ async fn an_estop_or_a_bridge_that_goes_away_stops_the_run_and_keeps_what_ran() 
         let json = dir.path().join(format!("eval-{kill}.json"));
         let addr = p.addr.clone();
         let j = json.clone();
-        let run = tokio::spawn(async move { catheter(&addr, &["eval", "regulation", "--plant", "rig", "--agent", "td3", "--episodes", "3", "--json", j.to_str().unwrap()]).await });
+        let run = tokio::spawn(async move {
+            catheter(&addr, &["eval", "regulation", "--plant", "rig", "--agent", "td3", "--episodes", "3", "--json", j.to_str().unwrap()]).await
+        });
         // Let it run into its first episode, then stop it.
         let mut obs = Client::authed(&p.addr, "observe").await;
         obs.state_until(20.0, |s| s["safety"] == "armed").await;

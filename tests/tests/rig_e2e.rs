@@ -25,7 +25,8 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     let driver = Driver::start().unwrap();
     let s = driver.session(1400, 1500).unwrap();
     s.goto(&format!("http://{}/?token={TOKEN}#plant=rig&agent=td3&eps=0.3&goal=12,-8", p.addr)).unwrap();
-    let open = "const e = document.getElementById('rig-status'); return e && e.dataset.conn === 'open' && e.dataset.role === 'control' && e.dataset.tracker === 'ok';";
+    let open =
+        "const e = document.getElementById('rig-status'); return e && e.dataset.conn === 'open' && e.dataset.role === 'control' && e.dataset.tracker === 'ok';";
     s.wait_for(open, Duration::from_secs(30)).unwrap();
     // Nothing moves until the visitor makes the first move, which the board cannot limit,
     // and then runs it.
@@ -87,10 +88,12 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     // A second run, e-stopped while it moves: it ends, and the stop latches until armed.
     let play = s.find("#play").unwrap();
     s.click(&play).unwrap();
-    s.wait_for("return document.getElementById('rig-status').dataset.safety === 'armed' && !!document.getElementById('rig-phase');", Duration::from_secs(10)).unwrap();
+    s.wait_for("return document.getElementById('rig-status').dataset.safety === 'armed' && !!document.getElementById('rig-phase');", Duration::from_secs(10))
+        .unwrap();
     let estop = s.find("#rig-estop").unwrap();
     s.click(&estop).unwrap();
-    s.wait_for("return document.getElementById('rig-status').dataset.safety === 'estop' && !document.getElementById('rig-phase');", Duration::from_secs(5)).unwrap();
+    s.wait_for("return document.getElementById('rig-status').dataset.safety === 'estop' && !document.getElementById('rig-phase');", Duration::from_secs(5))
+        .unwrap();
     let e = s.js("const e = document.getElementById('rig-error'); return e && e.textContent;", vec![]).unwrap();
     assert!(e.as_str().is_some_and(|t| t.contains("e-stopped")), "{e}");
     let arm = s.find("#rig-arm").unwrap();

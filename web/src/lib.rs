@@ -44,9 +44,6 @@ pub fn models() -> Result<Rc<Models>, String> {
 /// Mount the page on `#app` (called by index.html once the module is loaded).
 #[wasm_bindgen]
 pub fn start() {
-    let root = web_sys::window()
-        .and_then(|w| w.document())
-        .and_then(|d| d.get_element_by_id("app"))
-        .expect("index.html has a #app element");
+    let root = web_sys::window().and_then(|w| w.document()).and_then(|d| d.get_element_by_id("app")).expect("index.html has a #app element");
     yew::Renderer::<App>::with_root(root).render();
 }

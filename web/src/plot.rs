@@ -79,7 +79,15 @@ pub fn line_plot(p: &PlotProps) -> Html {
     let legend = p.series.iter().enumerate().map(|(i, (name, colour, _))| {
         html! { <text x={format!("{}", w - m - 4.0)} y={format!("{}", m + 14.0 * i as f64)} text-anchor="end" fill={colour.clone()} font-size="12">{name.clone()}</text> }
     });
-    let fmt = |v: f64, span: f64| if span < 5.0 { format!("{v:.2}") } else if span < 50.0 { format!("{v:.1}") } else { format!("{v:.0}") };
+    let fmt = |v: f64, span: f64| {
+        if span < 5.0 {
+            format!("{v:.2}")
+        } else if span < 50.0 {
+            format!("{v:.1}")
+        } else {
+            format!("{v:.0}")
+        }
+    };
     let (tx, ty) = (|v: f64| fmt(v, x1 - x0), |v: f64| fmt(v, y1 - y0));
     html! {
         <figure class="plot" id={p.id.clone()}>

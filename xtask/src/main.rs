@@ -153,9 +153,7 @@ fn run_suite(name: &str, cmd: &mut Command) -> Result<(Count, bool)> {
         let line = line.map_err(|e| e.to_string())?;
         println!("{line}");
         if let Some(rest) = line.trim().strip_prefix("test result: ") {
-            let num = |word: &str| {
-                rest.split(';').find_map(|p| p.trim().strip_suffix(word).and_then(|n| n.split_whitespace().last()?.parse::<u64>().ok()))
-            };
+            let num = |word: &str| rest.split(';').find_map(|p| p.trim().strip_suffix(word).and_then(|n| n.split_whitespace().last()?.parse::<u64>().ok()));
             c.passed += num("passed").unwrap_or(0);
             c.failed += num("failed").unwrap_or(0);
         }
@@ -180,20 +178,26 @@ fn test() -> Result<bool> {
     // Each suite's command is made when its turn comes (the e2e suite builds the page first).
     type Suite<'a> = (&'a str, Box<dyn FnOnce() -> Result<Command> + 'a>);
     let suites: Vec<Suite> = vec![
-        ("native", Box::new(|| {
-            let mut c = cargo();
-            c.arg("test").args(NATIVE);
-            Ok(c)
-        })),
+        (
+            "native",
+            Box::new(|| {
+                let mut c = cargo();
+                c.arg("test").args(NATIVE);
+                Ok(c)
+            }),
+        ),
         ("wasm core (Chromium)", Box::new(|| Ok(wasm_test("core", &["--test", "wasm"])))),
         ("wasm web (Chromium)", Box::new(|| Ok(wasm_test("web", &[])))),
         ("e2e (Chromium, WebDriver)", Box::new(e2e_suite)),
-        ("bridge for the Pi", Box::new(|| {
-            ensure_target(PI_TARGET)?;
-            let mut c = cargo();
-            c.args(["check", "-p", "bridge", "--target", PI_TARGET]);
-            Ok(c)
-        })),
+        (
+            "bridge for the Pi",
+            Box::new(|| {
+                ensure_target(PI_TARGET)?;
+                let mut c = cargo();
+                c.args(["check", "-p", "bridge", "--target", PI_TARGET]);
+                Ok(c)
+            }),
+        ),
     ];
     let mut lines = Vec::new();
     let mut total = Count::default();
@@ -232,7 +236,9 @@ const NATIVE: [&str; 5] = ["--workspace", "--exclude", "web", "--exclude", "xtas
 fn e2e_suite() -> Result<Command> {
     let dist = build_page()?;
     let mut c = cargo();
-    c.arg("test").args(NATIVE).args(["--test", "playground_e2e", "--test", "rig_e2e", "--", "--ignored", "--nocapture", "--test-threads=1"])
+    c.arg("test")
+        .args(NATIVE)
+        .args(["--test", "playground_e2e", "--test", "rig_e2e", "--", "--ignored", "--nocapture", "--test-threads=1"])
         .env("CATHETER_DIST", &dist)
         .env("CATHETER_BIN", target_dir().join("debug").join("catheter"))
         .env("E2E_OUT", target_dir().join("e2e"));
@@ -281,7 +287,15 @@ fn optimise_wasm(wasm: &Path) {
         }
     }
     // The features rustc's wasm32 output (with 128-bit SIMD) uses.
-    let features = ["--enable-simd", "--enable-bulk-memory", "--enable-nontrapping-float-to-int", "--enable-sign-ext", "--enable-mutable-globals", "--enable-reference-types", "--enable-multivalue"];
+    let features = [
+        "--enable-simd",
+        "--enable-bulk-memory",
+        "--enable-nontrapping-float-to-int",
+        "--enable-sign-ext",
+        "--enable-mutable-globals",
+        "--enable-reference-types",
+        "--enable-multivalue",
+    ];
     let tmp = wasm.with_extension("opt.wasm");
     let ok = Command::new(&bin).arg("-O").args(features).arg(wasm).arg("-o").arg(&tmp).status().is_ok_and(|s| s.success());
     if ok && std::fs::rename(&tmp, wasm).is_ok() {

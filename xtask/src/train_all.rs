@@ -303,8 +303,10 @@ fn transfer() -> Result<bool> {
             a.extend(["--agent", &agents, "--plant", plant, "--surrogate", surrogate, "--json", &out]);
             catheter(&a)?;
             let v = read_json(&out)?;
-            let rows: Vec<serde_json::Value> =
-                v["results"].as_array().map(|r| r.iter().map(|x| serde_json::json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"]})).collect()).unwrap_or_default();
+            let rows: Vec<serde_json::Value> = v["results"]
+                .as_array()
+                .map(|r| r.iter().map(|x| serde_json::json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"]})).collect())
+                .unwrap_or_default();
             Ok(serde_json::Value::Array(rows))
         };
         let reg = run(&["regulation"], "regulation")?;

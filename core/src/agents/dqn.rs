@@ -9,8 +9,8 @@ use serde::{Deserialize, Serialize};
 use super::mlp::{clip_grad_norm, Adam, Cache, Mlp, OutAct};
 use super::replay::{Batch, Replay};
 use super::{episode_seed, Episodes, Progress, RlEnv, Selection};
-use crate::rng::Rng;
 use crate::linalg::{join_if, PARALLEL_WORK};
+use crate::rng::Rng;
 
 /// Every hyperparameter of a DQN run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

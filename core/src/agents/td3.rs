@@ -322,9 +322,7 @@ pub fn train(
         // The two critics never read each other: each pair of passes runs on two threads.
         let [cq0, cq1] = &mut cq;
         join_if(big, || critics_t[0].forward_batch(&next_sa, n, cq0), || critics_t[1].forward_batch(&next_sa, n, cq1));
-        let y: Vec<f32> = (0..n)
-            .map(|i| batch.rew[i] + cfg.gamma * (1.0 - batch.done[i]) * cq0.output()[i].min(cq1.output()[i]))
-            .collect();
+        let y: Vec<f32> = (0..n).map(|i| batch.rew[i] + cfg.gamma * (1.0 - batch.done[i]) * cq0.output()[i].min(cq1.output()[i])).collect();
         let sa = concat(&batch.obs, od, &batch.act, ad, n);
         let update = |critic: &mut Mlp, opt: &mut Adam, cache: &mut Cache, grad: &mut Vec<f32>| {
             critic.forward_batch(&sa, n, cache);

@@ -9,9 +9,9 @@
 //! golden-section search on the exact surrogate polishes the parameter. Position operators are linear in their parameters and fitted by
 //! least squares. Every candidate is then judged by its exact error on the held-out trials.
 
-use super::sq;
 use super::data::{Predictor, Trial};
 use super::operators::{self, PositionKind};
+use super::sq;
 use crate::rig::effects::ServoId;
 
 /// Shift of a servo for the response `J_s`, deg (central differences at +-this).
@@ -42,7 +42,6 @@ pub struct Context {
     /// in this order; predicted positions in the reverse one.
     pub prior: Vec<Operator>,
 }
-
 
 /// The mid-range of a servo from the model's input scaling (the neutral pulse of a hobby servo).
 pub fn mid_range_deg(p: &Predictor, s: ServoId) -> f64 {
@@ -80,9 +79,7 @@ impl Context {
             let (up, down) = (shifted(JACOBIAN_STEP_DEG), shifted(-JACOBIAN_STEP_DEG));
             up.iter()
                 .zip(&down)
-                .map(|(u, d)| {
-                    u.iter().zip(d).map(|(a, b)| core::array::from_fn(|i| (a[i] - b[i]) / (2.0 * JACOBIAN_STEP_DEG))).collect()
-                })
+                .map(|(u, d)| u.iter().zip(d).map(|(a, b)| core::array::from_fn(|i| (a[i] - b[i]) / (2.0 * JACOBIAN_STEP_DEG))).collect())
                 .collect()
         });
         ctx.response = response;
@@ -94,11 +91,8 @@ impl Context {
     /// The surrogate's prediction of trials `idx` from commands `cmds` (one sequence per
     /// trial of `idx`), with the prior operators in place after them.
     pub fn predict_commands(&self, idx: &[usize], cmds: &[Vec<[f64; 3]>]) -> Vec<Vec<[f64; 2]>> {
-        let through: Vec<Vec<[f64; 3]>> = idx
-            .iter()
-            .zip(cmds)
-            .map(|(&i, c)| self.prior.iter().fold(c.clone(), |c, op| op.commands(&self.trials[i].t_s, &c).unwrap_or(c)))
-            .collect();
+        let through: Vec<Vec<[f64; 3]>> =
+            idx.iter().zip(cmds).map(|(&i, c)| self.prior.iter().fold(c.clone(), |c, op| op.commands(&self.trials[i].t_s, &c).unwrap_or(c))).collect();
         let mut pred = self.predictor.predict(&through);
         for op in self.prior.iter().rev() {
             if let Operator::Position { kind, theta, centre_mm } = op {
@@ -145,9 +139,7 @@ pub fn autocorrelation_samples(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[
             r.iter().map(|v| [v[0] - m[0], v[1] - m[1]]).collect()
         })
         .collect();
-    let c = |lag: usize| -> f64 {
-        res.iter().map(|r| (lag..r.len()).map(|k| r[k][0] * r[k - lag][0] + r[k][1] * r[k - lag][1]).sum::<f64>()).sum()
-    };
+    let c = |lag: usize| -> f64 { res.iter().map(|r| (lag..r.len()).map(|k| r[k][0] * r[k - lag][0] + r[k][1] * r[k - lag][1]).sum::<f64>()).sum() };
     let samples: usize = res.iter().map(Vec::len).sum();
     let c0 = c(0) - 2.0 * white_mm2 * samples as f64;
     if c0 <= 0.0 {
@@ -375,11 +367,7 @@ pub fn polish(ctx: &Context, kind: CommandKind, servo: Option<ServoId>, theta0: 
 /// Fit a command operator on the servo (or, for the latency, all servos) where its
 /// linearised fit is best, then polish it.
 pub fn fit_command(ctx: &Context, kind: CommandKind, servos: &[Option<ServoId>]) -> Operator {
-    let (servo, (_, theta)) = servos
-        .iter()
-        .map(|&s| (s, linear_fit(ctx, kind, s)))
-        .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0))
-        .expect("at least one servo");
+    let (servo, (_, theta)) = servos.iter().map(|&s| (s, linear_fit(ctx, kind, s))).min_by(|a, b| a.1 .0.total_cmp(&b.1 .0)).expect("at least one servo");
     polish(ctx, kind, servo, theta)
 }
 
@@ -466,8 +454,7 @@ pub fn fit_hysteresis(ctx: &Context, thresholds_deg: &[f64]) -> Operator {
         for &i in &ctx.fit {
             let t = &ctx.trials[i];
             let u = operators::servo_sequence(&t.cmd_deg, servo);
-            let plays: Vec<Vec<f64>> =
-                thresholds_deg.iter().map(|r| operators::play(&u, 2.0 * r).iter().zip(&u).map(|(p, x)| p - x).collect()).collect();
+            let plays: Vec<Vec<f64>> = thresholds_deg.iter().map(|r| operators::play(&u, 2.0 * r).iter().zip(&u).map(|(p, x)| p - x).collect()).collect();
             for k in 0..t.len() {
                 for axis in 0..2 {
                     let j = ctx.response[si][i][k][axis];

@@ -42,14 +42,7 @@ impl Chain {
 fn as_log(t: &Trial, cmds: &[[f64; 3]], targets: &[[f64; 2]]) -> TrialLog {
     TrialLog {
         samples: (0..t.len())
-            .map(|k| Sample {
-                t_s: t.t_s[k],
-                servo1_deg: cmds[k][0],
-                servo2_deg: cmds[k][1],
-                servo3_deg: cmds[k][2],
-                x_mm: targets[k][0],
-                y_mm: targets[k][1],
-            })
+            .map(|k| Sample { t_s: t.t_s[k], servo1_deg: cmds[k][0], servo2_deg: cmds[k][1], servo3_deg: cmds[k][2], x_mm: targets[k][0], y_mm: targets[k][1] })
             .collect(),
     }
 }

@@ -177,11 +177,7 @@ pub fn check_inputs(model: &Surrogate, logs: &[(String, TrialLog)]) -> Result<Ve
     let span = [s.output_max_mm[0] - s.output_min_mm[0], s.output_max_mm[1] - s.output_min_mm[1]];
     for (name, log) in logs {
         if log.samples.len() < 2 * WINDOW {
-            return Err(DiagnoseError(format!(
-                "{name}: {} samples; a trial needs at least {} (two windows of the model)",
-                log.samples.len(),
-                2 * WINDOW
-            )));
+            return Err(DiagnoseError(format!("{name}: {} samples; a trial needs at least {} (two windows of the model)", log.samples.len(), 2 * WINDOW)));
         }
         let outside: Vec<usize> = log
             .samples

@@ -5,8 +5,8 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use super::sq;
 use super::data::Trial;
+use super::sq;
 use crate::surrogate::WINDOW;
 
 /// One bin of one breakdown.
@@ -122,7 +122,17 @@ fn sample_bins(t: &Trial, k: usize, run: usize, since_rev: Option<f64>) -> Vec<(
     vec![
         ("servo1_deg", range_bin(c[0], &[-175.0, -145.0, -115.0, -85.0, -55.0, -25.0, 5.0, 35.0, 65.0, 85.0])),
         ("servo3_deg", range_bin(c[2], &[0.0, 15.0, 30.0, 45.0, 60.0, 75.0, 88.0])),
-        ("servo1_direction", (if du > 0.0 { "up" } else if du < 0.0 { "down" } else { "still" }).to_string()),
+        (
+            "servo1_direction",
+            (if du > 0.0 {
+                "up"
+            } else if du < 0.0 {
+                "down"
+            } else {
+                "still"
+            })
+            .to_string(),
+        ),
         ("servo1_speed_deg_s", if speed == 0.0 { "0".to_string() } else { range_bin(speed, &[0.0, 10.0, 25.0, 50.0]) }),
         ("command", (if run >= WINDOW { "held" } else { "moving" }).to_string()),
         ("since_reversal_s", since_rev.map(|s| range_bin(s, &[0.0, 0.5, 1.0, 2.0, 5.0])).unwrap_or_else(|| "no reversal yet".into())),
@@ -291,9 +301,5 @@ pub fn spectrum(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) -> Vec<
         }
         samples += 2 * n;
     }
-    edges
-        .windows(2)
-        .zip(power)
-        .map(|(w, p)| Band { from_hz: w[0], to_hz: w[1].min(nyquist), power_mm2: p / samples.max(1) as f64 })
-        .collect()
+    edges.windows(2).zip(power).map(|(w, p)| Band { from_hz: w[0], to_hz: w[1].min(nyquist), power_mm2: p / samples.max(1) as f64 }).collect()
 }

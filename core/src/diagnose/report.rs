@@ -43,7 +43,13 @@ fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[(&str, &str, 
         let _ = write!(s, r##"<text x="{}" y="{}" class="a" text-anchor="middle">{:.1}</text>"##, sx(x), h - mb + 13.0, x);
     }
     let _ = write!(s, r##"<text x="{}" y="{}" class="a" text-anchor="middle">{}</text>"##, (ml + w - mr) / 2.0, h - 4.0, esc(x_label));
-    let _ = write!(s, r##"<text x="12" y="{}" class="a" transform="rotate(-90 12 {})" text-anchor="middle">{}</text>"##, (mt + h - mb) / 2.0, (mt + h - mb) / 2.0, esc(y_label));
+    let _ = write!(
+        s,
+        r##"<text x="12" y="{}" class="a" transform="rotate(-90 12 {})" text-anchor="middle">{}</text>"##,
+        (mt + h - mb) / 2.0,
+        (mt + h - mb) / 2.0,
+        esc(y_label)
+    );
     for (i, (label, colour, p)) in series.iter().enumerate() {
         let d: Vec<String> = p.iter().map(|q| format!("{:.1},{:.1}", sx(q[0]), sy(q[1]))).collect();
         let _ = write!(s, r##"<polyline fill="none" stroke="{colour}" stroke-width="1.4" points="{}"/>"##, d.join(" "));
@@ -114,7 +120,14 @@ fn heat_map(d: &Diagnosis, w: f64) -> String {
             r.samples
         );
     }
-    let _ = write!(s, r##"<text x="{m}" y="{:.0}" class="a">x {x0}..{x1} mm</text><text x="{}" y="{m}" class="a">y {y1}</text><text x="{}" y="{:.0}" class="a">y {y0}</text>"##, h - 8.0, w - m + 2.0, w - m + 2.0, h - m);
+    let _ = write!(
+        s,
+        r##"<text x="{m}" y="{:.0}" class="a">x {x0}..{x1} mm</text><text x="{}" y="{m}" class="a">y {y1}</text><text x="{}" y="{:.0}" class="a">y {y0}</text>"##,
+        h - 8.0,
+        w - m + 2.0,
+        w - m + 2.0,
+        h - m
+    );
     s.push_str("</svg>");
     s
 }
@@ -163,7 +176,9 @@ pub fn body(d: &Diagnosis) -> String {
         );
     }
     match (&d.reference_rmse_mm, &d.reference_correction) {
-        (None, _) => s.push_str("<p class=\"note\">No reference logs were given: an error the surrogate already makes on its own rig reads here as an effect of the real one.</p>"),
+        (None, _) => s.push_str(
+            "<p class=\"note\">No reference logs were given: an error the surrogate already makes on its own rig reads here as an effect of the real one.</p>",
+        ),
         (Some(_), Some(c)) => {
             let _ = write!(
                 s,
@@ -173,7 +188,9 @@ pub fn body(d: &Diagnosis) -> String {
                 c.rmse_after_mm
             );
         }
-        (Some(_), None) => s.push_str("<p class=\"note\">On the reference logs no candidate improves the surrogate: it is diagnosed on the rig's logs as it is.</p>"),
+        (Some(_), None) => {
+            s.push_str("<p class=\"note\">On the reference logs no candidate improves the surrogate: it is diagnosed on the rig's logs as it is.</p>")
+        }
     }
     // Ranking.
     let bars: Vec<(String, f64, bool)> = d.effects.iter().map(|e| (e.name.clone(), 100.0 * e.shrink, e.passes)).collect();
@@ -218,20 +235,42 @@ pub fn body(d: &Diagnosis) -> String {
     // Regions before and after.
     let _ = write!(s, "<h3>Where the error lies, and what the verdict changes there (held-out trials)</h3><table id=\"diagnosis-regions\"><tr><th>by</th><th>bin</th><th>samples</th><th>RMSE before</th><th>after</th></tr>");
     for r in d.regions_after.iter().filter(|r| r.by != "workspace_mm") {
-        let _ = write!(s, "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.3}</td></tr>", esc(&r.by), esc(&r.bin), r.samples, r.rmse_before_mm, r.rmse_after_mm);
+        let _ = write!(
+            s,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.3}</td><td>{:.3}</td></tr>",
+            esc(&r.by),
+            esc(&r.bin),
+            r.samples,
+            r.rmse_before_mm,
+            r.rmse_after_mm
+        );
     }
     s.push_str("</table>");
     // Lag correlation and spectrum.
     let lags: Vec<(String, String, Vec<[f64; 2]>)> = d
         .lag_correlation
         .iter()
-        .map(|l| (format!("Servo{} on {}", l.servo, l.axis), ["#c0392b", "#e67e22", "#2471a3", "#27ae60"][(l.servo as usize / 2) * 2 + usize::from(l.axis == "y")].to_string(), l.lags_s.iter().zip(&l.corr).map(|(a, b)| [*a, *b]).collect()))
+        .map(|l| {
+            (
+                format!("Servo{} on {}", l.servo, l.axis),
+                ["#c0392b", "#e67e22", "#2471a3", "#27ae60"][(l.servo as usize / 2) * 2 + usize::from(l.axis == "y")].to_string(),
+                l.lags_s.iter().zip(&l.corr).map(|(a, b)| [*a, *b]).collect(),
+            )
+        })
         .collect();
     let lag_series: Vec<(&str, &str, Vec<[f64; 2]>)> = lags.iter().map(|(a, b, c)| (a.as_str(), b.as_str(), c.clone())).collect();
     s.push_str("<div class=\"row\">");
-    s.push_str(&line_chart("Residual against each servo's motion, by lag", "lag, s (positive: the residual follows)", "correlation", &lag_series, 440.0, 220.0));
+    s.push_str(&line_chart(
+        "Residual against each servo's motion, by lag",
+        "lag, s (positive: the residual follows)",
+        "correlation",
+        &lag_series,
+        440.0,
+        220.0,
+    ));
     let total: f64 = d.spectrum.iter().map(|b| b.power_mm2).sum::<f64>().max(1e-300);
-    let bands: Vec<(String, f64, bool)> = d.spectrum.iter().map(|b| (format!("{:.2}-{:.2} Hz", b.from_hz, b.to_hz), 100.0 * b.power_mm2 / total, false)).collect();
+    let bands: Vec<(String, f64, bool)> =
+        d.spectrum.iter().map(|b| (format!("{:.2}-{:.2} Hz", b.from_hz, b.to_hz), 100.0 * b.power_mm2 / total, false)).collect();
     s.push_str(&bar_chart("Residual power by frequency band", &bands, 440.0));
     s.push_str("</div>");
     match &d.grey_box {
@@ -274,7 +313,15 @@ pub fn text(d: &Diagnosis) -> String {
     );
     let _ = writeln!(s, "\nwhere the error lies (share of the squared error against share of the samples):");
     for r in d.regions.iter().filter(|r| r.share > r.sample_share).take(8) {
-        let _ = writeln!(s, "  {:<20} {:<22} {:>5.1} % of error, {:>5.1} % of samples, RMSE {:.3} mm", r.by, r.bin, 100.0 * r.share, 100.0 * r.sample_share, r.rmse_mm);
+        let _ = writeln!(
+            s,
+            "  {:<20} {:<22} {:>5.1} % of error, {:>5.1} % of samples, RMSE {:.3} mm",
+            r.by,
+            r.bin,
+            100.0 * r.share,
+            100.0 * r.sample_share,
+            r.rmse_mm
+        );
     }
     match (d.reference_rmse_mm, &d.reference_correction) {
         (None, _) => {
@@ -300,7 +347,8 @@ pub fn text(d: &Diagnosis) -> String {
     }
     let _ = writeln!(s, "\nverdict: {} {}", d.verdict, params_text(&d.verdict_params));
     for (i, e) in d.further.iter().enumerate() {
-        let _ = writeln!(s, "then, with the earlier ones in place (round {}): {} {} (RMSE to {:.3} mm)", i + 2, e.name, params_text(&e.params), e.rmse_after_mm);
+        let _ =
+            writeln!(s, "then, with the earlier ones in place (round {}): {} {} (RMSE to {:.3} mm)", i + 2, e.name, params_text(&e.params), e.rmse_after_mm);
     }
     if let Some(g) = &d.grey_box {
         let _ = writeln!(

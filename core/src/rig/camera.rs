@@ -70,10 +70,7 @@ impl CameraParams {
         let radial = 1.0 + self.k1 * r2 + self.k2 * r2 * r2;
         let (s, c) = (libm::sin(self.rotation_rad), libm::cos(self.rotation_rad));
         let g = (1.0 + self.scale) * radial;
-        [
-            self.centre_mm[0] + g * (c * d[0] - s * d[1]) + self.offset_mm[0],
-            self.centre_mm[1] + g * (s * d[0] + c * d[1]) + self.offset_mm[1],
-        ]
+        [self.centre_mm[0] + g * (c * d[0] - s * d[1]) + self.offset_mm[0], self.centre_mm[1] + g * (s * d[0] + c * d[1]) + self.offset_mm[1]]
     }
 
     /// A noisy tracker reading.

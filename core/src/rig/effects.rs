@@ -235,21 +235,14 @@ impl Effect {
     pub fn parse(item: &str) -> Result<Effect, String> {
         let mut parts = item.trim().split(':');
         let name = parts.next().unwrap_or("").trim();
-        let mut e = Effect::default_of(name).ok_or_else(|| {
-            format!("unknown effect '{name}' (known: {})", EFFECT_NAMES.join(", "))
-        })?;
+        let mut e = Effect::default_of(name).ok_or_else(|| format!("unknown effect '{name}' (known: {})", EFFECT_NAMES.join(", ")))?;
         for kv in parts {
-            let (k, v) = kv
-                .split_once('=')
-                .ok_or_else(|| format!("{name}: expected key=value, got '{kv}'"))?;
+            let (k, v) = kv.split_once('=').ok_or_else(|| format!("{name}: expected key=value, got '{kv}'"))?;
             let (k, v) = (k.trim(), v.trim());
             if k == "servo" {
                 let s = ServoId::parse(v).map_err(|m| format!("{name}: {m}"))?;
                 match &mut e {
-                    Effect::Backlash { servo, .. }
-                    | Effect::Deadband { servo, .. }
-                    | Effect::Gain { servo, .. }
-                    | Effect::Offset { servo, .. } => *servo = s,
+                    Effect::Backlash { servo, .. } | Effect::Deadband { servo, .. } | Effect::Gain { servo, .. } | Effect::Offset { servo, .. } => *servo = s,
                     _ => return Err(format!("{name}: has no parameter 'servo'")),
                 }
                 continue;
@@ -308,9 +301,7 @@ impl Effect {
                 bad(!(0.0..=10.0).contains(&creep), "creep must be in [0, 10]")?;
                 bad(creep_s <= 0.0, "creep_s must be > 0")
             }
-            Effect::Backlash { deg, .. } | Effect::Deadband { deg, .. } => {
-                bad(!(0.0..=20.0).contains(&deg), "deg must be in [0, 20]")
-            }
+            Effect::Backlash { deg, .. } | Effect::Deadband { deg, .. } => bad(!(0.0..=20.0).contains(&deg), "deg must be in [0, 20]"),
             Effect::Gain { pct, .. } => bad(pct.abs() > 50.0, "pct must be within +-50"),
             Effect::CameraScale { pct } => bad(pct.abs() > 50.0, "pct must be within +-50"),
             Effect::Drift { ramp_s, .. } => bad(ramp_s <= 0.0, "ramp_s must be > 0"),
@@ -396,14 +387,7 @@ mod tests {
     #[test]
     fn parses_parameters_and_servos() {
         let l = Effects::parse("latency:steps=3, backlash:servo=3:deg=1.5,gain:pct=-4").unwrap();
-        assert_eq!(
-            l.0,
-            vec![
-                Effect::Latency { steps: 3 },
-                Effect::Backlash { servo: ServoId::S3, deg: 1.5 },
-                Effect::Gain { servo: ServoId::S1, pct: -4.0 }
-            ]
-        );
+        assert_eq!(l.0, vec![Effect::Latency { steps: 3 }, Effect::Backlash { servo: ServoId::S3, deg: 1.5 }, Effect::Gain { servo: ServoId::S1, pct: -4.0 }]);
         assert_eq!(Effects::parse("none").unwrap(), Effects::none());
         assert_eq!(Effects::parse("nominal").unwrap(), Effects::nominal());
     }

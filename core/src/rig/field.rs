@@ -64,8 +64,7 @@ impl Dipole {
             s.b_t[a] = k * (3.0 * mr * r[a] * inv5 - m[a] * inv3);
             for b in 0..2 {
                 let delta = if a == b { 1.0 } else { 0.0 };
-                s.grad_t_per_m[a][b] =
-                    k * (3.0 * (m[b] * r[a] + mr * delta + m[a] * r[b]) * inv5 - 15.0 * mr * r[a] * r[b] * inv7);
+                s.grad_t_per_m[a][b] = k * (3.0 * (m[b] * r[a] + mr * delta + m[a] * r[b]) * inv5 - 15.0 * mr * r[a] * r[b] * inv7);
             }
         }
         s

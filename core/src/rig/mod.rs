@@ -173,10 +173,7 @@ impl RigParams {
 
     /// Where the catheter is clamped for a Servo3 output angle.
     pub fn clamp(&self, servo3_deg: f64) -> Clamp {
-        Clamp {
-            pos_m: [self.clamp0_m[0], self.clamp0_m[1] - self.rack_m_per_deg * servo3_deg],
-            angle_rad: -core::f64::consts::FRAC_PI_2,
-        }
+        Clamp { pos_m: [self.clamp0_m[0], self.clamp0_m[1] - self.rack_m_per_deg * servo3_deg], angle_rad: -core::f64::consts::FRAC_PI_2 }
     }
 
     /// The two magnets for a Servo1 output angle, with the remanence factor of the drift.
@@ -405,7 +402,14 @@ mod tests {
     #[test]
     fn the_moving_chain_does_not_zigzag_between_sub_steps() {
         let mut twin = Twin::nominal(5);
-        let moves = [((-175.0, 85.0), (88.0, 88.0)), ((85.0, -175.0), (86.0, 86.0)), ((-85.0, -10.0), (88.0, 88.0)), ((-10.0, -85.0), (80.0, 88.0)), ((-50.0, -50.0), (60.0, 88.0)), ((-20.0, -20.0), (88.0, 0.0))];
+        let moves = [
+            ((-175.0, 85.0), (88.0, 88.0)),
+            ((85.0, -175.0), (86.0, 86.0)),
+            ((-85.0, -10.0), (88.0, 88.0)),
+            ((-10.0, -85.0), (80.0, 88.0)),
+            ((-50.0, -50.0), (60.0, 88.0)),
+            ((-20.0, -20.0), (88.0, 0.0)),
+        ];
         for ((s1, s1_to), (s3, s3_to)) in moves {
             twin.reset(ServoCommand::new(s1, s3));
             twin.servo1.command(s1_to);
@@ -462,4 +466,3 @@ mod tests {
         assert!(total.abs() > 180.0, "{angles:?}");
     }
 }
-

@@ -30,16 +30,7 @@ pub struct ServoParams {
 impl ServoParams {
     /// An ideal servo over `[min_deg, max_deg]`.
     pub fn ideal(min_deg: f64, max_deg: f64) -> Self {
-        ServoParams {
-            min_deg,
-            max_deg,
-            speed_deg_s: 400.0,
-            tau_s: 0.02,
-            deadband_deg: 0.0,
-            gain: 0.0,
-            offset_deg: 0.0,
-            backlash_deg: 0.0,
-        }
+        ServoParams { min_deg, max_deg, speed_deg_s: 400.0, tau_s: 0.02, deadband_deg: 0.0, gain: 0.0, offset_deg: 0.0, backlash_deg: 0.0 }
     }
     fn mid_deg(&self) -> f64 {
         0.5 * (self.min_deg + self.max_deg)

@@ -458,7 +458,16 @@ impl FlatNet {
     /// [`Self::loss_grad`] over sequences of `t` steps, each from its row of `init` (or zeros);
     /// also returns where each sequence ends (the next chunk's `init`).
     #[allow(clippy::too_many_arguments)]
-    pub fn loss_grad_seq(&self, x: &[f32], y: &[f32], m: &[f32], t: usize, init: Option<&SeqState>, seed: Option<u64>, shards: &mut [Workspace; SHARDS]) -> (f64, SeqState) {
+    pub fn loss_grad_seq(
+        &self,
+        x: &[f32],
+        y: &[f32],
+        m: &[f32],
+        t: usize,
+        init: Option<&SeqState>,
+        seed: Option<u64>,
+        shards: &mut [Workspace; SHARDS],
+    ) -> (f64, SeqState) {
         let (inputs, outputs, hd) = (self.shape.inputs, self.shape.outputs, self.shape.hidden);
         let n = m.len() / t;
         let m_total: f32 = m.iter().sum::<f32>().max(1.0);

@@ -153,7 +153,20 @@ mod tests {
         // new trial restarts the count even with the same command.
         let logs = [held_trial(12), held_trial(12)];
         // Held samples are 0.3 mm off in X, moving ones 0.1 mm, one moving sample 10 mm.
-        let pred: Vec<[f64; 2]> = (0..24).map(|k| [if k % 12 >= 9 { 0.3 } else if k == 4 { 10.0 } else { 0.1 }, 0.0]).collect();
+        let pred: Vec<[f64; 2]> = (0..24)
+            .map(|k| {
+                [
+                    if k % 12 >= 9 {
+                        0.3
+                    } else if k == 4 {
+                        10.0
+                    } else {
+                        0.1
+                    },
+                    0.0,
+                ]
+            })
+            .collect();
         let s = ErrorSplit::of(&pred, &logs);
         assert_eq!((s.held_samples, s.moving_samples), (6, 18));
         assert!((s.held_rmse_mm - (0.09f64 / 2.0).sqrt()).abs() < 1e-12);

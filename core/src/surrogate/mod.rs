@@ -111,10 +111,8 @@ impl Surrogate {
     /// Predict every sample of the logs from the window of logged servo values ending at it
     /// (Servo2 as logged); the results concatenated in log order.
     pub fn predict_logs(&self, logs: &[TrialLog]) -> Vec<[f64; 2]> {
-        let scaled: Vec<Vec<[f32; 3]>> = logs
-            .iter()
-            .map(|l| l.samples.iter().map(|s| self.scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect())
-            .collect();
+        let scaled: Vec<Vec<[f32; 3]>> =
+            logs.iter().map(|l| l.samples.iter().map(|s| self.scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect()).collect();
         self.predict_scaled(&scaled)
     }
 
@@ -200,9 +198,21 @@ pub fn hysteresis_test_in(model: &Surrogate, context: trial::Context, effects: &
             let runs: Vec<TrialLog> = (0..HYSTERESIS_RUNS).map(|k| Twin::new(RigParams::with_effects(effects), seed.wrapping_add(k)).run_trial(spec)).collect();
             let end = |log: &TrialLog| log.samples.last().map(|s| [s.x_mm, s.y_mm]).expect("paths are not empty");
             let real = end(&crate::protocol::mean_of_runs(&runs));
-            let spread = runs.iter().map(|log| { let e = end(log); libm::hypot(e[0] - real[0], e[1] - real[1]) }).fold(0.0, f64::max);
+            let spread = runs
+                .iter()
+                .map(|log| {
+                    let e = end(log);
+                    libm::hypot(e[0] - real[0], e[1] - real[1])
+                })
+                .fold(0.0, f64::max);
             let pred = *model.predict_in(context, &spec.commands).last().expect("one per command");
-            HysteresisRow { path: spec.name.clone(), real_mm: real, real_spread_mm: spread, pred_mm: pred, error_mm: libm::hypot(pred[0] - real[0], pred[1] - real[1]) }
+            HysteresisRow {
+                path: spec.name.clone(),
+                real_mm: real,
+                real_spread_mm: spread,
+                pred_mm: pred,
+                error_mm: libm::hypot(pred[0] - real[0], pred[1] - real[1]),
+            }
         })
         .collect()
 }

@@ -50,12 +50,7 @@ impl Scaling {
             lo = [lo[0].min(s.x_mm), lo[1].min(s.y_mm)];
             hi = [hi[0].max(s.x_mm), hi[1].max(s.y_mm)];
         }
-        Scaling {
-            input_min_deg: ranges.min_deg,
-            input_max_deg: ranges.max_deg,
-            output_min_mm: lo,
-            output_max_mm: hi,
-        }
+        Scaling { input_min_deg: ranges.min_deg, input_max_deg: ranges.max_deg, output_min_mm: lo, output_max_mm: hi }
     }
 
     /// A command (Servo1, Servo2 = Servo1 + 180, Servo3) scaled to [0, 1].

@@ -12,10 +12,10 @@ use serde::{Deserialize, Serialize};
 
 use super::bptt::{FlatNet, Workspace, SHARDS};
 use super::net::{LstmNet, NetConfig};
-use crate::linalg::Adam;
 use super::trial::{self, Context};
 use super::windows::WindowSet;
 use super::{Scaling, Surrogate, WINDOW};
+use crate::linalg::Adam;
 use crate::log::{ServoRanges, TrialLog};
 use crate::rng::Rng;
 
@@ -148,7 +148,16 @@ impl TrainConfig {
     /// stateful surrogate"): batch 8 and chunks of 50 steps gave 0.354 / 0.356 / 0.415 mm RMSE,
     /// these 0.301 / 0.308 / 0.367 mm.
     pub fn trial() -> Self {
-        TrainConfig { batch: 4, lr: 2e-3, plateau_patience: 15, early_stop_patience: 40, max_epochs: 400, context: Context::Trial, chunk: 25, ..TrainConfig::default() }
+        TrainConfig {
+            batch: 4,
+            lr: 2e-3,
+            plateau_patience: 15,
+            early_stop_patience: 40,
+            max_epochs: 400,
+            context: Context::Trial,
+            chunk: 25,
+            ..TrainConfig::default()
+        }
     }
 }
 
@@ -317,7 +326,14 @@ impl Flat {
         let fresh = LstmNet::init(net_cfg, &device.clone().inner());
         let net = FlatNet::from_net(init, net_cfg.dropout);
         let n = net.params.len();
-        Flat { net, adam: Adam::with_eps(n, cfg.lr as f32, 1e-5), shards: Box::default(), dropout_rng: Rng::derive(cfg.seed, 0xd209), best: None, template: fresh }
+        Flat {
+            net,
+            adam: Adam::with_eps(n, cfg.lr as f32, 1e-5),
+            shards: Box::default(),
+            dropout_rng: Rng::derive(cfg.seed, 0xd209),
+            best: None,
+            template: fresh,
+        }
     }
 
     fn keep(&mut self) {
@@ -575,7 +591,13 @@ impl Step for TrialStep<'_> {
 /// the paper's network, loss on every sample of a trial run from its start, `cfg.batch`
 /// trials per batch, chunks of `cfg.chunk` steps. Returns the best model and the report
 /// (its `*_windows` count samples).
-pub fn train_trials(logs: &[TrialLog], net_cfg: &NetConfig, cfg: &TrainConfig, device: &Device, mut progress: impl FnMut(&EpochReport)) -> Result<(Surrogate, TrainReport), String> {
+pub fn train_trials(
+    logs: &[TrialLog],
+    net_cfg: &NetConfig,
+    cfg: &TrainConfig,
+    device: &Device,
+    mut progress: impl FnMut(&EpochReport),
+) -> Result<(Surrogate, TrainReport), String> {
     if logs.len() < 2 {
         return Err(format!("need at least 2 trials to split by trial, got {}", logs.len()));
     }

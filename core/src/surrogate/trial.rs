@@ -108,7 +108,8 @@ impl std::str::FromStr for Start {
 
 /// The histories [`Start::Estimate`] tries: offsets of the scaled (Servo1 and Servo2, Servo3)
 /// commands held for [`HISTORY_STEPS`] before the warm-up.
-const HISTORY_OFFSETS: [[f32; 2]; 9] = [[0.0, 0.0], [0.15, 0.0], [-0.15, 0.0], [0.0, 0.15], [0.0, -0.15], [0.15, 0.15], [-0.15, -0.15], [0.15, -0.15], [-0.15, 0.15]];
+const HISTORY_OFFSETS: [[f32; 2]; 9] =
+    [[0.0, 0.0], [0.15, 0.0], [-0.15, 0.0], [0.0, 0.15], [0.0, -0.15], [0.15, 0.15], [-0.15, -0.15], [0.15, -0.15], [-0.15, 0.15]];
 const HISTORY_STEPS: usize = 20;
 
 impl TrialRun {

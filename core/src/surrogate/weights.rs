@@ -71,10 +71,7 @@ pub(crate) fn serialize_f32(tensors: &[(String, Vec<usize>, Vec<u8>)], meta: &BT
     header.insert("__metadata__".into(), serde_json::to_value(meta).expect("strings"));
     let mut offset = 0usize;
     for (name, shape, bytes) in tensors {
-        header.insert(
-            name.clone(),
-            serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [offset, offset + bytes.len()]}),
-        );
+        header.insert(name.clone(), serde_json::json!({"dtype": "F32", "shape": shape, "data_offsets": [offset, offset + bytes.len()]}));
         offset += bytes.len();
     }
     let mut h = serde_json::to_string(&header).expect("header").into_bytes();
@@ -147,9 +144,7 @@ pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>, device: &Device) -> Re
     let scaling = match scaling {
         Some(s) => s,
         None => {
-            let j = entries
-                .get("scaling")
-                .ok_or("metadata has no 'scaling' (the min-max ranges); give them with --scaling FILE.json")?;
+            let j = entries.get("scaling").ok_or("metadata has no 'scaling' (the min-max ranges); give them with --scaling FILE.json")?;
             serde_json::from_str(j).map_err(|e| format!("metadata 'scaling': {e}"))?
         }
     };

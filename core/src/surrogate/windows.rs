@@ -39,11 +39,7 @@ impl WindowSet {
     pub fn build(logs: &[&TrialLog], scaling: &Scaling) -> WindowSet {
         let mut w = WindowSet::default();
         for log in logs {
-            let x: Vec<[f32; 3]> = log
-                .samples
-                .iter()
-                .map(|s| scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg]))
-                .collect();
+            let x: Vec<[f32; 3]> = log.samples.iter().map(|s| scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect();
             let y: Vec<[f32; 2]> = log.samples.iter().map(|s| scaling.output(s.x_mm, s.y_mm)).collect();
             for end in 0..x.len() {
                 push_window(&x, end, &mut w.inputs);
@@ -76,11 +72,8 @@ impl WindowSet {
 
     /// The windows at `idx`, gathered into (inputs, targets, mask) buffers.
     pub fn gather(&self, idx: &[usize]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-        let (mut x, mut y, mut m) = (
-            Vec::with_capacity(idx.len() * WINDOW * 3),
-            Vec::with_capacity(idx.len() * WINDOW * 2),
-            Vec::with_capacity(idx.len() * WINDOW),
-        );
+        let (mut x, mut y, mut m) =
+            (Vec::with_capacity(idx.len() * WINDOW * 3), Vec::with_capacity(idx.len() * WINDOW * 2), Vec::with_capacity(idx.len() * WINDOW));
         for &i in idx {
             x.extend_from_slice(&self.inputs[i * WINDOW * 3..(i + 1) * WINDOW * 3]);
             y.extend_from_slice(&self.targets[i * WINDOW * 2..(i + 1) * WINDOW * 2]);

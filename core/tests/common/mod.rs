@@ -89,10 +89,12 @@ pub const EXPECTED_CONTROL: &str = include_str!("../data/control_fingerprint.txt
 /// on the regulation runs, a manual run's 40 scripted actions, a drawn S of 12 waypoints).
 pub fn playground_setups() -> Vec<catheter_core::link::Setup> {
     use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
-    let drawn: Vec<[f64; 2]> = (0..12).map(|i| {
-        let t = i as f64 / 11.0;
-        [22.0 + 6.0 * libm::sin(2.0 * core::f64::consts::PI * t), -5.0 - 20.0 * t]
-    }).collect();
+    let drawn: Vec<[f64; 2]> = (0..12)
+        .map(|i| {
+            let t = i as f64 / 11.0;
+            [22.0 + 6.0 * libm::sin(2.0 * core::f64::consts::PI * t), -5.0 - 20.0 * t]
+        })
+        .collect();
     let manual: Vec<[f64; 2]> = (0..40).map(|k| [if k % 7 < 4 { 5.0 } else { -1.0 }, if k % 3 == 0 { 2.0 } else { 0.0 }]).collect();
     let mut out = Vec::new();
     for &plant in &[PlantKind::Surrogate, PlantKind::Twin, PlantKind::SurrogateTrial] {

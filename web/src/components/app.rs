@@ -42,10 +42,7 @@ pub fn app() -> Html {
 
 /// The page's address without its fragment or query.
 fn page_base() -> String {
-    web_sys::window()
-        .map(|w| w.location())
-        .and_then(|l| Some(format!("{}{}", l.origin().ok()?, l.pathname().ok()?)))
-        .unwrap_or_default()
+    web_sys::window().map(|w| w.location()).and_then(|l| Some(format!("{}{}", l.origin().ok()?, l.pathname().ok()?))).unwrap_or_default()
 }
 
 /// The setup of the URL the page was opened with, and its notices.
@@ -164,7 +161,10 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                     redraw();
                     return;
                 }
-                let in_field = e.target().and_then(|t| t.dyn_into::<web_sys::Element>().ok()).is_some_and(|t| matches!(t.tag_name().as_str(), "INPUT" | "SELECT" | "TEXTAREA"));
+                let in_field = e
+                    .target()
+                    .and_then(|t| t.dyn_into::<web_sys::Element>().ok())
+                    .is_some_and(|t| matches!(t.tag_name().as_str(), "INPUT" | "SELECT" | "TEXTAREA"));
                 if in_field || session.borrow().setup.agent != AgentKind::Manual {
                     return;
                 }
@@ -389,11 +389,13 @@ pub fn playground(p: &PlaygroundProps) -> Html {
         r.map(|r| html! { <code id={id} data-status={status(Some(r))}>{format!("{:016x}", r.fingerprint())}</code> })
     };
     let timing = &s.timing;
-    let notices = (!s.notices.is_empty()).then(|| html! {
-        <div id="notices" class="notice">
-            <strong>{"Some of the link was ignored:"}</strong>
-            <ul>{ for s.notices.iter().map(|n| html! { <li>{n.to_string()}</li> }) }</ul>
-        </div>
+    let notices = (!s.notices.is_empty()).then(|| {
+        html! {
+            <div id="notices" class="notice">
+                <strong>{"Some of the link was ignored:"}</strong>
+                <ul>{ for s.notices.iter().map(|n| html! { <li>{n.to_string()}</li> }) }</ul>
+            </div>
+        }
     });
     let error = s.error.as_ref().map(|e| html! { <p id="run-error" class="error">{e.clone()}</p> });
     let goal = main.map(|r| r.trace().goal_mm.last().copied().unwrap_or(s.setup.goal_mm));

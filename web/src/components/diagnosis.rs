@@ -20,7 +20,10 @@ enum State {
     #[default]
     Idle,
     Running(String),
-    Done { body: String, json: String },
+    Done {
+        body: String,
+        json: String,
+    },
     Failed(String),
 }
 
@@ -51,7 +54,8 @@ async fn fetch_text(url: &str) -> Result<String, String> {
 /// The trial logs the bridge that served the page recorded (`/sessions`), those long enough
 /// for the diagnosis (two windows); and how many were too short.
 async fn bridge_logs(token: &str) -> Result<(Vec<(String, String)>, usize), String> {
-    let list: serde_json::Value = serde_json::from_str(&fetch_text(&format!("sessions?token={token}")).await?).map_err(|e| format!("the bridge's list: {e}"))?;
+    let list: serde_json::Value =
+        serde_json::from_str(&fetch_text(&format!("sessions?token={token}")).await?).map_err(|e| format!("the bridge's list: {e}"))?;
     let mut out = Vec::new();
     let mut short = 0;
     for f in list["files"].as_array().into_iter().flatten() {
@@ -151,12 +155,14 @@ pub fn diagnosis_panel() -> Html {
             });
         })
     };
-    let from_bridge = (!token.is_empty()).then(|| html! {
-        <div class="row">
-            <span class="label">{"or the runs this bridge recorded:"}</span>
-            <button id="diagnose-bridge" onclick={on_bridge} disabled={busy}>{"diagnose the recorded runs"}</button>
-            <span class="hint">{"every trial log the bridge wrote with --record, as the rig logs"}</span>
-        </div>
+    let from_bridge = (!token.is_empty()).then(|| {
+        html! {
+            <div class="row">
+                <span class="label">{"or the runs this bridge recorded:"}</span>
+                <button id="diagnose-bridge" onclick={on_bridge} disabled={busy}>{"diagnose the recorded runs"}</button>
+                <span class="hint">{"every trial log the bridge wrote with --record, as the rig logs"}</span>
+            </div>
+        }
     });
     let on_example = {
         let (state, worker, effects) = (state.clone(), worker.clone(), effects.clone());

@@ -47,23 +47,12 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
         Conn::Open(role) => {
             let rig = l.hello.as_ref().map(|h| {
                 let r = &h["rig"];
-                format!(
-                    "{} ({})",
-                    r["kind"].as_str().unwrap_or("?"),
-                    r["board"].as_str().or(r["port"].as_str()).unwrap_or("")
-                )
+                format!("{} ({})", r["kind"].as_str().unwrap_or("?"), r["board"].as_str().or(r["port"].as_str()).unwrap_or(""))
             });
-            let age = st
-                .and_then(|s| s["tracker_age_s"].as_f64())
-                .map(|a| format!(" {:.0} ms old", a * 1000.0))
-                .unwrap_or_default();
+            let age = st.and_then(|s| s["tracker_age_s"].as_f64()).map(|a| format!(" {:.0} ms old", a * 1000.0)).unwrap_or_default();
             let rec = st.and_then(|s| s["recording"]["file"].as_str()).map(|f| {
                 let name = f.rsplit('/').next().unwrap_or(f).to_string();
-                format!(
-                    " · recording {name} ({} rows)",
-                    st.and_then(|s| s["recording"]["rows"].as_u64())
-                        .unwrap_or(0)
-                )
+                format!(" · recording {name} ({} rows)", st.and_then(|s| s["recording"]["rows"].as_u64()).unwrap_or(0))
             });
             html! {
                 <span id="rig-status" data-conn="open" data-role={role.clone()} data-safety={field("safety")} data-tracker={field("tracker")}>
@@ -109,7 +98,9 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
             .collect();
         html! { <p id="rig-board-limit" class="error">{format!("The board holds servos short of their targets: {}. Widen the channels' limits in the Maestro Control Center (see PROTOCOL.md).", text.join("; "))}</p> }
     });
-    let stopping = st.is_some_and(|s| s["stopping"] == true).then(|| html! { <p id="rig-stopping" class="warning">{"The bridge is stopping: the rig goes to the safe pose, then the bridge exits."}</p> });
+    let stopping = st
+        .is_some_and(|s| s["stopping"] == true)
+        .then(|| html! { <p id="rig-stopping" class="warning">{"The bridge is stopping: the rig goes to the safe pose, then the bridge exits."}</p> });
     html! {
         <div id="rig-panel">
             <div class="row">

@@ -146,12 +146,12 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
     let grid = (-2..=5).map(|k| {
         let x = px([k as f64 * 10.0, 0.0]).0;
         html! { <><line x1={x.to_string()} y1="0" x2={x.to_string()} y2={h.to_string()} stroke="#eee"/>
-            <text x={(x + 2.0).to_string()} y={(h - 4.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
+        <text x={(x + 2.0).to_string()} y={(h - 4.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
     });
     let hgrid = (-3..=3).map(|k| {
         let y = px([0.0, k as f64 * 10.0]).1;
         html! { <><line x1="0" y1={y.to_string()} x2={w.to_string()} y2={y.to_string()} stroke="#eee"/>
-            <text x="2" y={(y - 2.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
+        <text x="2" y={(y - 2.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
     });
     let trails = p.trails.iter().map(|(name, colour, trace)| {
         let pts = &trace.true_mm;
