@@ -173,15 +173,14 @@ fn now_s(app: &App) -> f64 {
 }
 
 impl App {
-    /// Queue targets for the board at `now_s`, and tell the recorder: the period open now
-    /// holds them. Called with the hub locked, so that the board gets the writes in the order
+    /// Queue targets for the board at `now_s`, and tell the recorder: the period before ends
+    /// here, and the period open now holds them. Called with the hub locked, so that the board gets the writes in the order
     /// the safety logic decided them.
     fn write(&self, h: &mut Hub, t: [f64; 2], received: Option<Instant>, now_s: f64) {
         let w = Write3 { targets_deg: self.cfg.limits.board_targets(t), received, generation: h.board_gen };
         let _ = self.board_tx.lock().unwrap().send(w);
-        if let Some(r) = h.recorder.as_mut() {
-            r.wrote(now_s, w.targets_deg);
-        }
+        let tip = self.tip_for_record();
+        h.record(|r| r.wrote(now_s, w.targets_deg, tip));
     }
 
     /// The bridge's clock at `t`, s (the state's `t_s`).
