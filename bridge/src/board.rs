@@ -180,6 +180,9 @@ pub struct Write3 {
     /// The [`BoardStatus::generation`] it was decided for: a write for an earlier one (a board
     /// since reset or reopened) is dropped, never sent.
     pub generation: u64,
+    /// The rate limit in force, deg/s: a Maestro gets it as its speed limit before the
+    /// targets when it changes (data collection raises it; see `Safety::set_collecting`).
+    pub max_deg_per_s: f64,
 }
 
 /// Command latencies, websocket receipt to the bytes written and flushed, us: the latest
@@ -376,7 +379,7 @@ impl Settling {
 pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus>>, lat: Arc<Mutex<Latencies>>) {
     let BoardConfig { kind, path, cal, poll, max_deg_per_s, state_file } = cfg;
     // An ASCII board writes its targets at once.
-    let deg_per_s = if kind == BoardKind::Maestro { max_deg_per_s } else { f64::INFINITY };
+    let mut deg_per_s = if kind == BoardKind::Maestro { max_deg_per_s } else { f64::INFINITY };
     let mut port: Option<Box<dyn serialport::SerialPort>> = None;
     let mut next_poll = Instant::now();
     let mut next_open = Instant::now();
@@ -399,6 +402,9 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
             match open(&path) {
                 Ok(mut p) => {
                     let first = if kind == BoardKind::Maestro { maestro_speed_limits(&cal, max_deg_per_s) } else { Vec::new() };
+                    if kind == BoardKind::Maestro {
+                        deg_per_s = max_deg_per_s;
+                    }
                     // Nothing decided before this open reaches the board; nor a late answer
                     // that an earlier open left in the port.
                     while rx.try_recv().is_ok() {}
@@ -433,9 +439,17 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                     s.connected && s.generation == w.generation
                 };
                 if let (Some(p), true) = (port.as_mut(), current) {
-                    let bytes = encode_targets(&kind, &cal, w.targets_deg);
+                    let mut bytes = Vec::new();
+                    let speed_changed = kind == BoardKind::Maestro && w.max_deg_per_s != deg_per_s;
+                    if speed_changed {
+                        bytes.extend(maestro_speed_limits(&cal, w.max_deg_per_s));
+                    }
+                    bytes.extend(encode_targets(&kind, &cal, w.targets_deg));
                     match p.write_all(&bytes).and_then(|_| p.flush()) {
                         Ok(()) => {
+                            if speed_changed {
+                                deg_per_s = w.max_deg_per_s;
+                            }
                             let mut s = status.lock().unwrap();
                             s.sent_deg = Some(w.targets_deg);
                             s.last_sent_deg = Some(w.targets_deg);

@@ -80,6 +80,12 @@ struct Args {
     /// real board) or factory (992-2000 us: it holds servos short, as a new board does).
     #[arg(long, default_value = "widened", value_parser = ["widened", "factory"])]
     virtual_limits: String,
+    /// The rate limit while a controller collects data (`catheter collect --bridge`), deg per
+    /// 100 ms. The paper's protocol moves up to 60 deg in one period; the servos turn about
+    /// 40. Default: the controllers' 5 (collect then refuses the protocol, or slows it with
+    /// --slow). Only for a rig whose whole range is safe to sweep at that speed.
+    #[arg(long, value_name = "DEG")]
+    collect_step_deg: Option<f64>,
 }
 
 fn pose(s: &str) -> Result<[f64; 2], String> {
@@ -112,7 +118,13 @@ async fn main() -> std::process::ExitCode {
             Err(e) => return fail(format!("--effects: {e}")),
         },
     };
-    let limits = Limits::default();
+    let mut limits = Limits::default();
+    if let Some(d) = a.collect_step_deg {
+        if !(d.is_finite() && d >= limits.max_step_deg) {
+            return fail(format!("--collect-step-deg {d}: must be at least the controllers' {} deg per 100 ms", limits.max_step_deg));
+        }
+        limits.collect_step_deg = d;
+    }
     let safe = limits.clamp(a.safe_pose);
     if safe != a.safe_pose {
         return fail(format!(
@@ -179,6 +191,9 @@ async fn main() -> std::process::ExitCode {
     println!("bridge: {rig}; tracker on udp:{}", b.tracker_addr);
     if let Some(d) = &a.record {
         println!("bridge: recording sessions to {}", d.display());
+    }
+    if limits.collect_step_deg > limits.max_step_deg {
+        println!("bridge: data collection may move the servos {} deg per 100 ms (controllers: {})", limits.collect_step_deg, limits.max_step_deg);
     }
     println!("bridge: open http://{}/?token={token}", b.addr);
     // Serve until a signal; then stop safely, unless a second signal comes first.

@@ -59,6 +59,14 @@ pub enum ClientMsg {
         /// Recording on or off.
         on: bool,
     },
+    /// Data collection on (`on: true`) or off (the controller only): while on and the rig
+    /// follows the controller, targets move at most `limits.collect_step_deg` per window
+    /// instead of `limits.max_step_deg`. Any hold (deadman, e-stop, the controller leaving,
+    /// the board lost) or a stop ends it.
+    Collect {
+        /// Collection on or off.
+        on: bool,
+    },
     /// Answered by `pong` with the same `t` (the client's clock): the round trip.
     Ping {
         /// Any number; echoed.
@@ -100,7 +108,7 @@ pub fn parse(text: &str) -> Result<ClientMsg, ProtoError> {
         Some(_) => return Err(ProtoError::new("bad_field", "`op` must be a string")),
         None => return Err(ProtoError::new("bad_field", "no `op` field")),
     };
-    const OPS: [&str; 8] = ["auth", "command", "estop", "arm", "first_move", "record", "ping", "stats"];
+    const OPS: [&str; 9] = ["auth", "command", "estop", "arm", "first_move", "record", "collect", "ping", "stats"];
     if !OPS.contains(&op.as_str()) {
         let shown: String = op.chars().take(40).collect();
         return Err(ProtoError::new("unknown_op", format!("unknown op '{shown}'; expected one of {}", OPS.join(", "))));
@@ -109,7 +117,7 @@ pub fn parse(text: &str) -> Result<ClientMsg, ProtoError> {
     let fields: &[&str] = match op.as_str() {
         "auth" => &["token", "role"],
         "command" => &["seq", "servo1", "servo3"],
-        "record" => &["on"],
+        "record" | "collect" => &["on"],
         "ping" => &["t"],
         _ => &[],
     };
@@ -136,6 +144,8 @@ mod tests {
         assert_eq!(parse(r#"{"op":"auth","token":"ab","role":"observe"}"#), Ok(ClientMsg::Auth { token: "ab".into(), role: Role::Observe }));
         assert_eq!(parse(r#"{"op":"estop"}"#), Ok(ClientMsg::Estop));
         assert_eq!(parse(r#"{"op":"first_move"}"#), Ok(ClientMsg::FirstMove));
+        assert_eq!(parse(r#"{"op":"collect","on":true}"#), Ok(ClientMsg::Collect { on: true }));
+        assert_eq!(parse(r#"{"op":"collect","on":true,"fast":1}"#).unwrap_err().code, "bad_field");
         let code = |t: &str| parse(t).unwrap_err().code;
         assert_eq!(code("{"), "bad_json");
         assert_eq!(code(r#"{"op":"fly"}"#), "unknown_op");

@@ -35,6 +35,10 @@ pub struct Limits {
     pub max_step_deg: f64,
     /// The window of the rate limit, s.
     pub window_s: f64,
+    /// The most a target moves within `window_s` while a controller collects data
+    /// ([`Safety::set_collecting`]), deg: the paper's protocol moves up to 60 deg in one
+    /// period. By default the same as `max_step_deg` (collection no faster than control).
+    pub collect_step_deg: f64,
     /// A controller silent this long trips the deadman, s.
     pub deadman_s: f64,
     /// How long the deadman holds before moving to the safe pose, s.
@@ -51,6 +55,7 @@ impl Default for Limits {
             servo2_offset_deg: 180.0,
             max_step_deg: MAX_STEP_DEG,
             window_s: PERIOD_S,
+            collect_step_deg: MAX_STEP_DEG,
             deadman_s: 0.5,
             hold_s: 1.0,
             safe_pose_deg: [-45.0, 0.0],
@@ -145,6 +150,8 @@ pub struct Safety {
     first_move: Option<[f64; 2]>,
     /// Stopping: heading for the safe pose, commands refused.
     parking: bool,
+    /// Collecting data: the collection's rate limit applies while armed.
+    collecting: bool,
 }
 
 impl Safety {
@@ -163,6 +170,7 @@ impl Safety {
             ready: false,
             first_move: None,
             parking: false,
+            collecting: false,
         }
     }
 
@@ -196,8 +204,42 @@ impl Safety {
         self.parking && self.written == Some(self.limits.clamp(self.limits.safe_pose_deg))
     }
 
+    /// Collecting data ([`Safety::set_collecting`]).
+    pub fn collecting(&self) -> bool {
+        self.collecting
+    }
+
+    /// The rate limit in force, deg per window: the collection's while collecting and armed,
+    /// the controllers' otherwise.
+    pub fn step_deg(&self) -> f64 {
+        if self.collecting && self.mode == Mode::Armed {
+            self.limits.collect_step_deg
+        } else {
+            self.limits.max_step_deg
+        }
+    }
+
+    /// The rate limit in force as a speed, deg/s (a Maestro's own speed limit follows it).
+    pub fn deg_per_s(&self) -> f64 {
+        self.step_deg() / self.limits.window_s
+    }
+
+    /// Data collection on or off (the controller's `collect`): its rate limit then applies to
+    /// the controller's commands until a hold or a stop ends it. The collection's step limit
+    /// comes back.
+    pub fn set_collecting(&mut self, on: bool) -> Result<f64, Refusal> {
+        if on {
+            if let Some(r) = self.refusal() {
+                return Err(r);
+            }
+        }
+        self.collecting = on;
+        Ok(self.limits.collect_step_deg)
+    }
+
     /// The range servo `i` may be written within at `now_s` under the rate limit.
     fn allowed(&mut self, i: usize, now_s: f64) -> (f64, f64) {
+        let step = self.step_deg();
         let h = &mut self.history[i];
         let from = now_s - self.limits.window_s;
         // Keep the latest entry at or before the window's start (the value in force then).
@@ -205,7 +247,7 @@ impl Safety {
             h.pop_front();
         }
         let (lo, hi) = h.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(_, v)| (lo.min(v), hi.max(v)));
-        (hi - self.limits.max_step_deg, lo + self.limits.max_step_deg)
+        (hi - step, lo + step)
     }
 
     /// How long until the rate limit lets a servo short of its goal move again, s (`None` at
@@ -253,6 +295,7 @@ impl Safety {
     /// A controller took control (or left, `false`: the deadman holds).
     pub fn set_controller(&mut self, present: bool, now_s: f64) {
         self.controller = present;
+        self.collecting = false;
         if !present && self.mode == Mode::Armed {
             self.hold(Mode::DeadmanHold, now_s);
         }
@@ -261,6 +304,7 @@ impl Safety {
 
     fn hold(&mut self, mode: Mode, now_s: f64) {
         self.mode = mode;
+        self.collecting = false;
         self.held_since_s = now_s;
         if let Some(w) = self.written {
             self.goal = w;
@@ -403,6 +447,7 @@ impl Safety {
     /// `false` (nothing will move) in an e-stop, or when the board holds nothing.
     pub fn park(&mut self, now_s: f64) -> bool {
         self.parking = true;
+        self.collecting = false;
         self.first_move = None;
         if self.mode == Mode::Estop || self.written.is_none() {
             return false;
@@ -439,6 +484,31 @@ mod tests {
         s.board_ready([Some(p[0]), Some(p[0] + 180.0), Some(p[1])], None, 0.0);
         s.command(p, 0.0).unwrap();
         s
+    }
+
+    #[test]
+    fn data_collection_raises_the_rate_limit_until_a_hold() {
+        let mut s = armed_at([-45.0, 0.0]);
+        s.limits.collect_step_deg = 60.0;
+        // Off: the controllers' 5 deg.
+        assert_eq!(s.command([5.0, 0.0], 1.0).unwrap().0.now_deg, [-40.0, 0.0]);
+        s.set_collecting(true).unwrap();
+        assert_eq!(s.deg_per_s(), 600.0);
+        // On: a 60 deg step in one period.
+        assert_eq!(s.command([20.0, 60.0], 2.0).unwrap().0.now_deg, [20.0, 60.0]);
+        // The deadman's hold ends it: the way to the safe pose, and any command after, at 5 deg.
+        s.tick(2.6);
+        assert_eq!((s.mode(), s.collecting(), s.step_deg()), (Mode::DeadmanHold, false, 5.0));
+        assert_eq!(s.command([80.0, 60.0], 3.0).unwrap().0.now_deg, [25.0, 60.0]);
+        // An e-stop ends it too; so does a controller leaving.
+        s.set_collecting(true).unwrap();
+        s.estop(3.1);
+        assert!(!s.collecting());
+        assert_eq!(s.set_collecting(true), Err(Refusal::Estopped));
+        s.arm(3.2).unwrap();
+        s.set_collecting(true).unwrap();
+        s.set_controller(false, 3.3);
+        assert!(!s.collecting());
     }
 
     #[test]

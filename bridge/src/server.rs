@@ -177,7 +177,7 @@ impl App {
     /// here, and the period open now holds them. Called with the hub locked, so that the board gets the writes in the order
     /// the safety logic decided them.
     fn write(&self, h: &mut Hub, t: [f64; 2], received: Option<Instant>, now_s: f64) {
-        let w = Write3 { targets_deg: self.cfg.limits.board_targets(t), received, generation: h.board_gen };
+        let w = Write3 { targets_deg: self.cfg.limits.board_targets(t), received, generation: h.board_gen, max_deg_per_s: h.safety.deg_per_s() };
         let _ = self.board_tx.lock().unwrap().send(w);
         let tip = self.tip_for_record();
         h.record(|r| r.wrote(now_s, w.targets_deg, tip));
@@ -238,6 +238,8 @@ impl App {
             "board_limit": (!board.limits.is_empty()).then_some(&board.limits),
             "first_move": first_move,
             "stopping": hub.safety.parking(),
+            "collecting": hub.safety.collecting(),
+            "step_limit_deg": hub.safety.step_deg(),
             "controller": hub.controller.is_some(),
             "observers": hub.observers,
             "last_seq": hub.last_seq,
@@ -538,6 +540,10 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
         }
         (ClientMsg::Arm, _) => match h.safety.arm(now) {
             Ok(()) => reply(json!({"op": "armed"})),
+            Err(r) => refused(r, &app.cfg.limits),
+        },
+        (ClientMsg::Collect { on }, _) => match h.safety.set_collecting(on) {
+            Ok(step) => reply(json!({"op": "collect", "on": on, "collect_step_deg": step, "window_s": app.cfg.limits.window_s})),
             Err(r) => refused(r, &app.cfg.limits),
         },
         (ClientMsg::Record { on }, _) => {

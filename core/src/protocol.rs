@@ -91,9 +91,40 @@ fn bounce(n: usize, lo: f64, hi: f64, start: f64, step: f64) -> Vec<f64> {
     out
 }
 
-/// Generate `trials` trials of `set` from `seed`. Trial `i` depends only on `(seed, i)`.
+/// Generate `trials` trials of `set` from `seed` on the paper's rig's servo ranges. Trial `i`
+/// depends only on `(seed, i)`.
 pub fn generate(set: ProtocolSet, trials: usize, seed: u64) -> Vec<TrialSpec> {
-    (0..trials).map(|i| trial(set, seed, i)).collect()
+    generate_within(set, trials, seed, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG)
+}
+
+/// [`generate`] on another rig's ranges of Servo1 and Servo3, deg (a rig behind the bridge
+/// says its own in `hello`): the same profiles scaled to them; Servo3's discrete levels are
+/// twelve evenly spaced over its range (0, 8, ..., 88 on the paper's rig).
+pub fn generate_within(set: ProtocolSet, trials: usize, seed: u64, servo1_deg: (f64, f64), servo3_deg: (f64, f64)) -> Vec<TrialSpec> {
+    (0..trials).map(|i| trial(set, seed, i, servo1_deg, servo3_deg)).collect()
+}
+
+/// The largest move of either servo from one command of `spec` to the next, deg per period.
+pub fn max_step_deg(spec: &TrialSpec) -> f64 {
+    spec.commands.windows(2).map(|w| (w[1].servo1_deg - w[0].servo1_deg).abs().max((w[1].servo3_deg - w[0].servo3_deg).abs())).fold(0.0, f64::max)
+}
+
+/// `spec` with each command at most `step_deg` from the one before, per servo (the rate limit
+/// applied in advance, for a rig that will not move faster): the same length and times, the
+/// fast parts of its profiles rounded off (a step becomes a ramp, a fast sine a smaller one).
+pub fn slowed(spec: &TrialSpec, step_deg: f64) -> TrialSpec {
+    let mut out: Vec<ServoCommand> = Vec::with_capacity(spec.commands.len());
+    for c in &spec.commands {
+        let next = match out.last() {
+            Some(p) => ServoCommand {
+                servo1_deg: c.servo1_deg.clamp(p.servo1_deg - step_deg, p.servo1_deg + step_deg),
+                servo3_deg: c.servo3_deg.clamp(p.servo3_deg - step_deg, p.servo3_deg + step_deg),
+            },
+            None => *c,
+        };
+        out.push(next);
+    }
+    TrialSpec { name: spec.name.clone(), commands: out }
 }
 
 /// The twin a data set is collected on: one session for the whole set, seeded from the set's
@@ -147,12 +178,12 @@ pub fn collect_named(set: ProtocolSet, trials: usize, seed: u64, effects: &crate
     collect(set, trials, seed, effects).into_iter().enumerate().map(|(i, l)| (format!("trial_{i:03}.csv"), l)).collect()
 }
 
-fn trial(set: ProtocolSet, seed: u64, i: usize) -> TrialSpec {
+fn trial(set: ProtocolSet, seed: u64, i: usize, servo1_deg: (f64, f64), servo3_deg: (f64, f64)) -> TrialSpec {
     let mut r = Rng::derive(seed ^ set.salt(), i as u64);
     let (smin, smax) = set.steps_range();
     let n = smin + r.below(smax - smin + 1);
-    let (lo1, hi1) = SERVO1_RANGE_DEG;
-    let (lo3, hi3) = SERVO3_RANGE_DEG;
+    let (lo1, hi1) = servo1_deg;
+    let (lo3, hi3) = servo3_deg;
     let dt = PERIOD_S;
     // Servo1 profile: the kinds take turns so every set has all three.
     let (s1, name1): (Vec<f64>, String) = match i % 3 {
@@ -167,6 +198,8 @@ fn trial(set: ProtocolSet, seed: u64, i: usize) -> TrialSpec {
             let a = r.range(30.0, 90.0);
             let f = r.range(0.1, 1.0);
             let phi = r.range(0.0, 2.0 * core::f64::consts::PI);
+            // A narrower range than the sine's: it fills the range.
+            let a = a.min((hi1 - lo1) / 2.0);
             let c = r.range(lo1 + a, hi1 - a);
             let v = (0..n).map(|k| c + a * libm::sin(2.0 * core::f64::consts::PI * f * k as f64 * dt + phi)).collect();
             (v, format!("sine-{a:.0}deg-{f:.2}hz"))
@@ -198,7 +231,7 @@ fn trial(set: ProtocolSet, seed: u64, i: usize) -> TrialSpec {
     };
     // Servo3: discrete and continuous take turns within each Servo1 kind.
     let (s3, name3): (Vec<f64>, String) = if (i / 3).is_multiple_of(2) {
-        let level = 8.0 * r.below(12) as f64;
+        let level = lo3 + (hi3 - lo3) / 11.0 * r.below(12) as f64;
         (vec![level; n], format!("s3-{level:.0}deg"))
     } else {
         let v = r.range(10.0, 50.0);

@@ -30,6 +30,20 @@ pub const NO_TIP_MS: f64 = 2000.0;
 /// 260 deg at 5 deg per 100 ms, takes 5.2 s).
 pub const TO_START_MS: f64 = 20_000.0;
 
+/// Why a step failed: the tracker gave no fresh tip in time.
+pub const NO_TIP: &str = "no fresh tip";
+/// Why a move to a start pose failed: the servos or the tip did not settle there in time.
+pub const NOT_SETTLED: &str = "the rig did not settle";
+/// Why a step failed: the bridge's deadman took over (the client was late).
+pub const NOT_FOLLOWING: &str = "the bridge stopped following the run";
+
+/// Whether a run that failed for `why` may simply be run again: the tracker lost the tip for a
+/// while, the start was not reached in time, or the deadman took over. An e-stop, a stop, a
+/// first move, a lost board or a bridge gone are for a person to see to.
+pub fn retryable(why: &str) -> bool {
+    [NO_TIP, NOT_SETTLED, NOT_FOLLOWING].iter().any(|p| why.starts_with(p))
+}
+
 /// The tracker's sample in a state.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
 pub struct TipSample {
@@ -101,7 +115,7 @@ impl BridgeState {
         } else if self.board != "ok" {
             Some("the servo board is disconnected".into())
         } else if following && matches!(self.safety.as_str(), "deadman-hold" | "safe-pose") {
-            Some(format!("the bridge stopped following the run (safety: {})", self.safety))
+            Some(format!("{NOT_FOLLOWING} (safety: {})", self.safety))
         } else {
             None
         }
@@ -154,7 +168,7 @@ impl ToStart {
         }
         if now_ms - self.began_ms > TO_START_MS {
             return Next::Fail(format!(
-                "the rig did not settle at Servo1 {:.1}, Servo3 {:.1} deg within {:.0} s (tracker: {})",
+                "{NOT_SETTLED} at Servo1 {:.1}, Servo3 {:.1} deg within {:.0} s (tracker: {})",
                 self.start.servo1_deg,
                 self.start.servo3_deg,
                 TO_START_MS / 1000.0,
@@ -195,7 +209,7 @@ impl StepWait {
             }
         }
         if waited > NO_TIP_MS {
-            return Next::Fail(format!("no fresh tip for {:.1} s (tracker: {})", waited / 1000.0, st.tracker));
+            return Next::Fail(format!("{NO_TIP} for {:.1} s (tracker: {})", waited / 1000.0, st.tracker));
         }
         Next::Send(self.command)
     }
@@ -227,12 +241,13 @@ mod tests {
         assert_eq!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 1100.0), Next::Send(w.command), "not applied yet");
         assert_eq!(w.on_state(&state(7, 0.2, [-40.0, 5.0]), 1100.0), Next::Send(w.command), "the sample is from before the command");
         assert_eq!(w.on_state(&state(7, 0.05, [-40.0, 5.0]), 1100.0), Next::Tip([1.0, 2.0]));
-        assert!(matches!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 3100.0), Next::Fail(_)));
+        assert!(matches!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 3100.0), Next::Fail(m) if retryable(&m)));
         let mut e = state(7, 0.05, [-40.0, 5.0]);
         e.safety = "deadman-hold".into();
         assert!(matches!(w.on_state(&e, 1100.0), Next::Fail(m) if m.contains("stopped following")));
         e.safety = "estop".into();
         assert_eq!(w.on_state(&e, 1100.0), Next::Fail("e-stopped".into()));
+        assert!(!retryable("e-stopped"));
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! `catheter collect`: run the paper's acquisition protocol on the twin and write the logs.
+//! `catheter collect`: run the paper's acquisition protocol on the twin (here) or on a rig
+//! through the bridge ([`crate::collect_rig`]) and write the logs.
 
 use anyhow::{bail, Context, Result};
 use catheter_core::protocol::{self, ProtocolSet};
@@ -8,31 +9,42 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
-/// Run the paper's acquisition protocol on the physics twin and write one CSV per trial.
+/// Run the paper's acquisition protocol on the physics twin, or on a rig through the bridge
+/// (--bridge), and write one CSV per trial.
 ///
 /// The trials are linear sweeps, sinusoids and steps of Servo1 (Servo2 = Servo1 + 180), with
 /// Servo3 held at one of 0, 8, ..., 88 deg or moving continuously, at 10 Hz. The whole set is
 /// one session of the twin, so drift accumulates across trials and the timestamps run on.
 /// DIR also gets collect.json: the protocol, seed, effects and trial names.
+///
+/// On a rig (--bridge URL --token T) the set runs in real time (160 trials of 10-30 s take
+/// about an hour): each trial goes to its first command under the bridge's rate limit, rests
+/// there a second, then sends one command per 100 ms and writes each row as the tracker sees
+/// it, with the targets the board held. collect.json is rewritten after every trial; --resume
+/// keeps the finished trials and redoes the one interrupted. A tracker that loses the tip or a
+/// deadman hold redoes the trial (--retries); an e-stop, a lost board or a bridge gone stops
+/// the collection, keeping what is done. The protocol moves up to 60 deg per 100 ms: start the
+/// bridge with --collect-step-deg 60 for the paper's data, or pass --slow to slow the
+/// protocol to the bridge's limit (recorded in collect.json).
 #[derive(clap::Args)]
 #[command(after_long_help = effects_help())]
 pub struct Args {
     /// Folder to write the trial logs into (created if missing).
     #[arg(long, value_name = "DIR")]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Which protocol: train (160 trials of 10-30 s) or test (50 trials of at most 240 steps).
     #[arg(long, default_value = "train", value_parser = ProtocolSet::parse)]
-    protocol: ProtocolSet,
+    pub(crate) protocol: ProtocolSet,
     /// Seed of the protocol's random draws and of the twin's noise.
     #[arg(long, default_value_t = 1)]
-    seed: u64,
+    pub(crate) seed: u64,
     /// Number of trials [default: 160 for train, 50 for test].
     #[arg(long)]
     trials: Option<usize>,
     /// The twin's effects: `nominal` (the lab: hysteresis), `none`, or a comma-separated
-    /// list of name[:key=value...]; see below.
-    #[arg(long, default_value = "nominal", value_parser = Effects::parse)]
-    effects: Effects,
+    /// list of name[:key=value...]; see below. [default: nominal]
+    #[arg(long, value_parser = Effects::parse)]
+    effects: Option<Effects>,
     /// Run the set this many times on twins of the next seeds (same commands; the tracker's
     /// noise and frame phase differ) and write each sample's mean position: the part of the
     /// tip's position a surrogate can predict from the commands.
@@ -40,7 +52,23 @@ pub struct Args {
     repeats: u64,
     /// Overwrite trial logs already in DIR.
     #[arg(long)]
-    force: bool,
+    pub(crate) force: bool,
+    /// On a rig: keep the trials DIR's collect.json lists as finished, and run the rest.
+    #[arg(long)]
+    pub(crate) resume: bool,
+    /// On a rig: cut each trial to at most N steps (a quick check of the rig and the loop).
+    #[arg(long, value_name = "N")]
+    pub(crate) max_steps: Option<usize>,
+    /// On a rig: if the protocol moves faster than the bridge allows, slow it to the bridge's
+    /// limit (each command at most that far from the one before) instead of refusing.
+    #[arg(long)]
+    pub(crate) slow: bool,
+    /// On a rig: run a trial this many more times when the tracker loses the tip, the start is
+    /// not reached, or the deadman takes over.
+    #[arg(long, default_value_t = 2, value_name = "N")]
+    pub(crate) retries: u32,
+    #[command(flatten)]
+    pub(crate) bridge: crate::rig_client::BridgeArgs,
 }
 
 fn effects_help() -> String {
@@ -52,7 +80,9 @@ fn effects_help() -> String {
     s.push_str(
         "\nExamples:\n  catheter collect --out data/train\n  catheter collect --out data/test --protocol test --seed 2\n  \
          catheter collect --out data/lab2 --effects hysteresis,latency:steps=2,backlash:servo=3:deg=1.5\n  \
-         catheter collect --out data/ideal --effects none\n",
+         catheter collect --out data/ideal --effects none\n  \
+         catheter collect --out data/rig --bridge ws://127.0.0.1:8080/ws --token T\n  \
+         catheter collect --out data/rig --bridge ws://127.0.0.1:8080/ws --token T --resume\n",
     );
     s
 }
@@ -62,6 +92,16 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if n == 0 {
         bail!("--trials must be at least 1");
     }
+    if a.bridge.bridge.is_some() {
+        if a.effects.is_some() || a.repeats != 1 {
+            bail!("--effects and --repeats are the twin's: a rig behind --bridge has its own effects, and runs each trial once");
+        }
+        return crate::collect_rig::run(&a, n);
+    }
+    if a.resume || a.max_steps.is_some() || a.slow {
+        bail!("--resume, --max-steps and --slow are for a rig (--bridge URL --token T); the twin collects a whole set in seconds");
+    }
+    let effects = a.effects.clone().unwrap_or_else(Effects::nominal);
     if a.repeats == 0 {
         bail!("--repeats must be at least 1");
     }
@@ -73,7 +113,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
     }
     let specs = protocol::generate(a.protocol, n, a.seed);
-    let mut twins: Vec<_> = (0..a.repeats).map(|r| protocol::repeat_twin(a.protocol, a.seed, &a.effects, r)).collect();
+    let mut twins: Vec<_> = (0..a.repeats).map(|r| protocol::repeat_twin(a.protocol, a.seed, &effects, r)).collect();
     let bar = ProgressBar::new(n as u64).with_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, {msg} samples, {elapsed} (eta {eta})").expect("template").progress_chars("=> "),
     );
@@ -99,7 +139,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         &serde_json::json!({
             "protocol": a.protocol.name(),
             "seed": a.seed,
-            "effects": a.effects.to_string(),
+            "effects": effects.to_string(),
             "repeats": a.repeats,
             "trials": names,
             "samples": samples,
@@ -110,7 +150,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         "wrote {n} trials, {samples} samples ({:.0} s of rig time{mean}) to {} in {secs:.1} s; effects: {}",
         twins[0].session_time_s(),
         a.out.display(),
-        a.effects
+        effects
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -3,6 +3,7 @@
 mod bench;
 mod check;
 mod collect;
+mod collect_rig;
 mod diagnose;
 mod diagnose_bench;
 mod lstm;

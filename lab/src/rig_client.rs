@@ -36,6 +36,10 @@ pub struct BridgeArgs {
     /// servos rest there.
     #[arg(long)]
     pub first_move: bool,
+    /// If the bridge is e-stopped, release the stop (as the page's Arm does) once whatever
+    /// made someone press it has been seen to.
+    #[arg(long)]
+    pub arm: bool,
 }
 
 /// A controller's connection to the bridge.
@@ -46,6 +50,16 @@ pub struct BridgeClient {
     t0: Instant,
     /// The bridge's `hello`.
     pub hello: Value,
+}
+
+/// One step as the rig saw it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Seen {
+    /// The tip the tracker saw after the command, mm.
+    pub tip_mm: [f64; 2],
+    /// What the board held then (Servo1, Servo2, Servo3), deg: the command, unless the
+    /// bridge clamped or rate-limited it.
+    pub targets_deg: [f64; 3],
 }
 
 /// A state can be this long in coming before the bridge counts as gone.
@@ -71,6 +85,18 @@ impl BridgeClient {
         let r = c.reply()?;
         if r["op"] != "authed" {
             bail!("{url}: {} ({})", r["message"].as_str().unwrap_or("refused"), r["code"].as_str().unwrap_or("?"));
+        }
+        let st = c.state()?;
+        if st.safety == "estop" {
+            if !a.arm {
+                bail!("the bridge is e-stopped: once the rig is safe, release it with Arm in the page, or run again with --arm");
+            }
+            c.send(json!({"op": "arm"}))?;
+            let r = c.reply()?;
+            if r["op"] != "armed" {
+                bail!("arm was refused: {}", r["message"].as_str().unwrap_or("?"));
+            }
+            eprintln!("the bridge's e-stop released (--arm)");
         }
         let st = c.state()?;
         if st.first_move.as_ref().is_some_and(|f| !f.is_null()) {
@@ -155,8 +181,25 @@ impl BridgeClient {
         }
     }
 
+    /// Data collection on or off (the bridge's `collect`): while on, the bridge's collection
+    /// rate limit applies to this client's commands until a hold ends it. Its step limit (deg
+    /// per window) comes back.
+    pub fn set_collecting(&mut self, on: bool) -> Result<f64> {
+        self.send(json!({"op": "collect", "on": on}))?;
+        let r = self.reply()?;
+        match r["op"].as_str() {
+            Some("collect") => r["collect_step_deg"].as_f64().ok_or_else(|| anyhow!("the bridge's collect reply has no collect_step_deg: {r}")),
+            _ => bail!("the bridge refused data collection: {} ({})", r["message"].as_str().unwrap_or("?"), r["code"].as_str().unwrap_or("?")),
+        }
+    }
+
     /// Send `c`, hold it one period, and return the tip the tracker saw after it.
     pub fn step(&mut self, c: ServoCommand) -> Result<[f64; 2]> {
+        self.step_seen(c).map(|s| s.tip_mm)
+    }
+
+    /// [`BridgeClient::step`], with what the board held when the tip was seen.
+    pub fn step_seen(&mut self, c: ServoCommand) -> Result<Seen> {
         let seq = self.command(c)?;
         let mut w = StepWait { command: c, seq, sent_ms: self.now_ms() };
         loop {
@@ -166,7 +209,10 @@ impl BridgeClient {
                 // tip must follow the copy the bridge applied last.
                 Next::Send(c) => w.seq = self.command(c)?,
                 Next::Wait => {}
-                Next::Tip(tip) => return Ok(tip),
+                Next::Tip(tip_mm) => {
+                    let targets_deg = st.targets_deg.ok_or_else(|| anyhow!("the bridge gave a tip with no targets on the board"))?;
+                    return Ok(Seen { tip_mm, targets_deg });
+                }
                 Next::Fail(why) => bail!("{why}"),
             }
         }

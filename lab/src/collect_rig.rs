@@ -1,0 +1,300 @@
+//! `catheter collect --bridge`: the paper's acquisition protocol on a rig, as the bridge's
+//! controller client ([`crate::rig_client`]).
+//!
+//! The protocol is drawn within the servo ranges the bridge enforces (its `hello`). Each trial
+//! goes to its first command under the bridge's rate limit and rests there
+//! (`rig_loop::ToStart`), then sends one command per period (`rig_loop::StepWait`). A row is
+//! written, and flushed, as the tracker sees each step: its time (s since the collection began,
+//! on this machine's clock, so that it runs on across trials and resumes), the targets the
+//! board held when the tip was seen, and the tip. A trial is written to `NAME.csv.part` and
+//! renamed when complete, and `collect.json` (the plan and the finished trials) is rewritten
+//! after each: an interrupted collection leaves no partial trial among the logs, and
+//! `--resume` redoes only the trial it was in.
+
+use crate::collect::Args;
+use crate::rig_client::BridgeClient;
+use anyhow::{anyhow, bail, Context, Result};
+use catheter_core::log::{ServoRanges, TrialLog, HEADER};
+use catheter_core::protocol::{self, ProtocolSet, TrialSpec};
+use catheter_core::rig::PERIOD_S;
+use catheter_core::rig_loop::retryable;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::{json, Value};
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// What the bridge allows, from its `hello`.
+#[derive(Clone, Copy, Debug)]
+struct BridgeLimits {
+    servo1_deg: (f64, f64),
+    servo3_deg: (f64, f64),
+    servo2_offset_deg: f64,
+    collect_step_deg: f64,
+}
+
+impl BridgeLimits {
+    fn of(hello: &Value) -> Result<BridgeLimits> {
+        let l = &hello["limits"];
+        let range = |k: &str| -> Result<(f64, f64)> {
+            match (l[k][0].as_f64(), l[k][1].as_f64()) {
+                (Some(a), Some(b)) if a < b => Ok((a, b)),
+                _ => bail!("the bridge's hello has no usable limits.{k}: {}", l[k]),
+            }
+        };
+        let num = |k: &str| l[k].as_f64().ok_or_else(|| anyhow!("the bridge's hello has no limits.{k}"));
+        let max_step = num("max_step_deg")?;
+        Ok(BridgeLimits {
+            servo1_deg: range("servo1_deg")?,
+            servo3_deg: range("servo3_deg")?,
+            servo2_offset_deg: num("servo2_offset_deg")?,
+            // A bridge from before data collection had its own rate: the controllers'.
+            collect_step_deg: l["collect_step_deg"].as_f64().unwrap_or(max_step),
+        })
+    }
+
+    /// The ranges a log of this rig lies in (Servo1, Servo2, Servo3).
+    fn servo_ranges(&self) -> ServoRanges {
+        let (a, b) = self.servo1_deg;
+        let o = self.servo2_offset_deg;
+        ServoRanges { min_deg: [a, a + o, self.servo3_deg.0], max_deg: [b, b + o, self.servo3_deg.1] }
+    }
+}
+
+fn unix_s() -> f64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+/// The trial file names, as the twin's collection names them.
+fn file_name(i: usize, spec: &TrialSpec) -> String {
+    format!("trial_{i:03}_{}.csv", spec.name)
+}
+
+/// Rig time a trial takes: its steps, and about 3 s to reach its start and rest there.
+fn trial_time_s(spec: &TrialSpec) -> f64 {
+    spec.commands.len() as f64 * PERIOD_S + 3.0
+}
+
+fn clock(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
+/// The collection's record: the plan (what a resumed run must match), when it began, and the
+/// finished trials.
+struct Manifest {
+    plan: Value,
+    started_unix_s: f64,
+    trials: Vec<Value>,
+    bridge: Value,
+}
+
+impl Manifest {
+    fn save(&self, dir: &Path, stopped: Option<&str>) -> Result<()> {
+        let samples: u64 = self.trials.iter().filter_map(|t| t["samples"].as_u64()).sum();
+        let mut v = self.plan.clone();
+        let o = v.as_object_mut().expect("the plan is an object");
+        o.insert("started_unix_s".into(), json!(self.started_unix_s));
+        o.insert("bridge".into(), self.bridge.clone());
+        o.insert("trials".into(), json!(self.trials));
+        o.insert("samples".into(), json!(samples));
+        o.insert("complete".into(), json!(self.trials.len() as u64 == self.plan["trials_planned"].as_u64().unwrap_or(0)));
+        o.insert("stopped".into(), json!(stopped));
+        crate::write_json(&dir.join("collect.json"), &v)
+    }
+}
+
+/// Read the earlier run's collect.json for `--resume`: it must have the same plan; its finished
+/// trials are kept if their files are there and read as logs of this rig.
+fn resume(dir: &Path, plan: &Value, ranges: &ServoRanges) -> Result<(f64, Vec<Value>)> {
+    let path = dir.join("collect.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("--resume: reading {}", path.display()))?;
+    let old: Value = serde_json::from_str(&text).with_context(|| format!("--resume: {} is not JSON", path.display()))?;
+    for (k, want) in plan.as_object().expect("the plan is an object") {
+        if &old[k] != want {
+            bail!(
+                "--resume: {} was collected with {k} = {}, this run has {want}: run with the same options, or collect into a new folder",
+                path.display(),
+                old[k]
+            );
+        }
+    }
+    let started = old["started_unix_s"].as_f64().ok_or_else(|| anyhow!("--resume: {} has no started_unix_s", path.display()))?;
+    let mut kept = Vec::new();
+    for t in old["trials"].as_array().into_iter().flatten() {
+        let Some(file) = t["file"].as_str() else { continue };
+        match crate::check::read_log_in(&dir.join(file), ranges) {
+            Ok(log) if log.samples.len() as u64 == t["samples"].as_u64().unwrap_or(u64::MAX) => kept.push(t.clone()),
+            Ok(_) => eprintln!("--resume: {file} does not hold the rows collect.json lists: running it again"),
+            Err(e) => eprintln!("--resume: {e}: running it again"),
+        }
+    }
+    Ok((started, kept))
+}
+
+/// Run one trial on the rig into `path` (via `path.part`); its log, or why it failed.
+fn run_trial(c: &mut BridgeClient, spec: &TrialSpec, path: &Path, started_unix_s: f64, bar: &ProgressBar) -> Result<TrialLog> {
+    let part = path.with_extension("csv.part");
+    let result = (|| -> Result<TrialLog> {
+        let mut out = std::io::BufWriter::new(std::fs::File::create(&part).with_context(|| format!("creating {}", part.display()))?);
+        writeln!(out, "{HEADER}")?;
+        let first = *spec.commands.first().ok_or_else(|| anyhow!("the trial {} has no commands", spec.name))?;
+        c.go_to(first)?;
+        let mut log = TrialLog::default();
+        let mut last_t_s = f64::NEG_INFINITY;
+        for (k, &cmd) in spec.commands.iter().enumerate() {
+            let t_s = unix_s() - started_unix_s;
+            let seen = c.step_seen(cmd)?;
+            if t_s <= last_t_s {
+                bail!("this machine's clock went back by {:.3} s during the trial", last_t_s - t_s);
+            }
+            last_t_s = t_s;
+            let [s1, s2, s3] = seen.targets_deg;
+            let [x, y] = seen.tip_mm;
+            writeln!(out, "{t_s:.3},{s1:.3},{s2:.3},{s3:.3},{x:.4},{y:.4}")?;
+            out.flush()?;
+            log.samples.push(catheter_core::log::Sample { t_s, servo1_deg: s1, servo2_deg: s2, servo3_deg: s3, x_mm: x, y_mm: y });
+            if k % 10 == 0 {
+                bar.tick();
+            }
+        }
+        drop(out);
+        std::fs::rename(&part, path).with_context(|| format!("renaming {} to {}", part.display(), path.display()))?;
+        Ok(log)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&part);
+    }
+    result
+}
+
+/// `catheter collect --bridge`: see the module doc and `catheter collect --help`.
+pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
+    let (dir, set, seed, force): (&Path, ProtocolSet, u64, bool) = (&a.out, a.protocol, a.seed, a.force);
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut c = BridgeClient::connect(&a.bridge)?;
+    let limits = BridgeLimits::of(&c.hello)?;
+    let ranges = limits.servo_ranges();
+    let mut specs = protocol::generate_within(set, n, seed, limits.servo1_deg, limits.servo3_deg);
+    if let Some(m) = a.max_steps {
+        if m < 2 {
+            bail!("--max-steps must be at least 2");
+        }
+        for s in &mut specs {
+            s.commands.truncate(m);
+        }
+    }
+    let need = specs.iter().map(protocol::max_step_deg).fold(0.0, f64::max);
+    let slowed = need > limits.collect_step_deg + 1e-9;
+    if slowed {
+        if !a.slow {
+            bail!(
+                "the protocol moves a servo up to {need:.1} deg in one 100 ms period, and the bridge allows {:.1} for data collection: \
+                 restart the bridge with --collect-step-deg {:.0} (a rig whose whole range is safe at that speed), \
+                 or pass --slow to slow the protocol to {:.1} deg per period (recorded in collect.json)",
+                limits.collect_step_deg,
+                need.ceil(),
+                limits.collect_step_deg
+            );
+        }
+        specs = specs.iter().map(|s| protocol::slowed(s, limits.collect_step_deg)).collect();
+    }
+    let plan = json!({
+        "plant": "rig",
+        "protocol": set.name(),
+        "seed": seed,
+        "trials_planned": n,
+        "max_steps": a.max_steps,
+        "slowed_to_step_deg": slowed.then_some(limits.collect_step_deg),
+        "servo_ranges": ranges.to_string(),
+    });
+    let csvs = || -> Result<usize> { Ok(std::fs::read_dir(dir)?.filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "csv")).count()) };
+    let (started_unix_s, kept) = if a.resume {
+        resume(dir, &plan, &ranges)?
+    } else {
+        let existing = csvs()?;
+        if existing > 0 && !force {
+            bail!("{} already holds {existing} trial logs: pass --resume to go on with that collection, or --force to start again", dir.display());
+        }
+        (unix_s(), Vec::new())
+    };
+    for e in std::fs::read_dir(dir)?.filter_map(|e| e.ok()) {
+        if e.path().to_string_lossy().ends_with(".csv.part") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+    let bridge = json!({"rig": c.hello["rig"], "session": c.hello["session"], "limits": c.hello["limits"]});
+    let mut m = Manifest { plan, started_unix_s, trials: kept, bridge };
+    let done: std::collections::HashSet<String> = m.trials.iter().filter_map(|t| t["file"].as_str().map(String::from)).collect();
+    let todo: Vec<usize> = (0..n).filter(|&i| !done.contains(&file_name(i, &specs[i]))).collect();
+    if todo.is_empty() {
+        println!("{}: all {n} trials are there already", dir.display());
+        m.save(dir, None)?;
+        c.close();
+        return Ok(ExitCode::SUCCESS);
+    }
+    m.save(dir, None)?;
+    c.set_collecting(true)?;
+    let bar = ProgressBar::new(n as u64).with_style(
+        ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, rig time left {msg}, {elapsed}").expect("template").progress_chars("=> "),
+    );
+    bar.set_prefix(format!("collect {} on the rig", set.name()));
+    bar.set_position((n - todo.len()) as u64);
+    let mut left_s: f64 = todo.iter().map(|&i| trial_time_s(&specs[i])).sum();
+    bar.set_message(clock(left_s));
+    let mut stopped = None;
+    'trials: for &i in &todo {
+        let spec = &specs[i];
+        let file = file_name(i, spec);
+        let path = dir.join(&file);
+        let mut attempt = 0;
+        loop {
+            match run_trial(&mut c, spec, &path, m.started_unix_s, &bar) {
+                Ok(log) => {
+                    m.trials.push(json!({"file": file, "samples": log.samples.len(), "fingerprint": format!("{:016x}", log.fingerprint())}));
+                    m.trials.sort_by(|a, b| a["file"].as_str().cmp(&b["file"].as_str()));
+                    m.save(dir, None)?;
+                    break;
+                }
+                Err(e) => {
+                    let why = e.to_string();
+                    if retryable(&why) && attempt < a.retries {
+                        attempt += 1;
+                        // (Printed past the bar: its own println prints nothing when the bar is hidden.)
+                        bar.suspend(|| eprintln!("trial {i} ({}): {why}; running it again ({attempt} of {})", spec.name, a.retries));
+                        // The hold that may have come with it ended data collection.
+                        if let Err(e) = c.set_collecting(true) {
+                            stopped = Some(format!("trial {i}: {e}"));
+                            break 'trials;
+                        }
+                        continue;
+                    }
+                    stopped = Some(format!("trial {i} ({}): {why}", spec.name));
+                    break 'trials;
+                }
+            }
+        }
+        left_s -= trial_time_s(spec);
+        bar.set_message(clock(left_s));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    m.save(dir, stopped.as_deref())?;
+    let samples: u64 = m.trials.iter().filter_map(|t| t["samples"].as_u64()).sum();
+    if let Some(why) = stopped {
+        c.close();
+        eprintln!(
+            "collection stopped at {why}. {} of {n} trials ({samples} samples) are kept in {}; the trial in progress was dropped. \
+             See to the rig, then run the same command with --resume to go on.",
+            m.trials.len(),
+            dir.display()
+        );
+        return Ok(ExitCode::FAILURE);
+    }
+    let _ = c.set_collecting(false);
+    c.close();
+    let slow = if slowed { format!(", slowed to {:.1} deg per period", limits.collect_step_deg) } else { String::new() };
+    println!("wrote {n} trials, {samples} samples on the rig to {} (protocol {}, seed {seed}{slow})", dir.display(), set.name());
+    Ok(ExitCode::SUCCESS)
+}

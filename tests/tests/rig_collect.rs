@@ -1,0 +1,208 @@
+//! `catheter collect --bridge`: the paper's acquisition protocol on the virtual rig, through
+//! the bridge. The logs are the protocol's commands with the tips the tracker saw; an e-stop
+//! stops the collection keeping the finished trials, an interrupted command line leaves no
+//! partial trial, `--resume` goes on where it stopped; a tracker that loses the tip redoes the
+//! trial; a protocol faster than the bridge allows is refused, or slowed with `--slow`.
+
+use bridge::board::{BoardKind, Calibration};
+use bridge::safety::Limits;
+use bridge::virtual_rig::{MaestroSettings, VirtualBoard};
+use bridge::{Config, RigSpec, TrackerSpec};
+use catheter_core::log::TrialLog;
+use catheter_core::protocol::{self, ProtocolSet};
+use catheter_core::rig::effects::Effects;
+use catheter_core::rig::{SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
+use serde_json::{json, Value};
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+use tests::rig::{catheter_binary, BridgeProcess, Client, TOKEN};
+
+fn collect_cmd(addr: &str, out: &Path, extra: &[&str]) -> Command {
+    let mut c = Command::new(catheter_binary());
+    let url = format!("ws://{addr}/ws");
+    c.args(["collect", "--out", out.to_str().unwrap(), "--bridge", &url, "--token", TOKEN]).args(extra).stdout(Stdio::piped()).stderr(Stdio::piped());
+    c
+}
+
+async fn run(mut c: Command) -> Output {
+    tokio::task::spawn_blocking(move || c.output().expect("catheter runs")).await.unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn manifest(dir: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("collect.json")).unwrap()).unwrap()
+}
+
+/// Wait until collect.json lists `n` finished trials.
+async fn finished(dir: &Path, n: usize, within: Duration) {
+    let t0 = Instant::now();
+    while t0.elapsed() < within {
+        if let Ok(t) = std::fs::read_to_string(dir.join("collect.json")) {
+            if serde_json::from_str::<Value>(&t).is_ok_and(|v| v["trials"].as_array().is_some_and(|a| a.len() >= n)) {
+                return;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("collect.json did not list {n} trials within {within:?}");
+}
+
+fn csvs(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut v: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "csv")).collect();
+    v.sort();
+    v
+}
+
+const PLAN: [&str; 8] = ["--protocol", "test", "--trials", "4", "--max-steps", "25", "--seed", "3"];
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rig");
+    let p = BridgeProcess::start(&["--rig", "virtual", "--first-move", "auto", "--collect-step-deg", "60"]);
+    // 1. An e-stop after the first trial: the collection stops, keeps that trial, and says how
+    // to go on.
+    let child = collect_cmd(&p.addr, &out, &PLAN);
+    let running = tokio::spawn(run(child));
+    finished(&out, 1, Duration::from_secs(60)).await;
+    let mut obs = Client::authed(&p.addr, "observe").await;
+    assert_eq!(obs.ask(json!({"op": "estop"})).await["op"], "estopped");
+    let o = running.await.unwrap();
+    let t = text(&o);
+    assert!(!o.status.success() && t.contains("e-stopped") && t.contains("--resume"), "{t}");
+    let m = manifest(&out);
+    assert!(m["stopped"].as_str().is_some_and(|s| s.contains("e-stopped")) && m["complete"] == false, "{m}");
+    let kept = m["trials"].as_array().unwrap().len();
+    assert_eq!(csvs(&out).len(), kept, "{m}");
+    let first = std::fs::read(&csvs(&out)[0]).unwrap();
+    // The latched stop is for a person to release: the command line says so.
+    let o = run(collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume"]].concat())).await;
+    assert!(!o.status.success() && text(&o).contains("--arm"), "{}", text(&o));
+    // 2. Resumed, released, and interrupted itself during a trial: no partial trial is left
+    // among the logs.
+    let mut child = collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume", "--arm"]].concat()).spawn().unwrap();
+    finished(&out, kept + 1, Duration::from_secs(60)).await;
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert_eq!(csvs(&out).len(), kept + 1);
+    // 3. Resumed again: the rest, and the finished trials untouched.
+    let o = run(collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume"]].concat())).await;
+    assert!(o.status.success(), "{}", text(&o));
+    let m = manifest(&out);
+    assert!(m["complete"] == true && m["stopped"].is_null() && m["plant"] == "rig" && m["slowed_to_step_deg"].is_null(), "{m}");
+    let files = csvs(&out);
+    assert_eq!(files.len(), 4);
+    assert_eq!(std::fs::read(&files[0]).unwrap(), first, "a finished trial was rewritten");
+    assert!(!std::fs::read_dir(&out).unwrap().any(|e| e.unwrap().path().to_string_lossy().ends_with(".part")));
+    // Each log is the protocol's trial as the board held it (the bridge allows its steps), with
+    // the tips the tracker saw; the clock runs on across the trials.
+    let specs = protocol::generate_within(ProtocolSet::Test, 4, 3, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG);
+    let mut last_t = f64::NEG_INFINITY;
+    for (i, (f, spec)) in files.iter().zip(&specs).enumerate() {
+        assert!(f.file_name().unwrap().to_string_lossy().starts_with(&format!("trial_{i:03}_{}", spec.name)), "{f:?}");
+        let log = TrialLog::parse(&f.display().to_string(), &std::fs::read_to_string(f).unwrap()).unwrap();
+        assert_eq!(log.samples.len(), 25, "{f:?}");
+        for (s, c) in log.samples.iter().zip(&spec.commands) {
+            assert!((s.servo1_deg - c.servo1_deg).abs() < 1e-3 && (s.servo3_deg - c.servo3_deg).abs() < 1e-3, "{f:?}: {s:?} for {c:?}");
+            assert!((s.servo2_deg - s.servo1_deg - 180.0).abs() < 1e-3);
+        }
+        assert!(log.samples[0].t_s > last_t, "{f:?} starts before the trial before it ended");
+        last_t = log.samples.last().unwrap().t_s;
+        let (lo, hi) = log.samples.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| (lo.min(s.x_mm), hi.max(s.x_mm)));
+        let moved = (spec.commands[0].servo1_deg - spec.commands[24].servo1_deg).abs() > 20.0;
+        assert!(!moved || hi - lo > 1.0, "{f:?}: the tip stayed within {lo:.2}..{hi:.2} mm while Servo1 moved");
+    }
+    // Nothing more to do: it says so.
+    let o = run(collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume"]].concat())).await;
+    assert!(o.status.success() && text(&o).contains("all 4 trials are there"), "{}", text(&o));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_protocol_too_fast_for_the_bridge_is_refused_or_slowed_and_a_lost_tip_redoes_the_trial() {
+    // A Maestro on a pty without a twin, and a tracker this test feeds, with a gap of 3 s.
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("maestro");
+    let (master, slave) = serialport::TTYPort::pair().unwrap();
+    std::os::unix::fs::symlink(serialport::SerialPort::name(&slave).unwrap(), &link).unwrap();
+    let _board = VirtualBoard::spawn(master, BoardKind::Maestro, Calibration::default(), MaestroSettings::widened());
+    let udp = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let tracker = udp.local_addr().unwrap();
+    drop(udp);
+    let cfg = Config {
+        rig: RigSpec::Board(BoardKind::Maestro, link.display().to_string()),
+        calibration: Calibration::default(),
+        tracker: TrackerSpec::Udp(tracker),
+        token: TOKEN.into(),
+        record: None,
+        allow_origins: Vec::new(),
+        limits: Limits::default(),
+        www: None,
+        effects: Effects::nominal(),
+        seed: 1,
+        virtual_maestro: MaestroSettings::widened(),
+        state_file: None,
+        first_move_auto: true,
+    };
+    let b = bridge::start(cfg, tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap()).await.unwrap();
+    let addr = b.addr.to_string();
+    let out = dir.path().join("slow");
+    // Trials of 8 s, long enough that the gap falls within the first one's steps, however late
+    // the observer below reads the states; the second is a sine too fast for the bridge.
+    let plan = ["--protocol", "train", "--trials", "2", "--max-steps", "80", "--seed", "5"];
+    // The bridge's collection limit is the controllers' 5 deg per 100 ms: refused, with the way
+    // out.
+    let o = run(collect_cmd(&addr, &out, &plan)).await;
+    let t = text(&o);
+    assert!(!o.status.success() && t.contains("--collect-step-deg") && t.contains("--slow"), "{t}");
+    let gap = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let g = gap.clone();
+    let feed = tokio::spawn(async move {
+        let s = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(90) {
+            if !g.load(std::sync::atomic::Ordering::Relaxed) {
+                let m = json!({"t_s": t0.elapsed().as_secs_f64(), "x_mm": 20.0 + t0.elapsed().as_secs_f64(), "y_mm": -5.0}).to_string();
+                let _ = s.send_to(m.as_bytes(), tracker).await;
+            }
+            tokio::time::sleep(Duration::from_millis(33)).await;
+        }
+    });
+    let running = tokio::spawn(run(collect_cmd(&addr, &out, &[&plan[..], &["--slow"]].concat())));
+    // During the first trial's steps (a sweep: the targets change every step, after a second
+    // at rest at its start), the tracker loses the tip for 3 s.
+    let mut obs = Client::authed(&addr, "observe").await;
+    obs.state_until(30.0, |s| s["collecting"] == true && s["safety"] == "armed").await;
+    let (mut held, mut since) = (Value::Null, 0.0);
+    loop {
+        let s = obs.state().await;
+        let t = s["t_s"].as_f64().unwrap();
+        if s["targets_deg"] != held {
+            if t - since > 0.9 && !held.is_null() {
+                break;
+            }
+            (held, since) = (s["targets_deg"].clone(), t);
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    gap.store(true, std::sync::atomic::Ordering::Relaxed);
+    tokio::time::sleep(Duration::from_millis(3000)).await;
+    gap.store(false, std::sync::atomic::Ordering::Relaxed);
+    let o = running.await.unwrap();
+    feed.abort();
+    let t = text(&o);
+    assert!(o.status.success() && t.contains("no fresh tip") && t.contains("running it again"), "{t}");
+    let m = manifest(&out);
+    assert_eq!((m["slowed_to_step_deg"].as_f64(), m["complete"].as_bool()), (Some(5.0), Some(true)), "{m}");
+    for f in csvs(&out) {
+        let log = TrialLog::parse("slow.csv", &std::fs::read_to_string(&f).unwrap()).unwrap();
+        assert_eq!(log.samples.len(), 80);
+        for w in log.samples.windows(2) {
+            assert!((w[1].servo1_deg - w[0].servo1_deg).abs() <= 5.0 + 1e-3 && (w[1].servo3_deg - w[0].servo3_deg).abs() <= 5.0 + 1e-3, "{f:?}: {w:?}");
+        }
+    }
+}
