@@ -175,6 +175,26 @@ pub struct Setup {
     pub actions: Vec<[f64; 2]>,
     /// Goals moved during the run (`retarget=STEP:X,Y;...`).
     pub retarget: Vec<Retarget>,
+    /// The model set the run used, by its content hash ([`model_set_hash`], `models=HASH`);
+    /// `None` for the shipped set. A front end without that set says so and runs nothing
+    /// under the link's name.
+    pub models: Option<String>,
+}
+
+/// A model set's content hash: FNV-1a over the bytes of its weight files (the surrogate's,
+/// DQN's and TD3's, in that order), as 16 lowercase hex digits.
+pub fn model_set_hash(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// [`model_set_hash`] of the three weight files of a set.
+pub fn model_set_hash_of(lstm: &[u8], dqn: &[u8], td3: &[u8]) -> String {
+    model_set_hash(&[lstm, dqn, td3].concat())
 }
 
 impl Default for Setup {
@@ -198,6 +218,7 @@ impl Default for Setup {
             compare: None,
             actions: Vec::new(),
             retarget: Vec::new(),
+            models: None,
         }
     }
 }
@@ -466,6 +487,13 @@ impl Setup {
                 }
                 self.retarget = r;
             }
+            "models" => {
+                self.models = match v {
+                    "" | "shipped" => None,
+                    h if h.len() == 16 && h.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) => Some(h.to_string()),
+                    _ => return Err("expected a model set's hash: 16 hex digits (its manifest.json's set_hash)".into()),
+                }
+            }
             // The bridge's token (`?token=` in the URL the bridge prints): the page's rig panel
             // reads it; it is never part of a setup or written into a link.
             "token" => {}
@@ -523,6 +551,9 @@ impl Setup {
         }
         if !self.actions.is_empty() {
             kv.push(("actions", pairs(&self.actions)));
+        }
+        if let Some(h) = &self.models {
+            kv.push(("models", h.clone()));
         }
         if !self.retarget.is_empty() {
             let r: Vec<String> = self.retarget.iter().map(|r| format!("{}:{},{}", r.step, r.goal_mm[0], r.goal_mm[1])).collect();
@@ -614,6 +645,11 @@ pub fn generated_setups(n: usize, seed: u64) -> Vec<Setup> {
                     })
                     .collect();
             }
+            // A third name a model set (drawing no more numbers: the setups above stay as they
+            // were).
+            if s.seed % 3 == 0 {
+                s.models = Some(model_set_hash(&s.seed.to_le_bytes()));
+            }
             s
         })
         .collect()
@@ -622,6 +658,20 @@ pub fn generated_setups(n: usize, seed: u64) -> Vec<Setup> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_link_names_its_model_set_by_hash() {
+        let h = model_set_hash_of(b"lstm", b"dqn", b"td3");
+        assert_eq!(h.len(), 16);
+        assert_ne!(h, model_set_hash_of(b"lstm", b"dqn", b"td4"));
+        let (s, notes) = Setup::from_link(&format!("#agent=td3&models={h}"));
+        assert_eq!((s.models.as_deref(), notes.len()), (Some(h.as_str()), 0));
+        assert!(s.to_pairs().contains(&format!("models={h}")));
+        // The shipped set is no key at all, so every earlier link still means it.
+        assert!(!Setup::default().to_pairs().contains("models"));
+        let (s, notes) = Setup::from_link("#models=not-a-hash");
+        assert_eq!((s.models, notes[0].key.as_str()), (None, "models"));
+    }
 
     #[test]
     fn default_round_trips_and_reads_the_main_keys() {

@@ -7,6 +7,7 @@ mod collect_rig;
 mod diagnose;
 mod diagnose_bench;
 mod lstm;
+mod model_set;
 mod rig_client;
 mod rl;
 mod run;
@@ -63,6 +64,7 @@ enum TrainCmd {
     Lstm(lstm::TrainArgs),
     Dqn(rl::TrainArgs),
     Td3(rl::TrainArgs),
+    Set(model_set::Args),
 }
 
 /// Validate a model on trial logs (the paper's tables I-III and the hysteresis test).
@@ -99,6 +101,7 @@ fn main() -> ExitCode {
         Command::Train(TrainCmd::Lstm(a)) => lstm::run_train(a),
         Command::Train(TrainCmd::Dqn(a)) => rl::run_train("dqn", a),
         Command::Train(TrainCmd::Td3(a)) => rl::run_train("td3", a),
+        Command::Train(TrainCmd::Set(a)) => model_set::run(a),
         Command::Eval(EvalCmd::Regulation(a)) => rl::run_regulation(a),
         Command::Eval(EvalCmd::Path(a)) => rl::run_path(a),
         Command::Run(a) => run::run(a),

@@ -13,13 +13,17 @@ use std::process::ExitCode;
 ///
 /// The link is the page's URL (or only its `key=value&...` pairs); keys it cannot apply are
 /// listed as warnings and ignored, as the page does. The run uses the models in --models (the
-/// shipped ones by default, which the page embeds).
+/// shipped ones by default, which the page embeds). A link made with another model set names
+/// it by hash (`models=HASH`, the set's manifest.json `set_hash`): --models must then hold that
+/// set, and a link without the key runs only on the shipped set.
 #[derive(clap::Args)]
 pub struct Args {
     /// The share link, e.g. 'http://127.0.0.1:8080/#agent=td3&plant=twin&task=half-sine'.
     #[arg(long, value_name = "URL")]
     link: String,
-    /// Folder holding lstm.safetensors, dqn.safetensors and td3.safetensors.
+    /// Folder holding lstm.safetensors, dqn.safetensors and td3.safetensors (and, for the plant
+    /// surrogate-trial, lstm_trial.safetensors): the shipped set, or one made by catheter train
+    /// set.
     #[arg(long, value_name = "DIR", default_value = "models")]
     models: PathBuf,
     /// Write the fingerprint and metrics as JSON.
@@ -31,15 +35,31 @@ pub struct Args {
     bridge: crate::rig_client::BridgeArgs,
 }
 
-/// Read the shipped models from `dir`: the surrogate, DQN and TD3, and the stateful surrogate
-/// (the plant `surrogate-trial`).
-pub fn load_models(dir: &Path) -> Result<Models> {
+/// Read a model set from `dir`: the surrogate, DQN and TD3, and the stateful surrogate (the
+/// plant `surrogate-trial`) where the set has one; with the set's hash
+/// ([`catheter_core::link::model_set_hash_of`]).
+pub fn load_models(dir: &Path) -> Result<(Models, String)> {
     let read = |n: &str| {
         let p = dir.join(n);
         std::fs::read(&p).with_context(|| format!("reading {}", p.display()))
     };
-    let m = Models::decode(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
-    m.with_trial(&read("lstm_trial.safetensors")?).map_err(|e| anyhow!("{}: {e}", dir.display()))
+    let (lstm, dqn, td3) = (read("lstm.safetensors")?, read("dqn.safetensors")?, read("td3.safetensors")?);
+    let hash = catheter_core::link::model_set_hash_of(&lstm, &dqn, &td3);
+    let m = Models::decode(&lstm, &dqn, &td3).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+    let m = match std::fs::read(dir.join("lstm_trial.safetensors")) {
+        Ok(b) => m.with_trial(&b).map_err(|e| anyhow!("{}: {e}", dir.display()))?,
+        Err(_) => m,
+    };
+    Ok((m, hash))
+}
+
+/// Whether `dir` is a set made by `catheter train set` (its manifest names its hash), not the
+/// shipped one.
+fn is_lab_set(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join("manifest.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_some_and(|v| v["set_hash"].is_string())
 }
 
 /// A run as JSON: its metrics' fields, with the fingerprint and what ran.
@@ -84,7 +104,17 @@ pub fn run(a: Args) -> Result<ExitCode> {
     for n in &notices {
         eprintln!("warning: link {n}");
     }
-    let models = load_models(&a.models)?;
+    let (models, hash) = load_models(&a.models)?;
+    match &setup.models {
+        Some(h) if *h != hash => {
+            anyhow::bail!("the link ran the model set {h}, and {} holds the set {hash}: pass --models DIR with the set the link names", a.models.display())
+        }
+        None if is_lab_set(&a.models) => anyhow::bail!(
+            "the link ran the shipped model set (it names no models=), and {} holds the set {hash}: run it with the shipped models, or add models={hash} to a link made with this set",
+            a.models.display()
+        ),
+        _ => {}
+    }
     let mut stopped = None;
     let mut runs = match a.bridge.bridge {
         Some(_) => {
@@ -116,6 +146,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             v["compare"] = one(&setup, c)?;
         }
         v["stopped"] = stopped.clone().into();
+        v["models"] = hash.clone().into();
         crate::write_json(p, &v)?;
     }
     Ok(if stopped.is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })

@@ -120,6 +120,39 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
     // Nothing more to do: it says so.
     let o = run(collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume"]].concat())).await;
     assert!(o.status.success() && text(&o).contains("all 4 trials are there"), "{}", text(&o));
+    // 4. A model set from the rig's logs (tiny: --quick), named by its hash; a share link runs
+    // only on the set it names.
+    let set = dir.path().join("set");
+    let o = catheter(&["train", "set", "--data", out.to_str().unwrap(), "--out", set.to_str().unwrap(), "--quick"]).await;
+    assert!(o.status.success(), "{}", text(&o));
+    let m: Value = serde_json::from_str(&std::fs::read_to_string(set.join("manifest.json")).unwrap()).unwrap();
+    let read = |f: &str| std::fs::read(set.join(f)).unwrap();
+    let hash = catheter_core::link::model_set_hash_of(&read("lstm.safetensors"), &read("dqn.safetensors"), &read("td3.safetensors"));
+    assert_eq!(m["set_hash"].as_str(), Some(hash.as_str()), "{m}");
+    assert_eq!((m["data"]["plant"].as_str(), m["data"]["trials"].as_u64()), (Some("rig"), Some(4)), "{m}");
+    assert!(
+        m["commands"].as_array().is_some_and(|c| c.len() == 6) && m["policy_evaluation"]["surrogate"]["regulation"].as_array().is_some_and(|r| r.len() == 3),
+        "{m}"
+    );
+    let json = dir.path().join("run.json");
+    let link = format!("#agent=td3&task=regulation&models={hash}");
+    let o = catheter(&["run", "--link", &link, "--models", set.to_str().unwrap(), "--json", json.to_str().unwrap()]).await;
+    assert!(o.status.success(), "{}", text(&o));
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["models"].as_str(), Some(hash.as_str()));
+    assert!(v["link"].as_str().unwrap().contains(&format!("models={hash}")), "{v}");
+    // A link of the shipped set, or of another set, does not run on this one.
+    let o = catheter(&["run", "--link", "#agent=td3", "--models", set.to_str().unwrap()]).await;
+    assert!(!o.status.success() && text(&o).contains("shipped model set"), "{}", text(&o));
+    let o = catheter(&["run", "--link", "#agent=td3&models=0123456789abcdef", "--models", set.to_str().unwrap()]).await;
+    assert!(!o.status.success() && text(&o).contains("0123456789abcdef"), "{}", text(&o));
+}
+
+/// `catheter ARGS`, on a blocking thread.
+async fn catheter(args: &[&str]) -> Output {
+    let mut c = Command::new(catheter_binary());
+    c.args(args).stdout(Stdio::piped()).stderr(Stdio::piped());
+    run(c).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

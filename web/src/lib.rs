@@ -33,7 +33,14 @@ pub const TD3_MODEL: &[u8] = include_bytes!("../../models/td3.safetensors");
 pub const LSTM_TRIAL_MODEL: &[u8] = include_bytes!("../../models/lstm_trial.safetensors");
 
 thread_local! {
+    static SHIPPED_SET_HASH: String = catheter_core::link::model_set_hash_of(LSTM_MODEL, DQN_MODEL, TD3_MODEL);
     static MODELS: Result<Rc<Models>, String> = Models::decode(LSTM_MODEL, DQN_MODEL, TD3_MODEL).and_then(|m| m.with_trial(LSTM_TRIAL_MODEL)).map(Rc::new);
+}
+
+/// The content hash of the embedded (shipped) model set, as a share link's `models=` names a
+/// set (a link of the shipped set names none).
+pub fn shipped_set_hash() -> String {
+    SHIPPED_SET_HASH.with(|h| h.clone())
 }
 
 /// The embedded models, decoded once per page.

@@ -71,6 +71,13 @@ impl Session {
         self.runs.clear();
         self.error = None;
         self.owed_steps = 0.0;
+        if let Some(h) = self.setup.models.as_ref().filter(|h| **h != crate::shipped_set_hash()) {
+            // Never another set's run under this link's name.
+            self.error = Some(format!(
+                "this link ran the model set {h}, which this page does not have (it has the shipped set): open the link on the page the lab's bridge serves with that set"
+            ));
+            return;
+        }
         if self.setup.plant == PlantKind::Rig {
             // The rig's run is built once the rig is at the start (`crate::rig`).
             return;

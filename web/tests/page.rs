@@ -94,6 +94,19 @@ async fn the_rig_without_a_bridge_says_so() {
 }
 
 #[wasm_bindgen_test]
+async fn a_link_of_another_model_set_runs_nothing_and_says_so() {
+    let root = open("agent=td3&models=0123456789abcdef");
+    yew::platform::time::sleep(Duration::from_millis(100)).await;
+    let e = text(&root, "#run-error").unwrap_or_default();
+    assert!(e.contains("0123456789abcdef") && e.contains("does not have"), "{e}");
+    assert!(root.query_selector("#fingerprint").unwrap().is_none(), "no run under another set's name");
+    // The shipped set's own hash is the shipped set: it runs.
+    let root = open(&format!("agent=baseline&speed=max&models={}", web::shipped_set_hash()));
+    until_done(&root).await;
+    assert!(text(&root, "#fingerprint").is_some());
+}
+
+#[wasm_bindgen_test]
 fn the_embedded_models_decode_in_wasm() {
     let m = web::models().expect("embedded models decode");
     assert_eq!(m.surrogate.net.hidden(), 64);

@@ -18,6 +18,7 @@ type Result<T> = std::result::Result<T, String>;
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    let cwd = std::env::current_dir().unwrap_or_default();
     let root = workspace_root();
     if let Err(e) = std::env::set_current_dir(&root) {
         eprintln!("xtask: cannot enter {}: {e}", root.display());
@@ -26,10 +27,12 @@ fn main() -> ExitCode {
     let r = match args.first().map(String::as_str) {
         Some("test") => test(),
         Some("demo") => demo(),
+        Some("train-all") if args.get(1).is_some_and(|a| a.starts_with("--")) => train_all::model_set(&args[1..], &cwd),
         Some("train-all") => train_all(args.get(1).map(String::as_str)),
         _ => {
             eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  train-all [lstm|lstm-validate|lstm-trial|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
-                 (eval: rerun only the policies' evaluation)");
+                 (eval: rerun only the policies' evaluation)
+  train-all --data DIR --out DIR [--test DIR] [--quick]  a model set from a lab's logs (catheter train set)");
             return ExitCode::from(2);
         }
     };

@@ -53,6 +53,23 @@ pub fn train_all(part: Option<&str>) -> Result<bool> {
     }
 }
 
+/// `cargo xtask train-all --data DIR --out DIR [--test DIR] [--quick]`: a model set from a lab's
+/// own logs, by `catheter train set` (release build); paths are taken from where xtask was run.
+pub fn model_set(args: &[String], cwd: &std::path::Path) -> Result<bool> {
+    let mut a: Vec<String> = vec!["train".into(), "set".into()];
+    let mut it = args.iter();
+    while let Some(x) = it.next() {
+        a.push(x.clone());
+        if matches!(x.as_str(), "--data" | "--test" | "--out") {
+            let v = it.next().ok_or(format!("{x} needs a folder"))?;
+            a.push(cwd.join(v).display().to_string());
+        }
+    }
+    let refs: Vec<&str> = a.iter().map(String::as_str).collect();
+    catheter(&refs)?;
+    Ok(true)
+}
+
 fn load_manifest() -> Result<serde_json::Value> {
     match std::fs::read_to_string("models/manifest.json") {
         Ok(t) => serde_json::from_str(&t).map_err(|e| format!("models/manifest.json: {e}")),

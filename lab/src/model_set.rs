@@ -1,0 +1,186 @@
+//! `catheter train set`: a whole model set from a lab's trial logs, as the shipped one is made
+//! from the twin's: the surrogate, DQN and TD3 on it, their evaluation, and a manifest. Each
+//! step is this binary's own command (`train lstm`, `validate lstm`, `train dqn|td3`, `eval`),
+//! run as a child so that its progress bar and messages show as they would by hand, and the
+//! manifest lists every command.
+
+use anyhow::{bail, Context, Result};
+use catheter_core::log::ServoRanges;
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Make a model set (lstm, dqn and td3 safetensors, manifest.json) from a lab's trial logs.
+///
+/// The surrogate is trained on --data (its servo ranges are the collection's, from its
+/// collect.json, or the paper's rig's); validated on --test, a set collected apart (catheter
+/// collect --protocol test); DQN and TD3 are trained on that surrogate with the shipped
+/// models' options and seeds, and evaluated on it (Table IV and both paths). Without --test
+/// the manifest says there was no held-out test set and gives only the training's own
+/// validation windows. The training takes minutes (the shipped set's times are in
+/// models/manifest.json); --quick makes a tiny set in seconds, to check the pipeline, whose
+/// models are not meant for use.
+///
+/// The set's hash (manifest.json's `set_hash`) names it in share links.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The training logs (a folder of the paper's CSVs, e.g. from catheter collect --bridge).
+    #[arg(long, value_name = "DIR")]
+    data: PathBuf,
+    /// Logs collected apart to validate the surrogate on.
+    #[arg(long, value_name = "DIR")]
+    test: Option<PathBuf>,
+    /// Folder to write the set into (created if missing).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// The seed of every model.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// A tiny set: 2 epochs, 3000 steps per policy, 5 evaluation episodes.
+    #[arg(long)]
+    quick: bool,
+}
+
+/// The shipped policies' options (models/manifest.json).
+const DQN_ARGS: &[&str] = &["--double", "--steps", "150000"];
+const TD3_ARGS: &[&str] = &["--anchor-goal"];
+
+fn catheter(args: &[String]) -> Result<()> {
+    let exe = std::env::current_exe().context("finding this program")?;
+    eprintln!("catheter {}", args.join(" "));
+    let st = std::process::Command::new(&exe).args(args).status().with_context(|| format!("running {}", exe.display()))?;
+    if !st.success() {
+        bail!("catheter {} failed ({st})", args.join(" "));
+    }
+    Ok(())
+}
+
+fn read_json(p: &Path) -> Result<Value> {
+    let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    serde_json::from_str(&t).with_context(|| format!("{}: not JSON", p.display()))
+}
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// The servo ranges of a folder of logs: its collect.json's (a rig's collection), else the
+/// paper's rig's.
+fn ranges_of(dir: &Path) -> Result<ServoRanges> {
+    match std::fs::read_to_string(dir.join("collect.json")) {
+        Ok(t) => {
+            let v: Value = serde_json::from_str(&t).with_context(|| format!("{}: not JSON", dir.join("collect.json").display()))?;
+            match v["servo_ranges"].as_str() {
+                Some(r) => ServoRanges::parse(r).map_err(|e| anyhow::anyhow!("{}: servo_ranges: {e}", dir.join("collect.json").display())),
+                None => Ok(ServoRanges::RIG),
+            }
+        }
+        Err(_) => Ok(ServoRanges::RIG),
+    }
+}
+
+/// The set's content hash: FNV-1a over its three weight files, as 16 hex digits (what a share
+/// link's `models=` names).
+pub fn set_hash(dir: &Path) -> Result<String> {
+    let mut bytes = Vec::new();
+    for f in ["lstm.safetensors", "dqn.safetensors", "td3.safetensors"] {
+        bytes.extend(std::fs::read(dir.join(f)).with_context(|| format!("reading {}", dir.join(f).display()))?);
+    }
+    Ok(catheter_core::link::model_set_hash(&bytes))
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let work = a.out.join("work");
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    let ranges = ranges_of(&a.data)?;
+    let seed = a.seed.to_string();
+    let lstm = a.out.join("lstm.safetensors");
+    let mut commands: Vec<String> = Vec::new();
+    let mut step = |args: Vec<String>| -> Result<()> {
+        // The manifest lists each command without its --json report.
+        let shown: Vec<&String> = args.iter().take_while(|x| *x != "--json").collect();
+        commands.push(format!("catheter {}", shown.iter().map(|x| x.as_str()).collect::<Vec<_>>().join(" ")));
+        catheter(&args)
+    };
+    let v = |x: &[&str]| x.iter().map(|s| s.to_string()).collect::<Vec<String>>();
+
+    // The surrogate.
+    let mut args = v(&["train", "lstm", "--data", &s(&a.data), "--out", &s(&lstm), "--seed", &seed, "--engine", "fast"]);
+    if !ranges.is_rig() {
+        args.extend(v(&["--servo-ranges", &ranges.to_string()]));
+    }
+    if a.quick {
+        args.extend(v(&["--epochs", "2"]));
+    }
+    let lstm_json = work.join("lstm-train.json");
+    args.extend(v(&["--json", &s(&lstm_json)]));
+    step(args)?;
+    let validation = match &a.test {
+        Some(t) => {
+            let j = work.join("lstm-validate.json");
+            step(v(&["validate", "lstm", "--model", &s(&lstm), "--data", &s(t), "--json", &s(&j)]))?;
+            read_json(&j)?
+        }
+        None => json!({"note": "no --test set: best_val_rmse_mm is on the training logs' held-out windows only"}),
+    };
+
+    // The policies on it.
+    let mut policies = serde_json::Map::new();
+    for (algo, extra) in [("dqn", DQN_ARGS), ("td3", TD3_ARGS)] {
+        let out = a.out.join(format!("{algo}.safetensors"));
+        let j = work.join(format!("{algo}-train.json"));
+        let mut args = v(&["train", algo, "--surrogate", &s(&lstm), "--out", &s(&out), "--seed", &seed]);
+        let extra: Vec<&str> =
+            if a.quick { extra.iter().copied().filter(|x| *x != "--steps" && *x != "150000").chain(["--steps", "3000"]).collect() } else { extra.to_vec() };
+        args.extend(v(&extra));
+        args.extend(v(&["--json", &s(&j)]));
+        step(args)?;
+        let tr = read_json(&j)?;
+        policies.insert(
+            algo.into(),
+            json!({"file": format!("{algo}.safetensors"), "steps": tr["provenance"]["steps"], "seed": tr["provenance"]["seed"], "wall_s": tr["provenance"]["wall_s"], "hyperparameters": tr["config"], "selection": tr["provenance"]["selection"]}),
+        );
+    }
+
+    // Their evaluation on the surrogate.
+    let agents = format!("baseline,{},{}", s(&a.out.join("dqn.safetensors")), s(&a.out.join("td3.safetensors")));
+    let mut evaluation = serde_json::Map::new();
+    for (tag, task) in
+        [("regulation", &["regulation"][..]), ("path_line", &["path", "--path", "line"][..]), ("path_half_sine", &["path", "--path", "half-sine"][..])]
+    {
+        let j = work.join(format!("eval-{tag}.json"));
+        let mut args = v(&["eval"]);
+        args.extend(v(task));
+        args.extend(v(&["--agent", &agents, "--plant", "surrogate", "--surrogate", &s(&lstm)]));
+        if a.quick && tag == "regulation" {
+            args.extend(v(&["--episodes", "5"]));
+        }
+        args.extend(v(&["--json", &s(&j)]));
+        step(args)?;
+        let r = read_json(&j)?;
+        let rows: Vec<Value> = r["results"]
+            .as_array()
+            .map(|r| r.iter().map(|x| json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"]})).collect())
+            .unwrap_or_default();
+        evaluation.insert(tag.into(), Value::Array(rows));
+    }
+
+    let tr = read_json(&lstm_json)?;
+    let hash = set_hash(&a.out)?;
+    let collect = read_json(&a.data.join("collect.json")).unwrap_or(Value::Null);
+    let manifest = json!({
+        "made_by": format!("catheter train set --data {} --out {}{}{}", s(&a.data), s(&a.out), a.test.as_ref().map(|t| format!(" --test {}", s(t))).unwrap_or_default(), if a.quick { " --quick" } else { "" }),
+        "set_hash": hash,
+        "quick": a.quick,
+        "servo_ranges": ranges.to_string(),
+        "data": {"dir": s(&a.data), "plant": collect["plant"], "protocol": collect["protocol"], "seed": collect["seed"], "trials": collect["trials"].as_array().map(|t| t.len()), "samples": collect["samples"], "bridge": collect["bridge"]},
+        "commands": commands,
+        "lstm": {"file": "lstm.safetensors", "hyperparameters": {"net": tr["net"], "train": tr["train"]}, "epochs": tr["epochs"], "best_epoch": tr["best_epoch"], "wall_s": tr["wall_s"], "best_val_rmse_mm": tr["best_val_rmse_mm"], "validation": validation},
+        "dqn": policies["dqn"],
+        "td3": policies["td3"],
+        "policy_evaluation": {"surrogate": evaluation},
+    });
+    crate::write_json(&a.out.join("manifest.json"), &manifest)?;
+    println!("wrote the model set {hash} to {} (lstm, dqn and td3 safetensors, manifest.json)", a.out.display());
+    Ok(ExitCode::SUCCESS)
+}
