@@ -86,6 +86,10 @@ struct Args {
     /// --slow). Only for a rig whose whole range is safe to sweep at that speed.
     #[arg(long, value_name = "DEG")]
     collect_step_deg: Option<f64>,
+    /// A model set made by catheter train set (or cargo xtask train-all --data): the page this
+    /// bridge serves runs its surrogate, DQN and TD3 instead of the shipped ones.
+    #[arg(long, value_name = "DIR")]
+    models: Option<PathBuf>,
 }
 
 fn pose(s: &str) -> Result<[f64; 2], String> {
@@ -174,6 +178,7 @@ async fn main() -> std::process::ExitCode {
         virtual_maestro,
         state_file,
         first_move_auto: a.first_move == "auto",
+        models: a.models.clone(),
     };
     if matches!(&a.rig, RigSpec::Board(bridge::board::BoardKind::Maestro, _)) {
         for l in bridge::board::outside_factory_limits(&calibration, limits.board_ranges_deg()) {
@@ -194,6 +199,9 @@ async fn main() -> std::process::ExitCode {
     }
     if limits.collect_step_deg > limits.max_step_deg {
         println!("bridge: data collection may move the servos {} deg per 100 ms (controllers: {})", limits.collect_step_deg, limits.max_step_deg);
+    }
+    if let Some(d) = &a.models {
+        println!("bridge: the page runs the model set in {}", d.display());
     }
     println!("bridge: open http://{}/?token={token}", b.addr);
     // Serve until a signal; then stop safely, unless a second signal comes first.

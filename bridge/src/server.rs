@@ -102,6 +102,28 @@ pub struct Config {
     /// Make the first move without asking (`--first-move auto`): for a rig parked where the
     /// first move goes.
     pub first_move_auto: bool,
+    /// A model set (`catheter train set`) the page offers in place of the shipped one, served
+    /// at `/models/` ([`MODEL_SET_FILES`]).
+    pub models: Option<PathBuf>,
+}
+
+/// The files of a model set the bridge serves at `/models/NAME`.
+pub const MODEL_SET_FILES: [&str; 4] = ["manifest.json", "lstm.safetensors", "dqn.safetensors", "td3.safetensors"];
+
+/// Check the model set in `dir`: its files are there and its manifest's `set_hash` is theirs.
+/// The hash comes back.
+pub fn check_model_set(dir: &std::path::Path) -> Result<String, String> {
+    let read = |n: &str| std::fs::read(dir.join(n)).map_err(|e| format!("--models {}: {n}: {e}", dir.display()));
+    let manifest: serde_json::Value = serde_json::from_slice(&read("manifest.json")?).map_err(|e| format!("--models {}: manifest.json: {e}", dir.display()))?;
+    let hash = catheter_core::link::model_set_hash_of(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?);
+    match manifest["set_hash"].as_str() {
+        Some(h) if h == hash => Ok(hash),
+        Some(h) => Err(format!(
+            "--models {}: manifest.json says set_hash {h}, the files hash to {hash}: the set was changed after catheter train set made it",
+            dir.display()
+        )),
+        None => Err(format!("--models {}: manifest.json has no set_hash (make the set with catheter train set)", dir.display())),
+    }
 }
 
 /// What must change together.
@@ -651,6 +673,20 @@ async fn session_file(axum::extract::Path(name): axum::extract::Path<String>, ur
     }
 }
 
+/// `GET /models/NAME`: a file of the model set given with `--models` (the page loads it).
+async fn model_file(axum::extract::Path(name): axum::extract::Path<String>, State(app): State<Arc<App>>) -> Response {
+    match (&app.cfg.models, MODEL_SET_FILES.contains(&name.as_str())) {
+        (Some(dir), true) => match std::fs::read(dir.join(&name)) {
+            Ok(b) => {
+                let kind = if name.ends_with(".json") { "application/json" } else { "application/octet-stream" };
+                ([(header::CONTENT_TYPE, kind)], b).into_response()
+            }
+            Err(_) => (StatusCode::NOT_FOUND, "no such model file\n").into_response(),
+        },
+        _ => (StatusCode::NOT_FOUND, "this bridge serves no model set (start it with --models DIR)\n").into_response(),
+    }
+}
+
 /// The static files of `www`.
 fn page(www: Option<PathBuf>) -> Router {
     match www {
@@ -685,6 +721,7 @@ fn session_name() -> String {
 /// the clock; serve until the runtime ends.
 pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bridge, String> {
     let addr = listener.local_addr().map_err(|e| e.to_string())?;
+    let models_hash = cfg.models.as_deref().map(check_model_set).transpose()?;
     let tracker_bind = match (&cfg.tracker, &cfg.rig) {
         (TrackerSpec::Udp(a), _) => *a,
         (TrackerSpec::Virtual, RigSpec::Virtual) => "127.0.0.1:0".parse().expect("an address"),
@@ -743,6 +780,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         "max_message_bytes": MAX_MESSAGE_BYTES,
         "state_period_s": 0.1,
         "first_move": if cfg.first_move_auto { "auto" } else { "ask" },
+        "models": models_hash,
         "pulse_range_us": ([0, 1, 2].map(|i| board::pulse_range_us(cfg.calibration.channels()[i], cfg.limits.board_ranges_deg()[i]))),
         "outside_factory_limits": if kind == BoardKind::Maestro { board::outside_factory_limits(&cfg.calibration, cfg.limits.board_ranges_deg()) } else { Vec::new() },
     })
@@ -783,6 +821,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         .route("/ws", get(ws))
         .route("/sessions", get(sessions))
         .route("/sessions/{name}", get(session_file))
+        .route("/models/{name}", get(model_file))
         .with_state(app.clone())
         .merge(page(www));
     tokio::spawn(async move {

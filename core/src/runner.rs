@@ -28,21 +28,25 @@ pub struct Models {
     pub td3: PolicyFile,
     /// The stateful surrogate's plant, when its model was given ([`Models::with_trial`]).
     trial: Option<SurrogateTrialPlant>,
+    /// The set's content hash ([`crate::link::model_set_hash_of`] of the three files), when
+    /// decoded from them.
+    pub set_hash: Option<String>,
 }
 
 impl Models {
     /// Decode the surrogate and the two policies from their files' bytes.
     pub fn decode(lstm: &[u8], dqn: &[u8], td3: &[u8]) -> Result<Models, String> {
+        let set_hash = Some(crate::link::model_set_hash_of(lstm, dqn, td3));
         let surrogate = weights::from_bytes(lstm, None, &cpu_device()).map_err(|e| format!("the surrogate: {e}"))?.0;
         let dqn = policy::from_bytes(dqn).map_err(|e| format!("the DQN policy: {e}"))?;
         let td3 = policy::from_bytes(td3).map_err(|e| format!("the TD3 policy: {e}"))?;
-        Ok(Models::new(surrogate, dqn, td3))
+        Ok(Models { set_hash, ..Models::new(surrogate, dqn, td3) })
     }
 
     /// From models already decoded.
     pub fn new(surrogate: Surrogate, dqn: PolicyFile, td3: PolicyFile) -> Models {
         let plant = SurrogatePlant::new(&surrogate);
-        Models { surrogate, plant, dqn, td3, trial: None }
+        Models { surrogate, plant, dqn, td3, trial: None, set_hash: None }
     }
 
     /// Add the stateful surrogate (a `--context trial` model file's bytes) as the plant

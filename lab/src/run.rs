@@ -43,9 +43,8 @@ pub fn load_models(dir: &Path) -> Result<(Models, String)> {
         let p = dir.join(n);
         std::fs::read(&p).with_context(|| format!("reading {}", p.display()))
     };
-    let (lstm, dqn, td3) = (read("lstm.safetensors")?, read("dqn.safetensors")?, read("td3.safetensors")?);
-    let hash = catheter_core::link::model_set_hash_of(&lstm, &dqn, &td3);
-    let m = Models::decode(&lstm, &dqn, &td3).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+    let m = Models::decode(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+    let hash = m.set_hash.clone().expect("decoded from its files");
     let m = match std::fs::read(dir.join("lstm_trial.safetensors")) {
         Ok(b) => m.with_trial(&b).map_err(|e| anyhow!("{}: {e}", dir.display()))?,
         Err(_) => m,

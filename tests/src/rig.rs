@@ -13,6 +13,47 @@ use tokio_tungstenite::tungstenite::Message;
 /// The token the tests start bridges with.
 pub const TOKEN: &str = "test-token";
 
+/// An in-process bridge's configuration: [`TOKEN`], one other allowed origin
+/// (`http://lab.example:8080`), no recording, the default limits, the first move asked for.
+pub fn config(rig: bridge::RigSpec, tracker: bridge::TrackerSpec) -> bridge::Config {
+    bridge::Config {
+        rig,
+        calibration: bridge::board::Calibration::default(),
+        tracker,
+        token: TOKEN.into(),
+        record: None,
+        allow_origins: vec!["http://lab.example:8080".into()],
+        limits: bridge::safety::Limits::default(),
+        www: None,
+        effects: catheter_core::rig::effects::Effects::nominal(),
+        seed: 1,
+        virtual_maestro: bridge::virtual_rig::MaestroSettings::widened(),
+        state_file: None,
+        first_move_auto: false,
+        models: None,
+    }
+}
+
+/// A bridge in-process on a Maestro emulated on a pty in `dir` with no twin behind it (the
+/// first move made at once), its tracker on a UDP address the test feeds (returned), and the
+/// board (keep it alive).
+pub async fn bridge_on_a_bare_maestro(dir: &std::path::Path) -> (bridge::Bridge, bridge::virtual_rig::VirtualBoard, std::net::SocketAddr) {
+    use bridge::board::{BoardKind, Calibration};
+    let link = dir.join("maestro");
+    let (master, slave) = serialport::TTYPort::pair().expect("a pty");
+    std::os::unix::fs::symlink(serialport::SerialPort::name(&slave).expect("its name"), &link).expect("a link to it");
+    let board = bridge::virtual_rig::VirtualBoard::spawn(master, BoardKind::Maestro, Calibration::default(), bridge::virtual_rig::MaestroSettings::widened());
+    let udp = std::net::UdpSocket::bind("127.0.0.1:0").expect("a free port");
+    let tracker = udp.local_addr().expect("its address");
+    drop(udp);
+    let cfg = bridge::Config {
+        first_move_auto: true,
+        ..config(bridge::RigSpec::Board(BoardKind::Maestro, link.display().to_string()), bridge::TrackerSpec::Udp(tracker))
+    };
+    let b = bridge::start(cfg, tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("a free port")).await.expect("the bridge starts");
+    (b, board, tracker)
+}
+
 /// The built `bridge` binary, next to this test's executable (`cargo build -p bridge` makes
 /// it; `cargo xtask test` does that first).
 pub fn bridge_binary() -> PathBuf {

@@ -5,31 +5,11 @@
 //! no speed limit on that first move, its factory channel limits unless widened.
 
 use bridge::board::{BoardKind, Calibration};
-use bridge::safety::Limits;
 use bridge::virtual_rig::{MaestroSettings, VirtualBoard};
 use bridge::{Config, RigSpec, TrackerSpec};
-use catheter_core::rig::effects::Effects;
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
-use tests::rig::{refused_status, BridgeProcess, Client, TOKEN};
-
-fn config(rig: RigSpec, tracker: TrackerSpec) -> Config {
-    Config {
-        rig,
-        calibration: Calibration::default(),
-        tracker,
-        token: TOKEN.into(),
-        record: None,
-        allow_origins: vec!["http://lab.example:8080".into()],
-        limits: Limits::default(),
-        www: None,
-        effects: Effects::nominal(),
-        seed: 1,
-        virtual_maestro: MaestroSettings::widened(),
-        state_file: None,
-        first_move_auto: false,
-    }
-}
+use tests::rig::{config, refused_status, BridgeProcess, Client, TOKEN};
 
 async fn virtual_bridge() -> (bridge::Bridge, String) {
     let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();

@@ -3,11 +3,6 @@
 //! the first move is the user's to allow; an e-stop, a stale tracker and a bridge that goes
 //! away each stop it with a clear message, keeping what ran before.
 
-use bridge::board::{BoardKind, Calibration};
-use bridge::safety::Limits;
-use bridge::virtual_rig::{MaestroSettings, VirtualBoard};
-use bridge::{Config, RigSpec, TrackerSpec};
-use catheter_core::rig::effects::Effects;
 use serde_json::{json, Value};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -88,29 +83,7 @@ async fn an_estop_or_a_bridge_that_goes_away_stops_the_run_and_keeps_what_ran() 
 async fn a_stale_tracker_stops_the_run_with_what_it_says() {
     // A Maestro on a pty without a twin, and a tracker this test feeds, then stops.
     let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("maestro");
-    let (master, slave) = serialport::TTYPort::pair().unwrap();
-    std::os::unix::fs::symlink(serialport::SerialPort::name(&slave).unwrap(), &link).unwrap();
-    let _board = VirtualBoard::spawn(master, BoardKind::Maestro, Calibration::default(), MaestroSettings::widened());
-    let udp = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let tracker = udp.local_addr().unwrap();
-    drop(udp);
-    let cfg = Config {
-        rig: RigSpec::Board(BoardKind::Maestro, link.display().to_string()),
-        calibration: Calibration::default(),
-        tracker: TrackerSpec::Udp(tracker),
-        token: TOKEN.into(),
-        record: None,
-        allow_origins: Vec::new(),
-        limits: Limits::default(),
-        www: None,
-        effects: Effects::nominal(),
-        seed: 1,
-        virtual_maestro: MaestroSettings::widened(),
-        state_file: None,
-        first_move_auto: true,
-    };
-    let b = bridge::start(cfg, tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap()).await.unwrap();
+    let (b, _board, tracker) = tests::rig::bridge_on_a_bare_maestro(dir.path()).await;
     let feed = tokio::spawn(async move {
         let s = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let t0 = Instant::now();

@@ -4,13 +4,8 @@
 //! partial trial, `--resume` goes on where it stopped; a tracker that loses the tip redoes the
 //! trial; a protocol faster than the bridge allows is refused, or slowed with `--slow`.
 
-use bridge::board::{BoardKind, Calibration};
-use bridge::safety::Limits;
-use bridge::virtual_rig::{MaestroSettings, VirtualBoard};
-use bridge::{Config, RigSpec, TrackerSpec};
 use catheter_core::log::TrialLog;
 use catheter_core::protocol::{self, ProtocolSet};
-use catheter_core::rig::effects::Effects;
 use catheter_core::rig::{SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use serde_json::{json, Value};
 use std::path::Path;
@@ -159,29 +154,7 @@ async fn catheter(args: &[&str]) -> Output {
 async fn a_protocol_too_fast_for_the_bridge_is_refused_or_slowed_and_a_lost_tip_redoes_the_trial() {
     // A Maestro on a pty without a twin, and a tracker this test feeds, with a gap of 3 s.
     let dir = tempfile::tempdir().unwrap();
-    let link = dir.path().join("maestro");
-    let (master, slave) = serialport::TTYPort::pair().unwrap();
-    std::os::unix::fs::symlink(serialport::SerialPort::name(&slave).unwrap(), &link).unwrap();
-    let _board = VirtualBoard::spawn(master, BoardKind::Maestro, Calibration::default(), MaestroSettings::widened());
-    let udp = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let tracker = udp.local_addr().unwrap();
-    drop(udp);
-    let cfg = Config {
-        rig: RigSpec::Board(BoardKind::Maestro, link.display().to_string()),
-        calibration: Calibration::default(),
-        tracker: TrackerSpec::Udp(tracker),
-        token: TOKEN.into(),
-        record: None,
-        allow_origins: Vec::new(),
-        limits: Limits::default(),
-        www: None,
-        effects: Effects::nominal(),
-        seed: 1,
-        virtual_maestro: MaestroSettings::widened(),
-        state_file: None,
-        first_move_auto: true,
-    };
-    let b = bridge::start(cfg, tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap()).await.unwrap();
+    let (b, _board, tracker) = tests::rig::bridge_on_a_bare_maestro(dir.path()).await;
     let addr = b.addr.to_string();
     let out = dir.path().join("slow");
     // Trials of 8 s, long enough that the gap falls within the first one's steps, however late

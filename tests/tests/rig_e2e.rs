@@ -100,3 +100,39 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     s.click(&arm).unwrap();
     s.wait_for("return document.getElementById('rig-status').dataset.safety !== 'estop';", Duration::from_secs(5)).unwrap();
 }
+
+/// `catheter ARGS` (the binary beside the tests), from the workspace; its output if it fails.
+fn catheter(args: &[&str]) {
+    let o = std::process::Command::new(tests::rig::catheter_binary()).current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).args(args).output().unwrap();
+    assert!(o.status.success(), "catheter {}: {}{}", args.join(" "), String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+#[ignore = "needs the built page and chromedriver: cargo xtask test runs it"]
+fn the_page_runs_the_model_set_its_bridge_serves() {
+    let dist = env_path("CATHETER_DIST");
+    // A lab's set: made from its logs (here, a few of the twin's, and tiny: --quick).
+    let dir = tempfile::tempdir().unwrap();
+    let (data, set) = (dir.path().join("data"), dir.path().join("set"));
+    catheter(&["collect", "--out", data.to_str().unwrap(), "--trials", "6", "--seed", "4"]);
+    catheter(&["train", "set", "--data", data.to_str().unwrap(), "--out", set.to_str().unwrap(), "--quick"]);
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(set.join("manifest.json")).unwrap()).unwrap();
+    let hash = m["set_hash"].as_str().unwrap().to_string();
+    let p = BridgeProcess::start(&["--rig", "virtual", "--www", dist.to_str().unwrap(), "--models", set.to_str().unwrap()]);
+    let driver = Driver::start().unwrap();
+    let s = driver.session(1200, 1000).unwrap();
+    // A link of the shipped set: the page, once it has the bridge's set, runs nothing under it.
+    s.goto(&format!("http://{}/#agent=td3&speed=max", p.addr)).unwrap();
+    let e = s.wait_for("const e = document.getElementById('run-error'); return e && e.textContent;", Duration::from_secs(30)).unwrap();
+    assert!(e.as_str().is_some_and(|t| t.contains("the shipped model set") && t.contains(&hash)), "{e}");
+    // A link of this set runs on it, to the fingerprint the command line gives with the set.
+    let link = format!("agent=td3&speed=max&models={hash}");
+    s.goto(&format!("http://{}/?r=1#{link}", p.addr)).unwrap();
+    s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", Duration::from_secs(60)).unwrap();
+    let fp = s.js("return document.getElementById('fingerprint').textContent;", vec![]).unwrap();
+    let json = dir.path().join("run.json");
+    catheter(&["run", "--link", &format!("#{link}"), "--models", set.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(fp, v["fingerprint"], "the page and catheter run --link --models");
+    println!("the bridge's model set {hash} in the page: fingerprint {fp}");
+}

@@ -33,14 +33,46 @@ pub const TD3_MODEL: &[u8] = include_bytes!("../../models/td3.safetensors");
 pub const LSTM_TRIAL_MODEL: &[u8] = include_bytes!("../../models/lstm_trial.safetensors");
 
 thread_local! {
-    static SHIPPED_SET_HASH: String = catheter_core::link::model_set_hash_of(LSTM_MODEL, DQN_MODEL, TD3_MODEL);
     static MODELS: Result<Rc<Models>, String> = Models::decode(LSTM_MODEL, DQN_MODEL, TD3_MODEL).and_then(|m| m.with_trial(LSTM_TRIAL_MODEL)).map(Rc::new);
 }
 
 /// The content hash of the embedded (shipped) model set, as a share link's `models=` names a
 /// set (a link of the shipped set names none).
 pub fn shipped_set_hash() -> String {
-    SHIPPED_SET_HASH.with(|h| h.clone())
+    catheter_core::link::model_set_hash_of(LSTM_MODEL, DQN_MODEL, TD3_MODEL)
+}
+
+/// GET `url` relative to the page; `None` when the server has no such file (HTTP 404).
+async fn fetch_bytes(url: &str) -> Result<Option<Vec<u8>>, String> {
+    use wasm_bindgen::JsCast;
+    use wasm_bindgen_futures::JsFuture;
+    let w = web_sys::window().ok_or("no window")?;
+    let r: web_sys::Response = JsFuture::from(w.fetch_with_str(url)).await.map_err(|_| format!("{url}: no answer"))?.unchecked_into();
+    if r.status() == 404 {
+        return Ok(None);
+    }
+    if !r.ok() {
+        return Err(format!("{url}: HTTP {}", r.status()));
+    }
+    let b = JsFuture::from(r.array_buffer().map_err(|_| format!("{url}: no body"))?).await.map_err(|_| format!("{url}: could not be read"))?;
+    Ok(Some(js_sys::Uint8Array::new(&b).to_vec()))
+}
+
+/// The model set the server of the page offers at `models/` (`bridge --models DIR`), decoded
+/// and checked against its manifest's hash; `None` when it offers none.
+pub async fn served_set() -> Result<Option<Models>, String> {
+    let Some(manifest) = fetch_bytes("models/manifest.json").await? else { return Ok(None) };
+    let manifest: serde_json::Value = serde_json::from_slice(&manifest).map_err(|e| format!("models/manifest.json: {e}"))?;
+    let want = manifest["set_hash"].as_str().ok_or("models/manifest.json has no set_hash")?.to_string();
+    let mut files = Vec::new();
+    for f in ["lstm.safetensors", "dqn.safetensors", "td3.safetensors"] {
+        files.push(fetch_bytes(&format!("models/{f}")).await?.ok_or(format!("models/{f} is missing"))?);
+    }
+    let m = Models::decode(&files[0], &files[1], &files[2]).map_err(|e| format!("the served model set: {e}"))?;
+    if m.set_hash.as_deref() != Some(want.as_str()) {
+        return Err(format!("the served model set's files do not hash to its manifest's {want}"));
+    }
+    Ok(Some(m))
 }
 
 /// The embedded models, decoded once per page.

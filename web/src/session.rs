@@ -71,11 +71,15 @@ impl Session {
         self.runs.clear();
         self.error = None;
         self.owed_steps = 0.0;
-        if let Some(h) = self.setup.models.as_ref().filter(|h| **h != crate::shipped_set_hash()) {
-            // Never another set's run under this link's name.
-            self.error = Some(format!(
-                "this link ran the model set {h}, which this page does not have (it has the shipped set): open the link on the page the lab's bridge serves with that set"
-            ));
+        // Never another set's run under this link's name (a link without `models=` ran the
+        // shipped set).
+        let shipped = crate::shipped_set_hash();
+        let wanted = self.setup.models.clone().unwrap_or_else(|| shipped.clone());
+        let here = models.set_hash.clone().unwrap_or_default();
+        if wanted != here {
+            let has = if here == shipped { "the shipped set".to_string() } else { format!("the set {here}") };
+            let ran = if wanted == shipped { "the shipped model set".to_string() } else { format!("the model set {wanted}") };
+            self.error = Some(format!("this link ran {ran}, which this page does not have (it has {has}): open the link on a page with that set"));
             return;
         }
         if self.setup.plant == PlantKind::Rig {

@@ -30,13 +30,35 @@ impl PartialEq for ModelsRef {
     }
 }
 
-/// The page's root: decodes the embedded models once, then shows the playground.
+/// The page's root: decodes the embedded models once and shows the playground; when the
+/// server of the page offers a model set of its own (`bridge --models DIR`), the playground
+/// starts again on that set once it has loaded.
 #[function_component(App)]
 pub fn app() -> Html {
     let models = use_memo((), |_| crate::models());
-    match &*models {
-        Ok(m) => html! { <Playground models={ModelsRef(m.clone())}/> },
-        Err(e) => html! { <main><p id="load-error" class="error">{format!("The embedded models do not decode: {e}")}</p></main> },
+    let served = use_state(|| None::<Result<Rc<Models>, String>>);
+    {
+        let served = served.clone();
+        use_effect_with((), move |_| {
+            wasm_bindgen_futures::spawn_local(async move {
+                match crate::served_set().await {
+                    Ok(Some(m)) => served.set(Some(Ok(Rc::new(m)))),
+                    Ok(None) => {}
+                    Err(e) => served.set(Some(Err(e))),
+                }
+            });
+        });
+    }
+    let served_error = match &*served {
+        Some(Err(e)) => Some(
+            html! { <p id="models-error" class="error">{format!("The model set the bridge offers did not load ({e}); the page runs the shipped set.")}</p> },
+        ),
+        _ => None,
+    };
+    match (&*served, &*models) {
+        (Some(Ok(m)), _) => html! { <Playground key={m.set_hash.clone().unwrap_or_default()} models={ModelsRef(m.clone())}/> },
+        (_, Ok(m)) => html! { <>{served_error}<Playground key="shipped" models={ModelsRef(m.clone())}/></> },
+        (_, Err(e)) => html! { <main><p id="load-error" class="error">{format!("The embedded models do not decode: {e}")}</p></main> },
     }
 }
 
@@ -73,7 +95,13 @@ pub fn playground(p: &PlaygroundProps) -> Html {
     let session = {
         let models = models.clone();
         use_mut_ref(move || {
-            let (setup, notices) = opening_setup();
+            let (mut setup, notices) = opening_setup();
+            // Opened without a setup on a page with another set than the shipped one: runs are
+            // of that set, and their links name it.
+            let fragment = web_sys::window().and_then(|w| w.location().hash().ok()).unwrap_or_default();
+            if fragment.len() <= 1 && models.set_hash.as_deref() != Some(crate::shipped_set_hash().as_str()) {
+                setup.models = models.set_hash.clone();
+            }
             let mut s = Session::new(setup, &models);
             s.notices = notices;
             s.playing = s.error.is_none() && !s.idle();
