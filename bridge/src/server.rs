@@ -133,6 +133,8 @@ struct Hub {
     next_client: u64,
     observers: usize,
     last_seq: Option<u64>,
+    /// The bridge's clock at the last write to the board, s.
+    last_write_s: Option<f64>,
     recording_wanted: bool,
     recorder: Option<Recorder>,
     record_error: Option<String>,
@@ -203,6 +205,7 @@ impl App {
         let _ = self.board_tx.lock().unwrap().send(w);
         let tip = self.tip_for_record();
         h.record(|r| r.wrote(now_s, w.targets_deg, tip));
+        h.last_write_s = Some(now_s);
     }
 
     /// The bridge's clock at `t`, s (the state's `t_s`).
@@ -265,6 +268,7 @@ impl App {
             "controller": hub.controller.is_some(),
             "observers": hub.observers,
             "last_seq": hub.last_seq,
+            "written_t_s": hub.last_write_s,
             "recording": recording,
             "record_error": hub.record_error,
         })
@@ -791,6 +795,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         next_client: 0,
         observers: 0,
         last_seq: None,
+        last_write_s: None,
         recording_wanted: cfg.record.is_some(),
         recorder: None,
         record_error: None,

@@ -8,7 +8,8 @@
 //!    tip rest there for [`SETTLE_MS`]; the bridge's rate limit paces the move.
 //! 2. **One step** ([`StepWait`]): a command goes out; the first state at least [`PERIOD_MS`]
 //!    later in which the bridge has applied it (its `last_seq`) and whose tracker sample arrived
-//!    after it was sent gives the tip. Until then the same command is sent again with each
+//!    after it was sent, and after the board's last write (the state's `written_t_s`: a
+//!    rate-limited step goes out a few ms after its command), gives the tip. Until then the same command is sent again with each
 //!    state (the rig holds it, the bridge's deadman stays quiet); after [`NO_TIP_MS`] without
 //!    such a tip the step fails. A step is one period, as on the paper's rig.
 //!
@@ -71,6 +72,11 @@ pub struct BridgeState {
     pub tracker_age_s: Option<f64>,
     /// The last command the bridge applied.
     pub last_seq: Option<u64>,
+    /// The bridge's clock at this state, s.
+    pub t_s: f64,
+    /// The bridge's clock when targets were last written to the board, s (`None` from a bridge
+    /// that does not say).
+    pub written_t_s: Option<f64>,
     /// `ok` or `disconnected`.
     pub board: String,
     /// A first move that waits for its confirmation.
@@ -93,6 +99,15 @@ impl BridgeState {
             return None;
         }
         self.tip.map(|t| [t.x_mm, t.y_mm])
+    }
+
+    /// The tip if it arrived after the board's last write (on the bridge's clock): it shows
+    /// the targets the board holds. Always, from a bridge that does not say when it wrote.
+    pub fn tip_after_write(&self) -> bool {
+        match (self.written_t_s, self.tracker_age_s) {
+            (Some(w), Some(age)) => self.t_s - age > w,
+            _ => true,
+        }
     }
 
     /// The board holds `c` and the servos report it within [`AT_START_DEG`].
@@ -203,7 +218,7 @@ impl StepWait {
         }
         // The rig holds the command until the bridge has applied it and the tracker has seen
         // the tip since.
-        if st.last_seq == Some(self.seq) {
+        if st.last_seq == Some(self.seq) && st.tip_after_write() {
             if let Some(tip) = st.fresh_tip(Some(waited)) {
                 return Next::Tip(tip);
             }
@@ -231,6 +246,7 @@ mod tests {
             board: "ok".into(),
             first_move: None,
             stopping: false,
+            ..BridgeState::default()
         }
     }
 
@@ -241,6 +257,12 @@ mod tests {
         assert_eq!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 1100.0), Next::Send(w.command), "not applied yet");
         assert_eq!(w.on_state(&state(7, 0.2, [-40.0, 5.0]), 1100.0), Next::Send(w.command), "the sample is from before the command");
         assert_eq!(w.on_state(&state(7, 0.05, [-40.0, 5.0]), 1100.0), Next::Tip([1.0, 2.0]));
+        // A sample that arrived just before the board's write (on the bridge's clock) shows the
+        // targets before it: not this step's tip.
+        let before = BridgeState { t_s: 10.0, written_t_s: Some(9.96), ..state(7, 0.05, [-40.0, 5.0]) };
+        assert_eq!(w.on_state(&before, 1100.0), Next::Send(w.command));
+        let after = BridgeState { t_s: 10.0, written_t_s: Some(9.94), ..state(7, 0.05, [-40.0, 5.0]) };
+        assert_eq!(w.on_state(&after, 1100.0), Next::Tip([1.0, 2.0]));
         assert!(matches!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 3100.0), Next::Fail(m) if retryable(&m)));
         let mut e = state(7, 0.05, [-40.0, 5.0]);
         e.safety = "deadman-hold".into();
