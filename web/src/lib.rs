@@ -24,13 +24,13 @@ use wasm_bindgen::prelude::*;
 pub use components::app::App;
 
 /// The shipped LSTM surrogate (`models/lstm.safetensors`), embedded in the wasm build.
-pub const LSTM_MODEL: &[u8] = include_bytes!("../../models/lstm.safetensors");
+pub static LSTM_MODEL: &[u8] = include_bytes!("../../models/lstm.safetensors");
 /// The shipped DQN (`models/dqn.safetensors`).
-pub const DQN_MODEL: &[u8] = include_bytes!("../../models/dqn.safetensors");
+pub static DQN_MODEL: &[u8] = include_bytes!("../../models/dqn.safetensors");
 /// The shipped TD3 actor (`models/td3.safetensors`).
-pub const TD3_MODEL: &[u8] = include_bytes!("../../models/td3.safetensors");
+pub static TD3_MODEL: &[u8] = include_bytes!("../../models/td3.safetensors");
 /// The shipped stateful surrogate (`models/lstm_trial.safetensors`), the plant `surrogate-trial`.
-pub const LSTM_TRIAL_MODEL: &[u8] = include_bytes!("../../models/lstm_trial.safetensors");
+pub static LSTM_TRIAL_MODEL: &[u8] = include_bytes!("../../models/lstm_trial.safetensors");
 
 thread_local! {
     static MODELS: Result<Rc<Models>, String> = Models::decode(LSTM_MODEL, DQN_MODEL, TD3_MODEL).and_then(|m| m.with_trial(LSTM_TRIAL_MODEL)).map(Rc::new);
@@ -39,7 +39,9 @@ thread_local! {
 /// The content hash of the embedded (shipped) model set, as a share link's `models=` names a
 /// set (a link of the shipped set names none).
 pub fn shipped_set_hash() -> String {
-    catheter_core::link::model_set_hash_of(LSTM_MODEL, DQN_MODEL, TD3_MODEL)
+    // From the decoded set (statics, not consts: a const's bytes would be copied into the
+    // bundle at each use, 612 kB each time).
+    models().ok().and_then(|m| m.set_hash.clone()).unwrap_or_default()
 }
 
 /// GET `url` relative to the page; `None` when the server has no such file (HTTP 404).

@@ -179,7 +179,7 @@ fn test() -> Result<bool> {
         c
     };
     // Each suite's command is made when its turn comes (the e2e suite builds the page first).
-    type Suite<'a> = (&'a str, Box<dyn FnOnce() -> Result<Command> + 'a>);
+    type Suite<'a> = (&'a str, Box<dyn Fn() -> Result<Command> + 'a>);
     let suites: Vec<Suite> = vec![
         (
             "native",
@@ -206,13 +206,21 @@ fn test() -> Result<bool> {
     let mut total = Count::default();
     let mut all_ok = true;
     for (name, make) in suites {
-        let (c, ok) = match make() {
-            Ok(mut cmd) => run_suite(name, &mut cmd)?,
+        let attempt = || match make() {
+            Ok(mut cmd) => run_suite(name, &mut cmd),
             Err(e) => {
                 eprintln!("\n==> {name}: {e}");
-                (Count::default(), false)
+                Ok((Count::default(), false))
             }
         };
+        let (mut c, mut ok) = attempt()?;
+        // wasm-bindgen's test runner has once stopped on its own WebDriver traffic ("missing
+        // field `chunk`") before any test reported: a browser suite that reported nothing at all
+        // runs once more, and says so. A failed test is never run again.
+        if name.starts_with("wasm") && !ok && c.passed == 0 && c.failed == 0 {
+            println!("\n==> {name}: the test runner stopped before any test reported; running the suite once more");
+            (c, ok) = attempt()?;
+        }
         // A build check has no test count: it passes as one.
         let c = if name == "bridge for the Pi" { Count { passed: u64::from(ok), failed: u64::from(!ok) } } else { c };
         let ok = ok && c.failed == 0 && c.passed > 0;
