@@ -111,7 +111,8 @@ impl Recorder {
         let ts = t - self.t0_s;
         // Timestamps strictly increase at the precision written (1 ms).
         if (ts * 1000.0).round() > (self.last_t_s * 1000.0).round() {
-            writeln!(self.out, "{:.3},{:.3},{:.3},{:.3},{:.4},{:.4}", ts, c[0], c[1], c[2], p[0], p[1])?;
+            let row = catheter_core::log::Sample { t_s: ts, servo1_deg: c[0], servo2_deg: c[1], servo3_deg: c[2], x_mm: p[0], y_mm: p[1] };
+            writeln!(self.out, "{}", row.csv_row())?;
             self.out.flush()?;
             self.last_t_s = ts;
             self.last_tip_s = arrived;

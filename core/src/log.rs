@@ -36,6 +36,14 @@ impl Sample {
     }
 }
 
+impl Sample {
+    /// The row of the paper's CSV ([`HEADER`]), without its newline: times to 1 ms, angles to
+    /// 0.001 deg, the tip to 0.1 um.
+    pub fn csv_row(&self) -> String {
+        format!("{:.3},{:.3},{:.3},{:.3},{:.4},{:.4}", self.t_s, self.servo1_deg, self.servo2_deg, self.servo3_deg, self.x_mm, self.y_mm)
+    }
+}
+
 /// The ranges a log's servo columns must lie in, deg: the paper's rig's by default, another
 /// rig's when its logs are trained on (`catheter train lstm --servo-ranges`). A trained model
 /// keeps them as its input scaling, so its logs are checked against the same ranges.
@@ -134,7 +142,8 @@ impl TrialLog {
         s.push_str(HEADER);
         s.push('\n');
         for r in &self.samples {
-            s.push_str(&format!("{:.3},{:.3},{:.3},{:.3},{:.4},{:.4}\n", r.t_s, r.servo1_deg, r.servo2_deg, r.servo3_deg, r.x_mm, r.y_mm));
+            s.push_str(&r.csv_row());
+            s.push('\n');
         }
         s
     }

@@ -152,9 +152,10 @@ fn run_trial(c: &mut BridgeClient, spec: &TrialSpec, path: &Path, started_unix_s
             last_t_s = t_s;
             let [s1, s2, s3] = seen.targets_deg;
             let [x, y] = seen.tip_mm;
-            writeln!(out, "{t_s:.3},{s1:.3},{s2:.3},{s3:.3},{x:.4},{y:.4}")?;
+            let row = catheter_core::log::Sample { t_s, servo1_deg: s1, servo2_deg: s2, servo3_deg: s3, x_mm: x, y_mm: y };
+            writeln!(out, "{}", row.csv_row())?;
             out.flush()?;
-            log.samples.push(catheter_core::log::Sample { t_s, servo1_deg: s1, servo2_deg: s2, servo3_deg: s3, x_mm: x, y_mm: y });
+            log.samples.push(row);
             if k % 10 == 0 {
                 bar.tick();
             }

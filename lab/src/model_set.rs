@@ -79,14 +79,11 @@ fn ranges_of(dir: &Path) -> Result<ServoRanges> {
     }
 }
 
-/// The set's content hash: FNV-1a over its three weight files, as 16 hex digits (what a share
-/// link's `models=` names).
+/// The set's content hash ([`catheter_core::link::model_set_hash_of`] of its three weight
+/// files: what a share link's `models=` names).
 pub fn set_hash(dir: &Path) -> Result<String> {
-    let mut bytes = Vec::new();
-    for f in ["lstm.safetensors", "dqn.safetensors", "td3.safetensors"] {
-        bytes.extend(std::fs::read(dir.join(f)).with_context(|| format!("reading {}", dir.join(f).display()))?);
-    }
-    Ok(catheter_core::link::model_set_hash(&bytes))
+    let read = |f: &str| std::fs::read(dir.join(f)).with_context(|| format!("reading {}", dir.join(f).display()));
+    Ok(catheter_core::link::model_set_hash_of(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?))
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
