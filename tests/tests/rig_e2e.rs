@@ -25,9 +25,7 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     let driver = Driver::start().unwrap();
     let s = driver.session(1400, 1500).unwrap();
     s.goto(&format!("http://{}/?token={TOKEN}#plant=rig&agent=td3&eps=0.3&goal=12,-8", p.addr)).unwrap();
-    let open =
-        "const e = document.getElementById('rig-status'); return e && e.dataset.conn === 'open' && e.dataset.role === 'control' && e.dataset.tracker === 'ok';";
-    s.wait_for(open, Duration::from_secs(30)).unwrap();
+    s.wait_for(CONNECTED, Duration::from_secs(30)).unwrap();
     // Nothing moves until the visitor makes the first move, which the board cannot limit,
     // and then runs it.
     assert_eq!(s.js("return document.getElementById('rig-status').dataset.safety;", vec![]).unwrap(), "idle");
@@ -40,29 +38,7 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     let first = s.find("#rig-first-move").unwrap();
     s.click(&first).unwrap();
     s.wait_for("return !document.getElementById('rig-first-move');", Duration::from_secs(5)).unwrap();
-    std::thread::sleep(Duration::from_millis(300));
-    let started = "return document.getElementById('run-status').textContent.includes('on the rig') || document.getElementById('run-status').textContent.includes('rig to the start');";
-    let shown = "const e = document.getElementById('rig-error'); return [document.getElementById('run-status').textContent, document.getElementById('rig-status').textContent, e && e.textContent];";
-    let play = s.find("#play").unwrap();
-    s.click(&play).unwrap();
-    if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
-        // Once, in a full suite run on a loaded machine, the click started nothing: say what
-        // the page showed, and click once more.
-        println!("the run did not start after a click ({e}); the page showed {}", s.js(shown, vec![]).unwrap());
-        let play = s.find("#play").unwrap();
-        s.click(&play).unwrap();
-        if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
-            panic!("{e}: {}", s.js(shown, vec![]).unwrap());
-        }
-    }
-    s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", Duration::from_secs(120)).unwrap();
-    let v = s
-        .js(
-            "const cells = {}; for (const td of document.querySelectorAll('#metrics td[data-key]')) { if (!(td.dataset.key in cells)) cells[td.dataset.key] = td.textContent; }
-             return {cells, status: document.getElementById('rig-status').textContent, fp: document.getElementById('fingerprint').textContent};",
-            vec![],
-        )
-        .unwrap();
+    let v = play_to_end(&s);
     let steps: usize = v["cells"]["steps"].as_str().unwrap().parse().unwrap();
     println!("TD3 on the virtual rig through the bridge: {steps} steps, final error {} mm; {}", v["cells"]["final_error_mm"], v["status"]);
     assert!(steps >= 1, "{v}");
@@ -101,6 +77,37 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     s.wait_for("return document.getElementById('rig-status').dataset.safety !== 'estop';", Duration::from_secs(5)).unwrap();
 }
 
+/// The page is connected to the bridge, in control, with a live tracker.
+const CONNECTED: &str =
+    "const e = document.getElementById('rig-status'); return e && e.dataset.conn === 'open' && e.dataset.role === 'control' && e.dataset.tracker === 'ok';";
+
+/// Click play (the first move made) and wait for the run on the rig to end; the first metrics
+/// column, the rig's status line and the fingerprint.
+fn play_to_end(s: &tests::webdriver::Session) -> serde_json::Value {
+    std::thread::sleep(Duration::from_millis(300));
+    let started = "return document.getElementById('run-status').textContent.includes('on the rig') || document.getElementById('run-status').textContent.includes('rig to the start');";
+    let shown = "const e = document.getElementById('rig-error'); return [document.getElementById('run-status').textContent, document.getElementById('rig-status').textContent, e && e.textContent];";
+    let play = s.find("#play").unwrap();
+    s.click(&play).unwrap();
+    if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
+        // Once, in a full suite run on a loaded machine, the click started nothing: say what
+        // the page showed, and click once more.
+        println!("the run did not start after a click ({e}); the page showed {}", s.js(shown, vec![]).unwrap());
+        let play = s.find("#play").unwrap();
+        s.click(&play).unwrap();
+        if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
+            panic!("{e}: {}", s.js(shown, vec![]).unwrap());
+        }
+    }
+    s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", Duration::from_secs(120)).unwrap();
+    s.js(
+        "const cells = {}; for (const td of document.querySelectorAll('#metrics td[data-key]')) { if (!(td.dataset.key in cells)) cells[td.dataset.key] = td.textContent; }
+         return {cells, status: document.getElementById('rig-status').textContent, fp: document.getElementById('fingerprint').textContent};",
+        vec![],
+    )
+    .unwrap()
+}
+
 /// `catheter ARGS` (the binary beside the tests), from the workspace; its output if it fails.
 fn catheter(args: &[&str]) {
     let o = std::process::Command::new(tests::rig::catheter_binary()).current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).args(args).output().unwrap();
@@ -135,4 +142,17 @@ fn the_page_runs_the_model_set_its_bridge_serves() {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(fp, v["fingerprint"], "the page and catheter run --link --models");
     println!("the bridge's model set {hash} in the page: fingerprint {fp}");
+    // The set's TD3 on the rig, from the page the bridge serves.
+    s.goto(&format!("http://{}/?token={TOKEN}&r=2#plant=rig&agent=td3&eps=0.3&goal=12,-8&models={hash}", p.addr)).unwrap();
+    s.wait_for(CONNECTED, Duration::from_secs(30)).unwrap();
+    let name = s.js("return document.getElementById('model-set-name').textContent;", vec![]).unwrap();
+    assert!(name.as_str().is_some_and(|t| t.contains(&hash) && t.contains("served by the bridge")), "{name}");
+    s.wait_for("return !!document.getElementById('rig-first-move');", Duration::from_secs(10)).unwrap();
+    let first = s.find("#rig-first-move").unwrap();
+    s.click(&first).unwrap();
+    s.wait_for("return !document.getElementById('rig-first-move');", Duration::from_secs(5)).unwrap();
+    let v = play_to_end(&s);
+    let steps: usize = v["cells"]["steps"].as_str().unwrap().parse().unwrap();
+    assert!(steps >= 1 && s.js("return document.getElementById('run-error');", vec![]).unwrap().is_null(), "{v}");
+    println!("the set's TD3 on the virtual rig from the page: {steps} steps, final error {} mm", v["cells"]["final_error_mm"]);
 }

@@ -5,6 +5,7 @@ use catheter_core::diagnose::{self, data::Predictor, report, DiagnoseConfig, Dia
 use catheter_core::log::TrialLog;
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::Effects;
+use catheter_core::surrogate::{cpu_device, weights};
 use serde::{Deserialize, Serialize};
 use wasm_bindgen::prelude::*;
 
@@ -18,6 +19,10 @@ pub struct Request {
     /// Instead of logs: make them on the twin with these effects on top of the nominal ones
     /// (50 test trials, seed 3), against 50 nominal reference trials (seed 2).
     pub example: Option<String>,
+    /// The surrogate to diagnose (its `lstm.safetensors`), when the page runs a set other
+    /// than the shipped one; `None`: the shipped surrogate, embedded in the worker too.
+    #[serde(default)]
+    pub surrogate: Option<Vec<u8>>,
 }
 
 /// What the worker answers: the report's HTML body and the diagnosis as JSON, or an error.
@@ -67,8 +72,12 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str)) -> Result<(String
     if req.real.is_empty() {
         return Err("choose the rig's trial logs (CSV) first".into());
     }
-    let models = crate::models()?;
-    let model = &models.surrogate;
+    let shipped = crate::models()?;
+    let own = match req.surrogate.take() {
+        Some(b) => Some(weights::from_bytes(&b, None, &cpu_device()).map_err(|e| format!("the page's surrogate: {e}"))?.0),
+        None => None,
+    };
+    let model = own.as_ref().unwrap_or(&shipped.surrogate);
     let real = parse_all(&req.real)?;
     let trials = diagnose::check_inputs(model, &real).map_err(|e| e.to_string())?;
     let reference = match &req.reference {

@@ -6,11 +6,13 @@
 //! from the URL is the single source of truth for what runs, [`catheter_core::runner::Runner`]
 //! runs it (the same type `catheter run --link` uses), [`session::Session`] holds the page's
 //! runs, [`run_loop`] steps them in bursts per animation frame, and [`components`] draws them.
+//! [`model_set`] loads a lab's own models (served by its bridge or dropped in as files);
 //! [`diagnosis`] runs `catheter_core::diagnose` in a Web Worker (`worker.js`); [`rig`] drives
 //! the real (or virtual) rig through the bridge's websocket.
 
 pub mod components;
 pub mod diagnosis;
+pub mod model_set;
 pub mod plot;
 pub mod rig;
 pub mod run_loop;
@@ -42,39 +44,6 @@ pub fn shipped_set_hash() -> String {
     // From the decoded set (statics, not consts: a const's bytes would be copied into the
     // bundle at each use, 612 kB each time).
     models().ok().and_then(|m| m.set_hash.clone()).unwrap_or_default()
-}
-
-/// GET `url` relative to the page; `None` when the server has no such file (HTTP 404).
-async fn fetch_bytes(url: &str) -> Result<Option<Vec<u8>>, String> {
-    use wasm_bindgen::JsCast;
-    use wasm_bindgen_futures::JsFuture;
-    let w = web_sys::window().ok_or("no window")?;
-    let r: web_sys::Response = JsFuture::from(w.fetch_with_str(url)).await.map_err(|_| format!("{url}: no answer"))?.unchecked_into();
-    if r.status() == 404 {
-        return Ok(None);
-    }
-    if !r.ok() {
-        return Err(format!("{url}: HTTP {}", r.status()));
-    }
-    let b = JsFuture::from(r.array_buffer().map_err(|_| format!("{url}: no body"))?).await.map_err(|_| format!("{url}: could not be read"))?;
-    Ok(Some(js_sys::Uint8Array::new(&b).to_vec()))
-}
-
-/// The model set the server of the page offers at `models/` (`bridge --models DIR`), decoded
-/// and checked against its manifest's hash; `None` when it offers none.
-pub async fn served_set() -> Result<Option<Models>, String> {
-    let Some(manifest) = fetch_bytes("models/manifest.json").await? else { return Ok(None) };
-    let manifest: serde_json::Value = serde_json::from_slice(&manifest).map_err(|e| format!("models/manifest.json: {e}"))?;
-    let want = manifest["set_hash"].as_str().ok_or("models/manifest.json has no set_hash")?.to_string();
-    let mut files = Vec::new();
-    for f in ["lstm.safetensors", "dqn.safetensors", "td3.safetensors"] {
-        files.push(fetch_bytes(&format!("models/{f}")).await?.ok_or(format!("models/{f} is missing"))?);
-    }
-    let m = Models::decode(&files[0], &files[1], &files[2]).map_err(|e| format!("the served model set: {e}"))?;
-    if m.set_hash.as_deref() != Some(want.as_str()) {
-        return Err(format!("the served model set's files do not hash to its manifest's {want}"));
-    }
-    Ok(Some(m))
 }
 
 /// The embedded models, decoded once per page.

@@ -117,6 +117,18 @@ impl Default for RigLink {
 }
 
 impl RigLink {
+    /// Close the connection, if any, without hearing from it again.
+    pub fn close(&mut self) {
+        if let Some(old) = self.ws.take() {
+            // Its handlers may be dropped next: detach them first, as it may still fire.
+            old.set_onmessage(None);
+            old.set_onclose(None);
+            let _ = old.close();
+        }
+        self.conn = Conn::Closed(None);
+        self.drive = Drive::Idle;
+    }
+
     fn is_open(&self) -> bool {
         self.ws.as_ref().is_some_and(|ws| ws.ready_state() == WebSocket::OPEN)
     }
@@ -361,12 +373,7 @@ pub fn connect(link: &Rc<RefCell<RigLink>>, session: Rc<RefCell<Session>>, model
     ws.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
     ws.set_onclose(Some(on_close.as_ref().unchecked_ref()));
     let mut l = link.borrow_mut();
-    if let Some(old) = l.ws.take() {
-        // Its handlers are dropped below: detach them first, as it may still fire.
-        old.set_onmessage(None);
-        old.set_onclose(None);
-        let _ = old.close();
-    }
+    l.close();
     l.ws = Some(ws);
     l.conn = Conn::Connecting;
     l.error = None;

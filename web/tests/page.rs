@@ -113,3 +113,92 @@ fn the_embedded_models_decode_in_wasm() {
     assert_eq!(m.td3.policy.algorithm(), "td3");
     assert_eq!(m.dqn.policy.algorithm(), "dqn");
 }
+
+/// `files` as the chosen files of the `<input type=file>` at `sel`, and its change event.
+fn choose_files(root: &web_sys::Element, sel: &str, files: &[(&str, &[u8])]) {
+    use wasm_bindgen::JsCast;
+    let dt = web_sys::DataTransfer::new().unwrap();
+    for (name, bytes) in files {
+        let parts = js_sys::Array::of1(&js_sys::Uint8Array::from(*bytes));
+        dt.items().add_with_file(&web_sys::File::new_with_u8_array_sequence(&parts, name).unwrap()).unwrap();
+    }
+    let input: web_sys::HtmlInputElement = root.query_selector(sel).unwrap().unwrap().unchecked_into();
+    input.set_files(Some(&dt.files().unwrap()));
+    input.dispatch_event(&web_sys::Event::new("change").unwrap()).unwrap();
+}
+
+async fn until_set(root: &web_sys::Element, hash: &str) {
+    for _ in 0..200 {
+        yew::platform::time::sleep(Duration::from_millis(50)).await;
+        let h = root.query_selector("#model-set-name").unwrap().and_then(|e| e.get_attribute("data-hash"));
+        if h.as_deref() == Some(hash) {
+            return;
+        }
+    }
+    panic!("the page did not switch to the set {hash}: {:?} {:?}", text(root, "#model-set-name"), text(root, "#models-error"));
+}
+
+#[wasm_bindgen_test]
+async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
+    use wasm_bindgen::JsCast;
+    // A set other than the shipped one: the shipped TD3 with one weight changed.
+    let mut td3 = web::TD3_MODEL.to_vec();
+    let n = td3.len();
+    td3[n - 2] ^= 0x40;
+    let hash = catheter_core::link::model_set_hash_of(web::LSTM_MODEL, web::DQN_MODEL, &td3);
+    let theirs = catheter_core::runner::Models::decode(web::LSTM_MODEL, web::DQN_MODEL, &td3).unwrap();
+    let fragment = "agent=td3&plant=twin&speed=max&seed=5";
+    let want = {
+        let (s, _) = Setup::from_link(fragment);
+        let mut r = Runner::primary(&s, &theirs).unwrap();
+        r.run_to_end();
+        format!("{:016x}", r.fingerprint())
+    };
+    assert_ne!(want, expected(fragment).0, "the changed weight changes the run");
+
+    let root = open(fragment);
+    until_done(&root).await;
+    assert_eq!(text(&root, "#fingerprint").unwrap(), expected(fragment).0);
+    let manifest = format!(r#"{{"set_hash": "{hash}"}}"#);
+    choose_files(
+        &root,
+        "#model-files",
+        &[("manifest.json", manifest.as_bytes()), ("lstm.safetensors", web::LSTM_MODEL), ("dqn.safetensors", web::DQN_MODEL), ("td3.safetensors", &td3)],
+    );
+    until_set(&root, &hash).await;
+    until_done(&root).await;
+    assert_eq!(text(&root, "#fingerprint").unwrap(), want, "the page ran the dropped set");
+    let href = web_sys::window().unwrap().location().href().unwrap();
+    assert!(href.contains(&format!("models={hash}")), "the address names the set: {href}");
+    assert!(text(&root, "#diagnosis-set").unwrap().contains(&hash), "the diagnosis is of the page's surrogate");
+
+    // Files whose manifest describes another set: refused, and the page keeps its set.
+    choose_files(
+        &root,
+        "#model-files",
+        &[("manifest.json", br#"{"set_hash": "0123456789abcdef"}"#), ("lstm.safetensors", web::LSTM_MODEL), ("dqn.safetensors", web::DQN_MODEL), ("td3.safetensors", web::TD3_MODEL)],
+    );
+    for _ in 0..100 {
+        yew::platform::time::sleep(Duration::from_millis(50)).await;
+        if text(&root, "#models-error").is_some() {
+            break;
+        }
+    }
+    let e = text(&root, "#models-error").unwrap_or_default();
+    assert!(e.contains("0123456789abcdef") && e.contains("not the set the manifest describes"), "{e}");
+    assert_eq!(root.query_selector("#model-set-name").unwrap().unwrap().get_attribute("data-hash").unwrap(), hash);
+    // A set missing a file says which.
+    choose_files(&root, "#model-files", &[("lstm.safetensors", web::LSTM_MODEL)]);
+    yew::platform::time::sleep(Duration::from_millis(300)).await;
+    let e = text(&root, "#models-error").unwrap_or_default();
+    assert!(e.contains("dqn.safetensors, td3.safetensors"), "{e}");
+
+    // Back to the shipped set: its run again, under a link that names no set.
+    let back: web_sys::HtmlElement = root.query_selector("#model-shipped").unwrap().unwrap().unchecked_into();
+    back.click();
+    until_set(&root, &web::shipped_set_hash()).await;
+    until_done(&root).await;
+    assert_eq!(text(&root, "#fingerprint").unwrap(), expected(fragment).0);
+    let href = web_sys::window().unwrap().location().href().unwrap();
+    assert!(!href.contains("models="), "{href}");
+}

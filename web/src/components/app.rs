@@ -5,7 +5,7 @@ use std::rc::Rc;
 use catheter_core::lattice;
 use catheter_core::link::{AgentKind, Notice, PlantKind, Setup, TaskKind};
 use catheter_core::rig::ServoCommand;
-use catheter_core::runner::{settled_outline_mm, Models, Status};
+use catheter_core::runner::{settled_outline_mm, Status};
 use catheter_core::tasks;
 use wasm_bindgen::closure::Closure;
 use wasm_bindgen::JsCast;
@@ -16,50 +16,85 @@ use super::controls::Controls;
 use super::diagnosis::DiagnosisPanel;
 use super::rig::{rig_panel, RigActions};
 use super::workspace::{Trail, Workspace};
+use crate::model_set::{self, PageSet, SetRef, Source};
 use crate::rig::{self as bridge, Drive, RigLink};
 use crate::run_loop::RunLoop;
 use crate::session::Session;
 
-/// The decoded models, compared by identity (they never change while the page is open).
-#[derive(Clone)]
-pub struct ModelsRef(pub Rc<Models>);
-
-impl PartialEq for ModelsRef {
-    fn eq(&self, o: &Self) -> bool {
-        Rc::ptr_eq(&self.0, &o.0)
-    }
+/// The set the playground runs, and whether it was chosen in the page (files dropped in, or
+/// the button back to the shipped set) rather than found at the start.
+struct Running {
+    set: Rc<PageSet>,
+    chosen_here: bool,
 }
 
-/// The page's root: decodes the embedded models once and shows the playground; when the
-/// server of the page offers a model set of its own (`bridge --models DIR`), the playground
-/// starts again on that set once it has loaded.
+/// The page's root: decodes the embedded models once and shows the playground on a model set
+/// ([`crate::model_set`]): the shipped one, the one the page's bridge serves (`bridge --models
+/// DIR`) once it has loaded, or one dropped in as files. A new set starts the playground again.
 #[function_component(App)]
 pub fn app() -> Html {
-    let models = use_memo((), |_| crate::models());
-    let served = use_state(|| None::<Result<Rc<Models>, String>>);
+    let shipped = use_memo((), |_| model_set::shipped().map(Rc::new));
+    let running = use_state(|| None::<Rc<Running>>);
+    let load_error = use_state(|| None::<String>);
     {
-        let served = served.clone();
+        let (running, load_error) = (running.clone(), load_error.clone());
         use_effect_with((), move |_| {
             wasm_bindgen_futures::spawn_local(async move {
-                match crate::served_set().await {
-                    Ok(Some(m)) => served.set(Some(Ok(Rc::new(m)))),
+                match model_set::served().await {
+                    Ok(Some(set)) => running.set(Some(Rc::new(Running { set: Rc::new(set), chosen_here: false }))),
                     Ok(None) => {}
-                    Err(e) => served.set(Some(Err(e))),
+                    Err(e) => load_error.set(Some(format!("The model set the bridge offers did not load ({e}); the page runs the shipped set."))),
                 }
             });
         });
     }
-    let served_error = match &*served {
-        Some(Err(e)) => Some(
-            html! { <p id="models-error" class="error">{format!("The model set the bridge offers did not load ({e}); the page runs the shipped set.")}</p> },
-        ),
-        _ => None,
+    let on_files = {
+        let (running, load_error) = (running.clone(), load_error.clone());
+        Callback::from(move |e: Event| {
+            let files = e.target().and_then(|t| t.dyn_into::<web_sys::HtmlInputElement>().ok()).and_then(|i| i.files());
+            let (running, load_error) = (running.clone(), load_error.clone());
+            wasm_bindgen_futures::spawn_local(async move {
+                let loaded = model_set::read_files(files).await.and_then(|f| {
+                    let names = f.iter().map(|(n, _)| n.clone()).collect();
+                    model_set::decode(&f, Source::Files(names))
+                });
+                match loaded {
+                    Ok(set) => {
+                        load_error.set(None);
+                        running.set(Some(Rc::new(Running { set: Rc::new(set), chosen_here: true })));
+                    }
+                    Err(e) => load_error.set(Some(format!("Those files are not a model set the page can run: {e}. The page runs the set it ran before."))),
+                }
+            });
+        })
     };
-    match (&*served, &*models) {
-        (Some(Ok(m)), _) => html! { <Playground key={m.set_hash.clone().unwrap_or_default()} models={ModelsRef(m.clone())}/> },
-        (_, Ok(m)) => html! { <>{served_error}<Playground key="shipped" models={ModelsRef(m.clone())}/></> },
-        (_, Err(e)) => html! { <main><p id="load-error" class="error">{format!("The embedded models do not decode: {e}")}</p></main> },
-    }
+    let shipped = match &*shipped {
+        Ok(s) => s.clone(),
+        Err(e) => return html! { <main><p id="load-error" class="error">{format!("The embedded models do not decode: {e}")}</p></main> },
+    };
+    let on_shipped = {
+        let (running, load_error, shipped) = (running.clone(), load_error.clone(), shipped.clone());
+        Callback::from(move |_: MouseEvent| {
+            load_error.set(None);
+            running.set(Some(Rc::new(Running { set: shipped.clone(), chosen_here: true })));
+        })
+    };
+    let (set, chosen_here) = match &*running {
+        Some(r) => (r.set.clone(), r.chosen_here),
+        None => (shipped, false),
+    };
+    let back = (set.source != Source::Shipped).then(|| html! { <button id="model-shipped" onclick={on_shipped}>{"back to the shipped set"}</button> });
+    let bar = html! {
+        <div id="model-set" class="models">
+            <span class="label">{"models: "}</span><span id="model-set-name" data-hash={set.hash()}>{set.describe()}</span>
+            <label>{" · run your own set (the files "}<code>{"catheter train set --out DIR"}</code>{" wrote) "}
+                <input id="model-files" type="file" multiple=true accept=".json,.safetensors" onchange={on_files}/></label>
+            { for back }
+            { for (*load_error).clone().map(|e| html! { <p id="models-error" class="error">{e}</p> }) }
+        </div>
+    };
+    let key = set.hash();
+    html! { <Playground key={key} set={SetRef(set)} chosen_here={chosen_here}>{bar}</Playground> }
 }
 
 /// The page's address without its fragment or query.
@@ -82,8 +117,12 @@ fn show_in_address_bar(link: &str) {
 /// Properties of [`Playground`].
 #[derive(Properties, PartialEq, Clone)]
 pub struct PlaygroundProps {
-    /// The shipped models.
-    pub models: ModelsRef,
+    /// The model set it runs.
+    pub set: SetRef,
+    /// The set was chosen in the page: the setup moves to it (its links name it).
+    pub chosen_here: bool,
+    /// Shown under the lede (the model-set bar).
+    pub children: Html,
 }
 
 const COLOURS: [&str; 2] = ["#c0392b", "#2980b9"];
@@ -91,18 +130,22 @@ const COLOURS: [&str; 2] = ["#c0392b", "#2980b9"];
 /// The playground (see the crate doc).
 #[function_component(Playground)]
 pub fn playground(p: &PlaygroundProps) -> Html {
-    let models = p.models.0.clone();
+    let models = p.set.0.models.clone();
     let session = {
-        let models = models.clone();
+        let (models, chosen_here) = (models.clone(), p.chosen_here);
         use_mut_ref(move || {
             let (mut setup, notices) = opening_setup();
-            // Opened without a setup on a page with another set than the shipped one: runs are
-            // of that set, and their links name it.
+            // Opened without a setup on a page with another set than the shipped one, or a set
+            // chosen in the page: runs are of that set, and their links name it.
             let fragment = web_sys::window().and_then(|w| w.location().hash().ok()).unwrap_or_default();
-            if fragment.len() <= 1 && models.set_hash.as_deref() != Some(crate::shipped_set_hash().as_str()) {
-                setup.models = models.set_hash.clone();
+            let shipped = crate::shipped_set_hash();
+            if chosen_here || (fragment.len() <= 1 && models.set_hash.as_deref() != Some(shipped.as_str())) {
+                setup.models = models.set_hash.clone().filter(|h| *h != shipped);
             }
             let mut s = Session::new(setup, &models);
+            if chosen_here && fragment.len() > 1 {
+                show_in_address_bar(&s.link_setup().to_link(&page_base()));
+            }
             s.notices = notices;
             s.playing = s.error.is_none() && !s.idle();
             s
@@ -182,6 +225,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                     restart(setup);
                 })
             };
+            let (rig_at_end, session_at_end) = (rig.clone(), session.clone());
             let keys = Closure::<dyn FnMut(KeyboardEvent)>::new(move |e: KeyboardEvent| {
                 if e.key() == "Escape" && session.borrow().setup.plant == PlantKind::Rig {
                     rig.borrow_mut().estop();
@@ -219,6 +263,10 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                     let _ = w.remove_event_listener_with_callback("hashchange", hash.as_ref().unchecked_ref());
                 }
                 drop((keys, hash));
+                // Unmounted (another model set starts the playground again): this playground's
+                // runs stop and its bridge connection closes, so that the next one can control.
+                session_at_end.borrow_mut().playing = false;
+                rig_at_end.borrow_mut().close();
             }
         });
     }
@@ -433,6 +481,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
             <h1>{"Magnetic catheter lab — playground"}</h1>
             <p class="lede">{"Try the paper's controllers on the LSTM surrogate or on the physics twin of the rig, watch them as the paper's figures, \
                 and share a link that replays the run bit for bit (here, in another browser, or with "}<code>{"catheter run --link"}</code>{")."}</p>
+            { p.children.clone() }
             { for notices }
             <Controls setup={s.setup.clone()} playing={s.playing} on_change={on_change} on_play={on_play} on_step={on_step} on_reset={on_reset}
                 on_share={on_share} link={(*link).clone()} on_act={on_act} drawing={*drawing} on_draw={on_draw}/>
@@ -450,7 +499,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                 </div>
             </div>
             <Charts runs={views} path={path_task}/>
-            <DiagnosisPanel/>
+            <DiagnosisPanel set={p.set.clone()}/>
             <footer>
                 <span id="steps-per-second" data-value={timing.steps_per_second().map(|v| format!("{v:.0}")).unwrap_or_default()}>
                     { timing.steps_per_second().map_or("steps per second: run at max speed to measure".to_string(), |v| format!("{v:.0} env steps per second at max speed ({plant_name})")) }</span>

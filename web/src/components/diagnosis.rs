@@ -9,10 +9,10 @@ use std::rc::Rc;
 use catheter_core::diagnose::report;
 use wasm_bindgen::closure::Closure;
 use wasm_bindgen::JsCast;
-use wasm_bindgen_futures::JsFuture;
 use yew::prelude::*;
 
 use crate::diagnosis::{Answer, Request};
+use crate::model_set::SetRef;
 
 /// What the panel shows.
 #[derive(Clone, PartialEq, Default)]
@@ -29,26 +29,14 @@ enum State {
 
 /// The chosen files of an `<input type=file multiple>`: (name, text).
 async fn read_files(input: Option<web_sys::HtmlInputElement>) -> Result<Vec<(String, String)>, String> {
-    let Some(files) = input.and_then(|i| i.files()) else { return Ok(Vec::new()) };
-    let mut out = Vec::new();
-    for k in 0..files.length() {
-        let Some(f) = files.get(k) else { continue };
-        let name = f.name();
-        let text = JsFuture::from(f.text()).await.map_err(|_| format!("{name}: could not be read"))?;
-        out.push((name.clone(), text.as_string().ok_or_else(|| format!("{name}: not text"))?));
-    }
-    Ok(out)
+    let files = crate::model_set::read_files(input.and_then(|i| i.files())).await?;
+    files.into_iter().map(|(n, b)| String::from_utf8(b).map(|t| (n.clone(), t)).map_err(|_| format!("{n}: not text"))).collect()
 }
 
 /// GET `url` as text.
 async fn fetch_text(url: &str) -> Result<String, String> {
-    let w = web_sys::window().ok_or("no window")?;
-    let r: web_sys::Response = JsFuture::from(w.fetch_with_str(url)).await.map_err(|_| format!("{url}: the bridge did not answer"))?.unchecked_into();
-    if !r.ok() {
-        return Err(format!("{url}: HTTP {}", r.status()));
-    }
-    let t = JsFuture::from(r.text().map_err(|_| format!("{url}: no body"))?).await.map_err(|_| format!("{url}: could not be read"))?;
-    t.as_string().ok_or_else(|| format!("{url}: not text"))
+    let b = crate::model_set::fetch_bytes(url).await?.ok_or_else(|| format!("{url}: not found"))?;
+    String::from_utf8(b).map_err(|_| format!("{url}: not text"))
 }
 
 /// The trial logs the bridge that served the page recorded (`/sessions`), those long enough
@@ -108,9 +96,17 @@ fn ask(worker: &Rc<RefCell<Option<Worker>>>, req: &Request, state: UseStateHandl
     }
 }
 
+/// Properties of [`DiagnosisPanel`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct DiagnosisProps {
+    /// The model set the page runs: its surrogate is the one diagnosed.
+    pub set: SetRef,
+}
+
 /// The diagnosis panel.
 #[function_component(DiagnosisPanel)]
-pub fn diagnosis_panel() -> Html {
+pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
+    let surrogate = p.set.0.surrogate_file.as_ref().map(|b| b.to_vec());
     let state = use_state(State::default);
     let busy = matches!(*state, State::Running(_));
     let worker = use_mut_ref(|| None::<Worker>);
@@ -118,9 +114,9 @@ pub fn diagnosis_panel() -> Html {
     let reference_ref = use_node_ref();
     let effects = use_state(|| "latency".to_string());
     let on_files = {
-        let (state, worker, real_ref, reference_ref) = (state.clone(), worker.clone(), real_ref.clone(), reference_ref.clone());
+        let (state, worker, real_ref, reference_ref, surrogate) = (state.clone(), worker.clone(), real_ref.clone(), reference_ref.clone(), surrogate.clone());
         Callback::from(move |_: MouseEvent| {
-            let (state, worker) = (state.clone(), worker.clone());
+            let (state, worker, surrogate) = (state.clone(), worker.clone(), surrogate.clone());
             let real = real_ref.cast::<web_sys::HtmlInputElement>();
             let reference = reference_ref.cast::<web_sys::HtmlInputElement>();
             state.set(State::Running("reading the logs".into()));
@@ -129,16 +125,16 @@ pub fn diagnosis_panel() -> Html {
                     (Ok(a), Ok(b)) => (a, b),
                     (Err(e), _) | (_, Err(e)) => return state.set(State::Failed(e)),
                 };
-                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), example: None };
+                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), example: None, surrogate };
                 ask(&worker, &req, state);
             });
         })
     };
     let token = crate::rig::default_address().1;
     let on_bridge = {
-        let (state, worker, token) = (state.clone(), worker.clone(), token.clone());
+        let (state, worker, token, surrogate) = (state.clone(), worker.clone(), token.clone(), surrogate.clone());
         Callback::from(move |_: MouseEvent| {
-            let (state, worker, token) = (state.clone(), worker.clone(), token.clone());
+            let (state, worker, token, surrogate) = (state.clone(), worker.clone(), token.clone(), surrogate.clone());
             state.set(State::Running("fetching the bridge's recorded runs".into()));
             wasm_bindgen_futures::spawn_local(async move {
                 match bridge_logs(&token).await {
@@ -148,7 +144,7 @@ pub fn diagnosis_panel() -> Html {
                     ))),
                     Ok((real, short)) => {
                         state.set(State::Running(format!("{} recorded runs ({short} too short to use)", real.len())));
-                        ask(&worker, &Request { real, reference: None, example: None }, state);
+                        ask(&worker, &Request { real, reference: None, example: None, surrogate }, state);
                     }
                     Err(e) => state.set(State::Failed(e)),
                 }
@@ -168,7 +164,7 @@ pub fn diagnosis_panel() -> Html {
         let (state, worker, effects) = (state.clone(), worker.clone(), effects.clone());
         Callback::from(move |_: MouseEvent| {
             state.set(State::Running("starting".into()));
-            ask(&worker, &Request { example: Some((*effects).clone()), ..Request::default() }, state.clone());
+            ask(&worker, &Request { example: Some((*effects).clone()), surrogate: surrogate.clone(), ..Request::default() }, state.clone());
         })
     };
     let on_effects = {
@@ -195,6 +191,7 @@ pub fn diagnosis_panel() -> Html {
             <style>{report::STYLE}</style>
             <h2>{"Why does it miss on the rig? Diagnose the sim-to-real gap"}</h2>
             <p class="lede">{"Give trial logs from your rig (the paper's CSV, one file per trial, at least 4) and, if you have them, reference logs the surrogate is known to fit. \
+                The surrogate diagnosed is that of the model set the page runs ("}<span id="diagnosis-set">{p.set.0.describe()}</span>{"). \
                 One generic operator per unmodelled effect is fitted on half of the trials and judged on the other half; the verdict names the cause with its parameters, or none. \
                 Nothing leaves the browser; "}<code>{"catheter diagnose --real DIR --sim DIR"}</code>{" gives the same numbers."}</p>
             <div class="controls">
