@@ -22,6 +22,7 @@
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
+use crate::diagnose::calibration::Calibration;
 use crate::rig::{ServoCommand, Twin, MAX_STEP_DEG, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use crate::rng::Rng;
 use crate::surrogate::fast::{BatchState, FastLstm, FastState};
@@ -43,7 +44,9 @@ pub trait Plant {
 
 /// The LSTM surrogate as a plant: each step runs the window of the last [`WINDOW`] commands,
 /// zero padded before the episode's first (the paper's environment), through the plain-Rust
-/// forward pass (bit-identical natively and in wasm).
+/// forward pass (bit-identical natively and in wasm). A calibrated surrogate
+/// ([`Calibration`]) sees the episode's commands through its chain (at 100 ms per step, the
+/// episode's start at 0 s), and its tip goes through the chain's position operators.
 #[derive(Clone, Debug)]
 pub struct SurrogatePlant {
     /// The weights, shared by the clones of a plant (one copy for a whole [`VecCatheterEnv`]).
@@ -51,14 +54,32 @@ pub struct SurrogatePlant {
     scaling: Scaling,
     window: [[f32; 3]; WINDOW],
     scratch: FastState,
+    /// The calibration (`None`: the surrogate alone) and the episode's commands so far.
+    calibration: Option<Arc<Calibration>>,
+    episode: Vec<[f64; 3]>,
+}
+
+/// A command as the logs hold it: Servo1, Servo2, Servo3 (deg).
+fn degrees(c: ServoCommand) -> [f64; 3] {
+    [c.servo1_deg, c.servo2_deg(), c.servo3_deg]
 }
 
 impl SurrogatePlant {
-    /// The plant of a trained surrogate.
+    /// The plant of a trained surrogate (with its calibration, if it has one).
     pub fn new(s: &Surrogate) -> Self {
         let lstm = Arc::new(FastLstm::from_net(&s.net));
         let scratch = lstm.zero_state();
-        SurrogatePlant { lstm, scaling: s.scaling.clone(), window: [[0.0; 3]; WINDOW], scratch }
+        let calibration = (!s.calibration.is_empty()).then(|| Arc::new(s.calibration.clone()));
+        SurrogatePlant { lstm, scaling: s.scaling.clone(), window: [[0.0; 3]; WINDOW], scratch, calibration, episode: Vec::new() }
+    }
+
+    /// The window and the tip's time (s) of a calibrated plant after `episode`'s commands.
+    fn calibrated_window(&self, c: &Calibration, episode: &[[f64; 3]]) -> ([[f32; 3]; WINDOW], f64) {
+        let t_s: Vec<f64> = (0..episode.len()).map(|k| k as f64 * crate::rig::PERIOD_S).collect();
+        let through = c.commands(&t_s, episode);
+        let n = through.len();
+        let w = core::array::from_fn(|k| (n + k).checked_sub(WINDOW).map_or([0.0; 3], |i| self.scaling.input_raw(through[i])));
+        (w, t_s.last().copied().unwrap_or(0.0))
     }
 
     /// The scaling the surrogate was trained with (its output ranges scale the observations).
@@ -68,6 +89,11 @@ impl SurrogatePlant {
 
     /// Where the tip settles when the servos are held at `cmd` (a full window of it).
     pub fn settled_mm(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        if let Some(c) = self.calibration.clone() {
+            let (x, _) = self.calibrated_window(&c, &[degrees(cmd.clamped()); 2 * WINDOW]);
+            let y = self.lstm.window_in(&x, &mut self.scratch);
+            return c.tip(self.scaling.output_mm(y[0], y[1]), 0.0);
+        }
         let x = [self.scaling.input(&cmd.clamped()); WINDOW];
         let y = self.lstm.window_in(&x, &mut self.scratch);
         self.scaling.output_mm(y[0], y[1])
@@ -75,20 +101,40 @@ impl SurrogatePlant {
 
     /// Shift `cmd` into the window (without predicting).
     fn push(&mut self, cmd: ServoCommand) {
+        if self.calibration.is_some() {
+            self.episode.push(degrees(cmd.clamped()));
+            return;
+        }
         self.window.copy_within(1.., 0);
         self.window[WINDOW - 1] = self.scaling.input(&cmd.clamped());
     }
 
+    /// The window the network sees now, and the time (s) of its last command.
+    fn current_window(&self) -> ([[f32; 3]; WINDOW], f64) {
+        match &self.calibration {
+            Some(c) => self.calibrated_window(c, &self.episode),
+            None => (self.window, 0.0),
+        }
+    }
+
+    /// The tip (mm) from the network's output `y` for a window ending at `t_s`.
+    fn tip_of(&self, y: [f32; 2], t_s: f64) -> [f64; 2] {
+        let p = self.scaling.output_mm(y[0], y[1]);
+        self.calibration.as_ref().map_or(p, |c| c.tip(p, t_s))
+    }
+
     fn predict(&mut self) -> [f64; 2] {
-        let y = self.lstm.window_in(&self.window, &mut self.scratch);
-        self.scaling.output_mm(y[0], y[1])
+        let (x, t_s) = self.current_window();
+        let y = self.lstm.window_in(&x, &mut self.scratch);
+        self.tip_of(y, t_s)
     }
 }
 
 impl Plant for SurrogatePlant {
     fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.episode.clear();
         self.window = [[0.0; 3]; WINDOW];
-        self.window[WINDOW - 1] = self.scaling.input(&cmd.clamped());
+        self.push(cmd);
         self.predict()
     }
     fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
@@ -463,18 +509,21 @@ impl VecCatheterEnv {
         assert_eq!(actions.len(), self.envs.len(), "one action per environment");
         let applied: Vec<[f64; 2]> = self.envs.iter_mut().zip(actions).map(|(e, a)| e.command_step(*a)).collect();
         self.windows.clear();
+        let mut times = Vec::with_capacity(self.envs.len());
         for e in &mut self.envs {
             let cmd = e.command;
             e.plant.push(cmd);
-            self.windows.push(e.plant.window);
+            let (w, t_s) = e.plant.current_window();
+            self.windows.push(w);
+            times.push(t_s);
         }
         self.lstm.window_batch(&self.windows, &mut self.state, &mut self.out);
         self.envs
             .iter_mut()
             .zip(&self.out)
-            .zip(applied)
-            .map(|((e, y), applied)| {
-                let p = e.plant.scaling.output_mm(y[0], y[1]);
+            .zip(applied.into_iter().zip(times))
+            .map(|((e, y), (applied, t_s))| {
+                let p = e.plant.tip_of(*y, t_s);
                 e.finish_step(p, applied)
             })
             .collect()

@@ -40,6 +40,12 @@ fn native_control_loop_matches_the_committed_fingerprint() {
 }
 
 #[test]
+fn native_control_loop_on_a_calibrated_surrogate_matches_the_committed_fingerprint() {
+    let s = common::calibrated_surrogate();
+    check_or_update(common::control_fingerprint_on(&s), common::EXPECTED_CALIBRATED, "calibrated_fingerprint.txt", "the shipped TD3 on a calibrated surrogate");
+}
+
+#[test]
 fn native_playground_runs_match_the_committed_table() {
     // Every agent x plant x task of the page through `runner::Runner`; tests/wasm.rs runs the
     // same setups in Chromium against the same file.

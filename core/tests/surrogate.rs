@@ -80,6 +80,7 @@ fn model_file_round_trips_bit_for_bit() {
         net: LstmNet::init(&NetConfig { hidden: 8, seed: 3, ..NetConfig::default() }, &device),
         scaling: Scaling::fit(&logs),
         device: device.clone(),
+        calibration: Default::default(),
     };
     let bytes = weights::to_bytes(&model, None, &[("provenance", "{\"test\":1}".into())]);
     let (back, meta) = weights::from_bytes(&bytes, None, &device).unwrap();
@@ -176,7 +177,7 @@ fn the_plain_rust_forward_pass_agrees_with_burn() {
     use catheter_core::surrogate::fast::FastLstm;
     let device = cpu_device();
     let logs = small_logs(2, 21);
-    let model = Surrogate { net: LstmNet::init(&NetConfig { seed: 5, ..NetConfig::default() }, &device), scaling: Scaling::fit(&logs), device };
+    let model = Surrogate { net: LstmNet::init(&NetConfig { seed: 5, ..NetConfig::default() }, &device), scaling: Scaling::fit(&logs), device, calibration: Default::default() };
     let fast = FastLstm::from_net(&model.net);
     let burn = model.predict_logs(&logs[..1]);
     let s: Vec<[f32; 3]> = logs[0].samples.iter().map(|x| model.scaling.input_raw([x.servo1_deg, x.servo2_deg, x.servo3_deg])).collect();

@@ -28,6 +28,12 @@ fn wasm_parses_and_writes_logs() {
 }
 
 #[wasm_bindgen_test]
+fn wasm_calibrated_surrogate_matches_the_native_fingerprint() {
+    let got = format!("{:016x}", common::control_fingerprint_on(&common::calibrated_surrogate()));
+    assert_eq!(got, common::EXPECTED_CALIBRATED.trim());
+}
+
+#[wasm_bindgen_test]
 fn wasm_control_loop_matches_the_native_fingerprint() {
     let got = format!("{:016x}", common::control_fingerprint());
     assert_eq!(got, common::EXPECTED_CONTROL.trim());

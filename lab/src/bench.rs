@@ -200,7 +200,7 @@ fn lstm_figures(logs: &[catheter_core::log::TrialLog]) -> Vec<LstmFigures> {
     [("flex", Device::flex()), ("ndarray", Device::ndarray())]
         .into_iter()
         .map(|(backend, device)| {
-            let model = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(logs), device: device.clone() };
+            let model = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(logs), device: device.clone(), calibration: Default::default() };
             let w1 = vec![0.5f32; WINDOW * 3];
             let w256 = vec![0.5f32; 256 * WINDOW * 3];
             let window_b1_us = time_us(20, 300, || {
@@ -261,7 +261,7 @@ fn env_figures() -> (f64, f64, f64, f64) {
     use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, Scaling, Surrogate};
     let logs = catheter_core::protocol::collect(ProtocolSet::Test, 2, 1, &catheter_core::rig::effects::Effects::nominal());
     let device = cpu_device();
-    let s = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(&logs), device };
+    let s = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(&logs), device, calibration: Default::default() };
     let mut k = 0usize;
     let mut act = move || {
         k += 1;

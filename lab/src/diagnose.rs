@@ -2,7 +2,7 @@
 //! causes it, and how far it shrinks once that effect is added.
 
 use anyhow::{anyhow, Context, Result};
-use catheter_core::diagnose::{self, data::Predictor, DiagnoseConfig, Diagnoser, Diagnosis};
+use catheter_core::diagnose::{self, DiagnoseConfig, Diagnoser, Diagnosis};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -72,7 +72,7 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: Di
         None => None,
     };
     let mut timings = vec![("read model and logs".to_string(), start.elapsed().as_secs_f64())];
-    let mut d = Diagnoser::new(Predictor::new(&model), trials, reference, cfg.clone());
+    let mut d = Diagnoser::new(&model, trials, reference, cfg.clone());
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(d.stages() as u64) };
     bar.set_style(ProgressStyle::with_template("diagnose [{bar:30}] {pos}/{len} {msg} {elapsed}").expect("template").progress_chars("=> "));
     while let Some(stage) = d.next_stage() {

@@ -1,6 +1,7 @@
 //! `catheter`: the lab's command line over `catheter-core`.
 
 mod bench;
+mod calibrate;
 mod check;
 mod collect;
 mod collect_rig;
@@ -19,7 +20,8 @@ use std::process::ExitCode;
 /// Magnetic catheter lab: collect trial logs from the physics twin, check them, train and
 /// validate the LSTM surrogate, move its weights to and from PyTorch, train the DQN and TD3
 /// controllers on it, evaluate them (regulation, path following) on the surrogate or the twin,
-/// replay the playground's share links, diagnose the sim-to-real gap, benchmark.
+/// replay the playground's share links, diagnose the sim-to-real gap and calibrate the
+/// surrogate to it, benchmark.
 ///
 /// Trial logs are the paper's CSV (timestamp,Servo1,Servo2,Servo3,X,Y; s, deg, mm), one file
 /// per trial. Every command that measures something takes --json FILE for machine-readable
@@ -48,6 +50,7 @@ enum Command {
     Eval(EvalCmd),
     Run(run::Args),
     Diagnose(diagnose::Args),
+    Calibrate(calibrate::Args),
     DiagnoseBench(diagnose_bench::Args),
 }
 
@@ -106,6 +109,7 @@ fn main() -> ExitCode {
         Command::Eval(EvalCmd::Path(a)) => rl::run_path(a),
         Command::Run(a) => run::run(a),
         Command::Diagnose(a) => diagnose::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
         Command::DiagnoseBench(a) => diagnose_bench::run(a),
         Command::Validate(ValidateCmd::Lstm(a)) => lstm::run_validate(a),
         Command::Export(ExportCmd::Lstm(a)) => lstm::run_export(a),

@@ -86,7 +86,7 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str)) -> Result<(String
     };
     let now_s = || js_sys::Date::now() / 1000.0;
     let start = now_s();
-    let mut d = Diagnoser::new(Predictor::new(model), trials, reference, DiagnoseConfig::default());
+    let mut d = Diagnoser::new(model, trials, reference, DiagnoseConfig::default());
     let mut timings = Vec::new();
     let mut k = 0;
     while let Some(stage) = d.next_stage() {

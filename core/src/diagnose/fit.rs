@@ -91,16 +91,11 @@ impl Context {
     /// The surrogate's prediction of trials `idx` from commands `cmds` (one sequence per
     /// trial of `idx`), with the prior operators in place after them.
     pub fn predict_commands(&self, idx: &[usize], cmds: &[Vec<[f64; 3]>]) -> Vec<Vec<[f64; 2]>> {
-        let through: Vec<Vec<[f64; 3]>> =
-            idx.iter().zip(cmds).map(|(&i, c)| self.prior.iter().fold(c.clone(), |c, op| op.commands(&self.trials[i].t_s, &c).unwrap_or(c))).collect();
+        let through: Vec<Vec<[f64; 3]>> = idx.iter().zip(cmds).map(|(&i, c)| chain_commands(&self.prior, &self.trials[i].t_s, c)).collect();
         let mut pred = self.predictor.predict(&through);
-        for op in self.prior.iter().rev() {
-            if let Operator::Position { kind, theta, centre_mm } = op {
-                for (&i, p) in idx.iter().zip(pred.iter_mut()) {
-                    for (q, &ts) in p.iter_mut().zip(&self.trials[i].t_s) {
-                        *q = position_corrected(*kind, theta, *centre_mm, *q, ts);
-                    }
-                }
+        for (&i, p) in idx.iter().zip(pred.iter_mut()) {
+            for (q, &ts) in p.iter_mut().zip(&self.trials[i].t_s) {
+                *q = chain_tip(&self.prior, *q, ts);
             }
         }
         pred
@@ -157,7 +152,8 @@ pub fn autocorrelation_samples(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[
 }
 
 /// Which command operator.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum CommandKind {
     /// Delay of every servo, s.
     Latency,
@@ -185,7 +181,8 @@ impl CommandKind {
 }
 
 /// A fitted operator: enough to predict any trial with it in place.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Operator {
     /// Nothing: the surrogate as it is.
     Identity,
@@ -273,6 +270,21 @@ pub fn position_corrected(kind: PositionKind, theta: &[f64], c: [f64; 2], p: [f6
         q[1] += th * fj[1];
     }
     q
+}
+
+/// Commands at times `t_s` through a chain of operators (a prior, or a
+/// [`super::calibration::Calibration`]): each command operator in order.
+pub fn chain_commands(chain: &[Operator], t_s: &[f64], cmd: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    chain.iter().fold(cmd.to_vec(), |c, op| op.commands(t_s, &c).unwrap_or(c))
+}
+
+/// A predicted tip through a chain's position operators, in reverse order (the chain's first
+/// operator is the outermost).
+pub fn chain_tip(chain: &[Operator], p: [f64; 2], t_s: f64) -> [f64; 2] {
+    chain.iter().rev().fold(p, |q, op| match op {
+        Operator::Position { kind, theta, centre_mm } => position_corrected(*kind, theta, *centre_mm, q, t_s),
+        _ => q,
+    })
 }
 
 /// A servo's sequence after a one-servo command operator.

@@ -19,6 +19,7 @@
 //!    second stage fine-tunes the surrogate with the verdict's operator in place (grey box,
 //!    feature `train`).
 
+pub mod calibration;
 pub mod data;
 pub mod fit;
 #[cfg(feature = "train")]
@@ -238,6 +239,8 @@ pub fn stage_name(k: usize) -> &'static str {
 pub struct Diagnoser {
     cfg: DiagnoseConfig,
     predictor: Predictor,
+    /// The model's calibration, in place on the real logs.
+    calibration: Vec<Operator>,
     pending: Option<Vec<Trial>>,
     pending_reference: Option<Vec<Trial>>,
     /// The first real round's context (the diagnosis's figures come from it).
@@ -281,11 +284,16 @@ impl Diagnoser {
     /// first fitted there; the best one that passes is what the surrogate lacks on its own
     /// rig, and it stays in place (after each candidate) while the real logs are diagnosed,
     /// so that a deficit of the surrogate is not called a difference between the rigs.
-    pub fn new(predictor: Predictor, trials: Vec<Trial>, reference: Option<Vec<Trial>>, cfg: DiagnoseConfig) -> Self {
+    ///
+    /// A calibrated `model` ([`calibration`]) is diagnosed with its calibration in place on
+    /// the real logs (innermost, next to the surrogate), not on the reference logs: what it
+    /// names is what the calibration still misses.
+    pub fn new(model: &Surrogate, trials: Vec<Trial>, reference: Option<Vec<Trial>>, cfg: DiagnoseConfig) -> Self {
         let round = if reference.is_some() { None } else { Some(0) };
         Diagnoser {
             cfg,
-            predictor,
+            predictor: Predictor::new(model),
+            calibration: model.calibration.operators.clone(),
             pending: Some(trials),
             pending_reference: reference,
             ctx: None,
@@ -322,9 +330,11 @@ impl Diagnoser {
         })
     }
 
-    /// The prior operators of real round `r`: earlier winners, then the reference's correction.
+    /// The prior operators of real round `r`: earlier winners, then the reference's correction,
+    /// then the model's calibration.
     fn prior(&self) -> Vec<Operator> {
-        self.winners.iter().map(|w| w.operator.clone()).chain(self.correction.iter().map(|c| c.operator.clone())).collect()
+        let named = self.winners.iter().map(|w| w.operator.clone()).chain(self.correction.iter().map(|c| c.operator.clone()));
+        named.chain(self.calibration.iter().cloned()).collect()
     }
 
     /// Run the next stage. Returns false once every stage has run.
@@ -599,14 +609,16 @@ pub fn diagnose(
         Some(r) => Some(check_inputs(model, r).map_err(|e| DiagnoseError(format!("reference logs: {e}")))?),
         None => None,
     };
-    let mut d = Diagnoser::new(Predictor::new(model), trials, reference, cfg);
+    let mut d = Diagnoser::new(model, trials, reference, cfg);
     while d.step() {}
     Ok(d.finish())
 }
 
 /// The surrogate's RMSE (mm) on the trials [`split`] holds out of `logs`, with `prior` in
-/// place (a diagnosis's reference correction): the "before" of a diagnosis of such logs.
-pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &DiagnoseConfig, prior: Vec<Operator>) -> f64 {
+/// place (a diagnosis's reference correction), then the model's calibration: the "before" of a
+/// diagnosis of such logs.
+pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &DiagnoseConfig, mut prior: Vec<Operator>) -> f64 {
+    prior.extend(model.calibration.operators.iter().cloned());
     let (fit, held) = split(logs.len(), cfg);
     let trials: Vec<Trial> = logs.iter().map(|(n, l)| Trial::of(n, l)).collect();
     let ctx = Context::predicted(Predictor::new(model), trials, fit, held, prior);

@@ -125,7 +125,8 @@ pub fn features(kind: PositionKind, p: [f64; 2], t_s: f64, c: [f64; 2]) -> Vec<[
 }
 
 /// The position operators of the library.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum PositionKind {
     /// Camera offset.
     Offset,

@@ -30,6 +30,7 @@ pub mod windows;
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
+use crate::diagnose::calibration::Calibration;
 use crate::log::TrialLog;
 use crate::rig::ServoCommand;
 use metrics::HysteresisRow;
@@ -62,6 +63,8 @@ pub struct Surrogate {
     pub scaling: Scaling,
     /// The device the network lives on.
     pub device: Device,
+    /// The operators in place around the network (`catheter calibrate`; empty: none).
+    pub calibration: Calibration,
 }
 
 impl Surrogate {
@@ -72,9 +75,26 @@ impl Surrogate {
     }
 
     /// [`Self::predict_windows`] over many trials at once, batched; the results concatenated.
+    /// A calibrated model takes the commands 100 ms apart.
     pub fn predict_many(&self, trials: &[&[ServoCommand]]) -> Vec<[f64; 2]> {
+        if !self.calibration.is_empty() {
+            let deg: Vec<(Vec<f64>, Vec<[f64; 3]>)> = trials
+                .iter()
+                .map(|c| ((0..c.len()).map(|k| k as f64 * crate::rig::PERIOD_S).collect(), c.iter().map(|c| [c.servo1_deg, c.servo2_deg(), c.servo3_deg]).collect()))
+                .collect();
+            return self.predict_calibrated(&deg);
+        }
         let scaled: Vec<Vec<[f32; 3]>> = trials.iter().map(|c| c.iter().map(|c| self.scaling.input(c)).collect()).collect();
         self.predict_scaled(&scaled)
+    }
+
+    /// Windowed prediction of trials given as (times, logged servo angles) through the
+    /// calibration's chain; concatenated.
+    fn predict_calibrated(&self, trials: &[(Vec<f64>, Vec<[f64; 3]>)]) -> Vec<[f64; 2]> {
+        let scaled: Vec<Vec<[f32; 3]>> =
+            trials.iter().map(|(t, c)| self.calibration.commands(t, c).into_iter().map(|c| self.scaling.input_raw(c)).collect()).collect();
+        let times = trials.iter().flat_map(|(t, _)| t.iter().copied());
+        self.predict_scaled(&scaled).into_iter().zip(times).map(|(p, t)| self.calibration.tip(p, t)).collect()
     }
 
     /// Predict every sample of the logs as a model of `context` runs: from the window ending
@@ -111,6 +131,13 @@ impl Surrogate {
     /// Predict every sample of the logs from the window of logged servo values ending at it
     /// (Servo2 as logged); the results concatenated in log order.
     pub fn predict_logs(&self, logs: &[TrialLog]) -> Vec<[f64; 2]> {
+        if !self.calibration.is_empty() {
+            let deg: Vec<(Vec<f64>, Vec<[f64; 3]>)> = logs
+                .iter()
+                .map(|l| (l.samples.iter().map(|s| s.t_s).collect(), l.samples.iter().map(|s| [s.servo1_deg, s.servo2_deg, s.servo3_deg]).collect()))
+                .collect();
+            return self.predict_calibrated(&deg);
+        }
         let scaled: Vec<Vec<[f32; 3]>> =
             logs.iter().map(|l| l.samples.iter().map(|s| self.scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect()).collect();
         self.predict_scaled(&scaled)

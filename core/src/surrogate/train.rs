@@ -482,7 +482,7 @@ fn train_from(
     let fit = schedule(step.as_mut(), train_ws.len(), cfg, &to_rmse_mm, &mut progress);
     let net = step.best();
     let report = fit.report(&to_rmse_mm, tr.len(), va.len(), train_ws.len(), val_ws.len());
-    Ok((Surrogate { net, scaling, device: inner }, report))
+    Ok((Surrogate { net, scaling, device: inner, calibration: Default::default() }, report))
 }
 
 /// The RMSE in mm of a scaled MSE (the mean over both axes of the scaled squared error): each
@@ -616,7 +616,7 @@ pub fn train_trials(
     let fit = schedule(step.as_mut(), train.len(), cfg, &to_rmse_mm, &mut progress);
     let net = step.best();
     let report = fit.report(&to_rmse_mm, tr.len(), va.len(), samples(&tr), samples(&va));
-    Ok((Surrogate { net, scaling, device: inner }, report))
+    Ok((Surrogate { net, scaling, device: inner, calibration: Default::default() }, report))
 }
 
 /// What the schedule did.

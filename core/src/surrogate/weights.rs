@@ -56,6 +56,9 @@ pub fn to_bytes(s: &Surrogate, net_cfg: Option<&NetConfig>, extra: &[(&str, Stri
     if let Some(c) = net_cfg {
         meta.insert("net".to_string(), serde_json::to_string(c).expect("config serialises"));
     }
+    if !s.calibration.is_empty() {
+        meta.insert("calibration".to_string(), serde_json::to_string(&s.calibration).expect("calibration serialises"));
+    }
     for (k, v) in extra {
         meta.insert(k.to_string(), v.clone());
     }
@@ -149,5 +152,9 @@ pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>, device: &Device) -> Re
         }
     };
     scaling.check().map_err(|e| format!("scaling: {e}"))?;
-    Ok((Surrogate { net, scaling, device: device.clone() }, FileMeta { entries }))
+    let calibration = match entries.get("calibration") {
+        Some(j) => serde_json::from_str(j).map_err(|e| format!("metadata 'calibration': {e}"))?,
+        None => Default::default(),
+    };
+    Ok((Surrogate { net, scaling, device: device.clone(), calibration }, FileMeta { entries }))
 }

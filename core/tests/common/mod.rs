@@ -58,16 +58,21 @@ pub const EXPECTED_LSTM: &str = include_str!("../data/lstm_fingerprint.txt");
 /// three of the evaluation's initial states, with the training noise on: fingerprint of every
 /// observed position and action. Both files are embedded, so the wasm build runs the same.
 pub fn control_fingerprint() -> u64 {
+    use catheter_core::surrogate::{cpu_device, weights};
+    let lstm = include_bytes!("../../../models/lstm.safetensors");
+    let s = weights::from_bytes(lstm, None, &cpu_device()).unwrap().0;
+    control_fingerprint_on(&s)
+}
+
+/// [`control_fingerprint`] on the surrogate `s`.
+pub fn control_fingerprint_on(s: &catheter_core::surrogate::Surrogate) -> u64 {
     use catheter_core::agents::policy::{self, Policy};
     use catheter_core::agents::Controller;
     use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant};
-    use catheter_core::surrogate::{cpu_device, weights};
     use catheter_core::tasks;
-    let lstm = include_bytes!("../../../models/lstm.safetensors");
     let td3 = include_bytes!("../../../models/td3.safetensors");
-    let s = weights::from_bytes(lstm, None, &cpu_device()).unwrap().0;
     let Policy::Td3(mut agent) = policy::from_bytes(td3).unwrap().policy else { panic!("td3.safetensors holds a TD3 actor") };
-    let mut env = CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random);
+    let mut env = CatheterEnv::new(SurrogatePlant::new(s), s, EnvConfig::default(), GoalMode::Random);
     let mut fp = catheter_core::log::Fingerprint::new();
     for (k, start) in tasks::initial_states(3, tasks::STARTS_SEED).into_iter().enumerate() {
         let mut o = env.reset_to(start, tasks::REGULATION_GOAL_MM, k as u64);
@@ -81,6 +86,35 @@ pub fn control_fingerprint() -> u64 {
     }
     fp.finish()
 }
+
+/// A calibration with a command operator of each kind of state (a delay, a play) and a
+/// position operator: what `catheter calibrate` puts in a model file.
+pub fn calibration() -> catheter_core::diagnose::calibration::Calibration {
+    use catheter_core::diagnose::fit::{CommandKind, Operator};
+    use catheter_core::diagnose::operators::PositionKind;
+    use catheter_core::rig::effects::ServoId;
+    catheter_core::diagnose::calibration::Calibration {
+        operators: vec![
+            Operator::Command { kind: CommandKind::Latency, servo: None, theta: 0.2, mid_deg: 0.0 },
+            Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S1), theta: 4.0, mid_deg: -45.0 },
+            Operator::Position { kind: PositionKind::Scale, theta: vec![0.03, -0.2, 0.1], centre_mm: [0.0, 0.0] },
+        ],
+        names: vec!["latency".into(), "backlash".into(), "camera_scale".into()],
+    }
+}
+
+/// The shipped surrogate with [`calibration`] in place, through a model file and back.
+pub fn calibrated_surrogate() -> catheter_core::surrogate::Surrogate {
+    use catheter_core::surrogate::{cpu_device, weights};
+    let lstm = include_bytes!("../../../models/lstm.safetensors");
+    let mut s = weights::from_bytes(lstm, None, &cpu_device()).unwrap().0;
+    s.calibration = calibration();
+    weights::from_bytes(&weights::to_bytes(&s, None, &[]), None, &cpu_device()).unwrap().0
+}
+
+/// The fingerprint of [`control_fingerprint_on`] the calibrated surrogate the native build
+/// computed.
+pub const EXPECTED_CALIBRATED: &str = include_str!("../data/calibrated_fingerprint.txt");
 
 /// The fingerprint of [`control_fingerprint`] the native build computed.
 pub const EXPECTED_CONTROL: &str = include_str!("../data/control_fingerprint.txt");

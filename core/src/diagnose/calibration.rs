@@ -1,0 +1,105 @@
+//! A calibration: the operators a diagnosis found, kept in place around the surrogate so that
+//! it predicts the rig it was diagnosed on (`catheter calibrate`). Saved in the model file's
+//! metadata (`calibration`), so every consumer that loads the file (the environment, the
+//! page, `diagnose`, `run --link`) runs the calibrated model.
+//!
+//! The chain is read as a diagnosis's prior: the commands pass through each command operator
+//! in order, then the surrogate, then the tip through each position operator in reverse order
+//! (the first operator is the outermost). Every operator is causal, so a plant that keeps an
+//! episode's commands can apply the chain step by step and get what the whole sequence gives.
+
+use serde::{Deserialize, Serialize};
+
+use super::fit::{chain_commands, chain_tip, Operator};
+use super::Diagnosis;
+
+/// The operators around the surrogate, outermost first.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// The chain (no [`Operator::Identity`]).
+    pub operators: Vec<Operator>,
+    /// What each operator is, for people (`latency s=0.2`), in the same order.
+    pub names: Vec<String>,
+}
+
+impl Calibration {
+    /// The chain in which the diagnosis judged its last named effect: that effect, the ones
+    /// named before it (in place while it was fitted), then the reference logs' correction (what
+    /// the surrogate lacked on its own rig). Empty when the verdict is `none`.
+    pub fn of(d: &Diagnosis) -> Calibration {
+        let mut named: Vec<&super::EffectFit> = Vec::new();
+        if let Some(w) = d.effects.first().filter(|e| e.passes && e.name == d.verdict) {
+            named.push(w);
+            named.extend(d.further.iter());
+        }
+        let mut chain: Vec<&super::EffectFit> = Vec::new();
+        if let Some(last) = named.last() {
+            chain.push(last);
+            chain.extend(named[..named.len() - 1].iter());
+        }
+        chain.extend(d.reference_correction.iter());
+        let chain: Vec<&super::EffectFit> = chain.into_iter().filter(|e| e.operator != Operator::Identity).collect();
+        let describe = |e: &super::EffectFit| {
+            let params: Vec<String> = e.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            format!("{} {}", e.name, params.join(" ")).trim().to_string()
+        };
+        Calibration { operators: chain.iter().map(|e| e.operator.clone()).collect(), names: chain.iter().map(|e| describe(e)).collect() }
+    }
+
+    /// Whether there is nothing in place.
+    pub fn is_empty(&self) -> bool {
+        self.operators.is_empty()
+    }
+
+    /// The commands at times `t_s` as the surrogate sees them through the chain.
+    pub fn commands(&self, t_s: &[f64], cmd: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        chain_commands(&self.operators, t_s, cmd)
+    }
+
+    /// The surrogate's predicted tip `p` (mm) at session time `t_s` through the chain.
+    pub fn tip(&self, p: [f64; 2], t_s: f64) -> [f64; 2] {
+        chain_tip(&self.operators, p, t_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diagnose::fit::CommandKind;
+    use crate::diagnose::operators::PositionKind;
+    use crate::rig::effects::ServoId;
+
+    fn chain() -> Calibration {
+        Calibration {
+            operators: vec![
+                Operator::Command { kind: CommandKind::Latency, servo: None, theta: 0.2, mid_deg: 0.0 },
+                Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S1), theta: 4.0, mid_deg: -45.0 },
+                Operator::Position { kind: PositionKind::Offset, theta: vec![0.5, -0.25], centre_mm: [0.0, 0.0] },
+            ],
+            names: vec!["latency".into(), "backlash".into(), "camera_offset".into()],
+        }
+    }
+
+    #[test]
+    fn the_chain_is_causal_so_a_plant_can_apply_it_step_by_step() {
+        let c = chain();
+        let t: Vec<f64> = (0..40).map(|k| 0.1 * k as f64).collect();
+        let cmd: Vec<[f64; 3]> = (0..40).map(|k| [-45.0 + 10.0 * (0.3 * k as f64).sin(), 135.0 + 10.0 * (0.3 * k as f64).sin(), 20.0 + k as f64]).collect();
+        let whole = c.commands(&t, &cmd);
+        for n in 1..=40 {
+            assert_eq!(c.commands(&t[..n], &cmd[..n])[n - 1], whole[n - 1], "a prefix gives the same last command");
+        }
+        // Two steps of delay, then the play of 4 deg on Servo1 (Servo2 follows it).
+        assert_eq!(whole[0], cmd[0]);
+        assert!((whole[10][2] - cmd[8][2]).abs() < 1e-9);
+        assert!((whole[10][1] - whole[10][0] - 180.0).abs() < 1e-9);
+        assert_eq!(c.tip([1.0, 2.0], 3.0), [1.5, 1.75]);
+    }
+
+    #[test]
+    fn a_calibration_round_trips_through_json() {
+        let c = chain();
+        let back: Calibration = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+    }
+}

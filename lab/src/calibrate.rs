@@ -1,0 +1,106 @@
+//! `catheter calibrate`: the surrogate with the diagnosis's verdicts in place, as a model file
+//! every consumer loads (the environment, `eval`, `train`, the page, `diagnose`, `run --link`).
+
+use anyhow::{anyhow, bail, Context, Result};
+use catheter_core::diagnose::calibration::Calibration;
+use catheter_core::diagnose::{self, DiagnoseConfig};
+use catheter_core::surrogate::{cpu_device, trial, weights};
+use serde_json::json;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Calibrate a surrogate to a rig: diagnose it on the rig's logs and keep every effect the
+/// diagnosis named (the verdict, the effects of later rounds, and with --sim what the
+/// surrogate lacked on its own rig) in place around the network.
+///
+/// The commands pass through the named command operators (latency, backlash, dead band,
+/// gain, offset, hysteresis) before the network, and its tip through the position operators
+/// (camera offset, scale, rotation, lens distortion, drift) after it, with the parameters the
+/// diagnosis fitted. The file keeps the weights and adds the chain (metadata `calibration`);
+/// a calibrated file calibrated again keeps its chain innermost and adds what is still
+/// missing. The held-out RMSE on the rig's logs is printed before and after.
+///
+/// Example: catheter calibrate --model models/lstm.safetensors --real data/rig-test \
+///          --sim data/test --out models/rig/lstm-calibrated.safetensors
+#[derive(clap::Args)]
+pub struct Args {
+    /// Surrogate model file (a window model).
+    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
+    model: PathBuf,
+    /// Folder of trial logs from the rig (at least 4).
+    #[arg(long, value_name = "DIR")]
+    real: PathBuf,
+    /// Reference logs of the rig the surrogate is known to fit (as for `catheter diagnose`).
+    #[arg(long, value_name = "DIR")]
+    sim: Option<PathBuf>,
+    /// Seed of the split into fitting and held-out trials.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Focal length of the camera in plate mm (lens distortion's k1).
+    #[arg(long, default_value_t = 83.0)]
+    focal_mm: f64,
+    /// The calibrated model file to write.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Also write what was done as JSON (the diagnosis, the chain, the RMSE before and after).
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let bytes = std::fs::read(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
+    let (mut model, meta) = weights::from_bytes(&bytes, None, &cpu_device()).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
+    if trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))? != trial::Context::Window {
+        bail!("{}: a trial-context model; calibrate takes a window model (the diagnosis runs windows)", a.model.display());
+    }
+    let cfg = DiagnoseConfig { seed: a.seed, focal_mm: a.focal_mm, ..Default::default() };
+    let d = crate::diagnose::run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg.clone(), 0, false)?;
+    let found = Calibration::of(&d);
+    let logs = crate::diagnose::named_logs(&a.real, &model.scaling.servo_ranges())?;
+    let before_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
+    let mut chain = found.clone();
+    chain.operators.extend(model.calibration.operators.iter().cloned());
+    chain.names.extend(model.calibration.names.iter().cloned());
+    let kept = model.calibration.names.len();
+    model.calibration = chain;
+    let after_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
+    let record = json!({
+        "from": a.model.display().to_string(),
+        "real": a.real.display().to_string(),
+        "sim": a.sim.as_ref().map(|p| p.display().to_string()),
+        "seed": a.seed,
+        "verdict": d.verdict,
+        "added": found.names,
+        "held_rmse_before_mm": before_mm,
+        "held_rmse_after_mm": after_mm,
+    });
+    let mut extra: Vec<(&str, String)> =
+        meta.entries.iter().filter(|(k, _)| !matches!(k.as_str(), "format" | "scaling" | "net" | "calibration" | "calibrated")).map(|(k, v)| (k.as_str(), v.clone())).collect();
+    extra.push(("calibrated", record.to_string()));
+    extra.sort();
+    let net_cfg = meta.entries.get("net").map(|j| serde_json::from_str(j)).transpose().map_err(|e| anyhow!("{}: metadata 'net': {e}", a.model.display()))?;
+    if let Some(dir) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(&a.out, weights::to_bytes(&model, net_cfg.as_ref(), &extra)).with_context(|| format!("writing {}", a.out.display()))?;
+    if found.is_empty() {
+        println!("the diagnosis named nothing (verdict {}): nothing added", d.verdict);
+    } else {
+        println!("in place, outermost first:");
+        for n in &found.names {
+            println!("  {n}");
+        }
+    }
+    if kept > 0 {
+        println!("kept from {}: {}", a.model.display(), model.calibration.names[found.names.len()..].join("; "));
+    }
+    println!("held-out RMSE on {}: {before_mm:.3} mm before, {after_mm:.3} mm calibrated", a.real.display());
+    println!("wrote {}", a.out.display());
+    if let Some(p) = &a.json {
+        let mut v = record;
+        v["calibration"] = serde_json::to_value(&model.calibration)?;
+        v["diagnosis"] = serde_json::to_value(&d)?;
+        crate::write_json(p, &v)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
