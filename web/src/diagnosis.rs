@@ -1,7 +1,7 @@
 //! The diagnosis as the page runs it: in a Web Worker (`worker.js` calls [`diagnose_json`]),
 //! so that the page stays responsive while the surrogate runs thousands of windows.
 
-use catheter_core::diagnose::{self, data::Predictor, report, DiagnoseConfig, Diagnoser};
+use catheter_core::diagnose::{self, report, DiagnoseConfig, Diagnoser};
 use catheter_core::log::TrialLog;
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::Effects;
