@@ -106,10 +106,11 @@ fn policy_files_round_trip_and_name_their_faults() {
     let mut rng = Rng::new(5);
     let range = ObsRange { min_mm: [-20.0, -30.0], max_mm: [50.0, 33.0] };
     let dqn = Policy::Dqn(DqnAgent { q: Mlp::new(&[4, 8, 121], OutAct::Identity, &mut rng), actions: catheter_actions() });
-    let td3 = Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Tanh, &mut rng), act_high: vec![5.0, 5.0], anchor: None });
-    let anchored =
-        Policy::Td3(Td3Agent { actor: Mlp::new(&[4, 8, 2], OutAct::Identity, &mut rng), act_high: vec![5.0, 5.0], anchor: Some(GOAL_ANCHOR.to_vec()) });
-    for p in [dqn, td3, anchored.clone()] {
+    let td3 = Policy::Td3(Td3Agent::new(Mlp::new(&[4, 8, 2], OutAct::Tanh, &mut rng), vec![5.0, 5.0], None));
+    let anchored = Policy::Td3(Td3Agent::new(Mlp::new(&[4, 8, 2], OutAct::Identity, &mut rng), vec![5.0, 5.0], Some(GOAL_ANCHOR.to_vec())));
+    // An actor that reads its last two actions keeps that in its file.
+    let remembering = Policy::Td3(Td3Agent::new(Mlp::new(&[8, 8, 2], OutAct::Tanh, &mut rng), vec![5.0, 5.0], None).with_last_actions(2));
+    for p in [dqn, td3, anchored.clone(), remembering] {
         let bytes = policy::to_bytes(&p, &range, &[("provenance", "test".into())]);
         let back = policy::from_bytes(&bytes).unwrap();
         assert_eq!(back.policy, p);
@@ -148,4 +149,49 @@ fn the_action_table_is_the_papers() {
     for bad in [&[][..], &[0.0, 1.0], &[2.0, 1.0], &[1.0, 6.0], &[f32::NAN]] {
         assert!(check_levels(bad).is_err(), "{bad:?}");
     }
+}
+
+#[test]
+fn an_actor_widened_for_its_last_actions_acts_as_before_and_then_remembers_them() {
+    use catheter_core::agents::Controller;
+    use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant};
+    let shipped = policy::from_bytes(include_bytes!("../../models/td3.safetensors")).unwrap();
+    let Policy::Td3(plain) = shipped.policy else { panic!("td3") };
+    let mut wide = plain.clone().widened(8).unwrap().with_last_actions(2);
+    assert_eq!(wide.actor.sizes[0], 8);
+    assert_eq!(wide.anchor.as_deref(), plain.anchor.as_ref().map(|m| [m.as_slice(), &[4, 5, 6, 7]].concat()).as_deref());
+    let s = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm.safetensors"), None, &catheter_core::surrogate::cpu_device()).unwrap().0;
+    let mut env = CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random);
+    let mut plain = plain;
+    let mut o = env.reset(4);
+    for step in 0..20 {
+        let (a, b) = (Controller::act(&mut plain, &o), Controller::act(&mut wide, &o));
+        assert_eq!(a, b, "zero weights on the new inputs: the same action (step {step})");
+        // The controller's memory holds what it sent, newest first, over the 5 deg bound.
+        assert!((0..2).all(|k| (wide.recent[k] as f64 - a[k] / 5.0).abs() < 1e-6), "{:?} for {a:?}", wide.recent);
+        o = env.step(a).obs;
+    }
+    // A new episode starts with no memory.
+    let before = wide.recent.clone();
+    let o = env.reset(5);
+    Controller::act(&mut wide, &o);
+    assert_ne!(wide.recent[2..], before[..2], "forgot the last episode");
+    assert_eq!(wide.recent[2..], [0.0, 0.0]);
+    assert!(plain.clone().widened(3).is_err());
+}
+
+#[test]
+fn the_environment_with_last_actions_shows_what_was_sent() {
+    use catheter_core::agents::{CatheterRl, NoiseSchedule, RlEnv};
+    use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant};
+    let s = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm.safetensors"), None, &catheter_core::surrogate::cpu_device()).unwrap().0;
+    let mut rl = CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random), NoiseSchedule::constant(0.0)).with_last_actions(2);
+    assert_eq!(rl.obs_dim(), 8);
+    let o = rl.reset(1);
+    assert_eq!(o[4..], [0.0; 4]);
+    let (o, ..) = rl.step(&[2.5, -5.0]);
+    assert_eq!(o[4..], [0.5, -1.0, 0.0, 0.0]);
+    let (o, ..) = rl.step(&[1.0, 0.0]);
+    assert_eq!(o[4..], [0.2, 0.0, 0.5, -1.0]);
+    assert_eq!(rl.reset(2)[4..], [0.0; 4]);
 }

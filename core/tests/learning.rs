@@ -29,11 +29,20 @@ fn dqn_learns_cartpole() {
 }
 
 #[test]
-fn td3_learns_pendulum() {
+fn td3_learns_pendulum_and_fine_tuning_keeps_what_it_learned() {
     let cfg = Td3Config::pendulum();
     let agent = td3::train(&mut Pendulum::default(), &cfg, 8_000, |_| {}, None);
     let ret = mean_return(&mut Pendulum::default(), 10, 10_000, |o| agent.act(o));
     assert!(ret > -700.0, "mean return {ret}");
+    // 4000 more steps from it with fresh critics: the actor that waits 2000 of their steps
+    // keeps the skill; the one that moves at once follows critics that know nothing yet.
+    let tune = |actor_warmup| {
+        let c = Td3Config { learning_starts: 500, actor_warmup, actor_lr: 1e-4, seed: 2, ..cfg.clone() };
+        let tuned = td3::train_from(&mut Pendulum::default(), &c, 4000, Some(&agent), |_| {}, None);
+        mean_return(&mut Pendulum::default(), 10, 10_000, |o| tuned.act(o))
+    };
+    let (waited, at_once) = (tune(2000), tune(0));
+    assert!(waited > -400.0 && waited > at_once + 100.0, "fine-tuned {waited} with the wait, {at_once} without (from {ret})");
 }
 
 #[test]

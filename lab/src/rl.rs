@@ -71,6 +71,22 @@ pub struct TrainArgs {
     /// (e.g. 0.05,0.2,1,2.5,5: still 11 levels and 121 actions) depart from the paper.
     #[arg(long, value_name = "DEG,...", value_delimiter = ',', default_values_t = PAPER_LEVELS_DEG)]
     levels: Vec<f32>,
+    /// TD3 only: fine-tune this policy (e.g. the shipped one on a calibrated surrogate) instead
+    /// of starting from random weights. The critics start afresh; the actor acts from the
+    /// first step (no random steps) and waits --actor-warmup critic steps before it moves. The
+    /// policy itself is scored first, so the file written is never worse on validation.
+    #[arg(long, value_name = "POLICY")]
+    init: Option<PathBuf>,
+    /// TD3 only: the agent's last K actions in its observation, newest first (0: the paper's
+    /// [X, Y, Xg, Yg]). A latency of d periods makes the paper's observation miss the commands
+    /// still on their way; K >= d gives them back. A narrower --init actor is widened with zero
+    /// weights for them, so it starts acting as it did.
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    last_actions: usize,
+    /// TD3 only: critic steps after learning starts before the actor moves (default 10000 with
+    /// --init, 0 without).
+    #[arg(long, value_name = "N")]
+    actor_warmup: Option<usize>,
 }
 
 /// Default environment steps.
@@ -118,11 +134,11 @@ fn validation_score(s: &Surrogate, trial: bool, c: &mut dyn Controller) -> f64 {
 
 /// The training environment on the surrogate as its context runs it: the paper's windows, or
 /// the stateful surrogate of a trial model.
-fn training_env(s: &Surrogate, trial: bool, cfg: EnvConfig, noise: NoiseSchedule) -> Box<dyn RlEnv> {
+fn training_env(s: &Surrogate, trial: bool, cfg: EnvConfig, noise: NoiseSchedule, last_actions: usize) -> Box<dyn RlEnv> {
     if trial {
-        Box::new(CatheterRl::new(CatheterEnv::new(SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random), noise))
+        Box::new(CatheterRl::new(CatheterEnv::new(SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random), noise).with_last_actions(last_actions))
     } else {
-        Box::new(CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), noise))
+        Box::new(CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), noise).with_last_actions(last_actions))
     }
 }
 
@@ -144,14 +160,14 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
         bail!("--epsilon must be a positive distance in mm, got {}", a.epsilon);
     }
     let env_cfg = EnvConfig { epsilon_mm: a.epsilon, ..EnvConfig::default() };
-    let mut env = training_env(&s, trial, env_cfg.clone(), noise);
+    let mut env = training_env(&s, trial, env_cfg.clone(), noise, a.last_actions);
     let mut history = Vec::new();
     let t0 = Instant::now();
     let selected: (usize, f64);
     let (policy, steps, config) = match algo {
         "dqn" => {
-            if a.anchor_goal {
-                bail!("--anchor-goal applies to td3 only");
+            if a.anchor_goal || a.init.is_some() || a.last_actions > 0 || a.actor_warmup.is_some() {
+                bail!("--anchor-goal, --init, --last-actions and --actor-warmup apply to td3 only");
             }
             check_levels(&a.levels).map_err(|e| anyhow!("--levels: {e}"))?;
             let cfg = DqnConfig { seed: a.seed, double: a.double, ..DqnConfig::paper() };
@@ -171,11 +187,30 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             if a.levels != PAPER_LEVELS_DEG {
                 bail!("--levels applies to dqn only");
             }
-            let anchor = a.anchor_goal.then(|| td3::GOAL_ANCHOR.to_vec());
-            let cfg = Td3Config { seed: a.seed, anchor, ..Td3Config::paper() };
+            let od = env.obs_dim();
+            let init = match &a.init {
+                Some(p) => {
+                    let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+                    let file = policy::from_bytes(&bytes).map_err(|e| anyhow!("{}: {e}", p.display()))?;
+                    let Policy::Td3(agent) = file.policy else { bail!("{}: --init takes a TD3 policy, this is a {}", p.display(), file.policy.algorithm()) };
+                    if agent.anchor.is_some() != a.anchor_goal && a.anchor_goal {
+                        bail!("{}: a plain actor; --anchor-goal fine-tunes an anchored one", p.display());
+                    }
+                    Some(agent.widened(od).map_err(|e| anyhow!("{}: {e}", p.display()))?.with_last_actions(a.last_actions))
+                }
+                None => None,
+            };
+            // An anchored initial actor fine-tunes anchored; the last actions map to themselves.
+            let anchored = a.anchor_goal || init.as_ref().is_some_and(|i| i.anchor.is_some());
+            let anchor = anchored.then(|| td3::GOAL_ANCHOR.iter().copied().chain(4..od).collect::<Vec<_>>());
+            let actor_warmup = a.actor_warmup.unwrap_or(if init.is_some() { 10_000 } else { 0 });
+            let cfg = Td3Config { seed: a.seed, anchor, last_actions: a.last_actions, actor_warmup, ..Td3Config::paper() };
             let b = bar(steps);
             let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, trial, &mut a.clone()));
-            let last = td3::train(env.as_mut(), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
+            if let Some(i) = &init {
+                sel.consider(0, i.clone());
+            }
+            let last = td3::train_from(env.as_mut(), &cfg, steps, init.as_ref(), |p| report(&b, p, &mut history), Some(&mut sel));
             b.finish_and_clear();
             sel.consider(steps, last);
             let (score, at, agent) = sel.best().expect("scored");
@@ -186,7 +221,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     };
     let wall_s = t0.elapsed().as_secs_f64();
     let provenance = serde_json::json!({
-        "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s,
+        "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s, "init": a.init.as_ref().map(|p| p.display().to_string()),
         "surrogate": a.surrogate.display().to_string(), "surrogate_context": context.to_string(), "env": env_cfg, "noise_schedule": noise,
         "selection": {
             "rule": format!("every {VALIDATION_EVERY} steps, {VALIDATION_EPISODES} noise-free validation episodes (random start and goal, seed {VALIDATION_SEED}); kept the lowest mean final distance"),

@@ -40,6 +40,9 @@ pub struct CatheterRl<P: Plant> {
     /// The noise schedule.
     pub noise: NoiseSchedule,
     steps: usize,
+    /// The last actions the observation carries (see [`td3::Td3Config::last_actions`]), in
+    /// [-1, 1], newest first.
+    last: Vec<f32>,
 }
 
 /// σ of the observation noise over a training run: `sigma_mm` until step `ramp_from`, then
@@ -75,13 +78,24 @@ impl NoiseSchedule {
 impl<P: Plant> CatheterRl<P> {
     /// The environment under a noise schedule.
     pub fn new(env: CatheterEnv<P>, noise: NoiseSchedule) -> Self {
-        CatheterRl { env, noise, steps: 0 }
+        CatheterRl { env, noise, steps: 0, last: Vec::new() }
+    }
+
+    /// The observation `[X, Y, Xg, Yg]` followed by the agent's last `k` actions (dθ1, dθ3 as
+    /// sent, over the 5 deg bound), newest first, zero at an episode's start.
+    pub fn with_last_actions(mut self, k: usize) -> Self {
+        self.last = vec![0.0; 2 * k];
+        self
+    }
+
+    fn observation(&self, obs: [f32; 4]) -> Vec<f32> {
+        obs.iter().chain(&self.last).copied().collect()
     }
 }
 
 impl<P: Plant> RlEnv for CatheterRl<P> {
     fn obs_dim(&self) -> usize {
-        4
+        4 + self.last.len()
     }
     fn act_dim(&self) -> usize {
         2
@@ -90,13 +104,21 @@ impl<P: Plant> RlEnv for CatheterRl<P> {
         vec![MAX_STEP_DEG as f32; 2]
     }
     fn reset(&mut self, seed: u64) -> Vec<f32> {
-        self.env.reset(seed).obs.to_vec()
+        self.last.fill(0.0);
+        let o = self.env.reset(seed).obs;
+        self.observation(o)
     }
     fn step(&mut self, action: &[f32]) -> (Vec<f32>, f64, bool, bool) {
         self.env.cfg.noise_mm = self.noise.at(self.steps);
         self.steps += 1;
         let r = self.env.step([action[0] as f64, action[1] as f64]);
-        (r.obs.obs.to_vec(), r.reward, r.terminated, r.truncated)
+        if !self.last.is_empty() {
+            self.last.rotate_right(2);
+            for (k, a) in action.iter().take(2).enumerate() {
+                self.last[k] = a / MAX_STEP_DEG as f32;
+            }
+        }
+        (self.observation(r.obs.obs), r.reward, r.terminated, r.truncated)
     }
 }
 
@@ -255,7 +277,7 @@ impl Controller for td3::Td3Agent {
         "td3"
     }
     fn act(&mut self, o: &crate::env::Observation) -> [f64; 2] {
-        let a = td3::Td3Agent::act(self, &o.obs);
+        let a = self.act_remembering(&o.obs, o.t == 0);
         [a[0] as f64, a[1] as f64]
     }
 }

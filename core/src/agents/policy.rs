@@ -2,7 +2,8 @@
 //! (`l{k}.weight` `[out, in]`, `l{k}.bias` `[out]`, f32), with metadata naming the algorithm
 //! (`algorithm`: `dqn` or `td3`), the layer widths and output activation (`net`), the DQN's
 //! action table or the TD3's action bound (`actions` / `act_high`) and, for an anchored actor,
-//! its anchor map (`anchor`, see [`super::td3`]), the observation ranges the
+//! its anchor map (`anchor`, see [`super::td3`]), how many of its last actions it reads
+//! (`last_actions`, absent for none), the observation ranges the
 //! policy was trained with (`obs_range`), its hyperparameters (`config`) and `provenance`.
 
 use std::collections::BTreeMap;
@@ -73,6 +74,9 @@ pub fn to_bytes(policy: &Policy, obs_range: &ObsRange, extra: &[(&str, String)])
         Policy::Td3(a) => {
             if let Some(m) = &a.anchor {
                 meta.insert("anchor".to_string(), serde_json::to_string(m).expect("json"));
+            }
+            if a.last_actions > 0 {
+                meta.insert("last_actions".to_string(), a.last_actions.to_string());
             }
             meta.insert("act_high".to_string(), serde_json::to_string(&a.act_high).expect("json"))
         }
@@ -154,7 +158,9 @@ pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, String> {
             if let Some(m) = &anchor {
                 td3::check_anchor(m, &mlp).map_err(|e| format!("metadata 'anchor': {e}"))?;
             }
-            Policy::Td3(Td3Agent { actor: mlp, act_high, anchor })
+            let last_actions: usize =
+                meta.get("last_actions").map(|v| v.parse()).transpose().map_err(|e| format!("metadata 'last_actions': {e}"))?.unwrap_or(0);
+            Policy::Td3(Td3Agent::new(mlp, act_high, anchor).with_last_actions(last_actions))
         }
         other => return Err(format!("metadata 'algorithm' is '{other}', expected dqn or td3")),
     };

@@ -59,6 +59,16 @@ pub struct Td3Config {
     /// Anchor map of the actor (see the module's doc); `None` is the plain actor.
     #[serde(default)]
     pub anchor: Option<Vec<usize>>,
+    /// The agent's last actions in its observation, newest first (our option, 0 in the paper):
+    /// with a latency of `d` periods the tip shows a command `d` steps late, and the paper's
+    /// `[X, Y, Xg, Yg]` alone no longer says what is already on its way (not Markov). The
+    /// environment ([`super::CatheterRl::with_last_actions`]) appends them in [-1, 1].
+    #[serde(default)]
+    pub last_actions: usize,
+    /// Critic steps after learning starts before the actor moves: fine-tuning from a trained
+    /// actor lets fresh critics learn its values first (0 trains both from the start).
+    #[serde(default)]
+    pub actor_warmup: usize,
 }
 
 impl Td3Config {
@@ -87,6 +97,8 @@ impl Td3Config {
             reward_scale: 0.1,
             seed: 1,
             anchor: None,
+            last_actions: 0,
+            actor_warmup: 0,
         }
     }
 
@@ -119,6 +131,8 @@ impl Td3Config {
             reward_scale: 1.0,
             seed: 1,
             anchor: None,
+            last_actions: 0,
+            actor_warmup: 0,
         }
     }
 }
@@ -135,6 +149,11 @@ pub struct Td3Agent {
     pub act_high: Vec<f32>,
     /// Anchor map (see the module's doc), `None` for the plain actor.
     pub anchor: Option<Vec<usize>>,
+    /// How many of its last actions the actor reads after the environment's observation
+    /// ([`Td3Config::last_actions`]); as a [`super::Controller`] it remembers them itself.
+    pub last_actions: usize,
+    /// Its last actions in [-1, 1], newest first (the controller's memory in an episode).
+    pub recent: Vec<f32>,
 }
 
 /// Whether `m` can anchor `actor`: one index per input, each naming an input, on a network
@@ -168,6 +187,53 @@ fn act_unit(actor: &Mlp, anchor: Option<&[usize]>, obs: &[f32]) -> Vec<f32> {
 }
 
 impl Td3Agent {
+    /// An actor that reads the environment's observation alone.
+    pub fn new(actor: Mlp, act_high: Vec<f32>, anchor: Option<Vec<usize>>) -> Self {
+        Td3Agent { actor, act_high, anchor, last_actions: 0, recent: Vec::new() }
+    }
+
+    /// The same actor reading its last `k` actions after the observation.
+    pub fn with_last_actions(mut self, k: usize) -> Self {
+        self.last_actions = k;
+        self.recent = vec![0.0; k * self.act_high.len()];
+        self
+    }
+
+    /// As a controller: the action (environment units) for the environment's observation
+    /// `obs`, with the actor's own last actions appended when it reads them; `new_episode`
+    /// forgets them (an episode starts with none, as in training).
+    pub fn act_remembering(&mut self, obs: &[f32], new_episode: bool) -> Vec<f32> {
+        if self.last_actions == 0 {
+            return self.act(obs);
+        }
+        let width = self.last_actions * self.act_high.len();
+        if new_episode || self.recent.len() != width {
+            self.recent = vec![0.0; width];
+        }
+        let full: Vec<f32> = obs.iter().chain(&self.recent).copied().collect();
+        let a = self.act_unit(&full);
+        self.recent.rotate_right(a.len());
+        self.recent[..a.len()].copy_from_slice(&a);
+        a.iter().zip(&self.act_high).map(|(a, h)| a * h).collect()
+    }
+
+    /// The actor with an input layer `inputs` wide: the new inputs (appended after the old
+    /// ones) start with zero weights, so it acts as before until training moves them.
+    pub fn widened(mut self, inputs: usize) -> Result<Self, String> {
+        let (nin, nout) = (self.actor.sizes[0], self.actor.sizes[1]);
+        if inputs < nin {
+            return Err(format!("the actor reads {nin} inputs, more than the {inputs} of this environment"));
+        }
+        let tail = self.actor.params.split_off(nin * nout);
+        self.actor.params.extend(std::iter::repeat_n(0.0, (inputs - nin) * nout));
+        self.actor.params.extend(tail);
+        self.actor.sizes[0] = inputs;
+        if let Some(m) = &mut self.anchor {
+            m.extend(nin..inputs);
+        }
+        Ok(self)
+    }
+
     /// The deterministic action in [-1, 1].
     pub fn act_unit(&self, obs: &[f32]) -> Vec<f32> {
         act_unit(&self.actor, self.anchor.as_deref(), obs)
@@ -239,10 +305,19 @@ fn concat(x: &[f32], a: usize, y: &[f32], b: usize, n: usize) -> Vec<f32> {
 
 /// Train TD3 for `steps` env steps, calling `progress` after each episode; with a
 /// `selection`, the agent is offered to it every `selection.every` steps.
-pub fn train(
+pub fn train(env: &mut dyn RlEnv, cfg: &Td3Config, steps: usize, progress: impl FnMut(&Progress), selection: Option<&mut Selection<'_, Td3Agent>>) -> Td3Agent {
+    train_from(env, cfg, steps, None, progress, selection)
+}
+
+/// [`train`], the actor starting from `init` (fine-tuning; [`Td3Agent::widened`] to the
+/// environment's observation): the steps before learning starts act with it and the
+/// exploration noise rather than at random, and the actor waits `cfg.actor_warmup` critic
+/// steps. The critics start afresh (a policy file holds the actor only).
+pub fn train_from(
     env: &mut dyn RlEnv,
     cfg: &Td3Config,
     steps: usize,
+    init: Option<&Td3Agent>,
     mut progress: impl FnMut(&Progress),
     mut selection: Option<&mut Selection<'_, Td3Agent>>,
 ) -> Td3Agent {
@@ -259,6 +334,12 @@ pub fn train(
     // Anchored, the network is f and tanh is applied to f(s) - f(s*).
     let out_act = if anchor.is_some() { OutAct::Identity } else { OutAct::Tanh };
     let mut actor = Mlp::new(&sizes(od, &cfg.actor_hidden, ad), out_act, &mut rng);
+    if let Some(init) = init {
+        assert_eq!(init.anchor.is_some(), anchor.is_some(), "an anchored actor fine-tunes anchored, a plain one plain");
+        let init = init.clone().widened(od).unwrap_or_else(|e| panic!("the initial actor: {e}"));
+        assert_eq!(init.actor.out, out_act, "the initial actor's output activation");
+        actor = init.actor;
+    }
     if let Some(m) = anchor {
         check_anchor(m, &actor).unwrap_or_else(|e| panic!("Td3Config::anchor: {e}"));
     }
@@ -278,7 +359,7 @@ pub fn train(
     // Noise scales in the agent's [-1, 1] units (per dimension).
     let unit = |v: f32| -> Vec<f32> { high.iter().map(|h| v / h).collect() };
     let (t_noise, t_clip) = (unit(cfg.target_noise), unit(cfg.target_clip));
-    let agent = |actor: &Mlp| Td3Agent { actor: actor.clone(), act_high: high.clone(), anchor: cfg.anchor.clone() };
+    let agent = |actor: &Mlp| Td3Agent::new(actor.clone(), high.clone(), cfg.anchor.clone()).with_last_actions(cfg.last_actions);
     let mut stats = Episodes::default();
     let mut obs = env.reset(episode_seed(cfg.seed, 0));
     let n = cfg.batch;
@@ -288,7 +369,7 @@ pub fn train(
 
     for step in 0..steps {
         let sigma = (cfg.expl_noise * cfg.expl_decay.powi(stats.count as i32)).max(cfg.expl_min);
-        let a_unit: Vec<f32> = if step < cfg.learning_starts {
+        let a_unit: Vec<f32> = if step < cfg.learning_starts && init.is_none() {
             (0..ad).map(|_| rng.range(-1.0, 1.0) as f32).collect()
         } else {
             let mu = act_unit(&actor, anchor, &obs);
@@ -338,15 +419,18 @@ pub fn train(
 
         // Delayed actor: maximise Q_1(s, μ(s)); then move the targets.
         if updates.is_multiple_of(cfg.policy_delay) {
-            let sa_pi = concat(&batch.obs, od, pa.forward(&actor, anchor, &batch.obs, n), ad, n);
-            critics[0].forward_batch(&sa_pi, n, &mut cq[0]);
-            let dq = vec![-1.0 / n as f32; n];
-            let dsa = critics[0].backward(&mut cq[0], &dq, None, true).expect("input gradient");
-            let da: Vec<f32> = dsa.chunks_exact(od + ad).flat_map(|row| row[od..].to_vec()).collect();
-            grad_a.fill(0.0);
-            pa.backward(&actor, anchor, &da, &mut grad_a);
-            actor_opt.step(&mut actor.params, &grad_a);
-            actor_t.soft_update(&actor, cfg.tau);
+            // (While the actor waits, the critics' targets still move.)
+            if updates > cfg.actor_warmup {
+                let sa_pi = concat(&batch.obs, od, pa.forward(&actor, anchor, &batch.obs, n), ad, n);
+                critics[0].forward_batch(&sa_pi, n, &mut cq[0]);
+                let dq = vec![-1.0 / n as f32; n];
+                let dsa = critics[0].backward(&mut cq[0], &dq, None, true).expect("input gradient");
+                let da: Vec<f32> = dsa.chunks_exact(od + ad).flat_map(|row| row[od..].to_vec()).collect();
+                grad_a.fill(0.0);
+                pa.backward(&actor, anchor, &da, &mut grad_a);
+                actor_opt.step(&mut actor.params, &grad_a);
+                actor_t.soft_update(&actor, cfg.tau);
+            }
             for c in 0..2 {
                 critics_t[c].soft_update(&critics[c], cfg.tau);
             }
@@ -361,7 +445,7 @@ mod tests {
 
     fn anchored(seed: u64) -> Td3Agent {
         let mut rng = Rng::new(seed);
-        Td3Agent { actor: Mlp::new(&[4, 16, 16, 2], OutAct::Identity, &mut rng), act_high: vec![5.0, 5.0], anchor: Some(GOAL_ANCHOR.to_vec()) }
+        Td3Agent::new(Mlp::new(&[4, 16, 16, 2], OutAct::Identity, &mut rng), vec![5.0, 5.0], Some(GOAL_ANCHOR.to_vec()))
     }
 
     #[test]
