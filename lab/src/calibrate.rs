@@ -3,7 +3,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::diagnose::calibration::Calibration;
-use catheter_core::diagnose::{self, DiagnoseConfig};
+use catheter_core::diagnose;
 use catheter_core::surrogate::{cpu_device, trial, weights};
 use serde_json::json;
 use std::path::PathBuf;
@@ -20,25 +20,11 @@ use std::process::ExitCode;
 /// a calibrated file calibrated again keeps its chain innermost and adds what is still
 /// missing. The held-out RMSE on the rig's logs is printed before and after.
 ///
-/// Example: catheter calibrate --model models/lstm.safetensors --real data/rig-test \
-///          --sim data/test --out models/rig/lstm-calibrated.safetensors
+/// Example: catheter calibrate --real data/rig-test --sim data/test --out models/rig/lstm-cal.safetensors
 #[derive(clap::Args)]
 pub struct Args {
-    /// Surrogate model file (a window model).
-    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
-    model: PathBuf,
-    /// Folder of trial logs from the rig (at least 4).
-    #[arg(long, value_name = "DIR")]
-    real: PathBuf,
-    /// Reference logs of the rig the surrogate is known to fit (as for `catheter diagnose`).
-    #[arg(long, value_name = "DIR")]
-    sim: Option<PathBuf>,
-    /// Seed of the split into fitting and held-out trials.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Focal length of the camera in plate mm (lens distortion's k1).
-    #[arg(long, default_value_t = 83.0)]
-    focal_mm: f64,
+    #[command(flatten)]
+    inputs: crate::diagnose::Inputs,
     /// The calibrated model file to write.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
@@ -47,13 +33,14 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
-pub fn run(a: Args) -> Result<ExitCode> {
+pub fn run(args: Args) -> Result<ExitCode> {
+    let a = &args.inputs;
     let bytes = std::fs::read(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let (mut model, meta) = weights::from_bytes(&bytes, None, &cpu_device()).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
     if trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))? != trial::Context::Window {
         bail!("{}: a trial-context model; calibrate takes a window model (the diagnosis runs windows)", a.model.display());
     }
-    let cfg = DiagnoseConfig { seed: a.seed, focal_mm: a.focal_mm, ..Default::default() };
+    let cfg = a.config();
     let d = crate::diagnose::run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg.clone(), 0, false)?;
     let found = Calibration::of(&d);
     let logs = crate::diagnose::named_logs(&a.real, &model.scaling.servo_ranges())?;
@@ -79,10 +66,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
     extra.push(("calibrated", record.to_string()));
     extra.sort();
     let net_cfg = meta.entries.get("net").map(|j| serde_json::from_str(j)).transpose().map_err(|e| anyhow!("{}: metadata 'net': {e}", a.model.display()))?;
-    if let Some(dir) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+    if let Some(dir) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    std::fs::write(&a.out, weights::to_bytes(&model, net_cfg.as_ref(), &extra)).with_context(|| format!("writing {}", a.out.display()))?;
+    std::fs::write(&args.out, weights::to_bytes(&model, net_cfg.as_ref(), &extra)).with_context(|| format!("writing {}", args.out.display()))?;
     if found.is_empty() {
         println!("the diagnosis named nothing (verdict {}): nothing added", d.verdict);
     } else {
@@ -95,8 +82,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
         println!("kept from {}: {}", a.model.display(), model.calibration.names[found.names.len()..].join("; "));
     }
     println!("held-out RMSE on {}: {before_mm:.3} mm before, {after_mm:.3} mm calibrated", a.real.display());
-    println!("wrote {}", a.out.display());
-    if let Some(p) = &a.json {
+    println!("wrote {}", args.out.display());
+    if let Some(p) = &args.json {
         let mut v = record;
         v["calibration"] = serde_json::to_value(&model.calibration)?;
         v["diagnosis"] = serde_json::to_value(&d)?;

@@ -22,25 +22,8 @@ use std::time::Instant;
 ///          catheter diagnose --model models/lstm.safetensors --real real --report gap.html
 #[derive(clap::Args)]
 pub struct Args {
-    /// Surrogate model file.
-    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
-    model: PathBuf,
-    /// Folder of trial logs from the rig (the paper's CSV, one file per trial; at least 4).
-    #[arg(long, value_name = "DIR")]
-    real: PathBuf,
-    /// Reference logs: trials of the rig the surrogate is known to fit (its own validation
-    /// logs). The candidates are fitted there first; the best one that passes is what the
-    /// surrogate lacks on its own rig, and it stays in place while the real logs are
-    /// diagnosed (a deficit of the surrogate is not a difference between the rigs). Without
-    /// them such a deficit reads as an effect.
-    #[arg(long, value_name = "DIR")]
-    sim: Option<PathBuf>,
-    /// Seed of the split into fitting and held-out trials.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Focal length of the camera in plate mm, to express lens distortion as a normalised k1.
-    #[arg(long, default_value_t = 83.0)]
-    focal_mm: f64,
+    #[command(flatten)]
+    inputs: Inputs,
     /// Fine-tuning epochs of the grey-box stage (the surrogate fine-tuned on the fitting
     /// trials with the verdict's operator in place, against the same without it); 0 skips it.
     #[arg(long, default_value_t = 30)]
@@ -51,6 +34,38 @@ pub struct Args {
     /// Write a self-contained HTML report (inline SVG figures).
     #[arg(long, value_name = "FILE.html")]
     report: Option<PathBuf>,
+}
+
+/// What a diagnosis reads: the surrogate, the rig's logs, optional reference logs, and its
+/// settings (shared by `diagnose` and `calibrate`).
+#[derive(clap::Args)]
+pub struct Inputs {
+    /// Surrogate model file.
+    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
+    pub model: PathBuf,
+    /// Folder of trial logs from the rig (the paper's CSV, one file per trial; at least 4).
+    #[arg(long, value_name = "DIR")]
+    pub real: PathBuf,
+    /// Reference logs: trials of the rig the surrogate is known to fit (its own validation
+    /// logs). The candidates are fitted there first; the best one that passes is what the
+    /// surrogate lacks on its own rig, and it stays in place while the real logs are
+    /// diagnosed (a deficit of the surrogate is not a difference between the rigs). Without
+    /// them such a deficit reads as an effect.
+    #[arg(long, value_name = "DIR")]
+    pub sim: Option<PathBuf>,
+    /// Seed of the split into fitting and held-out trials.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Focal length of the camera in plate mm, to express lens distortion as a normalised k1.
+    #[arg(long, default_value_t = 83.0)]
+    pub focal_mm: f64,
+}
+
+impl Inputs {
+    /// The diagnosis's settings.
+    pub fn config(&self) -> DiagnoseConfig {
+        DiagnoseConfig { seed: self.seed, focal_mm: self.focal_mm, ..Default::default() }
+    }
 }
 
 /// Read every trial log of `dir` with its file name, its angles checked against `ranges` (the
@@ -98,8 +113,8 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: Di
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    let cfg = DiagnoseConfig { seed: a.seed, focal_mm: a.focal_mm, ..Default::default() };
-    let d = run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg, a.grey_box_epochs, false)?;
+    let i = &a.inputs;
+    let d = run_diagnosis(&i.model, &i.real, i.sim.as_deref(), i.config(), a.grey_box_epochs, false)?;
     print!("{}", diagnose::report::text(&d));
     if let Some(p) = &a.json {
         crate::write_json(p, &serde_json::to_value(&d)?)?;
