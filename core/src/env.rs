@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 use crate::diagnose::calibration::Calibration;
+use crate::diagnose::randomize::Randomization;
 use crate::rig::{ServoCommand, Twin, MAX_STEP_DEG, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use crate::rng::Rng;
 use crate::surrogate::fast::{BatchState, FastLstm, FastState};
@@ -143,6 +144,49 @@ impl Plant for SurrogatePlant {
     }
     fn name(&self) -> &'static str {
         "surrogate"
+    }
+}
+
+/// The surrogate under domain randomisation ([`Randomization`]): each episode (each
+/// [`Plant::reseed`]) draws the operators' parameters from their ranges and runs the surrogate
+/// with them outermost (around its own calibration, if any).
+#[derive(Clone, Debug)]
+pub struct RandomizedPlant {
+    inner: SurrogatePlant,
+    own: Calibration,
+    spec: Arc<Randomization>,
+    mid_deg: [f64; 2],
+}
+
+impl RandomizedPlant {
+    /// The surrogate `s` under `spec`; gains act about the mid-range of its servo ranges.
+    pub fn new(s: &Surrogate, spec: Randomization) -> Self {
+        let r = &s.scaling;
+        let mid_deg = [0.5 * (r.input_min_deg[0] + r.input_max_deg[0]), 0.5 * (r.input_min_deg[2] + r.input_max_deg[2])];
+        RandomizedPlant { inner: SurrogatePlant::new(s), own: s.calibration.clone(), spec: Arc::new(spec), mid_deg }
+    }
+
+    /// The operators the current episode runs with.
+    pub fn drawn(&self) -> Option<&Calibration> {
+        self.inner.calibration.as_deref()
+    }
+}
+
+impl Plant for RandomizedPlant {
+    fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.inner.reset(cmd)
+    }
+    fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
+        self.inner.step(cmd)
+    }
+    fn name(&self) -> &'static str {
+        "surrogate"
+    }
+    fn reseed(&mut self, seed: u64) {
+        let mut c = self.spec.draw(seed, self.mid_deg);
+        c.operators.extend(self.own.operators.iter().cloned());
+        c.names.extend(self.own.names.iter().cloned());
+        self.inner.calibration = Some(Arc::new(c));
     }
 }
 

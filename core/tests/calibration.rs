@@ -62,3 +62,28 @@ fn batched_calibrated_environments_step_as_lone_ones() {
         }
     }
 }
+
+#[test]
+fn a_randomized_plant_draws_its_operators_per_episode_from_the_seed() {
+    use catheter_core::diagnose::randomize::Randomization;
+    use catheter_core::env::RandomizedPlant;
+    let s = common::calibrated_surrogate();
+    let spec = Randomization::parse("latency:s=0..0.3,deadband:deg=0..2").unwrap();
+    let mut a = CatheterEnv::new(RandomizedPlant::new(&s, spec.clone()), &s, EnvConfig::default(), GoalMode::Random);
+    let mut b = CatheterEnv::new(RandomizedPlant::new(&s, spec), &s, EnvConfig::default(), GoalMode::Random);
+    a.reset(3);
+    let first = a.plant.drawn().unwrap().clone();
+    // The draws come first, the surrogate's own calibration stays innermost.
+    assert_eq!(first.operators.len(), 2 + s.calibration.operators.len());
+    assert_eq!(first.operators[2..], s.calibration.operators[..]);
+    a.reset(4);
+    assert_ne!(a.plant.drawn().unwrap(), &first, "another episode, other parameters");
+    // The same seed, the same episode, whatever ran before.
+    a.reset(3);
+    b.reset(3);
+    assert_eq!(a.plant.drawn(), b.plant.drawn());
+    for k in 0..20 {
+        let act = [(k % 5) as f64 - 2.0, 1.0];
+        assert_eq!(a.step(act).obs.position_mm, b.step(act).obs.position_mm);
+    }
+}

@@ -6,7 +6,8 @@ use catheter_core::agents::dqn::{self, DqnConfig};
 use catheter_core::agents::policy::{self, Policy, PolicyFile};
 use catheter_core::agents::td3::{self, Td3Config};
 use catheter_core::agents::{catheter_actions_with, check_levels, CatheterRl, Controller, NoiseSchedule, Progress, RlEnv, Selection, PAPER_LEVELS_DEG};
-use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant, SurrogateTrialPlant};
+use catheter_core::diagnose::randomize::Randomization;
+use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, RandomizedPlant, SurrogatePlant, SurrogateTrialPlant};
 use catheter_core::lattice;
 use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
 use catheter_core::rig::effects::Effects;
@@ -87,6 +88,12 @@ pub struct TrainArgs {
     /// --init, 0 without).
     #[arg(long, value_name = "N")]
     actor_warmup: Option<usize>,
+    /// Domain randomisation: each training episode draws these command operators' parameters
+    /// from their ranges and runs the surrogate with them in place, e.g.
+    /// `latency:s=0..0.3,deadband:deg=0..2` (operators latency:s, backlash:deg, deadband:deg,
+    /// gain:percent, offset:deg, each on servo=1 unless `:servo=3`). Validation runs without.
+    #[arg(long, value_name = "SPEC")]
+    randomize: Option<String>,
 }
 
 /// Default environment steps.
@@ -134,8 +141,10 @@ fn validation_score(s: &Surrogate, trial: bool, c: &mut dyn Controller) -> f64 {
 
 /// The training environment on the surrogate as its context runs it: the paper's windows, or
 /// the stateful surrogate of a trial model.
-fn training_env(s: &Surrogate, trial: bool, cfg: EnvConfig, noise: NoiseSchedule, last_actions: usize) -> Box<dyn RlEnv> {
-    if trial {
+fn training_env(s: &Surrogate, trial: bool, cfg: EnvConfig, noise: NoiseSchedule, last_actions: usize, randomize: Option<Randomization>) -> Box<dyn RlEnv> {
+    if let Some(spec) = randomize {
+        Box::new(CatheterRl::new(CatheterEnv::new(RandomizedPlant::new(s, spec), s, cfg, GoalMode::Random), noise).with_last_actions(last_actions))
+    } else if trial {
         Box::new(CatheterRl::new(CatheterEnv::new(SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random), noise).with_last_actions(last_actions))
     } else {
         Box::new(CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), noise).with_last_actions(last_actions))
@@ -160,7 +169,11 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
         bail!("--epsilon must be a positive distance in mm, got {}", a.epsilon);
     }
     let env_cfg = EnvConfig { epsilon_mm: a.epsilon, ..EnvConfig::default() };
-    let mut env = training_env(&s, trial, env_cfg.clone(), noise, a.last_actions);
+    let randomize = a.randomize.as_deref().map(Randomization::parse).transpose().map_err(|e| anyhow!("--randomize: {e}"))?;
+    if randomize.is_some() && trial {
+        bail!("--randomize runs the window surrogate; {} is a trial-context model", a.surrogate.display());
+    }
+    let mut env = training_env(&s, trial, env_cfg.clone(), noise, a.last_actions, randomize);
     let mut history = Vec::new();
     let t0 = Instant::now();
     let selected: (usize, f64);
@@ -221,7 +234,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     };
     let wall_s = t0.elapsed().as_secs_f64();
     let provenance = serde_json::json!({
-        "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s, "init": a.init.as_ref().map(|p| p.display().to_string()),
+        "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s, "init": a.init.as_ref().map(|p| p.display().to_string()), "last_actions": a.last_actions, "randomize": a.randomize,
         "surrogate": a.surrogate.display().to_string(), "surrogate_context": context.to_string(), "env": env_cfg, "noise_schedule": noise,
         "selection": {
             "rule": format!("every {VALIDATION_EVERY} steps, {VALIDATION_EPISODES} noise-free validation episodes (random start and goal, seed {VALIDATION_SEED}); kept the lowest mean final distance"),

@@ -25,6 +25,7 @@ pub mod fit;
 #[cfg(feature = "train")]
 pub mod grey_box;
 pub mod operators;
+pub mod randomize;
 pub mod regions;
 pub mod report;
 
