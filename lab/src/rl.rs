@@ -91,7 +91,8 @@ pub struct TrainArgs {
     /// Domain randomisation: each training episode draws these command operators' parameters
     /// from their ranges and runs the surrogate with them in place, e.g.
     /// `latency:s=0..0.3,deadband:deg=0..2` (operators latency:s, backlash:deg, deadband:deg,
-    /// gain:percent, offset:deg, each on servo=1 unless `:servo=3`). Validation runs without.
+    /// gain:percent, offset:deg, each on servo=1 unless `:servo=3`). The validation episodes
+    /// draw theirs too (from their own seeds), so the policy kept is the best on the ranges.
     #[arg(long, value_name = "SPEC")]
     randomize: Option<String>,
 }
@@ -129,9 +130,13 @@ const VALIDATION_EPISODES: usize = 30;
 const VALIDATION_EVERY: usize = 5000;
 const VALIDATION_SEED: u64 = 0x7a11d;
 
-fn validation_score(s: &Surrogate, trial: bool, c: &mut dyn Controller) -> f64 {
+fn validation_score(s: &Surrogate, trial: bool, randomize: Option<&Randomization>, c: &mut dyn Controller) -> f64 {
     let cfg = EnvConfig { noise_mm: 0.0, ..EnvConfig::default() };
-    let (_, dist) = if trial {
+    let (_, dist) = if let Some(spec) = randomize {
+        // On the distribution the policy trains for: each validation episode draws its own
+        // operators from its seed, the same ones for every candidate.
+        tasks::validation(&mut CatheterEnv::new(RandomizedPlant::new(s, spec.clone()), s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED)
+    } else if trial {
         tasks::validation(&mut CatheterEnv::new(SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED)
     } else {
         tasks::validation(&mut CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED)
@@ -173,7 +178,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     if randomize.is_some() && trial {
         bail!("--randomize runs the window surrogate; {} is a trial-context model", a.surrogate.display());
     }
-    let mut env = training_env(&s, trial, env_cfg.clone(), noise, a.last_actions, randomize);
+    let mut env = training_env(&s, trial, env_cfg.clone(), noise, a.last_actions, randomize.clone());
     let mut history = Vec::new();
     let t0 = Instant::now();
     let selected: (usize, f64);
@@ -185,7 +190,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             check_levels(&a.levels).map_err(|e| anyhow!("--levels: {e}"))?;
             let cfg = DqnConfig { seed: a.seed, double: a.double, ..DqnConfig::paper() };
             let b = bar(steps);
-            let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, trial, &mut a.clone()));
+            let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, trial, randomize.as_ref(), &mut a.clone()));
             let last = dqn::train(env.as_mut(), catheter_actions_with(&a.levels), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
             b.finish_and_clear();
             sel.consider(steps, last);
@@ -219,7 +224,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             let actor_warmup = a.actor_warmup.unwrap_or(if init.is_some() { 10_000 } else { 0 });
             let cfg = Td3Config { seed: a.seed, anchor, last_actions: a.last_actions, actor_warmup, ..Td3Config::paper() };
             let b = bar(steps);
-            let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, trial, &mut a.clone()));
+            let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, trial, randomize.as_ref(), &mut a.clone()));
             if let Some(i) = &init {
                 sel.consider(0, i.clone());
             }
