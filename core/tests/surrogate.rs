@@ -177,7 +177,12 @@ fn the_plain_rust_forward_pass_agrees_with_burn() {
     use catheter_core::surrogate::fast::FastLstm;
     let device = cpu_device();
     let logs = small_logs(2, 21);
-    let model = Surrogate { net: LstmNet::init(&NetConfig { seed: 5, ..NetConfig::default() }, &device), scaling: Scaling::fit(&logs), device, calibration: Default::default() };
+    let model = Surrogate {
+        net: LstmNet::init(&NetConfig { seed: 5, ..NetConfig::default() }, &device),
+        scaling: Scaling::fit(&logs),
+        device,
+        calibration: Default::default(),
+    };
     let fast = FastLstm::from_net(&model.net);
     let burn = model.predict_logs(&logs[..1]);
     let s: Vec<[f32; 3]> = logs[0].samples.iter().map(|x| model.scaling.input_raw([x.servo1_deg, x.servo2_deg, x.servo3_deg])).collect();

@@ -200,7 +200,12 @@ fn lstm_figures(logs: &[catheter_core::log::TrialLog]) -> Vec<LstmFigures> {
     [("flex", Device::flex()), ("ndarray", Device::ndarray())]
         .into_iter()
         .map(|(backend, device)| {
-            let model = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(logs), device: device.clone(), calibration: Default::default() };
+            let model = Surrogate {
+                net: LstmNet::init(&NetConfig::default(), &device),
+                scaling: Scaling::fit(logs),
+                device: device.clone(),
+                calibration: Default::default(),
+            };
             let w1 = vec![0.5f32; WINDOW * 3];
             let w256 = vec![0.5f32; 256 * WINDOW * 3];
             let window_b1_us = time_us(20, 300, || {

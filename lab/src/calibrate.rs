@@ -2,8 +2,8 @@
 //! every consumer loads (the environment, `eval`, `train`, the page, `diagnose`, `run --link`).
 
 use anyhow::{anyhow, bail, Context, Result};
-use catheter_core::diagnose::calibration::Calibration;
 use catheter_core::diagnose;
+use catheter_core::diagnose::calibration::Calibration;
 use catheter_core::surrogate::{cpu_device, trial, weights};
 use serde_json::json;
 use std::path::PathBuf;
@@ -61,8 +61,12 @@ pub fn run(args: Args) -> Result<ExitCode> {
         "held_rmse_before_mm": before_mm,
         "held_rmse_after_mm": after_mm,
     });
-    let mut extra: Vec<(&str, String)> =
-        meta.entries.iter().filter(|(k, _)| !matches!(k.as_str(), "format" | "scaling" | "net" | "calibration" | "calibrated")).map(|(k, v)| (k.as_str(), v.clone())).collect();
+    let mut extra: Vec<(&str, String)> = meta
+        .entries
+        .iter()
+        .filter(|(k, _)| !matches!(k.as_str(), "format" | "scaling" | "net" | "calibration" | "calibrated"))
+        .map(|(k, v)| (k.as_str(), v.clone()))
+        .collect();
     extra.push(("calibrated", record.to_string()));
     extra.sort();
     let net_cfg = meta.entries.get("net").map(|j| serde_json::from_str(j)).transpose().map_err(|e| anyhow!("{}: metadata 'net': {e}", a.model.display()))?;

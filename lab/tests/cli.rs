@@ -344,14 +344,38 @@ fn diagnose_names_a_latency_writes_json_and_report_and_refuses_bad_logs() {
 
     // Calibrated to these logs: the latency in place, in a model file that diagnose (and every
     // other consumer) runs with it; diagnosed again, the latency is no longer what is missing.
-    let o = catheter().current_dir(root).args(["calibrate", "--real"]).arg(p("real")).arg("--sim").arg(p("sim")).arg("--out").arg(p("cal.safetensors")).arg("--json").arg(p("cal.json")).output().unwrap();
+    let o = catheter()
+        .current_dir(root)
+        .args(["calibrate", "--real"])
+        .arg(p("real"))
+        .arg("--sim")
+        .arg(p("sim"))
+        .arg("--out")
+        .arg(p("cal.safetensors"))
+        .arg("--json")
+        .arg(p("cal.json"))
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("cal.json")).unwrap()).unwrap();
-    let latency = c["calibration"]["operators"].as_array().unwrap().iter().find_map(|op| (op["command"]["kind"] == "latency").then(|| op["command"]["theta"].as_f64().unwrap()));
+    let latency = c["calibration"]["operators"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find_map(|op| (op["command"]["kind"] == "latency").then(|| op["command"]["theta"].as_f64().unwrap()));
     assert!(latency.is_some_and(|s| (s - 0.2).abs() < 0.05), "{c}");
     let (before, after) = (c["held_rmse_before_mm"].as_f64().unwrap(), c["held_rmse_after_mm"].as_f64().unwrap());
     assert!(after < 0.3 * before, "{before} -> {after} mm");
-    let o = catheter().current_dir(root).args(["diagnose", "--grey-box-epochs", "0", "--real"]).arg(p("real")).arg("--model").arg(p("cal.safetensors")).arg("--json").arg(p("d2.json")).output().unwrap();
+    let o = catheter()
+        .current_dir(root)
+        .args(["diagnose", "--grey-box-epochs", "0", "--real"])
+        .arg(p("real"))
+        .arg("--model")
+        .arg(p("cal.safetensors"))
+        .arg("--json")
+        .arg(p("d2.json"))
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let d2: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("d2.json")).unwrap()).unwrap();
     assert_ne!(d2["verdict"], "latency", "{}", d2["verdict"]);

@@ -176,7 +176,12 @@ async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
     choose_files(
         &root,
         "#model-files",
-        &[("manifest.json", br#"{"set_hash": "0123456789abcdef"}"#), ("lstm.safetensors", web::LSTM_MODEL), ("dqn.safetensors", web::DQN_MODEL), ("td3.safetensors", web::TD3_MODEL)],
+        &[
+            ("manifest.json", br#"{"set_hash": "0123456789abcdef"}"#),
+            ("lstm.safetensors", web::LSTM_MODEL),
+            ("dqn.safetensors", web::DQN_MODEL),
+            ("td3.safetensors", web::TD3_MODEL),
+        ],
     );
     for _ in 0..100 {
         yew::platform::time::sleep(Duration::from_millis(50)).await;

@@ -67,7 +67,12 @@ impl Randomization {
                         }
                         lo_hi = Some((lo, hi));
                     }
-                    _ => return Err(format!("'{part}': unknown key '{k}' (expected {key}=LO..HI{})", if kind == CommandKind::Latency { "" } else { " and servo=1|3" })),
+                    _ => {
+                        return Err(format!(
+                            "'{part}': unknown key '{k}' (expected {key}=LO..HI{})",
+                            if kind == CommandKind::Latency { "" } else { " and servo=1|3" }
+                        ))
+                    }
                 }
             }
             let (lo, hi) = lo_hi.ok_or_else(|| format!("'{part}': no range ({key}=LO..HI)"))?;

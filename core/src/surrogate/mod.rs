@@ -80,7 +80,9 @@ impl Surrogate {
         if !self.calibration.is_empty() {
             let deg: Vec<(Vec<f64>, Vec<[f64; 3]>)> = trials
                 .iter()
-                .map(|c| ((0..c.len()).map(|k| k as f64 * crate::rig::PERIOD_S).collect(), c.iter().map(|c| [c.servo1_deg, c.servo2_deg(), c.servo3_deg]).collect()))
+                .map(|c| {
+                    ((0..c.len()).map(|k| k as f64 * crate::rig::PERIOD_S).collect(), c.iter().map(|c| [c.servo1_deg, c.servo2_deg(), c.servo3_deg]).collect())
+                })
                 .collect();
             return self.predict_calibrated(&deg);
         }
