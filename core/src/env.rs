@@ -183,10 +183,7 @@ impl Plant for RandomizedPlant {
         "surrogate"
     }
     fn reseed(&mut self, seed: u64) {
-        let mut c = self.spec.draw(seed, self.mid_deg);
-        c.operators.extend(self.own.operators.iter().cloned());
-        c.names.extend(self.own.names.iter().cloned());
-        self.inner.calibration = Some(Arc::new(c));
+        self.inner.calibration = Some(Arc::new(self.spec.draw(seed, self.mid_deg).around(&self.own)));
     }
 }
 

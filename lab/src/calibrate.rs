@@ -45,11 +45,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let found = Calibration::of(&d);
     let logs = crate::diagnose::named_logs(&a.real, &model.scaling.servo_ranges())?;
     let before_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
-    let mut chain = found.clone();
-    chain.operators.extend(model.calibration.operators.iter().cloned());
-    chain.names.extend(model.calibration.names.iter().cloned());
     let kept = model.calibration.names.len();
-    model.calibration = chain;
+    model.calibration = found.clone().around(&model.calibration);
     let after_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
     let record = json!({
         "from": a.model.display().to_string(),

@@ -211,7 +211,7 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
                     let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
                     let file = policy::from_bytes(&bytes).map_err(|e| anyhow!("{}: {e}", p.display()))?;
                     let Policy::Td3(agent) = file.policy else { bail!("{}: --init takes a TD3 policy, this is a {}", p.display(), file.policy.algorithm()) };
-                    if agent.anchor.is_some() != a.anchor_goal && a.anchor_goal {
+                    if a.anchor_goal && agent.anchor.is_none() {
                         bail!("{}: a plain actor; --anchor-goal fine-tunes an anchored one", p.display());
                     }
                     Some(agent.widened(od).map_err(|e| anyhow!("{}: {e}", p.display()))?.with_last_actions(a.last_actions))

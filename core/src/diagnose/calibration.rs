@@ -46,6 +46,13 @@ impl Calibration {
         Calibration { operators: chain.iter().map(|e| e.operator.clone()).collect(), names: chain.iter().map(|e| describe(e)).collect() }
     }
 
+    /// This chain around `inner` (which stays innermost, next to the network).
+    pub fn around(mut self, inner: &Calibration) -> Calibration {
+        self.operators.extend(inner.operators.iter().cloned());
+        self.names.extend(inner.names.iter().cloned());
+        self
+    }
+
     /// Whether there is nothing in place.
     pub fn is_empty(&self) -> bool {
         self.operators.is_empty()

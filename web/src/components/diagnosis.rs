@@ -106,7 +106,8 @@ pub struct DiagnosisProps {
 /// The diagnosis panel.
 #[function_component(DiagnosisPanel)]
 pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
-    let surrogate = p.set.0.surrogate_file.as_ref().map(|b| b.to_vec());
+    // Shared, not copied: the bytes are copied once, into a request, when one is sent.
+    let surrogate = p.set.0.surrogate_file.clone();
     let state = use_state(State::default);
     let busy = matches!(*state, State::Running(_));
     let worker = use_mut_ref(|| None::<Worker>);
@@ -125,7 +126,7 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
                     (Ok(a), Ok(b)) => (a, b),
                     (Err(e), _) | (_, Err(e)) => return state.set(State::Failed(e)),
                 };
-                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), example: None, surrogate };
+                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), example: None, surrogate: surrogate.as_deref().cloned() };
                 ask(&worker, &req, state);
             });
         })
@@ -144,7 +145,7 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
                     ))),
                     Ok((real, short)) => {
                         state.set(State::Running(format!("{} recorded runs ({short} too short to use)", real.len())));
-                        ask(&worker, &Request { real, reference: None, example: None, surrogate }, state);
+                        ask(&worker, &Request { real, reference: None, example: None, surrogate: surrogate.as_deref().cloned() }, state);
                     }
                     Err(e) => state.set(State::Failed(e)),
                 }
@@ -164,7 +165,7 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
         let (state, worker, effects) = (state.clone(), worker.clone(), effects.clone());
         Callback::from(move |_: MouseEvent| {
             state.set(State::Running("starting".into()));
-            ask(&worker, &Request { example: Some((*effects).clone()), surrogate: surrogate.clone(), ..Request::default() }, state.clone());
+            ask(&worker, &Request { example: Some((*effects).clone()), surrogate: surrogate.as_deref().cloned(), ..Request::default() }, state.clone());
         })
     };
     let on_effects = {
