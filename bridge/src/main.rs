@@ -63,6 +63,10 @@ struct Args {
     /// The virtual rig's unmodelled effects (catheter effects syntax, e.g. backlash,latency).
     #[arg(long, default_value = "nominal")]
     effects: String,
+    /// The virtual rig of another geometry: a JSON file (as catheter collect --rig-params:
+    /// catheter, magnets, slider, camera, servo speed; absent fields keep the paper's rig).
+    #[arg(long, value_name = "FILE")]
+    rig_params: Option<PathBuf>,
     /// The virtual twin's seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -122,6 +126,14 @@ async fn main() -> std::process::ExitCode {
             Err(e) => return fail(format!("--effects: {e}")),
         },
     };
+    let geometry = match &a.rig_params {
+        Some(_) if a.rig != RigSpec::Virtual => return fail("--rig-params is the virtual rig's geometry: a real board has its own".into()),
+        Some(p) => match catheter_core::rig::geometry::RigGeometry::read(p) {
+            Ok(g) => g,
+            Err(e) => return fail(format!("--rig-params: {e}")),
+        },
+        None => Default::default(),
+    };
     let mut limits = Limits::default();
     if let Some(d) = a.collect_step_deg {
         if !(d.is_finite() && d >= limits.max_step_deg) {
@@ -174,6 +186,7 @@ async fn main() -> std::process::ExitCode {
         limits: Limits { safe_pose_deg: safe, ..limits.clone() },
         www,
         effects,
+        geometry,
         seed: a.seed,
         virtual_maestro,
         state_file,

@@ -19,6 +19,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
 use catheter_core::rig::effects::Effects;
+use catheter_core::rig::geometry::RigGeometry;
 use serde_json::json;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -92,6 +93,8 @@ pub struct Config {
     pub www: Option<PathBuf>,
     /// The virtual rig's effects and seed.
     pub effects: Effects,
+    /// The virtual rig's geometry (the paper's rig by default).
+    pub geometry: RigGeometry,
     /// The virtual twin's seed.
     pub seed: u64,
     /// How the virtual rig's Maestro is set up (only with [`RigSpec::Virtual`]).
@@ -736,7 +739,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let (virtual_rig, kind, path) = match &cfg.rig {
         RigSpec::Virtual => {
             let to = if tracker_addr.ip().is_unspecified() { SocketAddr::from(([127, 0, 0, 1], tracker_addr.port())) } else { tracker_addr };
-            let v = VirtualRig::start(cfg.calibration.clone(), cfg.virtual_maestro.clone(), &cfg.effects, cfg.seed, to)
+            let v = VirtualRig::start(cfg.calibration.clone(), cfg.virtual_maestro.clone(), cfg.geometry.params().and_effects(&cfg.effects), cfg.seed, to)
                 .map_err(|e| format!("the virtual rig: {e}"))?;
             let p = v.port_path.clone();
             (Some(v), BoardKind::Maestro, p)

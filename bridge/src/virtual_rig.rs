@@ -17,7 +17,7 @@
 
 use crate::board::{BoardKind, Calibration, MAESTRO_FACTORY_US};
 use crate::tracker::TipSample;
-use catheter_core::rig::{effects::Effects, RigParams, ServoCommand, Twin, PERIOD_S};
+use catheter_core::rig::{RigParams, ServoCommand, Twin, PERIOD_S};
 use std::io::{Read, Write};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -343,15 +343,15 @@ pub struct VirtualRig {
 }
 
 impl VirtualRig {
-    /// Start a twin with `effects` (seeded `seed`) behind a virtual Maestro set up by
+    /// Start the twin of `rig` (its geometry and effects; seeded `seed`) behind a virtual Maestro set up by
     /// `settings`; its tracker sends to `tracker_to`. The twin rests at the safe pose (-45, 0
     /// deg) until the board's channels come on; each 100 ms step it is commanded where the
     /// board's pulses will be halfway through the step (a Maestro's speed-limited ramp is one
     /// command a step to the twin).
-    pub fn start(cal: Calibration, settings: MaestroSettings, effects: &Effects, seed: u64, tracker_to: SocketAddr) -> std::io::Result<VirtualRig> {
+    pub fn start(cal: Calibration, settings: MaestroSettings, rig: RigParams, seed: u64, tracker_to: SocketAddr) -> std::io::Result<VirtualRig> {
         let (master, slave) = serialport::TTYPort::pair().map_err(std::io::Error::other)?;
         let port_path = serialport::SerialPort::name(&slave).ok_or_else(|| std::io::Error::other("the pty has no name"))?;
-        let mut twin = Twin::new(RigParams::with_effects(effects), seed);
+        let mut twin = Twin::new(rig, seed);
         let rest = twin.servo_deg();
         let board = VirtualBoard::spawn(master, BoardKind::Maestro, cal.clone(), settings);
         let stop = Arc::new(AtomicBool::new(false));

@@ -130,7 +130,7 @@ pub fn slowed(spec: &TrialSpec, step_deg: f64) -> TrialSpec {
 /// The twin a data set is collected on: one session for the whole set, seeded from the set's
 /// seed, so `catheter collect` and the tests produce the same logs.
 pub fn collection_twin(set: ProtocolSet, seed: u64, effects: &crate::rig::effects::Effects) -> crate::rig::Twin {
-    repeat_twin(set, seed, effects, 0)
+    repeat_twin(set, seed, &crate::rig::RigParams::with_effects(effects), 0)
 }
 
 /// Collect a whole set in memory: the same logs `catheter collect` writes.
@@ -140,9 +140,10 @@ pub fn collect(set: ProtocolSet, trials: usize, seed: u64, effects: &crate::rig:
 }
 
 /// The twin of run `r` of a repeated collection ([`mean_of_runs`]): run 0 is
-/// [`collection_twin`], run `r` the same rig seeded `r` further on.
-pub fn repeat_twin(set: ProtocolSet, seed: u64, effects: &crate::rig::effects::Effects, r: u64) -> crate::rig::Twin {
-    crate::rig::Twin::new(crate::rig::RigParams::with_effects(effects), (seed ^ set.salt()).wrapping_add(r))
+/// [`collection_twin`] (on the rig `rig`, its effects in place), run `r` the same rig seeded
+/// `r` further on.
+pub fn repeat_twin(set: ProtocolSet, seed: u64, rig: &crate::rig::RigParams, r: u64) -> crate::rig::Twin {
+    crate::rig::Twin::new(rig.clone(), (seed ^ set.salt()).wrapping_add(r))
 }
 
 /// Each sample the mean of the same trial's sample over `runs` (same commands and times; the

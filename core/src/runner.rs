@@ -11,7 +11,6 @@ use crate::agents::Controller;
 use crate::env::{distance, next_command, CatheterEnv, EnvConfig, GoalMode, Observation, Plant, RigPlant, SurrogatePlant, SurrogateTrialPlant, TwinPlant};
 use crate::link::{AgentKind, Compare, PlantKind, Retarget, Setup, TaskKind};
 use crate::log::Fingerprint;
-use crate::rig::effects::Effects;
 use crate::rig::{RigParams, ServoCommand, Twin, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use crate::surrogate::{cpu_device, weights, Surrogate};
 use crate::tasks::{self, PathKind, PathRun, RegulationRun, TaskStep};
@@ -131,15 +130,15 @@ pub enum AnyPlant {
 
 impl AnyPlant {
     /// The plant `kind`: the surrogate `surrogate`, the stateful surrogate `trial` (if there
-    /// is one), or a twin with `effects` seeded `seed`; the rig runs only through the bridge
-    /// ([`Runner::on_rig`]).
-    pub fn of(kind: PlantKind, effects: &Effects, seed: u64, surrogate: SurrogatePlant, trial: Option<SurrogateTrialPlant>) -> Result<AnyPlant, String> {
+    /// is one), or the twin of `rig` (its geometry and effects) seeded `seed`; the rig runs
+    /// only through the bridge ([`Runner::on_rig`]).
+    pub fn of(kind: PlantKind, rig: &RigParams, seed: u64, surrogate: SurrogatePlant, trial: Option<SurrogateTrialPlant>) -> Result<AnyPlant, String> {
         match kind {
             PlantKind::Surrogate => Ok(AnyPlant::Surrogate(surrogate)),
             PlantKind::SurrogateTrial => {
                 trial.map(AnyPlant::SurrogateTrial).ok_or_else(|| "the stateful surrogate (models/lstm_trial.safetensors) is not loaded".into())
             }
-            PlantKind::Twin => Ok(AnyPlant::Twin(TwinPlant { twin: Twin::new(RigParams::with_effects(effects), seed) })),
+            PlantKind::Twin => Ok(AnyPlant::Twin(TwinPlant { twin: Twin::new(rig.clone(), seed) })),
             PlantKind::Rig => Err("no bridge connected: the rig plant runs through the bridge".into()),
         }
     }
@@ -309,7 +308,7 @@ impl Runner {
 
     /// The run of `setup` with this controller on this plant, reset and ready to step.
     pub fn new(setup: &Setup, agent: AgentKind, plant: PlantKind, models: &Models) -> Result<Runner, String> {
-        let any = AnyPlant::of(plant, &setup.effects, setup.seed, models.surrogate_plant(), models.trial.clone())?;
+        let any = AnyPlant::of(plant, &RigParams::with_effects(&setup.effects), setup.seed, models.surrogate_plant(), models.trial.clone())?;
         Runner::with_plant(setup, agent, plant, any, models)
     }
 

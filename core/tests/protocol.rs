@@ -99,7 +99,7 @@ fn repeated_runs_average_the_same_commands() {
     let specs = generate(ProtocolSet::Test, 2, 5);
     let runs: Vec<Vec<_>> = (0..4)
         .map(|r| {
-            let mut t = repeat_twin(ProtocolSet::Test, 5, &fx, r);
+            let mut t = repeat_twin(ProtocolSet::Test, 5, &catheter_core::rig::RigParams::with_effects(&fx), r);
             specs.iter().map(|s| t.run_trial(s)).collect()
         })
         .collect();

@@ -4,6 +4,7 @@
 use anyhow::{bail, Context, Result};
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::{Effects, EFFECT_NAMES};
+use catheter_core::rig::geometry::RigGeometry;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -45,6 +46,11 @@ pub struct Args {
     /// list of name[:key=value...]; see below. [default: nominal]
     #[arg(long, value_parser = Effects::parse)]
     effects: Option<Effects>,
+    /// The twin of another rig: its geometry from a JSON file (catheter length, diameter and
+    /// stiffness, magnets, slider, camera, servo speed; absent fields keep the paper's rig).
+    /// The effects apply on top. Recorded in collect.json.
+    #[arg(long, value_name = "FILE", value_parser = crate::parse_rig_geometry)]
+    rig_params: Option<RigGeometry>,
     /// Run the set this many times on twins of the next seeds (same commands; the tracker's
     /// noise and frame phase differ) and write each sample's mean position: the part of the
     /// tip's position a surrogate can predict from the commands.
@@ -81,6 +87,7 @@ fn effects_help() -> String {
         "\nExamples:\n  catheter collect --out data/train\n  catheter collect --out data/test --protocol test --seed 2\n  \
          catheter collect --out data/lab2 --effects hysteresis,latency:steps=2,backlash:servo=3:deg=1.5\n  \
          catheter collect --out data/ideal --effects none\n  \
+         catheter collect --out data/other --rig-params rigs/long-soft.json --effects nominal,latency:steps=2\n  \
          catheter collect --out data/rig --bridge ws://127.0.0.1:8080/ws --token T\n  \
          catheter collect --out data/rig --bridge ws://127.0.0.1:8080/ws --token T --resume\n",
     );
@@ -93,8 +100,10 @@ pub fn run(a: Args) -> Result<ExitCode> {
         bail!("--trials must be at least 1");
     }
     if a.bridge.bridge.is_some() {
-        if a.effects.is_some() || a.repeats != 1 {
-            bail!("--effects and --repeats are the twin's: a rig behind --bridge has its own effects, and runs each trial once");
+        if a.effects.is_some() || a.repeats != 1 || a.rig_params.is_some() {
+            bail!(
+                "--effects, --rig-params and --repeats are the twin's: a rig behind --bridge has its own effects and geometry (start a virtual rig with bridge --rig-params), and runs each trial once"
+            );
         }
         return crate::collect_rig::run(&a, n);
     }
@@ -113,7 +122,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
     }
     let specs = protocol::generate(a.protocol, n, a.seed);
-    let mut twins: Vec<_> = (0..a.repeats).map(|r| protocol::repeat_twin(a.protocol, a.seed, &effects, r)).collect();
+    let geometry = a.rig_params.clone().unwrap_or_default();
+    let rig = geometry.params().and_effects(&effects);
+    let mut twins: Vec<_> = (0..a.repeats).map(|r| protocol::repeat_twin(a.protocol, a.seed, &rig, r)).collect();
     let bar = ProgressBar::new(n as u64).with_style(
         ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} trials, {msg} samples, {elapsed} (eta {eta})").expect("template").progress_chars("=> "),
     );
@@ -140,6 +151,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "protocol": a.protocol.name(),
             "seed": a.seed,
             "effects": effects.to_string(),
+            "rig_params": geometry.to_json(),
             "repeats": a.repeats,
             "trials": names,
             "samples": samples,

@@ -139,6 +139,11 @@ pub(crate) fn python_json(python: &std::path::Path, script: &str, args: &[&str])
     serde_json::from_str(line).with_context(|| format!("reading the last line of {path}'s output: {line:?}"))
 }
 
+/// `--rig-params FILE`: another rig's geometry ([`catheter_core::rig::geometry`]).
+pub(crate) fn parse_rig_geometry(path: &str) -> Result<catheter_core::rig::geometry::RigGeometry, String> {
+    catheter_core::rig::geometry::RigGeometry::read(std::path::Path::new(path))
+}
+
 /// Write `value` as pretty JSON to `path`.
 pub(crate) fn write_json(path: &std::path::Path, value: &serde_json::Value) -> anyhow::Result<()> {
     use anyhow::Context;

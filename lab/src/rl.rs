@@ -11,6 +11,7 @@ use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, RandomizedP
 use catheter_core::lattice;
 use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
 use catheter_core::rig::effects::Effects;
+use catheter_core::rig::geometry::RigGeometry;
 use catheter_core::runner::{self, AnyPlant};
 use catheter_core::surrogate::Surrogate;
 use catheter_core::tasks::{self, Evaluate, PathKind, PathRule};
@@ -295,6 +296,10 @@ pub struct EvalCommon {
     /// Effects of the twin plant (as `catheter collect --effects`).
     #[arg(long, default_value = "nominal", value_parser = Effects::parse)]
     effects: Effects,
+    /// The twin plant of another rig: its geometry from a JSON file (as `catheter collect
+    /// --rig-params`); the effects apply on top.
+    #[arg(long, value_name = "FILE", value_parser = crate::parse_rig_geometry)]
+    rig_params: Option<RigGeometry>,
     /// Seed of the noise (episode k uses seed + k) and of the twin.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -316,6 +321,9 @@ impl EvalCommon {
     fn link_setup(&self) -> Result<Setup> {
         if self.surrogate != Path::new(crate::lstm::DEFAULT_MODEL) {
             eprintln!("warning: the page runs the shipped surrogate, not {}", self.surrogate.display());
+        }
+        if self.rig_params.is_some() {
+            eprintln!("warning: the page's twin is the paper's rig; a link does not carry --rig-params");
         }
         let plant = self.plant.parse::<PlantKind>().map_err(|e| anyhow!("--plant: {e}"))?;
         Ok(Setup { plant, effects: self.effects.clone(), noise: self.noise, ..Setup::default() })
@@ -433,7 +441,11 @@ fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn Evaluat
     };
     // `load_surrogate` has checked that a trial model goes with `surrogate-trial` only.
     let trial = (kind == PlantKind::SurrogateTrial).then(|| SurrogateTrialPlant::new(s));
-    let plant = AnyPlant::of(kind, &c.effects, c.seed, SurrogatePlant::new(s), trial).map_err(|e| anyhow!(e))?;
+    if c.rig_params.is_some() && kind != PlantKind::Twin {
+        bail!("--rig-params is the twin plant's geometry: use it with --plant twin (a rig behind a bridge has its own)");
+    }
+    let rig = c.rig_params.clone().unwrap_or_default().params().and_effects(&c.effects);
+    let plant = AnyPlant::of(kind, &rig, c.seed, SurrogatePlant::new(s), trial).map_err(|e| anyhow!(e))?;
     Ok(f(&mut CatheterEnv::new(plant, s, cfg, GoalMode::Random)))
 }
 

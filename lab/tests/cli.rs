@@ -458,3 +458,48 @@ fn another_rigs_servo_ranges_train_and_validate() {
         assert!(!o.status.success() && err.contains(says), "{bad}: {err}");
     }
 }
+
+#[test]
+fn another_rigs_geometry_collects_and_evaluates_and_bad_files_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = concat!(env!("CARGO_MANIFEST_DIR"), "/../rigs/long-soft.json");
+    let collect = |out: &str, extra: &[&str]| {
+        let o = catheter().args(["collect", "--protocol", "test", "--trials", "3", "--out"]).arg(dir.path().join(out)).args(extra).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    collect("paper", &[]);
+    collect("other", &["--rig-params", rig]);
+    let read = |d: &str, f: &str| std::fs::read_to_string(dir.path().join(d).join(f)).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(&read("other", "collect.json")).unwrap();
+    assert_eq!(meta["rig_params"]["catheter"]["length_mm"], 120.0);
+    // Same commands, another rig: the same servo columns, other tip positions.
+    let name = std::fs::read_dir(dir.path().join("paper"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().into_string().unwrap())
+        .find(|n| n.ends_with(".csv"))
+        .unwrap();
+    let (a, b) = (read("paper", &name), read("other", &name));
+    let servos = |t: &str| t.lines().map(|l| l.split(',').take(4).collect::<Vec<_>>().join(",")).collect::<Vec<_>>();
+    assert_eq!(servos(&a), servos(&b));
+    assert_ne!(a, b);
+
+    let eval = |extra: &[&str]| {
+        let o = catheter()
+            .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .args(["eval", "regulation", "--plant", "twin", "--agent", "baseline", "--episodes", "2"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).lines().find(|l| l.starts_with("baseline")).unwrap().to_string()
+    };
+    assert_ne!(eval(&[]), eval(&["--rig-params", rig]));
+
+    // A misspelt field is refused with the file, line and field.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{\n  \"catheter\": { \"lenght_mm\": 120 }\n}\n").unwrap();
+    let o = catheter().args(["collect", "--trials", "1", "--out"]).arg(dir.path().join("x")).arg("--rig-params").arg(&bad).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("bad.json:2:") && err.contains("lenght_mm"), "{err}");
+}

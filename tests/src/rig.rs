@@ -26,6 +26,7 @@ pub fn config(rig: bridge::RigSpec, tracker: bridge::TrackerSpec) -> bridge::Con
         limits: bridge::safety::Limits::default(),
         www: None,
         effects: catheter_core::rig::effects::Effects::nominal(),
+        geometry: Default::default(),
         seed: 1,
         virtual_maestro: bridge::virtual_rig::MaestroSettings::widened(),
         state_file: None,

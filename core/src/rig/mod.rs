@@ -30,6 +30,7 @@ pub mod camera;
 pub mod catheter;
 pub mod effects;
 pub mod field;
+pub mod geometry;
 pub mod servo;
 
 use crate::rng::Rng;
@@ -135,7 +136,12 @@ impl Default for RigParams {
 impl RigParams {
     /// The default rig with `effects` applied on top.
     pub fn with_effects(effects: &Effects) -> Self {
-        let mut p = RigParams::default();
+        RigParams::default().and_effects(effects)
+    }
+
+    /// This rig (another geometry, [`geometry`]) with `effects` applied on top.
+    pub fn and_effects(self, effects: &Effects) -> Self {
+        let mut p = self;
         let mut extra_noise2 = 0.0;
         for e in effects.iter() {
             match *e {
