@@ -216,6 +216,9 @@ async fn main() -> std::process::ExitCode {
     if let Some(d) = &a.models {
         println!("bridge: the page runs the model set in {}", d.display());
     }
+    if let Some(p) = &a.rig_params {
+        println!("bridge: the virtual rig's geometry is {}", p.display());
+    }
     println!("bridge: open http://{}/?token={token}", b.addr);
     // Serve until a signal; then stop safely, unless a second signal comes first.
     let (mut int, mut term) = match (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) {

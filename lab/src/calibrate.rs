@@ -28,6 +28,11 @@ pub struct Args {
     /// The calibrated model file to write.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
+    /// Grey box: then fine-tune the network for up to N epochs on the rig's fitting trials with
+    /// the chain in place (what the operators cannot say goes into the weights); the held-out
+    /// trials stay out of it and judge it. 0: the operators only.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    fine_tune_epochs: usize,
     /// Also write what was done as JSON (the diagnosis, the chain, the RMSE before and after).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -47,6 +52,13 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let before_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
     let kept = model.calibration.names.len();
     model.calibration = found.clone().around(&model.calibration);
+    let operators_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
+    if args.fine_tune_epochs > 0 {
+        eprintln!("grey box: fine-tuning the network with the chain in place (up to {} epochs) ...", args.fine_tune_epochs);
+        let (fit, _) = diagnose::split(logs.len(), &cfg);
+        let plain: Vec<_> = logs.iter().map(|(_, l)| l.clone()).collect();
+        model = diagnose::grey_box::fine_tune_calibrated(&model, &plain, &fit, args.fine_tune_epochs, a.seed).map_err(|e| anyhow!("{e}"))?;
+    }
     let after_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
     let record = json!({
         "from": a.model.display().to_string(),
@@ -56,6 +68,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         "verdict": d.verdict,
         "added": found.names,
         "held_rmse_before_mm": before_mm,
+        "held_rmse_operators_mm": operators_mm,
+        "fine_tune_epochs": args.fine_tune_epochs,
         "held_rmse_after_mm": after_mm,
     });
     let mut extra: Vec<(&str, String)> = meta
@@ -82,7 +96,11 @@ pub fn run(args: Args) -> Result<ExitCode> {
     if kept > 0 {
         println!("kept from {}: {}", a.model.display(), model.calibration.names[found.names.len()..].join("; "));
     }
-    println!("held-out RMSE on {}: {before_mm:.3} mm before, {after_mm:.3} mm calibrated", a.real.display());
+    if args.fine_tune_epochs > 0 {
+        println!("held-out RMSE on {}: {before_mm:.3} mm before, {operators_mm:.3} mm with the operators, {after_mm:.3} mm fine-tuned", a.real.display());
+    } else {
+        println!("held-out RMSE on {}: {before_mm:.3} mm before, {after_mm:.3} mm calibrated", a.real.display());
+    }
     println!("wrote {}", args.out.display());
     if let Some(p) = &args.json {
         let mut v = record;

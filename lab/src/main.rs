@@ -13,6 +13,8 @@ mod rig_client;
 mod rl;
 mod run;
 mod sanity;
+mod sim2real;
+mod subcommand;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -52,6 +54,7 @@ enum Command {
     Diagnose(diagnose::Args),
     Calibrate(calibrate::Args),
     DiagnoseBench(diagnose_bench::Args),
+    Sim2real(sim2real::Args),
 }
 
 /// Evaluate controllers (the paper's Table IV and path following).
@@ -111,6 +114,7 @@ fn main() -> ExitCode {
         Command::Diagnose(a) => diagnose::run(a),
         Command::Calibrate(a) => calibrate::run(a),
         Command::DiagnoseBench(a) => diagnose_bench::run(a),
+        Command::Sim2real(a) => sim2real::run(a),
         Command::Validate(ValidateCmd::Lstm(a)) => lstm::run_validate(a),
         Command::Export(ExportCmd::Lstm(a)) => lstm::run_export(a),
         Command::Import(ImportCmd::Lstm(a)) => lstm::run_import(a),

@@ -4,7 +4,7 @@
 //! run as a child so that its progress bar and messages show as they would by hand, and the
 //! manifest lists every command.
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use catheter_core::log::ServoRanges;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -46,13 +46,7 @@ const DQN_ARGS: &[&str] = &["--double", "--steps", "150000"];
 const TD3_ARGS: &[&str] = &["--anchor-goal"];
 
 fn catheter(args: &[String]) -> Result<()> {
-    let exe = std::env::current_exe().context("finding this program")?;
-    eprintln!("catheter {}", args.join(" "));
-    let st = std::process::Command::new(&exe).args(args).status().with_context(|| format!("running {}", exe.display()))?;
-    if !st.success() {
-        bail!("catheter {} failed ({st})", args.join(" "));
-    }
-    Ok(())
+    crate::subcommand::catheter(args, None).map(|_| ())
 }
 
 fn read_json(p: &Path) -> Result<Value> {

@@ -503,3 +503,45 @@ fn another_rigs_geometry_collects_and_evaluates_and_bad_files_are_named() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("bad.json:2:") && err.contains("lenght_mm"), "{err}");
 }
+
+#[test]
+fn the_sim_to_real_table_runs_its_steps_once_and_resumes_from_them() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let dir = tempfile::tempdir().unwrap();
+    let table = dir.path().join("table.json");
+    std::fs::write(
+        &table,
+        serde_json::json!({
+            "policy": format!("{root}/models/td3.safetensors"),
+            "surrogate": format!("{root}/models/lstm.safetensors"),
+            "reference": {"trials": 4, "seed": 2},
+            "logs": {"trials": 4, "seed": 11},
+            "randomize": "latency:s=0..0.3",
+            "fine_tune": ["--last-actions", "2", "--seed", "1"],
+            "rigs": [{"name": "late", "effects": "latency:steps=2", "seed": 4}]
+        })
+        .to_string(),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let run = || {
+        let o = catheter().current_dir(root).args(["sim2real", "--quick", "--rigs"]).arg(&table).arg("--out").arg(&out).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (first, steps) = run();
+    for step in ["catheter collect", "catheter calibrate", "catheter train td3", "catheter eval regulation"] {
+        assert!(steps.contains(step), "{step} did not run: {steps}");
+    }
+    let rows: Vec<&str> = first.lines().filter(|l| l.starts_with("| late |")).collect();
+    assert_eq!(rows.len(), 4, "{first}");
+    for (row, name) in rows.iter().zip(["zero-shot", "loop", "randomised", "baseline"]) {
+        assert!(row.contains(&format!("| {name} |")), "{row}");
+    }
+    let cal: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("late/calibrate.json")).unwrap()).unwrap();
+    assert!(cal["added"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().starts_with("latency")), "{cal}");
+    // Run again: every step's output is there, so nothing runs, and the table is the same.
+    let (again, steps) = run();
+    assert!(!steps.contains("catheter "), "{steps}");
+    assert_eq!(again, first);
+}

@@ -702,3 +702,23 @@ async fn the_recorded_runs_are_served_to_the_token_only() {
     assert!(http_get(&addr, &format!("/sessions/{}", names[1])).await.starts_with("HTTP/1.1 401"));
     assert!(http_get(&addr, &format!("/sessions/..%2Fx.csv?token={TOKEN}")).await.starts_with("HTTP/1.1 404"));
 }
+
+#[tokio::test]
+async fn a_virtual_rig_of_another_geometry_shows_its_own_tip() {
+    use catheter_core::rig::{effects::Effects, geometry::RigGeometry, Twin};
+    let other = RigGeometry::read(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../rigs/long-soft.json"))).unwrap();
+    let mut tips = Vec::new();
+    for geometry in [RigGeometry::default(), other] {
+        // Where that rig's twin rests at the safe pose, as the camera sees it without error.
+        let want = *Twin::new(geometry.params().and_effects(&Effects::nominal()), 1).shape_mm().last().unwrap();
+        let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let b = bridge::start(Config { geometry, ..config(RigSpec::Virtual, TrackerSpec::Virtual) }, l).await.unwrap();
+        let mut c = Client::connect(&b.addr.to_string(), None).await.unwrap();
+        assert_eq!(c.ask(json!({"op": "auth", "token": TOKEN, "role": "control"})).await["op"], "authed");
+        let s = ready(&mut c).await;
+        let tip = [s["tip"]["x_mm"].as_f64().unwrap(), s["tip"]["y_mm"].as_f64().unwrap()];
+        assert!((tip[0] - want[0]).hypot(tip[1] - want[1]) < 0.3, "the tracker says {tip:?}, the twin rests at {want:?}");
+        tips.push(tip);
+    }
+    assert!((tips[0][1] - tips[1][1]).abs() > 5.0, "the two rigs' tips: {tips:?}");
+}

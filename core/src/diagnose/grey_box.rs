@@ -92,3 +92,34 @@ pub fn grey_box(model: &Surrogate, logs: &[(String, TrialLog)], d: &Diagnosis, c
     let operators_only_rmse_mm = d.effects.iter().find(|e| e.name == d.verdict).map(|e| e.rmse_after_mm).unwrap_or(d.baseline_rmse_mm);
     Ok(GreyBox { operators: names, epochs, rmse_mm, black_box_rmse_mm, operators_only_rmse_mm })
 }
+
+/// The network of a calibrated `model` fine-tuned on the trials `fit` of `logs` with its
+/// calibration in place (`catheter calibrate --fine-tune-epochs`): it learns the tracked tip,
+/// the chain's position operators undone to first order (`y - (T(y) - y)`), from the commands
+/// through the chain's command operators. What the operators cannot say (a rig that holds
+/// less friction than the surrogate's, another stiffness) goes into the weights; the chain
+/// stays as it was.
+pub fn fine_tune_calibrated(model: &Surrogate, logs: &[TrialLog], fit: &[usize], epochs: usize, seed: u64) -> Result<Surrogate, DiagnoseError> {
+    let c = &model.calibration;
+    let through: Vec<TrialLog> = fit
+        .iter()
+        .map(|&i| {
+            let t = Trial::of("", &logs[i]);
+            let targets: Vec<[f64; 2]> = t
+                .obs_mm
+                .iter()
+                .zip(&t.t_s)
+                .map(|(y, &ts)| {
+                    let f = c.tip(*y, ts);
+                    [2.0 * y[0] - f[0], 2.0 * y[1] - f[1]]
+                })
+                .collect();
+            as_log(&t, &c.commands(&t.t_s, &t.cmd_deg), &targets)
+        })
+        .collect();
+    let train = TrainConfig { max_epochs: epochs, lr: 1e-4, early_stop_patience: 10, engine: Engine::Fast, seed, ..TrainConfig::default() };
+    let (mut tuned, _) =
+        fine_tune(&through, model, &NetConfig::default(), &train, &crate::surrogate::cpu_device().autodiff(), |_| {}).map_err(DiagnoseError)?;
+    tuned.calibration = model.calibration.clone();
+    Ok(tuned)
+}

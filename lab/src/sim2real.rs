@@ -1,0 +1,619 @@
+//! `catheter sim2real`: the sim-to-real table. Every rig of a table file is one the controllers
+//! were not trained on; on each, the shipped policy runs zero-shot, then the loop runs
+//! (collect logs on the rig, `calibrate` the surrogate to them, fine-tune the policy on the
+//! calibrated surrogate), and the loop's policy, a domain-randomised one and the baseline run
+//! beside it. Each step is a `catheter` command, printed, its output kept in OUT; a step
+//! whose output is there is not run again, so an interrupted table resumes.
+
+use crate::subcommand::{catheter, strings};
+use anyhow::{anyhow, bail, Context, Result};
+use serde::Deserialize;
+use serde_json::{json, Value};
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// The sim-to-real table: held-out rigs before and after the loop (diagnose + calibrate +
+/// fine-tune on logs of the rig), with domain randomisation and the baseline beside.
+///
+/// The rigs come from a JSON table file (rigs/sim2real.json): each is the twin with effects
+/// (`--effects` syntax) and optionally another geometry (`--rig-params`); a rig with
+/// `"bridge": true` also runs behind a virtual rig of the bridge in real time (its loop's logs
+/// collected through the bridge), and the table shows it both ways. For every rig:
+///
+///   collect (the test protocol, --trials trials of the rig), calibrate (against the
+///   surrogate's own reference logs), train td3 --init (the fine-tuning), then eval regulation
+///   at 0.02 and 0.2 mm and eval path (line, half-sine) of the four controllers.
+///
+/// Rows: zero-shot (the policy as shipped), loop (fine-tuned on the calibrated surrogate),
+/// randomised (fine-tuned once on the surrogate with the table's --randomize ranges, for
+/// every rig alike) and the baseline. Rig time is what the loop's logs took on the rig (the
+/// bridge's wall time; on the twin, the logs' duration); compute is calibrate + fine-tune.
+///
+/// Needs the release `bridge` binary beside this one for bridge rigs (cargo build --release
+/// -p bridge). The whole default table takes about an hour on two cores.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The table file: the rigs, the reference logs, the randomisation and the fine-tuning.
+    #[arg(long, value_name = "FILE", default_value = "rigs/sim2real.json")]
+    rigs: PathBuf,
+    /// Folder for every step's output (logs, models, evaluations) and the table.
+    #[arg(long, value_name = "DIR", default_value = "runs/sim2real")]
+    out: PathBuf,
+    /// Regulation episodes per controller and rig.
+    #[arg(long, default_value_t = 30)]
+    episodes: usize,
+    /// Regulation episodes per controller through a bridge (in real time; the first of the
+    /// twin's starts, which the table also shows on the twin alone).
+    #[arg(long, default_value_t = 10)]
+    bridge_episodes: usize,
+    /// Only these rigs (by name; comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
+    /// Steps run at once (a real-time rig waits more than it computes).
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+    /// A small table for a quick check: 4 trials of logs, 2,000 fine-tuning steps, 3 episodes,
+    /// no path runs.
+    #[arg(long)]
+    quick: bool,
+}
+
+/// A table file.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Table {
+    /// The policy the rigs get zero-shot; the loop and the randomisation fine-tune it.
+    policy: String,
+    /// The surrogate it was trained on.
+    surrogate: String,
+    /// The surrogate's own validation logs (`calibrate --sim`): the twin it was trained for.
+    reference: Collection,
+    /// The loop's logs on each rig.
+    logs: Collection,
+    /// `train td3 --randomize` ranges of the randomised policy.
+    randomize: String,
+    /// Options of both fine-tunings (`train td3 --init POLICY ...`).
+    fine_tune: Vec<String>,
+    /// More options of the loop's `calibrate` (e.g. `--fine-tune-epochs 40`).
+    #[serde(default)]
+    calibrate: Vec<String>,
+    /// The held-out rigs.
+    rigs: Vec<Rig>,
+}
+
+/// A collection of trials of the test protocol.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Collection {
+    trials: usize,
+    seed: u64,
+    /// The reference's effects (the loop's logs take the rig's).
+    #[serde(default)]
+    effects: Option<String>,
+}
+
+/// One held-out rig.
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+struct Rig {
+    name: String,
+    /// The twin's effects (`--effects`).
+    effects: String,
+    /// Another geometry (`--rig-params`), relative to the table file's folder.
+    #[serde(default)]
+    rig_params: Option<String>,
+    /// Also behind the bridge's virtual rig, in real time.
+    #[serde(default)]
+    bridge: bool,
+    /// The rig's own seed (its noise and the twin's draws).
+    #[serde(default = "one")]
+    seed: u64,
+}
+
+fn one() -> u64 {
+    1
+}
+
+/// How a plant is reached: the twin directly, or a virtual rig behind a bridge.
+#[derive(Clone, Copy, PartialEq)]
+enum Via {
+    Twin,
+    Bridge,
+}
+
+impl Via {
+    fn name(self) -> &'static str {
+        match self {
+            Via::Twin => "twin",
+            Via::Bridge => "bridge",
+        }
+    }
+}
+
+/// The four rows of a rig.
+const ROWS: [&str; 4] = ["zero-shot", "loop", "randomised", "baseline"];
+
+fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Run a step unless its output `done` exists; its output goes to `done`'s log.
+fn step(args: Vec<String>, done: &Path) -> Result<Option<f64>> {
+    if done.exists() {
+        return Ok(None);
+    }
+    let log = done.with_extension("log");
+    if let Some(d) = log.parent() {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let wall = catheter(&args, Some(&log))?;
+    Ok(Some(wall))
+}
+
+/// Seconds recorded for a step (`times.json` in the rig's folder), kept across resumed runs.
+struct Times {
+    path: PathBuf,
+    v: Value,
+}
+
+impl Times {
+    fn open(dir: &Path) -> Times {
+        let path = dir.join("times.json");
+        let v = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_else(|| json!({}));
+        Times { path, v }
+    }
+    fn record(&mut self, name: &str, secs: Option<f64>) -> Result<()> {
+        if let Some(t) = secs {
+            self.v[name] = json!(t);
+            crate::write_json(&self.path, &self.v)?;
+        }
+        Ok(())
+    }
+    fn get(&self, name: &str) -> f64 {
+        self.v[name].as_f64().unwrap_or(f64::NAN)
+    }
+}
+
+/// A bridge serving a virtual rig, stopped when dropped.
+struct Bridge {
+    child: std::process::Child,
+    url: String,
+    token: String,
+}
+
+impl Bridge {
+    fn start(rig: &Rig, params: Option<&Path>) -> Result<Bridge> {
+        let exe = std::env::current_exe()?.with_file_name("bridge");
+        if !exe.exists() {
+            bail!("{} is missing: build it (cargo build --release -p bridge) for the bridge rigs", exe.display());
+        }
+        let token = format!("sim2real-{}", rig.name);
+        let mut c = std::process::Command::new(&exe);
+        c.args(["--rig", "virtual", "--listen", "127.0.0.1:0", "--token", &token, "--collect-step-deg", "60", "--first-move", "auto"]);
+        c.args(["--effects", &rig.effects, "--seed", &rig.seed.to_string(), "--www", "/nonexistent"]);
+        if let Some(p) = params {
+            c.arg("--rig-params").arg(p);
+        }
+        c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null());
+        let mut child = c.spawn().with_context(|| format!("starting {}", exe.display()))?;
+        let out = child.stdout.take().expect("piped");
+        let mut lines = std::io::BufReader::new(out).lines();
+        let addr = loop {
+            match lines.next() {
+                Some(Ok(l)) => {
+                    if let Some(rest) = l.strip_prefix("bridge: open http://") {
+                        break rest.split('/').next().unwrap_or_default().to_string();
+                    }
+                }
+                _ => {
+                    let _ = child.kill();
+                    bail!("the bridge for {} exited before it listened", rig.name);
+                }
+            }
+        };
+        // Keep reading its output so that it never blocks on a full pipe.
+        std::thread::spawn(move || for _ in lines {});
+        Ok(Bridge { child, url: format!("ws://{addr}/ws"), token })
+    }
+
+    fn args(&self) -> Vec<String> {
+        strings(&["--bridge", &self.url, "--token", &self.token])
+    }
+}
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Paths and settings shared by every rig's steps.
+struct Plan {
+    table: Table,
+    base: PathBuf,
+    out: PathBuf,
+    episodes: usize,
+    bridge_episodes: usize,
+    trials: usize,
+    fine_tune: Vec<String>,
+    paths: bool,
+    /// Set when a job has failed: the others stop waiting.
+    abort: AtomicBool,
+}
+
+impl Plan {
+    fn reference(&self) -> PathBuf {
+        self.out.join("reference")
+    }
+    fn randomised(&self) -> PathBuf {
+        self.out.join("randomised").join("td3.safetensors")
+    }
+    fn rig_dir(&self, rig: &Rig) -> PathBuf {
+        self.out.join(&rig.name)
+    }
+    fn params(&self, rig: &Rig) -> Option<PathBuf> {
+        rig.rig_params.as_ref().map(|p| self.base.join(p))
+    }
+    /// The twin's effects and geometry of `rig` (`collect` and `eval --plant twin`).
+    fn twin_args(&self, rig: &Rig) -> Vec<String> {
+        let mut a = strings(&["--effects", &rig.effects]);
+        if let Some(p) = self.params(rig) {
+            a.extend(["--rig-params".to_string(), s(&p)]);
+        }
+        a
+    }
+
+    /// The surrogate's reference logs (`calibrate --sim`), shared by every rig.
+    fn reference_logs(&self) -> Result<()> {
+        let r = &self.table.reference;
+        let dir = self.reference();
+        let effects = r.effects.as_deref().unwrap_or("nominal");
+        let trials = if self.trials < self.table.logs.trials { self.trials } else { r.trials };
+        step(
+            strings(&[
+                "collect",
+                "--protocol",
+                "test",
+                "--trials",
+                &trials.to_string(),
+                "--seed",
+                &r.seed.to_string(),
+                "--effects",
+                effects,
+                "--out",
+                &s(&dir),
+                "--force",
+            ]),
+            &dir.join("collect.json"),
+        )?;
+        Ok(())
+    }
+
+    /// The randomised policy (one for every rig); returns its training's wall time, s.
+    fn randomised_policy(&self) -> Result<f64> {
+        let t = &self.table;
+        let dir = self.out.join("randomised");
+        std::fs::create_dir_all(&dir)?;
+        let mut times = Times::open(&dir);
+        let mut args = strings(&["train", "td3", "--surrogate", &t.surrogate, "--init", &t.policy, "--randomize", &t.randomize]);
+        args.extend(self.fine_tune.iter().cloned());
+        args.extend(strings(&["--out", &s(&self.randomised()), "--json", &s(&dir.join("train.json"))]));
+        times.record("train", step(args, &dir.join("train.json"))?)?;
+        Ok(times.get("train"))
+    }
+
+    /// The loop on `rig`: its logs (through `bridge` if given), calibrate, fine-tune.
+    fn run_loop(&self, rig: &Rig, bridge: Option<&Bridge>) -> Result<()> {
+        let dir = self.rig_dir(rig);
+        std::fs::create_dir_all(&dir)?;
+        let mut times = Times::open(&dir);
+        let logs = dir.join("logs");
+        let mut collect =
+            strings(&["collect", "--protocol", "test", "--trials", &self.trials.to_string(), "--seed", &self.table.logs.seed.to_string(), "--out", &s(&logs)]);
+        match bridge {
+            Some(b) => collect.extend(b.args()),
+            None => collect.extend(self.twin_args(rig)),
+        }
+        // A collection through the bridge that was interrupted resumes; otherwise start afresh.
+        collect.push(if bridge.is_some() && logs.join("collect.json").exists() { "--resume" } else { "--force" }.into());
+        let marker = dir.join("logs.json");
+        let wall = step(collect, &marker)?;
+        if wall.is_some() {
+            let samples = read_json(&logs.join("collect.json"))?["samples"].as_f64().unwrap_or(0.0);
+            // On the twin the logs' own duration; through the bridge, what the collection took.
+            let rig_s = if bridge.is_some() { wall.unwrap_or(0.0) } else { samples * catheter_core::rig::PERIOD_S };
+            times.record("rig", Some(rig_s))?;
+            crate::write_json(&marker, &json!({"wall_s": wall, "rig_s": rig_s}))?;
+        }
+        let cal = dir.join("lstm-cal.safetensors");
+        let mut calibrate = strings(&[
+            "calibrate",
+            "--model",
+            &self.table.surrogate,
+            "--real",
+            &s(&logs),
+            "--sim",
+            &s(&self.reference()),
+            "--out",
+            &s(&cal),
+            "--json",
+            &s(&dir.join("calibrate.json")),
+        ]);
+        calibrate.extend(self.table.calibrate.iter().cloned());
+        times.record("calibrate", step(calibrate, &cal)?)?;
+        let policy = dir.join("td3-loop.safetensors");
+        let mut train = strings(&["train", "td3", "--surrogate", &s(&cal), "--init", &self.table.policy]);
+        train.extend(self.fine_tune.iter().cloned());
+        train.extend(strings(&["--out", &s(&policy), "--json", &s(&dir.join("train.json"))]));
+        times.record("fine_tune", step(train, &dir.join("train.json"))?)
+    }
+
+    /// The four controllers of a rig, in [`ROWS`]'s order.
+    fn agents(&self, rig: &Rig) -> String {
+        [self.table.policy.clone(), s(&self.rig_dir(rig).join("td3-loop.safetensors")), s(&self.randomised()), "baseline".into()].join(",")
+    }
+
+    /// The evaluations of `rig` on one plant.
+    fn evaluate(&self, rig: &Rig, via: Via, bridge: Option<&Bridge>) -> Result<()> {
+        let dir = self.rig_dir(rig);
+        let plant: Vec<String> = match bridge {
+            Some(b) => strings(&["--plant", "rig"]).into_iter().chain(b.args()).collect(),
+            None => strings(&["--plant", "twin", "--seed", &rig.seed.to_string()]).into_iter().chain(self.twin_args(rig)).collect(),
+        };
+        let common = |what: &[&str], json_name: String| -> Vec<String> {
+            let mut a = strings(&["eval"]);
+            a.extend(strings(what));
+            a.extend(strings(&["--agent", &self.agents(rig), "--surrogate", &self.table.surrogate]));
+            a.extend(plant.iter().cloned());
+            a.extend(strings(&["--json", &s(&dir.join(&json_name))]));
+            a
+        };
+        for eps in ["0.02", "0.2"] {
+            let name = format!("regulation-{}-{eps}.json", via.name());
+            let n = if via == Via::Bridge { self.bridge_episodes } else { self.episodes };
+            step(common(&["regulation", "--episodes", &n.to_string(), "--epsilon", eps], name.clone()), &dir.join(&name))?;
+        }
+        if self.paths {
+            for path in ["line", "half-sine"] {
+                let name = format!("path-{}-{path}.json", via.name());
+                step(common(&["path", "--path", path], name.clone()), &dir.join(&name))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Wait until another job has written `path` (the shared randomised policy).
+    fn wait_for(&self, path: &Path) -> Result<()> {
+        while !path.exists() {
+            if self.abort.load(Ordering::Relaxed) {
+                bail!("stopped: another step failed");
+            }
+            std::thread::sleep(std::time::Duration::from_secs(2));
+        }
+        Ok(())
+    }
+
+    /// Everything for one rig: the loop, then the evaluations (both ways for a bridge rig).
+    fn rig(&self, rig: &Rig) -> Result<()> {
+        let params = self.params(rig);
+        let bridge = if rig.bridge { Some(Bridge::start(rig, params.as_deref())?) } else { None };
+        self.run_loop(rig, bridge.as_ref())?;
+        self.wait_for(&self.out.join("randomised").join("train.json"))?;
+        self.evaluate(rig, Via::Twin, None)?;
+        if let Some(b) = &bridge {
+            self.evaluate(rig, Via::Bridge, Some(b))?;
+        }
+        Ok(())
+    }
+}
+
+fn read_json(p: &Path) -> Result<Value> {
+    let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    serde_json::from_str(&t).with_context(|| format!("{}: not JSON", p.display()))
+}
+
+/// One row of the table.
+#[derive(serde::Serialize)]
+struct Row {
+    rig: String,
+    via: String,
+    row: &'static str,
+    episodes: usize,
+    success_002: f64,
+    success_02: f64,
+    steps: f64,
+    final_error_mm: f64,
+    line_mm: Option<f64>,
+    half_sine_mm: Option<f64>,
+    rig_s: Option<f64>,
+    compute_s: Option<f64>,
+}
+
+/// The rows of a rig on one plant, from its evaluations' JSON.
+/// Success rate, mean steps and mean final distance (mm) of the successes, over the first
+/// `n` episodes of one agent's regulation results.
+fn regulation_stats(result: &Value, n: usize) -> (f64, f64, f64) {
+    let eps: Vec<&Value> = result["episodes"].as_array().map(|a| a.iter().take(n).collect()).unwrap_or_default();
+    let ok: Vec<&&Value> = eps.iter().filter(|e| e["success"].as_bool() == Some(true)).collect();
+    let mean = |f: &dyn Fn(&Value) -> f64| if ok.is_empty() { f64::NAN } else { ok.iter().map(|e| f(e)).sum::<f64>() / ok.len() as f64 };
+    let steps = mean(&|e| e["steps"].as_f64().unwrap_or(f64::NAN));
+    let dist = mean(&|e| e["final_error_mm"][0].as_f64().unwrap_or(f64::NAN).hypot(e["final_error_mm"][1].as_f64().unwrap_or(f64::NAN)));
+    (ok.len() as f64 / eps.len().max(1) as f64, steps, dist)
+}
+
+/// The rows of `rig` on the plant `via`, over the first `n` regulation episodes; `label`
+/// names the plant in the table.
+fn rows_of(plan: &Plan, rig: &Rig, via: Via, n: usize, label: String, randomised_s: f64) -> Result<Vec<Row>> {
+    let dir = plan.rig_dir(rig);
+    let reg = |eps: &str| read_json(&dir.join(format!("regulation-{}-{eps}.json", via.name())));
+    let (r002, r02) = (reg("0.02")?, reg("0.2")?);
+    let path = |p: &str| -> Option<Value> { plan.paths.then(|| read_json(&dir.join(format!("path-{}-{p}.json", via.name()))).ok()).flatten() };
+    let (line, sine) = (path("line"), path("half-sine"));
+    let times = Times::open(&dir);
+    let mean_path = |v: &Option<Value>, i: usize| v.as_ref().and_then(|v| v["results"][i]["mean_error_mm"].as_f64());
+    Ok(ROWS
+        .iter()
+        .enumerate()
+        .map(|(i, &row)| {
+            let (success_002, steps, final_error_mm) = regulation_stats(&r002["results"][i], n);
+            Row {
+                rig: rig.name.clone(),
+                via: label.clone(),
+                row,
+                success_002,
+                success_02: regulation_stats(&r02["results"][i], n).0,
+                steps,
+                final_error_mm,
+                episodes: n.min(r002["results"][i]["episodes"].as_array().map_or(0, |a| a.len())),
+                line_mm: mean_path(&line, i),
+                half_sine_mm: mean_path(&sine, i),
+                rig_s: (row == "loop").then(|| times.get("rig")),
+                compute_s: match row {
+                    "loop" => Some(times.get("calibrate") + times.get("fine_tune")),
+                    "randomised" => Some(randomised_s),
+                    _ => None,
+                },
+            }
+        })
+        .collect())
+}
+
+fn fmt(x: Option<f64>, d: usize) -> String {
+    match x {
+        Some(v) if v.is_finite() => format!("{v:.d$}"),
+        _ => "-".into(),
+    }
+}
+
+/// The table as Markdown.
+fn markdown(rows: &[Row]) -> String {
+    let mut t = String::from(
+        "| rig | plant | controller | episodes | success 0.02 mm | success 0.2 mm | steps | final error mm | line ē mm | half-sine ē mm | rig time s | compute s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {:.1} % | {:.1} % | {} | {} | {} | {} | {} | {} |\n",
+            r.rig,
+            r.via,
+            r.row,
+            r.episodes,
+            100.0 * r.success_002,
+            100.0 * r.success_02,
+            fmt(Some(r.steps), 1),
+            fmt(Some(r.final_error_mm), 3),
+            fmt(r.line_mm, 3),
+            fmt(r.half_sine_mm, 3),
+            fmt(r.rig_s, 0),
+            fmt(r.compute_s, 0),
+        ));
+    }
+    t
+}
+
+/// `--name value` in `args`: the value replaced where the option is given, else appended.
+fn set_option(args: &mut Vec<String>, name: &str, value: &str) {
+    match args.iter().position(|a| a == name) {
+        Some(i) if i + 1 < args.len() => args[i + 1] = value.to_string(),
+        _ => args.extend(strings(&[name, value])),
+    }
+}
+
+/// Run `jobs` closures on `n` threads, in order; the first error sets `abort` and stops the
+/// rest.
+fn pool(n: usize, abort: &AtomicBool, jobs: Vec<Box<dyn FnOnce() -> Result<()> + Send + '_>>) -> Result<()> {
+    let queue = Mutex::new(jobs.into_iter().collect::<std::collections::VecDeque<_>>());
+    let failed: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+    std::thread::scope(|sc| {
+        for _ in 0..n.max(1) {
+            sc.spawn(|| loop {
+                if failed.lock().expect("lock").is_some() {
+                    return;
+                }
+                let Some(job) = queue.lock().expect("lock").pop_front() else { return };
+                if let Err(e) = job() {
+                    abort.store(true, Ordering::Relaxed);
+                    failed.lock().expect("lock").get_or_insert(e);
+                }
+            });
+        }
+    });
+    match failed.into_inner().expect("lock") {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+pub fn run(a: Args) -> Result<ExitCode> {
+    let text = std::fs::read_to_string(&a.rigs).with_context(|| format!("reading {}", a.rigs.display()))?;
+    let table: Table = serde_json::from_str(&text).map_err(|e| anyhow!("{}:{}:{}: {e}", a.rigs.display(), e.line(), e.column()))?;
+    let base = a.rigs.parent().map(Path::to_path_buf).unwrap_or_default();
+    let rigs: Vec<Rig> = table.rigs.iter().filter(|r| a.only.is_empty() || a.only.contains(&r.name)).cloned().collect();
+    if rigs.is_empty() {
+        bail!("no rig of {} is named {}", a.rigs.display(), a.only.join(", "));
+    }
+    for r in &rigs {
+        catheter_core::rig::effects::Effects::parse(&r.effects).map_err(|e| anyhow!("{}: rig {}: effects: {e}", a.rigs.display(), r.name))?;
+        if let Some(p) = &r.rig_params {
+            catheter_core::rig::geometry::RigGeometry::read(&base.join(p)).map_err(|e| anyhow!("{}: rig {}: {e}", a.rigs.display(), r.name))?;
+        }
+    }
+    let mut fine_tune = table.fine_tune.clone();
+    let (trials, episodes) = if a.quick { (4, 3) } else { (table.logs.trials, a.episodes) };
+    if a.quick {
+        set_option(&mut fine_tune, "--steps", "2000");
+        set_option(&mut fine_tune, "--actor-warmup", "500");
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let plan = Arc::new(Plan {
+        table,
+        base,
+        out: a.out.clone(),
+        episodes,
+        bridge_episodes: a.bridge_episodes.min(episodes),
+        trials,
+        fine_tune,
+        paths: !a.quick,
+        abort: AtomicBool::new(false),
+    });
+    let randomised_s = Mutex::new(f64::NAN);
+    {
+        let mut jobs: Vec<Box<dyn FnOnce() -> Result<()> + Send + '_>> = Vec::new();
+        // The bridge rigs first: they wait on the clock while the others compute.
+        let mut order = rigs.clone();
+        order.sort_by_key(|r| !r.bridge);
+        let p = plan.clone();
+        let rs = &randomised_s;
+        jobs.push(Box::new(move || {
+            *rs.lock().expect("lock") = p.randomised_policy()?;
+            Ok(())
+        }));
+        for r in order {
+            let p = plan.clone();
+            jobs.push(Box::new(move || p.rig(&r).with_context(|| format!("rig {}", r.name))));
+        }
+        // The reference logs are needed by every loop: made before the pool starts.
+        plan.reference_logs()?;
+        pool(a.jobs, &plan.abort, jobs)?;
+    }
+    let randomised_s = *randomised_s.lock().expect("lock");
+    let mut rows = Vec::new();
+    for r in &rigs {
+        rows.extend(rows_of(&plan, r, Via::Twin, plan.episodes, "twin".into(), randomised_s)?);
+        if r.bridge {
+            let n = plan.bridge_episodes;
+            rows.extend(rows_of(&plan, r, Via::Bridge, n, "bridge".into(), randomised_s)?);
+            // The same first starts on the twin, to compare the two ways.
+            rows.extend(rows_of(&plan, r, Via::Twin, n, format!("twin, first {n}"), randomised_s)?);
+        }
+    }
+    let md = markdown(&rows);
+    println!("{md}");
+    std::fs::write(a.out.join("table.md"), &md).with_context(|| format!("writing {}", a.out.join("table.md").display()))?;
+    crate::write_json(&a.out.join("table.json"), &json!({"rigs": a.rigs.display().to_string(), "episodes": episodes, "trials": trials, "rows": rows}))?;
+    println!("wrote {} and table.json", a.out.join("table.md").display());
+    Ok(ExitCode::SUCCESS)
+}
