@@ -123,7 +123,7 @@ fn the_grey_box_fine_tuning_learns_the_rig_through_the_chain_and_keeps_the_chain
         }
         (sse / n as f64).sqrt()
     };
-    let tuned = fine_tune_calibrated(&s, &logs, &[0, 1, 2, 3], 4, 1).unwrap();
+    let tuned = fine_tune_calibrated(&s, &logs, &[0, 1, 2, 3], 4, 1e-4, 1).unwrap();
     assert_eq!(tuned.calibration, s.calibration);
     let (before, after) = (rmse(&s), rmse(&tuned));
     assert!(after < 0.9 * before, "RMSE through the chain {before:.3} mm before, {after:.3} mm after");

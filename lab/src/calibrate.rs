@@ -33,6 +33,9 @@ pub struct Args {
     /// trials stay out of it and judge it. 0: the operators only.
     #[arg(long, default_value_t = 0, value_name = "N")]
     fine_tune_epochs: usize,
+    /// Learning rate of the grey-box fine-tuning.
+    #[arg(long, default_value_t = 1e-4, value_name = "LR")]
+    fine_tune_lr: f64,
     /// Also write what was done as JSON (the diagnosis, the chain, the RMSE before and after).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -57,7 +60,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         eprintln!("grey box: fine-tuning the network with the chain in place (up to {} epochs) ...", args.fine_tune_epochs);
         let (fit, _) = diagnose::split(logs.len(), &cfg);
         let plain: Vec<_> = logs.iter().map(|(_, l)| l.clone()).collect();
-        model = diagnose::grey_box::fine_tune_calibrated(&model, &plain, &fit, args.fine_tune_epochs, a.seed).map_err(|e| anyhow!("{e}"))?;
+        model = diagnose::grey_box::fine_tune_calibrated(&model, &plain, &fit, args.fine_tune_epochs, args.fine_tune_lr, a.seed).map_err(|e| anyhow!("{e}"))?;
     }
     let after_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
     let record = json!({
@@ -70,6 +73,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         "held_rmse_before_mm": before_mm,
         "held_rmse_operators_mm": operators_mm,
         "fine_tune_epochs": args.fine_tune_epochs,
+        "fine_tune_lr": args.fine_tune_lr,
         "held_rmse_after_mm": after_mm,
     });
     let mut extra: Vec<(&str, String)> = meta

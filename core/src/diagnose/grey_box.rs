@@ -99,7 +99,7 @@ pub fn grey_box(model: &Surrogate, logs: &[(String, TrialLog)], d: &Diagnosis, c
 /// through the chain's command operators. What the operators cannot say (a rig that holds
 /// less friction than the surrogate's, another stiffness) goes into the weights; the chain
 /// stays as it was.
-pub fn fine_tune_calibrated(model: &Surrogate, logs: &[TrialLog], fit: &[usize], epochs: usize, seed: u64) -> Result<Surrogate, DiagnoseError> {
+pub fn fine_tune_calibrated(model: &Surrogate, logs: &[TrialLog], fit: &[usize], epochs: usize, lr: f64, seed: u64) -> Result<Surrogate, DiagnoseError> {
     let c = &model.calibration;
     let through: Vec<TrialLog> = fit
         .iter()
@@ -117,7 +117,7 @@ pub fn fine_tune_calibrated(model: &Surrogate, logs: &[TrialLog], fit: &[usize],
             as_log(&t, &c.commands(&t.t_s, &t.cmd_deg), &targets)
         })
         .collect();
-    let train = TrainConfig { max_epochs: epochs, lr: 1e-4, early_stop_patience: 10, engine: Engine::Fast, seed, ..TrainConfig::default() };
+    let train = TrainConfig { max_epochs: epochs, lr, early_stop_patience: 10, engine: Engine::Fast, seed, ..TrainConfig::default() };
     let (mut tuned, _) =
         fine_tune(&through, model, &NetConfig::default(), &train, &crate::surrogate::cpu_device().autodiff(), |_| {}).map_err(DiagnoseError)?;
     tuned.calibration = model.calibration.clone();
