@@ -185,7 +185,8 @@ struct Bridge {
 }
 
 impl Bridge {
-    fn start(rig: &Rig, params: Option<&Path>) -> Result<Bridge> {
+    /// Start it for `rig` (its geometry from `params`), its messages into `log`.
+    fn start(rig: &Rig, params: Option<&Path>, log: &Path) -> Result<Bridge> {
         let exe = std::env::current_exe()?.with_file_name("bridge");
         if !exe.exists() {
             bail!("{} is missing: build it (cargo build --release -p bridge) for the bridge rigs", exe.display());
@@ -197,7 +198,11 @@ impl Bridge {
         if let Some(p) = params {
             c.arg("--rig-params").arg(p);
         }
-        c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null());
+        if let Some(d) = log.parent() {
+            std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+        }
+        let errors = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        c.stdout(std::process::Stdio::piped()).stderr(errors);
         let mut child = c.spawn().with_context(|| format!("starting {}", exe.display()))?;
         let out = child.stdout.take().expect("piped");
         let mut lines = std::io::BufReader::new(out).lines();
@@ -210,7 +215,7 @@ impl Bridge {
                 }
                 _ => {
                     let _ = child.kill();
-                    bail!("the bridge for {} exited before it listened", rig.name);
+                    bail!("the bridge for {} exited before it listened (see {})", rig.name, log.display());
                 }
             }
         };
@@ -400,7 +405,7 @@ impl Plan {
     /// Everything for one rig: the loop, then the evaluations (both ways for a bridge rig).
     fn rig(&self, rig: &Rig) -> Result<()> {
         let params = self.params(rig);
-        let bridge = if rig.bridge { Some(Bridge::start(rig, params.as_deref())?) } else { None };
+        let bridge = if rig.bridge { Some(Bridge::start(rig, params.as_deref(), &self.rig_dir(rig).join("bridge.log"))?) } else { None };
         self.run_loop(rig, bridge.as_ref())?;
         self.wait_for(&self.out.join("randomised").join("train.json"))?;
         self.evaluate(rig, Via::Twin, None)?;
