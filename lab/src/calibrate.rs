@@ -56,11 +56,21 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let kept = model.calibration.names.len();
     model.calibration = found.clone().around(&model.calibration);
     let operators_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
+    let mut tuned_mm = None;
     if args.fine_tune_epochs > 0 {
         eprintln!("grey box: fine-tuning the network with the chain in place (up to {} epochs) ...", args.fine_tune_epochs);
         let (fit, _) = diagnose::split(logs.len(), &cfg);
         let plain: Vec<_> = logs.iter().map(|(_, l)| l.clone()).collect();
-        model = diagnose::grey_box::fine_tune_calibrated(&model, &plain, &fit, args.fine_tune_epochs, args.fine_tune_lr, a.seed).map_err(|e| anyhow!("{e}"))?;
+        let tuned =
+            diagnose::grey_box::fine_tune_calibrated(&model, &plain, &fit, args.fine_tune_epochs, args.fine_tune_lr, a.seed).map_err(|e| anyhow!("{e}"))?;
+        let mm = diagnose::held_rmse_mm(&tuned, &logs, &cfg, Vec::new());
+        tuned_mm = Some(mm);
+        // The held-out trials judge it: a fine-tuning that does worse there is not kept.
+        if mm < operators_mm {
+            model = tuned;
+        } else {
+            println!("the fine-tuned network does worse on the held-out trials ({mm:.3} mm against {operators_mm:.3}): kept the operators only");
+        }
     }
     let after_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
     let record = json!({
@@ -74,6 +84,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         "held_rmse_operators_mm": operators_mm,
         "fine_tune_epochs": args.fine_tune_epochs,
         "fine_tune_lr": args.fine_tune_lr,
+        "held_rmse_fine_tuned_mm": tuned_mm,
         "held_rmse_after_mm": after_mm,
     });
     let mut extra: Vec<(&str, String)> = meta
@@ -100,8 +111,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     if kept > 0 {
         println!("kept from {}: {}", a.model.display(), model.calibration.names[found.names.len()..].join("; "));
     }
-    if args.fine_tune_epochs > 0 {
-        println!("held-out RMSE on {}: {before_mm:.3} mm before, {operators_mm:.3} mm with the operators, {after_mm:.3} mm fine-tuned", a.real.display());
+    if let Some(t) = tuned_mm {
+        println!("held-out RMSE on {}: {before_mm:.3} mm before, {operators_mm:.3} mm with the operators, {t:.3} mm fine-tuned", a.real.display());
     } else {
         println!("held-out RMSE on {}: {before_mm:.3} mm before, {after_mm:.3} mm calibrated", a.real.display());
     }

@@ -544,6 +544,9 @@ fn open_rig(c: &EvalCommon, s: &Surrogate) -> Result<Option<CatheterEnv<crate::r
     if c.plant != "rig" {
         return Ok(None);
     }
+    if c.rig_params.is_some() {
+        bail!("--rig-params is the twin plant's geometry: a rig behind a bridge has its own (start a virtual rig with bridge --rig-params)");
+    }
     if c.noise {
         eprintln!("note: --noise adds simulated noise to the rig's tracker positions");
     }

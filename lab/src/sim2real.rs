@@ -23,7 +23,7 @@ use std::sync::{Arc, Mutex};
 /// `"bridge": true` also runs behind a virtual rig of the bridge in real time (its loop's logs
 /// collected through the bridge), and the table shows it both ways. For every rig:
 ///
-///   collect (the test protocol, --trials trials of the rig), calibrate (against the
+///   collect (the test protocol, the table's logs.trials trials of the rig), calibrate (against the
 ///   surrogate's own reference logs), train td3 --init (the fine-tuning), then eval regulation
 ///   at 0.02 and 0.2 mm and eval path (line, half-sine) of the four controllers.
 ///
@@ -140,17 +140,34 @@ fn s(p: &Path) -> String {
     p.display().to_string()
 }
 
-/// Run a step unless its output `done` exists; its output goes to `done`'s log.
-fn step(args: Vec<String>, done: &Path) -> Result<Option<f64>> {
-    if done.exists() {
+/// Run a step unless its output `done` exists from the same command (recorded beside it in
+/// `.cmd`; `--force` and `--resume` aside); its output goes to `done`'s `.log`. A step that
+/// fails leaves no `done`, so a rerun runs it again. Refused once another job has failed.
+fn step(args: Vec<String>, done: &Path, abort: &AtomicBool) -> Result<Option<f64>> {
+    let cmd = args.iter().filter(|a| *a != "--force" && *a != "--resume").cloned().collect::<Vec<_>>().join(" ");
+    let cmd_file = done.with_extension("cmd");
+    if done.exists() && std::fs::read_to_string(&cmd_file).is_ok_and(|c| c == cmd) {
         return Ok(None);
+    }
+    if abort.load(Ordering::Relaxed) {
+        bail!("stopped: another step failed");
     }
     let log = done.with_extension("log");
     if let Some(d) = log.parent() {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
-    let wall = catheter(&args, Some(&log))?;
-    Ok(Some(wall))
+    let _ = std::fs::remove_file(done);
+    match catheter(&args, Some(&log)) {
+        Ok(wall) => {
+            std::fs::write(&cmd_file, &cmd).with_context(|| format!("writing {}", cmd_file.display()))?;
+            Ok(Some(wall))
+        }
+        Err(e) => {
+            // An evaluation stopped part way still writes its JSON: not a finished step.
+            let _ = std::fs::remove_file(done);
+            Err(e)
+        }
+    }
 }
 
 /// Seconds recorded for a step (`times.json` in the rig's folder), kept across resumed runs.
@@ -202,25 +219,39 @@ impl Bridge {
             std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
         }
         let errors = std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
+        let mut to_log = errors.try_clone()?;
         c.stdout(std::process::Stdio::piped()).stderr(errors);
+        // The bridge dies with this process, however it ends.
+        #[cfg(target_os = "linux")]
+        // SAFETY: prctl is async-signal-safe and runs in the child before exec.
+        unsafe {
+            use std::os::unix::process::CommandExt;
+            c.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
         let mut child = c.spawn().with_context(|| format!("starting {}", exe.display()))?;
         let out = child.stdout.take().expect("piped");
-        let mut lines = std::io::BufReader::new(out).lines();
-        let addr = loop {
-            match lines.next() {
-                Some(Ok(l)) => {
-                    if let Some(rest) = l.strip_prefix("bridge: open http://") {
-                        break rest.split('/').next().unwrap_or_default().to_string();
-                    }
+        // Its output into the log; the address it listens on back here.
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            use std::io::Write;
+            for l in std::io::BufReader::new(out).lines().map_while(|l| l.ok()) {
+                if let Some(rest) = l.strip_prefix("bridge: open http://") {
+                    let _ = tx.send(rest.split('/').next().unwrap_or_default().to_string());
                 }
-                _ => {
-                    let _ = child.kill();
-                    bail!("the bridge for {} exited before it listened (see {})", rig.name, log.display());
-                }
+                let _ = writeln!(to_log, "{l}");
+            }
+        });
+        let addr = match rx.recv_timeout(std::time::Duration::from_secs(30)) {
+            Ok(a) => a,
+            Err(_) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                bail!("the bridge for {} did not start listening within 30 s (see {})", rig.name, log.display());
             }
         };
-        // Keep reading its output so that it never blocks on a full pipe.
-        std::thread::spawn(move || for _ in lines {});
         Ok(Bridge { child, url: format!("ws://{addr}/ws"), token })
     }
 
@@ -294,6 +325,7 @@ impl Plan {
                 "--force",
             ]),
             &dir.join("collect.json"),
+            &self.abort,
         )?;
         Ok(())
     }
@@ -307,7 +339,7 @@ impl Plan {
         let mut args = strings(&["train", "td3", "--surrogate", &t.surrogate, "--init", &t.policy, "--randomize", &t.randomize]);
         args.extend(self.fine_tune.iter().cloned());
         args.extend(strings(&["--out", &s(&self.randomised()), "--json", &s(&dir.join("train.json"))]));
-        times.record("train", step(args, &dir.join("train.json"))?)?;
+        times.record("train", step(args, &dir.join("train.json"), &self.abort)?)?;
         Ok(times.get("train"))
     }
 
@@ -326,7 +358,8 @@ impl Plan {
         // A collection through the bridge that was interrupted resumes; otherwise start afresh.
         collect.push(if bridge.is_some() && logs.join("collect.json").exists() { "--resume" } else { "--force" }.into());
         let marker = dir.join("logs.json");
-        let wall = step(collect, &marker)?;
+        // The marker is written after the step, so a logs.cmd without logs.json reruns it.
+        let wall = step(collect, &marker, &self.abort)?;
         if wall.is_some() {
             let samples = read_json(&logs.join("collect.json"))?["samples"].as_f64().unwrap_or(0.0);
             // On the twin the logs' own duration; through the bridge, what the collection took.
@@ -349,12 +382,12 @@ impl Plan {
             &s(&dir.join("calibrate.json")),
         ]);
         calibrate.extend(self.table.calibrate.iter().cloned());
-        times.record("calibrate", step(calibrate, &cal)?)?;
+        times.record("calibrate", step(calibrate, &dir.join("calibrate.json"), &self.abort)?)?;
         let policy = dir.join("td3-loop.safetensors");
         let mut train = strings(&["train", "td3", "--surrogate", &s(&cal), "--init", &self.table.policy]);
         train.extend(self.fine_tune.iter().cloned());
         train.extend(strings(&["--out", &s(&policy), "--json", &s(&dir.join("train.json"))]));
-        times.record("fine_tune", step(train, &dir.join("train.json"))?)
+        times.record("fine_tune", step(train, &dir.join("train.json"), &self.abort)?)
     }
 
     /// The four controllers of a rig, in [`ROWS`]'s order.
@@ -380,12 +413,12 @@ impl Plan {
         for eps in ["0.02", "0.2"] {
             let name = format!("regulation-{}-{eps}.json", via.name());
             let n = if via == Via::Bridge { self.bridge_episodes } else { self.episodes };
-            step(common(&["regulation", "--episodes", &n.to_string(), "--epsilon", eps], name.clone()), &dir.join(&name))?;
+            step(common(&["regulation", "--episodes", &n.to_string(), "--epsilon", eps], name.clone()), &dir.join(&name), &self.abort)?;
         }
         if self.paths {
             for path in ["line", "half-sine"] {
                 let name = format!("path-{}-{path}.json", via.name());
-                step(common(&["path", "--path", path], name.clone()), &dir.join(&name))?;
+                step(common(&["path", "--path", path], name.clone()), &dir.join(&name), &self.abort)?;
             }
         }
         Ok(())
@@ -456,6 +489,11 @@ fn rows_of(plan: &Plan, rig: &Rig, via: Via, n: usize, label: String, randomised
     let dir = plan.rig_dir(rig);
     let reg = |eps: &str| read_json(&dir.join(format!("regulation-{}-{eps}.json", via.name())));
     let (r002, r02) = (reg("0.02")?, reg("0.2")?);
+    for (v, eps) in [(&r002, "0.02"), (&r02, "0.2")] {
+        if v["results"].as_array().map_or(0, |a| a.len()) != ROWS.len() || !v["stopped"].is_null() {
+            bail!("{}: regulation at {eps} mm on the {} did not finish all four controllers; delete it and run again", dir.display(), via.name());
+        }
+    }
     let path = |p: &str| -> Option<Value> { plan.paths.then(|| read_json(&dir.join(format!("path-{}-{p}.json", via.name()))).ok()).flatten() };
     let (line, sine) = (path("line"), path("half-sine"));
     let times = Times::open(&dir);
@@ -521,6 +559,8 @@ fn markdown(rows: &[Row]) -> String {
 
 /// `--name value` in `args`: the value replaced where the option is given, else appended.
 fn set_option(args: &mut Vec<String>, name: &str, value: &str) {
+    let joined = format!("{name}=");
+    args.retain(|a| !a.starts_with(&joined));
     match args.iter().position(|a| a == name) {
         Some(i) if i + 1 < args.len() => args[i + 1] = value.to_string(),
         _ => args.extend(strings(&[name, value])),
@@ -556,10 +596,17 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let text = std::fs::read_to_string(&a.rigs).with_context(|| format!("reading {}", a.rigs.display()))?;
     let table: Table = serde_json::from_str(&text).map_err(|e| anyhow!("{}:{}:{}: {e}", a.rigs.display(), e.line(), e.column()))?;
     let base = a.rigs.parent().map(Path::to_path_buf).unwrap_or_default();
-    let rigs: Vec<Rig> = table.rigs.iter().filter(|r| a.only.is_empty() || a.only.contains(&r.name)).cloned().collect();
-    if rigs.is_empty() {
-        bail!("no rig of {} is named {}", a.rigs.display(), a.only.join(", "));
+    let mut seen = std::collections::HashSet::new();
+    for r in &table.rigs {
+        let ok = !r.name.is_empty() && r.name.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c)) && !r.name.starts_with('.');
+        if !ok || ["reference", "randomised"].contains(&r.name.as_str()) || !seen.insert(r.name.clone()) {
+            bail!("{}: rig name '{}': names are unique, of letters, digits, '.', '_' and '-', and not 'reference' or 'randomised'", a.rigs.display(), r.name);
+        }
     }
+    if let Some(n) = a.only.iter().find(|n| !seen.contains(*n)) {
+        bail!("--only {n}: {} has no such rig (it has {})", a.rigs.display(), table.rigs.iter().map(|r| r.name.as_str()).collect::<Vec<_>>().join(", "));
+    }
+    let rigs: Vec<Rig> = table.rigs.iter().filter(|r| a.only.is_empty() || a.only.contains(&r.name)).cloned().collect();
     for r in &rigs {
         catheter_core::rig::effects::Effects::parse(&r.effects).map_err(|e| anyhow!("{}: rig {}: effects: {e}", a.rigs.display(), r.name))?;
         if let Some(p) = &r.rig_params {

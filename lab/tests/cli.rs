@@ -492,7 +492,9 @@ fn another_rigs_geometry_collects_and_evaluates_and_bad_files_are_named() {
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        String::from_utf8_lossy(&o.stdout).lines().find(|l| l.starts_with("baseline")).unwrap().to_string()
+        // The baseline's row without its last column (the wall time).
+        let line = String::from_utf8_lossy(&o.stdout).lines().find(|l| l.starts_with("baseline")).unwrap().to_string();
+        line.rsplit_once(' ').unwrap().0.trim_end().to_string()
     };
     assert_ne!(eval(&[]), eval(&["--rig-params", rig]));
 

@@ -160,11 +160,22 @@ impl RigGeometry {
                 return Err(format!("{name}: must be finite"));
             }
         }
-        if let Some(h) = m.height_mm {
-            let d = m.distance_mm.unwrap_or(-1e3 * RigParams::default().magnet_pos_m[1]);
-            if h >= d {
-                return Err(format!("magnets.height_mm = {h} is not below magnets.distance_mm = {d}"));
+        let p = self.params();
+        if let Some(t) = s.tau_s {
+            if t < 2.0 * p.substep_s {
+                return Err(format!("servos.tau_s = {t}: at least {} s (twice the twin's integration step)", 2.0 * p.substep_s));
             }
+        }
+        // The tip must stay short of the magnets over the slider's whole travel.
+        let reach_m = p.catheter.length_m + p.rack_m_per_deg * super::SERVO3_RANGE_DEG.1;
+        let gap_m = p.clamp0_m[1] - p.magnet_pos_m[1];
+        if reach_m >= gap_m {
+            return Err(format!(
+                "the catheter reaches {:.0} mm ahead of the clamp (catheter.length_mm plus slider.rack_mm_per_deg x {} deg), past the magnets at magnets.distance_mm = {:.0}",
+                1e3 * reach_m,
+                super::SERVO3_RANGE_DEG.1,
+                1e3 * gap_m
+            ));
         }
         Ok(())
     }
@@ -242,5 +253,7 @@ mod tests {
         assert!(e.starts_with("rig.json:2:") && e.contains("lenght_mm"), "{e}");
         let e = RigGeometry::parse("rig.json", r#"{"camera": {"fps": 0}}"#).unwrap_err();
         assert!(e.contains("camera.fps"), "{e}");
+        let e = RigGeometry::parse("rig.json", r#"{"catheter": {"length_mm": 200}}"#).unwrap_err();
+        assert!(e.contains("past the magnets"), "{e}");
     }
 }
