@@ -33,7 +33,7 @@ use std::sync::{Arc, Mutex};
 /// bridge's wall time; on the twin, the logs' duration); compute is calibrate + fine-tune.
 ///
 /// Needs the release `bridge` binary beside this one for bridge rigs (cargo build --release
-/// -p bridge). The whole default table takes about an hour on two cores.
+/// -p bridge). The default table took 43 minutes on two cores.
 #[derive(clap::Args)]
 pub struct Args {
     /// The table file: the rigs, the reference logs, the randomisation and the fine-tuning.
@@ -53,7 +53,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
     /// Steps run at once (a real-time rig waits more than it computes).
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 3)]
     jobs: usize,
     /// A small table for a quick check: 4 trials of logs, 2,000 fine-tuning steps, 3 episodes,
     /// no path runs.
