@@ -659,7 +659,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
             let n = plan.bridge_episodes;
             rows.extend(rows_of(&plan, r, Via::Bridge, n, "bridge".into(), randomised_s)?);
             // The same first starts on the twin, to compare the two ways.
-            rows.extend(rows_of(&plan, r, Via::Twin, n, format!("twin, first {n}"), randomised_s)?);
+            if n < plan.episodes {
+                rows.extend(rows_of(&plan, r, Via::Twin, n, format!("twin, first {n}"), randomised_s)?);
+            }
         }
     }
     let md = markdown(&rows);
