@@ -141,10 +141,17 @@ fn s(p: &Path) -> String {
 }
 
 /// Run a step unless its output `done` exists from the same command (recorded beside it in
-/// `.cmd`; `--force` and `--resume` aside); its output goes to `done`'s `.log`. A step that
+/// `.cmd`; `--force`, `--resume` and the bridge's address aside); its output goes to `done`'s `.log`. A step that
 /// fails leaves no `done`, so a rerun runs it again. Refused once another job has failed.
 fn step(args: Vec<String>, done: &Path, abort: &AtomicBool) -> Result<Option<f64>> {
-    let cmd = args.iter().filter(|a| *a != "--force" && *a != "--resume").cloned().collect::<Vec<_>>().join(" ");
+    // The bridge's address changes from run to run (it listens on a free port): not part of it.
+    let cmd = args
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| *a != "--force" && *a != "--resume")
+        .map(|(i, a)| if i > 0 && args[i - 1] == "--bridge" { "URL" } else { a.as_str() })
+        .collect::<Vec<_>>()
+        .join(" ");
     let cmd_file = done.with_extension("cmd");
     if done.exists() && std::fs::read_to_string(&cmd_file).is_ok_and(|c| c == cmd) {
         return Ok(None);
