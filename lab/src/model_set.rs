@@ -49,14 +49,7 @@ fn catheter(args: &[String]) -> Result<()> {
     crate::subcommand::catheter(args, None).map(|_| ())
 }
 
-fn read_json(p: &Path) -> Result<Value> {
-    let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-    serde_json::from_str(&t).with_context(|| format!("{}: not JSON", p.display()))
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
-}
+use crate::subcommand::{read_json, s};
 
 /// The servo ranges of a folder of logs: its collect.json's (a rig's collection), else the
 /// paper's rig's.

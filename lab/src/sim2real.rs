@@ -5,7 +5,7 @@
 //! beside it. Each step is a `catheter` command, printed, its output kept in OUT; a step
 //! whose output is there is not run again, so an interrupted table resumes.
 
-use crate::subcommand::{catheter, strings};
+use crate::subcommand::{catheter, read_json, s, strings};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -135,10 +135,6 @@ impl Via {
 
 /// The four rows of a rig.
 const ROWS: [&str; 4] = ["zero-shot", "loop", "randomised", "baseline"];
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
-}
 
 /// Run a step unless its output `done` exists from the same command (recorded beside it in
 /// `.cmd`; `--force`, `--resume` and the bridge's address aside); its output goes to `done`'s `.log`. A step that
@@ -454,11 +450,6 @@ impl Plan {
         }
         Ok(())
     }
-}
-
-fn read_json(p: &Path) -> Result<Value> {
-    let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-    serde_json::from_str(&t).with_context(|| format!("{}: not JSON", p.display()))
 }
 
 /// One row of the table.

@@ -28,6 +28,17 @@ pub fn catheter(args: &[String], log: Option<&Path>) -> Result<f64> {
     Ok(t.elapsed().as_secs_f64())
 }
 
+/// A JSON file (a step's output), read.
+pub fn read_json(p: &Path) -> Result<serde_json::Value> {
+    let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    serde_json::from_str(&t).with_context(|| format!("{}: not JSON", p.display()))
+}
+
+/// A path as a command-line argument.
+pub fn s(p: &Path) -> String {
+    p.display().to_string()
+}
+
 /// `args` as owned strings.
 pub fn strings(args: &[&str]) -> Vec<String> {
     args.iter().map(|s| s.to_string()).collect()
