@@ -119,6 +119,22 @@ fn latency_moves_the_cross_correlation_peak_by_its_delay() {
     }
 }
 
+/// A latency that is not a whole number of periods holds the old command for that part of
+/// the period: after a 20 deg step of Servo1, 0.5 steps leaves the servo between where no
+/// latency and a whole step leave it, and 0.3 steps nearer the former.
+#[test]
+fn a_fractional_latency_delays_the_command_within_the_period() {
+    let moved = |steps: f64| {
+        let mut t = twin(&format!("latency:steps={steps}"), 2);
+        t.reset(ServoCommand::new(-60.0, 40.0));
+        t.step(ServoCommand::new(-40.0, 40.0));
+        t.servo_deg()[0] + 60.0
+    };
+    let (m0, m3, m5, m1) = (moved(0.0), moved(0.3), moved(0.5), moved(1.0));
+    assert!(m1.abs() < 1e-9 && m0 > 15.0, "whole periods: {m0} {m1}");
+    assert!(m0 > m3 && m3 > m5 && m5 > 0.5, "fractions: {m0} {m3} {m5}");
+}
+
 /// Slow triangle sweep of Servo1 over [-120, 30] at 0.5 deg/step (so the dynamic lag is
 /// small); returns the loop's mean width in X (mm) between the up and the down leg at the
 /// same command, and the mean |dX/dtheta1| (mm/deg).

@@ -57,7 +57,7 @@ fn bad_effects_are_refused_with_the_reason() {
     let dir = tempfile::tempdir().unwrap();
     let o = catheter().args(["collect", "--out"]).arg(dir.path()).args(["--effects", "latency:steps=-1"]).output().unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("steps must be a whole number"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("steps must be in 0..=50"));
 }
 
 #[test]

@@ -48,10 +48,11 @@ pub enum Effect {
         /// Creep relaxation time, s.
         creep_s: f64,
     },
-    /// The servo command reaches the servo `steps` control periods (100 ms each) late.
+    /// The servo command reaches the servo `steps` control periods (100 ms each) late; a
+    /// fraction of a period delays it within the period (resolved to the 2 ms sub-step).
     Latency {
-        /// Delay in 100 ms steps.
-        steps: u32,
+        /// Delay in 100 ms steps (need not be whole).
+        steps: f64,
     },
     /// Gear play between a servo and what it drives: a play operator of total width `deg`.
     Backlash {
@@ -152,7 +153,7 @@ impl Effect {
     pub fn default_of(name: &str) -> Option<Effect> {
         Some(match name {
             "hysteresis" => Effect::Hysteresis { mu: DEFAULT_PLATE_MU, creep: DEFAULT_CREEP, creep_s: DEFAULT_CREEP_S },
-            "latency" => Effect::Latency { steps: 1 },
+            "latency" => Effect::Latency { steps: 1.0 },
             "backlash" => Effect::Backlash { servo: ServoId::S1, deg: 2.0 },
             "deadband" => Effect::Deadband { servo: ServoId::S1, deg: 1.0 },
             "gain" => Effect::Gain { servo: ServoId::S1, pct: 5.0 },
@@ -186,7 +187,7 @@ impl Effect {
     }
 
     /// The effect with its magnitude multiplied by `m` (servos, time constants and ramps kept;
-    /// a latency rounds to whole steps).
+    /// a latency need not stay a whole number of steps).
     pub fn scaled(&self, m: f64) -> Effect {
         let mut e = self.clone();
         match &mut e {
@@ -194,7 +195,7 @@ impl Effect {
                 *mu *= m;
                 *creep *= m;
             }
-            Effect::Latency { steps } => *steps = (*steps as f64 * m).round() as u32,
+            Effect::Latency { steps } => *steps *= m,
             Effect::Backlash { deg, .. } | Effect::Deadband { deg, .. } | Effect::Offset { deg, .. } | Effect::CameraRotation { deg } => *deg *= m,
             Effect::Gain { pct, .. } | Effect::CameraScale { pct } => *pct *= m,
             Effect::CameraOffset { x_mm, y_mm } => {
@@ -215,7 +216,7 @@ impl Effect {
     pub fn params(&self) -> Vec<(&'static str, f64)> {
         match *self {
             Effect::Hysteresis { mu, creep, creep_s } => vec![("mu", mu), ("creep", creep), ("creep_s", creep_s)],
-            Effect::Latency { steps } => vec![("steps", steps as f64)],
+            Effect::Latency { steps } => vec![("steps", steps)],
             Effect::Backlash { servo, deg } | Effect::Deadband { servo, deg } | Effect::Offset { servo, deg } => {
                 vec![("servo", servo.number() as f64), ("deg", deg)]
             }
@@ -252,16 +253,11 @@ impl Effect {
                 return Err(format!("{name}: {k}={v} is not finite"));
             }
             let slot: &mut f64;
-            let mut steps_slot: Option<&mut u32> = None;
-            let mut scratch = 0.0;
             match (&mut e, k) {
                 (Effect::Hysteresis { mu, .. }, "mu") => slot = mu,
                 (Effect::Hysteresis { creep, .. }, "creep") => slot = creep,
                 (Effect::Hysteresis { creep_s, .. }, "creep_s") => slot = creep_s,
-                (Effect::Latency { steps }, "steps") => {
-                    steps_slot = Some(steps);
-                    slot = &mut scratch;
-                }
+                (Effect::Latency { steps }, "steps") => slot = steps,
                 (Effect::Backlash { deg, .. }, "deg")
                 | (Effect::Deadband { deg, .. }, "deg")
                 | (Effect::Offset { deg, .. }, "deg")
@@ -280,14 +276,7 @@ impl Effect {
                     return Err(format!("{name}: unknown parameter '{k}' (parameters: {})", keys.join(", ")));
                 }
             }
-            if let Some(s) = steps_slot {
-                if x < 0.0 || x.fract() != 0.0 || x > 50.0 {
-                    return Err(format!("{name}: steps must be a whole number in 0..=50, got {v}"));
-                }
-                *s = x as u32;
-            } else {
-                *slot = x;
-            }
+            *slot = x;
         }
         e.check().map_err(|m| format!("{name}: {m}"))?;
         Ok(e)
@@ -301,6 +290,7 @@ impl Effect {
                 bad(!(0.0..=10.0).contains(&creep), "creep must be in [0, 10]")?;
                 bad(creep_s <= 0.0, "creep_s must be > 0")
             }
+            Effect::Latency { steps } => bad(!(0.0..=50.0).contains(&steps), "steps must be in 0..=50"),
             Effect::Backlash { deg, .. } | Effect::Deadband { deg, .. } => bad(!(0.0..=20.0).contains(&deg), "deg must be in [0, 20]"),
             Effect::Gain { pct, .. } => bad(pct.abs() > 50.0, "pct must be within +-50"),
             Effect::CameraScale { pct } => bad(pct.abs() > 50.0, "pct must be within +-50"),
@@ -387,7 +377,10 @@ mod tests {
     #[test]
     fn parses_parameters_and_servos() {
         let l = Effects::parse("latency:steps=3, backlash:servo=3:deg=1.5,gain:pct=-4").unwrap();
-        assert_eq!(l.0, vec![Effect::Latency { steps: 3 }, Effect::Backlash { servo: ServoId::S3, deg: 1.5 }, Effect::Gain { servo: ServoId::S1, pct: -4.0 }]);
+        assert_eq!(
+            l.0,
+            vec![Effect::Latency { steps: 3.0 }, Effect::Backlash { servo: ServoId::S3, deg: 1.5 }, Effect::Gain { servo: ServoId::S1, pct: -4.0 }]
+        );
         assert_eq!(Effects::parse("none").unwrap(), Effects::none());
         assert_eq!(Effects::parse("nominal").unwrap(), Effects::nominal());
     }
@@ -396,7 +389,7 @@ mod tests {
     fn bad_lists_say_what_is_wrong() {
         let cases = [
             ("wobble", "unknown effect 'wobble'"),
-            ("latency:steps=1.5", "whole number"),
+            ("latency:steps=-1.5", "steps must be in 0..=50"),
             ("latency:ms=100", "unknown parameter 'ms'"),
             ("backlash:servo=2.5", "servo must be 1 or 3"),
             ("camera_scale:servo=1", "has no parameter 'servo'"),

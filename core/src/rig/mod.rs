@@ -107,8 +107,8 @@ pub struct RigParams {
     pub camera: CameraParams,
     /// Sub-step of the integration, s.
     pub substep_s: f64,
-    /// Command latency in steps.
-    pub latency_steps: u32,
+    /// Command latency in control periods (a fraction delays the command within the period).
+    pub latency_steps: f64,
     /// Magnet temperature drift: (kelvin, ramp_s, fraction per kelvin).
     pub drift: Option<(f64, f64, f64)>,
 }
@@ -127,7 +127,7 @@ impl Default for RigParams {
             servo3: ServoParams::ideal(SERVO3_RANGE_DEG.0, SERVO3_RANGE_DEG.1),
             camera: CameraParams { origin_mm: [15.0, 128.0], centre_mm: [15.0, 0.0], ..Default::default() },
             substep_s: 0.002,
-            latency_steps: 0,
+            latency_steps: 0.0,
             drift: None,
         }
     }
@@ -137,6 +137,13 @@ impl RigParams {
     /// The default rig with `effects` applied on top.
     pub fn with_effects(effects: &Effects) -> Self {
         RigParams::default().and_effects(effects)
+    }
+
+    /// The latency as whole control periods and the sub-steps of the period after them.
+    fn latency_split(&self) -> (usize, usize) {
+        let n = (PERIOD_S / self.substep_s).round() as usize;
+        let total = (self.latency_steps * n as f64).round() as usize;
+        (total / n, total % n)
     }
 
     /// This rig (another geometry, [`geometry`]) with `effects` applied on top.
@@ -295,7 +302,7 @@ impl Twin {
         self.servo1 = Servo::at_rest(self.params.servo1, cmd.servo1_deg);
         self.servo3 = Servo::at_rest(self.params.servo3, cmd.servo3_deg);
         self.chain = Chain::default();
-        self.in_flight = vec![cmd; self.params.latency_steps as usize];
+        self.in_flight = vec![cmd; self.params.latency_split().0];
         self.camera_phase_s = self.rng.uniform() / self.params.camera.fps;
         let n = (SETTLE_S / self.params.substep_s).round() as usize;
         let rem = self.params.remanence(self.session_time_s);
@@ -333,13 +340,17 @@ impl Twin {
         let cmd = cmd.clamped();
         self.in_flight.push(cmd);
         let arrived = self.in_flight.remove(0);
-        self.servo1.command(arrived.servo1_deg);
-        self.servo3.command(arrived.servo3_deg);
         let n = (PERIOD_S / self.params.substep_s).round() as usize;
+        // A fractional latency: the servos hold the last command for that part of the period.
+        let arrives_at = self.params.latency_split().1;
         // The frame the tracker reports was exposed `camera_phase_s` before the step's end.
         let frame_at = n - ((self.camera_phase_s / self.params.substep_s) as usize).min(n - 1);
         let mut frame_m = [0.0; 2];
         for i in 1..=n {
+            if i == arrives_at + 1 {
+                self.servo1.command(arrived.servo1_deg);
+                self.servo3.command(arrived.servo3_deg);
+            }
             let rem = self.params.remanence(self.session_time_s + i as f64 * self.params.substep_s);
             self.substep(rem);
             if i == frame_at {
