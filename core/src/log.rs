@@ -118,8 +118,10 @@ pub struct LogError {
     pub file: String,
     /// 1-based line number.
     pub line: usize,
-    /// 1-based column number, where one column is at fault.
+    /// 1-based column number in the file, where one column is at fault.
     pub column: Option<usize>,
+    /// The file's name for that column, where its header renames or reorders them.
+    pub column_name: Option<String>,
     /// What is wrong.
     pub message: String,
 }
@@ -127,7 +129,10 @@ pub struct LogError {
 impl fmt::Display for LogError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.column {
-            Some(c) => write!(f, "{}:{}: column {} ({}): {}", self.file, self.line, c, COLUMNS[c - 1], self.message),
+            Some(c) => {
+                let name = self.column_name.as_deref().unwrap_or(COLUMNS[(c - 1).min(5)]);
+                write!(f, "{}:{}: column {} ({}): {}", self.file, self.line, c, name, self.message)
+            }
             None => write!(f, "{}:{}: {}", self.file, self.line, self.message),
         }
     }
@@ -168,23 +173,52 @@ impl TrialLog {
     }
 
     /// Parse the CSV text of one trial of the paper's rig. `file` names it in errors. A
-    /// leading UTF-8 byte-order mark (as spreadsheet exports write) is skipped.
+    /// leading UTF-8 byte-order mark (as spreadsheet exports write) is skipped; a header may
+    /// name the columns in another order or by another common name ([`column_of`]).
     pub fn parse(file: &str, text: &str) -> Result<TrialLog, LogError> {
         TrialLog::parse_in(file, text, &ServoRanges::RIG)
     }
 
-    /// [`TrialLog::parse`] for a rig whose servos span `ranges`.
+    /// [`TrialLog::parse`] for a rig whose servos span `ranges`. Every row needs its
+    /// position: a dropped frame is an error here (training needs every position), and read
+    /// by [`TrialLog::parse_lenient`].
     pub fn parse_in(file: &str, text: &str, ranges: &ServoRanges) -> Result<TrialLog, LogError> {
+        let (log, notes) = TrialLog::parse_lenient(file, text, ranges)?;
+        if let Some(&(line, column)) = notes.dropped.first() {
+            return Err(LogError {
+                file: file.to_string(),
+                line,
+                column: Some(column),
+                column_name: notes.columns.as_ref().map(|c| c[column - 1].clone()),
+                message: "no position (a frame the tracker dropped): `catheter check` and `catheter diagnose` read such logs, training and validation need every position".into(),
+            });
+        }
+        Ok(log)
+    }
+
+    /// [`TrialLog::parse_in`] that also reads rows without a position (X or Y empty or NaN:
+    /// a frame the tracker dropped), as a real rig's tracker writes them: such a sample has
+    /// NaN for X and Y, and the notes list where they were.
+    pub fn parse_lenient(file: &str, text: &str, ranges: &ServoRanges) -> Result<(TrialLog, ReadNotes), LogError> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-        let err = |line: usize, column: Option<usize>, message: String| LogError { file: file.to_string(), line, column, message };
+        let mut notes = ReadNotes::default();
+        let err = |line: usize, column: Option<usize>, names: &Option<Vec<String>>, message: String| LogError {
+            file: file.to_string(),
+            line,
+            column,
+            column_name: column.and_then(|c| names.as_ref().map(|n| n[c - 1].clone())),
+            message,
+        };
         if text.trim().is_empty() {
-            return Err(err(1, None, "empty file: no header and no samples".into()));
+            return Err(err(1, None, &None, "empty file: no header and no samples".into()));
         }
         let ends_with_newline = text.ends_with('\n');
         let lines: Vec<&str> = text.split('\n').collect();
         // A final "" after the last '\n' is not a line.
         let n_lines = if ends_with_newline { lines.len() - 1 } else { lines.len() };
         let mut samples: Vec<Sample> = Vec::new();
+        // Where each of the paper's columns is in the file (its header may reorder them).
+        let mut order: [usize; 6] = [0, 1, 2, 3, 4, 5];
         for (idx, raw) in lines[..n_lines].iter().enumerate() {
             let line_no = idx + 1;
             let line = raw.strip_suffix('\r').unwrap_or(raw);
@@ -193,17 +227,16 @@ impl TrialLog {
                 if last {
                     continue;
                 }
-                return Err(err(line_no, None, "blank line inside the log".into()));
+                return Err(err(line_no, None, &notes.columns, "blank line inside the log".into()));
             }
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             if idx == 0 && fields[0].parse::<f64>().is_err() {
-                let is_header = fields.len() == 6 && fields.iter().zip(COLUMNS).all(|(a, b)| a.eq_ignore_ascii_case(b));
-                if is_header {
-                    continue;
+                let names = Some(fields.iter().map(|f| f.to_string()).collect());
+                order = header_order(&fields).map_err(|(c, m)| err(line_no, c, &names, m))?;
+                if fields.iter().zip(COLUMNS).any(|(a, b)| !a.eq_ignore_ascii_case(b)) {
+                    notes.columns = Some(fields.iter().map(|f| f.to_string()).collect());
                 }
-                if fields.len() == 6 && COLUMNS.iter().any(|c| fields.iter().any(|f| f.eq_ignore_ascii_case(c))) {
-                    return Err(err(line_no, None, format!("unexpected header '{line}', expected '{HEADER}'")));
-                }
+                continue;
             }
             if fields.len() != 6 {
                 let msg = if last && !ends_with_newline && fields.len() < 6 {
@@ -211,44 +244,107 @@ impl TrialLog {
                 } else {
                     format!("expected 6 columns ({HEADER}), found {}", fields.len())
                 };
-                return Err(err(line_no, None, msg));
+                return Err(err(line_no, None, &notes.columns, msg));
             }
             let mut v = [0.0f64; 6];
-            for (c, f) in fields.iter().enumerate() {
-                let col = Some(c + 1);
-                if f.is_empty() {
-                    return Err(err(line_no, col, "empty field".into()));
+            let mut dropped = None;
+            for (c, &at) in order.iter().enumerate() {
+                let f = fields[at];
+                let col = Some(at + 1);
+                let position = c >= 4;
+                if f.is_empty() || (position && f.eq_ignore_ascii_case("nan")) {
+                    if position {
+                        dropped = dropped.or(Some(at + 1));
+                        v[c] = f64::NAN;
+                        continue;
+                    }
+                    return Err(err(line_no, col, &notes.columns, "empty field".into()));
                 }
-                let x: f64 = f.parse().map_err(|_| err(line_no, col, format!("'{f}' is not a number")))?;
+                let x: f64 = f.parse().map_err(|_| err(line_no, col, &notes.columns, format!("'{f}' is not a number")))?;
                 if x.is_nan() {
-                    return Err(err(line_no, col, "NaN is not a valid value".into()));
+                    return Err(err(line_no, col, &notes.columns, "NaN is not a valid value".into()));
                 }
                 if x.is_infinite() {
-                    return Err(err(line_no, col, format!("'{f}' is infinite")));
+                    return Err(err(line_no, col, &notes.columns, format!("'{f}' is infinite")));
                 }
                 v[c] = x;
+            }
+            if let Some(c) = dropped {
+                v[4] = f64::NAN;
+                v[5] = f64::NAN;
+                notes.dropped.push((line_no, c));
             }
             let s = Sample { t_s: v[0], servo1_deg: v[1], servo2_deg: v[2], servo3_deg: v[3], x_mm: v[4], y_mm: v[5] };
             if let Some(prev) = samples.last() {
                 if s.t_s <= prev.t_s {
                     let how = if s.t_s < prev.t_s { "goes backwards" } else { "repeats" };
-                    let msg = format!("timestamp {} {how}: the previous row has {}", fields[0], prev.t_s);
-                    return Err(err(line_no, Some(1), msg));
+                    let msg = format!("timestamp {} {how}: the previous row has {}", fields[order[0]], prev.t_s);
+                    return Err(err(line_no, Some(order[0] + 1), &notes.columns, msg));
                 }
             }
             for (c, val) in [s.servo1_deg, s.servo2_deg, s.servo3_deg].into_iter().enumerate() {
                 let (lo, hi) = (ranges.min_deg[c], ranges.max_deg[c]);
                 if val < lo || val > hi {
-                    return Err(err(line_no, Some(c + 2), format!("{val} deg is outside the servo's range [{lo}, {hi}]")));
+                    return Err(err(line_no, Some(order[c + 1] + 1), &notes.columns, format!("{val} deg is outside the servo's range [{lo}, {hi}]")));
                 }
             }
             samples.push(s);
         }
         if samples.is_empty() {
-            return Err(err(n_lines.max(1), None, "no samples after the header".into()));
+            return Err(err(n_lines.max(1), None, &notes.columns, "no samples after the header".into()));
         }
-        Ok(TrialLog { samples })
+        Ok((TrialLog { samples }, notes))
     }
+}
+
+/// What [`TrialLog::parse_lenient`] read that the paper's format does not have.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct ReadNotes {
+    /// (line, column) of every row without a position: a frame the tracker dropped.
+    pub dropped: Vec<(usize, usize)>,
+    /// The header's names, in the file's order, where they differ from [`HEADER`].
+    pub columns: Option<Vec<String>>,
+}
+
+/// Which of the paper's columns ([`COLUMNS`]) a header name means: case, spaces,
+/// underscores and a unit (`_mm`, `[deg]`, `(s)`) aside, `timestamp`, `time` or `t`;
+/// `servo1` or `s1` (and 2, 3); `x`, `tip_x`; `y`, `tip_y`.
+pub fn column_of(name: &str) -> Option<usize> {
+    let mut n: String = name.to_ascii_lowercase().chars().filter(|c| !matches!(c, ' ' | '_' | '-' | '"')).collect();
+    for unit in ["[mm]", "(mm)", "[deg]", "(deg)", "[s]", "(s)", "mm", "deg"] {
+        if let Some(stem) = n.strip_suffix(unit).filter(|s| !s.is_empty()) {
+            n = stem.to_string();
+            break;
+        }
+    }
+    Some(match n.as_str() {
+        "timestamp" | "time" | "t" | "ts" | "times" | "timestamps" => 0,
+        "servo1" | "s1" => 1,
+        "servo2" | "s2" => 2,
+        "servo3" | "s3" => 3,
+        "x" | "tipx" => 4,
+        "y" | "tipy" => 5,
+        _ => return None,
+    })
+}
+
+/// The file column of each of the paper's columns, from a header line's `fields`; or the
+/// (file column, message) of what is wrong with it.
+fn header_order(fields: &[&str]) -> Result<[usize; 6], (Option<usize>, String)> {
+    let mut order = [usize::MAX; 6];
+    for (at, f) in fields.iter().enumerate() {
+        let Some(c) = column_of(f) else {
+            return Err((Some(at + 1), format!("unknown column '{f}' in the header (the log's columns: {HEADER}, in any order)")));
+        };
+        if order[c] != usize::MAX {
+            return Err((Some(at + 1), format!("'{f}' names {} again (column {} is {})", COLUMNS[c], order[c] + 1, fields[order[c]])));
+        }
+        order[c] = at;
+    }
+    if let Some(c) = order.iter().position(|&o| o == usize::MAX) {
+        return Err((None, format!("the header has no {} column (the log's columns: {HEADER}, in any order)", COLUMNS[c])));
+    }
+    Ok(order)
 }
 
 /// FNV-1a over 64-bit words: a portable fingerprint of a run.
@@ -298,6 +394,24 @@ pub struct Summary {
     pub max_step_deg: [f64; 3],
     /// Rows where Servo2 differs from Servo1 + 180 by more than 0.5 deg.
     pub uncoupled_rows: usize,
+    /// Rows without a position (X, Y NaN: frames the tracker dropped).
+    pub dropped_frames: usize,
+    /// Gaps: intervals over [`GAP_FACTOR`] times the median interval (rows absent).
+    pub gaps: usize,
+}
+
+/// An interval over this many median intervals is a gap: rows the log does not have.
+pub const GAP_FACTOR: f64 = 1.5;
+
+/// The median of the sampling intervals of `times` (one slice per trial), s; `None` without
+/// two samples in any trial.
+pub fn median_interval_s<'a>(times: impl IntoIterator<Item = &'a [f64]>) -> Option<f64> {
+    let mut dts: Vec<f64> = times.into_iter().flat_map(|t| t.windows(2).map(|w| w[1] - w[0])).collect();
+    if dts.is_empty() {
+        return None;
+    }
+    dts.sort_by(f64::total_cmp);
+    Some(dts[dts.len() / 2])
 }
 
 impl Summary {
@@ -321,6 +435,9 @@ impl Summary {
                 if (r.servo2_deg - r.servo1_deg - 180.0).abs() > 0.5 {
                     s.uncoupled_rows += 1;
                 }
+                if r.x_mm.is_nan() || r.y_mm.is_nan() {
+                    s.dropped_frames += 1;
+                }
                 if i > 0 {
                     let p = &log.samples[i - 1];
                     let dt = r.t_s - p.t_s;
@@ -335,6 +452,10 @@ impl Summary {
                     }
                 }
             }
+        }
+        let times: Vec<Vec<f64>> = logs.iter().map(|l| l.samples.iter().map(|r| r.t_s).collect()).collect();
+        if let Some(median) = median_interval_s(times.iter().map(Vec::as_slice)) {
+            s.gaps = times.iter().flat_map(|t| t.windows(2)).filter(|w| w[1] - w[0] > GAP_FACTOR * median).count();
         }
         if n_dt > 0 {
             let mean = sum_dt / n_dt as f64;

@@ -1,6 +1,6 @@
 //! Trial logs: round trip, and an exact error for every kind of bad input.
 
-use catheter_core::log::{Summary, TrialLog, HEADER};
+use catheter_core::log::{ServoRanges, Summary, TrialLog, HEADER};
 use catheter_core::protocol::{generate, ProtocolSet};
 use catheter_core::rig::Twin;
 
@@ -40,7 +40,11 @@ fn every_bad_input_names_file_line_and_column() {
         (h.clone(), "e.csv:1: no samples after the header"),
         (format!("{h}{ok}0.1,-45,135,40,15\n"), "e.csv:3: expected 6 columns (timestamp,Servo1,Servo2,Servo3,X,Y), found 5"),
         (format!("{h}{ok}0.1,-45,135,40,15,0,9\n"), "e.csv:3: expected 6 columns (timestamp,Servo1,Servo2,Servo3,X,Y), found 7"),
-        (format!("{h}{ok}0.1,-45,135,40,NaN,0\n"), "e.csv:3: column 5 (X): NaN is not a valid value"),
+        (
+            format!("{h}{ok}0.1,-45,135,40,NaN,0\n"),
+            "e.csv:3: column 5 (X): no position (a frame the tracker dropped): `catheter check` and `catheter diagnose` read such logs, training and validation need every position",
+        ),
+        (format!("{h}{ok}0.1,-45,135,NaN,1,0\n"), "e.csv:3: column 4 (Servo3): NaN is not a valid value"),
         (format!("{h}{ok}0.1,-45,135,40,1,inf\n"), "e.csv:3: column 6 (Y): 'inf' is infinite"),
         (format!("{h}{ok}0.1,-45,135,4O,1,2\n"), "e.csv:3: column 4 (Servo3): '4O' is not a number"),
         (format!("{h}{ok}0.1,-45,,40,1,2\n"), "e.csv:3: column 3 (Servo2): empty field"),
@@ -52,14 +56,40 @@ fn every_bad_input_names_file_line_and_column() {
         (format!("{h}{ok}0.1,-45,135,95,1,2\n"), "e.csv:3: column 4 (Servo3): 95 deg is outside the servo's range [0, 88]"),
         (format!("{h}{ok}\n0.1,-45,135,40,1,2\n"), "e.csv:3: blank line inside the log"),
         (
-            "time,Servo1,Servo2,Servo3,X,Y\n0,0,180,0,0,0\n".to_string(),
-            "e.csv:1: unexpected header 'time,Servo1,Servo2,Servo3,X,Y', expected 'timestamp,Servo1,Servo2,Servo3,X,Y'",
+            "frame,Servo1,Servo2,Servo3,X,Y\n0,0,180,0,0,0\n".to_string(),
+            "e.csv:1: column 1 (frame): unknown column 'frame' in the header (the log's columns: timestamp,Servo1,Servo2,Servo3,X,Y, in any order)",
+        ),
+        (
+            "t,Servo1,Servo2,Servo3,X,x\n0,0,180,0,0,0\n".to_string(),
+            "e.csv:1: column 6 (x): 'x' names X again (column 5 is X)",
+        ),
+        ("t,Servo1,Servo2,Servo3,X\n0,0,180,0,0\n".to_string(), "e.csv:1: the header has no Y column (the log's columns: timestamp,Servo1,Servo2,Servo3,X,Y, in any order)"),
+        (
+            "Y,X,s3,s2,s1,time\n0,0,0,180,0,0\n0,0,0,180,0,0\n".to_string(),
+            "e.csv:3: column 6 (time): timestamp 0 repeats: the previous row has 0",
         ),
     ];
     for (text, want) in cases {
         let e = TrialLog::parse("e.csv", &text).expect_err(want);
         assert_eq!(e.to_string(), want);
     }
+}
+
+#[test]
+fn a_spreadsheet_header_and_dropped_frames_are_read_leniently() {
+    let text = "X [mm],Y [mm],time_s,S1,servo_2,Servo3 (deg)\n15,0,0.0,-45,135,40\n,,0.1,-44,136,40\nNaN,0.3,0.2,-43,137,40\n15.5,0.4,0.4,-42,138,40\n";
+    let (log, notes) = TrialLog::parse_lenient("s.csv", text, &ServoRanges::RIG).unwrap();
+    assert_eq!(log.samples.len(), 4);
+    assert_eq!((log.samples[3].t_s, log.samples[3].servo1_deg, log.samples[3].servo3_deg, log.samples[3].x_mm), (0.4, -42.0, 40.0, 15.5));
+    assert!(log.samples[1].x_mm.is_nan() && log.samples[2].y_mm.is_nan(), "a frame without X or Y has neither");
+    assert_eq!(notes.dropped, vec![(3, 1), (4, 1)]);
+    assert_eq!(notes.columns.as_ref().map(|c| c[2].as_str()), Some("time_s"));
+    // The strict reader names the first dropped frame; the summary counts them and the gap.
+    let e = TrialLog::parse("s.csv", text).unwrap_err();
+    assert_eq!((e.line, e.column, e.column_name.as_deref()), (3, Some(1), Some("X [mm]")));
+    let s = Summary::of(&[log]);
+    assert_eq!((s.dropped_frames, s.gaps), (2, 1));
+    assert_eq!(s.ranges[3], (15.0, 15.5), "ranges skip the missing positions");
 }
 
 #[test]

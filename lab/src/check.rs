@@ -1,7 +1,7 @@
 //! `catheter check`: read every trial log in a folder, summarise, and report every error.
 
 use anyhow::{bail, Context, Result};
-use catheter_core::log::{ServoRanges, Summary, TrialLog};
+use catheter_core::log::{ReadNotes, ServoRanges, Summary, TrialLog};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -43,6 +43,15 @@ pub fn read_log_in(path: &Path, ranges: &ServoRanges) -> std::result::Result<Tri
     TrialLog::parse_in(&name, &text, ranges).map_err(|e| e.to_string())
 }
 
+/// [`read_log_in`] that also reads rows without a position (frames the tracker dropped: X or
+/// Y empty or NaN), as `check` and `diagnose` do; the notes say where they were.
+pub fn read_log_lenient(path: &Path, ranges: &ServoRanges) -> std::result::Result<(TrialLog, ReadNotes), String> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
+    let text = String::from_utf8(bytes).map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))?;
+    TrialLog::parse_lenient(&name, &text, ranges).map_err(|e| e.to_string())
+}
+
 pub fn run(a: Args) -> Result<ExitCode> {
     let files = csv_files(&a.dir)?;
     if files.is_empty() {
@@ -50,10 +59,16 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let mut logs = Vec::new();
     let mut errors = Vec::new();
+    let mut notes = Vec::new();
     let ranges = a.servo_ranges.unwrap_or(ServoRanges::RIG);
     for f in &files {
-        match read_log_in(f, &ranges) {
-            Ok(l) => logs.push(l),
+        match read_log_lenient(f, &ranges) {
+            Ok((l, n)) => {
+                logs.push(l);
+                if n != ReadNotes::default() {
+                    notes.push(serde_json::json!({"file": f.display().to_string(), "dropped_frames": n.dropped.len(), "first_dropped_line": n.dropped.first().map(|d| d.0), "columns": n.columns}));
+                }
+            }
             Err(e) => errors.push(e),
         }
     }
@@ -62,11 +77,24 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if !logs.is_empty() {
         print_summary(&s);
     }
+    for n in &notes {
+        let file = n["file"].as_str().unwrap_or("");
+        if let Some(d) = n["first_dropped_line"].as_u64() {
+            println!(
+                "note: {file}: {} rows without a position (first at line {d}): `diagnose` leaves them out, `train` and `validate` refuse them",
+                n["dropped_frames"]
+            );
+        }
+        if let Some(c) = n["columns"].as_array() {
+            let names: Vec<&str> = c.iter().filter_map(|v| v.as_str()).collect();
+            println!("note: {file}: header '{}' read as the paper's columns by name", names.join(","));
+        }
+    }
     for e in &errors {
         println!("error: {e}");
     }
     if let Some(p) = &a.json {
-        crate::write_json(p, &serde_json::json!({"files": files.len(), "summary": s, "errors": errors}))?;
+        crate::write_json(p, &serde_json::json!({"files": files.len(), "summary": s, "notes": notes, "errors": errors}))?;
     }
     Ok(if errors.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
@@ -82,6 +110,12 @@ fn print_summary(s: &Summary) {
     }
     println!("  interval        mean {:.1} ms, jitter (sd) {:.2} ms, min {:.1} ms, max {:.1} ms", mean * 1e3, sd * 1e3, lo * 1e3, hi * 1e3);
     println!("  largest step    Servo1 {:.1}, Servo2 {:.1}, Servo3 {:.1} deg per sample", s.max_step_deg[0], s.max_step_deg[1], s.max_step_deg[2]);
+    if s.dropped_frames > 0 {
+        println!("  dropped frames  {} rows without a position", s.dropped_frames);
+    }
+    if s.gaps > 0 {
+        println!("  gaps            {} intervals over {} median intervals (rows absent)", s.gaps, catheter_core::log::GAP_FACTOR);
+    }
     if s.uncoupled_rows > 0 {
         println!("  warning: {} rows have Servo2 != Servo1 + 180 (+-0.5 deg)", s.uncoupled_rows);
     }

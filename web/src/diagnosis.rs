@@ -42,7 +42,10 @@ pub enum Answer {
 type Logs = Vec<(String, TrialLog)>;
 
 fn parse_all(files: &[(String, String)]) -> Result<Logs, String> {
-    let mut logs = files.iter().map(|(n, t)| TrialLog::parse(n, t).map(|l| (n.clone(), l)).map_err(|e| e.to_string())).collect::<Result<Logs, _>>()?;
+    let mut logs = files
+        .iter()
+        .map(|(n, t)| TrialLog::parse_lenient(n, t, &catheter_core::log::ServoRanges::RIG).map(|(l, _)| (n.clone(), l)).map_err(|e| e.to_string()))
+        .collect::<Result<Logs, _>>()?;
     logs.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(logs)
 }
