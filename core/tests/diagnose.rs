@@ -85,3 +85,79 @@ fn the_diagnosis_is_the_committed_one_which_the_browser_checks() {
     }
     assert_eq!(got, common::EXPECTED_DIAGNOSIS.trim_end(), "the diagnosis changed; if on purpose, rerun with UPDATE_FINGERPRINTS=1");
 }
+
+/// `logs` as a real rig writes them: time stamps that jitter by up to 5 ms, 3 % of frames
+/// dropped by the tracker (NaN positions), four rows lost in every third trial, and the
+/// second half of the trials logged a day later (another session). Returns the frames
+/// dropped and the gaps made.
+fn damage(logs: &mut [(String, catheter_core::log::TrialLog)]) -> (usize, usize) {
+    let mut rng = catheter_core::rng::Rng::new(17);
+    let (mut dropped, mut gaps) = (0, 0);
+    let n = logs.len();
+    for (i, (_, log)) in logs.iter_mut().enumerate() {
+        if i % 3 == 0 && log.samples.len() > 80 {
+            log.samples.drain(40..44);
+            gaps += 1;
+        }
+        for s in &mut log.samples {
+            s.t_s += 0.005 * (2.0 * rng.uniform() - 1.0) + if i >= n / 2 { 86_400.0 } else { 0.0 };
+            if rng.uniform() < 0.03 {
+                s.x_mm = f64::NAN;
+                s.y_mm = f64::NAN;
+                dropped += 1;
+            }
+        }
+    }
+    (dropped, gaps)
+}
+
+#[test]
+fn messy_logs_give_the_same_verdicts_and_say_what_was_left_out() {
+    let model = common::shipped_models().surrogate;
+    let reference = common::named_logs(50, 2, "nominal");
+    for (effects, verdict) in [("hysteresis,latency:steps=2", "latency"), ("nominal", "none")] {
+        let mut real = common::named_logs(50, 3, effects);
+        let (dropped, gaps) = damage(&mut real);
+        let d = diagnose::diagnose(&model, &real, Some(&reference), DiagnoseConfig::default()).unwrap();
+        assert_eq!(d.verdict, verdict, "{effects}: {:#?}", d.effects);
+        if verdict == "latency" {
+            assert!((param(&d, "steps") - 2.0).abs() < 0.5, "{:?}", d.verdict_params);
+        }
+        let n = &d.data;
+        assert_eq!((n.dropped_samples, n.gaps), (dropped, gaps), "{n:?}");
+        assert!(n.masked_after_gaps > 0 && n.masked_after_gaps <= gaps * (catheter_core::surrogate::WINDOW - 1), "{n:?}");
+        let all: usize = real.iter().map(|(_, l)| l.samples.len()).sum();
+        assert_eq!(n.observed_samples + n.dropped_samples + n.masked_after_gaps, all);
+        assert_eq!(d.samples, n.observed_samples);
+        assert_eq!(n.sessions.iter().map(|s| (s.first.as_str(), s.trials)).collect::<Vec<_>>(), [("trial_000.csv", 25), ("trial_025.csv", 25)]);
+        assert!(n.interval_jitter_s > 0.001 && n.interval_jitter_s < 0.005, "{n:?}");
+        assert!(diagnose::report::text(&d).contains(&format!("logs: {dropped} samples without a position")));
+    }
+}
+
+#[test]
+fn a_spreadsheet_export_with_renamed_and_reordered_columns_reads_as_the_same_logs() {
+    let logs = common::named_logs(4, 3, "latency:steps=2");
+    for (name, log) in &logs {
+        let csv = log.to_csv();
+        let mut lines = csv.lines();
+        lines.next();
+        let mut text = String::from("\u{feff}Time (s),X [mm],Y [mm],S1,S2,S3\r\n");
+        for l in lines {
+            let f: Vec<&str> = l.split(',').collect();
+            text += &format!("{},{},{},{},{},{}\r\n", f[0], f[4], f[5], f[1], f[2], f[3]);
+        }
+        let (read, notes) = catheter_core::log::TrialLog::parse_lenient(name, &text, &catheter_core::log::ServoRanges::RIG).unwrap();
+        assert_eq!(&catheter_core::log::TrialLog::parse(name, &csv).unwrap(), &read);
+        assert!(notes.dropped.is_empty() && notes.columns.is_some());
+    }
+}
+
+#[test]
+fn the_sign_test_is_the_binomial_tail() {
+    use catheter_core::diagnose::sign_test_p;
+    assert!((sign_test_p(20, 25) - 0.002_038_657_665_252_685_5).abs() < 1e-12);
+    assert_eq!(sign_test_p(8, 8), 1.0 / 256.0);
+    assert_eq!(sign_test_p(0, 5), 1.0);
+    assert!(sign_test_p(19, 25) > catheter_core::diagnose::SIGN_TEST_P && sign_test_p(20, 25) < catheter_core::diagnose::SIGN_TEST_P);
+}

@@ -1,7 +1,7 @@
 //! `catheter diagnose`: where a surrogate's error on real logs lies, which unmodelled effect
 //! causes it, and how far it shrinks once that effect is added.
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::diagnose::{self, DiagnoseConfig, Diagnoser, Diagnosis};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -71,14 +71,35 @@ impl Inputs {
 /// Read every trial log of `dir` with its file name, its angles checked against `ranges` (the
 /// servo ranges of the rig the surrogate was trained for).
 pub fn named_logs(dir: &Path, ranges: &catheter_core::log::ServoRanges) -> Result<Vec<(String, catheter_core::log::TrialLog)>> {
-    let (files, logs) = crate::lstm::load_named_logs_in(dir, ranges)?;
-    Ok(files.iter().map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()).zip(logs).collect())
+    let files = crate::check::csv_files(dir)?;
+    if files.is_empty() {
+        bail!("{} holds no .csv trial logs", dir.display());
+    }
+    files
+        .iter()
+        .map(|f| {
+            let (log, _) = crate::check::read_log_lenient(f, ranges).map_err(|e| anyhow!(e))?;
+            Ok((f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), log))
+        })
+        .collect()
 }
 
 /// Run a diagnosis with a progress bar, timing each stage.
-pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: DiagnoseConfig, grey_box_epochs: usize, quiet: bool) -> Result<Diagnosis> {
+/// A trial-context model (its file's `context`) is run from each trial's start.
+pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, mut cfg: DiagnoseConfig, grey_box_epochs: usize, quiet: bool) -> Result<Diagnosis> {
     let start = Instant::now();
-    let model = crate::lstm::load_model(model_path)?;
+    let (model, context) = crate::lstm::load_model_in(model_path)?;
+    cfg.context = context;
+    // The surrogate's own error, from its file: without reference logs, the bar an effect
+    // must clear to be told from the surrogate's own deficit.
+    if sim.is_none() && cfg.own_rmse_mm.is_none() {
+        let bytes = std::fs::read(model_path).with_context(|| format!("reading {}", model_path.display()))?;
+        cfg.own_rmse_mm =
+            catheter_core::surrogate::weights::from_bytes(&bytes, None, &catheter_core::surrogate::cpu_device()).ok().and_then(|(_, m)| m.own_rmse_mm());
+    }
+    if grey_box_epochs > 0 && context != catheter_core::surrogate::trial::Context::Window {
+        bail!("{}: --grey-box-epochs fine-tunes a window model; this one has context {context}", model_path.display());
+    }
     let ranges = model.scaling.servo_ranges();
     let logs = named_logs(real, &ranges)?;
     let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", real.display()))?;

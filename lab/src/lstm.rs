@@ -187,11 +187,6 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Read a model file.
-pub fn load_model(path: &Path) -> Result<Surrogate> {
-    Ok(load_model_in(path)?.0)
-}
-
 /// Read a model file and the context it declares.
 pub fn load_model_in(path: &Path) -> Result<(Surrogate, ModelContext)> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
@@ -299,7 +294,12 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     println!("  <= 1 mm                                           {:7.1} %       (92.3 %)", 100.0 * acc.coverage.le_1mm);
     println!("  <= 2 mm                                           {:7.1} %       (98.7 %)", 100.0 * acc.coverage.le_2mm);
     println!("  <= 3 mm                                           {:7.1} %       (99.8 %)", 100.0 * acc.coverage.le_3mm);
-    println!("  max |error| [mm]                                  {:7.2}         (3.84)", acc.max_abs_error_mm);
+    // The bar's maximum is read on a set whose samples are each the mean of repeated runs
+    // (`collect --repeats`): one run's frame phase and tracker noise are in no command.
+    let repeats = collect_repeats(&a.data);
+    let of_what =
+        if repeats > 1 { format!("  each sample the mean of {repeats} runs") } else { "  one run (the bar reads it on `collect --repeats 10`)".to_string() };
+    println!("  max |error| [mm]                                  {:7.2}         (3.84){of_what}", acc.max_abs_error_mm);
     println!();
     println!("Where the error lies                                 samples     RMSE [mm]");
     println!("  window of 10 equal commands (held)                 {:7}     {:7.3}", split.held_samples, split.held_rmse_mm);
@@ -345,9 +345,17 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         v["after_first_second"] = serde_json::to_value(&acc_rest)?;
         v["model"] = a.model.display().to_string().into();
         v["data"] = a.data.display().to_string().into();
+        v["repeats"] = repeats.into();
         crate::write_json(p, &v)?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// How many runs of the twin each sample of the logs in `dir` is the mean of, as the folder's
+/// `collect.json` records (`catheter collect --repeats`); 1 without that record.
+fn collect_repeats(dir: &Path) -> u64 {
+    let record = std::fs::read_to_string(dir.join("collect.json")).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    record.and_then(|r| r["repeats"].as_u64()).unwrap_or(1).max(1)
 }
 
 /// Write a model's weights for PyTorch: `nn.LSTM(3, 64, num_layers=2, batch_first=True)`

@@ -9,7 +9,7 @@
 //! golden-section search on the exact surrogate polishes the parameter. Position operators are linear in their parameters and fitted by
 //! least squares. Every candidate is then judged by its exact error on the held-out trials.
 
-use super::data::{Predictor, Trial};
+use super::data::{is_observed, Predictor, Trial};
 use super::operators::{self, PositionKind};
 use super::sq;
 use crate::rig::effects::ServoId;
@@ -106,7 +106,7 @@ impl Context {
         let mut s = 0.0;
         let mut n = 0;
         for (&i, p) in idx.iter().zip(pred) {
-            for (o, q) in self.trials[i].obs_mm.iter().zip(p) {
+            for (o, q) in self.trials[i].obs_mm.iter().zip(p).filter(|(o, _)| is_observed(o)) {
                 s += sq(o[0] - q[0]) + sq(o[1] - q[1]);
                 n += 1;
             }
@@ -128,14 +128,15 @@ pub fn autocorrelation_samples(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[
     let res: Vec<Vec<[f64; 2]>> = idx
         .iter()
         .map(|&i| {
-            let r: Vec<[f64; 2]> = trials[i].obs_mm.iter().zip(&pred[i]).map(|(o, p)| [o[0] - p[0], o[1] - p[1]]).collect();
-            let n = r.len().max(1) as f64;
-            let m = [r.iter().map(|v| v[0]).sum::<f64>() / n, r.iter().map(|v| v[1]).sum::<f64>() / n];
-            r.iter().map(|v| [v[0] - m[0], v[1] - m[1]]).collect()
+            // Samples without a position count as zero residual (nothing is interpolated).
+            let r: Vec<Option<[f64; 2]>> = trials[i].obs_mm.iter().zip(&pred[i]).map(|(o, p)| is_observed(o).then(|| [o[0] - p[0], o[1] - p[1]])).collect();
+            let n = r.iter().flatten().count().max(1) as f64;
+            let m = [r.iter().flatten().map(|v| v[0]).sum::<f64>() / n, r.iter().flatten().map(|v| v[1]).sum::<f64>() / n];
+            r.iter().map(|v| v.map_or([0.0; 2], |v| [v[0] - m[0], v[1] - m[1]])).collect()
         })
         .collect();
     let c = |lag: usize| -> f64 { res.iter().map(|r| (lag..r.len()).map(|k| r[k][0] * r[k - lag][0] + r[k][1] * r[k - lag][1]).sum::<f64>()).sum() };
-    let samples: usize = res.iter().map(Vec::len).sum();
+    let samples: usize = idx.iter().map(|&i| trials[i].observed()).sum();
     let c0 = c(0) - 2.0 * white_mm2 * samples as f64;
     if c0 <= 0.0 {
         return 1.0;
@@ -316,7 +317,7 @@ fn linear_sse(ctx: &Context, change: impl Fn(&Trial) -> [Vec<f64>; 2]) -> f64 {
     for &i in &ctx.fit {
         let t = &ctx.trials[i];
         let d = change(t);
-        for k in 0..t.len() {
+        for k in (0..t.len()).filter(|&k| is_observed(&t.obs_mm[k])) {
             let mut q = ctx.base[i][k];
             for (si, ds) in d.iter().enumerate() {
                 if let Some(&dk) = ds.get(k) {
@@ -467,7 +468,7 @@ pub fn fit_hysteresis(ctx: &Context, thresholds_deg: &[f64]) -> Operator {
             let t = &ctx.trials[i];
             let u = operators::servo_sequence(&t.cmd_deg, servo);
             let plays: Vec<Vec<f64>> = thresholds_deg.iter().map(|r| operators::play(&u, 2.0 * r).iter().zip(&u).map(|(p, x)| p - x).collect()).collect();
-            for k in 0..t.len() {
+            for k in (0..t.len()).filter(|&k| is_observed(&t.obs_mm[k])) {
                 for axis in 0..2 {
                     let j = ctx.response[si][i][k][axis];
                     rows.push((plays.iter().map(|d| j * d[k]).collect(), t.obs_mm[k][axis] - ctx.base[i][k][axis]));
@@ -491,7 +492,7 @@ pub fn fit_position(ctx: &Context, kind: PositionKind) -> Operator {
         let m = operators::features(kind, [0.0, 0.0], 0.0, c).len();
         let rows = ctx.fit.iter().flat_map(|&i| {
             let t = &ctx.trials[i];
-            (0..t.len()).flat_map(move |k| {
+            (0..t.len()).filter(|&k| is_observed(&t.obs_mm[k])).flat_map(move |k| {
                 let p = ctx.base[i][k];
                 let f = operators::features(kind, p, t.t_s[k], c);
                 (0..2).map(move |axis| (f.iter().map(|v| v[axis]).collect::<Vec<f64>>(), t.obs_mm[k][axis] - p[axis]))
@@ -501,7 +502,7 @@ pub fn fit_position(ctx: &Context, kind: PositionKind) -> Operator {
         let mut s = 0.0;
         for &i in &ctx.fit {
             let t = &ctx.trials[i];
-            for k in 0..t.len() {
+            for k in (0..t.len()).filter(|&k| is_observed(&t.obs_mm[k])) {
                 let q = position_corrected(kind, &theta, c, ctx.base[i][k], t.t_s[k]);
                 s += sq(t.obs_mm[k][0] - q[0]) + sq(t.obs_mm[k][1] - q[1]);
             }

@@ -75,6 +75,13 @@ fn tuned_rmse(model: &Surrogate, trials: &[Trial], fit: &[usize], held: &[usize]
 /// The grey-box stage of diagnosis `d` of `logs` (the same logs, model and settings).
 pub fn grey_box(model: &Surrogate, logs: &[(String, TrialLog)], d: &Diagnosis, cfg: &DiagnoseConfig, epochs: usize) -> Result<GreyBox, DiagnoseError> {
     let trials = super::check_inputs(model, logs)?;
+    if let Some(t) = trials.iter().find(|t| t.observed() < t.len()) {
+        return Err(DiagnoseError(format!(
+            "{}: {} samples without a position (dropped frames, or after a gap): the grey-box stage trains on every sample's position; run it on logs without",
+            t.name,
+            t.len() - t.observed()
+        )));
+    }
     let (fit, held) = split(trials.len(), cfg);
     let mut ops = Vec::new();
     let mut names = Vec::new();
@@ -101,6 +108,13 @@ pub fn grey_box(model: &Surrogate, logs: &[(String, TrialLog)], d: &Diagnosis, c
 /// stays as it was.
 pub fn fine_tune_calibrated(model: &Surrogate, logs: &[TrialLog], fit: &[usize], epochs: usize, lr: f64, seed: u64) -> Result<Surrogate, DiagnoseError> {
     let c = &model.calibration;
+    if let Some((i, k)) = fit.iter().find_map(|&i| logs[i].samples.iter().position(|s| s.x_mm.is_nan() || s.y_mm.is_nan()).map(|k| (i, k))) {
+        return Err(DiagnoseError(format!(
+            "fitting trial {} has no position at sample {}: fine-tuning trains on every sample's position; run it on logs without dropped frames",
+            i + 1,
+            k + 1
+        )));
+    }
     let through: Vec<TrialLog> = fit
         .iter()
         .map(|&i| {

@@ -34,6 +34,7 @@ use serde::Serialize;
 use crate::log::TrialLog;
 use crate::rig::effects::{ServoId, EFFECT_NAMES};
 use crate::rng::Rng;
+use crate::surrogate::trial::Context as ModelContext;
 use crate::surrogate::{Surrogate, WINDOW};
 use data::{Predictor, Trial};
 use fit::{CommandKind, Context, Operator};
@@ -55,13 +56,37 @@ pub struct DiagnoseConfig {
     /// Most effects named: after each round the winner stays in place and the candidates are
     /// fitted again on what is left (forward selection), until none passes.
     pub rounds: usize,
+    /// How the surrogate predicts a trial: the paper's window, or the stateful model from the
+    /// trial's start (the model file's `context`; not written for a window model).
+    #[serde(skip_serializing_if = "is_window")]
+    pub context: ModelContext,
+    /// The surrogate's own error on its own rig, mm (its file's validation RMSE): without
+    /// reference logs, an effect that removes less of the squared error than that could be
+    /// the surrogate's own deficit, and the verdict says it cannot tell.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub own_rmse_mm: Option<f64>,
+}
+
+fn is_window(c: &ModelContext) -> bool {
+    *c == ModelContext::Window
 }
 
 impl Default for DiagnoseConfig {
     fn default() -> Self {
-        DiagnoseConfig { seed: 1, held_fraction: 0.5, focal_mm: 83.0, hysteresis_thresholds_deg: vec![1.0, 2.0, 4.0, 8.0], rounds: 3 }
+        DiagnoseConfig {
+            seed: 1,
+            held_fraction: 0.5,
+            focal_mm: 83.0,
+            hysteresis_thresholds_deg: vec![1.0, 2.0, 4.0, 8.0],
+            rounds: 3,
+            context: ModelContext::Window,
+            own_rmse_mm: None,
+        }
     }
 }
+
+/// The verdict when the best candidate may be the surrogate's own deficit (no reference logs).
+pub const CANNOT_TELL: &str = "cannot_tell";
 
 /// Fewest trials a diagnosis accepts: two to fit and two to judge.
 pub const MIN_TRIALS: usize = 4;
@@ -81,7 +106,14 @@ pub struct EffectFit {
     pub shrink: f64,
     /// The BIC-like score relative to the surrogate as it is (negative: better).
     pub score: f64,
-    /// Whether it qualifies as the verdict: score below `-STRONG_EVIDENCE`.
+    /// The t statistic of its per-trial improvement over the held-out trials.
+    pub trial_t: f64,
+    /// The share of the held-out trials whose error it lowers.
+    pub trials_improved: f64,
+    /// The sign test's p-value of that share ([`SIGN_TEST_P`]).
+    pub sign_p: f64,
+    /// Whether it qualifies as the verdict: score below `-STRONG_EVIDENCE`, and enough of the
+    /// held-out trials improved that the sign test passes at [`SIGN_TEST_P`].
     pub passes: bool,
     /// The fitted operator.
     #[serde(skip)]
@@ -104,8 +136,12 @@ pub struct Diagnosis {
     pub regions: Vec<Region>,
     /// The candidates, best first.
     pub effects: Vec<EffectFit>,
-    /// The winner's name, or `none`.
+    /// The winner's name, `none`, or [`CANNOT_TELL`].
     pub verdict: String,
+    /// Why the verdict is [`CANNOT_TELL`]: the best candidate, and why it may be the
+    /// surrogate's own deficit rather than the rig's effect.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cannot_tell: Option<String>,
     /// The winner's parameters (empty for `none`).
     pub verdict_params: serde_json::Map<String, serde_json::Value>,
     /// Effects named in later rounds, with the earlier ones in place (forward selection): a
@@ -122,8 +158,10 @@ pub struct Diagnosis {
     pub fit_trials: Vec<String>,
     /// Held-out trial names.
     pub held_trials: Vec<String>,
-    /// Number of samples.
+    /// Number of samples with a position (the figures' samples).
     pub samples: usize,
+    /// What the logs held that the twin's do not: dropped frames, gaps, jitter, sessions.
+    pub data: data::DataNotes,
     /// The residual's integrated autocorrelation time on the held-out trials, samples (the
     /// BIC counts held-out samples over it).
     pub correlation_samples: f64,
@@ -207,7 +245,19 @@ pub fn check_inputs(model: &Surrogate, logs: &[(String, TrialLog)]) -> Result<Ve
             )));
         }
     }
-    Ok(logs.iter().map(|(n, l)| Trial::of(n, l)).collect())
+    let mut trials: Vec<Trial> = logs.iter().map(|(n, l)| Trial::of(n, l)).collect();
+    data::prepare(&mut trials);
+    if let Some(t) = trials.iter().find(|t| t.observed() < WINDOW) {
+        return Err(DiagnoseError(format!(
+            "{}: {} of {} samples have a position ({} dropped by the tracker, {} after gaps in the time stamps); a trial needs at least {WINDOW}",
+            t.name,
+            t.observed(),
+            t.len(),
+            t.dropped,
+            t.masked
+        )));
+    }
+    Ok(trials)
 }
 
 /// Split trial indices into (fitting, held-out) by a seeded shuffle.
@@ -261,6 +311,19 @@ pub struct Diagnoser {
     winners: Vec<EffectFit>,
     reference_rmse_mm: Option<f64>,
     reference_noise_mm: f64,
+    /// Whether the real logs are diagnosed against a reference (its noise is then subtracted).
+    has_reference: bool,
+}
+
+/// What a diagnosis found on the reference logs ([`Diagnoser::reference_fit`]): the same
+/// surrogate, reference logs and settings give the same, so a batch of diagnoses against one
+/// reference can fit it once ([`Diagnoser::with_reference`]).
+#[derive(Clone, Debug)]
+pub struct ReferenceFit {
+    correction: Option<EffectFit>,
+    rmse_mm: f64,
+    noise_mm: f64,
+    cfg: DiagnoseConfig,
 }
 
 /// One stage's fit: name, parameters, parameter count, operator.
@@ -292,8 +355,9 @@ impl Diagnoser {
     pub fn new(model: &Surrogate, trials: Vec<Trial>, reference: Option<Vec<Trial>>, cfg: DiagnoseConfig) -> Self {
         let round = if reference.is_some() { None } else { Some(0) };
         Diagnoser {
+            has_reference: reference.is_some(),
+            predictor: Predictor::in_context(model, cfg.context),
             cfg,
-            predictor: Predictor::new(model),
             calibration: model.calibration.operators.clone(),
             pending: Some(trials),
             pending_reference: reference,
@@ -311,6 +375,24 @@ impl Diagnoser {
             reference_rmse_mm: None,
             reference_noise_mm: 0.0,
         }
+    }
+
+    /// A diagnosis of `trials` against a reference already fitted ([`Self::reference_fit`] of
+    /// a diagnosis with the same surrogate and settings): the same result as [`Self::new`]
+    /// with those reference logs, without fitting them again.
+    pub fn with_reference(model: &Surrogate, trials: Vec<Trial>, reference: &ReferenceFit) -> Self {
+        let mut d = Diagnoser::new(model, trials, None, reference.cfg.clone());
+        d.has_reference = true;
+        d.correction = reference.correction.clone();
+        d.reference_rmse_mm = Some(reference.rmse_mm);
+        d.reference_noise_mm = reference.noise_mm;
+        d
+    }
+
+    /// Once the reference stages have run (or for [`Self::with_reference`]): what they found.
+    pub fn reference_fit(&self) -> Option<ReferenceFit> {
+        let rmse_mm = self.reference_rmse_mm?;
+        Some(ReferenceFit { correction: self.correction.clone(), rmse_mm, noise_mm: self.reference_noise_mm, cfg: self.cfg.clone() })
     }
 
     /// The most stages a diagnosis can take (rounds stop early once nothing passes).
@@ -382,7 +464,7 @@ impl Diagnoser {
                 Some(r) => {
                     let ctx = if r == 0 { self.ctx.as_ref() } else { self.round_ctx.as_ref() }.expect("the round ran");
                     let fits = std::mem::take(&mut self.fits);
-                    let winner = rank(ctx, &fits).0.into_iter().find(|e| e.passes && !self.winners.iter().any(|w| w.name == e.name));
+                    let winner = rank(ctx, &fits, true).0.into_iter().find(|e| e.passes && !self.winners.iter().any(|w| w.name == e.name));
                     if r == 0 {
                         self.first_fits = fits;
                     }
@@ -408,7 +490,9 @@ impl Diagnoser {
         let r = self.reference.as_ref().expect("reference stages ran");
         let all: Vec<usize> = (0..r.trials.len()).collect();
         self.reference_noise_mm = white_noise_mm(r, &all);
-        let judged = rank(r, &self.reference_fits);
+        // On its own rig the surrogate's deficits are what the correction is for, consistent
+        // from trial to trial or not: no sign test there.
+        let judged = rank(r, &self.reference_fits, false);
         self.reference_rmse_mm = Some(judged.1.sqrt());
         self.correction = judged.0.into_iter().find(|e| e.passes && e.name != "noise");
     }
@@ -490,7 +574,7 @@ impl Diagnoser {
                 // Beyond the tracker noise of the reference logs (which the surrogate was
                 // trained with): independent noises add in variance.
                 let s = white_noise_mm(ctx, &ctx.fit);
-                let extra = if self.reference.is_none() { s } else { (sq(s) - sq(self.reference_noise_mm)).max(0.0).sqrt() };
+                let extra = if !self.has_reference { s } else { (sq(s) - sq(self.reference_noise_mm)).max(0.0).sqrt() };
                 (name, params(&[("sigma_mm", extra)]), 1, Operator::Identity)
             }
             _ => unreachable!("an effect of the catalogue"),
@@ -501,8 +585,24 @@ impl Diagnoser {
     pub fn finish(self) -> Diagnosis {
         assert!(self.done, "every stage must run first");
         let ctx = self.ctx.as_ref().expect("the first round ran");
-        let (effects, mse0) = rank(ctx, &self.first_fits);
-        let winner = effects.first().filter(|e| e.passes).cloned();
+        let (effects, mse0) = rank(ctx, &self.first_fits, true);
+        let mut winner = effects.first().filter(|e| e.passes).cloned();
+        // Without reference logs the surrogate's own deficit reads as an effect: one that
+        // explains less of the squared error than the surrogate's own error on its own rig
+        // cannot be told from it.
+        let cannot_tell = match (&winner, self.has_reference, self.cfg.own_rmse_mm) {
+            (Some(w), false, Some(own)) if mse0 - sq(w.rmse_after_mm) < sq(own) => Some(format!(
+                "{} {} removes {:.3} mm^2 of the squared error, less than the surrogate's own error on its own rig ({own:.3} mm, {:.3} mm^2): \
+                 without reference logs (--sim) that may be the surrogate's own deficit",
+                w.name,
+                report::params_text(&w.params),
+                mse0 - sq(w.rmse_after_mm),
+                sq(own)
+            )),
+            _ => None,
+        };
+        let named = winner.take().filter(|_| cannot_tell.is_none());
+        let winner = named;
         let all: Vec<usize> = (0..ctx.trials.len()).collect();
         let (sse_all, n_all) = ctx.sse(&all, &ctx.base_of(&all));
         let regions = regions::regions(&ctx.trials, &ctx.base, &all);
@@ -520,9 +620,10 @@ impl Diagnoser {
             reference_rmse_mm: self.reference_rmse_mm,
             reference_correction: self.correction.clone(),
             regions,
-            verdict: winner.as_ref().map(|w| w.name.clone()).unwrap_or_else(|| "none".into()),
+            verdict: winner.as_ref().map(|w| w.name.clone()).unwrap_or_else(|| if cannot_tell.is_some() { CANNOT_TELL } else { "none" }.into()),
+            cannot_tell,
             verdict_params: winner.as_ref().map(|w| w.params.clone()).unwrap_or_default(),
-            further: self.winners.iter().skip(1).cloned().collect(),
+            further: if winner.is_some() { self.winners.iter().skip(1).cloned().collect() } else { Vec::new() },
             effects,
             lag_correlation: regions::lag_correlation(&ctx.trials, &ctx.base, &all),
             spectrum: regions::spectrum(&ctx.trials, &ctx.base, &all),
@@ -530,6 +631,7 @@ impl Diagnoser {
             fit_trials: ctx.fit.iter().map(|&i| ctx.trials[i].name.clone()).collect(),
             held_trials: ctx.held.iter().map(|&i| ctx.trials[i].name.clone()).collect(),
             samples: n_all,
+            data: data::notes_of(&ctx.trials),
             correlation_samples: ctx.correlation_samples,
             config: self.cfg.clone(),
             timings_s: Vec::new(),
@@ -540,7 +642,8 @@ impl Diagnoser {
 }
 
 /// Judge every fit on the held-out trials of `ctx`, best first; and the MSE before.
-fn rank(ctx: &Context, fits: &[Fitted]) -> (Vec<EffectFit>, f64) {
+/// `sign_test`: whether passing also needs the sign test ([`SIGN_TEST_P`]; the real logs).
+fn rank(ctx: &Context, fits: &[Fitted], sign_test: bool) -> (Vec<EffectFit>, f64) {
     let judged: Vec<Judged> = fits.iter().map(|f| judge(ctx, f)).collect();
     let mse0 = judged.first().map(|j| j.mse0).unwrap_or(0.0);
     let mut effects: Vec<EffectFit> = fits
@@ -553,12 +656,42 @@ fn rank(ctx: &Context, fits: &[Fitted]) -> (Vec<EffectFit>, f64) {
             rmse_after_mm: j.mse.sqrt(),
             shrink: 1.0 - (j.mse / mse0).sqrt(),
             score: j.score,
-            passes: j.score < -STRONG_EVIDENCE,
+            trial_t: j.trial_t,
+            trials_improved: j.trials_improved,
+            sign_p: j.sign_p,
+            passes: j.score < -STRONG_EVIDENCE && (!sign_test || ctx.held.len() < SIGN_TEST_MIN_TRIALS || j.sign_p < SIGN_TEST_P),
             operator: op.clone(),
         })
         .collect();
     effects.sort_by(|a, b| b.passes.cmp(&a.passes).then(a.score.total_cmp(&b.score)));
     (effects, mse0)
+}
+
+/// How consistently over the held-out trials a candidate must improve them to count: a
+/// one-sided sign test on the trials whose error it lowers must reach this level (on 25
+/// held-out trials: 20 of them). The BIC counts samples, which within a trial share their
+/// commands: a deficit of the surrogate that one set of commands brings out and another does
+/// not (a play it half learned, a latency of a few ms) is significant by samples but lowers
+/// the error of some trials and raises it on others, where an effect of the rig lowers nearly
+/// every trial's.
+pub const SIGN_TEST_P: f64 = 0.005;
+
+/// Fewest held-out trials the sign test needs to reach [`SIGN_TEST_P`] at all (all 8
+/// improved: 0.004); with fewer, the BIC alone judges.
+pub const SIGN_TEST_MIN_TRIALS: usize = 8;
+
+/// `P(X >= k)` for `X ~ Binomial(n, 1/2)`: the sign test's p-value of `k` of `n` trials improved.
+pub fn sign_test_p(k: usize, n: usize) -> f64 {
+    // Sum C(n, j) / 2^n for j >= k, the binomial coefficients built up in floating point.
+    let mut c = 1.0f64;
+    let mut tail = 0.0;
+    for j in 0..=n {
+        if j >= k {
+            tail += c;
+        }
+        c = c * (n - j) as f64 / (j + 1) as f64;
+    }
+    tail / libm::pow(2.0, n as f64)
 }
 
 /// How much better than its rival a candidate must score to count, in BIC units: 6 is
@@ -573,6 +706,12 @@ struct Judged {
     mse: f64,
     /// BIC-like score against the surrogate as it is.
     score: f64,
+    /// The t statistic of the per-trial reduction of the MSE.
+    trial_t: f64,
+    /// The share of held-out trials whose MSE it lowers.
+    trials_improved: f64,
+    /// The sign test's p-value of that share.
+    sign_p: f64,
 }
 
 fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
@@ -581,6 +720,7 @@ fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
     let noise = (name == "noise").then(|| p["sigma_mm"].as_f64().unwrap_or(0.0));
     let after = if noise.is_some() { Vec::new() } else { op.predict(ctx, &ctx.held) };
     let (mut s0, mut s1, mut n) = (0.0, 0.0, 0usize);
+    let mut gains = Vec::with_capacity(ctx.held.len());
     for (j, &i) in ctx.held.iter().enumerate() {
         let (a, m) = ctx.sse(&[i], &before[j..j + 1]);
         let b = match noise {
@@ -590,11 +730,32 @@ fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
         s0 += a;
         s1 += b;
         n += m;
+        if m > 0 {
+            gains.push((a - b) / m as f64);
+        }
     }
+    let trial_t = t_statistic(&gains);
+    let improved = gains.iter().filter(|g| **g > 0.0).count();
+    let trials_improved = improved as f64 / gains.len().max(1) as f64;
+    let sign_p = sign_test_p(improved, gains.len());
     let (mse0, mse) = (s0 / (2 * n) as f64, s1 / (2 * n) as f64);
     let n_eff = (n as f64 / ctx.correlation_samples).max(1.0);
     let score = n_eff * libm::log(mse.max(1e-300) / mse0) + *k as f64 * libm::log(n_eff);
-    Judged { mse0, mse, score }
+    Judged { mse0, mse, score, trial_t, trials_improved, sign_p }
+}
+
+/// Mean over standard error of `x` (infinite where every value is the same positive one).
+fn t_statistic(x: &[f64]) -> f64 {
+    let n = x.len() as f64;
+    if x.len() < 2 {
+        return 0.0;
+    }
+    let mean = x.iter().sum::<f64>() / n;
+    let var = x.iter().map(|v| sq(v - mean)).sum::<f64>() / (n - 1.0);
+    if var <= 0.0 {
+        return if mean > 0.0 { f64::INFINITY } else { 0.0 };
+    }
+    mean / libm::sqrt(var / n)
 }
 
 /// Run every stage: the whole diagnosis of `logs` (name, parsed log) with `model`, against
@@ -621,20 +782,16 @@ pub fn diagnose(
 pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &DiagnoseConfig, mut prior: Vec<Operator>) -> f64 {
     prior.extend(model.calibration.operators.iter().cloned());
     let (fit, held) = split(logs.len(), cfg);
-    let trials: Vec<Trial> = logs.iter().map(|(n, l)| Trial::of(n, l)).collect();
-    let ctx = Context::predicted(Predictor::new(model), trials, fit, held, prior);
+    let mut trials: Vec<Trial> = logs.iter().map(|(n, l)| Trial::of(n, l)).collect();
+    data::prepare(&mut trials);
+    let ctx = Context::predicted(Predictor::in_context(model, cfg.context), trials, fit, held, prior);
     let (s, n) = ctx.sse(&ctx.held, &ctx.base_of(&ctx.held));
     (s / (2 * n).max(1) as f64).sqrt()
 }
 
-/// Median sampling interval, s.
+/// Median sampling interval, s (0.1 without two samples).
 fn median_interval_s(trials: &[Trial]) -> f64 {
-    let mut dts: Vec<f64> = trials.iter().flat_map(|t| t.t_s.windows(2).map(|w| w[1] - w[0])).collect();
-    if dts.is_empty() {
-        return 0.1;
-    }
-    dts.sort_by(f64::total_cmp);
-    dts[dts.len() / 2]
+    crate::log::median_interval_s(trials.iter().map(|t| t.t_s.as_slice())).unwrap_or(0.1)
 }
 
 /// The tracker's white noise (mm per axis) from the logs alone: over pairs of consecutive
@@ -647,6 +804,9 @@ pub fn white_noise_mm(ctx: &Context, idx: &[usize]) -> f64 {
         for (k, run) in t.held_runs().into_iter().enumerate() {
             if run > WINDOW {
                 let (a, b) = (t.obs_mm[k], t.obs_mm[k - 1]);
+                if !(data::is_observed(&a) && data::is_observed(&b)) {
+                    continue;
+                }
                 s += sq(a[0] - b[0]) + sq(a[1] - b[1]);
                 n += 2;
             }

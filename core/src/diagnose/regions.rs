@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 
 use serde::Serialize;
 
-use super::data::Trial;
+use super::data::{is_observed, Trial};
 use super::sq;
 use crate::surrogate::WINDOW;
 
@@ -159,6 +159,9 @@ fn walk(trials: &[Trial], idx: &[usize], preds: &[&[Vec<[f64; 2]>]], mut f: impl
                 }
             }
             let o = t.obs_mm[k];
+            if !is_observed(&o) {
+                continue;
+            }
             let e: Vec<f64> = preds.iter().map(|p| sq(o[0] - p[j][k][0]) + sq(o[1] - p[j][k][1])).collect();
             f(sample_bins(t, k, run, rev_t.map(|r| t.t_s[k] - r)), e);
         }
@@ -243,6 +246,9 @@ pub fn lag_correlation(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) 
                             continue;
                         }
                         let (k, j) = (k as usize, j as usize);
+                        if !is_observed(&t.obs_mm[k]) {
+                            continue;
+                        }
                         let r = t.obs_mm[k][a] - pred[i][k][a];
                         let v = t.cmd_deg[j][col] - t.cmd_deg[j - 1][col];
                         sx += r;
@@ -284,8 +290,10 @@ pub fn spectrum(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) -> Vec<
         let t = &trials[i];
         let n = t.len();
         for a in 0..2 {
-            let r: Vec<f64> = t.obs_mm.iter().zip(&pred[i]).map(|(o, p)| o[a] - p[a]).collect();
-            let mean = r.iter().sum::<f64>() / n as f64;
+            // Without a position the residual counts as the mean (nothing is interpolated).
+            let seen = t.observed().max(1);
+            let mean = t.obs_mm.iter().zip(&pred[i]).filter(|(o, _)| is_observed(o)).map(|(o, p)| o[a] - p[a]).sum::<f64>() / seen as f64;
+            let r: Vec<f64> = t.obs_mm.iter().zip(&pred[i]).map(|(o, p)| if is_observed(o) { o[a] - p[a] } else { mean }).collect();
             for f in 0..n {
                 let (mut re, mut im) = (0.0, 0.0);
                 for (k, v) in r.iter().enumerate() {
@@ -299,7 +307,7 @@ pub fn spectrum(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[usize]) -> Vec<
                 }
             }
         }
-        samples += 2 * n;
+        samples += 2 * t.observed();
     }
     edges.windows(2).zip(power).map(|(w, p)| Band { from_hz: w[0], to_hz: w[1].min(nyquist), power_mm2: p / samples.max(1) as f64 }).collect()
 }

@@ -6,7 +6,7 @@ fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
-fn params_text(p: &serde_json::Map<String, serde_json::Value>) -> String {
+pub(crate) fn params_text(p: &serde_json::Map<String, serde_json::Value>) -> String {
     p.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(" ")
 }
 
@@ -155,6 +155,9 @@ pub fn body(d: &Diagnosis) -> String {
         esc(&d.verdict),
         esc(&params_text(&d.verdict_params))
     );
+    if let Some(why) = &d.cannot_tell {
+        let _ = write!(s, r#"<p class="note">{}</p>"#, esc(why));
+    }
     let _ = write!(
         s,
         "<p>Held-out RMSE {:.3} mm before, {:.3} mm with the effect added ({} trials fitted the candidates, {} judged them; {} samples{}).</p>",
@@ -165,6 +168,9 @@ pub fn body(d: &Diagnosis) -> String {
         d.samples,
         d.reference_rmse_mm.map(|r| format!("; on the reference logs the surrogate's RMSE is {r:.3} mm")).unwrap_or_default()
     );
+    if let Some(note) = data_text(&d.data) {
+        let _ = write!(s, r#"<p class="note">{}</p>"#, esc(&note));
+    }
     for (i, e) in d.further.iter().enumerate() {
         let _ = write!(
             s,
@@ -201,7 +207,7 @@ pub fn body(d: &Diagnosis) -> String {
     // Residual against time with the commands.
     let t = &d.trace;
     if !t.t_s.is_empty() {
-        let ser = |v: &[f64]| t.t_s.iter().zip(v).map(|(a, b)| [*a, *b]).collect::<Vec<_>>();
+        let ser = |v: &[f64]| t.t_s.iter().zip(v).map(|(a, b)| [*a, *b]).filter(|p| p[1].is_finite()).collect::<Vec<_>>();
         s.push_str(&line_chart(
             &format!("Residual on held-out trial {} (the worst one)", t.name),
             "time, s",
@@ -301,11 +307,40 @@ pub const STYLE: &str = ".diagnosis-report svg{margin:4px 8px 4px 0;background:#
 .diagnosis-report td,.diagnosis-report th{border-bottom:1px solid #ddd;padding:2px 8px;text-align:left}.diagnosis-report tr.pass td{font-weight:600}\
 .diagnosis-report .row{display:flex;flex-wrap:wrap}.diagnosis-report .note{color:#666;font-size:12px}";
 
+/// What the logs held that a clean log does not (dropped frames, gaps, sessions), in words;
+/// `None` when there was nothing of the kind.
+pub fn data_text(n: &super::data::DataNotes) -> Option<String> {
+    let mut parts = Vec::new();
+    if n.dropped_samples > 0 {
+        parts.push(format!("{} samples without a position (frames the tracker dropped)", n.dropped_samples));
+    }
+    if n.gaps > 0 {
+        parts.push(format!("{} gaps in the time stamps ({} samples after them left out: their windows reach across)", n.gaps, n.masked_after_gaps));
+    }
+    // Every trial on its own clock is no news; sessions of several trials are.
+    if n.sessions.len() > 1 && n.sessions.iter().any(|s| s.trials > 1) {
+        let list: Vec<String> = n.sessions.iter().map(|s| format!("{} trials from {}", s.trials, s.first)).collect();
+        parts.push(format!("{} sessions, each timed from its start ({})", n.sessions.len(), list.join("; ")));
+    }
+    (!parts.is_empty()).then(|| {
+        format!(
+            "logs: {}; figures on the {} samples with a position; sampling interval {:.1} ms (jitter {:.1} ms)",
+            parts.join(", "),
+            n.observed_samples,
+            1e3 * n.median_interval_s,
+            1e3 * n.interval_jitter_s
+        )
+    })
+}
+
 /// The diagnosis as text, as `catheter diagnose` prints it.
 pub fn text(d: &Diagnosis) -> String {
     use core::fmt::Write;
     let mut s = String::new();
     let _ = writeln!(s, "{} samples; {} trials fit the candidates, {} judge them", d.samples, d.fit_trials.len(), d.held_trials.len());
+    if let Some(note) = data_text(&d.data) {
+        let _ = writeln!(s, "{note}");
+    }
     let _ = writeln!(
         s,
         "surrogate RMSE {:.3} mm on the held-out trials ({:.3} mm on all); its residual stays correlated over {:.1} samples",
@@ -346,6 +381,9 @@ pub fn text(d: &Diagnosis) -> String {
         let _ = writeln!(s, " {mark}{:<16} {:>7.3} mm {:>6.1} % {:>9.1}  {}", e.name, e.rmse_after_mm, 100.0 * e.shrink, e.score, params_text(&e.params));
     }
     let _ = writeln!(s, "\nverdict: {} {}", d.verdict, params_text(&d.verdict_params));
+    if let Some(why) = &d.cannot_tell {
+        let _ = writeln!(s, "  {why}");
+    }
     for (i, e) in d.further.iter().enumerate() {
         let _ =
             writeln!(s, "then, with the earlier ones in place (round {}): {} {} (RMSE to {:.3} mm)", i + 2, e.name, params_text(&e.params), e.rmse_after_mm);

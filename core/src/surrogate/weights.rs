@@ -95,6 +95,15 @@ pub struct FileMeta {
     pub entries: HashMap<String, String>,
 }
 
+impl FileMeta {
+    /// The model's own error on its own rig: the validation RMSE (mm) its training recorded
+    /// in `provenance` (`best_val_rmse_mm`), if the file says.
+    pub fn own_rmse_mm(&self) -> Option<f64> {
+        let p: serde_json::Value = serde_json::from_str(self.entries.get("provenance")?).ok()?;
+        p["best_val_rmse_mm"].as_f64().filter(|v| v.is_finite() && *v > 0.0)
+    }
+}
+
 fn read_tensor<const D: usize>(st: &SafeTensors<'_>, name: &str, shape: [usize; D], device: &Device) -> Result<Param<Tensor<D>>, String> {
     let v = st.tensor(name).map_err(|_| format!("missing tensor '{name}'"))?;
     if v.dtype() != Dtype::F32 {
