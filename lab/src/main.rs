@@ -7,6 +7,7 @@ mod collect;
 mod collect_rig;
 mod diagnose;
 mod diagnose_bench;
+mod diagnose_bench_report;
 mod lstm;
 mod model_set;
 mod rig_client;
