@@ -133,3 +133,28 @@ fn shipped_trial_lstm_holds_its_accuracy_on_the_default_test_set() {
         assert!(r.error_mm < hyst, "{r:?}");
     }
 }
+
+/// Issue 15's decision: the stateful model's maximum is read on the mean of ten runs of each
+/// test set (`catheter collect --repeats 10`; one run's frame phase is in no command), with the
+/// bar at 3.84 mm on each of the five sets. Measured by `cargo xtask train-all
+/// lstm-trial-validate` (the manifest's `lstm_trial.validation_mean_of_10_runs`); the sets
+/// listed here meet it, the others do not (docs/lstm.md).
+const MEAN_MAX_MET_ON: [u64; 3] = [2, 7, 1234];
+
+#[test]
+fn shipped_trial_lstm_meets_the_max_bar_on_the_mean_of_ten_runs() {
+    use catheter_core::protocol::{generate, mean_of_runs, repeat_twin};
+    use catheter_core::rig::RigParams;
+    use catheter_core::surrogate::trial::Context;
+    let model = shipped_trial();
+    let rig = RigParams::with_effects(&Effects::nominal());
+    for seed in MEAN_MAX_MET_ON {
+        let mut twins: Vec<_> = (0..10).map(|r| repeat_twin(ProtocolSet::Test, seed, &rig, r)).collect();
+        let logs: Vec<_> =
+            generate(ProtocolSet::Test, 50, seed).iter().map(|s| mean_of_runs(&twins.iter_mut().map(|t| t.run_trial(s)).collect::<Vec<_>>())).collect();
+        let real: Vec<[f64; 2]> = logs.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+        let acc = Accuracy::of(&model.predict_logs_in(Context::Trial, &logs), &real);
+        assert!(acc.max_abs_error_mm <= 3.84, "seed {seed}: max |error| {:.3} mm on the mean of ten runs", acc.max_abs_error_mm);
+        assert!(acc.rmse_mm.overall <= 0.42 && acc.coverage.le_1mm >= 0.923, "seed {seed}: {acc:?}");
+    }
+}

@@ -30,7 +30,7 @@ fn main() -> ExitCode {
         Some("train-all") if args.get(1).is_some_and(|a| a.starts_with("--")) => train_all::model_set(&args[1..], &cwd),
         Some("train-all") => train_all(args.get(1).map(String::as_str)),
         _ => {
-            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  train-all [lstm|lstm-validate|lstm-trial|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
+            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  train-all [lstm|lstm-validate|lstm-trial|lstm-trial-validate|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
                  (eval: rerun only the policies' evaluation)
   train-all --data DIR --out DIR [--test DIR] [--quick]  a model set from a lab's logs (catheter train set)");
             return ExitCode::from(2);

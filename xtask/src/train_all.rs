@@ -15,7 +15,8 @@
 //! transfer table, in the manifest's `transfer`).
 //! `cargo xtask train-all lstm`, `lstm-trial` or `policies` remakes one part;
 //! `cargo xtask train-all eval` reruns only the policies' evaluation, `lstm-validate` only the
-//! window model's validation (on the same five test sets).
+//! window model's validation (on the same five test sets), `lstm-trial-validate` the stateful
+//! model's (one run and the mean of ten runs of each set).
 
 use super::{cargo, run, Result};
 
@@ -46,10 +47,11 @@ pub fn train_all(part: Option<&str>) -> Result<bool> {
         Some("lstm") => train_lstm(),
         Some("lstm-trial") => train_lstm_trial(),
         Some("lstm-validate") => validate_lstm(),
+        Some("lstm-trial-validate") => validate_lstm_trial(),
         Some("policies") => train_policies(),
         Some("eval") => evaluate_policies(),
         Some("transfer") => transfer(),
-        Some(p) => Err(format!("unknown part '{p}' (expected lstm, lstm-validate, lstm-trial, policies, eval or transfer)")),
+        Some(p) => Err(format!("unknown part '{p}' (expected lstm, lstm-validate, lstm-trial, lstm-trial-validate, policies, eval or transfer)")),
     }
 }
 
@@ -254,6 +256,24 @@ fn validate_lstm() -> Result<bool> {
     let mut manifest = load_manifest()?;
     manifest["lstm"]["validation"] = default_set;
     manifest["lstm"]["validation_seeds"] = serde_json::json!({"made_by": "cargo xtask train-all lstm-validate", "commands": commands, "sets": seeds});
+    save_manifest(&manifest)?;
+    println!("xtask: validated {model} again into models/manifest.json");
+    Ok(true)
+}
+
+/// Validate the shipped stateful model again (the manifest's `lstm_trial.validation` on one
+/// run of each test set, and `validation_mean_of_10_runs`, where issue 15's maximum is read)
+/// without retraining it.
+fn validate_lstm_trial() -> Result<bool> {
+    let model = "models/lstm_trial.safetensors";
+    let mut commands = Vec::new();
+    let validation = validate_on_seeds(model, "lstm-trial", 1, &mut commands)?;
+    let validation_mean = validate_on_seeds(model, "lstm-trial", MEAN_OF_RUNS, &mut commands)?;
+    let mut manifest = load_manifest()?;
+    let entry = manifest["lstm_trial"].as_object_mut().ok_or("models/manifest.json has no lstm_trial entry: run train-all lstm-trial")?;
+    entry.insert("validation".into(), validation.into());
+    entry.insert("validation_mean_of_10_runs".into(), validation_mean.into());
+    entry.insert("validated_by".into(), serde_json::json!({"made_by": "cargo xtask train-all lstm-trial-validate", "commands": commands}));
     save_manifest(&manifest)?;
     println!("xtask: validated {model} again into models/manifest.json");
     Ok(true)
