@@ -393,7 +393,7 @@ fn diagnose_names_a_latency_writes_json_and_report_and_refuses_bad_logs() {
     std::fs::write(few.join("wide.csv"), "timestamp,Servo1,Servo2,Servo3,X,Y,Z\n0,-45,135,40,15,0,1\n").unwrap();
     let o = catheter().current_dir(root).args(["diagnose", "--real"]).arg(&few).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("wide.csv:1: expected 6 columns (timestamp,Servo1,Servo2,Servo3,X,Y), found 7"), "{err}");
+    assert!(!o.status.success() && err.contains("wide.csv:1: column 7 (Z): unknown column 'Z' in the header"), "{err}");
     assert!(!String::from_utf8_lossy(&o.stdout).contains("verdict"));
 }
 
