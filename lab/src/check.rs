@@ -37,18 +37,22 @@ pub fn csv_files(dir: &Path) -> Result<Vec<PathBuf>> {
 /// Read one trial log of a rig whose servos span `ranges`; the error names the file, line and
 /// column.
 pub fn read_log_in(path: &Path, ranges: &ServoRanges) -> std::result::Result<TrialLog, String> {
+    let (name, text) = read_text(path)?;
+    TrialLog::parse_in(&name, &text, ranges).map_err(|e| e.to_string())
+}
+
+/// A log file's name (for messages) and its text; the error names the file.
+fn read_text(path: &Path) -> std::result::Result<(String, String), String> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
     let text = String::from_utf8(bytes).map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))?;
-    TrialLog::parse_in(&name, &text, ranges).map_err(|e| e.to_string())
+    Ok((name, text))
 }
 
 /// [`read_log_in`] that also reads rows without a position (frames the tracker dropped: X or
 /// Y empty or NaN), as `check` and `diagnose` do; the notes say where they were.
 pub fn read_log_lenient(path: &Path, ranges: &ServoRanges) -> std::result::Result<(TrialLog, ReadNotes), String> {
-    let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
-    let text = String::from_utf8(bytes).map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))?;
+    let (name, text) = read_text(path)?;
     TrialLog::parse_lenient(&name, &text, ranges).map_err(|e| e.to_string())
 }
 

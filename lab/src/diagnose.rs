@@ -88,14 +88,12 @@ pub fn named_logs(dir: &Path, ranges: &catheter_core::log::ServoRanges) -> Resul
 /// A trial-context model (its file's `context`) is run from each trial's start.
 pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, mut cfg: DiagnoseConfig, grey_box_epochs: usize, quiet: bool) -> Result<Diagnosis> {
     let start = Instant::now();
-    let (model, context) = crate::lstm::load_model_in(model_path)?;
+    let (model, context, meta) = crate::lstm::load_model_with_meta(model_path)?;
     cfg.context = context;
     // The surrogate's own error, from its file: without reference logs, the bar an effect
     // must clear to be told from the surrogate's own deficit.
     if sim.is_none() && cfg.own_rmse_mm.is_none() {
-        let bytes = std::fs::read(model_path).with_context(|| format!("reading {}", model_path.display()))?;
-        cfg.own_rmse_mm =
-            catheter_core::surrogate::weights::from_bytes(&bytes, None, &catheter_core::surrogate::cpu_device()).ok().and_then(|(_, m)| m.own_rmse_mm());
+        cfg.own_rmse_mm = meta.own_rmse_mm();
     }
     if grey_box_epochs > 0 && context != catheter_core::surrogate::trial::Context::Window {
         bail!("{}: --grey-box-epochs fine-tunes a window model; this one has context {context}", model_path.display());

@@ -189,10 +189,16 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
 
 /// Read a model file and the context it declares.
 pub fn load_model_in(path: &Path) -> Result<(Surrogate, ModelContext)> {
+    let (m, context, _) = load_model_with_meta(path)?;
+    Ok((m, context))
+}
+
+/// [`load_model_in`] with the file's metadata (its provenance, for one).
+pub fn load_model_with_meta(path: &Path) -> Result<(Surrogate, ModelContext, weights::FileMeta)> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let (m, meta) = weights::from_bytes(&bytes, None, &cpu_device()).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     let context = trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", path.display()))?;
-    Ok((m, context))
+    Ok((m, context, meta))
 }
 
 /// Validate a model on trial logs: the paper's tables I-III in mm, and the hysteresis test.

@@ -586,7 +586,7 @@ impl Diagnoser {
         assert!(self.done, "every stage must run first");
         let ctx = self.ctx.as_ref().expect("the first round ran");
         let (effects, mse0) = rank(ctx, &self.first_fits, true);
-        let mut winner = effects.first().filter(|e| e.passes).cloned();
+        let winner = effects.first().filter(|e| e.passes).cloned();
         // Without reference logs the surrogate's own deficit reads as an effect: one that
         // explains less of the squared error than the surrogate's own error on its own rig
         // cannot be told from it.
@@ -601,8 +601,7 @@ impl Diagnoser {
             )),
             _ => None,
         };
-        let named = winner.take().filter(|_| cannot_tell.is_none());
-        let winner = named;
+        let winner = winner.filter(|_| cannot_tell.is_none());
         let all: Vec<usize> = (0..ctx.trials.len()).collect();
         let (sse_all, n_all) = ctx.sse(&all, &ctx.base_of(&all));
         let regions = regions::regions(&ctx.trials, &ctx.base, &all);
