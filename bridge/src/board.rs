@@ -388,6 +388,11 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
     let mut line = Vec::<u8>::new();
     let mut settling = Settling::default();
     let mut missed = 0;
+    // An ASCII board answers every line (`P` and `T`) in order: the lines sent since the port
+    // opened, the answers read, and the line count when targets were last written. A `R` read
+    // before the answer to that write answers a line sent before it (a late poll, under load),
+    // and says nothing about a reset.
+    let mut ascii = AsciiCount::default();
     let lost = |port: &mut Option<Box<dyn serialport::SerialPort>>, e: String| {
         *port = None;
         let mut s = status.lock().unwrap();
@@ -410,6 +415,7 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                     while rx.try_recv().is_ok() {}
                     let _ = p.clear(serialport::ClearBuffer::Input);
                     missed = 0;
+                    ascii = AsciiCount::default();
                     if p.write_all(&first).and_then(|_| p.flush()).is_ok() {
                         let mut s = status.lock().unwrap();
                         s.reopened += u32::from(ever_connected);
@@ -447,6 +453,7 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                     bytes.extend(encode_targets(&kind, &cal, w.targets_deg));
                     match p.write_all(&bytes).and_then(|_| p.flush()) {
                         Ok(()) => {
+                            ascii.wrote();
                             if speed_changed {
                                 deg_per_s = w.max_deg_per_s;
                             }
@@ -494,15 +501,18 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                 },
                 BoardKind::Ascii => {
                     let asked = p.write_all(b"P\n").and_then(|_| p.flush());
+                    ascii.sent += 1;
                     match asked.and_then(|_| read_ascii(p.as_mut(), &mut line)) {
                         Ok(answers) => {
                             let mut s = status.lock().unwrap();
                             for a in &answers {
+                                ascii.answered += 1;
                                 match a {
                                     AsciiAnswer::Positions(pos) => {
                                         answered(&mut s, pos.map(Some));
                                         s.limits = settling.limits(&cal, &pos.map(Some), Instant::now());
                                     }
+                                    AsciiAnswer::Ready if ascii.before_last_write() => {}
                                     AsciiAnswer::Ready => answered(&mut s, [None; 3]),
                                     AsciiAnswer::Refused(e) => s.refusal = Some(e.clone()),
                                 }
@@ -526,6 +536,27 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                 }
             }
         }
+    }
+}
+
+/// Lines sent to an ASCII board and answers read from it since the port opened.
+#[derive(Default)]
+struct AsciiCount {
+    sent: u64,
+    answered: u64,
+    at_write: u64,
+}
+
+impl AsciiCount {
+    /// A `T` line was sent.
+    fn wrote(&mut self) {
+        self.sent += 1;
+        self.at_write = self.sent;
+    }
+
+    /// The answer just counted answers a line sent before the last write.
+    fn before_last_write(&self) -> bool {
+        self.answered < self.at_write
     }
 }
 

@@ -413,6 +413,62 @@ async fn an_ascii_board_gets_its_lines_and_reports_back() {
     assert_eq!(board.log.lock().unwrap().targets_deg, Some([-43.25, 136.75, 1.5]));
 }
 
+/// A scripted ASCII board that answers every line one line late: a poll's `R` comes after the
+/// next line was sent, so the answer to the poll before the first move arrives after that move
+/// was written. A late `R` is not a reset: the command after the first move still reaches it.
+#[tokio::test]
+async fn a_late_ready_from_a_poll_before_the_first_move_is_not_a_reset() {
+    use std::io::{Read, Write};
+    let (mut master, slave) = serialport::TTYPort::pair().unwrap();
+    let name = serialport::SerialPort::name(&slave).unwrap();
+    let targets = std::sync::Arc::new(std::sync::Mutex::new(None::<[f64; 3]>));
+    let seen = targets.clone();
+    std::thread::spawn(move || {
+        let (mut line, mut pending, mut written) = (Vec::new(), None::<String>, None::<String>);
+        let mut buf = [0u8; 256];
+        loop {
+            let n = match master.read(&mut buf) {
+                Ok(0) => return,
+                Ok(n) => n,
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+                Err(_) => return,
+            };
+            for &b in &buf[..n] {
+                if b != b'\n' {
+                    line.push(b);
+                    continue;
+                }
+                let l = String::from_utf8_lossy(&line).trim().to_string();
+                line.clear();
+                if let Some(t) = l.strip_prefix("T ") {
+                    let v: Vec<f64> = t.split_whitespace().map(|x| x.parse().unwrap()).collect();
+                    *seen.lock().unwrap() = Some([v[0], v[1], v[2]]);
+                    written = Some(format!("A {t}\n"));
+                }
+                // This line's answer is held until the next line; the last one's goes now.
+                let answer = written.clone().unwrap_or_else(|| "R\n".to_string());
+                if let Some(late) = pending.replace(answer) {
+                    if master.write_all(late.as_bytes()).is_err() {
+                        return;
+                    }
+                }
+            }
+        }
+    });
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let b = bridge::start(config(RigSpec::Board(BoardKind::Ascii, name), TrackerSpec::Udp("127.0.0.1:0".parse().unwrap())), l).await.unwrap();
+    let mut c = Client::authed(&b.addr.to_string(), "control").await;
+    c.state_until(3.0, |s| s["board"] == "ok").await;
+    assert_eq!(c.first_move().await, [-45.0, 135.0, 0.0]);
+    // The late `R` answering the last poll before the move arrives now; then the move's `A`.
+    c.state_until(2.0, |s| s["actual_deg"][0].as_f64() == Some(-45.0)).await;
+    let r = c.ask(json!({"op": "command", "seq": 1, "servo1": -43.25, "servo3": 1.5})).await;
+    assert_eq!(r["op"], "ack", "{r}");
+    let s = c.state_until(2.0, |s| s["actual_deg"][0].as_f64() == Some(-43.25)).await;
+    assert_eq!((s["actual_deg"].clone(), s["first_move"].clone()), (json!([-43.25, 136.75, 1.5]), Value::Null), "{s}");
+    assert_eq!(*targets.lock().unwrap(), Some([-43.25, 136.75, 1.5]));
+}
+
 #[tokio::test]
 async fn positions_are_unknown_until_the_first_move_and_it_goes_where_the_last_run_left_the_servos() {
     let dir = tempfile::tempdir().unwrap();
