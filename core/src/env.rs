@@ -68,7 +68,7 @@ fn degrees(c: ServoCommand) -> [f64; 3] {
 impl SurrogatePlant {
     /// The plant of a trained surrogate (with its calibration, if it has one).
     pub fn new(s: &Surrogate) -> Self {
-        let lstm = Arc::new(FastLstm::from_net(&s.net));
+        let lstm = s.lstm().clone();
         let scratch = lstm.zero_state();
         let calibration = (!s.calibration.is_empty()).then(|| Arc::new(s.calibration.clone()));
         SurrogatePlant { lstm, scaling: s.scaling.clone(), window: [[0.0; 3]; WINDOW], scratch, calibration, episode: Vec::new() }
@@ -200,7 +200,7 @@ pub struct SurrogateTrialPlant {
 impl SurrogateTrialPlant {
     /// The plant of a trained stateful surrogate.
     pub fn new(s: &Surrogate) -> Self {
-        SurrogateTrialPlant { lstm: Arc::new(FastLstm::from_net(&s.net)), scaling: s.scaling.clone(), run: None }
+        SurrogateTrialPlant { lstm: s.lstm().clone(), scaling: s.scaling.clone(), run: None }
     }
 }
 

@@ -56,7 +56,7 @@ pub struct ServoRanges {
 }
 
 impl ServoRanges {
-    /// The paper's rig (DESIGN.md): Servo1 [-175, 85], Servo2 [5, 265], Servo3 [0, 88] deg.
+    /// The paper's rig: Servo1 [-175, 85], Servo2 [5, 265], Servo3 [0, 88] deg.
     pub const RIG: ServoRanges = ServoRanges {
         min_deg: [SERVO1_RANGE_DEG.0, SERVO2_RANGE_DEG.0, SERVO3_RANGE_DEG.0],
         max_deg: [SERVO1_RANGE_DEG.1, SERVO2_RANGE_DEG.1, SERVO3_RANGE_DEG.1],

@@ -12,7 +12,7 @@ use crate::env::{distance, next_command, CatheterEnv, EnvConfig, GoalMode, Obser
 use crate::link::{AgentKind, Compare, PlantKind, Retarget, Setup, TaskKind};
 use crate::log::Fingerprint;
 use crate::rig::{RigParams, ServoCommand, Twin, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
-use crate::surrogate::{cpu_device, weights, Surrogate};
+use crate::surrogate::{weights, Surrogate};
 use crate::tasks::{self, PathKind, PathRun, RegulationRun, TaskStep};
 
 /// The shipped models a run may use, decoded once.
@@ -36,7 +36,7 @@ impl Models {
     /// Decode the surrogate and the two policies from their files' bytes.
     pub fn decode(lstm: &[u8], dqn: &[u8], td3: &[u8]) -> Result<Models, String> {
         let set_hash = Some(crate::link::model_set_hash_of(lstm, dqn, td3));
-        let surrogate = weights::from_bytes(lstm, None, &cpu_device()).map_err(|e| format!("the surrogate: {e}"))?.0;
+        let surrogate = weights::from_bytes(lstm, None).map_err(|e| format!("the surrogate: {e}"))?.0;
         let dqn = policy::from_bytes(dqn).map_err(|e| format!("the DQN policy: {e}"))?;
         let td3 = policy::from_bytes(td3).map_err(|e| format!("the TD3 policy: {e}"))?;
         Ok(Models { set_hash, ..Models::new(surrogate, dqn, td3) })
@@ -51,7 +51,7 @@ impl Models {
     /// Add the stateful surrogate (a `--context trial` model file's bytes) as the plant
     /// `surrogate-trial`. Its observations keep the window model's scaling.
     pub fn with_trial(mut self, lstm_trial: &[u8]) -> Result<Models, String> {
-        let (m, meta) = weights::from_bytes(lstm_trial, None, &cpu_device()).map_err(|e| format!("the stateful surrogate: {e}"))?;
+        let (m, meta) = weights::from_bytes(lstm_trial, None).map_err(|e| format!("the stateful surrogate: {e}"))?;
         if crate::surrogate::trial::context_of(&meta)? != crate::surrogate::trial::Context::Trial {
             return Err("the stateful surrogate's file is not a trial-context model".into());
         }

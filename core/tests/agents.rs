@@ -160,9 +160,7 @@ fn an_actor_widened_for_its_last_actions_acts_as_before_and_then_remembers_them(
     let mut wide = plain.clone().widened(8).unwrap().with_last_actions(2);
     assert_eq!(wide.actor.sizes[0], 8);
     assert_eq!(wide.anchor.as_deref(), plain.anchor.as_ref().map(|m| [m.as_slice(), &[4, 5, 6, 7]].concat()).as_deref());
-    let s = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm.safetensors"), None, &catheter_core::surrogate::cpu_device())
-        .unwrap()
-        .0;
+    let s = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm.safetensors"), None).unwrap().0;
     let mut env = CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random);
     let mut plain = plain;
     let mut o = env.reset(4);
@@ -186,9 +184,7 @@ fn an_actor_widened_for_its_last_actions_acts_as_before_and_then_remembers_them(
 fn the_environment_with_last_actions_shows_what_was_sent() {
     use catheter_core::agents::{CatheterRl, NoiseSchedule, RlEnv};
     use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant};
-    let s = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm.safetensors"), None, &catheter_core::surrogate::cpu_device())
-        .unwrap()
-        .0;
+    let s = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm.safetensors"), None).unwrap().0;
     let mut rl = CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random), NoiseSchedule::constant(0.0))
         .with_last_actions(2);
     assert_eq!(rl.obs_dim(), 8);

@@ -17,9 +17,7 @@ fn the_model_file_keeps_the_calibration() {
     let s = common::calibrated_surrogate();
     assert_eq!(s.calibration, common::calibration());
     // A file without one has none.
-    let plain = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm.safetensors"), None, &catheter_core::surrogate::cpu_device())
-        .unwrap()
-        .0;
+    let plain = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm.safetensors"), None).unwrap().0;
     assert!(plain.calibration.is_empty());
 }
 

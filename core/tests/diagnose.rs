@@ -79,7 +79,7 @@ fn bad_inputs_give_an_error_and_no_verdict() {
 #[test]
 fn the_diagnosis_is_the_committed_one_which_the_browser_checks() {
     let got = common::small_diagnosis_json();
-    if std::env::var_os("UPDATE_FINGERPRINTS").is_some() {
+    if common::update_fingerprints() {
         std::fs::write(format!("{}/tests/data/diagnosis_small.json", env!("CARGO_MANIFEST_DIR")), format!("{got}\n")).unwrap();
         return;
     }

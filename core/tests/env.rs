@@ -4,12 +4,12 @@
 use catheter_core::agents::baseline::JacobianController;
 use catheter_core::env::{distance, CatheterEnv, EnvConfig, GoalMode, Plant, SurrogatePlant};
 use catheter_core::rig::ServoCommand;
-use catheter_core::surrogate::{cpu_device, weights, Surrogate};
+use catheter_core::surrogate::{weights, Surrogate};
 use catheter_core::tasks::{self, PathKind};
 
 fn shipped() -> Surrogate {
     let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm.safetensors")).unwrap();
-    weights::from_bytes(&bytes, None, &cpu_device()).unwrap().0
+    weights::from_bytes(&bytes, None).unwrap().0
 }
 
 fn env(s: &Surrogate, noise_mm: f64) -> CatheterEnv<SurrogatePlant> {
@@ -60,15 +60,17 @@ fn truncation_and_termination_are_kept_apart() {
 }
 
 #[test]
-fn the_surrogate_plant_is_the_zero_padded_window_of_the_burn_model() {
+fn the_surrogate_plant_is_the_zero_padded_window_of_the_model_bit_for_bit() {
     let s = shipped();
     let mut p = SurrogatePlant::new(&s);
     let cmds: Vec<ServoCommand> = (0..25).map(|k| ServoCommand::new(-100.0 + 3.0 * k as f64, 10.0 + 2.0 * k as f64)).collect();
-    let burn = s.predict_windows(&cmds);
+    // The batched windows of `predict_windows` and the plant's one window at a time: the same
+    // sums in the same order (burn's own pass is compared in `surrogate.rs`).
+    let batched = s.predict_windows(&cmds);
     let mut got = vec![p.reset(cmds[0])];
     got.extend(cmds[1..].iter().map(|c| p.step(*c)));
-    for (k, (a, b)) in got.iter().zip(&burn).enumerate() {
-        assert!(distance(*a, *b) < 1e-3, "step {k}: plant {a:?} vs burn {b:?}");
+    for (k, (a, b)) in got.iter().zip(&batched).enumerate() {
+        assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "step {k}: plant {a:?} vs batch {b:?}");
     }
 }
 

@@ -5,7 +5,7 @@ mod common;
 /// Compare `got` with the committed `expected`, or rewrite `file` with UPDATE_FINGERPRINTS=1.
 fn check_or_update(got: u64, expected: &str, file: &str, what: &str) {
     let got = format!("{got:016x}");
-    if std::env::var_os("UPDATE_FINGERPRINTS").is_some() {
+    if common::update_fingerprints() {
         std::fs::write(format!("{}/tests/data/{file}", env!("CARGO_MANIFEST_DIR")), format!("{got}\n")).unwrap();
         return;
     }
@@ -50,7 +50,7 @@ fn native_playground_runs_match_the_committed_table() {
     // Every agent x plant x task of the page through `runner::Runner`; tests/wasm.rs runs the
     // same setups in Chromium against the same file.
     let got = common::playground_table();
-    if std::env::var_os("UPDATE_FINGERPRINTS").is_some() {
+    if common::update_fingerprints() {
         std::fs::write(format!("{}/tests/data/playground_fingerprints.txt", env!("CARGO_MANIFEST_DIR")), &got).unwrap();
         return;
     }

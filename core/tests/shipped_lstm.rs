@@ -9,12 +9,12 @@
 use catheter_core::protocol::{collect, ProtocolSet};
 use catheter_core::rig::effects::Effects;
 use catheter_core::surrogate::metrics::Accuracy;
-use catheter_core::surrogate::{cpu_device, weights, Surrogate};
+use catheter_core::surrogate::{weights, Surrogate};
 
 fn shipped() -> Surrogate {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm.safetensors");
     let bytes = std::fs::read(path).expect("models/lstm.safetensors is committed");
-    weights::from_bytes(&bytes, None, &cpu_device()).expect("the shipped model decodes").0
+    weights::from_bytes(&bytes, None).expect("the shipped model decodes").0
 }
 
 /// Whether the shipped model is held to the paper's bar (see the module docs).
@@ -78,7 +78,7 @@ const STATEFUL_RMS_BOUND_MM: f64 = 0.5;
 fn shipped_trial() -> Surrogate {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm_trial.safetensors");
     let bytes = std::fs::read(path).expect("models/lstm_trial.safetensors is committed");
-    let (m, meta) = weights::from_bytes(&bytes, None, &cpu_device()).expect("the shipped model decodes");
+    let (m, meta) = weights::from_bytes(&bytes, None).expect("the shipped model decodes");
     assert_eq!(catheter_core::surrogate::trial::context_of(&meta), Ok(catheter_core::surrogate::trial::Context::Trial));
     m
 }

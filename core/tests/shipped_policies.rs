@@ -9,7 +9,7 @@ use catheter_core::agents::policy::{self, Policy};
 use catheter_core::agents::{catheter_actions, Controller};
 use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, SurrogatePlant};
 use catheter_core::lattice;
-use catheter_core::surrogate::{cpu_device, weights, Surrogate};
+use catheter_core::surrogate::{weights, Surrogate};
 use catheter_core::tasks::{self, PathKind, PathRule, RegulationSummary};
 
 fn model(name: &str) -> Vec<u8> {
@@ -17,7 +17,7 @@ fn model(name: &str) -> Vec<u8> {
 }
 
 fn surrogate() -> Surrogate {
-    weights::from_bytes(&model("lstm.safetensors"), None, &cpu_device()).unwrap().0
+    weights::from_bytes(&model("lstm.safetensors"), None).unwrap().0
 }
 
 fn controller(name: &str, s: &Surrogate) -> Box<dyn Controller> {

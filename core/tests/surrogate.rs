@@ -1,5 +1,7 @@
 //! The LSTM surrogate: PyTorch layout and gate order, the model file, windows, scaling, and a
 //! tiny training run that learns. (The shipped model's quality is checked in `shipped_lstm.rs`.)
+//! Built with feature `train`: several tests compare with, or start from, the network in burn.
+#![cfg(feature = "train")]
 
 use std::collections::HashMap;
 
@@ -50,7 +52,7 @@ fn cell(x: &[f64], h: f64, c: f64, wih: &[&[f64]; 4], whh: [f64; 4], b: [f64; 4]
 
 #[test]
 fn gate_order_and_names_follow_pytorch() {
-    let (model, _) = weights::from_bytes(&hand_file(), None, &cpu_device()).unwrap();
+    let (model, _) = weights::from_bytes(&hand_file(), None).unwrap();
     // Two steps, so the recurrent weights and the cell state take part.
     let xs = [[0.3, 0.8, 0.5], [0.9, 0.1, 0.7]];
     let (mut h0, mut c0, mut h1, mut c1) = (0.0, 0.0, 0.0, 0.0);
@@ -60,12 +62,10 @@ fn gate_order_and_names_follow_pytorch() {
         (h1, c1) = cell(&[h0], h1, c1, &[&[0.7], &[-0.2], &[0.9], &[0.3]], [-0.1, 0.05, 0.2, 0.1], [0.1, 0.2, 0.3, 0.4]);
         want = [2.0 * h1 + 0.25, -1.5 * h1 + 0.5];
     }
-    let mut state = None;
+    let mut state = model.zero_state();
     let mut got = [0.0; 2];
     for x in &xs {
-        let (p, st) = model.step_scaled(model.scaling.input_raw(*x), state.take());
-        state = Some(st);
-        got = p;
+        got = model.step_scaled(model.scaling.input_raw(*x), &mut state);
     }
     for k in 0..2 {
         assert!((got[k] - want[k]).abs() < 1e-6, "output {k}: got {} want {}", got[k], want[k]);
@@ -76,14 +76,10 @@ fn gate_order_and_names_follow_pytorch() {
 fn model_file_round_trips_bit_for_bit() {
     let device = cpu_device();
     let logs = small_logs(3, 5);
-    let model = Surrogate {
-        net: LstmNet::init(&NetConfig { hidden: 8, seed: 3, ..NetConfig::default() }, &device),
-        scaling: Scaling::fit(&logs),
-        device: device.clone(),
-        calibration: Default::default(),
-    };
+    let model =
+        Surrogate::new(LstmNet::init(&NetConfig { hidden: 8, seed: 3, ..NetConfig::default() }, &device).params(), Scaling::fit(&logs), Default::default());
     let bytes = weights::to_bytes(&model, None, &[("provenance", "{\"test\":1}".into())]);
-    let (back, meta) = weights::from_bytes(&bytes, None, &device).unwrap();
+    let (back, meta) = weights::from_bytes(&bytes, None).unwrap();
     assert_eq!(back.scaling, model.scaling);
     assert_eq!(meta.entries["provenance"], "{\"test\":1}");
     assert_eq!(meta.entries["format"], weights::FORMAT);
@@ -96,14 +92,13 @@ fn model_file_round_trips_bit_for_bit() {
 
 #[test]
 fn bad_model_files_name_what_is_wrong() {
-    let device = cpu_device();
-    let err = |b: &[u8], s: Option<Scaling>| weights::from_bytes(b, s, &device).err().expect("an error");
+    let err = |b: &[u8], s: Option<Scaling>| weights::from_bytes(b, s).err().expect("an error");
     assert!(err(b"not a model", None).contains("not a safetensors file"));
     let good = hand_file();
     // Without scaling metadata and without --scaling.
-    let (m, _) = weights::from_bytes(&good, None, &device).unwrap();
+    let (m, _) = weights::from_bytes(&good, None).unwrap();
     let stripped = weights::to_bytes(&m, None, &[]);
-    assert!(weights::from_bytes(&stripped, None, &device).is_ok(), "to_bytes always writes the scaling");
+    assert!(weights::from_bytes(&stripped, None).is_ok(), "to_bytes always writes the scaling");
     // A missing tensor and a wrong shape.
     let mut t: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
     t.push(("lstm.weight_ih_l0".into(), vec![4, 3], vec![0; 48]));
@@ -116,7 +111,7 @@ fn bad_model_files_name_what_is_wrong() {
     let bad_shape = safetensors::serialize(views, None).unwrap();
     assert_eq!(err(&bad_shape, Some(unit_scaling())), "tensor 'lstm.weight_hh_l0' has shape [4, 2], expected [4, 1]");
     let no_scaling = {
-        let (m, _) = weights::from_bytes(&good, None, &device).unwrap();
+        let (m, _) = weights::from_bytes(&good, None).unwrap();
         let b = weights::to_bytes(&m, None, &[]);
         // Remove the scaling by re-serialising the tensors alone.
         let st = safetensors::SafeTensors::deserialize(&b).unwrap();
@@ -124,7 +119,7 @@ fn bad_model_files_name_what_is_wrong() {
         safetensors::serialize(views, None).unwrap()
     };
     assert!(err(&no_scaling, None).contains("no 'scaling'"));
-    assert!(weights::from_bytes(&no_scaling, Some(unit_scaling()), &device).is_ok());
+    assert!(weights::from_bytes(&no_scaling, Some(unit_scaling())).is_ok());
 }
 
 /// `n` short trials of the test protocol on the nominal twin.
@@ -172,20 +167,32 @@ fn scaling_maps_ranges_to_unit_and_back() {
     assert!((back[0] - x.x_mm).abs() < 1e-4 && (back[1] - x.y_mm).abs() < 1e-4);
 }
 
+/// The paper's windowed forward pass in burn: the last output of each window ending at each
+/// step of `s`, scaled.
+fn burn_windows(net: &LstmNet, s: &[[f32; 3]], device: &burn::prelude::Device) -> Vec<[f32; 2]> {
+    use burn::prelude::*;
+    let mut flat = Vec::new();
+    for end in 0..s.len() {
+        push_window(s, end, &mut flat);
+    }
+    let rows = s.len();
+    let x = Tensor::<3>::from_data(burn::tensor::TensorData::new(flat, [rows, WINDOW, 3]), device);
+    let y = net.forward(x).slice([0..rows, WINDOW - 1..WINDOW, 0..2]).into_data().try_to_vec::<f32>().unwrap();
+    y.chunks_exact(2).map(|p| [p[0], p[1]]).collect()
+}
+
 #[test]
 fn the_plain_rust_forward_pass_agrees_with_burn() {
     use catheter_core::surrogate::fast::FastLstm;
     let device = cpu_device();
     let logs = small_logs(2, 21);
-    let model = Surrogate {
-        net: LstmNet::init(&NetConfig { seed: 5, ..NetConfig::default() }, &device),
-        scaling: Scaling::fit(&logs),
-        device,
-        calibration: Default::default(),
-    };
-    let fast = FastLstm::from_net(&model.net);
-    let burn = model.predict_logs(&logs[..1]);
+    let net = LstmNet::init(&NetConfig { seed: 5, ..NetConfig::default() }, &device);
+    let model = Surrogate::new(net.params(), Scaling::fit(&logs), Default::default());
+    let fast = FastLstm::from_net(&net);
     let s: Vec<[f32; 3]> = logs[0].samples.iter().map(|x| model.scaling.input_raw([x.servo1_deg, x.servo2_deg, x.servo3_deg])).collect();
+    let burn = burn_windows(&net, &s, &device);
+    // The surrogate runs the plain-Rust pass, batched.
+    let predicted = model.predict_logs(&logs[..1]);
     let mut worst = 0.0f64;
     for (end, b) in burn.iter().enumerate() {
         let mut flat = Vec::new();
@@ -197,7 +204,9 @@ fn the_plain_rust_forward_pass_agrees_with_burn() {
         let stepped = w.iter().fold([0.0; 2], |_, x| fast.step(*x, &mut state));
         assert_eq!(y.map(f32::to_bits), stepped.map(f32::to_bits), "window ending at {end}");
         let mm = model.scaling.output_mm(y[0], y[1]);
-        worst = worst.max((mm[0] - b[0]).abs()).max((mm[1] - b[1]).abs());
+        assert_eq!(predicted[end].map(f64::to_bits), mm.map(f64::to_bits), "the surrogate's batch, window ending at {end}");
+        let burn_mm = model.scaling.output_mm(b[0], b[1]);
+        worst = worst.max((mm[0] - burn_mm[0]).abs()).max((mm[1] - burn_mm[1]).abs());
     }
     assert!(worst < 1e-3, "largest difference {worst} mm");
 }

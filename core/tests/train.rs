@@ -59,13 +59,13 @@ fn a_tiny_run_learns(engine: Engine) {
     assert!(acc.rmse_mm.overall < 0.5 * base.rmse_mm.overall, "{engine:?}: model {:.2} mm vs mean {:.2} mm", acc.rmse_mm.overall, base.rmse_mm.overall);
     // The kept weights are the best epoch's: its validation loss is what they score.
     let kept = catheter_core::surrogate::train::eval_loss(
-        &model.net,
+        &catheter_core::surrogate::LstmNet::from_params(model.params(), 0.0, &cpu_device()),
         &catheter_core::surrogate::windows::WindowSet::build(
             &split_trials(12, cfg.val_fraction, cfg.seed).1.iter().map(|&i| &data[i]).collect::<Vec<_>>(),
             &model.scaling,
         ),
         cfg.loss,
-        &model.device,
+        &cpu_device(),
     );
     assert!((kept - report.best_val_loss).abs() <= 1e-3 * report.best_val_loss, "{engine:?}: kept {kept} vs best {}", report.best_val_loss);
 }

@@ -195,30 +195,31 @@ fn time_us(warm: usize, n: usize, mut f: impl FnMut()) -> f64 {
 #[allow(deprecated)]
 fn lstm_figures(logs: &[catheter_core::log::TrialLog]) -> Vec<LstmFigures> {
     use burn::prelude::*;
+    use burn::tensor::TensorData;
     use catheter_core::surrogate::train::{self, Engine, TrainConfig};
-    use catheter_core::surrogate::{LstmNet, NetConfig, Scaling, Surrogate, WINDOW};
+    use catheter_core::surrogate::{LstmNet, NetConfig, WINDOW};
     [("flex", Device::flex()), ("ndarray", Device::ndarray())]
         .into_iter()
         .map(|(backend, device)| {
-            let model = Surrogate {
-                net: LstmNet::init(&NetConfig::default(), &device),
-                scaling: Scaling::fit(logs),
-                device: device.clone(),
-                calibration: Default::default(),
+            // burn's own forward pass (inference elsewhere runs `surrogate::fast`).
+            let net = LstmNet::init(&NetConfig::default(), &device);
+            let windows = |rows: usize| Tensor::<3>::from_data(TensorData::new(vec![0.5f32; rows * WINDOW * 3], [rows, WINDOW, 3]), &device);
+            let last = |x: Tensor<3>| {
+                let rows = x.dims()[0];
+                net.forward(x).slice([0..rows, WINDOW - 1..WINDOW, 0..2]).into_data().try_to_vec::<f32>().expect("f32 output")
             };
-            let w1 = vec![0.5f32; WINDOW * 3];
-            let w256 = vec![0.5f32; 256 * WINDOW * 3];
             let window_b1_us = time_us(20, 300, || {
-                std::hint::black_box(model.run_last(&w1, 1));
+                std::hint::black_box(last(windows(1)));
             });
             let window_b256_us = time_us(3, 30, || {
-                std::hint::black_box(model.run_last(&w256, 256));
+                std::hint::black_box(last(windows(256)));
             });
             let mut state = None;
             let step_b1_us = time_us(20, 500, || {
-                let (p, s) = model.step_scaled([0.5, 0.5, 0.5], state.take());
+                let x = Tensor::<2>::from_data(TensorData::new(vec![0.5f32; 3], [1, 3]), &device);
+                let (y, s) = net.step(x, state.take());
                 state = Some(s);
-                std::hint::black_box(p);
+                std::hint::black_box(y.into_data().try_to_vec::<f32>().expect("f32 output"));
             });
             // Training throughput: batches of real windows through burn's autodiff.
             let cfg = TrainConfig { engine: Engine::Burn, ..TrainConfig::default() };
@@ -265,8 +266,7 @@ fn env_figures() -> (f64, f64, f64, f64) {
     use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant, TwinPlant};
     use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, Scaling, Surrogate};
     let logs = catheter_core::protocol::collect(ProtocolSet::Test, 2, 1, &catheter_core::rig::effects::Effects::nominal());
-    let device = cpu_device();
-    let s = Surrogate { net: LstmNet::init(&NetConfig::default(), &device), scaling: Scaling::fit(&logs), device, calibration: Default::default() };
+    let s = Surrogate::new(LstmNet::init(&NetConfig::default(), &cpu_device()).params(), Scaling::fit(&logs), Default::default());
     let mut k = 0usize;
     let mut act = move || {
         k += 1;

@@ -4,7 +4,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::diagnose;
 use catheter_core::diagnose::calibration::Calibration;
-use catheter_core::surrogate::{cpu_device, trial, weights};
+use catheter_core::surrogate::{trial, weights};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -44,7 +44,7 @@ pub struct Args {
 pub fn run(args: Args) -> Result<ExitCode> {
     let a = &args.inputs;
     let bytes = std::fs::read(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
-    let (mut model, meta) = weights::from_bytes(&bytes, None, &cpu_device()).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
+    let (mut model, meta) = weights::from_bytes(&bytes, None).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
     if trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))? != trial::Context::Window {
         bail!("{}: a trial-context model; calibrate takes a window model (the diagnosis runs windows)", a.model.display());
     }

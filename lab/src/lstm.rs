@@ -196,7 +196,7 @@ pub fn load_model_in(path: &Path) -> Result<(Surrogate, ModelContext)> {
 /// [`load_model_in`] with the file's metadata (its provenance, for one).
 pub fn load_model_with_meta(path: &Path) -> Result<(Surrogate, ModelContext, weights::FileMeta)> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let (m, meta) = weights::from_bytes(&bytes, None, &cpu_device()).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let (m, meta) = weights::from_bytes(&bytes, None).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     let context = trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", path.display()))?;
     Ok((m, context, meta))
 }
@@ -417,7 +417,7 @@ pub fn run_import(a: ImportArgs) -> Result<ExitCode> {
         }
         None => None,
     };
-    let (model, meta) = weights::from_bytes(&bytes, scaling, &cpu_device()).map_err(|e| anyhow!("{}: {e}", a.input.display()))?;
+    let (model, meta) = weights::from_bytes(&bytes, scaling).map_err(|e| anyhow!("{}: {e}", a.input.display()))?;
     let context = match a.context {
         Some(c) => c,
         None => trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.input.display()))?,
@@ -425,6 +425,6 @@ pub fn run_import(a: ImportArgs) -> Result<ExitCode> {
     let src = serde_json::json!({"imported_from": a.input.display().to_string()}).to_string();
     std::fs::write(&a.out, weights::to_bytes(&model, None, &[("provenance", src), (trial::META_KEY, context.to_string())]))
         .with_context(|| format!("writing {}", a.out.display()))?;
-    println!("imported {} ({} units per layer) into {}", a.input.display(), model.net.hidden(), a.out.display());
+    println!("imported {} ({} units per layer) into {}", a.input.display(), model.hidden(), a.out.display());
     Ok(ExitCode::SUCCESS)
 }

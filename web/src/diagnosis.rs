@@ -5,7 +5,7 @@ use catheter_core::diagnose::{self, report, DiagnoseConfig, Diagnoser};
 use catheter_core::log::TrialLog;
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::Effects;
-use catheter_core::surrogate::{cpu_device, weights};
+use catheter_core::surrogate::weights;
 use serde::{Deserialize, Serialize};
 use wasm_bindgen::prelude::*;
 
@@ -77,7 +77,7 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str)) -> Result<(String
     }
     let shipped = crate::models()?;
     let own = match req.surrogate.take() {
-        Some(b) => Some(weights::from_bytes(&b, None, &cpu_device()).map_err(|e| format!("the page's surrogate: {e}"))?.0),
+        Some(b) => Some(weights::from_bytes(&b, None).map_err(|e| format!("the page's surrogate: {e}"))?.0),
         None => None,
     };
     let model = own.as_ref().unwrap_or(&shipped.surrogate);

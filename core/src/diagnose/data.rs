@@ -214,7 +214,7 @@ impl Predictor {
     /// The predictor of a surrogate of `context`: a trial model runs each trial from its
     /// start (the warm-up at the first command, [`trial::predict_scaled`]).
     pub fn in_context(model: &Surrogate, context: Context) -> Predictor {
-        Predictor { fast: FastLstm::from_net(&model.net), scaling: model.scaling.clone(), context }
+        Predictor { fast: (**model.lstm()).clone(), scaling: model.scaling.clone(), context }
     }
 
     /// The tip (mm) after every command of every trial, each from the window of the last

@@ -120,7 +120,7 @@ pub struct EffectFit {
     pub operator: Operator,
 }
 
-/// The diagnosis: JSON keys as DESIGN.md and the issue give them.
+/// The diagnosis, serialised with stable JSON keys (`catheter diagnose --json`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Diagnosis {
     /// RMSE of the surrogate on the held-out trials, mm.

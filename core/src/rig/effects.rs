@@ -1,6 +1,6 @@
 //! The catalogue of unmodelled effects, shared by the twin (`--effects`) and the diagnosis.
 //!
-//! Each effect has a name from DESIGN.md, physical parameters and a realistic default
+//! Each effect has a stable name, physical parameters and a realistic default
 //! magnitude. A list is written `name[:key=value[:key=value...]]`, comma separated, e.g.
 //! `hysteresis,latency:steps=2,backlash:servo=3:deg=1.5`; `none` is the empty list.
 
@@ -124,7 +124,7 @@ pub enum Effect {
     },
 }
 
-/// The catalogue's names, in DESIGN.md's order.
+/// The catalogue's names, in its fixed order.
 pub const EFFECT_NAMES: [&str; 12] = [
     "hysteresis",
     "latency",

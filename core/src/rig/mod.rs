@@ -44,7 +44,7 @@ use servo::{Servo, ServoParams};
 use crate::log::{Sample, TrialLog};
 use crate::protocol::TrialSpec;
 
-/// Servo1's range, deg (DESIGN.md).
+/// Servo1's range, deg (the paper's rig).
 pub const SERVO1_RANGE_DEG: (f64, f64) = (-175.0, 85.0);
 /// Servo2's range, deg: Servo1 + 180.
 pub const SERVO2_RANGE_DEG: (f64, f64) = (5.0, 265.0);

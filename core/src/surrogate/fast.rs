@@ -5,7 +5,7 @@
 //! which every target computes alike and which vectorises (libm's exp dominated the time).
 //! The same equations as [`super::net`]; `core/tests/surrogate.rs` checks the two agree.
 
-use super::net::LstmNet;
+use super::params::NetParams;
 use super::WINDOW;
 use crate::kernels::{dot, gemm_acc, gemv_acc, sigmoid, simd_dispatch, tanh};
 
@@ -58,10 +58,6 @@ impl FastState {
             v.fill(0.0);
         }
     }
-}
-
-fn values<const D: usize>(t: burn::Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 weights")
 }
 
 /// `[rows, cols]` row-major transposed to `[cols, rows]`.
@@ -127,21 +123,24 @@ impl Layer {
 }
 
 impl FastLstm {
-    /// Copy the weights out of a burn network.
-    pub fn from_net(net: &LstmNet) -> Self {
-        let layer = |l: &super::net::LstmLayer| {
-            let [h4, inputs] = l.weight_ih.dims();
-            let b_ih = values(l.bias_ih.val());
-            let b_hh = values(l.bias_hh.val());
+    /// The fast pass over `p`'s weights.
+    pub fn new(p: &NetParams) -> Self {
+        let layer = |l: &super::params::LayerParams| {
+            let h4 = 4 * l.hidden;
             Layer {
-                hidden: h4 / 4,
-                w_ih_t: transpose(&values(l.weight_ih.val()), h4, inputs),
-                w_hh_t: transpose(&values(l.weight_hh.val()), h4, h4 / 4),
-                bias: b_ih.iter().zip(&b_hh).map(|(a, b)| a + b).collect(),
+                hidden: l.hidden,
+                w_ih_t: transpose(&l.weight_ih, h4, l.inputs),
+                w_hh_t: transpose(&l.weight_hh, h4, l.hidden),
+                bias: l.bias_ih.iter().zip(&l.bias_hh).map(|(a, b)| a + b).collect(),
             }
         };
-        let fb = values(net.fc_bias.val());
-        FastLstm { layers: [layer(&net.l0), layer(&net.l1)], fc_w: values(net.fc_weight.val()), fc_b: [fb[0], fb[1]] }
+        FastLstm { layers: [layer(&p.layers[0]), layer(&p.layers[1])], fc_w: p.fc_weight.clone(), fc_b: [p.fc_bias[0], p.fc_bias[1]] }
+    }
+
+    /// Copy the weights out of a burn network.
+    #[cfg(feature = "train")]
+    pub fn from_net(net: &super::net::LstmNet) -> Self {
+        Self::new(&net.params())
     }
 
     /// A zero state.

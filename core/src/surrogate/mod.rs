@@ -1,16 +1,21 @@
 //! The LSTM surrogate of the rig (paper section III): servo commands in, tip position out.
 //!
-//! - [`net`]: the network in burn, exactly the paper's: input `[N, 10, 3]` (Servo1, Servo2,
+//! - [`params`]: the network's weights as plain vectors in PyTorch's layout (no burn).
+//! - `net` (feature `train`): the network in burn, exactly the paper's: input `[N, 10, 3]` (Servo1, Servo2,
 //!   Servo3 min-max scaled to [0, 1]), two stacked LSTM layers of 64 units with dropout 0.2
 //!   between them, a dense layer to 2 outputs, output `[N, 10, 2]` (X, Y scaled). Its
 //!   parameters use PyTorch's names and layout, so weights move to and from PyTorch as they are.
 //! - [`scaling`]: the min-max scaling, saved with the weights.
 //! - [`windows`]: sliding 10-step windows over trial logs, zero padded at a trial's start.
 //! - [`weights`]: the model file (safetensors, PyTorch names, scaling and provenance as metadata).
-//! - [`fast`]: the same forward pass in plain Rust, for hot loops and bit-identical wasm.
+//! - [`fast`]: the forward pass every consumer runs, in plain Rust: fast in hot loops and
+//!   bit-identical in wasm.
 //! - [`metrics`]: the paper's tables I-III and the hysteresis test.
 //! - `train` (feature `train`): the paper's training loop (Adam, ReduceLROnPlateau, early stopping).
 //! - [`trial`]: the stateful surrogate, run over a whole trial from its start (`--context trial`).
+//!
+//! Without feature `train` nothing here depends on burn: the page and the bridge read model
+//! files and run them through [`fast`] alone.
 //!
 //! [`Surrogate`] ties the network and its scaling together and predicts in mm from commands in
 //! deg, in the paper's windowed mode or in a stateful single-step mode.
@@ -19,7 +24,9 @@
 pub mod bptt;
 pub mod fast;
 pub mod metrics;
+#[cfg(feature = "train")]
 pub mod net;
+pub mod params;
 pub mod scaling;
 #[cfg(feature = "train")]
 pub mod train;
@@ -27,20 +34,24 @@ pub mod trial;
 pub mod weights;
 pub mod windows;
 
-use burn::prelude::*;
-use burn::tensor::TensorData;
+use std::sync::Arc;
 
 use crate::diagnose::calibration::Calibration;
 use crate::log::TrialLog;
 use crate::rig::ServoCommand;
+use fast::{BatchState, FastLstm, FastState};
 use metrics::HysteresisRow;
-pub use net::{LstmNet, NetConfig, NetState};
+#[cfg(feature = "train")]
+pub use net::LstmNet;
+pub use params::{NetConfig, NetParams};
 pub use scaling::Scaling;
 
-/// The CPU device the surrogate runs on by default: burn-ndarray in wasm (the page), flex
-/// natively (the faster of the two in `catheter bench`).
+/// The CPU device burn trains on: burn-ndarray in wasm, flex natively (the faster of the two
+/// in `catheter bench`).
+#[cfg(feature = "train")]
 #[allow(deprecated)]
-pub fn cpu_device() -> Device {
+pub fn cpu_device() -> burn::prelude::Device {
+    use burn::prelude::*;
     #[cfg(target_arch = "wasm32")]
     {
         Device::ndarray()
@@ -54,20 +65,39 @@ pub fn cpu_device() -> Device {
 /// Window length of the paper's model, steps (1 s at 10 Hz).
 pub const WINDOW: usize = 10;
 
-/// The surrogate: the network, its scaling and the device it runs on.
+/// The surrogate: the network's weights, the fast pass over them and the scaling.
 #[derive(Debug, Clone)]
 pub struct Surrogate {
-    /// The network.
-    pub net: LstmNet,
+    params: NetParams,
+    lstm: Arc<FastLstm>,
     /// Min-max scaling of inputs and outputs.
     pub scaling: Scaling,
-    /// The device the network lives on.
-    pub device: Device,
     /// The operators in place around the network (`catheter calibrate`; empty: none).
     pub calibration: Calibration,
 }
 
 impl Surrogate {
+    /// The surrogate of weights `params`, scaled by `scaling`, inside `calibration`'s operators.
+    pub fn new(params: NetParams, scaling: Scaling, calibration: Calibration) -> Self {
+        let lstm = Arc::new(FastLstm::new(&params));
+        Surrogate { params, lstm, scaling, calibration }
+    }
+
+    /// The network's weights.
+    pub fn params(&self) -> &NetParams {
+        &self.params
+    }
+
+    /// The forward pass over the weights, shared by every clone of the surrogate.
+    pub fn lstm(&self) -> &Arc<FastLstm> {
+        &self.lstm
+    }
+
+    /// Units per LSTM layer.
+    pub fn hidden(&self) -> usize {
+        self.params.hidden()
+    }
+
     /// Predict the tip position (mm) after each command of a trial, each from the window of the
     /// last [`WINDOW`] commands, zero padded before the first (the paper's environment).
     pub fn predict_windows(&self, commands: &[ServoCommand]) -> Vec<[f64; 2]> {
@@ -110,12 +140,12 @@ impl Surrogate {
         match context {
             trial::Context::Window => self.predict_logs(logs),
             trial::Context::Trial => {
-                let lstm = fast::FastLstm::from_net(&self.net);
+                let lstm = &self.lstm;
                 logs.iter()
                     .flat_map(|l| {
                         let x: Vec<[f32; 3]> = l.samples.iter().map(|s| self.scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect();
                         let y0 = l.samples.first().map_or([0.0; 2], |s| self.scaling.output(s.x_mm, s.y_mm));
-                        trial::predict_scaled_from(&lstm, &x, start, y0).into_iter().map(|y| self.scaling.output_mm(y[0], y[1]))
+                        trial::predict_scaled_from(lstm, &x, start, y0).into_iter().map(|y| self.scaling.output_mm(y[0], y[1]))
                     })
                     .collect()
             }
@@ -126,7 +156,7 @@ impl Surrogate {
     pub fn predict_in(&self, context: trial::Context, commands: &[ServoCommand]) -> Vec<[f64; 2]> {
         match context {
             trial::Context::Window => self.predict_windows(commands),
-            trial::Context::Trial => trial::predict_commands(&fast::FastLstm::from_net(&self.net), &self.scaling, &[commands]),
+            trial::Context::Trial => trial::predict_commands(&self.lstm, &self.scaling, &[commands]),
         }
     }
 
@@ -171,37 +201,35 @@ impl Surrogate {
     /// Run `rows` scaled windows (`rows * WINDOW * 3` values) and return each window's last
     /// output, in mm.
     pub fn run_last(&self, inputs: &[f32], rows: usize) -> Vec<[f64; 2]> {
-        let x = Tensor::<3>::from_data(TensorData::new(inputs.to_vec(), [rows, WINDOW, 3]), &self.device);
-        let y = self.net.forward(x).slice([0..rows, WINDOW - 1..WINDOW, 0..2]);
-        let v = y.into_data().try_to_vec::<f32>().expect("f32 output");
-        v.chunks_exact(2).map(|p| self.scaling.output_mm(p[0], p[1])).collect()
+        assert_eq!(inputs.len(), rows * WINDOW * 3, "rows * WINDOW * 3 inputs");
+        let windows: Vec<[[f32; 3]; WINDOW]> =
+            inputs.chunks_exact(WINDOW * 3).map(|w| core::array::from_fn(|t| [w[3 * t], w[3 * t + 1], w[3 * t + 2]])).collect();
+        let mut out = Vec::with_capacity(rows);
+        self.lstm.window_batch(&windows, &mut BatchState::default(), &mut out);
+        out.into_iter().map(|p| self.scaling.output_mm(p[0], p[1])).collect()
     }
 
-    /// Stateful mode: feed one command, carrying the LSTM's (h, c) from the previous call
-    /// instead of re-reading a window. Start with `state = None`.
-    pub fn step(&self, command: &ServoCommand, state: Option<NetState>) -> ([f64; 2], NetState) {
+    /// A zero state of the stateful mode.
+    pub fn zero_state(&self) -> FastState {
+        self.lstm.zero_state()
+    }
+
+    /// Stateful mode: feed one command, carrying the LSTM's (h, c) in `state` from the previous
+    /// call instead of re-reading a window. Start from [`Self::zero_state`].
+    pub fn step(&self, command: &ServoCommand, state: &mut FastState) -> [f64; 2] {
         self.step_scaled(self.scaling.input(command), state)
     }
 
     /// [`Self::step`] from already scaled inputs.
-    pub fn step_scaled(&self, input: [f32; 3], state: Option<NetState>) -> ([f64; 2], NetState) {
-        let x = Tensor::<2>::from_data(TensorData::new(input.to_vec(), [1, 3]), &self.device);
-        let (y, state) = self.net.step(x, state);
-        let v = y.into_data().try_to_vec::<f32>().expect("f32 output");
-        (self.scaling.output_mm(v[0], v[1]), state)
+    pub fn step_scaled(&self, input: [f32; 3], state: &mut FastState) -> [f64; 2] {
+        let y = self.lstm.step(input, state);
+        self.scaling.output_mm(y[0], y[1])
     }
 
     /// The stateful mode over a whole trial, from a zero state.
     pub fn predict_stateful(&self, commands: &[ServoCommand]) -> Vec<[f64; 2]> {
-        let mut state = None;
-        commands
-            .iter()
-            .map(|c| {
-                let (p, s) = self.step(c, state.take());
-                state = Some(s);
-                p
-            })
-            .collect()
+        let mut state = self.zero_state();
+        commands.iter().map(|c| self.step(c, &mut state)).collect()
     }
 }
 

@@ -8,35 +8,14 @@
 //! the input projection of all steps is one matmul before the recurrence.
 //! Dropout sits between the layers, as in `nn.LSTM(3, 64, num_layers=2, dropout=0.2)`.
 
+pub use super::params::NetConfig;
+use super::params::{LayerParams, NetParams};
+use crate::rng::Rng;
 use burn::module::Param;
 use burn::nn::{Dropout, DropoutConfig};
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
 use burn::tensor::TensorData;
-use serde::{Deserialize, Serialize};
-
-use crate::rng::Rng;
-
-/// The network's shape and the seed of its initial weights.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct NetConfig {
-    /// Inputs per step (Servo1, Servo2, Servo3).
-    pub inputs: usize,
-    /// LSTM units per layer.
-    pub hidden: usize,
-    /// Outputs per step (X, Y).
-    pub outputs: usize,
-    /// Dropout probability between the LSTM layers.
-    pub dropout: f64,
-    /// Seed of the initial weights.
-    pub seed: u64,
-}
-
-impl Default for NetConfig {
-    fn default() -> Self {
-        NetConfig { inputs: 3, hidden: 64, outputs: 2, dropout: 0.2, seed: 1 }
-    }
-}
 
 /// (h, c) of both layers, each `[N, H]`.
 pub type NetState = [(Tensor<2>, Tensor<2>); 2];
@@ -69,6 +48,14 @@ pub struct LstmNet {
     pub fc_bias: Param<Tensor<1>>,
 }
 
+fn values<const D: usize>(p: &Param<Tensor<D>>) -> Vec<f32> {
+    p.val().into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 weights")
+}
+
+fn param<const D: usize>(v: &[f32], shape: [usize; D], device: &Device) -> Param<Tensor<D>> {
+    Param::from_tensor(Tensor::from_data(TensorData::new(v.to_vec(), shape), device))
+}
+
 fn uniform_param<const D: usize>(rng: &mut Rng, shape: [usize; D], bound: f64, device: &Device) -> Param<Tensor<D>> {
     let n: usize = shape.iter().product();
     let v: Vec<f32> = (0..n).map(|_| rng.range(-bound, bound) as f32).collect();
@@ -89,6 +76,27 @@ impl LstmLayer {
 
     fn hidden(&self) -> usize {
         self.weight_hh.dims()[1]
+    }
+
+    fn params(&self) -> LayerParams {
+        LayerParams {
+            inputs: self.weight_ih.dims()[1],
+            hidden: self.hidden(),
+            weight_ih: values(&self.weight_ih),
+            weight_hh: values(&self.weight_hh),
+            bias_ih: values(&self.bias_ih),
+            bias_hh: values(&self.bias_hh),
+        }
+    }
+
+    fn from_params(p: &LayerParams, device: &Device) -> Self {
+        let h4 = 4 * p.hidden;
+        LstmLayer {
+            weight_ih: param(&p.weight_ih, [h4, p.inputs], device),
+            weight_hh: param(&p.weight_hh, [h4, p.hidden], device),
+            bias_ih: param(&p.bias_ih, [h4], device),
+            bias_hh: param(&p.bias_hh, [h4], device),
+        }
     }
 
     /// The gates' pre-activations from the input alone, for all steps: `[N, T, 4H]`.
@@ -145,6 +153,23 @@ impl LstmNet {
     /// Units per LSTM layer.
     pub fn hidden(&self) -> usize {
         self.l0.hidden()
+    }
+
+    /// The weights, copied out as plain vectors.
+    pub fn params(&self) -> NetParams {
+        NetParams { layers: [self.l0.params(), self.l1.params()], fc_weight: values(&self.fc_weight), fc_bias: values(&self.fc_bias) }
+    }
+
+    /// The network with `p`'s weights on `device`, dropout `dropout` between the layers.
+    pub fn from_params(p: &NetParams, dropout: f64, device: &Device) -> Self {
+        let h = p.hidden();
+        LstmNet {
+            l0: LstmLayer::from_params(&p.layers[0], device),
+            l1: LstmLayer::from_params(&p.layers[1], device),
+            dropout: DropoutConfig::new(dropout).init(),
+            fc_weight: param(&p.fc_weight, [p.fc_bias.len(), h], device),
+            fc_bias: param(&p.fc_bias, [p.fc_bias.len()], device),
+        }
     }
 
     fn dense<const D: usize>(&self, h: Tensor<D>) -> Tensor<D> {

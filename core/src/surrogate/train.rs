@@ -478,11 +478,12 @@ fn train_from(
     let inner = device.clone().inner();
     let to_rmse_mm = rmse_mm(&scaling);
 
-    let mut step = make_step(net_cfg, cfg, &train_ws, &val_ws, device, init.map(|m| &m.net));
+    let init = init.map(|m| LstmNet::from_params(m.params(), net_cfg.dropout, &inner));
+    let mut step = make_step(net_cfg, cfg, &train_ws, &val_ws, device, init.as_ref());
     let fit = schedule(step.as_mut(), train_ws.len(), cfg, &to_rmse_mm, &mut progress);
     let net = step.best();
     let report = fit.report(&to_rmse_mm, tr.len(), va.len(), train_ws.len(), val_ws.len());
-    Ok((Surrogate { net, scaling, device: inner, calibration: Default::default() }, report))
+    Ok((Surrogate::new(net.params(), scaling, Default::default()), report))
 }
 
 /// The RMSE in mm of a scaled MSE (the mean over both axes of the scaled squared error): each
@@ -610,13 +611,12 @@ pub fn train_trials(
     let pick = |idx: &[usize]| idx.iter().map(|&i| &logs[i]).collect::<Vec<_>>();
     let (train, val) = (Sequences::build(&pick(&tr), &scaling), Sequences::build(&pick(&va), &scaling));
     let samples = |idx: &[usize]| idx.iter().map(|&i| logs[i].samples.len()).sum::<usize>();
-    let inner = device.clone().inner();
     let mut step = Box::new(TrialStep { flat: Flat::new(net_cfg, cfg, device, &LstmNet::init(net_cfg, device)), train: &train, val: &val, chunk: cfg.chunk });
     let to_rmse_mm = rmse_mm(&scaling);
     let fit = schedule(step.as_mut(), train.len(), cfg, &to_rmse_mm, &mut progress);
     let net = step.best();
     let report = fit.report(&to_rmse_mm, tr.len(), va.len(), samples(&tr), samples(&va));
-    Ok((Surrogate { net, scaling, device: inner, calibration: Default::default() }, report))
+    Ok((Surrogate::new(net.params(), scaling, Default::default()), report))
 }
 
 /// What the schedule did.

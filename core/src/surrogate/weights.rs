@@ -8,44 +8,13 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use burn::module::Param;
-use burn::nn::DropoutConfig;
-use burn::prelude::*;
-use burn::tensor::TensorData;
 use safetensors::tensor::{Dtype, SafeTensors};
 
-use super::net::{LstmLayer, LstmNet, NetConfig};
+use super::params::{LayerParams, NetConfig, NetParams};
 use super::{Scaling, Surrogate};
 
 /// Format tag in the metadata.
 pub const FORMAT: &str = "catheter-lstm/1";
-
-fn tensor_bytes<const D: usize>(p: &Param<Tensor<D>>) -> (Vec<usize>, Vec<u8>) {
-    let t = p.val();
-    let shape = t.dims().to_vec();
-    let v = t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 weights");
-    (shape, v.iter().flat_map(|x| x.to_le_bytes()).collect())
-}
-
-/// The network's tensors under PyTorch's names, in a fixed order.
-fn named(net: &LstmNet) -> Vec<(String, Vec<usize>, Vec<u8>)> {
-    let mut out = Vec::new();
-    for (k, l) in [&net.l0, &net.l1].into_iter().enumerate() {
-        for (name, (shape, bytes)) in [
-            ("weight_ih", tensor_bytes(&l.weight_ih)),
-            ("weight_hh", tensor_bytes(&l.weight_hh)),
-            ("bias_ih", tensor_bytes(&l.bias_ih)),
-            ("bias_hh", tensor_bytes(&l.bias_hh)),
-        ] {
-            out.push((format!("lstm.{name}_l{k}"), shape, bytes));
-        }
-    }
-    let (s, b) = tensor_bytes(&net.fc_weight);
-    out.push(("fc.weight".into(), s, b));
-    let (s, b) = tensor_bytes(&net.fc_bias);
-    out.push(("fc.bias".into(), s, b));
-    out
-}
 
 /// Serialise a surrogate; `extra` metadata (e.g. `provenance`) is added beside the scaling.
 /// The bytes depend only on the weights and the metadata (keys and tensors in name order).
@@ -62,7 +31,8 @@ pub fn to_bytes(s: &Surrogate, net_cfg: Option<&NetConfig>, extra: &[(&str, Stri
     for (k, v) in extra {
         meta.insert(k.to_string(), v.clone());
     }
-    let mut tensors = named(&s.net);
+    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> =
+        s.params().named().into_iter().map(|(name, shape, v)| (name, shape, v.iter().flat_map(|x| x.to_le_bytes()).collect())).collect();
     tensors.sort_by(|a, b| a.0.cmp(&b.0));
     serialize_f32(&tensors, &meta)
 }
@@ -104,7 +74,7 @@ impl FileMeta {
     }
 }
 
-fn read_tensor<const D: usize>(st: &SafeTensors<'_>, name: &str, shape: [usize; D], device: &Device) -> Result<Param<Tensor<D>>, String> {
+fn read_tensor<const D: usize>(st: &SafeTensors<'_>, name: &str, shape: [usize; D]) -> Result<Vec<f32>, String> {
     let v = st.tensor(name).map_err(|_| format!("missing tensor '{name}'"))?;
     if v.dtype() != Dtype::F32 {
         return Err(format!("tensor '{name}' is {:?}, expected F32", v.dtype()));
@@ -116,12 +86,12 @@ fn read_tensor<const D: usize>(st: &SafeTensors<'_>, name: &str, shape: [usize; 
     if let Some(i) = data.iter().position(|x| !x.is_finite()) {
         return Err(format!("tensor '{name}' has a non-finite value at flat index {i}"));
     }
-    Ok(Param::from_tensor(Tensor::from_data(TensorData::new(data, shape), device)))
+    Ok(data)
 }
 
 /// Read a model file. The scaling comes from the metadata unless `scaling` is given (a
 /// PyTorch-made file may not carry it). Errors name the tensor or key at fault.
-pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>, device: &Device) -> Result<(Surrogate, FileMeta), String> {
+pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>) -> Result<(Surrogate, FileMeta), String> {
     let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
     let entries = header.metadata().clone().unwrap_or_default();
     let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
@@ -134,25 +104,21 @@ pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>, device: &Device) -> Re
     if st.names().iter().any(|n| n.ends_with("_l2")) {
         return Err("the file has a third LSTM layer (lstm.*_l2); the paper's model has two".into());
     }
-    let layer = |k: usize, inp: usize| -> Result<LstmLayer, String> {
-        Ok(LstmLayer {
-            weight_ih: read_tensor(&st, &format!("lstm.weight_ih_l{k}"), [h4, inp], device)?,
-            weight_hh: read_tensor(&st, &format!("lstm.weight_hh_l{k}"), [h4, h], device)?,
-            bias_ih: read_tensor(&st, &format!("lstm.bias_ih_l{k}"), [h4], device)?,
-            bias_hh: read_tensor(&st, &format!("lstm.bias_hh_l{k}"), [h4], device)?,
+    let layer = |k: usize, inp: usize| -> Result<LayerParams, String> {
+        Ok(LayerParams {
+            inputs: inp,
+            hidden: h,
+            weight_ih: read_tensor(&st, &format!("lstm.weight_ih_l{k}"), [h4, inp])?,
+            weight_hh: read_tensor(&st, &format!("lstm.weight_hh_l{k}"), [h4, h])?,
+            bias_ih: read_tensor(&st, &format!("lstm.bias_ih_l{k}"), [h4])?,
+            bias_hh: read_tensor(&st, &format!("lstm.bias_hh_l{k}"), [h4])?,
         })
     };
-    let net_cfg: NetConfig = match entries.get("net") {
-        Some(j) => serde_json::from_str(j).map_err(|e| format!("metadata 'net': {e}"))?,
-        None => NetConfig { inputs, hidden: h, ..NetConfig::default() },
-    };
-    let net = LstmNet {
-        l0: layer(0, inputs)?,
-        l1: layer(1, h)?,
-        dropout: DropoutConfig::new(net_cfg.dropout).init(),
-        fc_weight: read_tensor(&st, "fc.weight", [2, h], device)?,
-        fc_bias: read_tensor(&st, "fc.bias", [2], device)?,
-    };
+    if let Some(j) = entries.get("net") {
+        serde_json::from_str::<NetConfig>(j).map_err(|e| format!("metadata 'net': {e}"))?;
+    }
+    let params =
+        NetParams { layers: [layer(0, inputs)?, layer(1, h)?], fc_weight: read_tensor(&st, "fc.weight", [2, h])?, fc_bias: read_tensor(&st, "fc.bias", [2])? };
     let scaling = match scaling {
         Some(s) => s,
         None => {
@@ -165,5 +131,5 @@ pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>, device: &Device) -> Re
         Some(j) => serde_json::from_str(j).map_err(|e| format!("metadata 'calibration': {e}"))?,
         None => Default::default(),
     };
-    Ok((Surrogate { net, scaling, device: device.clone(), calibration }, FileMeta { entries }))
+    Ok((Surrogate::new(params, scaling, calibration), FileMeta { entries }))
 }

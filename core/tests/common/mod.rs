@@ -4,6 +4,17 @@ use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::Effects;
 use catheter_core::rig::{RigParams, Twin};
 
+/// Whether to rewrite the committed fingerprints instead of checking them
+/// (`UPDATE_FINGERPRINTS=1`). Refused when `CI` is set: CI checks them, it never writes them.
+pub fn update_fingerprints() -> bool {
+    let update = std::env::var_os("UPDATE_FINGERPRINTS").is_some();
+    assert!(
+        !(update && std::env::var_os("CI").is_some()),
+        "UPDATE_FINGERPRINTS is refused when CI is set: the committed fingerprints are checked, never rewritten, in CI"
+    );
+    update
+}
+
 /// The reference run: three test-protocol trials on a twin with effects that exercise every
 /// transcendental (lens distortion, camera rotation, drift, noise) as well as the nominal
 /// hysteresis. Returns the fingerprint of all rows.
@@ -58,9 +69,9 @@ pub const EXPECTED_LSTM: &str = include_str!("../data/lstm_fingerprint.txt");
 /// three of the evaluation's initial states, with the training noise on: fingerprint of every
 /// observed position and action. Both files are embedded, so the wasm build runs the same.
 pub fn control_fingerprint() -> u64 {
-    use catheter_core::surrogate::{cpu_device, weights};
+    use catheter_core::surrogate::weights;
     let lstm = include_bytes!("../../../models/lstm.safetensors");
-    let s = weights::from_bytes(lstm, None, &cpu_device()).unwrap().0;
+    let s = weights::from_bytes(lstm, None).unwrap().0;
     control_fingerprint_on(&s)
 }
 
@@ -105,11 +116,11 @@ pub fn calibration() -> catheter_core::diagnose::calibration::Calibration {
 
 /// The shipped surrogate with [`calibration`] in place, through a model file and back.
 pub fn calibrated_surrogate() -> catheter_core::surrogate::Surrogate {
-    use catheter_core::surrogate::{cpu_device, weights};
+    use catheter_core::surrogate::weights;
     let lstm = include_bytes!("../../../models/lstm.safetensors");
-    let mut s = weights::from_bytes(lstm, None, &cpu_device()).unwrap().0;
+    let mut s = weights::from_bytes(lstm, None).unwrap().0;
     s.calibration = calibration();
-    weights::from_bytes(&weights::to_bytes(&s, None, &[]), None, &cpu_device()).unwrap().0
+    weights::from_bytes(&weights::to_bytes(&s, None, &[]), None).unwrap().0
 }
 
 /// The fingerprint of [`control_fingerprint_on`] the calibrated surrogate the native build
