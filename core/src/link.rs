@@ -670,7 +670,7 @@ pub fn generated_setups(n: usize, seed: u64) -> Vec<Setup> {
             }
             // A third name a model set (drawing no more numbers: the setups above stay as they
             // were).
-            if s.seed % 3 == 0 {
+            if s.seed.is_multiple_of(3) {
                 s.models = Some(model_set_hash(&s.seed.to_le_bytes()));
             }
             s

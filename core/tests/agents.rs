@@ -32,12 +32,12 @@ fn check_gradients(out: OutAct) {
     let dx = net.backward(&mut cache, &c, Some(&mut grad), true).unwrap().to_vec();
     let h = 1e-2f32;
     let mut worst = 0.0f64;
-    for k in 0..net.params.len() {
+    for (k, g) in grad.iter().enumerate() {
         let (mut p, mut m) = (net.clone(), net.clone());
         p.params[k] += h;
         m.params[k] -= h;
         let fd = (loss(&p, &x, n, &c) - loss(&m, &x, n, &c)) / (2.0 * h as f64);
-        worst = worst.max((fd - grad[k] as f64).abs());
+        worst = worst.max((fd - *g as f64).abs());
     }
     for k in 0..x.len() {
         let (mut xp, mut xm) = (x.clone(), x.clone());

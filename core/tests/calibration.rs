@@ -50,8 +50,8 @@ fn batched_calibrated_environments_step_as_lone_ones() {
     let s = common::calibrated_surrogate();
     let mut batch = VecCatheterEnv::new(3, &s, EnvConfig::default(), GoalMode::Random);
     let mut lone: Vec<_> = (0..3).map(|_| CatheterEnv::new(SurrogatePlant::new(&s), &s, EnvConfig::default(), GoalMode::Random)).collect();
-    for k in 0..3 {
-        assert_eq!(batch.reset(k, 10 + k as u64).position_mm, lone[k].reset(10 + k as u64).position_mm);
+    for (k, env) in lone.iter_mut().enumerate() {
+        assert_eq!(batch.reset(k, 10 + k as u64).position_mm, env.reset(10 + k as u64).position_mm);
     }
     for step in 0..30 {
         let actions: Vec<[f64; 2]> = (0..3).map(|k| [((step * 7 + k) % 11) as f64 - 5.0, ((step * 3 + k) % 7) as f64 - 3.0]).collect();

@@ -156,8 +156,8 @@ fn the_vectorised_environment_steps_each_env_exactly_as_alone() {
     let cfg = EnvConfig { noise_mm: 0.3, ..EnvConfig::default() };
     let mut vec_env = VecCatheterEnv::new(n, &s, cfg.clone(), GoalMode::Random);
     let mut lone: Vec<_> = (0..n).map(|_| CatheterEnv::new(SurrogatePlant::new(&s), &s, cfg.clone(), GoalMode::Random)).collect();
-    for k in 0..n {
-        assert_eq!(vec_env.reset(k, 40 + k as u64), lone[k].reset(40 + k as u64));
+    for (k, env) in lone.iter_mut().enumerate() {
+        assert_eq!(vec_env.reset(k, 40 + k as u64), env.reset(40 + k as u64));
     }
     let mut rng = Rng::new(9);
     for _ in 0..30 {

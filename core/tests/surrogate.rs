@@ -24,18 +24,19 @@ fn unit_scaling() -> Scaling {
 /// i, f, g, o, each with a distinct value so that a swapped gate changes the answer.
 fn hand_file() -> Vec<u8> {
     let h = 1usize;
-    let mut t: Vec<(String, Vec<usize>, Vec<f32>)> = Vec::new();
-    // layer 0: rows i, f, g, o; input weights on (Servo1, Servo2, Servo3).
-    t.push(("lstm.weight_ih_l0".into(), vec![4, 3], vec![0.5, 0.0, 0.0, -0.3, 0.2, 0.0, 0.8, 0.0, 0.1, 0.0, 0.0, 0.4]));
-    t.push(("lstm.weight_hh_l0".into(), vec![4, h], vec![0.1, 0.2, 0.3, 0.4]));
-    t.push(("lstm.bias_ih_l0".into(), vec![4], vec![0.05, 0.6, -0.1, 0.2]));
-    t.push(("lstm.bias_hh_l0".into(), vec![4], vec![0.0, 0.1, 0.0, -0.05]));
-    t.push(("lstm.weight_ih_l1".into(), vec![4, h], vec![0.7, -0.2, 0.9, 0.3]));
-    t.push(("lstm.weight_hh_l1".into(), vec![4, h], vec![-0.1, 0.05, 0.2, 0.1]));
-    t.push(("lstm.bias_ih_l1".into(), vec![4], vec![0.1, 0.2, 0.3, 0.4]));
-    t.push(("lstm.bias_hh_l1".into(), vec![4], vec![0.0, 0.0, 0.0, 0.0]));
-    t.push(("fc.weight".into(), vec![2, h], vec![2.0, -1.5]));
-    t.push(("fc.bias".into(), vec![2], vec![0.25, 0.5]));
+    let t: Vec<(String, Vec<usize>, Vec<f32>)> = vec![
+        // layer 0: rows i, f, g, o; input weights on (Servo1, Servo2, Servo3).
+        ("lstm.weight_ih_l0".into(), vec![4, 3], vec![0.5, 0.0, 0.0, -0.3, 0.2, 0.0, 0.8, 0.0, 0.1, 0.0, 0.0, 0.4]),
+        ("lstm.weight_hh_l0".into(), vec![4, h], vec![0.1, 0.2, 0.3, 0.4]),
+        ("lstm.bias_ih_l0".into(), vec![4], vec![0.05, 0.6, -0.1, 0.2]),
+        ("lstm.bias_hh_l0".into(), vec![4], vec![0.0, 0.1, 0.0, -0.05]),
+        ("lstm.weight_ih_l1".into(), vec![4, h], vec![0.7, -0.2, 0.9, 0.3]),
+        ("lstm.weight_hh_l1".into(), vec![4, h], vec![-0.1, 0.05, 0.2, 0.1]),
+        ("lstm.bias_ih_l1".into(), vec![4], vec![0.1, 0.2, 0.3, 0.4]),
+        ("lstm.bias_hh_l1".into(), vec![4], vec![0.0, 0.0, 0.0, 0.0]),
+        ("fc.weight".into(), vec![2, h], vec![2.0, -1.5]),
+        ("fc.bias".into(), vec![2], vec![0.25, 0.5]),
+    ];
     let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = t.into_iter().map(|(n, s, v)| (n, s, v.iter().flat_map(|x| x.to_le_bytes()).collect())).collect();
     let views: Vec<(String, TensorView<'_>)> = bytes.iter().map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
     let mut meta = HashMap::new();
@@ -92,7 +93,7 @@ fn model_file_round_trips_bit_for_bit() {
 
 #[test]
 fn bad_model_files_name_what_is_wrong() {
-    let err = |b: &[u8], s: Option<Scaling>| weights::from_bytes(b, s).err().expect("an error");
+    let err = |b: &[u8], s: Option<Scaling>| weights::from_bytes(b, s).expect_err("an error");
     assert!(err(b"not a model", None).contains("not a safetensors file"));
     let good = hand_file();
     // Without scaling metadata and without --scaling.
@@ -100,8 +101,7 @@ fn bad_model_files_name_what_is_wrong() {
     let stripped = weights::to_bytes(&m, None, &[]);
     assert!(weights::from_bytes(&stripped, None).is_ok(), "to_bytes always writes the scaling");
     // A missing tensor and a wrong shape.
-    let mut t: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    t.push(("lstm.weight_ih_l0".into(), vec![4, 3], vec![0; 48]));
+    let t: Vec<(String, Vec<usize>, Vec<u8>)> = vec![("lstm.weight_ih_l0".into(), vec![4, 3], vec![0; 48])];
     let views: Vec<(String, TensorView<'_>)> = t.iter().map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
     let only_one = safetensors::serialize(views, None).unwrap();
     assert_eq!(err(&only_one, Some(unit_scaling())), "missing tensor 'lstm.weight_hh_l0'");

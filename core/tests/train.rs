@@ -208,7 +208,7 @@ fn a_stateful_model_trains_on_few_short_one_actuator_trials_of_another_rig() {
             e.1 += 1.0;
         }
     }
-    let lookup: Vec<[f64; 2]> = held_out.iter().flat_map(|l| key(l)).map(|k| table.get(&k).map_or(mean, |(sum, n)| [sum[0] / n, sum[1] / n])).collect();
+    let lookup: Vec<[f64; 2]> = held_out.iter().flat_map(key).map(|k| table.get(&k).map_or(mean, |(sum, n)| [sum[0] / n, sum[1] / n])).collect();
     let table_acc = Accuracy::of(&lookup, &real);
     eprintln!("other rig: model {:.3} mm, lookup {:.3} mm, mean {:.3} mm", acc.rmse_mm.overall, table_acc.rmse_mm.overall, base.rmse_mm.overall);
     assert!(acc.rmse_mm.overall < 0.8 * table_acc.rmse_mm.overall, "model {:.2} mm vs lookup table {:.2} mm", acc.rmse_mm.overall, table_acc.rmse_mm.overall);

@@ -347,7 +347,7 @@ const PAIRS: [(&str, &str); 3] = [("latency", "camera_offset"), ("backlash", "ca
 
 pub fn run(a: Args) -> Result<ExitCode> {
     let start = Instant::now();
-    if a.seeds == 0 || a.sizes_mm.is_empty() || a.sizes_mm.iter().any(|s| !(*s > 0.0)) {
+    if a.seeds == 0 || a.sizes_mm.is_empty() || a.sizes_mm.iter().any(|s| s.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)) {
         bail!("--seeds must be at least 1 and every --sizes-mm positive");
     }
     let names = effect_names(&a)?;

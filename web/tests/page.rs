@@ -109,7 +109,7 @@ async fn a_link_of_another_model_set_runs_nothing_and_says_so() {
 #[wasm_bindgen_test]
 fn the_embedded_models_decode_in_wasm() {
     let m = web::models().expect("embedded models decode");
-    assert_eq!(m.surrogate.net.hidden(), 64);
+    assert_eq!(m.surrogate.hidden(), 64);
     assert_eq!(m.td3.policy.algorithm(), "td3");
     assert_eq!(m.dqn.policy.algorithm(), "dqn");
 }

@@ -99,6 +99,17 @@ fn ensure_target(target: &str) -> Result<()> {
     run(Command::new("rustup").args(["target", "add", target]))
 }
 
+/// rustup components `names` (rustfmt, clippy), installed when missing.
+fn ensure_components(names: &[&str]) -> Result<()> {
+    let installed = output(Command::new("rustup").args(["component", "list", "--installed"])).unwrap_or_default();
+    let missing: Vec<&str> = names.iter().copied().filter(|n| !installed.lines().any(|l| l.trim().starts_with(&format!("{n}-")))).collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    println!("xtask: installing the rustup components {}", missing.join(", "));
+    run(Command::new("rustup").arg("component").arg("add").args(&missing))
+}
+
 /// The wasm-bindgen version Cargo.lock pins (the CLI must match it exactly).
 fn locked_wasm_bindgen() -> Result<String> {
     let lock = std::fs::read_to_string("Cargo.lock").map_err(|e| format!("reading Cargo.lock: {e}"))?;
@@ -181,6 +192,33 @@ fn test() -> Result<bool> {
     // Each suite's command is made when its turn comes (the e2e suite builds the page first).
     type Suite<'a> = (&'a str, Box<dyn Fn() -> Result<Command> + 'a>);
     let suites: Vec<Suite> = vec![
+        // The house rules first: formatting, then clippy with warnings as errors, natively and
+        // for the page's target.
+        (
+            "fmt",
+            Box::new(|| {
+                ensure_components(&["rustfmt", "clippy"])?;
+                let mut c = cargo();
+                c.args(["fmt", "--all", "--check"]);
+                Ok(c)
+            }),
+        ),
+        (
+            "clippy",
+            Box::new(|| {
+                let mut c = cargo();
+                c.args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]);
+                Ok(c)
+            }),
+        ),
+        (
+            "clippy wasm32",
+            Box::new(|| {
+                let mut c = cargo();
+                c.args(["clippy", "-p", "web", "-p", "catheter-core", "--target", WASM_TARGET, "--all-targets", "--", "-D", "warnings"]);
+                Ok(c)
+            }),
+        ),
         (
             "native",
             Box::new(|| {
@@ -222,7 +260,8 @@ fn test() -> Result<bool> {
             (c, ok) = attempt()?;
         }
         // A build check has no test count: it passes as one.
-        let c = if name == "bridge for the Pi" { Count { passed: u64::from(ok), failed: u64::from(!ok) } } else { c };
+        let check = matches!(name, "bridge for the Pi" | "fmt" | "clippy" | "clippy wasm32");
+        let c = if check { Count { passed: u64::from(ok), failed: u64::from(!ok) } } else { c };
         let ok = ok && c.failed == 0 && c.passed > 0;
         all_ok &= ok;
         total.passed += c.passed;

@@ -252,30 +252,29 @@ impl Effect {
             if !x.is_finite() {
                 return Err(format!("{name}: {k}={v} is not finite"));
             }
-            let slot: &mut f64;
-            match (&mut e, k) {
-                (Effect::Hysteresis { mu, .. }, "mu") => slot = mu,
-                (Effect::Hysteresis { creep, .. }, "creep") => slot = creep,
-                (Effect::Hysteresis { creep_s, .. }, "creep_s") => slot = creep_s,
-                (Effect::Latency { steps }, "steps") => slot = steps,
+            let slot: &mut f64 = match (&mut e, k) {
+                (Effect::Hysteresis { mu, .. }, "mu") => mu,
+                (Effect::Hysteresis { creep, .. }, "creep") => creep,
+                (Effect::Hysteresis { creep_s, .. }, "creep_s") => creep_s,
+                (Effect::Latency { steps }, "steps") => steps,
                 (Effect::Backlash { deg, .. }, "deg")
                 | (Effect::Deadband { deg, .. }, "deg")
                 | (Effect::Offset { deg, .. }, "deg")
-                | (Effect::CameraRotation { deg }, "deg") => slot = deg,
-                (Effect::Gain { pct, .. }, "pct") | (Effect::CameraScale { pct }, "pct") => slot = pct,
-                (Effect::CameraOffset { x_mm, .. }, "x_mm") => slot = x_mm,
-                (Effect::CameraOffset { y_mm, .. }, "y_mm") => slot = y_mm,
-                (Effect::LensDistortion { k1, .. }, "k1") => slot = k1,
-                (Effect::LensDistortion { k2, .. }, "k2") => slot = k2,
-                (Effect::Drift { kelvin, .. }, "kelvin") => slot = kelvin,
-                (Effect::Drift { ramp_s, .. }, "ramp_s") => slot = ramp_s,
-                (Effect::Drift { pct_per_k, .. }, "pct_per_k") => slot = pct_per_k,
-                (Effect::Noise { sigma_mm }, "sigma_mm") => slot = sigma_mm,
+                | (Effect::CameraRotation { deg }, "deg") => deg,
+                (Effect::Gain { pct, .. }, "pct") | (Effect::CameraScale { pct }, "pct") => pct,
+                (Effect::CameraOffset { x_mm, .. }, "x_mm") => x_mm,
+                (Effect::CameraOffset { y_mm, .. }, "y_mm") => y_mm,
+                (Effect::LensDistortion { k1, .. }, "k1") => k1,
+                (Effect::LensDistortion { k2, .. }, "k2") => k2,
+                (Effect::Drift { kelvin, .. }, "kelvin") => kelvin,
+                (Effect::Drift { ramp_s, .. }, "ramp_s") => ramp_s,
+                (Effect::Drift { pct_per_k, .. }, "pct_per_k") => pct_per_k,
+                (Effect::Noise { sigma_mm }, "sigma_mm") => sigma_mm,
                 _ => {
                     let keys: Vec<&str> = e.params().iter().map(|p| p.0).collect();
                     return Err(format!("{name}: unknown parameter '{k}' (parameters: {})", keys.join(", ")));
                 }
-            }
+            };
             *slot = x;
         }
         e.check().map_err(|m| format!("{name}: {m}"))?;

@@ -10,7 +10,6 @@
 
 pub use super::params::NetConfig;
 use super::params::{LayerParams, NetParams};
-use crate::rng::Rng;
 use burn::module::Param;
 use burn::nn::{Dropout, DropoutConfig};
 use burn::prelude::*;
@@ -56,24 +55,7 @@ fn param<const D: usize>(v: &[f32], shape: [usize; D], device: &Device) -> Param
     Param::from_tensor(Tensor::from_data(TensorData::new(v.to_vec(), shape), device))
 }
 
-fn uniform_param<const D: usize>(rng: &mut Rng, shape: [usize; D], bound: f64, device: &Device) -> Param<Tensor<D>> {
-    let n: usize = shape.iter().product();
-    let v: Vec<f32> = (0..n).map(|_| rng.range(-bound, bound) as f32).collect();
-    Param::from_tensor(Tensor::from_data(TensorData::new(v, shape), device))
-}
-
 impl LstmLayer {
-    /// PyTorch's initialisation: every weight and bias uniform in +-1/sqrt(H).
-    fn init(inputs: usize, hidden: usize, rng: &mut Rng, device: &Device) -> Self {
-        let b = 1.0 / (hidden as f64).sqrt();
-        LstmLayer {
-            weight_ih: uniform_param(rng, [4 * hidden, inputs], b, device),
-            weight_hh: uniform_param(rng, [4 * hidden, hidden], b, device),
-            bias_ih: uniform_param(rng, [4 * hidden], b, device),
-            bias_hh: uniform_param(rng, [4 * hidden], b, device),
-        }
-    }
-
     fn hidden(&self) -> usize {
         self.weight_hh.dims()[1]
     }
@@ -135,19 +117,9 @@ impl LstmLayer {
 }
 
 impl LstmNet {
-    /// A freshly initialised network (PyTorch's default initialisation, from `cfg.seed`).
+    /// A freshly initialised network ([`NetParams::init`], from `cfg.seed`) on `device`.
     pub fn init(cfg: &NetConfig, device: &Device) -> Self {
-        let mut rng = Rng::derive(cfg.seed, 0x1575);
-        let l0 = LstmLayer::init(cfg.inputs, cfg.hidden, &mut rng, device);
-        let l1 = LstmLayer::init(cfg.hidden, cfg.hidden, &mut rng, device);
-        let b = 1.0 / (cfg.hidden as f64).sqrt();
-        LstmNet {
-            l0,
-            l1,
-            dropout: DropoutConfig::new(cfg.dropout).init(),
-            fc_weight: uniform_param(&mut rng, [cfg.outputs, cfg.hidden], b, device),
-            fc_bias: uniform_param(&mut rng, [cfg.outputs], b, device),
-        }
+        Self::from_params(&NetParams::init(cfg), cfg.dropout, device)
     }
 
     /// Units per LSTM layer.

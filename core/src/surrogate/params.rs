@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::rng::Rng;
+
 /// The network's shape and the seed of its initial weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct NetConfig {
@@ -54,7 +56,41 @@ pub struct NetParams {
     pub fc_bias: Vec<f32>,
 }
 
+/// `n` values uniform in +-`bound`, as f32.
+fn uniform(rng: &mut Rng, n: usize, bound: f64) -> Vec<f32> {
+    (0..n).map(|_| rng.range(-bound, bound) as f32).collect()
+}
+
+impl LayerParams {
+    /// PyTorch's initialisation: every weight and bias uniform in +-1/sqrt(H).
+    fn init(inputs: usize, hidden: usize, rng: &mut Rng) -> Self {
+        let b = 1.0 / (hidden as f64).sqrt();
+        let h4 = 4 * hidden;
+        LayerParams {
+            inputs,
+            hidden,
+            weight_ih: uniform(rng, h4 * inputs, b),
+            weight_hh: uniform(rng, h4 * hidden, b),
+            bias_ih: uniform(rng, h4, b),
+            bias_hh: uniform(rng, h4, b),
+        }
+    }
+}
+
 impl NetParams {
+    /// Freshly initialised weights (PyTorch's default initialisation), drawn from `cfg.seed`:
+    /// the layers in order, each's `weight_ih`, `weight_hh`, `bias_ih`, `bias_hh`, then the dense
+    /// layer's weight and bias.
+    pub fn init(cfg: &NetConfig) -> Self {
+        let mut rng = Rng::derive(cfg.seed, 0x1575);
+        let l0 = LayerParams::init(cfg.inputs, cfg.hidden, &mut rng);
+        let l1 = LayerParams::init(cfg.hidden, cfg.hidden, &mut rng);
+        let b = 1.0 / (cfg.hidden as f64).sqrt();
+        let fc_weight = uniform(&mut rng, cfg.outputs * cfg.hidden, b);
+        let fc_bias = uniform(&mut rng, cfg.outputs, b);
+        NetParams { layers: [l0, l1], fc_weight, fc_bias }
+    }
+
     /// Units per LSTM layer.
     pub fn hidden(&self) -> usize {
         self.layers[0].hidden

@@ -40,9 +40,8 @@ pub const EXPECTED: &str = include_str!("../data/twin_fingerprint.txt");
 pub fn lstm_fingerprint() -> u64 {
     use catheter_core::surrogate::fast::FastLstm;
     use catheter_core::surrogate::windows::push_window;
-    use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, Scaling, WINDOW};
-    let net = LstmNet::init(&NetConfig { seed: 7, ..NetConfig::default() }, &cpu_device());
-    let fast = FastLstm::from_net(&net);
+    use catheter_core::surrogate::{NetConfig, NetParams, Scaling, WINDOW};
+    let fast = FastLstm::new(&NetParams::init(&NetConfig { seed: 7, ..NetConfig::default() }));
     let spec = &protocol::generate(ProtocolSet::Test, 1, 7)[0];
     let log = Twin::nominal(3).run_trial(spec);
     let scaling = Scaling::fit(std::slice::from_ref(&log));
