@@ -388,11 +388,10 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
     let mut line = Vec::<u8>::new();
     let mut settling = Settling::default();
     let mut missed = 0;
-    // An ASCII board answers every line (`P` and `T`) in order: the lines sent since the port
-    // opened, the answers read, and the line count when targets were last written. A `R` read
-    // before the answer to that write answers a line sent before it (a late poll, under load),
-    // and says nothing about a reset.
-    let mut ascii = AsciiCount::default();
+    // An ASCII board answers a `T` with `A`: an `R` read after a write but before that `A`,
+    // and soon after the write, answers a poll sent before it (late, under load) and says
+    // nothing about a reset.
+    let mut ascii = AsciiWrite::default();
     let lost = |port: &mut Option<Box<dyn serialport::SerialPort>>, e: String| {
         *port = None;
         let mut s = status.lock().unwrap();
@@ -415,7 +414,8 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                     while rx.try_recv().is_ok() {}
                     let _ = p.clear(serialport::ClearBuffer::Input);
                     missed = 0;
-                    ascii = AsciiCount::default();
+                    ascii = AsciiWrite::default();
+                    line.clear();
                     if p.write_all(&first).and_then(|_| p.flush()).is_ok() {
                         let mut s = status.lock().unwrap();
                         s.reopened += u32::from(ever_connected);
@@ -453,7 +453,7 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                     bytes.extend(encode_targets(&kind, &cal, w.targets_deg));
                     match p.write_all(&bytes).and_then(|_| p.flush()) {
                         Ok(()) => {
-                            ascii.wrote();
+                            ascii.wrote(Instant::now());
                             if speed_changed {
                                 deg_per_s = w.max_deg_per_s;
                             }
@@ -501,23 +501,27 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                 },
                 BoardKind::Ascii => {
                     let asked = p.write_all(b"P\n").and_then(|_| p.flush());
-                    ascii.sent += 1;
                     match asked.and_then(|_| read_ascii(p.as_mut(), &mut line)) {
                         Ok(answers) => {
+                            let now = Instant::now();
                             let mut s = status.lock().unwrap();
+                            // Whether the board said anything but a late `R`, which is dropped as
+                            // unheard: it neither resets the board nor brings a silent one back.
+                            let mut heard = false;
                             for a in &answers {
-                                ascii.answered += 1;
+                                heard |= !matches!(a, AsciiAnswer::Ready if ascii.late_ready(now));
                                 match a {
+                                    AsciiAnswer::Ready if ascii.late_ready(now) => {}
                                     AsciiAnswer::Positions(pos) => {
+                                        ascii.acked = true;
                                         answered(&mut s, pos.map(Some));
                                         s.limits = settling.limits(&cal, &pos.map(Some), Instant::now());
                                     }
-                                    AsciiAnswer::Ready if ascii.before_last_write() => {}
                                     AsciiAnswer::Ready => answered(&mut s, [None; 3]),
                                     AsciiAnswer::Refused(e) => s.refusal = Some(e.clone()),
                                 }
                             }
-                            if !answers.is_empty() {
+                            if heard {
                                 last_answer = Instant::now();
                                 if !s.connected {
                                     let pos = s.positions_deg.unwrap_or([None; 3]);
@@ -539,24 +543,27 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
     }
 }
 
-/// Lines sent to an ASCII board and answers read from it since the port opened.
+/// An `R` from an ASCII board this soon after a write, before the write's `A`, answers a poll
+/// sent before the write; later, or after the `A`, it means the board was reset.
+const ASCII_LATE_READY: Duration = Duration::from_millis(300);
+
+/// The last write to an ASCII board, and whether an `A` has been read since.
 #[derive(Default)]
-struct AsciiCount {
-    sent: u64,
-    answered: u64,
-    at_write: u64,
+struct AsciiWrite {
+    at: Option<Instant>,
+    acked: bool,
 }
 
-impl AsciiCount {
-    /// A `T` line was sent.
-    fn wrote(&mut self) {
-        self.sent += 1;
-        self.at_write = self.sent;
+impl AsciiWrite {
+    /// Targets were written at `now`.
+    fn wrote(&mut self, now: Instant) {
+        self.at = Some(now);
+        self.acked = false;
     }
 
-    /// The answer just counted answers a line sent before the last write.
-    fn before_last_write(&self) -> bool {
-        self.answered < self.at_write
+    /// An `R` read at `now` is a late answer to a poll from before the last write.
+    fn late_ready(&self, now: Instant) -> bool {
+        self.at.is_some_and(|at| !self.acked && now.duration_since(at) < ASCII_LATE_READY)
     }
 }
 

@@ -416,6 +416,7 @@ async fn an_ascii_board_gets_its_lines_and_reports_back() {
 /// A scripted ASCII board that answers every line one line late: a poll's `R` comes after the
 /// next line was sent, so the answer to the poll before the first move arrives after that move
 /// was written. A late `R` is not a reset: the command after the first move still reaches it.
+/// A real reset later (the board answers `R` again) is still seen, and asks for a first move.
 #[tokio::test]
 async fn a_late_ready_from_a_poll_before_the_first_move_is_not_a_reset() {
     use std::io::{Read, Write};
@@ -423,6 +424,8 @@ async fn a_late_ready_from_a_poll_before_the_first_move_is_not_a_reset() {
     let name = serialport::SerialPort::name(&slave).unwrap();
     let targets = std::sync::Arc::new(std::sync::Mutex::new(None::<[f64; 3]>));
     let seen = targets.clone();
+    let reset = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let reset_board = reset.clone();
     std::thread::spawn(move || {
         let (mut line, mut pending, mut written) = (Vec::new(), None::<String>, None::<String>);
         let mut buf = [0u8; 256];
@@ -440,6 +443,10 @@ async fn a_late_ready_from_a_poll_before_the_first_move_is_not_a_reset() {
                 }
                 let l = String::from_utf8_lossy(&line).trim().to_string();
                 line.clear();
+                if reset_board.swap(false, std::sync::atomic::Ordering::SeqCst) {
+                    // Power lost and back: nothing attached, nothing written.
+                    written = None;
+                }
                 if let Some(t) = l.strip_prefix("T ") {
                     let v: Vec<f64> = t.split_whitespace().map(|x| x.parse().unwrap()).collect();
                     *seen.lock().unwrap() = Some([v[0], v[1], v[2]]);
@@ -467,6 +474,9 @@ async fn a_late_ready_from_a_poll_before_the_first_move_is_not_a_reset() {
     let s = c.state_until(2.0, |s| s["actual_deg"][0].as_f64() == Some(-43.25)).await;
     assert_eq!((s["actual_deg"].clone(), s["first_move"].clone()), (json!([-43.25, 136.75, 1.5]), Value::Null), "{s}");
     assert_eq!(*targets.lock().unwrap(), Some([-43.25, 136.75, 1.5]));
+    reset.store(true, std::sync::atomic::Ordering::SeqCst);
+    let s = c.state_until(3.0, |s| s["first_move"].is_object()).await;
+    assert_eq!(s["targets_deg"], Value::Null, "{s}");
 }
 
 #[tokio::test]

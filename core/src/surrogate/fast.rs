@@ -3,7 +3,8 @@
 //! in wasm: fixed summation order (8 lanes), no fused multiply-add, and its own exp (Cody-Waite
 //! range reduction and a degree-6 polynomial, about 2 ulp) built from +, *, / and bit casts,
 //! which every target computes alike and which vectorises (libm's exp dominated the time).
-//! The same equations as [`super::net`]; `core/tests/surrogate.rs` checks the two agree.
+//! The same equations as the network in burn (`super::net`, feature `train`);
+//! `core/tests/surrogate.rs` checks the two agree.
 
 use super::params::NetParams;
 use super::WINDOW;
