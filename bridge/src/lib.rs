@@ -25,8 +25,7 @@ pub use server::{serve, start, Bridge, Config, RigSpec, TrackerSpec};
 
 /// A random token (32 hex digits from the OS's random source).
 pub fn random_token() -> std::io::Result<String> {
-    use std::io::Read;
     let mut b = [0u8; 16];
-    std::fs::File::open("/dev/urandom")?.read_exact(&mut b)?;
+    getrandom::fill(&mut b).map_err(std::io::Error::other)?;
     Ok(b.iter().map(|x| format!("{x:02x}")).collect())
 }

@@ -355,10 +355,15 @@ fn optimise_wasm(wasm: &Path) {
     }
 }
 
-/// Print the page's bundle: each file's size and its gzip -9 size (what a server sends
-/// compressed).
+/// Print the page's bundle: each file's size and its size gzipped at the best level (what a
+/// server sends compressed).
 fn print_bundle_size(pkg: &Path) {
-    let gz = |p: &Path| output(Command::new("sh").arg("-c").arg(format!("gzip -9 -c '{}' | wc -c", p.display()))).and_then(|s| s.trim().parse::<u64>().ok());
+    let gz = |p: &Path| -> Option<u64> {
+        use std::io::Write;
+        let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+        e.write_all(&std::fs::read(p).ok()?).ok()?;
+        Some(e.finish().ok()?.len() as u64)
+    };
     let mut total = (0, 0);
     for name in ["web_bg.wasm", "web.js"] {
         let p = pkg.join(name);
