@@ -509,9 +509,11 @@ pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus
                             // unheard: it neither resets the board nor brings a silent one back.
                             let mut heard = false;
                             for a in &answers {
-                                heard |= !matches!(a, AsciiAnswer::Ready if ascii.late_ready(now));
+                                if matches!(a, AsciiAnswer::Ready) && ascii.late_ready(now) {
+                                    continue;
+                                }
+                                heard = true;
                                 match a {
-                                    AsciiAnswer::Ready if ascii.late_ready(now) => {}
                                     AsciiAnswer::Positions(pos) => {
                                         ascii.acked = true;
                                         answered(&mut s, pos.map(Some));

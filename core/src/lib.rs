@@ -6,7 +6,7 @@
 //! Deterministic: randomness only from explicit seeds through [`rng::Rng`], transcendentals
 //! through `libm`, and every sum in a fixed order, so the same inputs give the same bits
 //! natively and in wasm. Threads run only natively and never change a result (the trainer's
-//! two fixed shards, the diagnosis's windows, [`linalg::join_if`]); the only clock is the
+//! two fixed shards, batches of windowed predictions, [`linalg::join_if`]); the only clock is the
 //! training benchmark's (`surrogate::train::batch_ms`); the only file read is
 //! [`rig::geometry::RigGeometry::read`], for the command-line front ends.
 //!

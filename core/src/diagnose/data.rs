@@ -6,11 +6,12 @@
 //! predicting the trials again with the operated commands. Natively the windows run on all
 //! cores (each window alone, so the bits do not depend on the split); in wasm in turn.
 
+use std::sync::Arc;
+
 use crate::log::{median_interval_s, TrialLog, GAP_FACTOR};
-use crate::surrogate::fast::{BatchState, FastLstm};
+use crate::surrogate::fast::FastLstm;
 use crate::surrogate::trial::{self, Context};
-use crate::surrogate::windows::window_sample;
-use crate::surrogate::{Scaling, Surrogate, WINDOW};
+use crate::surrogate::{predict_windowed, Scaling, Surrogate, WINDOW};
 
 /// One trial log: per sample the time (s), the three servo values as logged (deg) and the
 /// tracked tip (mm).
@@ -195,15 +196,12 @@ pub fn notes_of(trials: &[Trial]) -> DataNotes {
 /// The surrogate's windowed prediction, ready to be run many times.
 #[derive(Clone, Debug)]
 pub struct Predictor {
-    fast: FastLstm,
+    fast: Arc<FastLstm>,
     /// The window pass, or the stateful pass from each trial's start.
     context: Context,
     /// The model's min-max scaling (its input ranges say which commands it was trained on).
     pub scaling: Scaling,
 }
-
-/// Windows per batch of the forward pass.
-const BATCH: usize = 128;
 
 impl Predictor {
     /// The predictor of a loaded surrogate.
@@ -214,7 +212,7 @@ impl Predictor {
     /// The predictor of a surrogate of `context`: a trial model runs each trial from its
     /// start (the warm-up at the first command, [`trial::predict_scaled`]).
     pub fn in_context(model: &Surrogate, context: Context) -> Predictor {
-        Predictor { fast: (**model.lstm()).clone(), scaling: model.scaling.clone(), context }
+        Predictor { fast: model.lstm().clone(), scaling: model.scaling.clone(), context }
     }
 
     /// The tip (mm) after every command of every trial, each from the window of the last
@@ -236,14 +234,8 @@ impl Predictor {
                 return trials.iter().map(one).collect();
             }
         }
-        let mut windows: Vec<[[f32; 3]; WINDOW]> = Vec::with_capacity(trials.iter().map(Vec::len).sum());
-        for cmds in trials {
-            let scaled: Vec<[f32; 3]> = cmds.iter().map(|c| self.scaling.input_raw(*c)).collect();
-            for end in 0..scaled.len() {
-                windows.push(core::array::from_fn(|k| window_sample(end, k).map_or([0.0; 3], |i| scaled[i])));
-            }
-        }
-        let flat = self.run(&windows);
+        let scaled: Vec<Vec<[f32; 3]>> = trials.iter().map(|cmds| cmds.iter().map(|c| self.scaling.input_raw(*c)).collect()).collect();
+        let flat = predict_windowed(&self.fast, &self.scaling, &scaled);
         let mut out = Vec::with_capacity(trials.len());
         let mut at = 0;
         for cmds in trials {
@@ -251,22 +243,5 @@ impl Predictor {
             at += cmds.len();
         }
         out
-    }
-
-    fn run(&self, windows: &[[[f32; 3]; WINDOW]]) -> Vec<[f64; 2]> {
-        let batch = |chunk: &[[[f32; 3]; WINDOW]]| {
-            let (mut state, mut out) = (BatchState::default(), Vec::with_capacity(chunk.len()));
-            self.fast.window_batch(chunk, &mut state, &mut out);
-            out.into_iter().map(|p| self.scaling.output_mm(p[0], p[1])).collect::<Vec<_>>()
-        };
-        #[cfg(not(target_arch = "wasm32"))]
-        {
-            use rayon::prelude::*;
-            windows.par_chunks(BATCH).map(batch).collect::<Vec<_>>().concat()
-        }
-        #[cfg(target_arch = "wasm32")]
-        {
-            windows.chunks(BATCH).flat_map(batch).collect()
-        }
     }
 }

@@ -175,38 +175,9 @@ impl Surrogate {
         self.predict_scaled(&scaled)
     }
 
-    /// Windowed prediction over trials of already scaled inputs.
+    /// Windowed prediction over trials of already scaled inputs ([`predict_windowed`]).
     pub fn predict_scaled(&self, trials: &[Vec<[f32; 3]>]) -> Vec<[f64; 2]> {
-        const CHUNK: usize = 2048;
-        let mut inputs: Vec<f32> = Vec::new();
-        let mut out = Vec::new();
-        let mut rows = 0;
-        for scaled in trials {
-            for end in 0..scaled.len() {
-                windows::push_window(scaled, end, &mut inputs);
-                rows += 1;
-                if rows == CHUNK {
-                    out.extend(self.run_last(&inputs, rows));
-                    inputs.clear();
-                    rows = 0;
-                }
-            }
-        }
-        if rows > 0 {
-            out.extend(self.run_last(&inputs, rows));
-        }
-        out
-    }
-
-    /// Run `rows` scaled windows (`rows * WINDOW * 3` values) and return each window's last
-    /// output, in mm.
-    pub fn run_last(&self, inputs: &[f32], rows: usize) -> Vec<[f64; 2]> {
-        assert_eq!(inputs.len(), rows * WINDOW * 3, "rows * WINDOW * 3 inputs");
-        let windows: Vec<[[f32; 3]; WINDOW]> =
-            inputs.chunks_exact(WINDOW * 3).map(|w| core::array::from_fn(|t| [w[3 * t], w[3 * t + 1], w[3 * t + 2]])).collect();
-        let mut out = Vec::with_capacity(rows);
-        self.lstm.window_batch(&windows, &mut BatchState::default(), &mut out);
-        out.into_iter().map(|p| self.scaling.output_mm(p[0], p[1])).collect()
+        predict_windowed(&self.lstm, &self.scaling, trials)
     }
 
     /// A zero state of the stateful mode.
@@ -230,6 +201,36 @@ impl Surrogate {
     pub fn predict_stateful(&self, commands: &[ServoCommand]) -> Vec<[f64; 2]> {
         let mut state = self.zero_state();
         commands.iter().map(|c| self.step(c, &mut state)).collect()
+    }
+}
+
+/// Windows per batch of the windowed forward pass.
+const BATCH: usize = 128;
+
+/// The paper's windowed prediction: the tip (mm) after every scaled command of every trial, each
+/// from the window of the last [`WINDOW`] commands, zero padded before the trial's start;
+/// concatenated in order. Batches of windows run on rayon's pool natively (in turn in wasm);
+/// each window's output has the same bits whatever its batch ([`FastLstm::window_batch`]).
+pub fn predict_windowed(lstm: &FastLstm, scaling: &Scaling, trials: &[Vec<[f32; 3]>]) -> Vec<[f64; 2]> {
+    let mut windows: Vec<[[f32; 3]; WINDOW]> = Vec::with_capacity(trials.iter().map(Vec::len).sum());
+    for scaled in trials {
+        for end in 0..scaled.len() {
+            windows.push(core::array::from_fn(|k| windows::window_sample(end, k).map_or([0.0; 3], |i| scaled[i])));
+        }
+    }
+    let batch = |chunk: &[[[f32; 3]; WINDOW]]| {
+        let (mut state, mut out) = (BatchState::default(), Vec::with_capacity(chunk.len()));
+        lstm.window_batch(chunk, &mut state, &mut out);
+        out.into_iter().map(|p| scaling.output_mm(p[0], p[1])).collect::<Vec<_>>()
+    };
+    #[cfg(not(target_arch = "wasm32"))]
+    {
+        use rayon::prelude::*;
+        windows.par_chunks(BATCH).map(batch).collect::<Vec<_>>().concat()
+    }
+    #[cfg(target_arch = "wasm32")]
+    {
+        windows.chunks(BATCH).flat_map(batch).collect()
     }
 }
 
