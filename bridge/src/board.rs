@@ -127,18 +127,7 @@ pub type Positions = [Option<f64>; 3];
 /// them without a word.
 pub const MAESTRO_FACTORY_US: (f64, f64) = (992.0, 2000.0);
 
-/// A servo the board holds away from its target after the move should have ended.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct BoardLimit {
-    /// Servo 1, 2 or 3.
-    pub servo: u8,
-    /// Its board channel.
-    pub channel: u8,
-    /// The target written, deg.
-    pub target_deg: f64,
-    /// Where the board holds it, deg.
-    pub actual_deg: f64,
-}
+pub use catheter_wire::BoardLimit;
 
 /// The board's side as the bridge sees it.
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -2,7 +2,8 @@
 //! websocket commands to the servo board, under the safety rules of [`safety`], with the
 //! camera tracker's tip positions streamed back and every session recorded as trial logs.
 //!
-//! - [`protocol`]: the websocket messages (`bridge/PROTOCOL.md`);
+//! - the websocket messages (`bridge/PROTOCOL.md`) are the types of `catheter_wire`, shared
+//!   with the page and the command line;
 //! - [`safety`]: clamping, the rate limit, the deadman and the e-stop, as plain logic;
 //! - [`board`]: the Maestro and ASCII byte protocols, the calibration, the serial thread;
 //! - [`tracker`]: tip samples over UDP;
@@ -14,7 +15,6 @@
 
 pub mod board;
 pub mod last_targets;
-pub mod protocol;
 pub mod recorder;
 pub mod safety;
 pub mod server;

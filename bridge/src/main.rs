@@ -2,7 +2,7 @@
 //! `bridge/PROTOCOL.md`).
 
 use bridge::board::Calibration;
-use bridge::safety::Limits;
+use bridge::safety::{default_limits, Limits};
 use bridge::virtual_rig::MaestroSettings;
 use bridge::{Config, RigSpec, TrackerSpec};
 use catheter_core::rig::effects::Effects;
@@ -134,7 +134,7 @@ async fn main() -> std::process::ExitCode {
         },
         None => Default::default(),
     };
-    let mut limits = Limits::default();
+    let mut limits = default_limits();
     if let Some(d) = a.collect_step_deg {
         if !(d.is_finite() && d >= limits.max_step_deg) {
             return fail(format!("--collect-step-deg {d}: must be at least the controllers' {} deg per 100 ms", limits.max_step_deg));

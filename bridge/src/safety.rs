@@ -22,79 +22,22 @@ use catheter_core::rig::{MAX_STEP_DEG, PERIOD_S, SERVO1_RANGE_DEG, SERVO3_RANGE_
 use serde::Serialize;
 use std::collections::VecDeque;
 
-/// The limits the bridge enforces (sent to clients in `hello`).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Limits {
-    /// Servo1's range, deg.
-    pub servo1_deg: (f64, f64),
-    /// Servo3's range, deg.
-    pub servo3_deg: (f64, f64),
-    /// Servo2 is written as Servo1 plus this, deg.
-    pub servo2_offset_deg: f64,
-    /// The most a target moves within `window_s`, deg.
-    pub max_step_deg: f64,
-    /// The window of the rate limit, s.
-    pub window_s: f64,
-    /// The most a target moves within `window_s` while a controller collects data
-    /// ([`Safety::set_collecting`]), deg: the paper's protocol moves up to 60 deg in one
-    /// period. By default the same as `max_step_deg` (collection no faster than control).
-    pub collect_step_deg: f64,
-    /// A controller silent this long trips the deadman, s.
-    pub deadman_s: f64,
-    /// How long the deadman holds before moving to the safe pose, s.
-    pub hold_s: f64,
-    /// The safe pose (Servo1, Servo3), deg.
-    pub safe_pose_deg: [f64; 2],
-}
+pub use catheter_wire::{Limits, Mode};
 
-impl Default for Limits {
-    fn default() -> Self {
-        Limits {
-            servo1_deg: SERVO1_RANGE_DEG,
-            servo3_deg: SERVO3_RANGE_DEG,
-            servo2_offset_deg: 180.0,
-            max_step_deg: MAX_STEP_DEG,
-            window_s: PERIOD_S,
-            collect_step_deg: MAX_STEP_DEG,
-            deadman_s: 0.5,
-            hold_s: 1.0,
-            safe_pose_deg: [-45.0, 0.0],
-        }
+/// The paper's rig's limits: the servo ranges and the largest action of `catheter_core::rig`,
+/// a 0.5 s deadman, a 1 s hold, the safe pose at Servo1 -45 deg, Servo3 0 deg.
+pub fn default_limits() -> Limits {
+    Limits {
+        servo1_deg: SERVO1_RANGE_DEG,
+        servo3_deg: SERVO3_RANGE_DEG,
+        servo2_offset_deg: 180.0,
+        max_step_deg: MAX_STEP_DEG,
+        window_s: PERIOD_S,
+        collect_step_deg: MAX_STEP_DEG,
+        deadman_s: 0.5,
+        hold_s: 1.0,
+        safe_pose_deg: [-45.0, 0.0],
     }
-}
-
-impl Limits {
-    /// `[t1, t3]` clamped to the ranges.
-    pub fn clamp(&self, t: [f64; 2]) -> [f64; 2] {
-        [t[0].clamp(self.servo1_deg.0, self.servo1_deg.1), t[1].clamp(self.servo3_deg.0, self.servo3_deg.1)]
-    }
-
-    /// The ranges of the three board targets (Servo1, Servo2, Servo3), deg.
-    pub fn board_ranges_deg(&self) -> [(f64, f64); 3] {
-        let o = self.servo2_offset_deg;
-        [self.servo1_deg, (self.servo1_deg.0 + o, self.servo1_deg.1 + o), self.servo3_deg]
-    }
-
-    /// The three board targets (Servo1, Servo2, Servo3) of `[t1, t3]`, deg.
-    pub fn board_targets(&self, t: [f64; 2]) -> [f64; 3] {
-        [t[0], t[0] + self.servo2_offset_deg, t[1]]
-    }
-}
-
-/// Where the safety logic stands.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Mode {
-    /// Nothing written yet.
-    Idle,
-    /// Following the controller's targets.
-    Armed,
-    /// The controller went silent or left: holding.
-    DeadmanHold,
-    /// Moving to (or at) the safe pose after a deadman hold.
-    SafePose,
-    /// E-stopped: holding, commands refused until arm.
-    Estop,
 }
 
 /// What a command did.
@@ -480,7 +423,7 @@ mod tests {
 
     /// A board that reports its channels on at `p`, then a command to stay there.
     fn armed_at(p: [f64; 2]) -> Safety {
-        let mut s = Safety::new(Limits { safe_pose_deg: p, ..Limits::default() });
+        let mut s = Safety::new(Limits { safe_pose_deg: p, ..default_limits() });
         s.board_ready([Some(p[0]), Some(p[0] + 180.0), Some(p[1])], None, 0.0);
         s.command(p, 0.0).unwrap();
         s
@@ -513,7 +456,7 @@ mod tests {
 
     #[test]
     fn targets_are_clamped_and_servo2_follows_servo1() {
-        let l = Limits::default();
+        let l = default_limits();
         assert_eq!(l.clamp([-500.0, 100.0]), [-175.0, 88.0]);
         assert_eq!(l.board_targets([-40.0, 10.0]), [-40.0, 140.0, 10.0]);
         let mut s = armed_at([80.0, 85.0]);
@@ -608,7 +551,7 @@ mod tests {
     #[test]
     fn nothing_moves_at_full_speed_until_the_first_move_is_confirmed() {
         // A board just powered up: every channel off. The last run left the servos at (-20, 30).
-        let mut s = Safety::new(Limits::default());
+        let mut s = Safety::new(default_limits());
         assert_eq!(s.command([-44.0, 0.0], 0.0), Err(Refusal::NotReady), "before the board reports");
         s.board_ready([None, None, None], Some([-20.0, 30.0]), 0.1);
         assert_eq!(s.command([-44.0, 0.0], 0.2), Err(Refusal::FirstMove([-20.0, 30.0])));
@@ -628,7 +571,7 @@ mod tests {
         assert_eq!(s.tick(1.11), Some([-30.0, 20.0]));
         // Without a state file the first move is the safe pose; a channel that is on keeps its
         // position.
-        let mut s = Safety::new(Limits::default());
+        let mut s = Safety::new(default_limits());
         s.board_ready([Some(-30.0), Some(150.0), None], None, 0.0);
         assert_eq!(s.first_move(), Some([-30.0, 0.0]));
         // Servo2 on alone: Servo1 goes where its partner is.

@@ -7,7 +7,6 @@
 //! the tracker task the UDP socket. Every path into the hub is a parsed [`ClientMsg`].
 
 use crate::board::{self, BoardConfig, BoardKind, BoardStatus, Calibration, Latencies, Write3};
-use crate::protocol::{self, ClientMsg, ProtoError, Role, MAX_FRAME_BYTES, MAX_MESSAGE_BYTES, PROTOCOL};
 use crate::recorder::Recorder;
 use crate::safety::{Limits, Refusal, Safety};
 use crate::tracker::{self, Latest, STALE_S};
@@ -20,7 +19,7 @@ use axum::routing::get;
 use axum::Router;
 use catheter_core::rig::effects::Effects;
 use catheter_core::rig::geometry::RigGeometry;
-use serde_json::json;
+use catheter_wire::{self as wire, ClientMsg, ErrorCode, FirstMoveFrom, ProtoError, Role, ServerMsg, MAX_FRAME_BYTES, MAX_MESSAGE_BYTES, PROTOCOL};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -147,7 +146,7 @@ struct Hub {
     /// board reopened, or reset) starts it again; writes are tagged with it.
     board_gen: u64,
     /// Where the waiting first move's targets come from: `last-written` or `safe-pose`.
-    first_move_from: &'static str,
+    first_move_from: FirstMoveFrom,
 }
 
 impl Hub {
@@ -244,38 +243,36 @@ impl App {
         // them: the board thread may not have taken the last one yet); nothing while it is gone.
         let held = hub.safety.written().filter(|_| !hub.board_lost).map(|w| self.cfg.limits.board_targets(w));
         hub.record(|r| r.tick(t, held, tip));
-        let recording =
-            hub.recorder.as_ref().map_or(serde_json::Value::Null, |r| json!({"file": r.path().display().to_string(), "rows": r.rows(), "t0_s": r.t0_s()}));
-        let first_move = hub.safety.first_move().map(|f| json!({"targets_deg": self.cfg.limits.board_targets(f), "from": hub.first_move_from}));
-        json!({
-            "op": "state",
-            "seq": seq,
-            "t_s": t,
-            "safety": hub.safety.mode(),
-            "targets_deg": held,
-            "goal_deg": hub.safety.written().map(|_| hub.safety.goal()),
-            "actual_deg": board.positions_deg,
-            "tip": sample,
-            "tracker": health,
-            "tracker_age_s": age,
-            "tracker_rejected": rejected,
+        let recording = hub.recorder.as_ref().map(|r| wire::Recording { file: r.path().display().to_string(), rows: r.rows(), t0_s: r.t0_s() });
+        let first_move = hub.safety.first_move().map(|f| wire::FirstMove { targets_deg: self.cfg.limits.board_targets(f), from: hub.first_move_from });
+        ServerMsg::State(wire::State {
+            seq,
+            t_s: t,
+            safety: hub.safety.mode(),
+            targets_deg: held,
+            goal_deg: hub.safety.written().map(|_| hub.safety.goal()),
+            actual_deg: board.positions_deg,
+            tip: sample,
+            tracker: health,
+            tracker_age_s: age,
+            tracker_rejected: rejected,
             // Ok once the safety logic has started from what the board reported.
-            "board": if board.connected && hub.board_gen == board.generation { "ok" } else { "disconnected" },
-            "board_problem": board.problem,
-            "board_refusal": board.refusal,
-            "board_limit": (!board.limits.is_empty()).then_some(&board.limits),
-            "first_move": first_move,
-            "stopping": hub.safety.parking(),
-            "collecting": hub.safety.collecting(),
-            "step_limit_deg": hub.safety.step_deg(),
-            "controller": hub.controller.is_some(),
-            "observers": hub.observers,
-            "last_seq": hub.last_seq,
-            "written_t_s": hub.last_write_s,
-            "recording": recording,
-            "record_error": hub.record_error,
+            board: if board.connected && hub.board_gen == board.generation { wire::BoardLink::Ok } else { wire::BoardLink::Disconnected },
+            board_problem: board.problem,
+            board_refusal: board.refusal,
+            board_limit: (!board.limits.is_empty()).then_some(board.limits),
+            first_move,
+            stopping: hub.safety.parking(),
+            collecting: hub.safety.collecting(),
+            step_limit_deg: hub.safety.step_deg(),
+            controller: hub.controller.is_some(),
+            observers: hub.observers,
+            last_seq: hub.last_seq,
+            written_t_s: hub.last_write_s,
+            recording,
+            record_error: hub.record_error.clone(),
         })
-        .to_string()
+        .to_json()
     }
 }
 
@@ -313,7 +310,7 @@ async fn clock(app: Arc<App>) {
                     }
                     hub.board_lost = false;
                     hub.board_gen = generation;
-                    hub.first_move_from = if last.is_some() { "last-written" } else { "safe-pose" };
+                    hub.first_move_from = if last.is_some() { FirstMoveFrom::LastWritten } else { FirstMoveFrom::SafePose };
                     if let Some(w) = hub.safety.board_ready(positions.unwrap_or([None; 3]), last.map(|s| [s[0], s[2]]), now) {
                         app.write(&mut hub, w, None, now);
                     }
@@ -400,11 +397,11 @@ impl App {
     }
 }
 
-fn reply(m: serde_json::Value) -> Message {
-    Message::Text(Utf8Bytes::from(m.to_string()))
+fn reply(m: ServerMsg) -> Message {
+    Message::Text(Utf8Bytes::from(m.to_json()))
 }
 
-fn error(code: &'static str, message: impl Into<String>) -> Message {
+fn error(code: ErrorCode, message: impl Into<String>) -> Message {
     Message::Text(Utf8Bytes::from(ProtoError::new(code, message).to_json()))
 }
 
@@ -439,7 +436,7 @@ async fn client(mut socket: WebSocket, app: Arc<App>) {
                 let received = Instant::now();
                 match m {
                     Some(Ok(Message::Text(t))) => Some(handle(&app, id, &mut role, &mut states, t.as_str(), received)),
-                    Some(Ok(Message::Binary(_))) => Some(error("bad_json", "binary messages are not part of the protocol; send JSON text")),
+                    Some(Ok(Message::Binary(_))) => Some(error(ErrorCode::BadJson, "binary messages are not part of the protocol; send JSON text")),
                     Some(Ok(_)) => None,
                     Some(Err(_)) | None => break,
                 }
@@ -450,7 +447,7 @@ async fn client(mut socket: WebSocket, app: Arc<App>) {
                 Err(broadcast::error::RecvError::Closed) => break,
             },
             _ = &mut auth_deadline, if role.is_none() => {
-                let _ = socket.send(error("not_authed", "no auth within 10 s")).await;
+                let _ = socket.send(error(ErrorCode::NotAuthed, "no auth within 10 s")).await;
                 break;
             }
         };
@@ -475,14 +472,14 @@ async fn client(mut socket: WebSocket, app: Arc<App>) {
 
 /// Act on one text message from client `id`; the reply.
 fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<broadcast::Receiver<Utf8Bytes>>, text: &str, received: Instant) -> Message {
-    let msg = match protocol::parse(text) {
+    let msg = match wire::parse(text) {
         Ok(m) => m,
         Err(e) => return Message::Text(Utf8Bytes::from(e.to_json())),
     };
     let now = now_s(app);
     // The replies that need no hub (a stats request never holds up the safety clock).
     match (&msg, *role) {
-        (ClientMsg::Ping { t }, Some(_)) => return reply(json!({"op": "pong", "t": t})),
+        (ClientMsg::Ping { t }, Some(_)) => return reply(ServerMsg::Pong { t: *t }),
         (ClientMsg::Stats, Some(_)) => {
             let (samples, written_at_once) = app.latencies.lock().unwrap().snapshot();
             let (kept, p50, p99, max) = board::latency_summary(samples);
@@ -491,9 +488,16 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
                 (b.reopened, b.writes)
             };
             let commands = app.commands.load(Ordering::Relaxed);
-            return reply(
-                json!({"op": "stats", "commands": commands, "commands_written_at_once": written_at_once, "writes": writes, "latency_samples": kept, "latency_p50_us": p50, "latency_p99_us": p99, "latency_max_us": max, "board_reopened": reopened}),
-            );
+            return reply(ServerMsg::Stats(wire::Stats {
+                commands,
+                commands_written_at_once: written_at_once,
+                writes,
+                latency_samples: kept,
+                latency_p50_us: p50,
+                latency_p99_us: p99,
+                latency_max_us: max,
+                board_reopened: reopened,
+            }));
         }
         _ => {}
     }
@@ -502,11 +506,11 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
     match (msg, *role) {
         (ClientMsg::Auth { token, role: want }, None) => {
             if !same_token(&token, &app.cfg.token) {
-                return error("bad_token", "wrong token: use the one the bridge printed at start (or gave with --token)");
+                return error(ErrorCode::BadToken, "wrong token: use the one the bridge printed at start (or gave with --token)");
             }
             if want == Role::Control {
                 if h.controller.is_some() {
-                    return error("controller_taken", "another client controls the rig; connect as an observer, or ask it to leave");
+                    return error(ErrorCode::ControllerTaken, "another client controls the rig; connect as an observer, or ask it to leave");
                 }
                 h.controller = Some(id);
                 h.safety.set_controller(true, now);
@@ -518,20 +522,20 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
             }
             *role = Some(want);
             *states = Some(app.states.subscribe());
-            reply(json!({"op": "authed", "role": want, "client": id}))
+            reply(ServerMsg::Authed { role: want, client: id })
         }
-        (ClientMsg::Auth { .. }, Some(_)) => error("bad_field", "already authenticated"),
-        (_, None) => error("not_authed", "the first message must be {\"op\":\"auth\",\"token\":...,\"role\":...}"),
+        (ClientMsg::Auth { .. }, Some(_)) => error(ErrorCode::BadField, "already authenticated"),
+        (_, None) => error(ErrorCode::NotAuthed, "the first message must be {\"op\":\"auth\",\"token\":...,\"role\":...}"),
         // Answered before the hub was locked.
-        (ClientMsg::Ping { .. } | ClientMsg::Stats, _) => error("bad_field", "ping and stats are answered without the hub"),
+        (ClientMsg::Ping { .. } | ClientMsg::Stats, _) => error(ErrorCode::BadField, "ping and stats are answered without the hub"),
         (ClientMsg::Estop, _) => {
             h.safety.estop(now);
-            reply(json!({"op": "estopped", "by": id}))
+            reply(ServerMsg::Estopped { by: id })
         }
-        (_, Some(_)) if !controls => error("not_controller", "only the controlling client may do that"),
+        (_, Some(_)) if !controls => error(ErrorCode::NotController, "only the controlling client may do that"),
         (ClientMsg::Command { seq, servo1, servo3 }, _) => {
             if !app.board.lock().unwrap().connected {
-                return error("board_disconnected", "the servo board is not connected; the command was not applied");
+                return error(ErrorCode::BoardDisconnected, "the servo board is not connected; the command was not applied");
             }
             match h.safety.command([servo1, servo3], now) {
                 Ok((a, write)) => {
@@ -545,16 +549,25 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
                     if let Some(w) = write {
                         app.write(&mut h, w, Some(received), now);
                     }
-                    reply(
-                        json!({"op": "ack", "seq": seq, "servo1": b[0], "servo2": b[1], "servo3": b[2], "goal_servo1": a.goal_deg[0], "goal_servo3": a.goal_deg[1], "written": a.written, "clamped": a.clamped, "rate_limited": a.rate_limited, "next_step_in_s": a.next_step_in_s}),
-                    )
+                    reply(ServerMsg::Ack(wire::Ack {
+                        seq,
+                        servo1: b[0],
+                        servo2: b[1],
+                        servo3: b[2],
+                        goal_servo1: a.goal_deg[0],
+                        goal_servo3: a.goal_deg[1],
+                        written: a.written,
+                        clamped: a.clamped,
+                        rate_limited: a.rate_limited,
+                        next_step_in_s: a.next_step_in_s,
+                    }))
                 }
                 Err(r) => refused(r, &app.cfg.limits),
             }
         }
         (ClientMsg::FirstMove, _) => {
             if !app.board.lock().unwrap().connected {
-                return error("board_disconnected", "the servo board is not connected; nothing was written");
+                return error(ErrorCode::BoardDisconnected, "the servo board is not connected; nothing was written");
             }
             match h.safety.confirm_first_move(now) {
                 Ok(w) => {
@@ -562,22 +575,22 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
                         app.write(&mut h, w, None, now);
                     }
                     let b = h.safety.written().map(|w| app.cfg.limits.board_targets(w));
-                    reply(json!({"op": "first_moved", "targets_deg": b, "moved": w.is_some()}))
+                    reply(ServerMsg::FirstMoved { targets_deg: b, moved: w.is_some() })
                 }
                 Err(r) => refused(r, &app.cfg.limits),
             }
         }
         (ClientMsg::Arm, _) => match h.safety.arm(now) {
-            Ok(()) => reply(json!({"op": "armed"})),
+            Ok(()) => reply(ServerMsg::Armed {}),
             Err(r) => refused(r, &app.cfg.limits),
         },
         (ClientMsg::Collect { on }, _) => match h.safety.set_collecting(on) {
-            Ok(step) => reply(json!({"op": "collect", "on": on, "collect_step_deg": step, "window_s": app.cfg.limits.window_s})),
+            Ok(step) => reply(ServerMsg::Collect { on, collect_step_deg: step, window_s: app.cfg.limits.window_s }),
             Err(r) => refused(r, &app.cfg.limits),
         },
         (ClientMsg::Record { on }, _) => {
             if app.cfg.record.is_none() {
-                return error("no_recording", "the bridge was started without --record DIR");
+                return error(ErrorCode::NoRecording, "the bridge was started without --record DIR");
             }
             h.recording_wanted = on;
             h.recorder = None;
@@ -585,7 +598,7 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
                 start_recording(app, &mut h);
             }
             let file = h.recorder.as_ref().map(|r| r.path().display().to_string());
-            reply(json!({"op": "recording", "on": on, "file": file, "error": h.record_error}))
+            reply(ServerMsg::Recording { on, file, error: h.record_error.clone() })
         }
     }
 }
@@ -593,13 +606,13 @@ fn handle(app: &Arc<App>, id: u64, role: &mut Option<Role>, states: &mut Option<
 /// The error for a refusal of the safety logic.
 fn refused(r: Refusal, limits: &Limits) -> Message {
     match r {
-        Refusal::Estopped => error("estopped", "e-stopped: send {\"op\":\"arm\"} to release"),
-        Refusal::NotReady => error("board_disconnected", "the servo board has not reported its positions yet; nothing was written"),
-        Refusal::Stopping => error("stopping", "the bridge is stopping: it takes the rig to the safe pose and exits"),
+        Refusal::Estopped => error(ErrorCode::Estopped, "e-stopped: send {\"op\":\"arm\"} to release"),
+        Refusal::NotReady => error(ErrorCode::BoardDisconnected, "the servo board has not reported its positions yet; nothing was written"),
+        Refusal::Stopping => error(ErrorCode::Stopping, "the bridge is stopping: it takes the rig to the safe pose and exits"),
         Refusal::FirstMove(f) => {
             let b = limits.board_targets(f);
             error(
-                "first_move",
+                ErrorCode::FirstMove,
                 format!(
                     "the board cannot limit its first move after power-up (a channel is off): confirm the first move to Servo1 {:.1}, Servo2 {:.1}, Servo3 {:.1} deg (the page's first-move button, or {{\"op\":\"first_move\"}}) once the servos rest there, or park them there by hand",
                     b[0], b[1], b[2]
@@ -661,8 +674,8 @@ async fn sessions(uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response
         })
         .unwrap_or_default();
     files.sort_by(|a, b| b.0.cmp(&a.0));
-    let list: Vec<_> = files.into_iter().map(|(name, bytes)| json!({"name": name, "bytes": bytes})).collect();
-    ([(header::CONTENT_TYPE, "application/json")], json!({"files": list}).to_string()).into_response()
+    let list = wire::SessionList { files: files.into_iter().map(|(name, bytes)| wire::SessionFile { name, bytes }).collect() };
+    ([(header::CONTENT_TYPE, "application/json")], serde_json::to_string(&list).expect("a list always serialises")).into_response()
 }
 
 /// `GET /sessions/NAME?token=T`: one recorded trial log.
@@ -773,25 +786,32 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     origins.extend(cfg.allow_origins.iter().map(|o| o.trim_end_matches('/').to_string()));
     let session = session_name();
     let rig = match &cfg.rig {
-        RigSpec::Virtual => json!({"kind": "virtual", "board": "maestro", "effects": catheter_core::link::effects_compact(&cfg.effects)}),
-        RigSpec::Board(k, p) => json!({"kind": if *k == BoardKind::Maestro { "maestro" } else { "ascii" }, "port": p}),
+        RigSpec::Virtual => wire::Rig::Virtual { board: "maestro".into(), effects: catheter_core::link::effects_compact(&cfg.effects) },
+        RigSpec::Board(BoardKind::Maestro, p) => wire::Rig::Maestro { port: p.clone() },
+        RigSpec::Board(BoardKind::Ascii, p) => wire::Rig::Ascii { port: p.clone() },
     };
-    let hello = json!({
-        "op": "hello",
-        "protocol": PROTOCOL,
-        "rig": rig,
-        "tracker": match cfg.tracker { TrackerSpec::Virtual => "virtual".to_string(), TrackerSpec::Udp(a) => format!("udp:{a}") },
-        "limits": cfg.limits,
-        "session": session,
-        "recording": cfg.record.is_some(),
-        "max_message_bytes": MAX_MESSAGE_BYTES,
-        "state_period_s": 0.1,
-        "first_move": if cfg.first_move_auto { "auto" } else { "ask" },
-        "models": models_hash,
-        "pulse_range_us": ([0, 1, 2].map(|i| board::pulse_range_us(cfg.calibration.channels()[i], cfg.limits.board_ranges_deg()[i]))),
-        "outside_factory_limits": if kind == BoardKind::Maestro { board::outside_factory_limits(&cfg.calibration, cfg.limits.board_ranges_deg()) } else { Vec::new() },
+    let hello = ServerMsg::Hello(wire::Hello {
+        protocol: PROTOCOL,
+        rig,
+        tracker: match cfg.tracker {
+            TrackerSpec::Virtual => "virtual".to_string(),
+            TrackerSpec::Udp(a) => format!("udp:{a}"),
+        },
+        limits: cfg.limits.clone(),
+        session: session.clone(),
+        recording: cfg.record.is_some(),
+        max_message_bytes: MAX_MESSAGE_BYTES,
+        state_period_s: wire::STATE_PERIOD_S,
+        first_move: if cfg.first_move_auto { wire::FirstMovePolicy::Auto } else { wire::FirstMovePolicy::Ask },
+        models: models_hash,
+        pulse_range_us: [0, 1, 2].map(|i| board::pulse_range_us(cfg.calibration.channels()[i], cfg.limits.board_ranges_deg()[i])),
+        outside_factory_limits: if kind == BoardKind::Maestro {
+            board::outside_factory_limits(&cfg.calibration, cfg.limits.board_ranges_deg())
+        } else {
+            Vec::new()
+        },
     })
-    .to_string();
+    .to_json();
     let hub = Hub {
         safety: Safety::new(cfg.limits.clone()),
         controller: None,
@@ -804,7 +824,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         record_error: None,
         board_lost: true,
         board_gen: 0,
-        first_move_from: "safe-pose",
+        first_move_from: FirstMoveFrom::SafePose,
     };
     let (states, _) = broadcast::channel(16);
     let www = cfg.www.clone();

@@ -4,26 +4,14 @@
 //! `confidence` (0-1) is optional. The bridge keeps the latest sample and when it arrived; a
 //! sample older than [`STALE_S`] is shown as stale, never replaced by a guess.
 
-use serde::{Deserialize, Serialize};
+use catheter_wire::TrackerHealth;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// A sample older than this is stale, s (six frames at the paper's 30 Hz).
 pub const STALE_S: f64 = 0.2;
 
-/// One tracker sample.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TipSample {
-    /// The tracker's clock at the frame, s.
-    pub t_s: f64,
-    /// Tip X, mm.
-    pub x_mm: f64,
-    /// Tip Y, mm.
-    pub y_mm: f64,
-    /// The tracker's confidence, 0-1, if it gives one.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub confidence: Option<f64>,
-}
+pub use catheter_wire::TipSample;
 
 /// Parse one message; `None` for anything else (counted, never fatal).
 pub fn parse(line: &str) -> Option<TipSample> {
@@ -48,12 +36,12 @@ impl Latest {
     pub fn age_s(&self, now: Instant) -> Option<f64> {
         self.at.map(|a| now.saturating_duration_since(a).as_secs_f64())
     }
-    /// `ok`, `stale` or `missing`.
-    pub fn health(&self, now: Instant) -> &'static str {
+    /// Fresh, stale (older than [`STALE_S`]) or missing.
+    pub fn health(&self, now: Instant) -> TrackerHealth {
         match self.age_s(now) {
-            None => "missing",
-            Some(a) if a > STALE_S => "stale",
-            Some(_) => "ok",
+            None => TrackerHealth::Missing,
+            Some(a) if a > STALE_S => TrackerHealth::Stale,
+            Some(_) => TrackerHealth::Ok,
         }
     }
 }

@@ -17,7 +17,6 @@
 //! move that waits, a board that is gone) ends the run with that reason ([`BridgeState::halt`]).
 
 use crate::rig::ServoCommand;
-use serde::Deserialize;
 
 /// The rig's control period (less a margin for the state clock's jitter), ms.
 pub const PERIOD_MS: f64 = 95.0;
@@ -45,92 +44,59 @@ pub fn retryable(why: &str) -> bool {
     [NO_TIP, NOT_SETTLED, NOT_FOLLOWING].iter().any(|p| why.starts_with(p))
 }
 
-/// The tracker's sample in a state.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Deserialize)]
-pub struct TipSample {
-    /// Tip X, mm.
-    pub x_mm: f64,
-    /// Tip Y, mm.
-    pub y_mm: f64,
-}
+/// The bridge's `state` message (`bridge/PROTOCOL.md`), as a controller reads it.
+pub use catheter_wire::State as BridgeState;
+use catheter_wire::{BoardLink, Mode, TrackerHealth};
 
-/// The bridge's `state` message as a controller reads it (`bridge/PROTOCOL.md`).
-#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
-#[serde(default)]
-pub struct BridgeState {
-    /// `idle`, `armed`, `deadman-hold`, `safe-pose` or `estop`.
-    pub safety: String,
-    /// What the board holds (Servo1, Servo2, Servo3), deg.
-    pub targets_deg: Option<[f64; 3]>,
-    /// What the board reports, per servo, deg.
-    pub actual_deg: Option<[Option<f64>; 3]>,
-    /// The latest tracker sample.
-    pub tip: Option<TipSample>,
-    /// `ok`, `stale` or `missing`.
-    pub tracker: String,
-    /// How long ago the sample arrived, s.
-    pub tracker_age_s: Option<f64>,
-    /// The last command the bridge applied.
-    pub last_seq: Option<u64>,
-    /// The bridge's clock at this state, s.
-    pub t_s: f64,
-    /// The bridge's clock when targets were last written to the board, s (`None` from a bridge
-    /// that does not say).
-    pub written_t_s: Option<f64>,
-    /// `ok` or `disconnected`.
-    pub board: String,
-    /// A first move that waits for its confirmation.
-    pub first_move: Option<serde_json::Value>,
-    /// The bridge is stopping.
-    pub stopping: bool,
-}
-
-impl BridgeState {
-    /// Read a `state` message; `None` for anything else.
-    pub fn parse(v: &serde_json::Value) -> Option<BridgeState> {
-        (v.get("op")?.as_str()? == "state").then(|| serde_json::from_value(v.clone()).ok())?
-    }
-
+/// What a controller reads off a [`BridgeState`].
+pub trait StateReading {
     /// The tip if the tracker is fresh and, with `within_ms`, its sample arrived at the bridge
     /// less than that long ago.
-    pub fn fresh_tip(&self, within_ms: Option<f64>) -> Option<[f64; 2]> {
+    fn fresh_tip(&self, within_ms: Option<f64>) -> Option<[f64; 2]>;
+    /// The tip arrived after the board's last write (on the bridge's clock): it shows the
+    /// targets the board holds. Always, from a bridge that does not say when it wrote.
+    fn tip_after_write(&self) -> bool;
+    /// The board holds `c` and the servos report it within [`AT_START_DEG`].
+    fn holds(&self, c: ServoCommand) -> bool;
+    /// Why a run cannot go on with this state, if it cannot: the bridge e-stopped, is
+    /// stopping, waits for a first move, or has lost the board. `following`: the run has sent
+    /// commands that the bridge should still be following (then a deadman hold ends it too).
+    fn halt(&self, following: bool) -> Option<String>;
+}
+
+impl StateReading for BridgeState {
+    fn fresh_tip(&self, within_ms: Option<f64>) -> Option<[f64; 2]> {
         let age_ms = self.tracker_age_s? * 1000.0;
-        if self.tracker != "ok" || within_ms.is_some_and(|w| age_ms >= w) {
+        if self.tracker != TrackerHealth::Ok || within_ms.is_some_and(|w| age_ms >= w) {
             return None;
         }
         self.tip.map(|t| [t.x_mm, t.y_mm])
     }
 
-    /// The tip if it arrived after the board's last write (on the bridge's clock): it shows
-    /// the targets the board holds. Always, from a bridge that does not say when it wrote.
-    pub fn tip_after_write(&self) -> bool {
+    fn tip_after_write(&self) -> bool {
         match (self.written_t_s, self.tracker_age_s) {
             (Some(w), Some(age)) => self.t_s - age > w,
             _ => true,
         }
     }
 
-    /// The board holds `c` and the servos report it within [`AT_START_DEG`].
-    pub fn holds(&self, c: ServoCommand) -> bool {
+    fn holds(&self, c: ServoCommand) -> bool {
         let near =
             |v: [Option<f64>; 3], tol: f64| v[0].is_some_and(|a| (a - c.servo1_deg).abs() <= tol) && v[2].is_some_and(|a| (a - c.servo3_deg).abs() <= tol);
         self.targets_deg.is_some_and(|t| near(t.map(Some), 1e-6)) && self.actual_deg.is_some_and(|a| near(a, AT_START_DEG))
     }
 
-    /// Why a run cannot go on with this state, if it cannot: the bridge e-stopped, is
-    /// stopping, waits for a first move, or has lost the board. `following`: the run has sent
-    /// commands that the bridge should still be following (then a deadman hold ends it too).
-    pub fn halt(&self, following: bool) -> Option<String> {
-        if self.safety == "estop" {
+    fn halt(&self, following: bool) -> Option<String> {
+        if self.safety == Mode::Estop {
             Some("e-stopped".into())
         } else if self.stopping {
             Some("the bridge is stopping".into())
-        } else if self.first_move.as_ref().is_some_and(|f| !f.is_null()) {
+        } else if self.first_move.is_some() {
             Some("the board has just powered up and waits for its first move (confirm it in the page, or run with --first-move)".into())
-        } else if self.board != "ok" {
+        } else if self.board != BoardLink::Ok {
             Some("the servo board is disconnected".into())
-        } else if following && matches!(self.safety.as_str(), "deadman-hold" | "safe-pose") {
-            Some(format!("{NOT_FOLLOWING} (safety: {})", self.safety))
+        } else if following && matches!(self.safety, Mode::DeadmanHold | Mode::SafePose) {
+            Some(format!("{NOT_FOLLOWING} (safety: {})", self.safety.as_str()))
         } else {
             None
         }
@@ -187,7 +153,7 @@ impl ToStart {
                 self.start.servo1_deg,
                 self.start.servo3_deg,
                 TO_START_MS / 1000.0,
-                st.tracker
+                st.tracker.as_str()
             ));
         }
         Next::Send(self.start)
@@ -224,7 +190,7 @@ impl StepWait {
             }
         }
         if waited > NO_TIP_MS {
-            return Next::Fail(format!("{NO_TIP} for {:.1} s (tracker: {})", waited / 1000.0, st.tracker));
+            return Next::Fail(format!("{NO_TIP} for {:.1} s (tracker: {})", waited / 1000.0, st.tracker.as_str()));
         }
         Next::Send(self.command)
     }
@@ -234,19 +200,34 @@ impl StepWait {
 mod tests {
     use super::*;
 
+    use catheter_wire::{FirstMove, FirstMoveFrom, ServerMsg, TipSample};
+
     fn state(seq: u64, age_s: f64, at: [f64; 2]) -> BridgeState {
         BridgeState {
-            safety: "armed".into(),
+            seq: 1,
+            t_s: 0.0,
+            safety: Mode::Armed,
             targets_deg: Some([at[0], at[0] + 180.0, at[1]]),
+            goal_deg: Some(at),
             actual_deg: Some([Some(at[0]), Some(at[0] + 180.0), Some(at[1])]),
-            tip: Some(TipSample { x_mm: 1.0, y_mm: 2.0 }),
-            tracker: "ok".into(),
+            tip: Some(TipSample { t_s: 0.0, x_mm: 1.0, y_mm: 2.0, confidence: None }),
+            tracker: TrackerHealth::Ok,
             tracker_age_s: Some(age_s),
-            last_seq: Some(seq),
-            board: "ok".into(),
+            tracker_rejected: 0,
+            board: BoardLink::Ok,
+            board_problem: None,
+            board_refusal: None,
+            board_limit: None,
             first_move: None,
             stopping: false,
-            ..BridgeState::default()
+            collecting: false,
+            step_limit_deg: 5.0,
+            controller: true,
+            observers: 0,
+            last_seq: Some(seq),
+            written_t_s: None,
+            recording: None,
+            record_error: None,
         }
     }
 
@@ -265,9 +246,9 @@ mod tests {
         assert_eq!(w.on_state(&after, 1100.0), Next::Tip([1.0, 2.0]));
         assert!(matches!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 3100.0), Next::Fail(m) if retryable(&m)));
         let mut e = state(7, 0.05, [-40.0, 5.0]);
-        e.safety = "deadman-hold".into();
+        e.safety = Mode::DeadmanHold;
         assert!(matches!(w.on_state(&e, 1100.0), Next::Fail(m) if m.contains("stopped following")));
-        e.safety = "estop".into();
+        e.safety = Mode::Estop;
         assert_eq!(w.on_state(&e, 1100.0), Next::Fail("e-stopped".into()));
         assert!(!retryable("e-stopped"));
     }
@@ -280,12 +261,12 @@ mod tests {
         assert_eq!(t.on_state(&state(1, 0.01, [-30.0, 10.0]), 1100.0), Next::Send(t.start()));
         assert_eq!(t.on_state(&state(1, 0.01, [-30.0, 10.0]), 1200.0), Next::Tip([1.0, 2.0]));
         let mut idle = state(1, 0.01, [-45.0, 0.0]);
-        idle.safety = "idle".into();
-        idle.first_move = Some(serde_json::json!({"targets_deg": [-45, 135, 0]}));
+        idle.safety = Mode::Idle;
+        idle.first_move = Some(FirstMove { targets_deg: [-45.0, 135.0, 0.0], from: FirstMoveFrom::SafePose });
         assert!(matches!(t.on_state(&idle, 1300.0), Next::Fail(m) if m.contains("first move")));
-        let v = serde_json::json!({"op": "state", "safety": "idle", "targets_deg": null, "actual_deg": [null, null, null], "tip": null, "tracker": "missing", "tracker_age_s": null, "last_seq": null, "board": "ok", "first_move": null, "stopping": false, "seq": 3});
-        let s = BridgeState::parse(&v).expect("a state");
+        let s =
+            BridgeState { actual_deg: Some([None, None, None]), tip: None, tracker: TrackerHealth::Missing, tracker_age_s: None, ..state(1, 0.0, [0.0, 0.0]) };
+        let ServerMsg::State(s) = ServerMsg::from_json(&ServerMsg::State(s).to_json()).expect("a state") else { panic!("not a state") };
         assert_eq!((s.actual_deg, s.fresh_tip(None)), (Some([None, None, None]), None));
-        assert_eq!(BridgeState::parse(&serde_json::json!({"op": "ack"})), None);
     }
 }

@@ -18,6 +18,7 @@ use catheter_core::log::{ServoRanges, TrialLog, HEADER};
 use catheter_core::protocol::{self, ProtocolSet, TrialSpec};
 use catheter_core::rig::PERIOD_S;
 use catheter_core::rig_loop::retryable;
+use catheter_wire::Limits;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 use std::io::Write;
@@ -25,41 +26,16 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-/// What the bridge allows, from its `hello`.
-#[derive(Clone, Copy, Debug)]
-struct BridgeLimits {
-    servo1_deg: (f64, f64),
-    servo3_deg: (f64, f64),
-    servo2_offset_deg: f64,
-    collect_step_deg: f64,
-}
-
-impl BridgeLimits {
-    fn of(hello: &Value) -> Result<BridgeLimits> {
-        let l = &hello["limits"];
-        let range = |k: &str| -> Result<(f64, f64)> {
-            match (l[k][0].as_f64(), l[k][1].as_f64()) {
-                (Some(a), Some(b)) if a < b => Ok((a, b)),
-                _ => bail!("the bridge's hello has no usable limits.{k}: {}", l[k]),
-            }
-        };
-        let num = |k: &str| l[k].as_f64().ok_or_else(|| anyhow!("the bridge's hello has no limits.{k}"));
-        let max_step = num("max_step_deg")?;
-        Ok(BridgeLimits {
-            servo1_deg: range("servo1_deg")?,
-            servo3_deg: range("servo3_deg")?,
-            servo2_offset_deg: num("servo2_offset_deg")?,
-            // A bridge from before data collection had its own rate: the controllers'.
-            collect_step_deg: l["collect_step_deg"].as_f64().unwrap_or(max_step),
-        })
+/// The bridge's servo ranges (its `hello`), checked, and the ranges a log of its rig lies in
+/// (Servo1, Servo2, Servo3).
+fn servo_ranges(l: &Limits) -> Result<ServoRanges> {
+    for (k, (a, b)) in [("servo1_deg", l.servo1_deg), ("servo3_deg", l.servo3_deg)] {
+        if a.partial_cmp(&b) != Some(std::cmp::Ordering::Less) {
+            bail!("the bridge's hello has no usable limits.{k}: [{a}, {b}]");
+        }
     }
-
-    /// The ranges a log of this rig lies in (Servo1, Servo2, Servo3).
-    fn servo_ranges(&self) -> ServoRanges {
-        let (a, b) = self.servo1_deg;
-        let o = self.servo2_offset_deg;
-        ServoRanges { min_deg: [a, a + o, self.servo3_deg.0], max_deg: [b, b + o, self.servo3_deg.1] }
-    }
+    let r = l.board_ranges_deg();
+    Ok(ServoRanges { min_deg: r.map(|x| x.0), max_deg: r.map(|x| x.1) })
 }
 
 fn unix_s() -> f64 {
@@ -175,8 +151,8 @@ pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
     let (dir, set, seed, force): (&Path, ProtocolSet, u64, bool) = (&a.out, a.protocol, a.seed, a.force);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut c = BridgeClient::connect(&a.bridge)?;
-    let limits = BridgeLimits::of(&c.hello)?;
-    let ranges = limits.servo_ranges();
+    let limits = c.hello.limits.clone();
+    let ranges = servo_ranges(&limits)?;
     let mut specs = protocol::generate_within(set, n, seed, limits.servo1_deg, limits.servo3_deg);
     if let Some(m) = a.max_steps {
         if m < 2 {
@@ -225,7 +201,7 @@ pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
             let _ = std::fs::remove_file(e.path());
         }
     }
-    let bridge = json!({"rig": c.hello["rig"], "session": c.hello["session"], "limits": c.hello["limits"]});
+    let bridge = json!({"rig": c.hello.rig, "session": c.hello.session, "limits": c.hello.limits});
     let mut m = Manifest { plan, started_unix_s, trials: kept, bridge };
     let done: std::collections::HashSet<String> = m.trials.iter().filter_map(|t| t["file"].as_str().map(String::from)).collect();
     let todo: Vec<usize> = (0..n).filter(|&i| !done.contains(&file_name(i, &specs[i]))).collect();

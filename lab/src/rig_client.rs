@@ -14,8 +14,8 @@ use anyhow::{anyhow, bail, Result};
 use catheter_core::env::Plant;
 use catheter_core::rig::ServoCommand;
 use catheter_core::rig_loop::{BridgeState, Next, StepWait, ToStart};
+use catheter_wire::{ClientMsg, Hello, Mode, Role, ServerMsg};
 use futures_util::{SinkExt, StreamExt};
-use serde_json::{json, Value};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -49,7 +49,7 @@ pub struct BridgeClient {
     seq: u64,
     t0: Instant,
     /// The bridge's `hello`.
-    pub hello: Value,
+    pub hello: Hello,
 }
 
 /// One step as the rig saw it.
@@ -71,45 +71,42 @@ impl BridgeClient {
     pub fn connect(a: &BridgeArgs) -> Result<BridgeClient> {
         let url = a.bridge.clone().ok_or_else(|| anyhow!("the plant rig needs --bridge ws://HOST:PORT/ws (and --token)"))?;
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-        let ws = rt
+        let mut ws = rt
             .block_on(async { tokio::time::timeout(Duration::from_secs(10), tokio_tungstenite::connect_async(url.as_str())).await })
             .map_err(|_| anyhow!("{url}: no answer within 10 s"))?
             .map_err(|e| anyhow!("{url}: cannot connect: {e} (is the bridge running?)"))?
             .0;
-        let mut c = BridgeClient { rt, ws, seq: 0, t0: Instant::now(), hello: Value::Null };
-        c.hello = c.next_message()?;
-        if c.hello["op"] != "hello" {
-            bail!("{url}: not a bridge (it said {})", c.hello);
-        }
-        c.send(json!({"op": "auth", "token": a.token, "role": "control"}))?;
-        let r = c.reply()?;
-        if r["op"] != "authed" {
-            bail!("{url}: {} ({})", r["message"].as_str().unwrap_or("refused"), r["code"].as_str().unwrap_or("?"));
+        let hello = match read(&rt, &mut ws)? {
+            ServerMsg::Hello(h) => h,
+            other => bail!("{url}: not a bridge (it said {})", other.to_json()),
+        };
+        let mut c = BridgeClient { rt, ws, seq: 0, t0: Instant::now(), hello };
+        c.send(ClientMsg::Auth { token: a.token.clone(), role: Role::Control })?;
+        match c.reply()? {
+            ServerMsg::Authed { .. } => {}
+            other => bail!("{url}: {}", refusal(&other)),
         }
         let st = c.state()?;
-        if st.safety == "estop" {
+        if st.safety == Mode::Estop {
             if !a.arm {
                 bail!("the bridge is e-stopped: once the rig is safe, release it with Arm in the page, or run again with --arm");
             }
-            c.send(json!({"op": "arm"}))?;
-            let r = c.reply()?;
-            if r["op"] != "armed" {
-                bail!("arm was refused: {}", r["message"].as_str().unwrap_or("?"));
+            c.send(ClientMsg::Arm)?;
+            match c.reply()? {
+                ServerMsg::Armed {} => eprintln!("the bridge's e-stop released (--arm)"),
+                other => bail!("arm was refused: {}", refusal(&other)),
             }
-            eprintln!("the bridge's e-stop released (--arm)");
         }
         let st = c.state()?;
-        if st.first_move.as_ref().is_some_and(|f| !f.is_null()) {
-            let f = st.first_move.as_ref().expect("checked");
+        if let Some(f) = st.first_move {
             if !a.first_move {
-                bail!("the servo board has just powered up and cannot rate-limit its first move, to {} deg ({}): check that the servos rest there, then run again with --first-move (or confirm it in the page)", f["targets_deg"], f["from"].as_str().unwrap_or("?"));
+                bail!("the servo board has just powered up and cannot rate-limit its first move, to {:?} deg ({}): check that the servos rest there, then run again with --first-move (or confirm it in the page)", f.targets_deg, f.from.as_str());
             }
-            c.send(json!({"op": "first_move"}))?;
-            let r = c.reply()?;
-            if r["op"] != "first_moved" {
-                bail!("the first move was refused: {}", r["message"].as_str().unwrap_or("?"));
+            c.send(ClientMsg::FirstMove)?;
+            match c.reply()? {
+                ServerMsg::FirstMoved { targets_deg, .. } => eprintln!("first move made: the servos to {targets_deg:?} deg"),
+                other => bail!("the first move was refused: {}", refusal(&other)),
             }
-            eprintln!("first move made: the servos to {} deg", r["targets_deg"]);
         }
         Ok(c)
     }
@@ -118,31 +115,22 @@ impl BridgeClient {
         self.t0.elapsed().as_secs_f64() * 1000.0
     }
 
-    fn send(&mut self, v: Value) -> Result<()> {
-        let text = v.to_string();
+    fn send(&mut self, m: ClientMsg) -> Result<()> {
+        let text = m.to_json();
         self.rt.block_on(self.ws.send(Message::Text(text.into()))).map_err(|e| anyhow!("the bridge went away: {e}"))
     }
 
-    /// The next message as JSON (within [`SILENCE`]).
-    fn next_message(&mut self) -> Result<Value> {
-        loop {
-            let m = self.rt.block_on(async { tokio::time::timeout(SILENCE, self.ws.next()).await });
-            match m {
-                Err(_) => bail!("the bridge went silent (nothing for {:.0} s)", SILENCE.as_secs_f64()),
-                Ok(None) | Ok(Some(Ok(Message::Close(_)))) => bail!("the bridge closed the connection"),
-                Ok(Some(Err(e))) => bail!("the bridge went away: {e}"),
-                Ok(Some(Ok(Message::Text(t)))) => return serde_json::from_str(t.as_str()).map_err(|e| anyhow!("the bridge sent what is not JSON: {e}")),
-                Ok(Some(Ok(_))) => {}
-            }
-        }
+    /// The next message (within [`SILENCE`]).
+    fn next_message(&mut self) -> Result<ServerMsg> {
+        read(&self.rt, &mut self.ws)
     }
 
     /// The next reply that is not a state (an `ack` is skipped too).
-    fn reply(&mut self) -> Result<Value> {
+    fn reply(&mut self) -> Result<ServerMsg> {
         loop {
-            let v = self.next_message()?;
-            if !matches!(v["op"].as_str(), Some("state" | "ack" | "pong")) {
-                return Ok(v);
+            let m = self.next_message()?;
+            if !matches!(m, ServerMsg::State(_) | ServerMsg::Ack(_) | ServerMsg::Pong { .. }) {
+                return Ok(m);
             }
         }
     }
@@ -150,10 +138,9 @@ impl BridgeClient {
     /// The next state. A refused command is an error (the run cannot go on as if it ran).
     fn state(&mut self) -> Result<BridgeState> {
         loop {
-            let v = self.next_message()?;
-            match v["op"].as_str() {
-                Some("state") => return BridgeState::parse(&v).ok_or_else(|| anyhow!("a state the client cannot read: {v}")),
-                Some("error") => bail!("the bridge refused a command: {} ({})", v["message"].as_str().unwrap_or("?"), v["code"].as_str().unwrap_or("?")),
+            match self.next_message()? {
+                ServerMsg::State(st) => return Ok(st),
+                e @ ServerMsg::Error { .. } => bail!("the bridge refused a command: {}", refusal(&e)),
                 _ => {}
             }
         }
@@ -161,7 +148,7 @@ impl BridgeClient {
 
     fn command(&mut self, c: ServoCommand) -> Result<u64> {
         self.seq += 1;
-        self.send(json!({"op": "command", "seq": self.seq, "servo1": c.servo1_deg, "servo3": c.servo3_deg}))?;
+        self.send(ClientMsg::Command { seq: self.seq, servo1: c.servo1_deg, servo3: c.servo3_deg })?;
         Ok(self.seq)
     }
 
@@ -185,11 +172,10 @@ impl BridgeClient {
     /// rate limit applies to this client's commands until a hold ends it. Its step limit (deg
     /// per window) comes back.
     pub fn set_collecting(&mut self, on: bool) -> Result<f64> {
-        self.send(json!({"op": "collect", "on": on}))?;
-        let r = self.reply()?;
-        match r["op"].as_str() {
-            Some("collect") => r["collect_step_deg"].as_f64().ok_or_else(|| anyhow!("the bridge's collect reply has no collect_step_deg: {r}")),
-            _ => bail!("the bridge refused data collection: {} ({})", r["message"].as_str().unwrap_or("?"), r["code"].as_str().unwrap_or("?")),
+        self.send(ClientMsg::Collect { on })?;
+        match self.reply()? {
+            ServerMsg::Collect { collect_step_deg, .. } => Ok(collect_step_deg),
+            other => bail!("the bridge refused data collection: {}", refusal(&other)),
         }
     }
 
@@ -221,6 +207,28 @@ impl BridgeClient {
     /// Close the connection (the bridge's deadman then holds the rig and parks it).
     pub fn close(mut self) {
         let _ = self.rt.block_on(self.ws.close(None));
+    }
+}
+
+/// The next message on `ws` (within [`SILENCE`]).
+fn read(rt: &tokio::runtime::Runtime, ws: &mut Ws) -> Result<ServerMsg> {
+    loop {
+        let m = rt.block_on(async { tokio::time::timeout(SILENCE, ws.next()).await });
+        match m {
+            Err(_) => bail!("the bridge went silent (nothing for {:.0} s)", SILENCE.as_secs_f64()),
+            Ok(None) | Ok(Some(Ok(Message::Close(_)))) => bail!("the bridge closed the connection"),
+            Ok(Some(Err(e))) => bail!("the bridge went away: {e}"),
+            Ok(Some(Ok(Message::Text(t)))) => return ServerMsg::from_json(t.as_str()).map_err(|e| anyhow!(e)),
+            Ok(Some(Ok(_))) => {}
+        }
+    }
+}
+
+/// A refusal as people read it: the error's message and code, or the message that came instead.
+fn refusal(m: &ServerMsg) -> String {
+    match m {
+        ServerMsg::Error { code, message } => format!("{message} ({code})"),
+        other => format!("the bridge answered {}", other.to_json()),
     }
 }
 

@@ -23,7 +23,7 @@ pub fn config(rig: bridge::RigSpec, tracker: bridge::TrackerSpec) -> bridge::Con
         token: TOKEN.into(),
         record: None,
         allow_origins: vec!["http://lab.example:8080".into()],
-        limits: bridge::safety::Limits::default(),
+        limits: bridge::safety::default_limits(),
         www: None,
         effects: catheter_core::rig::effects::Effects::nominal(),
         geometry: Default::default(),

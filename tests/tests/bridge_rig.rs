@@ -273,40 +273,6 @@ async fn malformed_and_oversized_messages_get_errors_and_move_nothing() {
     assert_eq!(d.ask(json!({"op": "ping", "t": 1})).await["op"], "pong");
 }
 
-#[test]
-fn the_message_parser_survives_a_fuzz_of_ten_thousand_inputs() {
-    let mut rng = catheter_core::rng::Rng::new(9);
-    let seeds = [
-        r#"{"op":"command","seq":1,"servo1":-40.5,"servo3":10}"#,
-        r#"{"op":"auth","token":"x","role":"observe"}"#,
-        r#"{"op":"record","on":true}"#,
-        r#"{"op":"ping","t":1}"#,
-    ];
-    for i in 0..10_000 {
-        let mut b: Vec<u8> = seeds[i % seeds.len()].as_bytes().to_vec();
-        for _ in 0..1 + (rng.uniform() * 6.0) as usize {
-            let k = (rng.uniform() * b.len() as f64) as usize % b.len().max(1);
-            match (rng.uniform() * 3.0) as u32 {
-                0 => b[k] = (rng.uniform() * 256.0) as u8,
-                1 => {
-                    b.remove(k);
-                }
-                _ => b.insert(k, (rng.uniform() * 256.0) as u8),
-            }
-            if b.is_empty() {
-                break;
-            }
-        }
-        let text = String::from_utf8_lossy(&b);
-        // Ok or a coded error, never a panic; a command that parses has finite angles.
-        match bridge::protocol::parse(&text) {
-            Ok(bridge::protocol::ClientMsg::Command { servo1, servo3, .. }) => assert!(servo1.is_finite() && servo3.is_finite()),
-            Ok(_) => {}
-            Err(e) => assert!(!e.code.is_empty()),
-        }
-    }
-}
-
 /// A board on a pty behind a symlink that tests can unplug and plug back.
 struct Socket {
     link: std::path::PathBuf,

@@ -26,7 +26,7 @@ use std::rc::Rc;
 use catheter_core::rig::ServoCommand;
 use catheter_core::rig_loop::{BridgeState, Next, StepWait, ToStart};
 use catheter_core::runner::{Models, Runner, Status};
-use serde_json::{json, Value};
+use catheter_wire::{ClientMsg, ErrorCode, Hello, Mode, Role, ServerMsg};
 use wasm_bindgen::closure::Closure;
 use wasm_bindgen::JsCast;
 use web_sys::{MessageEvent, WebSocket};
@@ -42,7 +42,7 @@ pub enum Conn {
     /// Opening.
     Connecting,
     /// Open and authenticated in a role.
-    Open(String),
+    Open(Role),
 }
 
 /// The rig run's phase.
@@ -67,9 +67,9 @@ pub struct RigLink {
     /// Connection state.
     pub conn: Conn,
     /// The bridge's `hello`.
-    pub hello: Option<Value>,
+    pub hello: Option<Hello>,
     /// The latest `state`.
-    pub state: Option<Value>,
+    pub state: Option<BridgeState>,
     /// The round trip of the latest ping, ms.
     pub rtt_ms: Option<f64>,
     last_ping_ms: f64,
@@ -134,22 +134,22 @@ impl RigLink {
     }
 
     /// Send a message, if open.
-    pub fn send(&self, v: Value) {
+    pub fn send(&self, m: ClientMsg) {
         if let (true, Some(ws)) = (self.is_open(), &self.ws) {
-            let _ = ws.send_with_str(&v.to_string());
+            let _ = ws.send_with_str(&m.to_json());
         }
     }
 
     fn command(&mut self, c: ServoCommand) {
         self.seq += 1;
-        self.send(json!({"op": "command", "seq": self.seq, "servo1": c.servo1_deg, "servo3": c.servo3_deg}));
+        self.send(ClientMsg::Command { seq: self.seq, servo1: c.servo1_deg, servo3: c.servo3_deg });
     }
 
     /// E-stop: the bridge holds and latches; the page's run stops. Says so when it could not
     /// be sent.
     pub fn estop(&mut self) {
         if self.is_open() {
-            self.send(json!({"op": "estop"}));
+            self.send(ClientMsg::Estop);
             if self.drive != Drive::Idle {
                 self.error = Some("e-stopped: the run ended (arm, then run again)".into());
             }
@@ -161,27 +161,27 @@ impl RigLink {
 
     /// Release an e-stop.
     pub fn arm(&self) {
-        self.send(json!({"op": "arm"}));
+        self.send(ClientMsg::Arm);
     }
 
     /// Confirm the first move after the board powered up (the state's `first_move`).
     pub fn first_move(&self) {
-        self.send(json!({"op": "first_move"}));
+        self.send(ClientMsg::FirstMove);
     }
 
     /// The board waits for its first move to be confirmed.
     fn first_move_waits(&self) -> bool {
-        self.state.as_ref().is_some_and(|s| s["first_move"].is_object())
+        self.state.as_ref().is_some_and(|s| s.first_move.is_some())
     }
 
     /// The bridge records sessions.
     pub fn bridge_records(&self) -> bool {
-        self.hello.as_ref().is_some_and(|h| h["recording"] == true)
+        self.hello.as_ref().is_some_and(|h| h.recording)
     }
 
     /// Connected as the controller.
     pub fn controls(&self) -> bool {
-        self.conn == Conn::Open("control".into())
+        self.conn == Conn::Open(Role::Control)
     }
 
     /// Stop driving, with the reason shown.
@@ -190,7 +190,7 @@ impl RigLink {
         self.drive = Drive::Idle;
         session.playing = false;
         if self.bridge_records() {
-            self.send(json!({"op": "record", "on": false}));
+            self.send(ClientMsg::Record { on: false });
         }
     }
 
@@ -199,7 +199,7 @@ impl RigLink {
         if !self.controls() {
             return Err("connect to the bridge first (as the controller)".into());
         }
-        if self.state.as_ref().is_some_and(|s| s["safety"] == "estop") {
+        if self.state.as_ref().is_some_and(|s| s.safety == Mode::Estop) {
             return Err("the rig is e-stopped: arm it first".into());
         }
         if self.first_move_waits() {
@@ -215,10 +215,10 @@ impl RigLink {
         let now = now_ms();
         if now - self.last_ping_ms >= 1000.0 {
             self.last_ping_ms = now;
-            self.send(json!({"op": "ping", "t": now}));
+            self.send(ClientMsg::Ping { t: now });
         }
-        let Some(st) = self.state.as_ref().and_then(BridgeState::parse) else { return };
-        if st.safety == "estop" && self.drive != Drive::Idle {
+        let Some(st) = self.state.clone() else { return };
+        if st.safety == Mode::Estop && self.drive != Drive::Idle {
             return self.abort(session, "e-stopped: the run ended".into());
         }
         match self.drive.clone() {
@@ -264,7 +264,7 @@ impl RigLink {
                         session.runs.push(c);
                     }
                     if self.record && self.bridge_records() {
-                        self.send(json!({"op": "record", "on": true}));
+                        self.send(ClientMsg::Record { on: true });
                     }
                     self.next_command(session, now);
                 }
@@ -294,7 +294,7 @@ impl RigLink {
                     r.run_to_end();
                 }
                 if self.bridge_records() {
-                    self.send(json!({"op": "record", "on": false}));
+                    self.send(ClientMsg::Record { on: false });
                 }
                 self.drive = Drive::Idle;
                 session.playing = false;
@@ -303,35 +303,38 @@ impl RigLink {
     }
 
     /// One message from the bridge.
-    fn heard(&mut self, v: Value, session: &Rc<RefCell<Session>>, models: &Models) {
-        match v["op"].as_str().unwrap_or("") {
-            "hello" => {
-                self.hello = Some(v.clone());
-                let token = self.token.clone();
-                self.send(json!({"op": "auth", "token": token, "role": "control"}));
+    fn heard(&mut self, m: ServerMsg, session: &Rc<RefCell<Session>>, models: &Models) {
+        match m {
+            ServerMsg::Hello(h) => {
+                self.hello = Some(h);
+                self.send(ClientMsg::Auth { token: self.token.clone(), role: Role::Control });
             }
-            "authed" => self.conn = Conn::Open(v["role"].as_str().unwrap_or("").to_string()),
-            "first_moved" => self.error = None,
-            "state" => {
-                self.state = Some(v);
+            ServerMsg::Authed { role, .. } => self.conn = Conn::Open(role),
+            ServerMsg::FirstMoved { .. } => self.error = None,
+            ServerMsg::State(st) => {
+                self.state = Some(st);
                 self.tick(&mut session.borrow_mut(), models);
             }
-            "pong" => self.rtt_ms = v["t"].as_f64().map(|t| now_ms() - t),
-            "error" => {
-                let code = v["code"].as_str().unwrap_or("");
-                if code == "controller_taken" {
-                    let token = self.token.clone();
-                    self.send(json!({"op": "auth", "token": token, "role": "observe"}));
+            ServerMsg::Pong { t } => self.rtt_ms = Some(now_ms() - t),
+            ServerMsg::Error { code, message } => {
+                if code == ErrorCode::ControllerTaken {
+                    self.send(ClientMsg::Auth { token: self.token.clone(), role: Role::Observe });
                 }
-                let msg = format!("{code}: {}", v["message"].as_str().unwrap_or(""));
-                if matches!(code, "estopped" | "board_disconnected" | "not_controller" | "first_move" | "stopping") && self.drive != Drive::Idle {
+                let msg = format!("{code}: {message}");
+                use ErrorCode::*;
+                if matches!(code, Estopped | BoardDisconnected | NotController | FirstMove | Stopping) && self.drive != Drive::Idle {
                     // A command of the run was refused: the run cannot go on as if it ran.
                     self.abort(&mut session.borrow_mut(), format!("the bridge refused a command of the run ({msg}); the run ended"));
                 } else {
                     self.error = Some(msg);
                 }
             }
-            _ => {}
+            ServerMsg::Ack(_)
+            | ServerMsg::Estopped { .. }
+            | ServerMsg::Armed {}
+            | ServerMsg::Collect { .. }
+            | ServerMsg::Recording { .. }
+            | ServerMsg::Stats(_) => {}
         }
     }
 }
@@ -351,8 +354,12 @@ pub fn connect(link: &Rc<RefCell<RigLink>>, session: Rc<RefCell<Session>>, model
     let on_message = {
         let (link, redraw, session) = (link.clone(), redraw.clone(), session.clone());
         Closure::<dyn FnMut(MessageEvent)>::new(move |e: MessageEvent| {
-            let Some(v) = e.data().as_string().and_then(|t| serde_json::from_str::<Value>(&t).ok()) else { return };
-            link.borrow_mut().heard(v, &session, &models);
+            let Some(text) = e.data().as_string() else { return };
+            match ServerMsg::from_json(&text) {
+                Ok(m) => link.borrow_mut().heard(m, &session, &models),
+                // A bridge of another protocol version: say so rather than guess.
+                Err(why) => link.borrow_mut().error = Some(why),
+            }
             redraw();
         })
     };

@@ -42,16 +42,16 @@ async fn fetch_text(url: &str) -> Result<String, String> {
 /// The trial logs the bridge that served the page recorded (`/sessions`), those long enough
 /// for the diagnosis (two windows); and how many were too short.
 async fn bridge_logs(token: &str) -> Result<(Vec<(String, String)>, usize), String> {
-    let list: serde_json::Value =
+    let list: catheter_wire::SessionList =
         serde_json::from_str(&fetch_text(&format!("sessions?token={token}")).await?).map_err(|e| format!("the bridge's list: {e}"))?;
     let mut out = Vec::new();
     let mut short = 0;
-    for f in list["files"].as_array().into_iter().flatten() {
-        let Some(name) = f["name"].as_str() else { continue };
+    for f in list.files {
+        let name = f.name;
         let text = fetch_text(&format!("sessions/{name}?token={token}")).await?;
         // The header, then at least two windows of rows.
         if text.lines().filter(|l| !l.trim().is_empty()).count() > 2 * catheter_core::surrogate::WINDOW {
-            out.push((name.to_string(), text));
+            out.push((name, text));
         } else {
             short += 1;
         }

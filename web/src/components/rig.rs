@@ -7,6 +7,7 @@ use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
 use crate::rig::{Conn, Drive, RigLink};
+use catheter_wire::{FirstMoveFrom, Mode, Rig};
 
 /// What the panel can ask.
 #[derive(Clone, PartialEq)]
@@ -35,7 +36,9 @@ fn input_value(id: &str) -> String {
 /// The panel for the link as it stands.
 pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
     let st = l.state.as_ref();
-    let field = |k: &str| st.and_then(|s| s[k].as_str()).unwrap_or("?").to_string();
+    let safety = st.map_or("?", |s| s.safety.as_str());
+    let tracker = st.map_or("?", |s| s.tracker.as_str());
+    let board = st.map_or("?", |s| s.board.as_str());
     let status = match &l.conn {
         Conn::Closed(why) => html! {
             <span id="rig-status" data-conn="closed">{"Rig: no bridge connected. "}{ why.clone().map(|w| format!("({w}) ")).unwrap_or_default() }
@@ -45,19 +48,21 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
             html! { <span id="rig-status" data-conn="connecting">{format!("connecting to {}…", l.url)}</span> }
         }
         Conn::Open(role) => {
-            let rig = l.hello.as_ref().map(|h| {
-                let r = &h["rig"];
-                format!("{} ({})", r["kind"].as_str().unwrap_or("?"), r["board"].as_str().or(r["port"].as_str()).unwrap_or(""))
+            let rig = l.hello.as_ref().map(|h| match &h.rig {
+                Rig::Virtual { board, .. } => format!("virtual ({board})"),
+                Rig::Maestro { port } => format!("maestro ({port})"),
+                Rig::Ascii { port } => format!("ascii ({port})"),
             });
-            let age = st.and_then(|s| s["tracker_age_s"].as_f64()).map(|a| format!(" {:.0} ms old", a * 1000.0)).unwrap_or_default();
-            let rec = st.and_then(|s| s["recording"]["file"].as_str()).map(|f| {
-                let name = f.rsplit('/').next().unwrap_or(f).to_string();
-                format!(" · recording {name} ({} rows)", st.and_then(|s| s["recording"]["rows"].as_u64()).unwrap_or(0))
+            let age = st.and_then(|s| s.tracker_age_s).map(|a| format!(" {:.0} ms old", a * 1000.0)).unwrap_or_default();
+            let rec = st.and_then(|s| s.recording.as_ref()).map(|r| {
+                let name = r.file.rsplit('/').next().unwrap_or(&r.file).to_string();
+                format!(" · recording {name} ({} rows)", r.rows)
             });
+            let role = role.as_str();
             html! {
-                <span id="rig-status" data-conn="open" data-role={role.clone()} data-safety={field("safety")} data-tracker={field("tracker")}>
-                    {format!("connected as {role} · rig {} · round trip {} · tracker {}{age} · board {} · safety {}{}",
-                        rig.unwrap_or_default(), l.rtt_ms.map(|r| format!("{r:.1} ms")).unwrap_or("…".into()), field("tracker"), field("board"), field("safety"), rec.unwrap_or_default())}
+                <span id="rig-status" data-conn="open" data-role={role} data-safety={safety} data-tracker={tracker}>
+                    {format!("connected as {role} · rig {} · round trip {} · tracker {tracker}{age} · board {board} · safety {safety}{}",
+                        rig.unwrap_or_default(), l.rtt_ms.map(|r| format!("{r:.1} ms")).unwrap_or("…".into()), rec.unwrap_or_default())}
                 </span>
             }
         }
@@ -78,11 +83,13 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
         Drive::Running(Some(_)) => Some("running on the rig: each step is one 100 ms period"),
         Drive::Running(None) => Some("holding: waiting for your action (arrow keys or the sliders)"),
     };
-    let estopped = st.is_some_and(|s| s["safety"] == "estop");
-    let first_move = st.and_then(|s| s["first_move"]["targets_deg"].as_array()).map(|t| {
-        let deg = |i: usize| t.get(i).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
-        let from = st.and_then(|s| s["first_move"]["from"].as_str()).unwrap_or("");
-        let whence = if from == "last-written" { "where the bridge last sent them" } else { "the safe pose" };
+    let estopped = st.is_some_and(|s| s.safety == Mode::Estop);
+    let first_move = st.and_then(|s| s.first_move).map(|f| {
+        let deg = |i: usize| f.targets_deg[i];
+        let whence = match f.from {
+            FirstMoveFrom::LastWritten => "where the bridge last sent them",
+            FirstMoveFrom::SafePose => "the safe pose",
+        };
         let go = a.first_move.reform(|_| ());
         html! {
             <p id="rig-first-move-needed" class="warning">
@@ -91,15 +98,13 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
             </p>
         }
     });
-    let limits = st.and_then(|s| s["board_limit"].as_array()).filter(|v| !v.is_empty()).map(|v| {
-        let text: Vec<String> = v
-            .iter()
-            .map(|b| format!("Servo{} (channel {}) held at {:.1} deg, target {:.1} deg", b["servo"], b["channel"], b["actual_deg"].as_f64().unwrap_or(f64::NAN), b["target_deg"].as_f64().unwrap_or(f64::NAN)))
-            .collect();
+    let limits = st.and_then(|s| s.board_limit.as_ref()).filter(|v| !v.is_empty()).map(|v| {
+        let text: Vec<String> =
+            v.iter().map(|b| format!("Servo{} (channel {}) held at {:.1} deg, target {:.1} deg", b.servo, b.channel, b.actual_deg, b.target_deg)).collect();
         html! { <p id="rig-board-limit" class="error">{format!("The board holds servos short of their targets: {}. Widen the channels' limits in the Maestro Control Center (see PROTOCOL.md).", text.join("; "))}</p> }
     });
     let stopping = st
-        .is_some_and(|s| s["stopping"] == true)
+        .is_some_and(|s| s.stopping)
         .then(|| html! { <p id="rig-stopping" class="warning">{"The bridge is stopping: the rig goes to the safe pose, then the bridge exits."}</p> });
     html! {
         <div id="rig-panel">
