@@ -69,8 +69,8 @@ enum EvalCmd {
 #[derive(Subcommand)]
 enum TrainCmd {
     Lstm(lstm::TrainArgs),
-    Dqn(rl::TrainArgs),
-    Td3(rl::TrainArgs),
+    Dqn(rl::DqnArgs),
+    Td3(rl::Td3Args),
     Set(model_set::Args),
 }
 
@@ -106,8 +106,8 @@ fn main() -> ExitCode {
         Command::Check(a) => check::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Train(TrainCmd::Lstm(a)) => lstm::run_train(a),
-        Command::Train(TrainCmd::Dqn(a)) => rl::run_train("dqn", a),
-        Command::Train(TrainCmd::Td3(a)) => rl::run_train("td3", a),
+        Command::Train(TrainCmd::Dqn(a)) => rl::run_train(rl::Algorithm::Dqn(a)),
+        Command::Train(TrainCmd::Td3(a)) => rl::run_train(rl::Algorithm::Td3(a)),
         Command::Train(TrainCmd::Set(a)) => model_set::run(a),
         Command::Eval(EvalCmd::Regulation(a)) => rl::run_regulation(a),
         Command::Eval(EvalCmd::Path(a)) => rl::run_path(a),

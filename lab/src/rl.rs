@@ -25,12 +25,7 @@ pub const DEFAULT_DQN: &str = "models/dqn.safetensors";
 /// The shipped TD3 actor.
 pub const DEFAULT_TD3: &str = "models/td3.safetensors";
 
-/// Train a controller on the surrogate (the paper's environment: random start, random
-/// reachable goal, σ = 0.3 mm noise on the observed position, Tmax = 150 steps; 60,000 steps by
-/// default). Hyperparameters are the paper's where it gives them (see
-/// `catheter_core::agents::{dqn, td3}`). Every 5000 steps the policy is scored on 30
-/// noise-free validation episodes (their own seed, never the evaluation's) and the best by mean
-/// final distance is written; the policy file records the config, seed, selection and wall time.
+/// The options of `catheter train dqn` and `catheter train td3` both take.
 #[derive(clap::Args)]
 pub struct TrainArgs {
     /// Surrogate model file the environment runs.
@@ -59,36 +54,6 @@ pub struct TrainArgs {
     /// is this close to its goal. Validation and evaluation keep their own ε.
     #[arg(long, value_name = "MM", default_value_t = EnvConfig::default().epsilon_mm)]
     epsilon: f64,
-    /// DQN only: Double DQN targets (the online network picks the next action, the target
-    /// network values it).
-    #[arg(long)]
-    double: bool,
-    /// TD3 only: anchor the actor at the goal, μ(s) = tanh(f(s) - f(s*)) with s* = [Xg, Yg,
-    /// Xg, Yg], so that the action at the goal is exactly zero (our addition to the paper's
-    /// actor; the same 4-256-256-2 network, run twice).
-    #[arg(long)]
-    anchor_goal: bool,
-    /// DQN only: the step sizes per servo, deg, ascending; each servo gets 0 and each size
-    /// either way (the paper's 1,2,3,4,5 gives its 11 levels, 1 deg apart). Finer sizes
-    /// (e.g. 0.05,0.2,1,2.5,5: still 11 levels and 121 actions) depart from the paper.
-    #[arg(long, value_name = "DEG,...", value_delimiter = ',', default_values_t = PAPER_LEVELS_DEG)]
-    levels: Vec<f32>,
-    /// TD3 only: fine-tune this policy (e.g. the shipped one on a calibrated surrogate) instead
-    /// of starting from random weights. The critics start afresh; the actor acts from the
-    /// first step (no random steps) and waits --actor-warmup critic steps before it moves. The
-    /// policy itself is scored first, so the file written is never worse on validation.
-    #[arg(long, value_name = "POLICY")]
-    init: Option<PathBuf>,
-    /// TD3 only: the agent's last K actions in its observation, newest first (0: the paper's
-    /// [X, Y, Xg, Yg]). A latency of d periods makes the paper's observation miss the commands
-    /// still on their way; K >= d gives them back. A narrower --init actor is widened with zero
-    /// weights for them, so it starts acting as it did.
-    #[arg(long, value_name = "K", default_value_t = 0)]
-    last_actions: usize,
-    /// TD3 only: critic steps after learning starts before the actor moves (default 10000 with
-    /// --init, 0 without).
-    #[arg(long, value_name = "N")]
-    actor_warmup: Option<usize>,
     /// Domain randomisation: each training episode draws these command operators' parameters
     /// from their ranges and runs the surrogate with them in place, e.g.
     /// `latency:s=0..0.3,deadband:deg=0..2` (operators latency:s, backlash:deg, deadband:deg,
@@ -96,6 +61,84 @@ pub struct TrainArgs {
     /// draw theirs too (from their own seeds), so the policy kept is the best on the ranges.
     #[arg(long, value_name = "SPEC")]
     randomize: Option<String>,
+}
+
+/// Train the DQN on the surrogate (the paper's environment: random start, random
+/// reachable goal, σ = 0.3 mm noise on the observed position, Tmax = 150 steps; 60,000 steps by
+/// default). Hyperparameters are the paper's where it gives them (see
+/// `catheter_core::agents::{dqn, td3}`). Every 5000 steps the policy is scored on 30
+/// noise-free validation episodes (their own seed, never the evaluation's) and the best by mean
+/// final distance is written; the policy file records the config, seed, selection and wall time.
+#[derive(clap::Args)]
+pub struct DqnArgs {
+    #[command(flatten)]
+    common: TrainArgs,
+    /// Double DQN targets (the online network picks the next action, the target network
+    /// values it).
+    #[arg(long)]
+    double: bool,
+    /// The step sizes per servo, deg, ascending; each servo gets 0 and each size either way
+    /// (the paper's 1,2,3,4,5 gives its 11 levels, 1 deg apart). Finer sizes (e.g.
+    /// 0.05,0.2,1,2.5,5: still 11 levels and 121 actions) depart from the paper.
+    #[arg(long, value_name = "DEG,...", value_delimiter = ',', default_values_t = PAPER_LEVELS_DEG)]
+    levels: Vec<f32>,
+}
+
+/// Train the TD3 on the surrogate (the paper's environment: random start, random
+/// reachable goal, σ = 0.3 mm noise on the observed position, Tmax = 150 steps; 60,000 steps by
+/// default). Hyperparameters are the paper's where it gives them (see
+/// `catheter_core::agents::{dqn, td3}`). Every 5000 steps the policy is scored on 30
+/// noise-free validation episodes (their own seed, never the evaluation's) and the best by mean
+/// final distance is written; the policy file records the config, seed, selection and wall time.
+#[derive(clap::Args)]
+pub struct Td3Args {
+    #[command(flatten)]
+    common: TrainArgs,
+    /// Anchor the actor at the goal, μ(s) = tanh(f(s) - f(s*)) with s* = [Xg, Yg, Xg, Yg], so
+    /// that the action at the goal is exactly zero (our addition to the paper's actor; the
+    /// same 4-256-256-2 network, run twice).
+    #[arg(long)]
+    anchor_goal: bool,
+    /// Fine-tune this policy (e.g. the shipped one on a calibrated surrogate) instead of
+    /// starting from random weights. The critics start afresh; the actor acts from the first
+    /// step (no random steps) and waits --actor-warmup critic steps before it moves. The policy
+    /// itself is scored first, so the file written is never worse on validation.
+    #[arg(long, value_name = "POLICY")]
+    init: Option<PathBuf>,
+    /// The agent's last K actions in its observation, newest first (0: the paper's [X, Y, Xg,
+    /// Yg]). A latency of d periods makes the paper's observation miss the commands still on
+    /// their way; K >= d gives them back. A narrower --init actor is widened with zero weights
+    /// for them, so it starts acting as it did.
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    last_actions: usize,
+    /// Critic steps after learning starts before the actor moves (default 10000 with --init,
+    /// 0 without).
+    #[arg(long, value_name = "N")]
+    actor_warmup: Option<usize>,
+}
+
+/// Which controller `catheter train` trains, with its options.
+pub enum Algorithm {
+    /// The paper's DQN.
+    Dqn(DqnArgs),
+    /// The paper's TD3.
+    Td3(Td3Args),
+}
+
+impl Algorithm {
+    fn common(&self) -> &TrainArgs {
+        match self {
+            Algorithm::Dqn(d) => &d.common,
+            Algorithm::Td3(t) => &t.common,
+        }
+    }
+
+    fn name(&self) -> &'static str {
+        match self {
+            Algorithm::Dqn(_) => "dqn",
+            Algorithm::Td3(_) => "td3",
+        }
+    }
 }
 
 /// Default environment steps.
@@ -166,11 +209,20 @@ fn schedule(a: &TrainArgs, steps: usize) -> NoiseSchedule {
     }
 }
 
-pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
+/// `catheter train dqn|td3`: see [`DqnArgs`] and [`Td3Args`].
+pub fn run_train(which: Algorithm) -> Result<ExitCode> {
+    let (algo, a) = (which.name(), which.common());
     let (s, context) = crate::lstm::load_model_in(&a.surrogate)?;
     let trial = context == catheter_core::surrogate::trial::Context::Trial;
-    let steps = a.steps.unwrap_or(if algo == "dqn" { DQN_STEPS } else { TD3_STEPS });
-    let noise = schedule(&a, steps);
+    let last_actions = match &which {
+        Algorithm::Dqn(_) => 0,
+        Algorithm::Td3(t) => t.last_actions,
+    };
+    let steps = a.steps.unwrap_or(match which {
+        Algorithm::Dqn(_) => DQN_STEPS,
+        Algorithm::Td3(_) => TD3_STEPS,
+    });
+    let noise = schedule(a, steps);
     if !(a.epsilon > 0.0 && a.epsilon.is_finite()) {
         bail!("--epsilon must be a positive distance in mm, got {}", a.epsilon);
     }
@@ -179,51 +231,42 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
     if randomize.is_some() && trial {
         bail!("--randomize runs the window surrogate; {} is a trial-context model", a.surrogate.display());
     }
-    let mut env = training_env(&s, trial, env_cfg.clone(), noise, a.last_actions, randomize.clone());
+    let mut env = training_env(&s, trial, env_cfg.clone(), noise, last_actions, randomize.clone());
     let mut history = Vec::new();
     let t0 = Instant::now();
     let selected: (usize, f64);
-    let (policy, steps, config) = match algo {
-        "dqn" => {
-            if a.anchor_goal || a.init.is_some() || a.last_actions > 0 || a.actor_warmup.is_some() {
-                bail!("--anchor-goal, --init, --last-actions and --actor-warmup apply to td3 only");
-            }
-            check_levels(&a.levels).map_err(|e| anyhow!("--levels: {e}"))?;
-            let cfg = DqnConfig { seed: a.seed, double: a.double, ..DqnConfig::paper() };
+    let (policy, steps, config) = match &which {
+        Algorithm::Dqn(d) => {
+            check_levels(&d.levels).map_err(|e| anyhow!("--levels: {e}"))?;
+            let cfg = DqnConfig { seed: a.seed, double: d.double, ..DqnConfig::paper() };
             let b = bar(steps);
             let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, trial, randomize.as_ref(), &mut a.clone()));
-            let last = dqn::train(env.as_mut(), catheter_actions_with(&a.levels), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
+            let last = dqn::train(env.as_mut(), catheter_actions_with(&d.levels), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
             b.finish_and_clear();
             sel.consider(steps, last);
             let (score, at, agent) = sel.best().expect("scored");
             selected = (at, -score);
             (Policy::Dqn(agent), steps, serde_json::to_value(&cfg)?)
         }
-        "td3" => {
-            if a.double {
-                bail!("--double applies to dqn only");
-            }
-            if a.levels != PAPER_LEVELS_DEG {
-                bail!("--levels applies to dqn only");
-            }
+        Algorithm::Td3(t) => {
             let od = env.obs_dim();
-            let init = match &a.init {
+            let init = match &t.init {
                 Some(p) => {
                     let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
                     let file = policy::from_bytes(&bytes).map_err(|e| anyhow!("{}: {e}", p.display()))?;
                     let Policy::Td3(agent) = file.policy else { bail!("{}: --init takes a TD3 policy, this is a {}", p.display(), file.policy.algorithm()) };
-                    if a.anchor_goal && agent.anchor.is_none() {
+                    if t.anchor_goal && agent.anchor.is_none() {
                         bail!("{}: a plain actor; --anchor-goal fine-tunes an anchored one", p.display());
                     }
-                    Some(agent.widened(od).map_err(|e| anyhow!("{}: {e}", p.display()))?.with_last_actions(a.last_actions))
+                    Some(agent.widened(od).map_err(|e| anyhow!("{}: {e}", p.display()))?.with_last_actions(t.last_actions))
                 }
                 None => None,
             };
             // An anchored initial actor fine-tunes anchored; the last actions map to themselves.
-            let anchored = a.anchor_goal || init.as_ref().is_some_and(|i| i.anchor.is_some());
+            let anchored = t.anchor_goal || init.as_ref().is_some_and(|i| i.anchor.is_some());
             let anchor = anchored.then(|| td3::GOAL_ANCHOR.iter().copied().chain(4..od).collect::<Vec<_>>());
-            let actor_warmup = a.actor_warmup.unwrap_or(if init.is_some() { 10_000 } else { 0 });
-            let cfg = Td3Config { seed: a.seed, anchor, last_actions: a.last_actions, actor_warmup, ..Td3Config::paper() };
+            let actor_warmup = t.actor_warmup.unwrap_or(if init.is_some() { 10_000 } else { 0 });
+            let cfg = Td3Config { seed: a.seed, anchor, last_actions: t.last_actions, actor_warmup, ..Td3Config::paper() };
             let b = bar(steps);
             let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, trial, randomize.as_ref(), &mut a.clone()));
             if let Some(i) = &init {
@@ -236,11 +279,14 @@ pub fn run_train(algo: &str, a: TrainArgs) -> Result<ExitCode> {
             selected = (at, -score);
             (Policy::Td3(agent), steps, serde_json::to_value(&cfg)?)
         }
-        _ => unreachable!("clap only passes dqn or td3"),
     };
     let wall_s = t0.elapsed().as_secs_f64();
+    let init_path = match &which {
+        Algorithm::Dqn(_) => None,
+        Algorithm::Td3(t) => t.init.as_ref(),
+    };
     let provenance = serde_json::json!({
-        "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s, "init": a.init.as_ref().map(|p| p.display().to_string()), "last_actions": a.last_actions, "randomize": a.randomize,
+        "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s, "init": init_path.map(|p| p.display().to_string()), "last_actions": last_actions, "randomize": a.randomize,
         "surrogate": a.surrogate.display().to_string(), "surrogate_context": context.to_string(), "env": env_cfg, "noise_schedule": noise,
         "selection": {
             "rule": format!("every {VALIDATION_EVERY} steps, {VALIDATION_EPISODES} noise-free validation episodes (random start and goal, seed {VALIDATION_SEED}); kept the lowest mean final distance"),

@@ -201,8 +201,8 @@ fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
     assert_eq!(agent.anchor.as_deref(), Some(&catheter_core::agents::td3::GOAL_ANCHOR[..]));
     let prov: serde_json::Value = serde_json::from_str(&f.meta["provenance"]).unwrap();
     assert_eq!(prov["env"]["epsilon_mm"], 0.2);
-    // Options of the other algorithm, a bad ε or bad DQN step sizes are refused before any
-    // training.
+    // Options of the other algorithm (not options of this one at all), a bad ε or bad DQN
+    // step sizes are refused before any training.
     for bad in [
         &["train", "dqn", "--anchor-goal"][..],
         &["train", "td3", "--double"],
@@ -214,7 +214,7 @@ fn train_a_policy_then_evaluate_it_beside_the_shipped_ones() {
         let o = catheter().current_dir(root).args(bad).arg("--out").arg(dir.path().join("x.safetensors")).output().unwrap();
         assert!(!o.status.success(), "{bad:?}");
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("only") || err.contains("--epsilon") || err.contains("--levels: step size"), "{bad:?}: {err}");
+        assert!(err.contains("unexpected argument") || err.contains("--epsilon") || err.contains("--levels: step size"), "{bad:?}: {err}");
     }
 
     let json = dir.path().join("reg.json");

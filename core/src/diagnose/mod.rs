@@ -329,6 +329,38 @@ pub struct ReferenceFit {
 /// One stage's fit: name, parameters, parameter count, operator.
 type Fitted = (String, serde_json::Map<String, serde_json::Value>, usize, Operator);
 
+/// What a stage fits for an effect of the catalogue: the operator family that explains it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Candidate {
+    /// Every servo's command delayed.
+    Latency,
+    /// One servo's command through a backlash, dead band, gain or offset.
+    Servo(CommandKind),
+    /// A Prandtl-Ishlinskii operator on one servo's command.
+    Hysteresis,
+    /// The tracked position mapped (camera offset, scale, rotation, lens, drift).
+    Position(PositionKind),
+    /// White noise on the tracked position.
+    Noise,
+}
+
+/// The candidate of each effect, in the catalogue's order ([`EFFECT_NAMES`]; a test holds
+/// the two lists to the same names).
+const CANDIDATES: [(&str, Candidate); 12] = [
+    ("hysteresis", Candidate::Hysteresis),
+    ("latency", Candidate::Latency),
+    ("backlash", Candidate::Servo(CommandKind::Backlash)),
+    ("deadband", Candidate::Servo(CommandKind::Deadband)),
+    ("gain", Candidate::Servo(CommandKind::Gain)),
+    ("offset", Candidate::Servo(CommandKind::Offset)),
+    ("camera_offset", Candidate::Position(PositionKind::Offset)),
+    ("camera_scale", Candidate::Position(PositionKind::Scale)),
+    ("camera_rotation", Candidate::Position(PositionKind::Rotation)),
+    ("lens_distortion", Candidate::Position(PositionKind::Distortion)),
+    ("drift", Candidate::Position(PositionKind::Drift)),
+    ("noise", Candidate::Noise),
+];
+
 fn params(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
     pairs.iter().map(|(k, v)| (k.to_string(), serde_json::json!(round6(*v)))).collect()
 }
@@ -446,7 +478,7 @@ impl Diagnoser {
                 Some(_) => self.round_ctx.as_ref(),
             }
             .expect("stage 0 ran");
-            let fitted = self.fit_stage(ctx, stage_name(self.stage));
+            let fitted = self.fit_stage(ctx, CANDIDATES[self.stage - 1]);
             if self.round.is_none() {
                 self.reference_fits.push(fitted);
             } else {
@@ -497,37 +529,22 @@ impl Diagnoser {
         self.correction = judged.0.into_iter().find(|e| e.passes && e.name != "noise");
     }
 
-    fn fit_stage(&self, ctx: &Context, name: &str) -> Fitted {
+    fn fit_stage(&self, ctx: &Context, (name, candidate): (&str, Candidate)) -> Fitted {
         let best_servo = |kind: CommandKind| fit::fit_command(ctx, kind, &[Some(ServoId::S1), Some(ServoId::S3)]);
-        let command = |op: &Operator, key: &str| -> serde_json::Map<String, serde_json::Value> {
-            match op {
-                Operator::Command { servo: Some(s), theta, .. } => params(&[("servo", s.number() as f64), (key, *theta)]),
-                _ => unreachable!("a one-servo command operator"),
-            }
-        };
         let name = name.to_string();
-        match name.as_str() {
-            "latency" => {
+        match candidate {
+            Candidate::Latency => {
                 let op = fit::fit_command(ctx, CommandKind::Latency, &[None]);
                 let Operator::Command { theta, .. } = op else { unreachable!() };
                 (name, params(&[("s", theta), ("steps", theta / median_interval_s(&ctx.trials))]), 1, op)
             }
-            "backlash" | "deadband" | "offset" => {
-                let kind = match name.as_str() {
-                    "backlash" => CommandKind::Backlash,
-                    "deadband" => CommandKind::Deadband,
-                    _ => CommandKind::Offset,
-                };
+            Candidate::Servo(kind) => {
                 let op = best_servo(kind);
-                let p = command(&op, "deg");
-                (name, p, 1, op)
+                let Operator::Command { servo: Some(servo), theta, .. } = op else { unreachable!("fit_command on one servo gives a one-servo operator") };
+                let key = if kind == CommandKind::Gain { "pct" } else { "deg" };
+                (name, params(&[("servo", servo.number() as f64), (key, theta)]), 1, op)
             }
-            "gain" => {
-                let op = best_servo(CommandKind::Gain);
-                let p = command(&op, "pct");
-                (name, p, 1, op)
-            }
-            "hysteresis" => {
+            Candidate::Hysteresis => {
                 let op = fit::fit_hysteresis(ctx, &self.cfg.hysteresis_thresholds_deg);
                 let Operator::Hysteresis { thresholds_deg, weights } = &op else { unreachable!() };
                 // The loop a full reversal opens: sum_i w_i 2 r_i, per servo.
@@ -537,14 +554,7 @@ impl Diagnoser {
                 let k = thresholds_deg.len();
                 (name, p, k, op)
             }
-            "camera_offset" | "camera_scale" | "camera_rotation" | "lens_distortion" | "drift" => {
-                let kind = match name.as_str() {
-                    "camera_offset" => PositionKind::Offset,
-                    "camera_scale" => PositionKind::Scale,
-                    "camera_rotation" => PositionKind::Rotation,
-                    "lens_distortion" => PositionKind::Distortion,
-                    _ => PositionKind::Drift,
-                };
+            Candidate::Position(kind) => {
                 let op = fit::fit_position(ctx, kind);
                 let Operator::Position { theta, centre_mm, .. } = &op else { unreachable!() };
                 let centre = |b: [f64; 2], s: f64| if s.abs() > 1e-9 { [-b[0] / s, -b[1] / s] } else { [0.0, 0.0] };
@@ -570,14 +580,13 @@ impl Diagnoser {
                 };
                 (name, p, k, op)
             }
-            "noise" => {
+            Candidate::Noise => {
                 // Beyond the tracker noise of the reference logs (which the surrogate was
                 // trained with): independent noises add in variance.
                 let s = white_noise_mm(ctx, &ctx.fit);
                 let extra = if !self.has_reference { s } else { (sq(s) - sq(self.reference_noise_mm)).max(0.0).sqrt() };
                 (name, params(&[("sigma_mm", extra)]), 1, Operator::Identity)
             }
-            _ => unreachable!("an effect of the catalogue"),
         }
     }
 
@@ -815,5 +824,14 @@ pub fn white_noise_mm(ctx: &Context, idx: &[usize]) -> f64 {
         0.0
     } else {
         (s / n as f64 / 2.0).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn every_effect_of_the_catalogue_has_its_candidate_in_order() {
+        let names: Vec<&str> = super::CANDIDATES.iter().map(|c| c.0).collect();
+        assert_eq!(names, super::EFFECT_NAMES);
     }
 }
