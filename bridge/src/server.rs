@@ -12,8 +12,9 @@ use crate::safety::{Limits, Refusal, Safety};
 use crate::tracker::{self, Latest, STALE_S};
 use crate::virtual_rig::{MaestroSettings, VirtualRig};
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
-use axum::extract::State;
+use axum::extract::{Query, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
+use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
@@ -644,26 +645,24 @@ async fn ws(ws: WebSocketUpgrade, headers: HeaderMap, State(app): State<Arc<App>
     ws.max_message_size(MAX_FRAME_BYTES).max_frame_size(MAX_FRAME_BYTES).on_upgrade(move |s| client(s, app))
 }
 
-/// The value of `key` in a query string.
-fn query_value<'a>(query: Option<&'a str>, key: &str) -> Option<&'a str> {
-    query?.split('&').find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+/// The query of a route that needs the bridge's token.
+#[derive(serde::Deserialize)]
+struct TokenQuery {
+    token: Option<String>,
 }
 
-/// Whether the request's `?token=` is the bridge's.
-fn token_in(uri: &axum::http::Uri, app: &App) -> bool {
-    query_value(uri.query(), "token").is_some_and(|t| same_token(t, &app.cfg.token))
-}
-
-fn unauthorised() -> Response {
-    (StatusCode::UNAUTHORIZED, "the token is missing or wrong\n").into_response()
+/// The layer in front of the routes that need `?token=`: the bridge's token, or 401.
+async fn require_token(State(app): State<Arc<App>>, Query(q): Query<TokenQuery>, request: Request, next: Next) -> Response {
+    if q.token.is_some_and(|t| same_token(&t, &app.cfg.token)) {
+        next.run(request).await
+    } else {
+        (StatusCode::UNAUTHORIZED, "the token is missing or wrong\n").into_response()
+    }
 }
 
 /// `GET /sessions?token=T`: the recorded trial logs, newest first, as
 /// `{"files":[{"name":...,"bytes":...}]}` (the page's diagnosis reads them).
-async fn sessions(uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response {
-    if !token_in(&uri, &app) {
-        return unauthorised();
-    }
+async fn sessions(State(app): State<Arc<App>>) -> Response {
     let Some(dir) = &app.cfg.record else { return (StatusCode::NOT_FOUND, "this bridge records nothing (start it with --record DIR)\n").into_response() };
     let mut files: Vec<(String, u64)> = std::fs::read_dir(dir)
         .map(|d| {
@@ -679,10 +678,7 @@ async fn sessions(uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response
 }
 
 /// `GET /sessions/NAME?token=T`: one recorded trial log.
-async fn session_file(axum::extract::Path(name): axum::extract::Path<String>, uri: axum::http::Uri, State(app): State<Arc<App>>) -> Response {
-    if !token_in(&uri, &app) {
-        return unauthorised();
-    }
+async fn session_file(axum::extract::Path(name): axum::extract::Path<String>, State(app): State<Arc<App>>) -> Response {
     let ok_name = name.ends_with(".csv") && !name.contains(['/', '\\']) && !name.starts_with('.');
     match (&app.cfg.record, ok_name) {
         (Some(dir), true) => match std::fs::read_to_string(dir.join(&name)) {
@@ -722,19 +718,8 @@ pub async fn serve(listener: tokio::net::TcpListener, root: PathBuf) -> std::io:
 
 /// The session's name: the start time, UTC.
 fn session_name() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("session-{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem / 60 % 60, rem % 60)
+    let t = time::OffsetDateTime::now_utc();
+    format!("session-{:04}{:02}{:02}-{:02}{:02}{:02}", t.year(), u8::from(t.month()), t.day(), t.hour(), t.minute(), t.second())
 }
 
 /// Start the bridge on `listener`: the tracker, the rig (virtual or real), the board thread,
@@ -845,13 +830,11 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         board_path,
     });
     tokio::spawn(clock(app.clone()));
-    let router = Router::new()
-        .route("/ws", get(ws))
+    let recordings = Router::new()
         .route("/sessions", get(sessions))
         .route("/sessions/{name}", get(session_file))
-        .route("/models/{name}", get(model_file))
-        .with_state(app.clone())
-        .merge(page(www));
+        .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
+    let router = Router::new().route("/ws", get(ws)).merge(recordings).route("/models/{name}", get(model_file)).with_state(app.clone()).merge(page(www));
     tokio::spawn(async move {
         let _ = axum::serve(listener, router).await;
     });
@@ -870,8 +853,7 @@ mod tests {
         assert_eq!("udp:0.0.0.0:5005".parse::<TrackerSpec>(), Ok(TrackerSpec::Udp("0.0.0.0:5005".parse().unwrap())));
         assert!("udp:nowhere".parse::<TrackerSpec>().is_err());
         assert!(same_token("abc", "abc") && !same_token("abc", "abd") && !same_token("abc", "ab"));
-        assert_eq!(query_value(Some("a=1&token=xy"), "token"), Some("xy"));
-        assert_eq!(query_value(Some("tokens=1"), "token"), None);
-        assert!(session_name().starts_with("session-20"));
+        let name = session_name();
+        assert!(name.starts_with("session-20") && name.len() == "session-20261221-021749".len(), "{name}");
     }
 }

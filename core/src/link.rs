@@ -346,45 +346,25 @@ fn whole(v: &str, lo: usize, hi: usize) -> Result<usize, String> {
     }
 }
 
-/// `%XX` decoding (a `+` stays a `+`: fragments carry no form encoding).
+/// `%XX` decoding (a `+` stays a `+`: fragments carry no form encoding); a `%` not followed
+/// by two hex digits is an error, not passed through.
 fn percent_decode(s: &str) -> Result<String, String> {
     let b = s.as_bytes();
-    let mut out = Vec::with_capacity(b.len());
-    let mut i = 0;
-    while i < b.len() {
-        if b[i] == b'%' {
-            // Two hex digits exactly (`from_str_radix` alone would take a sign, as in `%+1`).
-            let hex =
-                b.get(i + 1..i + 3).filter(|h| h.iter().all(u8::is_ascii_hexdigit)).and_then(|h| u8::from_str_radix(core::str::from_utf8(h).ok()?, 16).ok());
-            match hex {
-                Some(byte) => {
-                    out.push(byte);
-                    i += 3;
-                    continue;
-                }
-                None => return Err("a '%' not followed by two hex digits".into()),
-            }
-        }
-        out.push(b[i]);
-        i += 1;
+    // Two hex digits exactly after every `%` (`%+1` is not one).
+    if b.iter().enumerate().any(|(i, &c)| c == b'%' && !b.get(i + 1..i + 3).is_some_and(|h| h.iter().all(u8::is_ascii_hexdigit))) {
+        return Err("a '%' not followed by two hex digits".into());
     }
-    String::from_utf8(out).map_err(|_| "not UTF-8 once decoded".into())
+    percent_encoding::percent_decode_str(s).decode_utf8().map(|c| c.into_owned()).map_err(|_| "not UTF-8 once decoded".into())
 }
 
-/// Escape what would break a `key=value&...` fragment; keep `, ; : =` readable.
+/// What a link's value escapes: all but ASCII letters and digits and `, ; : = . - _ ~ *`
+/// (kept readable).
+const ESCAPED: &percent_encoding::AsciiSet =
+    &percent_encoding::NON_ALPHANUMERIC.remove(b',').remove(b';').remove(b':').remove(b'=').remove(b'.').remove(b'-').remove(b'_').remove(b'~').remove(b'*');
+
+/// Escape what would break a `key=value&...` fragment.
 fn percent_encode(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        if c.is_ascii_alphanumeric() || ",;:=.-_~*".contains(c) {
-            out.push(c);
-        } else {
-            let mut buf = [0u8; 4];
-            for b in c.encode_utf8(&mut buf).bytes() {
-                out.push_str(&format!("%{b:02X}"));
-            }
-        }
-    }
-    out
+    percent_encoding::utf8_percent_encode(s, ESCAPED).to_string()
 }
 
 /// An effects list in its shortest form: `none`, `nominal`, or each effect by name alone where
@@ -776,6 +756,15 @@ mod tests {
             assert!(notices.is_empty(), "{link}: {notices:?}");
             assert_eq!(back, s, "{link}");
         }
+    }
+
+    #[test]
+    fn a_value_escapes_what_would_break_a_fragment_and_nothing_else() {
+        assert_eq!(super::percent_encode("a b&c#d%é+/?"), "a%20b%26c%23d%25%C3%A9%2B%2F%3F");
+        assert_eq!(super::percent_encode("latency:steps=2,noise;x.y-z_w~*"), "latency:steps=2,noise;x.y-z_w~*");
+        assert_eq!(super::percent_decode("a%20b%26c%23d%25%C3%A9%2B%2F%3F").as_deref(), Ok("a b&c#d%é+/?"));
+        assert!(super::percent_decode("%C3").is_err(), "half a UTF-8 character");
+        assert!(super::percent_decode("ab%2").is_err() && super::percent_decode("%").is_err());
     }
 
     #[test]

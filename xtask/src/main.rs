@@ -110,18 +110,11 @@ fn ensure_components(names: &[&str]) -> Result<()> {
     run(Command::new("rustup").arg("component").arg("add").args(&missing))
 }
 
-/// The wasm-bindgen version Cargo.lock pins (the CLI must match it exactly).
+/// The wasm-bindgen version Cargo.lock pins (the CLI must match it exactly), as `cargo pkgid`
+/// names it (`registry+...#wasm-bindgen@0.2.130`).
 fn locked_wasm_bindgen() -> Result<String> {
-    let lock = std::fs::read_to_string("Cargo.lock").map_err(|e| format!("reading Cargo.lock: {e}"))?;
-    let mut lines = lock.lines();
-    while let Some(l) = lines.next() {
-        if l.trim() == "name = \"wasm-bindgen\"" {
-            if let Some(v) = lines.next().and_then(|v| v.trim().strip_prefix("version = \"")) {
-                return Ok(v.trim_end_matches('"').to_string());
-            }
-        }
-    }
-    Err("Cargo.lock has no wasm-bindgen package".into())
+    let id = output(cargo().args(["pkgid", "wasm-bindgen"])).ok_or_else(|| "`cargo pkgid wasm-bindgen` failed: is wasm-bindgen in Cargo.lock?".to_string())?;
+    id.trim().rsplit_once('@').map(|(_, v)| v.to_string()).ok_or_else(|| format!("`cargo pkgid wasm-bindgen` said '{}', with no version", id.trim()))
 }
 
 fn ensure_cargo_tool(bin: &str, krate: &str, version: &str) -> Result<()> {
