@@ -207,3 +207,32 @@ async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
     let href = web_sys::window().unwrap().location().href().unwrap();
     assert!(!href.contains("models="), "{href}");
 }
+
+#[wasm_bindgen_test]
+fn the_axes_tick_at_round_numbers_inside_the_range() {
+    use web::plot::{tick_label, ticks};
+    let near = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
+    assert!(near(&ticks(0.0, 15.3, 5), &[0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]), "{:?}", ticks(0.0, 15.3, 5));
+    assert!(near(&ticks(0.0, 15.3, 3), &[0.0, 5.0, 10.0, 15.0]), "{:?}", ticks(0.0, 15.3, 3));
+    assert!(near(&ticks(-0.27, 0.93, 4), &[-0.2, 0.0, 0.2, 0.4, 0.6, 0.8]), "{:?}", ticks(-0.27, 0.93, 4));
+    assert!(near(&ticks(12.1, 12.9, 4), &[12.2, 12.4, 12.6, 12.8]), "{:?}", ticks(12.1, 12.9, 4));
+    for (lo, hi) in [(0.0, 1.0), (-3.3, 7.7), (100.0, 100.5), (-1e-3, 2e-3)] {
+        let t = ticks(lo, hi, 5);
+        assert!((3..=11).contains(&t.len()), "{lo}..{hi}: {t:?}");
+        assert!(t.iter().all(|v| *v >= lo - 1e-12 && *v <= hi + 1e-12), "{lo}..{hi}: {t:?}");
+    }
+    assert!(ticks(1.0, 1.0, 5).is_empty() && ticks(f64::NAN, 1.0, 5).is_empty());
+    assert_eq!((tick_label(0.2, 0.2), tick_label(15.0, 5.0), tick_label(0.005, 0.005)), ("0.2".into(), "15".into(), "0.005".into()));
+    assert!(ticks(-1.0, 1.0, 4).iter().all(|v| !(*v == 0.0 && v.is_sign_negative())), "no -0 tick");
+}
+
+#[wasm_bindgen_test]
+fn a_growing_series_keeps_the_points_it_drew() {
+    use web::plot::{decimated, MAX_DRAWN_POINTS};
+    let (a, b): (Vec<usize>, Vec<usize>) = ((0..1000).collect(), (0..1100).collect());
+    let ka: Vec<usize> = decimated(&a, MAX_DRAWN_POINTS).copied().collect();
+    let kb: Vec<usize> = decimated(&b, MAX_DRAWN_POINTS).copied().collect();
+    // The same k (2): every point kept before is kept now, but the old last.
+    assert_eq!(ka[..ka.len() - 1], kb[..ka.len() - 1]);
+    assert!(ka.len() <= MAX_DRAWN_POINTS + 1 && kb.len() <= MAX_DRAWN_POINTS + 1);
+}
