@@ -4,6 +4,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::log::{ServoRanges, TrialLog};
 use catheter_core::rig::effects::Effects;
+use catheter_core::surrogate::lookup::Lookup;
 use catheter_core::surrogate::metrics::{Accuracy, ErrorSplit};
 use catheter_core::surrogate::train::{self, Engine, LossSteps, TrainConfig};
 use catheter_core::surrogate::trial::{self, Context as ModelContext};
@@ -235,6 +236,19 @@ pub struct ValidateArgs {
     /// from a zero state) or `estimate` (also fitted to each trial's first logged position).
     #[arg(long, default_value = "warmup", value_name = "warmup|estimate")]
     trial_start: trial::Start,
+    /// The training logs the lookup baselines are built from (the mean tip seen at each 2 deg
+    /// cell of the commands, memoryless and by the servos' directions of motion), printed
+    /// beside the model on the same samples. By default the logs the model file says it was
+    /// trained on, when they are there.
+    #[arg(long, value_name = "DIR")]
+    train_data: Option<PathBuf>,
+}
+
+/// The lookup baselines on `logs`, from the training logs in `dir`: (memoryless, by direction).
+fn baselines(dir: &Path, model: &Surrogate, logs: &[TrialLog], real: &[[f64; 2]]) -> Result<(Accuracy, Accuracy)> {
+    let (_, train) = load_named_logs_in(dir, &model.scaling.servo_ranges())?;
+    let of = |by_direction: bool| Accuracy::of(&Lookup::fit(&train, by_direction).predict_logs(logs), real);
+    Ok((of(false), of(true)))
 }
 
 /// Predict every sample of `logs` as `context` runs the model (a trial model's start as
@@ -262,7 +276,7 @@ fn write_residuals(path: &Path, files: &[PathBuf], logs: &[TrialLog], pred: &[[f
 }
 
 pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
-    let (model, context) = load_model_in(&a.model)?;
+    let (model, context, meta) = load_model_with_meta(&a.model)?;
     // Logged angles are checked against the ranges of the rig the model was trained for.
     let (files, logs) = load_named_logs_in(&a.data, &model.scaling.servo_ranges())?;
     let (pred, real) = predict_logs_in(&model, context, a.trial_start, &logs);
@@ -278,6 +292,10 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         (Accuracy::of(&p1, &r1), Accuracy::of(&p2, &r2))
     };
     let split = ErrorSplit::of(&pred, &logs);
+    let recorded =
+        meta.entries.get("provenance").and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok()).and_then(|p| p["data"].as_str().map(PathBuf::from));
+    let train_dir = a.train_data.clone().or(recorded.filter(|d| d.is_dir()));
+    let lookups = train_dir.as_deref().map(|d| baselines(d, &model, &logs, &real).map(|b| (d.to_path_buf(), b))).transpose()?;
     if let Some(p) = &a.residuals {
         write_residuals(p, &files, &logs, &pred)?;
     }
@@ -306,6 +324,16 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let of_what =
         if repeats > 1 { format!("  each sample the mean of {repeats} runs") } else { "  one run (the bar reads it on `collect --repeats 10`)".to_string() };
     println!("  max |error| [mm]                                  {:7.2}         (3.84){of_what}", acc.max_abs_error_mm);
+    println!();
+    match &lookups {
+        Some((dir, (plain, by_dir))) => {
+            println!("Against lookup tables of {} (the same samples)     RMSE [mm]   <= 1 mm", dir.display());
+            println!("  this model                                         {:7.3}     {:6.1} %", acc.rmse_mm.overall, 100.0 * acc.coverage.le_1mm);
+            println!("  lookup, memoryless                                 {:7.3}     {:6.1} %", plain.rmse_mm.overall, 100.0 * plain.coverage.le_1mm);
+            println!("  lookup by direction of motion                      {:7.3}     {:6.1} %", by_dir.rmse_mm.overall, 100.0 * by_dir.coverage.le_1mm);
+        }
+        None => println!("Lookup baselines: skipped (the model's training logs are not here: give --train-data DIR)"),
+    }
     println!();
     println!("Where the error lies                                 samples     RMSE [mm]");
     println!("  window of 10 equal commands (held)                 {:7}     {:7.3}", split.held_samples, split.held_rmse_mm);
@@ -352,6 +380,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         v["model"] = a.model.display().to_string().into();
         v["data"] = a.data.display().to_string().into();
         v["repeats"] = repeats.into();
+        if let Some((dir, (plain, by_dir))) = &lookups {
+            v["baselines"] = serde_json::json!({"train_data": dir.display().to_string(), "lookup": plain, "lookup_by_direction": by_dir});
+        }
         crate::write_json(p, &v)?;
     }
     Ok(ExitCode::SUCCESS)

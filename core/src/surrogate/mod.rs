@@ -23,6 +23,7 @@
 #[cfg(feature = "train")]
 pub mod bptt;
 pub mod fast;
+pub mod lookup;
 pub mod metrics;
 #[cfg(feature = "train")]
 pub mod net;

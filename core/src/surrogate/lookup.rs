@@ -1,0 +1,152 @@
+//! The lookup tables a surrogate must beat: the mean tip position the training logs show for
+//! each cell of a grid over the commands (Servo1, Servo3), memoryless or keyed also by each
+//! servo's direction of motion. A surrogate that has only learned which way the servos last
+//! moved scores no better than the table by direction; one that has learned hysteresis as a
+//! mechanism (its minor loops) does.
+
+use crate::log::TrialLog;
+use std::collections::BTreeMap;
+
+/// The grid's cell, deg: about the step of the paper's protocol's smallest moves.
+pub const CELL_DEG: f64 = 2.0;
+
+/// How far from an empty cell a prediction looks for logged ones, cells.
+const MAX_RING: i64 = 12;
+
+/// Which way a servo last moved: -1, +1, or 0 before its first move in the trial.
+type Direction = i8;
+
+/// A cell of the grid (Servo1, Servo3) and the servos' directions of motion.
+type Key = (i64, i64, Direction, Direction);
+
+/// The sum of the positions logged in a cell, mm, and their count.
+type Sum = ([f64; 2], usize);
+
+/// A lookup table fitted to training logs.
+#[derive(Clone, Debug)]
+pub struct Lookup {
+    by_direction: bool,
+    /// (cell of Servo1, cell of Servo3, direction of each) -> (sum of X, sum of Y, count).
+    cells: BTreeMap<Key, Sum>,
+    /// The same over every direction.
+    any: BTreeMap<(i64, i64), Sum>,
+    mean_mm: [f64; 2],
+}
+
+fn cell(deg: f64) -> i64 {
+    libm::floor(deg / CELL_DEG) as i64
+}
+
+/// Each sample's commands and the servos' directions of motion so far in its trial.
+fn keyed(log: &TrialLog) -> impl Iterator<Item = (usize, Key)> + '_ {
+    let mut dir: [Direction; 2] = [0, 0];
+    let mut last: Option<[f64; 2]> = None;
+    log.samples.iter().enumerate().map(move |(k, s)| {
+        let now = [s.servo1_deg, s.servo3_deg];
+        if let Some(prev) = last {
+            for i in 0..2 {
+                if now[i] > prev[i] {
+                    dir[i] = 1;
+                } else if now[i] < prev[i] {
+                    dir[i] = -1;
+                }
+            }
+        }
+        last = Some(now);
+        (k, (cell(now[0]), cell(now[1]), dir[0], dir[1]))
+    })
+}
+
+impl Lookup {
+    /// The table of `logs` (samples without a finite position are left out); `by_direction`
+    /// keys it by the servos' directions of motion too.
+    pub fn fit(logs: &[TrialLog], by_direction: bool) -> Lookup {
+        let mut cells: BTreeMap<Key, Sum> = BTreeMap::new();
+        let mut any: BTreeMap<(i64, i64), Sum> = BTreeMap::new();
+        let (mut sum, mut n) = ([0.0; 2], 0usize);
+        for log in logs {
+            for (k, key) in keyed(log) {
+                let s = &log.samples[k];
+                if !(s.x_mm.is_finite() && s.y_mm.is_finite()) {
+                    continue;
+                }
+                for e in [cells.entry(key).or_default(), any.entry((key.0, key.1)).or_default()] {
+                    e.0[0] += s.x_mm;
+                    e.0[1] += s.y_mm;
+                    e.1 += 1;
+                }
+                sum = [sum[0] + s.x_mm, sum[1] + s.y_mm];
+                n += 1;
+            }
+        }
+        let mean_mm = if n > 0 { [sum[0] / n as f64, sum[1] / n as f64] } else { [0.0; 2] };
+        Lookup { by_direction, cells, any, mean_mm }
+    }
+
+    /// The mean of the nearest logged cells: the cell itself, else the closest ring of cells
+    /// around it with any (by direction first, then over every direction), else the mean of all.
+    fn at(&self, key: Key) -> [f64; 2] {
+        let ring = |r: i64, get: &dyn Fn(i64, i64) -> Option<Sum>| -> Option<[f64; 2]> {
+            let (mut s, mut n) = ([0.0; 2], 0usize);
+            for i in -r..=r {
+                for j in -r..=r {
+                    if i.abs().max(j.abs()) != r {
+                        continue;
+                    }
+                    if let Some((v, c)) = get(key.0 + i, key.1 + j) {
+                        s = [s[0] + v[0], s[1] + v[1]];
+                        n += c;
+                    }
+                }
+            }
+            (n > 0).then(|| [s[0] / n as f64, s[1] / n as f64])
+        };
+        for r in 0..=MAX_RING {
+            if self.by_direction {
+                if let Some(p) = ring(r, &|a, b| self.cells.get(&(a, b, key.2, key.3)).copied()) {
+                    return p;
+                }
+            }
+            if let Some(p) = ring(r, &|a, b| self.any.get(&(a, b)).copied()) {
+                return p;
+            }
+        }
+        self.mean_mm
+    }
+
+    /// Every sample of `logs`, predicted in order.
+    pub fn predict_logs(&self, logs: &[TrialLog]) -> Vec<[f64; 2]> {
+        logs.iter().flat_map(|log| keyed(log).map(|(_, key)| self.at(key)).collect::<Vec<_>>()).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::log::Sample;
+
+    fn log(rows: &[(f64, f64, f64, f64)]) -> TrialLog {
+        TrialLog {
+            samples: rows
+                .iter()
+                .enumerate()
+                .map(|(k, &(a, b, x, y))| Sample { t_s: k as f64 * 0.1, servo1_deg: a, servo2_deg: a + 180.0, servo3_deg: b, x_mm: x, y_mm: y })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn the_table_by_direction_tells_loading_from_unloading_and_the_memoryless_one_does_not() {
+        // The same command, reached from below (tip at 10) and from above (tip at 12).
+        let train = log(&[(0.0, 0.0, 0.0, 0.0), (20.0, 0.0, 10.0, 0.0), (40.0, 0.0, 20.0, 0.0), (20.0, 0.0, 12.0, 0.0), (0.0, 0.0, 1.0, 0.0)]);
+        let test = log(&[(0.0, 0.0, 0.0, 0.0), (20.0, 0.0, 10.0, 0.0), (40.0, 0.0, 20.0, 0.0), (20.0, 0.0, 12.0, 0.0)]);
+        let plain = Lookup::fit(std::slice::from_ref(&train), false).predict_logs(std::slice::from_ref(&test));
+        let by_dir = Lookup::fit(std::slice::from_ref(&train), true).predict_logs(std::slice::from_ref(&test));
+        assert_eq!(plain[1], [11.0, 0.0]);
+        assert_eq!(plain[3], [11.0, 0.0]);
+        assert_eq!((by_dir[1], by_dir[3]), ([10.0, 0.0], [12.0, 0.0]));
+        // A cell never logged takes the nearest logged ones.
+        let far = Lookup::fit(&[train], false).predict_logs(&[log(&[(3.0, 0.0, 0.0, 0.0)])]);
+        assert_eq!(far[0], [0.5, 0.0], "the cell of 0 deg, two samples");
+    }
+}
