@@ -525,6 +525,26 @@ async fn a_board_at_its_factory_limits_is_reported_holding_the_servos_short() {
 
 #[tokio::test]
 async fn recorded_rows_hold_what_reached_the_board_during_slews() {
+    // A period of the way back gets a row only when the tracker's sample arrives after the
+    // period's step and before the next state. The virtual tracker's 100 ms phase against the
+    // state clock is set when a bridge starts; when it falls just after the state's, few such
+    // periods exist and the way back cannot show the case (about one bridge in four, on this
+    // machine). Then a fresh bridge, at most four.
+    for attempt in 1..=4 {
+        let (checked, stepped_within, held) = slews_and_the_way_back().await;
+        assert!(checked >= 30, "{checked} rows checked");
+        assert!(stepped_within >= 5, "only {stepped_within} periods had their step written after their start");
+        if held >= 2 {
+            return;
+        }
+        eprintln!("attempt {attempt}: only {held} periods of the way back stepped within them; a fresh bridge");
+    }
+    panic!("four bridges gave fewer than 2 periods of the way back with a step inside them");
+}
+
+/// One bridge's slews and the deadman's way back, every recorded row checked against what the
+/// board held; (rows checked, periods stepped after their start, of them on the way back).
+async fn slews_and_the_way_back() -> (usize, usize, usize) {
     let dir = tempfile::tempdir().unwrap();
     let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let b = bridge::start(Config { record: Some(dir.path().to_path_buf()), ..config(RigSpec::Virtual, TrackerSpec::Virtual) }, l).await.unwrap();
@@ -589,9 +609,7 @@ async fn recorded_rows_hold_what_reached_the_board_during_slews() {
         "{} rows; {checked} checked against the board, {stepped_within} of them stepped after their start, {held} of those on the deadman's way back",
         log.samples.len()
     );
-    assert!(checked >= 30, "{checked} rows checked of {}", log.samples.len());
-    assert!(stepped_within >= 5, "only {stepped_within} periods had their step written after their start");
-    assert!(held >= 2, "only {held} periods of the way back stepped within them");
+    (checked, stepped_within, held)
 }
 
 #[tokio::test]
