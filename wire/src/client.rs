@@ -112,6 +112,26 @@ pub enum ErrorCode {
 }
 
 impl ErrorCode {
+    /// Every code.
+    pub const ALL: [ErrorCode; 13] = {
+        use ErrorCode::*;
+        [
+            TooLarge,
+            BadJson,
+            BadField,
+            UnknownOp,
+            NotAuthed,
+            BadToken,
+            ControllerTaken,
+            NotController,
+            Estopped,
+            BoardDisconnected,
+            FirstMove,
+            Stopping,
+            NoRecording,
+        ]
+    };
+
     /// The code as it is written on the wire.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -248,22 +268,7 @@ mod tests {
 
     #[test]
     fn every_code_is_written_as_its_name() {
-        use ErrorCode::*;
-        for c in [
-            TooLarge,
-            BadJson,
-            BadField,
-            UnknownOp,
-            NotAuthed,
-            BadToken,
-            ControllerTaken,
-            NotController,
-            Estopped,
-            BoardDisconnected,
-            FirstMove,
-            Stopping,
-            NoRecording,
-        ] {
+        for c in ErrorCode::ALL {
             assert_eq!(serde_json::to_value(c).unwrap(), c.as_str());
         }
     }

@@ -141,25 +141,9 @@ fn the_doc_lists_every_error_code_and_no_other() {
     let table = doc.split("### Error codes").nth(1).expect("PROTOCOL.md has an Error codes section");
     let listed: BTreeSet<String> =
         table.lines().skip_while(|l| !l.starts_with('|')).take_while(|l| l.starts_with('|')).filter_map(|l| l.split('`').nth(1).map(String::from)).collect();
-    use ErrorCode::*;
-    let all = [
-        TooLarge,
-        BadJson,
-        BadField,
-        UnknownOp,
-        NotAuthed,
-        BadToken,
-        ControllerTaken,
-        NotController,
-        Estopped,
-        BoardDisconnected,
-        FirstMove,
-        Stopping,
-        NoRecording,
-    ];
-    let codes: BTreeSet<String> = all.iter().map(|c| c.as_str().to_string()).collect();
+    let codes: BTreeSet<String> = ErrorCode::ALL.iter().map(|c| c.as_str().to_string()).collect();
     assert_eq!(listed, codes);
-    for c in all {
+    for c in ErrorCode::ALL {
         assert_eq!(serde_json::from_value::<ErrorCode>(Value::String(c.as_str().into())).unwrap(), c);
     }
 }
