@@ -94,6 +94,14 @@ fn train_validate_export_import_an_lstm_end_to_end() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("Table I") && out.contains("Hysteresis test"), "{out}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("v.json")).unwrap()).unwrap();
+    // The lookup baselines, from the training logs the model file records, on the same samples.
+    assert!(out.contains("lookup, memoryless") && out.contains("lookup by direction of motion"), "{out}");
+    let b = &v["baselines"];
+    assert_eq!(b["train_data"].as_str().map(std::path::PathBuf::from), Some(p("train")));
+    for t in ["lookup", "lookup_by_direction"] {
+        assert_eq!(b[t]["samples"], v["samples"], "{t}");
+        assert!(b[t]["rmse_mm"]["overall"].as_f64().unwrap() > 0.0, "{t}");
+    }
     for k in ["rmse_mm", "mae_mm"] {
         for a in ["overall", "x", "y"] {
             assert!(v[k][a].as_f64().unwrap() > 0.0, "{k}.{a}");
