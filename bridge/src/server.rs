@@ -277,10 +277,10 @@ impl App {
     }
 }
 
-/// The clock: the safety tick every 10 ms, the state every 100 ms.
+/// The clock: the safety tick every 10 ms, the state every [`wire::STATE_PERIOD_S`].
 async fn clock(app: Arc<App>) {
     let mut tick = tokio::time::interval(Duration::from_millis(10));
-    let mut state = tokio::time::interval(Duration::from_millis(100));
+    let mut state = tokio::time::interval(Duration::from_secs_f64(wire::STATE_PERIOD_S));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     // After a stall, the next state comes a full period later (no burst of states).
     state.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);

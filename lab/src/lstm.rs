@@ -247,7 +247,8 @@ pub struct ValidateArgs {
 /// The lookup baselines on `logs`, from the training logs in `dir`: (memoryless, by direction).
 fn baselines(dir: &Path, model: &Surrogate, logs: &[TrialLog], real: &[[f64; 2]]) -> Result<(Accuracy, Accuracy)> {
     let (_, train) = load_named_logs_in(dir, &model.scaling.servo_ranges())?;
-    let of = |by_direction: bool| Accuracy::of(&Lookup::fit(&train, by_direction).predict_logs(logs), real);
+    let table = Lookup::fit(&train);
+    let of = |by_direction: bool| Accuracy::of(&table.predict_logs(logs, by_direction), real);
     Ok((of(false), of(true)))
 }
 

@@ -42,11 +42,27 @@ pub fn decimated<T>(pts: &[T], max: usize) -> impl Iterator<Item = &T> {
     pts.iter().enumerate().filter(move |(i, _)| i % k == 0 || *i == last).map(|(_, p)| p)
 }
 
+/// An axis's ticks: their step and their values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ticks {
+    /// The step between ticks (1, 2 or 5 times a power of ten).
+    pub step: f64,
+    /// The ticks, ascending.
+    pub values: Vec<f64>,
+}
+
+impl Ticks {
+    /// A tick's label with the decimals the step needs.
+    pub fn label(&self, v: f64) -> String {
+        tick_label(v, self.step)
+    }
+}
+
 /// Round-number ticks inside `[lo, hi]`: the largest step of 1, 2 or 5 times a power of ten
 /// that still cuts the range into at least `n - 1` intervals.
-pub fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+pub fn ticks(lo: f64, hi: f64, n: usize) -> Ticks {
     if !lo.is_finite() || !hi.is_finite() || hi <= lo {
-        return Vec::new();
+        return Ticks { step: 1.0, values: Vec::new() };
     }
     let span = hi - lo;
     let want = n.max(2) as f64 - 1.0;
@@ -58,12 +74,13 @@ pub fn ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
         mag /= 10.0;
     };
     let first = libm::ceil(lo / step - 1e-9);
-    (0..)
+    let values = (0..)
         .map(|i| (first + i as f64) * step)
         .take_while(|v| *v <= hi + step * 1e-9)
         // -0 shows as 0.
         .map(|v| if v.abs() < step * 1e-9 { 0.0 } else { v })
-        .collect()
+        .collect();
+    Ticks { step, values }
 }
 
 /// A tick's label with the decimals its step needs.
@@ -140,34 +157,33 @@ pub fn line_plot(p: &PlotProps) -> Html {
         </g> }
     });
     let (tx, ty) = (ticks(x0, x1, 5), ticks(y0, y1, 4));
-    let step = |t: &[f64]| if t.len() > 1 { t[1] - t[0] } else { 1.0 };
-    let (stx, sty) = (step(&tx), step(&ty));
-    let xgrid = tx.iter().map(|&v| {
+    let xgrid = tx.values.iter().map(|&v| {
         let x = sx(v);
         html! { <g class="tick-x">
             <line x1={x.to_string()} x2={x.to_string()} y1={TOP.to_string()} y2={(TOP + ph).to_string()} stroke="#e4e4ea"/>
-            <text x={x.to_string()} y={(TOP + ph + 14.0).to_string()} font-size="10" text-anchor="middle" fill="#555">{tick_label(v, stx)}</text>
+            <text x={x.to_string()} y={(TOP + ph + 14.0).to_string()} font-size="10" text-anchor="middle" fill="#555">{tx.label(v)}</text>
         </g> }
     });
-    let ygrid = ty.iter().map(|&v| {
+    let ygrid = ty.values.iter().map(|&v| {
         let y = sy(v);
         html! { <g class="tick-y">
             <line x1={LEFT.to_string()} x2={(LEFT + pw).to_string()} y1={y.to_string()} y2={y.to_string()} stroke="#e4e4ea"/>
-            <text x={(LEFT - 4.0).to_string()} y={(y + 3.5).to_string()} font-size="10" text-anchor="end" fill="#555">{tick_label(v, sty)}</text>
+            <text x={(LEFT - 4.0).to_string()} y={(y + 3.5).to_string()} font-size="10" text-anchor="end" fill="#555">{ty.label(v)}</text>
         </g> }
     });
+    let clip = format!("clip-{}", p.id.as_deref().unwrap_or("plot"));
     html! {
         <figure class="plot" id={p.id.clone()}>
             <figcaption>{p.title.clone()}</figcaption>
             <svg viewBox={format!("0 0 {W} {H}")} width={W.to_string()} height={H.to_string()}>
-                <defs><clipPath id={format!("clip-{}", p.id.as_deref().unwrap_or("plot"))}>
+                <defs><clipPath id={clip.clone()}>
                     <rect x={LEFT.to_string()} y={TOP.to_string()} width={pw.to_string()} height={ph.to_string()}/>
                 </clipPath></defs>
                 <rect x={LEFT.to_string()} y={TOP.to_string()} width={pw.to_string()} height={ph.to_string()} fill="#fbfbfd"/>
                 { for xgrid }
                 { for ygrid }
                 <rect x={LEFT.to_string()} y={TOP.to_string()} width={pw.to_string()} height={ph.to_string()} fill="none" stroke="#999"/>
-                <g clip-path={format!("url(#clip-{})", p.id.as_deref().unwrap_or("plot"))}><g class="data" transform={transform}>{ for lines }</g></g>
+                <g clip-path={format!("url(#{clip})")}><g class="data" transform={transform}>{ for lines }</g></g>
                 { for legend }
                 <text x={(LEFT + pw / 2.0).to_string()} y={(H - 8.0).to_string()} font-size="12" text-anchor="middle">{p.labels.0.clone()}</text>
                 <text x="12" y={(TOP + ph / 2.0).to_string()} font-size="12" text-anchor="middle" transform={format!("rotate(-90 12 {})", TOP + ph / 2.0)}>{p.labels.1.clone()}</text>

@@ -212,18 +212,20 @@ async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
 fn the_axes_tick_at_round_numbers_inside_the_range() {
     use web::plot::{tick_label, ticks};
     let near = |a: &[f64], b: &[f64]| a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-9);
-    assert!(near(&ticks(0.0, 15.3, 5), &[0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]), "{:?}", ticks(0.0, 15.3, 5));
-    assert!(near(&ticks(0.0, 15.3, 3), &[0.0, 5.0, 10.0, 15.0]), "{:?}", ticks(0.0, 15.3, 3));
-    assert!(near(&ticks(-0.27, 0.93, 4), &[-0.2, 0.0, 0.2, 0.4, 0.6, 0.8]), "{:?}", ticks(-0.27, 0.93, 4));
-    assert!(near(&ticks(12.1, 12.9, 4), &[12.2, 12.4, 12.6, 12.8]), "{:?}", ticks(12.1, 12.9, 4));
+    assert!(near(&ticks(0.0, 15.3, 5).values, &[0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]), "{:?}", ticks(0.0, 15.3, 5).values);
+    assert!(near(&ticks(0.0, 15.3, 3).values, &[0.0, 5.0, 10.0, 15.0]), "{:?}", ticks(0.0, 15.3, 3).values);
+    assert!(near(&ticks(-0.27, 0.93, 4).values, &[-0.2, 0.0, 0.2, 0.4, 0.6, 0.8]), "{:?}", ticks(-0.27, 0.93, 4).values);
+    assert!(near(&ticks(12.1, 12.9, 4).values, &[12.2, 12.4, 12.6, 12.8]), "{:?}", ticks(12.1, 12.9, 4).values);
     for (lo, hi) in [(0.0, 1.0), (-3.3, 7.7), (100.0, 100.5), (-1e-3, 2e-3)] {
-        let t = ticks(lo, hi, 5);
+        let t = ticks(lo, hi, 5).values;
         assert!((3..=11).contains(&t.len()), "{lo}..{hi}: {t:?}");
         assert!(t.iter().all(|v| *v >= lo - 1e-12 && *v <= hi + 1e-12), "{lo}..{hi}: {t:?}");
     }
-    assert!(ticks(1.0, 1.0, 5).is_empty() && ticks(f64::NAN, 1.0, 5).is_empty());
+    assert!(ticks(1.0, 1.0, 5).values.is_empty() && ticks(f64::NAN, 1.0, 5).values.is_empty());
     assert_eq!((tick_label(0.2, 0.2), tick_label(15.0, 5.0), tick_label(0.005, 0.005)), ("0.2".into(), "15".into(), "0.005".into()));
-    assert!(ticks(-1.0, 1.0, 4).iter().all(|v| !(*v == 0.0 && v.is_sign_negative())), "no -0 tick");
+    assert!(ticks(-1.0, 1.0, 4).values.iter().all(|v| !(*v == 0.0 && v.is_sign_negative())), "no -0 tick");
+    let t = ticks(-0.27, 0.93, 4);
+    assert!((t.step - 0.2).abs() < 1e-12 && t.label(0.4) == "0.4", "{t:?}");
 }
 
 #[wasm_bindgen_test]

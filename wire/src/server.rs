@@ -451,3 +451,56 @@ pub struct SessionFile {
     /// Its size, bytes.
     pub bytes: u64,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `as_str` of each variant is what serde writes for it (a new variant that is not listed
+    /// here fails to compile in the `match` of its enum's list).
+    fn same_as_serde<T: Serialize + Copy>(all: &[T], as_str: fn(T) -> &'static str) {
+        for &v in all {
+            assert_eq!(serde_json::to_value(v).unwrap(), serde_json::Value::from(as_str(v)));
+        }
+    }
+
+    #[test]
+    fn the_names_written_by_hand_are_the_names_serde_writes() {
+        let modes = [Mode::Idle, Mode::Armed, Mode::DeadmanHold, Mode::SafePose, Mode::Estop];
+        for m in modes {
+            match m {
+                Mode::Idle | Mode::Armed | Mode::DeadmanHold | Mode::SafePose | Mode::Estop => {}
+            }
+        }
+        same_as_serde(&modes, Mode::as_str);
+        let health = [TrackerHealth::Ok, TrackerHealth::Stale, TrackerHealth::Missing];
+        for h in health {
+            match h {
+                TrackerHealth::Ok | TrackerHealth::Stale | TrackerHealth::Missing => {}
+            }
+        }
+        same_as_serde(&health, TrackerHealth::as_str);
+        let links = [BoardLink::Ok, BoardLink::Disconnected];
+        for l in links {
+            match l {
+                BoardLink::Ok | BoardLink::Disconnected => {}
+            }
+        }
+        same_as_serde(&links, BoardLink::as_str);
+        let froms = [FirstMoveFrom::LastWritten, FirstMoveFrom::SafePose];
+        for f in froms {
+            match f {
+                FirstMoveFrom::LastWritten | FirstMoveFrom::SafePose => {}
+            }
+        }
+        same_as_serde(&froms, FirstMoveFrom::as_str);
+        let roles = [Role::Control, Role::Observe];
+        for r in roles {
+            match r {
+                Role::Control | Role::Observe => {}
+            }
+        }
+        same_as_serde(&roles, Role::as_str);
+        same_as_serde(&ErrorCode::ALL, ErrorCode::as_str);
+    }
+}

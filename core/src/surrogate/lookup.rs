@@ -22,10 +22,10 @@ type Key = (i64, i64, Direction, Direction);
 /// The sum of the positions logged in a cell, mm, and their count.
 type Sum = ([f64; 2], usize);
 
-/// A lookup table fitted to training logs.
+/// The lookup tables fitted to training logs, memoryless and by direction (one pass fills
+/// both).
 #[derive(Clone, Debug)]
 pub struct Lookup {
-    by_direction: bool,
     /// (cell of Servo1, cell of Servo3, direction of each) -> (sum of X, sum of Y, count).
     cells: BTreeMap<Key, Sum>,
     /// The same over every direction.
@@ -58,9 +58,8 @@ fn keyed(log: &TrialLog) -> impl Iterator<Item = (usize, Key)> + '_ {
 }
 
 impl Lookup {
-    /// The table of `logs` (samples without a finite position are left out); `by_direction`
-    /// keys it by the servos' directions of motion too.
-    pub fn fit(logs: &[TrialLog], by_direction: bool) -> Lookup {
+    /// The tables of `logs` (samples without a finite position are left out).
+    pub fn fit(logs: &[TrialLog]) -> Lookup {
         let mut cells: BTreeMap<Key, Sum> = BTreeMap::new();
         let mut any: BTreeMap<(i64, i64), Sum> = BTreeMap::new();
         let (mut sum, mut n) = ([0.0; 2], 0usize);
@@ -80,12 +79,13 @@ impl Lookup {
             }
         }
         let mean_mm = if n > 0 { [sum[0] / n as f64, sum[1] / n as f64] } else { [0.0; 2] };
-        Lookup { by_direction, cells, any, mean_mm }
+        Lookup { cells, any, mean_mm }
     }
 
     /// The mean of the nearest logged cells: the cell itself, else the closest ring of cells
-    /// around it with any (by direction first, then over every direction), else the mean of all.
-    fn at(&self, key: Key) -> [f64; 2] {
+    /// around it with any (by direction first when `by_direction`, then over every direction),
+    /// else the mean of all.
+    fn at(&self, key: Key, by_direction: bool) -> [f64; 2] {
         let ring = |r: i64, get: &dyn Fn(i64, i64) -> Option<Sum>| -> Option<[f64; 2]> {
             let (mut s, mut n) = ([0.0; 2], 0usize);
             for i in -r..=r {
@@ -102,7 +102,7 @@ impl Lookup {
             (n > 0).then(|| [s[0] / n as f64, s[1] / n as f64])
         };
         for r in 0..=MAX_RING {
-            if self.by_direction {
+            if by_direction {
                 if let Some(p) = ring(r, &|a, b| self.cells.get(&(a, b, key.2, key.3)).copied()) {
                     return p;
                 }
@@ -114,9 +114,10 @@ impl Lookup {
         self.mean_mm
     }
 
-    /// Every sample of `logs`, predicted in order.
-    pub fn predict_logs(&self, logs: &[TrialLog]) -> Vec<[f64; 2]> {
-        logs.iter().flat_map(|log| keyed(log).map(|(_, key)| self.at(key)).collect::<Vec<_>>()).collect()
+    /// Every sample of `logs`, predicted in order by the memoryless table, or by the table keyed
+    /// by the servos' directions of motion when `by_direction`.
+    pub fn predict_logs(&self, logs: &[TrialLog], by_direction: bool) -> Vec<[f64; 2]> {
+        logs.iter().flat_map(|log| keyed(log).map(|(_, key)| self.at(key, by_direction)).collect::<Vec<_>>()).collect()
     }
 }
 
@@ -140,13 +141,14 @@ mod tests {
         // The same command, reached from below (tip at 10) and from above (tip at 12).
         let train = log(&[(0.0, 0.0, 0.0, 0.0), (20.0, 0.0, 10.0, 0.0), (40.0, 0.0, 20.0, 0.0), (20.0, 0.0, 12.0, 0.0), (0.0, 0.0, 1.0, 0.0)]);
         let test = log(&[(0.0, 0.0, 0.0, 0.0), (20.0, 0.0, 10.0, 0.0), (40.0, 0.0, 20.0, 0.0), (20.0, 0.0, 12.0, 0.0)]);
-        let plain = Lookup::fit(std::slice::from_ref(&train), false).predict_logs(std::slice::from_ref(&test));
-        let by_dir = Lookup::fit(std::slice::from_ref(&train), true).predict_logs(std::slice::from_ref(&test));
+        let table = Lookup::fit(std::slice::from_ref(&train));
+        let plain = table.predict_logs(std::slice::from_ref(&test), false);
+        let by_dir = table.predict_logs(std::slice::from_ref(&test), true);
         assert_eq!(plain[1], [11.0, 0.0]);
         assert_eq!(plain[3], [11.0, 0.0]);
         assert_eq!((by_dir[1], by_dir[3]), ([10.0, 0.0], [12.0, 0.0]));
         // A cell never logged takes the nearest logged ones.
-        let far = Lookup::fit(&[train], false).predict_logs(&[log(&[(3.0, 0.0, 0.0, 0.0)])]);
+        let far = Lookup::fit(&[train]).predict_logs(&[log(&[(3.0, 0.0, 0.0, 0.0)])], false);
         assert_eq!(far[0], [0.5, 0.0], "the cell of 0 deg, two samples");
     }
 }
