@@ -5,7 +5,9 @@
 //! The page is a thin front end over `catheter_core`: a [`catheter_core::link::Setup`] read
 //! from the URL is the single source of truth for what runs, [`catheter_core::runner::Runner`]
 //! runs it (the same type `catheter run --link` uses), [`session::Session`] holds the page's
-//! runs, [`run_loop`] steps them in bursts per animation frame, and [`components`] draws them.
+//! runs, [`store`] is the page's state and its reducer (every change is an
+//! [`store::Action`]: a click, a key, an animation frame, a message from the bridge),
+//! [`run_loop`] steps the runs in bursts per animation frame, and [`components`] draws them.
 //! [`model_set`] loads a lab's own models (served by its bridge or dropped in as files);
 //! [`diagnosis`] runs `catheter_core::diagnose` in a Web Worker (`worker.js`); [`rig`] drives
 //! the real (or virtual) rig through the bridge's websocket.
@@ -17,6 +19,7 @@ pub mod plot;
 pub mod rig;
 pub mod run_loop;
 pub mod session;
+pub mod store;
 
 use std::rc::Rc;
 

@@ -19,8 +19,12 @@
 //! following it (e-stop, deadman) or the tracker gives no fresh tip for [`NO_TIP_MS`]; nothing
 //! is made up. A manual run waiting for the visitor's action sends the held targets again each
 //! period, so the bridge's deadman does not take the rig away meanwhile.
+//!
+//! [`RigLink`] holds no socket: what it sends goes to its outbox, which the page's store
+//! ([`crate::store`]) hands to the [`Socket`] after each action, and what the socket hears
+//! comes back as actions. So the whole rig loop runs, and is tested, without a browser's
+//! websocket.
 
-use std::cell::RefCell;
 use std::rc::Rc;
 
 use catheter_core::rig::ServoCommand;
@@ -58,8 +62,12 @@ pub enum Drive {
 }
 
 /// The connection and what it last heard.
+#[derive(Debug)]
 pub struct RigLink {
-    ws: Option<WebSocket>,
+    /// The socket is open (it has fired `open` and not `close`).
+    open: bool,
+    /// Messages for the bridge, sent after the action that wrote them.
+    outbox: Vec<ClientMsg>,
     /// The websocket's address.
     pub url: String,
     /// The token.
@@ -80,8 +88,6 @@ pub struct RigLink {
     /// The run's phase.
     pub drive: Drive,
     seq: u64,
-    _on_message: Option<Closure<dyn FnMut(MessageEvent)>>,
-    _on_close: Option<Closure<dyn FnMut(web_sys::Event)>>,
 }
 
 /// The bridge that served this page: `ws://HOST/ws`, and the `token` of the page's URL.
@@ -97,8 +103,16 @@ pub fn default_address() -> (String, String) {
 impl Default for RigLink {
     fn default() -> Self {
         let (url, token) = default_address();
+        RigLink::new(url, token)
+    }
+}
+
+impl RigLink {
+    /// A link to the bridge at `url` (not yet connected).
+    pub fn new(url: String, token: String) -> RigLink {
         RigLink {
-            ws: None,
+            open: false,
+            outbox: Vec::new(),
             url,
             token,
             conn: Conn::Closed(None),
@@ -110,33 +124,54 @@ impl Default for RigLink {
             record: true,
             drive: Drive::Idle,
             seq: 0,
-            _on_message: None,
-            _on_close: None,
         }
     }
-}
 
-impl RigLink {
-    /// Close the connection, if any, without hearing from it again.
+    /// The connection is closed (by the page): nothing more is heard from it.
     pub fn close(&mut self) {
-        if let Some(old) = self.ws.take() {
-            // Its handlers may be dropped next: detach them first, as it may still fire.
-            old.set_onmessage(None);
-            old.set_onclose(None);
-            let _ = old.close();
-        }
+        self.open = false;
+        self.outbox.clear();
         self.conn = Conn::Closed(None);
         self.drive = Drive::Idle;
     }
 
-    fn is_open(&self) -> bool {
-        self.ws.as_ref().is_some_and(|ws| ws.ready_state() == WebSocket::OPEN)
+    /// A connection to `self.url` is being opened.
+    pub fn connecting(&mut self) {
+        self.close();
+        self.conn = Conn::Connecting;
+        self.error = None;
     }
 
-    /// Send a message, if open.
-    pub fn send(&self, m: ClientMsg) {
-        if let (true, Some(ws)) = (self.is_open(), &self.ws) {
-            let _ = ws.send_with_str(&m.to_json());
+    /// The socket opened.
+    pub fn opened(&mut self) {
+        self.open = true;
+    }
+
+    /// The socket closed (or never opened: `why`, when the address was refused).
+    pub fn closed(&mut self, session: &mut Session, why: Option<String>) {
+        let why = why.unwrap_or_else(|| {
+            if self.conn == Conn::Connecting {
+                format!("could not connect to {}", self.url)
+            } else {
+                "the bridge closed the connection".to_string()
+            }
+        });
+        self.open = false;
+        self.outbox.clear();
+        self.conn = Conn::Closed(Some(why));
+        self.drive = Drive::Idle;
+        session.playing = false;
+    }
+
+    /// The messages written since the last call, for the socket.
+    pub fn take_outbox(&mut self) -> Vec<ClientMsg> {
+        std::mem::take(&mut self.outbox)
+    }
+
+    /// Queue a message for the bridge, if the socket is open.
+    pub fn send(&mut self, m: ClientMsg) {
+        if self.open {
+            self.outbox.push(m);
         }
     }
 
@@ -148,7 +183,7 @@ impl RigLink {
     /// E-stop: the bridge holds and latches; the page's run stops. Says so when it could not
     /// be sent.
     pub fn estop(&mut self) {
-        if self.is_open() {
+        if self.open {
             self.send(ClientMsg::Estop);
             if self.drive != Drive::Idle {
                 self.error = Some("e-stopped: the run ended (arm, then run again)".into());
@@ -160,12 +195,12 @@ impl RigLink {
     }
 
     /// Release an e-stop.
-    pub fn arm(&self) {
+    pub fn arm(&mut self) {
         self.send(ClientMsg::Arm);
     }
 
     /// Confirm the first move after the board powered up (the state's `first_move`).
-    pub fn first_move(&self) {
+    pub fn first_move(&mut self) {
         self.send(ClientMsg::FirstMove);
     }
 
@@ -210,9 +245,8 @@ impl RigLink {
         Ok(())
     }
 
-    /// One state from the bridge: advance the run.
-    fn tick(&mut self, session: &mut Session, models: &Models) {
-        let now = now_ms();
+    /// One state from the bridge, heard at `now` (ms): advance the run.
+    fn tick(&mut self, session: &mut Session, models: &Models, now: f64) {
         if now - self.last_ping_ms >= 1000.0 {
             self.last_ping_ms = now;
             self.send(ClientMsg::Ping { t: now });
@@ -302,10 +336,12 @@ impl RigLink {
         }
     }
 
-    /// One message from the bridge.
-    fn heard(&mut self, m: ServerMsg, session: &Rc<RefCell<Session>>, models: &Models) {
+    /// One message from the bridge, heard at `now_ms`.
+    pub fn heard(&mut self, m: ServerMsg, session: &mut Session, models: &Models, now_ms: f64) {
         match m {
             ServerMsg::Hello(h) => {
+                // A message came: the socket is open (whether or not `open` was seen first).
+                self.open = true;
                 self.hello = Some(h);
                 self.send(ClientMsg::Auth { token: self.token.clone(), role: Role::Control });
             }
@@ -313,9 +349,9 @@ impl RigLink {
             ServerMsg::FirstMoved { .. } => self.error = None,
             ServerMsg::State(st) => {
                 self.state = Some(st);
-                self.tick(&mut session.borrow_mut(), models);
+                self.tick(session, models, now_ms);
             }
-            ServerMsg::Pong { t } => self.rtt_ms = Some(now_ms() - t),
+            ServerMsg::Pong { t } => self.rtt_ms = Some(now_ms - t),
             ServerMsg::Error { code, message } => {
                 if code == ErrorCode::ControllerTaken {
                     self.send(ClientMsg::Auth { token: self.token.clone(), role: Role::Observe });
@@ -324,7 +360,7 @@ impl RigLink {
                 use ErrorCode::*;
                 if matches!(code, Estopped | BoardDisconnected | NotController | FirstMove | Stopping) && self.drive != Drive::Idle {
                     // A command of the run was refused: the run cannot go on as if it ran.
-                    self.abort(&mut session.borrow_mut(), format!("the bridge refused a command of the run ({msg}); the run ended"));
+                    self.abort(session, format!("the bridge refused a command of the run ({msg}); the run ended"));
                 } else {
                     self.error = Some(msg);
                 }
@@ -339,51 +375,62 @@ impl RigLink {
     }
 }
 
-/// Open the websocket `link.url`, authenticate as the controller (or observer if another
-/// client controls), and drive `session` on each state; `redraw` after each message.
-pub fn connect(link: &Rc<RefCell<RigLink>>, session: Rc<RefCell<Session>>, models: Rc<Models>, redraw: Rc<dyn Fn()>) {
-    let url = link.borrow().url.clone();
-    let ws = match WebSocket::new(&url) {
-        Ok(ws) => ws,
-        Err(e) => {
-            link.borrow_mut().conn = Conn::Closed(Some(format!("cannot open {url}: {}", e.as_string().unwrap_or_else(|| "bad address".into()))));
-            redraw();
-            return;
+/// The websocket to the bridge: what it hears goes to `on_event`.
+pub struct Socket {
+    ws: WebSocket,
+    _on_open: Closure<dyn FnMut(web_sys::Event)>,
+    _on_message: Closure<dyn FnMut(MessageEvent)>,
+    _on_close: Closure<dyn FnMut(web_sys::Event)>,
+}
+
+/// What the socket heard.
+pub enum SocketEvent {
+    /// It opened.
+    Opened,
+    /// A message, read into its type (or why it could not be: a bridge of another protocol
+    /// version is named rather than guessed at), and when it came, ms.
+    Heard(Box<Result<ServerMsg, String>>, f64),
+    /// It closed, or could not connect.
+    Closed,
+}
+
+impl Socket {
+    /// Open a websocket to `url`.
+    pub fn open(url: &str, on_event: Rc<dyn Fn(SocketEvent)>) -> Result<Socket, String> {
+        let ws = WebSocket::new(url).map_err(|e| format!("cannot open {url}: {}", e.as_string().unwrap_or_else(|| "bad address".into())))?;
+        let on_open = {
+            let on = on_event.clone();
+            Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| on(SocketEvent::Opened))
+        };
+        let on_message = {
+            let on = on_event.clone();
+            Closure::<dyn FnMut(MessageEvent)>::new(move |e: MessageEvent| {
+                if let Some(text) = e.data().as_string() {
+                    on(SocketEvent::Heard(Box::new(ServerMsg::from_json(&text)), now_ms()));
+                }
+            })
+        };
+        let on_close = Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| on_event(SocketEvent::Closed));
+        ws.set_onopen(Some(on_open.as_ref().unchecked_ref()));
+        ws.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
+        ws.set_onclose(Some(on_close.as_ref().unchecked_ref()));
+        Ok(Socket { ws, _on_open: on_open, _on_message: on_message, _on_close: on_close })
+    }
+
+    /// Send `m`, if the socket is open.
+    pub fn send(&self, m: &ClientMsg) {
+        if self.ws.ready_state() == WebSocket::OPEN {
+            let _ = self.ws.send_with_str(&m.to_json());
         }
-    };
-    let on_message = {
-        let (link, redraw, session) = (link.clone(), redraw.clone(), session.clone());
-        Closure::<dyn FnMut(MessageEvent)>::new(move |e: MessageEvent| {
-            let Some(text) = e.data().as_string() else { return };
-            match ServerMsg::from_json(&text) {
-                Ok(m) => link.borrow_mut().heard(m, &session, &models),
-                // A bridge of another protocol version: say so rather than guess.
-                Err(why) => link.borrow_mut().error = Some(why),
-            }
-            redraw();
-        })
-    };
-    let on_close = {
-        let (link, redraw) = (link.clone(), redraw.clone());
-        Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| {
-            {
-                let mut l = link.borrow_mut();
-                let why = if l.conn == Conn::Connecting { format!("could not connect to {}", l.url) } else { "the bridge closed the connection".to_string() };
-                l.conn = Conn::Closed(Some(why));
-                l.drive = Drive::Idle;
-                l.ws = None;
-                session.borrow_mut().playing = false;
-            }
-            redraw();
-        })
-    };
-    ws.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
-    ws.set_onclose(Some(on_close.as_ref().unchecked_ref()));
-    let mut l = link.borrow_mut();
-    l.close();
-    l.ws = Some(ws);
-    l.conn = Conn::Connecting;
-    l.error = None;
-    l._on_message = Some(on_message);
-    l._on_close = Some(on_close);
+    }
+}
+
+impl Drop for Socket {
+    fn drop(&mut self) {
+        // Its handlers are dropped with it: detach them first, as it may still fire.
+        self.ws.set_onopen(None);
+        self.ws.set_onmessage(None);
+        self.ws.set_onclose(None);
+        let _ = self.ws.close();
+    }
 }

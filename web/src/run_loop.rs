@@ -1,7 +1,9 @@
-//! The run loop, in one place: on every animation frame it steps the session for at most
-//! [`BURST_MS`] (as many steps as the speed owes, or as many as fit at max speed), records the
-//! timing, and asks the page to redraw. The main thread is never held for more than a burst
-//! plus one render.
+//! The run loop, in one place: on every animation frame the session steps for at most
+//! [`BURST_MS`] ([`frame`]: as many steps as the speed owes, or as many as fit at max speed) and
+//! records the timing; the page redraws after it (at max speed at most every
+//! [`MAX_SPEED_REDRAW_MS`]). The main thread is never held for more than a burst plus one
+//! render. [`RunLoop`] is only the clock: the store (`crate::store`) turns each frame into an
+//! action.
 
 use std::cell::RefCell;
 use std::rc::Rc;
@@ -28,20 +30,21 @@ pub fn now_ms() -> f64 {
 
 type FrameFn = Closure<dyn FnMut(f64)>;
 
-/// The loop's handle: keeps the frame callback alive while the session plays.
+/// The animation-frame clock: asked for a frame, it calls its `on_frame` once on the next one
+/// with the time and the gap since the frame before (`None` for the first of a run of
+/// frames). The page's store dispatches that as an action (`crate::store::Action::Frame`).
 #[derive(Default)]
 pub struct RunLoop {
-    frame: Rc<RefCell<Option<FrameFn>>>,
-    last_frame_ms: Rc<RefCell<Option<f64>>>,
-    last_redraw_ms: Rc<RefCell<f64>>,
-    scheduled: Rc<RefCell<bool>>,
+    frame: RefCell<Option<FrameFn>>,
+    state: Rc<RefCell<Clock>>,
 }
 
-fn request(frame: &Rc<RefCell<Option<FrameFn>>>) -> bool {
-    let (Some(w), Some(f)) = (web_sys::window(), frame.borrow().as_ref().map(|f| f.as_ref().unchecked_ref::<js_sys::Function>().clone())) else {
-        return false;
-    };
-    w.request_animation_frame(&f).is_ok()
+#[derive(Default)]
+struct Clock {
+    last_frame_ms: Option<f64>,
+    /// The frame asked for, not yet come.
+    scheduled: Option<i32>,
+    in_frame: bool,
 }
 
 /// One frame's stepping, for at most `burst_ms`: returns whether to keep playing.
@@ -92,32 +95,47 @@ pub fn frame(s: &mut Session, gap_ms: Option<f64>, burst_ms: f64) -> bool {
 }
 
 impl RunLoop {
-    /// Make sure frames are coming while `session` plays; `redraw` runs after each frame.
-    pub fn ensure(&self, session: Rc<RefCell<Session>>, redraw: Rc<dyn Fn()>) {
-        if *self.scheduled.borrow() {
-            return;
-        }
-        let (frame_slot, last, scheduled, last_redraw) = (self.frame.clone(), self.last_frame_ms.clone(), self.scheduled.clone(), self.last_redraw_ms.clone());
-        *last.borrow_mut() = None;
+    /// Set what each frame calls with (now, gap), ms.
+    pub fn set_on_frame(&self, on_frame: Rc<dyn Fn(f64, Option<f64>)>) {
+        let state = self.state.clone();
         let f: FrameFn = Closure::new(move |_ts: f64| {
             let now = now_ms();
-            let gap = last.borrow().map(|l| now - l);
-            *last.borrow_mut() = Some(now);
-            let max_speed = session.borrow().setup.speed == catheter_core::link::Speed::Max;
-            let redraw_due = !max_speed || now - *last_redraw.borrow() >= MAX_SPEED_REDRAW_MS;
-            // A frame that redraws steps briefly: the render has the rest of the frame.
-            let more = frame(&mut session.borrow_mut(), gap, if redraw_due && max_speed { BURST_MS / 4.0 } else { BURST_MS });
-            if !more || redraw_due {
-                *last_redraw.borrow_mut() = now;
-                redraw();
-            }
-            if more {
-                request(&frame_slot);
-            } else {
-                *scheduled.borrow_mut() = false;
-            }
+            let gap = {
+                let mut c = state.borrow_mut();
+                let gap = c.last_frame_ms.map(|l| now - l);
+                c.last_frame_ms = Some(now);
+                c.scheduled = None;
+                c.in_frame = true;
+                gap
+            };
+            on_frame(now, gap);
+            state.borrow_mut().in_frame = false;
         });
         *self.frame.borrow_mut() = Some(f);
-        *self.scheduled.borrow_mut() = request(&self.frame);
+    }
+
+    /// Ask for the next animation frame (once, however often asked before it comes). Asked
+    /// from outside a frame, the frames start afresh (the first has no gap).
+    pub fn request(&self) {
+        let mut c = self.state.borrow_mut();
+        if c.scheduled.is_some() {
+            return;
+        }
+        if !c.in_frame {
+            c.last_frame_ms = None;
+        }
+        let f = self.frame.borrow().as_ref().map(|f| f.as_ref().unchecked_ref::<js_sys::Function>().clone());
+        if let (Some(w), Some(f)) = (web_sys::window(), f) {
+            c.scheduled = w.request_animation_frame(&f).ok();
+        }
+    }
+
+    /// No more frames (the page is going): the frame asked for is cancelled, and the frame
+    /// callback and what it holds are dropped.
+    pub fn stop(&self) {
+        if let (Some(id), Some(w)) = (self.state.borrow_mut().scheduled.take(), web_sys::window()) {
+            let _ = w.cancel_animation_frame(id);
+        }
+        self.frame.borrow_mut().take();
     }
 }

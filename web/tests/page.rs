@@ -59,7 +59,7 @@ async fn a_link_runs_in_the_page_to_the_runners_fingerprint() {
     assert_eq!(text(&root, "#fingerprint").unwrap(), want);
     assert_eq!(text(&root, "#fingerprint-compare"), want_c);
     // The workspace shows both trails, the reference path, the catheter and the field.
-    assert_eq!(root.query_selector_all("#workspace polyline.trail").unwrap().length(), 2);
+    assert_eq!(root.query_selector_all("#workspace g.trail").unwrap().length(), 2);
     assert!(root.query_selector("#reference").unwrap().is_some());
     assert!(root.query_selector("#catheter").unwrap().is_some() && root.query_selector("#field-arrow").unwrap().is_some());
     assert!(root.query_selector("#reachable").unwrap().is_some());
@@ -237,4 +237,130 @@ fn a_growing_series_keeps_the_points_it_drew() {
     // The same k (2): every point kept before is kept now, but the old last.
     assert_eq!(ka[..ka.len() - 1], kb[..ka.len() - 1]);
     assert!(ka.len() <= MAX_DRAWN_POINTS + 1 && kb.len() <= MAX_DRAWN_POINTS + 1);
+}
+
+/// The page's reducer alone, without its DOM: a link plays to the runner's fingerprint on
+/// animation-frame actions, and stops asking for frames when it ends.
+#[wasm_bindgen_test]
+fn the_reducer_plays_a_link_to_the_runners_fingerprint() {
+    use web::store::{Action, Effect, Page};
+    let link = "agent=td3&plant=surrogate&speed=max&compare=baseline&seed=4";
+    let models = web::models().unwrap();
+    let (setup, _) = Setup::from_link(link);
+    let session = web::session::Session::new(setup, &models);
+    let mut page = Page::new(models, session, web::rig::RigLink::new(String::new(), String::new()), "http://page/".into());
+    assert_eq!(page.reduce(Action::Play(true)).effects, vec![Effect::NextFrame]);
+    let mut frames = 0;
+    loop {
+        frames += 1;
+        let r = page.reduce(Action::Frame { now_ms: frames as f64 * 16.0, gap_ms: Some(16.0) });
+        if !r.effects.contains(&Effect::NextFrame) {
+            // The last frame redraws.
+            assert!(r.render && !page.session.playing);
+            break;
+        }
+        assert!(frames < 100_000, "the run never ended");
+    }
+    let (want, want_c) = expected(link);
+    let fp: Vec<String> = page.session.runs.iter().map(|r| format!("{:016x}", r.fingerprint())).collect();
+    assert_eq!(fp, [Some(want), want_c].into_iter().flatten().collect::<Vec<_>>());
+    // The share link replays the same run.
+    let r = page.reduce(Action::Share);
+    let shown = page.link.clone().unwrap();
+    assert!(r.effects.contains(&Effect::ShowLink(shown.clone())) && shown.starts_with("http://page/#"), "{shown}");
+    assert_eq!(expected(shown.split_once('#').unwrap().1).0, fp[0]);
+}
+
+/// The page's rig loop driven by a bridge made of messages: it authenticates, brings the rig
+/// to the start until the tip rests, runs one command per state, records the run, and ends
+/// it; an e-stop ends a second run at once.
+#[wasm_bindgen_test]
+fn the_reducer_runs_the_rig_through_the_bridges_messages() {
+    use catheter_core::link::{AgentKind, PlantKind};
+    use catheter_core::rig::ServoCommand;
+    use catheter_wire::{BoardLink, ClientMsg, Mode, Role, ServerMsg, State, TipSample, TrackerHealth};
+    use web::rig::{Conn, Drive, RigLink};
+    use web::store::{Action, Effect, Page};
+    let models = web::models().unwrap();
+    let setup = Setup { plant: PlantKind::Rig, agent: AgentKind::Td3, ..Default::default() };
+    let session = web::session::Session::new(setup, &models);
+    let mut page = Page::new(models.clone(), session, RigLink::new("ws://rig/ws".into(), "tok".into()), "http://page/".into());
+    assert!(page.reduce(Action::Mounted).effects.contains(&Effect::OpenSocket("ws://rig/ws".into())));
+    assert_eq!(page.rig.conn, Conn::Connecting);
+    let doc = include_str!("../../bridge/PROTOCOL.md");
+    let hello = doc.split_once(r#"{"op":"hello""#).and_then(|(_, b)| b.split("```").next()).unwrap();
+    let hello = ServerMsg::from_json(&format!(r#"{{"op":"hello"{hello}"#)).expect("PROTOCOL.md shows a hello");
+    let heard = |page: &mut Page, m: ServerMsg, now: f64| page.reduce(Action::Heard(Box::new(Ok(m)), now));
+    page.reduce(Action::SocketOpened);
+    heard(&mut page, hello, 0.0);
+    assert_eq!(page.rig.take_outbox(), vec![ClientMsg::Auth { token: "tok".into(), role: Role::Control }]);
+    heard(&mut page, ServerMsg::Authed { role: Role::Control, client: 1 }, 0.0);
+    assert_eq!(page.rig.conn, Conn::Open(Role::Control));
+    // The rig: the tip settles where the surrogate says for the targets it holds.
+    let mut plant = models.surrogate_plant();
+    let (mut targets, mut last_seq, mut written_t_s): (Option<[f64; 2]>, Option<u64>, Option<f64>) = (None, None, None);
+    let (mut records, mut commands) = (Vec::new(), 0);
+    let mut state = |k: u64, targets: Option<[f64; 2]>, last_seq, written_t_s, safety| State {
+        seq: k,
+        t_s: k as f64 * 0.1,
+        safety,
+        targets_deg: targets.map(|t| [t[0], t[0] + 180.0, t[1]]),
+        goal_deg: targets,
+        actual_deg: targets.map(|t| [Some(t[0]), Some(t[0] + 180.0), Some(t[1])]),
+        tip: targets.map(|t| {
+            let p = plant.settled_mm(ServoCommand::new(t[0], t[1]));
+            TipSample { t_s: k as f64 * 0.1, x_mm: p[0], y_mm: p[1], confidence: None }
+        }),
+        tracker: if targets.is_some() { TrackerHealth::Ok } else { TrackerHealth::Missing },
+        tracker_age_s: targets.map(|_| 0.02),
+        tracker_rejected: 0,
+        board: BoardLink::Ok,
+        board_problem: None,
+        board_refusal: None,
+        board_limit: None,
+        first_move: None,
+        stopping: false,
+        collecting: false,
+        step_limit_deg: 5.0,
+        controller: true,
+        observers: 0,
+        last_seq,
+        written_t_s,
+        recording: None,
+        record_error: None,
+    };
+    assert!(page.reduce(Action::Play(true)).effects.is_empty(), "a rig run asks for no frames");
+    assert_eq!(page.rig.drive, Drive::ToStart(None));
+    let mut k = 0u64;
+    while page.session.playing {
+        k += 1;
+        assert!(k < 5000, "the rig run never ended: {:?}", page.rig.drive);
+        let st = state(k, targets, last_seq, written_t_s, Mode::Armed);
+        heard(&mut page, ServerMsg::State(st), k as f64 * 100.0);
+        for m in page.rig.take_outbox() {
+            match m {
+                ClientMsg::Command { seq, servo1, servo3 } => {
+                    (targets, last_seq, written_t_s) = (Some([servo1, servo3]), Some(seq), Some(k as f64 * 0.1 + 0.001));
+                    commands += 1;
+                }
+                ClientMsg::Record { on } => records.push(on),
+                ClientMsg::Ping { .. } => {}
+                other => panic!("the page sent {other:?}"),
+            }
+        }
+    }
+    assert_eq!(page.rig.drive, Drive::Idle);
+    assert_eq!(page.rig.error, None);
+    assert_eq!(records, [true, false], "the run was recorded, from its first step to its end");
+    let run = &page.session.runs[0];
+    let steps = run.trace().steps();
+    assert!(steps > 0 && run.status() == catheter_core::runner::Status::Finished, "{steps} steps");
+    // One command per step, and the start's until the tip rested for a second.
+    assert!(commands > steps && commands < steps + 40, "{commands} commands for {steps} steps");
+    // An e-stop from the bridge ends the next run at its next state.
+    page.reduce(Action::Play(true));
+    assert_eq!(page.rig.drive, Drive::ToStart(None));
+    heard(&mut page, ServerMsg::State(state(k + 1, targets, last_seq, written_t_s, Mode::Estop)), (k + 1) as f64 * 100.0);
+    assert_eq!(page.rig.drive, Drive::Idle);
+    assert!(!page.session.playing && page.rig.error.as_deref().unwrap_or("").contains("e-stopped"), "{:?}", page.rig.error);
 }

@@ -2,30 +2,43 @@
 //! the goal, the error against time, the actions against time; and the metrics table, laid out
 //! as the paper's tables (one column per run).
 
-use std::rc::Rc;
-
 use catheter_core::rig::PERIOD_S;
 use catheter_core::runner::{Metrics, Trace};
 use yew::prelude::*;
 
 use crate::plot::{LinePlot, Series};
+use crate::store::PageRef;
 
-/// One run as the charts see it.
+/// One run as the charts see it (its trace is read in place from the page).
 #[derive(Clone, PartialEq)]
 pub struct RunView {
     /// `td3 on the twin`.
     pub label: AttrValue,
     /// Its colour.
     pub colour: AttrValue,
-    /// What happened.
-    pub trace: Rc<Trace>,
     /// Its figures.
     pub metrics: Metrics,
+}
+
+/// The colours of the main run and the comparison.
+pub const COLOURS: [&str; 2] = ["#c0392b", "#2980b9"];
+
+/// The runs of `page` as the charts, the table and the workspace label them.
+pub fn run_views(page: &PageRef) -> Vec<RunView> {
+    page.get()
+        .session
+        .runs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| RunView { label: format!("{} on the {}", r.agent, r.plant).into(), colour: COLOURS[i.min(1)].into(), metrics: r.metrics() })
+        .collect()
 }
 
 /// Properties of [`Charts`] and [`MetricsTable`].
 #[derive(Properties, PartialEq, Clone)]
 pub struct ChartsProps {
+    /// The page, whose runs are drawn.
+    pub page: PageRef,
     /// The runs, main first.
     pub runs: Vec<RunView>,
     /// A path task (the table shows the path figures).
@@ -45,8 +58,9 @@ pub fn charts(p: &ChartsProps) -> Html {
     let mut err: Vec<Series> = Vec::new();
     let mut act: Vec<Series> = Vec::new();
     let mut dashed: Vec<AttrValue> = vec!["goal X".into(), "goal Y".into()];
-    for (i, r) in p.runs.iter().enumerate() {
-        let t = &r.trace;
+    let page = p.page.get();
+    for (i, (r, run)) in p.runs.iter().zip(&page.session.runs).enumerate() {
+        let t = run.trace();
         let tag = if i == 0 { String::new() } else { format!(" ({})", r.label) };
         let (cx, cy) = if i == 0 { ("#8e44ad", "#d35400") } else { (SECOND[0], SECOND[1]) };
         xy.push((format!("X{tag}").into(), cx.into(), over_time(t, |k| t.true_mm[k][0])));

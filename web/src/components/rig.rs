@@ -6,22 +6,17 @@
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
 
-use crate::rig::{Conn, Drive, RigLink};
+use crate::rig::{Conn, Drive};
+use crate::store::{Action, PageRef};
 use catheter_wire::{FirstMoveFrom, Mode, Rig};
 
-/// What the panel can ask.
-#[derive(Clone, PartialEq)]
-pub struct RigActions {
-    /// Connect to (url, token).
-    pub connect: Callback<(String, String)>,
-    /// E-stop.
-    pub estop: Callback<()>,
-    /// Arm after an e-stop.
-    pub arm: Callback<()>,
-    /// Confirm the first move after the board powered up.
-    pub first_move: Callback<()>,
-    /// Record runs or not.
-    pub record: Callback<bool>,
+/// Properties of [`RigPanel`].
+#[derive(Properties, PartialEq, Clone)]
+pub struct RigPanelProps {
+    /// The page, whose rig link is shown.
+    pub page: PageRef,
+    /// Where the panel's actions go.
+    pub dispatch: Callback<Action>,
 }
 
 fn input_value(id: &str) -> String {
@@ -34,7 +29,11 @@ fn input_value(id: &str) -> String {
 }
 
 /// The panel for the link as it stands.
-pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
+#[function_component(RigPanel)]
+pub fn rig_panel(p: &RigPanelProps) -> Html {
+    let page = p.page.get();
+    let l = &page.rig;
+    let a = &p.dispatch;
     let st = l.state.as_ref();
     let safety = st.map_or("?", |s| s.safety.as_str());
     let tracker = st.map_or("?", |s| s.tracker.as_str());
@@ -68,14 +67,14 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
         }
     };
     let connect = {
-        let c = a.connect.clone();
-        Callback::from(move |_| c.emit((input_value("rig-url"), input_value("rig-token"))))
+        let c = a.clone();
+        Callback::from(move |_| c.emit(Action::Connect(input_value("rig-url"), input_value("rig-token"))))
     };
-    let estop = a.estop.reform(|_| ());
-    let arm = a.arm.reform(|_| ());
+    let estop = a.reform(|_| Action::Estop);
+    let arm = a.reform(|_| Action::Arm);
     let record = {
-        let (r, on) = (a.record.clone(), l.record);
-        Callback::from(move |_e: Event| r.emit(!on))
+        let (r, on) = (a.clone(), l.record);
+        Callback::from(move |_e: Event| r.emit(Action::Record(!on)))
     };
     let phase = match &l.drive {
         Drive::Idle => None,
@@ -90,7 +89,7 @@ pub fn rig_panel(l: &RigLink, a: &RigActions) -> Html {
             FirstMoveFrom::LastWritten => "where the bridge last sent them",
             FirstMoveFrom::SafePose => "the safe pose",
         };
-        let go = a.first_move.reform(|_| ());
+        let go = a.reform(|_| Action::FirstMove);
         html! {
             <p id="rig-first-move-needed" class="warning">
                 {format!("The servo board has just powered up: it cannot limit the speed of its first move. The servos should rest at {whence}: Servo1 {:.1}, Servo2 {:.1}, Servo3 {:.1} deg. Check that they do, then ", deg(0), deg(1), deg(2))}

@@ -5,9 +5,11 @@
 
 use std::rc::Rc;
 
-use catheter_core::runner::Trace;
 use web_sys::Element;
 use yew::prelude::*;
+
+use crate::plot::CHUNK_POINTS;
+use crate::store::PageRef;
 
 /// The view's extent, mm: X from `X0` to `X1`, Y from `Y0` to `Y1` (Y up).
 const X0: f64 = -25.0;
@@ -21,16 +23,26 @@ fn px(p: [f64; 2]) -> (f64, f64) {
     ((p[0] - X0) * PX, (Y1 - p[1]) * PX)
 }
 
-fn points(ps: &[[f64; 2]]) -> String {
-    crate::plot::decimated(ps, 4 * crate::plot::MAX_DRAWN_POINTS).map(|&p| px(p)).map(|(x, y)| format!("{x:.1},{y:.1} ")).collect()
+/// Most points of a line drawn here.
+const MAX_POINTS: usize = 4 * crate::plot::MAX_DRAWN_POINTS;
+
+/// SVG `points` of positions, mm.
+fn svg_points<'a>(ps: impl IntoIterator<Item = &'a [f64; 2]>) -> String {
+    ps.into_iter().map(|&p| px(p)).map(|(x, y)| format!("{x:.1},{y:.1} ")).collect()
 }
 
-/// One trail drawn: label, colour, and the run's trace (its tip positions, mm).
-pub type Trail = (AttrValue, AttrValue, Rc<Trace>);
+fn points(ps: &[[f64; 2]]) -> String {
+    svg_points(crate::plot::decimated(ps, MAX_POINTS))
+}
+
+/// One trail drawn: the run's label and colour (its tip positions are read from the page).
+pub type Trail = (AttrValue, AttrValue);
 
 /// Properties of [`Workspace`].
 #[derive(Properties, PartialEq, Clone)]
 pub struct WorkspaceProps {
+    /// The page, whose runs' tips are drawn.
+    pub page: PageRef,
     /// The runs' trails (main run first).
     pub trails: Vec<Trail>,
     /// Where the surrogate's tip settles along the servos' range limits.
@@ -153,11 +165,19 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
         html! { <><line x1="0" y1={y.to_string()} x2={w.to_string()} y2={y.to_string()} stroke="#eee"/>
         <text x="2" y={(y - 2.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
     });
-    let trails = p.trails.iter().map(|(name, colour, trace)| {
-        let pts = &trace.true_mm;
+    let page = p.page.get();
+    let trails = p.trails.iter().zip(&page.session.runs).map(|((name, colour), run)| {
+        let pts = &run.trace().true_mm;
         let tip = pts.last().map(|&t| px(t));
+        // In polylines of CHUNK_POINTS points, as the plots (`crate::plot`): while the run
+        // grows only the last one changes.
+        let kept: Vec<&[f64; 2]> = crate::plot::decimated(pts, MAX_POINTS).collect();
+        let chunks = (0..kept.len().saturating_sub(1)).step_by(CHUNK_POINTS).map(|start| {
+            let end = (start + CHUNK_POINTS + 1).min(kept.len());
+ html! { <polyline points={svg_points(kept[start..end].iter().copied())} fill="none" stroke={colour.clone()} stroke-width="1.6" stroke-linejoin="round"/> }
+        });
         html! { <>
-            <polyline class="trail" data-name={name.clone()} points={points(pts)} fill="none" stroke={colour.clone()} stroke-width="1.6"/>
+            <g class="trail" data-name={name.clone()} data-points={kept.len().to_string()}>{ for chunks }</g>
             { for tip.map(|(x, y)| html! { <circle cx={x.to_string()} cy={y.to_string()} r="3.5" fill={colour.clone()}/> }) }
         </> }
     });
