@@ -1,6 +1,7 @@
-// The page's diagnosis runs here, off the main thread: the same wasm module as the page,
-// its `diagnose_json` export. Messages in: a request as JSON; out: {progress} then {done}.
-import init, { diagnose_json } from './pkg/web.js';
+// The page's diagnosis runs here, off the main thread, in its own wasm module (the crate
+// `diagnosis-worker`), loaded only when the diagnosis panel runs. Messages in: a request as
+// JSON; out: {progress} then {done}.
+import init, { diagnose_json } from './pkg/diagnosis_worker.js';
 const ready = init();
 self.onmessage = async (e) => {
   await ready;

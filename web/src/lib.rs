@@ -8,12 +8,11 @@
 //! runs, [`store`] is the page's state and its reducer (every change is an
 //! [`store::Action`]: a click, a key, an animation frame, a message from the bridge),
 //! [`run_loop`] steps the runs in bursts per animation frame, and [`components`] draws them.
-//! [`model_set`] loads a lab's own models (served by its bridge or dropped in as files);
-//! [`diagnosis`] runs `catheter_core::diagnose` in a Web Worker (`worker.js`); [`rig`] drives
-//! the real (or virtual) rig through the bridge's websocket.
+//! [`model_set`] loads a lab's own models (served by its bridge or dropped in as files); the
+//! diagnosis panel runs `catheter_core::diagnose` in a Web Worker (`worker.js`, the crate
+//! `diagnosis-worker`); [`rig`] drives the real (or virtual) rig through the bridge's websocket.
 
 pub mod components;
-pub mod diagnosis;
 pub mod model_set;
 pub mod plot;
 pub mod rig;
@@ -21,6 +20,7 @@ pub mod run_loop;
 pub mod session;
 pub mod store;
 
+use std::cell::RefCell;
 use std::rc::Rc;
 
 use catheter_core::runner::Models;
@@ -28,35 +28,69 @@ use wasm_bindgen::prelude::*;
 
 pub use components::app::App;
 
-/// The shipped LSTM surrogate (`models/lstm.safetensors`), embedded in the wasm build.
-pub static LSTM_MODEL: &[u8] = include_bytes!("../../models/lstm.safetensors");
-/// The shipped DQN (`models/dqn.safetensors`).
-pub static DQN_MODEL: &[u8] = include_bytes!("../../models/dqn.safetensors");
-/// The shipped TD3 actor (`models/td3.safetensors`).
-pub static TD3_MODEL: &[u8] = include_bytes!("../../models/td3.safetensors");
-/// The shipped stateful surrogate (`models/lstm_trial.safetensors`), the plant `surrogate-trial`.
-pub static LSTM_TRIAL_MODEL: &[u8] = include_bytes!("../../models/lstm_trial.safetensors");
+/// Where the page finds the shipped model set (`models/` of the repository, copied there by
+/// `cargo xtask demo`): fetched, not embedded, so that the page's first wasm stays small.
+/// Not `models/`, which is the bridge's own set (`bridge --models DIR`).
+pub const SHIPPED_DIR: &str = "shipped";
+
+/// The shipped set, once installed: the decoded models and the surrogate's file.
+type Shipped = (Rc<Models>, Rc<Vec<u8>>);
 
 thread_local! {
-    static MODELS: Result<Rc<Models>, String> = Models::decode(LSTM_MODEL, DQN_MODEL, TD3_MODEL).and_then(|m| m.with_trial(LSTM_TRIAL_MODEL)).map(Rc::new);
+    static SHIPPED: RefCell<Option<Shipped>> = const { RefCell::new(None) };
 }
 
-/// The content hash of the embedded (shipped) model set, as a share link's `models=` names a
-/// set (a link of the shipped set names none).
+/// Install the shipped model set from its files (`lstm`, `dqn`, `td3`, `lstm_trial`
+/// safetensors), before the page starts. The page fetches them ([`load_shipped`]); tests embed
+/// them.
+pub fn install_shipped(lstm: &[u8], dqn: &[u8], td3: &[u8], lstm_trial: &[u8]) -> Result<(), String> {
+    let m = Models::decode(lstm, dqn, td3)?.with_trial(lstm_trial)?;
+    SHIPPED.with(|s| *s.borrow_mut() = Some((Rc::new(m), Rc::new(lstm.to_vec()))));
+    Ok(())
+}
+
+/// Fetch the shipped set from [`SHIPPED_DIR`] beside the page and install it.
+pub async fn load_shipped() -> Result<(), String> {
+    let get = |f: &'static str| async move {
+        let url = format!("{SHIPPED_DIR}/{f}");
+        model_set::fetch_bytes(&url).await?.ok_or(format!("{url} is missing"))
+    };
+    let (lstm, dqn, td3, trial) = futures::try_join!(get("lstm.safetensors"), get("dqn.safetensors"), get("td3.safetensors"), get(model_set::TRIAL_FILE))?;
+    install_shipped(&lstm, &dqn, &td3, &trial)
+}
+
+/// The shipped set and its surrogate's file.
+pub fn shipped() -> Result<Shipped, String> {
+    SHIPPED.with(|s| s.borrow().clone()).ok_or_else(|| "the shipped models are not loaded".to_string())
+}
+
+/// The content hash of the shipped model set, as a share link's `models=` names a set (a
+/// link of the shipped set names none).
 pub fn shipped_set_hash() -> String {
-    // From the decoded set (statics, not consts: a const's bytes would be copied into the
-    // bundle at each use, 612 kB each time).
     models().ok().and_then(|m| m.set_hash.clone()).unwrap_or_default()
 }
 
-/// The embedded models, decoded once per page.
+/// The shipped models, decoded once per page.
 pub fn models() -> Result<Rc<Models>, String> {
-    MODELS.with(|m| m.clone())
+    shipped().map(|s| s.0)
 }
 
-/// Mount the page on `#app` (called by index.html once the module is loaded).
+/// Mount the page on `#app` (called by index.html once the module is loaded), once the
+/// shipped models have come.
 #[wasm_bindgen]
-pub fn start() {
+pub async fn start() {
     let root = web_sys::window().and_then(|w| w.document()).and_then(|d| d.get_element_by_id("app")).expect("index.html has a #app element");
-    yew::Renderer::<App>::with_root(root).render();
+    match load_shipped().await {
+        Ok(()) => {
+            yew::Renderer::<App>::with_root(root).render();
+        }
+        Err(e) => {
+            if let Some(p) = web_sys::window().and_then(|w| w.document()).and_then(|d| d.create_element("p").ok()) {
+                p.set_id("load-error");
+                p.set_class_name("error");
+                p.set_text_content(Some(&format!("The shipped models did not load: {e}")));
+                let _ = root.append_child(&p);
+            }
+        }
+    }
 }

@@ -1,4 +1,4 @@
-//! The model set the page runs: the shipped one (embedded), the one the page's bridge serves
+//! The model set the page runs: the shipped one (fetched with the page, [`crate::load_shipped`]), the one the page's bridge serves
 //! (`bridge --models DIR`), or one a lab drops in as files (the output of `catheter train set`).
 //! Every set is checked the same way: its three weight files decode, and, when its manifest
 //! comes with it, they hash to the manifest's `set_hash` (what a share link's `models=` names).
@@ -17,7 +17,7 @@ pub const TRIAL_FILE: &str = "lstm_trial.safetensors";
 /// Where the running set came from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Source {
-    /// Embedded in the page (`models/` of the repository).
+    /// Shipped with the page (`models/` of the repository).
     Shipped,
     /// Served by the bridge that served the page.
     Served,
@@ -25,15 +25,15 @@ pub enum Source {
     Files(Vec<String>),
 }
 
-/// A decoded set and what the page needs besides: the surrogate's file for the diagnosis's
-/// worker (which holds only the shipped one), `None` for the shipped set.
+/// A decoded set and what the page needs besides: the surrogate's file, for the diagnosis's
+/// worker.
 pub struct PageSet {
     /// The decoded models.
     pub models: Rc<Models>,
     /// Where they came from.
     pub source: Source,
-    /// The surrogate's file (`lstm.safetensors`) of a set that is not the shipped one.
-    pub surrogate_file: Option<Rc<Vec<u8>>>,
+    /// The surrogate's file (`lstm.safetensors`).
+    pub surrogate_file: Rc<Vec<u8>>,
 }
 
 impl PageSet {
@@ -64,7 +64,8 @@ impl PartialEq for SetRef {
 
 /// The shipped set as a [`PageSet`].
 pub fn shipped() -> Result<PageSet, String> {
-    Ok(PageSet { models: crate::models()?, source: Source::Shipped, surrogate_file: None })
+    let (models, surrogate_file) = crate::shipped()?;
+    Ok(PageSet { models, source: Source::Shipped, surrogate_file })
 }
 
 /// Decode a set from its files, given as (file name, bytes): the three of [`SET_FILES`], and
@@ -95,10 +96,12 @@ pub fn decode(files: &[(String, Vec<u8>)], source: Source) -> Result<PageSet, St
             ));
         }
     }
-    Ok(PageSet { models: Rc::new(m), source, surrogate_file: Some(Rc::new(lstm.to_vec())) })
+    Ok(PageSet { models: Rc::new(m), source, surrogate_file: Rc::new(lstm.to_vec()) })
 }
 
 /// GET `url` relative to the page; `None` when the server has no such file (HTTP 404).
+///
+/// Through `fetch` itself: gloo-net's client would add 20 kB to the page's wasm for one GET.
 pub async fn fetch_bytes(url: &str) -> Result<Option<Vec<u8>>, String> {
     let w = web_sys::window().ok_or("no window")?;
     let r: web_sys::Response = JsFuture::from(w.fetch_with_str(url)).await.map_err(|_| format!("{url}: no answer"))?.unchecked_into();

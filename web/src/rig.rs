@@ -31,7 +31,7 @@ use catheter_core::rig::ServoCommand;
 use catheter_core::rig_loop::{BridgeState, Next, StepWait, ToStart};
 use catheter_core::runner::{Models, Runner, Status};
 use catheter_wire::{ClientMsg, ErrorCode, Hello, Mode, Role, ServerMsg};
-use wasm_bindgen::closure::Closure;
+use gloo::events::EventListener;
 use wasm_bindgen::JsCast;
 use web_sys::{MessageEvent, WebSocket};
 
@@ -378,9 +378,7 @@ impl RigLink {
 /// The websocket to the bridge: what it hears goes to `on_event`.
 pub struct Socket {
     ws: WebSocket,
-    _on_open: Closure<dyn FnMut(web_sys::Event)>,
-    _on_message: Closure<dyn FnMut(MessageEvent)>,
-    _on_close: Closure<dyn FnMut(web_sys::Event)>,
+    _listeners: [EventListener; 3],
 }
 
 /// What the socket heard.
@@ -398,23 +396,16 @@ impl Socket {
     /// Open a websocket to `url`.
     pub fn open(url: &str, on_event: Rc<dyn Fn(SocketEvent)>) -> Result<Socket, String> {
         let ws = WebSocket::new(url).map_err(|e| format!("cannot open {url}: {}", e.as_string().unwrap_or_else(|| "bad address".into())))?;
-        let on_open = {
-            let on = on_event.clone();
-            Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| on(SocketEvent::Opened))
-        };
-        let on_message = {
-            let on = on_event.clone();
-            Closure::<dyn FnMut(MessageEvent)>::new(move |e: MessageEvent| {
-                if let Some(text) = e.data().as_string() {
-                    on(SocketEvent::Heard(Box::new(ServerMsg::from_json(&text)), now_ms()));
-                }
-            })
-        };
-        let on_close = Closure::<dyn FnMut(web_sys::Event)>::new(move |_e: web_sys::Event| on_event(SocketEvent::Closed));
-        ws.set_onopen(Some(on_open.as_ref().unchecked_ref()));
-        ws.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
-        ws.set_onclose(Some(on_close.as_ref().unchecked_ref()));
-        Ok(Socket { ws, _on_open: on_open, _on_message: on_message, _on_close: on_close })
+        let on = on_event.clone();
+        let opened = EventListener::new(&ws, "open", move |_| on(SocketEvent::Opened));
+        let on = on_event.clone();
+        let message = EventListener::new(&ws, "message", move |e| {
+            if let Some(text) = e.dyn_ref::<MessageEvent>().and_then(|m| m.data().as_string()) {
+                on(SocketEvent::Heard(Box::new(ServerMsg::from_json(&text)), now_ms()));
+            }
+        });
+        let closed = EventListener::new(&ws, "close", move |_| on_event(SocketEvent::Closed));
+        Ok(Socket { ws, _listeners: [opened, message, closed] })
     }
 
     /// Send `m`, if the socket is open.
@@ -427,10 +418,7 @@ impl Socket {
 
 impl Drop for Socket {
     fn drop(&mut self) {
-        // Its handlers are dropped with it: detach them first, as it may still fire.
-        self.ws.set_onopen(None);
-        self.ws.set_onmessage(None);
-        self.ws.set_onclose(None);
+        // The listeners go with it (removed from the socket, so a late event is not heard).
         let _ = self.ws.close();
     }
 }

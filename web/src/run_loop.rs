@@ -8,8 +8,7 @@
 use std::cell::RefCell;
 use std::rc::Rc;
 
-use wasm_bindgen::closure::Closure;
-use wasm_bindgen::JsCast;
+use gloo::render::{request_animation_frame, AnimationFrame};
 
 use crate::session::{steps_per_second, Session};
 
@@ -28,22 +27,24 @@ pub fn now_ms() -> f64 {
     web_sys::window().and_then(|w| w.performance()).map(|p| p.now()).unwrap_or(0.0)
 }
 
-type FrameFn = Closure<dyn FnMut(f64)>;
+/// What a frame calls: (now, gap since the frame before), ms.
+type OnFrame = Rc<dyn Fn(f64, Option<f64>)>;
 
 /// The animation-frame clock: asked for a frame, it calls its `on_frame` once on the next one
 /// with the time and the gap since the frame before (`None` for the first of a run of
 /// frames). The page's store dispatches that as an action (`crate::store::Action::Frame`).
 #[derive(Default)]
 pub struct RunLoop {
-    frame: RefCell<Option<FrameFn>>,
+    on_frame: RefCell<Option<OnFrame>>,
     state: Rc<RefCell<Clock>>,
 }
 
 #[derive(Default)]
 struct Clock {
     last_frame_ms: Option<f64>,
-    /// The frame asked for, not yet come.
-    scheduled: Option<i32>,
+    /// The frame asked for (dropping it cancels it if it has not come).
+    pending: Option<AnimationFrame>,
+    scheduled: bool,
     in_frame: bool,
 }
 
@@ -96,46 +97,43 @@ pub fn frame(s: &mut Session, gap_ms: Option<f64>, burst_ms: f64) -> bool {
 
 impl RunLoop {
     /// Set what each frame calls with (now, gap), ms.
-    pub fn set_on_frame(&self, on_frame: Rc<dyn Fn(f64, Option<f64>)>) {
-        let state = self.state.clone();
-        let f: FrameFn = Closure::new(move |_ts: f64| {
-            let now = now_ms();
-            let gap = {
-                let mut c = state.borrow_mut();
-                let gap = c.last_frame_ms.map(|l| now - l);
-                c.last_frame_ms = Some(now);
-                c.scheduled = None;
-                c.in_frame = true;
-                gap
-            };
-            on_frame(now, gap);
-            state.borrow_mut().in_frame = false;
-        });
-        *self.frame.borrow_mut() = Some(f);
+    pub fn set_on_frame(&self, on_frame: OnFrame) {
+        *self.on_frame.borrow_mut() = Some(on_frame);
     }
 
     /// Ask for the next animation frame (once, however often asked before it comes). Asked
     /// from outside a frame, the frames start afresh (the first has no gap).
     pub fn request(&self) {
+        let Some(on_frame) = self.on_frame.borrow().clone() else { return };
         let mut c = self.state.borrow_mut();
-        if c.scheduled.is_some() {
+        if c.scheduled {
             return;
         }
         if !c.in_frame {
             c.last_frame_ms = None;
         }
-        let f = self.frame.borrow().as_ref().map(|f| f.as_ref().unchecked_ref::<js_sys::Function>().clone());
-        if let (Some(w), Some(f)) = (web_sys::window(), f) {
-            c.scheduled = w.request_animation_frame(&f).ok();
-        }
+        let state = self.state.clone();
+        c.scheduled = true;
+        c.pending = Some(request_animation_frame(move |_ts| {
+            let now = now_ms();
+            let gap = {
+                let mut c = state.borrow_mut();
+                let gap = c.last_frame_ms.map(|l| now - l);
+                c.last_frame_ms = Some(now);
+                c.scheduled = false;
+                c.in_frame = true;
+                gap
+            };
+            on_frame(now, gap);
+            state.borrow_mut().in_frame = false;
+        }));
     }
 
-    /// No more frames (the page is going): the frame asked for is cancelled, and the frame
-    /// callback and what it holds are dropped.
+    /// No more frames (the page is going): the frame asked for is cancelled.
     pub fn stop(&self) {
-        if let (Some(id), Some(w)) = (self.state.borrow_mut().scheduled.take(), web_sys::window()) {
-            let _ = w.cancel_animation_frame(id);
-        }
-        self.frame.borrow_mut().take();
+        let mut c = self.state.borrow_mut();
+        c.pending = None;
+        c.scheduled = false;
+        self.on_frame.borrow_mut().take();
     }
 }

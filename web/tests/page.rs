@@ -1,6 +1,6 @@
 //! The playground in the browser: a link opened in the page runs to the fingerprint the runner
-//! gives for the same setup; bad links give notices and a working page; the embedded models
-//! decode.
+//! gives for the same setup; bad links give notices and a working page; the shipped models
+//! decode. The page fetches its shipped models; these tests embed them and install them.
 #![cfg(target_arch = "wasm32")]
 use std::time::Duration;
 
@@ -11,8 +11,28 @@ use web::App;
 
 wasm_bindgen_test_configure!(run_in_browser);
 
+static LSTM_MODEL: &[u8] = include_bytes!("../../models/lstm.safetensors");
+static DQN_MODEL: &[u8] = include_bytes!("../../models/dqn.safetensors");
+static TD3_MODEL: &[u8] = include_bytes!("../../models/td3.safetensors");
+static LSTM_TRIAL_MODEL: &[u8] = include_bytes!("../../models/lstm_trial.safetensors");
+
+/// The shipped models, installed as the page installs what it fetched.
+fn models() -> std::rc::Rc<catheter_core::runner::Models> {
+    if web::models().is_err() {
+        web::install_shipped(LSTM_MODEL, DQN_MODEL, TD3_MODEL, LSTM_TRIAL_MODEL).expect("the shipped models decode");
+    }
+    web::models().unwrap()
+}
+
+/// The shipped set's hash.
+fn shipped_hash() -> String {
+    models();
+    web::shipped_set_hash()
+}
+
 /// Render the page as if opened at `#fragment`, in a fresh root.
 fn open(fragment: &str) -> web_sys::Element {
+    models();
     let w = web_sys::window().unwrap();
     w.history().unwrap().replace_state_with_url(&wasm_bindgen::JsValue::NULL, "", Some(&format!("#{fragment}"))).unwrap();
     let doc = w.document().unwrap();
@@ -38,7 +58,7 @@ async fn until_done(root: &web_sys::Element) {
 }
 
 fn expected(fragment: &str) -> (String, Option<String>) {
-    let m = web::models().unwrap();
+    let m = models();
     let (s, _) = Setup::from_link(fragment);
     let mut r = Runner::primary(&s, &m).unwrap();
     r.run_to_end();
@@ -101,14 +121,14 @@ async fn a_link_of_another_model_set_runs_nothing_and_says_so() {
     assert!(e.contains("0123456789abcdef") && e.contains("does not have"), "{e}");
     assert!(root.query_selector("#fingerprint").unwrap().is_none(), "no run under another set's name");
     // The shipped set's own hash is the shipped set: it runs.
-    let root = open(&format!("agent=baseline&speed=max&models={}", web::shipped_set_hash()));
+    let root = open(&format!("agent=baseline&speed=max&models={}", shipped_hash()));
     until_done(&root).await;
     assert!(text(&root, "#fingerprint").is_some());
 }
 
 #[wasm_bindgen_test]
-fn the_embedded_models_decode_in_wasm() {
-    let m = web::models().expect("embedded models decode");
+fn the_shipped_models_decode_in_wasm() {
+    let m = models();
     assert_eq!(m.surrogate.hidden(), 64);
     assert_eq!(m.td3.policy.algorithm(), "td3");
     assert_eq!(m.dqn.policy.algorithm(), "dqn");
@@ -142,11 +162,11 @@ async fn until_set(root: &web_sys::Element, hash: &str) {
 async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
     use wasm_bindgen::JsCast;
     // A set other than the shipped one: the shipped TD3 with one weight changed.
-    let mut td3 = web::TD3_MODEL.to_vec();
+    let mut td3 = TD3_MODEL.to_vec();
     let n = td3.len();
     td3[n - 2] ^= 0x40;
-    let hash = catheter_core::link::model_set_hash_of(web::LSTM_MODEL, web::DQN_MODEL, &td3);
-    let theirs = catheter_core::runner::Models::decode(web::LSTM_MODEL, web::DQN_MODEL, &td3).unwrap();
+    let hash = catheter_core::link::model_set_hash_of(LSTM_MODEL, DQN_MODEL, &td3);
+    let theirs = catheter_core::runner::Models::decode(LSTM_MODEL, DQN_MODEL, &td3).unwrap();
     let fragment = "agent=td3&plant=twin&speed=max&seed=5";
     let want = {
         let (s, _) = Setup::from_link(fragment);
@@ -163,7 +183,7 @@ async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
     choose_files(
         &root,
         "#model-files",
-        &[("manifest.json", manifest.as_bytes()), ("lstm.safetensors", web::LSTM_MODEL), ("dqn.safetensors", web::DQN_MODEL), ("td3.safetensors", &td3)],
+        &[("manifest.json", manifest.as_bytes()), ("lstm.safetensors", LSTM_MODEL), ("dqn.safetensors", DQN_MODEL), ("td3.safetensors", &td3)],
     );
     until_set(&root, &hash).await;
     until_done(&root).await;
@@ -178,9 +198,9 @@ async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
         "#model-files",
         &[
             ("manifest.json", br#"{"set_hash": "0123456789abcdef"}"#),
-            ("lstm.safetensors", web::LSTM_MODEL),
-            ("dqn.safetensors", web::DQN_MODEL),
-            ("td3.safetensors", web::TD3_MODEL),
+            ("lstm.safetensors", LSTM_MODEL),
+            ("dqn.safetensors", DQN_MODEL),
+            ("td3.safetensors", TD3_MODEL),
         ],
     );
     for _ in 0..100 {
@@ -193,7 +213,7 @@ async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
     assert!(e.contains("0123456789abcdef") && e.contains("not the set the manifest describes"), "{e}");
     assert_eq!(root.query_selector("#model-set-name").unwrap().unwrap().get_attribute("data-hash").unwrap(), hash);
     // A set missing a file says which.
-    choose_files(&root, "#model-files", &[("lstm.safetensors", web::LSTM_MODEL)]);
+    choose_files(&root, "#model-files", &[("lstm.safetensors", LSTM_MODEL)]);
     yew::platform::time::sleep(Duration::from_millis(300)).await;
     let e = text(&root, "#models-error").unwrap_or_default();
     assert!(e.contains("dqn.safetensors, td3.safetensors"), "{e}");
@@ -201,7 +221,7 @@ async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
     // Back to the shipped set: its run again, under a link that names no set.
     let back: web_sys::HtmlElement = root.query_selector("#model-shipped").unwrap().unwrap().unchecked_into();
     back.click();
-    until_set(&root, &web::shipped_set_hash()).await;
+    until_set(&root, &shipped_hash()).await;
     until_done(&root).await;
     assert_eq!(text(&root, "#fingerprint").unwrap(), expected(fragment).0);
     let href = web_sys::window().unwrap().location().href().unwrap();
@@ -245,7 +265,7 @@ fn a_growing_series_keeps_the_points_it_drew() {
 fn the_reducer_plays_a_link_to_the_runners_fingerprint() {
     use web::store::{Action, Effect, Page};
     let link = "agent=td3&plant=surrogate&speed=max&compare=baseline&seed=4";
-    let models = web::models().unwrap();
+    let models = models();
     let (setup, _) = Setup::from_link(link);
     let session = web::session::Session::new(setup, &models);
     let mut page = Page::new(models, session, web::rig::RigLink::new(String::new(), String::new()), "http://page/".into());
@@ -281,7 +301,7 @@ fn the_reducer_runs_the_rig_through_the_bridges_messages() {
     use catheter_wire::{BoardLink, ClientMsg, Mode, Role, ServerMsg, State, TipSample, TrackerHealth};
     use web::rig::{Conn, Drive, RigLink};
     use web::store::{Action, Effect, Page};
-    let models = web::models().unwrap();
+    let models = models();
     let setup = Setup { plant: PlantKind::Rig, agent: AgentKind::Td3, ..Default::default() };
     let session = web::session::Session::new(setup, &models);
     let mut page = Page::new(models.clone(), session, RigLink::new("ws://rig/ws".into(), "tok".into()), "http://page/".into());

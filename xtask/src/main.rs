@@ -208,7 +208,21 @@ fn test() -> Result<bool> {
             "clippy wasm32",
             Box::new(|| {
                 let mut c = cargo();
-                c.args(["clippy", "-p", "web", "-p", "catheter-core", "--target", WASM_TARGET, "--all-targets", "--", "-D", "warnings"]);
+                c.args([
+                    "clippy",
+                    "-p",
+                    "web",
+                    "-p",
+                    "diagnosis-worker",
+                    "-p",
+                    "catheter-core",
+                    "--target",
+                    WASM_TARGET,
+                    "--all-targets",
+                    "--",
+                    "-D",
+                    "warnings",
+                ]);
                 Ok(c)
             }),
         ),
@@ -271,8 +285,9 @@ fn test() -> Result<bool> {
 
 /// The packages of the native suite: the e2e test builds with the same set, so that cargo
 /// unifies the same features and reuses the native suite's build (burn's features differ with
-/// `-p tests` alone, which would rebuild burn).
-const NATIVE: [&str; 5] = ["--workspace", "--exclude", "web", "--exclude", "xtask"];
+/// `-p tests` alone, which would rebuild burn). The page's two wasm crates are left out: their
+/// tests run in Chromium, and the diagnosis worker's job is `core`'s, tested there.
+const NATIVE: [&str; 7] = ["--workspace", "--exclude", "web", "--exclude", "diagnosis-worker", "--exclude", "xtask"];
 
 /// The browser end-to-end tests: the page built into `dist/`, then the ignored tests that drive
 /// Chromium over WebDriver, with the `catheter` and `bridge` binaries the native suite built.
@@ -290,19 +305,42 @@ fn e2e_suite() -> Result<Command> {
 
 // ---------- demo ----------
 
-/// Build the page into `dist/`: the web crate for wasm32, then wasm-bindgen's JS glue.
+/// The page's wasm modules: the page itself, and the diagnosis, which its worker loads only when
+/// a diagnosis runs.
+const PAGE_CRATES: [(&str, &str); 2] = [("web", "web"), ("diagnosis-worker", "diagnosis_worker")];
+
+/// The cargo profile of the page's wasm (the workspace's `Cargo.toml`: release with LTO).
+const WASM_PROFILE: &str = "wasm-release";
+
+/// The shipped models the page fetches (into `dist/shipped/`, `web::SHIPPED_DIR`).
+const SHIPPED_MODELS: [&str; 4] = ["lstm.safetensors", "dqn.safetensors", "td3.safetensors", "lstm_trial.safetensors"];
+
+/// Build the page into `dist/`: the page's wasm modules for wasm32, wasm-bindgen's JS glue,
+/// and the shipped models beside them.
 fn build_page() -> Result<PathBuf> {
     ensure_web_tools()?;
-    run(cargo().args(["build", "--release", "--target", WASM_TARGET, "-p", "web"]))?;
-    let wasm = target_dir().join(WASM_TARGET).join("release").join("web.wasm");
+    let mut build = cargo();
+    build.args(["build", "--profile", WASM_PROFILE, "--target", WASM_TARGET]);
+    for (krate, _) in PAGE_CRATES {
+        build.args(["-p", krate]);
+    }
+    run(&mut build)?;
     let dist = workspace_root().join("dist");
     std::fs::create_dir_all(dist.join("pkg")).map_err(|e| e.to_string())?;
-    run(Command::new("wasm-bindgen").arg("--target").arg("web").arg("--no-typescript").arg("--out-dir").arg(dist.join("pkg")).arg(&wasm))?;
+    std::fs::create_dir_all(dist.join("shipped")).map_err(|e| e.to_string())?;
+    for (_, lib) in PAGE_CRATES {
+        let wasm = target_dir().join(WASM_TARGET).join(WASM_PROFILE).join(format!("{lib}.wasm"));
+        run(Command::new("wasm-bindgen").arg("--target").arg("web").arg("--no-typescript").arg("--out-dir").arg(dist.join("pkg")).arg(&wasm))?;
+        optimise_wasm(&dist.join("pkg").join(format!("{lib}_bg.wasm")));
+    }
     for file in ["index.html", "worker.js"] {
         std::fs::copy(file, dist.join(file)).map_err(|e| format!("copying {file}: {e}"))?;
     }
-    optimise_wasm(&dist.join("pkg").join("web_bg.wasm"));
-    print_bundle_size(&dist.join("pkg"));
+    for m in SHIPPED_MODELS {
+        let from = workspace_root().join("models").join(m);
+        std::fs::copy(&from, dist.join("shipped").join(m)).map_err(|e| format!("copying {}: {e}", from.display()))?;
+    }
+    print_bundle_size(&dist);
     Ok(dist)
 }
 
@@ -350,22 +388,23 @@ fn optimise_wasm(wasm: &Path) {
 
 /// Print the page's bundle: each file's size and its size gzipped at the best level (what a
 /// server sends compressed).
-fn print_bundle_size(pkg: &Path) {
+fn print_bundle_size(dist: &Path) {
     let gz = |p: &Path| -> Option<u64> {
         use std::io::Write;
         let mut e = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
         e.write_all(&std::fs::read(p).ok()?).ok()?;
         Some(e.finish().ok()?.len() as u64)
     };
-    let mut total = (0, 0);
-    for name in ["web_bg.wasm", "web.js"] {
-        let p = pkg.join(name);
-        let raw = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
-        let z = gz(&p).unwrap_or(0);
-        total = (total.0 + raw, total.1 + z);
-        println!("xtask: bundle {name:<12} {:>8.1} kB ({:.1} kB gzipped)", raw as f64 / 1e3, z as f64 / 1e3);
-    }
-    println!("xtask: bundle total        {:>8.1} kB ({:.1} kB gzipped)", total.0 as f64 / 1e3, total.1 as f64 / 1e3);
+    let line = |label: &str, files: &[PathBuf]| {
+        let raw: u64 = files.iter().map(|p| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)).sum();
+        let z: u64 = files.iter().map(|p| gz(p).unwrap_or(0)).sum();
+        println!("xtask: {label:<34} {:>8.1} kB ({:.1} kB gzipped)", raw as f64 / 1e3, z as f64 / 1e3);
+    };
+    let pkg = dist.join("pkg");
+    line("page's first wasm (web_bg.wasm)", &[pkg.join("web_bg.wasm")]);
+    line("page's JS glue (web.js)", &[pkg.join("web.js")]);
+    line("diagnosis, on demand (worker)", &[pkg.join("diagnosis_worker_bg.wasm"), pkg.join("diagnosis_worker.js")]);
+    line("shipped models, fetched", &SHIPPED_MODELS.map(|m| dist.join("shipped").join(m)));
 }
 
 fn demo() -> Result<bool> {

@@ -24,6 +24,7 @@ pub mod data;
 pub mod fit;
 #[cfg(feature = "train")]
 pub mod grey_box;
+pub mod job;
 pub mod operators;
 pub mod randomize;
 pub mod regions;

@@ -4,7 +4,7 @@ use std::rc::Rc;
 
 use catheter_core::link::{Notice, PlantKind, Setup, TaskKind};
 use catheter_core::runner::settled_outline_mm;
-use wasm_bindgen::closure::Closure;
+use gloo::events::{EventListener, EventListenerOptions};
 use wasm_bindgen::JsCast;
 use yew::prelude::*;
 
@@ -26,7 +26,7 @@ struct Running {
     chosen_here: bool,
 }
 
-/// The page's root: decodes the embedded models once and shows the playground on a model set
+/// The page's root: shows the playground on a model set
 /// ([`crate::model_set`]): the shipped one, the one the page's bridge serves (`bridge --models
 /// DIR`) once it has loaded, or one dropped in as files. A new set starts the playground again.
 #[function_component(App)]
@@ -68,7 +68,7 @@ pub fn app() -> Html {
     };
     let shipped = match &*shipped {
         Ok(s) => s.clone(),
-        Err(e) => return html! { <main><p id="load-error" class="error">{format!("The embedded models do not decode: {e}")}</p></main> },
+        Err(e) => return html! { <main><p id="load-error" class="error">{format!("The shipped models did not load: {e}")}</p></main> },
     };
     let on_shipped = {
         let (running, load_error, shipped) = (running.clone(), load_error.clone(), shipped.clone());
@@ -185,18 +185,20 @@ pub fn playground(p: &PlaygroundProps) -> Html {
         let store = (*store).clone();
         use_effect_with((), move |_| {
             store.dispatch(Action::Mounted);
+            let window = web_sys::window().expect("a window");
             // A new link pasted into the address bar of the open page (the fragment alone
             // changes, so the page does not reload): run it.
             let hash = {
                 let store = store.clone();
-                Closure::<dyn FnMut()>::new(move || {
+                EventListener::new(&window, "hashchange", move |_| {
                     let (setup, notices) = opening_setup();
                     store.dispatch(Action::OpenLink(setup, notices));
                 })
             };
             let keys = {
                 let store = store.clone();
-                Closure::<dyn FnMut(KeyboardEvent)>::new(move |e: KeyboardEvent| {
+                EventListener::new_with_options(&window, "keydown", EventListenerOptions::enable_prevent_default(), move |e| {
+                    let Some(e) = e.dyn_ref::<KeyboardEvent>() else { return };
                     let in_field = e
                         .target()
                         .and_then(|t| t.dyn_into::<web_sys::Element>().ok())
@@ -210,16 +212,8 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                     }
                 })
             };
-            let window = web_sys::window();
-            if let Some(w) = &window {
-                let _ = w.add_event_listener_with_callback("keydown", keys.as_ref().unchecked_ref());
-                let _ = w.add_event_listener_with_callback("hashchange", hash.as_ref().unchecked_ref());
-            }
             move || {
-                if let Some(w) = window {
-                    let _ = w.remove_event_listener_with_callback("keydown", keys.as_ref().unchecked_ref());
-                    let _ = w.remove_event_listener_with_callback("hashchange", hash.as_ref().unchecked_ref());
-                }
+                // The listeners go with the playground.
                 drop((keys, hash));
                 // Unmounted (another model set starts the playground again): this playground's
                 // runs stop and its bridge connection closes, so that the next one can control.

@@ -1,18 +1,18 @@
 //! The diagnosis panel: drop trial logs from the rig (and, optionally, reference logs the
 //! surrogate is known to fit), or make example logs on the twin, and see the report
-//! `catheter diagnose --report` writes, computed in the browser (in a Web Worker, by
-//! [`crate::diagnosis`]) with the same code.
+//! `catheter diagnose --report` writes, computed in the browser with the same code (in a Web
+//! Worker, by the crate `diagnosis-worker`: its own wasm module, loaded when a diagnosis runs).
 
 use std::cell::RefCell;
 use std::rc::Rc;
 
 use catheter_core::diagnose::report;
-use wasm_bindgen::closure::Closure;
+use gloo::events::EventListener;
 use wasm_bindgen::JsCast;
 use yew::prelude::*;
 
-use crate::diagnosis::{Answer, Request};
 use crate::model_set::SetRef;
+use catheter_core::diagnose::job::{Answer, Request};
 
 /// What the panel shows.
 #[derive(Clone, PartialEq, Default)]
@@ -59,8 +59,8 @@ async fn bridge_logs(token: &str) -> Result<(Vec<(String, String)>, usize), Stri
     Ok((out, short))
 }
 
-/// The worker and the closure that hears it (kept alive together).
-type Worker = (web_sys::Worker, Closure<dyn FnMut(web_sys::MessageEvent)>);
+/// The worker and the listener that hears it (kept alive together).
+type Worker = (web_sys::Worker, EventListener);
 
 /// Send `req` to the worker (started on first use); its messages update `state`.
 fn ask(worker: &Rc<RefCell<Option<Worker>>>, req: &Request, state: UseStateHandle<State>) {
@@ -73,7 +73,8 @@ fn ask(worker: &Rc<RefCell<Option<Worker>>>, req: &Request, state: UseStateHandl
             Err(_) => return state.set(State::Failed("this browser cannot start the diagnosis worker (module workers)".into())),
         };
         let st = state.clone();
-        let on = Closure::<dyn FnMut(web_sys::MessageEvent)>::new(move |e: web_sys::MessageEvent| {
+        let on = EventListener::new(&w, "message", move |e| {
+            let Some(e) = e.dyn_ref::<web_sys::MessageEvent>() else { return };
             let data = e.data();
             let get = |k: &str| js_sys::Reflect::get(&data, &k.into()).ok().and_then(|v| v.as_string());
             if let Some(p) = get("progress") {
@@ -86,7 +87,6 @@ fn ask(worker: &Rc<RefCell<Option<Worker>>>, req: &Request, state: UseStateHandl
                 });
             }
         });
-        w.set_onmessage(Some(on.as_ref().unchecked_ref()));
         *slot = Some((w, on));
     }
     let (w, _) = slot.as_ref().expect("started");
@@ -126,7 +126,7 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
                     (Ok(a), Ok(b)) => (a, b),
                     (Err(e), _) | (_, Err(e)) => return state.set(State::Failed(e)),
                 };
-                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), example: None, surrogate: surrogate.as_deref().cloned() };
+                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), example: None, surrogate: surrogate.to_vec() };
                 ask(&worker, &req, state);
             });
         })
@@ -145,7 +145,7 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
                     ))),
                     Ok((real, short)) => {
                         state.set(State::Running(format!("{} recorded runs ({short} too short to use)", real.len())));
-                        ask(&worker, &Request { real, reference: None, example: None, surrogate: surrogate.as_deref().cloned() }, state);
+                        ask(&worker, &Request { real, reference: None, example: None, surrogate: surrogate.to_vec() }, state);
                     }
                     Err(e) => state.set(State::Failed(e)),
                 }
@@ -165,7 +165,7 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
         let (state, worker, effects) = (state.clone(), worker.clone(), effects.clone());
         Callback::from(move |_: MouseEvent| {
             state.set(State::Running("starting".into()));
-            ask(&worker, &Request { example: Some((*effects).clone()), surrogate: surrogate.as_deref().cloned(), ..Request::default() }, state.clone());
+            ask(&worker, &Request { example: Some((*effects).clone()), surrogate: surrogate.to_vec(), ..Request::default() }, state.clone());
         })
     };
     let on_effects = {

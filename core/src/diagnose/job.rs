@@ -1,0 +1,127 @@
+//! The diagnosis as one job, as the page's worker runs it: a [`Request`] of logs (or of effects
+//! to make example logs with on the twin) and the surrogate's file, an [`Answer`] with the
+//! report's HTML body and the JSON `catheter diagnose --json` writes. Serde types, so that the
+//! page sends a request and reads an answer without linking the diagnosis itself.
+
+use serde::{Deserialize, Serialize};
+
+use super::{check_inputs, report, DiagnoseConfig, Diagnoser};
+use crate::log::{ServoRanges, TrialLog};
+use crate::protocol::{self, ProtocolSet};
+use crate::rig::effects::Effects;
+use crate::surrogate::weights;
+
+/// A diagnosis to run.
+#[derive(Serialize, Deserialize, Debug, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Request {
+    /// The rig's logs: (file name, CSV text).
+    pub real: Vec<(String, String)>,
+    /// Reference logs the surrogate is known to fit, if any.
+    pub reference: Option<Vec<(String, String)>>,
+    /// Instead of logs: make them on the twin with these effects on top of the nominal ones
+    /// (50 test trials, seed 3), against 50 nominal reference trials (seed 2).
+    pub example: Option<String>,
+    /// The surrogate to diagnose: its `lstm.safetensors`.
+    pub surrogate: Vec<u8>,
+}
+
+/// The answer: the report's HTML body and the diagnosis as JSON, or an error.
+#[derive(Serialize, Deserialize, Debug)]
+pub enum Answer {
+    /// The report and the JSON `catheter diagnose --json` writes (with the stages' timings).
+    Done {
+        /// The report's HTML body.
+        body: String,
+        /// The diagnosis.
+        json: String,
+    },
+    /// Why there is no diagnosis.
+    Failed(String),
+}
+
+type Logs = Vec<(String, TrialLog)>;
+
+fn parse_all(files: &[(String, String)]) -> Result<Logs, String> {
+    let mut logs = files
+        .iter()
+        .map(|(n, t)| TrialLog::parse_lenient(n, t, &ServoRanges::RIG).map(|(l, _)| (n.clone(), l)).map_err(|e| e.to_string()))
+        .collect::<Result<Logs, _>>()?;
+    logs.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(logs)
+}
+
+/// The logs as CSV text (numbers rounded as in the files), so that `catheter diagnose` on the
+/// written files gives the same numbers.
+fn as_written(logs: Logs) -> Vec<(String, String)> {
+    logs.into_iter().map(|(n, l)| (n, l.to_csv())).collect()
+}
+
+/// Run `req`: `progress` hears each stage's name, `now_s` is the clock the stages are timed by.
+pub fn run(req: Request, mut progress: impl FnMut(&str), now_s: &dyn Fn() -> f64) -> Answer {
+    match run_inner(req, &mut progress, now_s) {
+        Ok((body, json)) => Answer::Done { body, json },
+        Err(e) => Answer::Failed(e),
+    }
+}
+
+fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str), now_s: &dyn Fn() -> f64) -> Result<(String, String), String> {
+    if let Some(list) = req.example.take() {
+        progress("making the example logs on the twin");
+        let effects = Effects::parse(&format!("hysteresis,{list}")).map_err(|e| format!("effects: {e}"))?;
+        let n = ProtocolSet::Test.default_trials();
+        req.real = as_written(protocol::collect_named(ProtocolSet::Test, n, 3, &effects));
+        req.reference = Some(as_written(protocol::collect_named(ProtocolSet::Test, n, 2, &Effects::nominal())));
+    }
+    if req.real.is_empty() {
+        return Err("choose the rig's trial logs (CSV) first".into());
+    }
+    let (model, _) = weights::from_bytes(&req.surrogate, None).map_err(|e| format!("the surrogate: {e}"))?;
+    let real = parse_all(&req.real)?;
+    let trials = check_inputs(&model, &real).map_err(|e| e.to_string())?;
+    let reference = match &req.reference {
+        Some(r) if !r.is_empty() => Some(check_inputs(&model, &parse_all(r)?).map_err(|e| format!("reference logs: {e}"))?),
+        _ => None,
+    };
+    let start = now_s();
+    let mut d = Diagnoser::new(&model, trials, reference, DiagnoseConfig::default());
+    let mut timings = Vec::new();
+    let mut k = 0;
+    while let Some(stage) = d.next_stage() {
+        k += 1;
+        progress(&format!("{k}/{}: {stage}", d.stages()));
+        let t = now_s();
+        d.step();
+        timings.push((stage, now_s() - t));
+    }
+    let t = now_s();
+    let mut out = d.finish();
+    timings.push(("judge on held-out trials, regions".into(), now_s() - t));
+    let json = serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?;
+    timings.push(("total (in the browser's worker)".into(), now_s() - start));
+    out.timings_s = timings;
+    Ok((report::body(&out), json))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_request_without_logs_or_with_a_bad_surrogate_is_answered_with_why() {
+        let surrogate = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm.safetensors")).unwrap();
+        let failed = |req: Request| match run(req, |_| {}, &|| 0.0) {
+            Answer::Failed(why) => why,
+            Answer::Done { .. } => panic!("a diagnosis"),
+        };
+        assert!(failed(Request { surrogate: surrogate.clone(), ..Default::default() }).contains("logs"));
+        let real = vec![("a.csv".to_string(), "t_s,servo1_deg\n0,1\n".to_string())];
+        assert!(failed(Request { real: real.clone(), surrogate: b"not weights".to_vec(), ..Default::default() }).contains("the surrogate"));
+        let why = failed(Request { real, surrogate, ..Default::default() });
+        assert!(why.contains("a.csv"), "the bad log is named: {why}");
+        // The request as the page writes it reads back, and refuses fields it does not know.
+        let json = serde_json::to_string(&Request { example: Some("latency".into()), surrogate: vec![1, 2], ..Default::default() }).unwrap();
+        assert!(serde_json::from_str::<Request>(&json).is_ok());
+        assert!(serde_json::from_str::<Request>(&json.replacen('{', r#"{"extra":1,"#, 1)).is_err());
+    }
+}
