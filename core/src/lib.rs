@@ -23,6 +23,7 @@ pub mod lattice;
 pub mod linalg;
 pub mod link;
 pub mod log;
+pub mod model_file;
 pub mod protocol;
 pub mod rig;
 pub mod rig_loop;

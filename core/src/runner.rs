@@ -11,6 +11,7 @@ use crate::agents::Controller;
 use crate::env::{distance, next_command, CatheterEnv, EnvConfig, GoalMode, Observation, Plant, RigPlant, SurrogatePlant, SurrogateTrialPlant, TwinPlant};
 use crate::link::{AgentKind, Compare, PlantKind, Retarget, Setup, TaskKind};
 use crate::log::Fingerprint;
+use crate::model_file::ModelFileError;
 use crate::rig::{RigParams, ServoCommand, Twin, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use crate::surrogate::{weights, Surrogate};
 use crate::tasks::{self, PathKind, PathRun, RegulationRun, TaskStep};
@@ -32,13 +33,30 @@ pub struct Models {
     pub set_hash: Option<String>,
 }
 
+/// Why a model set does not decode.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ModelsError {
+    /// One of its files.
+    #[error("the {which}: {source}")]
+    File {
+        /// Which model.
+        which: &'static str,
+        /// What is wrong with its file.
+        source: ModelFileError,
+    },
+    /// The stateful surrogate's file holds a window model.
+    #[error("the stateful surrogate's file is not a trial-context model")]
+    NotTrial,
+}
+
 impl Models {
     /// Decode the surrogate and the two policies from their files' bytes.
-    pub fn decode(lstm: &[u8], dqn: &[u8], td3: &[u8]) -> Result<Models, String> {
+    pub fn decode(lstm: &[u8], dqn: &[u8], td3: &[u8]) -> Result<Models, ModelsError> {
         let set_hash = Some(crate::link::model_set_hash_of(lstm, dqn, td3));
-        let surrogate = weights::from_bytes(lstm, None).map_err(|e| format!("the surrogate: {e}"))?.0;
-        let dqn = policy::from_bytes(dqn).map_err(|e| format!("the DQN policy: {e}"))?;
-        let td3 = policy::from_bytes(td3).map_err(|e| format!("the TD3 policy: {e}"))?;
+        let file = |which: &'static str| move |source| ModelsError::File { which, source };
+        let surrogate = weights::from_bytes(lstm, None).map_err(file("surrogate"))?.0;
+        let dqn = policy::from_bytes(dqn).map_err(file("DQN policy"))?;
+        let td3 = policy::from_bytes(td3).map_err(file("TD3 policy"))?;
         Ok(Models { set_hash, ..Models::new(surrogate, dqn, td3) })
     }
 
@@ -50,10 +68,11 @@ impl Models {
 
     /// Add the stateful surrogate (a `--context trial` model file's bytes) as the plant
     /// `surrogate-trial`. Its observations keep the window model's scaling.
-    pub fn with_trial(mut self, lstm_trial: &[u8]) -> Result<Models, String> {
-        let (m, meta) = weights::from_bytes(lstm_trial, None).map_err(|e| format!("the stateful surrogate: {e}"))?;
-        if crate::surrogate::trial::context_of(&meta)? != crate::surrogate::trial::Context::Trial {
-            return Err("the stateful surrogate's file is not a trial-context model".into());
+    pub fn with_trial(mut self, lstm_trial: &[u8]) -> Result<Models, ModelsError> {
+        let file = |source| ModelsError::File { which: "stateful surrogate", source };
+        let (m, meta) = weights::from_bytes(lstm_trial, None).map_err(file)?;
+        if crate::surrogate::trial::context_of(&meta).map_err(file)? != crate::surrogate::trial::Context::Trial {
+            return Err(ModelsError::NotTrial);
         }
         self.trial = Some(SurrogateTrialPlant::new(&m));
         Ok(self)

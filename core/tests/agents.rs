@@ -120,17 +120,22 @@ fn policy_files_round_trip_and_name_their_faults() {
     // An anchor that is not a map of the inputs, or on a tanh network, is refused by name.
     let Policy::Td3(mut bad) = anchored else { unreachable!() };
     bad.anchor = Some(vec![2, 3, 2, 4]);
+    use catheter_core::model_file::ModelFileError;
+    let key_of = |e: &ModelFileError| match e {
+        ModelFileError::BadMeta { key, .. } | ModelFileError::MissingMeta { key, .. } => key.clone(),
+        other => panic!("not a metadata error: {other}"),
+    };
     let err = policy::from_bytes(&policy::to_bytes(&Policy::Td3(bad.clone()), &range, &[])).unwrap_err();
-    assert!(err.contains("'anchor'") && err.contains("4 inputs"), "{err}");
+    assert!(key_of(&err) == "anchor" && err.to_string().contains("'anchor'") && err.to_string().contains("4 inputs"), "{err}");
     bad.anchor = Some(GOAL_ANCHOR.to_vec());
     bad.actor.out = OutAct::Tanh;
     let err = policy::from_bytes(&policy::to_bytes(&Policy::Td3(bad), &range, &[])).unwrap_err();
-    assert!(err.contains("'anchor'") && err.contains("identity"), "{err}");
+    assert!(key_of(&err) == "anchor" && err.to_string().contains("identity"), "{err}");
     let err = policy::from_bytes(b"not a file").unwrap_err();
-    assert!(err.contains("not a safetensors file"), "{err}");
+    assert!(matches!(err, ModelFileError::NotSafetensors(_)), "{err}");
     let lstm = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm.safetensors")).unwrap();
     let err = policy::from_bytes(&lstm).unwrap_err();
-    assert!(err.contains("format"), "{err}");
+    assert_eq!(key_of(&err), "format", "{err}");
 }
 
 #[test]

@@ -93,8 +93,10 @@ fn model_file_round_trips_bit_for_bit() {
 
 #[test]
 fn bad_model_files_name_what_is_wrong() {
+    use catheter_core::model_file::ModelFileError;
     let err = |b: &[u8], s: Option<Scaling>| weights::from_bytes(b, s).expect_err("an error");
-    assert!(err(b"not a model", None).contains("not a safetensors file"));
+    let e = err(b"not a model", None);
+    assert!(matches!(e, ModelFileError::NotSafetensors(_)) && e.to_string().contains("not a safetensors file"), "{e}");
     let good = hand_file();
     // Without scaling metadata and without --scaling.
     let (m, _) = weights::from_bytes(&good, None).unwrap();
@@ -104,12 +106,16 @@ fn bad_model_files_name_what_is_wrong() {
     let t: Vec<(String, Vec<usize>, Vec<u8>)> = vec![("lstm.weight_ih_l0".into(), vec![4, 3], vec![0; 48])];
     let views: Vec<(String, TensorView<'_>)> = t.iter().map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
     let only_one = safetensors::serialize(views, None).unwrap();
-    assert_eq!(err(&only_one, Some(unit_scaling())), "missing tensor 'lstm.weight_hh_l0'");
+    let e = err(&only_one, Some(unit_scaling()));
+    assert_eq!(e, ModelFileError::MissingTensor("lstm.weight_hh_l0".into()));
+    assert_eq!(e.to_string(), "missing tensor 'lstm.weight_hh_l0'");
     let t2: Vec<(String, Vec<usize>, Vec<u8>)> =
         vec![("lstm.weight_ih_l0".into(), vec![4, 3], vec![0; 48]), ("lstm.weight_hh_l0".into(), vec![4, 2], vec![0; 32])];
     let views: Vec<(String, TensorView<'_>)> = t2.iter().map(|(n, s, b)| (n.clone(), TensorView::new(Dtype::F32, s.clone(), b).unwrap())).collect();
     let bad_shape = safetensors::serialize(views, None).unwrap();
-    assert_eq!(err(&bad_shape, Some(unit_scaling())), "tensor 'lstm.weight_hh_l0' has shape [4, 2], expected [4, 1]");
+    let e = err(&bad_shape, Some(unit_scaling()));
+    assert_eq!(e, ModelFileError::Shape { name: "lstm.weight_hh_l0".into(), found: vec![4, 2], expected: vec![4, 1] });
+    assert_eq!(e.to_string(), "tensor 'lstm.weight_hh_l0' has shape [4, 2], expected [4, 1]");
     let no_scaling = {
         let (m, _) = weights::from_bytes(&good, None).unwrap();
         let b = weights::to_bytes(&m, None, &[]);
@@ -118,7 +124,8 @@ fn bad_model_files_name_what_is_wrong() {
         let views: Vec<(String, TensorView<'_>)> = st.tensors().into_iter().collect();
         safetensors::serialize(views, None).unwrap()
     };
-    assert!(err(&no_scaling, None).contains("no 'scaling'"));
+    let e = err(&no_scaling, None);
+    assert!(matches!(&e, ModelFileError::MissingMeta { key, .. } if key == "scaling") && e.to_string().contains("no 'scaling'"), "{e}");
     assert!(weights::from_bytes(&no_scaling, Some(unit_scaling())).is_ok());
 }
 

@@ -43,7 +43,7 @@ thread_local! {
 /// Install the shipped model set from its files (`lstm`, `dqn`, `td3`, `lstm_trial`
 /// safetensors), before the page starts. The page fetches them ([`load_shipped`]); tests embed
 /// them.
-pub fn install_shipped(lstm: &[u8], dqn: &[u8], td3: &[u8], lstm_trial: &[u8]) -> Result<(), String> {
+pub fn install_shipped(lstm: &[u8], dqn: &[u8], td3: &[u8], lstm_trial: &[u8]) -> Result<(), catheter_core::runner::ModelsError> {
     let m = Models::decode(lstm, dqn, td3)?.with_trial(lstm_trial)?;
     SHIPPED.with(|s| *s.borrow_mut() = Some((Rc::new(m), Rc::new(lstm.to_vec()))));
     Ok(())
@@ -56,7 +56,7 @@ pub async fn load_shipped() -> Result<(), String> {
         model_set::fetch_bytes(&url).await?.ok_or(format!("{url} is missing"))
     };
     let (lstm, dqn, td3, trial) = futures::try_join!(get("lstm.safetensors"), get("dqn.safetensors"), get("td3.safetensors"), get(model_set::TRIAL_FILE))?;
-    install_shipped(&lstm, &dqn, &td3, &trial)
+    install_shipped(&lstm, &dqn, &td3, &trial).map_err(|e| e.to_string())
 }
 
 /// The shipped set and its surrogate's file.

@@ -82,9 +82,9 @@ pub fn decode(files: &[(String, Vec<u8>)], source: Source) -> Result<PageSet, St
         return Err(format!("the model set has no {}", missing.join(", ")));
     }
     let [lstm, dqn, td3] = SET_FILES.map(|f| find(f).unwrap_or_default());
-    let mut m = Models::decode(lstm, dqn, td3)?;
+    let mut m = Models::decode(lstm, dqn, td3).map_err(|e| e.to_string())?;
     if let Some(trial) = find(TRIAL_FILE) {
-        m = m.with_trial(trial)?;
+        m = m.with_trial(trial).map_err(|e| e.to_string())?;
     }
     if let Some(manifest) = find("manifest.json") {
         let v: serde_json::Value = serde_json::from_slice(manifest).map_err(|e| format!("manifest.json: {e}"))?;

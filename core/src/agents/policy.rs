@@ -8,13 +8,13 @@
 
 use std::collections::BTreeMap;
 
-use safetensors::tensor::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 
 use super::dqn::DqnAgent;
 use super::mlp::{Mlp, OutAct};
 use super::td3::{self, Td3Agent};
 use crate::env::ObsRange;
+use crate::model_file::{self, ModelFileError};
 
 /// Format tag in the metadata.
 pub const FORMAT: &str = "catheter-policy/1";
@@ -105,64 +105,61 @@ pub fn to_bytes(policy: &Policy, obs_range: &ObsRange, extra: &[(&str, String)])
     crate::surrogate::weights::serialize_f32(&tensors, &meta)
 }
 
-fn f32s(st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Vec<f32>, String> {
-    let v = st.tensor(name).map_err(|_| format!("missing tensor '{name}'"))?;
-    if v.dtype() != Dtype::F32 || v.shape() != shape {
-        return Err(format!("tensor '{name}' is {:?} {:?}, expected F32 {:?}", v.dtype(), v.shape(), shape));
-    }
-    let data: Vec<f32> = v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    if let Some(i) = data.iter().position(|x| !x.is_finite()) {
-        return Err(format!("tensor '{name}' has a non-finite value at flat index {i}"));
-    }
-    Ok(data)
+/// The metadata entry `key`, which a policy file must have.
+fn meta_entry<'a>(meta: &'a BTreeMap<String, String>, key: &str) -> Result<&'a String, ModelFileError> {
+    meta.get(key).ok_or_else(|| ModelFileError::MissingMeta { key: key.into(), hint: " (not a policy file?)".into() })
+}
+
+/// The metadata entry `key`, read as JSON.
+fn meta_json<T: serde::de::DeserializeOwned>(meta: &BTreeMap<String, String>, key: &str) -> Result<T, ModelFileError> {
+    serde_json::from_str(meta_entry(meta, key)?).map_err(|e| ModelFileError::bad_meta(key, e))
 }
 
 /// Read a policy file; errors name the key or tensor at fault.
-pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, String> {
-    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
-    let meta: BTreeMap<String, String> = header.metadata().clone().unwrap_or_default().into_iter().collect();
-    let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
-    let get = |k: &str| meta.get(k).ok_or_else(|| format!("metadata has no '{k}' (not a policy file?)"));
+pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, ModelFileError> {
+    let (st, meta) = model_file::open(bytes)?;
+    let meta: BTreeMap<String, String> = meta.into_iter().collect();
+    let get = |k: &str| meta_entry(&meta, k);
     if get("format")? != FORMAT {
-        return Err(format!("metadata 'format' is '{}', expected '{FORMAT}'", get("format")?));
+        return Err(ModelFileError::bad_meta("format", format!("'{}', expected '{FORMAT}'", get("format")?)));
     }
-    let net: NetMeta = serde_json::from_str(get("net")?).map_err(|e| format!("metadata 'net': {e}"))?;
-    let obs_range: ObsRange = serde_json::from_str(get("obs_range")?).map_err(|e| format!("metadata 'obs_range': {e}"))?;
+    let net: NetMeta = meta_json(&meta, "net")?;
+    let obs_range: ObsRange = meta_json(&meta, "obs_range")?;
     let mut params = Vec::new();
     for (l, w) in net.sizes.windows(2).enumerate() {
         let (nin, nout) = (w[0], w[1]);
-        let wt = f32s(&st, &format!("l{l}.weight"), &[nout, nin])?;
+        let wt = model_file::read_f32(&st, &format!("l{l}.weight"), &[nout, nin])?;
         for c in 0..nin {
             for r in 0..nout {
                 params.push(wt[r * nin + c]);
             }
         }
-        params.extend(f32s(&st, &format!("l{l}.bias"), &[nout])?);
+        params.extend(model_file::read_f32(&st, &format!("l{l}.bias"), &[nout])?);
     }
     let mlp = Mlp { sizes: net.sizes, out: net.out, params };
-    let out_dim = *mlp.sizes.last().ok_or("metadata 'net' has no sizes")?;
+    let out_dim = *mlp.sizes.last().ok_or_else(|| ModelFileError::bad_meta("net", "no sizes"))?;
     let policy = match get("algorithm")?.as_str() {
         "dqn" => {
-            let actions: Vec<Vec<f32>> = serde_json::from_str(get("actions")?).map_err(|e| format!("metadata 'actions': {e}"))?;
+            let actions: Vec<Vec<f32>> = meta_json(&meta, "actions")?;
             if actions.len() != out_dim {
-                return Err(format!("metadata 'actions' lists {} actions, the network has {out_dim} outputs", actions.len()));
+                return Err(ModelFileError::bad_meta("actions", format!("lists {} actions, the network has {out_dim} outputs", actions.len())));
             }
             Policy::Dqn(DqnAgent { q: mlp, actions })
         }
         "td3" => {
-            let act_high: Vec<f32> = serde_json::from_str(get("act_high")?).map_err(|e| format!("metadata 'act_high': {e}"))?;
+            let act_high: Vec<f32> = meta_json(&meta, "act_high")?;
             if act_high.len() != out_dim {
-                return Err(format!("metadata 'act_high' has {} entries, the network has {out_dim} outputs", act_high.len()));
+                return Err(ModelFileError::bad_meta("act_high", format!("has {} entries, the network has {out_dim} outputs", act_high.len())));
             }
-            let anchor: Option<Vec<usize>> = meta.get("anchor").map(|v| serde_json::from_str(v)).transpose().map_err(|e| format!("metadata 'anchor': {e}"))?;
+            let anchor: Option<Vec<usize>> = meta.get("anchor").map(|_| meta_json(&meta, "anchor")).transpose()?;
             if let Some(m) = &anchor {
-                td3::check_anchor(m, &mlp).map_err(|e| format!("metadata 'anchor': {e}"))?;
+                td3::check_anchor(m, &mlp).map_err(|e| ModelFileError::bad_meta("anchor", e))?;
             }
             let last_actions: usize =
-                meta.get("last_actions").map(|v| v.parse()).transpose().map_err(|e| format!("metadata 'last_actions': {e}"))?.unwrap_or(0);
+                meta.get("last_actions").map(|v| v.parse()).transpose().map_err(|e| ModelFileError::bad_meta("last_actions", e))?.unwrap_or(0);
             Policy::Td3(Td3Agent::new(mlp, act_high, anchor).with_last_actions(last_actions))
         }
-        other => return Err(format!("metadata 'algorithm' is '{other}', expected dqn or td3")),
+        other => return Err(ModelFileError::bad_meta("algorithm", format!("'{other}', expected dqn or td3"))),
     };
     Ok(PolicyFile { policy, obs_range, meta })
 }

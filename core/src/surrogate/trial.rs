@@ -54,8 +54,8 @@ pub const META_KEY: &str = "context";
 pub const WARMUP_STEPS: usize = 30;
 
 /// The context a model file declares (files without one are the paper's window models).
-pub fn context_of(meta: &FileMeta) -> Result<Context, String> {
-    meta.entries.get(META_KEY).map_or(Ok(Context::Window), |v| v.parse().map_err(|e: String| format!("model file metadata `{META_KEY}`: {e}")))
+pub fn context_of(meta: &FileMeta) -> Result<Context, crate::model_file::ModelFileError> {
+    meta.entries.get(META_KEY).map_or(Ok(Context::Window), |v| v.parse().map_err(|e: String| crate::model_file::ModelFileError::bad_meta(META_KEY, e)))
 }
 
 /// One trial in progress on the stateful model.

@@ -8,10 +8,9 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use safetensors::tensor::{Dtype, SafeTensors};
-
 use super::params::{LayerParams, NetConfig, NetParams};
 use super::{Scaling, Surrogate};
+use crate::model_file::{self, ModelFileError};
 
 /// Format tag in the metadata.
 pub const FORMAT: &str = "catheter-lstm/1";
@@ -74,61 +73,47 @@ impl FileMeta {
     }
 }
 
-fn read_tensor<const D: usize>(st: &SafeTensors<'_>, name: &str, shape: [usize; D]) -> Result<Vec<f32>, String> {
-    let v = st.tensor(name).map_err(|_| format!("missing tensor '{name}'"))?;
-    if v.dtype() != Dtype::F32 {
-        return Err(format!("tensor '{name}' is {:?}, expected F32", v.dtype()));
-    }
-    if v.shape() != shape {
-        return Err(format!("tensor '{name}' has shape {:?}, expected {:?}", v.shape(), shape));
-    }
-    let data: Vec<f32> = v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    if let Some(i) = data.iter().position(|x| !x.is_finite()) {
-        return Err(format!("tensor '{name}' has a non-finite value at flat index {i}"));
-    }
-    Ok(data)
-}
-
 /// Read a model file. The scaling comes from the metadata unless `scaling` is given (a
 /// PyTorch-made file may not carry it). Errors name the tensor or key at fault.
-pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>) -> Result<(Surrogate, FileMeta), String> {
-    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
-    let entries = header.metadata().clone().unwrap_or_default();
-    let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
-    let wih0 = st.tensor("lstm.weight_ih_l0").map_err(|_| "missing tensor 'lstm.weight_ih_l0'".to_string())?;
+pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>) -> Result<(Surrogate, FileMeta), ModelFileError> {
+    let (st, entries) = model_file::open(bytes)?;
+    let wih0 = st.tensor("lstm.weight_ih_l0").map_err(|_| ModelFileError::MissingTensor("lstm.weight_ih_l0".into()))?;
     let (h4, inputs) = match wih0.shape() {
         [a, b] if a % 4 == 0 => (*a, *b),
-        s => return Err(format!("tensor 'lstm.weight_ih_l0' has shape {s:?}, expected [4H, inputs]")),
+        s => return Err(ModelFileError::Structure(format!("tensor 'lstm.weight_ih_l0' has shape {s:?}, expected [4H, inputs]"))),
     };
     let h = h4 / 4;
     if st.names().iter().any(|n| n.ends_with("_l2")) {
-        return Err("the file has a third LSTM layer (lstm.*_l2); the paper's model has two".into());
+        return Err(ModelFileError::Structure("the file has a third LSTM layer (lstm.*_l2); the paper's model has two".into()));
     }
-    let layer = |k: usize, inp: usize| -> Result<LayerParams, String> {
+    let read_tensor = |name: &str, shape: &[usize]| model_file::read_f32(&st, name, shape);
+    let layer = |k: usize, inp: usize| -> Result<LayerParams, ModelFileError> {
         Ok(LayerParams {
             inputs: inp,
             hidden: h,
-            weight_ih: read_tensor(&st, &format!("lstm.weight_ih_l{k}"), [h4, inp])?,
-            weight_hh: read_tensor(&st, &format!("lstm.weight_hh_l{k}"), [h4, h])?,
-            bias_ih: read_tensor(&st, &format!("lstm.bias_ih_l{k}"), [h4])?,
-            bias_hh: read_tensor(&st, &format!("lstm.bias_hh_l{k}"), [h4])?,
+            weight_ih: read_tensor(&format!("lstm.weight_ih_l{k}"), &[h4, inp])?,
+            weight_hh: read_tensor(&format!("lstm.weight_hh_l{k}"), &[h4, h])?,
+            bias_ih: read_tensor(&format!("lstm.bias_ih_l{k}"), &[h4])?,
+            bias_hh: read_tensor(&format!("lstm.bias_hh_l{k}"), &[h4])?,
         })
     };
     if let Some(j) = entries.get("net") {
-        serde_json::from_str::<NetConfig>(j).map_err(|e| format!("metadata 'net': {e}"))?;
+        serde_json::from_str::<NetConfig>(j).map_err(|e| ModelFileError::bad_meta("net", e))?;
     }
-    let params =
-        NetParams { layers: [layer(0, inputs)?, layer(1, h)?], fc_weight: read_tensor(&st, "fc.weight", [2, h])?, fc_bias: read_tensor(&st, "fc.bias", [2])? };
+    let params = NetParams { layers: [layer(0, inputs)?, layer(1, h)?], fc_weight: read_tensor("fc.weight", &[2, h])?, fc_bias: read_tensor("fc.bias", &[2])? };
     let scaling = match scaling {
         Some(s) => s,
         None => {
-            let j = entries.get("scaling").ok_or("metadata has no 'scaling' (the min-max ranges); give them with --scaling FILE.json")?;
-            serde_json::from_str(j).map_err(|e| format!("metadata 'scaling': {e}"))?
+            let j = entries.get("scaling").ok_or_else(|| ModelFileError::MissingMeta {
+                key: "scaling".into(),
+                hint: " (the min-max ranges); give them with --scaling FILE.json".into(),
+            })?;
+            serde_json::from_str(j).map_err(|e| ModelFileError::bad_meta("scaling", e))?
         }
     };
-    scaling.check().map_err(|e| format!("scaling: {e}"))?;
+    scaling.check().map_err(|e| ModelFileError::bad_meta("scaling", e))?;
     let calibration = match entries.get("calibration") {
-        Some(j) => serde_json::from_str(j).map_err(|e| format!("metadata 'calibration': {e}"))?,
+        Some(j) => serde_json::from_str(j).map_err(|e| ModelFileError::bad_meta("calibration", e))?,
         None => Default::default(),
     };
     Ok((Surrogate::new(params, scaling, calibration), FileMeta { entries }))
