@@ -147,18 +147,30 @@ pub enum AnyPlant {
     Rig(RigPlant),
 }
 
+/// Why a setup cannot run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum RunError {
+    /// The plant `surrogate-trial` without the stateful surrogate loaded.
+    #[error("the stateful surrogate (models/lstm_trial.safetensors) is not loaded")]
+    NoTrialModel,
+    /// The plant `rig` without a bridge.
+    #[error("no bridge connected: the rig plant runs through the bridge")]
+    RigNeedsBridge,
+    /// A drawn path without waypoints.
+    #[error("the drawn path has no waypoints")]
+    NoWaypoints,
+}
+
 impl AnyPlant {
     /// The plant `kind`: the surrogate `surrogate`, the stateful surrogate `trial` (if there
     /// is one), or the twin of `rig` (its geometry and effects) seeded `seed`; the rig runs
     /// only through the bridge ([`Runner::on_rig`]).
-    pub fn of(kind: PlantKind, rig: &RigParams, seed: u64, surrogate: SurrogatePlant, trial: Option<SurrogateTrialPlant>) -> Result<AnyPlant, String> {
+    pub fn of(kind: PlantKind, rig: &RigParams, seed: u64, surrogate: SurrogatePlant, trial: Option<SurrogateTrialPlant>) -> Result<AnyPlant, RunError> {
         match kind {
             PlantKind::Surrogate => Ok(AnyPlant::Surrogate(surrogate)),
-            PlantKind::SurrogateTrial => {
-                trial.map(AnyPlant::SurrogateTrial).ok_or_else(|| "the stateful surrogate (models/lstm_trial.safetensors) is not loaded".into())
-            }
+            PlantKind::SurrogateTrial => trial.map(AnyPlant::SurrogateTrial).ok_or(RunError::NoTrialModel),
             PlantKind::Twin => Ok(AnyPlant::Twin(TwinPlant { twin: Twin::new(rig.clone(), seed) })),
-            PlantKind::Rig => Err("no bridge connected: the rig plant runs through the bridge".into()),
+            PlantKind::Rig => Err(RunError::RigNeedsBridge),
         }
     }
 
@@ -298,12 +310,12 @@ pub struct Runner {
 
 impl Runner {
     /// The setup's main run.
-    pub fn primary(setup: &Setup, models: &Models) -> Result<Runner, String> {
+    pub fn primary(setup: &Setup, models: &Models) -> Result<Runner, RunError> {
         Runner::new(setup, setup.agent, setup.plant, models)
     }
 
     /// The second run of the setup's comparison, if it has one.
-    pub fn comparison(setup: &Setup, models: &Models) -> Option<Result<Runner, String>> {
+    pub fn comparison(setup: &Setup, models: &Models) -> Option<Result<Runner, RunError>> {
         let (agent, plant) = match setup.compare? {
             Compare::Agent(a) => (a, setup.plant),
             Compare::Plant(p) => (setup.agent, p),
@@ -326,7 +338,7 @@ impl Runner {
     }
 
     /// The run of `setup` with this controller on this plant, reset and ready to step.
-    pub fn new(setup: &Setup, agent: AgentKind, plant: PlantKind, models: &Models) -> Result<Runner, String> {
+    pub fn new(setup: &Setup, agent: AgentKind, plant: PlantKind, models: &Models) -> Result<Runner, RunError> {
         let any = AnyPlant::of(plant, &RigParams::with_effects(&setup.effects), setup.seed, models.surrogate_plant(), models.trial.clone())?;
         Runner::with_plant(setup, agent, plant, any, models)
     }
@@ -334,14 +346,14 @@ impl Runner {
     /// The setup's main run on a live rig whose tracker last saw the tip at `tip_mm` (the rig
     /// has been brought to the setup's start). Step it with [`Runner::prepare`], then
     /// [`Runner::measured`] and [`Runner::step`] once the rig has held the command.
-    pub fn on_rig(setup: &Setup, models: &Models, tip_mm: [f64; 2]) -> Result<Runner, String> {
+    pub fn on_rig(setup: &Setup, models: &Models, tip_mm: [f64; 2]) -> Result<Runner, RunError> {
         Runner::with_plant(setup, setup.agent, PlantKind::Rig, AnyPlant::Rig(RigPlant { latest_mm: tip_mm }), models)
     }
 
-    fn with_plant(setup: &Setup, agent: AgentKind, plant: PlantKind, any: AnyPlant, models: &Models) -> Result<Runner, String> {
+    fn with_plant(setup: &Setup, agent: AgentKind, plant: PlantKind, any: AnyPlant, models: &Models) -> Result<Runner, RunError> {
         let wps = Runner::waypoints(setup);
         if wps.as_ref().is_some_and(|w| w.is_empty()) {
-            return Err("the drawn path has no waypoints".into());
+            return Err(RunError::NoWaypoints);
         }
         let s = &models.surrogate;
         let cfg = EnvConfig { noise_mm: if setup.noise { EnvConfig::default().noise_mm } else { 0.0 }, epsilon_mm: setup.eps_mm, ..EnvConfig::default() };

@@ -128,7 +128,8 @@ fn the_rig_without_a_bridge_is_an_error_not_a_run() {
     let (s, n) = Setup::from_link("#plant=rig");
     assert!(n.is_empty());
     let e = Runner::primary(&s, &models()).err().unwrap();
-    assert!(e.contains("no bridge connected"), "{e}");
+    assert_eq!(e, catheter_core::runner::RunError::RigNeedsBridge);
+    assert!(e.to_string().contains("no bridge connected"), "{e}");
 }
 
 #[test]

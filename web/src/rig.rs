@@ -302,7 +302,7 @@ impl RigLink {
                     }
                     self.next_command(session, now);
                 }
-                Err(e) => self.abort(session, e),
+                Err(e) => self.abort(session, e.to_string()),
             },
         }
     }

@@ -88,7 +88,7 @@ impl Session {
         }
         match Runner::primary(&self.setup, models) {
             Ok(r) => self.runs.push(r),
-            Err(e) => self.error = Some(e),
+            Err(e) => self.error = Some(e.to_string()),
         }
         if self.error.is_none() {
             match Runner::comparison(&self.setup, models) {
