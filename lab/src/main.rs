@@ -145,7 +145,7 @@ pub(crate) fn python_json(python: &std::path::Path, script: &str, args: &[&str])
 }
 
 /// `--rig-params FILE`: another rig's geometry ([`catheter_core::rig::geometry`]).
-pub(crate) fn parse_rig_geometry(path: &str) -> Result<catheter_core::rig::geometry::RigGeometry, String> {
+pub(crate) fn parse_rig_geometry(path: &str) -> Result<catheter_core::rig::geometry::RigGeometry, catheter_core::rig::geometry::GeometryError> {
     catheter_core::rig::geometry::RigGeometry::read(std::path::Path::new(path))
 }
 

@@ -105,18 +105,53 @@ pub struct ServoGeometry {
     pub tau_s: Option<f64>,
 }
 
+/// Why a geometry file cannot be used; each names the file (and the line, or the field).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum GeometryError {
+    /// The file cannot be read.
+    #[error("{file}: {why}")]
+    Read {
+        /// The file.
+        file: String,
+        /// What the system said.
+        why: String,
+    },
+    /// Not the JSON of a geometry (a syntax error, an unknown or mistyped field).
+    #[error("{file}:{line}:{column}: {why}")]
+    Json {
+        /// The file.
+        file: String,
+        /// Where, 1-based.
+        line: usize,
+        /// Where, 1-based.
+        column: usize,
+        /// What is wrong, naming the field.
+        why: String,
+    },
+    /// A value out of its physical range (the problem names the field).
+    #[error("{file}: {problem}")]
+    Value {
+        /// The file.
+        file: String,
+        /// What is wrong, naming the field.
+        problem: String,
+    },
+}
+
 impl RigGeometry {
     /// Parse a geometry file; errors name the file, the line and the field.
-    pub fn parse(file: &str, text: &str) -> Result<RigGeometry, String> {
-        let g: RigGeometry = serde_json::from_str(text).map_err(|e| format!("{file}:{}:{}: {e}", e.line(), e.column()))?;
-        g.check().map_err(|e| format!("{file}: {e}"))?;
+    pub fn parse(file: &str, text: &str) -> Result<RigGeometry, GeometryError> {
+        let g: RigGeometry =
+            serde_json::from_str(text).map_err(|e| GeometryError::Json { file: file.into(), line: e.line(), column: e.column(), why: e.to_string() })?;
+        g.check().map_err(|problem| GeometryError::Value { file: file.into(), problem })?;
         Ok(g)
     }
 
     /// Read and parse a geometry file (the `--rig-params` of the CLI and the bridge).
-    pub fn read(path: &std::path::Path) -> Result<RigGeometry, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        RigGeometry::parse(&path.display().to_string(), &text)
+    pub fn read(path: &std::path::Path) -> Result<RigGeometry, GeometryError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| GeometryError::Read { file: file.clone(), why: e.to_string() })?;
+        RigGeometry::parse(&file, &text)
     }
 
     /// Every given number finite and in a physical range.
@@ -250,10 +285,17 @@ mod tests {
     #[test]
     fn errors_name_the_file_line_and_field() {
         let e = RigGeometry::parse("rig.json", "{\n  \"catheter\": {\"lenght_mm\": 120}\n}").unwrap_err();
-        assert!(e.starts_with("rig.json:2:") && e.contains("lenght_mm"), "{e}");
-        let e = RigGeometry::parse("rig.json", r#"{"camera": {"fps": 0}}"#).unwrap_err();
+        assert!(matches!(&e, GeometryError::Json { line: 2, why, .. } if why.contains("lenght_mm")), "{e}");
+        assert!(e.to_string().starts_with("rig.json:2:"), "{e}");
+        let problem = |e: GeometryError| match e {
+            GeometryError::Value { file, problem } if file == "rig.json" => problem,
+            other => panic!("not a value's error: {other}"),
+        };
+        let e = problem(RigGeometry::parse("rig.json", r#"{"camera": {"fps": 0}}"#).unwrap_err());
         assert!(e.contains("camera.fps"), "{e}");
-        let e = RigGeometry::parse("rig.json", r#"{"catheter": {"length_mm": 200}}"#).unwrap_err();
+        let e = problem(RigGeometry::parse("rig.json", r#"{"catheter": {"length_mm": 200}}"#).unwrap_err());
         assert!(e.contains("past the magnets"), "{e}");
+        let e = RigGeometry::read(std::path::Path::new("/nonexistent/rig.json")).unwrap_err();
+        assert!(matches!(&e, GeometryError::Read { file, .. } if file == "/nonexistent/rig.json"), "{e}");
     }
 }
