@@ -37,12 +37,12 @@ pub struct Models {
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ModelsError {
     /// One of its files.
-    #[error("the {which}: {source}")]
+    #[error("the {which}: {error}")]
     File {
         /// Which model.
         which: &'static str,
         /// What is wrong with its file.
-        source: ModelFileError,
+        error: ModelFileError,
     },
     /// The stateful surrogate's file holds a window model.
     #[error("the stateful surrogate's file is not a trial-context model")]
@@ -53,7 +53,7 @@ impl Models {
     /// Decode the surrogate and the two policies from their files' bytes.
     pub fn decode(lstm: &[u8], dqn: &[u8], td3: &[u8]) -> Result<Models, ModelsError> {
         let set_hash = Some(crate::link::model_set_hash_of(lstm, dqn, td3));
-        let file = |which: &'static str| move |source| ModelsError::File { which, source };
+        let file = |which: &'static str| move |error| ModelsError::File { which, error };
         let surrogate = weights::from_bytes(lstm, None).map_err(file("surrogate"))?.0;
         let dqn = policy::from_bytes(dqn).map_err(file("DQN policy"))?;
         let td3 = policy::from_bytes(td3).map_err(file("TD3 policy"))?;
@@ -69,7 +69,7 @@ impl Models {
     /// Add the stateful surrogate (a `--context trial` model file's bytes) as the plant
     /// `surrogate-trial`. Its observations keep the window model's scaling.
     pub fn with_trial(mut self, lstm_trial: &[u8]) -> Result<Models, ModelsError> {
-        let file = |source| ModelsError::File { which: "stateful surrogate", source };
+        let file = |error| ModelsError::File { which: "stateful surrogate", error };
         let (m, meta) = weights::from_bytes(lstm_trial, None).map_err(file)?;
         if crate::surrogate::trial::context_of(&meta).map_err(file)? != crate::surrogate::trial::Context::Trial {
             return Err(ModelsError::NotTrial);

@@ -82,6 +82,7 @@ pub async fn start() {
     let root = web_sys::window().and_then(|w| w.document()).and_then(|d| d.get_element_by_id("app")).expect("index.html has a #app element");
     match load_shipped().await {
         Ok(()) => {
+            root.set_inner_html("");
             yew::Renderer::<App>::with_root(root).render();
         }
         Err(e) => {

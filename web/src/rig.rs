@@ -38,6 +38,9 @@ use web_sys::{MessageEvent, WebSocket};
 use crate::run_loop::now_ms;
 use crate::session::Session;
 
+/// Shown when an e-stop could not go out.
+pub const ESTOP_NOT_SENT: &str = "E-STOP NOT SENT: there is no connection to the bridge. Stop the rig at the bridge (Ctrl-C) or at its power.";
+
 /// Where the connection stands.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Conn {
@@ -189,7 +192,7 @@ impl RigLink {
                 self.error = Some("e-stopped: the run ended (arm, then run again)".into());
             }
         } else {
-            self.error = Some("E-STOP NOT SENT: there is no connection to the bridge. Stop the rig at the bridge (Ctrl-C) or at its power.".into());
+            self.error = Some(ESTOP_NOT_SENT.into());
         }
         self.drive = Drive::Idle;
     }
@@ -408,11 +411,9 @@ impl Socket {
         Ok(Socket { ws, _listeners: [opened, message, closed] })
     }
 
-    /// Send `m`, if the socket is open.
-    pub fn send(&self, m: &ClientMsg) {
-        if self.ws.ready_state() == WebSocket::OPEN {
-            let _ = self.ws.send_with_str(&m.to_json());
-        }
+    /// Send `m`, if the socket is open; whether it went out.
+    pub fn send(&self, m: &ClientMsg) -> bool {
+        self.ws.ready_state() == WebSocket::OPEN && self.ws.send_with_str(&m.to_json()).is_ok()
     }
 }
 

@@ -12,7 +12,7 @@ use catheter_core::link::{AgentKind, Notice, PlantKind, Setup, Speed, TaskKind};
 use catheter_core::rig::ServoCommand;
 use catheter_core::runner::Models;
 use catheter_core::tasks;
-use catheter_wire::ServerMsg;
+use catheter_wire::{ClientMsg, ServerMsg};
 
 use crate::rig::{Conn, Drive, RigLink, Socket, SocketEvent};
 use crate::run_loop::{self, RunLoop, BURST_MS, MAX_SPEED_REDRAW_MS};
@@ -72,6 +72,8 @@ pub enum Action {
     Heard(Box<Result<ServerMsg, String>>, f64),
     /// The socket closed, or could not open (why).
     SocketClosed(Option<String>),
+    /// An e-stop was written but the socket could not send it (it was closing).
+    EstopNotSent,
 }
 
 /// What the page does outside its state after an action.
@@ -219,6 +221,10 @@ impl Page {
                 Ok(m) => self.rig.heard(m, &mut self.session, &self.models, now_ms),
                 Err(why) => self.rig.error = Some(why),
             },
+            Action::EstopNotSent => {
+                self.rig.error = Some(crate::rig::ESTOP_NOT_SENT.into());
+                self.session.playing = false;
+            }
             Action::SocketClosed(why) => {
                 self.rig.closed(&mut self.session, why);
                 out.effects.push(Effect::CloseSocket);
@@ -442,9 +448,12 @@ impl Store {
                     }
                 }
             }
-            if let Some(s) = self.socket.borrow().as_ref() {
-                for m in &outbox {
-                    s.send(m);
+            let socket = self.socket.borrow();
+            for m in &outbox {
+                let sent = socket.as_ref().is_some_and(|s| s.send(m));
+                // An e-stop that did not go out must not read as done.
+                if !sent && *m == ClientMsg::Estop {
+                    queue.push(Action::EstopNotSent);
                 }
             }
         }

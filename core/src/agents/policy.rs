@@ -121,7 +121,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, ModelFileError> {
     let meta: BTreeMap<String, String> = meta.into_iter().collect();
     let get = |k: &str| meta_entry(&meta, k);
     if get("format")? != FORMAT {
-        return Err(ModelFileError::bad_meta("format", format!("'{}', expected '{FORMAT}'", get("format")?)));
+        return Err(ModelFileError::bad_meta("format", format!("is '{}', expected '{FORMAT}'", get("format")?)));
     }
     let net: NetMeta = meta_json(&meta, "net")?;
     let obs_range: ObsRange = meta_json(&meta, "obs_range")?;
@@ -137,7 +137,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, ModelFileError> {
         params.extend(model_file::read_f32(&st, &format!("l{l}.bias"), &[nout])?);
     }
     let mlp = Mlp { sizes: net.sizes, out: net.out, params };
-    let out_dim = *mlp.sizes.last().ok_or_else(|| ModelFileError::bad_meta("net", "no sizes"))?;
+    let out_dim = *mlp.sizes.last().ok_or_else(|| ModelFileError::bad_meta("net", "has no sizes"))?;
     let policy = match get("algorithm")?.as_str() {
         "dqn" => {
             let actions: Vec<Vec<f32>> = meta_json(&meta, "actions")?;
@@ -159,7 +159,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<PolicyFile, ModelFileError> {
                 meta.get("last_actions").map(|v| v.parse()).transpose().map_err(|e| ModelFileError::bad_meta("last_actions", e))?.unwrap_or(0);
             Policy::Td3(Td3Agent::new(mlp, act_high, anchor).with_last_actions(last_actions))
         }
-        other => return Err(ModelFileError::bad_meta("algorithm", format!("'{other}', expected dqn or td3"))),
+        other => return Err(ModelFileError::bad_meta("algorithm", format!("is '{other}', expected dqn or td3"))),
     };
     Ok(PolicyFile { policy, obs_range, meta })
 }

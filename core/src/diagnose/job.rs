@@ -29,7 +29,8 @@ pub struct Request {
 /// The answer: the report's HTML body and the diagnosis as JSON, or an error.
 #[derive(Serialize, Deserialize, Debug)]
 pub enum Answer {
-    /// The report and the JSON `catheter diagnose --json` writes (with the stages' timings).
+    /// The report (with the stages' timings) and the JSON `catheter diagnose --json` writes
+    /// (without them).
     Done {
         /// The report's HTML body.
         body: String,

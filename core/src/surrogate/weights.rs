@@ -111,7 +111,7 @@ pub fn from_bytes(bytes: &[u8], scaling: Option<Scaling>) -> Result<(Surrogate, 
             serde_json::from_str(j).map_err(|e| ModelFileError::bad_meta("scaling", e))?
         }
     };
-    scaling.check().map_err(|e| ModelFileError::bad_meta("scaling", e))?;
+    scaling.check().map_err(|e| ModelFileError::Structure(format!("scaling: {e}")))?;
     let calibration = match entries.get("calibration") {
         Some(j) => serde_json::from_str(j).map_err(|e| ModelFileError::bad_meta("calibration", e))?,
         None => Default::default(),
