@@ -159,10 +159,8 @@ impl RigLink {
                 "the bridge closed the connection".to_string()
             }
         });
-        self.open = false;
-        self.outbox.clear();
+        self.close();
         self.conn = Conn::Closed(Some(why));
-        self.drive = Drive::Idle;
         session.playing = false;
     }
 

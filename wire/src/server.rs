@@ -456,51 +456,34 @@ pub struct SessionFile {
 mod tests {
     use super::*;
 
-    /// `as_str` of each variant is what serde writes for it (a new variant that is not listed
-    /// here fails to compile in the `match` of its enum's list).
+    /// `as_str` of each variant is what serde writes for it.
     fn same_as_serde<T: Serialize + Copy>(all: &[T], as_str: fn(T) -> &'static str) {
         for &v in all {
             assert_eq!(serde_json::to_value(v).unwrap(), serde_json::Value::from(as_str(v)));
         }
     }
 
+    /// Every variant of an enum, listed once: a variant added to the enum and not here fails
+    /// to compile (the `match` is exhaustive).
+    macro_rules! every {
+        ($t:ident: $($v:ident),+) => {{
+            let all = [$($t::$v),+];
+            for x in all {
+                match x {
+                    $($t::$v)|+ => {}
+                }
+            }
+            all
+        }};
+    }
+
     #[test]
     fn the_names_written_by_hand_are_the_names_serde_writes() {
-        let modes = [Mode::Idle, Mode::Armed, Mode::DeadmanHold, Mode::SafePose, Mode::Estop];
-        for m in modes {
-            match m {
-                Mode::Idle | Mode::Armed | Mode::DeadmanHold | Mode::SafePose | Mode::Estop => {}
-            }
-        }
-        same_as_serde(&modes, Mode::as_str);
-        let health = [TrackerHealth::Ok, TrackerHealth::Stale, TrackerHealth::Missing];
-        for h in health {
-            match h {
-                TrackerHealth::Ok | TrackerHealth::Stale | TrackerHealth::Missing => {}
-            }
-        }
-        same_as_serde(&health, TrackerHealth::as_str);
-        let links = [BoardLink::Ok, BoardLink::Disconnected];
-        for l in links {
-            match l {
-                BoardLink::Ok | BoardLink::Disconnected => {}
-            }
-        }
-        same_as_serde(&links, BoardLink::as_str);
-        let froms = [FirstMoveFrom::LastWritten, FirstMoveFrom::SafePose];
-        for f in froms {
-            match f {
-                FirstMoveFrom::LastWritten | FirstMoveFrom::SafePose => {}
-            }
-        }
-        same_as_serde(&froms, FirstMoveFrom::as_str);
-        let roles = [Role::Control, Role::Observe];
-        for r in roles {
-            match r {
-                Role::Control | Role::Observe => {}
-            }
-        }
-        same_as_serde(&roles, Role::as_str);
+        same_as_serde(&every!(Mode: Idle, Armed, DeadmanHold, SafePose, Estop), Mode::as_str);
+        same_as_serde(&every!(TrackerHealth: Ok, Stale, Missing), TrackerHealth::as_str);
+        same_as_serde(&every!(BoardLink: Ok, Disconnected), BoardLink::as_str);
+        same_as_serde(&every!(FirstMoveFrom: LastWritten, SafePose), FirstMoveFrom::as_str);
+        same_as_serde(&every!(Role: Control, Observe), Role::as_str);
         same_as_serde(&ErrorCode::ALL, ErrorCode::as_str);
     }
 }
