@@ -58,6 +58,12 @@ impl Ticks {
     }
 }
 
+/// `pts` cut into polylines of [`CHUNK_POINTS`] segments; consecutive pieces share their
+/// joining point, so the line has no gaps, and a growing series changes only its last piece.
+pub fn chunks<T>(pts: &[T]) -> impl Iterator<Item = &[T]> {
+    (0..pts.len().saturating_sub(1)).step_by(CHUNK_POINTS).map(move |start| &pts[start..(start + CHUNK_POINTS + 1).min(pts.len())])
+}
+
 /// Round-number ticks inside `[lo, hi]`: the largest step of 1, 2 or 5 times a power of ten
 /// that still cuts the range into at least `n - 1` intervals.
 pub fn ticks(lo: f64, hi: f64, n: usize) -> Ticks {
@@ -140,10 +146,8 @@ pub fn line_plot(p: &PlotProps) -> Html {
     let lines = p.series.iter().map(|(name, colour, pts)| {
         let kept: Vec<&(f64, f64)> = decimated(pts, MAX_DRAWN_POINTS).collect();
         let dash = p.dashed.contains(name).then_some("5 4");
-        // Consecutive chunks share their joining point, so the line has no gaps.
-        let chunks = (0..kept.len().saturating_sub(1)).step_by(CHUNK_POINTS).map(|start| {
-            let end = (start + CHUNK_POINTS + 1).min(kept.len());
-            let d: String = kept[start..end].iter().map(|&&(x, y)| format!("{x},{y} ")).collect();
+        let chunks = chunks(&kept).map(|piece| {
+            let d: String = piece.iter().map(|&&(x, y)| format!("{x},{y} ")).collect();
             html! { <polyline points={d} fill="none" stroke={colour.clone()} stroke-width="1.5" stroke-dasharray={dash} vector-effect="non-scaling-stroke"/> }
         });
         html! { <g class="series" data-name={name.clone()} data-points={kept.len().to_string()}>{ for chunks }</g> }

@@ -8,7 +8,6 @@ use std::rc::Rc;
 use web_sys::Element;
 use yew::prelude::*;
 
-use crate::plot::CHUNK_POINTS;
 use crate::store::PageRef;
 
 /// The view's extent, mm: X from `X0` to `X1`, Y from `Y0` to `Y1` (Y up).
@@ -169,13 +168,11 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
     let trails = p.trails.iter().zip(&page.session.runs).map(|((name, colour), run)| {
         let pts = &run.trace().true_mm;
         let tip = pts.last().map(|&t| px(t));
-        // In polylines of CHUNK_POINTS points, as the plots (`crate::plot`): while the run
-        // grows only the last one changes.
+        // In polylines of `plot::CHUNK_POINTS` points, as the plots: while the run grows only
+        // the last one changes.
         let kept: Vec<&[f64; 2]> = crate::plot::decimated(pts, MAX_POINTS).collect();
-        let chunks = (0..kept.len().saturating_sub(1)).step_by(CHUNK_POINTS).map(|start| {
-            let end = (start + CHUNK_POINTS + 1).min(kept.len());
- html! { <polyline points={svg_points(kept[start..end].iter().copied())} fill="none" stroke={colour.clone()} stroke-width="1.6" stroke-linejoin="round"/> }
-        });
+        let chunks = crate::plot::chunks(&kept)
+            .map(|piece| html! { <polyline points={svg_points(piece.iter().copied())} fill="none" stroke={colour.clone()} stroke-width="1.6" stroke-linejoin="round"/> });
         html! { <>
             <g class="trail" data-name={name.clone()} data-points={kept.len().to_string()}>{ for chunks }</g>
             { for tip.map(|(x, y)| html! { <circle cx={x.to_string()} cy={y.to_string()} r="3.5" fill={colour.clone()}/> }) }
