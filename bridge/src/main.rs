@@ -5,7 +5,7 @@ use bridge::board::Calibration;
 use bridge::safety::{default_limits, Limits};
 use bridge::virtual_rig::MaestroSettings;
 use bridge::{Config, RigSpec, TrackerSpec};
-use catheter_core::rig::effects::Effects;
+use catheter_twin::rig::effects::Effects;
 use clap::Parser;
 use std::path::PathBuf;
 use tokio::signal::unix::{signal, SignalKind};
@@ -128,7 +128,7 @@ async fn main() -> std::process::ExitCode {
     };
     let geometry = match &a.rig_params {
         Some(_) if a.rig != RigSpec::Virtual => return fail("--rig-params is the virtual rig's geometry: a real board has its own".into()),
-        Some(p) => match catheter_core::rig::geometry::RigGeometry::read(p) {
+        Some(p) => match catheter_twin::rig::geometry::RigGeometry::read(p) {
             Ok(g) => g,
             Err(e) => return fail(format!("--rig-params: {e}")),
         },

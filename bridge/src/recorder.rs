@@ -1,5 +1,5 @@
 //! `--record DIR`: every recorded stretch of a session is one trial log in the paper's CSV
-//! (`catheter_core::log::HEADER`), so `catheter check` and `catheter diagnose` read it as it is.
+//! (`catheter_twin::log::HEADER`), so `catheter check` and `catheter diagnose` read it as it is.
 //!
 //! Row `k` holds what the paper's send-wait-read loop (and the twin's `run_trial`) holds: the
 //! time period `k` began, the targets that reached the board in it, and the tip the tracker
@@ -14,7 +14,7 @@
 //! than paired with a tip from before its move, and no sample is used twice. Each row is
 //! flushed as it is written, so a crash loses at most the periods in progress.
 
-use catheter_core::log::HEADER;
+use catheter_twin::log::HEADER;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -111,7 +111,7 @@ impl Recorder {
         let ts = t - self.t0_s;
         // Timestamps strictly increase at the precision written (1 ms).
         if (ts * 1000.0).round() > (self.last_t_s * 1000.0).round() {
-            let row = catheter_core::log::Sample { t_s: ts, servo1_deg: c[0], servo2_deg: c[1], servo3_deg: c[2], x_mm: p[0], y_mm: p[1] };
+            let row = catheter_twin::log::Sample { t_s: ts, servo1_deg: c[0], servo2_deg: c[1], servo3_deg: c[2], x_mm: p[0], y_mm: p[1] };
             writeln!(self.out, "{}", row.csv_row())?;
             self.out.flush()?;
             self.last_t_s = ts;
@@ -251,7 +251,7 @@ mod tests {
             r.wrote(t + 0.006, c(-39.0 + k as f64), tip).unwrap();
         }
         r.finish(Some((2.1, [10.0, 0.0]))).unwrap();
-        let log = catheter_core::log::TrialLog::parse("s.csv", &std::fs::read_to_string(r.path()).unwrap()).unwrap();
+        let log = catheter_twin::log::TrialLog::parse("s.csv", &std::fs::read_to_string(r.path()).unwrap()).unwrap();
         assert_eq!(log.samples.len(), 10);
         for (k, s) in log.samples.iter().enumerate() {
             // Row k: the step written at k, with the sample that came just before step k + 1.

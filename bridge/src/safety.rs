@@ -1,7 +1,7 @@
 //! What the servos may do, decided in one place from plain numbers and a clock, so every rule
 //! is tested without hardware:
 //!
-//! - a target is clamped to the servo ranges (`catheter_core::rig`), and Servo2 is always
+//! - a target is clamped to the servo ranges (`catheter_twin::rig`), and Servo2 is always
 //!   written as Servo1 + 180 deg;
 //! - the written targets move at most [`Limits::max_step_deg`] within any
 //!   [`Limits::window_s`] (5 deg per 100 ms, the paper's largest action): a farther target is
@@ -18,13 +18,13 @@
 //!   channels are on is taken from the positions it reports, and its speed limit holds;
 //! - stopping (a signal to the bridge): the safe pose under the rate limit, commands refused.
 
-use catheter_core::rig::{MAX_STEP_DEG, PERIOD_S, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
+use catheter_twin::rig::{MAX_STEP_DEG, PERIOD_S, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use serde::Serialize;
 use std::collections::VecDeque;
 
 pub use catheter_wire::{Limits, Mode};
 
-/// The paper's rig's limits: the servo ranges and the largest action of `catheter_core::rig`,
+/// The paper's rig's limits: the servo ranges and the largest action of `catheter_twin::rig`,
 /// a 0.5 s deadman, a 1 s hold, the safe pose at Servo1 -45 deg, Servo3 0 deg.
 pub fn default_limits() -> Limits {
     Limits {

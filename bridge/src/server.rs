@@ -18,8 +18,8 @@ use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
-use catheter_core::rig::effects::Effects;
-use catheter_core::rig::geometry::RigGeometry;
+use catheter_twin::rig::effects::Effects;
+use catheter_twin::rig::geometry::RigGeometry;
 use catheter_wire::{self as wire, ClientMsg, ErrorCode, FirstMoveFrom, ProtoError, Role, ServerMsg, MAX_FRAME_BYTES, MAX_MESSAGE_BYTES, PROTOCOL};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -118,7 +118,7 @@ pub const MODEL_SET_FILES: [&str; 4] = ["manifest.json", "lstm.safetensors", "dq
 pub fn check_model_set(dir: &std::path::Path) -> Result<String, String> {
     let read = |n: &str| std::fs::read(dir.join(n)).map_err(|e| format!("--models {}: {n}: {e}", dir.display()));
     let manifest: serde_json::Value = serde_json::from_slice(&read("manifest.json")?).map_err(|e| format!("--models {}: manifest.json: {e}", dir.display()))?;
-    let hash = catheter_core::link::model_set_hash_of(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?);
+    let hash = wire::model_set::model_set_hash_of(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?);
     match manifest["set_hash"].as_str() {
         Some(h) if h == hash => Ok(hash),
         Some(h) => Err(format!(
@@ -771,7 +771,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     origins.extend(cfg.allow_origins.iter().map(|o| o.trim_end_matches('/').to_string()));
     let session = session_name();
     let rig = match &cfg.rig {
-        RigSpec::Virtual => wire::Rig::Virtual { board: "maestro".into(), effects: catheter_core::link::effects_compact(&cfg.effects) },
+        RigSpec::Virtual => wire::Rig::Virtual { board: "maestro".into(), effects: cfg.effects.compact() },
         RigSpec::Board(BoardKind::Maestro, p) => wire::Rig::Maestro { port: p.clone() },
         RigSpec::Board(BoardKind::Ascii, p) => wire::Rig::Ascii { port: p.clone() },
     };

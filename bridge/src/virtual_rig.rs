@@ -17,7 +17,7 @@
 
 use crate::board::{BoardKind, Calibration, MAESTRO_FACTORY_US};
 use crate::tracker::TipSample;
-use catheter_core::rig::{RigParams, ServoCommand, Twin, PERIOD_S};
+use catheter_twin::rig::{RigParams, ServoCommand, Twin, PERIOD_S};
 use std::io::{Read, Write};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};

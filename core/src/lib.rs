@@ -1,18 +1,17 @@
-//! `catheter-core`: the physics twin of a magnetically actuated catheter rig, the paper's
-//! data-acquisition protocol, its trial logs, the LSTM surrogate, the RL environment, the DQN
-//! and TD3 controllers and a classical baseline, the paper's evaluations and the sim-to-real
-//! diagnosis.
+//! `catheter-core`: what runs on the twin's logs, natively and in the page: the LSTM surrogate
+//! as plain weights ([`surrogate`]), the RL environment ([`env`]), the DQN and TD3 controllers,
+//! a classical baseline and a planner ([`agents`]), the paper's tasks and evaluations, the run
+//! a share link names ([`link`], [`runner`]) and the sim-to-real diagnosis ([`diagnose`]).
+//!
+//! It builds on `catheter-twin` (the rig's physics, the protocol, the logs: re-exported below
+//! as [`rig`], [`protocol`], [`log`], [`rng`]) and `catheter-wire` (the bridge's messages, for
+//! [`rig_loop`]). Training with burn lives in `catheter-train`; nothing here depends on burn.
 //!
 //! Deterministic: randomness only from explicit seeds through [`rng::Rng`], transcendentals
 //! through `libm`, and every sum in a fixed order, so the same inputs give the same bits
-//! natively and in wasm. Threads run only natively and never change a result (the trainer's
-//! two fixed shards, batches of windowed predictions, [`linalg::join_if`]); the only clock is the
-//! training benchmark's (`surrogate::train::batch_ms`); the only file read is
+//! natively and in wasm. Threads run only natively and never change a result (batches of
+//! windowed predictions, [`linalg::join_if`]); no clock; the only file read is
 //! [`rig::geometry::RigGeometry::read`], for the command-line front ends.
-//!
-//! Feature `train` adds the network in burn, its training and the grey-box fine-tuning. Without
-//! it nothing here depends on burn: models are read and run as plain weights
-//! ([`surrogate::params`], [`surrogate::fast`]), which is what the page and the bridge take.
 #![warn(missing_docs)]
 
 pub mod agents;
@@ -22,12 +21,11 @@ pub mod kernels;
 pub mod lattice;
 pub mod linalg;
 pub mod link;
-pub mod log;
 pub mod model_file;
-pub mod protocol;
-pub mod rig;
 pub mod rig_loop;
-pub mod rng;
 pub mod runner;
 pub mod surrogate;
 pub mod tasks;
+
+// The twin's modules, under the names the rest of this crate and its front ends use.
+pub use catheter_twin::{log, protocol, rig, rng};

@@ -75,7 +75,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     println!(
         "lstm plain-Rust training, batch 128    {fast_train_ms:8.1} ms per batch ({:.0} windows/s, {} threads)",
         128e3 / fast_train_ms,
-        catheter_core::surrogate::bptt::SHARDS
+        catheter_train::bptt::SHARDS
     );
     let torch = match &a.pytorch {
         Some(py) => {
@@ -196,8 +196,9 @@ fn time_us(warm: usize, n: usize, mut f: impl FnMut()) -> f64 {
 fn lstm_figures(logs: &[catheter_core::log::TrialLog]) -> Vec<LstmFigures> {
     use burn::prelude::*;
     use burn::tensor::TensorData;
-    use catheter_core::surrogate::train::{self, Engine, TrainConfig};
-    use catheter_core::surrogate::{LstmNet, NetConfig, WINDOW};
+    use catheter_core::surrogate::{NetConfig, WINDOW};
+    use catheter_train::lstm::{self as train, Engine, TrainConfig};
+    use catheter_train::LstmNet;
     [("flex", Device::flex()), ("ndarray", Device::ndarray())]
         .into_iter()
         .map(|(backend, device)| {
@@ -236,8 +237,9 @@ fn bench_logs() -> Vec<catheter_core::log::TrialLog> {
 
 /// Milliseconds per training batch of 128 with the plain-Rust back-propagation through time.
 fn fast_training_ms(logs: &[catheter_core::log::TrialLog]) -> f64 {
-    use catheter_core::surrogate::train::{self, Engine, TrainConfig};
-    use catheter_core::surrogate::{cpu_device, NetConfig};
+    use catheter_core::surrogate::NetConfig;
+    use catheter_train::cpu_device;
+    use catheter_train::lstm::{self as train, Engine, TrainConfig};
     let cfg = TrainConfig { engine: Engine::Fast, ..TrainConfig::default() };
     train::batch_ms(logs, &NetConfig::default(), &cfg, &cpu_device().autodiff(), 16)
 }
@@ -245,8 +247,9 @@ fn fast_training_ms(logs: &[catheter_core::log::TrialLog]) -> f64 {
 /// The plain-Rust forward pass (`surrogate::fast`): a window and a stateful step, batch 1.
 fn fast_figures() -> (f64, f64) {
     use catheter_core::surrogate::fast::FastLstm;
-    use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, WINDOW};
-    let fast = FastLstm::from_net(&LstmNet::init(&NetConfig::default(), &cpu_device()));
+    use catheter_core::surrogate::{NetConfig, WINDOW};
+    use catheter_train::{cpu_device, LstmNet};
+    let fast = FastLstm::new(&LstmNet::init(&NetConfig::default(), &cpu_device()).params());
     let w = [[0.5f32; 3]; WINDOW];
     // As the environment runs it: in a scratch state kept from call to call.
     let mut scratch = fast.zero_state();
@@ -264,7 +267,8 @@ fn fast_figures() -> (f64, f64) {
 /// one environment's share of a `VecCatheterEnv` step of 64 surrogate environments.
 fn env_figures() -> (f64, f64, f64, f64) {
     use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, SurrogatePlant, TwinPlant};
-    use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, Scaling, Surrogate};
+    use catheter_core::surrogate::{NetConfig, Scaling, Surrogate};
+    use catheter_train::{cpu_device, LstmNet};
     let logs = catheter_core::protocol::collect(ProtocolSet::Test, 2, 1, &catheter_core::rig::effects::Effects::nominal());
     let s = Surrogate::new(LstmNet::init(&NetConfig::default(), &cpu_device()).params(), Scaling::fit(&logs), Default::default());
     let mut k = 0usize;

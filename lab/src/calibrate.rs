@@ -61,8 +61,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
         eprintln!("grey box: fine-tuning the network with the chain in place (up to {} epochs) ...", args.fine_tune_epochs);
         let (fit, _) = diagnose::split(logs.len(), &cfg);
         let plain: Vec<_> = logs.iter().map(|(_, l)| l.clone()).collect();
-        let tuned =
-            diagnose::grey_box::fine_tune_calibrated(&model, &plain, &fit, args.fine_tune_epochs, args.fine_tune_lr, a.seed).map_err(|e| anyhow!("{e}"))?;
+        let tuned = catheter_train::grey_box::fine_tune_calibrated(&model, &plain, &fit, args.fine_tune_epochs, args.fine_tune_lr, a.seed)
+            .map_err(|e| anyhow!("{e}"))?;
         let mm = diagnose::held_rmse_mm(&tuned, &logs, &cfg, Vec::new());
         tuned_mm = Some(mm);
         // The held-out trials judge it: a fine-tuning that does worse there is not kept.

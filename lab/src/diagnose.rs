@@ -122,7 +122,7 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, mut cfg
     if grey_box_epochs > 0 {
         bar.set_message("grey box: fine-tuning with and without the operator");
         let t = Instant::now();
-        out.grey_box = Some(diagnose::grey_box::grey_box(&model, &logs, &out, &cfg, grey_box_epochs).map_err(|e| anyhow!(e))?);
+        out.grey_box = Some(catheter_train::grey_box::grey_box(&model, &logs, &out, &cfg, grey_box_epochs).map_err(|e| anyhow!(e))?);
         timings.push(("grey box (two fine-tunings)".to_string(), t.elapsed().as_secs_f64()));
     }
     bar.finish_and_clear();

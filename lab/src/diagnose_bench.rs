@@ -6,9 +6,10 @@ use catheter_core::diagnose::{self, DiagnoseConfig, Diagnoser, Diagnosis, Refere
 use catheter_core::log::TrialLog;
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::{Effect, Effects, EFFECT_NAMES};
-use catheter_core::surrogate::train::{self, Engine, TrainConfig};
 use catheter_core::surrogate::trial::{self, Context as ModelContext};
-use catheter_core::surrogate::{cpu_device, weights, NetConfig, Surrogate};
+use catheter_core::surrogate::{weights, NetConfig, Surrogate};
+use catheter_train::cpu_device;
+use catheter_train::lstm::{self as train, Engine, TrainConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;

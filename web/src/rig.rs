@@ -402,7 +402,7 @@ impl Socket {
         let on = on_event.clone();
         let message = EventListener::new(&ws, "message", move |e| {
             if let Some(text) = e.dyn_ref::<MessageEvent>().and_then(|m| m.data().as_string()) {
-                on(SocketEvent::Heard(Box::new(ServerMsg::from_json(&text)), now_ms()));
+                on(SocketEvent::Heard(Box::new(ServerMsg::from_json(&text).map_err(|e| e.to_string())), now_ms()));
             }
         });
         let closed = EventListener::new(&ws, "close", move |_| on_event(SocketEvent::Closed));

@@ -12,12 +12,13 @@
 #![warn(missing_docs)]
 
 mod client;
+pub mod model_set;
 mod server;
 
 pub use client::{parse, ClientMsg, ErrorCode, ProtoError, Role};
 pub use server::{
     Ack, BoardLimit, BoardLink, FirstMove, FirstMoveFrom, FirstMovePolicy, Hello, Limits, Mode, Recording, Rig, ServerMsg, SessionFile, SessionList, State,
-    Stats, TipSample, TrackerHealth,
+    Stats, TipSample, TrackerHealth, UnreadableMessage,
 };
 
 /// The protocol's version, sent in `hello`.

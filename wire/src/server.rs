@@ -75,13 +75,28 @@ impl ServerMsg {
     }
 
     /// Read one message from the bridge.
-    pub fn from_json(text: &str) -> Result<ServerMsg, String> {
-        serde_json::from_str(text).map_err(|e| {
-            let shown: String = text.chars().take(200).collect();
-            format!("a message from the bridge this client cannot read ({e}): {shown}")
-        })
+    pub fn from_json(text: &str) -> Result<ServerMsg, UnreadableMessage> {
+        serde_json::from_str(text).map_err(|e| UnreadableMessage { why: e.to_string(), shown: text.chars().take(200).collect() })
     }
 }
+
+/// A message from the bridge that is not one of [`ServerMsg`] (another protocol version, or
+/// not JSON).
+#[derive(Clone, Debug, PartialEq)]
+pub struct UnreadableMessage {
+    /// serde's reason, with its line and column.
+    pub why: String,
+    /// The message's first 200 characters.
+    pub shown: String,
+}
+
+impl std::fmt::Display for UnreadableMessage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "a message from the bridge this client cannot read ({}): {}", self.why, self.shown)
+    }
+}
+
+impl std::error::Error for UnreadableMessage {}
 
 /// The bridge's `hello`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -53,7 +53,7 @@ fn same(a: &Value, b: &Value) -> bool {
 }
 
 /// Read `text` as a client's or the bridge's message; what it writes back.
-fn read(text: &str) -> Result<(&'static str, String, Value), String> {
+fn read(text: &str) -> Result<(&'static str, String, Value), catheter_wire::UnreadableMessage> {
     if let Ok(m) = catheter_wire::parse(text) {
         let op = serde_json::to_value(&m).unwrap()["op"].as_str().unwrap().to_string();
         return Ok(("client", op, serde_json::to_value(m).unwrap()));

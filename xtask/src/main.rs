@@ -216,6 +216,8 @@ fn test() -> Result<bool> {
                     "diagnosis-worker",
                     "-p",
                     "catheter-core",
+                    "-p",
+                    "catheter-twin",
                     "--target",
                     WASM_TARGET,
                     "--all-targets",

@@ -17,13 +17,11 @@
 //!    real logs are diagnosed: a deficit of the surrogate is not a difference between rigs.
 //! 3. **How far**: the held-out RMSE before and after, overall and per region; natively, a
 //!    second stage fine-tunes the surrogate with the verdict's operator in place (grey box,
-//!    feature `train`).
+//!    `catheter_train::grey_box`).
 
 pub mod calibration;
 pub mod data;
 pub mod fit;
-#[cfg(feature = "train")]
-pub mod grey_box;
 pub mod job;
 pub mod operators;
 pub mod randomize;

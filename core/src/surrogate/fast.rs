@@ -3,8 +3,8 @@
 //! in wasm: fixed summation order (8 lanes), no fused multiply-add, and its own exp (Cody-Waite
 //! range reduction and a degree-6 polynomial, about 2 ulp) built from +, *, / and bit casts,
 //! which every target computes alike and which vectorises (libm's exp dominated the time).
-//! The same equations as the network in burn (`super::net`, feature `train`);
-//! `core/tests/surrogate.rs` checks the two agree.
+//! The same equations as the network in burn (`catheter_train::net`);
+//! `train/tests/forward.rs` checks the two agree.
 
 use super::params::NetParams;
 use super::WINDOW;
@@ -136,12 +136,6 @@ impl FastLstm {
             }
         };
         FastLstm { layers: [layer(&p.layers[0]), layer(&p.layers[1])], fc_w: p.fc_weight.clone(), fc_b: [p.fc_bias[0], p.fc_bias[1]] }
-    }
-
-    /// Copy the weights out of a burn network.
-    #[cfg(feature = "train")]
-    pub fn from_net(net: &super::net::LstmNet) -> Self {
-        Self::new(&net.params())
     }
 
     /// A zero state.

@@ -1,7 +1,7 @@
 //! The LSTM surrogate of the rig (paper section III): servo commands in, tip position out.
 //!
 //! - [`params`]: the network's weights as plain vectors in PyTorch's layout (no burn).
-//! - `net` (feature `train`): the network in burn, exactly the paper's: input `[N, 10, 3]` (Servo1, Servo2,
+//! - `catheter_train::net` (another crate): the network in burn, exactly the paper's: input `[N, 10, 3]` (Servo1, Servo2,
 //!   Servo3 min-max scaled to [0, 1]), two stacked LSTM layers of 64 units with dropout 0.2
 //!   between them, a dense layer to 2 outputs, output `[N, 10, 2]` (X, Y scaled). Its
 //!   parameters use PyTorch's names and layout, so weights move to and from PyTorch as they are.
@@ -11,26 +11,20 @@
 //! - [`fast`]: the forward pass every consumer runs, in plain Rust: fast in hot loops and
 //!   bit-identical in wasm.
 //! - [`metrics`]: the paper's tables I-III and the hysteresis test.
-//! - `train` (feature `train`): the paper's training loop (Adam, ReduceLROnPlateau, early stopping).
 //! - [`trial`]: the stateful surrogate, run over a whole trial from its start (`--context trial`).
 //!
-//! Without feature `train` nothing here depends on burn: the page and the bridge read model
-//! files and run them through [`fast`] alone.
+//! Nothing here depends on burn: the page and the lab read model files and run them through
+//! [`fast`] alone; training lives in `catheter-train` (the paper's loop: Adam,
+//! ReduceLROnPlateau, early stopping).
 //!
 //! [`Surrogate`] ties the network and its scaling together and predicts in mm from commands in
 //! deg, in the paper's windowed mode or in a stateful single-step mode.
 
-#[cfg(feature = "train")]
-pub mod bptt;
 pub mod fast;
 pub mod lookup;
 pub mod metrics;
-#[cfg(feature = "train")]
-pub mod net;
 pub mod params;
 pub mod scaling;
-#[cfg(feature = "train")]
-pub mod train;
 pub mod trial;
 pub mod weights;
 pub mod windows;
@@ -42,26 +36,8 @@ use crate::log::TrialLog;
 use crate::rig::ServoCommand;
 use fast::{BatchState, FastLstm, FastState};
 use metrics::HysteresisRow;
-#[cfg(feature = "train")]
-pub use net::LstmNet;
 pub use params::{NetConfig, NetParams};
 pub use scaling::Scaling;
-
-/// The CPU device burn trains on: burn-ndarray in wasm, flex natively (the faster of the two
-/// in `catheter bench`).
-#[cfg(feature = "train")]
-#[allow(deprecated)]
-pub fn cpu_device() -> burn::prelude::Device {
-    use burn::prelude::*;
-    #[cfg(target_arch = "wasm32")]
-    {
-        Device::ndarray()
-    }
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        Device::flex()
-    }
-}
 
 /// Window length of the paper's model, steps (1 s at 10 Hz).
 pub const WINDOW: usize = 10;

@@ -1,6 +1,6 @@
 //! The network's parameters as plain `f32` vectors in PyTorch's layout, with no tensor library:
 //! what the model file holds ([`super::weights`]), what the fast pass runs ([`super::fast`]),
-//! and what training (burn, feature `train`) starts from and ends with. The page and the
+//! and what training (burn, in `catheter-train`) starts from and ends with. The page and the
 //! bridge read and run models through this alone.
 
 use serde::{Deserialize, Serialize};

@@ -127,11 +127,13 @@ pub fn controls(p: &ControlsProps) -> Html {
         Callback::from(move |_| on.emit(!d))
     };
     let manual = (s.agent == AgentKind::Manual).then(|| html! { <Manual on_act={p.on_act.clone()}/> });
-    let twin_opts = (s.plant == PlantKind::Twin || s.compare == Some(Compare::Plant(PlantKind::Twin))).then(|| html! {
-        <div class="row">
-            <span class="label">{"effects"}</span>{ for effect_boxes }
-            <input id="effects" size="44" value={catheter_core::link::effects_compact(&s.effects)} onchange={change(|n, v| if let Ok(e) = Effects::parse(&v) { n.effects = e })}/>
-        </div>
+    let twin_opts = (s.plant == PlantKind::Twin || s.compare == Some(Compare::Plant(PlantKind::Twin))).then(|| {
+        html! {
+            <div class="row">
+                <span class="label">{"effects"}</span>{ for effect_boxes }
+                <input id="effects" size="44" value={s.effects.compact()} onchange={change(|n, v| if let Ok(e) = Effects::parse(&v) { n.effects = e })}/>
+            </div>
+        }
     });
     html! {
         <section class="controls">

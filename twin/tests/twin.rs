@@ -1,9 +1,9 @@
 //! The twin behaves as its physics says: hysteresis, the workspace, and each effect of the
 //! catalogue changing the logs the way it should.
 
-use catheter_core::protocol::{hysteresis_test_paths, HYSTERESIS_TARGET};
-use catheter_core::rig::effects::Effects;
-use catheter_core::rig::{RigParams, ServoCommand, Twin};
+use catheter_twin::protocol::{hysteresis_test_paths, HYSTERESIS_TARGET};
+use catheter_twin::rig::effects::Effects;
+use catheter_twin::rig::{RigParams, ServoCommand, Twin};
 
 fn twin(effects: &str, seed: u64) -> Twin {
     Twin::new(RigParams::with_effects(&Effects::parse(effects).unwrap()), seed)
@@ -80,7 +80,7 @@ fn workspace_holds_the_papers_regulation_and_path_points() {
 
 /// Servo1 random walk of +-5 deg per step around the middle of the range, Servo3 at 40.
 fn walk(n: usize) -> Vec<ServoCommand> {
-    let mut r = catheter_core::rng::Rng::new(3);
+    let mut r = catheter_twin::rng::Rng::new(3);
     let mut a = -45.0;
     (0..n)
         .map(|_| {

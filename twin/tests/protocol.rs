@@ -1,7 +1,7 @@
 //! The acquisition protocol has the paper's shape: counts, durations, ranges, both directions.
 
-use catheter_core::protocol::{generate, hysteresis_test_paths, ProtocolSet};
-use catheter_core::rig::{SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
+use catheter_twin::protocol::{generate, hysteresis_test_paths, ProtocolSet};
+use catheter_twin::rig::{SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 
 #[test]
 fn train_set_has_160_trials_of_10_to_30_s_and_about_30000_samples() {
@@ -74,7 +74,7 @@ fn seeds_and_sets_give_different_trials_and_the_same_seed_the_same() {
 #[test]
 fn hysteresis_paths_approach_from_three_histories() {
     let [fwd, rev, sine] = hysteresis_test_paths();
-    let s1 = |s: &catheter_core::protocol::TrialSpec| s.commands.iter().map(|c| c.servo1_deg).collect::<Vec<_>>();
+    let s1 = |s: &catheter_twin::protocol::TrialSpec| s.commands.iter().map(|c| c.servo1_deg).collect::<Vec<_>>();
     assert_eq!(s1(&fwd)[0], -175.0);
     assert_eq!(s1(&rev)[0], 85.0);
     assert!(s1(&fwd).windows(2).all(|w| w[1] > w[0]));
@@ -93,13 +93,13 @@ fn hysteresis_paths_approach_from_three_histories() {
 /// and the frame's phase only.
 #[test]
 fn repeated_runs_average_the_same_commands() {
-    use catheter_core::protocol::{collect, generate, mean_of_runs, repeat_twin, ProtocolSet};
-    use catheter_core::rig::effects::Effects;
+    use catheter_twin::protocol::{collect, generate, mean_of_runs, repeat_twin, ProtocolSet};
+    use catheter_twin::rig::effects::Effects;
     let fx = Effects::nominal();
     let specs = generate(ProtocolSet::Test, 2, 5);
     let runs: Vec<Vec<_>> = (0..4)
         .map(|r| {
-            let mut t = repeat_twin(ProtocolSet::Test, 5, &catheter_core::rig::RigParams::with_effects(&fx), r);
+            let mut t = repeat_twin(ProtocolSet::Test, 5, &catheter_twin::rig::RigParams::with_effects(&fx), r);
             specs.iter().map(|s| t.run_trial(s)).collect()
         })
         .collect();

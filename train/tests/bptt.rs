@@ -1,12 +1,11 @@
 //! The plain-Rust back-propagation through time against burn's autodiff: the same loss and
 //! the same gradient for every parameter, padded steps and a last-step mask included.
-#![cfg(feature = "train")]
-
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use catheter_core::rng::Rng;
-use catheter_core::surrogate::bptt::{FlatNet, Workspace, SHARDS};
-use catheter_core::surrogate::{cpu_device, LstmNet, NetConfig, WINDOW};
+use catheter_core::surrogate::{NetConfig, WINDOW};
+use catheter_train::bptt::{FlatNet, Workspace, SHARDS};
+use catheter_train::{cpu_device, LstmNet};
 
 /// A batch of `n` windows with random inputs and targets; window `r` is padded for its first
 /// `r % WINDOW` steps (zero inputs, mask 0), as the first windows of a trial are.
@@ -102,15 +101,7 @@ fn the_flat_network_round_trips_through_burn_and_dropout_repeats_from_its_seed()
 
 /// burn's autodiff over `t`-step sequences from the initial state `init` (the state itself
 /// held constant: truncated back-propagation).
-fn grads_of_burn_seq(
-    net: &LstmNet,
-    x: &[f32],
-    y: &[f32],
-    m: &[f32],
-    t: usize,
-    init: &catheter_core::surrogate::bptt::SeqState,
-    device: &Device,
-) -> (f64, Vec<f32>) {
+fn grads_of_burn_seq(net: &LstmNet, x: &[f32], y: &[f32], m: &[f32], t: usize, init: &catheter_train::bptt::SeqState, device: &Device) -> (f64, Vec<f32>) {
     let n = m.len() / t;
     let hd = net.hidden();
     let xt = Tensor::<3>::from_data(TensorData::new(x.to_vec(), [n, t, 3]), device);
@@ -127,7 +118,7 @@ fn grads_of_burn_seq(
 
 #[test]
 fn chunks_of_trials_from_a_carried_state_match_burn_autodiff_and_chain() {
-    use catheter_core::surrogate::bptt::{LayerState, SeqState};
+    use catheter_train::bptt::{LayerState, SeqState};
     let device = cpu_device().autodiff();
     let cfg = NetConfig { hidden: 12, dropout: 0.0, seed: 5, ..NetConfig::default() };
     let net = LstmNet::init(&cfg, &device);

@@ -1,14 +1,13 @@
 //! The LSTM surrogate: PyTorch layout and gate order, the model file, windows, scaling, and a
 //! tiny training run that learns. (The shipped model's quality is checked in `shipped_lstm.rs`.)
-//! Built with feature `train`: several tests compare with, or start from, the network in burn.
-#![cfg(feature = "train")]
-
+//! Several tests compare with, or start from, the network in burn.
 use std::collections::HashMap;
 
 use catheter_core::log::{Sample, TrialLog};
 use catheter_core::rig::ServoCommand;
 use catheter_core::surrogate::windows::{push_window, WindowSet};
-use catheter_core::surrogate::{cpu_device, weights, LstmNet, NetConfig, Scaling, Surrogate, WINDOW};
+use catheter_core::surrogate::{weights, NetConfig, Scaling, Surrogate, WINDOW};
+use catheter_train::{cpu_device, LstmNet};
 use safetensors::tensor::{Dtype, TensorView};
 
 fn sigmoid(x: f64) -> f64 {
@@ -195,7 +194,7 @@ fn the_plain_rust_forward_pass_agrees_with_burn() {
     let logs = small_logs(2, 21);
     let net = LstmNet::init(&NetConfig { seed: 5, ..NetConfig::default() }, &device);
     let model = Surrogate::new(net.params(), Scaling::fit(&logs), Default::default());
-    let fast = FastLstm::from_net(&net);
+    let fast = FastLstm::new(&net.params());
     let s: Vec<[f32; 3]> = logs[0].samples.iter().map(|x| model.scaling.input_raw([x.servo1_deg, x.servo2_deg, x.servo3_deg])).collect();
     let burn = burn_windows(&net, &s, &device);
     // The surrogate runs the plain-Rust pass, batched.

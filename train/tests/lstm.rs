@@ -1,12 +1,11 @@
 //! A tiny training run learns, splits by trial, and is deterministic from its seed.
-#![cfg(feature = "train")]
-
 use catheter_core::log::TrialLog;
 use catheter_core::protocol::{generate, ProtocolSet};
 use catheter_core::rig::Twin;
 use catheter_core::surrogate::metrics::Accuracy;
-use catheter_core::surrogate::train::{split_trials, train, Engine, TrainConfig};
-use catheter_core::surrogate::{cpu_device, NetConfig};
+use catheter_core::surrogate::NetConfig;
+use catheter_train::cpu_device;
+use catheter_train::lstm::{split_trials, train, Engine, TrainConfig};
 
 fn logs(n: usize, seed: u64) -> Vec<TrialLog> {
     let mut twin = Twin::nominal(seed);
@@ -58,8 +57,8 @@ fn a_tiny_run_learns(engine: Engine) {
     let base = Accuracy::of(&vec![mean; real.len()], &real);
     assert!(acc.rmse_mm.overall < 0.5 * base.rmse_mm.overall, "{engine:?}: model {:.2} mm vs mean {:.2} mm", acc.rmse_mm.overall, base.rmse_mm.overall);
     // The kept weights are the best epoch's: its validation loss is what they score.
-    let kept = catheter_core::surrogate::train::eval_loss(
-        &catheter_core::surrogate::LstmNet::from_params(model.params(), 0.0, &cpu_device()),
+    let kept = catheter_train::lstm::eval_loss(
+        &catheter_train::LstmNet::from_params(model.params(), 0.0, &cpu_device()),
         &catheter_core::surrogate::windows::WindowSet::build(
             &split_trials(12, cfg.val_fraction, cfg.seed).1.iter().map(|&i| &data[i]).collect::<Vec<_>>(),
             &model.scaling,
@@ -104,8 +103,8 @@ fn training_repeats_exactly_from_its_seed_on_both_engines() {
 fn a_tiny_trial_context_run_learns_and_repeats() {
     use catheter_core::env::{Plant, SurrogateTrialPlant};
     use catheter_core::rig::ServoCommand;
-    use catheter_core::surrogate::train::train_trials;
     use catheter_core::surrogate::trial::Context;
+    use catheter_train::lstm::train_trials;
     let data = logs(12, 3);
     let held_out = logs(4, 11);
     let net = NetConfig { hidden: 16, seed: 4, ..NetConfig::default() };
@@ -142,8 +141,8 @@ fn a_stateful_model_trains_on_few_short_one_actuator_trials_of_another_rig() {
     use catheter_core::log::ServoRanges;
     use catheter_core::protocol::TrialSpec;
     use catheter_core::rig::ServoCommand;
-    use catheter_core::surrogate::train::train_trials;
     use catheter_core::surrogate::trial::Context;
+    use catheter_train::lstm::train_trials;
     let other = ServoRanges::parse("0:260,0:180,0:120").unwrap();
     let trials = |n: usize, seed: u64| -> Vec<TrialLog> {
         let mut twin = Twin::nominal(seed);

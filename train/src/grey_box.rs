@@ -5,12 +5,12 @@
 //! a position operator from the tracked tip with the operator undone to first order
 //! (`y - (T(y) - y)`), and the operator is applied to its outputs. Native only (training).
 
-use super::data::{Predictor, Trial};
-use super::fit::{position_corrected, Operator};
-use super::{split, sq, DiagnoseConfig, DiagnoseError, Diagnosis, GreyBox};
-use crate::log::{Sample, TrialLog};
-use crate::surrogate::train::{fine_tune, Engine, TrainConfig};
-use crate::surrogate::{NetConfig, Surrogate};
+use crate::lstm::{fine_tune, Engine, TrainConfig};
+use catheter_core::diagnose::data::{Predictor, Trial};
+use catheter_core::diagnose::fit::{position_corrected, Operator};
+use catheter_core::diagnose::{check_inputs, split, DiagnoseConfig, DiagnoseError, Diagnosis, GreyBox};
+use catheter_core::log::{Sample, TrialLog};
+use catheter_core::surrogate::{NetConfig, Surrogate};
 
 /// The chain of operators: commands through each command operator in turn, outputs through
 /// each position operator.
@@ -57,7 +57,7 @@ fn tuned_rmse(model: &Surrogate, trials: &[Trial], fit: &[usize], held: &[usize]
             as_log(t, &chain.commands(t), &targets)
         })
         .collect();
-    let (tuned, _) = fine_tune(&logs, model, &NetConfig::default(), cfg, &crate::surrogate::cpu_device().autodiff(), |_| {}).map_err(DiagnoseError)?;
+    let (tuned, _) = fine_tune(&logs, model, &NetConfig::default(), cfg, &crate::cpu_device().autodiff(), |_| {}).map_err(|e| DiagnoseError(e.to_string()))?;
     let p = Predictor::new(&tuned);
     let pred = p.predict(&held.iter().map(|&i| chain.commands(&trials[i])).collect::<Vec<_>>());
     let (mut s, mut n) = (0.0, 0usize);
@@ -65,7 +65,7 @@ fn tuned_rmse(model: &Surrogate, trials: &[Trial], fit: &[usize], held: &[usize]
         let t = &trials[i];
         for ((p, &ts), o) in pr.iter().zip(&t.t_s).zip(&t.obs_mm) {
             let q = chain.forward(*p, ts);
-            s += sq(o[0] - q[0]) + sq(o[1] - q[1]);
+            s += (o[0] - q[0]).powi(2) + (o[1] - q[1]).powi(2);
             n += 2;
         }
     }
@@ -74,7 +74,7 @@ fn tuned_rmse(model: &Surrogate, trials: &[Trial], fit: &[usize], held: &[usize]
 
 /// The grey-box stage of diagnosis `d` of `logs` (the same logs, model and settings).
 pub fn grey_box(model: &Surrogate, logs: &[(String, TrialLog)], d: &Diagnosis, cfg: &DiagnoseConfig, epochs: usize) -> Result<GreyBox, DiagnoseError> {
-    let trials = super::check_inputs(model, logs)?;
+    let trials = check_inputs(model, logs)?;
     if let Some(t) = trials.iter().find(|t| t.observed() < t.len()) {
         return Err(DiagnoseError(format!(
             "{}: {} samples without a position (dropped frames, or after a gap): the grey-box stage trains on every sample's position; run it on logs without",
@@ -133,7 +133,7 @@ pub fn fine_tune_calibrated(model: &Surrogate, logs: &[TrialLog], fit: &[usize],
         .collect();
     let train = TrainConfig { max_epochs: epochs, lr, early_stop_patience: 10, engine: Engine::Fast, seed, ..TrainConfig::default() };
     let (mut tuned, _) =
-        fine_tune(&through, model, &NetConfig::default(), &train, &crate::surrogate::cpu_device().autodiff(), |_| {}).map_err(DiagnoseError)?;
+        fine_tune(&through, model, &NetConfig::default(), &train, &crate::cpu_device().autodiff(), |_| {}).map_err(|e| DiagnoseError(e.to_string()))?;
     tuned.calibration = model.calibration.clone();
     Ok(tuned)
 }

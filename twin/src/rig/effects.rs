@@ -7,6 +7,75 @@
 use core::fmt;
 use serde::{Deserialize, Serialize};
 
+/// Why an effects list could not be read. Its message names the effect and the parameter.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EffectError {
+    /// A name not in the catalogue.
+    #[error("unknown effect '{name}' (known: {})", EFFECT_NAMES.join(", "))]
+    Unknown {
+        /// The name as written.
+        name: String,
+    },
+    /// A parameter of a known effect.
+    #[error("{effect}: {error}")]
+    Param {
+        /// The effect's name.
+        effect: String,
+        /// What is wrong with its parameter.
+        error: ParamError,
+    },
+}
+
+/// What is wrong with one `key=value` of an effect.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ParamError {
+    /// Not of the form `key=value`.
+    #[error("expected key=value, got '{item}'")]
+    NotKeyValue {
+        /// The item as written.
+        item: String,
+    },
+    /// `servo=` other than 1 (or 2, coupled to it) or 3.
+    #[error("servo must be 1 or 3, got '{value}'")]
+    Servo {
+        /// The value as written.
+        value: String,
+    },
+    /// `servo=` on an effect that does not act on one servo.
+    #[error("has no parameter 'servo'")]
+    NoServo,
+    /// A value that is not a number.
+    #[error("{key}={value} is not a number")]
+    NotANumber {
+        /// The parameter.
+        key: String,
+        /// The value as written.
+        value: String,
+    },
+    /// An infinite or NaN value.
+    #[error("{key}={value} is not finite")]
+    NotFinite {
+        /// The parameter.
+        key: String,
+        /// The value as written.
+        value: String,
+    },
+    /// A key the effect does not have.
+    #[error("unknown parameter '{key}' (parameters: {known})")]
+    Unknown {
+        /// The key as written.
+        key: String,
+        /// The effect's parameters, comma separated.
+        known: String,
+    },
+    /// A value outside its range.
+    #[error("{rule}")]
+    OutOfRange {
+        /// The rule broken, e.g. `deg must be in [0, 20]`.
+        rule: &'static str,
+    },
+}
+
 /// Which actuator an effect acts on: Servo1 (which drives both magnets; Servo2 is coupled
 /// to it mechanically) or Servo3 (the insertion rack).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -18,11 +87,11 @@ pub enum ServoId {
 }
 
 impl ServoId {
-    fn parse(v: &str) -> Result<Self, String> {
+    fn parse(v: &str) -> Option<Self> {
         match v {
-            "1" | "2" => Ok(ServoId::S1),
-            "3" => Ok(ServoId::S3),
-            _ => Err(format!("servo must be 1 or 3, got '{v}'")),
+            "1" | "2" => Some(ServoId::S1),
+            "3" => Some(ServoId::S3),
+            _ => None,
         }
     }
     /// 1 or 3.
@@ -233,24 +302,25 @@ impl Effect {
     }
 
     /// Parse one `name[:key=value...]` item.
-    pub fn parse(item: &str) -> Result<Effect, String> {
+    pub fn parse(item: &str) -> Result<Effect, EffectError> {
         let mut parts = item.trim().split(':');
         let name = parts.next().unwrap_or("").trim();
-        let mut e = Effect::default_of(name).ok_or_else(|| format!("unknown effect '{name}' (known: {})", EFFECT_NAMES.join(", ")))?;
+        let mut e = Effect::default_of(name).ok_or_else(|| EffectError::Unknown { name: name.into() })?;
+        let at = |error: ParamError| EffectError::Param { effect: name.into(), error };
         for kv in parts {
-            let (k, v) = kv.split_once('=').ok_or_else(|| format!("{name}: expected key=value, got '{kv}'"))?;
+            let (k, v) = kv.split_once('=').ok_or_else(|| at(ParamError::NotKeyValue { item: kv.into() }))?;
             let (k, v) = (k.trim(), v.trim());
             if k == "servo" {
-                let s = ServoId::parse(v).map_err(|m| format!("{name}: {m}"))?;
+                let s = ServoId::parse(v).ok_or_else(|| at(ParamError::Servo { value: v.into() }))?;
                 match &mut e {
                     Effect::Backlash { servo, .. } | Effect::Deadband { servo, .. } | Effect::Gain { servo, .. } | Effect::Offset { servo, .. } => *servo = s,
-                    _ => return Err(format!("{name}: has no parameter 'servo'")),
+                    _ => return Err(at(ParamError::NoServo)),
                 }
                 continue;
             }
-            let x: f64 = v.parse().map_err(|_| format!("{name}: {k}={v} is not a number"))?;
+            let x: f64 = v.parse().map_err(|_| at(ParamError::NotANumber { key: k.into(), value: v.into() }))?;
             if !x.is_finite() {
-                return Err(format!("{name}: {k}={v} is not finite"));
+                return Err(at(ParamError::NotFinite { key: k.into(), value: v.into() }));
             }
             let slot: &mut f64 = match (&mut e, k) {
                 (Effect::Hysteresis { mu, .. }, "mu") => mu,
@@ -271,18 +341,19 @@ impl Effect {
                 (Effect::Drift { pct_per_k, .. }, "pct_per_k") => pct_per_k,
                 (Effect::Noise { sigma_mm }, "sigma_mm") => sigma_mm,
                 _ => {
-                    let keys: Vec<&str> = e.params().iter().map(|p| p.0).collect();
-                    return Err(format!("{name}: unknown parameter '{k}' (parameters: {})", keys.join(", ")));
+                    let known = e.params().iter().map(|p| p.0).collect::<Vec<_>>().join(", ");
+                    return Err(at(ParamError::Unknown { key: k.into(), known }));
                 }
             };
             *slot = x;
         }
-        e.check().map_err(|m| format!("{name}: {m}"))?;
+        e.check().map_err(|rule| at(ParamError::OutOfRange { rule }))?;
         Ok(e)
     }
 
-    fn check(&self) -> Result<(), String> {
-        let bad = |c: bool, m: &str| if c { Err(m.to_string()) } else { Ok(()) };
+    /// The range rule a parameter breaks, if any.
+    fn check(&self) -> Result<(), &'static str> {
+        let bad = |c: bool, m: &'static str| if c { Err(m) } else { Ok(()) };
         match *self {
             Effect::Hysteresis { mu, creep, creep_s } => {
                 bad(!(0.0..=2.0).contains(&mu), "mu must be in [0, 2]")?;
@@ -316,6 +387,18 @@ impl fmt::Display for Effect {
 pub struct Effects(pub Vec<Effect>);
 
 impl Effects {
+    /// The list in its shortest form, as share links and the bridge's `hello` write it: `none`,
+    /// `nominal`, or each effect by name alone where it has its default parameters.
+    pub fn compact(&self) -> String {
+        if *self == Effects::nominal() {
+            return "nominal".into();
+        }
+        if self.0.is_empty() {
+            return "none".into();
+        }
+        self.iter().map(|x| if Effect::default_of(x.name()).as_ref() == Some(x) { x.name().to_string() } else { x.to_string() }).collect::<Vec<_>>().join(",")
+    }
+
     /// No effect at all: the ideal rig (still with servo dynamics and camera noise).
     pub fn none() -> Self {
         Effects(Vec::new())
@@ -327,7 +410,7 @@ impl Effects {
     }
 
     /// Parse `none`, `nominal`, or a comma-separated list of `name[:key=value...]`.
-    pub fn parse(list: &str) -> Result<Self, String> {
+    pub fn parse(list: &str) -> Result<Self, EffectError> {
         let t = list.trim();
         if t == "none" || t.is_empty() {
             return Ok(Effects::none());
@@ -398,7 +481,16 @@ mod tests {
         ];
         for (input, want) in cases {
             let err = Effects::parse(input).unwrap_err();
-            assert!(err.contains(want), "{input}: {err}");
+            assert!(err.to_string().contains(want), "{input}: {err}");
+            // The error names the effect it is about (all but the unknown name are parameters).
+            match err {
+                EffectError::Unknown { name } => assert_eq!(name, "wobble"),
+                EffectError::Param { effect, .. } => assert_eq!(effect, input.split(':').next().unwrap()),
+            }
         }
+        assert_eq!(
+            Effects::parse("latency,backlash:deg=30").unwrap_err(),
+            EffectError::Param { effect: "backlash".into(), error: ParamError::OutOfRange { rule: "deg must be in [0, 20]" } }
+        );
     }
 }

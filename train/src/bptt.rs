@@ -1,9 +1,9 @@
 //! The paper's network trained in plain Rust: a batched forward pass over windows (or over
 //! chunks of whole trials, each from the state the previous chunk ended in) that keeps every
 //! gate, back-propagation through time (truncated at a chunk's start), and the exact gradient
-//! of the masked MSE, with every matrix product through sgemm ([`crate::linalg::gemm`]).
+//! of the masked MSE, with every matrix product through sgemm ([`catheter_core::linalg::gemm`]).
 //!
-//! Same equations as [`super::net`] (PyTorch's cell, gate order i, f, g, o; inverted dropout
+//! Same equations as [`crate::net`] (PyTorch's cell, gate order i, f, g, o; inverted dropout
 //! between the layers; dense layer at every step), same parameters in PyTorch's layout, so a
 //! network moves between the two without change. The burn graph spends most of a batch in
 //! per-op overhead (about 500 small ops per window batch); here a batch is 60 sgemm calls and
@@ -18,11 +18,11 @@
 //! `δg = δc i (1 - g²)`, `δo = δh tanh(c') o (1 - o)`; the gradient to `c` is `δc f`, to `h`
 //! `δa W_hh`, to the input `δa W_ih`; `dW_ih = Σ δaᵀ x`, `dW_hh = Σ δaᵀ h`, `db = Σ δa`.
 
-use super::net::LstmNet;
-use super::WINDOW;
-use crate::kernels::{axpy, sigmoid, tanh};
-use crate::linalg::gemm;
-use crate::rng::Rng;
+use crate::net::LstmNet;
+use catheter_core::kernels::{axpy, sigmoid, tanh};
+use catheter_core::linalg::gemm;
+use catheter_core::rng::Rng;
+use catheter_core::surrogate::WINDOW;
 
 /// A batch is split into this many shards, each forward and backward on its own thread (run
 /// one after the other where threads are unavailable): a fixed number, so the gradients, summed
@@ -314,7 +314,7 @@ impl FlatNet {
         let t1 = |p: &[f32]| Param::from_tensor(burn::Tensor::<1>::from_data(TensorData::new(p.to_vec(), [p.len()]), &device));
         let layer = |p: &[f32], d: usize| {
             let w = split_layer(p, d, hd);
-            super::net::LstmLayer { weight_ih: t2(w.w_ih, 4 * hd, d), weight_hh: t2(w.w_hh, 4 * hd, hd), bias_ih: t1(w.b_ih), bias_hh: t1(w.b_hh) }
+            crate::net::LstmLayer { weight_ih: t2(w.w_ih, 4 * hd, d), weight_hh: t2(w.w_hh, 4 * hd, hd), bias_ih: t1(w.b_ih), bias_hh: t1(w.b_hh) }
         };
         LstmNet {
             l0: layer(&self.params[..l1], inputs),

@@ -1,8 +1,8 @@
 //! Trial logs: round trip, and an exact error for every kind of bad input.
 
-use catheter_core::log::{ServoRanges, Summary, TrialLog, HEADER};
-use catheter_core::protocol::{generate, ProtocolSet};
-use catheter_core::rig::Twin;
+use catheter_twin::log::{ServoRanges, Summary, TrialLog, HEADER};
+use catheter_twin::protocol::{generate, ProtocolSet};
+use catheter_twin::rig::Twin;
 
 #[test]
 fn csv_round_trip_keeps_every_row() {

@@ -8,13 +8,13 @@
 //! the input projection of all steps is one matmul before the recurrence.
 //! Dropout sits between the layers, as in `nn.LSTM(3, 64, num_layers=2, dropout=0.2)`.
 
-pub use super::params::NetConfig;
-use super::params::{LayerParams, NetParams};
 use burn::module::Param;
 use burn::nn::{Dropout, DropoutConfig};
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
 use burn::tensor::TensorData;
+pub use catheter_core::surrogate::params::NetConfig;
+use catheter_core::surrogate::params::{LayerParams, NetParams};
 
 /// (h, c) of both layers, each `[N, H]`.
 pub type NetState = [(Tensor<2>, Tensor<2>); 2];

@@ -44,6 +44,46 @@ impl Sample {
     }
 }
 
+/// Why `--servo-ranges` could not be read.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RangesError {
+    /// Not three ranges.
+    #[error("'{text}': expected three ranges LO:HI,LO:HI,LO:HI (Servo1, Servo2, Servo3, deg), found {found}")]
+    Count {
+        /// The text as given.
+        text: String,
+        /// How many comma-separated parts it has.
+        found: usize,
+    },
+    /// One servo's range.
+    #[error("Servo{servo}'s range '{range}': {why}")]
+    Range {
+        /// 1, 2 or 3.
+        servo: usize,
+        /// The range as written.
+        range: String,
+        /// What is wrong with it.
+        why: RangeFault,
+    },
+}
+
+/// What is wrong with one servo's `LO:HI`.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum RangeFault {
+    /// No colon.
+    #[error("expected LO:HI")]
+    NotLoHi,
+    /// An end that is not a finite number.
+    #[error("'{value}' is not a finite number")]
+    NotANumber {
+        /// The end as written.
+        value: String,
+    },
+    /// `LO >= HI`.
+    #[error("the lower end must be below the upper")]
+    Reversed,
+}
+
 /// The ranges a log's servo columns must lie in, deg: the paper's rig's by default, another
 /// rig's when its logs are trained on (`catheter train lstm --servo-ranges`). A trained model
 /// keeps them as its input scaling, so its logs are checked against the same ranges.
@@ -68,21 +108,20 @@ impl ServoRanges {
     }
 
     /// `LO:HI,LO:HI,LO:HI` (Servo1, Servo2, Servo3, deg), each `LO < HI`.
-    pub fn parse(s: &str) -> Result<ServoRanges, String> {
+    pub fn parse(s: &str) -> Result<ServoRanges, RangesError> {
         let parts: Vec<&str> = s.split(',').map(str::trim).collect();
         if parts.len() != 3 {
-            return Err(format!("'{s}': expected three ranges LO:HI,LO:HI,LO:HI (Servo1, Servo2, Servo3, deg), found {}", parts.len()));
+            return Err(RangesError::Count { text: s.into(), found: parts.len() });
         }
         let mut r = ServoRanges { min_deg: [0.0; 3], max_deg: [0.0; 3] };
         for (i, p) in parts.iter().enumerate() {
             let servo = i + 1;
-            let (lo, hi) = p.split_once(':').ok_or_else(|| format!("Servo{servo}'s range '{p}': expected LO:HI"))?;
-            let num = |v: &str| {
-                v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| format!("Servo{servo}'s range '{p}': '{v}' is not a finite number"))
-            };
+            let bad = |why: RangeFault| RangesError::Range { servo, range: p.to_string(), why };
+            let (lo, hi) = p.split_once(':').ok_or_else(|| bad(RangeFault::NotLoHi))?;
+            let num = |v: &str| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| bad(RangeFault::NotANumber { value: v.into() }));
             let (lo, hi) = (num(lo)?, num(hi)?);
             if lo >= hi {
-                return Err(format!("Servo{servo}'s range '{p}': the lower end must be below the upper"));
+                return Err(bad(RangeFault::Reversed));
             }
             r.min_deg[i] = lo;
             r.max_deg[i] = hi;

@@ -10,14 +10,14 @@ use burn::prelude::*;
 use burn::tensor::TensorData;
 use serde::{Deserialize, Serialize};
 
-use super::bptt::{FlatNet, Workspace, SHARDS};
-use super::net::{LstmNet, NetConfig};
-use super::trial::{self, Context};
-use super::windows::WindowSet;
-use super::{Scaling, Surrogate, WINDOW};
-use crate::linalg::Adam;
-use crate::log::{ServoRanges, TrialLog};
-use crate::rng::Rng;
+use crate::bptt::{FlatNet, Workspace, SHARDS};
+use crate::net::{LstmNet, NetConfig};
+use catheter_core::linalg::Adam;
+use catheter_core::log::{ServoRanges, TrialLog};
+use catheter_core::rng::Rng;
+use catheter_core::surrogate::trial::{self, Context};
+use catheter_core::surrogate::windows::WindowSet;
+use catheter_core::surrogate::{Scaling, Surrogate, WINDOW};
 
 /// Which steps of each window the loss (training and validation) is taken over.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -42,7 +42,7 @@ impl std::str::FromStr for LossSteps {
 }
 
 /// Which implementation computes the gradients. Both run the same network, loss, Adam
-/// (burn's ε = 1e-5), schedule and data order; `core/tests/bptt.rs` checks that their
+/// (burn's ε = 1e-5), schedule and data order; `train/tests/bptt.rs` checks that their
 /// gradients agree.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -430,6 +430,23 @@ pub fn batch_ms(logs: &[TrialLog], net_cfg: &NetConfig, cfg: &TrainConfig, devic
     t.elapsed().as_secs_f64() * 1e3 / batches as f64
 }
 
+/// Why a training run could not start.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum TrainError {
+    /// Fewer than two trials: the split is by trial, so validation needs one of its own.
+    #[error("need at least 2 trials to split by trial, got {trials}")]
+    TooFewTrials {
+        /// The trials given.
+        trials: usize,
+    },
+    /// `fine_tune` with the burn engine.
+    #[error("fine-tuning runs on the fast engine only")]
+    FineTuneNeedsFast,
+    /// A stateful run's chunk of zero steps.
+    #[error("the chunk must be at least one step")]
+    EmptyChunk,
+}
+
 /// Train on `logs` (split by trial) with `cfg.engine`, calling `progress` after each epoch.
 /// `device` is an autodiff device (the burn engine trains on it; the fast engine only builds the
 /// returned network there). Returns the best model (on the inner device) and the report.
@@ -439,7 +456,7 @@ pub fn train(
     cfg: &TrainConfig,
     device: &Device,
     progress: impl FnMut(&EpochReport),
-) -> Result<(Surrogate, TrainReport), String> {
+) -> Result<(Surrogate, TrainReport), TrainError> {
     train_from(logs, net_cfg, cfg, device, None, progress)
 }
 
@@ -452,9 +469,9 @@ pub fn fine_tune(
     cfg: &TrainConfig,
     device: &Device,
     progress: impl FnMut(&EpochReport),
-) -> Result<(Surrogate, TrainReport), String> {
+) -> Result<(Surrogate, TrainReport), TrainError> {
     if cfg.engine != Engine::Fast {
-        return Err("fine-tuning runs on the fast engine only".into());
+        return Err(TrainError::FineTuneNeedsFast);
     }
     train_from(logs, net_cfg, cfg, device, Some(init), progress)
 }
@@ -466,9 +483,9 @@ fn train_from(
     device: &Device,
     init: Option<&Surrogate>,
     mut progress: impl FnMut(&EpochReport),
-) -> Result<(Surrogate, TrainReport), String> {
+) -> Result<(Surrogate, TrainReport), TrainError> {
     if logs.len() < 2 {
-        return Err(format!("need at least 2 trials to split by trial, got {}", logs.len()));
+        return Err(TrainError::TooFewTrials { trials: logs.len() });
     }
     device.seed(cfg.seed);
     let scaling = init.map(|m| m.scaling.clone()).unwrap_or_else(|| Scaling::fit_in(logs, &cfg.servo_ranges));
@@ -598,12 +615,12 @@ pub fn train_trials(
     cfg: &TrainConfig,
     device: &Device,
     mut progress: impl FnMut(&EpochReport),
-) -> Result<(Surrogate, TrainReport), String> {
+) -> Result<(Surrogate, TrainReport), TrainError> {
     if logs.len() < 2 {
-        return Err(format!("need at least 2 trials to split by trial, got {}", logs.len()));
+        return Err(TrainError::TooFewTrials { trials: logs.len() });
     }
     if cfg.chunk < 1 {
-        return Err("the chunk must be at least one step".into());
+        return Err(TrainError::EmptyChunk);
     }
     device.seed(cfg.seed);
     let scaling = Scaling::fit_in(logs, &cfg.servo_ranges);
