@@ -139,17 +139,60 @@ pub fn catheter_actions_with(levels_deg: &[f32]) -> Vec<Vec<f32>> {
     per_servo.iter().flat_map(|&a| per_servo.iter().map(move |&b| vec![a, b])).collect()
 }
 
+/// Why a controller's settings or network do not fit.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum AgentError {
+    /// DQN without step sizes.
+    #[error("no step sizes given")]
+    NoLevels,
+    /// A step size outside (0, [`MAX_STEP_DEG`]].
+    #[error("step size {level_deg} deg (number {number}) is not in (0, {max}] deg", max = MAX_STEP_DEG)]
+    LevelOutOfRange {
+        /// The step size, deg.
+        level_deg: f32,
+        /// Its place in the list, from 1.
+        number: usize,
+    },
+    /// Step sizes not strictly ascending.
+    #[error("step sizes must ascend: {before_deg} deg then {level_deg} deg")]
+    LevelsNotAscending {
+        /// The one before, deg.
+        before_deg: f32,
+        /// The one that is not larger, deg.
+        level_deg: f32,
+    },
+    /// An anchor map that does not map the actor's inputs.
+    #[error("anchor map {map:?} is not a map of the network's {inputs} inputs")]
+    AnchorMap {
+        /// The map.
+        map: Vec<usize>,
+        /// The network's inputs.
+        inputs: usize,
+    },
+    /// An anchored actor whose output is squashed.
+    #[error("an anchored actor needs the network's output activation to be identity")]
+    AnchorOutput,
+    /// An actor wider than the environment's observation.
+    #[error("the actor reads {actor} inputs, more than the {env} of this environment")]
+    TooManyInputs {
+        /// The actor's inputs.
+        actor: usize,
+        /// The environment's observation's width.
+        env: usize,
+    },
+}
+
 /// Check DQN step sizes: positive, strictly ascending and at most [`MAX_STEP_DEG`].
-pub fn check_levels(levels_deg: &[f32]) -> Result<(), String> {
+pub fn check_levels(levels_deg: &[f32]) -> Result<(), AgentError> {
     if levels_deg.is_empty() {
-        return Err("no step sizes given".into());
+        return Err(AgentError::NoLevels);
     }
     for (k, &l) in levels_deg.iter().enumerate() {
         if !(l > 0.0 && l <= MAX_STEP_DEG as f32) {
-            return Err(format!("step size {l} deg (number {}) is not in (0, {MAX_STEP_DEG}] deg", k + 1));
+            return Err(AgentError::LevelOutOfRange { level_deg: l, number: k + 1 });
         }
         if k > 0 && l <= levels_deg[k - 1] {
-            return Err(format!("step sizes must ascend: {} deg then {l} deg", levels_deg[k - 1]));
+            return Err(AgentError::LevelsNotAscending { before_deg: levels_deg[k - 1], level_deg: l });
         }
     }
     Ok(())

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use super::mlp::{Adam, Cache, Mlp, OutAct};
 use super::replay::{Batch, Replay};
-use super::{episode_seed, Episodes, Progress, RlEnv, Selection};
+use super::{episode_seed, AgentError, Episodes, Progress, RlEnv, Selection};
 use crate::kernels::tanh;
 use crate::linalg::{join_if, PARALLEL_WORK};
 use crate::rng::Rng;
@@ -158,13 +158,13 @@ pub struct Td3Agent {
 
 /// Whether `m` can anchor `actor`: one index per input, each naming an input, on a network
 /// with an identity output (tanh is applied to the difference).
-pub fn check_anchor(m: &[usize], actor: &Mlp) -> Result<(), String> {
+pub fn check_anchor(m: &[usize], actor: &Mlp) -> Result<(), AgentError> {
     let inputs = actor.sizes[0];
     if m.len() != inputs || m.iter().any(|&j| j >= inputs) {
-        return Err(format!("anchor map {m:?} is not a map of the network's {inputs} inputs"));
+        return Err(AgentError::AnchorMap { map: m.to_vec(), inputs });
     }
     if actor.out != OutAct::Identity {
-        return Err("an anchored actor needs the network's output activation to be identity".to_string());
+        return Err(AgentError::AnchorOutput);
     }
     Ok(())
 }
@@ -219,10 +219,10 @@ impl Td3Agent {
 
     /// The actor with an input layer `inputs` wide: the new inputs (appended after the old
     /// ones) start with zero weights, so it acts as before until training moves them.
-    pub fn widened(mut self, inputs: usize) -> Result<Self, String> {
+    pub fn widened(mut self, inputs: usize) -> Result<Self, AgentError> {
         let (nin, nout) = (self.actor.sizes[0], self.actor.sizes[1]);
         if inputs < nin {
-            return Err(format!("the actor reads {nin} inputs, more than the {inputs} of this environment"));
+            return Err(AgentError::TooManyInputs { actor: nin, env: inputs });
         }
         let tail = self.actor.params.split_off(nin * nout);
         self.actor.params.extend(std::iter::repeat_n(0.0, (inputs - nin) * nout));
