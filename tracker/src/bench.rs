@@ -1,0 +1,115 @@
+//! `tracker bench`: the tracker on rendered frames of the twin with known truth: the tip's
+//! error in mm, the static repeatability, and the time per frame with and without the region
+//! of interest.
+
+use std::time::Instant;
+
+use catheter_twin::rng::Rng;
+use serde::Serialize;
+
+use crate::calibration::Calibration;
+use crate::render::{render, Look, Scene};
+use crate::track::{Tracker, TrackerConfig};
+use crate::virtual_camera::{camera, twin_scenes};
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    /// Frames of the moving tip (along the test protocol at 10 Hz).
+    pub moving: usize,
+    /// Frames of a still tip (the first moving frame's scene, new noise each).
+    pub still: usize,
+    /// The seed of the commands and the noise.
+    pub seed: u64,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        BenchConfig { moving: 1000, still: 100, seed: 1 }
+    }
+}
+
+/// The figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    /// Frames tracked, moving and still.
+    pub frames: usize,
+    /// Frames with a position.
+    pub found: usize,
+    /// Frames with a position that came from the full-frame search.
+    pub full_frame: usize,
+    /// RMS of the tip's error over every frame with a position, mm.
+    pub rms_mm: f64,
+    /// Its 99th percentile, mm.
+    pub p99_mm: f64,
+    /// Its largest, mm.
+    pub max_mm: f64,
+    /// Standard deviation of the still tip's position, mm.
+    pub still_sd_mm: f64,
+    /// Median time per frame in the region of interest, ms.
+    pub roi_ms: f64,
+    /// Median time per frame searched whole, ms.
+    pub full_ms: f64,
+    /// The frames' size, px.
+    pub size_px: [u32; 2],
+}
+
+/// Run it; `progress(done, total)` after each frame.
+pub fn run(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> BenchReport {
+    let cam = camera();
+    let look = Look::default();
+    let calibration = Calibration::rendered(cam.clone(), look.tip_diameter_mm);
+    let mut scenes = twin_scenes(cfg.seed, cfg.moving);
+    let still: Vec<Scene> = scenes.first().map(|s| Scene { tip_mm: [s.tip_mm[1]; 2], ..s.clone() }).into_iter().cycle().take(cfg.still).collect();
+    let moving = scenes.len();
+    scenes.extend(still);
+    let total = scenes.len();
+    let mut rng = Rng::derive(cfg.seed, 7);
+    let mut tracker = Tracker::new(calibration.clone(), TrackerConfig::default());
+    let mut whole = Tracker::new(calibration, TrackerConfig::default());
+    let (mut errors, mut still_fixes, mut roi_ms, mut full_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut full_frame = 0;
+    for (i, scene) in scenes.iter().enumerate() {
+        let frame = render(&cam, &look, scene, &mut rng);
+        let t = Instant::now();
+        let fix = tracker.track(&frame, i as f64 / 30.0, "rendered").expect("rendered frames have the camera's size");
+        roi_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        whole.lose();
+        let t = Instant::now();
+        whole.track(&frame, 0.0, "rendered").expect("same size");
+        full_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Some(mm) = fix.mm {
+            let truth = scene.truth_mm();
+            errors.push(((mm[0] - truth[0]).powi(2) + (mm[1] - truth[1]).powi(2)).sqrt());
+            full_frame += usize::from(fix.full_frame);
+            if i >= moving {
+                still_fixes.push(mm);
+            }
+        }
+        progress(i + 1, total);
+    }
+    let rms_mm = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
+    let mut sorted = errors.clone();
+    sorted.sort_by(f64::total_cmp);
+    let pct = |p: f64| sorted.get(((sorted.len() as f64 * p).ceil() as usize).saturating_sub(1)).copied().unwrap_or(f64::NAN);
+    let n = still_fixes.len().max(1) as f64;
+    let mean = [still_fixes.iter().map(|p| p[0]).sum::<f64>() / n, still_fixes.iter().map(|p| p[1]).sum::<f64>() / n];
+    let still_sd_mm = (still_fixes.iter().map(|p| (p[0] - mean[0]).powi(2) + (p[1] - mean[1]).powi(2)).sum::<f64>() / n).sqrt();
+    BenchReport {
+        frames: total,
+        found: errors.len(),
+        full_frame,
+        rms_mm,
+        p99_mm: pct(0.99),
+        max_mm: sorted.last().copied().unwrap_or(f64::NAN),
+        still_sd_mm,
+        roi_ms: median(&mut roi_ms),
+        full_ms: median(&mut full_ms),
+        size_px: [cam.width_px, cam.height_px],
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}

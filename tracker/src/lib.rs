@@ -1,0 +1,27 @@
+//! `catheter-tracker`: the rig's eye, from camera frames to the catheter's tip in mm.
+//!
+//! - [`frame`]: a frame (8-bit RGB) and reading it from PNG or JPEG.
+//! - [`camera`]: the camera model (pinhole, Brown-Conrady distortion, the plane's pose), pixel
+//!   to mm and back.
+//! - [`detect`]: the coloured tip found in a frame: a colour score along the tip's hue,
+//!   connected components, the best candidate by size, shape and contrast, a sub-pixel
+//!   centroid, a confidence; no position when there is no tip, two like candidates, or a
+//!   saturated or black frame.
+//! - [`track`]: the detector over a sequence, in a region of interest around the last
+//!   position, the whole frame when lost; positions in mm through the [`calibration`].
+//! - [`render`], [`virtual_camera`]: frames of the twin's catheter rendered through a camera
+//!   model (anti-aliasing, exposure blur, noise, uneven light), with their truth: what the
+//!   virtual rig's camera sees and what `tracker bench` measures the tracker on.
+//!
+//! Nothing here knows the twin's constants: the tracker reads the camera and the tip's size
+//! from the calibration file; only the rendering draws the twin.
+#![warn(missing_docs)]
+
+pub mod bench;
+pub mod calibration;
+pub mod camera;
+pub mod detect;
+pub mod frame;
+pub mod render;
+pub mod track;
+pub mod virtual_camera;

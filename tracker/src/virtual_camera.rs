@@ -1,0 +1,50 @@
+//! The virtual rig's camera: the twin's catheter rendered through a camera model with a
+//! slight tilt and lens distortion, frame by frame along the paper's test protocol, with the
+//! truth of every frame.
+
+use catheter_twin::protocol::{generate, ProtocolSet};
+use catheter_twin::rig::{Twin, PERIOD_S};
+
+use crate::camera::CameraModel;
+use crate::render::Scene;
+
+/// The exposure, s (the paper's: at most 5 ms).
+pub const EXPOSURE_S: f64 = 0.005;
+
+/// The rendered camera: 1280 x 720 px, about 7.2 px/mm over the workspace, 300 mm above it,
+/// tilted by about a degree, with a barrel lens.
+pub fn camera() -> CameraModel {
+    CameraModel::looking_down(1280, 720, 7.2, [15.0, 0.0], 300.0, [0.8, -0.5], 1.0).with_distortion([-0.08, 0.01], [0.0005, -0.0003])
+}
+
+/// `frames` scenes of the twin along the paper's test protocol from `seed` (five trials at a
+/// time, as many as it takes), one per step (10 Hz): the shape at the step, the tip moving
+/// over the exposure as it moves over the step.
+pub fn twin_scenes(seed: u64, frames: usize) -> Vec<Scene> {
+    let mut twin = Twin::nominal(seed);
+    let mut out = Vec::new();
+    for batch in 0u64.. {
+        for spec in generate(ProtocolSet::Test, 5, seed.wrapping_add(batch)) {
+            let Some(first) = spec.commands.first() else { continue };
+            twin.reset(*first);
+            let mut last = tip(&twin);
+            for &cmd in &spec.commands {
+                if out.len() == frames {
+                    return out;
+                }
+                twin.step(cmd);
+                let shape_mm = twin.shape_mm();
+                let now = *shape_mm.last().expect("a chain has a tip");
+                let f = EXPOSURE_S / PERIOD_S;
+                let start = [now[0] - f * (now[0] - last[0]), now[1] - f * (now[1] - last[1])];
+                out.push(Scene { shape_mm, tip_mm: [start, now], distractors_mm: Vec::new() });
+                last = now;
+            }
+        }
+    }
+    out
+}
+
+fn tip(twin: &Twin) -> [f64; 2] {
+    *twin.shape_mm().last().expect("a chain has a tip")
+}
