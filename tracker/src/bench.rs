@@ -1,16 +1,17 @@
-//! `tracker bench`: the tracker on rendered frames of the twin with known truth: the tip's
-//! error in mm, the static repeatability, and the time per frame with and without the region
-//! of interest.
+//! `tracker bench`: the tracker on rendered frames of the twin with known truth: the camera
+//! calibrated from the rendered checkerboards, the tip's error in mm through that calibration
+//! (and through the camera's exact model), the static repeatability, and the time per frame
+//! with and without the region of interest.
 
 use std::time::Instant;
 
 use catheter_twin::rng::Rng;
 use serde::Serialize;
 
-use crate::calibration::Calibration;
+use crate::calibration::{CalibrateError, Calibration};
 use crate::render::{render, Look, Scene};
 use crate::track::{Tracker, TrackerConfig};
-use crate::virtual_camera::{camera, twin_scenes};
+use crate::virtual_camera::{board_images, camera, twin_scenes, BOARD, BOARD_ORIGIN_MM};
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -32,13 +33,26 @@ impl Default for BenchConfig {
 /// The figures.
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchReport {
+    /// Checkerboard images the camera was calibrated from.
+    pub board_images: usize,
+    /// The calibration's RMS reprojection error, px.
+    pub reprojection_px: f64,
+    /// The same on the plane, mm.
+    pub reprojection_mm: f64,
+    /// RMS over the visible plane (a 5 mm grid) of the calibrated mapping against the true
+    /// camera's, mm.
+    pub plane_rms_mm: f64,
+    /// Its largest, mm.
+    pub plane_max_mm: f64,
+    /// The tip's RMS error through the camera's exact model (the detector alone), mm.
+    pub exact_rms_mm: f64,
     /// Frames tracked, moving and still.
     pub frames: usize,
     /// Frames with a position.
     pub found: usize,
     /// Frames with a position that came from the full-frame search.
     pub full_frame: usize,
-    /// RMS of the tip's error over every frame with a position, mm.
+    /// RMS of the tip's error through the calibration over every frame with a position, mm.
     pub rms_mm: f64,
     /// Its 99th percentile, mm.
     pub p99_mm: f64,
@@ -55,10 +69,24 @@ pub struct BenchReport {
 }
 
 /// Run it; `progress(done, total)` after each frame.
-pub fn run(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> BenchReport {
+pub fn run(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> Result<BenchReport, CalibrateError> {
     let cam = camera();
     let look = Look::default();
-    let calibration = Calibration::rendered(cam.clone(), look.tip_diameter_mm);
+    let boards = board_images(cfg.seed);
+    let calibration = Calibration::from_boards(&boards, &BOARD, BOARD_ORIGIN_MM, look.tip_diameter_mm)?;
+    let mut plane = Vec::new();
+    for x in (-60..=90).step_by(5) {
+        for y in (-45..=45).step_by(5) {
+            let p = [x as f64, y as f64];
+            let Some(px) = cam.project(p).filter(|q| q[0] >= 0.0 && q[1] >= 0.0 && q[0] <= cam.width_px as f64 - 1.0 && q[1] <= cam.height_px as f64 - 1.0)
+            else {
+                continue;
+            };
+            if let Some(q) = calibration.camera.unproject(px) {
+                plane.push((q[0] - p[0]).hypot(q[1] - p[1]));
+            }
+        }
+    }
     let mut scenes = twin_scenes(cfg.seed, cfg.moving);
     let still: Vec<Scene> = scenes.first().map(|s| Scene { tip_mm: [s.tip_mm[1]; 2], ..s.clone() }).into_iter().cycle().take(cfg.still).collect();
     let moving = scenes.len();
@@ -66,9 +94,11 @@ pub fn run(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> BenchRe
     let total = scenes.len();
     let mut rng = Rng::derive(cfg.seed, 7);
     let mut tracker = Tracker::new(calibration.clone(), TrackerConfig::default());
-    let mut whole = Tracker::new(calibration, TrackerConfig::default());
-    let (mut errors, mut still_fixes, mut roi_ms, mut full_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut exact = Tracker::new(Calibration::rendered(cam.clone(), look.tip_diameter_mm), TrackerConfig::default());
+    let mut whole = Tracker::new(calibration.clone(), TrackerConfig::default());
+    let (mut errors, mut exact_errors, mut still_fixes, mut roi_ms, mut full_ms) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let mut full_frame = 0;
+    let off = |mm: [f64; 2], truth: [f64; 2]| (mm[0] - truth[0]).hypot(mm[1] - truth[1]);
     for (i, scene) in scenes.iter().enumerate() {
         let frame = render(&cam, &look, scene, &mut rng);
         let t = Instant::now();
@@ -78,9 +108,11 @@ pub fn run(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> BenchRe
         let t = Instant::now();
         whole.track(&frame, 0.0, "rendered").expect("same size");
         full_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Some(mm) = exact.track(&frame, 0.0, "rendered").expect("same size").mm {
+            exact_errors.push(off(mm, scene.truth_mm()));
+        }
         if let Some(mm) = fix.mm {
-            let truth = scene.truth_mm();
-            errors.push(((mm[0] - truth[0]).powi(2) + (mm[1] - truth[1]).powi(2)).sqrt());
+            errors.push(off(mm, scene.truth_mm()));
             full_frame += usize::from(fix.full_frame);
             if i >= moving {
                 still_fixes.push(mm);
@@ -88,25 +120,31 @@ pub fn run(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> BenchRe
         }
         progress(i + 1, total);
     }
-    let rms_mm = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
+    let rms = |e: &[f64]| (e.iter().map(|e| e * e).sum::<f64>() / e.len().max(1) as f64).sqrt();
     let mut sorted = errors.clone();
     sorted.sort_by(f64::total_cmp);
     let pct = |p: f64| sorted.get(((sorted.len() as f64 * p).ceil() as usize).saturating_sub(1)).copied().unwrap_or(f64::NAN);
     let n = still_fixes.len().max(1) as f64;
     let mean = [still_fixes.iter().map(|p| p[0]).sum::<f64>() / n, still_fixes.iter().map(|p| p[1]).sum::<f64>() / n];
     let still_sd_mm = (still_fixes.iter().map(|p| (p[0] - mean[0]).powi(2) + (p[1] - mean[1]).powi(2)).sum::<f64>() / n).sqrt();
-    BenchReport {
+    Ok(BenchReport {
+        board_images: boards.len(),
+        reprojection_px: calibration.reprojection_px,
+        reprojection_mm: calibration.reprojection_mm,
+        plane_rms_mm: rms(&plane),
+        plane_max_mm: plane.iter().copied().fold(0.0, f64::max),
+        exact_rms_mm: rms(&exact_errors),
         frames: total,
         found: errors.len(),
         full_frame,
-        rms_mm,
+        rms_mm: rms(&errors),
         p99_mm: pct(0.99),
         max_mm: sorted.last().copied().unwrap_or(f64::NAN),
         still_sd_mm,
         roi_ms: median(&mut roi_ms),
         full_ms: median(&mut full_ms),
         size_px: [cam.width_px, cam.height_px],
-    }
+    })
 }
 
 fn median(v: &mut [f64]) -> f64 {

@@ -5,8 +5,12 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::board::Board;
 use crate::camera::CameraModel;
+use crate::corners::{find, CornerError};
 use crate::detect::TipModel;
+use crate::frame::Frame;
+use crate::zhang::{calibrate, workspace_camera, FitError};
 
 /// A camera's calibration, as JSON.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -59,7 +63,60 @@ pub enum CalibrationError {
     },
 }
 
+/// Why checkerboard images gave no calibration.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrateError {
+    /// No image.
+    #[error("no checkerboard images")]
+    NoImages,
+    /// The board was not found in an image.
+    #[error("{file}: {error}")]
+    Board {
+        /// The image.
+        file: String,
+        /// Why.
+        error: CornerError,
+    },
+    /// An image of another size than the first.
+    #[error("{file}: {got_w}x{got_h} px, the first image is {want_w}x{want_h} px")]
+    Size {
+        /// The image.
+        file: String,
+        /// Its width.
+        got_w: u32,
+        /// Its height.
+        got_h: u32,
+        /// The first's width.
+        want_w: u32,
+        /// The first's height.
+        want_h: u32,
+    },
+    /// The fit.
+    #[error(transparent)]
+    Fit(#[from] FitError),
+}
+
 impl Calibration {
+    /// Calibrate from checkerboard images: the camera from all of them (Zhang's method with
+    /// radial and tangential distortion), the workspace plane from the last, in which the board
+    /// lies flat with its first inner corner at `origin_mm` of the paper's frame, its rows along
+    /// +X and its columns along -Y.
+    pub fn from_boards(images: &[(String, Frame)], board: &Board, origin_mm: [f64; 2], tip_diameter_mm: f64) -> Result<Calibration, CalibrateError> {
+        let (_, first) = images.first().ok_or(CalibrateError::NoImages)?;
+        let size = (first.width, first.height);
+        let mut views = Vec::new();
+        for (file, frame) in images {
+            if (frame.width, frame.height) != size {
+                return Err(CalibrateError::Size { file: file.clone(), got_w: frame.width, got_h: frame.height, want_w: size.0, want_h: size.1 });
+            }
+            views.push(find(frame, board).map_err(|error| CalibrateError::Board { file: file.clone(), error })?);
+        }
+        let fit = calibrate(&board.points_mm(), &views, size)?;
+        let camera = workspace_camera(&fit, size, origin_mm);
+        let reprojection_mm = fit.rms_px / camera.px_per_mm();
+        Ok(Calibration { camera, tip_diameter_mm, tip_hue_deg: 0.0, source: "checkerboard".into(), reprojection_px: fit.rms_px, reprojection_mm })
+    }
+
     /// The exact calibration of a rendered camera.
     pub fn rendered(camera: CameraModel, tip_diameter_mm: f64) -> Calibration {
         Calibration { camera, tip_diameter_mm, tip_hue_deg: 0.0, source: "rendered".into(), reprojection_px: 0.0, reprojection_mm: 0.0 }

@@ -70,7 +70,11 @@ impl CameraModel {
     /// Where a point of the plane (x, y, 0) mm lands in the image, px; `None` behind the camera.
     pub fn project(&self, p_mm: [f64; 2]) -> Option<[f64; 2]> {
         let d = [p_mm[0] - self.centre_mm[0], p_mm[1] - self.centre_mm[1], -self.centre_mm[2]];
-        let c = apply(&self.rotation, d);
+        self.project_camera(apply(&self.rotation, d))
+    }
+
+    /// Where a point in the camera's frame (z along the optical axis) lands, px.
+    pub fn project_camera(&self, c: [f64; 3]) -> Option<[f64; 2]> {
         if c[2] <= 0.0 {
             return None;
         }
@@ -78,9 +82,9 @@ impl CameraModel {
         Some([self.focal_px[0] * xd + self.principal_px[0], self.focal_px[1] * yd + self.principal_px[1]])
     }
 
-    /// The point of the plane a pixel sees, mm: the distortion undone by fixed-point iteration,
-    /// then the ray from the camera's centre met with z = 0. `None` for a ray that misses it.
-    pub fn unproject(&self, px: [f64; 2]) -> Option<[f64; 2]> {
+    /// The undistorted normalised coordinates of a pixel (its ray in the camera's frame is
+    /// (x, y, 1)): the distortion undone by fixed-point iteration.
+    pub fn undistort(&self, px: [f64; 2]) -> [f64; 2] {
         let xd = (px[0] - self.principal_px[0]) / self.focal_px[0];
         let yd = (px[1] - self.principal_px[1]) / self.focal_px[1];
         let (mut x, mut y) = (xd, yd);
@@ -89,6 +93,13 @@ impl CameraModel {
             x -= dx - xd;
             y -= dy - yd;
         }
+        [x, y]
+    }
+
+    /// The point of the plane a pixel sees, mm: [`CameraModel::undistort`], then the ray from
+    /// the camera's centre met with z = 0. `None` for a ray that misses it.
+    pub fn unproject(&self, px: [f64; 2]) -> Option<[f64; 2]> {
+        let [x, y] = self.undistort(px);
         // The ray in the world: R^T (x, y, 1).
         let r = &self.rotation;
         let w = [r[0][0] * x + r[1][0] * y + r[2][0], r[0][1] * x + r[1][1] * y + r[2][1], r[0][2] * x + r[1][2] * y + r[2][2]];
@@ -109,7 +120,8 @@ impl CameraModel {
     }
 }
 
-fn mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+/// The product of two 3 x 3 matrices.
+pub fn mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     let mut c = [[0.0; 3]; 3];
     for (i, row) in c.iter_mut().enumerate() {
         for (j, x) in row.iter_mut().enumerate() {
@@ -119,7 +131,8 @@ fn mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
     c
 }
 
-fn apply(r: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+/// A 3 x 3 matrix times a vector.
+pub fn apply(r: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
     [0, 1, 2].map(|i| r[i][0] * v[0] + r[i][1] * v[1] + r[i][2] * v[2])
 }
 

@@ -18,10 +18,13 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod board;
 pub mod calibration;
 pub mod camera;
+pub mod corners;
 pub mod detect;
 pub mod frame;
 pub mod render;
 pub mod track;
 pub mod virtual_camera;
+pub mod zhang;

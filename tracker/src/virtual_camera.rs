@@ -5,7 +5,11 @@
 use catheter_twin::protocol::{generate, ProtocolSet};
 use catheter_twin::rig::{Twin, PERIOD_S};
 
+use catheter_twin::rng::Rng;
+
+use crate::board::{render_board, Board, Pose};
 use crate::camera::CameraModel;
+use crate::frame::Frame;
 use crate::render::Scene;
 
 /// The exposure, s (the paper's: at most 5 ms).
@@ -47,4 +51,34 @@ pub fn twin_scenes(seed: u64, frames: usize) -> Vec<Scene> {
 
 fn tip(twin: &Twin) -> [f64; 2] {
     *twin.shape_mm().last().expect("a chain has a tip")
+}
+
+/// The board of the rendered calibration set: 9 x 6 inner corners, 8 mm squares.
+pub const BOARD: Board = Board { cols: 9, rows: 6, square_mm: 8.0 };
+
+/// Where the rendered set's last board lies on the plane: its first inner corner, mm.
+pub const BOARD_ORIGIN_MM: [f64; 2] = [-10.0, 20.0];
+
+/// The rendered calibration set's poses: six boards tilted by up to 28 deg every way across
+/// the image, 290 mm from the camera, then one flat on the workspace plane.
+pub fn board_poses(camera: &CameraModel) -> Vec<Pose> {
+    let tilted = [
+        ([0.0, 0.0], [20.0, 0.0], 0.0),
+        ([-30.0, 12.0], [0.0, 25.0], 10.0),
+        ([30.0, -12.0], [-20.0, 15.0], -15.0),
+        ([-25.0, -12.0], [15.0, -20.0], 30.0),
+        ([30.0, 12.0], [-25.0, -10.0], 5.0),
+        ([5.0, 3.0], [28.0, 28.0], -8.0),
+    ];
+    let mut v: Vec<Pose> = tilted.iter().map(|&(o, t, s)| Pose::facing(&BOARD, 290.0, o, t, s)).collect();
+    v.push(Pose::on_plane(camera, BOARD_ORIGIN_MM));
+    v
+}
+
+/// The rendered calibration set through [`camera`], named in order (`board_00.png`, ...),
+/// noise of 2 DN from `seed`.
+pub fn board_images(seed: u64) -> Vec<(String, Frame)> {
+    let cam = camera();
+    let mut rng = Rng::derive(seed, 11);
+    board_poses(&cam).iter().enumerate().map(|(k, pose)| (format!("board_{k:02}.png"), render_board(&cam, &BOARD, pose, 2.0, &mut rng))).collect()
 }

@@ -143,3 +143,32 @@ fn tracker_track_replays_a_rendered_sequence_from_the_command_line() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("empty: no PNG or JPEG frames"));
 }
+
+#[test]
+fn tracker_run_sends_the_bridge_one_sample_per_frame_at_the_frames_pace() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    let bin = env!("CARGO_BIN_EXE_tracker");
+    assert!(std::process::Command::new(bin).args(["render", "--out", seq.to_str().unwrap(), "--frames", "5"]).status().unwrap().success());
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    port.set_read_timeout(Some(std::time::Duration::from_secs(10))).unwrap();
+    let address = port.local_addr().unwrap().to_string();
+    let t0 = std::time::Instant::now();
+    let out = std::process::Command::new(bin)
+        .args(["run", "--frames", seq.to_str().unwrap(), "--calibration", seq.join("calibration.json").to_str().unwrap(), "--send", &address])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The five frames are 0.1 s apart: the last is sent no sooner than 0.4 s after the first.
+    assert!(t0.elapsed().as_secs_f64() >= 0.4);
+    let truth: Vec<Vec<f64>> =
+        std::fs::read_to_string(seq.join("truth.csv")).unwrap().lines().skip(1).map(|l| l.split(',').skip(1).map(|x| x.parse().unwrap()).collect()).collect();
+    let mut buf = [0u8; 512];
+    for t in &truth {
+        let n = port.recv(&mut buf).unwrap();
+        // What the bridge reads (`catheter_wire::TipSample`), the time from the sequence's start.
+        let s: catheter_wire::TipSample = serde_json::from_slice(&buf[..n]).unwrap();
+        assert!((s.t_s - t[0]).abs() < 1e-9, "{s:?} against {t:?}");
+        assert!(error_mm([s.x_mm, s.y_mm], [t[1], t[2]]) < 0.05 && s.confidence.unwrap() > 0.5, "{s:?} against {t:?}");
+    }
+}
