@@ -37,8 +37,10 @@ struct Args {
     /// of a 180 deg servo).
     #[arg(long)]
     calibration: Option<PathBuf>,
-    /// Tip positions: virtual (with --rig virtual), or udp:ADDR:PORT where the tracker sends
-    /// JSON datagrams. Default: virtual with the virtual rig, udp:127.0.0.1:5005 otherwise.
+    /// Tip positions: virtual (with --rig virtual: the twin's tip), virtual-camera (with --rig
+    /// virtual: each step's frame of the twin rendered through a camera and tracked), or
+    /// udp:ADDR:PORT where the tracker sends JSON datagrams (`tracker run --send`). Default:
+    /// virtual with the virtual rig, udp:127.0.0.1:5005 otherwise.
     #[arg(long)]
     tracker: Option<TrackerSpec>,
     /// Address for the page (/) and the websocket (/ws).

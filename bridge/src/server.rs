@@ -10,7 +10,7 @@ use crate::board::{self, BoardConfig, BoardKind, BoardStatus, Calibration, Laten
 use crate::recorder::Recorder;
 use crate::safety::{Limits, Refusal, Safety};
 use crate::tracker::{self, Latest, STALE_S};
-use crate::virtual_rig::{MaestroSettings, VirtualRig};
+use crate::virtual_rig::{Eye, MaestroSettings, VirtualRig};
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, Request, State};
 use axum::http::{header, HeaderMap, StatusCode};
@@ -53,8 +53,12 @@ impl std::str::FromStr for RigSpec {
 /// Where the tracker's samples come from (`--tracker`).
 #[derive(Clone, Debug, PartialEq)]
 pub enum TrackerSpec {
-    /// The virtual rig's own tracker (only with `--rig virtual`).
+    /// The virtual rig's own tracker (only with `--rig virtual`): the twin's tip as its camera
+    /// model measures it.
     Virtual,
+    /// The virtual rig seen through a rendered camera (only with `--rig virtual`): each step's
+    /// frame of the twin's catheter, run through the project's tracker.
+    VirtualCamera,
     /// UDP datagrams arriving at this address.
     Udp(SocketAddr),
 }
@@ -62,12 +66,14 @@ pub enum TrackerSpec {
 impl std::str::FromStr for TrackerSpec {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        if s == "virtual" {
-            return Ok(TrackerSpec::Virtual);
+        match s {
+            "virtual" => return Ok(TrackerSpec::Virtual),
+            "virtual-camera" => return Ok(TrackerSpec::VirtualCamera),
+            _ => {}
         }
         match s.strip_prefix("udp:").map(str::parse::<SocketAddr>) {
             Some(Ok(a)) => Ok(TrackerSpec::Udp(a)),
-            _ => Err(format!("'{s}': expected virtual or udp:ADDR:PORT (e.g. udp:0.0.0.0:5005)")),
+            _ => Err(format!("'{s}': expected virtual, virtual-camera or udp:ADDR:PORT (e.g. udp:0.0.0.0:5005)")),
         }
     }
 }
@@ -729,15 +735,18 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let models_hash = cfg.models.as_deref().map(check_model_set).transpose()?;
     let tracker_bind = match (&cfg.tracker, &cfg.rig) {
         (TrackerSpec::Udp(a), _) => *a,
-        (TrackerSpec::Virtual, RigSpec::Virtual) => "127.0.0.1:0".parse().expect("an address"),
-        (TrackerSpec::Virtual, RigSpec::Board(..)) => return Err("--tracker virtual needs --rig virtual; a real rig's tracker is udp:ADDR:PORT".into()),
+        (TrackerSpec::Virtual | TrackerSpec::VirtualCamera, RigSpec::Virtual) => "127.0.0.1:0".parse().expect("an address"),
+        (TrackerSpec::Virtual | TrackerSpec::VirtualCamera, RigSpec::Board(..)) => {
+            return Err("--tracker virtual and virtual-camera need --rig virtual; a real rig's tracker is udp:ADDR:PORT".into())
+        }
     };
     let udp = tokio::net::UdpSocket::bind(tracker_bind).await.map_err(|e| format!("tracker: cannot listen on udp:{tracker_bind}: {e}"))?;
     let tracker_addr = udp.local_addr().map_err(|e| e.to_string())?;
     let (virtual_rig, kind, path) = match &cfg.rig {
         RigSpec::Virtual => {
             let to = if tracker_addr.ip().is_unspecified() { SocketAddr::from(([127, 0, 0, 1], tracker_addr.port())) } else { tracker_addr };
-            let v = VirtualRig::start(cfg.calibration.clone(), cfg.virtual_maestro.clone(), cfg.geometry.params().and_effects(&cfg.effects), cfg.seed, to)
+            let eye = if cfg.tracker == TrackerSpec::VirtualCamera { Eye::Camera } else { Eye::Direct };
+            let v = VirtualRig::start(cfg.calibration.clone(), cfg.virtual_maestro.clone(), cfg.geometry.params().and_effects(&cfg.effects), cfg.seed, to, eye)
                 .map_err(|e| format!("the virtual rig: {e}"))?;
             let p = v.port_path.clone();
             (Some(v), BoardKind::Maestro, p)
@@ -780,6 +789,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         rig,
         tracker: match cfg.tracker {
             TrackerSpec::Virtual => "virtual".to_string(),
+            TrackerSpec::VirtualCamera => "virtual-camera".to_string(),
             TrackerSpec::Udp(a) => format!("udp:{a}"),
         },
         limits: cfg.limits.clone(),

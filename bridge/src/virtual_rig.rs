@@ -330,6 +330,17 @@ impl VirtualBoard {
     }
 }
 
+/// How the virtual rig's tracker sees the twin.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Eye {
+    /// The twin's tip as its camera model measures it (its camera effects and noise).
+    Direct,
+    /// A frame of the twin's catheter rendered through the virtual camera each step and run
+    /// through the project's tracker with that camera's calibration; a frame without a
+    /// position sends nothing. The twin's own camera effects are not applied.
+    Camera,
+}
+
 /// The whole virtual rig: board, twin and tracker.
 pub struct VirtualRig {
     /// The pty's slave path the bridge opens.
@@ -347,8 +358,8 @@ impl VirtualRig {
     /// `settings`; its tracker sends to `tracker_to`. The twin rests at the safe pose (-45, 0
     /// deg) until the board's channels come on; each 100 ms step it is commanded where the
     /// board's pulses will be halfway through the step (a Maestro's speed-limited ramp is one
-    /// command a step to the twin).
-    pub fn start(cal: Calibration, settings: MaestroSettings, rig: RigParams, seed: u64, tracker_to: SocketAddr) -> std::io::Result<VirtualRig> {
+    /// command a step to the twin). `eye` says how its tracker sees the twin.
+    pub fn start(cal: Calibration, settings: MaestroSettings, rig: RigParams, seed: u64, tracker_to: SocketAddr, eye: Eye) -> std::io::Result<VirtualRig> {
         let (master, slave) = serialport::TTYPort::pair().map_err(std::io::Error::other)?;
         let port_path = serialport::SerialPort::name(&slave).ok_or_else(|| std::io::Error::other("the pty has no name"))?;
         let mut twin = Twin::new(rig, seed);
@@ -360,6 +371,7 @@ impl VirtualRig {
         let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
         socket.connect(tracker_to)?;
         std::thread::spawn(move || {
+            let mut camera = (eye == Eye::Camera).then(|| RenderedEye::new(&twin, seed));
             let t0 = Instant::now();
             let period = Duration::from_secs_f64(PERIOD_S);
             let mut cmd = ServoCommand::new(rest[0], rest[1]);
@@ -381,13 +393,48 @@ impl VirtualRig {
                 }
                 let tip = twin.step(cmd);
                 n.fetch_add(1, Ordering::Relaxed);
-                let sample = TipSample { t_s: twin.session_time_s(), x_mm: tip[0], y_mm: tip[1], confidence: Some(1.0) };
-                let _ = socket.send(serde_json::to_string(&sample).expect("a sample").as_bytes());
+                let t_s = twin.session_time_s();
+                let seen = match &mut camera {
+                    None => Some((tip, 1.0)),
+                    Some(c) => c.look(&twin, t_s),
+                };
+                if let Some((p, confidence)) = seen {
+                    let sample = TipSample { t_s, x_mm: p[0], y_mm: p[1], confidence: Some(confidence) };
+                    let _ = socket.send(serde_json::to_string(&sample).expect("a sample").as_bytes());
+                }
                 let next = t0 + period * k;
                 std::thread::sleep(next.saturating_duration_since(Instant::now()));
             }
         });
         Ok(VirtualRig { port_path, board, steps, _slave: slave, stop })
+    }
+}
+
+/// [`Eye::Camera`]: the virtual camera, the look of the scene, the tracker and the last tip.
+struct RenderedEye {
+    camera: catheter_tracker::camera::CameraModel,
+    look: catheter_tracker::render::Look,
+    tracker: catheter_tracker::track::Tracker,
+    noise: catheter_twin::rng::Rng,
+    last_mm: [f64; 2],
+}
+
+impl RenderedEye {
+    fn new(twin: &Twin, seed: u64) -> RenderedEye {
+        use catheter_tracker::{calibration::Calibration, render::Look, track, virtual_camera};
+        let (camera, look) = (virtual_camera::camera(), Look::default());
+        let tracker = track::Tracker::new(Calibration::rendered(camera.clone(), look.tip_diameter_mm), track::TrackerConfig::default());
+        let last_mm = *twin.shape_mm().last().expect("a chain has a tip");
+        RenderedEye { camera, look, tracker, noise: catheter_twin::rng::Rng::derive(seed, 7), last_mm }
+    }
+
+    /// This step's frame, tracked: the tip in mm and the confidence, or nothing.
+    fn look(&mut self, twin: &Twin, t_s: f64) -> Option<([f64; 2], f64)> {
+        let scene = catheter_tracker::virtual_camera::step_scene(twin.shape_mm(), self.last_mm);
+        self.last_mm = scene.tip_mm[1];
+        let frame = catheter_tracker::render::render(&self.camera, &self.look, &scene, &mut self.noise);
+        let fix = self.tracker.track(&frame, t_s, "the virtual camera").ok()?;
+        fix.mm.map(|p| (p, fix.confidence))
     }
 }
 
@@ -402,6 +449,20 @@ impl Drop for VirtualRig {
 mod tests {
     use super::*;
     use crate::board::encode_targets;
+
+    #[test]
+    fn the_rendered_eye_finds_the_twins_tip_within_hundredths_of_a_mm() {
+        let mut twin = Twin::nominal(2);
+        let mut eye = RenderedEye::new(&twin, 2);
+        for k in 0..4 {
+            let before = *twin.shape_mm().last().unwrap();
+            twin.step(ServoCommand::new(-45.0 + 5.0 * k as f64, 10.0 + 3.0 * k as f64));
+            let (p, confidence) = eye.look(&twin, 0.1 * k as f64).expect("the tip is in view");
+            // The truth is the tip's mean over the exposure, which ends with the step.
+            let truth = catheter_tracker::virtual_camera::step_scene(twin.shape_mm(), before).truth_mm();
+            assert!((p[0] - truth[0]).hypot(p[1] - truth[1]) < 0.05 && confidence > 0.5, "step {k}: {p:?} against {truth:?}");
+        }
+    }
 
     #[test]
     fn decodes_what_the_bridge_encodes_and_counts_junk() {

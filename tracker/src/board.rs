@@ -91,6 +91,7 @@ pub fn render_board(camera: &CameraModel, board: &Board, pose: &Pose, noise_dn: 
     let normal = [r[0][2], r[1][2], r[2][2]];
     let nt = normal[0] * t[0] + normal[1] * t[1] + normal[2] * t[2];
     let mut rgb = vec![0u8; 3 * w * h];
+    let mut noise = crate::render::Noise::default();
     let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
     for v in 0..h {
         for u in 0..w {
@@ -126,7 +127,7 @@ pub fn render_board(camera: &CameraModel, board: &Board, pose: &Pose, noise_dn: 
             let light = 1.0 - 0.2 * (du * du + dv * dv) / (cx * cx + cy * cy);
             let g = sum / SAMPLES as f64 * light;
             for ch in 0..3 {
-                rgb[3 * (v * w + u) + ch] = (g + noise_dn * rng.normal()).round().clamp(0.0, 255.0) as u8;
+                rgb[3 * (v * w + u) + ch] = (g + noise_dn * noise.next(rng)).round().clamp(0.0, 255.0) as u8;
             }
         }
     }

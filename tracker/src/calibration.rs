@@ -5,11 +5,15 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+#[cfg(feature = "calibrate")]
 use crate::board::Board;
 use crate::camera::CameraModel;
+#[cfg(feature = "calibrate")]
 use crate::corners::{find, CornerError};
 use crate::detect::TipModel;
+#[cfg(feature = "calibrate")]
 use crate::frame::Frame;
+#[cfg(feature = "calibrate")]
 use crate::zhang::{calibrate, workspace_camera, FitError};
 
 /// A camera's calibration, as JSON.
@@ -64,6 +68,7 @@ pub enum CalibrationError {
 }
 
 /// Why checkerboard images gave no calibration.
+#[cfg(feature = "calibrate")]
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrateError {
     /// No image.
@@ -101,6 +106,7 @@ impl Calibration {
     /// radial and tangential distortion), the workspace plane from the last, in which the board
     /// lies flat with its first inner corner at `origin_mm` of the paper's frame, its rows along
     /// +X and its columns along -Y.
+    #[cfg(feature = "calibrate")]
     pub fn from_boards(images: &[(String, Frame)], board: &Board, origin_mm: [f64; 2], tip_diameter_mm: f64) -> Result<Calibration, CalibrateError> {
         let (_, first) = images.first().ok_or(CalibrateError::NoImages)?;
         let size = (first.width, first.height);

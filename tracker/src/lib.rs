@@ -13,10 +13,14 @@
 //!   model (anti-aliasing, exposure blur, noise, uneven light), with their truth: what the
 //!   virtual rig's camera sees and what `tracker bench` measures the tracker on.
 //!
+//! - [`board`], [`corners`], `zhang` (feature `calibrate`, on by default): the checkerboard,
+//!   its corners found in an image, and the camera fitted to them.
+//!
 //! Nothing here knows the twin's constants: the tracker reads the camera and the tip's size
 //! from the calibration file; only the rendering draws the twin.
 #![warn(missing_docs)]
 
+#[cfg(feature = "calibrate")]
 pub mod bench;
 pub mod board;
 pub mod calibration;
@@ -27,4 +31,5 @@ pub mod frame;
 pub mod render;
 pub mod track;
 pub mod virtual_camera;
+#[cfg(feature = "calibrate")]
 pub mod zhang;

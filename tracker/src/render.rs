@@ -4,7 +4,7 @@
 //! The plane is lit unevenly (vignetting and a linear gradient), the catheter's body is a
 //! dark band along its shape and its tip a red disc; each pixel's coverage is sampled on a
 //! grid inside it (anti-aliasing), the tip's over the exposure too (motion blur), and every
-//! channel gets Gaussian noise from a seed.
+//! channel gets Gaussian noise from a seed (256 quantiles, a byte of randomness each).
 
 use catheter_twin::rng::Rng;
 
@@ -105,6 +105,7 @@ pub fn render(camera: &CameraModel, look: &Look, scene: &Scene, rng: &mut Rng) -
         cover(camera, [d[0] - r - 0.5, d[1] - r - 0.5], [d[0] + r + 0.5, d[1] + r + 0.5], n, &mut tip, |p| disc(d, p));
     }
     let mut rgb = vec![0u8; 3 * w * h];
+    let mut noise = Noise::default();
     let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
     let corner2 = cx * cx + cy * cy;
     for v in 0..h {
@@ -115,12 +116,54 @@ pub fn render(camera: &CameraModel, look: &Look, scene: &Scene, rng: &mut Rng) -
             let (cb, ct) = (body[i] as f64, tip[i] as f64);
             for ch in 0..3 {
                 let c = (look.background_rgb[ch] * (1.0 - cb) + look.body_rgb[ch] * cb) * (1.0 - ct) + look.tip_rgb[ch] * ct;
-                let x = c * light + look.noise_dn * rng.normal();
+                let x = c * light + look.noise_dn * noise.next(rng);
                 rgb[3 * i + ch] = x.round().clamp(0.0, 255.0) as u8;
             }
         }
     }
     Frame { width: camera.width_px, height: camera.height_px, rgb }
+}
+
+/// Standard normal draws a byte at a time: each byte of the RNG's 64 bits picks one of 256
+/// equally likely quantiles of N(0, 1), so a frame's 2.8 million draws cost an eighth of the
+/// RNG's calls and no transcendental.
+#[derive(Default)]
+pub(crate) struct Noise {
+    bits: u64,
+    left: u32,
+}
+
+impl Noise {
+    pub(crate) fn next(&mut self, rng: &mut Rng) -> f64 {
+        if self.left == 0 {
+            self.bits = rng.next_u64();
+            self.left = 8;
+        }
+        let b = (self.bits & 0xff) as usize;
+        self.bits >>= 8;
+        self.left -= 1;
+        normal_quantiles()[b]
+    }
+}
+
+/// N(0, 1) at (k + 0.5) / 256 for k = 0..256, by bisection on the error function.
+fn normal_quantiles() -> &'static [f64; 256] {
+    static Q: std::sync::OnceLock<[f64; 256]> = std::sync::OnceLock::new();
+    Q.get_or_init(|| {
+        std::array::from_fn(|k| {
+            let p = (k as f64 + 0.5) / 256.0;
+            let (mut lo, mut hi) = (-10.0f64, 10.0f64);
+            for _ in 0..80 {
+                let mid = (lo + hi) / 2.0;
+                if 0.5 * (1.0 + libm::erf(mid / std::f64::consts::SQRT_2)) < p {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            (lo + hi) / 2.0
+        })
+    })
 }
 
 /// The pixels whose sub-samples see the plane's box [lo, hi] mm; `inside` decides each

@@ -37,16 +37,22 @@ pub fn twin_scenes(seed: u64, frames: usize) -> Vec<Scene> {
                     return out;
                 }
                 twin.step(cmd);
-                let shape_mm = twin.shape_mm();
-                let now = *shape_mm.last().expect("a chain has a tip");
-                let f = EXPOSURE_S / PERIOD_S;
-                let start = [now[0] - f * (now[0] - last[0]), now[1] - f * (now[1] - last[1])];
-                out.push(Scene { shape_mm, tip_mm: [start, now], distractors_mm: Vec::new() });
-                last = now;
+                let scene = step_scene(twin.shape_mm(), last);
+                last = scene.tip_mm[1];
+                out.push(scene);
             }
         }
     }
     out
+}
+
+/// The scene of one 10 Hz step of the twin: its shape now, the tip moving over the exposure
+/// (which ends with the step) as it moved from `last_tip_mm` over the step.
+pub fn step_scene(shape_mm: Vec<[f64; 2]>, last_tip_mm: [f64; 2]) -> Scene {
+    let now = *shape_mm.last().expect("a chain has a tip");
+    let f = EXPOSURE_S / PERIOD_S;
+    let start = [now[0] - f * (now[0] - last_tip_mm[0]), now[1] - f * (now[1] - last_tip_mm[1])];
+    Scene { shape_mm, tip_mm: [start, now], distractors_mm: Vec::new() }
 }
 
 fn tip(twin: &Twin) -> [f64; 2] {

@@ -416,6 +416,11 @@ fn demo() -> Result<bool> {
     let sessions = workspace_root().join("out").join("sessions");
     println!("\nThe catheter lab: open the URL the bridge prints below (its token lets the page drive the");
     println!("virtual rig: plant = rig). Runs on the rig are recorded in {}. Ctrl-C stops it.\n", sessions.display());
-    run(Command::new(bridge).args(["--rig", "virtual", "--listen", DEMO_ADDR, "--record"]).arg(&sessions).arg("--www").arg(&dist))?;
+    // The virtual rig seen through its rendered camera and the project's tracker.
+    run(Command::new(bridge)
+        .args(["--rig", "virtual", "--tracker", "virtual-camera", "--listen", DEMO_ADDR, "--record"])
+        .arg(&sessions)
+        .arg("--www")
+        .arg(&dist))?;
     Ok(true)
 }
