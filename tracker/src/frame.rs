@@ -1,5 +1,6 @@
 //! A camera frame: 8-bit RGB, row major, as a camera or a recorded sequence gives it.
 
+#[cfg(feature = "files")]
 use std::path::Path;
 
 /// One frame.
@@ -61,6 +62,7 @@ impl Frame {
     }
 
     /// Read a PNG or JPEG file.
+    #[cfg(feature = "files")]
     pub fn read(path: &Path) -> Result<Frame, FrameError> {
         let file = path.display().to_string();
         let img = image::ImageReader::open(path)
@@ -73,6 +75,7 @@ impl Frame {
     }
 
     /// Write a PNG file.
+    #[cfg(feature = "files")]
     pub fn write_png(&self, path: &Path) -> Result<(), FrameError> {
         let file = path.display().to_string();
         image::save_buffer_with_format(path, &self.rgb, self.width, self.height, image::ExtendedColorType::Rgb8, image::ImageFormat::Png)

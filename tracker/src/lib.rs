@@ -1,6 +1,7 @@
 //! `catheter-tracker`: the rig's eye, from camera frames to the catheter's tip in mm.
 //!
-//! - [`frame`]: a frame (8-bit RGB) and reading it from PNG or JPEG.
+//! - [`frame`]: a frame (8-bit RGB) and reading it from PNG or JPEG (feature `files`, on by
+//!   default).
 //! - [`camera`]: the camera model (pinhole, Brown-Conrady distortion, the plane's pose), pixel
 //!   to mm and back.
 //! - [`detect`]: the coloured tip found in a frame: a colour score along the tip's hue,
