@@ -28,7 +28,7 @@ fn bad_arguments_are_refused_with_what_is_wrong() {
         (&["--tracker", "udp:nowhere"], "udp:ADDR:PORT"),
         (&["--safe-pose", "500,0"], "outside the servo ranges"),
         (&["--calibration", cal], "cal.json:3"),
-        (&["--rig", "maestro:/dev/null", "--tracker", "virtual", "--listen", "127.0.0.1:0"], "--tracker virtual needs --rig virtual"),
+        (&["--rig", "maestro:/dev/null", "--tracker", "virtual", "--listen", "127.0.0.1:0"], "--tracker virtual and virtual-camera need --rig virtual"),
     ];
     for (args, want) in cases {
         let (ok, out) = bridge(args);
