@@ -167,23 +167,24 @@ pub fn detect_whole(frame: &Frame, model: &TipModel) -> Detection {
                 continue;
             }
             let r = Rect::around(frame, [u as f64, v as f64], model.diameter_px + step as f64);
-            // Grow a region it touches, or start one.
-            match regions.iter_mut().find(|q| q.u0 <= r.u1 && r.u0 <= q.u1 && q.v0 <= r.v1 && r.v0 <= q.v1) {
-                Some(q) => *q = Rect { u0: q.u0.min(r.u0), v0: q.v0.min(r.v0), u1: q.u1.max(r.u1), v1: q.v1.max(r.v1) },
-                None => regions.push(r),
-            }
+            add_region(&mut regions, r);
         }
     }
     // Regions that grew into each other are one.
     let mut merged: Vec<Rect> = Vec::new();
     for r in regions {
-        match merged.iter_mut().find(|q| q.u0 <= r.u1 && r.u0 <= q.u1 && q.v0 <= r.v1 && r.v0 <= q.v1) {
-            Some(q) => *q = Rect { u0: q.u0.min(r.u0), v0: q.v0.min(r.v0), u1: q.u1.max(r.u1), v1: q.v1.max(r.v1) },
-            None => merged.push(r),
-        }
+        add_region(&mut merged, r);
     }
     let comps = merged.into_iter().flat_map(|r| components(frame, r, model, &scorer)).collect();
     rank(comps, model)
+}
+
+/// Grow the region of `regions` that `r` touches to hold it, or add `r`.
+fn add_region(regions: &mut Vec<Rect>, r: Rect) {
+    match regions.iter_mut().find(|q| q.u0 <= r.u1 && r.u0 <= q.u1 && q.v0 <= r.v1 && r.v0 <= q.v1) {
+        Some(q) => *q = Rect { u0: q.u0.min(r.u0), v0: q.v0.min(r.v0), u1: q.u1.max(r.u1), v1: q.v1.max(r.v1) },
+        None => regions.push(r),
+    }
 }
 
 /// The components of marked pixels (8-neighbours, score at least `min_score`) in `roi`.

@@ -230,10 +230,7 @@ fn track(dir: &std::path::Path, calibration: &std::path::Path, out: &std::path::
     let mut found = 0;
     for (i, name) in names.iter().enumerate() {
         let path = dir.join(name);
-        let t_s = match &times {
-            Some(t) => *t.get(name).ok_or_else(|| format!("{}: no row for {name}", dir.join("times.csv").display()))?,
-            None => i as f64 / fps,
-        };
+        let t_s = capture_time(dir, &times, name, i, fps)?;
         let fix = tracker.track(&Frame::read(&path)?, t_s, &path.display().to_string())?;
         match fix.mm {
             Some(p) => {
@@ -255,10 +252,7 @@ fn run_live(dir: &std::path::Path, calibration: &std::path::Path, send: &str, fp
     let times = read_times(&dir.join("times.csv"))?;
     let mut frames = Vec::new();
     for (i, name) in names.iter().enumerate() {
-        let t_s = match &times {
-            Some(t) => *t.get(name).ok_or_else(|| format!("{}: no row for {name}", dir.join("times.csv").display()))?,
-            None => i as f64 / fps,
-        };
+        let t_s = capture_time(dir, &times, name, i, fps)?;
         frames.push((dir.join(name), Frame::read(&dir.join(name))?, t_s));
     }
     let socket = std::net::UdpSocket::bind("0.0.0.0:0")?;
@@ -317,6 +311,14 @@ fn parse_pair(s: &str) -> std::result::Result<[f64; 2], String> {
     let (x, y) = s.split_once(',').ok_or_else(|| format!("'{s}': expected X,Y"))?;
     let n = |v: &str| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| format!("'{s}': '{v}' is not a number"));
     Ok([n(x)?, n(y)?])
+}
+
+/// Frame `i`'s capture time, s: its row of `times.csv`, or `i / fps` where there is none.
+fn capture_time(dir: &std::path::Path, times: &Option<std::collections::HashMap<String, f64>>, name: &str, i: usize, fps: f64) -> Result<f64> {
+    match times {
+        Some(t) => Ok(*t.get(name).ok_or_else(|| format!("{}: no row for {name}", dir.join("times.csv").display()))?),
+        None => Ok(i as f64 / fps),
+    }
 }
 
 /// `times.csv` (`frame,t_s`), if there is one.
