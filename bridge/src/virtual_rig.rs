@@ -395,11 +395,11 @@ impl VirtualRig {
                 n.fetch_add(1, Ordering::Relaxed);
                 let t_s = twin.session_time_s();
                 let seen = match &mut camera {
-                    None => Some((tip, 1.0)),
+                    None => Some((tip, 1.0, None)),
                     Some(c) => c.look(&twin, t_s),
                 };
-                if let Some((p, confidence)) = seen {
-                    let sample = TipSample { t_s, x_mm: p[0], y_mm: p[1], confidence: Some(confidence) };
+                if let Some((p, confidence, latency_s)) = seen {
+                    let sample = TipSample { t_s, x_mm: p[0], y_mm: p[1], confidence: Some(confidence), latency_s };
                     let _ = socket.send(serde_json::to_string(&sample).expect("a sample").as_bytes());
                 }
                 let next = t0 + period * k;
@@ -428,13 +428,15 @@ impl RenderedEye {
         RenderedEye { camera, look, tracker, noise: catheter_twin::rng::Rng::derive(seed, 7), last_mm }
     }
 
-    /// This step's frame, tracked: the tip in mm and the confidence, or nothing.
-    fn look(&mut self, twin: &Twin, t_s: f64) -> Option<([f64; 2], f64)> {
+    /// This step's frame, tracked: the tip in mm, the confidence and the latency from the
+    /// rendered frame to the fix (s), or nothing.
+    fn look(&mut self, twin: &Twin, t_s: f64) -> Option<([f64; 2], f64, Option<f64>)> {
         let scene = catheter_tracker::virtual_camera::step_scene(twin.shape_mm(), self.last_mm);
         self.last_mm = scene.tip_mm[1];
         let frame = catheter_tracker::render::render(&self.camera, &self.look, &scene, &mut self.noise);
+        let at = Instant::now();
         let fix = self.tracker.track(&frame, t_s, "the virtual camera").ok()?;
-        fix.mm.map(|p| (p, fix.confidence))
+        fix.mm.map(|p| (p, fix.confidence, Some(at.elapsed().as_secs_f64())))
     }
 }
 
@@ -457,7 +459,7 @@ mod tests {
         for k in 0..4 {
             let before = *twin.shape_mm().last().unwrap();
             twin.step(ServoCommand::new(-45.0 + 5.0 * k as f64, 10.0 + 3.0 * k as f64));
-            let (p, confidence) = eye.look(&twin, 0.1 * k as f64).expect("the tip is in view");
+            let (p, confidence, _) = eye.look(&twin, 0.1 * k as f64).expect("the tip is in view");
             // The truth is the tip's mean over the exposure, which ends with the step.
             let truth = catheter_tracker::virtual_camera::step_scene(twin.shape_mm(), before).truth_mm();
             assert!((p[0] - truth[0]).hypot(p[1] - truth[1]) < 0.05 && confidence > 0.5, "step {k}: {p:?} against {truth:?}");

@@ -210,7 +210,7 @@ mod tests {
             targets_deg: Some([at[0], at[0] + 180.0, at[1]]),
             goal_deg: Some(at),
             actual_deg: Some([Some(at[0]), Some(at[0] + 180.0), Some(at[1])]),
-            tip: Some(TipSample { t_s: 0.0, x_mm: 1.0, y_mm: 2.0, confidence: None }),
+            tip: Some(TipSample { t_s: 0.0, x_mm: 1.0, y_mm: 2.0, confidence: None, latency_s: None }),
             tracker: TrackerHealth::Ok,
             tracker_age_s: Some(age_s),
             tracker_rejected: 0,

@@ -74,6 +74,16 @@ impl Frame {
         Ok(Frame { width: img.width(), height: img.height(), rgb: img.into_raw() })
     }
 
+    /// Encode as JPEG at `quality` (1-100): a recording's frame, the page's camera view.
+    #[cfg(feature = "files")]
+    pub fn to_jpeg(&self, quality: u8) -> Vec<u8> {
+        let mut out = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100))
+            .encode(&self.rgb, self.width, self.height, image::ExtendedColorType::Rgb8)
+            .expect("an RGB frame encodes to memory");
+        out
+    }
+
     /// Write a PNG file.
     #[cfg(feature = "files")]
     pub fn write_png(&self, path: &Path) -> Result<(), FrameError> {

@@ -8,6 +8,10 @@
 //!   connected components, the best candidate by size, shape and contrast, a sub-pixel
 //!   centroid, a confidence; no position when there is no tip, two like candidates, or a
 //!   saturated or black frame.
+//! - [`source`]: where frames come from: a recorded sequence (PNG/JPEG frames, an MJPEG file),
+//!   a V4L2 camera (feature `camera`, Linux), each frame stamped with its capture time.
+//! - [`live`]: the live loop (`tracker run`, the bridge): a source through the tracker, with
+//!   its frame rate, latency and confidence, a failed source reopened.
 //! - [`track`]: the detector over a sequence, in a region of interest around the last
 //!   position, the whole frame when lost; positions in mm through the [`calibration`].
 //! - [`render`], [`virtual_camera`]: frames of the twin's catheter rendered through a camera
@@ -29,7 +33,9 @@ pub mod camera;
 pub mod corners;
 pub mod detect;
 pub mod frame;
+pub mod live;
 pub mod render;
+pub mod source;
 pub mod track;
 pub mod virtual_camera;
 #[cfg(feature = "calibrate")]

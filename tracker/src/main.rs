@@ -8,7 +8,9 @@ use catheter_tracker::bench::{self, BenchConfig};
 use catheter_tracker::board::Board;
 use catheter_tracker::calibration::Calibration;
 use catheter_tracker::frame::Frame;
+use catheter_tracker::live;
 use catheter_tracker::render::{render, Look};
+use catheter_tracker::source::{frame_names, FrameSource, Playback, Recorded, SourceSpec};
 use catheter_tracker::track::{Tracker, TrackerConfig};
 use catheter_tracker::virtual_camera::{board_images, camera, twin_scenes};
 use catheter_twin::rng::Rng;
@@ -55,24 +57,32 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
-    /// Replay a recorded sequence in real time (each frame at its capture time) and send each
-    /// position to the bridge's tracker port as it would come from a live camera: one JSON
-    /// sample per UDP datagram (`t_s`, `x_mm`, `y_mm`, `confidence`); frames without a
-    /// position send nothing, so the bridge sees the tracker go stale rather than a guess.
+    /// Track live and send each position to the bridge's tracker port: one JSON sample per UDP
+    /// datagram (`t_s`, `x_mm`, `y_mm`, `confidence`, `latency_s`). The frames come from a V4L2
+    /// camera (--camera) at the calibration's size, or from a recording replayed at its capture
+    /// times (--frames, --mjpeg). Frames without a position send nothing, so the bridge sees
+    /// the tracker go stale rather than a guess. A camera that vanishes is reported and
+    /// reopened every second. Prints the frame rate, latency and confidence once a second.
     Run {
-        /// The frames' directory (as for `track`).
-        #[arg(long)]
-        frames: PathBuf,
+        /// A V4L2 camera, e.g. /dev/video0 (MJPEG, YUYV or RGB24).
+        #[arg(long, group = "source")]
+        camera: Option<PathBuf>,
+        /// A directory of frames (as for `track`), replayed in real time.
+        #[arg(long, group = "source")]
+        frames: Option<PathBuf>,
+        /// An MJPEG file (JPEG images one after another), replayed at --fps.
+        #[arg(long, group = "source")]
+        mjpeg: Option<PathBuf>,
         /// The calibration file (JSON).
         #[arg(long)]
         calibration: PathBuf,
         /// The bridge's tracker port, HOST:PORT (its `--tracker udp:ADDRESS`).
         #[arg(long)]
         send: String,
-        /// The frame rate, where there is no `times.csv`.
+        /// The camera's frame rate, or a recording's where it has no `times.csv`.
         #[arg(long, default_value_t = 30.0)]
         fps: f64,
-        /// Play the sequence this many times over (0: until stopped).
+        /// Play a recording this many times over (0: until stopped).
         #[arg(long, default_value_t = 1)]
         repeat: usize,
     },
@@ -143,7 +153,15 @@ type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
 fn run(cmd: Command) -> Result<()> {
     match cmd {
         Command::Track { frames, calibration, out, fps } => track(&frames, &calibration, &out, fps),
-        Command::Run { frames, calibration, send, fps, repeat } => run_live(&frames, &calibration, &send, fps, repeat),
+        Command::Run { camera, frames, mjpeg, calibration, send, fps, repeat } => {
+            let spec = match (camera, frames, mjpeg) {
+                (Some(c), _, _) => SourceSpec::Camera(c),
+                (_, Some(f), _) => SourceSpec::Frames(f),
+                (_, _, Some(m)) => SourceSpec::Mjpeg(m),
+                _ => return Err("tracker run needs --camera DEVICE, --frames DIR or --mjpeg FILE".into()),
+            };
+            run_live(&spec, &calibration, &send, Playback { fps, paced: true, repeat })
+        }
         Command::Calibrate { images, board, square_mm, origin_mm, tip_diameter_mm, out } => {
             let names = frame_names(&images)?;
             let frames = names.iter().map(|n| Ok((n.clone(), Frame::read(&images.join(n))?))).collect::<Result<Vec<_>>>()?;
@@ -220,83 +238,88 @@ fn run(cmd: Command) -> Result<()> {
     }
 }
 
-/// `tracker track`.
+/// `tracker track`: the recording's frames through the tracker, one row each.
 fn track(dir: &std::path::Path, calibration: &std::path::Path, out: &std::path::Path, fps: f64) -> Result<()> {
     let cal = Calibration::read(calibration)?;
-    let names = frame_names(dir)?;
-    let times = read_times(&dir.join("times.csv"))?;
+    let mut frames = Recorded::frames(dir, Playback { fps, ..Playback::default() })?;
     let mut tracker = Tracker::new(cal, TrackerConfig::default());
     let mut csv = String::from("t_s,x_mm,y_mm,confidence\n");
-    let mut found = 0;
-    for (i, name) in names.iter().enumerate() {
-        let path = dir.join(name);
-        let t_s = capture_time(dir, &times, name, i, fps)?;
-        let fix = tracker.track(&Frame::read(&path)?, t_s, &path.display().to_string())?;
+    let (mut n, mut found) = (0, 0);
+    while let Some(c) = frames.next_frame()? {
+        let fix = tracker.track(&c.frame, c.t_s, &c.name)?;
+        n += 1;
         match fix.mm {
             Some(p) => {
                 found += 1;
-                csv += &format!("{t_s},{:.4},{:.4},{:.3}\n", p[0], p[1], fix.confidence);
+                csv += &format!("{},{:.4},{:.4},{:.3}\n", c.t_s, p[0], p[1], fix.confidence);
             }
-            None => csv += &format!("{t_s},,,0\n"),
+            None => csv += &format!("{},,,0\n", c.t_s),
         }
     }
     std::fs::write(out, csv).map_err(|e| format!("{}: {e}", out.display()))?;
-    println!("tracked {} frames, the tip in {found}; wrote {}", names.len(), out.display());
+    println!("tracked {n} frames, the tip in {found}; wrote {}", out.display());
     Ok(())
 }
 
-/// `tracker run`: the sequence read once, then played at its capture times.
-fn run_live(dir: &std::path::Path, calibration: &std::path::Path, send: &str, fps: f64, repeat: usize) -> Result<()> {
+/// `tracker run`: the live loop, each position sent as the bridge's UDP sample.
+fn run_live(spec: &SourceSpec, calibration: &std::path::Path, send: &str, playback: Playback) -> Result<()> {
     let cal = Calibration::read(calibration)?;
-    let names = frame_names(dir)?;
-    let times = read_times(&dir.join("times.csv"))?;
-    let mut frames = Vec::new();
-    for (i, name) in names.iter().enumerate() {
-        let t_s = capture_time(dir, &times, name, i, fps)?;
-        frames.push((dir.join(name), Frame::read(&dir.join(name))?, t_s));
-    }
+    let size = [cal.camera.width_px, cal.camera.height_px];
+    // A recording that cannot be opened is an error at once; a camera is waited for.
+    let first = match spec.open(size, playback) {
+        Ok(s) => Some(s),
+        Err(e) if matches!(spec, SourceSpec::Camera(_)) => {
+            eprintln!("tracker: {e}; trying again every second");
+            None
+        }
+        Err(e) => return Err(e.into()),
+    };
     let socket = std::net::UdpSocket::bind("0.0.0.0:0")?;
     socket.connect(send).map_err(|e| format!("--send {send}: {e}"))?;
     let mut tracker = Tracker::new(cal, TrackerConfig::default());
-    let start = std::time::Instant::now();
-    let span_s = frames.last().map_or(0.0, |f| f.2) - frames.first().map_or(0.0, |f| f.2) + 1.0 / fps;
-    let (mut sent, mut blank) = (0usize, 0usize);
-    for pass in (0..).take_while(|&p| repeat == 0 || p < repeat) {
-        for (path, frame, t_s) in &frames {
-            let t = pass as f64 * span_s + t_s - frames[0].2;
-            if let Some(wait) = std::time::Duration::from_secs_f64(t.max(0.0)).checked_sub(start.elapsed()) {
-                std::thread::sleep(wait);
-            }
-            let fix = tracker.track(frame, t, &path.display().to_string())?;
-            match fix.mm {
-                Some(p) => {
-                    let sample = catheter_wire::TipSample { t_s: t, x_mm: p[0], y_mm: p[1], confidence: Some(fix.confidence) };
-                    socket.send(serde_json::to_string(&sample)?.as_bytes()).map_err(|e| format!("--send {send}: {e}"))?;
-                    sent += 1;
+    let (mut sent, mut failed) = (0usize, None);
+    let mut first = first;
+    let mut printed = std::time::Instant::now();
+    let status = live::run(
+        || first.take().map_or_else(|| spec.open(size, playback), Ok),
+        &mut tracker,
+        std::time::Duration::from_secs(1),
+        |event, status| {
+            match event {
+                live::Event::Fix { fix, at } => {
+                    if let Some(p) = fix.mm {
+                        let latency_s = at.elapsed().as_secs_f64();
+                        let sample =
+                            catheter_wire::TipSample { t_s: fix.t_s, x_mm: p[0], y_mm: p[1], confidence: Some(fix.confidence), latency_s: Some(latency_s) };
+                        if let Err(e) = socket.send(serde_json::to_string(&sample).expect("a sample").as_bytes()) {
+                            failed = Some(format!("--send {send}: {e}"));
+                            return std::ops::ControlFlow::Break(());
+                        }
+                        sent += 1;
+                    }
                 }
-                None => blank += 1,
+                live::Event::Lost(e) | live::Event::Skipped(e) => eprintln!("tracker: {e}"),
+                live::Event::Ended => {}
             }
-        }
+            if printed.elapsed().as_secs_f64() >= 1.0 {
+                printed = std::time::Instant::now();
+                eprintln!(
+                    "tracker: {:.1} fps, {:.1} ms frame to sample, confidence {:.2}, the tip in {} of {} frames",
+                    status.fps,
+                    status.latency_s * 1e3,
+                    status.confidence,
+                    status.found,
+                    status.frames
+                );
+            }
+            std::ops::ControlFlow::Continue(())
+        },
+    );
+    if let Some(e) = failed {
+        return Err(e.into());
     }
-    println!("sent {sent} samples to {send} ({blank} frames without a position)");
+    println!("sent {sent} samples to {send} ({} frames without a position)", status.frames - status.found);
     Ok(())
-}
-
-/// The PNG and JPEG files in `dir`, in name order; none is an error.
-fn frame_names(dir: &std::path::Path) -> Result<Vec<String>> {
-    let mut names: Vec<String> = std::fs::read_dir(dir)
-        .map_err(|e| format!("{}: {e}", dir.display()))?
-        .filter_map(|e| e.ok()?.file_name().into_string().ok())
-        .filter(|n| {
-            let l = n.to_ascii_lowercase();
-            l.ends_with(".png") || l.ends_with(".jpg") || l.ends_with(".jpeg")
-        })
-        .collect();
-    names.sort();
-    if names.is_empty() {
-        return Err(format!("{}: no PNG or JPEG frames", dir.display()).into());
-    }
-    Ok(names)
 }
 
 /// `COLSxROWS`.
@@ -311,27 +334,4 @@ fn parse_pair(s: &str) -> std::result::Result<[f64; 2], String> {
     let (x, y) = s.split_once(',').ok_or_else(|| format!("'{s}': expected X,Y"))?;
     let n = |v: &str| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| format!("'{s}': '{v}' is not a number"));
     Ok([n(x)?, n(y)?])
-}
-
-/// Frame `i`'s capture time, s: its row of `times.csv`, or `i / fps` where there is none.
-fn capture_time(dir: &std::path::Path, times: &Option<std::collections::HashMap<String, f64>>, name: &str, i: usize, fps: f64) -> Result<f64> {
-    match times {
-        Some(t) => Ok(*t.get(name).ok_or_else(|| format!("{}: no row for {name}", dir.join("times.csv").display()))?),
-        None => Ok(i as f64 / fps),
-    }
-}
-
-/// `times.csv` (`frame,t_s`), if there is one.
-fn read_times(path: &std::path::Path) -> Result<Option<std::collections::HashMap<String, f64>>> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(None) };
-    let mut out = std::collections::HashMap::new();
-    for (n, line) in text.lines().enumerate().skip(1) {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let (name, t) = line.split_once(',').ok_or_else(|| format!("{}:{}: expected frame,t_s", path.display(), n + 1))?;
-        let t: f64 = t.trim().parse().map_err(|_| format!("{}:{}: t_s '{}' is not a number", path.display(), n + 1, t.trim()))?;
-        out.insert(name.trim().to_string(), t);
-    }
-    Ok(Some(out))
 }

@@ -329,7 +329,7 @@ fn the_reducer_runs_the_rig_through_the_bridges_messages() {
         actual_deg: targets.map(|t| [Some(t[0]), Some(t[0] + 180.0), Some(t[1])]),
         tip: targets.map(|t| {
             let p = plant.settled_mm(ServoCommand::new(t[0], t[1]));
-            TipSample { t_s: k as f64 * 0.1, x_mm: p[0], y_mm: p[1], confidence: None }
+            TipSample { t_s: k as f64 * 0.1, x_mm: p[0], y_mm: p[1], confidence: None, latency_s: None }
         }),
         tracker: if targets.is_some() { TrackerHealth::Ok } else { TrackerHealth::Missing },
         tracker_age_s: targets.map(|_| 0.02),

@@ -288,6 +288,9 @@ pub struct TipSample {
     /// The tracker's confidence, 0-1, if it gives one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub confidence: Option<f64>,
+    /// From the frame's capture to this sample, s, if the tracker measures it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latency_s: Option<f64>,
 }
 
 /// A first move that waits for its confirmation.

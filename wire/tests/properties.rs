@@ -60,7 +60,13 @@ fn opt<T: std::fmt::Debug + Clone>(s: impl Strategy<Value = T>) -> impl Strategy
 fn state() -> impl Strategy<Value = State> {
     let mode = prop_oneof![Just(Mode::Idle), Just(Mode::Armed), Just(Mode::DeadmanHold), Just(Mode::SafePose), Just(Mode::Estop)];
     let health = prop_oneof![Just(TrackerHealth::Ok), Just(TrackerHealth::Stale), Just(TrackerHealth::Missing)];
-    let tip = (finite(), finite(), finite(), opt(0.0..=1.0f64)).prop_map(|(t_s, x_mm, y_mm, confidence)| TipSample { t_s, x_mm, y_mm, confidence });
+    let tip = (finite(), finite(), finite(), opt(0.0..=1.0f64), opt(0.0..1.0f64)).prop_map(|(t_s, x_mm, y_mm, confidence, latency_s)| TipSample {
+        t_s,
+        x_mm,
+        y_mm,
+        confidence,
+        latency_s,
+    });
     let first = (any::<[i16; 3]>(), any::<bool>()).prop_map(|(t, last)| FirstMove {
         targets_deg: t.map(|d| f64::from(d) / 8.0),
         from: if last { FirstMoveFrom::LastWritten } else { FirstMoveFrom::SafePose },
