@@ -6,14 +6,16 @@
 //!   with the page and the command line;
 //! - [`safety`]: clamping, the rate limit, the deadman and the e-stop, as plain logic;
 //! - [`board`]: the Maestro and ASCII byte protocols, the calibration, the serial thread;
-//! - [`tracker`]: tip samples over UDP;
+//! - [`tracker`]: tip samples over UDP, the tracker's frame rate, latency and confidence;
+//! - [`camera`]: the camera tracker run in process (a V4L2 camera or a recording), its view;
 //! - [`recorder`]: the paper's CSV, flushed row by row;
 //! - [`last_targets`]: the last targets written, kept across runs for the first move;
 //! - [`virtual_rig`]: the twin behind a virtual board on a pty and a virtual tracker;
-//! - [`server`]: axum: `/` and `/ws`, the hub, the 10 Hz state stream.
+//! - [`server`]: axum: `/`, `/ws` and `/camera.mjpeg`, the hub, the 10 Hz state stream.
 #![warn(missing_docs)]
 
 pub mod board;
+pub mod camera;
 pub mod last_targets;
 pub mod recorder;
 pub mod safety;

@@ -38,11 +38,19 @@ struct Args {
     #[arg(long)]
     calibration: Option<PathBuf>,
     /// Tip positions: virtual (with --rig virtual: the twin's tip), virtual-camera (with --rig
-    /// virtual: each step's frame of the twin rendered through a camera and tracked), or
-    /// udp:ADDR:PORT where the tracker sends JSON datagrams (`tracker run --send`). Default:
-    /// virtual with the virtual rig, udp:127.0.0.1:5005 otherwise.
-    #[arg(long)]
+    /// virtual: each step's frame of the twin rendered through a camera and tracked),
+    /// udp:ADDR:PORT where a tracker sends JSON datagrams (`tracker run --send`), or the
+    /// tracker run by the bridge itself on camera:DEVICE (a V4L2 camera, e.g.
+    /// camera:/dev/video0), frames:DIR or mjpeg:FILE (a recording, replayed over and over),
+    /// with --camera-calibration. A camera that is missing or unplugged is shown in the page
+    /// and reopened every second. Default: virtual with the virtual rig,
+    /// udp:127.0.0.1:5005 otherwise.
+    #[arg(long, verbatim_doc_comment)]
     tracker: Option<TrackerSpec>,
+    /// The camera's calibration (`tracker calibrate` writes it), for --tracker camera:,
+    /// frames: or mjpeg:.
+    #[arg(long, value_name = "FILE")]
+    camera_calibration: Option<PathBuf>,
     /// Address for the page (/) and the websocket (/ws).
     #[arg(long, default_value = "127.0.0.1:8080")]
     listen: String,
@@ -150,6 +158,13 @@ async fn main() -> std::process::ExitCode {
             a.safe_pose[0], a.safe_pose[1], limits.servo1_deg, limits.servo3_deg
         ));
     }
+    let camera_calibration = match &a.camera_calibration {
+        Some(p) => match catheter_tracker::calibration::Calibration::read(p) {
+            Ok(c) => Some(c),
+            Err(e) => return fail(format!("--camera-calibration {e}")),
+        },
+        None => None,
+    };
     let tracker = a.tracker.clone().unwrap_or(match a.rig {
         RigSpec::Virtual => TrackerSpec::Virtual,
         RigSpec::Board(..) => TrackerSpec::Udp("127.0.0.1:5005".parse().expect("an address")),
@@ -182,6 +197,7 @@ async fn main() -> std::process::ExitCode {
         rig: a.rig.clone(),
         calibration: calibration.clone(),
         tracker,
+        camera_calibration,
         token: token.clone(),
         record: a.record.clone(),
         allow_origins: a.allow_origin.clone(),
@@ -200,6 +216,7 @@ async fn main() -> std::process::ExitCode {
             eprintln!("note: {l}, outside a Maestro's factory limits (992-2000 us): widen the channel's Min and Max in the Maestro Control Center, or the board holds the servo short (the state's board_limit says so)");
         }
     }
+    let cfg_tracker = cfg.tracker.clone();
     let b = match bridge::start(cfg, listener).await {
         Ok(b) => b,
         Err(e) => return fail(e),
@@ -208,7 +225,10 @@ async fn main() -> std::process::ExitCode {
         RigSpec::Virtual => format!("the virtual rig (twin on {})", b.app.virtual_rig.as_ref().map(|v| v.port_path.as_str()).unwrap_or("?")),
         RigSpec::Board(_, p) => p.clone(),
     };
-    println!("bridge: {rig}; tracker on udp:{}", b.tracker_addr);
+    match &cfg_tracker {
+        TrackerSpec::Camera(s) => println!("bridge: {rig}; the tracker runs here on {s} (its view at /camera.mjpeg)"),
+        _ => println!("bridge: {rig}; tracker on udp:{}", b.tracker_addr),
+    }
     if let Some(d) = &a.record {
         println!("bridge: recording sessions to {}", d.display());
     }

@@ -7,6 +7,7 @@
 //! the tracker task the UDP socket. Every path into the hub is a parsed [`ClientMsg`].
 
 use crate::board::{self, BoardConfig, BoardKind, BoardStatus, Calibration, Latencies, Write3};
+use crate::camera::{ViewSlot, Viewer};
 use crate::recorder::Recorder;
 use crate::safety::{Limits, Refusal, Safety};
 use crate::tracker::{self, Latest, STALE_S};
@@ -18,6 +19,7 @@ use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
+use catheter_tracker::source::SourceSpec;
 use catheter_twin::rig::effects::Effects;
 use catheter_twin::rig::geometry::RigGeometry;
 use catheter_wire::{self as wire, ClientMsg, ErrorCode, FirstMoveFrom, ProtoError, Role, ServerMsg, MAX_FRAME_BYTES, MAX_MESSAGE_BYTES, PROTOCOL};
@@ -61,6 +63,20 @@ pub enum TrackerSpec {
     VirtualCamera,
     /// UDP datagrams arriving at this address.
     Udp(SocketAddr),
+    /// The bridge runs the tracker itself on a camera or a recording (`camera:DEVICE`,
+    /// `frames:DIR`, `mjpeg:FILE`), with `--camera-calibration`.
+    Camera(SourceSpec),
+}
+
+impl std::fmt::Display for TrackerSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TrackerSpec::Virtual => write!(f, "virtual"),
+            TrackerSpec::VirtualCamera => write!(f, "virtual-camera"),
+            TrackerSpec::Udp(a) => write!(f, "udp:{a}"),
+            TrackerSpec::Camera(s) => write!(f, "{s}"),
+        }
+    }
 }
 
 impl std::str::FromStr for TrackerSpec {
@@ -71,9 +87,12 @@ impl std::str::FromStr for TrackerSpec {
             "virtual-camera" => return Ok(TrackerSpec::VirtualCamera),
             _ => {}
         }
+        if ["camera:", "frames:", "mjpeg:"].iter().any(|p| s.starts_with(p)) {
+            return s.parse().map(TrackerSpec::Camera);
+        }
         match s.strip_prefix("udp:").map(str::parse::<SocketAddr>) {
             Some(Ok(a)) => Ok(TrackerSpec::Udp(a)),
-            _ => Err(format!("'{s}': expected virtual, virtual-camera or udp:ADDR:PORT (e.g. udp:0.0.0.0:5005)")),
+            _ => Err(format!("'{s}': expected virtual, virtual-camera, udp:ADDR:PORT (e.g. udp:0.0.0.0:5005), camera:DEVICE, frames:DIR or mjpeg:FILE")),
         }
     }
 }
@@ -87,6 +106,8 @@ pub struct Config {
     pub calibration: Calibration,
     /// The tracker.
     pub tracker: TrackerSpec,
+    /// The camera's calibration, for a tracker the bridge runs itself.
+    pub camera_calibration: Option<catheter_tracker::calibration::Calibration>,
     /// The token clients must present.
     pub token: String,
     /// Record each session's trials here.
@@ -181,6 +202,8 @@ pub struct App {
     /// Command latencies.
     pub latencies: Arc<Mutex<Latencies>>,
     tracker: Arc<Mutex<Latest>>,
+    /// The camera's view for `/camera.mjpeg`, where the bridge tracks frames itself.
+    view: Option<ViewSlot>,
     states: broadcast::Sender<Utf8Bytes>,
     t0: Instant,
     /// The virtual rig, when there is one.
@@ -238,9 +261,10 @@ impl App {
     fn state(&self, seq: u64) -> String {
         let now = Instant::now();
         let t = now_s(self);
-        let (sample, age, health) = {
+        let (sample, age, health, tracker_status) = {
             let l = self.tracker.lock().unwrap();
-            (l.sample, l.age_s(now), l.health(now))
+            let view = self.view.as_ref().is_some_and(|v| v.lock().unwrap().seq > 0);
+            (l.sample, l.age_s(now), l.health(now), l.status(now, view))
         };
         let rejected = self.tracker.lock().unwrap().rejected;
         let tip = self.tip_for_record().filter(|_| age.is_some_and(|a| a <= STALE_S));
@@ -263,6 +287,7 @@ impl App {
             tracker: health,
             tracker_age_s: age,
             tracker_rejected: rejected,
+            tracker_status,
             // Ok once the safety logic has started from what the board reported.
             board: if board.connected && hub.board_gen == board.generation { wire::BoardLink::Ok } else { wire::BoardLink::Disconnected },
             board_problem: board.problem,
@@ -695,6 +720,39 @@ async fn session_file(axum::extract::Path(name): axum::extract::Path<String>, St
     }
 }
 
+/// `GET /camera.mjpeg?token=T`: the camera's view (the frame with the workspace's axes and
+/// the detection) as an MJPEG stream (`multipart/x-mixed-replace`, which an `<img>` shows),
+/// each new view as it is made, at most every [`crate::camera::VIEW_PERIOD_S`].
+async fn camera_view(State(app): State<Arc<App>>) -> Response {
+    let Some(slot) = app.view.clone() else {
+        return (StatusCode::NOT_FOUND, "this bridge's tracker has no camera (--tracker camera:DEVICE or virtual-camera)\n").into_response();
+    };
+    const BOUNDARY: &str = "catheterframe";
+    let period = Duration::from_secs_f64(crate::camera::VIEW_PERIOD_S / 2.0);
+    let frames = futures_util::stream::unfold((slot, 0u64), move |(slot, last)| async move {
+        loop {
+            let next = {
+                let v = slot.lock().unwrap();
+                (v.seq != last && !v.jpeg.is_empty()).then(|| (v.seq, v.jpeg.clone()))
+            };
+            match next {
+                Some((seq, jpeg)) => {
+                    let mut part = format!("--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n", jpeg.len()).into_bytes();
+                    part.extend_from_slice(&jpeg);
+                    part.extend_from_slice(b"\r\n");
+                    return Some((Ok::<_, std::convert::Infallible>(axum::body::Bytes::from(part)), (slot, seq)));
+                }
+                None => tokio::time::sleep(period).await,
+            }
+        }
+    });
+    (
+        [(header::CONTENT_TYPE, format!("multipart/x-mixed-replace; boundary={BOUNDARY}")), (header::CACHE_CONTROL, "no-store".to_string())],
+        axum::body::Body::from_stream(frames),
+    )
+        .into_response()
+}
+
 /// `GET /models/NAME`: a file of the model set given with `--models` (the page loads it).
 async fn model_file(axum::extract::Path(name): axum::extract::Path<String>, State(app): State<Arc<App>>) -> Response {
     match (&app.cfg.models, MODEL_SET_FILES.contains(&name.as_str())) {
@@ -737,15 +795,28 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         (TrackerSpec::Udp(a), _) => *a,
         (TrackerSpec::Virtual | TrackerSpec::VirtualCamera, RigSpec::Virtual) => "127.0.0.1:0".parse().expect("an address"),
         (TrackerSpec::Virtual | TrackerSpec::VirtualCamera, RigSpec::Board(..)) => {
-            return Err("--tracker virtual and virtual-camera need --rig virtual; a real rig's tracker is udp:ADDR:PORT".into())
+            return Err("--tracker virtual and virtual-camera need --rig virtual; a real rig's tracker is udp:ADDR:PORT or camera:DEVICE".into())
         }
+        // The port stays open for a tracker of the lab's own beside the camera.
+        (TrackerSpec::Camera(_), _) => "127.0.0.1:0".parse().expect("an address"),
     };
+    if matches!(cfg.tracker, TrackerSpec::Camera(_)) != cfg.camera_calibration.is_some() {
+        return Err(match &cfg.tracker {
+            TrackerSpec::Camera(s) => format!("--tracker {s} needs --camera-calibration FILE (tracker calibrate writes one)"),
+            t => format!("--camera-calibration is for --tracker camera:DEVICE, frames:DIR or mjpeg:FILE, not {t}"),
+        });
+    }
+    let view = matches!(cfg.tracker, TrackerSpec::Camera(_) | TrackerSpec::VirtualCamera).then(ViewSlot::default);
     let udp = tokio::net::UdpSocket::bind(tracker_bind).await.map_err(|e| format!("tracker: cannot listen on udp:{tracker_bind}: {e}"))?;
     let tracker_addr = udp.local_addr().map_err(|e| e.to_string())?;
     let (virtual_rig, kind, path) = match &cfg.rig {
         RigSpec::Virtual => {
             let to = if tracker_addr.ip().is_unspecified() { SocketAddr::from(([127, 0, 0, 1], tracker_addr.port())) } else { tracker_addr };
-            let eye = if cfg.tracker == TrackerSpec::VirtualCamera { Eye::Camera } else { Eye::Direct };
+            let eye = match &view {
+                Some(v) if cfg.tracker == TrackerSpec::VirtualCamera => Eye::Camera(Viewer::new(v)),
+                _ if matches!(cfg.tracker, TrackerSpec::Camera(_)) => Eye::Blind,
+                _ => Eye::Direct,
+            };
             let v = VirtualRig::start(cfg.calibration.clone(), cfg.virtual_maestro.clone(), cfg.geometry.params().and_effects(&cfg.effects), cfg.seed, to, eye)
                 .map_err(|e| format!("the virtual rig: {e}"))?;
             let p = v.port_path.clone();
@@ -755,6 +826,9 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     };
     let latest = Arc::new(Mutex::new(Latest::default()));
     tokio::spawn(tracker::listen(udp, latest.clone()));
+    if let (TrackerSpec::Camera(spec), Some(cal), Some(view)) = (&cfg.tracker, &cfg.camera_calibration, &view) {
+        crate::camera::spawn(spec.clone(), cal.clone(), &latest, view).map_err(|e| format!("the camera tracker: {e}"))?;
+    }
     let (tx, rx) = mpsc::channel();
     let last_sent_deg = match &cfg.state_file {
         Some(f) => crate::last_targets::load(f)?,
@@ -787,11 +861,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let hello = ServerMsg::Hello(wire::Hello {
         protocol: PROTOCOL,
         rig,
-        tracker: match cfg.tracker {
-            TrackerSpec::Virtual => "virtual".to_string(),
-            TrackerSpec::VirtualCamera => "virtual-camera".to_string(),
-            TrackerSpec::Udp(a) => format!("udp:{a}"),
-        },
+        tracker: cfg.tracker.to_string(),
         limits: cfg.limits.clone(),
         session: session.clone(),
         recording: cfg.record.is_some(),
@@ -833,6 +903,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         board: status,
         latencies: lat,
         tracker: latest,
+        view,
         states,
         t0: Instant::now(),
         virtual_rig,
@@ -843,6 +914,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
     let recordings = Router::new()
         .route("/sessions", get(sessions))
         .route("/sessions/{name}", get(session_file))
+        .route("/camera.mjpeg", get(camera_view))
         .route_layer(axum::middleware::from_fn_with_state(app.clone(), require_token));
     let router = Router::new().route("/ws", get(ws)).merge(recordings).route("/models/{name}", get(model_file)).with_state(app.clone()).merge(page(www));
     tokio::spawn(async move {

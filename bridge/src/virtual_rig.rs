@@ -16,6 +16,7 @@
 //! The bridge opens the pty's slave side by its path, as it would a USB serial port.
 
 use crate::board::{BoardKind, Calibration, MAESTRO_FACTORY_US};
+use crate::camera::Viewer;
 use crate::tracker::TipSample;
 use catheter_twin::rig::{RigParams, ServoCommand, Twin, PERIOD_S};
 use std::io::{Read, Write};
@@ -331,14 +332,16 @@ impl VirtualBoard {
 }
 
 /// How the virtual rig's tracker sees the twin.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Eye {
     /// The twin's tip as its camera model measures it (its camera effects and noise).
     Direct,
     /// A frame of the twin's catheter rendered through the virtual camera each step and run
     /// through the project's tracker with that camera's calibration; a frame without a
-    /// position sends nothing. The twin's own camera effects are not applied.
-    Camera,
+    /// position sends nothing. The twin's own camera effects are not applied. The frames'
+    /// view goes to the viewer.
+    Camera(Viewer),
+    /// None: the tip comes from a camera tracker the bridge runs (`--tracker camera:...`).
+    Blind,
 }
 
 /// The whole virtual rig: board, twin and tracker.
@@ -371,7 +374,11 @@ impl VirtualRig {
         let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
         socket.connect(tracker_to)?;
         std::thread::spawn(move || {
-            let mut camera = (eye == Eye::Camera).then(|| RenderedEye::new(&twin, seed));
+            let blind = matches!(eye, Eye::Blind);
+            let mut camera = match eye {
+                Eye::Camera(viewer) => Some(RenderedEye::new(&twin, seed, viewer)),
+                Eye::Direct | Eye::Blind => None,
+            };
             let t0 = Instant::now();
             let period = Duration::from_secs_f64(PERIOD_S);
             let mut cmd = ServoCommand::new(rest[0], rest[1]);
@@ -395,6 +402,7 @@ impl VirtualRig {
                 n.fetch_add(1, Ordering::Relaxed);
                 let t_s = twin.session_time_s();
                 let seen = match &mut camera {
+                    None if blind => None,
                     None => Some((tip, 1.0, None)),
                     Some(c) => c.look(&twin, t_s),
                 };
@@ -417,15 +425,16 @@ struct RenderedEye {
     tracker: catheter_tracker::track::Tracker,
     noise: catheter_twin::rng::Rng,
     last_mm: [f64; 2],
+    viewer: Viewer,
 }
 
 impl RenderedEye {
-    fn new(twin: &Twin, seed: u64) -> RenderedEye {
+    fn new(twin: &Twin, seed: u64, viewer: Viewer) -> RenderedEye {
         use catheter_tracker::{calibration::Calibration, render::Look, track, virtual_camera};
         let (camera, look) = (virtual_camera::camera(), Look::default());
         let tracker = track::Tracker::new(Calibration::rendered(camera.clone(), look.tip_diameter_mm), track::TrackerConfig::default());
         let last_mm = *twin.shape_mm().last().expect("a chain has a tip");
-        RenderedEye { camera, look, tracker, noise: catheter_twin::rng::Rng::derive(seed, 7), last_mm }
+        RenderedEye { camera, look, tracker, noise: catheter_twin::rng::Rng::derive(seed, 7), last_mm, viewer }
     }
 
     /// This step's frame, tracked: the tip in mm, the confidence and the latency from the
@@ -436,7 +445,9 @@ impl RenderedEye {
         let frame = catheter_tracker::render::render(&self.camera, &self.look, &scene, &mut self.noise);
         let at = Instant::now();
         let fix = self.tracker.track(&frame, t_s, "the virtual camera").ok()?;
-        fix.mm.map(|p| (p, fix.confidence, Some(at.elapsed().as_secs_f64())))
+        let seen = fix.mm.map(|p| (p, fix.confidence, Some(at.elapsed().as_secs_f64())));
+        self.viewer.offer(&frame, self.tracker.calibration(), fix.px);
+        seen
     }
 }
 
@@ -455,7 +466,8 @@ mod tests {
     #[test]
     fn the_rendered_eye_finds_the_twins_tip_within_hundredths_of_a_mm() {
         let mut twin = Twin::nominal(2);
-        let mut eye = RenderedEye::new(&twin, 2);
+        let slot = crate::camera::ViewSlot::default();
+        let mut eye = RenderedEye::new(&twin, 2, crate::camera::Viewer::new(&slot));
         for k in 0..4 {
             let before = *twin.shape_mm().last().unwrap();
             twin.step(ServoCommand::new(-45.0 + 5.0 * k as f64, 10.0 + 3.0 * k as f64));

@@ -214,6 +214,7 @@ mod tests {
             tracker: TrackerHealth::Ok,
             tracker_age_s: Some(age_s),
             tracker_rejected: 0,
+            tracker_status: Default::default(),
             board: BoardLink::Ok,
             board_problem: None,
             board_refusal: None,

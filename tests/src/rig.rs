@@ -20,6 +20,7 @@ pub fn config(rig: bridge::RigSpec, tracker: bridge::TrackerSpec) -> bridge::Con
         rig,
         calibration: bridge::board::Calibration::default(),
         tracker,
+        camera_calibration: None,
         token: TOKEN.into(),
         record: None,
         allow_origins: vec!["http://lab.example:8080".into()],

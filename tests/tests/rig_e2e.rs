@@ -3,7 +3,7 @@
 //! makes the board's first move, another runs TD3 on the rig (to the start, then one step per
 //! 100 ms period), the bridge records the run as a trial log, the diagnosis panel reads the
 //! bridge's recordings, and the e-stop latches until armed. Saves screenshots (the first-move
-//! prompt, and the page after the run).
+//! prompt, and the page after the run). The rig panel shows the camera tracker's view.
 //!
 //! `cargo xtask test` runs it with `--ignored`, setting CATHETER_DIST and E2E_OUT.
 
@@ -75,6 +75,30 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     let arm = s.find("#rig-arm").unwrap();
     s.click(&arm).unwrap();
     s.wait_for("return document.getElementById('rig-status').dataset.safety !== 'estop';", Duration::from_secs(5)).unwrap();
+}
+
+#[test]
+#[ignore = "needs the built page and chromedriver: cargo xtask test runs it"]
+fn the_rig_panel_shows_what_the_camera_tracker_sees() {
+    let dist = env_path("CATHETER_DIST");
+    let p = BridgeProcess::start(&["--rig", "virtual", "--tracker", "virtual-camera", "--www", dist.to_str().unwrap()]);
+    let driver = Driver::start().unwrap();
+    let s = driver.session(1400, 1500).unwrap();
+    s.goto(&format!("http://{}/?token={TOKEN}#plant=rig&agent=td3", p.addr)).unwrap();
+    s.wait_for(CONNECTED, Duration::from_secs(30)).unwrap();
+    // The view's MJPEG stream shows in an <img> (640x360: half the camera's frame).
+    s.wait_for("const i = document.getElementById('rig-camera'); return !!i && i.complete && i.naturalWidth === 640;", Duration::from_secs(15)).unwrap();
+    let status = s.js("return document.getElementById('rig-status').textContent;", vec![]).unwrap();
+    let text = status.as_str().unwrap_or_default();
+    assert!(text.contains(" fps") && text.contains("ms frame to sample") && text.contains("confidence"), "{status}");
+    let out = env_path("E2E_OUT");
+    std::fs::create_dir_all(&out).unwrap();
+    s.js("document.getElementById('rig-panel').scrollIntoView();", vec![]).unwrap();
+    std::fs::write(out.join("rig-camera.png"), s.screenshot().unwrap()).unwrap();
+    // Switched off, the view goes (and its stream with it).
+    let toggle = s.find("#rig-camera-on").unwrap();
+    s.click(&toggle).unwrap();
+    s.wait_for("return !document.getElementById('rig-camera');", Duration::from_secs(5)).unwrap();
 }
 
 /// The page is connected to the bridge, in control, with a live tracker.

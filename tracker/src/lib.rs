@@ -12,6 +12,8 @@
 //!   a V4L2 camera (feature `camera`, Linux), each frame stamped with its capture time.
 //! - [`live`]: the live loop (`tracker run`, the bridge): a source through the tracker, with
 //!   its frame rate, latency and confidence, a failed source reopened.
+//! - [`overlay`]: the view a person sees: the frame with the workspace's axes and the
+//!   detection drawn over it.
 //! - [`track`]: the detector over a sequence, in a region of interest around the last
 //!   position, the whole frame when lost; positions in mm through the [`calibration`].
 //! - [`render`], [`virtual_camera`]: frames of the twin's catheter rendered through a camera
@@ -34,6 +36,7 @@ pub mod corners;
 pub mod detect;
 pub mod frame;
 pub mod live;
+pub mod overlay;
 pub mod render;
 pub mod source;
 pub mod track;

@@ -43,6 +43,8 @@ pub enum Event<'a> {
     Fix {
         /// The answer.
         fix: &'a Fix,
+        /// The frame (for a view of it).
+        frame: &'a crate::frame::Frame,
         /// When the source handed the frame over.
         at: Instant,
     },
@@ -133,7 +135,7 @@ pub fn run(
         status.frames += 1;
         status.found += u64::from(fix.mm.is_some());
         status.problem = None;
-        if on(Event::Fix { fix: &fix, at: captured.at }, &status).is_break() {
+        if on(Event::Fix { fix: &fix, frame: &captured.frame, at: captured.at }, &status).is_break() {
             return status;
         }
     }

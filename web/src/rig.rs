@@ -210,6 +210,15 @@ impl RigLink {
         self.state.as_ref().is_some_and(|s| s.first_move.is_some())
     }
 
+    /// The camera view's address (`/camera.mjpeg` on the bridge's HTTP side, with the
+    /// token), when the bridge serves one.
+    pub fn camera_view_url(&self) -> Option<String> {
+        self.state.as_ref().filter(|s| s.tracker_status.view && self.conn != Conn::Connecting)?;
+        let base = self.url.strip_suffix("/ws").unwrap_or(&self.url);
+        let http = base.strip_prefix("wss://").map(|h| format!("https://{h}")).or_else(|| base.strip_prefix("ws://").map(|h| format!("http://{h}")))?;
+        Some(format!("{http}/camera.mjpeg?token={}", self.token))
+    }
+
     /// The bridge records sessions.
     pub fn bridge_records(&self) -> bool {
         self.hello.as_ref().is_some_and(|h| h.recording)

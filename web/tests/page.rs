@@ -334,6 +334,7 @@ fn the_reducer_runs_the_rig_through_the_bridges_messages() {
         tracker: if targets.is_some() { TrackerHealth::Ok } else { TrackerHealth::Missing },
         tracker_age_s: targets.map(|_| 0.02),
         tracker_rejected: 0,
+        tracker_status: Default::default(),
         board: BoardLink::Ok,
         board_problem: None,
         board_refusal: None,

@@ -18,11 +18,11 @@ mod server;
 pub use client::{parse, ClientMsg, ErrorCode, ProtoError, Role};
 pub use server::{
     Ack, BoardLimit, BoardLink, FirstMove, FirstMoveFrom, FirstMovePolicy, Hello, Limits, Mode, Recording, Rig, ServerMsg, SessionFile, SessionList, State,
-    Stats, TipSample, TrackerHealth, UnreadableMessage,
+    Stats, TipSample, TrackerHealth, TrackerStatus, UnreadableMessage,
 };
 
 /// The protocol's version, sent in `hello`.
-pub const PROTOCOL: u32 = 1;
+pub const PROTOCOL: u32 = 2;
 
 /// The largest message the bridge reads, bytes; a longer one is answered `too_large` and
 /// ignored (frames over [`MAX_FRAME_BYTES`] close the socket).

@@ -6,6 +6,8 @@ use serde::{Deserialize, Serialize};
 /// Every message the bridge sends on the websocket.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "op", rename_all = "snake_case", deny_unknown_fields)]
+// The state is nine messages in ten, each made to be serialised once: boxing it saves nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum ServerMsg {
     /// First, on connection: what the bridge drives and how.
     Hello(Hello),
@@ -275,6 +277,25 @@ impl BoardLink {
     }
 }
 
+/// How the camera tracker is doing: measured by the bridge on the samples that arrive over
+/// UDP, or taken from its own tracking loop (`--tracker camera:...`, `virtual-camera`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackerStatus {
+    /// Frames (in process) or samples (over UDP) per second, over the last second or so.
+    pub fps: f64,
+    /// The last frame's latency from its capture to its sample, s, where it is known.
+    pub latency_s: Option<f64>,
+    /// The last frame's confidence (0 where it found no tip), where it is known.
+    pub confidence: Option<f64>,
+    /// Why the last frame has no position (`no_tip`, `ambiguous`, `saturated`, `dark`).
+    pub why_not: Option<String>,
+    /// The camera's failure while it lasts (a device missing or unplugged: it is reopened).
+    pub problem: Option<String>,
+    /// The bridge serves the camera's view (`/camera.mjpeg`).
+    pub view: bool,
+}
+
 /// One tracker sample: the tip in the image frame of the paper's logs.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -374,6 +395,8 @@ pub struct State {
     pub tracker_age_s: Option<f64>,
     /// Datagrams that were not samples.
     pub tracker_rejected: u64,
+    /// The tracker's frame rate, latency and last confidence.
+    pub tracker_status: TrackerStatus,
     /// The board's link.
     pub board: BoardLink,
     /// Why the board is not connected, when not.

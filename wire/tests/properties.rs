@@ -73,11 +73,13 @@ fn state() -> impl Strategy<Value = State> {
     });
     let limit =
         (1..=3u8, 0..24u8, finite(), finite()).prop_map(|(servo, channel, target_deg, actual_deg)| BoardLimit { servo, channel, target_deg, actual_deg });
+    let status = (0.0..100.0f64, opt(0.0..1.0f64), opt(0.0..=1.0f64), opt("[a-z_]{0,10}"), opt("[ -~]{0,30}"), any::<bool>())
+        .prop_map(|(fps, latency_s, confidence, why_not, problem, view)| TrackerStatus { fps, latency_s, confidence, why_not, problem, view });
     let rec = ("[a-z0-9/._-]{1,30}", any::<u64>(), opt(finite())).prop_map(|(file, rows, t0_s)| Recording { file, rows, t0_s });
     (
         (any::<u64>(), finite(), mode, opt(any::<[i16; 3]>()), opt((finite(), finite())), opt(any::<[Option<i16>; 3]>()), opt(tip), health),
         (opt(finite()), any::<u64>(), any::<bool>(), opt("[ -~]{0,30}"), opt(proptest::collection::vec(limit, 0..3)), opt(first), any::<[bool; 3]>()),
-        (finite(), 0..100usize, opt(any::<u64>()), opt(finite()), opt(rec), opt("[ -~]{0,30}")),
+        (finite(), 0..100usize, opt(any::<u64>()), opt(finite()), opt(rec), opt("[ -~]{0,30}"), status),
     )
         .prop_map(|(a, b, c)| State {
             seq: a.0,
@@ -90,6 +92,7 @@ fn state() -> impl Strategy<Value = State> {
             tracker: a.7,
             tracker_age_s: b.0,
             tracker_rejected: b.1,
+            tracker_status: c.6,
             board: if b.2 { BoardLink::Ok } else { BoardLink::Disconnected },
             board_problem: b.3.clone(),
             board_refusal: b.3,

@@ -1,7 +1,8 @@
 //! The rig panel: the bridge's address and token, the connection's status (role, round trip,
 //! rig, tracker age, board, safety, recording), a large e-stop that works in every state, arm,
 //! the first move after the board powered up (which it cannot rate-limit), servos the board
-//! holds short of their targets, and recording on or off.
+//! holds short of their targets, recording on or off, and the camera tracker's view with its
+//! frame rate, latency and confidence.
 
 use web_sys::HtmlInputElement;
 use yew::prelude::*;
@@ -28,9 +29,29 @@ fn input_value(id: &str) -> String {
         .unwrap_or_default()
 }
 
+/// The tracker's frame rate, latency and confidence, as the status line shows them.
+fn tracker_figures(t: &catheter_wire::TrackerStatus) -> String {
+    let mut out = String::new();
+    if t.fps > 0.0 {
+        out += &format!(" · {:.1} fps", t.fps);
+    }
+    if let Some(l) = t.latency_s {
+        out += &format!(" · {:.1} ms frame to sample", l * 1e3);
+    }
+    if let Some(c) = t.confidence {
+        out += &format!(" · confidence {c:.2}");
+    }
+    if let Some(w) = &t.why_not {
+        out += &format!(" ({})", w.replace('_', " "));
+    }
+    out
+}
+
 /// The panel for the link as it stands.
 #[function_component(RigPanel)]
 pub fn rig_panel(p: &RigPanelProps) -> Html {
+    // The camera view is shown until switched off (it closes the stream).
+    let shown = use_state(|| true);
     let page = p.page.get();
     let l = &page.rig;
     let a = &p.dispatch;
@@ -53,6 +74,7 @@ pub fn rig_panel(p: &RigPanelProps) -> Html {
                 Rig::Ascii { port } => format!("ascii ({port})"),
             });
             let age = st.and_then(|s| s.tracker_age_s).map(|a| format!(" {:.0} ms old", a * 1000.0)).unwrap_or_default();
+            let eye = st.map(|s| tracker_figures(&s.tracker_status)).unwrap_or_default();
             let rec = st.and_then(|s| s.recording.as_ref()).map(|r| {
                 let name = r.file.rsplit('/').next().unwrap_or(&r.file).to_string();
                 format!(" · recording {name} ({} rows)", r.rows)
@@ -60,7 +82,7 @@ pub fn rig_panel(p: &RigPanelProps) -> Html {
             let role = role.as_str();
             html! {
                 <span id="rig-status" data-conn="open" data-role={role} data-safety={safety} data-tracker={tracker}>
-                    {format!("connected as {role} · rig {} · round trip {} · tracker {tracker}{age} · board {board} · safety {safety}{}",
+                    {format!("connected as {role} · rig {} · round trip {} · tracker {tracker}{age}{eye} · board {board} · safety {safety}{}",
                         rig.unwrap_or_default(), l.rtt_ms.map(|r| format!("{r:.1} ms")).unwrap_or("…".into()), rec.unwrap_or_default())}
                 </span>
             }
@@ -102,6 +124,22 @@ pub fn rig_panel(p: &RigPanelProps) -> Html {
             v.iter().map(|b| format!("Servo{} (channel {}) held at {:.1} deg, target {:.1} deg", b.servo, b.channel, b.actual_deg, b.target_deg)).collect();
         html! { <p id="rig-board-limit" class="error">{format!("The board holds servos short of their targets: {}. Widen the channels' limits in the Maestro Control Center (see PROTOCOL.md).", text.join("; "))}</p> }
     });
+    let camera_problem = st
+        .and_then(|s| s.tracker_status.problem.clone())
+        .map(|why| html! { <p id="rig-camera-problem" class="error">{format!("The camera tracker: {why}")}</p> });
+    let view = l.camera_view_url().map(|src| {
+        let toggle = {
+            let shown = shown.clone();
+            Callback::from(move |_e: Event| shown.set(!*shown))
+        };
+        html! {
+            <div id="rig-camera-view">
+                <label class="check"><input id="rig-camera-on" type="checkbox" checked={*shown} onchange={toggle}/>
+                    {"camera view: what the tracker sees, the workspace's axes (a tick every 10 mm) and the tip it found"}</label>
+                { for shown.then(|| html! { <div><img id="rig-camera" src={src} alt="the camera's view" width="640" height="360"/></div> }) }
+            </div>
+        }
+    });
     let stopping = st
         .is_some_and(|s| s.stopping)
         .then(|| html! { <p id="rig-stopping" class="warning">{"The bridge is stopping: the rig goes to the safe pose, then the bridge exits."}</p> });
@@ -119,6 +157,8 @@ pub fn rig_panel(p: &RigPanelProps) -> Html {
                 <label class="check"><input id="rig-record" type="checkbox" checked={l.record} disabled={!l.bridge_records()} onchange={record}/>
                     { if l.bridge_records() { "record each run as a trial log" } else { "recording: start the bridge with --record DIR" } }</label>
             </div>
+            { for camera_problem }
+            { for view }
             { for stopping }
             { for first_move }
             { for limits }
