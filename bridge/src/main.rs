@@ -48,7 +48,9 @@ struct Args {
     #[arg(long, verbatim_doc_comment)]
     tracker: Option<TrackerSpec>,
     /// The camera's calibration (`tracker calibrate` writes it), for --tracker camera:,
-    /// frames: or mjpeg:.
+    /// frames: or mjpeg:. With virtual-camera: a calibration of the rendered camera (from
+    /// `tracker render-boards --effects ...`), which removes the twin's camera effects; without
+    /// it the tracker takes the unmoved camera's, as if calibration were skipped.
     #[arg(long, value_name = "FILE")]
     camera_calibration: Option<PathBuf>,
     /// Address for the page (/) and the websocket (/ws).

@@ -800,11 +800,12 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         // The port stays open for a tracker of the lab's own beside the camera.
         (TrackerSpec::Camera(_), _) => "127.0.0.1:0".parse().expect("an address"),
     };
-    if matches!(cfg.tracker, TrackerSpec::Camera(_)) != cfg.camera_calibration.is_some() {
-        return Err(match &cfg.tracker {
-            TrackerSpec::Camera(s) => format!("--tracker {s} needs --camera-calibration FILE (tracker calibrate writes one)"),
-            t => format!("--camera-calibration is for --tracker camera:DEVICE, frames:DIR or mjpeg:FILE, not {t}"),
-        });
+    match (&cfg.tracker, &cfg.camera_calibration) {
+        (TrackerSpec::Camera(s), None) => return Err(format!("--tracker {s} needs --camera-calibration FILE (tracker calibrate writes one)")),
+        (TrackerSpec::Virtual | TrackerSpec::Udp(_), Some(_)) => {
+            return Err(format!("--camera-calibration is for --tracker camera:DEVICE, frames:DIR, mjpeg:FILE or virtual-camera, not {}", cfg.tracker))
+        }
+        _ => {}
     }
     let view = matches!(cfg.tracker, TrackerSpec::Camera(_) | TrackerSpec::VirtualCamera).then(ViewSlot::default);
     let udp = tokio::net::UdpSocket::bind(tracker_bind).await.map_err(|e| format!("tracker: cannot listen on udp:{tracker_bind}: {e}"))?;
@@ -813,7 +814,9 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         RigSpec::Virtual => {
             let to = if tracker_addr.ip().is_unspecified() { SocketAddr::from(([127, 0, 0, 1], tracker_addr.port())) } else { tracker_addr };
             let eye = match &view {
-                Some(v) if cfg.tracker == TrackerSpec::VirtualCamera => Eye::Camera(Viewer::new(v)),
+                Some(v) if cfg.tracker == TrackerSpec::VirtualCamera => {
+                    Eye::Camera { viewer: Viewer::new(v), calibration: cfg.camera_calibration.clone().map(Box::new) }
+                }
                 _ if matches!(cfg.tracker, TrackerSpec::Camera(_)) => Eye::Blind,
                 _ => Eye::Direct,
             };

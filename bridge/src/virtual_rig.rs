@@ -336,10 +336,17 @@ pub enum Eye {
     /// The twin's tip as its camera model measures it (its camera effects and noise).
     Direct,
     /// A frame of the twin's catheter rendered through the virtual camera each step and run
-    /// through the project's tracker with that camera's calibration; a frame without a
-    /// position sends nothing. The twin's own camera effects are not applied. The frames'
-    /// view goes to the viewer.
-    Camera(Viewer),
+    /// through the project's tracker; a frame without a position sends nothing. The twin's
+    /// camera effects (offset, scale, rotation, lens distortion) are the rendered camera's
+    /// own: the camera is moved to carry them. The tracker uses `calibration` (a calibration
+    /// of that camera removes them), or else the unmoved camera's exact one (the calibration
+    /// skipped: the effects show in the tip). The frames' view goes to `viewer`.
+    Camera {
+        /// Where the view goes.
+        viewer: Viewer,
+        /// The tracker's calibration, if not the unmoved camera's.
+        calibration: Option<Box<catheter_tracker::calibration::Calibration>>,
+    },
     /// None: the tip comes from a camera tracker the bridge runs (`--tracker camera:...`).
     Blind,
 }
@@ -376,7 +383,7 @@ impl VirtualRig {
         std::thread::spawn(move || {
             let blind = matches!(eye, Eye::Blind);
             let mut camera = match eye {
-                Eye::Camera(viewer) => Some(RenderedEye::new(&twin, seed, viewer)),
+                Eye::Camera { viewer, calibration } => Some(RenderedEye::new(&twin, seed, viewer, calibration.map(|c| *c))),
                 Eye::Direct | Eye::Blind => None,
             };
             let t0 = Instant::now();
@@ -429,10 +436,12 @@ struct RenderedEye {
 }
 
 impl RenderedEye {
-    fn new(twin: &Twin, seed: u64, viewer: Viewer) -> RenderedEye {
+    fn new(twin: &Twin, seed: u64, viewer: Viewer, calibration: Option<catheter_tracker::calibration::Calibration>) -> RenderedEye {
         use catheter_tracker::{calibration::Calibration, render::Look, track, virtual_camera};
-        let (camera, look) = (virtual_camera::camera(), Look::default());
-        let tracker = track::Tracker::new(Calibration::rendered(camera.clone(), look.tip_diameter_mm), track::TrackerConfig::default());
+        let (nominal, look) = (virtual_camera::camera(), Look::default());
+        let camera = virtual_camera::with_camera_effects(nominal.clone(), &twin.params().camera);
+        let calibration = calibration.unwrap_or_else(|| Calibration::rendered(nominal, look.tip_diameter_mm));
+        let tracker = track::Tracker::new(calibration, track::TrackerConfig::default());
         let last_mm = *twin.shape_mm().last().expect("a chain has a tip");
         RenderedEye { camera, look, tracker, noise: catheter_twin::rng::Rng::derive(seed, 7), last_mm, viewer }
     }
@@ -467,7 +476,7 @@ mod tests {
     fn the_rendered_eye_finds_the_twins_tip_within_hundredths_of_a_mm() {
         let mut twin = Twin::nominal(2);
         let slot = crate::camera::ViewSlot::default();
-        let mut eye = RenderedEye::new(&twin, 2, crate::camera::Viewer::new(&slot));
+        let mut eye = RenderedEye::new(&twin, 2, crate::camera::Viewer::new(&slot), None);
         for k in 0..4 {
             let before = *twin.shape_mm().last().unwrap();
             twin.step(ServoCommand::new(-45.0 + 5.0 * k as f64, 10.0 + 3.0 * k as f64));
@@ -476,6 +485,24 @@ mod tests {
             let truth = catheter_tracker::virtual_camera::step_scene(twin.shape_mm(), before).truth_mm();
             assert!((p[0] - truth[0]).hypot(p[1] - truth[1]) < 0.05 && confidence > 0.5, "step {k}: {p:?} against {truth:?}");
         }
+    }
+
+    #[test]
+    fn the_twins_camera_offset_is_the_rendered_cameras_and_its_calibration_removes_it() {
+        use catheter_tracker::{calibration::Calibration, virtual_camera};
+        let effects = catheter_twin::rig::effects::Effects::parse("camera_offset").unwrap();
+        let twin = Twin::new(RigParams::default().and_effects(&effects), 3);
+        let slot = crate::camera::ViewSlot::default();
+        let moved = virtual_camera::with_camera_effects(virtual_camera::camera(), &twin.params().camera);
+        let own = Calibration::rendered(moved, 2.0);
+        let mut skipped = RenderedEye::new(&twin, 3, crate::camera::Viewer::new(&slot), None);
+        let mut calibrated = RenderedEye::new(&twin, 3, crate::camera::Viewer::new(&slot), Some(own));
+        let truth = *twin.shape_mm().last().unwrap();
+        let (a, b) = (skipped.look(&twin, 0.0).unwrap().0, calibrated.look(&twin, 0.0).unwrap().0);
+        // The offset effect's default: (0.8, -0.5) mm.
+        assert!((a[0] - truth[0] - 0.8).hypot(a[1] - truth[1] + 0.5) < 0.05, "{a:?} against {truth:?}");
+        assert!((b[0] - truth[0]).hypot(b[1] - truth[1]) < 0.05, "{b:?} against {truth:?}");
+        assert!(slot.lock().unwrap().seq > 0, "a view was made");
     }
 
     #[test]

@@ -11,7 +11,10 @@ use serde::Serialize;
 use crate::calibration::{CalibrateError, Calibration};
 use crate::render::{render, Look, Scene};
 use crate::track::{Tracker, TrackerConfig};
-use crate::virtual_camera::{board_images, camera, twin_scenes, BOARD, BOARD_ORIGIN_MM};
+use crate::virtual_camera::{board_images, board_images_through, camera, camera_for, twin_scenes, BOARD, BOARD_ORIGIN_MM};
+
+/// The twin's camera effects the bench puts into the rendered camera, at their default sizes.
+pub const CAMERA_EFFECTS: &str = "camera_offset,camera_scale,camera_rotation,lens_distortion";
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -66,6 +69,20 @@ pub struct BenchReport {
     pub full_ms: f64,
     /// The frames' size, px.
     pub size_px: [u32; 2],
+    /// The camera moved to carry the twin's camera effects ([`CAMERA_EFFECTS`]), over the
+    /// first 200 moving frames: the tip's RMS error through a calibration from that camera's
+    /// own boards, mm.
+    pub effects_calibrated_rms_mm: f64,
+    /// The same through the unmoved camera's calibration (the calibration skipped), mm.
+    pub effects_skipped_rms_mm: f64,
+    /// Median time to decode a frame as a camera's MJPEG gives it (JPEG, quality 90), ms.
+    pub jpeg_decode_ms: f64,
+    /// Median time from a JPEG frame's hand-over to its sample (decoding, then the tracker in
+    /// its region of interest): the in-process tracker's latency, ms.
+    pub frame_to_sample_ms: f64,
+    /// Median time of a sample's UDP datagram over loopback, from send to receive (the
+    /// external tracker's extra hop to the bridge), ms.
+    pub udp_hop_ms: f64,
 }
 
 /// Run it; `progress(done, total)` after each frame.
@@ -121,6 +138,8 @@ pub fn run(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> Result<
         progress(i + 1, total);
     }
     let rms = |e: &[f64]| (e.iter().map(|e| e * e).sum::<f64>() / e.len().max(1) as f64).sqrt();
+    let (calibrated, skipped) = camera_effects(cfg, &look, &scenes[..moving.min(200)])?;
+    let (jpeg_decode_ms, frame_to_sample_ms) = jpeg_latency(&cam, &look, &calibration, &scenes[..moving.min(100)], cfg.seed);
     let mut sorted = errors.clone();
     sorted.sort_by(f64::total_cmp);
     let pct = |p: f64| sorted.get(((sorted.len() as f64 * p).ceil() as usize).saturating_sub(1)).copied().unwrap_or(f64::NAN);
@@ -144,7 +163,65 @@ pub fn run(cfg: &BenchConfig, mut progress: impl FnMut(usize, usize)) -> Result<
         roi_ms: median(&mut roi_ms),
         full_ms: median(&mut full_ms),
         size_px: [cam.width_px, cam.height_px],
+        effects_calibrated_rms_mm: rms(&calibrated),
+        effects_skipped_rms_mm: rms(&skipped),
+        jpeg_decode_ms,
+        frame_to_sample_ms,
+        udp_hop_ms: udp_hop_ms(200),
     })
+}
+
+/// The tip's errors, mm, on `scenes` rendered through the camera with the twin's camera
+/// effects: through a calibration of that camera, and through the unmoved camera's.
+fn camera_effects(cfg: &BenchConfig, look: &Look, scenes: &[Scene]) -> Result<(Vec<f64>, Vec<f64>), CalibrateError> {
+    let effects = catheter_twin::rig::effects::Effects::parse(CAMERA_EFFECTS).expect("the catalogue's names");
+    let moved = camera_for(&effects);
+    let cal = Calibration::from_boards(&board_images_through(&moved, cfg.seed), &BOARD, BOARD_ORIGIN_MM, look.tip_diameter_mm)?;
+    let mut calibrated = Tracker::new(cal, TrackerConfig::default());
+    let mut skipped = Tracker::new(Calibration::rendered(camera(), look.tip_diameter_mm), TrackerConfig::default());
+    let mut rng = Rng::derive(cfg.seed, 13);
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for (i, s) in scenes.iter().enumerate() {
+        let frame = render(&moved, look, s, &mut rng);
+        let t = s.truth_mm();
+        let off = |mm: [f64; 2]| (mm[0] - t[0]).hypot(mm[1] - t[1]);
+        a.extend(calibrated.track(&frame, i as f64, "moved").expect("same size").mm.map(off));
+        b.extend(skipped.track(&frame, i as f64, "moved").expect("same size").mm.map(off));
+    }
+    Ok((a, b))
+}
+
+/// Median JPEG decoding and decoding-plus-tracking times, ms, on `scenes` encoded at quality 90.
+fn jpeg_latency(cam: &crate::camera::CameraModel, look: &Look, cal: &Calibration, scenes: &[Scene], seed: u64) -> (f64, f64) {
+    let mut rng = Rng::derive(seed, 17);
+    let jpegs: Vec<Vec<u8>> = scenes.iter().map(|s| render(cam, look, s, &mut rng).to_jpeg(90)).collect();
+    let mut tracker = Tracker::new(cal.clone(), TrackerConfig::default());
+    let (mut decode, mut total) = (Vec::new(), Vec::new());
+    for (i, j) in jpegs.iter().enumerate() {
+        let at = Instant::now();
+        let Ok(frame) = crate::source::decode_jpeg(j, "bench") else { return (f64::NAN, f64::NAN) };
+        decode.push(at.elapsed().as_secs_f64() * 1e3);
+        let _ = tracker.track(&frame, i as f64, "bench");
+        total.push(at.elapsed().as_secs_f64() * 1e3);
+    }
+    (median(&mut decode), median(&mut total))
+}
+
+/// Median loopback UDP time of a sample-sized datagram, ms, over `n` of them.
+fn udp_hop_ms(n: usize) -> f64 {
+    let (Ok(rx), Ok(tx)) = (std::net::UdpSocket::bind("127.0.0.1:0"), std::net::UdpSocket::bind("127.0.0.1:0")) else { return f64::NAN };
+    let Ok(to) = rx.local_addr() else { return f64::NAN };
+    let sample = br#"{"t_s":12.345678,"x_mm":101.2345,"y_mm":54.0123,"confidence":0.931,"latency_s":0.0123}"#;
+    let mut buf = [0u8; 256];
+    let mut times = Vec::new();
+    for _ in 0..n {
+        let at = Instant::now();
+        if tx.send_to(sample, to).is_err() || rx.recv(&mut buf).is_err() {
+            return f64::NAN;
+        }
+        times.push(at.elapsed().as_secs_f64() * 1e3);
+    }
+    median(&mut times)
 }
 
 fn median(v: &mut [f64]) -> f64 {

@@ -12,7 +12,7 @@ use catheter_tracker::live;
 use catheter_tracker::render::{render, Look};
 use catheter_tracker::source::{frame_names, FrameSource, Playback, Recorded, SourceSpec};
 use catheter_tracker::track::{Tracker, TrackerConfig};
-use catheter_tracker::virtual_camera::{board_images, camera, twin_scenes};
+use catheter_tracker::virtual_camera::{board_images_through, camera, camera_for, twin_scenes};
 use catheter_twin::rng::Rng;
 use clap::{Parser, Subcommand};
 
@@ -45,7 +45,8 @@ enum Command {
     },
     /// Render frames of the twin's catheter through the virtual rig's camera, with the truth
     /// (`truth.csv`), the capture times (`times.csv`) and the camera's exact calibration
-    /// (`calibration.json`).
+    /// (`calibration.json`; with --effects, `nominal-calibration.json` is the unmoved
+    /// camera's: tracking through it is the calibration skipped).
     Render {
         /// The directory to write.
         #[arg(long)]
@@ -56,6 +57,11 @@ enum Command {
         /// The seed of the commands and the noise.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// The twin's camera effects as properties of the rendered camera (catheter effects
+        /// syntax: camera_offset, camera_scale, camera_rotation, lens_distortion, at their
+        /// defaults or with sizes, e.g. camera_scale:pct=3); other effects are refused.
+        #[arg(long, default_value = "none")]
+        effects: String,
     },
     /// Track live and send each position to the bridge's tracker port: one JSON sample per UDP
     /// datagram (`t_s`, `x_mm`, `y_mm`, `confidence`, `latency_s`). The frames come from a V4L2
@@ -120,6 +126,11 @@ enum Command {
         /// The noise's seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// The twin's camera effects as properties of the rendered camera (catheter effects
+        /// syntax: camera_offset, camera_scale, camera_rotation, lens_distortion, at their
+        /// defaults or with sizes, e.g. camera_scale:pct=3); other effects are refused.
+        #[arg(long, default_value = "none")]
+        effects: String,
     },
     /// The tracker on rendered frames with known truth: tip error, repeatability, time per frame.
     Bench {
@@ -178,18 +189,22 @@ fn run(cmd: Command) -> Result<()> {
             );
             Ok(())
         }
-        Command::RenderBoards { out, seed } => {
+        Command::RenderBoards { out, seed, effects } => {
             std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
-            let images = board_images(seed);
+            let images = board_images_through(&camera_for(&camera_effects(&effects)?), seed);
             for (name, frame) in &images {
                 frame.write_png(&out.join(name))?;
             }
             println!("wrote {} board images to {}", images.len(), out.display());
             Ok(())
         }
-        Command::Render { out, frames, seed } => {
+        Command::Render { out, frames, seed, effects } => {
             std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
-            let (cam, look) = (camera(), Look::default());
+            let effects = camera_effects(&effects)?;
+            let (cam, look) = (camera_for(&effects), Look::default());
+            if effects.iter().next().is_some() {
+                Calibration::rendered(camera(), look.tip_diameter_mm).write(&out.join("nominal-calibration.json"))?;
+            }
             let mut rng = Rng::derive(seed, 7);
             let (mut times, mut truth) = (String::from("frame,t_s\n"), String::from("frame,t_s,x_mm,y_mm\n"));
             for (i, scene) in twin_scenes(seed, frames).iter().enumerate() {
@@ -230,6 +245,16 @@ fn run(cmd: Command) -> Result<()> {
             );
             println!("  still tip        SD {:.4} mm over {still} frames", r.still_sd_mm);
             println!("  time per frame   {:.2} ms in the region of interest, {:.2} ms searched whole (median, one core)", r.roi_ms, r.full_ms);
+            println!(
+                "  latency          {:.2} ms from a JPEG frame to its sample ({:.2} ms decoding it); {:.3} ms more over UDP to the bridge (median)",
+                r.frame_to_sample_ms, r.jpeg_decode_ms, r.udp_hop_ms
+            );
+            println!(
+                "  camera effects   the twin's {} in the rendered camera: tip RMS {:.4} mm calibrated, {:.3} mm with the calibration skipped",
+                bench::CAMERA_EFFECTS,
+                r.effects_calibrated_rms_mm,
+                r.effects_skipped_rms_mm
+            );
             if let Some(p) = json {
                 std::fs::write(&p, serde_json::to_string_pretty(&r)? + "\n").map_err(|e| format!("{}: {e}", p.display()))?;
             }
@@ -286,7 +311,7 @@ fn run_live(spec: &SourceSpec, calibration: &std::path::Path, send: &str, playba
         std::time::Duration::from_secs(1),
         |event, status| {
             match event {
-                live::Event::Fix { fix, at } => {
+                live::Event::Fix { fix, at, .. } => {
                     if let Some(p) = fix.mm {
                         let latency_s = at.elapsed().as_secs_f64();
                         let sample =
@@ -320,6 +345,16 @@ fn run_live(spec: &SourceSpec, calibration: &std::path::Path, send: &str, playba
     }
     println!("sent {sent} samples to {send} ({} frames without a position)", status.frames - status.found);
     Ok(())
+}
+
+/// `--effects`: only the twin's camera effects, which the rendered camera can carry.
+fn camera_effects(text: &str) -> Result<catheter_twin::rig::effects::Effects> {
+    let e = catheter_twin::rig::effects::Effects::parse(text).map_err(|e| format!("--effects: {e}"))?;
+    const CAMERA: [&str; 4] = ["camera_offset", "camera_scale", "camera_rotation", "lens_distortion"];
+    if let Some(other) = e.iter().map(|x| x.name()).find(|n| !CAMERA.contains(n)) {
+        return Err(format!("--effects: {other} is not a camera effect (the rendered camera carries {})", CAMERA.join(", ")).into());
+    }
+    Ok(e)
 }
 
 /// `COLSxROWS`.

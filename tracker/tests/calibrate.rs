@@ -100,3 +100,29 @@ fn tracker_calibrate_from_the_command_line() {
     wrong[4] = "nine";
     assert!(String::from_utf8_lossy(&run(&wrong).stderr).contains("expected COLSxROWS"));
 }
+
+#[test]
+fn the_twins_camera_effects_in_the_rendered_camera_are_removed_by_its_calibration() {
+    use catheter_tracker::render::{render, Look};
+    use catheter_tracker::track::{Tracker, TrackerConfig};
+    use catheter_tracker::virtual_camera::{board_images_through, camera_for, twin_scenes};
+    let effects = catheter_twin::rig::effects::Effects::parse(catheter_tracker::bench::CAMERA_EFFECTS).unwrap();
+    let moved = camera_for(&effects);
+    let look = Look::default();
+    let cal = Calibration::from_boards(&board_images_through(&moved, 5), &BOARD, BOARD_ORIGIN_MM, look.tip_diameter_mm).unwrap();
+    let mut calibrated = Tracker::new(cal, TrackerConfig::default());
+    let mut skipped = Tracker::new(Calibration::rendered(camera(), look.tip_diameter_mm), TrackerConfig::default());
+    let mut rng = Rng::new(6);
+    let (mut worst_calibrated, mut least_skipped) = (0.0f64, f64::INFINITY);
+    for (i, s) in twin_scenes(8, 30).iter().enumerate() {
+        let frame = render(&moved, &look, s, &mut rng);
+        let t = s.truth_mm();
+        let off = |mm: [f64; 2]| (mm[0] - t[0]).hypot(mm[1] - t[1]);
+        worst_calibrated = worst_calibrated.max(off(calibrated.track(&frame, i as f64, "moved").unwrap().mm.unwrap()));
+        least_skipped = least_skipped.min(off(skipped.track(&frame, i as f64, "moved").unwrap().mm.unwrap()));
+    }
+    // Calibrated, the tip is where it is; with the calibration skipped, the effects move it
+    // (the offset alone by 0.94 mm).
+    assert!(worst_calibrated < 0.05, "calibrated: {worst_calibrated:.4} mm at worst");
+    assert!(least_skipped > 0.3, "skipped: {least_skipped:.3} mm at least");
+}
