@@ -92,6 +92,33 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         repeat: usize,
     },
+    /// Save frames from a camera (or a recording) as PNG with their capture times
+    /// (`times.csv`): the checkerboard images for `calibrate` (--every 2: a frame every 2 s,
+    /// time to move the board), or a sequence to replay with `track`, `run --frames` or the
+    /// bridge's `--tracker frames:DIR`.
+    Capture {
+        /// A V4L2 camera, e.g. /dev/video0.
+        #[arg(long, group = "source")]
+        camera: Option<PathBuf>,
+        /// An MJPEG file (JPEG images one after another), read at --fps.
+        #[arg(long, group = "source")]
+        mjpeg: Option<PathBuf>,
+        /// The directory to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// How many frames to save.
+        #[arg(long, default_value_t = 1)]
+        count: usize,
+        /// Seconds between saved frames (0: every frame).
+        #[arg(long, default_value_t = 0.0)]
+        every: f64,
+        /// The camera's frame size, WIDTHxHEIGHT (the size you will calibrate and track at).
+        #[arg(long, value_parser = parse_board_size, default_value = "1280x720")]
+        size: (usize, usize),
+        /// The camera's frame rate (or the MJPEG file's).
+        #[arg(long, default_value_t = 30.0)]
+        fps: f64,
+    },
     /// Calibrate a camera from checkerboard images (PNG or JPEG, in name order): its
     /// intrinsics and lens distortion from all of them, the workspace plane from the last, in
     /// which the board lies flat with its first inner corner at --origin-mm, its rows along +X
@@ -172,6 +199,14 @@ fn run(cmd: Command) -> Result<()> {
                 _ => return Err("tracker run needs --camera DEVICE, --frames DIR or --mjpeg FILE".into()),
             };
             run_live(&spec, &calibration, &send, Playback { fps, paced: true, repeat })
+        }
+        Command::Capture { camera, mjpeg, out, count, every, size, fps } => {
+            let spec = match (camera, mjpeg) {
+                (Some(c), _) => SourceSpec::Camera(c),
+                (_, Some(m)) => SourceSpec::Mjpeg(m),
+                _ => return Err("tracker capture needs --camera DEVICE or --mjpeg FILE".into()),
+            };
+            capture(&spec, &out, count, every, [size.0 as u32, size.1 as u32], fps)
         }
         Command::Calibrate { images, board, square_mm, origin_mm, tip_diameter_mm, out } => {
             let names = frame_names(&images)?;
@@ -286,6 +321,31 @@ fn track(dir: &std::path::Path, calibration: &std::path::Path, out: &std::path::
     Ok(())
 }
 
+/// `tracker capture`: every `every_s`-th second's frame saved, `count` of them.
+fn capture(spec: &SourceSpec, out: &std::path::Path, count: usize, every_s: f64, size: [u32; 2], fps: f64) -> Result<()> {
+    let mut source = spec.open(size, Playback { fps, paced: false, repeat: 1 })?;
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let mut times = String::from("frame,t_s\n");
+    let (mut saved, mut last) = (0usize, f64::NEG_INFINITY);
+    while saved < count {
+        let Some(c) = source.next_frame()? else { break };
+        if c.t_s - last < every_s {
+            continue;
+        }
+        last = c.t_s;
+        let name = format!("frame_{saved:05}.png");
+        c.frame.write_png(&out.join(&name))?;
+        times += &format!("{name},{}\n", c.t_s);
+        saved += 1;
+        eprint!("\rsaved {saved}/{count} frames ({}x{} px)", c.frame.width, c.frame.height);
+        let _ = std::io::stderr().flush();
+    }
+    eprintln!();
+    std::fs::write(out.join("times.csv"), times).map_err(|e| format!("{}: {e}", out.display()))?;
+    println!("wrote {saved} frames and times.csv to {} from {}", out.display(), source.describe());
+    Ok(())
+}
+
 /// `tracker run`: the live loop, each position sent as the bridge's UDP sample.
 fn run_live(spec: &SourceSpec, calibration: &std::path::Path, send: &str, playback: Playback) -> Result<()> {
     let cal = Calibration::read(calibration)?;
@@ -357,7 +417,7 @@ fn camera_effects(text: &str) -> Result<catheter_twin::rig::effects::Effects> {
     Ok(e)
 }
 
-/// `COLSxROWS`.
+/// `COLSxROWS` (also a frame size, WIDTHxHEIGHT).
 fn parse_board_size(s: &str) -> std::result::Result<(usize, usize), String> {
     let (c, r) = s.split_once(['x', 'X']).ok_or_else(|| format!("'{s}': expected COLSxROWS, e.g. 9x6"))?;
     let n = |v: &str| v.trim().parse::<usize>().ok().filter(|&n| n >= 2).ok_or_else(|| format!("'{s}': '{v}' is not a count of inner corners (2 or more)"));

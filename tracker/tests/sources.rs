@@ -188,3 +188,31 @@ fn a_camera_that_vanishes_is_reported_and_reopened() {
     // After the reopen the tracker searched the whole frame again.
     assert_eq!((status.frames, status.found), (5, 5));
 }
+
+#[test]
+fn tracker_capture_saves_frames_every_so_often_with_their_times() {
+    let frames = rendered(6);
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("rec.mjpeg");
+    std::fs::write(&file, frames.iter().flat_map(|(f, _)| f.to_jpeg(90)).collect::<Vec<u8>>()).unwrap();
+    let out = dir.path().join("caught");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_tracker"))
+        .args(["capture", "--mjpeg", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--count", "3", "--every", "0.2", "--fps", "10"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // Frames at 0, 0.2 and 0.4 s of the six 0.1 s apart, replayable as a sequence.
+    let times = std::fs::read_to_string(out.join("times.csv")).unwrap();
+    assert_eq!(times, "frame,t_s\nframe_00000.png,0\nframe_00001.png,0.2\nframe_00002.png,0.4\n");
+    let mut replay = Recorded::frames(&out, Playback::default()).unwrap();
+    assert_eq!(replay.len(), 3);
+    let third = replay.next_frame().unwrap().and(replay.next_frame().unwrap()).and(replay.next_frame().unwrap()).unwrap();
+    assert_eq!((third.frame.width, third.frame.height, third.t_s), (1280, 720, 0.4));
+    // A camera that is not there is named.
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_tracker"))
+        .args(["capture", "--camera", "/dev/no-video9", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("/dev/no-video9: no such device"), "{}", String::from_utf8_lossy(&run.stderr));
+}
