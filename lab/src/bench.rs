@@ -31,11 +31,20 @@ pub struct Args {
 #[derive(clap::Subcommand)]
 enum BenchCmd {
     RlSanity(crate::sanity::Args),
+    /// The hysteresis loops of the nominal lab and the hard set's effects: Servo1's loop width
+    /// at three speeds, and the spread of the paper's three approaches to (-45, 135, 40) deg.
+    Loops {
+        /// Other effects to measure beside them (catheter effects syntax).
+        #[arg(long, value_parser = catheter_core::rig::effects::Effects::parse)]
+        effects: Vec<catheter_core::rig::effects::Effects>,
+    },
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
-    if let Some(BenchCmd::RlSanity(s)) = a.what {
-        return crate::sanity::run(s, a.json.as_deref());
+    match a.what {
+        Some(BenchCmd::RlSanity(s)) => return crate::sanity::run(s, a.json.as_deref()),
+        Some(BenchCmd::Loops { effects }) => return loops(effects, a.json.as_deref()),
+        None => {}
     }
     // One step of the nominal twin, over a sweep that bends the catheter both ways.
     let mut twin = Twin::nominal(1);
@@ -311,3 +320,35 @@ fn env_figures() -> (f64, f64, f64, f64) {
 
 /// Environments in the vectorised figure.
 const VEC_ENVS: usize = 64;
+
+/// `catheter bench loops`.
+fn loops(extra: Vec<catheter_core::rig::effects::Effects>, json: Option<&std::path::Path>) -> Result<ExitCode> {
+    use catheter_core::rig::effects::Effects;
+    use catheter_core::rig::RigParams;
+    let speeds = [5.0, 20.0, 60.0];
+    let mut sets = vec![("nominal".to_string(), Effects::nominal()), ("hard".to_string(), ProtocolSet::HardTrain.default_effects())];
+    sets.extend(extra.into_iter().map(|e| (e.to_string(), e)));
+    println!("Servo1's loop (a triangle over -120..30 deg, Servo3 at 40 deg): mean width in X, mm; the paper's three approaches to (-45, 135, 40) deg: their spread, mm");
+    println!("{:<10} {:>10} {:>10} {:>10} {:>12}", "effects", "5 deg/s", "20 deg/s", "60 deg/s", "approaches");
+    let mut rows = Vec::new();
+    for (name, e) in &sets {
+        let rig = RigParams::with_effects(e);
+        let w: Vec<f64> = speeds.iter().map(|&v| protocol::hard::loop_width_mm(&rig, v, 1)).collect();
+        let ends: Vec<[f64; 2]> = protocol::hysteresis_test_paths()
+            .iter()
+            .map(|p| {
+                let mut twin = Twin::new(rig.clone(), 1);
+                *twin.run_trial(p).samples.last().map(|s| [s.x_mm, s.y_mm]).as_ref().expect("a path has samples")
+            })
+            .collect();
+        let spread =
+            (0..3).flat_map(|i| (0..3).map(move |j| (i, j))).map(|(i, j)| (ends[i][0] - ends[j][0]).hypot(ends[i][1] - ends[j][1])).fold(0.0, f64::max);
+        println!("{name:<10} {:>10.2} {:>10.2} {:>10.2} {spread:>12.2}", w[0], w[1], w[2]);
+        rows.push(serde_json::json!({"effects": e.to_string(), "speeds_dps": speeds, "loop_width_mm": w, "approach_spread_mm": spread}));
+    }
+    println!("hard = {}", catheter_core::protocol::hard::EFFECTS);
+    if let Some(p) = json {
+        crate::write_json(p, &serde_json::json!({ "loops": rows }))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -33,7 +33,10 @@ pub struct Args {
     /// Folder to write the trial logs into (created if missing).
     #[arg(long, value_name = "DIR")]
     pub(crate) out: PathBuf,
-    /// Which protocol: train (160 trials of 10-30 s) or test (50 trials of at most 240 steps).
+    /// Which protocol: train (160 trials of 10-30 s), test (50 trials of at most 240 steps), or
+    /// the hard set: hard-train (10 trials of 20 s, minor loops in the middle of the ranges)
+    /// and hard-test (5 trials, minor loops near the ends), each one session without resets,
+    /// on strong hysteresis and backlash (the default effects of these two).
     #[arg(long, default_value = "train", value_parser = ProtocolSet::parse)]
     pub(crate) protocol: ProtocolSet,
     /// Seed of the protocol's random draws and of the twin's noise.
@@ -43,7 +46,8 @@ pub struct Args {
     #[arg(long)]
     trials: Option<usize>,
     /// The twin's effects: `nominal` (the lab: hysteresis), `none`, or a comma-separated
-    /// list of name[:key=value...]; see below. [default: nominal]
+    /// list of name[:key=value...]; see below. [default: nominal; for hard-train and
+    /// hard-test, theirs]
     #[arg(long, value_parser = Effects::parse)]
     effects: Option<Effects>,
     /// The twin of another rig: its geometry from a JSON file (catheter length, diameter and
@@ -87,6 +91,8 @@ fn effects_help() -> String {
         "\nExamples:\n  catheter collect --out data/train\n  catheter collect --out data/test --protocol test --seed 2\n  \
          catheter collect --out data/lab2 --effects hysteresis,latency:steps=2,backlash:servo=3:deg=1.5\n  \
          catheter collect --out data/ideal --effects none\n  \
+         catheter collect --out data/hard-train --protocol hard-train\n  \
+         catheter collect --out data/hard-test --protocol hard-test --seed 2\n  \
          catheter collect --out data/other --rig-params rigs/long-soft.json --effects nominal,latency:steps=2\n  \
          catheter collect --out data/rig --bridge ws://127.0.0.1:8080/ws --token T\n  \
          catheter collect --out data/rig --bridge ws://127.0.0.1:8080/ws --token T --resume\n",
@@ -110,7 +116,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     if a.resume || a.max_steps.is_some() || a.slow {
         bail!("--resume, --max-steps and --slow are for a rig (--bridge URL --token T); the twin collects a whole set in seconds");
     }
-    let effects = a.effects.clone().unwrap_or_else(Effects::nominal);
+    let effects = a.effects.clone().unwrap_or_else(|| a.protocol.default_effects());
     if a.repeats == 0 {
         bail!("--repeats must be at least 1");
     }
@@ -133,7 +139,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut samples = 0usize;
     let mut names = Vec::with_capacity(n);
     for (i, spec) in specs.iter().enumerate() {
-        let runs: Vec<_> = twins.iter_mut().map(|t| t.run_trial(spec)).collect();
+        let runs: Vec<_> = twins.iter_mut().map(|t| protocol::run_in_set(a.protocol, t, spec)).collect();
         let log = if runs.len() == 1 { runs.into_iter().next().expect("one run") } else { protocol::mean_of_runs(&runs) };
         samples += log.samples.len();
         let file = format!("trial_{i:03}_{}.csv", spec.name);
@@ -153,6 +159,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
             "effects": effects.to_string(),
             "rig_params": geometry.to_json(),
             "repeats": a.repeats,
+            "session": a.protocol.in_session(),
             "trials": names,
             "samples": samples,
         }),

@@ -26,6 +26,12 @@ pub enum ProtocolSet {
     Train,
     /// The test set: 50 trials of at most 240 steps (10-24 s).
     Test,
+    /// The hard set's training part ([`hard`]): 10 trials of 20 s, full sweeps and minor loops
+    /// in the middle of each servo's range, one session without resets, on [`hard::EFFECTS`].
+    HardTrain,
+    /// The hard set's test part: 5 trials of 20 s whose minor loops lie in the outer fifths of
+    /// the ranges, where the training part made none.
+    HardTest,
 }
 
 impl ProtocolSet {
@@ -34,6 +40,8 @@ impl ProtocolSet {
         match self {
             ProtocolSet::Train => 160,
             ProtocolSet::Test => 50,
+            ProtocolSet::HardTrain => 10,
+            ProtocolSet::HardTest => 5,
         }
     }
     /// Range of trial durations in steps.
@@ -41,6 +49,7 @@ impl ProtocolSet {
         match self {
             ProtocolSet::Train => (100, 300),
             ProtocolSet::Test => (100, 240),
+            ProtocolSet::HardTrain | ProtocolSet::HardTest => (hard::STEPS, hard::STEPS),
         }
     }
     /// Mixed into seeds so that a train and a test set of the same seed share no trial.
@@ -48,21 +57,41 @@ impl ProtocolSet {
         match self {
             ProtocolSet::Train => 0x7472_6169_6e00_0000,
             ProtocolSet::Test => 0x7465_7374_0000_0000,
+            ProtocolSet::HardTrain => 0x6861_7264_7472_0000,
+            ProtocolSet::HardTest => 0x6861_7264_7465_0000,
         }
     }
-    /// `train` or `test`.
+    /// `train`, `test`, `hard-train` or `hard-test`.
     pub fn name(self) -> &'static str {
         match self {
             ProtocolSet::Train => "train",
             ProtocolSet::Test => "test",
+            ProtocolSet::HardTrain => "hard-train",
+            ProtocolSet::HardTest => "hard-test",
         }
     }
-    /// Parse `train` or `test`.
+    /// Parse `train`, `test`, `hard-train` or `hard-test`.
     pub fn parse(s: &str) -> Result<Self, String> {
         match s {
             "train" => Ok(ProtocolSet::Train),
             "test" => Ok(ProtocolSet::Test),
-            _ => Err(format!("protocol must be 'train' or 'test', got '{s}'")),
+            "hard-train" => Ok(ProtocolSet::HardTrain),
+            "hard-test" => Ok(ProtocolSet::HardTest),
+            _ => Err(format!("protocol must be 'train', 'test', 'hard-train' or 'hard-test', got '{s}'")),
+        }
+    }
+    /// Whether the set is logged as one session without resets: each trial starts wherever
+    /// the last one left the catheter, after an unlogged move to its first command
+    /// ([`crate::rig::Twin::run_trial_in_session`]).
+    pub fn in_session(self) -> bool {
+        matches!(self, ProtocolSet::HardTrain | ProtocolSet::HardTest)
+    }
+    /// The effects the set is collected with unless others are given: the nominal lab, or
+    /// [`hard::EFFECTS`] for the hard set.
+    pub fn default_effects(self) -> crate::rig::effects::Effects {
+        match self {
+            ProtocolSet::Train | ProtocolSet::Test => crate::rig::effects::Effects::nominal(),
+            ProtocolSet::HardTrain | ProtocolSet::HardTest => crate::rig::effects::Effects::parse(hard::EFFECTS).expect("the hard set's effects parse"),
         }
     }
 }
@@ -101,7 +130,12 @@ pub fn generate(set: ProtocolSet, trials: usize, seed: u64) -> Vec<TrialSpec> {
 /// says its own in `hello`): the same profiles scaled to them; Servo3's discrete levels are
 /// twelve evenly spaced over its range (0, 8, ..., 88 on the paper's rig).
 pub fn generate_within(set: ProtocolSet, trials: usize, seed: u64, servo1_deg: (f64, f64), servo3_deg: (f64, f64)) -> Vec<TrialSpec> {
-    (0..trials).map(|i| trial(set, seed, i, servo1_deg, servo3_deg)).collect()
+    (0..trials)
+        .map(|i| match set {
+            ProtocolSet::Train | ProtocolSet::Test => trial(set, seed, i, servo1_deg, servo3_deg),
+            ProtocolSet::HardTrain | ProtocolSet::HardTest => hard::trial(set, seed, i, servo1_deg, servo3_deg),
+        })
+        .collect()
 }
 
 /// The largest move of either servo from one command of `spec` to the next, deg per period.
@@ -136,7 +170,17 @@ pub fn collection_twin(set: ProtocolSet, seed: u64, effects: &crate::rig::effect
 /// Collect a whole set in memory: the same logs `catheter collect` writes.
 pub fn collect(set: ProtocolSet, trials: usize, seed: u64, effects: &crate::rig::effects::Effects) -> Vec<crate::log::TrialLog> {
     let mut twin = collection_twin(set, seed, effects);
-    generate(set, trials, seed).iter().map(|s| twin.run_trial(s)).collect()
+    generate(set, trials, seed).iter().map(|s| run_in_set(set, &mut twin, s)).collect()
+}
+
+/// One trial of `set` on `twin`: reset and settled at its first command, or, for a set logged
+/// in one session, continued from where the last trial left it.
+pub fn run_in_set(set: ProtocolSet, twin: &mut crate::rig::Twin, spec: &TrialSpec) -> crate::log::TrialLog {
+    if set.in_session() {
+        twin.run_trial_in_session(spec, hard::TRANSIT_STEPS)
+    } else {
+        twin.run_trial(spec)
+    }
 }
 
 /// The twin of run `r` of a repeated collection ([`mean_of_runs`]): run 0 is
@@ -288,4 +332,116 @@ pub fn demo_trial() -> TrialSpec {
         })
         .collect();
     TrialSpec { name: "demo-sweep".into(), commands }
+}
+
+pub mod hard {
+    //! The hard set: what makes a real catheter's first data set hard, on the twin. Strong,
+    //! rate-dependent hysteresis ([`EFFECTS`]: plate friction and creep five times the nominal
+    //! lab's, and backlash on both servos), one session without resets (a trial starts where
+    //! the last left the catheter), minutes of data (10 training trials of 20 s), and minor
+    //! loops the training part never made: in the training trials each servo sweeps its whole
+    //! range and makes its minor loops in the middle third of it; in the test trials the minor
+    //! loops lie in the outer fifth at either end.
+    //!
+    //! Each trial is a chain of waypoints for each servo, joined by ramps at the trial's own
+    //! speed (so the loops come at several rates), held at the last one.
+
+    use super::{ProtocolSet, TrialSpec};
+    use crate::rig::{ServoCommand, PERIOD_S};
+    use crate::rng::Rng;
+
+    /// Steps per trial (20 s).
+    pub const STEPS: usize = 200;
+    /// Unlogged steps between trials: the move from where the last trial ended to the next
+    /// one's first command (2 s).
+    pub const TRANSIT_STEPS: usize = 20;
+    /// The hard set's effects.
+    pub const EFFECTS: &str = "hysteresis:mu=0.1:creep=3:creep_s=1,backlash:servo=1:deg=6,backlash:servo=3:deg=4";
+
+    /// Trial `i` of a hard set.
+    pub(super) fn trial(set: ProtocolSet, seed: u64, i: usize, servo1_deg: (f64, f64), servo3_deg: (f64, f64)) -> TrialSpec {
+        let mut r = Rng::derive(seed ^ set.salt(), i as u64);
+        let test = set == ProtocolSet::HardTest;
+        let (s1, n1) = profile(&mut r, servo1_deg, test, (30.0, 80.0));
+        let (s3, n3) = profile(&mut r, servo3_deg, test, (10.0, 30.0));
+        let commands = s1.iter().zip(&s3).map(|(&a, &b)| ServoCommand::new(a, b)).collect();
+        TrialSpec { name: format!("{}-s1-{n1}_s3-{n3}", set.name()), commands }
+    }
+
+    /// One servo's [`STEPS`] commands over `range` and a name: for training, minor loops about
+    /// a centre in the middle third, then a sweep to one end and the other; for testing,
+    /// minor loops about a centre in the outer fifth of one end, a crossing, and loops at the
+    /// other end. Loops of 8-16 % of the range, three to five of them; speeds from `speed`
+    /// (deg/s), one per trial.
+    fn profile(r: &mut Rng, range: (f64, f64), test: bool, speed: (f64, f64)) -> (Vec<f64>, String) {
+        let (lo, hi) = range;
+        let span = hi - lo;
+        let v = r.range(speed.0, speed.1);
+        let amp = span * r.range(0.04, 0.08);
+        let loops = 3 + r.below(3);
+        let mut way = Vec::new();
+        // Each loop lies whole in the middle third, or in the outer fifth at one end.
+        let centre = |r: &mut Rng, end: Option<bool>| match end {
+            None => r.range(lo + span / 3.0 + amp, lo + 2.0 * span / 3.0 - amp),
+            Some(false) => r.range(lo + amp, lo + span / 5.0 - amp),
+            Some(true) => r.range(hi - span / 5.0 + amp, hi - amp),
+        };
+        let minor = |way: &mut Vec<f64>, c: f64| {
+            for _ in 0..loops {
+                way.push(c + amp);
+                way.push(c - amp);
+            }
+            way.push(c);
+        };
+        let name = if test {
+            let first_high = r.coin();
+            way.push(if first_high { hi } else { lo });
+            let c = centre(r, Some(first_high));
+            minor(&mut way, c);
+            let c = centre(r, Some(!first_high));
+            minor(&mut way, c);
+            format!("ends-{v:.0}dps-{:.0}deg", 2.0 * amp)
+        } else {
+            let c = centre(r, None);
+            way.push(c);
+            minor(&mut way, c);
+            let up = r.coin();
+            way.extend(if up { [lo, hi] } else { [hi, lo] });
+            format!("middle-{v:.0}dps-{:.0}deg", 2.0 * amp)
+        };
+        (ramps(&way, v * PERIOD_S), name)
+    }
+
+    /// The width of the loop Servo1 makes on `rig`: a triangle over [-120, 30] deg at
+    /// `speed_dps` with Servo3 at 40 deg, twice; the mean distance in X between the second
+    /// cycle's up and down legs at the same commands (the middle 90 % of the range), mm.
+    pub fn loop_width_mm(rig: &crate::rig::RigParams, speed_dps: f64, seed: u64) -> f64 {
+        let step = speed_dps * PERIOD_S;
+        let n = (150.0 / step).round().max(2.0) as usize;
+        let leg: Vec<f64> = (0..=n).map(|k| -120.0 + 150.0 * k as f64 / n as f64).collect();
+        let mut twin = crate::rig::Twin::new(rig.clone(), seed);
+        twin.reset(ServoCommand::new(leg[0], 40.0));
+        let mut run = |cmds: &mut dyn Iterator<Item = f64>| cmds.map(|a| twin.step(ServoCommand::new(a, 40.0))[0]).collect::<Vec<f64>>();
+        for _ in 0..2 {
+            run(&mut leg.iter().copied());
+            run(&mut leg.iter().rev().copied());
+        }
+        let up = run(&mut leg.iter().copied());
+        let down = run(&mut leg.iter().rev().copied());
+        let ks = n / 20..n - n / 20;
+        ks.clone().map(|k| (up[k] - down[n - k]).abs()).sum::<f64>() / ks.len() as f64
+    }
+
+    /// [`STEPS`] commands along `way` at `step` per command, held at the last waypoint.
+    fn ramps(way: &[f64], step: f64) -> Vec<f64> {
+        let mut out = vec![way[0]];
+        for w in way.windows(2) {
+            let n = ((w[1] - w[0]).abs() / step).ceil().max(1.0) as usize;
+            out.extend((1..=n).map(|k| w[0] + (w[1] - w[0]) * k as f64 / n as f64));
+        }
+        let last = *out.last().expect("a waypoint");
+        out.resize(STEPS.max(out.len()), last);
+        out.truncate(STEPS);
+        out
+    }
 }

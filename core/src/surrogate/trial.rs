@@ -111,6 +111,9 @@ impl std::str::FromStr for Start {
 const HISTORY_OFFSETS: [[f32; 2]; 9] =
     [[0.0, 0.0], [0.15, 0.0], [-0.15, 0.0], [0.0, 0.15], [0.0, -0.15], [0.15, 0.15], [-0.15, -0.15], [0.15, -0.15], [-0.15, 0.15]];
 const HISTORY_STEPS: usize = 20;
+/// Steps at the first command after a history, before the first prediction: few, or the
+/// warm-up's long hold would wash the history out again.
+const ESTIMATE_SETTLE_STEPS: usize = 3;
 
 impl TrialRun {
     /// [`TrialRun::start`] after the history of [`HISTORY_OFFSETS`] whose first prediction
@@ -123,7 +126,7 @@ impl TrialRun {
             for _ in 0..HISTORY_STEPS {
                 lstm.step(before, &mut state);
             }
-            for _ in 0..WARMUP_STEPS {
+            for _ in 0..ESTIMATE_SETTLE_STEPS {
                 lstm.step(first, &mut state);
             }
             let y = lstm.step(first, &mut state);

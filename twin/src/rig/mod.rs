@@ -367,10 +367,33 @@ impl Twin {
     /// the session time at which command `k` was sent and the position the tracker reported
     /// 100 ms later (the rig's send-wait-read loop).
     pub fn run_trial(&mut self, spec: &TrialSpec) -> TrialLog {
+        self.run_from(spec, true, 0)
+    }
+
+    /// Run a trial as a session logs it, without a reset: the twin goes from where it is to
+    /// the trial's first command in `transit_steps` unlogged steps (a ramp; the catheter's
+    /// friction and creep state carry over), then runs the trial. The first trial of a twin
+    /// that has run none is reset and settled as [`Twin::run_trial`] does.
+    pub fn run_trial_in_session(&mut self, spec: &TrialSpec, transit_steps: usize) -> TrialLog {
+        let fresh = self.session_time_s == 0.0;
+        self.run_from(spec, fresh, transit_steps)
+    }
+
+    fn run_from(&mut self, spec: &TrialSpec, reset: bool, transit_steps: usize) -> TrialLog {
         let Some(first) = spec.commands.first() else {
             return TrialLog::default();
         };
-        self.reset(*first);
+        if reset {
+            self.reset(*first);
+        } else {
+            let from = self.in_flight.last().copied().unwrap_or(ServoCommand::new(self.servo1.output_deg(), self.servo3.output_deg()));
+            for k in 1..=transit_steps {
+                let f = k as f64 / transit_steps as f64;
+                let c =
+                    ServoCommand::new(from.servo1_deg + f * (first.servo1_deg - from.servo1_deg), from.servo3_deg + f * (first.servo3_deg - from.servo3_deg));
+                self.step(c.clamped());
+            }
+        }
         let samples = spec
             .commands
             .iter()
