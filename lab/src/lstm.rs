@@ -245,12 +245,22 @@ pub struct ValidateArgs {
     train_data: Option<PathBuf>,
 }
 
-/// The lookup baselines on `logs`, from the training logs in `dir`: (memoryless, by direction).
-fn baselines(dir: &Path, model: &Surrogate, logs: &[TrialLog], real: &[[f64; 2]]) -> Result<(Accuracy, Accuracy)> {
+/// The baselines on `logs`, from the training logs in `dir`.
+struct Baselines {
+    plain: Accuracy,
+    by_direction: Accuracy,
+    /// The play operator's, and its widths (Servo1, Servo3), deg.
+    play: (Accuracy, [f64; 2]),
+}
+
+/// The lookup baselines on `logs`, from the training logs in `dir`: memoryless, by direction,
+/// and through a play operator per servo.
+fn baselines(dir: &Path, model: &Surrogate, logs: &[TrialLog], real: &[[f64; 2]]) -> Result<Baselines> {
     let (_, train) = load_named_logs_in(dir, &model.scaling.servo_ranges())?;
     let table = Lookup::fit(&train);
     let of = |by_direction: bool| Accuracy::of(&table.predict_logs(logs, by_direction), real);
-    Ok((of(false), of(true)))
+    let play = catheter_core::surrogate::lookup::PlayLookup::fit(&train);
+    Ok(Baselines { plain: of(false), by_direction: of(true), play: (Accuracy::of(&play.predict_logs(logs), real), play.widths_deg) })
 }
 
 /// Predict every sample of `logs` as `context` runs the model (a trial model's start as
@@ -328,11 +338,19 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     println!("  max |error| [mm]                                  {:7.2}         (3.84){of_what}", acc.max_abs_error_mm);
     println!();
     match &lookups {
-        Some((dir, (plain, by_dir))) => {
+        Some((dir, b)) => {
+            let (plain, by_dir, (play, w)) = (&b.plain, &b.by_direction, &b.play);
             println!("Against lookup tables of {} (the same samples)     RMSE [mm]   <= 1 mm", dir.display());
             println!("  this model                                         {:7.3}     {:6.1} %", acc.rmse_mm.overall, 100.0 * acc.coverage.le_1mm);
             println!("  lookup, memoryless                                 {:7.3}     {:6.1} %", plain.rmse_mm.overall, 100.0 * plain.coverage.le_1mm);
             println!("  lookup by direction of motion                      {:7.3}     {:6.1} %", by_dir.rmse_mm.overall, 100.0 * by_dir.coverage.le_1mm);
+            println!(
+                "  lookup through a play per servo ({:.0}, {:.0} deg)       {:7.3}     {:6.1} %",
+                w[0],
+                w[1],
+                play.rmse_mm.overall,
+                100.0 * play.coverage.le_1mm
+            );
         }
         None => println!("Lookup baselines: skipped (the model's training logs are not here: give --train-data DIR)"),
     }
@@ -382,8 +400,14 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         v["model"] = a.model.display().to_string().into();
         v["data"] = a.data.display().to_string().into();
         v["repeats"] = repeats.into();
-        if let Some((dir, (plain, by_dir))) = &lookups {
-            v["baselines"] = serde_json::json!({"train_data": dir.display().to_string(), "lookup": plain, "lookup_by_direction": by_dir});
+        if let Some((dir, b)) = &lookups {
+            v["baselines"] = serde_json::json!({
+                "train_data": dir.display().to_string(),
+                "lookup": b.plain,
+                "lookup_by_direction": b.by_direction,
+                "play_lookup": b.play.0,
+                "play_widths_deg": b.play.1,
+            });
         }
         crate::write_json(p, &v)?;
     }

@@ -2,7 +2,8 @@
 //! each cell of a grid over the commands (Servo1, Servo3), memoryless or keyed also by each
 //! servo's direction of motion. A surrogate that has only learned which way the servos last
 //! moved scores no better than the table by direction; one that has learned hysteresis as a
-//! mechanism (its minor loops) does.
+//! mechanism (its minor loops) does. [`PlayLookup`] is the hysteresis operator alone: a play
+//! on each servo before the memoryless table.
 
 use crate::log::TrialLog;
 use std::collections::BTreeMap;
@@ -121,6 +122,87 @@ impl Lookup {
     }
 }
 
+/// The hysteresis operator alone: a play operator (backlash) on each servo's command, then the
+/// memoryless table over the operators' outputs. The play of width `w` follows its input once
+/// the input is more than `w / 2` away (z = clamp(z, u - w/2, u + w/2)), starting at a trial's
+/// first command; it makes minor loops wherever the commands turn back, not only where the
+/// training logs did. The widths are chosen on the training logs by two-fold cross-validation
+/// (alternate trials), over 0-[`PLAY_MAX_DEG`] deg in 1 deg steps, then the table is fitted to
+/// them all.
+#[derive(Clone, Debug)]
+pub struct PlayLookup {
+    /// The play widths (Servo1, Servo3), deg.
+    pub widths_deg: [f64; 2],
+    table: Lookup,
+}
+
+/// The widest play [`PlayLookup`] tries, deg.
+pub const PLAY_MAX_DEG: usize = 12;
+
+/// `log` with each servo's command through a play of `widths_deg`.
+fn played(log: &TrialLog, widths_deg: [f64; 2]) -> TrialLog {
+    let mut z: Option<[f64; 2]> = None;
+    let samples = log
+        .samples
+        .iter()
+        .map(|s| {
+            let u = [s.servo1_deg, s.servo3_deg];
+            let next = match z {
+                None => u,
+                Some(p) => [0, 1].map(|i| p[i].clamp(u[i] - widths_deg[i] / 2.0, u[i] + widths_deg[i] / 2.0)),
+            };
+            z = Some(next);
+            crate::log::Sample { servo1_deg: next[0], servo2_deg: next[0] + 180.0, servo3_deg: next[1], ..*s }
+        })
+        .collect();
+    TrialLog { samples }
+}
+
+impl PlayLookup {
+    /// The operator fitted to `logs` (at least two, for the cross-validation; with one the
+    /// widths are 0).
+    pub fn fit(logs: &[TrialLog]) -> PlayLookup {
+        let score = |w: [f64; 2]| -> f64 {
+            let folds: [Vec<TrialLog>; 2] = [0, 1].map(|f| logs.iter().enumerate().filter(|(i, _)| i % 2 == f).map(|(_, l)| played(l, w)).collect());
+            let mut sq = 0.0;
+            for f in 0..2 {
+                let (fit, test) = (&folds[f], &folds[1 - f]);
+                if fit.is_empty() || test.is_empty() {
+                    return f64::INFINITY;
+                }
+                let pred = Lookup::fit(fit).predict_logs(test, false);
+                let real = test.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm]));
+                sq += pred
+                    .iter()
+                    .zip(real)
+                    .filter(|(_, r)| r[0].is_finite() && r[1].is_finite())
+                    .map(|(p, r)| (p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2))
+                    .sum::<f64>();
+            }
+            sq
+        };
+        let mut best = ([0.0, 0.0], f64::INFINITY);
+        for a in 0..=PLAY_MAX_DEG {
+            for b in 0..=PLAY_MAX_DEG {
+                let w = [a as f64, b as f64];
+                let e = score(w);
+                if e < best.1 {
+                    best = (w, e);
+                }
+            }
+        }
+        let widths_deg = best.0;
+        let all: Vec<TrialLog> = logs.iter().map(|l| played(l, widths_deg)).collect();
+        PlayLookup { widths_deg, table: Lookup::fit(&all) }
+    }
+
+    /// Every sample of `logs`, predicted in order.
+    pub fn predict_logs(&self, logs: &[TrialLog]) -> Vec<[f64; 2]> {
+        let played: Vec<TrialLog> = logs.iter().map(|l| played(l, self.widths_deg)).collect();
+        self.table.predict_logs(&played, false)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,5 +232,36 @@ mod tests {
         // A cell never logged takes the nearest logged ones.
         let far = Lookup::fit(&[train]).predict_logs(&[log(&[(3.0, 0.0, 0.0, 0.0)])], false);
         assert_eq!(far[0], [0.5, 0.0], "the cell of 0 deg, two samples");
+    }
+
+    #[test]
+    fn the_play_operator_finds_a_backlash_and_predicts_minor_loops_where_none_were_logged() {
+        // A rig whose tip follows Servo1 through a backlash of 6 deg: x = z, the play's output.
+        let rig = |cmds: &[f64]| {
+            let mut z = cmds[0];
+            let rows: Vec<(f64, f64, f64, f64)> = cmds
+                .iter()
+                .map(|&u| {
+                    z = z.clamp(u - 3.0, u + 3.0);
+                    (u, 0.0, z, 0.0)
+                })
+                .collect();
+            log(&rows)
+        };
+        let sweep = |from: f64, to: f64| (0..=40).map(|k| from + (to - from) * k as f64 / 40.0).collect::<Vec<_>>();
+        // Training: full sweeps both ways, four trials.
+        let train: Vec<TrialLog> = (0..4)
+            .map(|i| if i % 2 == 0 { rig(&[sweep(0.0, 80.0), sweep(80.0, 0.0)].concat()) } else { rig(&[sweep(80.0, 0.0), sweep(0.0, 80.0)].concat()) })
+            .collect();
+        let op = PlayLookup::fit(&train);
+        // Within a degree of it (the commands move 2 deg a step, the table's cells are 2 deg).
+        assert!((op.widths_deg[0] - 6.0).abs() <= 1.0, "{:?}", op.widths_deg);
+        // Testing: a minor loop of 10 deg about 70 deg, never made in training.
+        let test = rig(&[sweep(0.0, 75.0), sweep(75.0, 65.0), sweep(65.0, 75.0)].concat());
+        let real: Vec<f64> = test.samples.iter().map(|s| s.x_mm).collect();
+        let by_play = op.predict_logs(std::slice::from_ref(&test));
+        let by_dir = Lookup::fit(&train).predict_logs(std::slice::from_ref(&test), true);
+        let rms = |p: &[[f64; 2]]| (p.iter().zip(&real).map(|(p, r)| (p[0] - r).powi(2)).sum::<f64>() / real.len() as f64).sqrt();
+        assert!(rms(&by_play) < 0.5 * rms(&by_dir), "play {:.2} mm, by direction {:.2} mm", rms(&by_play), rms(&by_dir));
     }
 }
