@@ -189,35 +189,57 @@ impl Plant for RandomizedPlant {
 
 /// The stateful surrogate (`--context trial`, [`crate::surrogate::trial`]) as a plant: an
 /// episode starts as a trial does (a zero state, the start command held for the warm-up),
-/// then each step is one LSTM step carrying the state, a tenth of a window's work.
+/// then each step is one LSTM step carrying the state, a tenth of a window's work. A model
+/// with operators in place (the grey-box surrogate's plays, a calibration) sees the episode's
+/// commands through its chain, as [`crate::surrogate::trial::predict_deg`] does.
 #[derive(Clone, Debug)]
 pub struct SurrogateTrialPlant {
     lstm: Arc<FastLstm>,
     scaling: Scaling,
     run: Option<crate::surrogate::trial::TrialRun>,
+    /// The chain (`None`: the network alone) and the episode's commands so far.
+    calibration: Option<Arc<Calibration>>,
+    episode: Vec<[f64; 3]>,
 }
 
 impl SurrogateTrialPlant {
-    /// The plant of a trained stateful surrogate.
+    /// The plant of a trained stateful surrogate (with its operators, if it has any).
     pub fn new(s: &Surrogate) -> Self {
-        SurrogateTrialPlant { lstm: s.lstm().clone(), scaling: s.scaling.clone(), run: None }
+        let calibration = (!s.calibration.is_empty()).then(|| Arc::new(s.calibration.clone()));
+        SurrogateTrialPlant { lstm: s.lstm().clone(), scaling: s.scaling.clone(), run: None, calibration, episode: Vec::new() }
+    }
+
+    /// The network's input for the latest command, and the time (s) of the step.
+    fn input(&mut self, cmd: ServoCommand) -> ([f32; 3], f64) {
+        let Some(c) = &self.calibration else { return (self.scaling.input(&cmd.clamped()), 0.0) };
+        self.episode.push(degrees(cmd.clamped()));
+        let t_s: Vec<f64> = (0..self.episode.len()).map(|k| k as f64 * crate::rig::PERIOD_S).collect();
+        let last = *c.commands(&t_s, &self.episode).last().expect("the episode has a command");
+        (self.scaling.input_raw(last), t_s.last().copied().unwrap_or(0.0))
+    }
+
+    fn tip_of(&self, y: [f32; 2], t_s: f64) -> [f64; 2] {
+        let p = self.scaling.output_mm(y[0], y[1]);
+        self.calibration.as_ref().map_or(p, |c| c.tip(p, t_s))
     }
 }
 
 impl Plant for SurrogateTrialPlant {
     fn reset(&mut self, cmd: ServoCommand) -> [f64; 2] {
-        let (run, y) = crate::surrogate::trial::TrialRun::start(&self.lstm, self.scaling.input(&cmd.clamped()));
+        self.episode.clear();
+        let (x, t_s) = self.input(cmd);
+        let (run, y) = crate::surrogate::trial::TrialRun::start(&self.lstm, x);
         self.run = Some(run);
-        self.scaling.output_mm(y[0], y[1])
+        self.tip_of(y, t_s)
     }
     fn step(&mut self, cmd: ServoCommand) -> [f64; 2] {
-        let x = self.scaling.input(&cmd.clamped());
-        let y = match self.run.as_mut() {
-            Some(r) => r.step(&self.lstm, x),
+        if self.run.is_none() {
             // Stepped before a reset: start the trial here.
-            None => return self.reset(cmd),
-        };
-        self.scaling.output_mm(y[0], y[1])
+            return self.reset(cmd);
+        }
+        let (x, t_s) = self.input(cmd);
+        let y = self.run.as_mut().expect("started").step(&self.lstm, x);
+        self.tip_of(y, t_s)
     }
     fn name(&self) -> &'static str {
         "surrogate-trial"

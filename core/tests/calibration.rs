@@ -87,3 +87,62 @@ fn a_randomized_plant_draws_its_operators_per_episode_from_the_seed() {
         assert_eq!(a.step(act).obs.position_mm, b.step(act).obs.position_mm);
     }
 }
+
+/// The shipped stateful model with plays on its commands: the grey-box surrogate's form.
+fn grey_box_trial_model() -> catheter_core::surrogate::Surrogate {
+    let mut s = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm_trial.safetensors"), None).unwrap().0;
+    s.calibration = catheter_core::surrogate::grey_box::play_chain([6.0, 4.0]);
+    s
+}
+
+#[test]
+fn the_stateful_plant_steps_a_grey_box_model_as_a_whole_trial_predicts_it() {
+    use catheter_core::env::SurrogateTrialPlant;
+    use catheter_core::surrogate::trial::Context;
+    let s = grey_box_trial_model();
+    let cmds = commands();
+    let mut plant = SurrogateTrialPlant::new(&s);
+    let mut stepped = vec![plant.reset(cmds[0])];
+    stepped.extend(cmds[1..].iter().map(|c| plant.step(*c)));
+    assert_eq!(stepped, s.predict_in(Context::Trial, &cmds), "bit for bit");
+    // The plays matter: without them the model turns back at once.
+    let mut plain = s.clone();
+    plain.calibration = Default::default();
+    let other = plain.predict_in(Context::Trial, &cmds);
+    let gap = stepped.iter().zip(&other).map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1])).fold(0.0, f64::max);
+    assert!(gap > 0.5, "the plays move the tip by up to {gap} mm");
+}
+
+#[test]
+fn an_estimated_start_fits_the_plays_state_to_the_first_second() {
+    use catheter_core::log::{Sample, TrialLog};
+    use catheter_core::surrogate::trial::{Context, Start};
+    // A trial that starts with Servo1 coming down to its first command (the plays' output
+    // left above it), logged by the grey-box model itself from that history.
+    let s = grey_box_trial_model();
+    let before: Vec<ServoCommand> = (0..30).map(|_| ServoCommand::new(-10.0, 60.0)).collect();
+    let trial: Vec<ServoCommand> = (0..40).map(|k| ServoCommand::new(-45.0 + 10.0 * (0.1 * k as f64).sin(), 40.0)).collect();
+    let whole: Vec<ServoCommand> = before.iter().chain(&trial).copied().collect();
+    let truth = &s.predict_in(Context::Trial, &whole)[before.len()..];
+    let log = TrialLog {
+        samples: trial
+            .iter()
+            .zip(truth)
+            .enumerate()
+            .map(|(k, (c, p))| Sample {
+                t_s: 10.0 + 0.1 * k as f64,
+                servo1_deg: c.servo1_deg,
+                servo2_deg: c.servo2_deg(),
+                servo3_deg: c.servo3_deg,
+                x_mm: p[0],
+                y_mm: p[1],
+            })
+            .collect(),
+    };
+    let rms = |start: Start| {
+        let p = s.predict_logs_from(Context::Trial, start, std::slice::from_ref(&log));
+        (p.iter().zip(truth).skip(10).map(|(a, b)| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sum::<f64>() / (p.len() - 10) as f64).sqrt()
+    };
+    let (warm, est) = (rms(Start::Warmup), rms(Start::Estimate));
+    assert!(est < 0.5 * warm, "after the first second: estimated start {est:.3} mm, warm-up {warm:.3} mm");
+}

@@ -46,6 +46,11 @@ fn native_control_loop_on_a_calibrated_surrogate_matches_the_committed_fingerpri
 }
 
 #[test]
+fn native_grey_box_surrogate_matches_the_committed_fingerprint() {
+    check_or_update(common::grey_box_fingerprint(), common::EXPECTED_GREY_BOX, "grey_box_fingerprint.txt", "the grey-box surrogate");
+}
+
+#[test]
 fn native_playground_runs_match_the_committed_table() {
     // Every agent x plant x task of the page through `runner::Runner`; tests/wasm.rs runs the
     // same setups in Chromium against the same file.

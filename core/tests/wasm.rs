@@ -34,6 +34,12 @@ fn wasm_calibrated_surrogate_matches_the_native_fingerprint() {
 }
 
 #[wasm_bindgen_test]
+fn wasm_grey_box_surrogate_matches_the_native_fingerprint() {
+    let got = format!("{:016x}", common::grey_box_fingerprint());
+    assert_eq!(got, common::EXPECTED_GREY_BOX.trim());
+}
+
+#[wasm_bindgen_test]
 fn wasm_control_loop_matches_the_native_fingerprint() {
     let got = format!("{:016x}", common::control_fingerprint());
     assert_eq!(got, common::EXPECTED_CONTROL.trim());

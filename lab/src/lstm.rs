@@ -4,6 +4,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::log::{ServoRanges, TrialLog};
 use catheter_core::rig::effects::Effects;
+use catheter_core::surrogate::grey_box::{self, PlayWidths};
 use catheter_core::surrogate::lookup::Lookup;
 use catheter_core::surrogate::metrics::{Accuracy, ErrorSplit};
 use catheter_core::surrogate::trial::{self, Context as ModelContext};
@@ -90,6 +91,12 @@ pub struct TrainArgs {
     /// -175:85,5:265,0:88].
     #[arg(long, value_name = "RANGES", value_parser = ServoRanges::parse)]
     servo_ranges: Option<ServoRanges>,
+    /// The grey-box surrogate: a play (backlash) on Servo1's and Servo3's commands feeding the
+    /// network, kept in the model file and run by every consumer. `fit` chooses the widths on
+    /// the training logs (the play with the memoryless table, two-fold cross-validation over
+    /// 0-12 deg), or give them: `6,4` (deg, Servo1,Servo3).
+    #[arg(long, value_name = "fit|W1,W3")]
+    play: Option<PlayWidths>,
     /// Also write the training report (hyperparameters, history, wall time) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -149,12 +156,19 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         bar.set_message(msg);
         bar.inc(1);
     };
+    let play_deg = a.play.map(|p| p.resolve(&logs));
+    let chain = play_deg.map(grey_box::play_chain).unwrap_or_default();
+    if let Some(w) = play_deg {
+        println!("grey box: plays of {} deg on Servo1 and {} deg on Servo3 before the network", w[0], w[1]);
+    }
+    let played = grey_box::through(&chain, &logs);
     let device = cpu_device().autodiff();
-    let (model, report) = match cfg.context {
-        ModelContext::Window => train::train(&logs, &net_cfg, &cfg, &device, on_epoch),
-        ModelContext::Trial => train::train_trials(&logs, &net_cfg, &cfg, &device, on_epoch),
+    let (mut model, report) = match cfg.context {
+        ModelContext::Window => train::train(&played, &net_cfg, &cfg, &device, on_epoch),
+        ModelContext::Trial => train::train_trials(&played, &net_cfg, &cfg, &device, on_epoch),
     }
     .map_err(|e| anyhow!(e))?;
+    model.calibration = chain;
     bar.finish_and_clear();
     let wall_s = start.elapsed().as_secs_f64();
     let provenance = serde_json::json!({
@@ -163,6 +177,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         "samples": samples,
         "train": cfg,
         "net": net_cfg,
+        "play_deg": play_deg,
         "epochs": report.epochs,
         "best_epoch": report.best_epoch,
         "best_val_rmse_mm": report.best_val_rmse_mm,
@@ -234,7 +249,8 @@ pub struct ValidateArgs {
     #[arg(long, value_name = "FILE")]
     residuals: Option<PathBuf>,
     /// A trial model's unknown starting state: `warmup` (the first command held for 30 steps
-    /// from a zero state) or `estimate` (also fitted to each trial's first logged position).
+    /// from a zero state) or `estimate` (a short history before it fitted to each trial's logged
+    /// positions over its first second, which is then reported apart).
     #[arg(long, default_value = "warmup", value_name = "warmup|estimate")]
     trial_start: trial::Start,
     /// The training logs the lookup baselines are built from (the mean tip seen at each 2 deg
@@ -315,6 +331,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let own_rig = model.scaling.servo_ranges().is_rig();
     let hyst = if own_rig { catheter_core::surrogate::hysteresis_test_in(&model, context, &a.effects, a.seed) } else { Vec::new() };
     println!("{} ({context} context) on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
+    if !model.calibration.is_empty() {
+        println!("operators in place around the network: {}", model.calibration.names.join(", "));
+    }
     println!();
     println!("Table I: prediction error after inverse scaling      overall      X        Y   (paper: overall/X/Y)");
     println!(
@@ -395,6 +414,8 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         v["hysteresis"] = serde_json::to_value(&hyst)?;
         v["error_split"] = serde_json::to_value(&split)?;
         v["context"] = context.to_string().into();
+        v["trial_start"] = serde_json::to_value(a.trial_start)?;
+        v["operators"] = serde_json::to_value(&model.calibration.names)?;
         v["first_second"] = serde_json::to_value(&acc_first)?;
         v["after_first_second"] = serde_json::to_value(&acc_rest)?;
         v["model"] = a.model.display().to_string().into();

@@ -175,7 +175,7 @@ fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
         v["rmse_mm"]["overall"].as_f64().unwrap()
     };
     let rmse = validate("t.safetensors", "v.json");
-    // The other start: a state estimated from each trial's first logged position.
+    // The other start: a state fitted to each trial's first logged second.
     let o =
         catheter().args(["validate", "lstm", "--trial-start", "estimate", "--model"]).arg(p("t.safetensors")).arg("--data").arg(p("test")).output().unwrap();
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("Table I"), "{}", String::from_utf8_lossy(&o.stderr));
@@ -188,6 +188,54 @@ fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
     // A trial model is not a window plant.
     let o = catheter().args(["eval", "regulation", "--agent", "baseline", "--episodes", "1", "--surrogate"]).arg(p("t.safetensors")).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--plant surrogate-trial"), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn a_grey_box_model_keeps_its_plays_through_the_file_validate_and_the_export() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    collect_train_and_test(dir.path(), 4);
+    let train = |play: &str, out: &str| {
+        let o = catheter()
+            .args(["train", "lstm", "--context", "trial", "--epochs", "2", "--hidden", "8", "--play", play, "--data"])
+            .arg(p("train"))
+            .arg("--out")
+            .arg(p(out))
+            .output()
+            .unwrap();
+        (o.status.success(), String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr))
+    };
+    let (ok, out) = train("6,4", "g.safetensors");
+    assert!(ok && out.contains("plays of 6 deg on Servo1 and 4 deg on Servo3"), "{out}");
+    let validate = |model: &str| {
+        let o = catheter()
+            .args(["validate", "lstm", "--trial-start", "estimate", "--model"])
+            .arg(p(model))
+            .arg("--data")
+            .arg(p("test"))
+            .arg("--json")
+            .arg(p("v.json"))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(out.contains("operators in place around the network: play servo=1 deg=6 (in Servo2's channel), play servo=3 deg=4"), "{out}");
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("v.json")).unwrap()).unwrap();
+        assert_eq!(v["trial_start"], "estimate");
+        v["rmse_mm"]["overall"].as_f64().unwrap()
+    };
+    let rmse = validate("g.safetensors");
+    // The plays travel through the PyTorch export and back, and give the same figures.
+    let o = catheter().args(["export", "lstm", "--model"]).arg(p("g.safetensors")).arg("--out").arg(p("torch.safetensors")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = catheter().args(["import", "lstm", "--in"]).arg(p("torch.safetensors")).arg("--out").arg(p("back.safetensors")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(validate("back.safetensors"), rmse);
+    // Widths that are not widths are refused by name.
+    let (ok, out) = train("6", "bad.safetensors");
+    assert!(!ok && out.contains("two widths in deg"), "{out}");
+    let (ok, out) = train("fit", "fit.safetensors");
+    assert!(ok && out.contains("grey box: plays of"), "{out}");
 }
 
 #[test]

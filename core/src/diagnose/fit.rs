@@ -166,6 +166,11 @@ pub enum CommandKind {
     Gain,
     /// Offset, deg.
     Offset,
+    /// A play of total width, deg, on Servo1's command, fed in Servo2's place: Servo2 follows
+    /// Servo1, so its channel holds nothing of its own, and the grey-box surrogate
+    /// ([`crate::surrogate::grey_box`]) gives the network Servo1 both as commanded and through
+    /// the play.
+    CoupledPlay,
 }
 
 impl CommandKind {
@@ -173,7 +178,7 @@ impl CommandKind {
     fn grid(self) -> (f64, f64, f64) {
         match self {
             CommandKind::Latency => (0.0, 0.6, 0.025),
-            CommandKind::Backlash => (0.0, 20.0, 0.25),
+            CommandKind::Backlash | CommandKind::CoupledPlay => (0.0, 20.0, 0.25),
             CommandKind::Deadband => (0.0, 6.0, 0.125),
             CommandKind::Gain => (-25.0, 25.0, 0.5),
             CommandKind::Offset => (-10.0, 10.0, 0.25),
@@ -221,6 +226,10 @@ impl Operator {
     pub fn commands(&self, t_s: &[f64], cmd: &[[f64; 3]]) -> Option<Vec<[f64; 3]>> {
         match self {
             Operator::Command { kind, servo, theta, mid_deg } => Some(match (kind, servo) {
+                (CommandKind::CoupledPlay, _) => {
+                    let z = operators::play(&operators::servo_sequence(cmd, ServoId::S1), *theta);
+                    cmd.iter().zip(z).map(|(u, z)| [u[0], u[1] + z - u[0], u[2]]).collect()
+                }
                 (CommandKind::Latency, _) | (_, None) => operators::delay(t_s, cmd, *theta),
                 (k, Some(s)) => {
                     let u = operators::servo_sequence(cmd, *s);
@@ -291,7 +300,7 @@ pub fn chain_tip(chain: &[Operator], p: [f64; 2], t_s: f64) -> [f64; 2] {
 /// A servo's sequence after a one-servo command operator.
 fn command_change(kind: CommandKind, u: &[f64], theta: f64, mid_deg: f64) -> Vec<f64> {
     match kind {
-        CommandKind::Backlash => operators::play(u, theta),
+        CommandKind::Backlash | CommandKind::CoupledPlay => operators::play(u, theta),
         CommandKind::Deadband => operators::deadband(u, theta),
         CommandKind::Gain => u.iter().map(|x| mid_deg + (1.0 + theta / 100.0) * (x - mid_deg)).collect(),
         CommandKind::Offset => u.iter().map(|x| x + theta).collect(),

@@ -139,21 +139,17 @@ pub struct PlayLookup {
 /// The widest play [`PlayLookup`] tries, deg.
 pub const PLAY_MAX_DEG: usize = 12;
 
-/// `log` with each servo's command through a play of `widths_deg`.
+/// `log` with each servo's command through a play of `widths_deg`
+/// ([`crate::diagnose::operators::play`]).
 fn played(log: &TrialLog, widths_deg: [f64; 2]) -> TrialLog {
-    let mut z: Option<[f64; 2]> = None;
+    use crate::diagnose::operators::play;
+    let z1 = play(&log.samples.iter().map(|s| s.servo1_deg).collect::<Vec<_>>(), widths_deg[0]);
+    let z3 = play(&log.samples.iter().map(|s| s.servo3_deg).collect::<Vec<_>>(), widths_deg[1]);
     let samples = log
         .samples
         .iter()
-        .map(|s| {
-            let u = [s.servo1_deg, s.servo3_deg];
-            let next = match z {
-                None => u,
-                Some(p) => [0, 1].map(|i| p[i].clamp(u[i] - widths_deg[i] / 2.0, u[i] + widths_deg[i] / 2.0)),
-            };
-            z = Some(next);
-            crate::log::Sample { servo1_deg: next[0], servo2_deg: next[0] + 180.0, servo3_deg: next[1], ..*s }
-        })
+        .zip(z1.into_iter().zip(z3))
+        .map(|(s, (a, b))| crate::log::Sample { servo1_deg: a, servo2_deg: a + 180.0, servo3_deg: b, ..*s })
         .collect();
     TrialLog { samples }
 }

@@ -12,6 +12,8 @@
 //!   bit-identical in wasm.
 //! - [`metrics`]: the paper's tables I-III and the hysteresis test.
 //! - [`trial`]: the stateful surrogate, run over a whole trial from its start (`--context trial`).
+//! - [`grey_box`]: the grey-box surrogate, a play on each servo's command feeding the network.
+//! - [`lookup`]: the lookup tables and the play operator alone, the baselines a model must beat.
 //!
 //! Nothing here depends on burn: the page and the lab read model files and run them through
 //! [`fast`] alone; training lives in `catheter-train` (the paper's loop: Adam,
@@ -21,6 +23,7 @@
 //! deg, in the paper's windowed mode or in a stateful single-step mode.
 
 pub mod fast;
+pub mod grey_box;
 pub mod lookup;
 pub mod metrics;
 pub mod params;
@@ -116,16 +119,24 @@ impl Surrogate {
     pub fn predict_logs_from(&self, context: trial::Context, start: trial::Start, logs: &[TrialLog]) -> Vec<[f64; 2]> {
         match context {
             trial::Context::Window => self.predict_logs(logs),
-            trial::Context::Trial => {
+            trial::Context::Trial if start == trial::Start::Warmup && self.calibration.is_empty() => {
                 let lstm = &self.lstm;
                 logs.iter()
                     .flat_map(|l| {
                         let x: Vec<[f32; 3]> = l.samples.iter().map(|s| self.scaling.input_raw([s.servo1_deg, s.servo2_deg, s.servo3_deg])).collect();
-                        let y0 = l.samples.first().map_or([0.0; 2], |s| self.scaling.output(s.x_mm, s.y_mm));
-                        trial::predict_scaled_from(lstm, &x, start, y0).into_iter().map(|y| self.scaling.output_mm(y[0], y[1]))
+                        trial::predict_scaled(lstm, &x).into_iter().map(|y| self.scaling.output_mm(y[0], y[1]))
                     })
                     .collect()
             }
+            trial::Context::Trial => logs
+                .iter()
+                .flat_map(|l| {
+                    let t: Vec<f64> = l.samples.iter().map(|s| s.t_s).collect();
+                    let c: Vec<[f64; 3]> = l.samples.iter().map(|s| [s.servo1_deg, s.servo2_deg, s.servo3_deg]).collect();
+                    let y: Vec<[f64; 2]> = l.samples.iter().map(|s| [s.x_mm, s.y_mm]).collect();
+                    trial::predict_deg(&self.lstm, &self.scaling, &self.calibration, &t, &c, start, &y)
+                })
+                .collect(),
         }
     }
 
@@ -133,6 +144,11 @@ impl Surrogate {
     pub fn predict_in(&self, context: trial::Context, commands: &[ServoCommand]) -> Vec<[f64; 2]> {
         match context {
             trial::Context::Window => self.predict_windows(commands),
+            trial::Context::Trial if !self.calibration.is_empty() => {
+                let t: Vec<f64> = (0..commands.len()).map(|k| k as f64 * crate::rig::PERIOD_S).collect();
+                let c: Vec<[f64; 3]> = commands.iter().map(|c| [c.servo1_deg, c.servo2_deg(), c.servo3_deg]).collect();
+                trial::predict_deg(&self.lstm, &self.scaling, &self.calibration, &t, &c, trial::Start::Warmup, &[])
+            }
             trial::Context::Trial => trial::predict_commands(&self.lstm, &self.scaling, &[commands]),
         }
     }

@@ -13,6 +13,7 @@
 use super::fast::{FastLstm, FastState};
 use super::weights::FileMeta;
 use super::Scaling;
+use crate::diagnose::calibration::Calibration;
 use crate::rig::ServoCommand;
 
 /// What the model remembers (the model file's `context` metadata).
@@ -89,9 +90,9 @@ pub enum Start {
     /// The warm-up: the first command held for [`WARMUP_STEPS`] from a zero state.
     #[default]
     Warmup,
-    /// A state estimated from the trial's first logged position: of several short histories
-    /// before the warm-up (the servos coming to the first command from either side), the one
-    /// whose first prediction lies nearest the first logged position.
+    /// A state fitted to the trial's logged positions over its first second ([`predict_deg`]):
+    /// of several short histories (the servos coming to the first command from either side),
+    /// the one whose predictions there lie nearest the logged ones.
     Estimate,
 }
 
@@ -108,55 +109,95 @@ impl std::str::FromStr for Start {
 
 /// The histories [`Start::Estimate`] tries: offsets of the scaled (Servo1 and Servo2, Servo3)
 /// commands held for [`HISTORY_STEPS`] before the warm-up.
-const HISTORY_OFFSETS: [[f32; 2]; 9] =
-    [[0.0, 0.0], [0.15, 0.0], [-0.15, 0.0], [0.0, 0.15], [0.0, -0.15], [0.15, 0.15], [-0.15, -0.15], [0.15, -0.15], [-0.15, 0.15]];
+const HISTORY_OFFSETS: [[f32; 2]; 25] = {
+    const D: [f32; 5] = [0.0, 0.1, -0.1, 0.3, -0.3];
+    let mut out = [[0.0; 2]; 25];
+    let mut k = 0;
+    while k < 25 {
+        out[k] = [D[k / 5], D[k % 5]];
+        k += 1;
+    }
+    out
+};
 const HISTORY_STEPS: usize = 20;
 /// Steps at the first command after a history, before the first prediction: few, or the
 /// warm-up's long hold would wash the history out again.
 const ESTIMATE_SETTLE_STEPS: usize = 3;
 
-impl TrialRun {
-    /// [`TrialRun::start`] after the history of [`HISTORY_OFFSETS`] whose first prediction
-    /// is nearest `first_y` (the first logged position, scaled).
-    pub fn start_estimated(lstm: &FastLstm, first: [f32; 3], first_y: [f32; 2]) -> (TrialRun, [f32; 2]) {
-        let mut best: Option<(f32, TrialRun, [f32; 2])> = None;
-        for off in HISTORY_OFFSETS {
-            let mut state = lstm.zero_state();
-            let before = [(first[0] + off[0]).clamp(0.0, 1.0), (first[1] + off[0]).clamp(0.0, 1.0), (first[2] + off[1]).clamp(0.0, 1.0)];
-            for _ in 0..HISTORY_STEPS {
-                lstm.step(before, &mut state);
-            }
-            for _ in 0..ESTIMATE_SETTLE_STEPS {
-                lstm.step(first, &mut state);
-            }
-            let y = lstm.step(first, &mut state);
-            let d = (y[0] - first_y[0]) * (y[0] - first_y[0]) + (y[1] - first_y[1]) * (y[1] - first_y[1]);
-            if best.as_ref().is_none_or(|b| d < b.0) {
-                best = Some((d, TrialRun { state }, y));
-            }
-        }
-        let (_, run, y) = best.expect("at least one history");
-        (run, y)
-    }
-}
+/// Seconds of a trial's first logged positions [`Start::Estimate`] fits its history to.
+pub const ESTIMATE_S: f64 = 1.0;
 
-/// Predict every sample of a trial of scaled inputs from its start as `start` sets it
-/// (`first_y`, the first logged position scaled, for [`Start::Estimate`]).
-pub fn predict_scaled_from(lstm: &FastLstm, inputs: &[[f32; 3]], start: Start, first_y: [f32; 2]) -> Vec<[f32; 2]> {
-    let Some(first) = inputs.first() else { return Vec::new() };
-    let (mut run, y0) = match start {
-        Start::Warmup => TrialRun::start(lstm, *first),
-        Start::Estimate => TrialRun::start_estimated(lstm, *first, first_y),
+/// A trial predicted from its commands (deg, at times `t_s`), the start set as `start` says,
+/// through the model's operators if it has any ([`Calibration`], the grey-box surrogate's plays
+/// among them): the commands through the chain, the network, the tip through the chain; mm.
+///
+/// [`Start::Estimate`] fits the unknown starting state to the trial's logged positions
+/// `logged_mm` over its first [`ESTIMATE_S`]: of the histories of [`HISTORY_OFFSETS`] (the
+/// servos held off the first command for [`HISTORY_STEPS`], then at it for
+/// [`ESTIMATE_SETTLE_STEPS`]), run through the chain as well as the network (so a history
+/// reaching the first command from above leaves a play above it), the one whose predictions
+/// over that second lie nearest the logged ones. That second is then no test of the model:
+/// `validate` reports it apart.
+pub fn predict_deg(
+    lstm: &FastLstm,
+    scaling: &Scaling,
+    calibration: &Calibration,
+    t_s: &[f64],
+    cmd_deg: &[[f64; 3]],
+    start: Start,
+    logged_mm: &[[f64; 2]],
+) -> Vec<[f64; 2]> {
+    let (Some(&first), Some(&t0)) = (cmd_deg.first(), t_s.first()) else { return Vec::new() };
+    let run = |prefix: &[[f64; 3]]| -> Vec<[f64; 2]> {
+        let n = prefix.len();
+        let t: Vec<f64> = (0..n).map(|k| t0 - (n - k) as f64 * crate::rig::PERIOD_S).chain(t_s.iter().copied()).collect();
+        let c: Vec<[f64; 3]> = prefix.iter().chain(cmd_deg).copied().collect();
+        let x: Vec<[f32; 3]> = calibration.commands(&t, &c).into_iter().map(|c| scaling.input_raw(c)).collect();
+        let y = if n == 0 {
+            predict_scaled(lstm, &x)
+        } else {
+            let mut state = lstm.zero_state();
+            x.iter().map(|x| lstm.step(*x, &mut state)).collect()
+        };
+        y[n..].iter().zip(t_s).map(|(y, &t)| calibration.tip(scaling.output_mm(y[0], y[1]), t)).collect()
     };
-    let mut out = Vec::with_capacity(inputs.len());
-    out.push(y0);
-    out.extend(inputs[1..].iter().map(|x| run.step(lstm, *x)));
-    out
+    match start {
+        Start::Warmup => run(&[]),
+        Start::Estimate => {
+            let fitted = t_s.iter().take_while(|&&t| t - t0 < ESTIMATE_S - 1e-9).count().max(1);
+            let x0 = scaling.input_raw(first);
+            let deg = |x: [f32; 3]| -> [f64; 3] {
+                core::array::from_fn(|i| scaling.input_min_deg[i] + x[i] as f64 * (scaling.input_max_deg[i] - scaling.input_min_deg[i]))
+            };
+            let mut best: Option<(f64, Vec<[f64; 2]>)> = None;
+            for off in HISTORY_OFFSETS {
+                let before = deg([(x0[0] + off[0]).clamp(0.0, 1.0), (x0[1] + off[0]).clamp(0.0, 1.0), (x0[2] + off[1]).clamp(0.0, 1.0)]);
+                let prefix: Vec<[f64; 3]> = std::iter::repeat_n(before, HISTORY_STEPS).chain(std::iter::repeat_n(first, ESTIMATE_SETTLE_STEPS)).collect();
+                let out = run(&prefix);
+                let d: f64 = out
+                    .iter()
+                    .zip(logged_mm)
+                    .take(fitted)
+                    .filter(|(_, r)| r[0].is_finite() && r[1].is_finite())
+                    .map(|(p, r)| (p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2))
+                    .sum();
+                if best.as_ref().is_none_or(|b| d < b.0) {
+                    best = Some((d, out));
+                }
+            }
+            best.expect("at least one history").1
+        }
+    }
 }
 
 /// Predict every sample of a trial of scaled inputs from its start (warm-up included).
 pub fn predict_scaled(lstm: &FastLstm, inputs: &[[f32; 3]]) -> Vec<[f32; 2]> {
-    predict_scaled_from(lstm, inputs, Start::Warmup, [0.0; 2])
+    let Some(first) = inputs.first() else { return Vec::new() };
+    let (mut run, y0) = TrialRun::start(lstm, *first);
+    let mut out = Vec::with_capacity(inputs.len());
+    out.push(y0);
+    out.extend(inputs[1..].iter().map(|x| run.step(lstm, *x)));
+    out
 }
 
 /// Predict every sample of each trial of commands (deg), in mm; the results concatenated.

@@ -122,6 +122,40 @@ pub fn calibrated_surrogate() -> catheter_core::surrogate::Surrogate {
     weights::from_bytes(&weights::to_bytes(&s, None, &[]), None).unwrap().0
 }
 
+/// The grey-box surrogate: the shipped stateful model with plays of 6 and 4 deg on Servo1's and
+/// Servo3's commands, through a model file's bytes and back; its fingerprint covers a trial
+/// predicted from an estimated start (the plays' state fitted too) and the plant the page runs
+/// (`SurrogateTrialPlant`) under 60 scripted steps.
+pub fn grey_box_fingerprint() -> u64 {
+    use catheter_core::env::{Plant, SurrogateTrialPlant};
+    use catheter_core::rig::ServoCommand;
+    use catheter_core::surrogate::trial::{Context, Start};
+    use catheter_core::surrogate::{grey_box, weights};
+    let lstm = include_bytes!("../../../models/lstm_trial.safetensors");
+    let mut s = weights::from_bytes(lstm, None).unwrap().0;
+    s.calibration = grey_box::play_chain([6.0, 4.0]);
+    let s = weights::from_bytes(&weights::to_bytes(&s, None, &[]), None).unwrap().0;
+    let spec = &protocol::generate(ProtocolSet::Test, 1, 7)[0];
+    let log = Twin::nominal(3).run_trial(spec);
+    let mut fp = catheter_core::log::Fingerprint::new();
+    for p in s.predict_logs_from(Context::Trial, Start::Estimate, std::slice::from_ref(&log)) {
+        fp.add_f64(p[0]);
+        fp.add_f64(p[1]);
+    }
+    let mut plant = SurrogateTrialPlant::new(&s);
+    let mut p = plant.reset(ServoCommand::new(-45.0, 40.0));
+    for k in 0..60 {
+        let a = -45.0 + 30.0 * libm::sin(0.2 * k as f64);
+        fp.add_f64(p[0]);
+        fp.add_f64(p[1]);
+        p = plant.step(ServoCommand::new(a, 40.0 + 0.5 * k as f64));
+    }
+    fp.finish()
+}
+
+/// The fingerprint of [`grey_box_fingerprint`] the native build computed.
+pub const EXPECTED_GREY_BOX: &str = include_str!("../data/grey_box_fingerprint.txt");
+
 /// The fingerprint of [`control_fingerprint_on`] the calibrated surrogate the native build
 /// computed.
 pub const EXPECTED_CALIBRATED: &str = include_str!("../data/calibrated_fingerprint.txt");
