@@ -1,7 +1,7 @@
 //! `catheter calibrate`: the surrogate with the diagnosis's verdicts in place, as a model file
 //! every consumer loads (the environment, `eval`, `train`, the page, `diagnose`, `run --link`).
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, Context, Result};
 use catheter_core::diagnose;
 use catheter_core::diagnose::calibration::Calibration;
 use catheter_core::surrogate::{trial, weights};
@@ -45,10 +45,8 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let a = &args.inputs;
     let bytes = std::fs::read(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let (mut model, meta) = weights::from_bytes(&bytes, None).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
-    if trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))? != trial::Context::Window {
-        bail!("{}: a trial-context model; calibrate takes a window model (the diagnosis runs windows)", a.model.display());
-    }
-    let cfg = a.config();
+    let context = trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
+    let cfg = diagnose::DiagnoseConfig { context, ..a.config() };
     let d = crate::diagnose::run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg.clone(), 0, false)?;
     let found = Calibration::of(&d);
     let logs = crate::diagnose::named_logs(&a.real, &model.scaling.servo_ranges())?;
@@ -61,7 +59,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         eprintln!("grey box: fine-tuning the network with the chain in place (up to {} epochs) ...", args.fine_tune_epochs);
         let (fit, _) = diagnose::split(logs.len(), &cfg);
         let plain: Vec<_> = logs.iter().map(|(_, l)| l.clone()).collect();
-        let tuned = catheter_train::grey_box::fine_tune_calibrated(&model, &plain, &fit, args.fine_tune_epochs, args.fine_tune_lr, a.seed)
+        let tuned = catheter_train::grey_box::fine_tune_calibrated(&model, context, &plain, &fit, args.fine_tune_epochs, args.fine_tune_lr, a.seed)
             .map_err(|e| anyhow!("{e}"))?;
         let mm = diagnose::held_rmse_mm(&tuned, &logs, &cfg, Vec::new());
         tuned_mm = Some(mm);

@@ -95,9 +95,6 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, mut cfg
     if sim.is_none() && cfg.own_rmse_mm.is_none() {
         cfg.own_rmse_mm = meta.own_rmse_mm();
     }
-    if grey_box_epochs > 0 && context != catheter_core::surrogate::trial::Context::Window {
-        bail!("{}: --grey-box-epochs fine-tunes a window model; this one has context {context}", model_path.display());
-    }
     let ranges = model.scaling.servo_ranges();
     let logs = named_logs(real, &ranges)?;
     let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", real.display()))?;

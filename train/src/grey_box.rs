@@ -5,11 +5,12 @@
 //! a position operator from the tracked tip with the operator undone to first order
 //! (`y - (T(y) - y)`), and the operator is applied to its outputs. Native only (training).
 
-use crate::lstm::{fine_tune, Engine, TrainConfig};
+use crate::lstm::{fine_tune, fine_tune_trials, Engine, TrainConfig};
 use catheter_core::diagnose::data::{Predictor, Trial};
 use catheter_core::diagnose::fit::{position_corrected, Operator};
 use catheter_core::diagnose::{check_inputs, split, DiagnoseConfig, DiagnoseError, Diagnosis, GreyBox};
 use catheter_core::log::{Sample, TrialLog};
+use catheter_core::surrogate::trial::Context;
 use catheter_core::surrogate::{NetConfig, Surrogate};
 
 /// The chain of operators: commands through each command operator in turn, outputs through
@@ -47,6 +48,26 @@ fn as_log(t: &Trial, cmds: &[[f64; 3]], targets: &[[f64; 2]]) -> TrialLog {
     }
 }
 
+/// The fine-tuning of `model`'s network on `logs` as `cfg.context` trains it: windows, or
+/// whole trials from their start (no dropout); the network's shape is `model`'s.
+fn tune(model: &Surrogate, logs: &[TrialLog], cfg: &TrainConfig) -> Result<Surrogate, DiagnoseError> {
+    let device = crate::cpu_device().autodiff();
+    let net =
+        NetConfig { hidden: model.hidden(), dropout: if cfg.context == Context::Trial { 0.0 } else { NetConfig::default().dropout }, ..NetConfig::default() };
+    let tuned = match cfg.context {
+        Context::Window => fine_tune(logs, model, &net, cfg, &device, |_| {}),
+        Context::Trial => fine_tune_trials(logs, model, &net, cfg, &device, |_| {}),
+    };
+    tuned.map(|(m, _)| m).map_err(|e| DiagnoseError(e.to_string()))
+}
+
+/// The fine-tuning settings of the grey-box stages: `epochs` at `lr`, patience 10, the fast
+/// engine, on top of the context's own defaults.
+fn tuning(context: Context, epochs: usize, lr: f64, seed: u64) -> TrainConfig {
+    let base = if context == Context::Trial { TrainConfig::trial() } else { TrainConfig::default() };
+    TrainConfig { max_epochs: epochs, lr, early_stop_patience: 10, engine: Engine::Fast, seed, ..base }
+}
+
 /// Fine-tune `model` on the fitting trials through `chain` and return its held-out RMSE.
 fn tuned_rmse(model: &Surrogate, trials: &[Trial], fit: &[usize], held: &[usize], chain: &Chain, cfg: &TrainConfig) -> Result<f64, DiagnoseError> {
     let logs: Vec<TrialLog> = fit
@@ -57,8 +78,8 @@ fn tuned_rmse(model: &Surrogate, trials: &[Trial], fit: &[usize], held: &[usize]
             as_log(t, &chain.commands(t), &targets)
         })
         .collect();
-    let (tuned, _) = fine_tune(&logs, model, &NetConfig::default(), cfg, &crate::cpu_device().autodiff(), |_| {}).map_err(|e| DiagnoseError(e.to_string()))?;
-    let p = Predictor::new(&tuned);
+    let tuned = tune(model, &logs, cfg)?;
+    let p = Predictor::in_context(&tuned, cfg.context);
     let pred = p.predict(&held.iter().map(|&i| chain.commands(&trials[i])).collect::<Vec<_>>());
     let (mut s, mut n) = (0.0, 0usize);
     for (&i, pr) in held.iter().zip(&pred) {
@@ -93,9 +114,12 @@ pub fn grey_box(model: &Surrogate, logs: &[(String, TrialLog)], d: &Diagnosis, c
         ops.push(c.operator.clone());
         names.push(format!("{} (reference)", c.name));
     }
-    let train = TrainConfig { max_epochs: epochs, lr: 1e-4, early_stop_patience: 10, engine: Engine::Fast, seed: cfg.seed, ..TrainConfig::default() };
+    // The model's own operators (a calibration, the grey-box surrogate's plays) stay innermost.
+    let own = model.calibration.operators.clone();
+    ops.extend(own.iter().cloned());
+    let train = tuning(cfg.context, epochs, 1e-4, cfg.seed);
     let rmse_mm = tuned_rmse(model, &trials, &fit, &held, &Chain(ops.clone()), &train)?;
-    let black_box_rmse_mm = tuned_rmse(model, &trials, &fit, &held, &Chain(Vec::new()), &train)?;
+    let black_box_rmse_mm = tuned_rmse(model, &trials, &fit, &held, &Chain(own), &train)?;
     let operators_only_rmse_mm = d.effects.iter().find(|e| e.name == d.verdict).map(|e| e.rmse_after_mm).unwrap_or(d.baseline_rmse_mm);
     Ok(GreyBox { operators: names, epochs, rmse_mm, black_box_rmse_mm, operators_only_rmse_mm })
 }
@@ -106,7 +130,15 @@ pub fn grey_box(model: &Surrogate, logs: &[(String, TrialLog)], d: &Diagnosis, c
 /// through the chain's command operators. What the operators cannot say (a rig that holds
 /// less friction than the surrogate's, another stiffness) goes into the weights; the chain
 /// stays as it was.
-pub fn fine_tune_calibrated(model: &Surrogate, logs: &[TrialLog], fit: &[usize], epochs: usize, lr: f64, seed: u64) -> Result<Surrogate, DiagnoseError> {
+pub fn fine_tune_calibrated(
+    model: &Surrogate,
+    context: Context,
+    logs: &[TrialLog],
+    fit: &[usize],
+    epochs: usize,
+    lr: f64,
+    seed: u64,
+) -> Result<Surrogate, DiagnoseError> {
     let c = &model.calibration;
     if let Some((i, k)) = fit.iter().find_map(|&i| logs[i].samples.iter().position(|s| s.x_mm.is_nan() || s.y_mm.is_nan()).map(|k| (i, k))) {
         return Err(DiagnoseError(format!(
@@ -131,9 +163,7 @@ pub fn fine_tune_calibrated(model: &Surrogate, logs: &[TrialLog], fit: &[usize],
             as_log(&t, &c.commands(&t.t_s, &t.cmd_deg), &targets)
         })
         .collect();
-    let train = TrainConfig { max_epochs: epochs, lr, early_stop_patience: 10, engine: Engine::Fast, seed, ..TrainConfig::default() };
-    let (mut tuned, _) =
-        fine_tune(&through, model, &NetConfig::default(), &train, &crate::cpu_device().autodiff(), |_| {}).map_err(|e| DiagnoseError(e.to_string()))?;
+    let mut tuned = tune(model, &through, &tuning(context, epochs, lr, seed))?;
     tuned.calibration = model.calibration.clone();
     Ok(tuned)
 }

@@ -614,6 +614,30 @@ pub fn train_trials(
     net_cfg: &NetConfig,
     cfg: &TrainConfig,
     device: &Device,
+    progress: impl FnMut(&EpochReport),
+) -> Result<(Surrogate, TrainReport), TrainError> {
+    train_trials_from(logs, net_cfg, cfg, device, None, progress)
+}
+
+/// [`train_trials`] starting from `init`'s weights and keeping its scaling (fine-tuning a
+/// stateful model, e.g. in the diagnosis's grey-box stage or `catheter calibrate`).
+pub fn fine_tune_trials(
+    logs: &[TrialLog],
+    init: &Surrogate,
+    net_cfg: &NetConfig,
+    cfg: &TrainConfig,
+    device: &Device,
+    progress: impl FnMut(&EpochReport),
+) -> Result<(Surrogate, TrainReport), TrainError> {
+    train_trials_from(logs, net_cfg, cfg, device, Some(init), progress)
+}
+
+fn train_trials_from(
+    logs: &[TrialLog],
+    net_cfg: &NetConfig,
+    cfg: &TrainConfig,
+    device: &Device,
+    init: Option<&Surrogate>,
     mut progress: impl FnMut(&EpochReport),
 ) -> Result<(Surrogate, TrainReport), TrainError> {
     if logs.len() < 2 {
@@ -623,12 +647,16 @@ pub fn train_trials(
         return Err(TrainError::EmptyChunk);
     }
     device.seed(cfg.seed);
-    let scaling = Scaling::fit_in(logs, &cfg.servo_ranges);
+    let scaling = init.map(|m| m.scaling.clone()).unwrap_or_else(|| Scaling::fit_in(logs, &cfg.servo_ranges));
     let (tr, va) = split_trials(logs.len(), cfg.val_fraction, cfg.seed);
     let pick = |idx: &[usize]| idx.iter().map(|&i| &logs[i]).collect::<Vec<_>>();
     let (train, val) = (Sequences::build(&pick(&tr), &scaling), Sequences::build(&pick(&va), &scaling));
     let samples = |idx: &[usize]| idx.iter().map(|&i| logs[i].samples.len()).sum::<usize>();
-    let mut step = Box::new(TrialStep { flat: Flat::new(net_cfg, cfg, device, &LstmNet::init(net_cfg, device)), train: &train, val: &val, chunk: cfg.chunk });
+    let start = match init {
+        Some(m) => LstmNet::from_params(m.params(), net_cfg.dropout, &device.clone().inner()),
+        None => LstmNet::init(net_cfg, device),
+    };
+    let mut step = Box::new(TrialStep { flat: Flat::new(net_cfg, cfg, device, &start), train: &train, val: &val, chunk: cfg.chunk });
     let to_rmse_mm = rmse_mm(&scaling);
     let fit = schedule(step.as_mut(), train.len(), cfg, &to_rmse_mm, &mut progress);
     let net = step.best();

@@ -38,8 +38,36 @@ fn the_grey_box_fine_tuning_learns_the_rig_through_the_chain_and_keeps_the_chain
         }
         (sse / n as f64).sqrt()
     };
-    let tuned = fine_tune_calibrated(&s, &logs, &[0, 1, 2, 3], 4, 1e-4, 1).unwrap();
+    let tuned = fine_tune_calibrated(&s, catheter_core::surrogate::trial::Context::Window, &logs, &[0, 1, 2, 3], 4, 1e-4, 1).unwrap();
     assert_eq!(tuned.calibration, s.calibration);
     let (before, after) = (rmse(&s), rmse(&tuned));
     assert!(after < 0.9 * before, "RMSE through the chain {before:.3} mm before, {after:.3} mm after");
+}
+
+/// A stateful grey-box model (the shipped stateful network with plays on its commands) is
+/// fine-tuned as whole trials from their start, its plays in place and kept: what the diagnosis's
+/// grey-box stage and `catheter calibrate --fine-tune-epochs` do with a trial-context model.
+#[test]
+fn a_stateful_grey_box_model_fine_tunes_over_whole_trials_through_its_plays() {
+    use catheter_core::protocol::{generate, ProtocolSet};
+    use catheter_core::rig::effects::Effects;
+    use catheter_core::rig::{RigParams, Twin};
+    use catheter_core::surrogate::trial::Context;
+    use catheter_core::surrogate::{grey_box, weights};
+    use catheter_train::grey_box::fine_tune_calibrated;
+    let mut s = weights::from_bytes(include_bytes!("../../models/lstm_trial.safetensors"), None).unwrap().0;
+    s.calibration = grey_box::play_chain([6.0, 4.0]);
+    let fx = Effects::parse("hysteresis:mu=0.1,backlash:servo=1:deg=6,backlash:servo=3:deg=4").unwrap();
+    let mut twin = Twin::new(RigParams::with_effects(&fx), 4);
+    let logs: Vec<_> = generate(ProtocolSet::Test, 4, 4).iter().map(|spec| twin.run_trial(spec)).collect();
+    let rmse = |m: &catheter_core::surrogate::Surrogate| {
+        let p = m.predict_logs_in(Context::Trial, &logs);
+        let r = logs.iter().flat_map(|l| l.samples.iter().map(|x| [x.x_mm, x.y_mm]));
+        let (sse, n) = p.iter().zip(r).fold((0.0, 0usize), |(s, n), (p, r)| (s + (p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2), n + 2));
+        (sse / n as f64).sqrt()
+    };
+    let tuned = fine_tune_calibrated(&s, Context::Trial, &logs, &[0, 1, 2, 3], 5, 1e-3, 1).unwrap();
+    assert_eq!(tuned.calibration, s.calibration, "the plays stay in place");
+    let (before, after) = (rmse(&s), rmse(&tuned));
+    assert!(after < 0.95 * before, "RMSE {before:.3} mm before, {after:.3} mm after");
 }
