@@ -6,7 +6,9 @@ mod common;
 use catheter_core::diagnose::data::Predictor;
 use catheter_core::diagnose::fit::{chain_commands, chain_tip};
 use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, Plant, SurrogatePlant, VecCatheterEnv};
+use catheter_core::log::{Sample, TrialLog};
 use catheter_core::rig::{ServoCommand, PERIOD_S};
+use catheter_core::surrogate::trial::Start;
 
 fn commands() -> Vec<ServoCommand> {
     (0..60).map(|k| ServoCommand { servo1_deg: -45.0 + 30.0 * (0.15 * k as f64).sin(), servo3_deg: 20.0 + 0.5 * k as f64 }).collect()
@@ -113,24 +115,22 @@ fn the_stateful_plant_steps_a_grey_box_model_as_a_whole_trial_predicts_it() {
     assert!(gap > 0.5, "the plays move the tip by up to {gap} mm");
 }
 
-#[test]
-fn an_estimated_start_fits_the_plays_state_to_the_first_second() {
-    use catheter_core::log::{Sample, TrialLog};
-    use catheter_core::surrogate::trial::{Context, Start};
-    // A trial that starts with Servo1 coming down to its first command (the plays' output
-    // left above it), logged by the grey-box model itself from that history.
-    let s = grey_box_trial_model();
-    let before: Vec<ServoCommand> = (0..30).map(|_| ServoCommand::new(-10.0, 60.0)).collect();
+/// A trial that starts with the servos coming to its first command from `from_deg` (Servo1,
+/// Servo3; the plays' outputs left on that side), at session time `t0_s`, logged by the model
+/// `s` itself from that history.
+fn mid_session_log(s: &catheter_core::surrogate::Surrogate, from_deg: [f64; 2], t0_s: f64) -> TrialLog {
+    use catheter_core::surrogate::trial::Context;
+    let before: Vec<ServoCommand> = (0..30).map(|_| ServoCommand::new(from_deg[0], from_deg[1])).collect();
     let trial: Vec<ServoCommand> = (0..40).map(|k| ServoCommand::new(-45.0 + 10.0 * (0.1 * k as f64).sin(), 40.0)).collect();
     let whole: Vec<ServoCommand> = before.iter().chain(&trial).copied().collect();
     let truth = &s.predict_in(Context::Trial, &whole)[before.len()..];
-    let log = TrialLog {
+    TrialLog {
         samples: trial
             .iter()
             .zip(truth)
             .enumerate()
             .map(|(k, (c, p))| Sample {
-                t_s: 10.0 + 0.1 * k as f64,
+                t_s: t0_s + 0.1 * k as f64,
                 servo1_deg: c.servo1_deg,
                 servo2_deg: c.servo2_deg(),
                 servo3_deg: c.servo3_deg,
@@ -138,11 +138,45 @@ fn an_estimated_start_fits_the_plays_state_to_the_first_second() {
                 y_mm: p[1],
             })
             .collect(),
-    };
+    }
+}
+
+#[test]
+fn an_estimated_start_fits_the_plays_state_to_the_first_second() {
+    use catheter_core::surrogate::trial::Context;
+    // A trial that starts with Servo1 coming down to its first command (the plays' output
+    // left above it), logged by the grey-box model itself from that history.
+    let s = grey_box_trial_model();
+    let log = mid_session_log(&s, [-10.0, 60.0], 10.0);
+    let truth: Vec<[f64; 2]> = log.samples.iter().map(|r| [r.x_mm, r.y_mm]).collect();
     let rms = |start: Start| {
         let p = s.predict_logs_from(Context::Trial, start, std::slice::from_ref(&log));
-        (p.iter().zip(truth).skip(10).map(|(a, b)| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sum::<f64>() / (p.len() - 10) as f64).sqrt()
+        (p.iter().zip(&truth).skip(10).map(|(a, b)| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sum::<f64>() / (p.len() - 10) as f64).sqrt()
     };
     let (warm, est) = (rms(Start::Warmup), rms(Start::Estimate));
     assert!(est < 0.5 * warm, "after the first second: estimated start {est:.3} mm, warm-up {warm:.3} mm");
+}
+
+/// The diagnosis of a model that estimates its start (`trial_start`: estimate) chooses each
+/// trial's history once, on the surrogate's own prediction, and that prediction is exactly
+/// the one `validate` makes: the same history, the same bits.
+#[test]
+fn the_diagnosis_starts_each_trial_from_the_history_validate_estimates() {
+    use catheter_core::diagnose::data::{prepare, Trial};
+    use catheter_core::diagnose::fit::Context as FitContext;
+    use catheter_core::surrogate::trial::Context;
+    let s = grey_box_trial_model();
+    let logs = [mid_session_log(&s, [-10.0, 60.0], 10.0), mid_session_log(&s, [-80.0, 20.0], 20.0), mid_session_log(&s, [-45.0, 40.0], 30.0)];
+    let mut trials: Vec<Trial> = logs.iter().enumerate().map(|(k, l)| Trial::of(&format!("trial_{k}.csv"), l)).collect();
+    prepare(&mut trials);
+    let predictor = Predictor::in_context(&s, Context::Trial).starting(Start::Estimate);
+    let ctx = FitContext::predicted(predictor, trials, vec![0, 1], vec![2], s.calibration.operators.clone());
+    let histories = ctx.histories.clone().expect("an estimated start keeps its histories");
+    for (k, log) in logs.iter().enumerate() {
+        assert_eq!(ctx.base[k], s.predict_logs_from(Context::Trial, Start::Estimate, std::slice::from_ref(log)), "trial {k}: as validate predicts it");
+    }
+    assert_ne!(histories[0], histories[1], "trials that came from either side start from other histories: {histories:?}");
+    // The warm-up predictor keeps none.
+    let warm = FitContext::predicted(Predictor::in_context(&s, Context::Trial), ctx.trials.clone(), vec![0, 1], vec![2], s.calibration.operators.clone());
+    assert!(warm.histories.is_none());
 }

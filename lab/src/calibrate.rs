@@ -4,7 +4,7 @@
 use anyhow::{anyhow, Context, Result};
 use catheter_core::diagnose;
 use catheter_core::diagnose::calibration::Calibration;
-use catheter_core::surrogate::{trial, weights};
+use catheter_core::surrogate::weights;
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -45,8 +45,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let a = &args.inputs;
     let bytes = std::fs::read(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let (mut model, meta) = weights::from_bytes(&bytes, None).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
-    let context = trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
-    let cfg = diagnose::DiagnoseConfig { context, ..a.config() };
+    // The held-out figures below are the diagnosis's own "before", with reference logs or not.
+    let cfg = a.config().for_model(&meta, true).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
+    let context = cfg.context;
     let d = crate::diagnose::run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg.clone(), 0, false)?;
     let found = Calibration::of(&d);
     let logs = crate::diagnose::named_logs(&a.real, &model.scaling.servo_ranges())?;

@@ -85,16 +85,12 @@ pub fn named_logs(dir: &Path, ranges: &catheter_core::log::ServoRanges) -> Resul
 }
 
 /// Run a diagnosis with a progress bar, timing each stage.
-/// A trial-context model (its file's `context`) is run from each trial's start.
-pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, mut cfg: DiagnoseConfig, grey_box_epochs: usize, quiet: bool) -> Result<Diagnosis> {
+/// A trial-context model (its file's `context`) is run from each trial's start, as its file's
+/// `trial_start` says.
+pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: DiagnoseConfig, grey_box_epochs: usize, quiet: bool) -> Result<Diagnosis> {
     let start = Instant::now();
-    let (model, context, meta) = crate::lstm::load_model_with_meta(model_path)?;
-    cfg.context = context;
-    // The surrogate's own error, from its file: without reference logs, the bar an effect
-    // must clear to be told from the surrogate's own deficit.
-    if sim.is_none() && cfg.own_rmse_mm.is_none() {
-        cfg.own_rmse_mm = meta.own_rmse_mm();
-    }
+    let (model, _, meta) = crate::lstm::load_model_with_meta(model_path)?;
+    let cfg = cfg.for_model(&meta, sim.is_some()).map_err(|e| anyhow!("{}: {e}", model_path.display()))?;
     let ranges = model.scaling.servo_ranges();
     let logs = named_logs(real, &ranges)?;
     let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", real.display()))?;

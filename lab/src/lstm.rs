@@ -97,6 +97,13 @@ pub struct TrainArgs {
     /// 0-12 deg), or give them: `6,4` (deg, Servo1,Servo3).
     #[arg(long, value_name = "fit|W1,W3")]
     play: Option<PlayWidths>,
+    /// With `--context trial`: how each trial's unknown starting state is set while training,
+    /// kept in the model file for `validate` and `diagnose`: `warmup` (the first command held
+    /// for 30 steps from a zero state) or `estimate` (of 25 short histories before the first
+    /// command, the one the network being trained predicts the trial's first logged second
+    /// best from, chosen again every 10 epochs; for logs cut from a longer session).
+    #[arg(long, default_value = "warmup", value_name = "warmup|estimate")]
+    trial_start: trial::Start,
     /// Also write the training report (hyperparameters, history, wall time) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -125,6 +132,9 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     if a.context == ModelContext::Trial && a.engine != Engine::Fast {
         bail!("--context trial trains on the fast engine only");
     }
+    if a.context == ModelContext::Window && a.trial_start != trial::Start::Warmup {
+        bail!("--trial-start is for --context trial (a window model starts every window from zeros)");
+    }
     let cfg = TrainConfig {
         batch: a.batch.unwrap_or(base.batch),
         lr: a.lr.unwrap_or(base.lr),
@@ -135,6 +145,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         engine: a.engine,
         chunk: a.chunk.unwrap_or(base.chunk),
         servo_ranges,
+        trial_start: a.trial_start,
         ..base
     };
     let dropout = a.dropout.unwrap_or(if a.context == ModelContext::Trial { 0.0 } else { NetConfig::default().dropout });
@@ -161,11 +172,10 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     if let Some(w) = play_deg {
         println!("grey box: plays of {} deg on Servo1 and {} deg on Servo3 before the network", w[0], w[1]);
     }
-    let played = grey_box::through(&chain, &logs);
     let device = cpu_device().autodiff();
     let (mut model, report) = match cfg.context {
-        ModelContext::Window => train::train(&played, &net_cfg, &cfg, &device, on_epoch),
-        ModelContext::Trial => train::train_trials(&played, &net_cfg, &cfg, &device, on_epoch),
+        ModelContext::Window => train::train(&grey_box::through(&chain, &logs), &net_cfg, &cfg, &device, on_epoch),
+        ModelContext::Trial => train::train_trials_in(&logs, &chain, &net_cfg, &cfg, &device, on_epoch),
     }
     .map_err(|e| anyhow!(e))?;
     model.calibration = chain;
@@ -187,7 +197,9 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let bytes = weights::to_bytes(&model, Some(&net_cfg), &[("provenance", provenance.to_string()), (trial::META_KEY, cfg.context.to_string())]);
+    let mut meta = vec![("provenance", provenance.to_string())];
+    meta.extend(trial::meta_entries(cfg.context, cfg.trial_start));
+    let bytes = weights::to_bytes(&model, Some(&net_cfg), &meta);
     std::fs::write(&a.out, bytes).with_context(|| format!("writing {}", a.out.display()))?;
     println!(
         "{} epochs ({}) in {wall_s:.0} s; kept epoch {}: validation RMSE {:.3} mm on {} held-out trials",
@@ -250,9 +262,10 @@ pub struct ValidateArgs {
     residuals: Option<PathBuf>,
     /// A trial model's unknown starting state: `warmup` (the first command held for 30 steps
     /// from a zero state) or `estimate` (a short history before it fitted to each trial's logged
-    /// positions over its first second, which is then reported apart).
-    #[arg(long, default_value = "warmup", value_name = "warmup|estimate")]
-    trial_start: trial::Start,
+    /// positions over its first second, which is then reported apart) [default: the one the
+    /// model file was trained with, `trial_start`, else warmup].
+    #[arg(long, value_name = "warmup|estimate")]
+    trial_start: Option<trial::Start>,
     /// The training logs the lookup baselines are built from (the mean tip seen at each 2 deg
     /// cell of the commands, memoryless and by the servos' directions of motion), printed
     /// beside the model on the same samples. By default the logs the model file says it was
@@ -307,7 +320,11 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let (model, context, meta) = load_model_with_meta(&a.model)?;
     // Logged angles are checked against the ranges of the rig the model was trained for.
     let (files, logs) = load_named_logs_in(&a.data, &model.scaling.servo_ranges())?;
-    let (pred, real) = predict_logs_in(&model, context, a.trial_start, &logs);
+    let trial_start = match a.trial_start {
+        Some(s) => s,
+        None => trial::start_of(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))?,
+    };
+    let (pred, real) = predict_logs_in(&model, context, trial_start, &logs);
     let acc = Accuracy::of(&pred, &real);
     // The first second of each trial apart (a trial model's state is still settling there).
     let first_s: Vec<bool> = logs.iter().flat_map(|l| (0..l.samples.len()).map(|k| k < 10)).collect();
@@ -330,7 +347,8 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     // The hysteresis test drives the paper's rig's twin: it says nothing of a model of another rig.
     let own_rig = model.scaling.servo_ranges().is_rig();
     let hyst = if own_rig { catheter_core::surrogate::hysteresis_test_in(&model, context, &a.effects, a.seed) } else { Vec::new() };
-    println!("{} ({context} context) on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
+    let started = if context == ModelContext::Trial { format!(", {trial_start} start") } else { String::new() };
+    println!("{} ({context} context{started}) on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
     if !model.calibration.is_empty() {
         println!("operators in place around the network: {}", model.calibration.names.join(", "));
     }
@@ -414,7 +432,7 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         v["hysteresis"] = serde_json::to_value(&hyst)?;
         v["error_split"] = serde_json::to_value(&split)?;
         v["context"] = context.to_string().into();
-        v["trial_start"] = serde_json::to_value(a.trial_start)?;
+        v["trial_start"] = serde_json::to_value(trial_start)?;
         v["operators"] = serde_json::to_value(&model.calibration.names)?;
         v["first_second"] = serde_json::to_value(&acc_first)?;
         v["after_first_second"] = serde_json::to_value(&acc_rest)?;
@@ -459,9 +477,9 @@ pub struct ExportArgs {
 }
 
 pub fn run_export(a: ExportArgs) -> Result<ExitCode> {
-    let (model, context) = load_model_in(&a.model)?;
-    std::fs::write(&a.out, weights::to_bytes(&model, None, &[(trial::META_KEY, context.to_string())]))
-        .with_context(|| format!("writing {}", a.out.display()))?;
+    let (model, context, meta) = load_model_with_meta(&a.model)?;
+    let start = trial::start_of(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
+    std::fs::write(&a.out, weights::to_bytes(&model, None, &trial::meta_entries(context, start))).with_context(|| format!("writing {}", a.out.display()))?;
     println!("wrote {} (PyTorch names, gate order i,f,g,o; scaling and context ({context}) in metadata)", a.out.display());
     Ok(ExitCode::SUCCESS)
 }
@@ -500,9 +518,11 @@ pub fn run_import(a: ImportArgs) -> Result<ExitCode> {
         Some(c) => c,
         None => trial::context_of(&meta).map_err(|e| anyhow!("{}: {e}", a.input.display()))?,
     };
+    let start = trial::start_of(&meta).map_err(|e| anyhow!("{}: {e}", a.input.display()))?;
     let src = serde_json::json!({"imported_from": a.input.display().to_string()}).to_string();
-    std::fs::write(&a.out, weights::to_bytes(&model, None, &[("provenance", src), (trial::META_KEY, context.to_string())]))
-        .with_context(|| format!("writing {}", a.out.display()))?;
+    let mut entries = vec![("provenance", src)];
+    entries.extend(trial::meta_entries(context, start));
+    std::fs::write(&a.out, weights::to_bytes(&model, None, &entries)).with_context(|| format!("writing {}", a.out.display()))?;
     println!("imported {} ({} units per layer) into {}", a.input.display(), model.hidden(), a.out.display());
     Ok(ExitCode::SUCCESS)
 }

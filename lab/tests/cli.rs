@@ -168,7 +168,7 @@ fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
         let o = catheter().args(["validate", "lstm", "--model"]).arg(p(model)).arg("--data").arg(p("test")).arg("--json").arg(p(json)).output().unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let out = String::from_utf8_lossy(&o.stdout).into_owned();
-        assert!(out.contains("(trial context)") && out.contains("first second of each trial"), "{out}");
+        assert!(out.contains("(trial context, warmup start)") && out.contains("first second of each trial"), "{out}");
         let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p(json)).unwrap()).unwrap();
         assert_eq!(v["context"], "trial");
         assert_eq!(v["first_second"]["samples"].as_u64().unwrap() + v["after_first_second"]["samples"].as_u64().unwrap(), v["samples"].as_u64().unwrap());
@@ -188,6 +188,56 @@ fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
     // A trial model is not a window plant.
     let o = catheter().args(["eval", "regulation", "--agent", "baseline", "--episodes", "1", "--surrogate"]).arg(p("t.safetensors")).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--plant surrogate-trial"), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// `train lstm --trial-start estimate`: the model file keeps the start, `validate` and the
+/// PyTorch export and import follow it, and a window model refuses it by name.
+#[test]
+fn a_model_trained_from_estimated_starts_keeps_them_in_its_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    collect_train_and_test(dir.path(), 4);
+    let train = |context: &str, out: &str| {
+        let o = catheter()
+            .args(["train", "lstm", "--context", context, "--trial-start", "estimate", "--epochs", "12", "--hidden", "8", "--play", "4,2", "--data"])
+            .arg(p("train"))
+            .arg("--out")
+            .arg(p(out))
+            .output()
+            .unwrap();
+        (o.status.success(), String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr))
+    };
+    let (ok, out) = train("trial", "e.safetensors");
+    assert!(ok, "{out}");
+    let validate = |model: &str, start: &[&str]| {
+        let o = catheter()
+            .args(["validate", "lstm", "--model"])
+            .arg(p(model))
+            .args(start)
+            .arg("--data")
+            .arg(p("test"))
+            .arg("--json")
+            .arg(p("v.json"))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("v.json")).unwrap()).unwrap();
+        (v["trial_start"].as_str().unwrap().to_string(), v["rmse_mm"]["overall"].as_f64().unwrap(), String::from_utf8_lossy(&o.stdout).into_owned())
+    };
+    let (start, rmse, out) = validate("e.safetensors", &[]);
+    assert_eq!(start, "estimate", "validate starts as the file says");
+    assert!(out.contains("(trial context, estimate start)"), "{out}");
+    let (start, warm, _) = validate("e.safetensors", &["--trial-start", "warmup"]);
+    assert_eq!(start, "warmup");
+    assert_ne!(warm, rmse, "the option overrides the file");
+    let o = catheter().args(["export", "lstm", "--model"]).arg(p("e.safetensors")).arg("--out").arg(p("torch.safetensors")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = catheter().args(["import", "lstm", "--in"]).arg(p("torch.safetensors")).arg("--out").arg(p("back.safetensors")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (start, again, _) = validate("back.safetensors", &[]);
+    assert_eq!((start.as_str(), again), ("estimate", rmse));
+    let (ok, out) = train("window", "w.safetensors");
+    assert!(!ok && out.contains("--trial-start is for --context trial"), "{out}");
 }
 
 #[test]

@@ -22,6 +22,7 @@ use crate::net::LstmNet;
 use catheter_core::kernels::{axpy, sigmoid, tanh};
 use catheter_core::linalg::gemm;
 use catheter_core::rng::Rng;
+use catheter_core::surrogate::params::{LayerParams, NetParams};
 use catheter_core::surrogate::WINDOW;
 
 /// A batch is split into this many shards, each forward and backward on its own thread (run
@@ -301,6 +302,21 @@ impl FlatNet {
         let shape = Shape { inputs, hidden: h4 / 4, outputs };
         assert_eq!(params.len(), shape.len());
         FlatNet { shape, dropout: dropout as f32, params }
+    }
+
+    /// The parameters as [`NetParams`] (what the fast forward pass and model files take).
+    pub fn net_params(&self) -> NetParams {
+        let Shape { inputs, hidden: hd, outputs } = self.shape;
+        let (l1, fc, _) = self.shape.offsets();
+        let layer = |p: &[f32], d: usize| {
+            let w = split_layer(p, d, hd);
+            LayerParams { inputs: d, hidden: hd, weight_ih: w.w_ih.to_vec(), weight_hh: w.w_hh.to_vec(), bias_ih: w.b_ih.to_vec(), bias_hh: w.b_hh.to_vec() }
+        };
+        NetParams {
+            layers: [layer(&self.params[..l1], inputs), layer(&self.params[l1..fc], hd)],
+            fc_weight: self.params[fc..fc + outputs * hd].to_vec(),
+            fc_bias: self.params[fc + outputs * hd..].to_vec(),
+        }
     }
 
     /// Write the parameters into a burn network of the same shape (its dropout unchanged).

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::bptt::{FlatNet, Workspace, SHARDS};
 use crate::net::{LstmNet, NetConfig};
+use catheter_core::diagnose::calibration::Calibration;
 use catheter_core::linalg::Adam;
 use catheter_core::log::{ServoRanges, TrialLog};
 use catheter_core::rng::Rng;
@@ -113,7 +114,20 @@ pub struct TrainConfig {
     /// from another rig (written to files only when they differ).
     #[serde(default, skip_serializing_if = "ServoRanges::is_rig")]
     pub servo_ranges: ServoRanges,
+    /// With [`Context::Trial`]: how each trial's unknown starting state is set (written to
+    /// files only when it is not the warm-up). [`trial::Start::Estimate`]: each trial starts
+    /// from the history ([`trial::Prefix::History`]) the network being trained predicts its
+    /// first logged second best from, chosen again every [`REESTIMATE_EPOCHS`].
+    #[serde(default, skip_serializing_if = "is_warmup")]
+    pub trial_start: trial::Start,
 }
+
+fn is_warmup(s: &trial::Start) -> bool {
+    *s == trial::Start::Warmup
+}
+
+/// Epochs between the choices of each trial's history when training with an estimated start.
+pub const REESTIMATE_EPOCHS: usize = 10;
 
 fn default_chunk() -> usize {
     100
@@ -137,6 +151,7 @@ impl Default for TrainConfig {
             context: Context::Window,
             chunk: default_chunk(),
             servo_ranges: ServoRanges::RIG,
+            trial_start: trial::Start::Warmup,
         }
     }
 }
@@ -510,25 +525,62 @@ fn rmse_mm(scaling: &Scaling) -> impl Fn(f64) -> f64 {
     move |mse: f64| (mse * (span[0] * span[0] + span[1] * span[1]) / 2.0).sqrt()
 }
 
-/// Whole trials as training sequences ([`trial::sequence`]: the warm-up, then the samples).
+/// One trial as logged: its times (s), commands (deg) and tracked positions (mm).
+type Logged = (Vec<f64>, Vec<[f64; 3]>, Vec<[f64; 2]>);
+
+/// Whole trials as training sequences: each trial's start ([`trial::prefixed_inputs`]: the
+/// warm-up, or a history) with targets and mask zero, then its samples (mask 1).
 struct Sequences {
+    trials: Vec<Logged>,
     x: Vec<Vec<[f32; 3]>>,
     y: Vec<Vec<[f32; 2]>>,
     m: Vec<Vec<f32>>,
 }
 
 impl Sequences {
-    fn build(logs: &[&TrialLog], scaling: &Scaling) -> Sequences {
-        let mut s = Sequences { x: Vec::new(), y: Vec::new(), m: Vec::new() };
-        for log in logs {
-            let x: Vec<[f32; 3]> = log.samples.iter().map(|r| scaling.input_raw([r.servo1_deg, r.servo2_deg, r.servo3_deg])).collect();
-            let y: Vec<[f32; 2]> = log.samples.iter().map(|r| scaling.output(r.x_mm, r.y_mm)).collect();
-            let (x, y, m) = trial::sequence(&x, &y);
-            s.x.push(x);
-            s.y.push(y);
-            s.m.push(m);
-        }
+    /// The trials of `logs` started as `start` says (an estimate starts from history 0, the
+    /// first command held, until [`Self::estimate`] chooses), through `chain`'s commands.
+    fn build(logs: &[&TrialLog], scaling: &Scaling, chain: &Calibration, start: trial::Start) -> Sequences {
+        let trials = logs
+            .iter()
+            .map(|l| {
+                let t = l.samples.iter().map(|r| r.t_s).collect();
+                let c = l.samples.iter().map(|r| [r.servo1_deg, r.servo2_deg, r.servo3_deg]).collect();
+                let y = l.samples.iter().map(|r| [r.x_mm, r.y_mm]).collect();
+                (t, c, y)
+            })
+            .collect::<Vec<_>>();
+        let prefix = match start {
+            trial::Start::Warmup => trial::Prefix::Warmup,
+            trial::Start::Estimate => trial::Prefix::History(0),
+        };
+        let mut s = Sequences { trials, x: Vec::new(), y: Vec::new(), m: Vec::new() };
+        s.start_as(&vec![prefix; s.trials.len()], scaling, chain);
         s
+    }
+
+    /// Start each trial `i` as `prefix[i]` says.
+    fn start_as(&mut self, prefix: &[trial::Prefix], scaling: &Scaling, chain: &Calibration) {
+        (self.x, self.y, self.m) = (Vec::new(), Vec::new(), Vec::new());
+        for ((t, c, logged), &p) in self.trials.iter().zip(prefix) {
+            let (x, n) = trial::prefixed_inputs(scaling, chain, t, c, p);
+            let mut y = vec![[0.0; 2]; n];
+            y.extend(logged.iter().map(|r| scaling.output(r[0], r[1])));
+            let mut m = vec![0.0; n];
+            m.extend(std::iter::repeat_n(1.0, logged.len()));
+            self.x.push(x);
+            self.y.push(y);
+            self.m.push(m);
+        }
+    }
+
+    /// Choose each trial's history as [`trial::estimate_history`] does, with the network `net`.
+    fn estimate(&mut self, net: &FlatNet, scaling: &Scaling, chain: &Calibration) {
+        use rayon::prelude::*;
+        let lstm = catheter_core::surrogate::fast::FastLstm::new(&net.net_params());
+        let prefix: Vec<trial::Prefix> =
+            self.trials.par_iter().map(|(t, c, y)| trial::Prefix::History(trial::estimate_history(&lstm, scaling, chain, t, c, y))).collect();
+        self.start_as(&prefix, scaling, chain);
     }
 
     fn len(&self) -> usize {
@@ -558,15 +610,25 @@ impl Sequences {
 /// Truncated back-propagation through time over whole trials: each batch of trials runs
 /// chunk by chunk from a zero state, the state carried from chunk to chunk, an Adam step
 /// after each chunk.
+///
+/// With an estimated start, every [`REESTIMATE_EPOCHS`] each trial's history is chosen again
+/// with the network as it stands (the validation trials' too: their first second picks it).
 struct TrialStep<'a> {
     flat: Flat,
-    train: &'a Sequences,
-    val: &'a Sequences,
+    train: Sequences,
+    val: Sequences,
     chunk: usize,
+    estimate: Option<(&'a Scaling, &'a Calibration)>,
+    epochs: usize,
 }
 
 impl Step for TrialStep<'_> {
     fn epoch(&mut self, batches: &mut dyn Iterator<Item = &[usize]>, lr: f64) -> f64 {
+        if let Some((scaling, chain)) = self.estimate.filter(|_| self.epochs > 0 && self.epochs.is_multiple_of(REESTIMATE_EPOCHS)) {
+            self.train.estimate(&self.flat.net, scaling, chain);
+            self.val.estimate(&self.flat.net, scaling, chain);
+        }
+        self.epochs += 1;
         self.flat.adam.lr = lr as f32;
         let (mut sum, mut count) = (0.0f64, 0usize);
         for idx in batches {
@@ -616,7 +678,20 @@ pub fn train_trials(
     device: &Device,
     progress: impl FnMut(&EpochReport),
 ) -> Result<(Surrogate, TrainReport), TrainError> {
-    train_trials_from(logs, net_cfg, cfg, device, None, progress)
+    train_trials_from(logs, &Calibration::default(), net_cfg, cfg, device, None, progress)
+}
+
+/// [`train_trials`] with `chain`'s operators on the commands before the network (the grey-box
+/// surrogate's plays): each trial's start, a history too, passes them with its commands.
+pub fn train_trials_in(
+    logs: &[TrialLog],
+    chain: &Calibration,
+    net_cfg: &NetConfig,
+    cfg: &TrainConfig,
+    device: &Device,
+    progress: impl FnMut(&EpochReport),
+) -> Result<(Surrogate, TrainReport), TrainError> {
+    train_trials_from(logs, chain, net_cfg, cfg, device, None, progress)
 }
 
 /// [`train_trials`] starting from `init`'s weights and keeping its scaling (fine-tuning a
@@ -629,11 +704,12 @@ pub fn fine_tune_trials(
     device: &Device,
     progress: impl FnMut(&EpochReport),
 ) -> Result<(Surrogate, TrainReport), TrainError> {
-    train_trials_from(logs, net_cfg, cfg, device, Some(init), progress)
+    train_trials_from(logs, &Calibration::default(), net_cfg, cfg, device, Some(init), progress)
 }
 
 fn train_trials_from(
     logs: &[TrialLog],
+    chain: &Calibration,
     net_cfg: &NetConfig,
     cfg: &TrainConfig,
     device: &Device,
@@ -650,18 +726,19 @@ fn train_trials_from(
     let scaling = init.map(|m| m.scaling.clone()).unwrap_or_else(|| Scaling::fit_in(logs, &cfg.servo_ranges));
     let (tr, va) = split_trials(logs.len(), cfg.val_fraction, cfg.seed);
     let pick = |idx: &[usize]| idx.iter().map(|&i| &logs[i]).collect::<Vec<_>>();
-    let (train, val) = (Sequences::build(&pick(&tr), &scaling), Sequences::build(&pick(&va), &scaling));
+    let (train, val) = (Sequences::build(&pick(&tr), &scaling, chain, cfg.trial_start), Sequences::build(&pick(&va), &scaling, chain, cfg.trial_start));
     let samples = |idx: &[usize]| idx.iter().map(|&i| logs[i].samples.len()).sum::<usize>();
     let start = match init {
         Some(m) => LstmNet::from_params(m.params(), net_cfg.dropout, &device.clone().inner()),
         None => LstmNet::init(net_cfg, device),
     };
-    let mut step = Box::new(TrialStep { flat: Flat::new(net_cfg, cfg, device, &start), train: &train, val: &val, chunk: cfg.chunk });
+    let estimate = (cfg.trial_start == trial::Start::Estimate).then_some((&scaling, chain));
+    let mut step = Box::new(TrialStep { flat: Flat::new(net_cfg, cfg, device, &start), train, val, chunk: cfg.chunk, estimate, epochs: 0 });
     let to_rmse_mm = rmse_mm(&scaling);
-    let fit = schedule(step.as_mut(), train.len(), cfg, &to_rmse_mm, &mut progress);
+    let fit = schedule(step.as_mut(), tr.len(), cfg, &to_rmse_mm, &mut progress);
     let net = step.best();
     let report = fit.report(&to_rmse_mm, tr.len(), va.len(), samples(&tr), samples(&va));
-    Ok((Surrogate::new(net.params(), scaling, Default::default()), report))
+    Ok((Surrogate::new(net.params(), scaling, chain.clone()), report))
 }
 
 /// What the schedule did.

@@ -130,6 +130,44 @@ fn a_tiny_trial_context_run_learns_and_repeats() {
     assert_eq!(stepped, model.predict_in(Context::Trial, &cmds));
 }
 
+/// Training from estimated starts (`--trial-start estimate`): every few epochs each trial's
+/// history is chosen again with the network as it stands; the run still learns, repeats bit for
+/// bit from its seed, and the model it returns predicts held-out trials from estimated starts
+/// at least as well as from the warm-up it was not trained with.
+#[test]
+fn a_tiny_run_from_estimated_starts_learns_and_repeats() {
+    use catheter_core::surrogate::trial::{Context, Start};
+    use catheter_train::lstm::{train_trials, REESTIMATE_EPOCHS};
+    let data = logs(12, 3);
+    let held_out = logs(4, 11);
+    let net = NetConfig { hidden: 16, seed: 4, ..NetConfig::default() };
+    let cfg = TrainConfig {
+        batch: 4,
+        lr: 5e-3,
+        max_epochs: 3 * REESTIMATE_EPOCHS,
+        early_stop_patience: 100,
+        val_fraction: 0.25,
+        seed: 4,
+        chunk: 60,
+        trial_start: Start::Estimate,
+        ..TrainConfig::trial()
+    };
+    let device = cpu_device().autodiff();
+    let _burn = BURN_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    let (model, report) = train_trials(&data, &net, &cfg, &device, |_| {}).unwrap();
+    assert!(report.history[0].train_loss > 3.0 * report.history.last().unwrap().train_loss, "{:?}", report.history);
+    let real: Vec<[f64; 2]> = held_out.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+    let pred = model.predict_logs_from(Context::Trial, Start::Estimate, &held_out);
+    let warm = model.predict_logs_from(Context::Trial, Start::Warmup, &held_out);
+    let (est, warm) = (Accuracy::of(&pred, &real).rmse_mm.overall, Accuracy::of(&warm, &real).rmse_mm.overall);
+    assert!(est <= warm, "estimated start {est:.3} mm, warm-up {warm:.3} mm");
+    let (again, _) = train_trials(&data, &net, &cfg, &device, |_| {}).unwrap();
+    assert_eq!(again.predict_logs_from(Context::Trial, Start::Estimate, &held_out), pred, "the same seed, the same model");
+    // The histories were used: the same run from the warm-up trains other weights.
+    let (from_warmup, _) = train_trials(&data, &net, &TrainConfig { trial_start: Start::Warmup, ..cfg }, &device, |_| {}).unwrap();
+    assert_ne!(from_warmup.predict_logs_from(Context::Trial, Start::Estimate, &held_out), pred);
+}
+
 /// Another lab's rig, as the issue describes its data: ten trials of 20 s or less, one
 /// actuator moving slowly (Servo1), the others held, and servo angles on other ranges. The
 /// logs come from the twin with Servo1 re-zeroed (+175 deg) and Servo2 held at 90 deg, so the

@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use crate::log::{median_interval_s, TrialLog, GAP_FACTOR};
 use crate::surrogate::fast::FastLstm;
-use crate::surrogate::trial::{self, Context};
+use crate::surrogate::trial::{self, Context, Start};
 use crate::surrogate::{predict_windowed, Scaling, Surrogate, WINDOW};
 
 /// One trial log: per sample the time (s), the three servo values as logged (deg) and the
@@ -199,6 +199,8 @@ pub struct Predictor {
     fast: Arc<FastLstm>,
     /// The window pass, or the stateful pass from each trial's start.
     context: Context,
+    /// How a trial model's run starts (the model file's `trial_start`).
+    start: Start,
     /// The model's min-max scaling (its input ranges say which commands it was trained on).
     pub scaling: Scaling,
 }
@@ -212,7 +214,42 @@ impl Predictor {
     /// The predictor of a surrogate of `context`: a trial model runs each trial from its
     /// start (the warm-up at the first command, [`trial::predict_scaled`]).
     pub fn in_context(model: &Surrogate, context: Context) -> Predictor {
-        Predictor { fast: model.lstm().clone(), scaling: model.scaling.clone(), context }
+        Predictor { fast: model.lstm().clone(), scaling: model.scaling.clone(), context, start: Start::Warmup }
+    }
+
+    /// This predictor, a trial model's start set as `start` says: [`Start::Estimate`] makes
+    /// the diagnosis choose each trial's history once, on the surrogate's own prediction
+    /// ([`super::fit::Context::predicted`]), and keep it while the operators are fitted.
+    pub fn starting(self, start: Start) -> Predictor {
+        Predictor { start, ..self }
+    }
+
+    /// The start of each trial: [`Start::Estimate`] only for a trial model that says so.
+    pub fn start(&self) -> Start {
+        if self.context == Context::Trial {
+            self.start
+        } else {
+            Start::Warmup
+        }
+    }
+
+    /// A trial model's prediction of command sequences each led by `prefix[i]` commands,
+    /// run from a zero state: the outputs after the prefix (mm).
+    pub fn predict_after(&self, seqs: &[Vec<[f64; 3]>], prefix: &[usize]) -> Vec<Vec<[f64; 2]>> {
+        let one = |(cmds, &n): (&Vec<[f64; 3]>, &usize)| {
+            let mut state = self.fast.zero_state();
+            let y: Vec<[f32; 2]> = cmds.iter().map(|c| self.fast.step(self.scaling.input_raw(*c), &mut state)).collect();
+            y[n.min(y.len())..].iter().map(|y| self.scaling.output_mm(y[0], y[1])).collect::<Vec<_>>()
+        };
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            use rayon::prelude::*;
+            seqs.par_iter().zip(prefix.par_iter()).map(one).collect()
+        }
+        #[cfg(target_arch = "wasm32")]
+        {
+            seqs.iter().zip(prefix).map(one).collect()
+        }
     }
 
     /// The tip (mm) after every command of every trial, each from the window of the last

@@ -13,6 +13,7 @@ use super::data::{is_observed, Predictor, Trial};
 use super::operators::{self, PositionKind};
 use super::sq;
 use crate::rig::effects::ServoId;
+use crate::surrogate::trial::{self, Start};
 
 /// Shift of a servo for the response `J_s`, deg (central differences at +-this).
 const JACOBIAN_STEP_DEG: f64 = 1.0;
@@ -41,6 +42,11 @@ pub struct Context {
     /// what the surrogate lacks on its own rig (fitted on reference logs). Commands pass them
     /// in this order; predicted positions in the reverse one.
     pub prior: Vec<Operator>,
+    /// With a trial model that estimates its start ([`Start::Estimate`]): each trial's
+    /// history ([`trial::Prefix::History`]), chosen once on the surrogate's prediction with
+    /// `prior` in place and kept for every candidate, so that a fit does not jump where
+    /// another history would win.
+    pub histories: Option<Vec<usize>>,
 }
 
 /// The mid-range of a servo from the model's input scaling (the neutral pulse of a hobby servo).
@@ -55,7 +61,19 @@ impl Context {
     pub fn predicted(predictor: Predictor, trials: Vec<Trial>, fit: Vec<usize>, held: Vec<usize>, prior: Vec<Operator>) -> Self {
         let all: Vec<usize> = (0..trials.len()).collect();
         let cmds: Vec<Vec<[f64; 3]>> = trials.iter().map(|t| t.cmd_deg.clone()).collect();
-        let mut ctx = Context { predictor, trials, base: Vec::new(), response: [Vec::new(), Vec::new()], fit, held, correlation_samples: 1.0, prior };
+        let mut ctx =
+            Context { predictor, trials, base: Vec::new(), response: [Vec::new(), Vec::new()], fit, held, correlation_samples: 1.0, prior, histories: None };
+        if ctx.predictor.start() == Start::Estimate {
+            let fitted: Vec<usize> = ctx.trials.iter().map(|t| trial::estimate_samples(&t.t_s)).collect();
+            let mut misfit = vec![Vec::with_capacity(trial::HISTORIES); ctx.trials.len()];
+            for k in 0..trial::HISTORIES {
+                ctx.histories = Some(vec![k; ctx.trials.len()]);
+                for (i, p) in ctx.predict_commands(&all, &cmds).iter().enumerate() {
+                    misfit[i].push(trial::start_misfit(p, &ctx.trials[i].obs_mm, fitted[i]));
+                }
+            }
+            ctx.histories = Some(misfit.into_iter().map(trial::best_history).collect());
+        }
         ctx.base = ctx.predict_commands(&all, &cmds);
         ctx
     }
@@ -90,9 +108,23 @@ impl Context {
 
     /// The surrogate's prediction of trials `idx` from commands `cmds` (one sequence per
     /// trial of `idx`), with the prior operators in place after them.
+    /// A trial's history (if [`Self::histories`]) leads its commands through the chain.
     pub fn predict_commands(&self, idx: &[usize], cmds: &[Vec<[f64; 3]>]) -> Vec<Vec<[f64; 2]>> {
-        let through: Vec<Vec<[f64; 3]>> = idx.iter().zip(cmds).map(|(&i, c)| chain_commands(&self.prior, &self.trials[i].t_s, c)).collect();
-        let mut pred = self.predictor.predict(&through);
+        let mut pred = match &self.histories {
+            None => {
+                let through: Vec<Vec<[f64; 3]>> = idx.iter().zip(cmds).map(|(&i, c)| chain_commands(&self.prior, &self.trials[i].t_s, c)).collect();
+                self.predictor.predict(&through)
+            }
+            Some(h) => {
+                let (mut seqs, mut lead) = (Vec::with_capacity(idx.len()), Vec::with_capacity(idx.len()));
+                for (&i, c) in idx.iter().zip(cmds) {
+                    let (t, full, n) = trial::with_history(&self.predictor.scaling, &self.trials[i].t_s, c, h[i]);
+                    seqs.push(chain_commands(&self.prior, &t, &full));
+                    lead.push(n);
+                }
+                self.predictor.predict_after(&seqs, &lead)
+            }
+        };
         for (&i, p) in idx.iter().zip(pred.iter_mut()) {
             for (q, &ts) in p.iter_mut().zip(&self.trials[i].t_s) {
                 *q = chain_tip(&self.prior, *q, ts);

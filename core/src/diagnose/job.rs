@@ -77,7 +77,7 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str), now_s: &dyn Fn() 
     if req.real.is_empty() {
         return Err("choose the rig's trial logs (CSV) first".into());
     }
-    let (model, _) = weights::from_bytes(&req.surrogate, None).map_err(|e| format!("the surrogate: {e}"))?;
+    let (model, meta) = weights::from_bytes(&req.surrogate, None).map_err(|e| format!("the surrogate: {e}"))?;
     let real = parse_all(&req.real)?;
     let trials = check_inputs(&model, &real).map_err(|e| e.to_string())?;
     let reference = match &req.reference {
@@ -85,7 +85,9 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str), now_s: &dyn Fn() 
         _ => None,
     };
     let start = now_s();
-    let mut d = Diagnoser::new(&model, trials, reference, DiagnoseConfig::default());
+    // A stateful model runs as its file says (context and start), as `catheter diagnose` runs it.
+    let cfg = DiagnoseConfig::default().for_model(&meta, reference.is_some()).map_err(|e| format!("the surrogate: {e}"))?;
+    let mut d = Diagnoser::new(&model, trials, reference, cfg);
     let mut timings = Vec::new();
     let mut k = 0;
     while let Some(stage) = d.next_stage() {

@@ -33,7 +33,7 @@ use serde::Serialize;
 use crate::log::TrialLog;
 use crate::rig::effects::{ServoId, EFFECT_NAMES};
 use crate::rng::Rng;
-use crate::surrogate::trial::Context as ModelContext;
+use crate::surrogate::trial::{Context as ModelContext, Start};
 use crate::surrogate::{Surrogate, WINDOW};
 use data::{Predictor, Trial};
 use fit::{CommandKind, Context, Operator};
@@ -59,6 +59,11 @@ pub struct DiagnoseConfig {
     /// trial's start (the model file's `context`; not written for a window model).
     #[serde(skip_serializing_if = "is_window")]
     pub context: ModelContext,
+    /// How a trial model's run starts (the model file's `trial_start`): the warm-up, or a
+    /// history fitted to each trial's first logged second, chosen once on the surrogate's own
+    /// prediction and kept while the operators are fitted (not written for the warm-up).
+    #[serde(skip_serializing_if = "is_warmup")]
+    pub start: Start,
     /// The surrogate's own error on its own rig, mm (its file's validation RMSE): without
     /// reference logs, an effect that removes less of the squared error than that could be
     /// the surrogate's own deficit, and the verdict says it cannot tell.
@@ -70,6 +75,10 @@ fn is_window(c: &ModelContext) -> bool {
     *c == ModelContext::Window
 }
 
+fn is_warmup(s: &Start) -> bool {
+    *s == Start::Warmup
+}
+
 impl Default for DiagnoseConfig {
     fn default() -> Self {
         DiagnoseConfig {
@@ -79,8 +88,19 @@ impl Default for DiagnoseConfig {
             hysteresis_thresholds_deg: vec![1.0, 2.0, 4.0, 8.0],
             rounds: 3,
             context: ModelContext::Window,
+            start: Start::Warmup,
             own_rmse_mm: None,
         }
+    }
+}
+
+impl DiagnoseConfig {
+    /// This configuration for the model file whose metadata is `meta`: its context and start
+    /// as the file says, and, without reference logs, the file's own validation RMSE (the bar
+    /// an effect must clear to be told from the surrogate's own deficit) unless one is set.
+    pub fn for_model(self, meta: &crate::surrogate::weights::FileMeta, has_reference: bool) -> Result<DiagnoseConfig, crate::model_file::ModelFileError> {
+        let own_rmse_mm = if has_reference { self.own_rmse_mm } else { self.own_rmse_mm.or(meta.own_rmse_mm()) };
+        Ok(DiagnoseConfig { context: crate::surrogate::trial::context_of(meta)?, start: crate::surrogate::trial::start_of(meta)?, own_rmse_mm, ..self })
     }
 }
 
@@ -387,7 +407,7 @@ impl Diagnoser {
         let round = if reference.is_some() { None } else { Some(0) };
         Diagnoser {
             has_reference: reference.is_some(),
-            predictor: Predictor::in_context(model, cfg.context),
+            predictor: Predictor::in_context(model, cfg.context).starting(cfg.start),
             cfg,
             calibration: model.calibration.operators.clone(),
             pending: Some(trials),
@@ -791,7 +811,7 @@ pub fn held_rmse_mm(model: &Surrogate, logs: &[(String, TrialLog)], cfg: &Diagno
     let (fit, held) = split(logs.len(), cfg);
     let mut trials: Vec<Trial> = logs.iter().map(|(n, l)| Trial::of(n, l)).collect();
     data::prepare(&mut trials);
-    let ctx = Context::predicted(Predictor::in_context(model, cfg.context), trials, fit, held, prior);
+    let ctx = Context::predicted(Predictor::in_context(model, cfg.context).starting(cfg.start), trials, fit, held, prior);
     let (s, n) = ctx.sse(&ctx.held, &ctx.base_of(&ctx.held));
     (s / (2 * n).max(1) as f64).sqrt()
 }
@@ -832,5 +852,21 @@ mod tests {
     fn every_effect_of_the_catalogue_has_its_candidate_in_order() {
         let names: Vec<&str> = super::CANDIDATES.iter().map(|c| c.0).collect();
         assert_eq!(names, super::EFFECT_NAMES);
+    }
+
+    #[test]
+    fn a_diagnosis_runs_a_model_as_its_file_says() {
+        use crate::surrogate::trial::{Context, Start};
+        let meta =
+            |entries: &[(&str, &str)]| crate::surrogate::weights::FileMeta { entries: entries.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect() };
+        let file = meta(&[("context", "trial"), ("trial_start", "estimate"), ("provenance", r#"{"best_val_rmse_mm": 0.3}"#)]);
+        let cfg = super::DiagnoseConfig::default().for_model(&file, false).unwrap();
+        assert_eq!((cfg.context, cfg.start, cfg.own_rmse_mm), (Context::Trial, Start::Estimate, Some(0.3)));
+        // With reference logs the surrogate's own error is measured there, not read from the file.
+        assert_eq!(super::DiagnoseConfig::default().for_model(&file, true).unwrap().own_rmse_mm, None);
+        let plain = super::DiagnoseConfig::default().for_model(&meta(&[]), false).unwrap();
+        assert_eq!((plain.context, plain.start, plain.own_rmse_mm), (Context::Window, Start::Warmup, None));
+        let bad = super::DiagnoseConfig::default().for_model(&meta(&[("trial_start", "sometime")]), false).unwrap_err();
+        assert!(bad.to_string().contains("trial_start"), "{bad}");
     }
 }

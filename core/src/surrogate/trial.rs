@@ -107,18 +107,47 @@ impl std::str::FromStr for Start {
     }
 }
 
+/// The metadata key of the start a model file was trained with (absent: the warm-up).
+pub const START_KEY: &str = "trial_start";
+
+/// The start a model file declares (files without one start from the warm-up).
+pub fn start_of(meta: &FileMeta) -> Result<Start, crate::model_file::ModelFileError> {
+    meta.entries.get(START_KEY).map_or(Ok(Start::Warmup), |v| v.parse().map_err(|e: String| crate::model_file::ModelFileError::bad_meta(START_KEY, e)))
+}
+
+/// The metadata entries that say how a model runs: its context, and its start where it is
+/// not the warm-up.
+pub fn meta_entries(context: Context, start: Start) -> Vec<(&'static str, String)> {
+    let mut out = vec![(META_KEY, context.to_string())];
+    if start != Start::Warmup {
+        out.push((START_KEY, start.to_string()));
+    }
+    out
+}
+
+impl std::fmt::Display for Start {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Start::Warmup => "warmup",
+            Start::Estimate => "estimate",
+        })
+    }
+}
+
 /// The histories [`Start::Estimate`] tries: offsets of the scaled (Servo1 and Servo2, Servo3)
 /// commands held for [`HISTORY_STEPS`] before the warm-up.
-const HISTORY_OFFSETS: [[f32; 2]; 25] = {
+const HISTORY_OFFSETS: [[f32; 2]; HISTORIES] = {
     const D: [f32; 5] = [0.0, 0.1, -0.1, 0.3, -0.3];
-    let mut out = [[0.0; 2]; 25];
+    let mut out = [[0.0; 2]; HISTORIES];
     let mut k = 0;
-    while k < 25 {
+    while k < HISTORIES {
         out[k] = [D[k / 5], D[k % 5]];
         k += 1;
     }
     out
 };
+/// How many histories [`Start::Estimate`] tries.
+pub const HISTORIES: usize = 25;
 const HISTORY_STEPS: usize = 20;
 /// Steps at the first command after a history, before the first prediction: few, or the
 /// warm-up's long hold would wash the history out again.
@@ -127,17 +156,104 @@ const ESTIMATE_SETTLE_STEPS: usize = 3;
 /// Seconds of a trial's first logged positions [`Start::Estimate`] fits its history to.
 pub const ESTIMATE_S: f64 = 1.0;
 
+/// How one trial's run starts: what comes before its first sample, from a zero state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Prefix {
+    /// The first command held for [`WARMUP_STEPS`] (after the model's operators).
+    Warmup,
+    /// History `k` of [`HISTORIES`]: the servos held off the first command by
+    /// `HISTORY_OFFSETS[k]` of their range for [`HISTORY_STEPS`], then at it for
+    /// [`ESTIMATE_SETTLE_STEPS`]; these commands pass the model's operators with the trial's.
+    History(usize),
+}
+
+/// The commands (deg) of history `k` before a trial whose first command is `first`.
+pub fn history_deg(scaling: &Scaling, first: [f64; 3], k: usize) -> Vec<[f64; 3]> {
+    let x0 = scaling.input_raw(first);
+    let off = HISTORY_OFFSETS[k];
+    let deg =
+        |x: [f32; 3]| -> [f64; 3] { core::array::from_fn(|i| scaling.input_min_deg[i] + x[i] as f64 * (scaling.input_max_deg[i] - scaling.input_min_deg[i])) };
+    let before = deg([(x0[0] + off[0]).clamp(0.0, 1.0), (x0[1] + off[0]).clamp(0.0, 1.0), (x0[2] + off[1]).clamp(0.0, 1.0)]);
+    std::iter::repeat_n(before, HISTORY_STEPS).chain(std::iter::repeat_n(first, ESTIMATE_SETTLE_STEPS)).collect()
+}
+
+/// A trial's times and commands (deg) led by history `k` ([`history_deg`], one period apart
+/// before its first sample), and the history's length.
+pub fn with_history(scaling: &Scaling, t_s: &[f64], cmd_deg: &[[f64; 3]], k: usize) -> (Vec<f64>, Vec<[f64; 3]>, usize) {
+    let before = cmd_deg.first().map(|&first| history_deg(scaling, first, k)).unwrap_or_default();
+    let (n, t0) = (before.len(), t_s.first().copied().unwrap_or(0.0));
+    let t = (0..n).map(|j| t0 - (n - j) as f64 * crate::rig::PERIOD_S).chain(t_s.iter().copied()).collect();
+    (t, before.into_iter().chain(cmd_deg.iter().copied()).collect(), n)
+}
+
+/// The network's scaled inputs for a trial of commands `cmd_deg` at times `t_s` started as
+/// `prefix` says, through `calibration`'s commands, and how many of them come before the
+/// trial's first sample. Run from a zero state, the outputs after those are the trial's.
+pub fn prefixed_inputs(scaling: &Scaling, calibration: &Calibration, t_s: &[f64], cmd_deg: &[[f64; 3]], prefix: Prefix) -> (Vec<[f32; 3]>, usize) {
+    if cmd_deg.is_empty() || t_s.is_empty() {
+        return (Vec::new(), 0);
+    }
+    match prefix {
+        Prefix::Warmup => {
+            let x: Vec<[f32; 3]> = calibration.commands(t_s, cmd_deg).into_iter().map(|c| scaling.input_raw(c)).collect();
+            (std::iter::repeat_n(x[0], WARMUP_STEPS).chain(x).collect(), WARMUP_STEPS)
+        }
+        Prefix::History(k) => {
+            let (t, c, n) = with_history(scaling, t_s, cmd_deg, k);
+            (calibration.commands(&t, &c).into_iter().map(|c| scaling.input_raw(c)).collect(), n)
+        }
+    }
+}
+
+/// A trial predicted from its commands (deg, at times `t_s`) started as `prefix` says, through
+/// the model's operators ([`Calibration`], the grey-box surrogate's plays among them): the
+/// commands through the chain, the network from a zero state, the tip through the chain; mm.
+pub fn predict_prefixed(lstm: &FastLstm, scaling: &Scaling, calibration: &Calibration, t_s: &[f64], cmd_deg: &[[f64; 3]], prefix: Prefix) -> Vec<[f64; 2]> {
+    let (x, n) = prefixed_inputs(scaling, calibration, t_s, cmd_deg, prefix);
+    let mut state = lstm.zero_state();
+    let y: Vec<[f32; 2]> = x.iter().map(|x| lstm.step(*x, &mut state)).collect();
+    y.get(n..).unwrap_or_default().iter().zip(t_s).map(|(y, &t)| calibration.tip(scaling.output_mm(y[0], y[1]), t)).collect()
+}
+
+/// How many of a trial's first samples (times `t_s`) lie in its first [`ESTIMATE_S`]
+/// (at least one): those [`Start::Estimate`] fits the history to.
+pub fn estimate_samples(t_s: &[f64]) -> usize {
+    let t0 = t_s.first().copied().unwrap_or(0.0);
+    t_s.iter().take_while(|&&t| t - t0 < ESTIMATE_S - 1e-9).count().max(1)
+}
+
+/// The squared distance of predictions `pred` from logged positions `logged_mm` over their
+/// first `n` samples (unlogged ones skipped): what [`Start::Estimate`] minimises.
+pub fn start_misfit(pred: &[[f64; 2]], logged_mm: &[[f64; 2]], n: usize) -> f64 {
+    pred.iter().zip(logged_mm).take(n).filter(|(_, r)| r[0].is_finite() && r[1].is_finite()).map(|(p, r)| (p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2)).sum()
+}
+
+/// The index of the best of `misfits` (the first of equal ones).
+pub fn best_history(misfits: impl IntoIterator<Item = f64>) -> usize {
+    let mut best = (0, f64::INFINITY);
+    for (k, d) in misfits.into_iter().enumerate() {
+        if d < best.1 {
+            best = (k, d);
+        }
+    }
+    best.0
+}
+
+/// [`Start::Estimate`]'s history for one trial: of the [`HISTORIES`], the one whose predictions
+/// over the trial's first [`ESTIMATE_S`] lie nearest the logged positions `logged_mm`.
+pub fn estimate_history(lstm: &FastLstm, scaling: &Scaling, calibration: &Calibration, t_s: &[f64], cmd_deg: &[[f64; 3]], logged_mm: &[[f64; 2]]) -> usize {
+    let n = estimate_samples(t_s);
+    best_history((0..HISTORIES).map(|k| start_misfit(&predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, Prefix::History(k)), logged_mm, n)))
+}
+
 /// A trial predicted from its commands (deg, at times `t_s`), the start set as `start` says,
-/// through the model's operators if it has any ([`Calibration`], the grey-box surrogate's plays
-/// among them): the commands through the chain, the network, the tip through the chain; mm.
+/// through the model's operators if it has any ([`predict_prefixed`]); mm.
 ///
 /// [`Start::Estimate`] fits the unknown starting state to the trial's logged positions
-/// `logged_mm` over its first [`ESTIMATE_S`]: of the histories of [`HISTORY_OFFSETS`] (the
-/// servos held off the first command for [`HISTORY_STEPS`], then at it for
-/// [`ESTIMATE_SETTLE_STEPS`]), run through the chain as well as the network (so a history
-/// reaching the first command from above leaves a play above it), the one whose predictions
-/// over that second lie nearest the logged ones. That second is then no test of the model:
-/// `validate` reports it apart.
+/// `logged_mm` over its first [`ESTIMATE_S`] ([`estimate_history`]): the histories are run
+/// through the chain as well as the network, so one reaching the first command from above
+/// leaves a play above it. That second is then no test of the model: `validate` reports it
+/// apart.
 pub fn predict_deg(
     lstm: &FastLstm,
     scaling: &Scaling,
@@ -147,47 +263,11 @@ pub fn predict_deg(
     start: Start,
     logged_mm: &[[f64; 2]],
 ) -> Vec<[f64; 2]> {
-    let (Some(&first), Some(&t0)) = (cmd_deg.first(), t_s.first()) else { return Vec::new() };
-    let run = |prefix: &[[f64; 3]]| -> Vec<[f64; 2]> {
-        let n = prefix.len();
-        let t: Vec<f64> = (0..n).map(|k| t0 - (n - k) as f64 * crate::rig::PERIOD_S).chain(t_s.iter().copied()).collect();
-        let c: Vec<[f64; 3]> = prefix.iter().chain(cmd_deg).copied().collect();
-        let x: Vec<[f32; 3]> = calibration.commands(&t, &c).into_iter().map(|c| scaling.input_raw(c)).collect();
-        let y = if n == 0 {
-            predict_scaled(lstm, &x)
-        } else {
-            let mut state = lstm.zero_state();
-            x.iter().map(|x| lstm.step(*x, &mut state)).collect()
-        };
-        y[n..].iter().zip(t_s).map(|(y, &t)| calibration.tip(scaling.output_mm(y[0], y[1]), t)).collect()
+    let prefix = match start {
+        Start::Warmup => Prefix::Warmup,
+        Start::Estimate => Prefix::History(estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm)),
     };
-    match start {
-        Start::Warmup => run(&[]),
-        Start::Estimate => {
-            let fitted = t_s.iter().take_while(|&&t| t - t0 < ESTIMATE_S - 1e-9).count().max(1);
-            let x0 = scaling.input_raw(first);
-            let deg = |x: [f32; 3]| -> [f64; 3] {
-                core::array::from_fn(|i| scaling.input_min_deg[i] + x[i] as f64 * (scaling.input_max_deg[i] - scaling.input_min_deg[i]))
-            };
-            let mut best: Option<(f64, Vec<[f64; 2]>)> = None;
-            for off in HISTORY_OFFSETS {
-                let before = deg([(x0[0] + off[0]).clamp(0.0, 1.0), (x0[1] + off[0]).clamp(0.0, 1.0), (x0[2] + off[1]).clamp(0.0, 1.0)]);
-                let prefix: Vec<[f64; 3]> = std::iter::repeat_n(before, HISTORY_STEPS).chain(std::iter::repeat_n(first, ESTIMATE_SETTLE_STEPS)).collect();
-                let out = run(&prefix);
-                let d: f64 = out
-                    .iter()
-                    .zip(logged_mm)
-                    .take(fitted)
-                    .filter(|(_, r)| r[0].is_finite() && r[1].is_finite())
-                    .map(|(p, r)| (p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2))
-                    .sum();
-                if best.as_ref().is_none_or(|b| d < b.0) {
-                    best = Some((d, out));
-                }
-            }
-            best.expect("at least one history").1
-        }
-    }
+    predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, prefix)
 }
 
 /// Predict every sample of a trial of scaled inputs from its start (warm-up included).
@@ -209,17 +289,4 @@ pub fn predict_commands(lstm: &FastLstm, scaling: &Scaling, trials: &[&[ServoCom
             predict_scaled(lstm, &x).into_iter().map(|y| scaling.output_mm(y[0], y[1]))
         })
         .collect()
-}
-
-/// The training sequence of one trial: the warm-up at its first command (targets and mask
-/// zero), then its samples (mask 1). Inputs `[T, 3]`, targets `[T, 2]`, mask `[T]`.
-pub fn sequence(inputs: &[[f32; 3]], targets: &[[f32; 2]]) -> (Vec<[f32; 3]>, Vec<[f32; 2]>, Vec<f32>) {
-    let first = inputs.first().copied().unwrap_or_default();
-    let mut x = vec![first; WARMUP_STEPS];
-    x.extend_from_slice(inputs);
-    let mut y = vec![[0.0; 2]; WARMUP_STEPS];
-    y.extend_from_slice(targets);
-    let mut m = vec![0.0; WARMUP_STEPS];
-    m.extend(std::iter::repeat_n(1.0, inputs.len()));
-    (x, y, m)
 }
