@@ -40,8 +40,10 @@ pub struct Args {
 /// settings (shared by `diagnose` and `calibrate`).
 #[derive(clap::Args)]
 pub struct Inputs {
-    /// Surrogate model file.
-    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
+    /// Surrogate model file: the shipped stateful surrogate by default, which finds smaller
+    /// effects than the paper's window model (`models/lstm.safetensors`) and runs faster
+    /// (`catheter diagnose-bench`); a file's context and start say how it runs.
+    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_TRIAL_MODEL)]
     pub model: PathBuf,
     /// Folder of trial logs from the rig (the paper's CSV, one file per trial; at least 4).
     #[arg(long, value_name = "DIR")]

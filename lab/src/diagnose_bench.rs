@@ -38,7 +38,7 @@ pub struct Args {
     #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_MODEL)]
     model: PathBuf,
     /// The stateful surrogate (`--context trial`, trained on the nominal twin).
-    #[arg(long, value_name = "FILE", default_value = "models/lstm_trial.safetensors")]
+    #[arg(long, value_name = "FILE", default_value = crate::lstm::DEFAULT_TRIAL_MODEL)]
     trial_model: PathBuf,
     /// Which surrogates diagnose: window, trial, or both.
     #[arg(long, value_delimiter = ',', default_value = "window,trial")]

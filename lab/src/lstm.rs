@@ -16,8 +16,12 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-/// The shipped model.
+/// The shipped model (the paper's window LSTM).
 pub const DEFAULT_MODEL: &str = "models/lstm.safetensors";
+
+/// The shipped stateful model (`--context trial`): the diagnosis's default surrogate, since it
+/// finds smaller effects than the window model (`catheter diagnose-bench`).
+pub const DEFAULT_TRIAL_MODEL: &str = "models/lstm_trial.safetensors";
 
 /// Train the paper's LSTM (2 x 64, dropout 0.2, dense 2) on a folder of trial logs.
 ///

@@ -287,9 +287,10 @@ fn the_diagnosis_in_a_real_browser_is_the_clis() {
     let json = dir.path().join("d.json");
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
     let t1 = Instant::now();
+    // The page diagnoses the surrogate of the model set it runs: the shipped window model.
     let o = std::process::Command::new(env_path("CATHETER_BIN"))
         .current_dir(root)
-        .args(["diagnose", "--real"])
+        .args(["diagnose", "--model", "models/lstm.safetensors", "--real"])
         .arg(dir.path().join("real"))
         .arg("--sim")
         .arg(dir.path().join("sim"))

@@ -127,7 +127,7 @@ pub struct EffectFit {
     pub score: f64,
     /// The t statistic of its per-trial improvement over the held-out trials.
     pub trial_t: f64,
-    /// The share of the held-out trials whose error it lowers.
+    /// The share of the held-out trials it changes whose error it lowers.
     pub trials_improved: f64,
     /// The sign test's p-value of that share ([`SIGN_TEST_P`]).
     pub sign_p: f64,
@@ -762,9 +762,13 @@ fn judge(ctx: &Context, (name, p, k, op): &Fitted) -> Judged {
         }
     }
     let trial_t = t_statistic(&gains);
+    // The sign test leaves out the trials the candidate does not change at all (a dead band
+    // wider than every change of a trial leaves it exactly as it was), as a sign test drops
+    // its ties.
+    let changed = gains.iter().filter(|g| **g != 0.0).count();
     let improved = gains.iter().filter(|g| **g > 0.0).count();
-    let trials_improved = improved as f64 / gains.len().max(1) as f64;
-    let sign_p = sign_test_p(improved, gains.len());
+    let trials_improved = improved as f64 / changed.max(1) as f64;
+    let sign_p = sign_test_p(improved, changed);
     let (mse0, mse) = (s0 / (2 * n) as f64, s1 / (2 * n) as f64);
     let n_eff = (n as f64 / ctx.correlation_samples).max(1.0);
     let score = n_eff * libm::log(mse.max(1e-300) / mse0) + *k as f64 * libm::log(n_eff);
