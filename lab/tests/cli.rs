@@ -190,6 +190,13 @@ fn a_trial_context_model_trains_validates_exports_and_imports_as_one() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--plant surrogate-trial"), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
+/// `catheter train lstm ARGS --data DIR/train --out DIR/OUT`: whether it succeeded, and what
+/// it printed (stdout, then stderr).
+fn train_lstm(dir: &std::path::Path, args: &[&str], out: &str) -> (bool, String) {
+    let o = catheter().args(["train", "lstm"]).args(args).arg("--data").arg(dir.join("train")).arg("--out").arg(dir.join(out)).output().unwrap();
+    (o.status.success(), String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr))
+}
+
 /// `train lstm --trial-start estimate`: the model file keeps the start, `validate` and the
 /// PyTorch export and import follow it, and a window model refuses it by name.
 #[test]
@@ -198,14 +205,7 @@ fn a_model_trained_from_estimated_starts_keeps_them_in_its_file() {
     let p = |n: &str| dir.path().join(n);
     collect_train_and_test(dir.path(), 4);
     let train = |context: &str, out: &str| {
-        let o = catheter()
-            .args(["train", "lstm", "--context", context, "--trial-start", "estimate", "--epochs", "12", "--hidden", "8", "--play", "4,2", "--data"])
-            .arg(p("train"))
-            .arg("--out")
-            .arg(p(out))
-            .output()
-            .unwrap();
-        (o.status.success(), String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr))
+        train_lstm(dir.path(), &["--context", context, "--trial-start", "estimate", "--epochs", "12", "--hidden", "8", "--play", "4,2"], out)
     };
     let (ok, out) = train("trial", "e.safetensors");
     assert!(ok, "{out}");
@@ -245,16 +245,7 @@ fn a_grey_box_model_keeps_its_plays_through_the_file_validate_and_the_export() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
     collect_train_and_test(dir.path(), 4);
-    let train = |play: &str, out: &str| {
-        let o = catheter()
-            .args(["train", "lstm", "--context", "trial", "--epochs", "2", "--hidden", "8", "--play", play, "--data"])
-            .arg(p("train"))
-            .arg("--out")
-            .arg(p(out))
-            .output()
-            .unwrap();
-        (o.status.success(), String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr))
-    };
+    let train = |play: &str, out: &str| train_lstm(dir.path(), &["--context", "trial", "--epochs", "2", "--hidden", "8", "--play", play], out);
     let (ok, out) = train("6,4", "g.safetensors");
     assert!(ok && out.contains("plays of 6 deg on Servo1 and 4 deg on Servo3"), "{out}");
     let validate = |model: &str| {
