@@ -579,7 +579,7 @@ impl Sequences {
         use rayon::prelude::*;
         let lstm = catheter_core::surrogate::fast::FastLstm::new(&net.net_params());
         let prefix: Vec<trial::Prefix> =
-            self.trials.par_iter().map(|(t, c, y)| trial::Prefix::History(trial::estimate_history(&lstm, scaling, chain, t, c, y))).collect();
+            self.trials.par_iter().map(|(t, c, y)| trial::Prefix::History(trial::estimate_history(&lstm, scaling, chain, t, c, y).0)).collect();
         self.start_as(&prefix, scaling, chain);
     }
 

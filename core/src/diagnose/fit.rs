@@ -63,18 +63,21 @@ impl Context {
         let cmds: Vec<Vec<[f64; 3]>> = trials.iter().map(|t| t.cmd_deg.clone()).collect();
         let mut ctx =
             Context { predictor, trials, base: Vec::new(), response: [Vec::new(), Vec::new()], fit, held, correlation_samples: 1.0, prior, histories: None };
-        if ctx.predictor.start() == Start::Estimate {
-            let fitted: Vec<usize> = ctx.trials.iter().map(|t| trial::estimate_samples(&t.t_s)).collect();
-            let mut misfit = vec![Vec::with_capacity(trial::HISTORIES); ctx.trials.len()];
-            for k in 0..trial::HISTORIES {
-                ctx.histories = Some(vec![k; ctx.trials.len()]);
-                for (i, p) in ctx.predict_commands(&all, &cmds).iter().enumerate() {
-                    misfit[i].push(trial::start_misfit(p, &ctx.trials[i].obs_mm, fitted[i]));
-                }
-            }
-            ctx.histories = Some(misfit.into_iter().map(trial::best_history).collect());
+        if ctx.predictor.start() != Start::Estimate {
+            ctx.base = ctx.predict_commands(&all, &cmds);
+            return ctx;
         }
-        ctx.base = ctx.predict_commands(&all, &cmds);
+        // Every history for every trial; each trial keeps its best one and its prediction.
+        let fitted: Vec<usize> = ctx.trials.iter().map(|t| trial::estimate_samples(&t.t_s)).collect();
+        let mut candidates: Vec<Vec<(f64, Vec<[f64; 2]>)>> = vec![Vec::with_capacity(trial::HISTORIES); ctx.trials.len()];
+        for k in 0..trial::HISTORIES {
+            ctx.histories = Some(vec![k; ctx.trials.len()]);
+            for (i, p) in ctx.predict_commands(&all, &cmds).into_iter().enumerate() {
+                candidates[i].push((trial::start_misfit(&p, &ctx.trials[i].obs_mm, fitted[i]), p));
+            }
+        }
+        let (histories, base) = candidates.into_iter().map(trial::best_history).unzip();
+        (ctx.histories, ctx.base) = (Some(histories), base);
         ctx
     }
 

@@ -228,22 +228,35 @@ pub fn start_misfit(pred: &[[f64; 2]], logged_mm: &[[f64; 2]], n: usize) -> f64 
     pred.iter().zip(logged_mm).take(n).filter(|(_, r)| r[0].is_finite() && r[1].is_finite()).map(|(p, r)| (p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2)).sum()
 }
 
-/// The index of the best of `misfits` (the first of equal ones).
-pub fn best_history(misfits: impl IntoIterator<Item = f64>) -> usize {
-    let mut best = (0, f64::INFINITY);
-    for (k, d) in misfits.into_iter().enumerate() {
-        if d < best.1 {
-            best = (k, d);
+/// The index and the prediction of the best of `candidates` (misfit, prediction), the first
+/// of equal ones.
+pub fn best_history<T>(candidates: impl IntoIterator<Item = (f64, T)>) -> (usize, T) {
+    let mut best: Option<(usize, f64, T)> = None;
+    for (k, (d, p)) in candidates.into_iter().enumerate() {
+        if best.as_ref().is_none_or(|b| d < b.1) {
+            best = Some((k, d, p));
         }
     }
-    best.0
+    let (k, _, p) = best.expect("at least one history");
+    (k, p)
 }
 
-/// [`Start::Estimate`]'s history for one trial: of the [`HISTORIES`], the one whose predictions
-/// over the trial's first [`ESTIMATE_S`] lie nearest the logged positions `logged_mm`.
-pub fn estimate_history(lstm: &FastLstm, scaling: &Scaling, calibration: &Calibration, t_s: &[f64], cmd_deg: &[[f64; 3]], logged_mm: &[[f64; 2]]) -> usize {
+/// [`Start::Estimate`]'s history for one trial, and the trial predicted from it: of the
+/// [`HISTORIES`], the one whose predictions over the trial's first [`ESTIMATE_S`] lie nearest
+/// the logged positions `logged_mm`.
+pub fn estimate_history(
+    lstm: &FastLstm,
+    scaling: &Scaling,
+    calibration: &Calibration,
+    t_s: &[f64],
+    cmd_deg: &[[f64; 3]],
+    logged_mm: &[[f64; 2]],
+) -> (usize, Vec<[f64; 2]>) {
     let n = estimate_samples(t_s);
-    best_history((0..HISTORIES).map(|k| start_misfit(&predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, Prefix::History(k)), logged_mm, n)))
+    best_history((0..HISTORIES).map(|k| {
+        let p = predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, Prefix::History(k));
+        (start_misfit(&p, logged_mm, n), p)
+    }))
 }
 
 /// A trial predicted from its commands (deg, at times `t_s`), the start set as `start` says,
@@ -263,11 +276,10 @@ pub fn predict_deg(
     start: Start,
     logged_mm: &[[f64; 2]],
 ) -> Vec<[f64; 2]> {
-    let prefix = match start {
-        Start::Warmup => Prefix::Warmup,
-        Start::Estimate => Prefix::History(estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm)),
-    };
-    predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, prefix)
+    match start {
+        Start::Warmup => predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, Prefix::Warmup),
+        Start::Estimate => estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm).1,
+    }
 }
 
 /// Predict every sample of a trial of scaled inputs from its start (warm-up included).
