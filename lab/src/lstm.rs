@@ -108,6 +108,23 @@ pub struct TrainArgs {
     /// best from, chosen again every 10 epochs; for logs cut from a longer session).
     #[arg(long, default_value = "warmup", value_name = "warmup|estimate")]
     trial_start: trial::Start,
+    /// Keep the last epoch's weights (`last`) rather than the best on the held-out trials
+    /// (`best`, the paper's); with few trials one held-out trial is a noisy judge.
+    #[arg(long, default_value = "best", value_name = "best|last")]
+    keep: Keep,
+    /// Choose the model on the logs themselves: k-fold cross-validation (`--folds`) over a
+    /// small grid, the table printed, the best trained on all the logs and saved with the
+    /// table in its provenance. `default` is the grid of the docs (a stateful model; width
+    /// 16 or 64, no play or a fitted one, the estimated or the anchored start, the last
+    /// epoch kept); or give the axes, e.g.
+    /// `hidden=16,64;play=none,fit;start=estimate,anchored;lr=2e-3,5e-3;epochs=400;keep=last`.
+    /// Flags given beside it (e.g. --seed, --batch) hold for every candidate.
+    #[arg(long, value_name = "default|GRID")]
+    select: Option<crate::select::Grid>,
+    /// Folds of `--select`: the logs in file order cut into this many consecutive blocks (so
+    /// the trials of one session mostly stay together), each held out in turn.
+    #[arg(long, default_value_t = 3)]
+    folds: usize,
     /// Also write the training report (hyperparameters, history, wall time) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -125,10 +142,26 @@ pub(crate) fn load_named_logs_in(dir: &Path, ranges: &ServoRanges) -> Result<(Ve
     Ok((files, logs))
 }
 
-pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
-    let servo_ranges = a.servo_ranges.unwrap_or(ServoRanges::RIG);
-    let logs = load_named_logs_in(&a.data, &servo_ranges)?.1;
-    let samples: usize = logs.iter().map(|l| l.samples.len()).sum();
+/// Which epoch's weights a training run keeps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Keep {
+    /// The best on the held-out trials.
+    Best,
+    /// The last.
+    Last,
+}
+
+/// What one training run needs, set from the flags: the schedule, the network and the plays.
+#[derive(Clone, Debug)]
+pub(crate) struct Plan {
+    pub cfg: TrainConfig,
+    pub net_cfg: NetConfig,
+    pub play: Option<PlayWidths>,
+}
+
+/// The plan the flags `a` give for logs of a rig whose servos span `servo_ranges`.
+fn plan(a: &TrainArgs, servo_ranges: ServoRanges) -> Result<Plan> {
     let base = match a.context {
         ModelContext::Window => TrainConfig::default(),
         ModelContext::Trial => TrainConfig::trial(),
@@ -150,6 +183,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         chunk: a.chunk.unwrap_or(base.chunk),
         servo_ranges,
         trial_start: a.trial_start,
+        keep_last: a.keep == Keep::Last,
         ..base
     };
     let dropout = a.dropout.unwrap_or(if a.context == ModelContext::Trial { 0.0 } else { NetConfig::default().dropout });
@@ -157,8 +191,57 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         bail!("--dropout {dropout} must be in [0, 1)");
     }
     let net_cfg = NetConfig { hidden: a.hidden, dropout, seed: a.seed, ..NetConfig::default() };
+    Ok(Plan { cfg, net_cfg, play: a.play })
+}
+
+/// One model trained on `logs` as `plan` says (the grey box's plays chosen on `logs` first):
+/// the model with its plays in place, the report, and the plays' widths (Servo1, Servo3).
+pub(crate) fn train_model(
+    logs: &[TrialLog],
+    plan: &Plan,
+    on_epoch: impl FnMut(&train::EpochReport),
+) -> Result<(Surrogate, train::TrainReport, Option<[f64; 2]>)> {
+    let play_deg = plan.play.map(|p| p.resolve(logs, &plan.cfg.servo_ranges));
+    let chain = play_deg.map(|w| grey_box::play_chain_for(w, logs)).unwrap_or_default();
+    let device = cpu_device().autodiff();
+    let (mut model, report) = match plan.cfg.context {
+        ModelContext::Window => train::train(&grey_box::through(&chain, logs), &plan.net_cfg, &plan.cfg, &device, on_epoch),
+        ModelContext::Trial => train::train_trials_in(logs, &chain, &plan.net_cfg, &plan.cfg, &device, on_epoch),
+    }
+    .map_err(|e| anyhow!(e))?;
+    model.calibration = chain;
+    Ok((model, report, play_deg))
+}
+
+/// The servo ranges of the logs in `dir`: `--servo-ranges`, else those the folder's record
+/// gives (`convert.json` of `catheter convert`, `collect.json` of a rig's collection), else
+/// the paper's rig's.
+fn ranges_for(dir: &Path, given: Option<ServoRanges>) -> Result<ServoRanges> {
+    if let Some(r) = given {
+        return Ok(r);
+    }
+    let recorded = crate::model_set::recorded_servo_ranges(dir)?;
+    if let Some(r) = recorded {
+        println!("servo ranges {r} (from {}'s record; --servo-ranges overrides)", dir.display());
+    }
+    Ok(recorded.unwrap_or(ServoRanges::RIG))
+}
+
+pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
+    let servo_ranges = ranges_for(&a.data, a.servo_ranges)?;
+    let logs = load_named_logs_in(&a.data, &servo_ranges)?.1;
+    let samples: usize = logs.iter().map(|l| l.samples.len()).sum();
+    let mut plan = plan(&a, servo_ranges)?;
     println!("training on {} trials, {samples} samples from {}", logs.len(), a.data.display());
-    let bar = ProgressBar::new(cfg.max_epochs as u64)
+    let selection = match &a.select {
+        Some(grid) => {
+            let sel = crate::select::run(&logs, &plan, grid, a.folds)?;
+            plan = sel.best_plan(&plan);
+            Some(sel)
+        }
+        None => None,
+    };
+    let bar = ProgressBar::new(plan.cfg.max_epochs as u64)
         .with_style(ProgressStyle::with_template("epoch {pos}/{len} [{bar:25}] {msg} {elapsed} (at most {eta} left)").expect("template").progress_chars("=> "));
     let start = Instant::now();
     // Without a terminal (CI logs, pipes) the bar is hidden: print every 10th epoch instead.
@@ -171,20 +254,13 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         bar.set_message(msg);
         bar.inc(1);
     };
-    let play_deg = a.play.map(|p| p.resolve(&logs));
-    let chain = play_deg.map(grey_box::play_chain).unwrap_or_default();
+    let (model, report, play_deg) = train_model(&logs, &plan, on_epoch)?;
     if let Some(w) = play_deg {
         println!("grey box: plays of {} deg on Servo1 and {} deg on Servo3 before the network", w[0], w[1]);
     }
-    let device = cpu_device().autodiff();
-    let (mut model, report) = match cfg.context {
-        ModelContext::Window => train::train(&grey_box::through(&chain, &logs), &net_cfg, &cfg, &device, on_epoch),
-        ModelContext::Trial => train::train_trials_in(&logs, &chain, &net_cfg, &cfg, &device, on_epoch),
-    }
-    .map_err(|e| anyhow!(e))?;
-    model.calibration = chain;
     bar.finish_and_clear();
     let wall_s = start.elapsed().as_secs_f64();
+    let (cfg, net_cfg) = (&plan.cfg, &plan.net_cfg);
     let provenance = serde_json::json!({
         "data": a.data.display().to_string(),
         "trials": logs.len(),
@@ -197,13 +273,14 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         "best_val_rmse_mm": report.best_val_rmse_mm,
         "stopped": report.stopped,
         "wall_s": wall_s,
+        "select": selection,
     });
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let mut meta = vec![("provenance", provenance.to_string())];
     meta.extend(trial::meta_entries(cfg.context, cfg.trial_start));
-    let bytes = weights::to_bytes(&model, Some(&net_cfg), &meta);
+    let bytes = weights::to_bytes(&model, Some(net_cfg), &meta);
     std::fs::write(&a.out, bytes).with_context(|| format!("writing {}", a.out.display()))?;
     println!(
         "{} epochs ({}) in {wall_s:.0} s; kept epoch {}: validation RMSE {:.3} mm on {} held-out trials",
@@ -284,16 +361,31 @@ struct Baselines {
     by_direction: Accuracy,
     /// The play operator's, and its widths (Servo1, Servo3), deg.
     play: (Accuracy, [f64; 2]),
+    /// With an anchored model: the table by direction, each trial shifted by its misfit over
+    /// its first second as the model is ([`trial::anchored`]).
+    by_direction_anchored: Option<Accuracy>,
 }
 
 /// The lookup baselines on `logs`, from the training logs in `dir`: memoryless, by direction,
 /// and through a play operator per servo.
-fn baselines(dir: &Path, model: &Surrogate, logs: &[TrialLog], real: &[[f64; 2]]) -> Result<Baselines> {
+fn baselines(dir: &Path, model: &Surrogate, logs: &[TrialLog], real: &[[f64; 2]], start: trial::Start) -> Result<Baselines> {
     let (_, train) = load_named_logs_in(dir, &model.scaling.servo_ranges())?;
-    let table = Lookup::fit(&train);
+    let ranges = model.scaling.servo_ranges();
+    let table = Lookup::fit_in(&train, &ranges);
     let of = |by_direction: bool| Accuracy::of(&table.predict_logs(logs, by_direction), real);
-    let play = catheter_core::surrogate::lookup::PlayLookup::fit(&train);
-    Ok(Baselines { plain: of(false), by_direction: of(true), play: (Accuracy::of(&play.predict_logs(logs), real), play.widths_deg) })
+    let play = catheter_core::surrogate::lookup::PlayLookup::fit_in(&train, &ranges);
+    let by_direction_anchored = (start == trial::Start::Anchored).then(|| {
+        let shifted: Vec<[f64; 2]> = logs
+            .iter()
+            .flat_map(|l| {
+                let y: Vec<[f64; 2]> = l.samples.iter().map(|s| [s.x_mm, s.y_mm]).collect();
+                let t: Vec<f64> = l.samples.iter().map(|s| s.t_s).collect();
+                trial::anchored(table.predict_logs(std::slice::from_ref(l), true), &y, trial::estimate_samples(&t))
+            })
+            .collect();
+        Accuracy::of(&shifted, real)
+    });
+    Ok(Baselines { plain: of(false), by_direction: of(true), play: (Accuracy::of(&play.predict_logs(logs), real), play.widths_deg), by_direction_anchored })
 }
 
 /// Predict every sample of `logs` as `context` runs the model (a trial model's start as
@@ -344,12 +436,14 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     let recorded =
         meta.entries.get("provenance").and_then(|p| serde_json::from_str::<serde_json::Value>(p).ok()).and_then(|p| p["data"].as_str().map(PathBuf::from));
     let train_dir = a.train_data.clone().or(recorded.filter(|d| d.is_dir()));
-    let lookups = train_dir.as_deref().map(|d| baselines(d, &model, &logs, &real).map(|b| (d.to_path_buf(), b))).transpose()?;
+    let lookups = train_dir.as_deref().map(|d| baselines(d, &model, &logs, &real, trial_start).map(|b| (d.to_path_buf(), b))).transpose()?;
     if let Some(p) = &a.residuals {
         write_residuals(p, &files, &logs, &pred)?;
     }
-    // The hysteresis test drives the paper's rig's twin: it says nothing of a model of another rig.
-    let own_rig = model.scaling.servo_ranges().is_rig();
+    // The hysteresis test compares the model with runs of the paper's rig's twin: it applies to
+    // a model of that rig validated on the twin's logs, not to a rig's.
+    let not_twin = not_the_twins(&a.data, &model);
+    let own_rig = not_twin.is_none();
     let hyst = if own_rig { catheter_core::surrogate::hysteresis_test_in(&model, context, &a.effects, a.seed) } else { Vec::new() };
     let started = if context == ModelContext::Trial { format!(", {trial_start} start") } else { String::new() };
     println!("{} ({context} context{started}) on {} trials, {} samples of {}", a.model.display(), logs.len(), acc.samples, a.data.display());
@@ -392,6 +486,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
                 play.rmse_mm.overall,
                 100.0 * play.coverage.le_1mm
             );
+            if let Some(an) = &b.by_direction_anchored {
+                println!("  lookup by direction, anchored as the model is      {:7.3}     {:6.1} %", an.rmse_mm.overall, 100.0 * an.coverage.le_1mm);
+            }
         }
         None => println!("Lookup baselines: skipped (the model's training logs are not here: give --train-data DIR)"),
     }
@@ -425,11 +522,8 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
                 h.path, h.real_mm[0], h.real_mm[1], h.real_spread_mm, h.pred_mm[0], h.pred_mm[1], h.error_mm
             );
         }
-    } else {
-        println!(
-            "Hysteresis test: skipped: the model is for another rig's servo ranges ({}), the test drives the paper's rig's twin",
-            model.scaling.servo_ranges()
-        );
+    } else if let Some(why) = &not_twin {
+        println!("Hysteresis test: does not apply: {why}; it compares the model with the paper's rig's twin");
     }
     if let Some(p) = &a.json {
         let mut v = serde_json::to_value(&acc)?;
@@ -450,11 +544,27 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
                 "lookup_by_direction": b.by_direction,
                 "play_lookup": b.play.0,
                 "play_widths_deg": b.play.1,
+                "lookup_by_direction_anchored": b.by_direction_anchored,
             });
         }
         crate::write_json(p, &v)?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Why the hysteresis test does not apply to `model` on the logs in `dir`, or `None` where it
+/// does: a model of the paper's rig on logs `catheter collect` made on the twin (its
+/// `collect.json` names no other plant).
+fn not_the_twins(dir: &Path, model: &Surrogate) -> Option<String> {
+    if !model.scaling.servo_ranges().is_rig() {
+        return Some(format!("the model is for another rig's servo ranges ({})", model.scaling.servo_ranges()));
+    }
+    let record = std::fs::read_to_string(dir.join("collect.json")).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    match record {
+        None => Some(format!("{} holds no collect.json of the twin's (a rig's or another lab's logs)", dir.display())),
+        Some(r) if r.get("plant").is_some_and(|p| p != "twin") => Some(format!("{}'s logs come from a rig ({})", dir.display(), r["plant"])),
+        Some(_) => None,
+    }
 }
 
 /// How many runs of the twin each sample of the logs in `dir` is the mean of, as the folder's

@@ -5,6 +5,7 @@ mod calibrate;
 mod check;
 mod collect;
 mod collect_rig;
+mod convert;
 mod diagnose;
 mod diagnose_bench;
 mod diagnose_bench_report;
@@ -14,6 +15,7 @@ mod rig_client;
 mod rl;
 mod run;
 mod sanity;
+mod select;
 mod sim2real;
 mod subcommand;
 
@@ -40,6 +42,7 @@ struct Cli {
 enum Command {
     Collect(collect::Args),
     Check(check::Args),
+    Convert(convert::Args),
     Bench(bench::Args),
     #[command(subcommand)]
     Train(TrainCmd),
@@ -104,6 +107,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Collect(a) => collect::run(a),
         Command::Check(a) => check::run(a),
+        Command::Convert(a) => convert::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Train(TrainCmd::Lstm(a)) => lstm::run_train(a),
         Command::Train(TrainCmd::Dqn(a)) => rl::run_train(rl::Algorithm::Dqn(a)),

@@ -51,19 +51,25 @@ fn catheter(args: &[String]) -> Result<()> {
 
 use crate::subcommand::{read_json, s};
 
-/// The servo ranges of a folder of logs: its collect.json's (a rig's collection), else the
+/// The servo ranges of a folder of logs: its record's ([`recorded_servo_ranges`]), else the
 /// paper's rig's.
 fn ranges_of(dir: &Path) -> Result<ServoRanges> {
-    match std::fs::read_to_string(dir.join("collect.json")) {
-        Ok(t) => {
-            let v: Value = serde_json::from_str(&t).with_context(|| format!("{}: not JSON", dir.join("collect.json").display()))?;
-            match v["servo_ranges"].as_str() {
-                Some(r) => ServoRanges::parse(r).map_err(|e| anyhow::anyhow!("{}: servo_ranges: {e}", dir.join("collect.json").display())),
-                None => Ok(ServoRanges::RIG),
-            }
+    Ok(recorded_servo_ranges(dir)?.unwrap_or(ServoRanges::RIG))
+}
+
+/// The servo ranges a folder of logs records: `collect.json`'s (a rig's collection) or
+/// `convert.json`'s (`catheter convert`), the first that has `servo_ranges`; an unreadable
+/// record is an error naming it.
+pub(crate) fn recorded_servo_ranges(dir: &Path) -> Result<Option<ServoRanges>> {
+    for name in ["collect.json", "convert.json"] {
+        let path = dir.join(name);
+        let Ok(t) = std::fs::read_to_string(&path) else { continue };
+        let v: Value = serde_json::from_str(&t).with_context(|| format!("{}: not JSON", path.display()))?;
+        if let Some(r) = v["servo_ranges"].as_str() {
+            return ServoRanges::parse(r).map(Some).map_err(|e| anyhow::anyhow!("{}: servo_ranges: {e}", path.display()));
         }
-        Err(_) => Ok(ServoRanges::RIG),
     }
+    Ok(None)
 }
 
 /// The set's content hash ([`catheter_core::link::model_set_hash_of`] of its three weight

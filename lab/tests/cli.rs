@@ -537,7 +537,7 @@ fn another_rigs_servo_ranges_train_and_validate() {
     let o = catheter().args(["validate", "lstm", "--model"]).arg(p("other.safetensors")).arg("--data").arg(p("test")).output().unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && out.contains("Table I"), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(out.contains("Hysteresis test: skipped: the model is for another rig's servo ranges"), "{out}");
+    assert!(out.contains("Hysteresis test: does not apply: the model is for another rig's servo ranges"), "{out}");
     // The shipped model was trained for the paper's rig: it refuses these logs by name.
     let o = catheter()
         .args(["validate", "lstm", "--model", concat!(env!("CARGO_MANIFEST_DIR"), "/../models/lstm_trial.safetensors"), "--data"])

@@ -120,6 +120,11 @@ pub struct TrainConfig {
     /// first logged second best from, chosen again every [`REESTIMATE_EPOCHS`].
     #[serde(default, skip_serializing_if = "is_warmup")]
     pub trial_start: trial::Start,
+    /// Keep the last epoch's weights rather than the best on the validation trials (for few
+    /// trials, where one held-out trial is a noisy judge: the epochs are then chosen by
+    /// cross-validation, `catheter train lstm --select`). Early stopping still watches them.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep_last: bool,
 }
 
 fn is_warmup(s: &trial::Start) -> bool {
@@ -152,6 +157,7 @@ impl Default for TrainConfig {
             chunk: default_chunk(),
             servo_ranges: ServoRanges::RIG,
             trial_start: trial::Start::Warmup,
+            keep_last: false,
         }
     }
 }
@@ -532,6 +538,8 @@ type Logged = (Vec<f64>, Vec<[f64; 3]>, Vec<[f64; 2]>);
 /// warm-up, or a history) with targets and mask zero, then its samples (mask 1).
 struct Sequences {
     trials: Vec<Logged>,
+    /// Each trial's anchor ([`trial::Start::Anchored`]), scaled: subtracted from its targets.
+    offsets: Vec<[f32; 2]>,
     x: Vec<Vec<[f32; 3]>>,
     y: Vec<Vec<[f32; 2]>>,
     m: Vec<Vec<f32>>,
@@ -552,9 +560,10 @@ impl Sequences {
             .collect::<Vec<_>>();
         let prefix = match start {
             trial::Start::Warmup => trial::Prefix::Warmup,
-            trial::Start::Estimate => trial::Prefix::History(0),
+            trial::Start::Estimate | trial::Start::Anchored => trial::Prefix::History(0),
         };
-        let mut s = Sequences { trials, x: Vec::new(), y: Vec::new(), m: Vec::new() };
+        let offsets = vec![[0.0; 2]; trials.len()];
+        let mut s = Sequences { trials, offsets, x: Vec::new(), y: Vec::new(), m: Vec::new() };
         s.start_as(&vec![prefix; s.trials.len()], scaling, chain);
         s
     }
@@ -562,10 +571,13 @@ impl Sequences {
     /// Start each trial `i` as `prefix[i]` says.
     fn start_as(&mut self, prefix: &[trial::Prefix], scaling: &Scaling, chain: &Calibration) {
         (self.x, self.y, self.m) = (Vec::new(), Vec::new(), Vec::new());
-        for ((t, c, logged), &p) in self.trials.iter().zip(prefix) {
+        for (((t, c, logged), &p), o) in self.trials.iter().zip(prefix).zip(&self.offsets) {
             let (x, n) = trial::prefixed_inputs(scaling, chain, t, c, p);
             let mut y = vec![[0.0; 2]; n];
-            y.extend(logged.iter().map(|r| scaling.output(r[0], r[1])));
+            y.extend(logged.iter().map(|r| {
+                let v = scaling.output(r[0], r[1]);
+                [v[0] - o[0], v[1] - o[1]]
+            }));
             let mut m = vec![0.0; n];
             m.extend(std::iter::repeat_n(1.0, logged.len()));
             self.x.push(x);
@@ -574,12 +586,28 @@ impl Sequences {
         }
     }
 
-    /// Choose each trial's history as [`trial::estimate_history`] does, with the network `net`.
-    fn estimate(&mut self, net: &FlatNet, scaling: &Scaling, chain: &Calibration) {
+    /// Choose each trial's history as [`trial::estimate_history`] does, with the network `net`;
+    /// with `anchor`, also each trial's anchor ([`trial::anchor_offset_mm`] of that history's
+    /// prediction), less their mean over the trials when `centred` (the training trials: the
+    /// network keeps the mean map, each trial its shift from it).
+    fn estimate(&mut self, net: &FlatNet, scaling: &Scaling, chain: &Calibration, anchor: Option<bool>) {
         use rayon::prelude::*;
         let lstm = catheter_core::surrogate::fast::FastLstm::new(&net.net_params());
-        let prefix: Vec<trial::Prefix> =
-            self.trials.par_iter().map(|(t, c, y)| trial::Prefix::History(trial::estimate_history(&lstm, scaling, chain, t, c, y).0)).collect();
+        let chosen: Vec<(usize, [f64; 2])> = self
+            .trials
+            .par_iter()
+            .map(|(t, c, y)| {
+                let (k, p) = trial::estimate_history(&lstm, scaling, chain, t, c, y);
+                (k, trial::anchor_offset_mm(&p, y, trial::estimate_samples(t)))
+            })
+            .collect();
+        if let Some(centred) = anchor {
+            let span = |i: usize| (scaling.output_max_mm[i] - scaling.output_min_mm[i]).max(f64::MIN_POSITIVE);
+            let mean = |i: usize| if centred { chosen.iter().map(|c| c.1[i]).sum::<f64>() / chosen.len().max(1) as f64 } else { 0.0 };
+            let (m0, m1) = (mean(0), mean(1));
+            self.offsets = chosen.iter().map(|(_, o)| [((o[0] - m0) / span(0)) as f32, ((o[1] - m1) / span(1)) as f32]).collect();
+        }
+        let prefix: Vec<trial::Prefix> = chosen.iter().map(|c| trial::Prefix::History(c.0)).collect();
         self.start_as(&prefix, scaling, chain);
     }
 
@@ -619,14 +647,17 @@ struct TrialStep<'a> {
     val: Sequences,
     chunk: usize,
     estimate: Option<(&'a Scaling, &'a Calibration)>,
+    /// With [`trial::Start::Anchored`]: each trial's targets shifted by its anchor, chosen
+    /// with its history.
+    anchored: bool,
     epochs: usize,
 }
 
 impl Step for TrialStep<'_> {
     fn epoch(&mut self, batches: &mut dyn Iterator<Item = &[usize]>, lr: f64) -> f64 {
         if let Some((scaling, chain)) = self.estimate.filter(|_| self.epochs > 0 && self.epochs.is_multiple_of(REESTIMATE_EPOCHS)) {
-            self.train.estimate(&self.flat.net, scaling, chain);
-            self.val.estimate(&self.flat.net, scaling, chain);
+            self.train.estimate(&self.flat.net, scaling, chain, self.anchored.then_some(true));
+            self.val.estimate(&self.flat.net, scaling, chain, self.anchored.then_some(false));
         }
         self.epochs += 1;
         self.flat.adam.lr = lr as f32;
@@ -732,8 +763,9 @@ fn train_trials_from(
         Some(m) => LstmNet::from_params(m.params(), net_cfg.dropout, &device.clone().inner()),
         None => LstmNet::init(net_cfg, device),
     };
-    let estimate = (cfg.trial_start == trial::Start::Estimate).then_some((&scaling, chain));
-    let mut step = Box::new(TrialStep { flat: Flat::new(net_cfg, cfg, device, &start), train, val, chunk: cfg.chunk, estimate, epochs: 0 });
+    let estimate = cfg.trial_start.estimates_history().then_some((&scaling, chain));
+    let anchored = cfg.trial_start == trial::Start::Anchored;
+    let mut step = Box::new(TrialStep { flat: Flat::new(net_cfg, cfg, device, &start), train, val, chunk: cfg.chunk, estimate, anchored, epochs: 0 });
     let to_rmse_mm = rmse_mm(&scaling);
     let fit = schedule(step.as_mut(), tr.len(), cfg, &to_rmse_mm, &mut progress);
     let net = step.best();
@@ -785,8 +817,13 @@ fn schedule(step: &mut dyn Step, items: usize, cfg: &TrainConfig, to_rmse_mm: &d
         let report = EpochReport { epoch, train_loss, val_loss, val_rmse_mm: to_rmse_mm(val_loss), lr, best: improved };
         progress(&report);
         history.push(report);
-        if improved {
+        if cfg.keep_last {
             step.keep();
+        }
+        if improved {
+            if !cfg.keep_last {
+                step.keep();
+            }
             best = Some((val_loss, epoch));
             since_best = 0;
         } else {

@@ -13,7 +13,7 @@ use super::data::{is_observed, Predictor, Trial};
 use super::operators::{self, PositionKind};
 use super::sq;
 use crate::rig::effects::ServoId;
-use crate::surrogate::trial::{self, Start};
+use crate::surrogate::trial;
 
 /// Shift of a servo for the response `J_s`, deg (central differences at +-this).
 const JACOBIAN_STEP_DEG: f64 = 1.0;
@@ -42,7 +42,7 @@ pub struct Context {
     /// what the surrogate lacks on its own rig (fitted on reference logs). Commands pass them
     /// in this order; predicted positions in the reverse one.
     pub prior: Vec<Operator>,
-    /// With a trial model that estimates its start ([`Start::Estimate`]): each trial's
+    /// With a trial model that estimates its start ([`trial::Start::Estimate`]): each trial's
     /// history ([`trial::Prefix::History`]), chosen once on the surrogate's prediction with
     /// `prior` in place and kept for every candidate, so that a fit does not jump where
     /// another history would win.
@@ -63,7 +63,7 @@ impl Context {
         let cmds: Vec<Vec<[f64; 3]>> = trials.iter().map(|t| t.cmd_deg.clone()).collect();
         let mut ctx =
             Context { predictor, trials, base: Vec::new(), response: [Vec::new(), Vec::new()], fit, held, correlation_samples: 1.0, prior, histories: None };
-        if ctx.predictor.start() != Start::Estimate {
+        if !ctx.predictor.start().estimates_history() {
             ctx.base = ctx.predict_commands(&all, &cmds);
             return ctx;
         }

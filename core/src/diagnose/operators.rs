@@ -1,7 +1,8 @@
 //! The candidate effects as small parametric operators, generic rather than the twin's code.
 //!
 //! Command operators act on a servo's logged sequence before the surrogate sees it (a servo
-//! effect on Servo1 moves Servo2 with it: the two are coupled mechanically):
+//! effect on Servo1 moves Servo2 with it where Servo2 follows Servo1, as the paper's coupled
+//! magnets do; a rig whose Servo2 is held or moves on its own keeps it, [`servo2_follows`]):
 //! - latency `d`: `u'(t) = u(t - d)`, linearly interpolated, held at the first sample before it;
 //! - gear play (backlash) of total width `w`: `z_k = clamp(z_{k-1}, u_k - w/2, u_k + w/2)`;
 //! - dead band of half-width `b`: `z_k = u_k` if `|u_k - z_{k-1}| > b`, else `z_{k-1}`;
@@ -20,23 +21,37 @@
 
 use crate::rig::effects::ServoId;
 
-/// The columns of the logged commands a servo's effect moves: Servo1 moves Servo2 with it.
-fn columns(servo: ServoId) -> &'static [usize] {
+/// The columns of the logged commands `cmd` a servo's effect moves: Servo1 moves Servo2 with
+/// it where Servo2 follows Servo1 ([`servo2_follows`]).
+fn columns(servo: ServoId, cmd: &[[f64; 3]]) -> &'static [usize] {
     match servo {
-        ServoId::S1 => &[0, 1],
+        ServoId::S1 if servo2_follows(cmd) => &[0, 1],
+        ServoId::S1 => &[0],
         ServoId::S3 => &[2],
     }
 }
 
+/// Whether Servo2 follows Servo1 in `cmd` (the paper's rig: Servo2 = Servo1 + 180 deg): their
+/// difference the same at every sample, and Servo2 moving wherever Servo1 does. A rig with one
+/// actuator (Servo2 held) or with two independent ones does not.
+pub fn servo2_follows(cmd: &[[f64; 3]]) -> bool {
+    let Some(first) = cmd.first() else { return true };
+    let d0 = first[1] - first[0];
+    let same_gap = cmd.iter().all(|u| (u[1] - u[0] - d0).abs() <= 1e-6 * (1.0 + d0.abs()));
+    let servo1_moves = cmd.iter().any(|u| u[0] != first[0]);
+    same_gap && (servo1_moves || cmd.iter().all(|u| u[1] == first[1]))
+}
+
 /// The sequence of the servo's own column (Servo1 or Servo3).
 pub fn servo_sequence(cmd: &[[f64; 3]], servo: ServoId) -> Vec<f64> {
-    let c = columns(servo)[0];
+    let c = columns(servo, &[])[0];
     cmd.iter().map(|u| u[c]).collect()
 }
 
-/// `cmd` with the servo's sequence replaced by `z` (Servo2 follows Servo1's change).
+/// `cmd` with the servo's sequence replaced by `z` (Servo2 follows Servo1's change where it
+/// follows Servo1 in `cmd`).
 pub fn with_sequence(cmd: &[[f64; 3]], servo: ServoId, z: &[f64]) -> Vec<[f64; 3]> {
-    let cols = columns(servo);
+    let cols = columns(servo, cmd);
     cmd.iter()
         .zip(z)
         .map(|(u, &z)| {
@@ -143,6 +158,18 @@ pub enum PositionKind {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn servo2_moves_with_servo1_only_where_it_follows_it() {
+        let coupled = [[0.0, 180.0, 5.0], [2.0, 182.0, 5.0], [4.0, 184.0, 5.0]];
+        let one_actuator = [[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [4.0, 0.0, 0.0]];
+        let independent = [[0.0, 10.0, 0.0], [2.0, 11.0, 0.0], [4.0, 18.0, 0.0]];
+        assert!(servo2_follows(&coupled) && !servo2_follows(&one_actuator) && !servo2_follows(&independent));
+        assert!(servo2_follows(&[[1.0, 181.0, 0.0], [1.0, 181.0, 0.0]]), "both held: the paper's rig at rest");
+        let z = [1.0, 3.0, 5.0];
+        assert_eq!(with_sequence(&coupled, ServoId::S1, &z).iter().map(|u| u[1]).collect::<Vec<_>>(), vec![181.0, 183.0, 185.0]);
+        assert_eq!(with_sequence(&one_actuator, ServoId::S1, &z).iter().map(|u| (u[0], u[1])).collect::<Vec<_>>(), vec![(1.0, 0.0), (3.0, 0.0), (5.0, 0.0)]);
+    }
 
     #[test]
     fn play_lags_by_half_its_width_and_holds_on_reversal() {

@@ -4,17 +4,20 @@
 //! commands turn back it makes a minor loop of its width, also where the training logs made
 //! none, and its state carries the history beyond the network's window.
 //!
-//! The network keeps its three inputs and loses nothing the commands say: Servo2 follows
-//! Servo1 (the coupled pair turning the magnets), so its channel carries Servo1 through its play
-//! ([`CommandKind::CoupledPlay`]) while Servo1's carries it as commanded; Servo3's carries
-//! Servo3 through its own play (none where its width is 0). The operators are kept in the
+//! The network keeps its three inputs and loses nothing the commands say. Servo2's channel
+//! carries Servo2 plus Servo1's lag behind its play ([`CommandKind::CoupledPlay`]) while
+//! Servo1's carries Servo1 as commanded: on the paper's rig, where Servo2 follows Servo1 (the
+//! coupled pair turning the magnets), that is Servo1 through its play; on a rig with one
+//! actuator (Servo2 held) it is the held value plus the lag. A rig whose Servo2 moves on its
+//! own has no channel to spare: there the play is on Servo1's own command ([`play_chain_for`]).
+//! Servo3's channel carries Servo3 through its own play (none where its width is 0). The operators are kept in the
 //! model file as its [`Calibration`], so every consumer that runs a calibrated model (the
 //! environment, the page, `diagnose`, `validate`) runs the grey-box model the same way,
 //! natively and in wasm.
 
 use crate::diagnose::calibration::Calibration;
 use crate::diagnose::fit::{CommandKind, Operator};
-use crate::log::TrialLog;
+use crate::log::{ServoRanges, TrialLog};
 use crate::rig::effects::ServoId;
 
 use super::lookup::PlayLookup;
@@ -49,10 +52,11 @@ impl std::str::FromStr for PlayWidths {
 }
 
 impl PlayWidths {
-    /// The widths (Servo1, Servo3), deg, for training logs `logs`.
-    pub fn resolve(self, logs: &[TrialLog]) -> [f64; 2] {
+    /// The widths (Servo1, Servo3), deg, for training logs `logs` of a rig whose servos span
+    /// `ranges`.
+    pub fn resolve(self, logs: &[TrialLog], ranges: &ServoRanges) -> [f64; 2] {
         match self {
-            PlayWidths::Fit => PlayLookup::fit(logs).widths_deg,
+            PlayWidths::Fit => PlayLookup::fit_in(logs, ranges).widths_deg,
             PlayWidths::Deg(w) => w,
         }
     }
@@ -71,6 +75,24 @@ pub fn play_chain(widths_deg: [f64; 2]) -> Calibration {
         c.names.push(format!("play servo=3 deg={}", widths_deg[1]));
     }
     c
+}
+
+/// [`play_chain`] for a rig whose training logs are `logs`: where Servo2 follows Servo1 or is
+/// held in every log, as [`play_chain`]; else Servo1's play on its own command.
+pub fn play_chain_for(widths_deg: [f64; 2], logs: &[TrialLog]) -> Calibration {
+    use crate::diagnose::operators::servo2_follows;
+    let spare = logs.iter().all(|l| {
+        let c: Vec<[f64; 3]> = l.samples.iter().map(|s| [s.servo1_deg, s.servo2_deg, s.servo3_deg]).collect();
+        servo2_follows(&c) || c.iter().all(|u| u[1] == c[0][1])
+    });
+    let mut chain = play_chain(widths_deg);
+    if !spare {
+        if let Some(Operator::Command { kind, .. }) = chain.operators.first_mut().filter(|_| widths_deg[0] > 0.0) {
+            *kind = CommandKind::Backlash;
+            chain.names[0] = format!("play servo=1 deg={}", widths_deg[0]);
+        }
+    }
+    chain
 }
 
 /// `logs` with their commands through `chain` (what the network of a grey-box model trains on).

@@ -5,11 +5,20 @@
 //! mechanism (its minor loops) does. [`PlayLookup`] is the hysteresis operator alone: a play
 //! on each servo before the memoryless table.
 
-use crate::log::TrialLog;
+use crate::log::{ServoRanges, TrialLog};
 use std::collections::BTreeMap;
 
-/// The grid's cell, deg: about the step of the paper's protocol's smallest moves.
+/// The grid's cell on the paper's rig, deg: about the step of the paper's protocol's smallest
+/// moves. Another rig's cells span the same share of its servos' ranges ([`cells_deg`]), so a
+/// rig whose actuator moves 10 mm gets as fine a table as one whose servo turns 260 deg.
 pub const CELL_DEG: f64 = 2.0;
+
+/// The cells of a rig whose servos span `ranges` (Servo1, Servo3), deg: [`CELL_DEG`] scaled
+/// by each servo's range over the paper's rig's.
+pub fn cells_deg(ranges: &ServoRanges) -> [f64; 2] {
+    let rig = ServoRanges::RIG;
+    [0, 2].map(|i| CELL_DEG * (ranges.max_deg[i] - ranges.min_deg[i]) / (rig.max_deg[i] - rig.min_deg[i]))
+}
 
 /// How far from an empty cell a prediction looks for logged ones, cells.
 const MAX_RING: i64 = 12;
@@ -32,14 +41,16 @@ pub struct Lookup {
     /// The same over every direction.
     any: BTreeMap<(i64, i64), Sum>,
     mean_mm: [f64; 2],
+    /// The cells (Servo1, Servo3), deg.
+    cells_deg: [f64; 2],
 }
 
-fn cell(deg: f64) -> i64 {
-    libm::floor(deg / CELL_DEG) as i64
+fn cell(deg: f64, cell_deg: f64) -> i64 {
+    libm::floor(deg / cell_deg) as i64
 }
 
 /// Each sample's commands and the servos' directions of motion so far in its trial.
-fn keyed(log: &TrialLog) -> impl Iterator<Item = (usize, Key)> + '_ {
+fn keyed(log: &TrialLog, cells_deg: [f64; 2]) -> impl Iterator<Item = (usize, Key)> + '_ {
     let mut dir: [Direction; 2] = [0, 0];
     let mut last: Option<[f64; 2]> = None;
     log.samples.iter().enumerate().map(move |(k, s)| {
@@ -54,18 +65,25 @@ fn keyed(log: &TrialLog) -> impl Iterator<Item = (usize, Key)> + '_ {
             }
         }
         last = Some(now);
-        (k, (cell(now[0]), cell(now[1]), dir[0], dir[1]))
+        (k, (cell(now[0], cells_deg[0]), cell(now[1], cells_deg[1]), dir[0], dir[1]))
     })
 }
 
 impl Lookup {
-    /// The tables of `logs` (samples without a finite position are left out).
+    /// The tables of `logs` of the paper's rig (samples without a finite position are left
+    /// out).
     pub fn fit(logs: &[TrialLog]) -> Lookup {
+        Lookup::fit_in(logs, &ServoRanges::RIG)
+    }
+
+    /// The tables of `logs` of a rig whose servos span `ranges` ([`cells_deg`]).
+    pub fn fit_in(logs: &[TrialLog], ranges: &ServoRanges) -> Lookup {
+        let cells_deg = cells_deg(ranges);
         let mut cells: BTreeMap<Key, Sum> = BTreeMap::new();
         let mut any: BTreeMap<(i64, i64), Sum> = BTreeMap::new();
         let (mut sum, mut n) = ([0.0; 2], 0usize);
         for log in logs {
-            for (k, key) in keyed(log) {
+            for (k, key) in keyed(log, cells_deg) {
                 let s = &log.samples[k];
                 if !(s.x_mm.is_finite() && s.y_mm.is_finite()) {
                     continue;
@@ -80,7 +98,7 @@ impl Lookup {
             }
         }
         let mean_mm = if n > 0 { [sum[0] / n as f64, sum[1] / n as f64] } else { [0.0; 2] };
-        Lookup { cells, any, mean_mm }
+        Lookup { cells, any, mean_mm, cells_deg }
     }
 
     /// The mean of the nearest logged cells: the cell itself, else the closest ring of cells
@@ -118,7 +136,7 @@ impl Lookup {
     /// Every sample of `logs`, predicted in order by the memoryless table, or by the table keyed
     /// by the servos' directions of motion when `by_direction`.
     pub fn predict_logs(&self, logs: &[TrialLog], by_direction: bool) -> Vec<[f64; 2]> {
-        logs.iter().flat_map(|log| keyed(log).map(|(_, key)| self.at(key, by_direction)).collect::<Vec<_>>()).collect()
+        logs.iter().flat_map(|log| keyed(log, self.cells_deg).map(|(_, key)| self.at(key, by_direction)).collect::<Vec<_>>()).collect()
     }
 }
 
@@ -127,8 +145,8 @@ impl Lookup {
 /// the input is more than `w / 2` away (z = clamp(z, u - w/2, u + w/2)), starting at a trial's
 /// first command; it makes minor loops wherever the commands turn back, not only where the
 /// training logs did. The widths are chosen on the training logs by two-fold cross-validation
-/// (alternate trials), over 0-[`PLAY_MAX_DEG`] deg in 1 deg steps, then the table is fitted to
-/// them all.
+/// (alternate trials), over 0-[`PLAY_MAX_DEG`] steps of half a cell ([`cells_deg`]: 1 deg on the
+/// paper's rig), then the table is fitted to them all.
 #[derive(Clone, Debug)]
 pub struct PlayLookup {
     /// The play widths (Servo1, Servo3), deg.
@@ -136,7 +154,7 @@ pub struct PlayLookup {
     table: Lookup,
 }
 
-/// The widest play [`PlayLookup`] tries, deg.
+/// The widest play [`PlayLookup`] tries, in its steps of half a cell (deg on the paper's rig).
 pub const PLAY_MAX_DEG: usize = 12;
 
 /// `log` with each servo's command through a play of `widths_deg`
@@ -155,9 +173,16 @@ fn played(log: &TrialLog, widths_deg: [f64; 2]) -> TrialLog {
 }
 
 impl PlayLookup {
-    /// The operator fitted to `logs` (at least two, for the cross-validation; with one the
-    /// widths are 0).
+    /// The operator fitted to `logs` of the paper's rig (at least two, for the
+    /// cross-validation; with one the widths are 0).
     pub fn fit(logs: &[TrialLog]) -> PlayLookup {
+        PlayLookup::fit_in(logs, &ServoRanges::RIG)
+    }
+
+    /// [`Self::fit`] for a rig whose servos span `ranges`: its cells and width steps scaled to
+    /// them ([`cells_deg`]).
+    pub fn fit_in(logs: &[TrialLog], ranges: &ServoRanges) -> PlayLookup {
+        let step = cells_deg(ranges).map(|c| 0.5 * c);
         let score = |w: [f64; 2]| -> f64 {
             let folds: [Vec<TrialLog>; 2] = [0, 1].map(|f| logs.iter().enumerate().filter(|(i, _)| i % 2 == f).map(|(_, l)| played(l, w)).collect());
             let mut sq = 0.0;
@@ -166,7 +191,7 @@ impl PlayLookup {
                 if fit.is_empty() || test.is_empty() {
                     return f64::INFINITY;
                 }
-                let pred = Lookup::fit(fit).predict_logs(test, false);
+                let pred = Lookup::fit_in(fit, ranges).predict_logs(test, false);
                 let real = test.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm]));
                 sq += pred
                     .iter()
@@ -180,7 +205,7 @@ impl PlayLookup {
         let mut best = ([0.0, 0.0], f64::INFINITY);
         for a in 0..=PLAY_MAX_DEG {
             for b in 0..=PLAY_MAX_DEG {
-                let w = [a as f64, b as f64];
+                let w = [a as f64 * step[0], b as f64 * step[1]];
                 let e = score(w);
                 if e < best.1 {
                     best = (w, e);
@@ -189,7 +214,7 @@ impl PlayLookup {
         }
         let widths_deg = best.0;
         let all: Vec<TrialLog> = logs.iter().map(|l| played(l, widths_deg)).collect();
-        PlayLookup { widths_deg, table: Lookup::fit(&all) }
+        PlayLookup { widths_deg, table: Lookup::fit_in(&all, ranges) }
     }
 
     /// Every sample of `logs`, predicted in order.

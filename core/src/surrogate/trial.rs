@@ -94,6 +94,19 @@ pub enum Start {
     /// of several short histories (the servos coming to the first command from either side),
     /// the one whose predictions there lie nearest the logged ones.
     Estimate,
+    /// [`Start::Estimate`]'s history, then the whole trial shifted by the mean of its misfit
+    /// over that first second ([`anchor_offset_mm`]): for logs from sessions whose map moved
+    /// (a catheter mounted again, a marker placed again, a tracker moved), a shift that no
+    /// command tells. The diagnosis runs such a model from its history alone, so that an
+    /// offset stays an effect it can name.
+    Anchored,
+}
+
+impl Start {
+    /// Whether each trial's history is estimated from its first logged second.
+    pub fn estimates_history(self) -> bool {
+        matches!(self, Start::Estimate | Start::Anchored)
+    }
 }
 
 impl std::str::FromStr for Start {
@@ -102,7 +115,8 @@ impl std::str::FromStr for Start {
         match s {
             "warmup" => Ok(Start::Warmup),
             "estimate" => Ok(Start::Estimate),
-            _ => Err(format!("unknown start '{s}' (expected warmup or estimate)")),
+            "anchored" => Ok(Start::Anchored),
+            _ => Err(format!("unknown start '{s}' (expected warmup, estimate or anchored)")),
         }
     }
 }
@@ -130,6 +144,7 @@ impl std::fmt::Display for Start {
         f.write_str(match self {
             Start::Warmup => "warmup",
             Start::Estimate => "estimate",
+            Start::Anchored => "anchored",
         })
     }
 }
@@ -167,20 +182,24 @@ pub enum Prefix {
     History(usize),
 }
 
-/// The commands (deg) of history `k` before a trial whose first command is `first`.
-pub fn history_deg(scaling: &Scaling, first: [f64; 3], k: usize) -> Vec<[f64; 3]> {
+/// The commands (deg) of history `k` before a trial whose first command is `first`; Servo2
+/// comes with Servo1 where it `follows` it (the paper's rig), else it is held at its first
+/// command (a rig with one actuator).
+pub fn history_deg(scaling: &Scaling, first: [f64; 3], k: usize, follows: bool) -> Vec<[f64; 3]> {
     let x0 = scaling.input_raw(first);
     let off = HISTORY_OFFSETS[k];
+    let off2 = if follows { off[0] } else { 0.0 };
     let deg =
         |x: [f32; 3]| -> [f64; 3] { core::array::from_fn(|i| scaling.input_min_deg[i] + x[i] as f64 * (scaling.input_max_deg[i] - scaling.input_min_deg[i])) };
-    let before = deg([(x0[0] + off[0]).clamp(0.0, 1.0), (x0[1] + off[0]).clamp(0.0, 1.0), (x0[2] + off[1]).clamp(0.0, 1.0)]);
+    let before = deg([(x0[0] + off[0]).clamp(0.0, 1.0), (x0[1] + off2).clamp(0.0, 1.0), (x0[2] + off[1]).clamp(0.0, 1.0)]);
     std::iter::repeat_n(before, HISTORY_STEPS).chain(std::iter::repeat_n(first, ESTIMATE_SETTLE_STEPS)).collect()
 }
 
 /// A trial's times and commands (deg) led by history `k` ([`history_deg`], one period apart
 /// before its first sample), and the history's length.
 pub fn with_history(scaling: &Scaling, t_s: &[f64], cmd_deg: &[[f64; 3]], k: usize) -> (Vec<f64>, Vec<[f64; 3]>, usize) {
-    let before = cmd_deg.first().map(|&first| history_deg(scaling, first, k)).unwrap_or_default();
+    let follows = crate::diagnose::operators::servo2_follows(cmd_deg);
+    let before = cmd_deg.first().map(|&first| history_deg(scaling, first, k, follows)).unwrap_or_default();
     let (n, t0) = (before.len(), t_s.first().copied().unwrap_or(0.0));
     let t = (0..n).map(|j| t0 - (n - j) as f64 * crate::rig::PERIOD_S).chain(t_s.iter().copied()).collect();
     (t, before.into_iter().chain(cmd_deg.iter().copied()).collect(), n)
@@ -228,6 +247,26 @@ pub fn start_misfit(pred: &[[f64; 2]], logged_mm: &[[f64; 2]], n: usize) -> f64 
     pred.iter().zip(logged_mm).take(n).filter(|(_, r)| r[0].is_finite() && r[1].is_finite()).map(|(p, r)| (p[0] - r[0]).powi(2) + (p[1] - r[1]).powi(2)).sum()
 }
 
+/// The mean of logged minus predicted positions over the first `n` samples (unlogged ones
+/// skipped; zero without any), mm: the shift [`Start::Anchored`] adds to a whole trial.
+pub fn anchor_offset_mm(pred: &[[f64; 2]], logged_mm: &[[f64; 2]], n: usize) -> [f64; 2] {
+    let (mut sum, mut count) = ([0.0; 2], 0usize);
+    for (p, r) in pred.iter().zip(logged_mm).take(n).filter(|(_, r)| r[0].is_finite() && r[1].is_finite()) {
+        sum = [sum[0] + r[0] - p[0], sum[1] + r[1] - p[1]];
+        count += 1;
+    }
+    if count == 0 {
+        return [0.0; 2];
+    }
+    [sum[0] / count as f64, sum[1] / count as f64]
+}
+
+/// `pred` shifted by its [`anchor_offset_mm`] over the first `n` samples.
+pub fn anchored(pred: Vec<[f64; 2]>, logged_mm: &[[f64; 2]], n: usize) -> Vec<[f64; 2]> {
+    let o = anchor_offset_mm(&pred, logged_mm, n);
+    pred.into_iter().map(|p| [p[0] + o[0], p[1] + o[1]]).collect()
+}
+
 /// The index and the prediction of the best of `candidates` (misfit, prediction), the first
 /// of equal ones.
 pub fn best_history<T>(candidates: impl IntoIterator<Item = (f64, T)>) -> (usize, T) {
@@ -266,7 +305,7 @@ pub fn estimate_history(
 /// `logged_mm` over its first [`ESTIMATE_S`] ([`estimate_history`]): the histories are run
 /// through the chain as well as the network, so one reaching the first command from above
 /// leaves a play above it. That second is then no test of the model: `validate` reports it
-/// apart.
+/// apart. [`Start::Anchored`] then shifts the trial by its misfit there ([`anchored`]).
 pub fn predict_deg(
     lstm: &FastLstm,
     scaling: &Scaling,
@@ -279,6 +318,7 @@ pub fn predict_deg(
     match start {
         Start::Warmup => predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, Prefix::Warmup),
         Start::Estimate => estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm).1,
+        Start::Anchored => anchored(estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm).1, logged_mm, estimate_samples(t_s)),
     }
 }
 
@@ -301,4 +341,35 @@ pub fn predict_commands(lstm: &FastLstm, scaling: &Scaling, trials: &[&[ServoCom
             predict_scaled(lstm, &x).into_iter().map(|y| scaling.output_mm(y[0], y[1]))
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_anchor_is_the_mean_misfit_over_the_first_samples_and_shifts_the_whole_trial() {
+        let pred = vec![[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]];
+        let logged = [[1.0, -1.0], [f64::NAN, 0.0], [3.0, 1.0], [9.0, 9.0]];
+        // Samples 0 and 2 (1 is unlogged; 3 lies past n = 3): misfits (1, -1) and (1, -1).
+        assert_eq!(anchor_offset_mm(&pred, &logged, 3), [1.0, -1.0]);
+        assert_eq!(anchored(pred.clone(), &logged, 3), vec![[1.0, -1.0], [2.0, 0.0], [3.0, 1.0], [4.0, 2.0]]);
+        assert_eq!(anchor_offset_mm(&pred, &[[f64::NAN, 0.0]; 4], 4), [0.0, 0.0], "nothing logged: no shift");
+        assert_eq!("anchored".parse::<Start>(), Ok(Start::Anchored));
+        assert!(Start::Anchored.estimates_history() && Start::Estimate.estimates_history() && !Start::Warmup.estimates_history());
+    }
+
+    #[test]
+    fn a_history_moves_servo2_with_servo1_only_where_it_follows() {
+        let scaling = Scaling { input_min_deg: [0.0, 0.0, 0.0], input_max_deg: [10.0, 1.0, 1.0], output_min_mm: [0.0; 2], output_max_mm: [1.0; 2] };
+        // History 5: Servo1 off by +0.1 of its range.
+        let followed = history_deg(&scaling, [5.0, 0.5, 0.0], 5, true);
+        let held = history_deg(&scaling, [5.0, 0.5, 0.0], 5, false);
+        assert!((followed[0][0] - 6.0).abs() < 1e-6 && (held[0][0] - 6.0).abs() < 1e-6);
+        assert!((followed[0][1] - 0.6).abs() < 1e-6, "{:?}", followed[0]);
+        assert_eq!(held[0][1], 0.5, "a held Servo2 stays at its command");
+        // with_history reads it from the trial: a one-actuator trial holds Servo2.
+        let (_, c, n) = with_history(&scaling, &[0.0, 0.1], &[[5.0, 0.0, 0.0], [6.0, 0.0, 0.0]], 5);
+        assert!(c[..n].iter().all(|u| u[1] == 0.0));
+    }
 }
