@@ -2,7 +2,10 @@
 //! in headless Chromium, print one summary line per suite.
 //! `cargo xtask demo`: build the page (wasm-bindgen, no downloads) and serve it with `bridge`.
 //! `cargo xtask train-all`: remake the shipped models from the twin's data, with a manifest.
+//! `cargo xtask links`: check every local link and anchor in the Markdown files (also the first
+//! suite of `cargo xtask test`).
 
+mod links;
 mod train_all;
 use train_all::train_all;
 
@@ -27,10 +30,11 @@ fn main() -> ExitCode {
     let r = match args.first().map(String::as_str) {
         Some("test") => test(),
         Some("demo") => demo(),
+        Some("links") => links::run(&root),
         Some("train-all") if args.get(1).is_some_and(|a| a.starts_with("--")) => train_all::model_set(&args[1..], &cwd),
         Some("train-all") => train_all(args.get(1).map(String::as_str)),
         _ => {
-            eprintln!("usage: cargo xtask <test|demo|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  train-all [lstm|lstm-validate|lstm-trial|lstm-trial-validate|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
+            eprintln!("usage: cargo xtask <test|demo|links|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  links      check every local link and anchor in the Markdown files\n  train-all [lstm|lstm-validate|lstm-trial|lstm-trial-validate|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
                  (eval: rerun only the policies' evaluation)
   train-all --data DIR --out DIR [--test DIR] [--quick]  a model set from a lab's logs (catheter train set)");
             return ExitCode::from(2);
@@ -185,7 +189,17 @@ fn test() -> Result<bool> {
     // Each suite's command is made when its turn comes (the e2e suite builds the page first).
     type Suite<'a> = (&'a str, Box<dyn Fn() -> Result<Command> + 'a>);
     let suites: Vec<Suite> = vec![
-        // The house rules first: formatting, then clippy with warnings as errors, natively and
+        // The Markdown's local links and anchors, in an instant, before the suites that build: this
+        // binary again, as `cargo xtask links`.
+        (
+            "links",
+            Box::new(|| {
+                let mut c = Command::new(std::env::current_exe().map_err(|e| format!("cannot find xtask's own binary: {e}"))?);
+                c.arg("links");
+                Ok(c)
+            }),
+        ),
+        // Then the house rules: formatting, then clippy with warnings as errors, natively and
         // for the page's target.
         (
             "fmt",
@@ -268,8 +282,8 @@ fn test() -> Result<bool> {
             println!("\n==> {name}: the test runner stopped before any test reported; running the suite once more");
             (c, ok) = attempt()?;
         }
-        // A build check has no test count: it passes as one.
-        let check = matches!(name, "bridge for the Pi" | "fmt" | "clippy" | "clippy wasm32");
+        // A check (a build check, the links) has no test count: it passes as one.
+        let check = matches!(name, "links" | "bridge for the Pi" | "fmt" | "clippy" | "clippy wasm32");
         let c = if check { Count { passed: u64::from(ok), failed: u64::from(!ok) } } else { c };
         let ok = ok && c.failed == 0 && c.passed > 0;
         all_ok &= ok;
