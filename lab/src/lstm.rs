@@ -118,7 +118,8 @@ pub struct TrainArgs {
     /// 16 or 64, no play or a fitted one, the estimated or the anchored start, the last
     /// epoch kept); or give the axes, e.g.
     /// `hidden=16,64;play=none,fit;start=estimate,anchored;lr=2e-3,5e-3;epochs=400;keep=last`.
-    /// Flags given beside it (e.g. --seed, --batch) hold for every candidate.
+    /// The candidates are stateful models (`--context trial` and its defaults); flags given
+    /// beside it (e.g. --seed, --batch) hold for every candidate.
     #[arg(long, value_name = "default|GRID")]
     select: Option<crate::select::Grid>,
     /// Folds of `--select`: the logs in file order cut into this many consecutive blocks (so
@@ -227,7 +228,11 @@ fn ranges_for(dir: &Path, given: Option<ServoRanges>) -> Result<ServoRanges> {
     Ok(recorded.unwrap_or(ServoRanges::RIG))
 }
 
-pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
+pub fn run_train(mut a: TrainArgs) -> Result<ExitCode> {
+    if a.select.is_some() {
+        // The grid's candidates are stateful models: their other settings from its defaults.
+        a.context = ModelContext::Trial;
+    }
     let servo_ranges = ranges_for(&a.data, a.servo_ranges)?;
     let logs = load_named_logs_in(&a.data, &servo_ranges)?.1;
     let samples: usize = logs.iter().map(|l| l.samples.len()).sum();

@@ -73,6 +73,9 @@ fn a_one_actuator_rig_selects_trains_validates_and_diagnoses() {
     let min = rows.iter().map(|r| r["mean_rmse_mm"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
     assert_eq!(rows[best]["mean_rmse_mm"].as_f64().unwrap(), min, "the lowest mean wins");
     assert_eq!(v["train"]["trial_start"], "anchored");
+    // The candidates are stateful models with the stateful model's defaults.
+    assert_eq!((&v["train"]["context"], &v["train"]["batch"], &v["train"]["chunk"], &v["train"]["keep_last"]), (&"trial".into(), &4.into(), &25.into(), &true.into()));
+    assert_eq!(v["net"]["dropout"], 0.0);
     assert_eq!(v["net"]["hidden"], 4);
 
     // The chosen model validates on the rig's other sessions: no hysteresis test of the twin,
