@@ -122,10 +122,11 @@ pub struct TrainArgs {
     /// beside it (e.g. --seed, --batch) hold for every candidate.
     #[arg(long, value_name = "default|GRID")]
     select: Option<crate::select::Grid>,
-    /// Folds of `--select`: the logs in file order cut into this many consecutive blocks (so
-    /// the trials of one session mostly stay together), each held out in turn.
-    #[arg(long, default_value_t = 3)]
-    folds: usize,
+    /// Folds of `--select`: `sessions` (one per session the folder's record names, as
+    /// `catheter convert` writes it; without one, 3 blocks) or a number of consecutive blocks
+    /// of the logs in file order, each held out in turn.
+    #[arg(long, default_value = "sessions", value_name = "sessions|K")]
+    folds: crate::select::Folds,
     /// Also write the training report (hyperparameters, history, wall time) as JSON.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -234,13 +235,14 @@ pub fn run_train(mut a: TrainArgs) -> Result<ExitCode> {
         a.context = ModelContext::Trial;
     }
     let servo_ranges = ranges_for(&a.data, a.servo_ranges)?;
-    let logs = load_named_logs_in(&a.data, &servo_ranges)?.1;
+    let (files, logs) = load_named_logs_in(&a.data, &servo_ranges)?;
     let samples: usize = logs.iter().map(|l| l.samples.len()).sum();
     let mut plan = plan(&a, servo_ranges)?;
     println!("training on {} trials, {samples} samples from {}", logs.len(), a.data.display());
     let selection = match &a.select {
         Some(grid) => {
-            let sel = crate::select::run(&logs, &plan, grid, a.folds)?;
+            let sessions = crate::model_set::recorded_sessions(&a.data, &files)?;
+            let sel = crate::select::run(&logs, sessions.as_deref(), &plan, grid, a.folds)?;
             plan = sel.best_plan(&plan);
             Some(sel)
         }

@@ -72,6 +72,20 @@ pub(crate) fn recorded_servo_ranges(dir: &Path) -> Result<Option<ServoRanges>> {
     Ok(None)
 }
 
+/// The session of each of `files` as the folder's `convert.json` records it (`catheter
+/// convert`), or `None` without a record or where it does not name every file.
+pub(crate) fn recorded_sessions(dir: &Path, files: &[std::path::PathBuf]) -> Result<Option<Vec<String>>> {
+    let path = dir.join("convert.json");
+    let Ok(t) = std::fs::read_to_string(&path) else { return Ok(None) };
+    let v: Value = serde_json::from_str(&t).with_context(|| format!("{}: not JSON", path.display()))?;
+    let of = |f: &std::path::PathBuf| -> Option<String> {
+        let name = f.file_name()?.to_str()?;
+        let trials = v["trials"].as_array()?;
+        trials.iter().find(|t| t["file"] == name).and_then(|t| t["session"].as_str()).map(String::from)
+    };
+    Ok(files.iter().map(of).collect())
+}
+
 /// The set's content hash ([`catheter_core::link::model_set_hash_of`] of its three weight
 /// files: what a share link's `models=` names).
 pub fn set_hash(dir: &Path) -> Result<String> {

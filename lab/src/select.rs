@@ -1,9 +1,11 @@
 //! `catheter train lstm --select`: the model chosen on the lab's own logs by k-fold
 //! cross-validation over a small grid, so that a lab need not know which flags suit its data.
 //!
-//! The logs, in file order, are cut into `k` consecutive blocks (`catheter convert` names a
-//! session's trials in order, so a session's trials mostly stay in one block); each block is
-//! held out in turn, every candidate trained on the others and scored on it. The score is the
+//! The folds are the logs' sessions where the folder's record names them (`convert.json` of
+//! `catheter convert`): each session held out in turn, since a session's trials share its
+//! map and a shift between sessions is what a model must survive. Without a record, the logs
+//! in file order are cut into `k` consecutive blocks. Each fold is held out in turn, every
+//! candidate trained on the others and scored on it. The score is the
 //! RMSE (both axes, as `validate` prints it) after each held-out trial's first second: the
 //! second an estimated or anchored start fits itself to, so every candidate is scored on the
 //! same samples. The best mean over the folds wins and is then trained on every log.
@@ -181,6 +183,51 @@ pub fn candidates(grid: &Grid) -> Vec<Candidate> {
     out
 }
 
+/// How the trials are cut into folds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Folds {
+    /// One fold per session the folder's record names (else 3 blocks).
+    Sessions,
+    /// `k` consecutive blocks in file order.
+    Blocks(usize),
+}
+
+impl std::str::FromStr for Folds {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "sessions" => Ok(Folds::Sessions),
+            _ => s.parse().map(Folds::Blocks).map_err(|_| format!("'{s}' is not 'sessions' or a number of folds")),
+        }
+    }
+}
+
+/// The trials grouped by `session` (in order of first appearance), one fold each.
+pub fn session_folds(session: &[String]) -> Vec<Vec<usize>> {
+    let mut names: Vec<&String> = Vec::new();
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    for (i, s) in session.iter().enumerate() {
+        match names.iter().position(|n| *n == s) {
+            Some(f) => out[f].push(i),
+            None => {
+                names.push(s);
+                out.push(vec![i]);
+            }
+        }
+    }
+    out
+}
+
+/// The folds `how` asks for over `n` trials whose sessions are `sessions` (if the record
+/// names them): by session where there are at least two, else 3 blocks (or `k`).
+pub fn make_folds(how: Folds, n: usize, sessions: Option<&[String]>) -> Vec<Vec<usize>> {
+    match (how, sessions.map(session_folds)) {
+        (Folds::Sessions, Some(f)) if f.len() >= 2 => f,
+        (Folds::Sessions, _) => folds(n, 3.min(n)),
+        (Folds::Blocks(k), _) => folds(n, k),
+    }
+}
+
 /// `n` trials cut into `k` consecutive blocks, as even as can be (the first ones one longer).
 pub fn folds(n: usize, k: usize) -> Vec<Vec<usize>> {
     let (base, extra) = (n / k, n % k);
@@ -210,18 +257,25 @@ fn score(model: &catheter_core::surrogate::Surrogate, start: Start, logs: &[Tria
     Accuracy::of(&p, &r).rmse_mm.overall
 }
 
-/// Cross-validate every candidate of `grid` on `logs` over `k` folds, print the table, and
-/// return it with the winner.
-pub fn run(logs: &[TrialLog], plan: &Plan, grid: &Grid, k: usize) -> Result<Selection> {
-    if k < 2 || k > logs.len() {
-        bail!("--select needs 2 to {} folds for {} trials (--folds {k})", logs.len(), logs.len());
+/// Cross-validate every candidate of `grid` on `logs` (of `sessions`, where the record names
+/// them) over the folds `how` asks for, print the table, and return it with the winner.
+pub fn run(logs: &[TrialLog], sessions: Option<&[String]>, plan: &Plan, grid: &Grid, how: Folds) -> Result<Selection> {
+    if let Folds::Blocks(k) = how {
+        if k < 2 || k > logs.len() {
+            bail!("--select needs 2 to {} folds for {} trials (--folds {k})", logs.len(), logs.len());
+        }
     }
-    let blocks = folds(logs.len(), k);
+    let blocks = make_folds(how, logs.len(), sessions);
+    let k = blocks.len();
+    if k < 2 {
+        bail!("--select needs at least 2 trials to cross-validate ({} here)", logs.len());
+    }
+    let by = if sessions.is_some_and(|s| session_folds(s).len() >= 2) && how == Folds::Sessions { "sessions" } else { "blocks of trials" };
     if let Some(small) = blocks.iter().map(|b| logs.len() - b.len()).find(|&n| n < 2) {
         bail!("--select: a fold leaves {small} training trial(s); give fewer --folds or more trials");
     }
     let cands = candidates(grid);
-    println!("--select: {} candidates x {k} folds, each trained on the other folds and scored after each held-out trial's first second", cands.len());
+    println!("--select: {} candidates x {k} folds ({by}), each trained on the other folds and scored after each held-out trial's first second", cands.len());
     let bar = ProgressBar::new((cands.len() * k) as u64)
         .with_style(ProgressStyle::with_template("select {pos}/{len} [{bar:25}] {msg} {elapsed} (about {eta} left)").expect("template").progress_chars("=> "));
     let mut rows = Vec::new();
@@ -267,6 +321,17 @@ mod tests {
     fn folds_are_consecutive_blocks_covering_every_trial_once() {
         assert_eq!(folds(7, 3), vec![vec![0, 1, 2], vec![3, 4], vec![5, 6]]);
         assert_eq!(folds(4, 4), vec![vec![0], vec![1], vec![2], vec![3]]);
+    }
+
+    #[test]
+    fn folds_follow_the_recorded_sessions_where_there_are_two_or_more() {
+        let s: Vec<String> = ["a", "a", "b", "a", "c"].iter().map(|x| x.to_string()).collect();
+        assert_eq!(make_folds(Folds::Sessions, 5, Some(&s)), vec![vec![0, 1, 3], vec![2], vec![4]]);
+        let one: Vec<String> = vec!["a".into(); 4];
+        assert_eq!(make_folds(Folds::Sessions, 4, Some(&one)), folds(4, 3), "one session: blocks");
+        assert_eq!(make_folds(Folds::Blocks(2), 5, Some(&s)), folds(5, 2), "blocks when asked");
+        assert_eq!("sessions".parse::<Folds>(), Ok(Folds::Sessions));
+        assert_eq!("4".parse::<Folds>(), Ok(Folds::Blocks(4)));
     }
 
     #[test]

@@ -37,7 +37,11 @@ fn write_rig(dir: &Path, sessions: usize, per_session: usize, seed: f64) {
             std::fs::write(dir.join(format!("s{s}_{k:03}.csv")), csv).unwrap();
         }
     }
-    std::fs::write(dir.join("convert.json"), r#"{"servo_ranges": "-0.5:10.5,0:1,0:1"}"#).unwrap();
+    let trials: Vec<serde_json::Value> = (0..sessions)
+        .flat_map(|s| (0..per_session).map(move |k| serde_json::json!({"file": format!("s{s}_{k:03}.csv"), "session": format!("s{s}.mat")})))
+        .collect();
+    let record = serde_json::json!({"servo_ranges": "-0.5:10.5,0:1,0:1", "trials": trials});
+    std::fs::write(dir.join("convert.json"), record.to_string()).unwrap();
 }
 
 #[test]
@@ -47,34 +51,38 @@ fn a_one_actuator_rig_selects_trains_validates_and_diagnoses() {
     write_rig(&p("train"), 3, 2, 0.3);
     write_rig(&p("test"), 2, 2, 1.1);
 
-    // --select: two candidates x two folds, the table printed and kept in the provenance.
+    // --select: two candidates x three folds, one per recorded session, the table printed and
+    // kept in the provenance.
     let out = ok(catheter()
         .args(["train", "lstm", "--data"])
         .arg(p("train"))
         .arg("--out")
         .arg(p("sel.safetensors"))
-        .args(["--select", "hidden=4;play=none,fit;start=anchored;epochs=3", "--folds", "2", "--json"])
+        .args(["--select", "hidden=4;play=none,fit;start=anchored;epochs=3", "--json"])
         .arg(p("sel.json"))
         .output()
         .unwrap());
     assert!(out.contains("servo ranges -0.5:10.5,0:1,0:1 (from"), "{out}");
-    assert!(out.contains("2 candidates x 2 folds") && out.contains("chosen: --context trial --hidden 4 --trial-start anchored"), "{out}");
+    assert!(out.contains("2 candidates x 3 folds (sessions)") && out.contains("chosen: --context trial --hidden 4 --trial-start anchored"), "{out}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("sel.json")).unwrap()).unwrap();
     let rows = v["select"]["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 2);
-    assert_eq!(v["select"]["folds"], serde_json::json!([[0, 1, 2], [3, 4, 5]]));
+    assert_eq!(v["select"]["folds"], serde_json::json!([[0, 1], [2, 3], [4, 5]]));
     for r in rows {
         let folds: Vec<f64> = r["fold_rmse_mm"].as_array().unwrap().iter().map(|e| e.as_f64().unwrap()).collect();
-        assert_eq!(folds.len(), 2);
+        assert_eq!(folds.len(), 3);
         assert!(folds.iter().all(|e| e.is_finite() && *e > 0.0), "{r}");
-        assert!((r["mean_rmse_mm"].as_f64().unwrap() - 0.5 * (folds[0] + folds[1])).abs() < 1e-12);
+        assert!((r["mean_rmse_mm"].as_f64().unwrap() - folds.iter().sum::<f64>() / 3.0).abs() < 1e-12);
     }
     let best = v["select"]["best"].as_u64().unwrap() as usize;
     let min = rows.iter().map(|r| r["mean_rmse_mm"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
     assert_eq!(rows[best]["mean_rmse_mm"].as_f64().unwrap(), min, "the lowest mean wins");
     assert_eq!(v["train"]["trial_start"], "anchored");
     // The candidates are stateful models with the stateful model's defaults.
-    assert_eq!((&v["train"]["context"], &v["train"]["batch"], &v["train"]["chunk"], &v["train"]["keep_last"]), (&"trial".into(), &4.into(), &25.into(), &true.into()));
+    assert_eq!(
+        (&v["train"]["context"], &v["train"]["batch"], &v["train"]["chunk"], &v["train"]["keep_last"]),
+        (&"trial".into(), &4.into(), &25.into(), &true.into())
+    );
     assert_eq!(v["net"]["dropout"], 0.0);
     assert_eq!(v["net"]["hidden"], 4);
 

@@ -597,7 +597,7 @@ impl Sequences {
             .trials
             .par_iter()
             .map(|(t, c, y)| {
-                let (k, p) = trial::estimate_history(&lstm, scaling, chain, t, c, y);
+                let (k, p) = trial::estimate_history(&lstm, scaling, chain, t, c, y, anchor.is_some());
                 (k, trial::anchor_offset_mm(&p, y, trial::estimate_samples(t)))
             })
             .collect();

@@ -267,6 +267,15 @@ pub fn anchored(pred: Vec<[f64; 2]>, logged_mm: &[[f64; 2]], n: usize) -> Vec<[f
     pred.into_iter().map(|p| [p[0] + o[0], p[1] + o[1]]).collect()
 }
 
+/// [`start_misfit`] about the mean misfit ([`anchor_offset_mm`]): what [`Start::Anchored`]
+/// minimises, since the anchor takes out the mean (a history is not chosen for a shift it
+/// cannot make).
+pub fn start_misfit_anchored(pred: &[[f64; 2]], logged_mm: &[[f64; 2]], n: usize) -> f64 {
+    let o = anchor_offset_mm(pred, logged_mm, n);
+    let shifted: Vec<[f64; 2]> = pred.iter().take(n).map(|p| [p[0] + o[0], p[1] + o[1]]).collect();
+    start_misfit(&shifted, logged_mm, n)
+}
+
 /// The index and the prediction of the best of `candidates` (misfit, prediction), the first
 /// of equal ones.
 pub fn best_history<T>(candidates: impl IntoIterator<Item = (f64, T)>) -> (usize, T) {
@@ -282,7 +291,8 @@ pub fn best_history<T>(candidates: impl IntoIterator<Item = (f64, T)>) -> (usize
 
 /// [`Start::Estimate`]'s history for one trial, and the trial predicted from it: of the
 /// [`HISTORIES`], the one whose predictions over the trial's first [`ESTIMATE_S`] lie nearest
-/// the logged positions `logged_mm`.
+/// the logged positions `logged_mm` (about their mean misfit where `anchored`, as
+/// [`Start::Anchored`] chooses; the prediction is returned unshifted).
 pub fn estimate_history(
     lstm: &FastLstm,
     scaling: &Scaling,
@@ -290,11 +300,13 @@ pub fn estimate_history(
     t_s: &[f64],
     cmd_deg: &[[f64; 3]],
     logged_mm: &[[f64; 2]],
+    anchored: bool,
 ) -> (usize, Vec<[f64; 2]>) {
     let n = estimate_samples(t_s);
+    let misfit = if anchored { start_misfit_anchored } else { start_misfit };
     best_history((0..HISTORIES).map(|k| {
         let p = predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, Prefix::History(k));
-        (start_misfit(&p, logged_mm, n), p)
+        (misfit(&p, logged_mm, n), p)
     }))
 }
 
@@ -317,8 +329,8 @@ pub fn predict_deg(
 ) -> Vec<[f64; 2]> {
     match start {
         Start::Warmup => predict_prefixed(lstm, scaling, calibration, t_s, cmd_deg, Prefix::Warmup),
-        Start::Estimate => estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm).1,
-        Start::Anchored => anchored(estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm).1, logged_mm, estimate_samples(t_s)),
+        Start::Estimate => estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm, false).1,
+        Start::Anchored => anchored(estimate_history(lstm, scaling, calibration, t_s, cmd_deg, logged_mm, true).1, logged_mm, estimate_samples(t_s)),
     }
 }
 
