@@ -71,7 +71,7 @@ enum EvalCmd {
 /// Train a model.
 #[derive(Subcommand)]
 enum TrainCmd {
-    Lstm(lstm::TrainArgs),
+    Lstm(Box<lstm::TrainArgs>),
     Dqn(rl::DqnArgs),
     Td3(rl::Td3Args),
     Set(model_set::Args),
@@ -109,7 +109,7 @@ fn main() -> ExitCode {
         Command::Check(a) => check::run(a),
         Command::Convert(a) => convert::run(a),
         Command::Bench(a) => bench::run(a),
-        Command::Train(TrainCmd::Lstm(a)) => lstm::run_train(a),
+        Command::Train(TrainCmd::Lstm(a)) => lstm::run_train(*a),
         Command::Train(TrainCmd::Dqn(a)) => rl::run_train(rl::Algorithm::Dqn(a)),
         Command::Train(TrainCmd::Td3(a)) => rl::run_train(rl::Algorithm::Td3(a)),
         Command::Train(TrainCmd::Set(a)) => model_set::run(a),
