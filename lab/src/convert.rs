@@ -8,7 +8,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Convert recordings (MAT v5 `.mat`, or `.csv` with a header of other column names) into
+/// Convert recordings (MAT v5 `.mat`, or delimited text `.csv`, `.txt`, `.tsv` with a header of other column names) into
 /// trial logs: one CSV per trial of the paper's columns (timestamp,Servo1,Servo2,Servo3,X,Y;
 /// s, deg, mm) at --rate-hz, as `catheter check` and `catheter train lstm` read them.
 ///
@@ -31,7 +31,7 @@ use std::process::ExitCode;
 #[command(after_long_help = EXAMPLES)]
 pub struct Args {
     /// A recording to convert, one session: `.mat` (MAT v5, compressed or not; numeric arrays)
-    /// or `.csv` (comma separated, a header of column names). Repeat for more sessions.
+    /// or delimited text `.csv`, `.txt`, `.tsv` (a header of column names; tab, comma, semicolon or spaces between fields). Repeat for more sessions.
     #[arg(long = "in", value_name = "FILE", required = true)]
     files: Vec<PathBuf>,
     /// Folder to write the trial logs and convert.json into (created if missing).
@@ -273,8 +273,8 @@ impl Recording {
     /// Read `path` by its extension; `file` names it in errors.
     fn open(path: &Path, file: &str) -> Result<Recording> {
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-        if ext != "mat" && ext != "csv" {
-            bail!("{file}: unknown extension '{ext}': convert reads .mat (MAT v5) and .csv");
+        if !["mat", "csv", "txt", "tsv"].contains(&ext.as_str()) {
+            bail!("{file}: unknown extension '{ext}': convert reads .mat (MAT v5) and delimited text (.csv, .txt, .tsv)");
         }
         let bytes = std::fs::read(path).with_context(|| format!("reading {file}"))?;
         if ext == "mat" {
@@ -393,21 +393,31 @@ fn mat_column(file: &str, mat: &matfile::MatFile, name: &str, pick: &Pick) -> Re
     Ok(values[start..start + rows].to_vec())
 }
 
-/// Read a CSV's header and rows: each row must have the header's number of fields.
+/// The fields of a delimited line: split at the header's delimiter (a tab, else a comma, else a
+/// semicolon, else runs of spaces), each trimmed.
+fn fields<'a>(line: &'a str, header: &str) -> Vec<&'a str> {
+    match ['\t', ',', ';'].into_iter().find(|&d| header.contains(d)) {
+        Some(d) => line.split(d).map(str::trim).collect(),
+        None => line.split_whitespace().collect(),
+    }
+}
+
+/// Read delimited text (a CSV, or a .txt/.tsv export: [`fields`]): a header of column names,
+/// then rows that must each have the header's number of fields.
 fn read_csv(file: &str, text: &str) -> Result<CsvTable> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let lines: Vec<&str> = text.lines().collect();
     let Some(header) = lines.first().filter(|h| !h.trim().is_empty()) else {
         bail!("{file}: empty file: no header of column names");
     };
-    let names: Vec<String> = header.split(',').map(|n| n.trim().trim_matches('"').trim().to_string()).collect();
+    let names: Vec<String> = fields(header, header).into_iter().map(|n| n.trim_matches('"').trim().to_string()).collect();
     if names[0].parse::<f64>().is_ok() {
         bail!("{file}:1: expected a header of column names, found numbers");
     }
     let end = lines.iter().rposition(|l| !l.trim().is_empty()).unwrap_or(0) + 1;
     let mut rows = Vec::with_capacity(end.saturating_sub(1));
     for (i, line) in lines[1..end].iter().enumerate() {
-        let fields: Vec<String> = line.split(',').map(|f| f.trim().to_string()).collect();
+        let fields: Vec<String> = fields(line, header).into_iter().map(str::to_string).collect();
         if fields.len() != names.len() {
             bail!("{file}:{}: {} fields, the header names {} columns ({})", i + 2, fields.len(), names.len(), names.join(","));
         }

@@ -241,6 +241,33 @@ fn a_csv_with_other_columns_in_ms() {
     assert_eq!(meta["sessions"][0]["rows_dropped"], 0);
 }
 
+#[test]
+fn text_exports_with_spaces_in_their_names_and_other_delimiters_read_as_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let rows_of = |sep: &str| -> String {
+        let mut t = ["Time", "Tendon Disp.", "Motor Curr.", "Pos y", "Pos z"].join(sep) + "\n";
+        for i in 0..40 {
+            let u = 1.0 + 0.1 * i as f64;
+            t.push_str(&[format!("{}", 0.05 * i as f64), format!("{u}"), "63.6".into(), format!("{}", 2.0 * u), format!("{}", -u)].join(sep));
+            t.push('\n');
+        }
+        t
+    };
+    let args = ["--input", "Tendon Disp.=Servo1", "--output", "Pos y,Pos z", "--trial-s", "0"];
+    for (name, sep) in [("bench.txt", ","), ("bench.tsv", "\t"), ("semi.txt", ";")] {
+        let (rec, out) = (dir.path().join(name), dir.path().join(format!("out_{name}")));
+        std::fs::write(&rec, rows_of(sep)).unwrap();
+        ok(&convert(&args, &[&rec], &out));
+        let stem = name.split('.').next().unwrap();
+        let r = rows(&out.join(format!("{stem}_000.csv")));
+        assert_eq!(r.len(), 20, "{name}: 2 s at 10 Hz");
+        // Row 3: the mean of samples 6 and 7 (0.30 and 0.35 s).
+        near(r[3][1], 1.65, name);
+        near(r[3][4], 3.3, name);
+        near(r[3][5], -1.65, name);
+    }
+}
+
 /// Convert `rec` with `args` expecting a failure whose message holds every one of `want`.
 fn fails(rec: &Path, args: &[&str], want: &[&str]) {
     let out = rec.with_extension("out");
@@ -300,9 +327,9 @@ fn bad_csv_files_and_flags_are_refused() {
     fails(&csv, &args, &[":5:", "3 fields", "4 columns"]);
     std::fs::write(&csv, "t,a,x,y\n0,1,2,3\n0.1,1,2,3\n0.1,1,2,3\n").unwrap();
     fails(&csv, &args, &["'t'", "repeats", "row 3 (line 4)"]);
-    let txt = d.join("rec.txt");
-    std::fs::write(&txt, "t,a,x,y\n").unwrap();
-    fails(&txt, &args, &["unknown extension 'txt'"]);
+    let dat = d.join("rec.dat");
+    std::fs::write(&dat, "t,a,x,y\n").unwrap();
+    fails(&dat, &args, &["unknown extension 'dat'"]);
     let good = broken(d, "good.mat", |_, _| {});
     let o = convert(&["--input", "Stroke=Servo4", "--output", "tip:1,2"], &[&good], &d.join("o"));
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("Servo1, Servo2 or Servo3"));
