@@ -112,15 +112,15 @@ pub struct TrainArgs {
     /// (`best`, the paper's); with few trials one held-out trial is a noisy judge.
     #[arg(long, default_value = "best", value_name = "best|last")]
     keep: Keep,
-    /// Choose the model on the logs themselves: k-fold cross-validation (`--folds`) over a
-    /// small grid, the table printed, the best trained on all the logs and saved with the
+    /// Choose the model on the logs themselves (`--select` alone: the default grid): k-fold
+    /// cross-validation (`--folds`) over a small grid, the table printed, the best trained on all the logs and saved with the
     /// table in its provenance. `default` is the grid of the docs (a stateful model; width
     /// 16 or 64, no play or a fitted one, the estimated or the anchored start, the last
     /// epoch kept); or give the axes, e.g.
     /// `hidden=16,64;play=none,fit;start=estimate,anchored;lr=2e-3,5e-3;epochs=400;keep=last`.
     /// The candidates are stateful models (`--context trial` and its defaults); flags given
     /// beside it (e.g. --seed, --batch) hold for every candidate.
-    #[arg(long, value_name = "default|GRID")]
+    #[arg(long, value_name = "default|GRID", num_args = 0..=1, default_missing_value = "default", require_equals = false)]
     select: Option<crate::select::Grid>,
     /// Folds of `--select`: `sessions` (one per session the folder's record names, as
     /// `catheter convert` writes it; without one, 3 blocks) or a number of consecutive blocks
