@@ -5,7 +5,10 @@
 mod common;
 use wasm_bindgen_test::*;
 
-wasm_bindgen_test_configure!(run_in_browser);
+// In a dedicated worker: the page's main thread, which ChromeDriver talks to, is never held by
+// a long fingerprint, however slow the machine (a suite on the main thread once stalled the
+// renderer for 30 s on a busy one).
+wasm_bindgen_test_configure!(run_in_dedicated_worker);
 
 #[wasm_bindgen_test]
 fn wasm_run_matches_the_native_fingerprint() {
@@ -45,8 +48,8 @@ fn wasm_control_loop_matches_the_native_fingerprint() {
     assert_eq!(got, common::EXPECTED_CONTROL.trim());
 }
 
-/// Hand the page's event loop a turn (a `setTimeout` of 0): the test runner polls the page
-/// between them, and a test that held the thread for long would stall it.
+/// Hand the worker's event loop a turn (a `setTimeout` of 0) between setups, so that the test
+/// runner's messages are answered while a slice runs.
 async fn yield_to_the_page() {
     let promise = js_sys::Promise::new(&mut |resolve, _| {
         let set_timeout: js_sys::Function = js_sys::Reflect::get(&js_sys::global(), &"setTimeout".into()).unwrap().into();

@@ -267,21 +267,15 @@ fn test() -> Result<bool> {
     let mut total = Count::default();
     let mut all_ok = true;
     for (name, make) in suites {
-        let attempt = || match make() {
-            Ok(mut cmd) => run_suite(name, &mut cmd),
+        // No suite runs twice: the long wasm suite runs in a dedicated worker (core/tests/wasm.rs),
+        // so the browser always answers the test runner.
+        let (c, ok) = match make() {
+            Ok(mut cmd) => run_suite(name, &mut cmd)?,
             Err(e) => {
                 eprintln!("\n==> {name}: {e}");
-                Ok((Count::default(), false))
+                (Count::default(), false)
             }
         };
-        let (mut c, mut ok) = attempt()?;
-        // wasm-bindgen's test runner has once stopped on its own WebDriver traffic ("missing
-        // field `chunk`") before any test reported: a browser suite that reported nothing at all
-        // runs once more, and says so. A failed test is never run again.
-        if name.starts_with("wasm") && !ok && c.passed == 0 && c.failed == 0 {
-            println!("\n==> {name}: the test runner stopped before any test reported; running the suite once more");
-            (c, ok) = attempt()?;
-        }
         // A check (a build check, the links) has no test count: it passes as one.
         let check = matches!(name, "links" | "bridge for the Pi" | "fmt" | "clippy" | "clippy wasm32");
         let c = if check { Count { passed: u64::from(ok), failed: u64::from(!ok) } } else { c };
