@@ -30,18 +30,63 @@ pub const NO_TIP_MS: f64 = 2000.0;
 /// 260 deg at 5 deg per 100 ms, takes 5.2 s).
 pub const TO_START_MS: f64 = 20_000.0;
 
-/// Why a step failed: the tracker gave no fresh tip in time.
-pub const NO_TIP: &str = "no fresh tip";
-/// Why a move to a start pose failed: the servos or the tip did not settle there in time.
-pub const NOT_SETTLED: &str = "the rig did not settle";
-/// Why a step failed: the bridge's deadman took over (the client was late).
-pub const NOT_FOLLOWING: &str = "the bridge stopped following the run";
+/// Why a run on a live rig cannot go on: a step or a move to a start pose that failed, or a
+/// state in which the bridge no longer follows the run ([`StateReading::halt`]). Its text is
+/// what the page and the command line show.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum RigError {
+    /// The bridge is e-stopped.
+    #[error("e-stopped")]
+    Estopped,
+    /// The bridge has had a signal and is stopping.
+    #[error("the bridge is stopping")]
+    Stopping,
+    /// The board has just powered up and waits for its first move, which a person confirms.
+    #[error("the board has just powered up and waits for its first move (confirm it in the page, or run with --first-move)")]
+    FirstMove,
+    /// The bridge has lost the servo board.
+    #[error("the servo board is disconnected")]
+    BoardDisconnected,
+    /// A step failed: the bridge's deadman took over (the client was late), or the bridge holds
+    /// the safe pose.
+    #[error("the bridge stopped following the run (safety: {})", .safety.as_str())]
+    NotFollowing {
+        /// The bridge's safety mode then.
+        safety: Mode,
+    },
+    /// A move to a start pose failed: the servos or the tip did not settle there within
+    /// [`TO_START_MS`].
+    #[error(
+        "the rig did not settle at Servo1 {servo1_deg:.1}, Servo3 {servo3_deg:.1} deg within {:.0} s (tracker: {})",
+        TO_START_MS / 1000.0,
+        .tracker.as_str()
+    )]
+    NotSettled {
+        /// The start pose's Servo1, deg.
+        servo1_deg: f64,
+        /// The start pose's Servo3, deg.
+        servo3_deg: f64,
+        /// The tracker's health in the last state.
+        tracker: TrackerHealth,
+    },
+    /// A step failed: the tracker gave no fresh tip in time.
+    #[error("no fresh tip for {waited_s:.1} s (tracker: {})", .tracker.as_str())]
+    NoTip {
+        /// How long the step had waited, s.
+        waited_s: f64,
+        /// The tracker's health in the last state.
+        tracker: TrackerHealth,
+    },
+}
 
-/// Whether a run that failed for `why` may simply be run again: the tracker lost the tip for a
-/// while, the start was not reached in time, or the deadman took over. An e-stop, a stop, a
-/// first move, a lost board or a bridge gone are for a person to see to.
-pub fn retryable(why: &str) -> bool {
-    [NO_TIP, NOT_SETTLED, NOT_FOLLOWING].iter().any(|p| why.starts_with(p))
+impl RigError {
+    /// Whether a run that failed so may simply be run again: the tracker lost the tip for a
+    /// while, the start was not reached in time, or the deadman took over. An e-stop, a stop, a
+    /// first move or a lost board are for a person to see to (and so is a bridge gone, which
+    /// is not a `RigError`).
+    pub fn retryable(&self) -> bool {
+        matches!(self, RigError::NoTip { .. } | RigError::NotSettled { .. } | RigError::NotFollowing { .. })
+    }
 }
 
 /// The bridge's `state` message (`bridge/PROTOCOL.md`), as a controller reads it.
@@ -61,7 +106,7 @@ pub trait StateReading {
     /// Why a run cannot go on with this state, if it cannot: the bridge e-stopped, is
     /// stopping, waits for a first move, or has lost the board. `following`: the run has sent
     /// commands that the bridge should still be following (then a deadman hold ends it too).
-    fn halt(&self, following: bool) -> Option<String>;
+    fn halt(&self, following: bool) -> Option<RigError>;
 }
 
 impl StateReading for BridgeState {
@@ -86,17 +131,17 @@ impl StateReading for BridgeState {
         self.targets_deg.is_some_and(|t| near(t.map(Some), 1e-6)) && self.actual_deg.is_some_and(|a| near(a, AT_START_DEG))
     }
 
-    fn halt(&self, following: bool) -> Option<String> {
+    fn halt(&self, following: bool) -> Option<RigError> {
         if self.safety == Mode::Estop {
-            Some("e-stopped".into())
+            Some(RigError::Estopped)
         } else if self.stopping {
-            Some("the bridge is stopping".into())
+            Some(RigError::Stopping)
         } else if self.first_move.is_some() {
-            Some("the board has just powered up and waits for its first move (confirm it in the page, or run with --first-move)".into())
+            Some(RigError::FirstMove)
         } else if self.board != BoardLink::Ok {
-            Some("the servo board is disconnected".into())
+            Some(RigError::BoardDisconnected)
         } else if following && matches!(self.safety, Mode::DeadmanHold | Mode::SafePose) {
-            Some(format!("{NOT_FOLLOWING} (safety: {})", self.safety.as_str()))
+            Some(RigError::NotFollowing { safety: self.safety })
         } else {
             None
         }
@@ -113,7 +158,7 @@ pub enum Next {
     /// Done: the tip, mm.
     Tip([f64; 2]),
     /// The run cannot go on, and why.
-    Fail(String),
+    Fail(RigError),
 }
 
 /// Bringing the rig to a start pose (see the module doc).
@@ -148,13 +193,7 @@ impl ToStart {
             _ => self.resting_since_ms = None,
         }
         if now_ms - self.began_ms > TO_START_MS {
-            return Next::Fail(format!(
-                "{NOT_SETTLED} at Servo1 {:.1}, Servo3 {:.1} deg within {:.0} s (tracker: {})",
-                self.start.servo1_deg,
-                self.start.servo3_deg,
-                TO_START_MS / 1000.0,
-                st.tracker.as_str()
-            ));
+            return Next::Fail(RigError::NotSettled { servo1_deg: self.start.servo1_deg, servo3_deg: self.start.servo3_deg, tracker: st.tracker });
         }
         Next::Send(self.start)
     }
@@ -190,7 +229,7 @@ impl StepWait {
             }
         }
         if waited > NO_TIP_MS {
-            return Next::Fail(format!("{NO_TIP} for {:.1} s (tracker: {})", waited / 1000.0, st.tracker.as_str()));
+            return Next::Fail(RigError::NoTip { waited_s: waited / 1000.0, tracker: st.tracker });
         }
         Next::Send(self.command)
     }
@@ -245,13 +284,13 @@ mod tests {
         assert_eq!(w.on_state(&before, 1100.0), Next::Send(w.command));
         let after = BridgeState { t_s: 10.0, written_t_s: Some(9.94), ..state(7, 0.05, [-40.0, 5.0]) };
         assert_eq!(w.on_state(&after, 1100.0), Next::Tip([1.0, 2.0]));
-        assert!(matches!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 3100.0), Next::Fail(m) if retryable(&m)));
+        assert!(matches!(w.on_state(&state(6, 0.01, [-40.0, 5.0]), 3100.0), Next::Fail(m @ RigError::NoTip { .. }) if m.retryable()));
         let mut e = state(7, 0.05, [-40.0, 5.0]);
         e.safety = Mode::DeadmanHold;
-        assert!(matches!(w.on_state(&e, 1100.0), Next::Fail(m) if m.contains("stopped following")));
+        assert_eq!(w.on_state(&e, 1100.0), Next::Fail(RigError::NotFollowing { safety: Mode::DeadmanHold }));
         e.safety = Mode::Estop;
-        assert_eq!(w.on_state(&e, 1100.0), Next::Fail("e-stopped".into()));
-        assert!(!retryable("e-stopped"));
+        assert_eq!(w.on_state(&e, 1100.0), Next::Fail(RigError::Estopped));
+        assert!(!RigError::Estopped.retryable());
     }
 
     #[test]
@@ -264,10 +303,28 @@ mod tests {
         let mut idle = state(1, 0.01, [-45.0, 0.0]);
         idle.safety = Mode::Idle;
         idle.first_move = Some(FirstMove { targets_deg: [-45.0, 135.0, 0.0], from: FirstMoveFrom::SafePose });
-        assert!(matches!(t.on_state(&idle, 1300.0), Next::Fail(m) if m.contains("first move")));
+        assert_eq!(t.on_state(&idle, 1300.0), Next::Fail(RigError::FirstMove));
         let s =
             BridgeState { actual_deg: Some([None, None, None]), tip: None, tracker: TrackerHealth::Missing, tracker_age_s: None, ..state(1, 0.0, [0.0, 0.0]) };
         let ServerMsg::State(s) = ServerMsg::from_json(&ServerMsg::State(s).to_json()).expect("a state") else { panic!("not a state") };
         assert_eq!((s.actual_deg, s.fresh_tip(None)), (Some([None, None, None]), None));
+    }
+
+    #[test]
+    fn the_reasons_read_as_they_always_have() {
+        let read = |e: RigError| (e.to_string(), e.retryable());
+        assert_eq!(read(RigError::Estopped), ("e-stopped".into(), false));
+        assert_eq!(read(RigError::Stopping), ("the bridge is stopping".into(), false));
+        assert_eq!(
+            read(RigError::FirstMove),
+            ("the board has just powered up and waits for its first move (confirm it in the page, or run with --first-move)".into(), false)
+        );
+        assert_eq!(read(RigError::BoardDisconnected), ("the servo board is disconnected".into(), false));
+        assert_eq!(read(RigError::NotFollowing { safety: Mode::DeadmanHold }), ("the bridge stopped following the run (safety: deadman-hold)".into(), true));
+        assert_eq!(
+            read(RigError::NotSettled { servo1_deg: -30.04, servo3_deg: 10.06, tracker: TrackerHealth::Stale }),
+            ("the rig did not settle at Servo1 -30.0, Servo3 10.1 deg within 20 s (tracker: stale)".into(), true)
+        );
+        assert_eq!(read(RigError::NoTip { waited_s: 2.05, tracker: TrackerHealth::Missing }), ("no fresh tip for 2.0 s (tracker: missing)".into(), true));
     }
 }

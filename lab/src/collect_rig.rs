@@ -17,7 +17,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::log::{ServoRanges, TrialLog, HEADER};
 use catheter_core::protocol::{self, ProtocolSet, TrialSpec};
 use catheter_core::rig::PERIOD_S;
-use catheter_core::rig_loop::retryable;
+use catheter_core::rig_loop::RigError;
 use catheter_wire::Limits;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
@@ -236,7 +236,7 @@ pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
                 }
                 Err(e) => {
                     let why = e.to_string();
-                    if retryable(&why) && attempt < a.retries {
+                    if e.downcast_ref::<RigError>().is_some_and(RigError::retryable) && attempt < a.retries {
                         attempt += 1;
                         // (Printed past the bar: its own println prints nothing when the bar is hidden.)
                         bar.suspend(|| eprintln!("trial {i} ({}): {why}; running it again ({attempt} of {})", spec.name, a.retries));

@@ -163,7 +163,7 @@ impl BridgeClient {
                 }
                 Next::Wait => {}
                 Next::Tip(tip) => return Ok(tip),
-                Next::Fail(why) => bail!("{why}"),
+                Next::Fail(why) => return Err(why.into()),
             }
         }
     }
@@ -199,7 +199,7 @@ impl BridgeClient {
                     let targets_deg = st.targets_deg.ok_or_else(|| anyhow!("the bridge gave a tip with no targets on the board"))?;
                     return Ok(Seen { tip_mm, targets_deg });
                 }
-                Next::Fail(why) => bail!("{why}"),
+                Next::Fail(why) => return Err(why.into()),
             }
         }
     }
