@@ -140,20 +140,14 @@ pub struct Config {
 /// The files of a model set the bridge serves at `/models/NAME`.
 pub const MODEL_SET_FILES: [&str; 4] = ["manifest.json", "lstm.safetensors", "dqn.safetensors", "td3.safetensors"];
 
-/// Check the model set in `dir`: its files are there and its manifest's `set_hash` is theirs.
-/// The hash comes back.
+/// Check the model set in `dir`: its files are there and its manifest's `set_hash` is theirs
+/// ([`wire::model_set::Manifest::vouch`]). The hash comes back.
 pub fn check_model_set(dir: &std::path::Path) -> Result<String, String> {
+    use wire::model_set::{Manifest, SetHash};
     let read = |n: &str| std::fs::read(dir.join(n)).map_err(|e| format!("--models {}: {n}: {e}", dir.display()));
-    let manifest: serde_json::Value = serde_json::from_slice(&read("manifest.json")?).map_err(|e| format!("--models {}: manifest.json: {e}", dir.display()))?;
-    let hash = wire::model_set::model_set_hash_of(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?);
-    match manifest["set_hash"].as_str() {
-        Some(h) if h == hash => Ok(hash),
-        Some(h) => Err(format!(
-            "--models {}: manifest.json says set_hash {h}, the files hash to {hash}: the set was changed after catheter train set made it",
-            dir.display()
-        )),
-        None => Err(format!("--models {}: manifest.json has no set_hash (make the set with catheter train set)", dir.display())),
-    }
+    let files = SetHash::of(&read("lstm.safetensors")?, &read("dqn.safetensors")?, &read("td3.safetensors")?);
+    let vouched = Manifest::parse(&read("manifest.json")?).and_then(|m| m.vouch(files));
+    vouched.map(String::from).map_err(|e| format!("--models {}: {e}", dir.display()))
 }
 
 /// What must change together.

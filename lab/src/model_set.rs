@@ -41,9 +41,8 @@ pub struct Args {
     quick: bool,
 }
 
-/// The shipped policies' options (models/manifest.json).
-const DQN_ARGS: &[&str] = &["--double", "--steps", "150000"];
-const TD3_ARGS: &[&str] = &["--anchor-goal"];
+/// The shipped policies' options (models/manifest.json), as `cargo xtask train-all` gives them.
+use catheter_wire::model_set::{SHIPPED_DQN_ARGS as DQN_ARGS, SHIPPED_TD3_ARGS as TD3_ARGS};
 
 fn catheter(args: &[String]) -> Result<()> {
     crate::subcommand::catheter(args, None).map(|_| ())

@@ -55,10 +55,7 @@ pub fn load_models(dir: &Path) -> Result<(Models, String)> {
 /// Whether `dir` is a set made by `catheter train set` (its manifest names its hash), not the
 /// shipped one.
 fn is_lab_set(dir: &Path) -> bool {
-    std::fs::read_to_string(dir.join("manifest.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v["set_hash"].is_string())
+    std::fs::read(dir.join("manifest.json")).ok().and_then(|b| catheter_wire::model_set::Manifest::parse(&b).ok()).is_some_and(|m| m.set_hash.is_some())
 }
 
 /// A run as JSON: its metrics' fields, with the fingerprint and what ran.

@@ -87,14 +87,8 @@ pub fn decode(files: &[(String, Vec<u8>)], source: Source) -> Result<PageSet, St
         m = m.with_trial(trial).map_err(|e| e.to_string())?;
     }
     if let Some(manifest) = find("manifest.json") {
-        let v: serde_json::Value = serde_json::from_slice(manifest).map_err(|e| format!("manifest.json: {e}"))?;
-        let want = v["set_hash"].as_str().ok_or("manifest.json has no set_hash (it was not written by `catheter train set`)")?;
-        if m.set_hash.as_deref() != Some(want) {
-            return Err(format!(
-                "the weight files hash to {}, not to manifest.json's set_hash {want}: they are not the set the manifest describes",
-                m.set_hash.as_deref().unwrap_or("?")
-            ));
-        }
+        use catheter_wire::model_set::{Manifest, SetHash};
+        Manifest::parse(manifest).and_then(|v| v.vouch(SetHash::of(lstm, dqn, td3))).map_err(|e| e.to_string())?;
     }
     Ok(PageSet { models: Rc::new(m), source, surrogate_file: Rc::new(lstm.to_vec()) })
 }

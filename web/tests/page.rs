@@ -210,7 +210,7 @@ async fn a_model_set_dropped_in_as_files_runs_and_its_links_name_it() {
         }
     }
     let e = text(&root, "#models-error").unwrap_or_default();
-    assert!(e.contains("0123456789abcdef") && e.contains("not the set the manifest describes"), "{e}");
+    assert!(e.contains("0123456789abcdef") && e.contains("the set was changed after"), "{e}");
     assert_eq!(root.query_selector("#model-set-name").unwrap().unwrap().get_attribute("data-hash").unwrap(), hash);
     // A set missing a file says which.
     choose_files(&root, "#model-files", &[("lstm.safetensors", LSTM_MODEL)]);

@@ -38,8 +38,7 @@ fn read_json(path: &str) -> Result<serde_json::Value> {
 const DQN_SEED: u64 = 1;
 const TD3_SEED: u64 = 1;
 /// Options beyond the defaults each shipped policy is trained with.
-const DQN_ARGS: &[&str] = &["--double", "--steps", "150000"];
-const TD3_ARGS: &[&str] = &["--anchor-goal"];
+use catheter_wire::model_set::{SHIPPED_DQN_ARGS as DQN_ARGS, SHIPPED_TD3_ARGS as TD3_ARGS};
 
 pub fn train_all(part: Option<&str>) -> Result<bool> {
     match part {
