@@ -22,10 +22,10 @@
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
-use crate::diagnose::calibration::Calibration;
 use crate::diagnose::randomize::Randomization;
 use crate::rig::{ServoCommand, Twin, MAX_STEP_DEG, SERVO1_RANGE_DEG, SERVO3_RANGE_DEG};
 use crate::rng::Rng;
+use crate::surrogate::calibration::Calibration;
 use crate::surrogate::fast::{BatchState, FastLstm, FastState};
 use crate::surrogate::{Scaling, Surrogate, WINDOW};
 

@@ -3,7 +3,7 @@
 
 use anyhow::{anyhow, Context, Result};
 use catheter_core::diagnose;
-use catheter_core::diagnose::calibration::Calibration;
+use catheter_core::surrogate::calibration::Calibration;
 use catheter_core::surrogate::weights;
 use serde_json::json;
 use std::path::PathBuf;

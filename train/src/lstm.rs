@@ -12,10 +12,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::bptt::{FlatNet, Workspace, SHARDS};
 use crate::net::{LstmNet, NetConfig};
-use catheter_core::diagnose::calibration::Calibration;
 use catheter_core::linalg::Adam;
 use catheter_core::log::{ServoRanges, TrialLog};
 use catheter_core::rng::Rng;
+use catheter_core::surrogate::calibration::Calibration;
 use catheter_core::surrogate::trial::{self, Context};
 use catheter_core::surrogate::windows::WindowSet;
 use catheter_core::surrogate::{Scaling, Surrogate, WINDOW};

@@ -10,9 +10,11 @@
 //! least squares. Every candidate is then judged by its exact error on the held-out trials.
 
 use super::data::{is_observed, Predictor, Trial};
-use super::operators::{self, PositionKind};
 use super::sq;
 use crate::rig::effects::ServoId;
+use crate::surrogate::operators::command_change;
+use crate::surrogate::operators::{self, PositionKind};
+pub use crate::surrogate::operators::{chain_commands, chain_tip, position_corrected, CommandKind, Operator};
 use crate::surrogate::trial;
 
 /// Shift of a servo for the response `J_s`, deg (central differences at +-this).
@@ -187,27 +189,6 @@ pub fn autocorrelation_samples(trials: &[Trial], pred: &[Vec<[f64; 2]>], idx: &[
     tau
 }
 
-/// Which command operator.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum CommandKind {
-    /// Delay of every servo, s.
-    Latency,
-    /// Gear play of total width, deg.
-    Backlash,
-    /// Dead band half-width, deg.
-    Deadband,
-    /// Gain error, percent about mid-range.
-    Gain,
-    /// Offset, deg.
-    Offset,
-    /// A play of total width, deg, on Servo1's command, fed in Servo2's place: Servo2 follows
-    /// Servo1, so its channel holds nothing of its own, and the grey-box surrogate
-    /// ([`crate::surrogate::grey_box`]) gives the network Servo1 both as commanded and through
-    /// the play.
-    CoupledPlay,
-}
-
 impl CommandKind {
     /// The grid the linearised search scans: (lowest, highest, step).
     fn grid(self) -> (f64, f64, f64) {
@@ -221,70 +202,7 @@ impl CommandKind {
     }
 }
 
-/// A fitted operator: enough to predict any trial with it in place.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Operator {
-    /// Nothing: the surrogate as it is.
-    Identity,
-    /// A command operator with its parameter (on `servo`, or every servo for latency).
-    Command {
-        /// Which operator.
-        kind: CommandKind,
-        /// Its servo (`None`: all, the latency).
-        servo: Option<ServoId>,
-        /// Its parameter (s, deg or percent, see [`CommandKind`]).
-        theta: f64,
-        /// The servo's mid-range (gain), deg.
-        mid_deg: f64,
-    },
-    /// Prandtl-Ishlinskii hysteresis on each servo's command: weights per threshold.
-    Hysteresis {
-        /// Play half-widths, deg.
-        thresholds_deg: Vec<f64>,
-        /// Weights for Servo1 and Servo3, one per threshold.
-        weights: [Vec<f64>; 2],
-    },
-    /// A position operator: coefficients of [`operators::features`] and its centre.
-    Position {
-        /// Which operator.
-        kind: PositionKind,
-        /// Coefficients.
-        theta: Vec<f64>,
-        /// Centre of the distortion, mm.
-        centre_mm: [f64; 2],
-    },
-}
-
 impl Operator {
-    /// Commands `cmd` at times `t_s` with the operator in place (command operators only).
-    pub fn commands(&self, t_s: &[f64], cmd: &[[f64; 3]]) -> Option<Vec<[f64; 3]>> {
-        match self {
-            Operator::Command { kind, servo, theta, mid_deg } => Some(match (kind, servo) {
-                (CommandKind::CoupledPlay, _) => {
-                    let z = operators::play(&operators::servo_sequence(cmd, ServoId::S1), *theta);
-                    cmd.iter().zip(z).map(|(u, z)| [u[0], u[1] + z - u[0], u[2]]).collect()
-                }
-                (CommandKind::Latency, _) | (_, None) => operators::delay(t_s, cmd, *theta),
-                (k, Some(s)) => {
-                    let u = operators::servo_sequence(cmd, *s);
-                    let z = command_change(*k, &u, *theta, *mid_deg);
-                    operators::with_sequence(cmd, *s, &z)
-                }
-            }),
-            Operator::Hysteresis { thresholds_deg, weights } => {
-                let mut c = cmd.to_vec();
-                for (s, w) in [ServoId::S1, ServoId::S3].into_iter().zip(weights) {
-                    let u = operators::servo_sequence(&c, s);
-                    let z = pi_sequence(&u, thresholds_deg, w);
-                    c = operators::with_sequence(&c, s, &z);
-                }
-                Some(c)
-            }
-            _ => None,
-        }
-    }
-
     /// The prediction of trials `idx` with the operator in place (before the context's prior),
     /// exactly.
     pub fn predict(&self, ctx: &Context, idx: &[usize]) -> Vec<Vec<[f64; 2]>> {
@@ -304,54 +222,6 @@ impl Operator {
             }
         }
     }
-}
-
-/// `p` with a position operator's correction added.
-pub fn position_corrected(kind: PositionKind, theta: &[f64], c: [f64; 2], p: [f64; 2], t_s: f64) -> [f64; 2] {
-    let f = operators::features(kind, p, t_s, c);
-    let mut q = p;
-    for (th, fj) in theta.iter().zip(&f) {
-        q[0] += th * fj[0];
-        q[1] += th * fj[1];
-    }
-    q
-}
-
-/// Commands at times `t_s` through a chain of operators (a prior, or a
-/// [`super::calibration::Calibration`]): each command operator in order.
-pub fn chain_commands(chain: &[Operator], t_s: &[f64], cmd: &[[f64; 3]]) -> Vec<[f64; 3]> {
-    chain.iter().fold(cmd.to_vec(), |c, op| op.commands(t_s, &c).unwrap_or(c))
-}
-
-/// A predicted tip through a chain's position operators, in reverse order (the chain's first
-/// operator is the outermost).
-pub fn chain_tip(chain: &[Operator], p: [f64; 2], t_s: f64) -> [f64; 2] {
-    chain.iter().rev().fold(p, |q, op| match op {
-        Operator::Position { kind, theta, centre_mm } => position_corrected(*kind, theta, *centre_mm, q, t_s),
-        _ => q,
-    })
-}
-
-/// A servo's sequence after a one-servo command operator.
-fn command_change(kind: CommandKind, u: &[f64], theta: f64, mid_deg: f64) -> Vec<f64> {
-    match kind {
-        CommandKind::Backlash | CommandKind::CoupledPlay => operators::play(u, theta),
-        CommandKind::Deadband => operators::deadband(u, theta),
-        CommandKind::Gain => u.iter().map(|x| mid_deg + (1.0 + theta / 100.0) * (x - mid_deg)).collect(),
-        CommandKind::Offset => u.iter().map(|x| x + theta).collect(),
-        CommandKind::Latency => u.to_vec(),
-    }
-}
-
-/// `u + sum_i w_i (play_{2 r_i}(u) - u)`.
-fn pi_sequence(u: &[f64], thresholds: &[f64], w: &[f64]) -> Vec<f64> {
-    let mut z = u.to_vec();
-    for (r, wi) in thresholds.iter().zip(w) {
-        for (zk, (pk, uk)) in z.iter_mut().zip(operators::play(u, 2.0 * r).iter().zip(u)) {
-            *zk += wi * (pk - uk);
-        }
-    }
-    z
 }
 
 /// Linearised sum of squared errors over the fitting trials of a change of the commands:

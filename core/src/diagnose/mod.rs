@@ -19,11 +19,9 @@
 //!    second stage fine-tunes the surrogate with the verdict's operator in place (grey box,
 //!    `catheter_train::grey_box`).
 
-pub mod calibration;
 pub mod data;
 pub mod fit;
 pub mod job;
-pub mod operators;
 pub mod randomize;
 pub mod regions;
 pub mod report;
@@ -34,6 +32,7 @@ use crate::log::TrialLog;
 use crate::rig::effects::{ServoId, EFFECT_NAMES};
 use crate::rng::Rng;
 use crate::surrogate::trial::{Context as ModelContext, Start};
+use crate::surrogate::{calibration, operators};
 use crate::surrogate::{Surrogate, WINDOW};
 use data::{Predictor, Trial};
 use fit::{CommandKind, Context, Operator};
@@ -847,6 +846,32 @@ pub fn white_noise_mm(ctx: &Context, idx: &[usize]) -> f64 {
         0.0
     } else {
         (s / n as f64 / 2.0).sqrt()
+    }
+}
+
+/// A calibration from a diagnosis (the chain lives with the surrogate, whose part it is).
+impl calibration::Calibration {
+    /// The chain in which the diagnosis judged its last named effect: that effect, the ones
+    /// named before it (in place while it was fitted), then the reference logs' correction (what
+    /// the surrogate lacked on its own rig). Empty when the verdict is `none`.
+    pub fn of(d: &Diagnosis) -> Self {
+        let mut named: Vec<&EffectFit> = Vec::new();
+        if let Some(w) = d.effects.first().filter(|e| e.passes && e.name == d.verdict) {
+            named.push(w);
+            named.extend(d.further.iter());
+        }
+        let mut chain: Vec<&EffectFit> = Vec::new();
+        if let Some(last) = named.last() {
+            chain.push(last);
+            chain.extend(named[..named.len() - 1].iter());
+        }
+        chain.extend(d.reference_correction.iter());
+        let chain: Vec<&EffectFit> = chain.into_iter().filter(|e| e.operator != Operator::Identity).collect();
+        let describe = |e: &EffectFit| {
+            let params: Vec<String> = e.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+            format!("{} {}", e.name, params.join(" ")).trim().to_string()
+        };
+        Self { operators: chain.iter().map(|e| e.operator.clone()).collect(), names: chain.iter().map(|e| describe(e)).collect() }
     }
 }
 

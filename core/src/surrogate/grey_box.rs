@@ -15,8 +15,8 @@
 //! environment, the page, `diagnose`, `validate`) runs the grey-box model the same way,
 //! natively and in wasm.
 
-use crate::diagnose::calibration::Calibration;
-use crate::diagnose::fit::{CommandKind, Operator};
+use super::calibration::Calibration;
+use super::operators::{CommandKind, Operator};
 use crate::log::{ServoRanges, TrialLog};
 use crate::rig::effects::ServoId;
 
@@ -80,7 +80,7 @@ pub fn play_chain(widths_deg: [f64; 2]) -> Calibration {
 /// [`play_chain`] for a rig whose training logs are `logs`: where Servo2 follows Servo1 or is
 /// held in every log, as [`play_chain`]; else Servo1's play on its own command.
 pub fn play_chain_for(widths_deg: [f64; 2], logs: &[TrialLog]) -> Calibration {
-    use crate::diagnose::operators::servo2_follows;
+    use super::operators::servo2_follows;
     let spare = logs.iter().all(|l| {
         let c: Vec<[f64; 3]> = l.samples.iter().map(|s| [s.servo1_deg, s.servo2_deg, s.servo3_deg]).collect();
         servo2_follows(&c) || c.iter().all(|u| u[1] == c[0][1])

@@ -158,9 +158,9 @@ pub struct PlayLookup {
 pub const PLAY_MAX_DEG: usize = 12;
 
 /// `log` with each servo's command through a play of `widths_deg`
-/// ([`crate::diagnose::operators::play`]).
+/// ([`super::operators::play`]).
 fn played(log: &TrialLog, widths_deg: [f64; 2]) -> TrialLog {
-    use crate::diagnose::operators::play;
+    use super::operators::play;
     let z1 = play(&log.samples.iter().map(|s| s.servo1_deg).collect::<Vec<_>>(), widths_deg[0]);
     let z3 = play(&log.samples.iter().map(|s| s.servo3_deg).collect::<Vec<_>>(), widths_deg[1]);
     let samples = log

@@ -22,10 +22,12 @@
 //! [`Surrogate`] ties the network and its scaling together and predicts in mm from commands in
 //! deg, in the paper's windowed mode or in a stateful single-step mode.
 
+pub mod calibration;
 pub mod fast;
 pub mod grey_box;
 pub mod lookup;
 pub mod metrics;
+pub mod operators;
 pub mod params;
 pub mod scaling;
 pub mod trial;
@@ -34,9 +36,9 @@ pub mod windows;
 
 use std::sync::Arc;
 
-use crate::diagnose::calibration::Calibration;
 use crate::log::TrialLog;
 use crate::rig::ServoCommand;
+use calibration::Calibration;
 use fast::{BatchState, FastLstm, FastState};
 use metrics::HysteresisRow;
 pub use params::{NetConfig, NetParams};

@@ -10,10 +10,10 @@
 //! steps before the first sample; training runs the same warm-up (outside the loss), so the
 //! model learns what that settling leaves behind.
 
+use super::calibration::Calibration;
 use super::fast::{FastLstm, FastState};
 use super::weights::FileMeta;
 use super::Scaling;
-use crate::diagnose::calibration::Calibration;
 use crate::rig::ServoCommand;
 
 /// What the model remembers (the model file's `context` metadata).
@@ -198,7 +198,7 @@ pub fn history_deg(scaling: &Scaling, first: [f64; 3], k: usize, follows: bool) 
 /// A trial's times and commands (deg) led by history `k` ([`history_deg`], one period apart
 /// before its first sample), and the history's length.
 pub fn with_history(scaling: &Scaling, t_s: &[f64], cmd_deg: &[[f64; 3]], k: usize) -> (Vec<f64>, Vec<[f64; 3]>, usize) {
-    let follows = crate::diagnose::operators::servo2_follows(cmd_deg);
+    let follows = super::operators::servo2_follows(cmd_deg);
     let before = cmd_deg.first().map(|&first| history_deg(scaling, first, k, follows)).unwrap_or_default();
     let (n, t0) = (before.len(), t_s.first().copied().unwrap_or(0.0));
     let t = (0..n).map(|j| t0 - (n - j) as f64 * crate::rig::PERIOD_S).chain(t_s.iter().copied()).collect();

@@ -99,11 +99,11 @@ pub fn control_fingerprint_on(s: &catheter_core::surrogate::Surrogate) -> u64 {
 
 /// A calibration with a command operator of each kind of state (a delay, a play) and a
 /// position operator: what `catheter calibrate` puts in a model file.
-pub fn calibration() -> catheter_core::diagnose::calibration::Calibration {
+pub fn calibration() -> catheter_core::surrogate::calibration::Calibration {
     use catheter_core::diagnose::fit::{CommandKind, Operator};
-    use catheter_core::diagnose::operators::PositionKind;
     use catheter_core::rig::effects::ServoId;
-    catheter_core::diagnose::calibration::Calibration {
+    use catheter_core::surrogate::operators::PositionKind;
+    catheter_core::surrogate::calibration::Calibration {
         operators: vec![
             Operator::Command { kind: CommandKind::Latency, servo: None, theta: 0.2, mid_deg: 0.0 },
             Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S1), theta: 4.0, mid_deg: -45.0 },

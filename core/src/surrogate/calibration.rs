@@ -10,8 +10,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::fit::{chain_commands, chain_tip, Operator};
-use super::Diagnosis;
+use super::operators::{chain_commands, chain_tip, Operator};
 
 /// The operators around the surrogate, outermost first.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -23,29 +22,6 @@ pub struct Calibration {
 }
 
 impl Calibration {
-    /// The chain in which the diagnosis judged its last named effect: that effect, the ones
-    /// named before it (in place while it was fitted), then the reference logs' correction (what
-    /// the surrogate lacked on its own rig). Empty when the verdict is `none`.
-    pub fn of(d: &Diagnosis) -> Calibration {
-        let mut named: Vec<&super::EffectFit> = Vec::new();
-        if let Some(w) = d.effects.first().filter(|e| e.passes && e.name == d.verdict) {
-            named.push(w);
-            named.extend(d.further.iter());
-        }
-        let mut chain: Vec<&super::EffectFit> = Vec::new();
-        if let Some(last) = named.last() {
-            chain.push(last);
-            chain.extend(named[..named.len() - 1].iter());
-        }
-        chain.extend(d.reference_correction.iter());
-        let chain: Vec<&super::EffectFit> = chain.into_iter().filter(|e| e.operator != Operator::Identity).collect();
-        let describe = |e: &super::EffectFit| {
-            let params: Vec<String> = e.params.iter().map(|(k, v)| format!("{k}={v}")).collect();
-            format!("{} {}", e.name, params.join(" ")).trim().to_string()
-        };
-        Calibration { operators: chain.iter().map(|e| e.operator.clone()).collect(), names: chain.iter().map(|e| describe(e)).collect() }
-    }
-
     /// This chain around `inner` (which stays innermost, next to the network).
     pub fn around(mut self, inner: &Calibration) -> Calibration {
         self.operators.extend(inner.operators.iter().cloned());
@@ -72,9 +48,8 @@ impl Calibration {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::diagnose::fit::CommandKind;
-    use crate::diagnose::operators::PositionKind;
     use crate::rig::effects::ServoId;
+    use crate::surrogate::operators::{CommandKind, PositionKind};
 
     fn chain() -> Calibration {
         Calibration {
