@@ -168,6 +168,63 @@ fn a_tiny_run_from_estimated_starts_learns_and_repeats() {
     assert_ne!(from_warmup.predict_logs_from(Context::Trial, Start::Estimate, &held_out), pred);
 }
 
+/// Trials whose whole map is shifted by up to 12 mm (a catheter mounted again for each): the
+/// anchored start
+/// takes each trial's shift from its first logged second, in training and in prediction, so it
+/// predicts held-out shifted trials better than the estimated start trained the same way, and
+/// repeats from its seed.
+#[test]
+fn a_tiny_run_from_anchored_starts_learns_under_each_trials_shift() {
+    use catheter_core::surrogate::trial::{estimate_samples, Context, Start};
+    use catheter_train::lstm::{train_trials, REESTIMATE_EPOCHS};
+    let shifted = |logs: Vec<TrialLog>| -> Vec<TrialLog> {
+        logs.into_iter()
+            .enumerate()
+            .map(|(i, mut l)| {
+                let d = [12.0 * ((i as f64) * 1.3).sin(), 9.0 * ((i as f64) * 0.7).cos()];
+                l.samples.iter_mut().for_each(|s| (s.x_mm, s.y_mm) = (s.x_mm + d[0], s.y_mm + d[1]));
+                l
+            })
+            .collect()
+    };
+    let (data, held_out) = (shifted(logs(12, 3)), shifted(logs(4, 11)));
+    let net = NetConfig { hidden: 16, seed: 4, ..NetConfig::default() };
+    let cfg = TrainConfig {
+        batch: 4,
+        lr: 5e-3,
+        max_epochs: 10 * REESTIMATE_EPOCHS,
+        early_stop_patience: 100,
+        val_fraction: 0.25,
+        seed: 4,
+        chunk: 60,
+        trial_start: Start::Anchored,
+        keep_last: true,
+        ..TrainConfig::trial()
+    };
+    let device = cpu_device().autodiff();
+    let _burn = BURN_RNG.lock().unwrap_or_else(|e| e.into_inner());
+    // Scored after each trial's first second, which the starts fit themselves to.
+    let after: Vec<bool> = held_out
+        .iter()
+        .flat_map(|l| {
+            let first = estimate_samples(&l.samples.iter().map(|s| s.t_s).collect::<Vec<_>>());
+            (0..l.samples.len()).map(move |k| k >= first)
+        })
+        .collect();
+    let real: Vec<[f64; 2]> = held_out.iter().flat_map(|l| l.samples.iter().map(|s| [s.x_mm, s.y_mm])).collect();
+    let score = |pred: &[[f64; 2]]| {
+        let (p, r): (Vec<[f64; 2]>, Vec<[f64; 2]>) = pred.iter().zip(&real).zip(&after).filter(|(_, a)| **a).map(|((p, r), _)| (*p, *r)).unzip();
+        Accuracy::of(&p, &r).rmse_mm.overall
+    };
+    let (anchored, _) = train_trials(&data, &net, &cfg, &device, |_| {}).unwrap();
+    let pred = anchored.predict_logs_from(Context::Trial, Start::Anchored, &held_out);
+    let (estimated, _) = train_trials(&data, &net, &TrainConfig { trial_start: Start::Estimate, ..cfg.clone() }, &device, |_| {}).unwrap();
+    let (a, e) = (score(&pred), score(&estimated.predict_logs_from(Context::Trial, Start::Estimate, &held_out)));
+    assert!(a < 0.8 * e, "anchored {a:.3} mm, estimated {e:.3} mm");
+    let (again, _) = train_trials(&data, &net, &cfg, &device, |_| {}).unwrap();
+    assert_eq!(again.predict_logs_from(Context::Trial, Start::Anchored, &held_out), pred, "the same seed, the same model");
+}
+
 /// Another lab's rig, as the issue describes its data: ten trials of 20 s or less, one
 /// actuator moving slowly (Servo1), the others held, and servo angles on other ranges. The
 /// logs come from the twin with Servo1 re-zeroed (+175 deg) and Servo2 held at 90 deg, so the
