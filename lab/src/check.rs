@@ -14,8 +14,8 @@ pub struct Args {
     #[arg(value_name = "DIR")]
     dir: PathBuf,
     /// The servo ranges of the rig the logs come from, `LO:HI,LO:HI,LO:HI` (Servo1, Servo2,
-    /// Servo3, deg), as `catheter train lstm --servo-ranges` takes them [default: the paper's
-    /// rig, -175:85,5:265,0:88].
+    /// Servo3, deg), as `catheter train lstm --servo-ranges` takes them [default: those the
+    /// folder's convert.json or collect.json records, else the paper's rig, -175:85,5:265,0:88].
     #[arg(long, value_name = "RANGES", value_parser = ServoRanges::parse)]
     servo_ranges: Option<ServoRanges>,
     /// Also write the summary and errors as JSON.
@@ -64,7 +64,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut logs = Vec::new();
     let mut errors = Vec::new();
     let mut notes = Vec::new();
-    let ranges = a.servo_ranges.unwrap_or(ServoRanges::RIG);
+    // The folder's record (`convert.json`, a rig's `collect.json`) names its rig's ranges.
+    let ranges = match a.servo_ranges {
+        Some(r) => r,
+        None => crate::model_set::recorded_servo_ranges(&a.dir)?.unwrap_or(ServoRanges::RIG),
+    };
     for f in &files {
         match read_log_lenient(f, &ranges) {
             Ok((l, n)) => {

@@ -51,6 +51,9 @@ fn a_one_actuator_rig_selects_trains_validates_and_diagnoses() {
     write_rig(&p("train"), 3, 2, 0.3);
     write_rig(&p("test"), 2, 2, 1.1);
 
+    // check reads the rig's ranges from the folder's record, as train does.
+    let out = ok(catheter().arg("check").arg(p("train")).output().unwrap());
+    assert!(out.contains("6 files, 6 read, 0 with errors"), "{out}");
     // --select: two candidates x three folds, one per recorded session, the table printed and
     // kept in the provenance.
     let out = ok(catheter()
