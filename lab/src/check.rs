@@ -65,10 +65,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut errors = Vec::new();
     let mut notes = Vec::new();
     // The folder's record (`convert.json`, a rig's `collect.json`) names its rig's ranges.
-    let ranges = match a.servo_ranges {
-        Some(r) => r,
-        None => crate::model_set::recorded_servo_ranges(&a.dir)?.unwrap_or(ServoRanges::RIG),
-    };
+    let ranges = crate::model_set::servo_ranges_for(&a.dir, a.servo_ranges)?;
     for f in &files {
         match read_log_lenient(f, &ranges) {
             Ok((l, n)) => {

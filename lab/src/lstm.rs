@@ -215,26 +215,12 @@ pub(crate) fn train_model(
     Ok((model, report, play_deg))
 }
 
-/// The servo ranges of the logs in `dir`: `--servo-ranges`, else those the folder's record
-/// gives (`convert.json` of `catheter convert`, `collect.json` of a rig's collection), else
-/// the paper's rig's.
-fn ranges_for(dir: &Path, given: Option<ServoRanges>) -> Result<ServoRanges> {
-    if let Some(r) = given {
-        return Ok(r);
-    }
-    let recorded = crate::model_set::recorded_servo_ranges(dir)?;
-    if let Some(r) = recorded {
-        println!("servo ranges {r} (from {}'s record; --servo-ranges overrides)", dir.display());
-    }
-    Ok(recorded.unwrap_or(ServoRanges::RIG))
-}
-
 pub fn run_train(mut a: TrainArgs) -> Result<ExitCode> {
     if a.select.is_some() {
         // The grid's candidates are stateful models: their other settings from its defaults.
         a.context = ModelContext::Trial;
     }
-    let servo_ranges = ranges_for(&a.data, a.servo_ranges)?;
+    let servo_ranges = crate::model_set::servo_ranges_for(&a.data, a.servo_ranges)?;
     let (files, logs) = load_named_logs_in(&a.data, &servo_ranges)?;
     let samples: usize = logs.iter().map(|l| l.samples.len()).sum();
     let mut plan = plan(&a, servo_ranges)?;
@@ -289,9 +275,14 @@ pub fn run_train(mut a: TrainArgs) -> Result<ExitCode> {
     meta.extend(trial::meta_entries(cfg.context, cfg.trial_start));
     let bytes = weights::to_bytes(&model, Some(net_cfg), &meta);
     std::fs::write(&a.out, bytes).with_context(|| format!("writing {}", a.out.display()))?;
+    let kept = if cfg.keep_last {
+        format!("kept the last epoch; the best on validation, epoch {}", report.best_epoch)
+    } else {
+        format!("kept epoch {}", report.best_epoch)
+    };
     println!(
-        "{} epochs ({}) in {wall_s:.0} s; kept epoch {}: validation RMSE {:.3} mm on {} held-out trials",
-        report.epochs, report.stopped, report.best_epoch, report.best_val_rmse_mm, report.val_trials
+        "{} epochs ({}) in {wall_s:.0} s; {kept}: validation RMSE {:.3} mm on {} held-out trials",
+        report.epochs, report.stopped, report.best_val_rmse_mm, report.val_trials
     );
     println!("wrote {}", a.out.display());
     if let Some(p) = &a.json {
@@ -376,8 +367,8 @@ struct Baselines {
 /// The lookup baselines on `logs`, from the training logs in `dir`: memoryless, by direction,
 /// and through a play operator per servo.
 fn baselines(dir: &Path, model: &Surrogate, logs: &[TrialLog], real: &[[f64; 2]], start: trial::Start) -> Result<Baselines> {
-    let (_, train) = load_named_logs_in(dir, &model.scaling.servo_ranges())?;
     let ranges = model.scaling.servo_ranges();
+    let (_, train) = load_named_logs_in(dir, &ranges)?;
     let table = Lookup::fit_in(&train, &ranges);
     let of = |by_direction: bool| Accuracy::of(&table.predict_logs(logs, by_direction), real);
     let play = catheter_core::surrogate::lookup::PlayLookup::fit_in(&train, &ranges);
@@ -566,8 +557,7 @@ fn not_the_twins(dir: &Path, model: &Surrogate) -> Option<String> {
     if !model.scaling.servo_ranges().is_rig() {
         return Some(format!("the model is for another rig's servo ranges ({})", model.scaling.servo_ranges()));
     }
-    let record = std::fs::read_to_string(dir.join("collect.json")).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-    match record {
+    match collect_record(dir) {
         None => Some(format!("{} holds no collect.json of the twin's (a rig's or another lab's logs)", dir.display())),
         Some(r) if r.get("plant").is_some_and(|p| p != "twin") => Some(format!("{}'s logs come from a rig ({})", dir.display(), r["plant"])),
         Some(_) => None,
@@ -577,8 +567,12 @@ fn not_the_twins(dir: &Path, model: &Surrogate) -> Option<String> {
 /// How many runs of the twin each sample of the logs in `dir` is the mean of, as the folder's
 /// `collect.json` records (`catheter collect --repeats`); 1 without that record.
 fn collect_repeats(dir: &Path) -> u64 {
-    let record = std::fs::read_to_string(dir.join("collect.json")).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-    record.and_then(|r| r["repeats"].as_u64()).unwrap_or(1).max(1)
+    collect_record(dir).and_then(|r| r["repeats"].as_u64()).unwrap_or(1).max(1)
+}
+
+/// The folder's `collect.json`, where it has a readable one.
+fn collect_record(dir: &Path) -> Option<serde_json::Value> {
+    crate::subcommand::read_json(&dir.join("collect.json")).ok()
 }
 
 /// Write a model's weights for PyTorch: `nn.LSTM(3, 64, num_layers=2, batch_first=True)`

@@ -50,10 +50,17 @@ fn catheter(args: &[String]) -> Result<()> {
 
 use crate::subcommand::{read_json, s};
 
-/// The servo ranges of a folder of logs: its record's ([`recorded_servo_ranges`]), else the
-/// paper's rig's.
-fn ranges_of(dir: &Path) -> Result<ServoRanges> {
-    Ok(recorded_servo_ranges(dir)?.unwrap_or(ServoRanges::RIG))
+/// The servo ranges of the logs in `dir`: `given` (`--servo-ranges`), else those the folder's
+/// record gives ([`recorded_servo_ranges`], said on stdout), else the paper's rig's.
+pub(crate) fn servo_ranges_for(dir: &Path, given: Option<ServoRanges>) -> Result<ServoRanges> {
+    if let Some(r) = given {
+        return Ok(r);
+    }
+    let recorded = recorded_servo_ranges(dir)?;
+    if let Some(r) = recorded {
+        println!("servo ranges {r} (from {}'s record; --servo-ranges overrides)", dir.display());
+    }
+    Ok(recorded.unwrap_or(ServoRanges::RIG))
 }
 
 /// The servo ranges a folder of logs records: `collect.json`'s (a rig's collection) or
@@ -95,7 +102,7 @@ pub fn set_hash(dir: &Path) -> Result<String> {
 pub fn run(a: Args) -> Result<ExitCode> {
     let work = a.out.join("work");
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    let ranges = ranges_of(&a.data)?;
+    let ranges = servo_ranges_for(&a.data, None)?;
     let seed = a.seed.to_string();
     let lstm = a.out.join("lstm.safetensors");
     let mut commands: Vec<String> = Vec::new();

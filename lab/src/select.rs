@@ -219,12 +219,13 @@ pub fn session_folds(session: &[String]) -> Vec<Vec<usize>> {
 }
 
 /// The folds `how` asks for over `n` trials whose sessions are `sessions` (if the record
-/// names them): by session where there are at least two, else 3 blocks (or `k`).
-pub fn make_folds(how: Folds, n: usize, sessions: Option<&[String]>) -> Vec<Vec<usize>> {
+/// names them): by session where there are at least two, else 3 blocks (or `k`); and whether
+/// they are the sessions.
+pub fn make_folds(how: Folds, n: usize, sessions: Option<&[String]>) -> (Vec<Vec<usize>>, bool) {
     match (how, sessions.map(session_folds)) {
-        (Folds::Sessions, Some(f)) if f.len() >= 2 => f,
-        (Folds::Sessions, _) => folds(n, 3.min(n)),
-        (Folds::Blocks(k), _) => folds(n, k),
+        (Folds::Sessions, Some(f)) if f.len() >= 2 => (f, true),
+        (Folds::Sessions, _) => (folds(n, 3.min(n)), false),
+        (Folds::Blocks(k), _) => (folds(n, k), false),
     }
 }
 
@@ -265,12 +266,20 @@ pub fn run(logs: &[TrialLog], sessions: Option<&[String]>, plan: &Plan, grid: &G
             bail!("--select needs 2 to {} folds for {} trials (--folds {k})", logs.len(), logs.len());
         }
     }
-    let blocks = make_folds(how, logs.len(), sessions);
+    let (blocks, by_session) = make_folds(how, logs.len(), sessions);
     let k = blocks.len();
     if k < 2 {
         bail!("--select needs at least 2 trials to cross-validate ({} here)", logs.len());
     }
-    let by = if sessions.is_some_and(|s| session_folds(s).len() >= 2) && how == Folds::Sessions { "sessions" } else { "blocks of trials" };
+    let by = if by_session { "sessions" } else { "blocks of trials" };
+    // Each fold's training and held-out trials, split once for every candidate.
+    let splits: Vec<(Vec<TrialLog>, Vec<TrialLog>)> = blocks
+        .iter()
+        .map(|held| {
+            let train = (0..logs.len()).filter(|i| !held.contains(i)).map(|i| logs[i].clone()).collect();
+            (train, held.iter().map(|&i| logs[i].clone()).collect())
+        })
+        .collect();
     if let Some(small) = blocks.iter().map(|b| logs.len() - b.len()).find(|&n| n < 2) {
         bail!("--select: a fold leaves {small} training trial(s); give fewer --folds or more trials");
     }
@@ -282,12 +291,10 @@ pub fn run(logs: &[TrialLog], sessions: Option<&[String]>, plan: &Plan, grid: &G
     for c in &cands {
         let p = c.plan(plan);
         let mut fold_rmse_mm = Vec::new();
-        for held in &blocks {
-            let train: Vec<TrialLog> = (0..logs.len()).filter(|i| !held.contains(i)).map(|i| logs[i].clone()).collect();
-            let test: Vec<TrialLog> = held.iter().map(|&i| logs[i].clone()).collect();
+        for (train, test) in &splits {
             bar.set_message(c.flags());
-            let (model, _, _) = train_model(&train, &p, |_| {})?;
-            fold_rmse_mm.push(score(&model, c.start, &test));
+            let (model, _, _) = train_model(train, &p, |_| {})?;
+            fold_rmse_mm.push(score(&model, c.start, test));
             bar.inc(1);
         }
         let mean_rmse_mm = fold_rmse_mm.iter().sum::<f64>() / k as f64;
@@ -326,10 +333,10 @@ mod tests {
     #[test]
     fn folds_follow_the_recorded_sessions_where_there_are_two_or_more() {
         let s: Vec<String> = ["a", "a", "b", "a", "c"].iter().map(|x| x.to_string()).collect();
-        assert_eq!(make_folds(Folds::Sessions, 5, Some(&s)), vec![vec![0, 1, 3], vec![2], vec![4]]);
+        assert_eq!(make_folds(Folds::Sessions, 5, Some(&s)), (vec![vec![0, 1, 3], vec![2], vec![4]], true));
         let one: Vec<String> = vec!["a".into(); 4];
-        assert_eq!(make_folds(Folds::Sessions, 4, Some(&one)), folds(4, 3), "one session: blocks");
-        assert_eq!(make_folds(Folds::Blocks(2), 5, Some(&s)), folds(5, 2), "blocks when asked");
+        assert_eq!(make_folds(Folds::Sessions, 4, Some(&one)), (folds(4, 3), false), "one session: blocks");
+        assert_eq!(make_folds(Folds::Blocks(2), 5, Some(&s)), (folds(5, 2), false), "blocks when asked");
         assert_eq!("sessions".parse::<Folds>(), Ok(Folds::Sessions));
         assert_eq!("4".parse::<Folds>(), Ok(Folds::Blocks(4)));
     }

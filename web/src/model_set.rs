@@ -88,7 +88,9 @@ pub fn decode(files: &[(String, Vec<u8>)], source: Source) -> Result<PageSet, St
     }
     if let Some(manifest) = find("manifest.json") {
         use catheter_wire::model_set::{Manifest, SetHash};
-        Manifest::parse(manifest).and_then(|v| v.vouch(SetHash::of(lstm, dqn, td3))).map_err(|e| e.to_string())?;
+        // The hash `Models::decode` took of the files, not a second pass over them.
+        let files = m.set_hash.clone().and_then(|h| SetHash::try_from(h).ok()).ok_or("the weight files gave no set hash")?;
+        Manifest::parse(manifest).and_then(|v| v.vouch(files)).map_err(|e| e.to_string())?;
     }
     Ok(PageSet { models: Rc::new(m), source, surrogate_file: Rc::new(lstm.to_vec()) })
 }

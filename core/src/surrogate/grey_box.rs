@@ -65,16 +65,7 @@ impl PlayWidths {
 /// The chain of plays of `widths_deg` (Servo1's into Servo2's channel, Servo3's on its own);
 /// a zero width is left out.
 pub fn play_chain(widths_deg: [f64; 2]) -> Calibration {
-    let mut c = Calibration::default();
-    if widths_deg[0] > 0.0 {
-        c.operators.push(Operator::Command { kind: CommandKind::CoupledPlay, servo: Some(ServoId::S1), theta: widths_deg[0], mid_deg: 0.0 });
-        c.names.push(format!("play servo=1 deg={} (in Servo2's channel)", widths_deg[0]));
-    }
-    if widths_deg[1] > 0.0 {
-        c.operators.push(Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S3), theta: widths_deg[1], mid_deg: 0.0 });
-        c.names.push(format!("play servo=3 deg={}", widths_deg[1]));
-    }
-    c
+    chain_of(widths_deg, true)
 }
 
 /// [`play_chain`] for a rig whose training logs are `logs`: where Servo2 follows Servo1 or is
@@ -85,14 +76,27 @@ pub fn play_chain_for(widths_deg: [f64; 2], logs: &[TrialLog]) -> Calibration {
         let c: Vec<[f64; 3]> = l.samples.iter().map(|s| [s.servo1_deg, s.servo2_deg, s.servo3_deg]).collect();
         servo2_follows(&c) || c.iter().all(|u| u[1] == c[0][1])
     });
-    let mut chain = play_chain(widths_deg);
-    if !spare {
-        if let Some(Operator::Command { kind, .. }) = chain.operators.first_mut().filter(|_| widths_deg[0] > 0.0) {
-            *kind = CommandKind::Backlash;
-            chain.names[0] = format!("play servo=1 deg={}", widths_deg[0]);
-        }
+    chain_of(widths_deg, spare)
+}
+
+/// The plays of `widths_deg`, Servo1's in Servo2's channel where that channel is `spare`, else
+/// on Servo1's own command.
+fn chain_of(widths_deg: [f64; 2], spare: bool) -> Calibration {
+    let mut c = Calibration::default();
+    if widths_deg[0] > 0.0 {
+        let (kind, name) = if spare {
+            (CommandKind::CoupledPlay, format!("play servo=1 deg={} (in Servo2's channel)", widths_deg[0]))
+        } else {
+            (CommandKind::Backlash, format!("play servo=1 deg={}", widths_deg[0]))
+        };
+        c.operators.push(Operator::Command { kind, servo: Some(ServoId::S1), theta: widths_deg[0], mid_deg: 0.0 });
+        c.names.push(name);
     }
-    chain
+    if widths_deg[1] > 0.0 {
+        c.operators.push(Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S3), theta: widths_deg[1], mid_deg: 0.0 });
+        c.names.push(format!("play servo=3 deg={}", widths_deg[1]));
+    }
+    c
 }
 
 /// `logs` with their commands through `chain` (what the network of a grey-box model trains on).
