@@ -5,6 +5,7 @@ use anyhow::{bail, Context, Result};
 use catheter_core::protocol::{self, ProtocolSet};
 use catheter_core::rig::effects::{Effects, EFFECT_NAMES};
 use catheter_core::rig::geometry::RigGeometry;
+use catheter_wire::reports::{CollectRecord, CollectedTrial, TwinCollect};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -145,25 +146,23 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let file = format!("trial_{i:03}_{}.csv", spec.name);
         let path = a.out.join(&file);
         std::fs::write(&path, log.to_csv()).with_context(|| format!("writing {}", path.display()))?;
-        names.push(serde_json::json!({"file": file, "samples": log.samples.len(), "fingerprint": format!("{:016x}", log.fingerprint())}));
+        names.push(CollectedTrial { file, samples: log.samples.len(), fingerprint: format!("{:016x}", log.fingerprint()) });
         bar.set_message(samples.to_string());
         bar.inc(1);
     }
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    crate::write_json(
-        &a.out.join("collect.json"),
-        &serde_json::json!({
-            "protocol": a.protocol.name(),
-            "seed": a.seed,
-            "effects": effects.to_string(),
-            "rig_params": geometry.to_json(),
-            "repeats": a.repeats,
-            "session": a.protocol.in_session(),
-            "trials": names,
-            "samples": samples,
-        }),
-    )?;
+    let record = TwinCollect {
+        protocol: a.protocol.name().to_string(),
+        seed: a.seed,
+        effects: effects.to_string(),
+        rig_params: geometry.to_json(),
+        repeats: a.repeats,
+        session: a.protocol.in_session(),
+        trials: names,
+        samples,
+    };
+    crate::write_json(&a.out.join("collect.json"), &serde_json::to_value(CollectRecord::Twin(record))?)?;
     let mean = if a.repeats > 1 { format!(", each sample the mean of {} runs", a.repeats) } else { String::new() };
     println!(
         "wrote {n} trials, {samples} samples ({:.0} s of rig time{mean}) to {} in {secs:.1} s; effects: {}",

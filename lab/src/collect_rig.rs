@@ -18,6 +18,7 @@ use catheter_core::log::{ServoRanges, TrialLog, HEADER};
 use catheter_core::protocol::{self, ProtocolSet, TrialSpec};
 use catheter_core::rig::PERIOD_S;
 use catheter_core::rig_loop::RigError;
+use catheter_wire::reports::{self, CollectRecord, CollectedTrial, RigCollect};
 use catheter_wire::Limits;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
@@ -57,56 +58,63 @@ fn clock(s: f64) -> String {
     format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }
 
-/// The collection's record: the plan (what a resumed run must match), when it began, and the
-/// finished trials.
-struct Manifest {
-    plan: Value,
-    started_unix_s: f64,
-    trials: Vec<Value>,
-    bridge: Value,
-}
+/// The collection's record (`collect.json`): the plan (what a resumed run must match), when it
+/// began, and the finished trials.
+struct Manifest(RigCollect);
 
 impl Manifest {
-    fn save(&self, dir: &Path, stopped: Option<&str>) -> Result<()> {
-        let samples: u64 = self.trials.iter().filter_map(|t| t["samples"].as_u64()).sum();
-        let mut v = self.plan.clone();
-        let o = v.as_object_mut().expect("the plan is an object");
-        o.insert("started_unix_s".into(), json!(self.started_unix_s));
-        o.insert("bridge".into(), self.bridge.clone());
-        o.insert("trials".into(), json!(self.trials));
-        o.insert("samples".into(), json!(samples));
-        o.insert("complete".into(), json!(self.trials.len() as u64 == self.plan["trials_planned"].as_u64().unwrap_or(0)));
-        o.insert("stopped".into(), json!(stopped));
-        crate::write_json(&dir.join("collect.json"), &v)
+    fn save(&mut self, dir: &Path, stopped: Option<&str>) -> Result<()> {
+        let m = &mut self.0;
+        m.samples = m.trials.iter().map(|t| t.samples).sum();
+        m.complete = m.trials.len() == m.trials_planned;
+        m.stopped = stopped.map(String::from);
+        crate::write_json(&dir.join("collect.json"), &serde_json::to_value(&*m)?)
     }
 }
 
-/// Read the earlier run's collect.json for `--resume`: it must have the same plan; its finished
-/// trials are kept if their files are there and read as logs of this rig.
-fn resume(dir: &Path, plan: &Value, ranges: &ServoRanges) -> Result<(f64, Vec<Value>)> {
+/// What of a record a resumed run must match, as JSON (a twin's record has only its protocol
+/// and seed of it).
+fn plan(r: &CollectRecord) -> Value {
+    match r {
+        CollectRecord::Rig(r) => json!({
+            "plant": r.plant,
+            "protocol": r.protocol,
+            "seed": r.seed,
+            "trials_planned": r.trials_planned,
+            "max_steps": r.max_steps,
+            "slowed_to_step_deg": r.slowed_to_step_deg,
+            "servo_ranges": r.servo_ranges,
+        }),
+        CollectRecord::Twin(t) => json!({"protocol": t.protocol, "seed": t.seed}),
+    }
+}
+
+/// Read the earlier run's collect.json for `--resume`: it must have the plan of `new`; its
+/// finished trials are kept if their files are there and read as logs of this rig.
+fn resume(dir: &Path, new: &RigCollect, ranges: &ServoRanges) -> Result<(f64, Vec<CollectedTrial>)> {
     let path = dir.join("collect.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("--resume: reading {}", path.display()))?;
-    let old: Value = serde_json::from_str(&text).with_context(|| format!("--resume: {} is not JSON", path.display()))?;
-    for (k, want) in plan.as_object().expect("the plan is an object") {
-        if &old[k] != want {
+    let old: CollectRecord = reports::parse(&path.display().to_string(), &text).map_err(|e| anyhow!("--resume: {e}"))?;
+    let (had, want) = (plan(&old), plan(&CollectRecord::Rig(new.clone())));
+    for (k, want) in want.as_object().expect("the plan is an object") {
+        if &had[k] != want {
             bail!(
                 "--resume: {} was collected with {k} = {}, this run has {want}: run with the same options, or collect into a new folder",
                 path.display(),
-                old[k]
+                had[k]
             );
         }
     }
-    let started = old["started_unix_s"].as_f64().ok_or_else(|| anyhow!("--resume: {} has no started_unix_s", path.display()))?;
+    let CollectRecord::Rig(old) = old else { bail!("--resume: {} is not a rig's collection", path.display()) };
     let mut kept = Vec::new();
-    for t in old["trials"].as_array().into_iter().flatten() {
-        let Some(file) = t["file"].as_str() else { continue };
-        match crate::check::read_log_in(&dir.join(file), ranges) {
-            Ok(log) if log.samples.len() as u64 == t["samples"].as_u64().unwrap_or(u64::MAX) => kept.push(t.clone()),
-            Ok(_) => eprintln!("--resume: {file} does not hold the rows collect.json lists: running it again"),
+    for t in old.trials {
+        match crate::check::read_log_in(&dir.join(&t.file), ranges) {
+            Ok(log) if log.samples.len() == t.samples => kept.push(t),
+            Ok(_) => eprintln!("--resume: {} does not hold the rows collect.json lists: running it again", t.file),
             Err(e) => eprintln!("--resume: {e}: running it again"),
         }
     }
-    Ok((started, kept))
+    Ok((old.started_unix_s, kept))
 }
 
 /// Run one trial on the rig into `path` (via `path.part`); its log, or why it failed.
@@ -177,18 +185,24 @@ pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
         }
         specs = specs.iter().map(|s| protocol::slowed(s, limits.collect_step_deg)).collect();
     }
-    let plan = json!({
-        "plant": "rig",
-        "protocol": set.name(),
-        "seed": seed,
-        "trials_planned": n,
-        "max_steps": a.max_steps,
-        "slowed_to_step_deg": slowed.then_some(limits.collect_step_deg),
-        "servo_ranges": ranges.to_string(),
-    });
+    let mut record = RigCollect {
+        plant: "rig".into(),
+        protocol: set.name().into(),
+        seed,
+        trials_planned: n,
+        max_steps: a.max_steps,
+        slowed_to_step_deg: slowed.then_some(limits.collect_step_deg),
+        servo_ranges: ranges.to_string(),
+        started_unix_s: f64::NAN,
+        bridge: json!({"rig": c.hello.rig, "session": c.hello.session, "limits": c.hello.limits}),
+        trials: Vec::new(),
+        samples: 0,
+        complete: false,
+        stopped: None,
+    };
     let csvs = || -> Result<usize> { Ok(std::fs::read_dir(dir)?.filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "csv")).count()) };
     let (started_unix_s, kept) = if a.resume {
-        resume(dir, &plan, &ranges)?
+        resume(dir, &record, &ranges)?
     } else {
         let existing = csvs()?;
         if existing > 0 && !force {
@@ -201,9 +215,10 @@ pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
             let _ = std::fs::remove_file(e.path());
         }
     }
-    let bridge = json!({"rig": c.hello.rig, "session": c.hello.session, "limits": c.hello.limits});
-    let mut m = Manifest { plan, started_unix_s, trials: kept, bridge };
-    let done: std::collections::HashSet<String> = m.trials.iter().filter_map(|t| t["file"].as_str().map(String::from)).collect();
+    record.started_unix_s = started_unix_s;
+    record.trials = kept;
+    let mut m = Manifest(record);
+    let done: std::collections::HashSet<String> = m.0.trials.iter().map(|t| t.file.clone()).collect();
     let todo: Vec<usize> = (0..n).filter(|&i| !done.contains(&file_name(i, &specs[i]))).collect();
     if todo.is_empty() {
         println!("{}: all {n} trials are there already", dir.display());
@@ -227,10 +242,10 @@ pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
         let path = dir.join(&file);
         let mut attempt = 0;
         loop {
-            match run_trial(&mut c, spec, &path, m.started_unix_s, &bar) {
+            match run_trial(&mut c, spec, &path, m.0.started_unix_s, &bar) {
                 Ok(log) => {
-                    m.trials.push(json!({"file": file, "samples": log.samples.len(), "fingerprint": format!("{:016x}", log.fingerprint())}));
-                    m.trials.sort_by(|a, b| a["file"].as_str().cmp(&b["file"].as_str()));
+                    m.0.trials.push(CollectedTrial { file: file.clone(), samples: log.samples.len(), fingerprint: format!("{:016x}", log.fingerprint()) });
+                    m.0.trials.sort_by(|a, b| a.file.cmp(&b.file));
                     m.save(dir, None)?;
                     break;
                 }
@@ -258,13 +273,13 @@ pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
     }
     bar.finish_and_clear();
     m.save(dir, stopped.as_deref())?;
-    let samples: u64 = m.trials.iter().filter_map(|t| t["samples"].as_u64()).sum();
+    let samples = m.0.samples;
     if let Some(why) = stopped {
         c.close();
         eprintln!(
             "collection stopped at {why}. {} of {n} trials ({samples} samples) are kept in {}; the trial in progress was dropped. \
              See to the rig, then run the same command with --resume to go on.",
-            m.trials.len(),
+            m.0.trials.len(),
             dir.display()
         );
         return Ok(ExitCode::FAILURE);

@@ -11,6 +11,7 @@ use catheter_core::surrogate::trial::{self, Context as ModelContext};
 use catheter_core::surrogate::{weights, NetConfig, Scaling, Surrogate};
 use catheter_train::cpu_device;
 use catheter_train::lstm::{self as train, Engine, LossSteps, TrainConfig};
+use catheter_wire::reports::LstmTrainReport;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -254,20 +255,24 @@ pub fn run_train(mut a: TrainArgs) -> Result<ExitCode> {
     bar.finish_and_clear();
     let wall_s = start.elapsed().as_secs_f64();
     let (cfg, net_cfg) = (&plan.cfg, &plan.net_cfg);
-    let provenance = serde_json::json!({
-        "data": a.data.display().to_string(),
-        "trials": logs.len(),
-        "samples": samples,
-        "train": cfg,
-        "net": net_cfg,
-        "play_deg": play_deg,
-        "epochs": report.epochs,
-        "best_epoch": report.best_epoch,
-        "best_val_rmse_mm": report.best_val_rmse_mm,
-        "stopped": report.stopped,
-        "wall_s": wall_s,
-        "select": selection,
-    });
+    let record = LstmTrainReport {
+        data: a.data.display().to_string(),
+        trials: logs.len(),
+        samples,
+        train: serde_json::to_value(cfg)?,
+        net: serde_json::to_value(net_cfg)?,
+        play_deg,
+        epochs: report.epochs,
+        best_epoch: report.best_epoch,
+        best_val_rmse_mm: report.best_val_rmse_mm,
+        stopped: report.stopped.clone(),
+        wall_s,
+        select: serde_json::to_value(&selection)?,
+        history: serde_json::to_value(&report.history)?,
+        train_windows: report.train_windows,
+        val_windows: report.val_windows,
+    };
+    let provenance = record.provenance();
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -286,11 +291,7 @@ pub fn run_train(mut a: TrainArgs) -> Result<ExitCode> {
     );
     println!("wrote {}", a.out.display());
     if let Some(p) = &a.json {
-        let mut v = provenance;
-        v["history"] = serde_json::to_value(&report.history)?;
-        v["train_windows"] = report.train_windows.into();
-        v["val_windows"] = report.val_windows.into();
-        crate::write_json(p, &v)?;
+        crate::write_json(p, &serde_json::to_value(&record)?)?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -6,6 +6,7 @@
 
 use anyhow::{Context, Result};
 use catheter_core::log::ServoRanges;
+use catheter_wire::reports::{CollectRecord, LstmTrainReport, PathReport, PolicyTrainReport, RegulationReport};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -48,7 +49,7 @@ fn catheter(args: &[String]) -> Result<()> {
     crate::subcommand::catheter(args, None).map(|_| ())
 }
 
-use crate::subcommand::{read_json, s};
+use crate::subcommand::{read_json, read_report, s};
 
 /// The servo ranges of the logs in `dir`: `given` (`--servo-ranges`), else those the folder's
 /// record gives ([`recorded_servo_ranges`], said on stdout), else the paper's rig's.
@@ -67,15 +68,26 @@ pub(crate) fn servo_ranges_for(dir: &Path, given: Option<ServoRanges>) -> Result
 /// `convert.json`'s (`catheter convert`), the first that has `servo_ranges`; an unreadable
 /// record is an error naming it.
 pub(crate) fn recorded_servo_ranges(dir: &Path) -> Result<Option<ServoRanges>> {
-    for name in ["collect.json", "convert.json"] {
-        let path = dir.join(name);
-        let Ok(t) = std::fs::read_to_string(&path) else { continue };
-        let v: Value = serde_json::from_str(&t).with_context(|| format!("{}: not JSON", path.display()))?;
-        if let Some(r) = v["servo_ranges"].as_str() {
-            return ServoRanges::parse(r).map(Some).map_err(|e| anyhow::anyhow!("{}: servo_ranges: {e}", path.display()));
+    let collect = dir.join("collect.json");
+    let mut found = None;
+    if collect.exists() {
+        // The twin's collections have none: the paper's rig's.
+        if let CollectRecord::Rig(r) = read_report::<CollectRecord>(&collect)? {
+            found = Some((collect, r.servo_ranges));
         }
     }
-    Ok(None)
+    if found.is_none() {
+        // convert.json is read untyped, here and in `recorded_sessions`: not a step's report but
+        // a folder's record that a lab may write itself with only the fields these two read
+        // (the one-actuator tests do), not all that `catheter convert` writes.
+        let path = dir.join("convert.json");
+        if let Ok(t) = std::fs::read_to_string(&path) {
+            let v: Value = serde_json::from_str(&t).with_context(|| format!("{}: not JSON", path.display()))?;
+            found = v["servo_ranges"].as_str().map(|r| (path, r.to_string()));
+        }
+    }
+    let Some((path, r)) = found else { return Ok(None) };
+    ServoRanges::parse(&r).map(Some).map_err(|e| anyhow::anyhow!("{}: servo_ranges: {e}", path.display()))
 }
 
 /// The session of each of `files` as the folder's `convert.json` records it (`catheter
@@ -129,6 +141,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         Some(t) => {
             let j = work.join("lstm-validate.json");
             step(v(&["validate", "lstm", "--model", &s(&lstm), "--data", &s(t), "--json", &s(&j)]))?;
+            // Embedded in the manifest whole: read as it is.
             read_json(&j)?
         }
         None => json!({"note": "no --test set: best_val_rmse_mm is on the training logs' held-out windows only"}),
@@ -145,10 +158,11 @@ pub fn run(a: Args) -> Result<ExitCode> {
         args.extend(v(&extra));
         args.extend(v(&["--json", &s(&j)]));
         step(args)?;
-        let tr = read_json(&j)?;
+        let tr: PolicyTrainReport = read_report(&j)?;
+        let p = &tr.provenance;
         policies.insert(
             algo.into(),
-            json!({"file": format!("{algo}.safetensors"), "steps": tr["provenance"]["steps"], "seed": tr["provenance"]["seed"], "wall_s": tr["provenance"]["wall_s"], "hyperparameters": tr["config"], "selection": tr["provenance"]["selection"]}),
+            json!({"file": format!("{algo}.safetensors"), "steps": p.steps, "seed": p.seed, "wall_s": p.wall_s, "hyperparameters": tr.config, "selection": p.selection}),
         );
     }
 
@@ -167,25 +181,42 @@ pub fn run(a: Args) -> Result<ExitCode> {
         }
         args.extend(v(&["--json", &s(&j)]));
         step(args)?;
-        let r = read_json(&j)?;
-        let rows: Vec<Value> = r["results"]
-            .as_array()
-            .map(|r| r.iter().map(|x| json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"]})).collect())
-            .unwrap_or_default();
+        // The tables, not the trajectories: a regulation's rows have no mean error, a path's
+        // no summary (null, as the manifest has always had them).
+        let rows: Vec<Value> = if tag == "regulation" {
+            let r: RegulationReport = read_report(&j)?;
+            r.results.into_iter().map(|x| json!({"agent": x.agent, "summary": x.summary, "mean_error_mm": null})).collect()
+        } else {
+            let r: PathReport = read_report(&j)?;
+            r.results.into_iter().map(|x| json!({"agent": x.agent, "summary": null, "mean_error_mm": x.mean_error_mm})).collect()
+        };
         evaluation.insert(tag.into(), Value::Array(rows));
     }
 
-    let tr = read_json(&lstm_json)?;
+    let tr: LstmTrainReport = read_report(&lstm_json)?;
     let hash = set_hash(&a.out)?;
-    let collect = read_json(&a.data.join("collect.json")).unwrap_or(Value::Null);
+    // The logs' own record, if they have one (a converted lab's have none): what the
+    // manifest says of them, null where the record has no such field (the twin's no plant or
+    // bridge).
+    let collect = a.data.join("collect.json");
+    let mut data = match collect.exists().then(|| read_report::<CollectRecord>(&collect)).transpose()? {
+        Some(CollectRecord::Twin(t)) => {
+            json!({"plant": null, "protocol": t.protocol, "seed": t.seed, "trials": t.trials.len(), "samples": t.samples, "bridge": null})
+        }
+        Some(CollectRecord::Rig(r)) => {
+            json!({"plant": r.plant, "protocol": r.protocol, "seed": r.seed, "trials": r.trials.len(), "samples": r.samples, "bridge": r.bridge})
+        }
+        None => json!({"plant": null, "protocol": null, "seed": null, "trials": null, "samples": null, "bridge": null}),
+    };
+    data["dir"] = s(&a.data).into();
     let manifest = json!({
         "made_by": format!("catheter train set --data {} --out {}{}{}", s(&a.data), s(&a.out), a.test.as_ref().map(|t| format!(" --test {}", s(t))).unwrap_or_default(), if a.quick { " --quick" } else { "" }),
         "set_hash": hash,
         "quick": a.quick,
         "servo_ranges": ranges.to_string(),
-        "data": {"dir": s(&a.data), "plant": collect["plant"], "protocol": collect["protocol"], "seed": collect["seed"], "trials": collect["trials"].as_array().map(|t| t.len()), "samples": collect["samples"], "bridge": collect["bridge"]},
+        "data": data,
         "commands": commands,
-        "lstm": {"file": "lstm.safetensors", "hyperparameters": {"net": tr["net"], "train": tr["train"]}, "epochs": tr["epochs"], "best_epoch": tr["best_epoch"], "wall_s": tr["wall_s"], "best_val_rmse_mm": tr["best_val_rmse_mm"], "validation": validation},
+        "lstm": {"file": "lstm.safetensors", "hyperparameters": {"net": tr.net, "train": tr.train}, "epochs": tr.epochs, "best_epoch": tr.best_epoch, "wall_s": tr.wall_s, "best_val_rmse_mm": tr.best_val_rmse_mm, "validation": validation},
         "dqn": policies["dqn"],
         "td3": policies["td3"],
         "policy_evaluation": {"surrogate": evaluation},

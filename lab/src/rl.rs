@@ -15,6 +15,9 @@ use catheter_core::rig::geometry::RigGeometry;
 use catheter_core::runner::{self, AnyPlant};
 use catheter_core::surrogate::Surrogate;
 use catheter_core::tasks::{self, Evaluate, PathKind, PathRule};
+use catheter_wire::reports::{
+    Lattice, PathAgentResult, PathReport, PolicyProvenance, PolicySelection, PolicyTrainReport, RegulationReport, RegulationResult, TrainProgress,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -285,15 +288,27 @@ pub fn run_train(which: Algorithm) -> Result<ExitCode> {
         Algorithm::Dqn(_) => None,
         Algorithm::Td3(t) => t.init.as_ref(),
     };
-    let provenance = serde_json::json!({
-        "algorithm": algo, "steps": steps, "seed": a.seed, "wall_s": wall_s, "init": init_path.map(|p| p.display().to_string()), "last_actions": last_actions, "randomize": a.randomize,
-        "surrogate": a.surrogate.display().to_string(), "surrogate_context": context.to_string(), "env": env_cfg, "noise_schedule": noise,
-        "selection": {
-            "rule": format!("every {VALIDATION_EVERY} steps, {VALIDATION_EPISODES} noise-free validation episodes (random start and goal, seed {VALIDATION_SEED}); kept the lowest mean final distance"),
-            "kept_step": selected.0, "validation_final_distance_mm": selected.1,
+    let provenance = PolicyProvenance {
+        algorithm: algo.to_string(),
+        steps,
+        seed: a.seed,
+        wall_s,
+        init: init_path.map(|p| p.display().to_string()),
+        last_actions,
+        randomize: a.randomize.clone(),
+        surrogate: a.surrogate.display().to_string(),
+        surrogate_context: context.to_string(),
+        env: serde_json::to_value(&env_cfg)?,
+        noise_schedule: serde_json::to_value(noise)?,
+        selection: PolicySelection {
+            rule: format!("every {VALIDATION_EVERY} steps, {VALIDATION_EPISODES} noise-free validation episodes (random start and goal, seed {VALIDATION_SEED}); kept the lowest mean final distance"),
+            kept_step: selected.0,
+            validation_final_distance_mm: selected.1,
         },
-    });
-    let bytes = policy::to_bytes(&policy, &ObsRange::of(&s.scaling), &[("config", config.to_string()), ("provenance", provenance.to_string())]);
+    };
+    // Through `Value` (sorted keys), as the metadata always was.
+    let provenance_json = serde_json::to_value(&provenance)?.to_string();
+    let bytes = policy::to_bytes(&policy, &ObsRange::of(&s.scaling), &[("config", config.to_string()), ("provenance", provenance_json)]);
     std::fs::write(&a.out, bytes).with_context(|| format!("writing {}", a.out.display()))?;
     let last = history.last().cloned().unwrap_or_default();
     println!(
@@ -304,7 +319,8 @@ pub fn run_train(which: Algorithm) -> Result<ExitCode> {
     );
     println!("kept the policy of step {} (validation: mean final distance {:.3} mm); wrote {}", selected.0, selected.1, a.out.display());
     if let Some(p) = &a.json {
-        crate::write_json(p, &serde_json::json!({"provenance": provenance, "config": config, "history": history}))?;
+        let history = history.iter().map(progress).collect();
+        crate::write_json(p, &serde_json::to_value(PolicyTrainReport { provenance, config, history })?)?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -478,6 +494,12 @@ fn load_surrogate(c: &EvalCommon) -> Result<Surrogate> {
     }
 }
 
+/// A training's progress as its report writes it.
+fn progress(p: &Progress) -> TrainProgress {
+    let Progress { step, total_steps, episodes, last_return, mean_return, success_rate } = *p;
+    TrainProgress { step, total_steps, episodes, last_return, mean_return, success_rate }
+}
+
 /// Run `f` on an environment over the chosen plant.
 fn with_env<T>(c: &EvalCommon, s: &Surrogate, f: &mut dyn FnMut(&mut dyn Evaluate) -> T) -> Result<T> {
     let cfg = EnvConfig { noise_mm: if c.noise { EnvConfig::default().noise_mm } else { 0.0 }, ..EnvConfig::default() };
@@ -524,7 +546,13 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
             }
             _ => None,
         };
-        let within = lattice.as_ref().map(|(_, g)| g.iter().filter(|&&g| g < a.epsilon).count() as f64 / g.len().max(1) as f64);
+        let lattice = lattice.map(|(spacing_deg, gaps_mm)| Lattice {
+            spacing_deg,
+            within_epsilon: gaps_mm.iter().filter(|&&g| g < a.epsilon).count() as f64 / gaps_mm.len().max(1) as f64,
+            // An infinite gap (no grid command settles) is JSON's null.
+            gap_mm: gaps_mm.into_iter().map(|g| g.is_finite().then_some(g)).collect(),
+        });
+        let within = lattice.as_ref().map(|l| l.within_epsilon);
         let t = Instant::now();
         let (sum, eps) = match rig.as_mut() {
             Some(env) => {
@@ -551,10 +579,10 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
             within.map_or("-".to_string(), |w| format!("{:.0}%", 100.0 * w)),
             t.elapsed().as_secs_f64()
         );
-        let lattice = lattice.map(|(spacing_deg, gaps_mm)| serde_json::json!({"spacing_deg": spacing_deg, "within_epsilon": within, "gap_mm": gaps_mm}));
-        out.push(serde_json::json!({"agent": name, "summary": sum, "episodes": eps, "lattice": lattice}));
+        let n_eps = eps.len();
+        out.push(RegulationResult { agent: name.clone(), summary: serde_json::to_value(&sum)?, episodes: eps, lattice });
         if let Some(why) = &stopped {
-            eprintln!("stopped on the rig after {} of {} episodes ({why}); the table holds the episodes that ran", eps.len(), starts.len());
+            eprintln!("stopped on the rig after {n_eps} of {} episodes ({why}); the table holds the episodes that ran", starts.len());
             break;
         }
     }
@@ -577,10 +605,15 @@ pub fn run_regulation(a: RegulationArgs) -> Result<ExitCode> {
         println!("lattice: starts whose action grid holds a command settling within ε (clamping at a servo limit included)");
     }
     if let Some(p) = &a.common.json {
-        crate::write_json(
-            p,
-            &serde_json::json!({"plant": a.common.plant, "noise": a.common.noise, "epsilon_mm": a.epsilon, "goal_mm": goal, "results": out, "stopped": stopped}),
-        )?;
+        let report = RegulationReport {
+            plant: a.common.plant.clone(),
+            noise: a.common.noise,
+            epsilon_mm: a.epsilon,
+            goal_mm: goal,
+            results: out,
+            stopped: stopped.clone(),
+        };
+        crate::write_json(p, &serde_json::to_value(report)?)?;
     }
     Ok(if stopped.is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
@@ -657,7 +690,7 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
             None => with_env(&a.common, &s, &mut |env| env.path(ctrl.as_mut(), &wps, tasks::PATH_START, &rule, a.common.seed))?,
         };
         println!("{:<w$} {:>14.3} {:>12.3} {:>6}/{} {:>7}", name, r.mean_error_mm, r.max_error_mm, r.reached, wps.len(), r.steps);
-        out.push(serde_json::json!({"agent": name, "mean_error_mm": r.mean_error_mm, "result": r}));
+        out.push(PathAgentResult { agent: name.clone(), mean_error_mm: r.mean_error_mm, result: serde_json::to_value(&r)? });
     }
     if let Some(n) = a.common.link {
         if n != 0 {
@@ -681,10 +714,15 @@ pub fn run_path(a: PathArgs) -> Result<ExitCode> {
         env.plant.close();
     }
     if let Some(p) = &a.common.json {
-        crate::write_json(
-            p,
-            &serde_json::json!({"path": a.path, "plant": a.common.plant, "noise": a.common.noise, "rule": rule, "results": out, "stopped": stopped}),
-        )?;
+        let report = PathReport {
+            path: serde_json::to_value(a.path)?,
+            plant: a.common.plant.clone(),
+            noise: a.common.noise,
+            rule: serde_json::to_value(rule)?,
+            results: out,
+            stopped: stopped.clone(),
+        };
+        crate::write_json(p, &serde_json::to_value(report)?)?;
     }
     Ok(if stopped.is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }

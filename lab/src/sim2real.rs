@@ -5,10 +5,13 @@
 //! beside it. Each step is a `catheter` command, printed, its output kept in OUT; a step
 //! whose output is there is not run again, so an interrupted table resumes.
 
-use crate::subcommand::{catheter, read_json, s, strings};
+use crate::subcommand::{catheter, read_report, s, strings};
 use anyhow::{anyhow, bail, Context, Result};
+use catheter_core::tasks::Episode;
+use catheter_wire::reports::{CollectRecord, PathReport, RegulationReport, RegulationResult};
 use serde::Deserialize;
-use serde_json::{json, Value};
+use serde_json::json;
+use std::collections::BTreeMap;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -173,27 +176,28 @@ fn step(args: Vec<String>, done: &Path, abort: &AtomicBool) -> Result<Option<f64
     }
 }
 
-/// Seconds recorded for a step (`times.json` in the rig's folder), kept across resumed runs.
+/// Seconds recorded for a step (`times.json` in the rig's folder, by step), kept across resumed
+/// runs; an unreadable file counts as none.
 struct Times {
     path: PathBuf,
-    v: Value,
+    v: BTreeMap<String, f64>,
 }
 
 impl Times {
     fn open(dir: &Path) -> Times {
         let path = dir.join("times.json");
-        let v = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_else(|| json!({}));
+        let v = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
         Times { path, v }
     }
     fn record(&mut self, name: &str, secs: Option<f64>) -> Result<()> {
         if let Some(t) = secs {
-            self.v[name] = json!(t);
-            crate::write_json(&self.path, &self.v)?;
+            self.v.insert(name.to_string(), t);
+            crate::write_json(&self.path, &serde_json::to_value(&self.v)?)?;
         }
         Ok(())
     }
     fn get(&self, name: &str) -> f64 {
-        self.v[name].as_f64().unwrap_or(f64::NAN)
+        self.v.get(name).copied().unwrap_or(f64::NAN)
     }
 }
 
@@ -364,7 +368,7 @@ impl Plan {
         // The marker is written after the step, so a logs.cmd without logs.json reruns it.
         let wall = step(collect, &marker, &self.abort)?;
         if wall.is_some() {
-            let samples = read_json(&logs.join("collect.json"))?["samples"].as_f64().unwrap_or(0.0);
+            let samples = read_report::<CollectRecord>(&logs.join("collect.json"))?.samples() as f64;
             // On the twin the logs' own duration; through the bridge, what the collection took.
             let rig_s = if bridge.is_some() { wall.unwrap_or(0.0) } else { samples * catheter_core::rig::PERIOD_S };
             times.record("rig", Some(rig_s))?;
@@ -472,12 +476,12 @@ struct Row {
 /// The rows of a rig on one plant, from its evaluations' JSON.
 /// Success rate, mean steps and mean final distance (mm) of the successes, over the first
 /// `n` episodes of one agent's regulation results.
-fn regulation_stats(result: &Value, n: usize) -> (f64, f64, f64) {
-    let eps: Vec<&Value> = result["episodes"].as_array().map(|a| a.iter().take(n).collect()).unwrap_or_default();
-    let ok: Vec<&&Value> = eps.iter().filter(|e| e["success"].as_bool() == Some(true)).collect();
-    let mean = |f: &dyn Fn(&Value) -> f64| if ok.is_empty() { f64::NAN } else { ok.iter().map(|e| f(e)).sum::<f64>() / ok.len() as f64 };
-    let steps = mean(&|e| e["steps"].as_f64().unwrap_or(f64::NAN));
-    let dist = mean(&|e| e["final_error_mm"][0].as_f64().unwrap_or(f64::NAN).hypot(e["final_error_mm"][1].as_f64().unwrap_or(f64::NAN)));
+fn regulation_stats(result: &RegulationResult<Episode>, n: usize) -> (f64, f64, f64) {
+    let eps: Vec<&Episode> = result.episodes.iter().take(n).collect();
+    let ok: Vec<&Episode> = eps.iter().copied().filter(|e| e.success).collect();
+    let mean = |f: &dyn Fn(&Episode) -> f64| if ok.is_empty() { f64::NAN } else { ok.iter().map(|e| f(e)).sum::<f64>() / ok.len() as f64 };
+    let steps = mean(&|e| e.steps as f64);
+    let dist = mean(&|e| e.final_error_mm[0].hypot(e.final_error_mm[1]));
     (ok.len() as f64 / eps.len().max(1) as f64, steps, dist)
 }
 
@@ -485,31 +489,39 @@ fn regulation_stats(result: &Value, n: usize) -> (f64, f64, f64) {
 /// names the plant in the table.
 fn rows_of(plan: &Plan, rig: &Rig, via: Via, n: usize, label: String, randomised_s: f64) -> Result<Vec<Row>> {
     let dir = plan.rig_dir(rig);
-    let reg = |eps: &str| read_json(&dir.join(format!("regulation-{}-{eps}.json", via.name())));
+    let reg = |eps: &str| read_report::<RegulationReport<Episode>>(&dir.join(format!("regulation-{}-{eps}.json", via.name())));
     let (r002, r02) = (reg("0.02")?, reg("0.2")?);
     for (v, eps) in [(&r002, "0.02"), (&r02, "0.2")] {
-        if v["results"].as_array().map_or(0, |a| a.len()) != ROWS.len() || !v["stopped"].is_null() {
+        if v.results.len() != ROWS.len() || v.stopped.is_some() {
             bail!("{}: regulation at {eps} mm on the {} did not finish all four controllers; delete it and run again", dir.display(), via.name());
         }
     }
-    let path = |p: &str| -> Option<Value> { plan.paths.then(|| read_json(&dir.join(format!("path-{}-{p}.json", via.name()))).ok()).flatten() };
-    let (line, sine) = (path("line"), path("half-sine"));
+    // A path evaluation that is not there (none in a quick table) shows as "-".
+    let path = |p: &str| -> Result<Option<PathReport>> {
+        let file = dir.join(format!("path-{}-{p}.json", via.name()));
+        if plan.paths && file.exists() {
+            read_report(&file).map(Some)
+        } else {
+            Ok(None)
+        }
+    };
+    let (line, sine) = (path("line")?, path("half-sine")?);
     let times = Times::open(&dir);
-    let mean_path = |v: &Option<Value>, i: usize| v.as_ref().and_then(|v| v["results"][i]["mean_error_mm"].as_f64());
+    let mean_path = |v: &Option<PathReport>, i: usize| v.as_ref().and_then(|v| v.results.get(i)).map(|r| r.mean_error_mm).filter(|x| !x.is_nan());
     Ok(ROWS
         .iter()
         .enumerate()
         .map(|(i, &row)| {
-            let (success_002, steps, final_error_mm) = regulation_stats(&r002["results"][i], n);
+            let (success_002, steps, final_error_mm) = regulation_stats(&r002.results[i], n);
             Row {
                 rig: rig.name.clone(),
                 via: label.clone(),
                 row,
                 success_002,
-                success_02: regulation_stats(&r02["results"][i], n).0,
+                success_02: regulation_stats(&r02.results[i], n).0,
                 steps,
                 final_error_mm,
-                episodes: n.min(r002["results"][i]["episodes"].as_array().map_or(0, |a| a.len())),
+                episodes: n.min(r002.results[i].episodes.len()),
                 line_mm: mean_path(&line, i),
                 half_sine_mm: mean_path(&sine, i),
                 rig_s: (row == "loop").then(|| times.get("rig")),

@@ -28,10 +28,18 @@ pub fn catheter(args: &[String], log: Option<&Path>) -> Result<f64> {
     Ok(t.elapsed().as_secs_f64())
 }
 
-/// A JSON file (a step's output), read.
+/// A JSON file (a step's output), read as it is: for a file passed through whole (a manifest
+/// embeds it), not one whose fields are read ([`read_report`]).
 pub fn read_json(p: &Path) -> Result<serde_json::Value> {
     let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     serde_json::from_str(&t).with_context(|| format!("{}: not JSON", p.display()))
+}
+
+/// A step's report, read into the type its command wrote it from
+/// ([`catheter_wire::reports`]); an error names the file and the field that does not fit.
+pub fn read_report<T: serde::de::DeserializeOwned>(p: &Path) -> Result<T> {
+    let t = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    Ok(catheter_wire::reports::parse(&p.display().to_string(), &t)?)
 }
 
 /// A path as a command-line argument.

@@ -13,6 +13,7 @@
 
 mod client;
 pub mod model_set;
+pub mod reports;
 mod server;
 
 pub use client::{parse, ClientMsg, ErrorCode, ProtoError, Role};

@@ -19,6 +19,8 @@
 //! model's (one run and the mean of ten runs of each set).
 
 use super::{cargo, run, Result};
+use catheter_wire::reports::{self, LstmTrainReport, PathReport, PolicyTrainReport, RegulationReport, TwinCollect};
+use serde_json::{json, Value};
 
 const WORK: &str = "out/train-all";
 const TRAIN_SEED: u64 = 1;
@@ -30,9 +32,48 @@ fn catheter(args: &[&str]) -> Result<()> {
     run(cargo().args(["run", "--release", "--quiet", "--package", "lab", "--bin", "catheter", "--"]).args(args))
 }
 
-fn read_json(path: &str) -> Result<serde_json::Value> {
+/// A report of `catheter`, read into the type it was written from
+/// ([`catheter_wire::reports`]); an error names the file and the field that does not fit.
+fn read_report<T: reports::Report>(path: &str) -> Result<T> {
+    reports::read(std::path::Path::new(path)).map_err(|e| e.to_string())
+}
+
+/// A JSON file read as it is: only for one the manifest embeds whole (`validate lstm --json`).
+fn read_json(path: &str) -> Result<Value> {
     let t = std::fs::read_to_string(path).map_err(|e| format!("reading {path}: {e}"))?;
     serde_json::from_str(&t).map_err(|e| format!("{path}: {e}"))
+}
+
+/// The manifest's rows of an evaluation (the tables, not the trajectories): a regulation's
+/// have no mean error, a path's no summary and no lattice (null, as the manifest has always
+/// had them).
+fn eval_rows(json: &str, regulation: bool, with_lattice: bool) -> Result<Value> {
+    let rows: Vec<Value> = if regulation {
+        let r: RegulationReport = read_report(json)?;
+        r.results
+            .into_iter()
+            .map(|x| {
+                let mut row = json!({"agent": x.agent, "summary": x.summary, "mean_error_mm": null});
+                if with_lattice {
+                    row["lattice_within_epsilon"] = json!(x.lattice.map(|l| l.within_epsilon));
+                }
+                row
+            })
+            .collect()
+    } else {
+        let r: PathReport = read_report(json)?;
+        r.results
+            .into_iter()
+            .map(|x| {
+                let mut row = json!({"agent": x.agent, "summary": null, "mean_error_mm": x.mean_error_mm});
+                if with_lattice {
+                    row["lattice_within_epsilon"] = Value::Null;
+                }
+                row
+            })
+            .collect()
+    };
+    Ok(Value::Array(rows))
 }
 
 const DQN_SEED: u64 = 1;
@@ -95,22 +136,22 @@ fn train_policies() -> Result<bool> {
         let command = format!("catheter {}", args.join(" "));
         args.extend(["--json", &json]);
         catheter(&args)?;
-        let tr = read_json(&json)?;
-        let last = tr["history"].as_array().and_then(|h| h.last().cloned()).unwrap_or_default();
-        manifest[algo] = serde_json::json!({
+        let tr: PolicyTrainReport = read_report(&json)?;
+        let (p, last) = (&tr.provenance, tr.history.last());
+        manifest[algo] = json!({
             "file": out,
             "made_by": "cargo xtask train-all",
             "command": command,
             "surrogate": "models/lstm.safetensors",
-            "steps": tr["provenance"]["steps"],
-            "seed": tr["provenance"]["seed"],
-            "wall_s": tr["provenance"]["wall_s"],
-            "env": tr["provenance"]["env"],
-            "hyperparameters": tr["config"],
-            "noise_schedule": tr["provenance"]["noise_schedule"],
-            "selection": tr["provenance"]["selection"],
-            "episodes": last["episodes"],
-            "last_20_episodes": {"mean_return": last["mean_return"], "success_rate": last["success_rate"]},
+            "steps": p.steps,
+            "seed": p.seed,
+            "wall_s": p.wall_s,
+            "env": p.env,
+            "hyperparameters": tr.config,
+            "noise_schedule": p.noise_schedule,
+            "selection": p.selection,
+            "episodes": last.map(|l| l.episodes),
+            "last_20_episodes": {"mean_return": last.map(|l| l.mean_return), "success_rate": last.map(|l| l.success_rate)},
             "machine": machine(),
         });
     }
@@ -129,7 +170,7 @@ fn evaluate_policies() -> Result<bool> {
     for plant in ["surrogate", "twin"] {
         for noise in [false, true] {
             let tag = format!("{plant}{}", if noise { "_noise" } else { "" });
-            let args = |task: &[&str], file: &str| -> Result<serde_json::Value> {
+            let args = |task: &[&str], file: &str| -> Result<Value> {
                 let json = format!("{WORK}/eval-{file}-{tag}.json");
                 let mut a: Vec<&str> = vec!["eval"];
                 a.extend(task);
@@ -138,13 +179,7 @@ fn evaluate_policies() -> Result<bool> {
                     a.push("--noise");
                 }
                 catheter(&a)?;
-                let v = read_json(&json)?;
-                // Keep the tables, not the trajectories.
-                let rows: Vec<serde_json::Value> = v["results"]
-                    .as_array()
-                    .map(|r| r.iter().map(|x| serde_json::json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"], "lattice_within_epsilon": x["lattice"]["within_epsilon"]})).collect())
-                    .unwrap_or_default();
-                Ok(serde_json::Value::Array(rows))
+                eval_rows(&json, task[0] == "regulation", true)
             };
             let reg = args(&["regulation"], "regulation")?;
             let reg_loose = args(&["regulation", "--epsilon", "0.2"], "regulation-eps0.2")?;
@@ -152,11 +187,11 @@ fn evaluate_policies() -> Result<bool> {
             let reg_dqn98 = args(&["regulation", "--epsilon", "0.6"], "regulation-eps0.6")?;
             let line = args(&["path", "--path", "line"], "line")?;
             let sine = args(&["path", "--path", "half-sine"], "half-sine")?;
-            evaluation.insert(tag, serde_json::json!({"regulation": reg, "regulation_epsilon_0.2mm": reg_loose, "regulation_epsilon_0.6mm": reg_dqn98, "path_line": line, "path_half_sine": sine}));
+            evaluation.insert(tag, json!({"regulation": reg, "regulation_epsilon_0.2mm": reg_loose, "regulation_epsilon_0.6mm": reg_dqn98, "path_line": line, "path_half_sine": sine}));
         }
     }
     let mut manifest = load_manifest()?;
-    manifest["policy_evaluation"] = serde_json::Value::Object(evaluation);
+    manifest["policy_evaluation"] = Value::Object(evaluation);
     save_manifest(&manifest)?;
     println!("xtask: wrote the policies' evaluation to models/manifest.json");
     Ok(true)
@@ -176,16 +211,12 @@ fn train_lstm() -> Result<bool> {
     catheter(&["train", "lstm", "--data", &train_dir, "--out", model, "--seed", &s3, "--engine", "burn", "--json", &train_json])?;
     catheter(&["validate", "lstm", "--model", model, "--data", &test_dir, "--json", &val_json])?;
 
-    let tr = read_json(&train_json)?;
-    let collect_train = read_json(&format!("{train_dir}/collect.json"))?;
-    let collect_test = read_json(&format!("{test_dir}/collect.json"))?;
-    let summary = |c: &serde_json::Value| {
-        serde_json::json!({
-            "protocol": c["protocol"], "seed": c["seed"], "effects": c["effects"],
-            "trials": c["trials"].as_array().map(|a| a.len()), "samples": c["samples"],
-        })
-    };
-    let lstm = serde_json::json!({
+    let tr: LstmTrainReport = read_report(&train_json)?;
+    // Collected on the twin, above.
+    let collect_train: TwinCollect = read_report(&format!("{train_dir}/collect.json"))?;
+    let collect_test: TwinCollect = read_report(&format!("{test_dir}/collect.json"))?;
+    let summary = |c: &TwinCollect| json!({"protocol": c.protocol, "seed": c.seed, "effects": c.effects, "trials": c.trials.len(), "samples": c.samples});
+    let lstm = json!({
         "file": model,
         "made_by": "cargo xtask train-all",
         "commands": [
@@ -196,14 +227,15 @@ fn train_lstm() -> Result<bool> {
         ],
         "train_data": summary(&collect_train),
         "test_data": summary(&collect_test),
-        "hyperparameters": {"net": tr["net"], "train": tr["train"]},
-        "epochs": tr["epochs"],
-        "best_epoch": tr["best_epoch"],
-        "stopped": tr["stopped"],
-        "wall_s": tr["wall_s"],
-        "train_windows": tr["train_windows"],
-        "val_windows": tr["val_windows"],
-        "best_val_rmse_mm": tr["best_val_rmse_mm"],
+        "hyperparameters": {"net": tr.net, "train": tr.train},
+        "epochs": tr.epochs,
+        "best_epoch": tr.best_epoch,
+        "stopped": tr.stopped,
+        "wall_s": tr.wall_s,
+        "train_windows": tr.train_windows,
+        "val_windows": tr.val_windows,
+        "best_val_rmse_mm": tr.best_val_rmse_mm,
+        // Embedded whole.
         "validation": read_json(&val_json)?,
         "machine": machine(),
     });
@@ -222,7 +254,7 @@ const TRIAL_TEST_SEEDS: [u64; 5] = [2, 7, 4242, 99, 1234];
 /// Validate `model` on a test set of each of [`TRIAL_TEST_SEEDS`], each sample the mean of
 /// `repeats` runs of the twin (1: the logged run itself); the commands are added to
 /// `commands`, the figures returned by `seed_N`.
-fn validate_on_seeds(model: &str, tag: &str, repeats: u64, commands: &mut Vec<String>) -> Result<serde_json::Map<String, serde_json::Value>> {
+fn validate_on_seeds(model: &str, tag: &str, repeats: u64, commands: &mut Vec<String>) -> Result<serde_json::Map<String, Value>> {
     let mut validation = serde_json::Map::new();
     for seed in TRIAL_TEST_SEEDS {
         let (dir, json, more) = if repeats == 1 {
@@ -235,6 +267,7 @@ fn validate_on_seeds(model: &str, tag: &str, repeats: u64, commands: &mut Vec<St
         catheter(&["validate", "lstm", "--model", model, "--data", &dir, "--json", &json])?;
         commands.push(format!("catheter collect --out {dir} --protocol test --seed {seed}{more}"));
         commands.push(format!("catheter validate lstm --model {model} --data {dir}"));
+        // Embedded whole.
         validation.insert(format!("seed_{seed}"), read_json(&json)?);
     }
     Ok(validation)
@@ -254,7 +287,7 @@ fn validate_lstm() -> Result<bool> {
     let default_set = seeds.get(&format!("seed_{TEST_SEED}")).cloned().ok_or("TRIAL_TEST_SEEDS holds the default test seed")?;
     let mut manifest = load_manifest()?;
     manifest["lstm"]["validation"] = default_set;
-    manifest["lstm"]["validation_seeds"] = serde_json::json!({"made_by": "cargo xtask train-all lstm-validate", "commands": commands, "sets": seeds});
+    manifest["lstm"]["validation_seeds"] = json!({"made_by": "cargo xtask train-all lstm-validate", "commands": commands, "sets": seeds});
     save_manifest(&manifest)?;
     println!("xtask: validated {model} again into models/manifest.json");
     Ok(true)
@@ -272,7 +305,7 @@ fn validate_lstm_trial() -> Result<bool> {
     let entry = manifest["lstm_trial"].as_object_mut().ok_or("models/manifest.json has no lstm_trial entry: run train-all lstm-trial")?;
     entry.insert("validation".into(), validation.into());
     entry.insert("validation_mean_of_10_runs".into(), validation_mean.into());
-    entry.insert("validated_by".into(), serde_json::json!({"made_by": "cargo xtask train-all lstm-trial-validate", "commands": commands}));
+    entry.insert("validated_by".into(), json!({"made_by": "cargo xtask train-all lstm-trial-validate", "commands": commands}));
     save_manifest(&manifest)?;
     println!("xtask: validated {model} again into models/manifest.json");
     Ok(true)
@@ -291,18 +324,18 @@ fn train_lstm_trial() -> Result<bool> {
     ];
     let validation = validate_on_seeds(model, "lstm-trial", 1, &mut commands)?;
     let validation_mean = validate_on_seeds(model, "lstm-trial", MEAN_OF_RUNS, &mut commands)?;
-    let tr = read_json(&train_json)?;
-    let entry = serde_json::json!({
+    let tr: LstmTrainReport = read_report(&train_json)?;
+    let entry = json!({
         "file": model,
         "context": "trial",
         "made_by": "cargo xtask train-all lstm-trial",
         "commands": commands,
-        "hyperparameters": {"net": tr["net"], "train": tr["train"]},
-        "epochs": tr["epochs"],
-        "best_epoch": tr["best_epoch"],
-        "stopped": tr["stopped"],
-        "wall_s": tr["wall_s"],
-        "best_val_rmse_mm": tr["best_val_rmse_mm"],
+        "hyperparameters": {"net": tr.net, "train": tr.train},
+        "epochs": tr.epochs,
+        "best_epoch": tr.best_epoch,
+        "stopped": tr.stopped,
+        "wall_s": tr.wall_s,
+        "best_val_rmse_mm": tr.best_val_rmse_mm,
         "validation": validation,
         "validation_mean_of_10_runs": validation_mean,
         "machine": machine(),
@@ -328,32 +361,27 @@ fn transfer() -> Result<bool> {
     let command = format!("catheter {}", args.join(" "));
     args.extend(["--json", &json]);
     catheter(&args)?;
-    let tr = read_json(&json)?;
+    let tr: PolicyTrainReport = read_report(&json)?;
     let agents = format!("models/td3.safetensors,{td3_trial}");
     let mut table = serde_json::Map::new();
     for (plant, surrogate) in [("surrogate", "models/lstm.safetensors"), ("surrogate-trial", trial_model), ("twin", "models/lstm.safetensors")] {
-        let run = |task: &[&str], file: &str| -> Result<serde_json::Value> {
+        let run = |task: &[&str], file: &str| -> Result<Value> {
             let out = format!("{WORK}/transfer-{file}-{plant}.json");
             let mut a: Vec<&str> = vec!["eval"];
             a.extend(task);
             a.extend(["--agent", &agents, "--plant", plant, "--surrogate", surrogate, "--json", &out]);
             catheter(&a)?;
-            let v = read_json(&out)?;
-            let rows: Vec<serde_json::Value> = v["results"]
-                .as_array()
-                .map(|r| r.iter().map(|x| serde_json::json!({"agent": x["agent"], "summary": x["summary"], "mean_error_mm": x["mean_error_mm"]})).collect())
-                .unwrap_or_default();
-            Ok(serde_json::Value::Array(rows))
+            eval_rows(&out, task[0] == "regulation", false)
         };
         let reg = run(&["regulation"], "regulation")?;
         let line = run(&["path", "--path", "line"], "line")?;
         let sine = run(&["path", "--path", "half-sine"], "half-sine")?;
-        table.insert(plant.to_string(), serde_json::json!({"regulation": reg, "path_line": line, "path_half_sine": sine}));
+        table.insert(plant.to_string(), json!({"regulation": reg, "path_line": line, "path_half_sine": sine}));
     }
     let mut manifest = load_manifest()?;
-    manifest["transfer"] = serde_json::json!({
+    manifest["transfer"] = json!({
         "made_by": "cargo xtask train-all transfer",
-        "td3_trial": {"file": td3_trial, "command": command, "wall_s": tr["provenance"]["wall_s"], "steps": tr["provenance"]["steps"], "selection": tr["provenance"]["selection"]},
+        "td3_trial": {"file": td3_trial, "command": command, "wall_s": tr.provenance.wall_s, "steps": tr.provenance.steps, "selection": tr.provenance.selection},
         "evaluation": table,
         "machine": machine(),
     });
