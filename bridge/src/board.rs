@@ -1,6 +1,6 @@
 //! The servo boards: their byte protocols, the angle-to-pulse calibration, and the thread that
-//! owns the serial port (writes targets as they come, polls the board's positions, reports a
-//! vanished port and reopens it when it returns).
+//! owns the serial port ([`Pump`]: it opens, writes, clears and reads as the hub says; the
+//! hub's `link` decides when to poll, what the answers mean and when the board is gone).
 //!
 //! - **Pololu Maestro, compact protocol**: Set Target `0x84, channel, low 7 bits, high 7 bits`
 //!   of the pulse width in quarter-microseconds; Get Position `0x90, channel`, answered by two
@@ -15,12 +15,13 @@
 //!   Maestro's channel limits, 992-2000 us from the factory, clamp targets silently) is
 //!   reported as a [`BoardLimit`].
 
+use crate::hub::link::BoardOp;
+use crate::hub::BoardEvent;
 use serde::Deserialize;
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::Path;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Which board, on which port (`--rig maestro:PORT|ascii:PORT`).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -159,21 +160,6 @@ pub struct BoardStatus {
     pub generation: u64,
 }
 
-/// Something for the board thread to write.
-#[derive(Clone, Copy, Debug)]
-pub struct Write3 {
-    /// Servo1, Servo2, Servo3, deg.
-    pub targets_deg: [f64; 3],
-    /// When the command behind it arrived (for the latency figure), if a command.
-    pub received: Option<Instant>,
-    /// The [`BoardStatus::generation`] it was decided for: a write for an earlier one (a board
-    /// since reset or reopened) is dropped, never sent.
-    pub generation: u64,
-    /// The rate limit in force, deg/s: a Maestro gets it as its speed limit before the
-    /// targets when it changes (data collection raises it; see `Safety::set_collecting`).
-    pub max_deg_per_s: f64,
-}
-
 /// Command latencies, websocket receipt to the bytes written and flushed, us: the latest
 /// [`Latencies::MAX`] of them.
 #[derive(Debug, Default)]
@@ -255,22 +241,6 @@ pub fn maestro_speed_limits(cal: &Calibration, max_deg_per_s: f64) -> Vec<u8> {
         .collect()
 }
 
-fn open(path: &str) -> Result<Box<dyn serialport::SerialPort>, String> {
-    serialport::new(path, 115_200).timeout(Duration::from_millis(20)).open().map_err(|e| format!("{path}: {e}"))
-}
-
-/// Read the Maestro's three positions (0, a channel that is off, is `None`).
-fn maestro_positions(port: &mut dyn serialport::SerialPort, cal: &Calibration) -> std::io::Result<Positions> {
-    let ch = cal.channels();
-    port.write_all(&[0x90, ch[0].channel, 0x90, ch[1].channel, 0x90, ch[2].channel])?;
-    let mut b = [0u8; 6];
-    port.read_exact(&mut b)?;
-    Ok([0, 1, 2].map(|i| {
-        let q = u16::from_le_bytes([b[2 * i], b[2 * i + 1]]);
-        (q != 0).then(|| ch[i].angle_deg(q as f64 / 4.0))
-    }))
-}
-
 /// The calibrated pulse widths a servo's range of angles needs, us (lowest, highest).
 pub fn pulse_range_us(ch: &Channel, range_deg: (f64, f64)) -> (f64, f64) {
     let (a, b) = (ch.pulse_us(range_deg.0), ch.pulse_us(range_deg.1));
@@ -292,304 +262,100 @@ pub fn outside_factory_limits(cal: &Calibration, ranges_deg: [(f64, f64); 3]) ->
         .collect()
 }
 
-/// An ASCII board that has not answered for this long is shown disconnected.
-const ASCII_SILENCE: Duration = Duration::from_millis(500);
-
-/// Polls a Maestro may miss in a row (20 ms each) before it counts as gone.
-const MAX_MISSED_POLLS: u32 = 3;
-
 /// A servo is at its target when the board reports it within this, deg (a quarter
 /// microsecond is 0.035 deg on the default calibration).
 pub const AT_TARGET_DEG: f64 = 0.5;
 
-/// After the time a move needs at the board's speed limit, this long more before a servo away
-/// from its target is a [`BoardLimit`] (a poll period and the board's own lag).
-const SETTLE_MARGIN: Duration = Duration::from_millis(300);
-
-/// What the board thread is started with.
-#[derive(Clone, Debug)]
-pub struct BoardConfig {
-    /// The board's protocol.
-    pub kind: BoardKind,
-    /// Its serial port.
+/// The board thread: owns the serial port and does what the hub says ([`BoardOp`]), handing
+/// back what happened ([`BoardEvent`]): opened or not, the bytes read, a write flushed, the
+/// port lost. It decides nothing (the hub's [`crate::hub::link`] does); it keeps every target
+/// written in its state file ([`crate::last_targets`]).
+pub struct Pump {
+    /// The serial port.
     pub path: String,
-    /// The angle-to-pulse calibration.
-    pub cal: Calibration,
-    /// Poll the board's positions this often.
-    pub poll: Duration,
-    /// The rate limit, deg/s: a Maestro's speed limit, and how long a move takes.
-    pub max_deg_per_s: f64,
-    /// Keep the last targets written here ([`crate::last_targets`]).
+    /// Keep the last targets written here.
     pub state_file: Option<std::path::PathBuf>,
 }
 
-/// The servos' moves in progress, to tell a move still under way from a board that holds a
-/// servo short ([`BoardLimit`]).
-#[derive(Default)]
-struct Settling {
-    /// Per servo: the target, and when the move should have ended.
-    due: [Option<(f64, Instant)>; 3],
-}
-
-impl Settling {
-    /// Targets were written at `now`, with the servos last reported at `from`.
-    fn wrote(&mut self, targets_deg: [f64; 3], from: Option<Positions>, deg_per_s: f64, now: Instant) {
-        for i in 0..3 {
-            // From a channel that was off, the board jumps.
-            let moving_s = from.and_then(|p| p[i]).map_or(0.0, |p| (targets_deg[i] - p).abs() / deg_per_s);
-            self.due[i] = Some((targets_deg[i], now + Duration::from_secs_f64(moving_s.min(60.0)) + SETTLE_MARGIN));
-        }
-    }
-
-    /// The servos held away from their targets at `now`, by what the board reports.
-    fn limits(&self, cal: &Calibration, pos: &Positions, now: Instant) -> Vec<BoardLimit> {
-        let ch = cal.channels();
-        (0..3)
-            .filter_map(|i| {
-                let (t, due) = self.due[i]?;
-                let p = pos[i]?;
-                (now >= due && (p - t).abs() > AT_TARGET_DEG).then_some(BoardLimit { servo: i as u8 + 1, channel: ch[i].channel, target_deg: t, actual_deg: p })
-            })
-            .collect()
-    }
-}
-
-/// The board thread: owns the port, writes what arrives on `rx`, polls the board every
-/// `cfg.poll` (Get Position on a Maestro, `P` on an ASCII board: the polls also keep a board's
-/// own serial timeout from firing while the bridge lives), and on an I/O error (or an ASCII
-/// board silent for 0.5 s) shows the board disconnected and reopens the port every 250 ms.
-///
-/// A Maestro gets its per-channel speed limit at every open. Nothing else is written at an
-/// open: the board counts as connected once it has answered a poll, and the server's safety
-/// logic then starts from what it reports (a channel that is off needs a confirmed first
-/// move). A write decided for an earlier [`BoardStatus::generation`], or arriving before the
-/// board's first answer, is dropped. Every target written is kept in `cfg.state_file`. Ends
-/// when `rx` closes.
-pub fn run(cfg: BoardConfig, rx: Receiver<Write3>, status: Arc<Mutex<BoardStatus>>, lat: Arc<Mutex<Latencies>>) {
-    let BoardConfig { kind, path, cal, poll, max_deg_per_s, state_file } = cfg;
-    // An ASCII board writes its targets at once.
-    let mut deg_per_s = if kind == BoardKind::Maestro { max_deg_per_s } else { f64::INFINITY };
-    let mut port: Option<Box<dyn serialport::SerialPort>> = None;
-    let mut next_poll = Instant::now();
-    let mut next_open = Instant::now();
-    let mut last_answer = Instant::now();
-    let mut ever_connected = false;
-    let mut line = Vec::<u8>::new();
-    let mut settling = Settling::default();
-    let mut missed = 0;
-    // An ASCII board answers a `T` with `A`: an `R` read after a write but before that `A`,
-    // and soon after the write, answers a poll sent before it (late, under load) and says
-    // nothing about a reset.
-    let mut ascii = AsciiWrite::default();
-    let lost = |port: &mut Option<Box<dyn serialport::SerialPort>>, e: String| {
-        *port = None;
-        let mut s = status.lock().unwrap();
-        s.connected = false;
-        s.problem = Some(e);
-        s.positions_deg = None;
-        s.limits.clear();
-    };
-    loop {
-        if port.is_none() && Instant::now() >= next_open {
-            next_open = Instant::now() + Duration::from_millis(250);
-            match open(&path) {
-                Ok(mut p) => {
-                    let first = if kind == BoardKind::Maestro { maestro_speed_limits(&cal, max_deg_per_s) } else { Vec::new() };
-                    if kind == BoardKind::Maestro {
-                        deg_per_s = max_deg_per_s;
+impl Pump {
+    /// Serve `ops` until they close or `to` returns false.
+    pub fn run(self, ops: Receiver<BoardOp>, to: impl Fn(BoardEvent) -> bool) {
+        let mut port: Option<Box<dyn serialport::SerialPort>> = None;
+        let mut buf = vec![0u8; 4096];
+        loop {
+            // Wait briefly for an op, then read what the board sent.
+            let wait = Duration::from_millis(if port.is_some() { 1 } else { 20 });
+            match ops.recv_timeout(wait) {
+                Ok(op) => {
+                    if !self.op(op, &mut port, &to) {
+                        return;
                     }
-                    // Nothing decided before this open reaches the board; nor a late answer
-                    // that an earlier open left in the port.
-                    while rx.try_recv().is_ok() {}
-                    let _ = p.clear(serialport::ClearBuffer::Input);
-                    missed = 0;
-                    ascii = AsciiWrite::default();
-                    line.clear();
-                    if p.write_all(&first).and_then(|_| p.flush()).is_ok() {
-                        let mut s = status.lock().unwrap();
-                        s.reopened += u32::from(ever_connected);
-                        ever_connected = true;
-                        s.connected = false;
-                        s.sent_deg = None;
-                        s.problem = Some("waiting for the board's first answer".to_string());
-                        last_answer = Instant::now();
-                        settling = Settling::default();
-                        // Poll at once: the board counts as there once it has said what it holds.
-                        next_poll = Instant::now();
-                        port = Some(p);
-                    }
-                }
-                Err(e) => {
-                    let mut s = status.lock().unwrap();
-                    s.connected = false;
-                    s.problem = Some(e);
-                }
-            }
-        }
-        let wait = next_poll.saturating_duration_since(Instant::now()).min(Duration::from_millis(250));
-        match rx.recv_timeout(wait) {
-            Ok(w) => {
-                let current = {
-                    let s = status.lock().unwrap();
-                    s.connected && s.generation == w.generation
-                };
-                if let (Some(p), true) = (port.as_mut(), current) {
-                    let mut bytes = Vec::new();
-                    let speed_changed = kind == BoardKind::Maestro && w.max_deg_per_s != deg_per_s;
-                    if speed_changed {
-                        bytes.extend(maestro_speed_limits(&cal, w.max_deg_per_s));
-                    }
-                    bytes.extend(encode_targets(&kind, &cal, w.targets_deg));
-                    match p.write_all(&bytes).and_then(|_| p.flush()) {
-                        Ok(()) => {
-                            ascii.wrote(Instant::now());
-                            if speed_changed {
-                                deg_per_s = w.max_deg_per_s;
-                            }
-                            let mut s = status.lock().unwrap();
-                            s.sent_deg = Some(w.targets_deg);
-                            s.last_sent_deg = Some(w.targets_deg);
-                            s.writes += 1;
-                            settling.wrote(w.targets_deg, s.positions_deg, deg_per_s, Instant::now());
-                            drop(s);
-                            // The latency is to the bytes flushed, not to the state file.
-                            if let Some(r) = w.received {
-                                lat.lock().unwrap().push(r.elapsed());
-                            }
-                            if let Some(f) = &state_file {
-                                if let Err(e) = crate::last_targets::save(f, w.targets_deg, &path) {
-                                    eprintln!("bridge: warning: cannot keep the last targets in {}: {e}", f.display());
-                                }
-                            }
+                    while let Ok(op) = ops.try_recv() {
+                        if !self.op(op, &mut port, &to) {
+                            return;
                         }
-                        Err(e) => lost(&mut port, format!("{path}: write: {e}")),
                     }
                 }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => return,
             }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => return,
-        }
-        if Instant::now() >= next_poll {
-            next_poll = Instant::now() + poll;
             let Some(p) = port.as_mut() else { continue };
-            match kind {
-                BoardKind::Maestro => match maestro_positions(p.as_mut(), &cal) {
-                    Ok(pos) => {
-                        missed = 0;
-                        let mut s = status.lock().unwrap();
-                        answered(&mut s, pos);
-                        s.limits = settling.limits(&cal, &pos, Instant::now());
-                    }
-                    // A late answer is dropped with the port's input; a Maestro that misses
-                    // several polls in a row has gone.
-                    Err(e) if e.kind() == std::io::ErrorKind::TimedOut && missed + 1 < MAX_MISSED_POLLS => {
-                        missed += 1;
-                        let _ = p.clear(serialport::ClearBuffer::Input);
-                    }
-                    Err(e) => lost(&mut port, format!("{path}: read: {e}")),
-                },
-                BoardKind::Ascii => {
-                    let asked = p.write_all(b"P\n").and_then(|_| p.flush());
-                    match asked.and_then(|_| read_ascii(p.as_mut(), &mut line)) {
-                        Ok(answers) => {
-                            let now = Instant::now();
-                            let mut s = status.lock().unwrap();
-                            // Whether the board said anything but a late `R`, which is dropped as
-                            // unheard: it neither resets the board nor brings a silent one back.
-                            let mut heard = false;
-                            for a in &answers {
-                                if matches!(a, AsciiAnswer::Ready) && ascii.late_ready(now) {
-                                    continue;
-                                }
-                                heard = true;
-                                match a {
-                                    AsciiAnswer::Positions(pos) => {
-                                        ascii.acked = true;
-                                        answered(&mut s, pos.map(Some));
-                                        s.limits = settling.limits(&cal, &pos.map(Some), Instant::now());
-                                    }
-                                    AsciiAnswer::Ready => answered(&mut s, [None; 3]),
-                                    AsciiAnswer::Refused(e) => s.refusal = Some(e.clone()),
-                                }
-                            }
-                            if heard {
-                                last_answer = Instant::now();
-                                if !s.connected {
-                                    let pos = s.positions_deg.unwrap_or([None; 3]);
-                                    answered(&mut s, pos);
-                                }
-                            } else if last_answer.elapsed() > ASCII_SILENCE {
-                                s.connected = false;
-                                s.problem = Some(format!(
-                                    "{path}: the board has not answered for {:.1} s (is bridge/firmware/bridge_ascii on it?)",
-                                    last_answer.elapsed().as_secs_f64()
-                                ));
-                            }
-                        }
-                        Err(e) => lost(&mut port, format!("{path}: {e}")),
-                    }
+            let read = p.bytes_to_read().map_err(std::io::Error::other).and_then(|n| if n == 0 { Ok(0) } else { p.read(&mut buf[..(n as usize).min(4096)]) });
+            let event = match read {
+                Ok(0) => continue,
+                Ok(k) => BoardEvent::Bytes(buf[..k].to_vec()),
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
+                Err(e) => {
+                    port = None;
+                    BoardEvent::Lost(format!("{}: read: {e}", self.path))
                 }
+            };
+            if !to(event) {
+                return;
             }
         }
     }
-}
 
-/// An `R` from an ASCII board this soon after a write, before the write's `A`, answers a poll
-/// sent before the write; later, or after the `A`, it means the board was reset.
-const ASCII_LATE_READY: Duration = Duration::from_millis(300);
-
-/// The last write to an ASCII board, and whether an `A` has been read since.
-#[derive(Default)]
-struct AsciiWrite {
-    at: Option<Instant>,
-    acked: bool,
-}
-
-impl AsciiWrite {
-    /// Targets were written at `now`.
-    fn wrote(&mut self, now: Instant) {
-        self.at = Some(now);
-        self.acked = false;
+    /// Carry out one op; false when the hub has gone.
+    fn op(&self, op: BoardOp, port: &mut Option<Box<dyn serialport::SerialPort>>, to: &impl Fn(BoardEvent) -> bool) -> bool {
+        let event = match op {
+            BoardOp::Open => match serialport::new(&self.path, 115_200).timeout(Duration::from_millis(20)).open() {
+                Ok(p) => {
+                    *port = Some(p);
+                    BoardEvent::Opened
+                }
+                Err(e) => BoardEvent::OpenFailed(format!("{}: {e}", self.path)),
+            },
+            BoardOp::Close => {
+                *port = None;
+                return true;
+            }
+            BoardOp::ClearInput => {
+                if let Some(p) = port.as_mut() {
+                    let _ = p.clear(serialport::ClearBuffer::Input);
+                }
+                return true;
+            }
+            BoardOp::Write { bytes, targets_deg, received_s } => {
+                let Some(p) = port.as_mut() else { return true };
+                match p.write_all(&bytes).and_then(|_| p.flush()) {
+                    Ok(()) => {
+                        if let (Some(f), Some(t)) = (&self.state_file, targets_deg) {
+                            if let Err(e) = crate::last_targets::save(f, t, &self.path) {
+                                eprintln!("bridge: warning: cannot keep the last targets in {}: {e}", f.display());
+                            }
+                        }
+                        BoardEvent::Flushed(received_s)
+                    }
+                    Err(e) => {
+                        *port = None;
+                        BoardEvent::Lost(format!("{}: write: {e}", self.path))
+                    }
+                }
+            }
+        };
+        to(event)
     }
-
-    /// An `R` read at `now` is a late answer to a poll from before the last write.
-    fn late_ready(&self, now: Instant) -> bool {
-        self.at.is_some_and(|at| !self.acked && now.duration_since(at) < ASCII_LATE_READY)
-    }
-}
-
-/// The board answered a poll with `pos`: it is there. At its first answer since the port
-/// opened it is ready anew (a new generation), and so it is when a channel written to since
-/// reports off again (the board was reset while the port stayed open): it holds nothing then.
-fn answered(s: &mut BoardStatus, pos: Positions) {
-    let reset = s.connected && s.sent_deg.is_some() && pos.iter().any(Option::is_none);
-    if !s.connected || reset {
-        s.connected = true;
-        s.problem = None;
-        s.generation += 1;
-        s.sent_deg = None;
-    }
-    s.positions_deg = Some(pos);
-}
-
-/// Read what an ASCII board has sent; the answers it holds.
-fn read_ascii(p: &mut dyn serialport::SerialPort, line: &mut Vec<u8>) -> std::io::Result<Vec<AsciiAnswer>> {
-    let n = p.bytes_to_read().map_err(std::io::Error::other)? as usize;
-    let mut out = Vec::new();
-    if n == 0 {
-        return Ok(out);
-    }
-    let mut buf = vec![0u8; n.min(4096)];
-    let k = p.read(&mut buf)?;
-    for &b in &buf[..k] {
-        if b == b'\n' {
-            out.extend(parse_ascii_answer(&String::from_utf8_lossy(line)));
-            line.clear();
-        } else if line.len() < 256 {
-            line.push(b);
-        }
-    }
-    Ok(out)
 }
 
 #[cfg(test)]

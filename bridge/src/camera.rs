@@ -14,7 +14,8 @@ use catheter_tracker::live::{self, Event};
 use catheter_tracker::source::{Playback, SourceSpec};
 use catheter_tracker::track::{Tracker, TrackerConfig};
 
-use crate::tracker::{Latest, TipSample};
+use crate::hub::TrackerEvent;
+use crate::tracker::TipSample;
 
 /// The view's period, s (5 frames a second).
 pub const VIEW_PERIOD_S: f64 = 0.2;
@@ -63,35 +64,49 @@ impl Viewer {
     }
 }
 
-/// Run `spec` through the tracker on a thread until the bridge (its `latest`) is gone. A
-/// recording is played at its capture times, over and over.
-pub fn spawn(spec: SourceSpec, calibration: Calibration, latest: &Arc<Mutex<Latest>>, view: &ViewSlot) -> std::io::Result<std::thread::JoinHandle<()>> {
-    let latest = Arc::downgrade(latest);
+/// Run `spec` through the tracker on a thread until `to` returns false (the bridge has gone):
+/// each fix's sample (its latency from the frame's capture), the loop's figures, and a
+/// [`TrackerEvent::View`] at the first view. A recording is played at its capture times, over
+/// and over.
+pub fn spawn(
+    spec: SourceSpec,
+    calibration: Calibration,
+    to: impl Fn(TrackerEvent) -> bool + Send + 'static,
+    view: &ViewSlot,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
     let mut viewer = Viewer::new(view);
+    let slot = Arc::downgrade(view);
     std::thread::Builder::new().name("camera".into()).spawn(move || {
         let size = [calibration.camera.width_px, calibration.camera.height_px];
         let playback = Playback { fps: 30.0, paced: true, repeat: 0 };
         let mut tracker = Tracker::new(calibration.clone(), TrackerConfig::default());
+        let mut viewed = false;
         live::run(
             || spec.open(size, playback),
             &mut tracker,
             Duration::from_secs(1),
             |event, status| {
-                let Some(latest) = latest.upgrade() else { return ControlFlow::Break(()) };
                 if let Event::Fix { fix, frame, at } = event {
                     if let Some(p) = fix.mm {
                         let sample =
                             TipSample { t_s: fix.t_s, x_mm: p[0], y_mm: p[1], confidence: Some(fix.confidence), latency_s: Some(at.elapsed().as_secs_f64()) };
-                        latest.lock().unwrap().take(sample, at);
+                        if !to(TrackerEvent::Sample(sample)) {
+                            return ControlFlow::Break(());
+                        }
                     }
-                    latest.lock().unwrap().live = Some(status.clone());
                     if !viewer.offer(frame, &calibration, fix.px) {
                         return ControlFlow::Break(());
                     }
-                } else {
-                    latest.lock().unwrap().live = Some(status.clone());
+                    if !viewed && slot.upgrade().is_some_and(|s| s.lock().unwrap().seq > 0) {
+                        viewed = true;
+                        let _ = to(TrackerEvent::View);
+                    }
                 }
-                ControlFlow::Continue(())
+                if to(TrackerEvent::Live(status.clone())) {
+                    ControlFlow::Continue(())
+                } else {
+                    ControlFlow::Break(())
+                }
             },
         );
     })

@@ -255,7 +255,7 @@ async fn main() -> std::process::ExitCode {
     }
     println!("bridge: stopping: the rig goes to the safe pose under the rate limit (a second Ctrl-C exits at once)");
     tokio::select! {
-        outcome = b.app.stop(std::time::Duration::from_secs(60)) => {
+        outcome = b.app.stop() => {
             println!("bridge: stopped: {outcome}");
             std::process::ExitCode::SUCCESS
         }

@@ -95,6 +95,8 @@ pub struct Safety {
     parking: bool,
     /// Collecting data: the collection's rate limit applies while armed.
     collecting: bool,
+    /// The last first move offered (Servo1, Servo3), deg, kept once made.
+    offered: Option<[f64; 2]>,
 }
 
 impl Safety {
@@ -114,7 +116,13 @@ impl Safety {
             first_move: None,
             parking: false,
             collecting: false,
+            offered: None,
         }
+    }
+
+    /// The last first move offered (Servo1, Servo3), deg, even once made.
+    pub fn offered_first_move(&self) -> Option<[f64; 2]> {
+        self.offered
     }
 
     /// The mode.
@@ -362,6 +370,8 @@ impl Safety {
     pub fn board_ready(&mut self, pos: [Option<f64>; 3], last: Option<[f64; 2]>, now_s: f64) -> Option<[f64; 2]> {
         self.ready = true;
         if let [Some(a), Some(_), Some(b)] = pos {
+            // A reported pulse a quarter microsecond past a range's end is its end.
+            let [a, b] = self.limits.clamp([a, b]);
             self.written = Some([a, b]);
             self.first_move = None;
             self.restart_history(now_s);
@@ -379,6 +389,7 @@ impl Safety {
         self.written = None;
         self.restart_history(now_s);
         self.first_move = Some(first);
+        self.offered = Some(first);
         self.goal = first;
         if self.mode != Mode::Estop {
             self.mode = Mode::Idle;

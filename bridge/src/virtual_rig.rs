@@ -11,7 +11,8 @@
 //!   channel's limits (992-2000 us from the factory, unless widened as PROTOCOL.md asks) are
 //!   clamped to them without a word; Get Position reports the pulse it sends.
 //! - The twin steps every 100 ms of wall time with the board's outputs and sends what its
-//!   tracker reports (camera noise included) to the bridge's tracker port as the Pi would.
+//!   tracker reports (camera noise included) to the bridge's tracker port as the Pi would, at
+//!   30 frames a second (a rendered camera: one frame a step).
 //!
 //! The bridge opens the pty's slave side by its path, as it would a USB serial port.
 
@@ -181,42 +182,52 @@ impl MaestroSettings {
 }
 
 /// One Maestro channel: its target, the pulse it sends, its speed limit and its limits, all in
-/// quarter-microseconds, as the Maestro keeps them.
+/// quarter-microseconds, as the Maestro keeps them. Times are seconds on any clock.
 #[derive(Clone, Copy, Debug)]
 pub struct MaestroChannel {
     min_q: f64,
     max_q: f64,
     /// 0: off.
     target_q: f64,
-    /// The pulse sent at `at`; 0: off.
+    /// The pulse sent at `at_s`; 0: off.
     pos_q: f64,
     /// Quarter-microseconds per 10 ms; 0: no limit.
     speed: u16,
-    at: Instant,
+    at_s: f64,
 }
 
 impl MaestroChannel {
     /// A channel with these limits (us), off, or on at `on_q` quarter-microseconds.
-    pub fn new(limits_us: (f64, f64), on_q: Option<f64>, now: Instant) -> Self {
+    pub fn new(limits_us: (f64, f64), on_q: Option<f64>, now_s: f64) -> Self {
         let (min_q, max_q) = (limits_us.0 * 4.0, limits_us.1 * 4.0);
         let q = on_q.map_or(0.0, |q| q.clamp(min_q, max_q));
-        MaestroChannel { min_q, max_q, target_q: q, pos_q: q, speed: 0, at: now }
+        MaestroChannel { min_q, max_q, target_q: q, pos_q: q, speed: 0, at_s: now_s }
     }
 
-    /// The pulse sent at `t` (not before the last change), quarter-microseconds: the output
+    /// The pulse sent at `t_s` (not before the last change), quarter-microseconds: the output
     /// moves towards the target at the speed limit.
-    pub fn pulse_q_at(&self, t: Instant) -> f64 {
+    pub fn pulse_q_at(&self, t_s: f64) -> f64 {
         if self.target_q == 0.0 || self.speed == 0 {
             return self.target_q;
         }
-        let max_move = self.speed as f64 * t.saturating_duration_since(self.at).as_secs_f64() / 0.01;
+        let max_move = self.speed as f64 * (t_s - self.at_s).max(0.0) / 0.01;
         self.pos_q + (self.target_q - self.pos_q).clamp(-max_move, max_move)
     }
 
-    /// Set Target at `now`: clamped to the limits; from off, reached at once; 0 turns it off.
-    pub fn set_target(&mut self, q: u16, now: Instant) {
-        self.pos_q = self.pulse_q_at(now);
-        self.at = now;
+    /// The speed limit, quarter-microseconds per 10 ms (0: none).
+    pub fn speed(&self) -> u16 {
+        self.speed
+    }
+
+    /// The target, quarter-microseconds (0: off).
+    pub fn target_q(&self) -> f64 {
+        self.target_q
+    }
+
+    /// Set Target at `now_s`: clamped to the limits; from off, reached at once; 0 turns it off.
+    pub fn set_target(&mut self, q: u16, now_s: f64) {
+        self.pos_q = self.pulse_q_at(now_s);
+        self.at_s = now_s;
         if q == 0 {
             self.target_q = 0.0;
             self.pos_q = 0.0;
@@ -229,10 +240,10 @@ impl MaestroChannel {
         }
     }
 
-    /// Set Speed at `now`.
-    pub fn set_speed(&mut self, units: u16, now: Instant) {
-        self.pos_q = self.pulse_q_at(now);
-        self.at = now;
+    /// Set Speed at `now_s`.
+    pub fn set_speed(&mut self, units: u16, now_s: f64) {
+        self.pos_q = self.pulse_q_at(now_s);
+        self.at_s = now_s;
         self.speed = units;
     }
 }
@@ -243,6 +254,8 @@ pub struct VirtualBoard {
     pub log: Arc<Mutex<BoardLog>>,
     /// A Maestro's channels (Servo1, Servo2, Servo3).
     pub channels: Arc<Mutex<[MaestroChannel; 3]>>,
+    /// The channels' clock starts here.
+    pub t0: Instant,
     stop: Arc<AtomicBool>,
 }
 
@@ -251,10 +264,10 @@ impl VirtualBoard {
     /// Maestro it is set up by `settings`; an ASCII board answers `R` until its first target,
     /// then the targets it was sent.
     pub fn spawn(mut master: serialport::TTYPort, kind: BoardKind, cal: Calibration, settings: MaestroSettings) -> VirtualBoard {
-        let now = Instant::now();
+        let t0 = Instant::now();
         let ch = cal.channels();
         let channels =
-            Arc::new(Mutex::new([0, 1, 2].map(|i| MaestroChannel::new(settings.limits_us[i], settings.on_at_deg.map(|d| ch[i].pulse_us(d[i]) * 4.0), now))));
+            Arc::new(Mutex::new([0, 1, 2].map(|i| MaestroChannel::new(settings.limits_us[i], settings.on_at_deg.map(|d| ch[i].pulse_us(d[i]) * 4.0), 0.0))));
         let log = Arc::new(Mutex::new(BoardLog::default()));
         // An ASCII board's positions (Servo1, Servo2, Servo3), deg: its targets, once set.
         let positions = Arc::new(Mutex::new([0.0; 3]));
@@ -276,6 +289,7 @@ impl VirtualBoard {
                     }
                 };
                 let now = Instant::now();
+                let now_s = now.duration_since(t0).as_secs_f64();
                 for d in dec.feed(&buf[..n]) {
                     match d {
                         Decoded::Targets(t) => {
@@ -287,9 +301,9 @@ impl VirtualBoard {
                                 let _ = master.write_all(format!("A {:.2} {:.2} {:.2}\n", t[0], t[1], t[2]).as_bytes());
                             }
                         }
-                        Decoded::SetTarget(i, q) => c.lock().unwrap()[i].set_target(q, now),
+                        Decoded::SetTarget(i, q) => c.lock().unwrap()[i].set_target(q, now_s),
                         Decoded::Position(Some(i)) => {
-                            let q = c.lock().unwrap()[i].pulse_q_at(now).round() as u16;
+                            let q = c.lock().unwrap()[i].pulse_q_at(now_s).round() as u16;
                             let _ = master.write_all(&q.to_le_bytes());
                         }
                         Decoded::Position(None) => {
@@ -303,7 +317,7 @@ impl VirtualBoard {
                             let _ = master.write_all(answer.as_bytes());
                         }
                         Decoded::Speed(i, v) => {
-                            c.lock().unwrap()[i].set_speed(v, now);
+                            c.lock().unwrap()[i].set_speed(v, now_s);
                             l.lock().unwrap().speeds[i] = Some(v);
                         }
                         Decoded::Junk(k) => l.lock().unwrap().junk_bytes += k as u64,
@@ -311,7 +325,7 @@ impl VirtualBoard {
                 }
             }
         });
-        VirtualBoard { log, channels, stop }
+        VirtualBoard { log, channels, t0, stop }
     }
 
     /// A Maestro's outputs at `t` (Servo1, Servo2, Servo3), deg; `None` for a channel that is
@@ -319,8 +333,9 @@ impl VirtualBoard {
     pub fn outputs_deg_at(&self, cal: &Calibration, t: Instant) -> [Option<f64>; 3] {
         let c = self.channels.lock().unwrap();
         let ch = cal.channels();
+        let t_s = t.saturating_duration_since(self.t0).as_secs_f64();
         [0, 1, 2].map(|i| {
-            let q = c[i].pulse_q_at(t);
+            let q = c[i].pulse_q_at(t_s);
             (q != 0.0).then(|| ch[i].angle_deg(q / 4.0))
         })
     }
@@ -330,6 +345,9 @@ impl VirtualBoard {
         self.stop.store(true, Ordering::Relaxed);
     }
 }
+
+/// The direct eye's frames per twin step (a 30 Hz camera, as the paper's).
+const FRAMES_PER_STEP: u32 = 3;
 
 /// How the virtual rig's tracker sees the twin.
 pub enum Eye {
@@ -377,7 +395,7 @@ impl VirtualRig {
         let board = VirtualBoard::spawn(master, BoardKind::Maestro, cal.clone(), settings);
         let stop = Arc::new(AtomicBool::new(false));
         let steps = Arc::new(AtomicU64::new(0));
-        let (channels, s, n) = (board.channels.clone(), stop.clone(), steps.clone());
+        let (channels, s, n, board_t0) = (board.channels.clone(), stop.clone(), steps.clone(), board.t0);
         let socket = std::net::UdpSocket::bind("127.0.0.1:0")?;
         socket.connect(tracker_to)?;
         std::thread::spawn(move || {
@@ -393,7 +411,7 @@ impl VirtualRig {
             let ch = cal.channels();
             while !s.load(Ordering::Relaxed) {
                 k += 1;
-                let mid = Instant::now() + period / 2;
+                let mid = (Instant::now() + period / 2).saturating_duration_since(board_t0).as_secs_f64();
                 let out = {
                     let c = channels.lock().unwrap();
                     [c[0].pulse_q_at(mid), c[2].pulse_q_at(mid)]
@@ -413,9 +431,17 @@ impl VirtualRig {
                     None => Some((tip, 1.0, None)),
                     Some(c) => c.look(&twin, t_s),
                 };
-                if let Some((p, confidence, latency_s)) = seen {
-                    let sample = TipSample { t_s, x_mm: p[0], y_mm: p[1], confidence: Some(confidence), latency_s };
-                    let _ = socket.send(serde_json::to_string(&sample).expect("a sample").as_bytes());
+                // The direct eye is a 30 Hz camera: three frames a step, of the tip the step
+                // left (a rendered frame is costly: one a step).
+                let frames = if camera.is_none() { FRAMES_PER_STEP } else { 1 };
+                for f in 0..frames {
+                    let at = t0 + period * (k - 1) + period * f / frames;
+                    std::thread::sleep(at.saturating_duration_since(Instant::now()));
+                    if let Some((p, confidence, latency_s)) = seen {
+                        let t_s = t_s + PERIOD_S * f as f64 / frames as f64;
+                        let sample = TipSample { t_s, x_mm: p[0], y_mm: p[1], confidence: Some(confidence), latency_s };
+                        let _ = socket.send(serde_json::to_string(&sample).expect("a sample").as_bytes());
+                    }
                 }
                 let next = t0 + period * k;
                 std::thread::sleep(next.saturating_duration_since(Instant::now()));
@@ -527,11 +553,10 @@ mod tests {
 
     #[test]
     fn a_maestro_channel_is_off_then_jumps_then_ramps_within_its_limits() {
-        let t0 = Instant::now();
-        let ms = |m: u64| t0 + Duration::from_millis(m);
-        let mut c = MaestroChannel::new(MAESTRO_FACTORY_US, None, t0);
+        let ms = |m: u64| m as f64 / 1000.0;
+        let mut c = MaestroChannel::new(MAESTRO_FACTORY_US, None, 0.0);
         assert_eq!(c.pulse_q_at(ms(5)), 0.0, "off before its first target");
-        c.set_speed(14, t0);
+        c.set_speed(14, 0.0);
         // The first target: reached at once, whatever the speed limit.
         c.set_target(6000, ms(10));
         assert_eq!(c.pulse_q_at(ms(10)), 6000.0);
