@@ -106,6 +106,57 @@ struct Args {
     /// bridge serves runs its surrogate, DQN and TD3 instead of the shipped ones.
     #[arg(long, value_name = "DIR")]
     models: Option<PathBuf>,
+    /// Serve nothing: run the bridge's hub on a simulated clock and print a table. `sweep`:
+    /// every 1 ms of phase between the controller's commands and the tracker's frames, for
+    /// tracker rates of 10, 15, 30 and 60 Hz, serial link delays of 0-30 ms and jitters of 0
+    /// and 20 ms: the rows kept, the periods dropped and why, the invariants broken. `soak`:
+    /// 8 h of rig time with a fault every 3 minutes (unplugged, reset, tracker gap, a client
+    /// that stops reading, a silent board, stray bytes, a silent controller, an e-stop).
+    #[arg(long, value_parser = ["sweep", "soak"])]
+    simulate: Option<String>,
+}
+
+/// `--simulate`: the sweep's or the soak's figures; failure if an invariant broke.
+fn simulate(which: &str) -> std::process::ExitCode {
+    use bridge::sim::{run, soak_faults, sweep, sweep_table, SimConfig};
+    let t0 = std::time::Instant::now();
+    let broken = if which == "sweep" {
+        let base = SimConfig { duration_s: 6.0, tracker_latency_s: 0.03, ..SimConfig::default() };
+        let cells = sweep(&base, &[10.0, 15.0, 30.0, 60.0], &[0.0, 0.01, 0.02, 0.03], &[0.0, 0.02]);
+        print!("{}", sweep_table(&cells));
+        println!(
+            "\n{} sessions of 6 s (the tracker states a 30 ms latency; the jitter is unstated), in {:.1} s",
+            cells.iter().map(|c| c.runs).sum::<usize>(),
+            t0.elapsed().as_secs_f64()
+        );
+        cells.iter().map(|c| c.violations).sum::<usize>()
+    } else {
+        let r = run(&SimConfig { faults: soak_faults(8.0, 180.0), duration_s: 8.0 * 3600.0, stop_at_end: true, ..SimConfig::default() });
+        let d = r.dropped;
+        let in_files: usize = r.files.iter().map(|f| f.lines().count() - 1).sum();
+        println!("8 h of rig time, a fault every 3 minutes ({} faults), run in {:.1} s:", soak_faults(8.0, 180.0).len(), t0.elapsed().as_secs_f64());
+        println!(
+            "  rows recorded {} (in the files: {in_files}); periods dropped {} (no tip {}, tip before its targets {}, tip used {}, board gone {})",
+            r.rows.len(),
+            d.total(),
+            d.no_tip,
+            d.tip_before_targets,
+            d.tip_used + d.same_ms,
+            d.board_gone
+        );
+        println!("  commands {} (answered {}); writes that reached the board {}; port reopened {} times; writes into a reset board before the hub knew {}; messages a slow client lost {}", r.commands, r.command_replies, r.board_writes, r.reopened, r.writes_into_reset, r.lost_to_slow_client);
+        println!("  samples {} (dropped as late or repeated {}); stop: {}", r.samples, r.samples_late, r.stopped.as_deref().unwrap_or("none"));
+        println!("  invariants broken: {}", r.violations.len());
+        for v in r.violations.iter().take(10) {
+            println!("    {v}");
+        }
+        r.violations.len()
+    };
+    if broken == 0 {
+        std::process::ExitCode::SUCCESS
+    } else {
+        std::process::ExitCode::FAILURE
+    }
 }
 
 fn pose(s: &str) -> Result<[f64; 2], String> {
@@ -124,6 +175,9 @@ fn fail(msg: String) -> std::process::ExitCode {
 #[tokio::main(flavor = "current_thread")]
 async fn main() -> std::process::ExitCode {
     let a = Args::parse();
+    if let Some(which) = &a.simulate {
+        return simulate(which);
+    }
     let calibration = match &a.calibration {
         Some(p) => match Calibration::load(p) {
             Ok(c) => c,

@@ -146,6 +146,13 @@ pub struct Report {
     pub stopped: Option<String>,
     /// The trial logs recorded, as CSV texts.
     pub files: Vec<String>,
+    /// Every set of targets the board received: when, and the targets (Servo1, Servo2,
+    /// Servo3), deg.
+    pub board_log: Vec<(f64, [f64; 3])>,
+    /// When the hub took each of the controller's commands, s.
+    pub commands_at: Vec<f64>,
+    /// The states the controller read: their time and safety mode.
+    pub modes: Vec<(f64, Mode)>,
     /// Every invariant broken, with its time.
     pub violations: Vec<String>,
 }
@@ -370,7 +377,10 @@ impl World {
     /// A message reaches the controller.
     fn receive(&mut self, reply: Reply) {
         match reply {
-            Reply::Msg(ServerMsg::State(s)) => self.state = Some(s),
+            Reply::Msg(ServerMsg::State(s)) => {
+                self.report.modes.push((s.t_s, s.safety));
+                self.state = Some(s);
+            }
             Reply::Msg(ServerMsg::Ack(_)) => self.answered(),
             Reply::Error(_) if self.commands_unanswered > 0 => self.answered(),
             _ => {}
@@ -447,6 +457,7 @@ impl World {
                 }
                 Decoded::Targets(t) => {
                     self.report.board_writes += 1;
+                    self.report.board_log.push((now, t));
                     let jumped = self.board.targets.is_none();
                     if !jumped && self.board.ch.iter().any(|c| c.speed() == 0) {
                         self.violation(format!("targets {t:?} reached a board without its speed limits"));
@@ -663,6 +674,7 @@ impl World {
         // The deadman counts from the last command the hub took.
         if self.send(text) {
             self.last_command_s = self.now;
+            self.report.commands_at.push(self.now);
             self.started = true;
         }
     }
@@ -920,7 +932,7 @@ pub fn soak_faults(hours: f64, every_s: f64) -> Vec<(f64, Fault)> {
         Fault::Unplug(2.0),
         Fault::Reset,
         Fault::TrackerGap(1.5),
-        Fault::StopsReading(3.0),
+        Fault::StopsReading(10.0),
         Fault::Silence(0.5),
         Fault::StaleBytes(7),
         Fault::ControllerSilent(2.0),

@@ -124,6 +124,23 @@ impl BridgeProcess {
     }
 }
 
+impl BridgeProcess {
+    /// Wait for the process to exit; its exit code (-1 if a minute's hang guard killed it).
+    pub fn exit_code(&mut self) -> i32 {
+        let (done, wait) = std::sync::mpsc::channel::<()>();
+        let pid = self.pid().to_string();
+        let guard = std::thread::spawn(move || {
+            if wait.recv_timeout(Duration::from_secs(60)).is_err() {
+                let _ = Command::new("kill").args(["-9", &pid]).status();
+            }
+        });
+        let code = self.child.wait().expect("the exit status").code().unwrap_or(-1);
+        let _ = done.send(());
+        let _ = guard.join();
+        code
+    }
+}
+
 impl Drop for BridgeProcess {
     fn drop(&mut self) {
         let _ = self.child.kill();
@@ -183,7 +200,8 @@ impl Client {
     /// The next message (within 5 s), `None` if the socket closed.
     pub async fn next(&mut self) -> Option<Value> {
         loop {
-            let m = tokio::time::timeout(Duration::from_secs(5), self.ws.next()).await.expect("a message within 5 s")?;
+            // A hang guard, not a timing: states come ten times a second.
+            let m = tokio::time::timeout(Duration::from_secs(30), self.ws.next()).await.expect("a message within 30 s (the bridge hung)")?;
             match m {
                 Ok(Message::Text(t)) => return Some(serde_json::from_str(t.as_str()).expect("JSON from the bridge")),
                 Ok(Message::Close(_)) | Err(_) => return None,
@@ -229,19 +247,32 @@ impl Client {
         }
     }
 
-    /// States until `pred` holds (within `secs`); the one where it did.
+    /// States until `pred` holds, within `secs` of the bridge's own state stream (its frames
+    /// counted, 10 a second: the test reads no clock); the one where it did. Two frames more
+    /// than `secs` allows, for the phase of the first.
     pub async fn state_until(&mut self, secs: f64, pred: impl Fn(&Value) -> bool) -> Value {
-        let end = tokio::time::Instant::now() + Duration::from_secs_f64(secs);
-        loop {
+        let frames = (secs / wire_state_period_s()).ceil() as usize + 2;
+        let mut last = Value::Null;
+        for _ in 0..frames {
             let s = self.state().await;
             if pred(&s) {
                 return s;
             }
-            assert!(tokio::time::Instant::now() < end, "no state within {secs} s satisfied the test; last: {s}");
+            last = s;
         }
+        panic!("no state of the next {frames} satisfied the test; last: {last}");
     }
 
-    /// Wait until the board waits for its first move (within 5 s), confirm it, and return
+    /// Let `n` state frames go by; the last.
+    pub async fn states(&mut self, n: usize) -> Value {
+        let mut s = Value::Null;
+        for _ in 0..n {
+            s = self.state().await;
+        }
+        s
+    }
+
+    /// Wait until the board waits for its first move (within 5 s of states), confirm it, and return
     /// the targets it names (Servo1, Servo2, Servo3, deg).
     pub async fn first_move(&mut self) -> [f64; 3] {
         let s = self.state_until(5.0, |s| s["first_move"].is_object()).await;
@@ -260,4 +291,9 @@ impl Client {
     pub fn drop_socket(self) {
         drop(self.ws);
     }
+}
+
+/// The bridge's state period, s.
+fn wire_state_period_s() -> f64 {
+    catheter_wire::STATE_PERIOD_S
 }

@@ -44,8 +44,9 @@ fn the_page_drives_the_virtual_rig_through_the_bridge() {
     assert!(steps >= 1, "{v}");
     let png = s.screenshot().unwrap();
     std::fs::write(out.join("rig.png"), png).unwrap();
-    // The run is a trial log the diagnosis reads: one row per step, as on the paper's rig.
-    std::thread::sleep(Duration::from_millis(300));
+    // The run is a trial log the diagnosis reads: one row per step, as on the paper's rig. Its
+    // file closes once its last rows are confirmed: half a second of the bridge's states.
+    bridge_states(&p, 7);
     // The session's first file holds what came before the run (the move to the start); the
     // page asked for a new one for the run, and closed it at the end.
     let mut files: Vec<_> = std::fs::read_dir(rec.path()).unwrap().map(|e| e.unwrap().path()).collect();
@@ -101,6 +102,15 @@ fn the_rig_panel_shows_what_the_camera_tracker_sees() {
     s.wait_for("return !document.getElementById('rig-camera');", Duration::from_secs(5)).unwrap();
 }
 
+/// Let `n` of the bridge's state frames go by (an observer's view of its clock).
+fn bridge_states(p: &BridgeProcess, n: usize) {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let mut obs = tests::rig::Client::authed(&p.addr, "observe").await;
+        obs.states(n).await;
+    });
+}
+
 /// The page is connected to the bridge, in control, with a live tracker.
 const CONNECTED: &str =
     "const e = document.getElementById('rig-status'); return e && e.dataset.conn === 'open' && e.dataset.role === 'control' && e.dataset.tracker === 'ok';";
@@ -108,20 +118,18 @@ const CONNECTED: &str =
 /// Click play (the first move made) and wait for the run on the rig to end; the first metrics
 /// column, the rig's status line and the fingerprint.
 fn play_to_end(s: &tests::webdriver::Session) -> serde_json::Value {
-    std::thread::sleep(Duration::from_millis(300));
     let started = "return document.getElementById('run-status').textContent.includes('on the rig') || document.getElementById('run-status').textContent.includes('rig to the start');";
     let shown = "const e = document.getElementById('rig-error'); return [document.getElementById('run-status').textContent, document.getElementById('rig-status').textContent, e && e.textContent];";
-    let play = s.find("#play").unwrap();
-    s.click(&play).unwrap();
+    // Ready to run: in control, the tracker live, no first move waiting, not e-stopped. Then
+    // one click, dispatched in the page (no pointer to land on a button being redrawn).
+    let ready = format!(
+        "{} && !document.getElementById('rig-first-move') && document.getElementById('rig-status').dataset.safety !== 'estop'",
+        CONNECTED.trim_end_matches(';')
+    );
+    s.wait_for(&ready, Duration::from_secs(30)).unwrap();
+    s.js("document.getElementById('play').click();", vec![]).unwrap();
     if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
-        // Once, in a full suite run on a loaded machine, the click started nothing: say what
-        // the page showed, and click once more.
-        println!("the run did not start after a click ({e}); the page showed {}", s.js(shown, vec![]).unwrap());
-        let play = s.find("#play").unwrap();
-        s.click(&play).unwrap();
-        if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
-            panic!("{e}: {}", s.js(shown, vec![]).unwrap());
-        }
+        panic!("{e}: the page showed {}", s.js(shown, vec![]).unwrap());
     }
     s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", Duration::from_secs(120)).unwrap();
     s.js(
