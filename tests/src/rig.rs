@@ -248,10 +248,10 @@ impl Client {
     }
 
     /// States until `pred` holds, within `secs` of the bridge's own state stream (its frames
-    /// counted, 10 a second: the test reads no clock); the one where it did. Two frames more
-    /// than `secs` allows, for the phase of the first.
+    /// counted, 10 a second: the test reads no clock), after those queued while the test was
+    /// not reading (at most [`QUEUED_STATES`]); the one where it did.
     pub async fn state_until(&mut self, secs: f64, pred: impl Fn(&Value) -> bool) -> Value {
-        let frames = (secs / wire_state_period_s()).ceil() as usize + 2;
+        let frames = (secs / wire_state_period_s()).ceil() as usize + 2 + QUEUED_STATES;
         let mut last = Value::Null;
         for _ in 0..frames {
             let s = self.state().await;
@@ -292,6 +292,10 @@ impl Client {
         drop(self.ws);
     }
 }
+
+/// The most states a client that was not reading can find queued: the bridge's queue for it
+/// and what the socket's buffers hold.
+pub const QUEUED_STATES: usize = 200;
 
 /// The bridge's state period, s.
 fn wire_state_period_s() -> f64 {

@@ -371,7 +371,8 @@ async fn a_board_that_vanishes_is_reported_and_reopened_when_it_returns() {
     assert_eq!(a["op"], "ack", "{a}");
     let t1 = a["servo1"].as_f64().unwrap();
     assert!((t1 - base - 5.0).abs() < 0.05, "5 deg from where the board is: {a}");
-    until(&mut c, 5, "the step reached the board", || board.log.lock().unwrap().targets_deg.is_some_and(|t| near(t, [t1, t1 + 180.0, 2.0]))).await;
+    // (The rate limit's next steps follow: the step is among what the board parsed.)
+    until(&mut c, 5, "the step reached the board", || board.log.lock().unwrap().writes.iter().any(|(_, t)| near(*t, [t1, t1 + 180.0, 2.0]))).await;
 }
 
 #[tokio::test]
