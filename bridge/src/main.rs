@@ -172,75 +172,45 @@ fn fail(msg: String) -> std::process::ExitCode {
     std::process::ExitCode::FAILURE
 }
 
-#[tokio::main(flavor = "current_thread")]
-async fn main() -> std::process::ExitCode {
-    let a = Args::parse();
-    if let Some(which) = &a.simulate {
-        return simulate(which);
-    }
-    let calibration = match &a.calibration {
-        Some(p) => match Calibration::load(p) {
-            Ok(c) => c,
-            Err(e) => return fail(e),
-        },
-        None => Calibration::default(),
-    };
+/// The bridge's configuration from the arguments, every one checked (nothing is opened yet);
+/// the notes for the user on the way.
+fn config(a: &Args) -> Result<Config, String> {
+    let calibration = a.calibration.as_deref().map(Calibration::load).transpose()?.unwrap_or_default();
     let effects = match a.effects.as_str() {
         "nominal" => Effects::nominal(),
-        s => match Effects::parse(s) {
-            Ok(e) => e,
-            Err(e) => return fail(format!("--effects: {e}")),
-        },
+        s => Effects::parse(s).map_err(|e| format!("--effects: {e}"))?,
     };
     let geometry = match &a.rig_params {
-        Some(_) if a.rig != RigSpec::Virtual => return fail("--rig-params is the virtual rig's geometry: a real board has its own".into()),
-        Some(p) => match catheter_twin::rig::geometry::RigGeometry::read(p) {
-            Ok(g) => g,
-            Err(e) => return fail(format!("--rig-params: {e}")),
-        },
+        Some(_) if a.rig != RigSpec::Virtual => return Err("--rig-params is the virtual rig's geometry: a real board has its own".into()),
+        Some(p) => catheter_twin::rig::geometry::RigGeometry::read(p).map_err(|e| format!("--rig-params: {e}"))?,
         None => Default::default(),
     };
     let mut limits = default_limits();
     if let Some(d) = a.collect_step_deg {
         if !(d.is_finite() && d >= limits.max_step_deg) {
-            return fail(format!("--collect-step-deg {d}: must be at least the controllers' {} deg per 100 ms", limits.max_step_deg));
+            return Err(format!("--collect-step-deg {d}: must be at least the controllers' {} deg per 100 ms", limits.max_step_deg));
         }
         limits.collect_step_deg = d;
     }
-    let safe = limits.clamp(a.safe_pose);
-    if safe != a.safe_pose {
-        return fail(format!(
-            "--safe-pose {},{} is outside the servo ranges (Servo1 {:?}, Servo3 {:?} deg)",
-            a.safe_pose[0], a.safe_pose[1], limits.servo1_deg, limits.servo3_deg
-        ));
+    if limits.clamp(a.safe_pose) != a.safe_pose {
+        let (s, l) = (a.safe_pose, &limits);
+        return Err(format!("--safe-pose {},{} is outside the servo ranges (Servo1 {:?}, Servo3 {:?} deg)", s[0], s[1], l.servo1_deg, l.servo3_deg));
     }
-    let camera_calibration = match &a.camera_calibration {
-        Some(p) => match catheter_tracker::calibration::Calibration::read(p) {
-            Ok(c) => Some(c),
-            Err(e) => return fail(format!("--camera-calibration {e}")),
-        },
-        None => None,
-    };
+    let camera_calibration =
+        a.camera_calibration.as_deref().map(catheter_tracker::calibration::Calibration::read).transpose().map_err(|e| format!("--camera-calibration {e}"))?;
     let tracker = a.tracker.clone().unwrap_or(match a.rig {
         RigSpec::Virtual => TrackerSpec::Virtual,
         RigSpec::Board(..) => TrackerSpec::Udp("127.0.0.1:5005".parse().expect("an address")),
     });
     let token = match a.token.clone() {
-        Some(t) if !t.is_empty() => t,
-        Some(_) => return fail("--token must not be empty".into()),
-        None => match bridge::random_token() {
-            Ok(t) => t,
-            Err(e) => return fail(format!("cannot make a token: {e}")),
-        },
+        Some(t) if t.is_empty() => return Err("--token must not be empty".into()),
+        Some(t) => t,
+        None => bridge::random_token().map_err(|e| format!("cannot make a token: {e}"))?,
     };
     let www = a.www.join("index.html").is_file().then(|| a.www.clone());
     if www.is_none() {
         eprintln!("note: {} has no index.html: serving the websocket only (cargo xtask demo builds the page)", a.www.display());
     }
-    let listener = match tokio::net::TcpListener::bind(&a.listen).await {
-        Ok(l) => l,
-        Err(e) => return fail(format!("cannot listen on {}: {e}", a.listen)),
-    };
     let state_file = a.state_file.clone().or_else(|| match (&a.rig, &a.record) {
         (RigSpec::Board(..), Some(d)) => Some(d.join("bridge-state.json")),
         _ => None,
@@ -248,40 +218,38 @@ async fn main() -> std::process::ExitCode {
     if state_file.is_none() && a.rig != RigSpec::Virtual {
         eprintln!("note: no --state-file (nor --record DIR): the first move after the board powers up goes to the safe pose; park the rig there before power-off (Ctrl-C does)");
     }
-    let virtual_maestro = if a.virtual_limits == "factory" { MaestroSettings::factory() } else { MaestroSettings::widened() };
-    let cfg = Config {
-        rig: a.rig.clone(),
-        calibration: calibration.clone(),
-        tracker,
-        camera_calibration,
-        token: token.clone(),
-        record: a.record.clone(),
-        allow_origins: a.allow_origin.clone(),
-        limits: Limits { safe_pose_deg: safe, ..limits.clone() },
-        www,
-        effects,
-        geometry,
-        seed: a.seed,
-        virtual_maestro,
-        state_file,
-        first_move_auto: a.first_move == "auto",
-        models: a.models.clone(),
-    };
     if matches!(&a.rig, RigSpec::Board(bridge::board::BoardKind::Maestro, _)) {
         for l in bridge::board::outside_factory_limits(&calibration, limits.board_ranges_deg()) {
             eprintln!("note: {l}, outside a Maestro's factory limits (992-2000 us): widen the channel's Min and Max in the Maestro Control Center, or the board holds the servo short (the state's board_limit says so)");
         }
     }
-    let cfg_tracker = cfg.tracker.clone();
-    let b = match bridge::start(cfg, listener).await {
-        Ok(b) => b,
-        Err(e) => return fail(e),
-    };
+    Ok(Config {
+        rig: a.rig.clone(),
+        calibration,
+        tracker,
+        camera_calibration,
+        token,
+        record: a.record.clone(),
+        allow_origins: a.allow_origin.clone(),
+        limits: Limits { safe_pose_deg: a.safe_pose, ..limits },
+        www,
+        effects,
+        geometry,
+        seed: a.seed,
+        virtual_maestro: if a.virtual_limits == "factory" { MaestroSettings::factory() } else { MaestroSettings::widened() },
+        state_file,
+        first_move_auto: a.first_move == "auto",
+        models: a.models.clone(),
+    })
+}
+
+/// What the started bridge tells its user.
+fn announce(a: &Args, b: &bridge::Bridge, tracker: &TrackerSpec, limits: &Limits, token: &str) {
     let rig = match &a.rig {
         RigSpec::Virtual => format!("the virtual rig (twin on {})", b.app.virtual_rig.as_ref().map(|v| v.port_path.as_str()).unwrap_or("?")),
         RigSpec::Board(_, p) => p.clone(),
     };
-    match &cfg_tracker {
+    match tracker {
         TrackerSpec::Camera(s) => println!("bridge: {rig}; the tracker runs here on {s} (its view at /camera.mjpeg)"),
         _ => println!("bridge: {rig}; tracker on udp:{}", b.tracker_addr),
     }
@@ -298,7 +266,10 @@ async fn main() -> std::process::ExitCode {
         println!("bridge: the virtual rig's geometry is {}", p.display());
     }
     println!("bridge: open http://{}/?token={token}", b.addr);
-    // Serve until a signal; then stop safely, unless a second signal comes first.
+}
+
+/// Serve until a signal; then stop safely, unless a second signal comes first.
+async fn until_stopped(b: &bridge::Bridge) -> std::process::ExitCode {
     let (mut int, mut term) = match (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) {
         (Ok(i), Ok(t)) => (i, t),
         (Err(e), _) | (_, Err(e)) => return fail(format!("cannot listen for signals: {e}")),
@@ -316,6 +287,29 @@ async fn main() -> std::process::ExitCode {
         _ = int.recv() => second_signal(),
         _ = term.recv() => second_signal(),
     }
+}
+
+#[tokio::main(flavor = "current_thread")]
+async fn main() -> std::process::ExitCode {
+    let a = Args::parse();
+    if let Some(which) = &a.simulate {
+        return simulate(which);
+    }
+    let cfg = match config(&a) {
+        Ok(c) => c,
+        Err(e) => return fail(e),
+    };
+    let listener = match tokio::net::TcpListener::bind(&a.listen).await {
+        Ok(l) => l,
+        Err(e) => return fail(format!("cannot listen on {}: {e}", a.listen)),
+    };
+    let (tracker, limits, token) = (cfg.tracker.clone(), cfg.limits.clone(), cfg.token.clone());
+    let b = match bridge::start(cfg, listener).await {
+        Ok(b) => b,
+        Err(e) => return fail(e),
+    };
+    announce(&a, &b, &tracker, &limits, &token);
+    until_stopped(&b).await
 }
 
 fn second_signal() -> std::process::ExitCode {

@@ -44,6 +44,9 @@ pub enum Fault {
     StopsReading(f64),
     /// An e-stop, armed again after this long, s.
     Estop(f64),
+    /// The controller sends this text: any message, valid or not (not an e-stop or an arm,
+    /// which [`Fault::Estop`] sends).
+    Message(String),
 }
 
 /// One simulated session.
@@ -296,6 +299,8 @@ struct World {
     report: Report,
     now: f64,
     started: bool,
+    /// A [`Fault::Message`] is being sent.
+    injected: bool,
 }
 
 impl World {
@@ -339,7 +344,7 @@ impl World {
                 if self.slow_queue > crate::server::CLIENT_QUEUE_LEN {
                     self.report.lost_to_slow_client += 1;
                     // A lost ack is the shell's doing, not the hub's: it was answered.
-                    if matches!(reply, Reply::Msg(ServerMsg::Ack(_))) || self.is_command_error(&reply) {
+                    if (matches!(reply, Reply::Msg(ServerMsg::Ack(_))) && !self.injected) || self.is_command_error(&reply) {
                         self.report.command_replies += 1;
                         self.commands_unanswered = self.commands_unanswered.saturating_sub(1);
                     }
@@ -371,7 +376,7 @@ impl World {
     }
 
     fn is_command_error(&self, r: &Reply) -> bool {
-        matches!(r, Reply::Error(_)) && self.commands_unanswered > 0
+        matches!(r, Reply::Error(_)) && self.commands_unanswered > 0 && !self.injected
     }
 
     /// A message reaches the controller.
@@ -381,8 +386,8 @@ impl World {
                 self.report.modes.push((s.t_s, s.safety));
                 self.state = Some(s);
             }
-            Reply::Msg(ServerMsg::Ack(_)) => self.answered(),
-            Reply::Error(_) if self.commands_unanswered > 0 => self.answered(),
+            Reply::Msg(ServerMsg::Ack(_)) if !self.injected => self.answered(),
+            Reply::Error(_) if self.commands_unanswered > 0 && !self.injected => self.answered(),
             _ => {}
         }
     }
@@ -632,6 +637,17 @@ impl World {
                 self.reading = false;
                 self.at(now + d, Ev::Reading(true));
             }
+            Fault::Message(text) => {
+                // Its reply is not a command's answer, unless it was a command the hub took.
+                self.injected = true;
+                let acked = self.send(text);
+                self.injected = false;
+                if acked {
+                    self.last_command_s = now;
+                    self.report.commands_at.push(now);
+                    self.started = true;
+                }
+            }
             Fault::Estop(d) => {
                 let _ = self.send(r#"{"op":"estop"}"#.into());
                 self.estop_since = Some(now);
@@ -710,8 +726,8 @@ impl World {
     }
 }
 
-/// Run one simulated session.
-pub fn run(cfg: &SimConfig) -> Report {
+/// The world of one session at time 0: the hub, the board, the twin, the controller.
+fn world(cfg: &SimConfig) -> World {
     let cal = Calibration::default();
     let limits = cfg.limits.clone();
     let hello = wire::Hello {
@@ -742,7 +758,7 @@ pub fn run(cfg: &SimConfig) -> Report {
     });
     let twin = Twin::new(RigParams::default(), cfg.seed);
     let rest = twin.servo_deg();
-    let mut w = World {
+    World {
         cfg: cfg.clone(),
         hub,
         queue: BinaryHeap::new(),
@@ -773,7 +789,13 @@ pub fn run(cfg: &SimConfig) -> Report {
         report: Report::default(),
         now: 0.0,
         started: false,
-    };
+        injected: false,
+    }
+}
+
+/// Run one simulated session.
+pub fn run(cfg: &SimConfig) -> Report {
+    let mut w = world(cfg);
     let (id, o) = w.hub.on_connect(0.0);
     w.client = id;
     w.apply(o);
@@ -822,20 +844,28 @@ pub fn run(cfg: &SimConfig) -> Report {
     }
     let open = std::mem::take(&mut w.files);
     w.report.files.extend(open.into_values());
-    w.report.dropped = w.hub.dropped();
-    w.report.reopened = w.hub.link.status.reopened;
-    if w.commands_unanswered > 0 || w.report.command_replies != w.report.commands {
-        let (a, b) = (w.report.commands, w.report.command_replies);
-        w.violation(format!("{a} commands, {b} answered"));
-    }
-    for (k, f) in w.report.files.clone().iter().enumerate() {
-        if f.lines().count() > 1 {
-            if let Err(e) = catheter_twin::log::TrialLog::parse(&format!("sim-{k}.csv"), f) {
-                w.violation(format!("the recording does not parse: {e}"));
+    w.finish()
+}
+
+impl World {
+    /// The session is over: the report, with the last checks.
+    fn finish(mut self) -> Report {
+        let w = &mut self;
+        w.report.dropped = w.hub.dropped();
+        w.report.reopened = w.hub.link.status.reopened;
+        if w.commands_unanswered > 0 || w.report.command_replies != w.report.commands {
+            let (a, b) = (w.report.commands, w.report.command_replies);
+            w.violation(format!("{a} commands, {b} answered"));
+        }
+        for (k, f) in w.report.files.clone().iter().enumerate() {
+            if f.lines().count() > 1 {
+                if let Err(e) = catheter_twin::log::TrialLog::parse(&format!("sim-{k}.csv"), f) {
+                    w.violation(format!("the recording does not parse: {e}"));
+                }
             }
         }
+        self.report
     }
-    w.report
 }
 
 /// One cell of [`sweep`]: every phase of the tracker's frames against the controller's

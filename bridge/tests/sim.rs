@@ -46,9 +46,23 @@ fn a_day_of_faults_loses_nothing() {
     assert!(r.stopped.as_deref().is_some_and(|s| s.starts_with("parked")), "{:?}", r.stopped);
 }
 
+/// A message from the controller, valid or not (e-stops and arms are faults of their own).
+fn message() -> impl Strategy<Value = String> {
+    prop_oneof![
+        any::<bool>().prop_map(|on| format!(r#"{{"op":"record","on":{on}}}"#)),
+        any::<bool>().prop_map(|on| format!(r#"{{"op":"collect","on":{on}}}"#)),
+        Just(r#"{"op":"first_move"}"#.to_string()),
+        Just(r#"{"op":"stats"}"#.to_string()),
+        (-1e3f64..1e3).prop_map(|t| format!(r#"{{"op":"ping","t":{t}}}"#)),
+        (-400f64..400.0, -200f64..200.0).prop_map(|(a, b)| format!(r#"{{"op":"command","seq":7,"servo1":{a},"servo3":{b}}}"#)),
+        "[ -~]{0,60}",
+    ]
+}
+
 /// A fault, for proptest.
 fn fault() -> impl Strategy<Value = Fault> {
     prop_oneof![
+        message().prop_map(Fault::Message),
         (0.05f64..3.0).prop_map(Fault::Unplug),
         Just(Fault::Reset),
         (0.05f64..1.0).prop_map(Fault::Silence),
@@ -64,7 +78,8 @@ proptest! {
     #![proptest_config(cases(96))]
 
     /// Random timings (tracker rate, phase, latency, jitter, lost and repeated samples, the
-    /// link's delay, the controller's phase and steps) and random faults at random times:
+    /// link's delay, the controller's phase and steps), random faults and random messages
+    /// from the controller at random times:
     /// every invariant holds at every step, and the recording parses.
     #[test]
     fn random_timings_and_faults_keep_the_invariants(
@@ -79,7 +94,7 @@ proptest! {
         command_phase_s in 0.0f64..0.1,
         walk_deg in 0.0f64..20.0,
         first_move_auto in any::<bool>(),
-        faults in proptest::collection::vec((0.5f64..14.0, fault()), 0..8),
+        faults in proptest::collection::vec((0.5f64..14.0, fault()), 0..12),
     ) {
         let cfg = SimConfig {
             seed, duration_s: 15.0, tracker_hz, tracker_phase_s, tracker_latency_s, tracker_jitter_s, sample_loss, sample_duplicate,

@@ -12,6 +12,7 @@ use train_all::train_all;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode, Stdio};
+use std::time::Instant;
 
 const WASM_TARGET: &str = "wasm32-unknown-unknown";
 const WASM_PACK_VERSION: &str = "0.15.1";
@@ -174,9 +175,11 @@ fn run_suite(name: &str, cmd: &mut Command) -> Result<(Count, bool)> {
 }
 
 fn test() -> Result<bool> {
+    let tools = Instant::now();
     ensure_web_tools()?;
     ensure_cargo_tool("wasm-pack", "wasm-pack", WASM_PACK_VERSION)?;
     ensure_chromium()?;
+    let tools_s = tools.elapsed().as_secs_f64();
     let wasm_test = |krate: &str, extra: &[&str]| {
         let mut c = Command::new("wasm-pack");
         c.args(["test", "--headless", "--chrome", "--chromedriver", "/usr/bin/chromedriver", krate]);
@@ -263,10 +266,12 @@ fn test() -> Result<bool> {
             }),
         ),
     ];
-    let mut lines = Vec::new();
+    let mut lines = vec![format!("{:<26} {tools_s:>6.0} s", "tools (installs, if any)")];
     let mut total = Count::default();
     let mut all_ok = true;
+    let whole = Instant::now();
     for (name, make) in suites {
+        let t = Instant::now();
         // No suite runs twice: the long wasm suite runs in a dedicated worker (core/tests/wasm.rs),
         // so the browser always answers the test runner.
         let (c, ok) = match make() {
@@ -283,8 +288,11 @@ fn test() -> Result<bool> {
         all_ok &= ok;
         total.passed += c.passed;
         total.failed += c.failed;
-        lines.push(format!("{name:<22} {} passed, {} failed{}", c.passed, c.failed, if ok { "" } else { "  <- FAILED" }));
+        // Each suite's wall time, its build included: where a cold run spends its time.
+        let secs = t.elapsed().as_secs_f64();
+        lines.push(format!("{name:<26} {secs:>6.0} s  {} passed, {} failed{}", c.passed, c.failed, if ok { "" } else { "  <- FAILED" }));
     }
+    lines.push(format!("{:<26} {:>6.0} s", "all suites", whole.elapsed().as_secs_f64() + tools_s));
     println!("\n==> summary");
     for l in &lines {
         println!("{l}");
