@@ -65,9 +65,8 @@ impl Viewer {
 }
 
 /// Run `spec` through the tracker on a thread until `to` returns false (the bridge has gone):
-/// each fix's sample (its latency from the frame's capture), the loop's figures, and a
-/// [`TrackerEvent::View`] at the first view. A recording is played at its capture times, over
-/// and over.
+/// each fix's sample (its latency from the frame's capture) and the loop's figures; the views
+/// go to `view`. A recording is played at its capture times, over and over.
 pub fn spawn(
     spec: SourceSpec,
     calibration: Calibration,
@@ -75,12 +74,10 @@ pub fn spawn(
     view: &ViewSlot,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
     let mut viewer = Viewer::new(view);
-    let slot = Arc::downgrade(view);
     std::thread::Builder::new().name("camera".into()).spawn(move || {
         let size = [calibration.camera.width_px, calibration.camera.height_px];
         let playback = Playback { fps: 30.0, paced: true, repeat: 0 };
         let mut tracker = Tracker::new(calibration.clone(), TrackerConfig::default());
-        let mut viewed = false;
         live::run(
             || spec.open(size, playback),
             &mut tracker,
@@ -96,10 +93,6 @@ pub fn spawn(
                     }
                     if !viewer.offer(frame, &calibration, fix.px) {
                         return ControlFlow::Break(());
-                    }
-                    if !viewed && slot.upgrade().is_some_and(|s| s.lock().unwrap().seq > 0) {
-                        viewed = true;
-                        let _ = to(TrackerEvent::View);
                     }
                 }
                 if to(TrackerEvent::Live(status.clone())) {

@@ -119,3 +119,14 @@ async fn the_camera_flags_are_checked_at_start() {
     let e = start(TrackerSpec::Virtual, Some(rendered_calibration())).await.err().unwrap();
     assert!(e.contains("--camera-calibration is for --tracker camera:DEVICE"), "{e}");
 }
+
+/// The virtual rig seen through its rendered camera: the state says a view is served (the page
+/// shows it only then), and the tip comes from the tracked frames.
+#[tokio::test]
+async fn the_virtual_camera_serves_its_view() {
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let b = bridge::start(config(RigSpec::Virtual, TrackerSpec::VirtualCamera), l).await.unwrap();
+    let mut c = Client::authed(&b.addr.to_string(), "observe").await;
+    let s = c.state_until(10.0, |s| s["tracker"] == "ok" && s["tracker_status"]["view"] == true).await;
+    assert!(s["tip"]["x_mm"].as_f64().is_some(), "{s}");
+}

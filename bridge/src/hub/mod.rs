@@ -110,7 +110,7 @@ pub enum TrackerEvent {
     Rejected,
     /// The bridge's own loop's figures.
     Live(catheter_tracker::live::Status),
-    /// The camera's first view is there to serve.
+    /// The camera's first view is there to serve (the shell sees it in the view's slot).
     View,
 }
 

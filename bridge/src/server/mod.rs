@@ -18,11 +18,11 @@ use crate::board::{self, BoardKind};
 use crate::camera::{ViewSlot, Viewer};
 use crate::config::{check_model_set, session_name, Config, RigSpec, TrackerSpec};
 use crate::hub::link::{BoardOp, LinkConfig};
-use crate::hub::{BoardEvent, ClientId, Hub, HubConfig, Out, RecordOp, TrackerEvent};
+use crate::hub::{BoardEvent, ClientId, Hub, HubConfig, Out, RecordOp, Reply, TrackerEvent};
 use crate::recorder::{first_free, RecordFile};
 use crate::virtual_rig::{Eye, VirtualRig};
 use axum::extract::ws::Utf8Bytes;
-use catheter_wire::{self as wire, MAX_MESSAGE_BYTES, PROTOCOL};
+use catheter_wire::{self as wire, ServerMsg, MAX_MESSAGE_BYTES, PROTOCOL};
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -105,6 +105,9 @@ struct Shell {
     record: HashMap<u32, RecordFile>,
     board: std::sync::mpsc::Sender<BoardOp>,
     stopped: Option<oneshot::Sender<String>>,
+    /// The camera's view, until its first one is made (the virtual camera's or the bridge's own
+    /// tracker's): the hub is told once.
+    view: Option<ViewSlot>,
 }
 
 impl Shell {
@@ -113,11 +116,19 @@ impl Shell {
         for op in out.board {
             let _ = self.board.send(op);
         }
+        // A state goes to every client: it is written out once.
+        let mut state: Option<(u64, Utf8Bytes)> = None;
         for (id, reply) in out.send {
-            if let Some(tx) = self.clients.get(&id) {
-                // A client that does not read loses messages beyond its queue, not the hub's time.
-                let _ = tx.try_send(Utf8Bytes::from(reply.to_json()));
-            }
+            let Some(tx) = self.clients.get(&id) else { continue };
+            let text = match &reply {
+                Reply::Msg(ServerMsg::State(s)) => match &state {
+                    Some((seq, t)) if *seq == s.seq => t.clone(),
+                    _ => state.insert((s.seq, Utf8Bytes::from(reply.to_json()))).1.clone(),
+                },
+                _ => Utf8Bytes::from(reply.to_json()),
+            };
+            // A client that does not read loses messages beyond its queue, not the hub's time.
+            let _ = tx.try_send(text);
         }
         for id in out.close {
             self.clients.remove(&id);
@@ -177,7 +188,13 @@ async fn run_hub(mut hub: Hub, mut shell: Shell, mut events: mpsc::UnboundedRece
                     hub.on_signal(t)
                 }
             },
-            _ = tick.tick() => hub.tick(now()),
+            _ = tick.tick() => {
+                if shell.view.as_ref().is_some_and(|v| v.lock().unwrap().seq > 0) {
+                    shell.view = None;
+                    let _ = hub.on_sample(now(), TrackerEvent::View);
+                }
+                hub.tick(now())
+            }
         };
         shell.apply(&mut hub, out);
     }
@@ -237,7 +254,7 @@ pub async fn start(cfg: Config, listener: tokio::net::TcpListener) -> Result<Bri
         hello: hello(&cfg, &kind, session, models_hash),
         stop_timeout_s: 60.0,
     });
-    let shell = Shell { clients: HashMap::new(), record: HashMap::new(), board: board_tx, stopped: None };
+    let shell = Shell { clients: HashMap::new(), record: HashMap::new(), board: board_tx, stopped: None, view: view.clone() };
     tokio::spawn(run_hub(hub, shell, events_rx, t0));
     let mut origins = vec![format!("http://{addr}")];
     if addr.ip().is_loopback() {
