@@ -426,8 +426,12 @@ fn print_bundle_size(dist: &Path) {
 }
 
 fn demo() -> Result<bool> {
+    let t0 = Instant::now();
+    println!("xtask demo: [1/3] the page: its two wasm modules (web, diagnosis-worker; a first build takes a few minutes)");
     let dist = build_page()?;
+    println!("xtask demo: [2/3] the bridge (release), {:.0} s in", t0.elapsed().as_secs_f64());
     run(cargo().args(["build", "--release", "-p", "bridge"]))?;
+    println!("xtask demo: [3/3] serving, {:.0} s after the start", t0.elapsed().as_secs_f64());
     let bridge = target_dir().join("release").join("bridge");
     let sessions = workspace_root().join("out").join("sessions");
     println!("\nThe catheter lab: open the URL the bridge prints below (its token lets the page drive the");
