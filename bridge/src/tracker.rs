@@ -149,8 +149,9 @@ pub async fn listen(socket: tokio::net::UdpSocket, clock: impl Fn() -> f64, to: 
     let mut buf = vec![0u8; 2048];
     loop {
         let Ok(n) = socket.recv(&mut buf).await else {
-            // A failed receive (an ICMP error on some systems) is not the end of the socket.
-            tokio::task::yield_now().await;
+            // A failed receive (an ICMP error on some systems) is not the end of the socket; a
+            // pause, as before the hub, so that a lasting error does not spin a core.
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
             continue;
         };
         let text = String::from_utf8_lossy(&buf[..n]);

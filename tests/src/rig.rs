@@ -251,7 +251,7 @@ impl Client {
     /// counted, 10 a second: the test reads no clock), after those queued while the test was
     /// not reading (at most [`QUEUED_STATES`]); the one where it did.
     pub async fn state_until(&mut self, secs: f64, pred: impl Fn(&Value) -> bool) -> Value {
-        let frames = (secs / wire_state_period_s()).ceil() as usize + 2 + QUEUED_STATES;
+        let frames = (secs / catheter_wire::STATE_PERIOD_S).ceil() as usize + 2 + QUEUED_STATES;
         let mut last = Value::Null;
         for _ in 0..frames {
             let s = self.state().await;
@@ -296,8 +296,3 @@ impl Client {
 /// The most states a client that was not reading can find queued: the bridge's queue for it
 /// and what the socket's buffers hold.
 pub const QUEUED_STATES: usize = 200;
-
-/// The bridge's state period, s.
-fn wire_state_period_s() -> f64 {
-    catheter_wire::STATE_PERIOD_S
-}
