@@ -156,6 +156,8 @@ pub struct Report {
     pub commands_at: Vec<f64>,
     /// The states the controller read: their time and safety mode.
     pub modes: Vec<(f64, Mode)>,
+    /// Rows the controller heard in `rows` messages (each as the files hold it: an invariant).
+    pub heard_rows: usize,
     /// Every invariant broken, with its time.
     pub violations: Vec<String>,
 }
@@ -296,6 +298,10 @@ struct World {
     board_fault_s: f64,
     /// The trial files open, by number.
     files: std::collections::BTreeMap<u32, String>,
+    /// The rows the controller heard (`rows` messages), in order, and the next row each file's
+    /// messages must start at.
+    heard_rows: Vec<String>,
+    heard_next: std::collections::BTreeMap<String, u64>,
     report: Report,
     now: f64,
     started: bool,
@@ -388,6 +394,15 @@ impl World {
             }
             Reply::Msg(ServerMsg::Ack(_)) if !self.injected => self.answered(),
             Reply::Error(_) if self.commands_unanswered > 0 && !self.injected => self.answered(),
+            Reply::Msg(ServerMsg::Rows(r)) => {
+                let next = self.heard_next.entry(r.file.clone()).or_insert(0);
+                if r.first != *next && self.report.lost_to_slow_client == 0 {
+                    let (file, first, want) = (r.file.clone(), r.first, *next);
+                    self.violation(format!("rows of {file} from {first}, after {want} heard"));
+                }
+                *self.heard_next.get_mut(&r.file).expect("inserted") = r.first + r.lines.len() as u64;
+                self.heard_rows.extend(r.lines);
+            }
             _ => {}
         }
     }
@@ -786,6 +801,8 @@ fn world(cfg: &SimConfig) -> World {
         last_command_s: 0.0,
         board_fault_s: f64::NEG_INFINITY,
         files: Default::default(),
+        heard_rows: Vec::new(),
+        heard_next: Default::default(),
         report: Report::default(),
         now: 0.0,
         started: false,
@@ -853,6 +870,13 @@ impl World {
         let w = &mut self;
         w.report.dropped = w.hub.dropped();
         w.report.reopened = w.hub.link.status.reopened;
+        // The controller heard the rows as the files hold them (all but those after it left).
+        let written: Vec<String> = w.report.rows.iter().map(|s| s.csv_row()).collect();
+        w.report.heard_rows = w.heard_rows.len();
+        if w.report.lost_to_slow_client == 0 && (w.heard_rows.len() > written.len() || w.heard_rows[..] != written[..w.heard_rows.len()]) {
+            let (h, n) = (w.heard_rows.len(), written.len());
+            w.violation(format!("the controller heard {h} rows that are not the first of the {n} written"));
+        }
         if w.commands_unanswered > 0 || w.report.command_replies != w.report.commands {
             let (a, b) = (w.report.commands, w.report.command_replies);
             w.violation(format!("{a} commands, {b} answered"));

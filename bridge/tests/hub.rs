@@ -91,3 +91,11 @@ fn a_state_every_tenth_of_a_second() {
         assert!((w[1].0 - w[0].0 - 0.1).abs() < 0.011, "{w:?}");
     }
 }
+
+#[test]
+fn the_controller_hears_every_row_as_the_file_holds_it_while_it_is_connected() {
+    let r = session(Vec::new(), 8.0);
+    // The session's invariants compare the lines heard with those written; here, that there
+    // are some: all but the rows decided after the controller left at the end.
+    assert!(r.rows.len() > 50 && r.heard_rows + 10 >= r.rows.len() && r.heard_rows <= r.rows.len(), "{} heard of {}", r.heard_rows, r.rows.len());
+}

@@ -28,6 +28,8 @@ pub struct Models {
     pub td3: PolicyFile,
     /// The stateful surrogate's plant, when its model was given ([`Models::with_trial`]).
     trial: Option<SurrogateTrialPlant>,
+    /// The stateful surrogate itself and how its trials start, when given.
+    pub trial_model: Option<(Surrogate, crate::surrogate::trial::Start)>,
     /// The set's content hash ([`crate::link::model_set_hash_of`] of the three files), when
     /// decoded from them.
     pub set_hash: Option<String>,
@@ -63,7 +65,7 @@ impl Models {
     /// From models already decoded.
     pub fn new(surrogate: Surrogate, dqn: PolicyFile, td3: PolicyFile) -> Models {
         let plant = SurrogatePlant::new(&surrogate);
-        Models { surrogate, plant, dqn, td3, trial: None, set_hash: None }
+        Models { surrogate, plant, dqn, td3, trial: None, trial_model: None, set_hash: None }
     }
 
     /// Add the stateful surrogate (a `--context trial` model file's bytes) as the plant
@@ -75,7 +77,30 @@ impl Models {
             return Err(ModelsError::NotTrial);
         }
         self.trial = Some(SurrogateTrialPlant::new(&m));
+        let start = crate::surrogate::trial::start_of(&meta).map_err(file)?;
+        self.trial_model = Some((m, start));
         Ok(self)
+    }
+
+    /// The shadows of rig trials as the set predicts them ([`crate::surrogate::shadow`]): by
+    /// its stateful surrogate where it has one (as its file says it starts), else by its
+    /// window surrogate; `catheter validate --model` of the same file predicts the same.
+    pub fn shadows(&self) -> crate::surrogate::shadow::Shadows {
+        self.shadows_within(&crate::surrogate::calibration::Calibration::default())
+    }
+
+    /// [`Models::shadows`] with `outer`'s operators around the surrogate's own (a diagnosis's
+    /// verdict in place, as `catheter calibrate` puts it).
+    pub fn shadows_within(&self, outer: &crate::surrogate::calibration::Calibration) -> crate::surrogate::shadow::Shadows {
+        use crate::surrogate::shadow::Shadows;
+        use crate::surrogate::trial::{Context, Start};
+        let (m, context, start) = match &self.trial_model {
+            Some((m, start)) => (m, Context::Trial, *start),
+            None => (&self.surrogate, Context::Window, Start::Warmup),
+        };
+        let mut m = m.clone();
+        m.calibration = outer.clone().around(&m.calibration);
+        Shadows::new(&m, context, start)
     }
 
     /// A fresh surrogate plant (sharing the weights).

@@ -143,7 +143,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let runs: Vec<_> = twins.iter_mut().map(|t| protocol::run_in_set(a.protocol, t, spec)).collect();
         let log = if runs.len() == 1 { runs.into_iter().next().expect("one run") } else { protocol::mean_of_runs(&runs) };
         samples += log.samples.len();
-        let file = format!("trial_{i:03}_{}.csv", spec.name);
+        let file = protocol::file_name(i, spec);
         let path = a.out.join(&file);
         std::fs::write(&path, log.to_csv()).with_context(|| format!("writing {}", path.display()))?;
         names.push(CollectedTrial { file, samples: log.samples.len(), fingerprint: format!("{:016x}", log.fingerprint()) });

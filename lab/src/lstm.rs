@@ -449,6 +449,9 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
     if !model.calibration.is_empty() {
         println!("operators in place around the network: {}", model.calibration.names.join(", "));
     }
+    // The page's shadow of the same rows shows the same fingerprint.
+    let pred_fingerprint = format!("{:016x}", catheter_core::surrogate::shadow::fingerprint(&pred));
+    println!("prediction fingerprint {pred_fingerprint} (every sample's predicted X and Y, trial by trial in file-name order)");
     println!();
     println!("Table I: prediction error after inverse scaling      overall      X        Y   (paper: overall/X/Y)");
     println!(
@@ -534,6 +537,7 @@ pub fn run_validate(a: ValidateArgs) -> Result<ExitCode> {
         v["first_second"] = serde_json::to_value(&acc_first)?;
         v["after_first_second"] = serde_json::to_value(&acc_rest)?;
         v["model"] = a.model.display().to_string().into();
+        v["prediction_fingerprint"] = pred_fingerprint.into();
         v["data"] = a.data.display().to_string().into();
         v["repeats"] = repeats.into();
         if let Some((dir, b)) = &lookups {

@@ -7,14 +7,10 @@
 //!
 //! `cargo xtask test` runs it with `--ignored`, setting CATHETER_DIST and E2E_OUT.
 
-use std::path::PathBuf;
 use std::time::Duration;
+use tests::page::{bridge_states, catheter, env_path, play_to_end, CONNECTED};
 use tests::rig::{BridgeProcess, TOKEN};
 use tests::webdriver::Driver;
-
-fn env_path(key: &str) -> PathBuf {
-    PathBuf::from(std::env::var_os(key).unwrap_or_else(|| panic!("{key} is not set: run this test through `cargo xtask test`")))
-}
 
 #[test]
 #[ignore = "needs the built page and chromedriver: cargo xtask test runs it"]
@@ -100,50 +96,6 @@ fn the_rig_panel_shows_what_the_camera_tracker_sees() {
     let toggle = s.find("#rig-camera-on").unwrap();
     s.click(&toggle).unwrap();
     s.wait_for("return !document.getElementById('rig-camera');", Duration::from_secs(5)).unwrap();
-}
-
-/// Let `n` of the bridge's state frames go by (an observer's view of its clock).
-fn bridge_states(p: &BridgeProcess, n: usize) {
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
-    rt.block_on(async {
-        let mut obs = tests::rig::Client::authed(&p.addr, "observe").await;
-        obs.states(n).await;
-    });
-}
-
-/// The page is connected to the bridge, in control, with a live tracker.
-const CONNECTED: &str =
-    "const e = document.getElementById('rig-status'); return e && e.dataset.conn === 'open' && e.dataset.role === 'control' && e.dataset.tracker === 'ok';";
-
-/// Click play (the first move made) and wait for the run on the rig to end; the first metrics
-/// column, the rig's status line and the fingerprint.
-fn play_to_end(s: &tests::webdriver::Session) -> serde_json::Value {
-    let started = "return document.getElementById('run-status').textContent.includes('on the rig') || document.getElementById('run-status').textContent.includes('rig to the start');";
-    let shown = "const e = document.getElementById('rig-error'); return [document.getElementById('run-status').textContent, document.getElementById('rig-status').textContent, e && e.textContent];";
-    // Ready to run: in control, the tracker live, no first move waiting, not e-stopped. Then
-    // one click, dispatched in the page (no pointer to land on a button being redrawn).
-    let ready = format!(
-        "{} && !document.getElementById('rig-first-move') && document.getElementById('rig-status').dataset.safety !== 'estop'",
-        CONNECTED.trim_end_matches(';')
-    );
-    s.wait_for(&ready, Duration::from_secs(30)).unwrap();
-    s.js("document.getElementById('play').click();", vec![]).unwrap();
-    if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
-        panic!("{e}: the page showed {}", s.js(shown, vec![]).unwrap());
-    }
-    s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", Duration::from_secs(120)).unwrap();
-    s.js(
-        "const cells = {}; for (const td of document.querySelectorAll('#metrics td[data-key]')) { if (!(td.dataset.key in cells)) cells[td.dataset.key] = td.textContent; }
-         return {cells, status: document.getElementById('rig-status').textContent, fp: document.getElementById('fingerprint').textContent};",
-        vec![],
-    )
-    .unwrap()
-}
-
-/// `catheter ARGS` (the binary beside the tests), from the workspace; its output if it fails.
-fn catheter(args: &[&str]) {
-    let o = std::process::Command::new(tests::rig::catheter_binary()).current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).args(args).output().unwrap();
-    assert!(o.status.success(), "catheter {}: {}{}", args.join(" "), String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]

@@ -217,6 +217,17 @@ pub fn mean_of_runs(runs: &[crate::log::TrialLog]) -> crate::log::TrialLog {
     crate::log::TrialLog { samples }
 }
 
+/// The file `catheter collect` writes trial `i` of a set to: `trial_000_<its name>.csv`.
+pub fn file_name(i: usize, spec: &TrialSpec) -> String {
+    format!("trial_{i:03}_{}.csv", spec.name)
+}
+
+/// [`collect`], each log named as `catheter collect` writes it ([`file_name`]).
+pub fn collect_as_files(set: ProtocolSet, trials: usize, seed: u64, effects: &crate::rig::effects::Effects) -> Vec<(String, crate::log::TrialLog)> {
+    let specs = generate(set, trials, seed);
+    collect(set, trials, seed, effects).into_iter().zip(&specs).enumerate().map(|(i, (l, s))| (file_name(i, s), l)).collect()
+}
+
 /// [`collect`], each log named `trial_000.csv`, `trial_001.csv`, ... (as the diagnosis's bench
 /// and the page's example name them).
 pub fn collect_named(set: ProtocolSet, trials: usize, seed: u64, effects: &crate::rig::effects::Effects) -> Vec<(String, crate::log::TrialLog)> {

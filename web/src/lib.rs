@@ -18,6 +18,7 @@ pub mod plot;
 pub mod rig;
 pub mod run_loop;
 pub mod session;
+pub mod shadow;
 pub mod store;
 
 use std::cell::RefCell;
@@ -33,8 +34,9 @@ pub use components::app::App;
 /// Not `models/`, which is the bridge's own set (`bridge --models DIR`).
 pub const SHIPPED_DIR: &str = "shipped";
 
-/// The shipped set, once installed: the decoded models and the surrogate's file.
-type Shipped = (Rc<Models>, Rc<Vec<u8>>);
+/// The shipped set, once installed: the decoded models, the surrogate's file and the stateful
+/// surrogate's.
+type Shipped = (Rc<Models>, Rc<Vec<u8>>, Rc<Vec<u8>>);
 
 thread_local! {
     static SHIPPED: RefCell<Option<Shipped>> = const { RefCell::new(None) };
@@ -45,7 +47,7 @@ thread_local! {
 /// them.
 pub fn install_shipped(lstm: &[u8], dqn: &[u8], td3: &[u8], lstm_trial: &[u8]) -> Result<(), catheter_core::runner::ModelsError> {
     let m = Models::decode(lstm, dqn, td3)?.with_trial(lstm_trial)?;
-    SHIPPED.with(|s| *s.borrow_mut() = Some((Rc::new(m), Rc::new(lstm.to_vec()))));
+    SHIPPED.with(|s| *s.borrow_mut() = Some((Rc::new(m), Rc::new(lstm.to_vec()), Rc::new(lstm_trial.to_vec()))));
     Ok(())
 }
 

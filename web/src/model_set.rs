@@ -34,6 +34,16 @@ pub struct PageSet {
     pub source: Source,
     /// The surrogate's file (`lstm.safetensors`).
     pub surrogate_file: Rc<Vec<u8>>,
+    /// The stateful surrogate's file, when the set has one: the shadow's model and the one
+    /// the session's diagnosis runs (`catheter diagnose`'s default).
+    pub trial_file: Option<Rc<Vec<u8>>>,
+}
+
+impl PageSet {
+    /// The file of the surrogate the shadow runs: the stateful one where the set has it.
+    pub fn shadow_file(&self) -> Rc<Vec<u8>> {
+        self.trial_file.clone().unwrap_or_else(|| self.surrogate_file.clone())
+    }
 }
 
 impl PageSet {
@@ -64,8 +74,8 @@ impl PartialEq for SetRef {
 
 /// The shipped set as a [`PageSet`].
 pub fn shipped() -> Result<PageSet, String> {
-    let (models, surrogate_file) = crate::shipped()?;
-    Ok(PageSet { models, source: Source::Shipped, surrogate_file })
+    let (models, surrogate_file, trial) = crate::shipped()?;
+    Ok(PageSet { models, source: Source::Shipped, surrogate_file, trial_file: Some(trial) })
 }
 
 /// Decode a set from its files, given as (file name, bytes): the three of [`SET_FILES`], and
@@ -92,7 +102,8 @@ pub fn decode(files: &[(String, Vec<u8>)], source: Source) -> Result<PageSet, St
         let files = m.set_hash.clone().and_then(|h| SetHash::try_from(h).ok()).ok_or("the weight files gave no set hash")?;
         Manifest::parse(manifest).and_then(|v| v.vouch(files)).map_err(|e| e.to_string())?;
     }
-    Ok(PageSet { models: Rc::new(m), source, surrogate_file: Rc::new(lstm.to_vec()) })
+    let trial_file = find(TRIAL_FILE).map(|b| Rc::new(b.to_vec()));
+    Ok(PageSet { models: Rc::new(m), source, surrogate_file: Rc::new(lstm.to_vec()), trial_file })
 }
 
 /// GET `url` relative to the page; `None` when the server has no such file (HTTP 404).

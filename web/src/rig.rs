@@ -380,7 +380,9 @@ impl RigLink {
             | ServerMsg::Armed {}
             | ServerMsg::Collect { .. }
             | ServerMsg::Recording { .. }
-            | ServerMsg::Stats(_) => {}
+            | ServerMsg::Stats(_)
+            // The shadow's (`crate::shadow`), taken by the store.
+            | ServerMsg::Rows(_) => {}
         }
     }
 }

@@ -56,18 +56,22 @@ pub struct Session {
     pub owed_steps: f64,
     /// Timing figures.
     pub timing: Timing,
+    /// Counts the builds of the runs ([`Session::rebuild`]).
+    pub builds: u64,
 }
 
 impl Session {
     /// Build the runs of `setup`.
     pub fn new(setup: Setup, models: &Models) -> Session {
-        let mut s = Session { setup, runs: Vec::new(), error: None, notices: Vec::new(), playing: false, owed_steps: 0.0, timing: Timing::default() };
+        let mut s =
+            Session { setup, runs: Vec::new(), error: None, notices: Vec::new(), playing: false, owed_steps: 0.0, timing: Timing::default(), builds: 0 };
         s.rebuild(models);
         s
     }
 
     /// Build the runs afresh from the setup (the Reset button, or a changed setup).
     pub fn rebuild(&mut self, models: &Models) {
+        self.builds += 1;
         self.runs.clear();
         self.error = None;
         self.owed_steps = 0.0;

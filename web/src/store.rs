@@ -17,6 +17,7 @@ use catheter_wire::{ClientMsg, ServerMsg};
 use crate::rig::{Conn, Drive, RigLink, Socket, SocketEvent};
 use crate::run_loop::{self, RunLoop, BURST_MS, MAX_SPEED_REDRAW_MS};
 use crate::session::Session;
+use crate::shadow::Shadow;
 
 /// What can happen to the page.
 #[derive(Clone, Debug)]
@@ -74,6 +75,8 @@ pub enum Action {
     SocketClosed(Option<String>),
     /// An e-stop was written but the socket could not send it (it was closing).
     EstopNotSent,
+    /// A diagnosis of the session named these operators: the shadow runs with them too.
+    Calibrated(catheter_core::surrogate::calibration::Calibration),
 }
 
 /// What the page does outside its state after an action.
@@ -110,6 +113,10 @@ pub struct Page {
     pub session: Session,
     /// The bridge connection and the rig run's phase.
     pub rig: RigLink,
+    /// The surrogate's shadow of the session (on the rig and on the twin).
+    pub shadow: Shadow,
+    /// The session build the shadow's current twin trial is of.
+    shadow_build: u64,
     /// Drawing a path with the pointer.
     pub drawing: bool,
     /// The share link last made.
@@ -125,7 +132,8 @@ pub struct Page {
 impl Page {
     /// The page running `session` on `models`, its links made on `base`.
     pub fn new(models: Rc<Models>, session: Session, rig: RigLink, base: String) -> Page {
-        Page { models, session, rig, drawing: false, link: None, base, last_redraw_ms: f64::NEG_INFINITY, generation: 0 }
+        let shadow = Shadow::new(&models);
+        Page { models, session, rig, shadow, shadow_build: 0, drawing: false, link: None, base, last_redraw_ms: f64::NEG_INFINITY, generation: 0 }
     }
 
     /// The link of the runs as they stand.
@@ -218,9 +226,11 @@ impl Page {
             Action::Record(on) => self.rig.record = on,
             Action::SocketOpened => self.rig.opened(),
             Action::Heard(m, now_ms) => match *m {
+                Ok(ServerMsg::Rows(r)) => self.shadow.on_rows(r),
                 Ok(m) => self.rig.heard(m, &mut self.session, &self.models, now_ms),
                 Err(why) => self.rig.error = Some(why),
             },
+            Action::Calibrated(c) => self.shadow.calibrate(&self.models, &c),
             Action::EstopNotSent => {
                 self.rig.error = Some(crate::rig::ESTOP_NOT_SENT.into());
                 self.session.playing = false;
@@ -230,10 +240,24 @@ impl Page {
                 out.effects.push(Effect::CloseSocket);
             }
         }
+        self.feed_shadow();
         if out.render {
             self.generation += 1;
         }
         out
+    }
+
+    /// A run on the twin feeds the shadow its steps (each run a trial of its own).
+    fn feed_shadow(&mut self) {
+        if self.session.setup.plant != PlantKind::Twin {
+            return;
+        }
+        let Some(run) = self.session.runs.first() else { return };
+        if self.session.builds != self.shadow_build {
+            self.shadow_build = self.session.builds;
+            self.shadow.next_twin_trial();
+        }
+        self.shadow.sync_twin(run);
     }
 
     /// Keep the frames coming while a simulated run plays (a run on the rig is paced by the
@@ -251,6 +275,10 @@ impl Page {
 
     fn restart(&mut self, setup: Setup, out: &mut Reduced) {
         self.rig.drive = Drive::Idle;
+        if setup.plant != self.session.setup.plant {
+            // Another plant: another session for the shadow.
+            self.shadow = Shadow::new(&self.models);
+        }
         let to_rig = setup.plant == PlantKind::Rig;
         let s = &mut self.session;
         s.setup = setup;

@@ -18,12 +18,12 @@ mod server;
 
 pub use client::{parse, ClientMsg, ErrorCode, ProtoError, Role};
 pub use server::{
-    Ack, BoardLimit, BoardLink, FirstMove, FirstMoveFrom, FirstMovePolicy, Hello, Limits, Mode, Recording, Rig, ServerMsg, SessionFile, SessionList, State,
-    Stats, TipSample, TrackerHealth, TrackerStatus, UnreadableMessage,
+    Ack, BoardLimit, BoardLink, FirstMove, FirstMoveFrom, FirstMovePolicy, Hello, Limits, Mode, RecordedRows, Recording, Rig, ServerMsg, SessionFile,
+    SessionList, State, Stats, TipSample, TrackerHealth, TrackerStatus, UnreadableMessage,
 };
 
 /// The protocol's version, sent in `hello`.
-pub const PROTOCOL: u32 = 2;
+pub const PROTOCOL: u32 = 3;
 
 /// The largest message the bridge reads, bytes; a longer one is answered `too_large` and
 /// ignored (frames over [`MAX_FRAME_BYTES`] close the socket).

@@ -61,6 +61,9 @@ pub enum ServerMsg {
     },
     /// The answer to a `stats`.
     Stats(Stats),
+    /// Rows just written to a trial file, to every authenticated client, as the file holds
+    /// them: a client reads them as `catheter validate` and `catheter diagnose` read the file.
+    Rows(RecordedRows),
     /// A message refused; nothing moved.
     Error {
         /// Stable, for programs.
@@ -368,6 +371,19 @@ pub struct Recording {
     pub rows: u64,
     /// The bridge's clock at the first row, s (its timestamps count from it).
     pub t0_s: Option<f64>,
+}
+
+/// Rows of a trial file (see [`ServerMsg::Rows`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordedRows {
+    /// The trial file's name in the recording folder.
+    pub file: String,
+    /// The index of the first of them among the file's rows (0: the first after the header),
+    /// so that a client that missed some knows it.
+    pub first: u64,
+    /// The rows, each a line of the file without its newline (`timestamp,Servo1,Servo2,Servo3,X,Y`).
+    pub lines: Vec<String>,
 }
 
 /// The bridge's state, every [`crate::STATE_PERIOD_S`].

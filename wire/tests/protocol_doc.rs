@@ -130,7 +130,9 @@ fn every_message_the_doc_shows_is_read_into_the_types_and_written_back_the_same(
     }
     let want_client: BTreeSet<String> = ["auth", "command", "estop", "arm", "first_move", "record", "collect", "ping", "stats"].map(String::from).into();
     let want_server: BTreeSet<String> =
-        ["hello", "authed", "state", "ack", "estopped", "armed", "collect", "recording", "pong", "first_moved", "stats", "error"].map(String::from).into();
+        ["hello", "authed", "state", "ack", "estopped", "armed", "collect", "recording", "pong", "first_moved", "stats", "rows", "error"]
+            .map(String::from)
+            .into();
     assert_eq!(client, want_client, "the client messages PROTOCOL.md shows");
     assert_eq!(server, want_server, "the bridge's messages PROTOCOL.md shows");
 }

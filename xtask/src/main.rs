@@ -32,10 +32,11 @@ fn main() -> ExitCode {
         Some("test") => test(),
         Some("demo") => demo(),
         Some("links") => links::run(&root),
+        Some("e2e") => e2e(&args[1..]),
         Some("train-all") if args.get(1).is_some_and(|a| a.starts_with("--")) => train_all::model_set(&args[1..], &cwd),
         Some("train-all") => train_all(args.get(1).map(String::as_str)),
         _ => {
-            eprintln!("usage: cargo xtask <test|demo|links|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  links      check every local link and anchor in the Markdown files\n  train-all [lstm|lstm-validate|lstm-trial|lstm-trial-validate|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
+            eprintln!("usage: cargo xtask <test|demo|links|train-all>\n  test       install the test tools if missing, run native and wasm tests\n  demo       build the page and serve it with the virtual rig at http://{DEMO_ADDR}/\n  links      check every local link and anchor in the Markdown files\n  e2e [FILTER]  build the page and run only the browser tests (those whose names hold FILTER)\n  train-all [lstm|lstm-validate|lstm-trial|lstm-trial-validate|policies|eval|transfer]  remake the shipped models in models/ and models/manifest.json
                  (eval: rerun only the policies' evaluation)
   train-all --data DIR --out DIR [--test DIR] [--quick]  a model set from a lab's logs (catheter train set)");
             return ExitCode::from(2);
@@ -314,11 +315,22 @@ fn e2e_suite() -> Result<Command> {
     let mut c = cargo();
     c.arg("test")
         .args(NATIVE)
-        .args(["--test", "playground_e2e", "--test", "rig_e2e", "--", "--ignored", "--nocapture", "--test-threads=1"])
+        .args(["--test", "playground_e2e", "--test", "rig_e2e", "--test", "shadow_e2e", "--", "--ignored", "--nocapture", "--test-threads=1"])
         .env("CATHETER_DIST", &dist)
         .env("CATHETER_BIN", target_dir().join("debug").join("catheter"))
         .env("E2E_OUT", target_dir().join("e2e"));
     Ok(c)
+}
+
+/// `cargo xtask e2e [FILTER]`: the browser tests alone (the tools and the binaries as
+/// `cargo xtask test` has them), for working on the page.
+fn e2e(filter: &[String]) -> Result<bool> {
+    ensure_web_tools()?;
+    // The binaries the tests start, built as the native suite builds them (the same features).
+    run(cargo().arg("build").args(NATIVE))?;
+    let mut c = e2e_suite()?;
+    c.args(filter);
+    Ok(c.status().map_err(|e| format!("cannot start the e2e tests: {e}"))?.success())
 }
 
 // ---------- demo ----------

@@ -305,7 +305,19 @@ impl Hub {
             if done {
                 t.rows.finish(now_s);
             }
-            for s in t.rows.take() {
+            let rows = t.rows.take();
+            if !rows.is_empty() {
+                // The clients see the rows as the file holds them.
+                let first = t.rows.rows() - rows.len() as u64;
+                let msg =
+                    ServerMsg::Rows(wire::RecordedRows { file: trial_name(&self.cfg.session, t.n), first, lines: rows.iter().map(|s| s.csv_row()).collect() });
+                for (&id, c) in &self.clients {
+                    if c.role.is_some() {
+                        out.send.push((id, Reply::Msg(msg.clone())));
+                    }
+                }
+            }
+            for s in rows {
                 self.rows_total += 1;
                 out.record.push(RecordOp::Row(t.n, s));
             }

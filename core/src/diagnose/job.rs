@@ -22,6 +22,10 @@ pub struct Request {
     /// Instead of logs: make them on the twin with these effects on top of the nominal ones
     /// (50 test trials, seed 3), against 50 nominal reference trials (seed 2).
     pub example: Option<String>,
+    /// Without reference logs: make them on the nominal twin, as `catheter collect --protocol
+    /// test --seed 2` writes them (the shipped surrogate's own validation logs).
+    #[serde(default)]
+    pub reference_twin: bool,
     /// The surrogate to diagnose: its `lstm.safetensors`.
     pub surrogate: Vec<u8>,
 }
@@ -36,6 +40,9 @@ pub enum Answer {
         body: String,
         /// The diagnosis.
         json: String,
+        /// The operators the verdict puts in place around the surrogate (`catheter calibrate`'s
+        /// chain; empty for `none`).
+        calibration: crate::surrogate::calibration::Calibration,
     },
     /// Why there is no diagnosis.
     Failed(String),
@@ -61,12 +68,16 @@ fn as_written(logs: Logs) -> Vec<(String, String)> {
 /// Run `req`: `progress` hears each stage's name, `now_s` is the clock the stages are timed by.
 pub fn run(req: Request, mut progress: impl FnMut(&str), now_s: &dyn Fn() -> f64) -> Answer {
     match run_inner(req, &mut progress, now_s) {
-        Ok((body, json)) => Answer::Done { body, json },
+        Ok((body, json, calibration)) => Answer::Done { body, json, calibration },
         Err(e) => Answer::Failed(e),
     }
 }
 
-fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str), now_s: &dyn Fn() -> f64) -> Result<(String, String), String> {
+fn run_inner(
+    mut req: Request,
+    progress: &mut dyn FnMut(&str),
+    now_s: &dyn Fn() -> f64,
+) -> Result<(String, String, crate::surrogate::calibration::Calibration), String> {
     if let Some(list) = req.example.take() {
         progress("making the example logs on the twin");
         let effects = Effects::parse(&format!("hysteresis,{list}")).map_err(|e| format!("effects: {e}"))?;
@@ -76,6 +87,11 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str), now_s: &dyn Fn() 
     }
     if req.real.is_empty() {
         return Err("choose the rig's trial logs (CSV) first".into());
+    }
+    if req.reference_twin && req.reference.as_ref().is_none_or(Vec::is_empty) {
+        progress("making the reference logs on the nominal twin (catheter collect --protocol test --seed 2)");
+        let n = ProtocolSet::Test.default_trials();
+        req.reference = Some(as_written(protocol::collect_as_files(ProtocolSet::Test, n, 2, &Effects::nominal())));
     }
     let (model, meta) = weights::from_bytes(&req.surrogate, None).map_err(|e| format!("the surrogate: {e}"))?;
     let real = parse_all(&req.real)?;
@@ -99,11 +115,12 @@ fn run_inner(mut req: Request, progress: &mut dyn FnMut(&str), now_s: &dyn Fn() 
     }
     let t = now_s();
     let mut out = d.finish();
+    let calibration = crate::surrogate::calibration::Calibration::of(&out);
     timings.push(("judge on held-out trials, regions".into(), now_s() - t));
     let json = serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?;
     timings.push(("total (in the browser's worker)".into(), now_s() - start));
     out.timings_s = timings;
-    Ok((report::body(&out), json))
+    Ok((report::body(&out), json, calibration))
 }
 
 #[cfg(test)]

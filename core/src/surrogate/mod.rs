@@ -30,6 +30,7 @@ pub mod metrics;
 pub mod operators;
 pub mod params;
 pub mod scaling;
+pub mod shadow;
 pub mod trial;
 pub mod weights;
 pub mod windows;

@@ -12,6 +12,7 @@ use super::charts::{run_views, Charts, MetricsTable};
 use super::controls::Controls;
 use super::diagnosis::DiagnosisPanel;
 use super::rig::RigPanel;
+use super::shadow::ShadowPanel;
 use super::status::{Notices, RunStatus, Timings};
 use super::workspace::{Trail, Workspace};
 use crate::model_set::{self, PageSet, SetRef, Source};
@@ -251,6 +252,7 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                     <MetricsTable page={view.clone()} runs={runs.clone()} path={path_task}/>
                 </div>
             </div>
+            <ShadowPanel page={view.clone()} set={p.set.clone()} dispatch={dispatch.clone()}/>
             <Charts page={view.clone()} runs={runs} path={path_task}/>
             <DiagnosisPanel set={p.set.clone()}/>
             <Timings page={view.clone()}/>

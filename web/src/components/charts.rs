@@ -51,6 +51,12 @@ fn over_time(t: &Trace, f: impl Fn(usize) -> f64) -> Vec<(f64, f64)> {
 
 const SECOND: [&str; 4] = ["#2980b9", "#16a085", "#8e44ad", "#7f8c8d"];
 
+/// The shadow's colours (X, Y; its trail in the workspace is the first).
+pub const SHADOW: [&str; 2] = ["#00a37a", "#7cb342"];
+
+/// The colour of the shadow with a diagnosis's verdict in place.
+pub const CALIBRATED: &str = "#6c3483";
+
 /// The three time plots.
 #[function_component(Charts)]
 pub fn charts(p: &ChartsProps) -> Html {
@@ -80,9 +86,27 @@ pub fn charts(p: &ChartsProps) -> Html {
         act.push((a1, c1.into(), over_time(t, |k| t.action_deg[k][0])));
         act.push((a3, c3.into(), over_time(t, |k| t.action_deg[k][1])));
     }
+    let shadow = page.shadow.current_rows();
+    let gap_plot = (!shadow.is_empty()).then(|| {
+        // The shadow's tip on the trial's own clock (its rows' times from its first).
+        dashed.extend(["X predicted".into(), "Y predicted".into()]);
+        xy.push(("X predicted".into(), SHADOW[0].into(), shadow.iter().map(|(t, _, p)| (*t, p[0])).collect()));
+        xy.push(("Y predicted".into(), SHADOW[1].into(), shadow.iter().map(|(t, _, p)| (*t, p[1])).collect()));
+        let gap: Vec<(f64, f64)> =
+            shadow.iter().filter(|(_, r, _)| r[0].is_finite() && r[1].is_finite()).map(|(t, r, p)| (*t, libm::hypot(r[0] - p[0], r[1] - p[1]))).collect();
+        let rmse = page.shadow.shadows.rmse_mm().unwrap_or(f64::NAN);
+        let title = format!("The shadow's gap |real - predicted| (RMSE {rmse:.3} mm over {} rows of {} trials)", page.shadow.rows(), page.shadow.lines.len());
+        let mut series: Vec<Series> = vec![("gap".into(), SHADOW[0].into(), gap)];
+        if let Some(c) = page.shadow.current_calibrated_rows() {
+            let g = c.iter().filter(|(_, r, _)| r[0].is_finite() && r[1].is_finite()).map(|(t, r, p)| (*t, libm::hypot(r[0] - p[0], r[1] - p[1]))).collect();
+            series.push(("gap, verdict in place".into(), CALIBRATED.into(), g));
+        }
+        html! { <LinePlot id="plot-gap" title={title} labels={("t [s]".into(), "gap [mm]".into())} series={series}/> }
+    });
     html! {
         <div class="plots">
             <LinePlot id="plot-xy" title="Tip X and Y against time, with the goal" labels={("t [s]".into(), "[mm]".into())} series={xy} dashed={dashed.clone()}/>
+            { for gap_plot }
             <LinePlot id="plot-error" title="Distance to the goal" labels={("t [s]".into(), "|e| [mm]".into())} series={err}/>
             <LinePlot id="plot-actions" title="Actions" labels={("t [s]".into(), "[deg per step]".into())} series={act} dashed={dashed}/>
         </div>

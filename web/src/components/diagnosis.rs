@@ -60,40 +60,60 @@ async fn bridge_logs(token: &str) -> Result<(Vec<(String, String)>, usize), Stri
 }
 
 /// The worker and the listener that hears it (kept alive together).
-type Worker = (web_sys::Worker, EventListener);
+pub type Worker = (web_sys::Worker, EventListener);
 
-/// Send `req` to the worker (started on first use); its messages update `state`.
-fn ask(worker: &Rc<RefCell<Option<Worker>>>, req: &Request, state: UseStateHandle<State>) {
+/// What the worker says.
+pub enum Heard {
+    /// A stage's name.
+    Progress(String),
+    /// The answer.
+    Answer(Answer),
+    /// It could not be asked, or its answer could not be read.
+    Failed(String),
+}
+
+/// Send `req` to the worker (started on first use); what it says goes to `on`.
+pub fn ask(worker: &Rc<RefCell<Option<Worker>>>, req: &Request, on: Rc<dyn Fn(Heard)>) {
     let mut slot = worker.borrow_mut();
     if slot.is_none() {
         let opts = web_sys::WorkerOptions::new();
         opts.set_type(web_sys::WorkerType::Module);
         let w = match web_sys::Worker::new_with_options("worker.js", &opts) {
             Ok(w) => w,
-            Err(_) => return state.set(State::Failed("this browser cannot start the diagnosis worker (module workers)".into())),
+            Err(_) => return on(Heard::Failed("this browser cannot start the diagnosis worker (module workers)".into())),
         };
-        let st = state.clone();
-        let on = EventListener::new(&w, "message", move |e| {
+        let hear = on.clone();
+        let listener = EventListener::new(&w, "message", move |e| {
             let Some(e) = e.dyn_ref::<web_sys::MessageEvent>() else { return };
             let data = e.data();
             let get = |k: &str| js_sys::Reflect::get(&data, &k.into()).ok().and_then(|v| v.as_string());
             if let Some(p) = get("progress") {
-                st.set(State::Running(p));
+                hear(Heard::Progress(p));
             } else if let Some(done) = get("done") {
-                st.set(match serde_json::from_str::<Answer>(&done) {
-                    Ok(Answer::Done { body, json }) => State::Done { body, json },
-                    Ok(Answer::Failed(e)) => State::Failed(e),
-                    Err(e) => State::Failed(format!("the worker's answer: {e}")),
+                hear(match serde_json::from_str::<Answer>(&done) {
+                    Ok(a) => Heard::Answer(a),
+                    Err(e) => Heard::Failed(format!("the worker's answer: {e}")),
                 });
             }
         });
-        *slot = Some((w, on));
+        *slot = Some((w, listener));
     }
     let (w, _) = slot.as_ref().expect("started");
     let text = serde_json::to_string(req).unwrap_or_default();
     if w.post_message(&text.into()).is_err() {
-        state.set(State::Failed("could not reach the diagnosis worker".into()));
+        on(Heard::Failed("could not reach the diagnosis worker".into()));
     }
+}
+
+/// What the panel shows of what the worker says.
+fn shown(state: UseStateHandle<State>) -> Rc<dyn Fn(Heard)> {
+    Rc::new(move |h| {
+        state.set(match h {
+            Heard::Progress(p) => State::Running(p),
+            Heard::Answer(Answer::Done { body, json, .. }) => State::Done { body, json },
+            Heard::Answer(Answer::Failed(e)) | Heard::Failed(e) => State::Failed(e),
+        })
+    })
 }
 
 /// Properties of [`DiagnosisPanel`].
@@ -126,8 +146,8 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
                     (Ok(a), Ok(b)) => (a, b),
                     (Err(e), _) | (_, Err(e)) => return state.set(State::Failed(e)),
                 };
-                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), example: None, surrogate: surrogate.to_vec() };
-                ask(&worker, &req, state);
+                let req = Request { real, reference: (!reference.is_empty()).then_some(reference), surrogate: surrogate.to_vec(), ..Request::default() };
+                ask(&worker, &req, shown(state));
             });
         })
     };
@@ -145,7 +165,7 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
                     ))),
                     Ok((real, short)) => {
                         state.set(State::Running(format!("{} recorded runs ({short} too short to use)", real.len())));
-                        ask(&worker, &Request { real, reference: None, example: None, surrogate: surrogate.to_vec() }, state);
+                        ask(&worker, &Request { real, surrogate: surrogate.to_vec(), ..Request::default() }, shown(state));
                     }
                     Err(e) => state.set(State::Failed(e)),
                 }
@@ -165,7 +185,7 @@ pub fn diagnosis_panel(p: &DiagnosisProps) -> Html {
         let (state, worker, effects) = (state.clone(), worker.clone(), effects.clone());
         Callback::from(move |_: MouseEvent| {
             state.set(State::Running("starting".into()));
-            ask(&worker, &Request { example: Some((*effects).clone()), surrogate: surrogate.to_vec(), ..Request::default() }, state.clone());
+            ask(&worker, &Request { example: Some((*effects).clone()), surrogate: surrogate.to_vec(), ..Request::default() }, shown(state.clone()));
         })
     };
     let on_effects = {

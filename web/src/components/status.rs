@@ -59,7 +59,7 @@ pub fn run_status(p: &StatusProps) -> Html {
     let fingerprint =
         |r: Option<&Runner>, id: &'static str| r.map(|r| html! { <code id={id} data-status={status(Some(r))}>{format!("{:016x}", r.fingerprint())}</code> });
     html! {
-        <p class="status">{"run: "}<span id="run-status" data-done={all_done.to_string()}>{status_text}</span>
+        <p class="status">{"run: "}<span id="run-status" data-done={all_done.to_string()} data-goal={format!("{:.3},{:.3}", s.setup.goal_mm[0], s.setup.goal_mm[1])}>{status_text}</span>
             {" · fingerprint "}{ for fingerprint(main, "fingerprint") }
             { for fingerprint(s.runs.get(1), "fingerprint-compare").map(|f| html! { <>{" · comparison "}{f}</> }) }</p>
     }

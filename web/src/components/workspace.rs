@@ -178,6 +178,32 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
             { for tip.map(|(x, y)| html! { <circle cx={x.to_string()} cy={y.to_string()} r="3.5" fill={colour.clone()}/> }) }
         </> }
     });
+    // The shadow: the surrogate's predicted tip of the current trial, dashed with a hollow
+    // marker, and the cells where the gap is largest shaded.
+    let rows = page.shadow.current_rows();
+    let predicted: Vec<[f64; 2]> = rows.iter().map(|(_, _, p)| *p).collect();
+    let shadow = (!predicted.is_empty()).then(|| {
+        let tip = predicted.last().map(|&t| px(t));
+        let colour = super::charts::SHADOW[0];
+        html! { <g id="shadow-trail" data-points={predicted.len().to_string()}>
+            <polyline points={points(&predicted)} fill="none" stroke={colour} stroke-width="1.6" stroke-dasharray="5 3"/>
+            { for tip.map(|(x, y)| html! { <circle id="shadow-tip" cx={x.to_string()} cy={y.to_string()} r="4.5" fill="white" stroke={colour} stroke-width="2"/> }) }
+        </g> }
+    });
+    let calibrated = page.shadow.current_calibrated_rows().filter(|c| !c.is_empty()).map(|c| {
+        let pts: Vec<[f64; 2]> = c.iter().map(|(_, _, p)| *p).collect();
+        html! { <polyline id="calibrated-trail" points={points(&pts)} fill="none" stroke={super::charts::CALIBRATED} stroke-width="1.6" stroke-dasharray="1.5 2.5"/> }
+    });
+    let cells = page.shadow.gap_cells();
+    let worst = cells.iter().map(|c| c.1).fold(0.0, f64::max);
+    let shading = cells.iter().filter(|c| worst > 0.0 && c.1 >= 0.5 * worst).map(|&(corner, rmse, n)| {
+        let (x, y) = px([corner[0], corner[1] + crate::shadow::CELL_MM]);
+        let side = crate::shadow::CELL_MM * PX;
+        let opacity = 0.35 * rmse / worst;
+        html! { <rect class="gap-cell" x={x.to_string()} y={y.to_string()} width={side.to_string()} height={side.to_string()} fill="#e67e22" opacity={opacity.to_string()}>
+            <title>{format!("gap RMSE {rmse:.2} mm over {n} rows")}</title>
+        </rect> }
+    });
     let shape = p.shape.as_ref().map(|s| html! {
         <polyline id="catheter" points={points(s)} fill="none" stroke="#7f8c8d" stroke-width="4" stroke-linecap="round" stroke-linejoin="round" opacity="0.55"/>
     });
@@ -222,8 +248,11 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
                 <polygon id="reachable" points={points(&p.outline)} fill="rgba(41,128,185,0.05)" stroke="#2980b9" stroke-dasharray="2 3" stroke-width="1"/>
                 { for shape }
                 { field }
+                { for shading }
                 { for reference }
                 { for trails }
+                { for shadow }
+                { for calibrated }
                 { drawn }
                 { for start }
                 { for goal }
