@@ -14,6 +14,27 @@ use crate::tasks::{PathRule, PATH_START, REGULATION_GOAL_MM};
 /// The model set's hash, which a link names its models by (`models=HASH`).
 pub use catheter_wire::model_set::{model_set_hash, model_set_hash_of};
 
+/// A recording's content hash, which a link names it by (`recording=HASH`, 16 hex digits, as
+/// a model set's): over its trial files, each its name and bytes, in name order (`catheter
+/// check DIR` prints it).
+pub fn recording_hash(files: &[(String, Vec<u8>)]) -> String {
+    let mut sorted: Vec<&(String, Vec<u8>)> = files.iter().collect();
+    sorted.sort_by(|a, b| a.0.cmp(&b.0));
+    let mut all = Vec::new();
+    for (name, bytes) in sorted {
+        for part in [name.as_bytes(), bytes.as_slice()] {
+            all.extend_from_slice(&(part.len() as u64).to_le_bytes());
+            all.extend_from_slice(part);
+        }
+    }
+    model_set_hash(&all)
+}
+
+/// Whether `v` is a content hash as links write them: 16 lowercase hex digits.
+fn is_hash(v: &str) -> bool {
+    v.len() == 16 && v.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+}
+
 /// The controllers a visitor can pick.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AgentKind {
@@ -181,6 +202,9 @@ pub struct Setup {
     /// `None` for the shipped set. A front end without that set says so and runs nothing
     /// under the link's name.
     pub models: Option<String>,
+    /// A recording the page replays with the surrogate's shadow, by its content hash
+    /// ([`recording_hash`], `recording=HASH`): the page asks for its files and refuses others.
+    pub recording: Option<String>,
 }
 
 impl Default for Setup {
@@ -205,6 +229,7 @@ impl Default for Setup {
             actions: Vec::new(),
             retarget: Vec::new(),
             models: None,
+            recording: None,
         }
     }
 }
@@ -444,8 +469,15 @@ impl Setup {
             "models" => {
                 self.models = match v {
                     "" | "shipped" => None,
-                    h if h.len() == 16 && h.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)) => Some(h.to_string()),
+                    h if is_hash(h) => Some(h.to_string()),
                     _ => return Err("expected a model set's hash: 16 hex digits (its manifest.json's set_hash)".into()),
+                }
+            }
+            "recording" => {
+                self.recording = match v {
+                    "" => None,
+                    h if is_hash(h) => Some(h.to_string()),
+                    _ => return Err("expected a recording's hash: 16 hex digits (catheter check DIR prints it)".into()),
                 }
             }
             // The bridge's token (`?token=` in the URL the bridge prints): the page's rig panel
@@ -508,6 +540,9 @@ impl Setup {
         }
         if let Some(h) = &self.models {
             kv.push(("models", h.clone()));
+        }
+        if let Some(h) = &self.recording {
+            kv.push(("recording", h.clone()));
         }
         if !self.retarget.is_empty() {
             let r: Vec<String> = self.retarget.iter().map(|r| format!("{}:{},{}", r.step, r.goal_mm[0], r.goal_mm[1])).collect();

@@ -79,6 +79,18 @@ pub fn run(a: Args) -> Result<ExitCode> {
     }
     let s = Summary::of(&logs);
     println!("{}: {} files, {} read, {} with errors", a.dir.display(), files.len(), logs.len(), errors.len());
+    // The page's link names a recording by this hash (`recording=HASH`).
+    let named: Vec<(String, Vec<u8>)> = files
+        .iter()
+        .map(|f| {
+            Ok((
+                f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                std::fs::read(f).with_context(|| format!("reading {}", f.display()))?,
+            ))
+        })
+        .collect::<Result<_>>()?;
+    let hash = catheter_core::link::recording_hash(&named);
+    println!("  recording hash  {hash} (the page replays it with the link's recording={hash})");
     if !logs.is_empty() {
         print_summary(&s);
     }
@@ -99,7 +111,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         println!("error: {e}");
     }
     if let Some(p) = &a.json {
-        crate::write_json(p, &serde_json::json!({"files": files.len(), "summary": s, "notes": notes, "errors": errors}))?;
+        crate::write_json(p, &serde_json::json!({"files": files.len(), "recording_hash": hash, "summary": s, "notes": notes, "errors": errors}))?;
     }
     Ok(if errors.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }

@@ -127,6 +127,11 @@ impl Session {
         self.cmd("POST", &format!("/element/{}/click", el[ELEMENT].as_str().unwrap_or("")), Some(json!({}))).map(|_| ())
     }
 
+    /// Type `text` into the element; for an `<input type=file>`, the files' paths, one per line.
+    pub fn send_keys(&self, el: &Value, text: &str) -> Result<(), String> {
+        self.cmd("POST", &format!("/element/{}/value", el[ELEMENT].as_str().unwrap_or("")), Some(json!({"text": text}))).map(|_| ())
+    }
+
     /// Perform W3C actions (pointer or key sequences).
     pub fn actions(&self, actions: Value) -> Result<(), String> {
         self.cmd("POST", "/actions", Some(json!({"actions": actions})))?;
@@ -146,6 +151,24 @@ impl Session {
             }
             std::thread::sleep(Duration::from_millis(50));
         }
+    }
+
+    /// Wait until `condition` (a JS expression) is truthy, checked in the page itself every
+    /// 250 ms rather than by a WebDriver call every 50 ms ([`Session::wait_for`]): while the
+    /// page is timed, the harness takes no time on its main thread. Its value.
+    pub fn wait_in_page(&self, condition: &str, timeout: Duration) -> Result<Value, String> {
+        self.cmd("POST", "/timeouts", Some(json!({"script": timeout.as_millis() as u64 + 1000})))?;
+        let script = format!(
+            "const done = arguments[arguments.length - 1]; const t0 = Date.now();
+             (function poll() {{ let v; try {{ v = ({condition}); }} catch (e) {{ v = null; }}
+               if (v) return done(v); if (Date.now() - t0 > {ms}) return done(null); setTimeout(poll, 250); }})();",
+            ms = timeout.as_millis()
+        );
+        let v = self.cmd("POST", "/execute/async", Some(json!({"script": script, "args": []})))?;
+        if v.is_null() {
+            return Err(format!("timed out after {timeout:?} waiting in the page for: {condition}"));
+        }
+        Ok(v)
     }
 
     /// A PNG screenshot of the window.

@@ -45,7 +45,8 @@ fn native(url: &str) -> Value {
 
 /// Wait for the page's runs to end; (fingerprint, status, the metric cells by key).
 fn finished(s: &Session) -> (String, Value) {
-    s.wait_for("const e = document.getElementById('run-status'); return e && e.dataset.done === 'true';", WAIT).unwrap();
+    // Checked in the page: the runs are timed meanwhile.
+    s.wait_in_page("document.getElementById('run-status') && document.getElementById('run-status').dataset.done === 'true'", WAIT).unwrap();
     let v = s
         .js(
             "const cells = {}; for (const td of document.querySelectorAll('#metrics td[data-key]')) { if (!(td.dataset.key in cells)) cells[td.dataset.key] = td.textContent; }
@@ -121,15 +122,16 @@ fn the_playground_in_a_real_browser() {
         assert_eq!(finished(&other).0, fp, "a second browser gives the same fingerprint");
     }
 
-    // Speed, responsiveness and start, each setup opened afresh at max speed (the regulation
-    // runs are 50 episodes' worth of steps: a long path).
+    // Speed, responsiveness and start, each setup opened afresh at max speed: a long path
+    // (300 waypoints, each with a budget of steps it spends nearly whole: a reach of 1 nm), so
+    // that each run lasts about two seconds of frames whatever its speed.
     println!("setup                              Chromium steps/s   native steps/s   ratio   longest frame   frames > 17 ms   longest burst   first frame");
     for pairs in [
-        "agent=baseline&plant=surrogate&task=half-sine&speed=max&waypoints=300&reach=0.001",
-        "agent=td3&plant=surrogate&task=half-sine&speed=max&waypoints=300&reach=0.001",
-        "agent=td3&plant=surrogate-trial&task=half-sine&speed=max&waypoints=300&reach=0.001",
-        "agent=baseline&plant=twin&task=half-sine&speed=max&waypoints=300&reach=0.001",
-        "agent=td3&plant=twin&task=half-sine&speed=max&waypoints=300&reach=0.001",
+        "agent=baseline&plant=surrogate&task=half-sine&speed=max&waypoints=300&reach=0.000001&wp_steps=25",
+        "agent=td3&plant=surrogate&task=half-sine&speed=max&waypoints=300&reach=0.000001&wp_steps=100",
+        "agent=td3&plant=surrogate-trial&task=half-sine&speed=max&waypoints=300&reach=0.000001&wp_steps=300",
+        "agent=baseline&plant=twin&task=half-sine&speed=max&waypoints=300&reach=0.000001&wp_steps=25",
+        "agent=td3&plant=twin&task=half-sine&speed=max&waypoints=300&reach=0.000001&wp_steps=300",
     ] {
         s.goto("about:blank").unwrap();
         s.goto(&format!("{base}#{pairs}")).unwrap();

@@ -80,6 +80,24 @@ fn session(effects: &str, shot: &str) -> (Value, Value) {
     catheter(&["validate", "lstm", "--model", TRIAL_MODEL, "--data", all.to_str().unwrap(), "--json", json.to_str().unwrap()]);
     let v: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(shadow["fp"], v["prediction_fingerprint"], "the page's shadow and catheter validate of the recording");
+    // The recording dropped into another page, by its link: it replays to the same prediction.
+    let check = catheter(&["check", all.to_str().unwrap()]);
+    let hash = check.lines().find_map(|l| l.trim().strip_prefix("recording hash")).and_then(|r| r.split_whitespace().next()).unwrap().to_string();
+    {
+        let other = driver.session(1400, 2000).unwrap();
+        other.goto(&format!("http://{}/?r=2#recording={hash}&speed=max", p.addr)).unwrap();
+        other.wait_for("return !!document.getElementById('replay-asked');", Duration::from_secs(20)).unwrap();
+        let paths: Vec<String> = std::fs::read_dir(&all).unwrap().map(|e| e.unwrap().path().display().to_string()).collect();
+        other.send_keys(&other.find("#replay-files").unwrap(), &paths.join("\n")).unwrap();
+        other.wait_for("const e = document.getElementById('replay-status'); return e && e.dataset.done === 'true';", Duration::from_secs(60)).unwrap();
+        let replayed = other.js(summary, vec![]).unwrap();
+        assert_eq!(replayed["fp"], v["prediction_fingerprint"], "the recording replayed in the page: {replayed}");
+        other.js("document.getElementById('shadow-panel').scrollIntoView();", vec![]).unwrap();
+        let out = env_path("E2E_OUT");
+        std::fs::create_dir_all(&out).unwrap();
+        std::fs::write(out.join(format!("replay-{shot}")), other.screenshot().unwrap()).unwrap();
+        println!("{effects}: the recording {hash} replayed in the page: {replayed}");
+    }
     // Diagnosed from the page: the session's trials against the nominal twin's validation logs.
     s.wait_for("const b = document.getElementById('diagnose-session'); return b && !b.disabled;", Duration::from_secs(5)).unwrap();
     let t0 = Instant::now();

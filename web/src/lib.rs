@@ -12,9 +12,11 @@
 //! diagnosis panel runs `catheter_core::diagnose` in a Web Worker (`worker.js`, the crate
 //! `diagnosis-worker`); [`rig`] drives the real (or virtual) rig through the bridge's websocket.
 
+pub mod canvas;
 pub mod components;
 pub mod model_set;
 pub mod plot;
+pub mod replay;
 pub mod rig;
 pub mod run_loop;
 pub mod session;

@@ -1,11 +1,11 @@
-//! SVG line plots with real axes: ticks at round numbers, a light grid, the units on each axis
-//! and a legend beside the plot area, so it never covers a line.
+//! Line plots with real axes: ticks at round numbers, a light grid, the units on each axis and a
+//! legend beside the plot area, so it never covers a line.
 //!
-//! The lines are drawn incrementally: their points are written in data units inside a group
-//! whose `transform` maps data to pixels, and each line is cut into polylines of
-//! [`CHUNK_POINTS`] points. While a run grows, the finished polylines keep the same `points`
-//! (even when the axes rescale: only the group's transform changes), so Yew leaves them alone
-//! and a redraw writes the last polyline and the transform.
+//! The axes, grid and legend are SVG; the lines are drawn on a canvas over it and appended to
+//! ([`crate::canvas`]): a redraw strokes the points added since the last one. The axes' ranges
+//! grow with the data with headroom ([`grown_view`]), so a growing run rescales (and repaints
+//! its lines whole) a few times, not at every redraw, and the SVG does not change in between.
+//! The plot takes the width it is given; a new width repaints it once.
 
 use yew::prelude::*;
 
@@ -31,15 +31,34 @@ fn bounds(series: &[&[(f64, f64)]]) -> (f64, f64, f64, f64) {
 /// last (a plot is a few hundred pixels wide; drawing more only costs frames).
 pub const MAX_DRAWN_POINTS: usize = 600;
 
-/// Points per polyline of a drawn line (see the module doc).
-pub const CHUNK_POINTS: usize = 64;
+/// The stride of a series of `n` points drawn through at most about `max`: a power of two, so
+/// that the points kept stay the same while the series grows (until the stride doubles).
+pub fn stride(n: usize, max: usize) -> usize {
+    n.div_ceil(max.max(1)).max(1).next_power_of_two()
+}
 
 /// Every k-th point of `pts` and the last, at most about `max` in all; k is a power of two,
 /// so that the points kept stay the same while the series grows (until k doubles).
 pub fn decimated<T>(pts: &[T], max: usize) -> impl Iterator<Item = &T> {
-    let k = pts.len().div_ceil(max.max(1)).max(1).next_power_of_two();
+    let k = stride(pts.len(), max);
     let last = pts.len().saturating_sub(1);
     pts.iter().enumerate().filter(move |(i, _)| i % k == 0 || *i == last).map(|(_, p)| p)
+}
+
+/// The indices of [`decimated`] for a series of `n` points, and how many of them lead it at
+/// the stride (the rest, the last point off the stride, moves on as the series grows): what a
+/// canvas appends to ([`crate::canvas::Line::stable`]). Only the kept points are visited.
+pub fn kept_indices(n: usize, max: usize) -> (Vec<usize>, usize) {
+    if n == 0 {
+        return (Vec::new(), 0);
+    }
+    let k = stride(n, max);
+    let mut v: Vec<usize> = (0..n).step_by(k).collect();
+    let stable = v.len();
+    if *v.last().expect("n > 0") != n - 1 {
+        v.push(n - 1);
+    }
+    (v, stable)
 }
 
 /// An axis's ticks: their step and their values.
@@ -56,12 +75,6 @@ impl Ticks {
     pub fn label(&self, v: f64) -> String {
         tick_label(v, self.step)
     }
-}
-
-/// `pts` cut into polylines of [`CHUNK_POINTS`] segments; consecutive pieces share their
-/// joining point, so the line has no gaps, and a growing series changes only its last piece.
-pub fn chunks<T>(pts: &[T]) -> impl Iterator<Item = &[T]> {
-    (0..pts.len().saturating_sub(1)).step_by(CHUNK_POINTS).map(move |start| &pts[start..(start + CHUNK_POINTS + 1).min(pts.len())])
 }
 
 /// Round-number ticks inside `[lo, hi]`: the largest step of 1, 2 or 5 times a power of ten
@@ -95,8 +108,41 @@ pub fn tick_label(v: f64, step: f64) -> String {
     format!("{v:.decimals$}")
 }
 
-/// One series: (name, colour, points).
+/// One series: (name, colour, points). Decimated at the source ([`kept_indices`]), a series'
+/// points that lead it at its stride are final; see [`series_of`].
 pub type Series = (AttrValue, AttrValue, Vec<(f64, f64)>);
+
+/// A series of `n` points given by `f(i)`, through its kept points only ([`kept_indices`]):
+/// built in O([`MAX_DRAWN_POINTS`]) however long the run.
+pub fn series_of(name: impl Into<AttrValue>, colour: impl Into<AttrValue>, n: usize, f: impl Fn(usize) -> (f64, f64)) -> Series {
+    let (idx, _) = kept_indices(n, MAX_DRAWN_POINTS);
+    (name.into(), colour.into(), idx.into_iter().map(f).collect())
+}
+
+/// How many of a series' points are final: all but a last one off the stride.
+fn stable_points(len: usize) -> usize {
+    // A series of `len` kept points (decimated by `series_of`) ends in a point off the stride
+    // unless its source had its last point on it; either way, all but the last are final.
+    len.saturating_sub(1)
+}
+
+/// The ranges a plot shows, given those it showed (`prev`) and the data's (`data`, padded:
+/// x0, x1, y0, y1): the same while they hold the data and it spans at least half of them on
+/// each axis; else the data's, with headroom for a run that grows (half its span more of x
+/// to the right, a tenth more of x to the left, where the padding of a longer run reaches,
+/// and a tenth more of y on each side).
+pub fn grown_view(prev: Option<[f64; 4]>, data: [f64; 4]) -> [f64; 4] {
+    let [x0, x1, y0, y1] = data;
+    if let Some(v) = prev {
+        let holds = v[0] <= x0 && x1 <= v[1] && v[2] <= y0 && y1 <= v[3];
+        let fills = (x1 - x0) >= 0.5 * (v[1] - v[0]) && (y1 - y0) >= 0.5 * (v[3] - v[2]);
+        if holds && fills {
+            return v;
+        }
+    }
+    let (sx, sy) = (x1 - x0, y1 - y0);
+    [x0 - 0.1 * sx, x1 + 0.5 * sx, y0 - 0.1 * sy, y1 + 0.1 * sy]
+}
 
 /// Properties of a [`LinePlot`].
 #[derive(Properties, PartialEq, Clone)]
@@ -116,12 +162,16 @@ pub struct PlotProps {
     /// The element id of the figure.
     #[prop_or_default]
     pub id: Option<AttrValue>,
+    /// The plot's width, px (its height stays [`H`]).
+    #[prop_or(W)]
+    pub width: f64,
 }
 
-/// The plot's frame, px: width, height, and the margins (left, right, top, bottom); the legend
-/// sits in the right margin.
-const W: f64 = 520.0;
-const H: f64 = 250.0;
+/// The plot's default width and its height, px, and the margins (left, right, top, bottom);
+/// the legend sits in the right margin.
+pub const W: f64 = 520.0;
+/// See [`W`].
+pub const H: f64 = 250.0;
 const LEFT: f64 = 52.0;
 const RIGHT: f64 = 178.0;
 const TOP: f64 = 12.0;
@@ -130,9 +180,16 @@ const BOTTOM: f64 = 40.0;
 /// A line plot with axes (see the module doc).
 #[function_component(LinePlot)]
 pub fn line_plot(p: &PlotProps) -> Html {
-    let (pw, ph) = (W - LEFT - RIGHT, H - TOP - BOTTOM);
+    let w = p.width.max(LEFT + RIGHT + 100.0);
+    let (pw, ph) = (w - LEFT - RIGHT, H - TOP - BOTTOM);
+    let canvas = use_node_ref();
+    let drawn = use_mut_ref(crate::canvas::Drawn::default);
+    let view = use_mut_ref(|| None::<[f64; 4]>);
     let refs: Vec<&[(f64, f64)]> = p.series.iter().map(|s| s.2.as_slice()).collect();
-    let (mut x0, mut x1, mut y0, mut y1) = bounds(&refs);
+    let (bx0, bx1, by0, by1) = bounds(&refs);
+    let v = grown_view(*view.borrow(), [bx0, bx1, by0, by1]);
+    *view.borrow_mut() = Some(v);
+    let [mut x0, mut x1, mut y0, mut y1] = v;
     if p.equal_aspect {
         let s = ((x1 - x0) / pw).max((y1 - y0) / ph);
         let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
@@ -141,57 +198,52 @@ pub fn line_plot(p: &PlotProps) -> Html {
     let (ax, ay) = (pw / (x1 - x0), -ph / (y1 - y0));
     let sx = move |x: f64| LEFT + (x - x0) * ax;
     let sy = move |y: f64| TOP + ph + (y - y0) * ay;
-    // Data to pixels: x' = ax x + (LEFT - ax x0), y' = ay y + (TOP + ph - ay y0).
-    let transform = format!("matrix({ax} 0 0 {ay} {} {})", LEFT - ax * x0, TOP + ph - ay * y0);
-    let lines = p.series.iter().map(|(name, colour, pts)| {
-        let kept: Vec<&(f64, f64)> = decimated(pts, MAX_DRAWN_POINTS).collect();
-        let dash = p.dashed.contains(name).then_some("5 4");
-        let chunks = chunks(&kept).map(|piece| {
-            let d: String = piece.iter().map(|&&(x, y)| format!("{x},{y} ")).collect();
-            html! { <polyline points={d} fill="none" stroke={colour.clone()} stroke-width="1.5" stroke-dasharray={dash} vector-effect="non-scaling-stroke"/> }
+    let frame = crate::canvas::Frame { ax, bx: LEFT - ax * x0, ay, by: TOP + ph - ay * y0, clip: [LEFT, TOP, pw, ph], size: [w, H] };
+    // The grid and the tick labels are painted on the canvas with the lines (they change with
+    // the frame only): a rescale changes no DOM.
+    let (tx, ty) = (ticks(x0, x1, 5), ticks(y0, y1, 4));
+    let axes =
+        crate::canvas::Axes { x: tx.values.iter().map(|&v| (sx(v), tx.label(v))).collect(), y: ty.values.iter().map(|&v| (sy(v), ty.label(v))).collect() };
+    {
+        let (canvas, drawn) = (canvas.clone(), drawn.clone());
+        let lines: Vec<crate::canvas::Line> = p
+            .series
+            .iter()
+            .map(|(name, colour, pts)| crate::canvas::Line {
+                key: name.to_string(),
+                style: crate::canvas::Style { colour: colour.to_string(), width: 1.5, dash: p.dashed.contains(name).then_some([5.0, 4.0]) },
+                points: pts.iter().map(|&(x, y)| [x, y]).collect(),
+                stable: stable_points(pts.len()),
+            })
+            .collect();
+        use_effect(move || {
+            if let Some(c) = canvas.cast::<web_sys::HtmlCanvasElement>() {
+                crate::canvas::draw(&c, &mut drawn.borrow_mut(), frame, &axes, &lines);
+            }
         });
-        html! { <g class="series" data-name={name.clone()} data-points={kept.len().to_string()}>{ for chunks }</g> }
-    });
+    }
     let legend = p.series.iter().enumerate().map(|(i, (name, colour, _))| {
         let y = TOP + 8.0 + 16.0 * i as f64;
         let dash = p.dashed.contains(name).then_some("5 4");
-        html! { <g class="legend-entry">
-            <line x1={(W - RIGHT + 10.0).to_string()} x2={(W - RIGHT + 30.0).to_string()} y1={y.to_string()} y2={y.to_string()} stroke={colour.clone()} stroke-width="2" stroke-dasharray={dash}/>
-            <text x={(W - RIGHT + 34.0).to_string()} y={(y + 4.0).to_string()} fill="#333" font-size="10.5">{name.clone()}</text>
+        html! { <g class="legend-entry series" data-name={name.clone()}>
+            <line x1={(w - RIGHT + 10.0).to_string()} x2={(w - RIGHT + 30.0).to_string()} y1={y.to_string()} y2={y.to_string()} stroke={colour.clone()} stroke-width="2" stroke-dasharray={dash}/>
+            <text x={(w - RIGHT + 34.0).to_string()} y={(y + 4.0).to_string()} fill="#333" font-size="10.5">{name.clone()}</text>
         </g> }
     });
-    let (tx, ty) = (ticks(x0, x1, 5), ticks(y0, y1, 4));
-    let xgrid = tx.values.iter().map(|&v| {
-        let x = sx(v);
-        html! { <g class="tick-x">
-            <line x1={x.to_string()} x2={x.to_string()} y1={TOP.to_string()} y2={(TOP + ph).to_string()} stroke="#e4e4ea"/>
-            <text x={x.to_string()} y={(TOP + ph + 14.0).to_string()} font-size="10" text-anchor="middle" fill="#555">{tx.label(v)}</text>
-        </g> }
-    });
-    let ygrid = ty.values.iter().map(|&v| {
-        let y = sy(v);
-        html! { <g class="tick-y">
-            <line x1={LEFT.to_string()} x2={(LEFT + pw).to_string()} y1={y.to_string()} y2={y.to_string()} stroke="#e4e4ea"/>
-            <text x={(LEFT - 4.0).to_string()} y={(y + 3.5).to_string()} font-size="10" text-anchor="end" fill="#555">{ty.label(v)}</text>
-        </g> }
-    });
-    let clip = format!("clip-{}", p.id.as_deref().unwrap_or("plot"));
     html! {
         <figure class="plot" id={p.id.clone()}>
             <figcaption>{p.title.clone()}</figcaption>
-            <svg viewBox={format!("0 0 {W} {H}")} width={W.to_string()} height={H.to_string()}>
-                <defs><clipPath id={clip.clone()}>
-                    <rect x={LEFT.to_string()} y={TOP.to_string()} width={pw.to_string()} height={ph.to_string()}/>
-                </clipPath></defs>
-                <rect x={LEFT.to_string()} y={TOP.to_string()} width={pw.to_string()} height={ph.to_string()} fill="#fbfbfd"/>
-                { for xgrid }
-                { for ygrid }
-                <rect x={LEFT.to_string()} y={TOP.to_string()} width={pw.to_string()} height={ph.to_string()} fill="none" stroke="#999"/>
-                <g clip-path={format!("url(#{clip})")}><g class="data" transform={transform}>{ for lines }</g></g>
-                { for legend }
-                <text x={(LEFT + pw / 2.0).to_string()} y={(H - 8.0).to_string()} font-size="12" text-anchor="middle">{p.labels.0.clone()}</text>
-                <text x="12" y={(TOP + ph / 2.0).to_string()} font-size="12" text-anchor="middle" transform={format!("rotate(-90 12 {})", TOP + ph / 2.0)}>{p.labels.1.clone()}</text>
-            </svg>
+            <div class="plot-area" style={format!("position: relative; width: {w}px; height: {H}px")}>
+                <svg viewBox={format!("0 0 {w} {H}")} width={w.to_string()} height={H.to_string()}>
+                    <rect x={LEFT.to_string()} y={TOP.to_string()} width={pw.to_string()} height={ph.to_string()} fill="#fbfbfd"/>
+                    <rect x={LEFT.to_string()} y={TOP.to_string()} width={pw.to_string()} height={ph.to_string()} fill="none" stroke="#999"/>
+                    // In a group of its own: a series that comes or goes moves nothing else.
+                    <g class="legend">{ for legend }</g>
+                    <text x={(LEFT + pw / 2.0).to_string()} y={(H - 8.0).to_string()} font-size="12" text-anchor="middle">{p.labels.0.clone()}</text>
+                    <text x="12" y={(TOP + ph / 2.0).to_string()} font-size="12" text-anchor="middle" transform={format!("rotate(-90 12 {})", TOP + ph / 2.0)}>{p.labels.1.clone()}</text>
+                </svg>
+                <canvas ref={canvas} class="lines" style="position: absolute; left: 0; top: 0; pointer-events: none"></canvas>
+            </div>
         </figure>
     }
 }

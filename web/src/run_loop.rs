@@ -48,8 +48,9 @@ struct Clock {
     in_frame: bool,
 }
 
-/// One frame's stepping, for at most `burst_ms`: returns whether to keep playing.
-pub fn frame(s: &mut Session, gap_ms: Option<f64>, burst_ms: f64) -> bool {
+/// One frame's stepping, for at most `burst_ms`, `after` called after each step (within the
+/// burst's time): returns whether to keep playing.
+pub fn frame(s: &mut Session, gap_ms: Option<f64>, burst_ms: f64, after: &mut dyn FnMut(&Session)) -> bool {
     if !s.playing {
         return false;
     }
@@ -71,21 +72,26 @@ pub fn frame(s: &mut Session, gap_ms: Option<f64>, burst_ms: f64) -> bool {
                 if s.step() == 0 {
                     break;
                 }
+                after(s);
                 s.owed_steps -= 1.0;
             }
         }
         None => {
-            // Env steps: a comparison steps two runs at a time.
-            let mut n = 0u64;
+            // Env steps: a comparison steps two runs at a time. The steps' speed leaves out
+            // the time of `after` (the shadow's), which the burst includes.
+            let (mut n, mut after_ms) = (0u64, 0.0);
             while now_ms() - t0 < burst_ms {
                 let k = s.step() as u64;
                 if k == 0 {
                     break;
                 }
+                let ta = now_ms();
+                after(s);
+                after_ms += now_ms() - ta;
                 n += k;
             }
             s.timing.max_speed_steps += n;
-            s.timing.max_speed_ms += now_ms() - t0;
+            s.timing.max_speed_ms += now_ms() - t0 - after_ms;
         }
     }
     s.timing.longest_burst_ms = s.timing.longest_burst_ms.max(now_ms() - t0);

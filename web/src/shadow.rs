@@ -3,11 +3,11 @@
 //! (`catheter_core::surrogate::shadow`). No DOM here: the store feeds it, the components draw
 //! it.
 //!
-//! The rows are those of the trial files, as the files hold them: on the rig, the bridge's
-//! `rows` messages (the lines its recorder writes); on the twin, each step's command and
-//! observed tip written as a file's line and read back. So the shadow of a session is
-//! `catheter validate` of its recording, and a diagnosis of its rows is `catheter diagnose` of
-//! the same files.
+//! On the rig the rows are those of the trial files, as the files hold them: the bridge's
+//! `rows` messages (the lines its recorder writes), read as `catheter validate` reads a file.
+//! So the shadow of a session is `catheter validate` of its recording, and a diagnosis of its
+//! rows is `catheter diagnose` of the same files. On the twin each step is a row: the command
+//! held and the tip observed at the step's end.
 
 use std::collections::BTreeMap;
 
@@ -26,6 +26,8 @@ pub enum Fed {
     Rig,
     /// The page's own run on the twin.
     Twin,
+    /// A recording replayed in the page (`crate::replay`).
+    Recording,
 }
 
 /// The session's shadow.
@@ -33,8 +35,8 @@ pub enum Fed {
 pub struct Shadow {
     /// The shadows of each trial, by file name.
     pub shadows: Shadows,
-    /// Each trial's lines, as its file holds them, by file name.
-    pub lines: BTreeMap<String, Vec<String>>,
+    /// Each trial's rows, by file name.
+    pub samples: BTreeMap<String, Vec<Sample>>,
     /// Rows of the bridge's that did not come (a gap in a file's `rows`).
     pub missed: u64,
     /// A line that could not be read, named.
@@ -46,6 +48,13 @@ pub struct Shadow {
     /// The shadow with a diagnosis's verdict in place, and the operators' names, fed the same
     /// rows from the start.
     pub calibrated: Option<(Shadows, Vec<String>)>,
+    /// The gap's sums over the rows whose predictions are final: by cell of the workspace
+    /// ([`GapCell`]), over all of them, and how many of each trial's rows they hold (kept as
+    /// rows come, so that a redraw reads them without going over every row).
+    cells: BTreeMap<(i64, i64), (f64, usize)>,
+    sum_sq_mm2: f64,
+    summed: usize,
+    summed_of: BTreeMap<String, usize>,
     /// A twin run's trial: its number, and the steps of the run already fed.
     twin_trial: u32,
     twin_fed: usize,
@@ -56,9 +65,27 @@ fn read_line(file: &str, line: &str) -> Result<TrialLog, catheter_core::log::Log
     TrialLog::parse(file, &format!("{HEADER}\n{line}\n"))
 }
 
-/// A row as the charts draw it: (time since the trial's first row s, logged tip mm, predicted
-/// tip mm).
-pub type Row = (f64, [f64; 2], [f64; 2]);
+/// Trial `name`'s shadow in `s`.
+fn trial_of<'a>(s: &'a Shadows, name: &str) -> Option<&'a catheter_core::surrogate::shadow::Shadow> {
+    s.trials.iter().find(|(n, _)| n == name).map(|(_, t)| t)
+}
+
+/// The current trial (see [`Shadow::current`]).
+pub struct Current<'a> {
+    /// Its rows.
+    pub rows: &'a [Sample],
+    /// Its shadow.
+    pub shadow: &'a catheter_core::surrogate::shadow::Shadow,
+    /// Its shadow with a diagnosis's verdict in place.
+    pub calibrated: Option<&'a catheter_core::surrogate::shadow::Shadow>,
+}
+
+impl Current<'_> {
+    /// Row `k`'s time since the trial's first row, s.
+    pub fn t_s(&self, k: usize) -> f64 {
+        self.rows[k].t_s - self.rows[0].t_s
+    }
+}
 
 /// Rows a trial needs for the diagnosis (two of the model's windows).
 pub const TRIAL_ROWS: usize = 2 * WINDOW;
@@ -68,12 +95,16 @@ impl Shadow {
     pub fn new(models: &Models) -> Shadow {
         Shadow {
             shadows: models.shadows(),
-            lines: BTreeMap::new(),
+            samples: BTreeMap::new(),
             missed: 0,
             error: None,
             current: None,
             fed: None,
             calibrated: None,
+            cells: BTreeMap::new(),
+            sum_sq_mm2: 0.0,
+            summed: 0,
+            summed_of: BTreeMap::new(),
             twin_trial: 0,
             twin_fed: 0,
         }
@@ -87,11 +118,9 @@ impl Shadow {
             return;
         }
         let mut s = models.shadows_within(c);
-        for (file, lines) in &self.lines {
-            for log in lines.iter().filter_map(|l| read_line(file, l).ok()) {
-                for row in &log.samples {
-                    s.push(file, row);
-                }
+        for (file, rows) in &self.samples {
+            for row in rows {
+                s.push(file, row);
             }
         }
         self.calibrated = Some((s, c.names.clone()));
@@ -102,36 +131,62 @@ impl Shadow {
         self.shadows.rows()
     }
 
-    /// One line of trial `file`, read as the file is read.
-    fn push_line(&mut self, file: &str, line: String) {
-        match read_line(file, &line) {
-            Ok(log) => {
-                for s in &log.samples {
-                    self.shadows.push(file, s);
-                    if let Some((c, _)) = &mut self.calibrated {
-                        c.push(file, s);
-                    }
-                }
-                self.lines.entry(file.to_string()).or_default().push(line);
-                self.current = Some(file.to_string());
-            }
-            Err(e) => self.error = Some(format!("a row of {file} could not be read: {e}")),
+    /// One row of trial `file`.
+    fn push_sample(&mut self, file: &str, s: Sample) {
+        self.shadows.push(file, &s);
+        if let Some((c, _)) = &mut self.calibrated {
+            c.push(file, &s);
         }
+        self.samples.entry(file.to_string()).or_default().push(s);
+        if self.current.as_deref() != Some(file) {
+            self.current = Some(file.to_string());
+        }
+        self.sum_settled(file);
+    }
+
+    /// Add trial `file`'s rows whose predictions are now final to the gap's sums.
+    fn sum_settled(&mut self, file: &str) {
+        let Some((_, sh)) = self.shadows.trials.iter().find(|(n, _)| n == file) else { return };
+        let done = self.summed_of.entry(file.to_string()).or_default();
+        for k in *done..sh.settled() {
+            let Some(g) = sh.gap_mm(k) else { continue };
+            let r = sh.logged_mm()[k];
+            let c = self.cells.entry((libm::floor(r[0] / CELL_MM) as i64, libm::floor(r[1] / CELL_MM) as i64)).or_default();
+            c.0 += g * g;
+            c.1 += 1;
+            self.sum_sq_mm2 += g * g;
+            self.summed += 1;
+        }
+        *done = sh.settled().max(*done);
+    }
+
+    /// The RMSE of the gap over the rows whose predictions are final, mm (`None` before one).
+    pub fn rmse_mm(&self) -> Option<f64> {
+        (self.summed > 0).then(|| libm::sqrt(self.sum_sq_mm2 / self.summed as f64))
+    }
+
+    /// A row of a recording's trial `file`, replayed.
+    pub fn on_row(&mut self, file: &str, s: Sample) {
+        self.fed = Some(Fed::Recording);
+        self.push_sample(file, s);
     }
 
     /// The bridge's rows of a trial file.
     pub fn on_rows(&mut self, r: RecordedRows) {
-        if self.fed == Some(Fed::Twin) {
+        if matches!(self.fed, Some(Fed::Twin | Fed::Recording)) {
             return;
         }
         self.fed = Some(Fed::Rig);
-        let have = self.lines.get(&r.file).map_or(0, Vec::len) as u64;
+        let have = self.samples.get(&r.file).map_or(0, Vec::len) as u64;
         if r.first > have {
             self.missed += r.first - have;
         }
         let skip = have.saturating_sub(r.first) as usize;
-        for line in r.lines.into_iter().skip(skip) {
-            self.push_line(&r.file.clone(), line);
+        for line in r.lines.iter().skip(skip) {
+            match read_line(&r.file, line) {
+                Ok(log) => log.samples.into_iter().for_each(|s| self.push_sample(&r.file, s)),
+                Err(e) => self.error = Some(format!("a row of {} could not be read: {e}", r.file)),
+            }
         }
     }
 
@@ -146,7 +201,7 @@ impl Shadow {
     /// The steps of `run` (on the twin) not yet fed, each as a row: the command held and the
     /// tip observed at the step's end, 100 ms apart.
     pub fn sync_twin(&mut self, run: &Runner) {
-        if self.fed == Some(Fed::Rig) {
+        if matches!(self.fed, Some(Fed::Rig | Fed::Recording)) {
             return;
         }
         let t = run.trace();
@@ -160,48 +215,38 @@ impl Shadow {
             let [s1, s3] = t.command_deg[k];
             let [x, y] = t.observed_mm[k];
             let s = Sample { t_s: k as f64 * catheter_core::rig::PERIOD_S, servo1_deg: s1, servo2_deg: s1 + 180.0, servo3_deg: s3, x_mm: x, y_mm: y };
-            self.push_line(&file, s.csv_row());
+            self.push_sample(&file, s);
         }
         self.twin_fed = n;
     }
 
-    /// The current trial's rows: (time since its first row s, logged tip mm, predicted tip mm).
-    pub fn current_rows(&self) -> Vec<Row> {
-        self.rows_of(&self.shadows)
-    }
-
-    /// [`Shadow::current_rows`] of the calibrated shadow, if there is one.
-    pub fn current_calibrated_rows(&self) -> Option<Vec<Row>> {
-        self.calibrated.as_ref().map(|(c, _)| self.rows_of(c))
-    }
-
-    fn rows_of(&self, shadows: &Shadows) -> Vec<Row> {
-        let Some(name) = &self.current else { return Vec::new() };
-        let Some((_, s)) = shadows.trials.iter().find(|(n, _)| n == name) else { return Vec::new() };
-        let lines = self.lines.get(name).map(Vec::as_slice).unwrap_or_default();
-        let t: Vec<f64> = lines.iter().map(|l| l.split(',').next().and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)).collect();
-        let t0 = t.first().copied().unwrap_or(0.0);
-        s.logged_mm().iter().zip(s.predicted_mm()).zip(t).map(|((r, p), t)| (t - t0, *r, *p)).collect()
+    /// The current trial: its rows, and its shadow (and the calibrated shadow's, if any), to
+    /// read by index (a redraw reads the points it draws, not every row).
+    pub fn current(&self) -> Option<Current<'_>> {
+        let name = self.current.as_ref()?;
+        let rows = self.samples.get(name)?;
+        Some(Current { rows, shadow: trial_of(&self.shadows, name)?, calibrated: self.calibrated.as_ref().and_then(|(c, _)| trial_of(c, name)) })
     }
 
     /// Why the session cannot be diagnosed yet, or `None` once it can: at least
     /// [`MIN_TRIALS`] trials of [`TRIAL_ROWS`] rows (shorter ones are left out).
     pub fn not_ready(&self) -> Option<String> {
-        let long = self.lines.values().filter(|l| l.len() >= TRIAL_ROWS).count();
+        let long = self.samples.values().filter(|l| l.len() >= TRIAL_ROWS).count();
         (long < MIN_TRIALS).then(|| {
             format!("{long} of the {MIN_TRIALS} trials of {TRIAL_ROWS} rows or more a diagnosis needs: run the controller again (each run is a trial)")
         })
     }
 
-    /// The trials long enough for the diagnosis, as their files: (name, CSV text).
+    /// The trials long enough for the diagnosis, as their files: (name, CSV text; a row read
+    /// from a file's line writes back that line).
     pub fn trial_files(&self) -> Vec<(String, String)> {
-        self.lines
+        self.samples
             .iter()
             .filter(|(_, l)| l.len() >= TRIAL_ROWS)
-            .map(|(n, l)| {
+            .map(|(n, rows)| {
                 let mut text = format!("{HEADER}\n");
-                for line in l {
-                    text.push_str(line);
+                for r in rows {
+                    text.push_str(&r.csv_row());
                     text.push('\n');
                 }
                 (n.clone(), text)
@@ -224,20 +269,10 @@ impl Shadow {
     /// The gap by cell of the workspace over every trial (cells of [`CELL_ROWS`] rows or more):
     /// where the surrogate misses most, as the diagnosis breaks the gap down by region.
     pub fn gap_cells(&self) -> Vec<GapCell> {
-        let mut cells: BTreeMap<(i64, i64), (f64, usize)> = BTreeMap::new();
-        for (_, s) in &self.shadows.trials {
-            for (k, r) in s.logged_mm().iter().enumerate() {
-                let Some(g) = s.gap_mm(k) else { continue };
-                let key = (libm::floor(r[0] / CELL_MM) as i64, libm::floor(r[1] / CELL_MM) as i64);
-                let c = cells.entry(key).or_default();
-                c.0 += g * g;
-                c.1 += 1;
-            }
-        }
-        cells
-            .into_iter()
+        self.cells
+            .iter()
             .filter(|(_, (_, n))| *n >= CELL_ROWS)
-            .map(|((i, j), (sum, n))| ([i as f64 * CELL_MM, j as f64 * CELL_MM], libm::sqrt(sum / n as f64), n))
+            .map(|(&(i, j), &(sum, n))| ([i as f64 * CELL_MM, j as f64 * CELL_MM], libm::sqrt(sum / n as f64), n))
             .collect()
     }
 }

@@ -75,6 +75,11 @@ pub enum Action {
     SocketClosed(Option<String>),
     /// An e-stop was written but the socket could not send it (it was closing).
     EstopNotSent,
+    /// The window was resized: redraw (the charts take its width).
+    Resized,
+    /// Trial logs chosen to replay with the shadow: (file name, bytes), or why they could not
+    /// be read.
+    Replay(Result<Vec<(String, Vec<u8>)>, String>),
     /// A diagnosis of the session named these operators: the shadow runs with them too.
     Calibrated(catheter_core::surrogate::calibration::Calibration),
 }
@@ -113,8 +118,12 @@ pub struct Page {
     pub session: Session,
     /// The bridge connection and the rig run's phase.
     pub rig: RigLink,
-    /// The surrogate's shadow of the session (on the rig and on the twin).
+    /// The surrogate's shadow of the session (on the rig, on the twin, or of a recording).
     pub shadow: Shadow,
+    /// A recording being replayed with the shadow.
+    pub replay: Option<crate::replay::Replay>,
+    /// Why the files chosen to replay were refused.
+    pub replay_error: Option<String>,
     /// The session build the shadow's current twin trial is of.
     shadow_build: u64,
     /// Drawing a path with the pointer.
@@ -125,6 +134,10 @@ pub struct Page {
     base: String,
     /// When the last redraw was asked for, ms.
     last_redraw_ms: f64,
+    /// The page has had its first animation frame (in which the browser paints the page it
+    /// has just built), and the frame after it (the first the runs are timed in) has come.
+    first_frame_seen: bool,
+    timing_from_next: bool,
     /// Counts the changes the screen has not shown (see [`PageRef`]).
     generation: u64,
 }
@@ -133,7 +146,22 @@ impl Page {
     /// The page running `session` on `models`, its links made on `base`.
     pub fn new(models: Rc<Models>, session: Session, rig: RigLink, base: String) -> Page {
         let shadow = Shadow::new(&models);
-        Page { models, session, rig, shadow, shadow_build: 0, drawing: false, link: None, base, last_redraw_ms: f64::NEG_INFINITY, generation: 0 }
+        Page {
+            models,
+            session,
+            rig,
+            shadow,
+            replay: None,
+            replay_error: None,
+            shadow_build: 0,
+            drawing: false,
+            link: None,
+            base,
+            last_redraw_ms: f64::NEG_INFINITY,
+            first_frame_seen: false,
+            timing_from_next: false,
+            generation: 0,
+        }
     }
 
     /// The link of the runs as they stand.
@@ -231,6 +259,9 @@ impl Page {
                 Err(why) => self.rig.error = Some(why),
             },
             Action::Calibrated(c) => self.shadow.calibrate(&self.models, &c),
+            Action::Replay(Ok(files)) => self.start_replay(&files, &mut out),
+            Action::Replay(Err(why)) => self.replay_error = Some(why),
+            Action::Resized => {}
             Action::EstopNotSent => {
                 self.rig.error = Some(crate::rig::ESTOP_NOT_SENT.into());
                 self.session.playing = false;
@@ -247,17 +278,9 @@ impl Page {
         out
     }
 
-    /// A run on the twin feeds the shadow its steps (each run a trial of its own).
+    /// A run on the twin feeds the shadow its steps ([`feed_shadow`]).
     fn feed_shadow(&mut self) {
-        if self.session.setup.plant != PlantKind::Twin {
-            return;
-        }
-        let Some(run) = self.session.runs.first() else { return };
-        if self.session.builds != self.shadow_build {
-            self.shadow_build = self.session.builds;
-            self.shadow.next_twin_trial();
-        }
-        self.shadow.sync_twin(run);
+        feed_shadow(&mut self.shadow, &mut self.shadow_build, &self.session);
     }
 
     /// Keep the frames coming while a simulated run plays (a run on the rig is paced by the
@@ -268,6 +291,27 @@ impl Page {
         }
     }
 
+    /// Replay the recording of `files` with the shadow, if they are the link's (the runs
+    /// pause; the link names the recording from now on).
+    fn start_replay(&mut self, files: &[(String, Vec<u8>)], out: &mut Reduced) {
+        use crate::replay::{refused, Recording, Replay};
+        let r = match Recording::read(files) {
+            Ok(r) => r,
+            Err(e) => return self.replay_error = Some(e),
+        };
+        if let Some(why) = self.session.setup.recording.as_deref().and_then(|want| refused(want, &r)) {
+            return self.replay_error = Some(why);
+        }
+        self.replay_error = None;
+        // The page's own runs leave the charts to the recording until run again.
+        self.session.playing = false;
+        self.session.runs.clear();
+        self.session.setup.recording = Some(r.hash.clone());
+        self.shadow = Shadow::new(&self.models);
+        self.replay = Some(Replay::new(r));
+        out.effects.extend([Effect::ShowLink(self.current_link()), Effect::NextFrame]);
+    }
+
     fn connect(&mut self, out: &mut Reduced) {
         self.rig.connecting();
         out.effects.push(Effect::OpenSocket(self.rig.url.clone()));
@@ -275,9 +319,10 @@ impl Page {
 
     fn restart(&mut self, setup: Setup, out: &mut Reduced) {
         self.rig.drive = Drive::Idle;
-        if setup.plant != self.session.setup.plant {
-            // Another plant: another session for the shadow.
+        if setup.plant != self.session.setup.plant || setup.recording != self.session.setup.recording {
+            // Another plant, or another recording: another session for the shadow.
             self.shadow = Shadow::new(&self.models);
+            self.replay = None;
         }
         let to_rig = setup.plant == PlantKind::Rig;
         let s = &mut self.session;
@@ -305,7 +350,7 @@ impl Page {
             }
             return;
         }
-        if on && s.finished() {
+        if on && (s.finished() || (s.runs.is_empty() && s.error.is_none())) {
             s.rebuild(&self.models);
         }
         s.playing = on && !s.idle();
@@ -337,11 +382,38 @@ impl Page {
     /// One animation frame: a burst of steps; a redraw when due (at max speed at most every
     /// [`MAX_SPEED_REDRAW_MS`], and at the end of the run).
     fn frame(&mut self, now_ms: f64, gap_ms: Option<f64>, out: &mut Reduced) {
+        if !self.first_frame_seen {
+            // The page's first frame is the browser's to paint the page it has just built:
+            // the runs start at the next one, and are timed from there.
+            self.first_frame_seen = true;
+            self.timing_from_next = true;
+            // The page shows the runs' start already: the first redraw comes a redraw period on.
+            self.last_redraw_ms = now_ms;
+            out.render = false;
+            out.effects.push(Effect::NextFrame);
+            return;
+        }
+        let gap_ms = if std::mem::take(&mut self.timing_from_next) { None } else { gap_ms };
+        if let Some(r) = self.replay.as_mut().filter(|r| !r.done()) {
+            // A recording replays (the runs wait): its rows, at the page's speed.
+            let more = r.frame(&mut self.shadow, self.session.setup.speed, gap_ms, BURST_MS, &run_loop::now_ms);
+            let due = now_ms - self.last_redraw_ms >= MAX_SPEED_REDRAW_MS || self.session.setup.speed != Speed::Max;
+            out.render = !more || due;
+            if out.render {
+                self.last_redraw_ms = now_ms;
+            }
+            if more {
+                out.effects.push(Effect::NextFrame);
+            }
+            return;
+        }
         let max_speed = self.session.setup.speed == Speed::Max;
         let redraw_due = !max_speed || now_ms - self.last_redraw_ms >= MAX_SPEED_REDRAW_MS;
         // A frame that redraws steps briefly: the render has the rest of the frame.
-        let burst = if redraw_due && max_speed { BURST_MS / 4.0 } else { BURST_MS };
-        let more = self.session.setup.plant != PlantKind::Rig && run_loop::frame(&mut self.session, gap_ms, burst);
+        let burst = if redraw_due && max_speed { BURST_MS / 8.0 } else { BURST_MS };
+        // The shadow is fed inside the burst, so that its time counts in the frame's budget.
+        let (shadow, build) = (&mut self.shadow, &mut self.shadow_build);
+        let more = self.session.setup.plant != PlantKind::Rig && run_loop::frame(&mut self.session, gap_ms, burst, &mut |s| feed_shadow(shadow, build, s));
         out.render = !more || redraw_due;
         if out.render {
             self.last_redraw_ms = now_ms;
@@ -350,6 +422,20 @@ impl Page {
             out.effects.push(Effect::NextFrame);
         }
     }
+}
+
+/// A run on the twin feeds `shadow` the steps it has not had (each run a trial of its own:
+/// `build` is the session build the current one is of).
+fn feed_shadow(shadow: &mut Shadow, build: &mut u64, session: &Session) {
+    if session.setup.plant != PlantKind::Twin {
+        return;
+    }
+    let Some(run) = session.runs.first() else { return };
+    if session.builds != *build {
+        *build = session.builds;
+        shadow.next_twin_trial();
+    }
+    shadow.sync_twin(run);
 }
 
 /// The arrow keys step the manual controller (shift: 5 deg), and Escape e-stops the rig; the

@@ -78,8 +78,11 @@ async fn a_link_runs_in_the_page_to_the_runners_fingerprint() {
     let (want, want_c) = expected(link);
     assert_eq!(text(&root, "#fingerprint").unwrap(), want);
     assert_eq!(text(&root, "#fingerprint-compare"), want_c);
-    // The workspace shows both trails, the reference path, the catheter and the field.
-    assert_eq!(root.query_selector_all("#workspace g.trail").unwrap().length(), 2);
+    // The workspace shows both trails (on its canvas, a marker at each end), the reference
+    // path, the catheter and the field.
+    assert_eq!(root.query_selector_all("#workspace circle.trail-tip").unwrap().length(), 2);
+    let painted = root.query_selector("#workspace-lines").unwrap().and_then(|c| c.get_attribute("data-full-redraws"));
+    assert!(painted.is_some_and(|n| n.parse::<u32>().unwrap() >= 1), "the trails' canvas was painted");
     assert!(root.query_selector("#reference").unwrap().is_some());
     assert!(root.query_selector("#catheter").unwrap().is_some() && root.query_selector("#field-arrow").unwrap().is_some());
     assert!(root.query_selector("#reachable").unwrap().is_some());
@@ -384,4 +387,118 @@ fn the_reducer_runs_the_rig_through_the_bridges_messages() {
     heard(&mut page, ServerMsg::State(state(k + 1, targets, last_seq, written_t_s, Mode::Estop)), (k + 1) as f64 * 100.0);
     assert_eq!(page.rig.drive, Drive::Idle);
     assert!(!page.session.playing && page.rig.error.as_deref().unwrap_or("").contains("e-stopped"), "{:?}", page.rig.error);
+}
+
+/// The canvas appends what a line gained since its last draw, and repaints whole only when the
+/// frame or a line's look changes, or a line lost final points (its stride doubled: a new
+/// decimation).
+#[wasm_bindgen_test]
+fn a_canvas_appends_new_points_and_repaints_only_when_it_must() {
+    use web::canvas::{plan, Drawn, Frame, Line, Plan, Style};
+    let frame = Frame { ax: 1.0, bx: 0.0, ay: -1.0, by: 100.0, clip: [0.0, 0.0, 100.0, 100.0], size: [100.0, 100.0] };
+    let style = Style { colour: "red".into(), width: 1.5, dash: None };
+    let line = |n: usize| Line { key: "x".into(), style: style.clone(), points: (0..n).map(|i| [i as f64, 0.0]).collect(), stable: n.saturating_sub(1) };
+    let drawn = Drawn::default();
+    assert_eq!(plan(&drawn, &frame, &[line(5)]), Plan::Full, "nothing drawn yet");
+    // Drawn through point 4 (its four first final): the next draw strokes from point 3.
+    let drawn = web::canvas::drawn_after(&frame, &[line(5)]);
+    assert_eq!(plan(&drawn, &frame, &[line(9)]), Plan::Append(vec![(0, 3)]));
+    assert_eq!(plan(&drawn, &frame, &[line(5)]), Plan::Append(vec![]), "nothing new: nothing stroked");
+    assert_eq!(plan(&drawn, &frame, &[line(3)]), Plan::Full, "fewer final points: a new run, or a new stride");
+    let moved = Frame { by: 90.0, ..frame };
+    assert_eq!(plan(&drawn, &moved, &[line(9)]), Plan::Full, "rescaled");
+    let mut dashed = line(9);
+    dashed.style.dash = Some([5.0, 4.0]);
+    assert_eq!(plan(&drawn, &frame, &[dashed]), Plan::Full, "restyled");
+}
+
+/// A plot keeps its ranges while the data stays inside them and fills half of them, and grows
+/// them with headroom when it leaves; a series keeps the same points at a stride that doubles.
+#[wasm_bindgen_test]
+fn a_growing_plot_keeps_its_ranges_and_its_points() {
+    use web::plot::{grown_view, kept_indices};
+    let v = grown_view(None, [0.0, 10.0, -1.0, 1.0]);
+    assert_eq!(v, [-1.0, 15.0, -1.2, 1.2]);
+    assert_eq!(grown_view(Some(v), [-0.5, 14.0, -1.0, 1.1]), v, "inside: the same");
+    assert_ne!(grown_view(Some(v), [-0.5, 16.0, -1.0, 1.0]), v, "past the right edge");
+    assert_ne!(grown_view(Some(v), [0.0, 5.0, -0.1, 0.1]), v, "a new, smaller run refits");
+    let (a, sa) = kept_indices(1000, 600);
+    let (b, sb) = kept_indices(1003, 600);
+    assert_eq!((a[..sa].to_vec(), sa), (b[..sa].to_vec(), 500), "stride 2: the same final points");
+    assert!(sb >= sa && *b.last().unwrap() == 1002, "and the last point");
+    assert!(kept_indices(1300, 600).1 < sa, "the stride doubles: fewer final points");
+}
+
+/// The page's shadow of the bridge's rows is the batch prediction of the same trial (what
+/// `catheter validate` prints), its gap figures are kept as rows come, and rows that did not
+/// come are counted.
+#[wasm_bindgen_test]
+fn the_pages_shadow_of_the_bridges_rows_is_the_batch_prediction() {
+    use catheter_core::protocol::{collect_named, ProtocolSet};
+    use catheter_core::rig::effects::Effects;
+    let models = models();
+    let mut shadow = web::shadow::Shadow::new(&models);
+    let logs = collect_named(ProtocolSet::Test, 2, 9, &Effects::parse("hysteresis,latency").unwrap());
+    for (name, log) in &logs {
+        let lines: Vec<String> = log.samples.iter().map(|s| s.csv_row()).collect();
+        // In two messages, as the bridge sends a recording's rows.
+        let (a, b) = lines.split_at(lines.len() / 2);
+        shadow.on_rows(catheter_wire::RecordedRows { file: name.clone(), first: 0, lines: a.to_vec() });
+        shadow.on_rows(catheter_wire::RecordedRows { file: name.clone(), first: a.len() as u64, lines: b.to_vec() });
+    }
+    // The batch, on the logs as their files hold them.
+    let read: Vec<catheter_core::log::TrialLog> = logs.iter().map(|(n, l)| catheter_core::log::TrialLog::parse(n, &l.to_csv()).unwrap()).collect();
+    let (m, start) = models.trial_model.clone().expect("the shipped set has a stateful surrogate");
+    let batch = m.predict_logs_from(catheter_core::surrogate::trial::Context::Trial, start, &read);
+    assert_eq!(shadow.shadows.fingerprint(), catheter_core::surrogate::shadow::fingerprint(&batch));
+    let whole = shadow.shadows.rmse_mm().unwrap();
+    assert!((shadow.rmse_mm().unwrap() - whole).abs() < 1e-9, "{:?} vs {whole}", shadow.rmse_mm());
+    assert!(!shadow.gap_cells().is_empty() && shadow.not_ready().is_some(), "two trials: not enough for a diagnosis");
+    assert_eq!(shadow.missed, 0);
+    shadow.on_rows(catheter_wire::RecordedRows {
+        file: logs[0].0.clone(),
+        first: read[0].samples.len() as u64 + 3,
+        lines: vec![logs[0].1.samples[0].csv_row()],
+    });
+    assert_eq!(shadow.missed, 3, "a gap of three rows");
+}
+
+/// A recording dropped into the page replays with the shadow to `catheter validate`'s
+/// prediction of it (the fingerprint), the link names it by its content hash, and a link of
+/// another recording refuses the files, naming them.
+#[wasm_bindgen_test]
+fn a_dropped_recording_replays_to_validates_prediction_and_its_link_refuses_other_files() {
+    use catheter_core::protocol::{collect_as_files, ProtocolSet};
+    use catheter_core::rig::effects::Effects;
+    use web::store::{Action, Effect, Page};
+    let models = models();
+    let logs = collect_as_files(ProtocolSet::Test, 3, 11, &Effects::parse("hysteresis,backlash").unwrap());
+    let mut files: Vec<(String, Vec<u8>)> = logs.iter().map(|(n, l)| (n.clone(), l.to_csv().into_bytes())).collect();
+    files.push(("collect.json".into(), b"{}".to_vec()));
+    let new_page = |link: &str| {
+        let (setup, _) = Setup::from_link(link);
+        let session = web::session::Session::new(setup, &models);
+        Page::new(models.clone(), session, web::rig::RigLink::new(String::new(), String::new()), "http://page/".into())
+    };
+    let mut page = new_page("speed=max");
+    let r = page.reduce(Action::Replay(Ok(files.clone())));
+    let hash = catheter_core::link::recording_hash(&files[..3]);
+    assert!(r.effects.iter().any(|e| matches!(e, Effect::ShowLink(l) if l.contains(&format!("recording={hash}")))), "{:?}", r.effects);
+    for k in 0..10_000 {
+        let r = page.reduce(Action::Frame { now_ms: k as f64 * 16.0, gap_ms: Some(16.0) });
+        if !r.effects.contains(&Effect::NextFrame) {
+            break;
+        }
+    }
+    assert!(page.replay.as_ref().is_some_and(|r| r.done()));
+    let read: Vec<catheter_core::log::TrialLog> = logs.iter().map(|(n, l)| catheter_core::log::TrialLog::parse(n, &l.to_csv()).unwrap()).collect();
+    let (m, start) = models.trial_model.clone().unwrap();
+    let batch = m.predict_logs_from(catheter_core::surrogate::trial::Context::Trial, start, &read);
+    assert_eq!(page.shadow.shadows.fingerprint(), catheter_core::surrogate::shadow::fingerprint(&batch));
+    assert_eq!(page.shadow.rows(), batch.len());
+    // The link of another recording: these files are refused, by name.
+    let mut other = new_page(&format!("recording={}", "0123456789abcdef"));
+    other.reduce(Action::Replay(Ok(files)));
+    let why = other.replay_error.clone().unwrap_or_default();
+    assert!(other.replay.is_none() && why.contains(&logs[0].0) && why.contains("0123456789abcdef"), "{why}");
 }

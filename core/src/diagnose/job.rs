@@ -43,9 +43,37 @@ pub enum Answer {
         /// The operators the verdict puts in place around the surrogate (`catheter calibrate`'s
         /// chain; empty for `none`).
         calibration: crate::surrogate::calibration::Calibration,
+        /// The verdict in short, for a page to show without reading the JSON.
+        verdict: Verdict,
     },
     /// Why there is no diagnosis.
     Failed(String),
+}
+
+/// A diagnosis's verdict in short.
+#[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
+pub struct Verdict {
+    /// The effect named, `none` or `cannot_tell`.
+    pub name: String,
+    /// Its fitted parameters, `key=value` (units in the keys).
+    pub params: Vec<String>,
+    /// How much of the held-out gap it removes (0-1), when an effect is named.
+    pub shrink: Option<f64>,
+    /// The held-out RMSE before it, and after it where one is named, mm.
+    pub rmse_mm: (f64, Option<f64>),
+}
+
+impl Verdict {
+    /// The verdict of `d`.
+    pub fn of(d: &super::Diagnosis) -> Verdict {
+        let winner = d.effects.iter().find(|e| e.name == d.verdict);
+        Verdict {
+            name: d.verdict.clone(),
+            params: d.verdict_params.iter().map(|(k, v)| format!("{k}={v}")).collect(),
+            shrink: winner.map(|w| w.shrink),
+            rmse_mm: (d.baseline_rmse_mm, winner.map(|w| w.rmse_after_mm)),
+        }
+    }
 }
 
 type Logs = Vec<(String, TrialLog)>;
@@ -68,7 +96,7 @@ fn as_written(logs: Logs) -> Vec<(String, String)> {
 /// Run `req`: `progress` hears each stage's name, `now_s` is the clock the stages are timed by.
 pub fn run(req: Request, mut progress: impl FnMut(&str), now_s: &dyn Fn() -> f64) -> Answer {
     match run_inner(req, &mut progress, now_s) {
-        Ok((body, json, calibration)) => Answer::Done { body, json, calibration },
+        Ok((body, json, calibration, verdict)) => Answer::Done { body, json, calibration, verdict },
         Err(e) => Answer::Failed(e),
     }
 }
@@ -77,7 +105,7 @@ fn run_inner(
     mut req: Request,
     progress: &mut dyn FnMut(&str),
     now_s: &dyn Fn() -> f64,
-) -> Result<(String, String, crate::surrogate::calibration::Calibration), String> {
+) -> Result<(String, String, crate::surrogate::calibration::Calibration, Verdict), String> {
     if let Some(list) = req.example.take() {
         progress("making the example logs on the twin");
         let effects = Effects::parse(&format!("hysteresis,{list}")).map_err(|e| format!("effects: {e}"))?;
@@ -116,11 +144,12 @@ fn run_inner(
     let t = now_s();
     let mut out = d.finish();
     let calibration = crate::surrogate::calibration::Calibration::of(&out);
+    let verdict = Verdict::of(&out);
     timings.push(("judge on held-out trials, regions".into(), now_s() - t));
     let json = serde_json::to_string_pretty(&out).map_err(|e| e.to_string())?;
     timings.push(("total (in the browser's worker)".into(), now_s() - start));
     out.timings_s = timings;
-    Ok((report::body(&out), json, calibration))
+    Ok((report::body(&out), json, calibration, verdict))
 }
 
 #[cfg(test)]

@@ -213,9 +213,14 @@ pub fn playground(p: &PlaygroundProps) -> Html {
                     }
                 })
             };
+            // A new window size: the charts take the new width (each repaints once).
+            let resize = {
+                let store = store.clone();
+                EventListener::new(&window, "resize", move |_| store.dispatch(Action::Resized))
+            };
             move || {
                 // The listeners go with the playground.
-                drop((keys, hash));
+                drop((keys, hash, resize));
                 // Unmounted (another model set starts the playground again): this playground's
                 // runs stop and its bridge connection closes, so that the next one can control.
                 store.dispatch(Action::Unmounted);

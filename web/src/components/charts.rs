@@ -6,7 +6,7 @@ use catheter_core::rig::PERIOD_S;
 use catheter_core::runner::{Metrics, Trace};
 use yew::prelude::*;
 
-use crate::plot::{LinePlot, Series};
+use crate::plot::{series_of, LinePlot, Series};
 use crate::store::PageRef;
 
 /// One run as the charts see it (its trace is read in place from the page).
@@ -45,8 +45,18 @@ pub struct ChartsProps {
     pub path: bool,
 }
 
-fn over_time(t: &Trace, f: impl Fn(usize) -> f64) -> Vec<(f64, f64)> {
-    (0..t.true_mm.len()).map(|k| (k as f64 * PERIOD_S, f(k))).collect()
+/// A run's series against time, through its kept points only ([`series_of`]).
+fn over_time(name: impl Into<AttrValue>, colour: impl Into<AttrValue>, t: &Trace, f: impl Fn(usize) -> f64) -> Series {
+    series_of(name, colour, t.true_mm.len(), |k| (k as f64 * PERIOD_S, f(k)))
+}
+
+/// Each plot's width: two to a row across the page's width (the window's, less the page's
+/// margins), px.
+pub fn plot_width() -> f64 {
+    // The document's width without its scroll bar.
+    let inner = web_sys::window().and_then(|w| w.document()).and_then(|d| d.document_element()).map_or(1100.0, |e| e.client_width() as f64);
+    let page = inner.min(1400.0) - 40.0;
+    libm::floor(((page - 24.0) / 2.0).clamp(420.0, 900.0))
 }
 
 const SECOND: [&str; 4] = ["#2980b9", "#16a085", "#8e44ad", "#7f8c8d"];
@@ -69,13 +79,13 @@ pub fn charts(p: &ChartsProps) -> Html {
         let t = run.trace();
         let tag = if i == 0 { String::new() } else { format!(" ({})", r.label) };
         let (cx, cy) = if i == 0 { ("#8e44ad", "#d35400") } else { (SECOND[0], SECOND[1]) };
-        xy.push((format!("X{tag}").into(), cx.into(), over_time(t, |k| t.true_mm[k][0])));
-        xy.push((format!("Y{tag}").into(), cy.into(), over_time(t, |k| t.true_mm[k][1])));
+        xy.push(over_time(format!("X{tag}"), cx, t, |k| t.true_mm[k][0]));
+        xy.push(over_time(format!("Y{tag}"), cy, t, |k| t.true_mm[k][1]));
         if i == 0 {
-            xy.push(("goal X".into(), "#bbb".into(), over_time(t, |k| t.goal_mm[k][0])));
-            xy.push(("goal Y".into(), "#999".into(), over_time(t, |k| t.goal_mm[k][1])));
+            xy.push(over_time("goal X", "#bbb", t, |k| t.goal_mm[k][0]));
+            xy.push(over_time("goal Y", "#999", t, |k| t.goal_mm[k][1]));
         }
-        err.push((r.label.clone(), r.colour.clone(), over_time(t, |k| t.error_mm[k])));
+        err.push(over_time(r.label.clone(), r.colour.clone(), t, |k| t.error_mm[k]));
         let (c1, c3) = if i == 0 { ("#2c3e50", "#27ae60") } else { (SECOND[2], SECOND[3]) };
         let a1: AttrValue = format!("dθ1{tag}").into();
         let a3: AttrValue = format!("dθ3{tag}").into();
@@ -83,32 +93,39 @@ pub fn charts(p: &ChartsProps) -> Html {
             dashed.push(a1.clone());
             dashed.push(a3.clone());
         }
-        act.push((a1, c1.into(), over_time(t, |k| t.action_deg[k][0])));
-        act.push((a3, c3.into(), over_time(t, |k| t.action_deg[k][1])));
+        act.push(over_time(a1, c1, t, |k| t.action_deg[k][0]));
+        act.push(over_time(a3, c3, t, |k| t.action_deg[k][1]));
     }
-    let shadow = page.shadow.current_rows();
-    let gap_plot = (!shadow.is_empty()).then(|| {
+    let width = plot_width();
+    let current = page.shadow.current();
+    let gap_plot = current.map(|c| {
         // The shadow's tip on the trial's own clock (its rows' times from its first).
-        dashed.extend(["X predicted".into(), "Y predicted".into()]);
-        xy.push(("X predicted".into(), SHADOW[0].into(), shadow.iter().map(|(t, _, p)| (*t, p[0])).collect()));
-        xy.push(("Y predicted".into(), SHADOW[1].into(), shadow.iter().map(|(t, _, p)| (*t, p[1])).collect()));
-        let gap: Vec<(f64, f64)> =
-            shadow.iter().filter(|(_, r, _)| r[0].is_finite() && r[1].is_finite()).map(|(t, r, p)| (*t, libm::hypot(r[0] - p[0], r[1] - p[1]))).collect();
-        let rmse = page.shadow.shadows.rmse_mm().unwrap_or(f64::NAN);
-        let title = format!("The shadow's gap |real - predicted| (RMSE {rmse:.3} mm over {} rows of {} trials)", page.shadow.rows(), page.shadow.lines.len());
-        let mut series: Vec<Series> = vec![("gap".into(), SHADOW[0].into(), gap)];
-        if let Some(c) = page.shadow.current_calibrated_rows() {
-            let g = c.iter().filter(|(_, r, _)| r[0].is_finite() && r[1].is_finite()).map(|(t, r, p)| (*t, libm::hypot(r[0] - p[0], r[1] - p[1]))).collect();
-            series.push(("gap, verdict in place".into(), CALIBRATED.into(), g));
+        let n = c.shadow.len();
+        let (pred, logged) = (c.shadow.predicted_mm(), c.shadow.logged_mm());
+        if page.shadow.fed == Some(crate::shadow::Fed::Recording) {
+            // A replayed recording: its own tip is the real one.
+            xy.push(series_of("X recorded", "#8e44ad", n, |k| (c.t_s(k), logged[k][0])));
+            xy.push(series_of("Y recorded", "#d35400", n, |k| (c.t_s(k), logged[k][1])));
         }
-        html! { <LinePlot id="plot-gap" title={title} labels={("t [s]".into(), "gap [mm]".into())} series={series}/> }
+        dashed.extend(["X predicted".into(), "Y predicted".into()]);
+        xy.push(series_of("X predicted", SHADOW[0], n, |k| (c.t_s(k), pred[k][0])));
+        xy.push(series_of("Y predicted", SHADOW[1], n, |k| (c.t_s(k), pred[k][1])));
+        // An unlogged row (no tip) is a gap in the line: NaN, which the canvas skips.
+        let gap = |s: &catheter_core::surrogate::shadow::Shadow, k: usize| (c.t_s(k), s.gap_mm(k).unwrap_or(f64::NAN));
+        let rmse = page.shadow.rmse_mm().unwrap_or(f64::NAN);
+        let title = format!("The shadow's gap |real - predicted| (RMSE {rmse:.3} mm over {} rows of {} trials)", page.shadow.rows(), page.shadow.samples.len());
+        let mut series: Vec<Series> = vec![series_of("gap", SHADOW[0], n, |k| gap(c.shadow, k))];
+        if let Some(cal) = c.calibrated {
+            series.push(series_of("gap, verdict in place", CALIBRATED, cal.len().min(logged.len()), |k| gap(cal, k)));
+        }
+        html! { <LinePlot id="plot-gap" title={title} labels={("t [s]".into(), "gap [mm]".into())} series={series} width={width}/> }
     });
     html! {
         <div class="plots">
-            <LinePlot id="plot-xy" title="Tip X and Y against time, with the goal" labels={("t [s]".into(), "[mm]".into())} series={xy} dashed={dashed.clone()}/>
+            <LinePlot id="plot-xy" title="Tip X and Y against time, with the goal" labels={("t [s]".into(), "[mm]".into())} series={xy} dashed={dashed.clone()} width={width}/>
             { for gap_plot }
-            <LinePlot id="plot-error" title="Distance to the goal" labels={("t [s]".into(), "|e| [mm]".into())} series={err}/>
-            <LinePlot id="plot-actions" title="Actions" labels={("t [s]".into(), "[deg per step]".into())} series={act} dashed={dashed}/>
+            <LinePlot id="plot-error" title="Distance to the goal" labels={("t [s]".into(), "|e| [mm]".into())} series={err} width={width}/>
+            <LinePlot id="plot-actions" title="Actions" labels={("t [s]".into(), "[deg per step]".into())} series={act} dashed={dashed} width={width}/>
         </div>
     }
 }

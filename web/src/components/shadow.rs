@@ -4,51 +4,20 @@
 
 use std::rc::Rc;
 
-use catheter_core::diagnose::job::{Answer, Request};
+use catheter_core::diagnose::job::{Answer, Request, Verdict};
+use wasm_bindgen::JsCast;
 use yew::prelude::*;
 
 use super::diagnosis::{ask, Heard, Worker};
 use crate::model_set::SetRef;
 use crate::store::{Action, PageRef};
 
-/// The verdict as the panel shows it, read from the diagnosis's JSON.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Verdict {
-    /// The effect named, `none` or `cannot_tell`.
-    pub name: String,
-    /// Its parameters, `key=value` (units in the keys).
-    pub params: Vec<String>,
-    /// How much of the held-out gap it removes (0-1).
-    pub shrink: Option<f64>,
-    /// Held-out RMSE before and after it, mm.
-    pub rmse_mm: (f64, Option<f64>),
-    /// The diagnosis's JSON, as `catheter diagnose --json` writes it.
-    pub json: String,
-}
-
-impl Verdict {
-    /// Read from `catheter diagnose --json`'s text.
-    pub fn of(json: &str) -> Result<Verdict, String> {
-        let v: serde_json::Value = serde_json::from_str(json).map_err(|e| format!("the diagnosis's JSON: {e}"))?;
-        let name = v["verdict"].as_str().unwrap_or("?").to_string();
-        let params = v["verdict_params"].as_object().map(|m| m.iter().map(|(k, x)| format!("{k}={x}")).collect()).unwrap_or_default();
-        let winner = v["effects"].as_array().and_then(|e| e.iter().find(|e| e["name"] == name.as_str()));
-        Ok(Verdict {
-            params,
-            shrink: winner.and_then(|w| w["shrink"].as_f64()),
-            rmse_mm: (v["baseline_rmse_mm"].as_f64().unwrap_or(f64::NAN), winner.and_then(|w| w["rmse_after_mm"].as_f64())),
-            name,
-            json: json.to_string(),
-        })
-    }
-}
-
 #[derive(Clone, PartialEq, Default)]
 enum State {
     #[default]
     Idle,
     Running(String),
-    Done(Verdict),
+    Done(Verdict, String),
     Failed(String),
 }
 
@@ -70,34 +39,72 @@ pub fn shadow_panel(p: &ShadowProps) -> Html {
     let worker = use_mut_ref(|| None::<Worker>);
     let page = p.page.get();
     let sh = &page.shadow;
+    let on_recording = {
+        let dispatch = p.dispatch.clone();
+        Callback::from(move |e: Event| {
+            let files = e.target().and_then(|t| t.dyn_into::<web_sys::HtmlInputElement>().ok()).and_then(|i| i.files());
+            let dispatch = dispatch.clone();
+            wasm_bindgen_futures::spawn_local(async move {
+                match crate::model_set::read_files(files).await {
+                    Ok(f) if f.is_empty() => {}
+                    read => dispatch.emit(Action::Replay(read)),
+                }
+            });
+        })
+    };
+    let linked = page.session.setup.recording.clone();
+    let replaying = page.replay.as_ref().map(|r| {
+        let (k, n) = r.at();
+        let state = if r.done() { "replayed".to_string() } else { format!("replaying trial {k} of {n}") };
+        html! { <span id="replay-status" data-done={r.done().to_string()} data-hash={r.recording.hash.clone()}>
+            {format!("recording {}: {} trials, {} rows; {state} at the page's speed", r.recording.hash, n, r.recording.rows())}
+        </span> }
+    });
+    let asked = (page.replay.is_none()).then_some(linked).flatten().map(|h| html! {
+        <p id="replay-asked" class="notice">{format!("This link replays recording {h}: choose its trial logs (the folder the bridge's --record or catheter collect wrote; catheter check DIR prints its hash).")}</p>
+    });
+    let recording_row = html! {
+        <div class="row">
+            <span class="label">{"replay a recording:"}</span>
+            <label>{"trial logs "}<input id="replay-files" type="file" multiple=true accept=".csv" onchange={on_recording.clone()}/></label>
+            <label>{"or a folder "}<input id="replay-folder" type="file" webkitdirectory=true onchange={on_recording}/></label>
+            { for replaying }
+            { for page.replay_error.clone().map(|e| html! { <span id="replay-error" class="error">{e}</span> }) }
+        </div>
+    };
     if sh.rows() == 0 {
-        return html! {};
+        return html! {
+            <section class="shadow" id="shadow-panel">
+                <h2>{"The surrogate's shadow"}</h2>
+                { for asked }
+                { recording_row }
+                <p class="hint">{"Drive the rig (or the twin) and the surrogate runs beside it, fed the same commands; or replay a recording with it."}</p>
+            </section>
+        };
     }
     let busy = matches!(*state, State::Running(_));
     let not_ready = sh.not_ready();
     let on_diagnose = {
-        let (state, worker, dispatch) = (state.clone(), worker.clone(), p.dispatch.clone());
-        let real = sh.trial_files();
+        let (state, worker, dispatch, page) = (state.clone(), worker.clone(), p.dispatch.clone(), p.page.clone());
         let surrogate = p.set.0.shadow_file();
         Callback::from(move |_: MouseEvent| {
+            // The session's trials as files, made when asked for (not at every redraw).
+            let real = page.get().shadow.trial_files();
             state.set(State::Running(format!("{} trials", real.len())));
             let (st, dispatch) = (state.clone(), dispatch.clone());
             let on: Rc<dyn Fn(Heard)> = Rc::new(move |h| match h {
                 Heard::Progress(s) => st.set(State::Running(s)),
-                Heard::Answer(Answer::Done { json, calibration, .. }) => match Verdict::of(&json) {
-                    Ok(v) => {
-                        dispatch.emit(Action::Calibrated(calibration));
-                        st.set(State::Done(v));
-                    }
-                    Err(e) => st.set(State::Failed(e)),
-                },
+                Heard::Answer(Answer::Done { json, calibration, verdict, .. }) => {
+                    dispatch.emit(Action::Calibrated(calibration));
+                    st.set(State::Done(verdict, json));
+                }
                 Heard::Answer(Answer::Failed(e)) | Heard::Failed(e) => st.set(State::Failed(e)),
             });
             let req = Request { real: real.clone(), reference_twin: true, surrogate: surrogate.to_vec(), ..Request::default() };
             ask(&worker, &req, on);
         })
     };
-    let rmse = sh.shadows.rmse_mm().unwrap_or(f64::NAN);
+    let rmse = sh.rmse_mm().unwrap_or(f64::NAN);
     let calibrated = sh.calibrated.as_ref().map(|(c, names)| {
         let r = c.rmse_mm().unwrap_or(f64::NAN);
         html! { <p id="shadow-calibrated" data-rmse={format!("{r:.4}")}>
@@ -108,7 +115,7 @@ pub fn shadow_panel(p: &ShadowProps) -> Html {
         State::Idle => html! {},
         State::Running(s) => html! { <p id="session-progress">{format!("diagnosing the session… {s}")}</p> },
         State::Failed(e) => html! { <p id="session-error" class="error">{e.clone()}</p> },
-        State::Done(v) => {
+        State::Done(v, json) => {
             let what = match v.name.as_str() {
                 "none" => "nothing the surrogate lacks: the gap is its own error".to_string(),
                 n if n == catheter_core::diagnose::CANNOT_TELL => "cannot tell: see the report below (the diagnosis panel) for why".to_string(),
@@ -128,7 +135,7 @@ pub fn shadow_panel(p: &ShadowProps) -> Html {
             html! { <div id="session-verdict" data-verdict={v.name.clone()} data-params={v.params.join(" ")} data-shrink={v.shrink.map(|s| format!("{s:.4}")).unwrap_or_default()}>
                 <p><strong>{"Why it misses: "}</strong>{what}</p>
                 <p class="hint">{next}</p>
-                <pre id="session-json" hidden=true>{v.json.clone()}</pre>
+                <pre id="session-json" hidden=true>{json.clone()}</pre>
             </div> }
         }
     };
@@ -141,11 +148,13 @@ pub fn shadow_panel(p: &ShadowProps) -> Html {
                 {"Shaded cells of the workspace: where the gap is largest."}
             </p>
             <p id="shadow-summary" data-rows={sh.rows().to_string()} data-fingerprint={format!("{:016x}", sh.shadows.fingerprint())} data-rmse={format!("{rmse:.4}")}>
-                {format!("gap RMSE {rmse:.3} mm over {} rows of {} trials", sh.rows(), sh.lines.len())}
+                {format!("gap RMSE {rmse:.3} mm over {} rows of {} trials", sh.rows(), sh.samples.len())}
                 { if sh.missed > 0 { format!("; {} rows of the bridge's did not come (the files have them: diagnose them from the panel below)", sh.missed) } else { String::new() } }
                 <span class="hint">{format!(" (prediction fingerprint {:016x}: catheter validate lstm --model <the stateful surrogate> --data <the recording> prints the same)", sh.shadows.fingerprint())}</span>
             </p>
             { for sh.error.clone().map(|e| html! { <p class="error">{e}</p> }) }
+            { for asked }
+            { recording_row }
             { for calibrated }
             <div class="row">
                 <button id="diagnose-session" onclick={on_diagnose} disabled={busy || not_ready.is_some()}>{"why does it miss? diagnose this session"}</button>

@@ -165,45 +165,83 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
         <text x="2" y={(y - 2.0).to_string()} font-size="10" fill="#999">{k * 10}</text></> }
     });
     let page = p.page.get();
-    let trails = p.trails.iter().zip(&page.session.runs).map(|((name, colour), run)| {
+    // The trails (each run's tip, the shadow's and the calibrated shadow's) are lines on the
+    // canvas over the SVG, appended to as the runs grow (`crate::canvas`); the markers at
+    // their ends stay SVG.
+    let mut lines: Vec<crate::canvas::Line> = Vec::new();
+    // Each line through its kept points only (`plot::kept_indices`): O(the points drawn) per
+    // redraw, however long the run.
+    let line = |key: &str, colour: &str, dash: Option<[f64; 2]>, n: usize, at: &dyn Fn(usize) -> [f64; 2]| {
+        let (idx, stable) = crate::plot::kept_indices(n, MAX_POINTS);
+        crate::canvas::Line {
+            key: key.to_string(),
+            style: crate::canvas::Style { colour: colour.to_string(), width: 1.6, dash },
+            points: idx.into_iter().map(at).collect(),
+            stable,
+        }
+    };
+    let mut tips = Vec::new();
+    for ((name, colour), run) in p.trails.iter().zip(&page.session.runs) {
         let pts = &run.trace().true_mm;
-        let tip = pts.last().map(|&t| px(t));
-        // In polylines of `plot::CHUNK_POINTS` points, as the plots: while the run grows only
-        // the last one changes.
-        let kept: Vec<&[f64; 2]> = crate::plot::decimated(pts, MAX_POINTS).collect();
-        let chunks = crate::plot::chunks(&kept)
-            .map(|piece| html! { <polyline points={svg_points(piece.iter().copied())} fill="none" stroke={colour.clone()} stroke-width="1.6" stroke-linejoin="round"/> });
-        html! { <>
-            <g class="trail" data-name={name.clone()} data-points={kept.len().to_string()}>{ for chunks }</g>
-            { for tip.map(|(x, y)| html! { <circle cx={x.to_string()} cy={y.to_string()} r="3.5" fill={colour.clone()}/> }) }
-        </> }
-    });
+        if let Some(&t) = pts.last() {
+            let (x, y) = px(t);
+            tips.push(html! { <circle class="trail-tip" data-name={name.clone()} data-points={pts.len().to_string()} cx={x.to_string()} cy={y.to_string()} r="3.5" fill={colour.clone()}/> });
+        }
+        lines.push(line(name, colour, None, pts.len(), &|k| pts[k]));
+    }
     // The shadow: the surrogate's predicted tip of the current trial, dashed with a hollow
-    // marker, and the cells where the gap is largest shaded.
-    let rows = page.shadow.current_rows();
-    let predicted: Vec<[f64; 2]> = rows.iter().map(|(_, _, p)| *p).collect();
-    let shadow = (!predicted.is_empty()).then(|| {
-        let tip = predicted.last().map(|&t| px(t));
+    // marker; with a verdict in place, dotted.
+    let current = page.shadow.current();
+    let shadow = current.as_ref().and_then(|c| c.shadow.predicted_mm().last()).map(|&t| {
+        let (x, y) = px(t);
         let colour = super::charts::SHADOW[0];
-        html! { <g id="shadow-trail" data-points={predicted.len().to_string()}>
-            <polyline points={points(&predicted)} fill="none" stroke={colour} stroke-width="1.6" stroke-dasharray="5 3"/>
-            { for tip.map(|(x, y)| html! { <circle id="shadow-tip" cx={x.to_string()} cy={y.to_string()} r="4.5" fill="white" stroke={colour} stroke-width="2"/> }) }
-        </g> }
+        html! { <circle id="shadow-tip" cx={x.to_string()} cy={y.to_string()} r="4.5" fill="white" stroke={colour} stroke-width="2"/> }
     });
-    let calibrated = page.shadow.current_calibrated_rows().filter(|c| !c.is_empty()).map(|c| {
-        let pts: Vec<[f64; 2]> = c.iter().map(|(_, _, p)| *p).collect();
-        html! { <polyline id="calibrated-trail" points={points(&pts)} fill="none" stroke={super::charts::CALIBRATED} stroke-width="1.6" stroke-dasharray="1.5 2.5"/> }
-    });
-    let cells = page.shadow.gap_cells();
-    let worst = cells.iter().map(|c| c.1).fold(0.0, f64::max);
-    let shading = cells.iter().filter(|c| worst > 0.0 && c.1 >= 0.5 * worst).map(|&(corner, rmse, n)| {
-        let (x, y) = px([corner[0], corner[1] + crate::shadow::CELL_MM]);
-        let side = crate::shadow::CELL_MM * PX;
-        let opacity = 0.35 * rmse / worst;
-        html! { <rect class="gap-cell" x={x.to_string()} y={y.to_string()} width={side.to_string()} height={side.to_string()} fill="#e67e22" opacity={opacity.to_string()}>
-            <title>{format!("gap RMSE {rmse:.2} mm over {n} rows")}</title>
-        </rect> }
-    });
+    if let Some(c) = &current {
+        if page.shadow.fed == Some(crate::shadow::Fed::Recording) {
+            // A replayed recording: its own tip is the real one.
+            let r = c.shadow.logged_mm();
+            lines.push(line("recorded", super::charts::COLOURS[0], None, r.len(), &|k| r[k]));
+        }
+        let p = c.shadow.predicted_mm();
+        lines.push(line("shadow", super::charts::SHADOW[0], Some([5.0, 3.0]), p.len(), &|k| p[k]));
+        if let Some(cal) = c.calibrated {
+            let q = cal.predicted_mm();
+            lines.push(line("calibrated", super::charts::CALIBRATED, Some([1.5, 2.5]), q.len(), &|k| q[k]));
+        }
+    }
+    let canvas = use_node_ref();
+    let painted = use_mut_ref(crate::canvas::Drawn::default);
+    {
+        let (canvas, painted) = (canvas.clone(), painted.clone());
+        let frame = crate::canvas::Frame { ax: PX, bx: -X0 * PX, ay: -PX, by: Y1 * PX, clip: [0.0, 0.0, w, h], size: [w, h] };
+        use_effect(move || {
+            if let Some(c) = canvas.cast::<web_sys::HtmlCanvasElement>() {
+                crate::canvas::draw(&c, &mut painted.borrow_mut(), frame, &crate::canvas::Axes::default(), &lines);
+            }
+        });
+    }
+    // Where the gap is largest: the cells with at least half the worst cell's RMSE, shaded by
+    // it, on a canvas of their own under the trails (painted again only when they change).
+    // Quantised, so that the canvas is painted again only when what it shows changes.
+    let cells: Vec<([f64; 2], u8)> = {
+        let all = page.shadow.gap_cells();
+        let worst = all.iter().map(|c| c.1).fold(0.0, f64::max);
+        all.iter().filter(|c| worst > 0.0 && c.1 >= 0.5 * worst).map(|c| (c.0, libm::round(8.0 * c.1 / worst) as u8)).collect()
+    };
+    let cells_canvas = use_node_ref();
+    let cells_drawn = use_mut_ref(Vec::<([f64; 2], u8)>::new);
+    {
+        let (canvas, drawn) = (cells_canvas.clone(), cells_drawn.clone());
+        use_effect(move || {
+            if *drawn.borrow() != cells {
+                if let Some(c) = canvas.cast::<web_sys::HtmlCanvasElement>() {
+                    paint_cells(&c, &cells, w, h);
+                }
+                *drawn.borrow_mut() = cells;
+            }
+        });
+    }
     let shape = p.shape.as_ref().map(|s| html! {
         <polyline id="catheter" points={points(s)} fill="none" stroke="#7f8c8d" stroke-width="4" stroke-linecap="round" stroke-linejoin="round" opacity="0.55"/>
     });
@@ -239,24 +277,44 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
     html! {
         <figure class="plot workspace">
             <figcaption>{"Workspace (camera frame, mm)"}{ if p.drawing { " — drawing: press and drag to draw a path" } else { "" } }</figcaption>
+            <div class="plot-area" style={format!("position: relative; width: {w}px; height: {h}px")}>
             <svg id="workspace" ref={svg} viewBox={format!("0 0 {w} {h}")} width={w.to_string()} height={h.to_string()}
                 onpointerdown={ondown} onpointermove={onmove} onpointerup={onup.clone()} onpointerleave={onup}
                 style={if p.drawing { "cursor: crosshair; touch-action: none" } else { "touch-action: none" }}>
                 <defs><marker id="arrow" viewBox="0 0 10 10" refX="9" refY="5" markerWidth="6" markerHeight="6" orient="auto-start-reverse"><path d="M 0 0 L 10 5 L 0 10 z" fill="#16a085"/></marker></defs>
                 <rect x="0" y="0" width={w.to_string()} height={h.to_string()} fill="#fbfbfd" stroke="#bbb"/>
-                { for grid }{ for hgrid }
+                // Each part that comes and goes in a group of its own: a part that changes
+                // moves nothing else in the SVG.
+                <g class="grid">{ for grid }{ for hgrid }</g>
                 <polygon id="reachable" points={points(&p.outline)} fill="rgba(41,128,185,0.05)" stroke="#2980b9" stroke-dasharray="2 3" stroke-width="1"/>
-                { for shape }
-                { field }
-                { for shading }
-                { for reference }
-                { for trails }
-                { for shadow }
-                { for calibrated }
-                { drawn }
-                { for start }
-                { for goal }
+                <g class="twin">{ for shape }{ field }</g>
+                <g class="path">{ for reference }</g>
+                <g class="tips">{ for tips }{ for shadow }</g>
+                <g class="drawing">{ drawn }</g>
+                <g class="markers">{ for start }{ for goal }</g>
             </svg>
+            <canvas ref={cells_canvas} id="workspace-gap" style="position: absolute; left: 0; top: 0; pointer-events: none"></canvas>
+            <canvas ref={canvas} id="workspace-lines" style="position: absolute; left: 0; top: 0; pointer-events: none"></canvas>
+            </div>
         </figure>
     }
+}
+
+/// Paint the gap's cells on `canvas` (`w` x `h` px): each (corner mm, its gap in eighths of the
+/// worst cell's), in orange, the more opaque the larger its gap.
+fn paint_cells(canvas: &web_sys::HtmlCanvasElement, cells: &[([f64; 2], u8)], w: f64, h: f64) {
+    use wasm_bindgen::JsCast;
+    if canvas.width() != w as u32 || canvas.height() != h as u32 {
+        canvas.set_width(w as u32);
+        canvas.set_height(h as u32);
+    }
+    let Some(ctx) = canvas.get_context("2d").ok().flatten().and_then(|c| c.dyn_into::<web_sys::CanvasRenderingContext2d>().ok()) else { return };
+    ctx.clear_rect(0.0, 0.0, w, h);
+    let side = crate::shadow::CELL_MM * PX;
+    for &(corner, eighths) in cells {
+        let (x, y) = px([corner[0], corner[1] + crate::shadow::CELL_MM]);
+        ctx.set_fill_style_str(&format!("rgba(230, 126, 34, {:.3})", 0.35 * eighths as f64 / 8.0));
+        ctx.fill_rect(x, y, side, side);
+    }
+    let _ = canvas.set_attribute("data-cells", &cells.len().to_string());
 }
