@@ -125,11 +125,11 @@ impl BridgeClient {
         read(&self.rt, &mut self.ws)
     }
 
-    /// The next reply that is not a state (an `ack` is skipped too).
+    /// The next reply that is not of a stream (a state, recorded rows; an `ack` is skipped too).
     fn reply(&mut self) -> Result<ServerMsg> {
         loop {
             let m = self.next_message()?;
-            if !matches!(m, ServerMsg::State(_) | ServerMsg::Ack(_) | ServerMsg::Pong { .. }) {
+            if !matches!(m, ServerMsg::State(_) | ServerMsg::Rows(_) | ServerMsg::Ack(_) | ServerMsg::Pong { .. }) {
                 return Ok(m);
             }
         }

@@ -215,23 +215,23 @@ impl Client {
         self.next().await
     }
 
-    /// Send raw text and wait for its reply (states skipped).
+    /// Send raw text and wait for its reply (the streams skipped: states, recorded rows).
     pub async fn ask_text(&mut self, t: &str) -> Value {
         self.send_text(t).await;
         self.reply().await
     }
 
-    /// The next message that is not a `state`.
+    /// The next message that is not of a stream (`state`, `rows`): a reply.
     pub async fn reply(&mut self) -> Value {
         loop {
             let v = self.next().await.expect("a reply before the socket closed");
-            if v["op"] != "state" {
+            if v["op"] != "state" && v["op"] != "rows" {
                 return v;
             }
         }
     }
 
-    /// Send `v` and wait for its reply (states skipped).
+    /// Send `v` and wait for its reply (the streams skipped: states, recorded rows).
     pub async fn ask(&mut self, v: Value) -> Value {
         self.send(v).await;
         self.reply().await

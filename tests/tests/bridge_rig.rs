@@ -74,7 +74,7 @@ async fn moved(c: &mut Client) {
 async fn hello_auth_and_the_state_stream() {
     let (_b, addr) = virtual_bridge().await;
     let mut c = Client::connect(&addr, None).await.unwrap();
-    assert_eq!(c.hello["protocol"], 2);
+    assert_eq!(c.hello["protocol"], catheter_wire::PROTOCOL);
     assert_eq!(c.hello["rig"]["kind"], "virtual");
     assert_eq!(c.hello["limits"]["max_step_deg"], 5.0);
     assert!(c.hello["session"].as_str().unwrap().starts_with("session-"));

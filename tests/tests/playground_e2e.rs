@@ -80,11 +80,15 @@ fn native_steps_per_second(pairs: &str) -> f64 {
         .with_trial(&read("lstm_trial.safetensors"))
         .unwrap();
     let (s, _) = Setup::from_link(pairs);
+    // The best of three runs of the setup's first 20,000 steps (its speed, not its length).
     (0..3)
         .map(|_| {
             let mut r = Runner::primary(&s, &m).unwrap();
             let t = Instant::now();
-            let n = r.run_to_end();
+            let mut n = 0u64;
+            while n < 20_000 && r.step() {
+                n += 1;
+            }
             n as f64 / t.elapsed().as_secs_f64()
         })
         .fold(0.0, f64::max)

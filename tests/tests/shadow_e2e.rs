@@ -21,7 +21,7 @@ use tests::rig::{BridgeProcess, TOKEN};
 /// The goals of the controller's runs in a session, mm (as the run status's `data-goal` shows
 /// them): each run is a trial of the recording, and the diagnosis needs four of two windows or
 /// more.
-const GOALS_MM: [&str; 7] = ["12.000,-8.000", "25.000,5.000", "5.000,10.000", "30.000,-15.000", "18.000,0.000", "0.000,-10.000", "22.000,15.000"];
+const GOALS_MM: [&str; 5] = ["12.000,-8.000", "25.000,5.000", "5.000,10.000", "30.000,-15.000", "18.000,0.000"];
 
 /// The shipped stateful surrogate: the shadow's model, and `catheter diagnose`'s default.
 const TRIAL_MODEL: &str = "models/lstm_trial.safetensors";
@@ -41,9 +41,9 @@ fn copy_trials(dir: &Path, to: &Path, rows: usize) -> usize {
     n
 }
 
-/// A session of runs of TD3 to [`GOALS_MM`] on the virtual rig with `effects`,
+/// A session of runs of TD3 to [`GOALS_MM`] (to within `eps` mm) on the virtual rig with `effects`,
 /// driven from the page; the page's session diagnosis and the CLI's of the same rows.
-fn session(effects: &str, shot: &str) -> (Value, Value) {
+fn session(effects: &str, eps: &str, shot: &str) -> (Value, Value) {
     let dist = env_path("CATHETER_DIST");
     let rec = tempfile::tempdir().unwrap();
     let p = BridgeProcess::start(&["--rig", "virtual", "--effects", effects, "--www", dist.to_str().unwrap(), "--record", rec.path().to_str().unwrap()]);
@@ -55,7 +55,7 @@ fn session(effects: &str, shot: &str) -> (Value, Value) {
     let mut steps = 0;
     for (k, goal) in GOALS_MM.iter().enumerate() {
         // Each run to another goal (a new link in the open page).
-        s.js(&format!("location.hash = 'plant=rig&agent=td3&goal={goal}';"), vec![]).unwrap();
+        s.js(&format!("location.hash = 'plant=rig&agent=td3&eps={eps}&goal={goal}';"), vec![]).unwrap();
         s.wait_for(&format!("return document.getElementById('run-status').dataset.goal === '{goal}';"), Duration::from_secs(5)).unwrap();
         let v = play_to_end(&s);
         println!("{effects}: run {k}: {v}");
@@ -116,7 +116,8 @@ fn session(effects: &str, shot: &str) -> (Value, Value) {
     catheter(&["collect", "--protocol", "test", "--seed", "2", "--out", reference.to_str().unwrap()]);
     let json = dir.path().join("d.json");
     let t1 = Instant::now();
-    catheter(&["diagnose", "--real", long.to_str().unwrap(), "--sim", reference.to_str().unwrap(), "--json", json.to_str().unwrap()]);
+    // The page's diagnosis has no grey-box stage (it trains a network); the CLI's is left out.
+    catheter(&["diagnose", "--real", long.to_str().unwrap(), "--sim", reference.to_str().unwrap(), "--grey-box-epochs", "0", "--json", json.to_str().unwrap()]);
     let native_s = t1.elapsed().as_secs_f64();
     let mut cli: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let mut page: Value = serde_json::from_str(got["json"].as_str().unwrap()).unwrap();
@@ -138,10 +139,17 @@ fn session(effects: &str, shot: &str) -> (Value, Value) {
 #[test]
 #[ignore = "needs the built page and chromedriver: cargo xtask test runs it"]
 fn the_shadow_is_validate_and_the_session_diagnosis_names_the_rigs_latency() {
-    let (page, got) = session("hysteresis,latency:steps=2", "shadow-latency.png");
+    // The two sessions side by side, each with its own bridge and browser: they wait on the
+    // rigs' 10 Hz clocks, not on the machine.
+    // TD3 circles the goal behind the lagging rig's latency to the end of each episode; on the
+    // nominal rig a tight ε keeps it at the goal as long (a trial of rows enough for the
+    // diagnosis either way).
+    let lagging = std::thread::spawn(|| session("hysteresis,latency:steps=2", "0.02", "shadow-latency.png"));
+    let nominal = std::thread::spawn(|| session("nominal", "0.005", "shadow-nominal.png"));
+    let (page, got) = lagging.join().expect("the lagging rig's session");
     assert_eq!(page["verdict"], "latency", "{page}");
     assert_eq!(got["verdict"], "latency");
-    let (page, got) = session("nominal", "shadow-nominal.png");
+    let (page, got) = nominal.join().expect("the nominal rig's session");
     assert_eq!(page["verdict"], "none", "the nominal virtual rig: {page}");
     assert_eq!(got["verdict"], "none");
 }
