@@ -142,10 +142,10 @@ fn the_shadow_is_validate_and_the_session_diagnosis_names_the_rigs_latency() {
     // The two sessions side by side, each with its own bridge and browser: they wait on the
     // rigs' 10 Hz clocks, not on the machine.
     // TD3 circles the goal behind the lagging rig's latency to the end of each episode; on the
-    // nominal rig a tight ε keeps it at the goal as long (a trial of rows enough for the
-    // diagnosis either way).
+    // nominal rig an ε of 1 um, which it does not reach, keeps it at the goal as long (a trial
+    // of rows enough for the diagnosis either way).
     let lagging = std::thread::spawn(|| session("hysteresis,latency:steps=2", "0.02", "shadow-latency.png"));
-    let nominal = std::thread::spawn(|| session("nominal", "0.005", "shadow-nominal.png"));
+    let nominal = std::thread::spawn(|| session("nominal", "0.001", "shadow-nominal.png"));
     let (page, got) = lagging.join().expect("the lagging rig's session");
     assert_eq!(page["verdict"], "latency", "{page}");
     assert_eq!(got["verdict"], "latency");

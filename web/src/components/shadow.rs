@@ -144,7 +144,11 @@ pub fn shadow_panel(p: &ShadowProps) -> Html {
             <h2>{"The surrogate's shadow"}</h2>
             <p class="lede">
                 <span class="swatch real"></span>{"the real tip "}
-                <span class="swatch shadow"></span>{"the surrogate fed the same commands (dashed, hollow marker), from the rows as the recording holds them. "}
+                <span class="swatch shadow"></span>{match sh.fed {
+                    Some(crate::shadow::Fed::Twin) => "the surrogate fed the twin's commands, step by step (dashed, hollow marker). ",
+                    Some(crate::shadow::Fed::Recording) => "the surrogate fed the recording's commands, row by row (dashed, hollow marker). ",
+                    _ => "the surrogate fed the commands the board held, from the rows the bridge records (dashed, hollow marker). ",
+                }}
                 {"Shaded cells of the workspace: where the gap is largest."}
             </p>
             <p id="shadow-summary" data-rows={sh.rows().to_string()} data-fingerprint={format!("{:016x}", sh.shadows.fingerprint())} data-rmse={format!("{rmse:.4}")}>
