@@ -36,9 +36,9 @@ pub fn play_to_end(s: &Session) -> serde_json::Value {
         "{} && !document.getElementById('rig-first-move') && document.getElementById('rig-status').dataset.safety !== 'estop'",
         CONNECTED.trim_end_matches(';')
     );
-    s.wait_for(&ready, Duration::from_secs(30)).unwrap();
+    s.wait_until(&ready, Duration::from_secs(30)).unwrap();
     s.js("document.getElementById('play').click();", vec![]).unwrap();
-    if let Err(e) = s.wait_for(started, Duration::from_secs(10)) {
+    if let Err(e) = s.wait_until(started, Duration::from_secs(10)) {
         if let Some(out) = std::env::var_os("E2E_OUT") {
             let _ = std::fs::write(PathBuf::from(out).join("failed-to-start.png"), s.screenshot().unwrap_or_default());
         }
@@ -46,7 +46,7 @@ pub fn play_to_end(s: &Session) -> serde_json::Value {
     }
     // Done: the run's figures final, and the rig no longer driven (while it goes to the start,
     // the runs before it still read as done).
-    s.wait_for(
+    s.wait_until(
         "const e = document.getElementById('run-status'); return e && e.dataset.done === 'true' && !e.textContent.includes('on the rig') && !e.textContent.includes('rig to the start');",
         Duration::from_secs(120),
     )
@@ -61,10 +61,10 @@ pub fn play_to_end(s: &Session) -> serde_json::Value {
 
 /// Make the board's first move from the page (it waits for it after power-up).
 pub fn first_move(s: &Session) {
-    s.wait_for("return !!document.getElementById('rig-first-move');", Duration::from_secs(10)).unwrap();
+    s.wait_until("return !!document.getElementById('rig-first-move');", Duration::from_secs(10)).unwrap();
     let first = s.find("#rig-first-move").unwrap();
     s.click(&first).unwrap();
-    s.wait_for("return !document.getElementById('rig-first-move');", Duration::from_secs(5)).unwrap();
+    s.wait_until("return !document.getElementById('rig-first-move');", Duration::from_secs(5)).unwrap();
 }
 
 /// `catheter ARGS` (the binary beside the tests), from the workspace; its standard output, or

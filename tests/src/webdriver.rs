@@ -153,22 +153,28 @@ impl Session {
         }
     }
 
-    /// Wait until `condition` (a JS expression) is truthy, checked in the page itself every
-    /// 250 ms rather than by a WebDriver call every 50 ms ([`Session::wait_for`]): while the
-    /// page is timed, the harness takes no time on its main thread. Its value.
-    pub fn wait_in_page(&self, condition: &str, timeout: Duration) -> Result<Value, String> {
-        self.cmd("POST", "/timeouts", Some(json!({"script": timeout.as_millis() as u64 + 1000})))?;
-        let script = format!(
-            "const done = arguments[arguments.length - 1]; const t0 = Date.now();
-             (function poll() {{ let v; try {{ v = ({condition}); }} catch (e) {{ v = null; }}
-               if (v) return done(v); if (Date.now() - t0 > {ms}) return done(null); setTimeout(poll, 250); }})();",
-            ms = timeout.as_millis()
+    /// Wait until `script` (a function body, as [`Session::wait_for`]'s) returns a truthy value,
+    /// checked in the page itself at once and then at each change of the document (a
+    /// `MutationObserver`): no clock and no polling, on either side, so the page's own changes
+    /// drive the wait and the harness takes no time on its main thread meanwhile. `timeout` is
+    /// a hang guard (WebDriver's script timeout), not a timing. Its value.
+    pub fn wait_until(&self, script: &str, timeout: Duration) -> Result<Value, String> {
+        self.cmd("POST", "/timeouts", Some(json!({"script": timeout.as_millis() as u64})))?;
+        let body = format!(
+            "const done = arguments[arguments.length - 1];
+             const check = () => {{ try {{ return (() => {{ {script} }})(); }} catch (e) {{ return null; }} }};
+             const first = check();
+             if (first) return done(first);
+             const watch = new MutationObserver(() => {{ const v = check(); if (v) {{ watch.disconnect(); done(v); }} }});
+             watch.observe(document, {{subtree: true, childList: true, attributes: true, characterData: true}});"
         );
-        let v = self.cmd("POST", "/execute/async", Some(json!({"script": script, "args": []})))?;
-        if v.is_null() {
-            return Err(format!("timed out after {timeout:?} waiting in the page for: {condition}"));
-        }
-        Ok(v)
+        self.cmd("POST", "/execute/async", Some(json!({"script": body, "args": []})))
+            .map_err(|e| format!("no change of the page made this true within {timeout:?} ({e}): {script}"))
+    }
+
+    /// [`Session::wait_until`] `condition` (a JS expression) is truthy.
+    pub fn wait_in_page(&self, condition: &str, timeout: Duration) -> Result<Value, String> {
+        self.wait_until(&format!("return ({condition});"), timeout)
     }
 
     /// A PNG screenshot of the window.

@@ -50,13 +50,13 @@ fn session(effects: &str, eps: &str, shot: &str) -> (Value, Value) {
     let driver = tests::webdriver::Driver::start().unwrap();
     let s = driver.session(1400, 2000).unwrap();
     s.goto(&format!("http://{}/?token={TOKEN}#plant=rig&agent=td3", p.addr)).unwrap();
-    s.wait_for(CONNECTED, Duration::from_secs(30)).unwrap();
+    s.wait_until(CONNECTED, Duration::from_secs(30)).unwrap();
     first_move(&s);
     let mut steps = 0;
     for (k, goal) in GOALS_MM.iter().enumerate() {
         // Each run to another goal (a new link in the open page).
         s.js(&format!("location.hash = 'plant=rig&agent=td3&eps={eps}&goal={goal}';"), vec![]).unwrap();
-        s.wait_for(&format!("return document.getElementById('run-status').dataset.goal === '{goal}';"), Duration::from_secs(5)).unwrap();
+        s.wait_until(&format!("return document.getElementById('run-status').dataset.goal === '{goal}';"), Duration::from_secs(5)).unwrap();
         let v = play_to_end(&s);
         println!("{effects}: run {k}: {v}");
         steps += v["cells"]["steps"].as_str().unwrap().parse::<usize>().unwrap();
@@ -68,7 +68,7 @@ fn session(effects: &str, eps: &str, shot: &str) -> (Value, Value) {
         .unwrap()
         .map(|e| std::fs::read_to_string(e.unwrap().path()).unwrap().lines().skip(1).filter(|l| !l.trim().is_empty()).count())
         .sum();
-    s.wait_for(&format!("const e = document.getElementById('shadow-summary'); return e && +e.dataset.rows === {written};"), Duration::from_secs(10))
+    s.wait_until(&format!("const e = document.getElementById('shadow-summary'); return e && +e.dataset.rows === {written};"), Duration::from_secs(10))
         .unwrap_or_else(|e| panic!("{e}: the recording has {written} rows, the shadow {}", s.js(summary, vec![]).unwrap()));
     let shadow = s.js(summary, vec![]).unwrap();
     println!("{effects}: TD3 to {} goals, {steps} steps; the shadow: {shadow}", GOALS_MM.len());
@@ -86,10 +86,10 @@ fn session(effects: &str, eps: &str, shot: &str) -> (Value, Value) {
     {
         let other = driver.session(1400, 2000).unwrap();
         other.goto(&format!("http://{}/?r=2#recording={hash}&speed=max", p.addr)).unwrap();
-        other.wait_for("return !!document.getElementById('replay-asked');", Duration::from_secs(20)).unwrap();
+        other.wait_until("return !!document.getElementById('replay-asked');", Duration::from_secs(20)).unwrap();
         let paths: Vec<String> = std::fs::read_dir(&all).unwrap().map(|e| e.unwrap().path().display().to_string()).collect();
         other.send_keys(&other.find("#replay-files").unwrap(), &paths.join("\n")).unwrap();
-        other.wait_for("const e = document.getElementById('replay-status'); return e && e.dataset.done === 'true';", Duration::from_secs(60)).unwrap();
+        other.wait_until("const e = document.getElementById('replay-status'); return e && e.dataset.done === 'true';", Duration::from_secs(60)).unwrap();
         let replayed = other.js(summary, vec![]).unwrap();
         assert_eq!(replayed["fp"], v["prediction_fingerprint"], "the recording replayed in the page: {replayed}");
         other.js("document.getElementById('shadow-panel').scrollIntoView();", vec![]).unwrap();
@@ -99,10 +99,10 @@ fn session(effects: &str, eps: &str, shot: &str) -> (Value, Value) {
         println!("{effects}: the recording {hash} replayed in the page: {replayed}");
     }
     // Diagnosed from the page: the session's trials against the nominal twin's validation logs.
-    s.wait_for("const b = document.getElementById('diagnose-session'); return b && !b.disabled;", Duration::from_secs(5)).unwrap();
+    s.wait_until("const b = document.getElementById('diagnose-session'); return b && !b.disabled;", Duration::from_secs(5)).unwrap();
     let t0 = Instant::now();
     s.js("document.getElementById('diagnose-session').click();", vec![]).unwrap();
-    s.wait_for("return !!document.getElementById('session-verdict') || !!document.getElementById('session-error');", Duration::from_secs(500)).unwrap();
+    s.wait_until("return !!document.getElementById('session-verdict') || !!document.getElementById('session-error');", Duration::from_secs(500)).unwrap();
     let page_s = t0.elapsed().as_secs_f64();
     let got = s.js("const e = document.getElementById('session-error'); const v = document.getElementById('session-verdict'); return {error: e && e.textContent, json: v && document.getElementById('session-json').textContent, verdict: v && v.dataset.verdict, calibrated: (document.getElementById('shadow-calibrated') || {dataset: {}}).dataset.rmse};", vec![]).unwrap();
     assert!(got["error"].is_null(), "{}", got["error"]);
