@@ -100,7 +100,7 @@ impl Models {
         };
         let mut m = m.clone();
         m.calibration = outer.clone().around(&m.calibration);
-        Shadows::new(&m, context, start)
+        Shadows::new(m, context, start)
     }
 
     /// A fresh surrogate plant (sharing the weights).

@@ -45,8 +45,13 @@ pub fn read_log_in(path: &Path, ranges: &ServoRanges) -> std::result::Result<Tri
 fn read_text(path: &Path) -> std::result::Result<(String, String), String> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| format!("{name}: {e}"))?;
-    let text = String::from_utf8(bytes).map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))?;
+    let text = text_of(&name, bytes)?;
     Ok((name, text))
+}
+
+/// A file's bytes as text; the error names the file and the first bad byte.
+fn text_of(name: &str, bytes: Vec<u8>) -> std::result::Result<String, String> {
+    String::from_utf8(bytes).map_err(|e| format!("{name}: not UTF-8 text (first bad byte at offset {})", e.utf8_error().valid_up_to()))
 }
 
 /// [`read_log_in`] that also reads rows without a position (frames the tracker dropped: X or
@@ -54,6 +59,11 @@ fn read_text(path: &Path) -> std::result::Result<(String, String), String> {
 pub fn read_log_lenient(path: &Path, ranges: &ServoRanges) -> std::result::Result<(TrialLog, ReadNotes), String> {
     let (name, text) = read_text(path)?;
     TrialLog::parse_lenient(&name, &text, ranges).map_err(|e| e.to_string())
+}
+
+/// [`read_log_lenient`] of a file's bytes, already read (`name` as errors give it).
+fn log_of_bytes(name: &str, bytes: Vec<u8>, ranges: &ServoRanges) -> std::result::Result<(TrialLog, ReadNotes), String> {
+    TrialLog::parse_lenient(name, &text_of(name, bytes)?, ranges).map_err(|e| e.to_string())
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
@@ -66,8 +76,15 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut notes = Vec::new();
     // The folder's record (`convert.json`, a rig's `collect.json`) names its rig's ranges.
     let ranges = crate::model_set::servo_ranges_for(&a.dir, a.servo_ranges)?;
+    // Each file read once: its bytes for the recording's hash, its text for the log.
+    let mut named: Vec<(String, Vec<u8>)> = Vec::with_capacity(files.len());
     for f in &files {
-        match read_log_lenient(f, &ranges) {
+        let name = f.display().to_string();
+        let read = std::fs::read(f).map_err(|e| format!("{name}: {e}")).and_then(|bytes| {
+            named.push((f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), bytes.clone()));
+            log_of_bytes(&name, bytes, &ranges)
+        });
+        match read {
             Ok((l, n)) => {
                 logs.push(l);
                 if n != ReadNotes::default() {
@@ -80,15 +97,6 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let s = Summary::of(&logs);
     println!("{}: {} files, {} read, {} with errors", a.dir.display(), files.len(), logs.len(), errors.len());
     // The page's link names a recording by this hash (`recording=HASH`).
-    let named: Vec<(String, Vec<u8>)> = files
-        .iter()
-        .map(|f| {
-            Ok((
-                f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
-                std::fs::read(f).with_context(|| format!("reading {}", f.display()))?,
-            ))
-        })
-        .collect::<Result<_>>()?;
     let hash = catheter_core::link::recording_hash(&named);
     println!("  recording hash  {hash} (the page replays it with the link's recording={hash})");
     if !logs.is_empty() {

@@ -124,16 +124,25 @@ impl Drawn {
     }
 }
 
-/// Bring `canvas` up to `lines` in `frame` (see the module doc).
-pub fn draw(canvas: &HtmlCanvasElement, drawn: &mut Drawn, frame: Frame, axes: &Axes, lines: &[Line]) {
-    let (w, h) = (frame.size[0].round() as u32, frame.size[1].round() as u32);
-    if canvas.width() != w || canvas.height() != h {
-        // Resizing clears the canvas.
+/// `canvas` at `size` px (set, which clears it, only where it differs) and its 2D context;
+/// whether it was resized.
+pub fn sized_context(canvas: &HtmlCanvasElement, size: [f64; 2]) -> Option<(CanvasRenderingContext2d, bool)> {
+    let (w, h) = (size[0].round() as u32, size[1].round() as u32);
+    let resized = canvas.width() != w || canvas.height() != h;
+    if resized {
         canvas.set_width(w);
         canvas.set_height(h);
+    }
+    let ctx = canvas.get_context("2d").ok().flatten()?.dyn_into::<CanvasRenderingContext2d>().ok()?;
+    Some((ctx, resized))
+}
+
+/// Bring `canvas` up to `lines` in `frame` (see the module doc).
+pub fn draw(canvas: &HtmlCanvasElement, drawn: &mut Drawn, frame: Frame, axes: &Axes, lines: &[Line]) {
+    let Some((ctx, resized)) = sized_context(canvas, frame.size) else { return };
+    if resized {
         drawn.frame = None;
     }
-    let Some(ctx) = canvas.get_context("2d").ok().flatten().and_then(|c| c.dyn_into::<CanvasRenderingContext2d>().ok()) else { return };
     let todo = plan(drawn, &frame, lines);
     if todo == Plan::Full {
         ctx.clear_rect(0.0, 0.0, frame.size[0], frame.size[1]);

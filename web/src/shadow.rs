@@ -35,8 +35,6 @@ pub enum Fed {
 pub struct Shadow {
     /// The shadows of each trial, by file name.
     pub shadows: Shadows,
-    /// Each trial's rows, by file name.
-    pub samples: BTreeMap<String, Vec<Sample>>,
     /// Rows of the bridge's that did not come (a gap in a file's `rows`).
     pub missed: u64,
     /// A line that could not be read, named.
@@ -72,8 +70,6 @@ fn trial_of<'a>(s: &'a Shadows, name: &str) -> Option<&'a catheter_core::surroga
 
 /// The current trial (see [`Shadow::current`]).
 pub struct Current<'a> {
-    /// Its rows.
-    pub rows: &'a [Sample],
     /// Its shadow.
     pub shadow: &'a catheter_core::surrogate::shadow::Shadow,
     /// Its shadow with a diagnosis's verdict in place.
@@ -83,7 +79,8 @@ pub struct Current<'a> {
 impl Current<'_> {
     /// Row `k`'s time since the trial's first row, s.
     pub fn t_s(&self, k: usize) -> f64 {
-        self.rows[k].t_s - self.rows[0].t_s
+        let t = self.shadow.t_s();
+        t[k] - t[0]
     }
 }
 
@@ -95,7 +92,6 @@ impl Shadow {
     pub fn new(models: &Models) -> Shadow {
         Shadow {
             shadows: models.shadows(),
-            samples: BTreeMap::new(),
             missed: 0,
             error: None,
             current: None,
@@ -118,9 +114,9 @@ impl Shadow {
             return;
         }
         let mut s = models.shadows_within(c);
-        for (file, rows) in &self.samples {
-            for row in rows {
-                s.push(file, row);
+        for (file, t) in &self.shadows.trials {
+            for k in 0..t.len() {
+                s.push(file, &t.row(k));
             }
         }
         self.calibrated = Some((s, c.names.clone()));
@@ -131,13 +127,17 @@ impl Shadow {
         self.shadows.rows()
     }
 
+    /// Trials over the session.
+    pub fn trials(&self) -> usize {
+        self.shadows.trials.len()
+    }
+
     /// One row of trial `file`.
     fn push_sample(&mut self, file: &str, s: Sample) {
         self.shadows.push(file, &s);
         if let Some((c, _)) = &mut self.calibrated {
             c.push(file, &s);
         }
-        self.samples.entry(file.to_string()).or_default().push(s);
         if self.current.as_deref() != Some(file) {
             self.current = Some(file.to_string());
         }
@@ -177,7 +177,7 @@ impl Shadow {
             return;
         }
         self.fed = Some(Fed::Rig);
-        let have = self.samples.get(&r.file).map_or(0, Vec::len) as u64;
+        let have = trial_of(&self.shadows, &r.file).map_or(0, |t| t.len()) as u64;
         if r.first > have {
             self.missed += r.first - have;
         }
@@ -224,14 +224,13 @@ impl Shadow {
     /// read by index (a redraw reads the points it draws, not every row).
     pub fn current(&self) -> Option<Current<'_>> {
         let name = self.current.as_ref()?;
-        let rows = self.samples.get(name)?;
-        Some(Current { rows, shadow: trial_of(&self.shadows, name)?, calibrated: self.calibrated.as_ref().and_then(|(c, _)| trial_of(c, name)) })
+        Some(Current { shadow: trial_of(&self.shadows, name)?, calibrated: self.calibrated.as_ref().and_then(|(c, _)| trial_of(c, name)) })
     }
 
     /// Why the session cannot be diagnosed yet, or `None` once it can: at least
     /// [`MIN_TRIALS`] trials of [`TRIAL_ROWS`] rows (shorter ones are left out).
     pub fn not_ready(&self) -> Option<String> {
-        let long = self.samples.values().filter(|l| l.len() >= TRIAL_ROWS).count();
+        let long = self.shadows.trials.iter().filter(|(_, t)| t.len() >= TRIAL_ROWS).count();
         (long < MIN_TRIALS).then(|| {
             format!("{long} of the {MIN_TRIALS} trials of {TRIAL_ROWS} rows or more a diagnosis needs: run the controller again (each run is a trial)")
         })
@@ -240,13 +239,14 @@ impl Shadow {
     /// The trials long enough for the diagnosis, as their files: (name, CSV text; a row read
     /// from a file's line writes back that line).
     pub fn trial_files(&self) -> Vec<(String, String)> {
-        self.samples
+        self.shadows
+            .trials
             .iter()
-            .filter(|(_, l)| l.len() >= TRIAL_ROWS)
-            .map(|(n, rows)| {
+            .filter(|(_, t)| t.len() >= TRIAL_ROWS)
+            .map(|(n, t)| {
                 let mut text = format!("{HEADER}\n");
-                for r in rows {
-                    text.push_str(&r.csv_row());
+                for k in 0..t.len() {
+                    text.push_str(&t.row(k).csv_row());
                     text.push('\n');
                 }
                 (n.clone(), text)

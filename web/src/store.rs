@@ -394,26 +394,20 @@ impl Page {
             return;
         }
         let gap_ms = if std::mem::take(&mut self.timing_from_next) { None } else { gap_ms };
-        if let Some(r) = self.replay.as_mut().filter(|r| !r.done()) {
-            // A recording replays (the runs wait): its rows, at the page's speed.
-            let more = r.frame(&mut self.shadow, self.session.setup.speed, gap_ms, BURST_MS, &run_loop::now_ms);
-            let due = now_ms - self.last_redraw_ms >= MAX_SPEED_REDRAW_MS || self.session.setup.speed != Speed::Max;
-            out.render = !more || due;
-            if out.render {
-                self.last_redraw_ms = now_ms;
-            }
-            if more {
-                out.effects.push(Effect::NextFrame);
-            }
-            return;
-        }
         let max_speed = self.session.setup.speed == Speed::Max;
         let redraw_due = !max_speed || now_ms - self.last_redraw_ms >= MAX_SPEED_REDRAW_MS;
         // A frame that redraws steps briefly: the render has the rest of the frame.
         let burst = if redraw_due && max_speed { BURST_MS / 8.0 } else { BURST_MS };
-        // The shadow is fed inside the burst, so that its time counts in the frame's budget.
-        let (shadow, build) = (&mut self.shadow, &mut self.shadow_build);
-        let more = self.session.setup.plant != PlantKind::Rig && run_loop::frame(&mut self.session, gap_ms, burst, &mut |s| feed_shadow(shadow, build, s));
+        let more = match self.replay.as_mut().filter(|r| !r.done()) {
+            // A recording replays (the runs wait): its rows, at the page's speed.
+            Some(r) => r.frame(&mut self.shadow, self.session.setup.speed, gap_ms, burst, &run_loop::now_ms),
+            None => {
+                // The shadow is fed inside the burst, so that its time counts in the frame's
+                // budget.
+                let (shadow, build) = (&mut self.shadow, &mut self.shadow_build);
+                self.session.setup.plant != PlantKind::Rig && run_loop::frame(&mut self.session, gap_ms, burst, &mut |s| feed_shadow(shadow, build, s))
+            }
+        };
         out.render = !more || redraw_due;
         if out.render {
             self.last_redraw_ms = now_ms;

@@ -103,6 +103,17 @@ impl Shadow {
         &self.logged_mm
     }
 
+    /// Every row's time so far, s.
+    pub fn t_s(&self) -> &[f64] {
+        &self.t_s
+    }
+
+    /// Row `k` as it was fed.
+    pub fn row(&self, k: usize) -> Sample {
+        let ([servo1_deg, servo2_deg, servo3_deg], [x_mm, y_mm]) = (self.cmd_deg[k], self.logged_mm[k]);
+        Sample { t_s: self.t_s[k], servo1_deg, servo2_deg, servo3_deg, x_mm, y_mm }
+    }
+
     /// Rows so far.
     pub fn len(&self) -> usize {
         self.pred_mm.len()
@@ -250,8 +261,8 @@ pub struct Shadows {
 
 impl Shadows {
     /// No trial yet; each runs `model` as `context` and `start` say.
-    pub fn new(model: &Surrogate, context: Context, start: Start) -> Shadows {
-        Shadows { model: model.clone(), context, start, trials: Vec::new() }
+    pub fn new(model: Surrogate, context: Context, start: Start) -> Shadows {
+        Shadows { model, context, start, trials: Vec::new() }
     }
 
     /// The next row of trial `file` (a new trial starts its own shadow).
@@ -326,7 +337,7 @@ mod tests {
     fn check(model: &Surrogate, context: Context, start: Start) {
         let logs = logs();
         let batch = model.predict_logs_from(context, start, &logs);
-        let mut shadows = Shadows::new(model, context, start);
+        let mut shadows = Shadows::new(model.clone(), context, start);
         for (k, l) in logs.iter().enumerate() {
             for s in &l.samples {
                 shadows.push(&format!("t{k}.csv"), s);
@@ -361,7 +372,7 @@ mod tests {
     fn trials_are_kept_by_name_and_a_fitted_start_settles_after_its_first_second() {
         let model = shipped();
         let log = &logs()[0];
-        let mut s = Shadows::new(&model, Context::Trial, Start::Estimate);
+        let mut s = Shadows::new(model.clone(), Context::Trial, Start::Estimate);
         for row in &log.samples[..5] {
             s.push("b.csv", row);
         }

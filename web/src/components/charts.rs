@@ -113,7 +113,7 @@ pub fn charts(p: &ChartsProps) -> Html {
         // An unlogged row (no tip) is a gap in the line: NaN, which the canvas skips.
         let gap = |s: &catheter_core::surrogate::shadow::Shadow, k: usize| (c.t_s(k), s.gap_mm(k).unwrap_or(f64::NAN));
         let rmse = page.shadow.rmse_mm().unwrap_or(f64::NAN);
-        let title = format!("The shadow's gap |real - predicted| (RMSE {rmse:.3} mm over {} rows of {} trials)", page.shadow.rows(), page.shadow.samples.len());
+        let title = format!("The shadow's gap |real - predicted| (RMSE {rmse:.3} mm over {} rows of {} trials)", page.shadow.rows(), page.shadow.trials());
         let mut series: Vec<Series> = vec![series_of("gap", SHADOW[0], n, |k| gap(c.shadow, k))];
         if let Some(cal) = c.calibrated {
             series.push(series_of("gap, verdict in place", CALIBRATED, cal.len().min(logged.len()), |k| gap(cal, k)));

@@ -152,7 +152,7 @@ pub fn shadow_panel(p: &ShadowProps) -> Html {
                 {"Shaded cells of the workspace: where the gap is largest."}
             </p>
             <p id="shadow-summary" data-rows={sh.rows().to_string()} data-fingerprint={format!("{:016x}", sh.shadows.fingerprint())} data-rmse={format!("{rmse:.4}")}>
-                {format!("gap RMSE {rmse:.3} mm over {} rows of {} trials", sh.rows(), sh.samples.len())}
+                {format!("gap RMSE {rmse:.3} mm over {} rows of {} trials", sh.rows(), sh.trials())}
                 { if sh.missed > 0 { format!("; {} rows of the bridge's did not come (the files have them: diagnose them from the panel below)", sh.missed) } else { String::new() } }
                 <span class="hint">{format!(" (prediction fingerprint {:016x}: catheter validate lstm --model <the stateful surrogate> --data <the recording> prints the same)", sh.shadows.fingerprint())}</span>
             </p>

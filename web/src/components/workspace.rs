@@ -222,8 +222,8 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
         });
     }
     // Where the gap is largest: the cells with at least half the worst cell's RMSE, shaded by
-    // it, on a canvas of their own under the trails (painted again only when they change).
-    // Quantised, so that the canvas is painted again only when what it shows changes.
+    // it in eighths, on a canvas of their own under the trails, painted again only when what
+    // it shows changes.
     let cells: Vec<([f64; 2], u8)> = {
         let all = page.shadow.gap_cells();
         let worst = all.iter().map(|c| c.1).fold(0.0, f64::max);
@@ -303,12 +303,7 @@ pub fn workspace(p: &WorkspaceProps) -> Html {
 /// Paint the gap's cells on `canvas` (`w` x `h` px): each (corner mm, its gap in eighths of the
 /// worst cell's), in orange, the more opaque the larger its gap.
 fn paint_cells(canvas: &web_sys::HtmlCanvasElement, cells: &[([f64; 2], u8)], w: f64, h: f64) {
-    use wasm_bindgen::JsCast;
-    if canvas.width() != w as u32 || canvas.height() != h as u32 {
-        canvas.set_width(w as u32);
-        canvas.set_height(h as u32);
-    }
-    let Some(ctx) = canvas.get_context("2d").ok().flatten().and_then(|c| c.dyn_into::<web_sys::CanvasRenderingContext2d>().ok()) else { return };
+    let Some((ctx, _)) = crate::canvas::sized_context(canvas, [w, h]) else { return };
     ctx.clear_rect(0.0, 0.0, w, h);
     let side = crate::shadow::CELL_MM * PX;
     for &(corner, eighths) in cells {
