@@ -161,3 +161,25 @@ fn the_sign_test_is_the_binomial_tail() {
     assert_eq!(sign_test_p(0, 5), 1.0);
     assert!(sign_test_p(19, 25) > catheter_core::diagnose::SIGN_TEST_P && sign_test_p(20, 25) < catheter_core::diagnose::SIGN_TEST_P);
 }
+
+#[test]
+fn a_latency_below_one_period_is_reported_as_a_lag_not_named() {
+    // 0.6 of a period: the servos slew part-way through it, and from the sampled tip that is a
+    // lag that grows with the commands' speed, as the surrogate's own lag is.
+    let d = diagnosis("latency:steps=0.6");
+    assert_ne!(d.verdict, "latency", "{:#?}", d.effects);
+    assert_eq!(d.verdict, diagnose::CANNOT_TELL, "{:#?}", d.effects);
+    let why = d.cannot_tell.as_deref().unwrap();
+    assert!(why.starts_with("a lag below one period (latency"), "{why}");
+    assert!(d.verdict_params.is_empty() && d.further.is_empty());
+}
+
+#[test]
+fn a_dead_band_wider_than_six_degrees_is_named_with_its_width() {
+    // 8 deg: the band that moves the tip 0.5 mm RMS over the test protocol (a band bites only
+    // where the commands change by less than it).
+    let d = diagnosis("deadband:servo=1:deg=8");
+    assert_eq!(d.verdict, "deadband", "{:#?}", d.effects);
+    assert_eq!(param(&d, "servo"), 1.0);
+    assert!((param(&d, "deg") - 8.0).abs() < 2.0, "{:?}", d.verdict_params);
+}

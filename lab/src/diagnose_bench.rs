@@ -56,6 +56,10 @@ pub struct Args {
     /// Seeds of the null cases.
     #[arg(long, default_value_t = 10)]
     null_seeds: usize,
+    /// Latencies in whole sampling periods, each on every seed (the latency's sizes above fall
+    /// below one period, where a lag is reported rather than a latency named).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
+    latency_periods: Vec<f64>,
     /// Size of each effect of the pairs, mm.
     #[arg(long, default_value_t = 0.5)]
     pair_size_mm: f64,
@@ -245,6 +249,8 @@ struct Case {
     seed: u64,
     /// The null case of the surrogate of another training seed.
     other_seed_model: bool,
+    /// A latency case set in whole sampling periods rather than by size.
+    periods: Option<f64>,
 }
 
 impl Case {
@@ -256,7 +262,12 @@ impl Case {
                 "none".into()
             }
         } else {
-            self.withheld.iter().map(|e| e.name()).collect::<Vec<_>>().join("+")
+            let l = self.withheld.iter().map(|e| e.name()).collect::<Vec<_>>().join("+");
+            if self.periods.is_some() {
+                format!("{l} (whole periods)")
+            } else {
+                l
+            }
         }
     }
 }
@@ -293,9 +304,13 @@ fn score(c: &Case, d: &Diagnosis, floor_rmse: f64, size_mm: f64) -> Value {
             "gap_shrink": if gap_shrink.is_finite() { json!(gap_shrink) } else { Value::Null },
         }));
     }
-    let named = match c.withheld.len() {
-        0 => d.verdict == "none",
-        1 => d.verdict == c.withheld[0].name(),
+    // A latency below one period is reported as a lag, not named (the bench's rigs give no
+    // servo speed): that report is its right answer.
+    let sub_period_lag = d.verdict == diagnose::CANNOT_TELL && d.cannot_tell.as_deref().is_some_and(|w| w.starts_with("a lag below one period"));
+    let named = match c.withheld.as_slice() {
+        [] => d.verdict == "none",
+        [Effect::Latency { steps }] if *steps < 1.0 => sub_period_lag,
+        [w] => d.verdict == w.name(),
         // Both among the first three effects named, round after round.
         _ => c.withheld.iter().all(|w| named_all.iter().take(3).any(|n| *n == w.name())),
     };
@@ -308,6 +323,8 @@ fn score(c: &Case, d: &Diagnosis, floor_rmse: f64, size_mm: f64) -> Value {
         "real_seed": FIRST_REAL_SEED + c.seed,
         "split_seed": 1 + c.seed,
         "verdict": d.verdict,
+        "sub_period_lag": sub_period_lag,
+        "periods": c.periods,
         "verdict_trial_t": d.effects.iter().find(|e| e.name == d.verdict).map(|e| e.trial_t),
         "best": d.effects.first().map(|e| json!({"name": e.name, "score": e.score, "trial_t": e.trial_t, "trials_improved": e.trials_improved, "sign_p": e.sign_p})),
         "named_in_rounds": named_all,
@@ -322,13 +339,13 @@ fn score(c: &Case, d: &Diagnosis, floor_rmse: f64, size_mm: f64) -> Value {
 fn cases(a: &Args, magnitudes: &BTreeMap<(String, u64), Effect>) -> Vec<Case> {
     let mut out: Vec<Case> = Vec::new();
     for s in 0..a.null_seeds as u64 {
-        out.push(Case { withheld: vec![], target_mm: None, seed: s, other_seed_model: false });
-        out.push(Case { withheld: vec![], target_mm: None, seed: s, other_seed_model: true });
+        out.push(Case { withheld: vec![], target_mm: None, seed: s, other_seed_model: false, periods: None });
+        out.push(Case { withheld: vec![], target_mm: None, seed: s, other_seed_model: true, periods: None });
     }
     for ((name, size_um), e) in magnitudes {
         let _ = name;
         for s in 0..a.seeds as u64 {
-            out.push(Case { withheld: vec![e.clone()], target_mm: Some(*size_um as f64 / 1000.0), seed: s, other_seed_model: false });
+            out.push(Case { withheld: vec![e.clone()], target_mm: Some(*size_um as f64 / 1000.0), seed: s, other_seed_model: false, periods: None });
         }
     }
     out
@@ -386,7 +403,16 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut all_cases = cases(&a, &magnitudes);
     for p in &pairs {
         for s in 0..a.seeds as u64 {
-            all_cases.push(Case { withheld: p.clone(), target_mm: Some(a.pair_size_mm), seed: s, other_seed_model: false });
+            all_cases.push(Case { withheld: p.clone(), target_mm: Some(a.pair_size_mm), seed: s, other_seed_model: false, periods: None });
+        }
+    }
+    // The latency in whole periods too: named, with its delay within 25 %, is the goal there;
+    // below one period (the sizes above) the report of a lag is.
+    if names.contains(&"latency") {
+        for &steps in &a.latency_periods {
+            for s in 0..a.seeds as u64 {
+                all_cases.push(Case { withheld: vec![Effect::Latency { steps }], target_mm: None, seed: s, other_seed_model: false, periods: Some(steps) });
+            }
         }
     }
     let mut report = serde_json::Map::new();
@@ -396,6 +422,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         let (rows, diag_s) = run_cases(&m, &all_cases, &mut logs)?;
         let r = crate::diagnose_bench_report::summarise(&a.sizes_mm, &names, context, &rows);
         print!("{}", r.text);
+        print!("{}", crate::diagnose_bench_report::whole_periods(&a.latency_periods, &rows));
         summary.push(format!("{context}: {}", r.headline));
         report.insert(
             context.to_string(),

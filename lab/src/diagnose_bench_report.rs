@@ -59,7 +59,9 @@ fn pct(x: Option<f64>) -> String {
 /// The figures of one surrogate's `rows` over `sizes` and the effects `names`.
 pub fn summarise(sizes: &[f64], names: &[&str], context: ModelContext, rows: &[Value]) -> Summary {
     let null_rows = |other: bool| -> Vec<&Value> {
-        rows.iter().filter(|r| r["target_size_mm"].is_null() && r["withheld"].as_str().is_some_and(|w| w.contains("other") == other)).collect()
+        rows.iter()
+            .filter(|r| r["target_size_mm"].is_null() && r["periods"].is_null() && r["withheld"].as_str().is_some_and(|w| w.contains("other") == other))
+            .collect()
     };
     let own: Vec<f64> = null_rows(false).iter().filter_map(|r| r["baseline_rmse_mm"].as_f64()).collect();
     let own_rmse_mm = mean(&own).unwrap_or(f64::NAN);
@@ -320,4 +322,27 @@ pub fn plot_svg(sizes: &[f64], report: &serde_json::Map<String, Value>) -> Strin
     }
     s.push_str("</svg>\n");
     s
+}
+
+/// The latency in whole sampling periods: named on k of n seeds, its delay within 25 % on k,
+/// at each of `periods` (empty where the run had no such case).
+pub fn whole_periods(periods: &[f64], rows: &[Value]) -> String {
+    let of = |p: f64| -> Vec<&Value> { rows.iter().filter(|r| r["periods"].as_f64().is_some_and(|q| (q - p).abs() < 1e-9)).collect() };
+    if periods.iter().all(|&p| of(p).is_empty()) {
+        return String::new();
+    }
+    let mut text = String::from("\nThe latency in whole periods: named on k of n seeds, delay within 25 % on k\n\n");
+    let _ = writeln!(text, "| effect | {} |", periods.iter().map(|p| format!("{p} periods")).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(text, "|---|{}", "---|".repeat(periods.len()));
+    let cells: Vec<String> = periods
+        .iter()
+        .map(|&p| {
+            let r = of(p);
+            let named = r.iter().filter(|r| r["named"] == true).count();
+            let ok = r.iter().filter(|r| r["named"] == true && r["withheld_fits"][0]["param_ok"] == true).count();
+            format!("{named}, {ok} of {}", r.len())
+        })
+        .collect();
+    let _ = writeln!(text, "| latency | {} |", cells.join(" | "));
+    text
 }

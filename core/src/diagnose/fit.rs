@@ -195,7 +195,10 @@ impl CommandKind {
         match self {
             CommandKind::Latency => (0.0, 0.6, 0.025),
             CommandKind::Backlash | CommandKind::CoupledPlay => (0.0, 20.0, 0.25),
-            CommandKind::Deadband => (0.0, 6.0, 0.125),
+            // As wide as the play's: a dead band moves the tip only where the commands change
+            // by less than it, so one that moves the tip 0.5 mm RMS over the test protocol is
+            // about 8 deg wide (1 deg moves it 0.01 mm).
+            CommandKind::Deadband => (0.0, 20.0, 0.125),
             CommandKind::Gain => (-25.0, 25.0, 0.5),
             CommandKind::Offset => (-10.0, 10.0, 0.25),
         }

@@ -106,6 +106,19 @@ impl DiagnoseConfig {
 /// The verdict when the best candidate may be the surrogate's own deficit (no reference logs).
 pub const CANNOT_TELL: &str = "cannot_tell";
 
+/// A latency fitted below this many sampling periods is reported as a lag below one period
+/// rather than named ([`Diagnosis::cannot_tell`]); whole-period latencies are fitted within 25 %.
+pub const SUB_PERIOD_STEPS: f64 = 0.75;
+
+/// The share of the held-out error a lag below one period removes before it is reported when
+/// the sign test does not pass it.
+pub const SUB_PERIOD_SHRINK: f64 = 0.1;
+
+/// Whether `e` is a latency below one period ([`SUB_PERIOD_STEPS`]).
+fn sub_period(e: &EffectFit) -> bool {
+    e.name == "latency" && e.params.get("steps").and_then(serde_json::Value::as_f64).is_some_and(|s| s < SUB_PERIOD_STEPS)
+}
+
 /// Fewest trials a diagnosis accepts: two to fit and two to judge.
 pub const MIN_TRIALS: usize = 4;
 
@@ -628,6 +641,23 @@ impl Diagnoser {
             )),
             _ => None,
         };
+        // A latency below one period shows in the sampled tip as a lag that grows with the
+        // commands' speed (the servos slew part-way through the period), as the surrogate's own
+        // lag does: from the tip alone it is not told from it, so it is not named as a cause.
+        // It is reported where it is the best candidate and passes, or where only the sign test
+        // holds it back (it lowers the fast trials' error and raises the slow ones') while it
+        // removes a tenth of the held-out error.
+        let lag = effects.first().filter(|e| sub_period(e) && (e.passes || (e.score < -STRONG_EVIDENCE && e.shrink >= SUB_PERIOD_SHRINK)));
+        let cannot_tell = cannot_tell.or_else(|| {
+            lag.map(|w| {
+                format!(
+                    "a lag below one period ({} {}), not separated from the surrogate's own: a latency shorter than the sampling period \
+                     shows as a lag that grows with the commands' speed, as the surrogate's own lag does",
+                    w.name,
+                    report::params_text(&w.params)
+                )
+            })
+        });
         let winner = winner.filter(|_| cannot_tell.is_none());
         let all: Vec<usize> = (0..ctx.trials.len()).collect();
         let (sse_all, n_all) = ctx.sse(&all, &ctx.base_of(&all));
@@ -649,7 +679,7 @@ impl Diagnoser {
             verdict: winner.as_ref().map(|w| w.name.clone()).unwrap_or_else(|| if cannot_tell.is_some() { CANNOT_TELL } else { "none" }.into()),
             cannot_tell,
             verdict_params: winner.as_ref().map(|w| w.params.clone()).unwrap_or_default(),
-            further: if winner.is_some() { self.winners.iter().skip(1).cloned().collect() } else { Vec::new() },
+            further: if winner.is_some() { self.winners.iter().skip(1).take_while(|e| !sub_period(e)).cloned().collect() } else { Vec::new() },
             effects,
             lag_correlation: regions::lag_correlation(&ctx.trials, &ctx.base, &all),
             spectrum: regions::spectrum(&ctx.trials, &ctx.base, &all),
