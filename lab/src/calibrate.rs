@@ -20,6 +20,12 @@ use std::process::ExitCode;
 /// a calibrated file calibrated again keeps its chain innermost and adds what is still
 /// missing. The held-out RMSE on the rig's logs is printed before and after.
 ///
+/// Then the rig's logs are diagnosed again with the calibrated surrogate, and whatever is
+/// named then is added too, round after round (up to --rounds), until nothing more is named:
+/// an effect hidden behind a larger one shows once the larger one is in place. The later
+/// rounds run without the reference logs (what the surrogate lacked on its own rig is in place
+/// from the first) on the same split of the trials.
+///
 /// Example: catheter calibrate --real data/rig-test --sim data/test --out models/rig/lstm-cal.safetensors
 #[derive(clap::Args)]
 pub struct Args {
@@ -36,6 +42,10 @@ pub struct Args {
     /// Learning rate of the grey-box fine-tuning.
     #[arg(long, default_value_t = 1e-4, value_name = "LR")]
     fine_tune_lr: f64,
+    /// Most diagnoses of the rig's logs: the first, then one more with each round's effects in
+    /// place while the last named something.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    rounds: usize,
     /// Also write what was done as JSON (the diagnosis, the chain, the RMSE before and after).
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -49,11 +59,26 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let cfg = a.config().for_model(&meta, true).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
     let context = cfg.context;
     let d = crate::diagnose::run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg.clone(), 0, false)?;
-    let found = Calibration::of(&d);
     let logs = crate::diagnose::named_logs(&a.real, &model.scaling.servo_ranges())?;
     let before_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
     let kept = model.calibration.names.len();
+    let mut found = Calibration::of(&d);
     model.calibration = found.clone().around(&model.calibration);
+    let mut rounds = vec![round(1, &d, &found, diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new()))];
+    print_round(&rounds[0], before_mm);
+    // Later rounds: the reference's correction is in place, so the surrogate's own error is
+    // no longer a bar to clear (where there were reference logs).
+    let later = diagnose::DiagnoseConfig { own_rmse_mm: if a.sim.is_some() { None } else { cfg.own_rmse_mm }, ..cfg.clone() };
+    while !rounds.last().is_some_and(|r| r.added.is_empty()) && rounds.len() < args.rounds.max(1) {
+        let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", a.real.display()))?;
+        let again = crate::diagnose::diagnose_stages(&model, trials, None, later.clone(), false);
+        let more = Calibration::of(&again);
+        model.calibration = more.clone().around(&model.calibration);
+        let previous_mm = rounds.last().map_or(before_mm, |r| r.held_rmse_mm);
+        rounds.push(round(rounds.len() + 1, &again, &more, diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new())));
+        print_round(rounds.last().expect("pushed"), previous_mm);
+        found = more.around(&found);
+    }
     let operators_mm = diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new());
     let mut tuned_mm = None;
     if args.fine_tune_epochs > 0 {
@@ -79,6 +104,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
         "seed": a.seed,
         "verdict": d.verdict,
         "added": found.names,
+        "rounds": rounds,
         "held_rmse_before_mm": before_mm,
         "held_rmse_operators_mm": operators_mm,
         "fine_tune_epochs": args.fine_tune_epochs,
@@ -123,4 +149,29 @@ pub fn run(args: Args) -> Result<ExitCode> {
         crate::write_json(p, &v)?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One diagnosis of the rig's logs and what it added.
+#[derive(serde::Serialize)]
+struct Round {
+    round: usize,
+    /// Its verdict (`none` ends the rounds).
+    verdict: String,
+    verdict_params: serde_json::Map<String, serde_json::Value>,
+    /// The operators it added, outermost first.
+    added: Vec<String>,
+    /// The held-out RMSE on the rig's logs with them in place, mm.
+    held_rmse_mm: f64,
+}
+
+fn round(n: usize, d: &diagnose::Diagnosis, added: &Calibration, held_rmse_mm: f64) -> Round {
+    Round { round: n, verdict: d.verdict.clone(), verdict_params: d.verdict_params.clone(), added: added.names.clone(), held_rmse_mm }
+}
+
+fn print_round(r: &Round, before_mm: f64) {
+    if r.added.is_empty() {
+        println!("round {}: nothing more named (verdict {})", r.round, r.verdict);
+    } else {
+        println!("round {}: named {}; held-out RMSE {before_mm:.3} -> {:.3} mm", r.round, r.added.join("; "), r.held_rmse_mm);
+    }
 }

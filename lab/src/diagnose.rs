@@ -2,7 +2,9 @@
 //! causes it, and how far it shrinks once that effect is added.
 
 use anyhow::{anyhow, bail, Context, Result};
+use catheter_core::diagnose::data::Trial;
 use catheter_core::diagnose::{self, DiagnoseConfig, Diagnoser, Diagnosis};
+use catheter_core::surrogate::Surrogate;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -100,10 +102,30 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: Di
         Some(dir) => Some(diagnose::check_inputs(&model, &named_logs(dir, &ranges)?).map_err(|e| anyhow!("{}: {e}", dir.display()))?),
         None => None,
     };
-    let mut timings = vec![("read model and logs".to_string(), start.elapsed().as_secs_f64())];
-    let mut d = Diagnoser::new(&model, trials, reference, cfg.clone());
+    let read_s = start.elapsed().as_secs_f64();
+    let mut out = diagnose_stages(&model, trials, reference, cfg.clone(), quiet);
+    out.timings_s.insert(0, ("read model and logs".to_string(), read_s));
+    let mut timings = std::mem::take(&mut out.timings_s);
+    if grey_box_epochs > 0 {
+        if !quiet {
+            eprintln!("grey box: fine-tuning with and without the operator ...");
+        }
+        let t = Instant::now();
+        out.grey_box = Some(catheter_train::grey_box::grey_box(&model, &logs, &out, &cfg, grey_box_epochs).map_err(|e| anyhow!(e))?);
+        timings.push(("grey box (two fine-tunings)".to_string(), t.elapsed().as_secs_f64()));
+    }
+    timings.push(("total".to_string(), start.elapsed().as_secs_f64()));
+    out.timings_s = timings;
+    Ok(out)
+}
+
+/// The diagnosis's stages on `model` as it is (its calibration in place), with a progress
+/// bar unless `quiet`; the stages' times in `timings_s`.
+pub fn diagnose_stages(model: &Surrogate, trials: Vec<Trial>, reference: Option<Vec<Trial>>, cfg: DiagnoseConfig, quiet: bool) -> Diagnosis {
+    let mut d = Diagnoser::new(model, trials, reference, cfg);
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(d.stages() as u64) };
     bar.set_style(ProgressStyle::with_template("diagnose [{bar:30}] {pos}/{len} {msg} {elapsed}").expect("template").progress_chars("=> "));
+    let mut timings = Vec::new();
     while let Some(stage) = d.next_stage() {
         bar.set_message(stage.clone());
         let t = Instant::now();
@@ -113,17 +135,10 @@ pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: Di
     }
     let t = Instant::now();
     let mut out = d.finish();
-    timings.push(("judge on held-out trials, regions".to_string(), t.elapsed().as_secs_f64()));
-    if grey_box_epochs > 0 {
-        bar.set_message("grey box: fine-tuning with and without the operator");
-        let t = Instant::now();
-        out.grey_box = Some(catheter_train::grey_box::grey_box(&model, &logs, &out, &cfg, grey_box_epochs).map_err(|e| anyhow!(e))?);
-        timings.push(("grey box (two fine-tunings)".to_string(), t.elapsed().as_secs_f64()));
-    }
     bar.finish_and_clear();
-    timings.push(("total".to_string(), start.elapsed().as_secs_f64()));
+    timings.push(("judge on held-out trials, regions".to_string(), t.elapsed().as_secs_f64()));
     out.timings_s = timings;
-    Ok(out)
+    out
 }
 
 pub fn run(a: Args) -> Result<ExitCode> {
