@@ -399,6 +399,38 @@ pub fn next_command(cmd: ServoCommand, action_deg: [f64; 2]) -> ServoCommand {
     ServoCommand::new(cmd.servo1_deg + a[0], cmd.servo3_deg + a[1]).clamped()
 }
 
+/// Where an environment's random goals come from: the point a plant settles at when held at a
+/// random command, so that every goal is one the plant reaches.
+#[derive(Clone, Debug)]
+pub enum GoalSource {
+    /// The surrogate's settled map (the paper's; calibrated, a rig's as far as calibrated).
+    Surrogate(Box<SurrogatePlant>),
+    /// A twin held at the command for [`TWIN_GOAL_STEPS`] periods after settling: what its
+    /// tracker reports there.
+    Twin(Box<TwinPlant>),
+}
+
+/// Periods a twin goal source holds the command before its tracker is read.
+pub const TWIN_GOAL_STEPS: usize = 10;
+
+impl GoalSource {
+    /// The goal for `cmd`; a twin is reseeded from `seed` first, so the episode's seed alone
+    /// fixes its goal.
+    fn settled_mm(&mut self, cmd: ServoCommand, seed: u64) -> [f64; 2] {
+        match self {
+            GoalSource::Surrogate(s) => s.settled_mm(cmd),
+            GoalSource::Twin(t) => {
+                t.reseed(Rng::derive(seed, 0x90a1).next_u64());
+                let mut p = t.reset(cmd);
+                for _ in 1..TWIN_GOAL_STEPS {
+                    p = t.step(cmd);
+                }
+                p
+            }
+        }
+    }
+}
+
 /// The paper's environment over plant `P`.
 #[derive(Clone, Debug)]
 pub struct CatheterEnv<P: Plant> {
@@ -409,8 +441,8 @@ pub struct CatheterEnv<P: Plant> {
     /// Observation scaling.
     pub range: ObsRange,
     goal_mode: GoalMode,
-    /// Where random goals come from (the surrogate's settled map); only for random goals.
-    goal_source: Option<SurrogatePlant>,
+    /// Where random goals come from; only for random goals.
+    goal_source: Option<GoalSource>,
     rng: Rng,
     command: ServoCommand,
     position_mm: [f64; 2],
@@ -422,12 +454,18 @@ pub struct CatheterEnv<P: Plant> {
 impl<P: Plant> CatheterEnv<P> {
     /// An environment on `plant`; `surrogate` scales the observations and draws random goals.
     pub fn new(plant: P, surrogate: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode) -> Self {
-        Self::with_goal_source(plant, surrogate, cfg, goal_mode, || SurrogatePlant::new(surrogate))
+        Self::with_goal_source(plant, surrogate, cfg, goal_mode, || GoalSource::Surrogate(Box::new(SurrogatePlant::new(surrogate))))
+    }
+
+    /// [`Self::new`] with random goals where `twin` settles instead of the surrogate: goals
+    /// the twin of another rig (its geometry, its camera) can reach.
+    pub fn with_twin_goals(plant: P, surrogate: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode, twin: TwinPlant) -> Self {
+        Self::with_goal_source(plant, surrogate, cfg, goal_mode, || GoalSource::Twin(Box::new(twin)))
     }
 
     /// [`Self::new`] with random goals drawn from the plant `goal_source` makes (called only
     /// for [`GoalMode::Random`]).
-    fn with_goal_source(plant: P, surrogate: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode, goal_source: impl FnOnce() -> SurrogatePlant) -> Self {
+    fn with_goal_source(plant: P, surrogate: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode, goal_source: impl FnOnce() -> GoalSource) -> Self {
         CatheterEnv {
             plant,
             cfg,
@@ -452,7 +490,7 @@ impl<P: Plant> CatheterEnv<P> {
             GoalMode::Fixed(g) => g,
             GoalMode::Random => {
                 let c = random_command(&mut rng);
-                self.goal_source.as_mut().expect("built for random goals").settled_mm(c)
+                self.goal_source.as_mut().expect("built for random goals").settled_mm(c, seed)
             }
         };
         self.reset_to(start, goal, seed)
@@ -557,7 +595,8 @@ impl VecCatheterEnv {
     pub fn new(n: usize, s: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode) -> Self {
         // One copy of the weights: every plant and goal source is a clone of this one.
         let plant = SurrogatePlant::new(s);
-        let envs: Vec<_> = (0..n).map(|_| CatheterEnv::with_goal_source(plant.clone(), s, cfg.clone(), goal_mode, || plant.clone())).collect();
+        let envs: Vec<_> =
+            (0..n).map(|_| CatheterEnv::with_goal_source(plant.clone(), s, cfg.clone(), goal_mode, || GoalSource::Surrogate(Box::new(plant.clone())))).collect();
         VecCatheterEnv { envs, lstm: Arc::clone(&plant.lstm), windows: Vec::new(), state: BatchState::default(), out: Vec::new() }
     }
 

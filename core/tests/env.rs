@@ -171,3 +171,25 @@ fn the_vectorised_environment_steps_each_env_exactly_as_alone() {
         }
     }
 }
+
+#[test]
+fn twin_goals_are_the_twins_own_and_fixed_by_the_episode_seed() {
+    use catheter_core::env::TwinPlant;
+    use catheter_core::rig::geometry::RigGeometry;
+    use catheter_core::rig::Twin;
+    let s = shipped();
+    // A rig with another camera: its tracker reports other coordinates than the surrogate's.
+    let g = RigGeometry::parse("other", r#"{"camera": {"origin_mm": [5, 115], "focal_mm": 100}}"#).unwrap();
+    let rig = g.params();
+    let twin = |seed| TwinPlant { twin: Twin::new(rig.clone(), seed) };
+    let mut a = CatheterEnv::with_twin_goals(twin(1), &s, EnvConfig::default(), GoalMode::Random, twin(2));
+    let mut b = CatheterEnv::with_twin_goals(twin(1), &s, EnvConfig::default(), GoalMode::Random, twin(2));
+    let first = a.reset(7).goal_mm;
+    a.reset(8);
+    assert_eq!(a.reset(7).goal_mm, first, "the seed alone fixes the goal");
+    assert_eq!(b.reset(7).goal_mm, first);
+    // The same random commands settle elsewhere under another camera than on the surrogate.
+    let mut paper = env(&s, 0.0);
+    let shift: f64 = (0..20).map(|k| distance(b.reset(k).goal_mm, paper.reset(k).goal_mm)).sum::<f64>() / 20.0;
+    assert!(shift > 2.0, "mean shift {shift} mm");
+}

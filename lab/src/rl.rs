@@ -7,11 +7,12 @@ use catheter_core::agents::policy::{self, Policy, PolicyFile};
 use catheter_core::agents::td3::{self, Td3Config};
 use catheter_core::agents::{catheter_actions_with, check_levels, CatheterRl, Controller, NoiseSchedule, Progress, RlEnv, Selection, PAPER_LEVELS_DEG};
 use catheter_core::diagnose::randomize::Randomization;
-use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, RandomizedPlant, SurrogatePlant, SurrogateTrialPlant};
+use catheter_core::env::{CatheterEnv, EnvConfig, GoalMode, ObsRange, Plant, RandomizedPlant, SurrogatePlant, SurrogateTrialPlant, TwinPlant};
 use catheter_core::lattice;
 use catheter_core::link::{AgentKind, PlantKind, Setup, TaskKind};
 use catheter_core::rig::effects::Effects;
 use catheter_core::rig::geometry::RigGeometry;
+use catheter_core::rig::{RigParams, Twin};
 use catheter_core::runner::{self, AnyPlant};
 use catheter_core::surrogate::Surrogate;
 use catheter_core::tasks::{self, Evaluate, PathKind, PathRule};
@@ -64,6 +65,19 @@ pub struct TrainArgs {
     /// draw theirs too (from their own seeds), so the policy kept is the best on the ranges.
     #[arg(long, value_name = "SPEC")]
     randomize: Option<String>,
+    /// The plant it trains and is validated on: the surrogate (the paper's), or the physics
+    /// twin (`twin`, with --effects and --rig-params): a controller that learns on the rig
+    /// itself, the best this observation can reach there (the sim-to-real table's ceiling).
+    /// The surrogate still scales the observation and draws the reachable goals.
+    #[arg(long, default_value = "surrogate", value_name = "surrogate|twin")]
+    plant: String,
+    /// Effects of the twin plant (as `catheter collect --effects`).
+    #[arg(long, default_value = "nominal", value_parser = Effects::parse)]
+    effects: Effects,
+    /// The twin plant of another rig: its geometry from a JSON file (as `catheter collect
+    /// --rig-params`); the effects apply on top.
+    #[arg(long, value_name = "FILE", value_parser = crate::parse_rig_geometry)]
+    rig_params: Option<RigGeometry>,
 }
 
 /// Train the DQN on the surrogate (the paper's environment: random start, random
@@ -177,29 +191,67 @@ const VALIDATION_EPISODES: usize = 30;
 const VALIDATION_EVERY: usize = 5000;
 const VALIDATION_SEED: u64 = 0x7a11d;
 
-fn validation_score(s: &Surrogate, trial: bool, randomize: Option<&Randomization>, c: &mut dyn Controller) -> f64 {
-    let cfg = EnvConfig { noise_mm: 0.0, ..EnvConfig::default() };
-    let (_, dist) = if let Some(spec) = randomize {
-        // On the distribution the policy trains for: each validation episode draws its own
-        // operators from its seed, the same ones for every candidate.
-        tasks::validation(&mut CatheterEnv::new(RandomizedPlant::new(s, spec.clone()), s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED)
-    } else if trial {
-        tasks::validation(&mut CatheterEnv::new(SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED)
-    } else {
-        tasks::validation(&mut CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED)
-    };
-    -dist
+/// The twin of `rig` seeded `seed`, and another of it that draws the goals (the points the rig
+/// itself reaches: another geometry or camera reaches others than the surrogate).
+fn twins(rig: &RigParams, seed: u64) -> (TwinPlant, TwinPlant) {
+    (TwinPlant { twin: Twin::new(rig.clone(), seed) }, TwinPlant { twin: Twin::new(rig.clone(), seed ^ 0x90a1) })
 }
 
-/// The training environment on the surrogate as its context runs it: the paper's windows, or
-/// the stateful surrogate of a trial model.
-fn training_env(s: &Surrogate, trial: bool, cfg: EnvConfig, noise: NoiseSchedule, last_actions: usize, randomize: Option<Randomization>) -> Box<dyn RlEnv> {
-    if let Some(spec) = randomize {
-        Box::new(CatheterRl::new(CatheterEnv::new(RandomizedPlant::new(s, spec), s, cfg, GoalMode::Random), noise).with_last_actions(last_actions))
-    } else if trial {
-        Box::new(CatheterRl::new(CatheterEnv::new(SurrogateTrialPlant::new(s), s, cfg, GoalMode::Random), noise).with_last_actions(last_actions))
-    } else {
-        Box::new(CatheterRl::new(CatheterEnv::new(SurrogatePlant::new(s), s, cfg, GoalMode::Random), noise).with_last_actions(last_actions))
+/// The plant a policy trains on, and is validated on.
+#[derive(Clone)]
+enum TrainPlant {
+    /// The surrogate as its context runs it: the paper's windows, or a trial model's state.
+    Surrogate { trial: bool },
+    /// The window surrogate with command operators drawn for each episode.
+    Randomized(Randomization),
+    /// The physics twin of a rig (its geometry and effects), seeded: what a controller can
+    /// reach when it learns on the rig itself.
+    Twin(Box<RigParams>, u64),
+}
+
+impl TrainPlant {
+    fn name(&self) -> &'static str {
+        match self {
+            TrainPlant::Surrogate { trial: false } | TrainPlant::Randomized(_) => "surrogate",
+            TrainPlant::Surrogate { trial: true } => "surrogate-trial",
+            TrainPlant::Twin(..) => "twin",
+        }
+    }
+
+    /// The training environment on this plant.
+    fn env(&self, s: &Surrogate, cfg: EnvConfig, noise: NoiseSchedule, last_actions: usize) -> Box<dyn RlEnv> {
+        fn rl<P: Plant + 'static>(p: P, s: &Surrogate, cfg: EnvConfig, noise: NoiseSchedule, k: usize) -> Box<dyn RlEnv> {
+            Box::new(CatheterRl::new(CatheterEnv::new(p, s, cfg, GoalMode::Random), noise).with_last_actions(k))
+        }
+        match self {
+            TrainPlant::Surrogate { trial: false } => rl(SurrogatePlant::new(s), s, cfg, noise, last_actions),
+            TrainPlant::Surrogate { trial: true } => rl(SurrogateTrialPlant::new(s), s, cfg, noise, last_actions),
+            TrainPlant::Randomized(spec) => rl(RandomizedPlant::new(s, spec.clone()), s, cfg, noise, last_actions),
+            TrainPlant::Twin(rig, seed) => {
+                let (plant, goals) = twins(rig, *seed);
+                Box::new(CatheterRl::new(CatheterEnv::with_twin_goals(plant, s, cfg, GoalMode::Random, goals), noise).with_last_actions(last_actions))
+            }
+        }
+    }
+
+    /// Minus the mean final distance of [`VALIDATION_EPISODES`] noise-free episodes on this
+    /// plant (randomised: each episode draws its own operators from its seed, the same ones for
+    /// every candidate, so the policy kept is the best on the ranges).
+    fn validation_score(&self, s: &Surrogate, c: &mut dyn Controller) -> f64 {
+        fn v<P: Plant>(p: P, s: &Surrogate, c: &mut dyn Controller) -> f64 {
+            let cfg = EnvConfig { noise_mm: 0.0, ..EnvConfig::default() };
+            -tasks::validation(&mut CatheterEnv::new(p, s, cfg, GoalMode::Random), c, VALIDATION_EPISODES, VALIDATION_SEED).1
+        }
+        match self {
+            TrainPlant::Surrogate { trial: false } => v(SurrogatePlant::new(s), s, c),
+            TrainPlant::Surrogate { trial: true } => v(SurrogateTrialPlant::new(s), s, c),
+            TrainPlant::Randomized(spec) => v(RandomizedPlant::new(s, spec.clone()), s, c),
+            TrainPlant::Twin(rig, seed) => {
+                let (plant, goals) = twins(rig, *seed);
+                let cfg = EnvConfig { noise_mm: 0.0, ..EnvConfig::default() };
+                -tasks::validation(&mut CatheterEnv::with_twin_goals(plant, s, cfg, GoalMode::Random, goals), c, VALIDATION_EPISODES, VALIDATION_SEED).1
+            }
+        }
     }
 }
 
@@ -234,7 +286,17 @@ pub fn run_train(which: Algorithm) -> Result<ExitCode> {
     if randomize.is_some() && trial {
         bail!("--randomize runs the window surrogate; {} is a trial-context model", a.surrogate.display());
     }
-    let mut env = training_env(&s, trial, env_cfg.clone(), noise, last_actions, randomize.clone());
+    let plant = match (a.plant.as_str(), randomize) {
+        ("surrogate", Some(spec)) => TrainPlant::Randomized(spec),
+        ("surrogate", None) => TrainPlant::Surrogate { trial },
+        ("twin", None) => TrainPlant::Twin(Box::new(a.rig_params.clone().unwrap_or_default().params().and_effects(&a.effects)), a.seed),
+        ("twin", Some(_)) => bail!("--randomize draws operators around the surrogate; the twin plant has its own --effects"),
+        (p, _) => bail!("--plant {p}: expected surrogate or twin"),
+    };
+    if !matches!(plant, TrainPlant::Twin(..)) && (a.rig_params.is_some() || a.effects != Effects::nominal()) {
+        bail!("--effects and --rig-params are the twin plant's: use them with --plant twin");
+    }
+    let mut env = plant.env(&s, env_cfg.clone(), noise, last_actions);
     let mut history = Vec::new();
     let t0 = Instant::now();
     let selected: (usize, f64);
@@ -243,7 +305,7 @@ pub fn run_train(which: Algorithm) -> Result<ExitCode> {
             check_levels(&d.levels).map_err(|e| anyhow!("--levels: {e}"))?;
             let cfg = DqnConfig { seed: a.seed, double: d.double, ..DqnConfig::paper() };
             let b = bar(steps);
-            let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| validation_score(&s, trial, randomize.as_ref(), &mut a.clone()));
+            let mut sel = Selection::new(VALIDATION_EVERY, |a: &dqn::DqnAgent| plant.validation_score(&s, &mut a.clone()));
             let last = dqn::train(env.as_mut(), catheter_actions_with(&d.levels), &cfg, steps, |p| report(&b, p, &mut history), Some(&mut sel));
             b.finish_and_clear();
             sel.consider(steps, last);
@@ -271,7 +333,7 @@ pub fn run_train(which: Algorithm) -> Result<ExitCode> {
             let actor_warmup = t.actor_warmup.unwrap_or(if init.is_some() { 10_000 } else { 0 });
             let cfg = Td3Config { seed: a.seed, anchor, last_actions: t.last_actions, actor_warmup, ..Td3Config::paper() };
             let b = bar(steps);
-            let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| validation_score(&s, trial, randomize.as_ref(), &mut a.clone()));
+            let mut sel = Selection::new(VALIDATION_EVERY, |a: &td3::Td3Agent| plant.validation_score(&s, &mut a.clone()));
             if let Some(i) = &init {
                 sel.consider(0, i.clone());
             }
@@ -298,6 +360,10 @@ pub fn run_train(which: Algorithm) -> Result<ExitCode> {
         randomize: a.randomize.clone(),
         surrogate: a.surrogate.display().to_string(),
         surrogate_context: context.to_string(),
+        plant: matches!(plant, TrainPlant::Twin(..)).then(|| {
+            let geometry = a.rig_params.as_ref().map(|g| format!(", rig {}", g.name.as_deref().unwrap_or("unnamed"))).unwrap_or_default();
+            format!("{}, effects {}{geometry}", plant.name(), a.effects)
+        }),
         env: serde_json::to_value(&env_cfg)?,
         noise_schedule: serde_json::to_value(noise)?,
         selection: PolicySelection {
