@@ -5,10 +5,10 @@
 //! beside it. Each step is a `catheter` command, printed, its output kept in OUT; a step
 //! whose output is there is not run again, so an interrupted table resumes.
 
-use crate::subcommand::{catheter, read_report, s, strings};
+use crate::subcommand::{catheter, read_json, read_report, s, strings};
 use anyhow::{anyhow, bail, Context, Result};
 use catheter_core::tasks::Episode;
-use catheter_wire::reports::{CollectRecord, PathReport, RegulationReport, RegulationResult};
+use catheter_wire::reports::{CollectRecord, PathReport, PolicyTrainReport, RegulationReport, RegulationResult};
 use serde::Deserialize;
 use serde_json::json;
 use std::collections::BTreeMap;
@@ -83,6 +83,13 @@ struct Table {
     /// More options of the loop's `calibrate` (e.g. `--fine-tune-epochs 40`).
     #[serde(default)]
     calibrate: Vec<String>,
+    /// The loop's last step: its candidates tried on the rig itself.
+    #[serde(default)]
+    choice: Choice,
+    /// Past the operators: more logs and the network retrained, where the operators leave the
+    /// surrogate far from the rig.
+    #[serde(default)]
+    retrain: Option<Retrain>,
     /// The held-out rigs.
     rigs: Vec<Rig>,
 }
@@ -96,6 +103,40 @@ struct Collection {
     /// The reference's effects (the loop's logs take the rig's).
     #[serde(default)]
     effects: Option<String>,
+}
+
+/// How the loop chooses what it ships: each candidate (zero-shot, fine-tuned, randomised, the
+/// baseline) regulates on the rig itself from a few starts of their own (not the evaluation's),
+/// at the rig's judging ε; the most successes win, then the fewest steps. These episodes count
+/// in the loop's rig time.
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+struct Choice {
+    /// Episodes per candidate.
+    episodes: usize,
+    /// Seed of their initial states.
+    starts_seed: u64,
+}
+
+impl Default for Choice {
+    fn default() -> Self {
+        Choice { episodes: 5, starts_seed: 77 }
+    }
+}
+
+/// Where the calibrated surrogate's held-out error on the rig's logs is still above `above`
+/// times its own error on its own rig (what the operators could not say: another camera's
+/// projection, less friction), the loop collects `trials` more trials of the rig (protocol
+/// test, `seed`) and calibrates again on all of them with the network fine-tuned from the
+/// shipped weights (`calibrate --fine-tune-epochs`, the held-out trials judging it), and the
+/// policy is fine-tuned on that surrogate. The more trials count in the rig time.
+#[derive(Deserialize, Clone)]
+#[serde(deny_unknown_fields)]
+struct Retrain {
+    above: f64,
+    trials: usize,
+    seed: u64,
+    epochs: usize,
 }
 
 /// One held-out rig.
@@ -114,6 +155,15 @@ struct Rig {
     /// The rig's own seed (its noise and the twin's draws).
     #[serde(default = "one")]
     seed: u64,
+    /// The ε the rig is judged at, mm (0.02; 0.2 where the tracker's noise is 0.1 mm, since at
+    /// 0.02 mm the observed distance falls below ε only by chance): the loop's choice, and the
+    /// rule it must meet against the ceiling. The table has both ε either way.
+    #[serde(default = "judge_default")]
+    judge_mm: f64,
+}
+
+fn judge_default() -> f64 {
+    0.02
 }
 
 fn one() -> u64 {
@@ -136,13 +186,20 @@ impl Via {
     }
 }
 
-/// The four rows of a rig.
-const ROWS: [&str; 4] = ["zero-shot", "loop", "randomised", "baseline"];
+/// The controllers evaluated on every rig, in `--agent`'s order: the loop's candidates, then
+/// the ceiling (TD3 trained on the rig's own plant).
+const AGENTS: [&str; 5] = ["zero-shot", "fine-tuned", "randomised", "baseline", "ceiling"];
+/// The loop's candidates: the first of [`AGENTS`].
+const CANDIDATES: usize = 4;
+/// Where the table shows the loop's row: after the candidates, before the ceiling.
+const LOOP_ROW: usize = CANDIDATES;
 
 /// Run a step unless its output `done` exists from the same command (recorded beside it in
-/// `.cmd`; `--force`, `--resume` and the bridge's address aside); its output goes to `done`'s `.log`. A step that
-/// fails leaves no `done`, so a rerun runs it again. Refused once another job has failed.
-fn step(args: Vec<String>, done: &Path, abort: &AtomicBool) -> Result<Option<f64>> {
+/// `.cmd`; `--force`, `--resume` and the bridge's address aside) and is newer than each of its
+/// `inputs` (a step whose input was made again runs again); its output goes to `done`'s
+/// `.log`. A step that fails leaves no `done`, so a rerun runs it again. Refused once another
+/// job has failed. Returns the step's wall time, s, where it ran.
+fn step(args: Vec<String>, done: &Path, inputs: &[&Path], abort: &AtomicBool) -> Result<Option<f64>> {
     // The bridge's address changes from run to run (it listens on a free port): not part of it.
     let cmd = args
         .iter()
@@ -152,7 +209,9 @@ fn step(args: Vec<String>, done: &Path, abort: &AtomicBool) -> Result<Option<f64
         .collect::<Vec<_>>()
         .join(" ");
     let cmd_file = done.with_extension("cmd");
-    if done.exists() && std::fs::read_to_string(&cmd_file).is_ok_and(|c| c == cmd) {
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    let fresh = modified(done).is_some_and(|d| inputs.iter().all(|i| modified(i).is_some_and(|m| m <= d)));
+    if fresh && std::fs::read_to_string(&cmd_file).is_ok_and(|c| c == cmd) {
         return Ok(None);
     }
     if abort.load(Ordering::Relaxed) {
@@ -198,6 +257,10 @@ impl Times {
     }
     fn get(&self, name: &str) -> f64 {
         self.v.get(name).copied().unwrap_or(f64::NAN)
+    }
+    /// A step that does not always run (the retraining): none counts as 0 s.
+    fn get_or_zero(&self, name: &str) -> f64 {
+        self.v.get(name).copied().unwrap_or(0.0)
     }
 }
 
@@ -284,8 +347,15 @@ struct Plan {
     trials: usize,
     fine_tune: Vec<String>,
     paths: bool,
+    /// Episodes per candidate of the loop's choice.
+    choice_episodes: usize,
+    /// A quick table: the table's trials of logs, reference logs and more logs, all at `trials`.
+    quick: bool,
     /// Set when a job has failed: the others stop waiting.
     abort: AtomicBool,
+    /// One lock per shared step (the randomised policy, each rig's ceiling): its own job and a
+    /// rig that needs it both run it, the second to come finds it done.
+    shared: BTreeMap<String, Mutex<()>>,
 }
 
 impl Plan {
@@ -310,12 +380,26 @@ impl Plan {
         a
     }
 
+    /// The plant of `rig`'s evaluations: the twin (seeded as the rig), or the rig behind `bridge`.
+    fn plant_args(&self, rig: &Rig, bridge: Option<&Bridge>) -> Vec<String> {
+        match bridge {
+            Some(b) => strings(&["--plant", "rig"]).into_iter().chain(b.args()).collect(),
+            None => strings(&["--plant", "twin", "--seed", &rig.seed.to_string()]).into_iter().chain(self.twin_args(rig)).collect(),
+        }
+    }
+    fn ceiling_policy(&self, rig: &Rig) -> PathBuf {
+        self.rig_dir(rig).join("td3-ceiling.safetensors")
+    }
+    fn fine_tuned(&self, rig: &Rig) -> PathBuf {
+        self.rig_dir(rig).join("td3-loop.safetensors")
+    }
+
     /// The surrogate's reference logs (`calibrate --sim`), shared by every rig.
     fn reference_logs(&self) -> Result<()> {
         let r = &self.table.reference;
         let dir = self.reference();
         let effects = r.effects.as_deref().unwrap_or("nominal");
-        let trials = if self.trials < self.table.logs.trials { self.trials } else { r.trials };
+        let trials = if self.quick { self.trials } else { r.trials };
         step(
             strings(&[
                 "collect",
@@ -332,13 +416,29 @@ impl Plan {
                 "--force",
             ]),
             &dir.join("collect.json"),
+            &[],
             &self.abort,
         )?;
         Ok(())
     }
 
+    /// Run the shared step `key` once: whoever comes first runs it, the others wait for it.
+    fn once(&self, key: &str, f: impl FnOnce() -> Result<()>) -> Result<()> {
+        let _held = self.shared[key].lock().map_err(|_| anyhow!("stopped: the job running {key} failed"))?;
+        f()
+    }
+
     /// The randomised policy (one for every rig); returns its training's wall time, s.
     fn randomised_policy(&self) -> Result<f64> {
+        let mut wall = f64::NAN;
+        self.once(RANDOMISED, || {
+            wall = self.train_randomised()?;
+            Ok(())
+        })?;
+        Ok(wall)
+    }
+
+    fn train_randomised(&self) -> Result<f64> {
         let t = &self.table;
         let dir = self.out.join("randomised");
         std::fs::create_dir_all(&dir)?;
@@ -346,8 +446,32 @@ impl Plan {
         let mut args = strings(&["train", "td3", "--surrogate", &t.surrogate, "--init", &t.policy, "--randomize", &t.randomize]);
         args.extend(self.fine_tune.iter().cloned());
         args.extend(strings(&["--out", &s(&self.randomised()), "--json", &s(&dir.join("train.json"))]));
-        times.record("train", step(args, &dir.join("train.json"), &self.abort)?)?;
+        let inputs = [Path::new(&t.surrogate), Path::new(&t.policy)];
+        times.record("train", step(args, &dir.join("train.json"), &inputs, &self.abort)?)?;
         Ok(times.get("train"))
+    }
+
+    /// The ceiling of `rig`: TD3 fine-tuned from the shipped actor, with the loop's options and
+    /// step budget, on the rig's own plant (the twin with its effects and geometry) instead of
+    /// a surrogate: what a controller with this observation can reach there, the loop's judge.
+    fn ceiling(&self, rig: &Rig) -> Result<()> {
+        self.once(&rig.name, || self.train_ceiling(rig))
+    }
+
+    fn train_ceiling(&self, rig: &Rig) -> Result<()> {
+        let t = &self.table;
+        let dir = self.rig_dir(rig);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut args = strings(&["train", "td3", "--plant", "twin"]);
+        args.extend(self.twin_args(rig));
+        args.extend(strings(&["--surrogate", &t.surrogate, "--init", &t.policy]));
+        args.extend(self.fine_tune.iter().cloned());
+        args.extend(strings(&["--out", &s(&self.ceiling_policy(rig)), "--json", &s(&dir.join("ceiling.json"))]));
+        let params = self.params(rig);
+        let mut inputs = vec![Path::new(&t.surrogate), Path::new(&t.policy)];
+        inputs.extend(params.as_deref());
+        step(args, &dir.join("ceiling.json"), &inputs, &self.abort)?;
+        Ok(())
     }
 
     /// The loop on `rig`: its logs (through `bridge` if given), calibrate, fine-tune.
@@ -355,25 +479,8 @@ impl Plan {
         let dir = self.rig_dir(rig);
         std::fs::create_dir_all(&dir)?;
         let mut times = Times::open(&dir);
-        let logs = dir.join("logs");
-        let mut collect =
-            strings(&["collect", "--protocol", "test", "--trials", &self.trials.to_string(), "--seed", &self.table.logs.seed.to_string(), "--out", &s(&logs)]);
-        match bridge {
-            Some(b) => collect.extend(b.args()),
-            None => collect.extend(self.twin_args(rig)),
-        }
-        // A collection through the bridge that was interrupted resumes; otherwise start afresh.
-        collect.push(if bridge.is_some() && logs.join("collect.json").exists() { "--resume" } else { "--force" }.into());
-        let marker = dir.join("logs.json");
-        // The marker is written after the step, so a logs.cmd without logs.json reruns it.
-        let wall = step(collect, &marker, &self.abort)?;
-        if wall.is_some() {
-            let samples = read_report::<CollectRecord>(&logs.join("collect.json"))?.samples() as f64;
-            // On the twin the logs' own duration; through the bridge, what the collection took.
-            let rig_s = if bridge.is_some() { wall.unwrap_or(0.0) } else { samples * catheter_core::rig::PERIOD_S };
-            times.record("rig", Some(rig_s))?;
-            crate::write_json(&marker, &json!({"wall_s": wall, "rig_s": rig_s}))?;
-        }
+        let (logs, marker) = (dir.join("logs"), dir.join("logs.json"));
+        self.collect(rig, bridge, &logs, &marker, self.trials, self.table.logs.seed, "rig", &mut times)?;
         let cal = dir.join("lstm-cal.safetensors");
         let mut calibrate = strings(&[
             "calibrate",
@@ -389,65 +496,157 @@ impl Plan {
             &s(&dir.join("calibrate.json")),
         ]);
         calibrate.extend(self.table.calibrate.iter().cloned());
-        times.record("calibrate", step(calibrate, &dir.join("calibrate.json"), &self.abort)?)?;
-        let policy = dir.join("td3-loop.safetensors");
+        let reference = self.reference().join("collect.json");
+        let inputs = [marker.as_path(), reference.as_path(), Path::new(&self.table.surrogate)];
+        times.record("calibrate", step(calibrate, &dir.join("calibrate.json"), &inputs, &self.abort)?)?;
+        let cal = match &self.table.retrain {
+            Some(r) if self.far(&dir.join("calibrate.json"), r.above)? => self.retrain(rig, bridge, r, &mut times)?,
+            _ => cal,
+        };
+        let policy = self.fine_tuned(rig);
         let mut train = strings(&["train", "td3", "--surrogate", &s(&cal), "--init", &self.table.policy]);
         train.extend(self.fine_tune.iter().cloned());
         train.extend(strings(&["--out", &s(&policy), "--json", &s(&dir.join("train.json"))]));
-        times.record("fine_tune", step(train, &dir.join("train.json"), &self.abort)?)
+        times.record("fine_tune", step(train, &dir.join("train.json"), &[cal.as_path(), Path::new(&self.table.policy)], &self.abort)?)
     }
 
-    /// The four controllers of a rig, in [`ROWS`]'s order.
-    fn agents(&self, rig: &Rig) -> String {
-        [self.table.policy.clone(), s(&self.rig_dir(rig).join("td3-loop.safetensors")), s(&self.randomised()), "baseline".into()].join(",")
+    /// Collect `trials` test trials of `rig` (seed `seed`) into `logs`, through `bridge` where
+    /// there is one; `marker` records that it finished, and their rig time goes to `times` as
+    /// `key`.
+    #[allow(clippy::too_many_arguments)]
+    fn collect(&self, rig: &Rig, bridge: Option<&Bridge>, logs: &Path, marker: &Path, trials: usize, seed: u64, key: &str, times: &mut Times) -> Result<()> {
+        let mut collect = strings(&["collect", "--protocol", "test", "--trials", &trials.to_string(), "--seed", &seed.to_string(), "--out", &s(logs)]);
+        match bridge {
+            Some(b) => collect.extend(b.args()),
+            None => collect.extend(self.twin_args(rig)),
+        }
+        // A collection through the bridge that was interrupted resumes; otherwise start afresh.
+        collect.push(if bridge.is_some() && logs.join("collect.json").exists() { "--resume" } else { "--force" }.into());
+        // The marker is written after the step, so a .cmd without the marker reruns it.
+        let params = self.params(rig);
+        let wall = step(collect, marker, params.as_slice().iter().map(PathBuf::as_path).collect::<Vec<_>>().as_slice(), &self.abort)?;
+        if wall.is_some() {
+            let samples = read_report::<CollectRecord>(&logs.join("collect.json"))?.samples() as f64;
+            // On the twin the logs' own duration; through the bridge, what the collection took.
+            let rig_s = if bridge.is_some() { wall.unwrap_or(0.0) } else { samples * catheter_core::rig::PERIOD_S };
+            times.record(key, Some(rig_s))?;
+            crate::write_json(marker, &json!({"wall_s": wall, "rig_s": rig_s}))?;
+        }
+        Ok(())
+    }
+
+    /// Whether a calibration left the surrogate's held-out error on the rig above `above` times
+    /// its own error on its own rig (the reference logs' held-out RMSE).
+    fn far(&self, calibrate_json: &Path, above: f64) -> Result<bool> {
+        let c = read_json(calibrate_json)?;
+        let after = c["held_rmse_after_mm"].as_f64();
+        let own = c["diagnosis"]["reference_rmse_mm"].as_f64();
+        match (after, own) {
+            (Some(a), Some(o)) => Ok(a > above * o),
+            _ => bail!("{}: no held_rmse_after_mm or diagnosis.reference_rmse_mm", calibrate_json.display()),
+        }
+    }
+
+    /// Past the operators ([`Retrain`]): more logs of the rig, and the surrogate calibrated on
+    /// all of them with its network fine-tuned. Returns the surrogate's file.
+    fn retrain(&self, rig: &Rig, bridge: Option<&Bridge>, r: &Retrain, times: &mut Times) -> Result<PathBuf> {
+        let dir = self.rig_dir(rig);
+        let (more, marker) = (dir.join("logs-more"), dir.join("logs-more.json"));
+        self.collect(rig, bridge, &more, &marker, if self.quick { self.trials } else { r.trials }, r.seed, "rig_more", times)?;
+        // Both collections in one folder, each file under its collection's name.
+        let all = dir.join("logs-retrain");
+        let made = all.join("made.json");
+        if !std::fs::metadata(&made).and_then(|m| m.modified()).is_ok_and(|m| std::fs::metadata(&marker).and_then(|k| k.modified()).is_ok_and(|k| k <= m)) {
+            let _ = std::fs::remove_dir_all(&all);
+            std::fs::create_dir_all(&all).with_context(|| format!("creating {}", all.display()))?;
+            for (from, prefix) in [(dir.join("logs"), "logs"), (more.clone(), "more")] {
+                for f in crate::check::csv_files(&from)? {
+                    let name = f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                    std::fs::copy(&f, all.join(format!("{prefix}-{name}"))).with_context(|| format!("copying {}", f.display()))?;
+                }
+            }
+            crate::write_json(&made, &json!({"from": ["logs", "logs-more"]}))?;
+        }
+        let out = dir.join("lstm-retrained.safetensors");
+        let mut calibrate = strings(&["calibrate", "--model", &self.table.surrogate, "--real", &s(&all), "--sim", &s(&self.reference())]);
+        calibrate.extend(strings(&["--fine-tune-epochs", &r.epochs.to_string(), "--out", &s(&out), "--json", &s(&dir.join("retrain.json"))]));
+        calibrate.extend(self.table.calibrate.iter().cloned());
+        let reference = self.reference().join("collect.json");
+        let inputs = [made.as_path(), reference.as_path(), Path::new(&self.table.surrogate)];
+        times.record("retrain", step(calibrate, &dir.join("retrain.json"), &inputs, &self.abort)?)?;
+        Ok(out)
+    }
+
+    /// The first `n` of [`AGENTS`] for `rig`, as `--agent` takes them.
+    fn agents(&self, rig: &Rig, n: usize) -> String {
+        let all = [self.table.policy.clone(), s(&self.fine_tuned(rig)), s(&self.randomised()), "baseline".into(), s(&self.ceiling_policy(rig))];
+        all[..n].join(",")
+    }
+
+    /// The loop's last step: its candidates regulate on the rig itself (through `bridge` where
+    /// there is one), as [`Choice`] says; the rig time it took is the loop's too.
+    fn choose(&self, rig: &Rig, bridge: Option<&Bridge>) -> Result<()> {
+        let dir = self.rig_dir(rig);
+        let c = &self.table.choice;
+        let mut args = strings(&["eval", "regulation", "--agent", &self.agents(rig, CANDIDATES), "--surrogate", &self.table.surrogate]);
+        args.extend(strings(&[
+            "--episodes",
+            &self.choice_episodes.to_string(),
+            "--starts-seed",
+            &c.starts_seed.to_string(),
+            "--epsilon",
+            &rig.judge_mm.to_string(),
+        ]));
+        args.extend(self.plant_args(rig, bridge));
+        let done = dir.join("choice.json");
+        args.extend(strings(&["--json", &s(&done)]));
+        let (fine_tuned, randomised) = (self.fine_tuned(rig), self.randomised());
+        let wall = step(args, &done, &[fine_tuned.as_path(), randomised.as_path()], &self.abort)?;
+        if let Some(w) = wall {
+            let report = read_report::<RegulationReport<Episode>>(&done)?;
+            let steps: usize = report.results.iter().flat_map(|r| &r.episodes).map(|e| e.steps).sum();
+            Times::open(&dir).record("choice_rig", Some(if bridge.is_some() { w } else { steps as f64 * catheter_core::rig::PERIOD_S }))?;
+        }
+        Ok(())
     }
 
     /// The evaluations of `rig` on one plant.
     fn evaluate(&self, rig: &Rig, via: Via, bridge: Option<&Bridge>) -> Result<()> {
         let dir = self.rig_dir(rig);
-        let plant: Vec<String> = match bridge {
-            Some(b) => strings(&["--plant", "rig"]).into_iter().chain(b.args()).collect(),
-            None => strings(&["--plant", "twin", "--seed", &rig.seed.to_string()]).into_iter().chain(self.twin_args(rig)).collect(),
-        };
+        let plant = self.plant_args(rig, bridge);
         let common = |what: &[&str], json_name: String| -> Vec<String> {
             let mut a = strings(&["eval"]);
             a.extend(strings(what));
-            a.extend(strings(&["--agent", &self.agents(rig), "--surrogate", &self.table.surrogate]));
+            a.extend(strings(&["--agent", &self.agents(rig, AGENTS.len()), "--surrogate", &self.table.surrogate]));
             a.extend(plant.iter().cloned());
             a.extend(strings(&["--json", &s(&dir.join(&json_name))]));
             a
         };
+        let (fine_tuned, randomised, ceiling) = (self.fine_tuned(rig), self.randomised(), self.ceiling_policy(rig));
+        let inputs = [fine_tuned.as_path(), randomised.as_path(), ceiling.as_path()];
         for eps in ["0.02", "0.2"] {
             let name = format!("regulation-{}-{eps}.json", via.name());
             let n = if via == Via::Bridge { self.bridge_episodes } else { self.episodes };
-            step(common(&["regulation", "--episodes", &n.to_string(), "--epsilon", eps], name.clone()), &dir.join(&name), &self.abort)?;
+            step(common(&["regulation", "--episodes", &n.to_string(), "--epsilon", eps], name.clone()), &dir.join(&name), &inputs, &self.abort)?;
         }
         if self.paths {
             for path in ["line", "half-sine"] {
                 let name = format!("path-{}-{path}.json", via.name());
-                step(common(&["path", "--path", path], name.clone()), &dir.join(&name), &self.abort)?;
+                step(common(&["path", "--path", path], name.clone()), &dir.join(&name), &inputs, &self.abort)?;
             }
         }
         Ok(())
     }
 
-    /// Wait until another job has written `path` (the shared randomised policy).
-    fn wait_for(&self, path: &Path) -> Result<()> {
-        while !path.exists() {
-            if self.abort.load(Ordering::Relaxed) {
-                bail!("stopped: another step failed");
-            }
-            std::thread::sleep(std::time::Duration::from_secs(2));
-        }
-        Ok(())
-    }
-
-    /// Everything for one rig: the loop, then the evaluations (both ways for a bridge rig).
+    /// Everything for one rig: the loop and its choice, then the evaluations (both ways for a
+    /// bridge rig).
     fn rig(&self, rig: &Rig) -> Result<()> {
         let params = self.params(rig);
         let bridge = if rig.bridge { Some(Bridge::start(rig, params.as_deref(), &self.rig_dir(rig).join("bridge.log"))?) } else { None };
         self.run_loop(rig, bridge.as_ref())?;
-        self.wait_for(&self.out.join("randomised").join("train.json"))?;
+        self.randomised_policy()?;
+        self.choose(rig, bridge.as_ref())?;
+        self.ceiling(rig)?;
         self.evaluate(rig, Via::Twin, None)?;
         if let Some(b) = &bridge {
             self.evaluate(rig, Via::Bridge, Some(b))?;
@@ -456,12 +655,17 @@ impl Plan {
     }
 }
 
+/// The shared step of the randomised policy ([`Plan::once`]).
+const RANDOMISED: &str = "randomised";
+
 /// One row of the table.
-#[derive(serde::Serialize)]
+#[derive(serde::Serialize, Clone)]
 struct Row {
     rig: String,
     via: String,
-    row: &'static str,
+    row: String,
+    /// The loop's row: the candidate it chose.
+    chosen: Option<String>,
     episodes: usize,
     success_002: f64,
     success_02: f64,
@@ -471,9 +675,10 @@ struct Row {
     half_sine_mm: Option<f64>,
     rig_s: Option<f64>,
     compute_s: Option<f64>,
+    /// The loop's row: whether it meets the rule against the ceiling ([`judge`]).
+    rule: Option<String>,
 }
 
-/// The rows of a rig on one plant, from its evaluations' JSON.
 /// Success rate, mean steps and mean final distance (mm) of the successes, over the first
 /// `n` episodes of one agent's regulation results.
 fn regulation_stats(result: &RegulationResult<Episode>, n: usize) -> (f64, f64, f64) {
@@ -485,6 +690,59 @@ fn regulation_stats(result: &RegulationResult<Episode>, n: usize) -> (f64, f64, 
     (ok.len() as f64 / eps.len().max(1) as f64, steps, dist)
 }
 
+/// The candidate a choice ships, by index: the most successes, then the fewest mean steps to
+/// them, then the smallest mean final distance over every episode; a tie goes to the earlier
+/// of [`AGENTS`] (what the lab already has before what the loop made).
+fn chosen(report: &RegulationReport<Episode>) -> usize {
+    let key = |r: &RegulationResult<Episode>| {
+        let ok = r.episodes.iter().filter(|e| e.success).count();
+        let (_, steps, _) = regulation_stats(r, usize::MAX);
+        let dist = r.episodes.iter().map(|e| e.final_error_mm[0].hypot(e.final_error_mm[1])).sum::<f64>() / r.episodes.len().max(1) as f64;
+        (std::cmp::Reverse(ok), if steps.is_finite() { steps } else { f64::INFINITY }, dist)
+    };
+    let keys: Vec<_> = report.results.iter().map(key).collect();
+    (0..keys.len())
+        .min_by(|&a, &b| {
+            let (ka, kb) = (&keys[a], &keys[b]);
+            ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1)).then(ka.2.total_cmp(&kb.2)).then(a.cmp(&b))
+        })
+        .unwrap_or(0)
+}
+
+/// Success at the rig's judging ε (the table runs 0.02 and 0.2 mm).
+fn judged(r: &Row, judge_mm: f64) -> f64 {
+    if judge_mm >= 0.2 {
+        r.success_02
+    } else {
+        r.success_002
+    }
+}
+
+/// The rule the loop meets on a rig, at its judging ε, against the rows of [`AGENTS`]: where
+/// the ceiling reaches 98 % the loop does too, elsewhere it comes within 5 points of it, and
+/// it never falls below the zero-shot policy or the baseline. `met`, or what it missed.
+fn judge(loop_row: &Row, agents: &[Row], judge_mm: f64) -> String {
+    let at = |r: &Row| judged(r, judge_mm);
+    let (l, ceiling) = (at(loop_row), at(&agents[4]));
+    let mut missed = Vec::new();
+    if ceiling >= 0.98 && l < 0.98 {
+        missed.push(format!("the ceiling reaches {:.1} %, the loop {:.1} %", 100.0 * ceiling, 100.0 * l));
+    } else if ceiling < 0.98 && l < ceiling - 0.05 {
+        missed.push(format!("more than 5 points below the ceiling's {:.1} %", 100.0 * ceiling));
+    }
+    for (i, name) in [(0, "zero-shot"), (3, "baseline")] {
+        if l < at(&agents[i]) {
+            missed.push(format!("below the {name}'s {:.1} %", 100.0 * at(&agents[i])));
+        }
+    }
+    let eps = if judge_mm >= 0.2 { "0.2" } else { "0.02" };
+    if missed.is_empty() {
+        format!("met at {eps} mm")
+    } else {
+        format!("missed at {eps} mm: {}", missed.join("; "))
+    }
+}
+
 /// The rows of `rig` on the plant `via`, over the first `n` regulation episodes; `label`
 /// names the plant in the table.
 fn rows_of(plan: &Plan, rig: &Rig, via: Via, n: usize, label: String, randomised_s: f64) -> Result<Vec<Row>> {
@@ -492,10 +750,15 @@ fn rows_of(plan: &Plan, rig: &Rig, via: Via, n: usize, label: String, randomised
     let reg = |eps: &str| read_report::<RegulationReport<Episode>>(&dir.join(format!("regulation-{}-{eps}.json", via.name())));
     let (r002, r02) = (reg("0.02")?, reg("0.2")?);
     for (v, eps) in [(&r002, "0.02"), (&r02, "0.2")] {
-        if v.results.len() != ROWS.len() || v.stopped.is_some() {
-            bail!("{}: regulation at {eps} mm on the {} did not finish all four controllers; delete it and run again", dir.display(), via.name());
+        if v.results.len() != AGENTS.len() || v.stopped.is_some() {
+            bail!("{}: regulation at {eps} mm on the {} did not finish all {} controllers; delete it and run again", dir.display(), via.name(), AGENTS.len());
         }
     }
+    let choice = read_report::<RegulationReport<Episode>>(&dir.join("choice.json"))?;
+    if choice.results.len() != CANDIDATES || choice.stopped.is_some() {
+        bail!("{}: the loop's choice did not finish its {CANDIDATES} candidates; delete choice.json and run again", dir.display());
+    }
+    let pick = chosen(&choice);
     // A path evaluation that is not there (none in a quick table) shows as "-".
     let path = |p: &str| -> Result<Option<PathReport>> {
         let file = dir.join(format!("path-{}-{p}.json", via.name()));
@@ -507,8 +770,9 @@ fn rows_of(plan: &Plan, rig: &Rig, via: Via, n: usize, label: String, randomised
     };
     let (line, sine) = (path("line")?, path("half-sine")?);
     let times = Times::open(&dir);
+    let ceiling_s = read_report::<PolicyTrainReport>(&dir.join("ceiling.json"))?.provenance.wall_s;
     let mean_path = |v: &Option<PathReport>, i: usize| v.as_ref().and_then(|v| v.results.get(i)).map(|r| r.mean_error_mm).filter(|x| !x.is_nan());
-    Ok(ROWS
+    let agents: Vec<Row> = AGENTS
         .iter()
         .enumerate()
         .map(|(i, &row)| {
@@ -516,7 +780,8 @@ fn rows_of(plan: &Plan, rig: &Rig, via: Via, n: usize, label: String, randomised
             Row {
                 rig: rig.name.clone(),
                 via: label.clone(),
-                row,
+                row: row.to_string(),
+                chosen: None,
                 success_002,
                 success_02: regulation_stats(&r02.results[i], n).0,
                 steps,
@@ -524,15 +789,32 @@ fn rows_of(plan: &Plan, rig: &Rig, via: Via, n: usize, label: String, randomised
                 episodes: n.min(r002.results[i].episodes.len()),
                 line_mm: mean_path(&line, i),
                 half_sine_mm: mean_path(&sine, i),
-                rig_s: (row == "loop").then(|| times.get("rig")),
+                rig_s: None,
                 compute_s: match row {
-                    "loop" => Some(times.get("calibrate") + times.get("fine_tune")),
+                    "fine-tuned" => Some(times.get("calibrate") + times.get_or_zero("retrain") + times.get("fine_tune")),
                     "randomised" => Some(randomised_s),
+                    "ceiling" => Some(ceiling_s),
                     _ => None,
                 },
+                rule: None,
             }
         })
-        .collect())
+        .collect();
+    let c = &agents[pick];
+    let mut looped = Row {
+        rig: c.rig.clone(),
+        via: c.via.clone(),
+        row: "loop".into(),
+        chosen: Some(AGENTS[pick].to_string()),
+        rig_s: Some(times.get("rig") + times.get_or_zero("rig_more") + times.get("choice_rig")),
+        compute_s: Some(times.get("calibrate") + times.get_or_zero("retrain") + times.get("fine_tune")),
+        rule: None,
+        ..c.clone()
+    };
+    looped.rule = Some(judge(&looped, &agents, rig.judge_mm));
+    let mut rows = agents;
+    rows.insert(LOOP_ROW, looped);
+    Ok(rows)
 }
 
 fn fmt(x: Option<f64>, d: usize) -> String {
@@ -545,14 +827,18 @@ fn fmt(x: Option<f64>, d: usize) -> String {
 /// The table as Markdown.
 fn markdown(rows: &[Row]) -> String {
     let mut t = String::from(
-        "| rig | plant | controller | episodes | success 0.02 mm | success 0.2 mm | steps | final error mm | line ē mm | half-sine ē mm | rig time s | compute s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| rig | plant | controller | episodes | success 0.02 mm | success 0.2 mm | steps | final error mm | line ē mm | half-sine ē mm | rig time s | compute s | against the ceiling |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
+        let controller = match &r.chosen {
+            Some(c) => format!("{} ({c})", r.row),
+            None => r.row.clone(),
+        };
         t.push_str(&format!(
-            "| {} | {} | {} | {} | {:.1} % | {:.1} % | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.1} % | {:.1} % | {} | {} | {} | {} | {} | {} | {} |\n",
             r.rig,
             r.via,
-            r.row,
+            controller,
             r.episodes,
             100.0 * r.success_002,
             100.0 * r.success_02,
@@ -562,6 +848,7 @@ fn markdown(rows: &[Row]) -> String {
             fmt(r.half_sine_mm, 3),
             fmt(r.rig_s, 0),
             fmt(r.compute_s, 0),
+            r.rule.as_deref().unwrap_or("-"),
         ));
     }
     t
@@ -623,6 +910,13 @@ pub fn run(a: Args) -> Result<ExitCode> {
             catheter_core::rig::geometry::RigGeometry::read(&base.join(p)).map_err(|e| anyhow!("{}: rig {}: {e}", a.rigs.display(), r.name))?;
         }
     }
+    if let Some(r) = rigs.iter().find(|r| r.judge_mm != 0.02 && r.judge_mm != 0.2) {
+        bail!("{}: rig {}: judge_mm {}: the table runs ε = 0.02 and 0.2 mm, judge at one of them", a.rigs.display(), r.name, r.judge_mm);
+    }
+    let choice_episodes = table.choice.episodes;
+    if choice_episodes == 0 {
+        bail!("{}: choice.episodes: the loop's choice needs at least one episode per candidate", a.rigs.display());
+    }
     let mut fine_tune = table.fine_tune.clone();
     let (trials, episodes) = if a.quick { (4, 3) } else { (table.logs.trials, a.episodes) };
     if a.quick {
@@ -639,21 +933,32 @@ pub fn run(a: Args) -> Result<ExitCode> {
         trials,
         fine_tune,
         paths: !a.quick,
+        choice_episodes: if a.quick { 2 } else { choice_episodes },
+        quick: a.quick,
         abort: AtomicBool::new(false),
+        shared: rigs.iter().map(|r| r.name.clone()).chain([RANDOMISED.to_string()]).map(|k| (k, Mutex::new(()))).collect(),
     });
     let randomised_s = Mutex::new(f64::NAN);
     {
         let mut jobs: Vec<Box<dyn FnOnce() -> Result<()> + Send + '_>> = Vec::new();
-        // The bridge rigs first: they wait on the clock while the others compute.
-        let mut order = rigs.clone();
-        order.sort_by_key(|r| !r.bridge);
+        // The bridge rigs first: they wait on the clock while the others compute. The shared
+        // steps next (a rig that needs one first runs it itself), then the other rigs.
+        let (bridged, plain): (Vec<Rig>, Vec<Rig>) = rigs.iter().cloned().partition(|r| r.bridge);
+        for r in bridged.iter().cloned() {
+            let p = plan.clone();
+            jobs.push(Box::new(move || p.rig(&r).with_context(|| format!("rig {}", r.name))));
+        }
         let p = plan.clone();
         let rs = &randomised_s;
         jobs.push(Box::new(move || {
             *rs.lock().expect("lock") = p.randomised_policy()?;
             Ok(())
         }));
-        for r in order {
+        for r in rigs.iter().cloned() {
+            let p = plan.clone();
+            jobs.push(Box::new(move || p.ceiling(&r).with_context(|| format!("ceiling of rig {}", r.name))));
+        }
+        for r in plain {
             let p = plan.clone();
             jobs.push(Box::new(move || p.rig(&r).with_context(|| format!("rig {}", r.name))));
         }

@@ -603,6 +603,11 @@ fn another_rigs_geometry_collects_and_evaluates_and_bad_files_are_named() {
     assert!(!o.status.success() && err.contains("bad.json:2:") && err.contains("lenght_mm"), "{err}");
 }
 
+/// The trial logs in `dir`.
+fn csvs_in(dir: &std::path::Path) -> usize {
+    std::fs::read_dir(dir).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "csv")).count()
+}
+
 #[test]
 fn the_sim_to_real_table_runs_its_steps_once_and_resumes_from_them() {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
@@ -617,6 +622,7 @@ fn the_sim_to_real_table_runs_its_steps_once_and_resumes_from_them() {
             "logs": {"trials": 4, "seed": 11},
             "randomize": "latency:s=0..0.3",
             "fine_tune": ["--last-actions", "2", "--seed", "1"],
+            "retrain": {"above": 0.0, "trials": 40, "seed": 12, "epochs": 1},
             "rigs": [{"name": "late", "effects": "latency:steps=2", "seed": 4}]
         })
         .to_string(),
@@ -629,18 +635,45 @@ fn the_sim_to_real_table_runs_its_steps_once_and_resumes_from_them() {
         (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
     };
     let (first, steps) = run();
-    for step in ["catheter collect", "catheter calibrate", "catheter train td3", "catheter eval regulation"] {
+    for step in [
+        "catheter collect",
+        "catheter calibrate",
+        "catheter train td3 --surrogate",
+        "catheter train td3 --plant twin --effects latency:steps=2",
+        "catheter eval regulation",
+    ] {
         assert!(steps.contains(step), "{step} did not run: {steps}");
     }
     let rows: Vec<&str> = first.lines().filter(|l| l.starts_with("| late |")).collect();
-    assert_eq!(rows.len(), 4, "{first}");
-    for (row, name) in rows.iter().zip(["zero-shot", "loop", "randomised", "baseline"]) {
-        assert!(row.contains(&format!("| {name} |")), "{row}");
+    assert_eq!(rows.len(), 6, "{first}");
+    for (row, name) in rows.iter().zip(["zero-shot", "fine-tuned", "randomised", "baseline", "loop (", "ceiling"]) {
+        assert!(row.contains(&format!("| {name}")), "{row}");
     }
+    // The loop ships one of its candidates, and says how it stands against the ceiling.
+    let looped = rows[4];
+    assert!(["zero-shot", "fine-tuned", "randomised", "baseline"].iter().any(|c| looped.contains(&format!("loop ({c})"))), "{looped}");
+    assert!(looped.contains("| met at 0.02 mm |") || looped.contains("| missed at 0.02 mm: "), "{looped}");
     let cal: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("late/calibrate.json")).unwrap()).unwrap();
     assert!(cal["added"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().starts_with("latency")), "{cal}");
+    let rounds = cal["rounds"].as_array().unwrap();
+    assert!(!rounds.is_empty() && rounds.len() <= 3, "{cal}");
+    assert!(rounds[0]["added"].as_array().unwrap().iter().any(|n| n.as_str().unwrap().starts_with("latency")), "{cal}");
+    // A round that named something is followed by another, until one names nothing (or three).
+    let last = rounds.last().unwrap();
+    assert!(last["added"].as_array().unwrap().is_empty() || rounds.len() == 3, "{cal}");
+    // Past the operators (here always: the bar is 0): more logs, and the network retrained on
+    // all of them; the policy is fine-tuned on that surrogate.
+    assert_eq!(csvs_in(&out.join("late/logs-retrain")), 8, "4 + 4 trials in a quick table");
+    let retrain: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("late/retrain.json")).unwrap()).unwrap();
+    assert_eq!(retrain["fine_tune_epochs"], 1, "{retrain}");
+    assert!(steps.contains("train td3 --surrogate") && steps.contains("late/lstm-retrained.safetensors --init"), "{steps}");
     // Run again: every step's output is there, so nothing runs, and the table is the same.
     let (again, steps) = run();
     assert!(!steps.contains("catheter "), "{steps}");
     assert_eq!(again, first);
+    // A step's input made again: the steps after it run again, the ones before do not.
+    std::fs::File::options().write(true).open(out.join("late/lstm-retrained.safetensors")).unwrap().set_modified(std::time::SystemTime::now()).unwrap();
+    let (_, steps) = run();
+    assert!(steps.contains("catheter train td3 --surrogate") && steps.contains("catheter eval regulation"), "{steps}");
+    assert!(!steps.contains("catheter collect") && !steps.contains("catheter calibrate") && !steps.contains("train td3 --plant twin"), "{steps}");
 }
