@@ -306,13 +306,19 @@ fn score(c: &Case, d: &Diagnosis, floor_rmse: f64, size_mm: f64) -> Value {
     }
     // A latency below one period is reported as a lag, not named (the bench's rigs give no
     // servo speed): that report is its right answer.
-    let sub_period_lag = d.verdict == diagnose::CANNOT_TELL && d.cannot_tell.as_deref().is_some_and(|w| w.starts_with("a lag below one period"));
+    let sub_period_lag = d.sub_period_lag.is_some();
+    // Found: a latency below one period reported as such (with no other cause named), any
+    // other effect named.
+    let found = |w: &Effect, among: &[&str]| match w {
+        Effect::Latency { steps } if *steps < 1.0 => sub_period_lag,
+        _ => among.contains(&w.name()),
+    };
     let named = match c.withheld.as_slice() {
         [] => d.verdict == "none",
-        [Effect::Latency { steps }] if *steps < 1.0 => sub_period_lag,
+        [w @ Effect::Latency { steps }] if *steps < 1.0 => found(w, &[]) && d.verdict == diagnose::CANNOT_TELL,
         [w] => d.verdict == w.name(),
         // Both among the first three effects named, round after round.
-        _ => c.withheld.iter().all(|w| named_all.iter().take(3).any(|n| *n == w.name())),
+        _ => c.withheld.iter().all(|w| found(w, &named_all[..named_all.len().min(3)])),
     };
     json!({
         "withheld": c.label(),
@@ -367,6 +373,9 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let start = Instant::now();
     if a.seeds == 0 || a.sizes_mm.is_empty() || a.sizes_mm.iter().any(|s| s.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)) {
         bail!("--seeds must be at least 1 and every --sizes-mm positive");
+    }
+    if a.latency_periods.iter().any(|p| !(*p >= 1.0 && p.fract() == 0.0)) {
+        bail!("--latency-periods: whole periods of at least 1, got {:?}", a.latency_periods);
     }
     let names = effect_names(&a)?;
     let mut logs = Logs::default();

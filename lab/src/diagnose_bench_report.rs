@@ -332,7 +332,8 @@ pub fn whole_periods(periods: &[f64], rows: &[Value]) -> String {
         return String::new();
     }
     let mut text = String::from("\nThe latency in whole periods: named on k of n seeds, delay within 25 % on k\n\n");
-    let _ = writeln!(text, "| effect | {} |", periods.iter().map(|p| format!("{p} periods")).collect::<Vec<_>>().join(" | "));
+    let _ =
+        writeln!(text, "| effect | {} |", periods.iter().map(|p| format!("{p} period{}", if *p == 1.0 { "" } else { "s" })).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(text, "|---|{}", "---|".repeat(periods.len()));
     let cells: Vec<String> = periods
         .iter()

@@ -268,36 +268,60 @@ fn command_delta(kind: CommandKind, servo: Option<ServoId>, theta: f64, mid_deg:
     }
 }
 
-/// The linearised grid search of a one-parameter command operator: (linearised SSE, parameter).
-pub fn linear_fit(ctx: &Context, kind: CommandKind, servo: Option<ServoId>) -> (f64, f64) {
+/// How many of the linearised scan's best local minima are checked on the exact surrogate.
+pub const EXACT_CHECKS: usize = 3;
+
+/// The linearised grid search of a one-parameter command operator: its local minima, best
+/// first, at most [`EXACT_CHECKS`] of them, as (linearised SSE, parameter).
+pub fn linear_fit(ctx: &Context, kind: CommandKind, servo: Option<ServoId>) -> Vec<(f64, f64)> {
     let mid_deg = servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0);
     let (lo, hi, step) = kind.grid();
     let n = ((hi - lo) / step).round() as usize;
-    let mut best = (f64::INFINITY, 0.0);
-    for g in 0..=n {
-        let theta = lo + step * g as f64;
-        let s = linear_sse(ctx, |t| command_delta(kind, servo, theta, mid_deg, t));
-        if s < best.0 {
-            best = (s, theta);
-        }
-    }
-    best
+    let scan: Vec<(f64, f64)> = (0..=n)
+        .map(|g| {
+            let theta = lo + step * g as f64;
+            (linear_sse(ctx, |t| command_delta(kind, servo, theta, mid_deg, t)), theta)
+        })
+        .collect();
+    let mut minima: Vec<(f64, f64)> =
+        (0..scan.len()).filter(|&g| (g == 0 || scan[g].0 <= scan[g - 1].0) && (g + 1 == scan.len() || scan[g].0 < scan[g + 1].0)).map(|g| scan[g]).collect();
+    minima.sort_by(|a, b| a.0.total_cmp(&b.0));
+    minima.truncate(EXACT_CHECKS);
+    minima
 }
 
 /// Polish a linearised fit with a golden-section search on the exact surrogate, within one
 /// grid step of it.
 pub fn polish(ctx: &Context, kind: CommandKind, servo: Option<ServoId>, theta0: f64) -> Operator {
-    let mid_deg = servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0);
     let (lo, hi, step) = kind.grid();
-    let op = |theta: f64| Operator::Command { kind, servo, theta, mid_deg };
-    let exact = |theta: f64| ctx.sse(&ctx.fit, &op(theta).predict(ctx, &ctx.fit)).0;
-    op(golden((theta0 - step).max(lo), (theta0 + step).min(hi), POLISH_ITERATIONS, exact))
+    let exact = |theta: f64| exact_sse(ctx, kind, servo, theta);
+    op_of(ctx, kind, servo, golden((theta0 - step).max(lo), (theta0 + step).min(hi), POLISH_ITERATIONS, exact))
+}
+
+fn op_of(ctx: &Context, kind: CommandKind, servo: Option<ServoId>, theta: f64) -> Operator {
+    Operator::Command { kind, servo, theta, mid_deg: servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0) }
+}
+
+/// The fitting trials' SSE with the operator in place, on the exact surrogate.
+fn exact_sse(ctx: &Context, kind: CommandKind, servo: Option<ServoId>, theta: f64) -> f64 {
+    ctx.sse(&ctx.fit, &op_of(ctx, kind, servo, theta).predict(ctx, &ctx.fit)).0
 }
 
 /// Fit a command operator on the servo (or, for the latency, all servos) where its
-/// linearised fit is best, then polish it.
+/// linearised fit is best, then polish it. The linearisation misleads where the change it
+/// makes is large (a dead band many degrees wide): the best few minima of its scan are
+/// checked on the exact surrogate first, and the best of them is polished.
 pub fn fit_command(ctx: &Context, kind: CommandKind, servos: &[Option<ServoId>]) -> Operator {
-    let (servo, (_, theta)) = servos.iter().map(|&s| (s, linear_fit(ctx, kind, s))).min_by(|a, b| a.1 .0.total_cmp(&b.1 .0)).expect("at least one servo");
+    let (servo, minima) = servos
+        .iter()
+        .map(|&s| (s, linear_fit(ctx, kind, s)))
+        .min_by(|a, b| a.1.first().map_or(f64::INFINITY, |m| m.0).total_cmp(&b.1.first().map_or(f64::INFINITY, |m| m.0)))
+        .expect("at least one servo");
+    let theta = match minima.as_slice() {
+        [] => kind.grid().0,
+        [(_, only)] => *only,
+        _ => minima.iter().map(|&(_, th)| (exact_sse(ctx, kind, servo, th), th)).min_by(|a, b| a.0.total_cmp(&b.0)).expect("minima").1,
+    };
     polish(ctx, kind, servo, theta)
 }
 

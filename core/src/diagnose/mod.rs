@@ -103,7 +103,8 @@ impl DiagnoseConfig {
     }
 }
 
-/// The verdict when the best candidate may be the surrogate's own deficit (no reference logs).
+/// The verdict when the best candidate may be the surrogate's own deficit (no reference logs),
+/// or is a lag below one period and nothing else is named.
 pub const CANNOT_TELL: &str = "cannot_tell";
 
 /// A latency fitted below this many sampling periods is reported as a lag below one period
@@ -170,9 +171,14 @@ pub struct Diagnosis {
     /// The winner's name, `none`, or [`CANNOT_TELL`].
     pub verdict: String,
     /// Why the verdict is [`CANNOT_TELL`]: the best candidate, and why it may be the
-    /// surrogate's own deficit rather than the rig's effect.
+    /// surrogate's own deficit rather than the rig's effect (or the lag below one period).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cannot_tell: Option<String>,
+    /// A latency below one period ([`SUB_PERIOD_STEPS`]) where it is the best candidate: reported
+    /// here, not named nor put in place, whatever else is named (alone, it is also the verdict's
+    /// [`CANNOT_TELL`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sub_period_lag: Option<String>,
     /// The winner's parameters (empty for `none`).
     pub verdict_params: serde_json::Map<String, serde_json::Value>,
     /// Effects named in later rounds, with the earlier ones in place (forward selection): a
@@ -527,7 +533,8 @@ impl Diagnoser {
                 Some(r) => {
                     let ctx = if r == 0 { self.ctx.as_ref() } else { self.round_ctx.as_ref() }.expect("the round ran");
                     let fits = std::mem::take(&mut self.fits);
-                    let winner = rank(ctx, &fits, true).0.into_iter().find(|e| e.passes && !self.winners.iter().any(|w| w.name == e.name));
+                    // A lag below one period is reported, never put in place ([`Diagnosis::sub_period_lag`]).
+                    let winner = rank(ctx, &fits, true).0.into_iter().find(|e| e.passes && !sub_period(e) && !self.winners.iter().any(|w| w.name == e.name));
                     if r == 0 {
                         self.first_fits = fits;
                     }
@@ -626,7 +633,9 @@ impl Diagnoser {
         assert!(self.done, "every stage must run first");
         let ctx = self.ctx.as_ref().expect("the first round ran");
         let (effects, mse0) = rank(ctx, &self.first_fits, true);
-        let winner = effects.first().filter(|e| e.passes).cloned();
+        // The first round's winner: the best candidate, a lag below one period aside, if it
+        // passes (the first effect the rounds put in place).
+        let winner = effects.iter().find(|e| !sub_period(e)).filter(|e| e.passes).cloned();
         // Without reference logs the surrogate's own deficit reads as an effect: one that
         // explains less of the squared error than the surrogate's own error on its own rig
         // cannot be told from it.
@@ -643,21 +652,21 @@ impl Diagnoser {
         };
         // A latency below one period shows in the sampled tip as a lag that grows with the
         // commands' speed (the servos slew part-way through the period), as the surrogate's own
-        // lag does: from the tip alone it is not told from it, so it is not named as a cause.
-        // It is reported where it is the best candidate and passes, or where only the sign test
+        // lag does: from the tip alone it is not told from it, so it is reported, not named. It
+        // is reported where it is the best candidate and passes, or where only the sign test
         // holds it back (it lowers the fast trials' error and raises the slow ones') while it
-        // removes a tenth of the held-out error.
-        let lag = effects.first().filter(|e| sub_period(e) && (e.passes || (e.score < -STRONG_EVIDENCE && e.shrink >= SUB_PERIOD_SHRINK)));
-        let cannot_tell = cannot_tell.or_else(|| {
-            lag.map(|w| {
+        // removes a tenth of the held-out error; the other effects are named as ever.
+        let sub_period_lag =
+            effects.first().filter(|e| sub_period(e) && (e.passes || (e.score < -STRONG_EVIDENCE && e.shrink >= SUB_PERIOD_SHRINK))).map(|w| {
                 format!(
                     "a lag below one period ({} {}), not separated from the surrogate's own: a latency shorter than the sampling period \
-                     shows as a lag that grows with the commands' speed, as the surrogate's own lag does",
+                 shows as a lag that grows with the commands' speed, as the surrogate's own lag does",
                     w.name,
                     report::params_text(&w.params)
                 )
-            })
-        });
+            });
+        // With nothing else named, the lag is why the verdict cannot tell.
+        let cannot_tell = cannot_tell.or_else(|| sub_period_lag.clone().filter(|_| winner.is_none()));
         let winner = winner.filter(|_| cannot_tell.is_none());
         let all: Vec<usize> = (0..ctx.trials.len()).collect();
         let (sse_all, n_all) = ctx.sse(&all, &ctx.base_of(&all));
@@ -679,7 +688,8 @@ impl Diagnoser {
             verdict: winner.as_ref().map(|w| w.name.clone()).unwrap_or_else(|| if cannot_tell.is_some() { CANNOT_TELL } else { "none" }.into()),
             cannot_tell,
             verdict_params: winner.as_ref().map(|w| w.params.clone()).unwrap_or_default(),
-            further: if winner.is_some() { self.winners.iter().skip(1).take_while(|e| !sub_period(e)).cloned().collect() } else { Vec::new() },
+            further: if winner.is_some() { self.winners.iter().skip(1).cloned().collect() } else { Vec::new() },
+            sub_period_lag,
             effects,
             lag_correlation: regions::lag_correlation(&ctx.trials, &ctx.base, &all),
             spectrum: regions::spectrum(&ctx.trials, &ctx.base, &all),
@@ -886,7 +896,7 @@ impl calibration::Calibration {
     /// the surrogate lacked on its own rig). Empty when the verdict is `none`.
     pub fn of(d: &Diagnosis) -> Self {
         let mut named: Vec<&EffectFit> = Vec::new();
-        if let Some(w) = d.effects.first().filter(|e| e.passes && e.name == d.verdict) {
+        if let Some(w) = d.effects.iter().find(|e| e.passes && e.name == d.verdict) {
             named.push(w);
             named.extend(d.further.iter());
         }

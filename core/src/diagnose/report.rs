@@ -1,5 +1,5 @@
 //! The diagnosis as a self-contained HTML report (inline SVG, no script, no external file).
-use super::Diagnosis;
+use super::{Diagnosis, CANNOT_TELL};
 
 /// Escape text for HTML.
 fn esc(s: &str) -> String {
@@ -157,6 +157,9 @@ pub fn body(d: &Diagnosis) -> String {
     );
     if let Some(why) = &d.cannot_tell {
         let _ = write!(s, r#"<p class="note">{}</p>"#, esc(why));
+    }
+    if let Some(lag) = d.sub_period_lag.as_ref().filter(|_| d.verdict != CANNOT_TELL) {
+        let _ = write!(s, r#"<p class="note">Also {}.</p>"#, esc(lag));
     }
     let _ = write!(
         s,
@@ -383,6 +386,9 @@ pub fn text(d: &Diagnosis) -> String {
     let _ = writeln!(s, "\nverdict: {} {}", d.verdict, params_text(&d.verdict_params));
     if let Some(why) = &d.cannot_tell {
         let _ = writeln!(s, "  {why}");
+    }
+    if let Some(lag) = d.sub_period_lag.as_ref().filter(|_| d.verdict != CANNOT_TELL) {
+        let _ = writeln!(s, "also {lag}");
     }
     for (i, e) in d.further.iter().enumerate() {
         let _ =
