@@ -595,8 +595,9 @@ impl VecCatheterEnv {
     pub fn new(n: usize, s: &Surrogate, cfg: EnvConfig, goal_mode: GoalMode) -> Self {
         // One copy of the weights: every plant and goal source is a clone of this one.
         let plant = SurrogatePlant::new(s);
-        let envs: Vec<_> =
-            (0..n).map(|_| CatheterEnv::with_goal_source(plant.clone(), s, cfg.clone(), goal_mode, || GoalSource::Surrogate(Box::new(plant.clone())))).collect();
+        let envs: Vec<_> = (0..n)
+            .map(|_| CatheterEnv::with_goal_source(plant.clone(), s, cfg.clone(), goal_mode, || GoalSource::Surrogate(Box::new(plant.clone()))))
+            .collect();
         VecCatheterEnv { envs, lstm: Arc::clone(&plant.lstm), windows: Vec::new(), state: BatchState::default(), out: Vec::new() }
     }
 

@@ -66,9 +66,9 @@ pub fn run(args: Args) -> Result<ExitCode> {
     model.calibration = found.clone().around(&model.calibration);
     let mut rounds = vec![round(1, &d, &found, diagnose::held_rmse_mm(&model, &logs, &cfg, Vec::new()))];
     print_round(&rounds[0], before_mm);
-    // Later rounds: the reference's correction is in place, so the surrogate's own error is
-    // no longer a bar to clear (where there were reference logs).
-    let later = diagnose::DiagnoseConfig { own_rmse_mm: if a.sim.is_some() { None } else { cfg.own_rmse_mm }, ..cfg.clone() };
+    // Later rounds as the first was set: with reference logs, their correction is in place and
+    // the surrogate's own error is no bar to clear; without, it stays one.
+    let later = d.config.clone();
     while !rounds.last().is_some_and(|r| r.added.is_empty()) && rounds.len() < args.rounds.max(1) {
         let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", a.real.display()))?;
         let again = crate::diagnose::diagnose_stages(&model, trials, None, later.clone(), false);

@@ -68,7 +68,7 @@ pub struct TrainArgs {
     /// The plant it trains and is validated on: the surrogate (the paper's), or the physics
     /// twin (`twin`, with --effects and --rig-params): a controller that learns on the rig
     /// itself, the best this observation can reach there (the sim-to-real table's ceiling).
-    /// The surrogate still scales the observation and draws the reachable goals.
+    /// The surrogate still scales the observation; on the twin, the goals are where it settles.
     #[arg(long, default_value = "surrogate", value_name = "surrogate|twin")]
     plant: String,
     /// Effects of the twin plant (as `catheter collect --effects`).
@@ -192,9 +192,10 @@ const VALIDATION_EVERY: usize = 5000;
 const VALIDATION_SEED: u64 = 0x7a11d;
 
 /// The twin of `rig` seeded `seed`, and another of it that draws the goals (the points the rig
-/// itself reaches: another geometry or camera reaches others than the surrogate).
+/// itself reaches: another geometry or camera reaches others than the surrogate; it is reseeded
+/// from each episode's seed).
 fn twins(rig: &RigParams, seed: u64) -> (TwinPlant, TwinPlant) {
-    (TwinPlant { twin: Twin::new(rig.clone(), seed) }, TwinPlant { twin: Twin::new(rig.clone(), seed ^ 0x90a1) })
+    (TwinPlant { twin: Twin::new(rig.clone(), seed) }, TwinPlant { twin: Twin::new(rig.clone(), seed) })
 }
 
 /// The plant a policy trains on, and is validated on.

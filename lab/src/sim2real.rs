@@ -1,9 +1,11 @@
 //! `catheter sim2real`: the sim-to-real table. Every rig of a table file is one the controllers
 //! were not trained on; on each, the shipped policy runs zero-shot, then the loop runs
-//! (collect logs on the rig, `calibrate` the surrogate to them, fine-tune the policy on the
-//! calibrated surrogate), and the loop's policy, a domain-randomised one and the baseline run
-//! beside it. Each step is a `catheter` command, printed, its output kept in OUT; a step
-//! whose output is there is not run again, so an interrupted table resumes.
+//! (collect logs on the rig, `calibrate` the surrogate to them, retrain it past the operators
+//! where they leave it far from the rig, fine-tune the policy on it, choose among the
+//! candidates on a few episodes of the rig), and the loop is judged against the ceiling (TD3
+//! trained on the rig's own plant), the zero-shot policy and the baseline. Each step is a
+//! `catheter` command, printed, its output kept in OUT; a step whose output is there from the
+//! same command and newer than its inputs is not run again, so an interrupted table resumes.
 
 use crate::subcommand::{catheter, read_json, read_report, s, strings};
 use anyhow::{anyhow, bail, Context, Result};
@@ -19,24 +21,32 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// The sim-to-real table: held-out rigs before and after the loop (diagnose + calibrate +
-/// fine-tune on logs of the rig), with domain randomisation and the baseline beside.
+/// fine-tune on logs of the rig, then a choice on the rig), judged against a ceiling, with
+/// domain randomisation and the baseline beside.
 ///
 /// The rigs come from a JSON table file (rigs/sim2real.json): each is the twin with effects
 /// (`--effects` syntax) and optionally another geometry (`--rig-params`); a rig with
 /// `"bridge": true` also runs behind a virtual rig of the bridge in real time (its loop's logs
-/// collected through the bridge), and the table shows it both ways. For every rig:
+/// and choice through the bridge), and the table shows it both ways. For every rig:
 ///
-///   collect (the test protocol, the table's logs.trials trials of the rig), calibrate (against the
-///   surrogate's own reference logs), train td3 --init (the fine-tuning), then eval regulation
-///   at 0.02 and 0.2 mm and eval path (line, half-sine) of the four controllers.
+///   collect (the test protocol, the table's logs.trials trials of the rig), calibrate (against
+///   the surrogate's own reference logs, diagnosed again until nothing more is named); where the
+///   calibrated surrogate is still far from the rig (the table's retrain), more logs and the
+///   network fine-tuned on all of them; train td3 --init (the fine-tuning); the choice (the
+///   candidates on the table's choice episodes of the rig); train td3 --plant twin (the
+///   ceiling); then eval regulation at 0.02 and 0.2 mm and eval path (line, half-sine) of the
+///   five controllers.
 ///
-/// Rows: zero-shot (the policy as shipped), loop (fine-tuned on the calibrated surrogate),
-/// randomised (fine-tuned once on the surrogate with the table's --randomize ranges, for
-/// every rig alike) and the baseline. Rig time is what the loop's logs took on the rig (the
-/// bridge's wall time; on the twin, the logs' duration); compute is calibrate + fine-tune.
+/// Rows: zero-shot (the policy as shipped), fine-tuned (on the calibrated surrogate),
+/// randomised (fine-tuned once on the surrogate with the table's --randomize ranges, for every
+/// rig alike), the baseline, the loop (the candidate it chose, and whether it meets the rule:
+/// 98 % where the ceiling reaches it, else within 5 points of the ceiling, and never below the
+/// zero-shot policy or the baseline, at the rig's judge_mm) and the ceiling. Rig time is what
+/// the loop took of the rig (its logs and its choice: the bridge's wall time; on the twin, their
+/// duration); compute is calibrate, the retraining and the fine-tuning.
 ///
 /// Needs the release `bridge` binary beside this one for bridge rigs (cargo build --release
-/// -p bridge). The default table took 43 minutes on two cores.
+/// -p bridge).
 #[derive(clap::Args)]
 pub struct Args {
     /// The table file: the rigs, the reference logs, the randomisation and the fine-tuning.
@@ -258,6 +268,12 @@ impl Times {
     fn get(&self, name: &str) -> f64 {
         self.v.get(name).copied().unwrap_or(f64::NAN)
     }
+    fn forget(&mut self, names: &[&str]) -> Result<()> {
+        if names.iter().any(|n| self.v.remove(*n).is_some()) {
+            crate::write_json(&self.path, &serde_json::to_value(&self.v)?)?;
+        }
+        Ok(())
+    }
     /// A step that does not always run (the retraining): none counts as 0 s.
     fn get_or_zero(&self, name: &str) -> f64 {
         self.v.get(name).copied().unwrap_or(0.0)
@@ -423,9 +439,15 @@ impl Plan {
     }
 
     /// Run the shared step `key` once: whoever comes first runs it, the others wait for it.
+    /// Each caller runs the step: the first makes it, the step's cache makes it a no-op for the
+    /// later ones. A failure stops every job before the lock is released, so no waiting job
+    /// makes it again.
     fn once(&self, key: &str, f: impl FnOnce() -> Result<()>) -> Result<()> {
         let _held = self.shared[key].lock().map_err(|_| anyhow!("stopped: the job running {key} failed"))?;
-        f()
+        if self.abort.load(Ordering::Relaxed) {
+            bail!("stopped: another step failed");
+        }
+        f().inspect_err(|_| self.abort.store(true, Ordering::Relaxed))
     }
 
     /// The randomised policy (one for every rig); returns its training's wall time, s.
@@ -501,7 +523,11 @@ impl Plan {
         times.record("calibrate", step(calibrate, &dir.join("calibrate.json"), &inputs, &self.abort)?)?;
         let cal = match &self.table.retrain {
             Some(r) if self.far(&dir.join("calibrate.json"), r.above)? => self.retrain(rig, bridge, r, &mut times)?,
-            _ => cal,
+            // Not retrained this time: an earlier run's more logs and retraining are not the loop's.
+            _ => {
+                times.forget(&["rig_more", "retrain"])?;
+                cal
+            }
         };
         let policy = self.fine_tuned(rig);
         let mut train = strings(&["train", "td3", "--surrogate", &s(&cal), "--init", &self.table.policy]);
@@ -556,7 +582,9 @@ impl Plan {
         // Both collections in one folder, each file under its collection's name.
         let all = dir.join("logs-retrain");
         let made = all.join("made.json");
-        if !std::fs::metadata(&made).and_then(|m| m.modified()).is_ok_and(|m| std::fs::metadata(&marker).and_then(|k| k.modified()).is_ok_and(|k| k <= m)) {
+        let first = dir.join("logs.json");
+        let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+        if !modified(&made).is_some_and(|m| [&first, &marker].iter().all(|k| modified(k).is_some_and(|k| k <= m))) {
             let _ = std::fs::remove_dir_all(&all);
             std::fs::create_dir_all(&all).with_context(|| format!("creating {}", all.display()))?;
             for (from, prefix) in [(dir.join("logs"), "logs"), (more.clone(), "more")] {
@@ -569,10 +597,11 @@ impl Plan {
         }
         let out = dir.join("lstm-retrained.safetensors");
         let mut calibrate = strings(&["calibrate", "--model", &self.table.surrogate, "--real", &s(&all), "--sim", &s(&self.reference())]);
-        calibrate.extend(strings(&["--fine-tune-epochs", &r.epochs.to_string(), "--out", &s(&out), "--json", &s(&dir.join("retrain.json"))]));
         calibrate.extend(self.table.calibrate.iter().cloned());
+        set_option(&mut calibrate, "--fine-tune-epochs", &r.epochs.to_string());
+        calibrate.extend(strings(&["--out", &s(&out), "--json", &s(&dir.join("retrain.json"))]));
         let reference = self.reference().join("collect.json");
-        let inputs = [made.as_path(), reference.as_path(), Path::new(&self.table.surrogate)];
+        let inputs = [made.as_path(), first.as_path(), marker.as_path(), reference.as_path(), Path::new(&self.table.surrogate)];
         times.record("retrain", step(calibrate, &dir.join("retrain.json"), &inputs, &self.abort)?)?;
         Ok(out)
     }
@@ -581,6 +610,13 @@ impl Plan {
     fn agents(&self, rig: &Rig, n: usize) -> String {
         let all = [self.table.policy.clone(), s(&self.fine_tuned(rig)), s(&self.randomised()), "baseline".into(), s(&self.ceiling_policy(rig))];
         all[..n].join(",")
+    }
+
+    /// What an evaluation of the first `n` of [`AGENTS`] on `rig` reads: their policy files,
+    /// the surrogate (the observation's scaling, the baseline's model) and the rig's geometry.
+    fn agent_inputs(&self, rig: &Rig, n: usize) -> Vec<PathBuf> {
+        let files = [Some(PathBuf::from(&self.table.policy)), Some(self.fine_tuned(rig)), Some(self.randomised()), None, Some(self.ceiling_policy(rig))];
+        files[..n].iter().flatten().cloned().chain([PathBuf::from(&self.table.surrogate)]).chain(self.params(rig)).collect()
     }
 
     /// The loop's last step: its candidates regulate on the rig itself (through `bridge` where
@@ -600,8 +636,8 @@ impl Plan {
         args.extend(self.plant_args(rig, bridge));
         let done = dir.join("choice.json");
         args.extend(strings(&["--json", &s(&done)]));
-        let (fine_tuned, randomised) = (self.fine_tuned(rig), self.randomised());
-        let wall = step(args, &done, &[fine_tuned.as_path(), randomised.as_path()], &self.abort)?;
+        let inputs = self.agent_inputs(rig, CANDIDATES);
+        let wall = step(args, &done, &inputs.iter().map(PathBuf::as_path).collect::<Vec<_>>(), &self.abort)?;
         if let Some(w) = wall {
             let report = read_report::<RegulationReport<Episode>>(&done)?;
             let steps: usize = report.results.iter().flat_map(|r| &r.episodes).map(|e| e.steps).sum();
@@ -622,8 +658,8 @@ impl Plan {
             a.extend(strings(&["--json", &s(&dir.join(&json_name))]));
             a
         };
-        let (fine_tuned, randomised, ceiling) = (self.fine_tuned(rig), self.randomised(), self.ceiling_policy(rig));
-        let inputs = [fine_tuned.as_path(), randomised.as_path(), ceiling.as_path()];
+        let inputs = self.agent_inputs(rig, AGENTS.len());
+        let inputs: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
         for eps in ["0.02", "0.2"] {
             let name = format!("regulation-{}-{eps}.json", via.name());
             let n = if via == Via::Bridge { self.bridge_episodes } else { self.episodes };
@@ -722,17 +758,19 @@ fn judged(r: &Row, judge_mm: f64) -> f64 {
 /// the ceiling reaches 98 % the loop does too, elsewhere it comes within 5 points of it, and
 /// it never falls below the zero-shot policy or the baseline. `met`, or what it missed.
 fn judge(loop_row: &Row, agents: &[Row], judge_mm: f64) -> String {
-    let at = |r: &Row| judged(r, judge_mm);
-    let (l, ceiling) = (at(loop_row), at(&agents[4]));
+    // Rates are counts over episodes: a tolerance keeps "exactly 5 points" within.
+    const TOL: f64 = 1e-9;
+    let at = |name: &str| agents.iter().find(|r| r.row == name).map_or(f64::NAN, |r| judged(r, judge_mm));
+    let (l, ceiling) = (judged(loop_row, judge_mm), at("ceiling"));
     let mut missed = Vec::new();
-    if ceiling >= 0.98 && l < 0.98 {
+    if ceiling >= 0.98 - TOL && l < 0.98 - TOL {
         missed.push(format!("the ceiling reaches {:.1} %, the loop {:.1} %", 100.0 * ceiling, 100.0 * l));
-    } else if ceiling < 0.98 && l < ceiling - 0.05 {
+    } else if ceiling < 0.98 - TOL && l < ceiling - 0.05 - TOL {
         missed.push(format!("more than 5 points below the ceiling's {:.1} %", 100.0 * ceiling));
     }
-    for (i, name) in [(0, "zero-shot"), (3, "baseline")] {
-        if l < at(&agents[i]) {
-            missed.push(format!("below the {name}'s {:.1} %", 100.0 * at(&agents[i])));
+    for name in ["zero-shot", "baseline"] {
+        if l < at(name) - TOL {
+            missed.push(format!("below the {name}'s {:.1} %", 100.0 * at(name)));
         }
     }
     let eps = if judge_mm >= 0.2 { "0.2" } else { "0.02" };
@@ -985,4 +1023,85 @@ pub fn run(a: Args) -> Result<ExitCode> {
     crate::write_json(&a.out.join("table.json"), &json!({"rigs": a.rigs.display().to_string(), "episodes": episodes, "trials": trials, "rows": rows}))?;
     println!("wrote {} and table.json", a.out.join("table.md").display());
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use catheter_core::rig::ServoCommand;
+
+    fn episode(success: bool, steps: usize, error_mm: f64) -> Episode {
+        Episode { start: ServoCommand::new(0.0, 0.0), success, steps, min_steps: 1, final_error_mm: [error_mm, 0.0], trajectory_mm: Vec::new() }
+    }
+
+    fn result(episodes: Vec<Episode>) -> RegulationResult<Episode> {
+        RegulationResult { agent: "a".into(), summary: serde_json::Value::Null, episodes, lattice: None }
+    }
+
+    fn report(results: Vec<RegulationResult<Episode>>) -> RegulationReport<Episode> {
+        RegulationReport { plant: "twin".into(), noise: false, epsilon_mm: 0.02, goal_mm: [20.0, -10.0], results, stopped: None }
+    }
+
+    #[test]
+    fn the_choice_takes_the_most_successes_then_the_fewest_steps_and_a_tie_goes_first() {
+        let ok = |steps| episode(true, steps, 0.01);
+        let miss = |e| episode(false, 150, e);
+        // Two successes beat one, whatever the steps.
+        let r =
+            report(vec![result(vec![ok(90), miss(1.0)]), result(vec![ok(30), ok(80)]), result(vec![ok(20), miss(0.1)]), result(vec![miss(0.5), miss(0.5)])]);
+        assert_eq!(chosen(&r), 1);
+        // As many successes: the fewer mean steps; equal in everything: the earlier.
+        let r = report(vec![result(vec![ok(60), ok(60)]), result(vec![ok(40), ok(50)]), result(vec![ok(45), ok(45)]), result(vec![ok(45), ok(45)])]);
+        assert_eq!(chosen(&r), 1);
+        let r = report(vec![result(vec![ok(50)]), result(vec![ok(50)]), result(vec![ok(70)]), result(vec![ok(50)])]);
+        assert_eq!(chosen(&r), 0, "a tie goes to what the lab already had");
+        // None succeeds: the smallest mean final distance.
+        let r = report(vec![result(vec![miss(2.0)]), result(vec![miss(0.3)]), result(vec![miss(0.9)]), result(vec![miss(0.4)])]);
+        assert_eq!(chosen(&r), 1);
+    }
+
+    fn row(name: &str, s002: f64, s02: f64) -> Row {
+        Row {
+            rig: "r".into(),
+            via: "twin".into(),
+            row: name.into(),
+            chosen: None,
+            episodes: 30,
+            success_002: s002,
+            success_02: s02,
+            steps: 50.0,
+            final_error_mm: 0.01,
+            line_mm: None,
+            half_sine_mm: None,
+            rig_s: None,
+            compute_s: None,
+            rule: None,
+        }
+    }
+
+    fn agents(zero: f64, baseline: f64, ceiling: f64) -> Vec<Row> {
+        vec![
+            row("zero-shot", zero, 1.0),
+            row("fine-tuned", 0.5, 1.0),
+            row("randomised", 0.5, 1.0),
+            row("baseline", baseline, 1.0),
+            row("ceiling", ceiling, 1.0),
+        ]
+    }
+
+    #[test]
+    fn the_rule_against_the_ceiling_the_zero_shot_policy_and_the_baseline() {
+        let l = |s| row("loop", s, 1.0);
+        // The ceiling reaches 98 %: so must the loop.
+        assert_eq!(judge(&l(1.0), &agents(0.4, 0.7, 1.0), 0.02), "met at 0.02 mm");
+        assert!(judge(&l(0.9), &agents(0.4, 0.7, 1.0), 0.02).starts_with("missed at 0.02 mm: the ceiling reaches 100.0 %, the loop 90.0 %"));
+        // Below 98 %: within 5 points of it, exactly 5 included (counts over episodes).
+        assert_eq!(judge(&l(7.0 / 20.0), &agents(0.1, 0.1, 8.0 / 20.0), 0.02), "met at 0.02 mm");
+        assert!(judge(&l(0.30), &agents(0.1, 0.1, 0.40), 0.02).contains("more than 5 points below the ceiling's 40.0 %"));
+        // Never below what the lab had, even where the ceiling is low.
+        let j = judge(&l(0.5), &agents(0.6, 0.7, 0.52), 0.02);
+        assert!(j.contains("below the zero-shot's 60.0 %") && j.contains("below the baseline's 70.0 %"), "{j}");
+        // Judged at 0.2 mm where the rig says so.
+        assert_eq!(judge(&row("loop", 0.0, 1.0), &agents(0.9, 0.9, 1.0), 0.2), "met at 0.2 mm");
+    }
 }

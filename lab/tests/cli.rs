@@ -674,6 +674,14 @@ fn the_sim_to_real_table_runs_its_steps_once_and_resumes_from_them() {
     // A step's input made again: the steps after it run again, the ones before do not.
     std::fs::File::options().write(true).open(out.join("late/lstm-retrained.safetensors")).unwrap().set_modified(std::time::SystemTime::now()).unwrap();
     let (_, steps) = run();
-    assert!(steps.contains("catheter train td3 --surrogate") && steps.contains("catheter eval regulation"), "{steps}");
-    assert!(!steps.contains("catheter collect") && !steps.contains("catheter calibrate") && !steps.contains("train td3 --plant twin"), "{steps}");
+    for after in ["late/td3-loop.safetensors --json", "late/choice.json", "late/regulation-twin-0.02.json"] {
+        assert!(steps.contains(after), "{after} did not run again: {steps}");
+    }
+    assert!(
+        !steps.contains("randomised/train.json")
+            && !steps.contains("catheter collect")
+            && !steps.contains("catheter calibrate")
+            && !steps.contains("train td3 --plant twin"),
+        "{steps}"
+    );
 }

@@ -284,7 +284,7 @@ pub struct PolicyProvenance {
     /// That surrogate's context (`window` or `trial`).
     pub surrogate_context: String,
     /// Where it trained on another plant than the surrogate: `twin`, its effects and its
-    /// geometry file's name (`train --plant twin`).
+    /// geometry's `name` (`train --plant twin`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plant: Option<String>,
     /// The environment's constants (`catheter_core::env::EnvConfig`).
