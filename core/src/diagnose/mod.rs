@@ -104,7 +104,7 @@ impl DiagnoseConfig {
 }
 
 /// The verdict when the best candidate may be the surrogate's own deficit (no reference logs),
-/// or is a lag below one period and nothing else is named.
+/// or is a lag below one period.
 pub const CANNOT_TELL: &str = "cannot_tell";
 
 /// A latency fitted below this many sampling periods is reported as a lag below one period
@@ -175,8 +175,8 @@ pub struct Diagnosis {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub cannot_tell: Option<String>,
     /// A latency below one period ([`SUB_PERIOD_STEPS`]) where it is the best candidate: reported
-    /// here, not named nor put in place, whatever else is named (alone, it is also the verdict's
-    /// [`CANNOT_TELL`]).
+    /// here and as the verdict's [`CANNOT_TELL`], not named nor put in place, and nothing else is
+    /// named then (an effect that makes up part of the lag would be a wrong cause).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sub_period_lag: Option<String>,
     /// The winner's parameters (empty for `none`).
@@ -655,7 +655,7 @@ impl Diagnoser {
         // lag does: from the tip alone it is not told from it, so it is reported, not named. It
         // is reported where it is the best candidate and passes, or where only the sign test
         // holds it back (it lowers the fast trials' error and raises the slow ones') while it
-        // removes a tenth of the held-out error; the other effects are named as ever.
+        // removes a tenth of the held-out error.
         let sub_period_lag =
             effects.first().filter(|e| sub_period(e) && (e.passes || (e.score < -STRONG_EVIDENCE && e.shrink >= SUB_PERIOD_SHRINK))).map(|w| {
                 format!(
@@ -665,8 +665,9 @@ impl Diagnoser {
                     report::params_text(&w.params)
                 )
             });
-        // With nothing else named, the lag is why the verdict cannot tell.
-        let cannot_tell = cannot_tell.or_else(|| sub_period_lag.clone().filter(|_| winner.is_none()));
+        // Then nothing is named: an effect that makes up part of the lag (a play, a friction)
+        // would be a wrong cause. A lag in a later round is passed over (never put in place).
+        let cannot_tell = cannot_tell.or_else(|| sub_period_lag.clone());
         let winner = winner.filter(|_| cannot_tell.is_none());
         let all: Vec<usize> = (0..ctx.trials.len()).collect();
         let (sse_all, n_all) = ctx.sse(&all, &ctx.base_of(&all));

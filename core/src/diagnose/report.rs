@@ -1,5 +1,5 @@
 //! The diagnosis as a self-contained HTML report (inline SVG, no script, no external file).
-use super::{Diagnosis, CANNOT_TELL};
+use super::Diagnosis;
 
 /// Escape text for HTML.
 fn esc(s: &str) -> String {
@@ -158,9 +158,7 @@ pub fn body(d: &Diagnosis) -> String {
     if let Some(why) = &d.cannot_tell {
         let _ = write!(s, r#"<p class="note">{}</p>"#, esc(why));
     }
-    if let Some(lag) = d.sub_period_lag.as_ref().filter(|_| d.verdict != CANNOT_TELL) {
-        let _ = write!(s, r#"<p class="note">Also {}.</p>"#, esc(lag));
-    }
+
     let _ = write!(
         s,
         "<p>Held-out RMSE {:.3} mm before, {:.3} mm with the effect added ({} trials fitted the candidates, {} judged them; {} samples{}).</p>",
@@ -387,9 +385,7 @@ pub fn text(d: &Diagnosis) -> String {
     if let Some(why) = &d.cannot_tell {
         let _ = writeln!(s, "  {why}");
     }
-    if let Some(lag) = d.sub_period_lag.as_ref().filter(|_| d.verdict != CANNOT_TELL) {
-        let _ = writeln!(s, "also {lag}");
-    }
+
     for (i, e) in d.further.iter().enumerate() {
         let _ =
             writeln!(s, "then, with the earlier ones in place (round {}): {} {} (RMSE to {:.3} mm)", i + 2, e.name, params_text(&e.params), e.rmse_after_mm);
