@@ -553,8 +553,11 @@ impl Plan {
         let wall = step(collect, marker, params.as_slice().iter().map(PathBuf::as_path).collect::<Vec<_>>().as_slice(), &self.abort)?;
         if wall.is_some() {
             let samples = read_report::<CollectRecord>(&logs.join("collect.json"))?.samples() as f64;
-            // On the twin the logs' own duration; through the bridge, what the collection took.
-            let rig_s = if bridge.is_some() { wall.unwrap_or(0.0) } else { samples * catheter_core::rig::PERIOD_S };
+            // On the twin the logs' own duration; through the bridge, what the collection took,
+            // and never less than the logs' duration (a resumed collection's wall time is only
+            // its last part's).
+            let duration_s = samples * catheter_core::rig::PERIOD_S;
+            let rig_s = if bridge.is_some() { wall.unwrap_or(0.0).max(duration_s) } else { duration_s };
             times.record(key, Some(rig_s))?;
             crate::write_json(marker, &json!({"wall_s": wall, "rig_s": rig_s}))?;
         }
