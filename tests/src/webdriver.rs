@@ -138,24 +138,16 @@ impl Session {
         self.cmd("DELETE", "/actions", None).map(|_| ())
     }
 
-    /// Wait until `script` returns a truthy value; its value.
+    /// Wait until `script` (a function body) returns a truthy value; its value
+    /// ([`Session::wait_until`]: the page's own changes and frames drive the wait).
     pub fn wait_for(&self, script: &str, timeout: Duration) -> Result<Value, String> {
-        let t = Instant::now();
-        loop {
-            let v = self.js(script, vec![])?;
-            if !(v.is_null() || v == false || v == "") {
-                return Ok(v);
-            }
-            if t.elapsed() > timeout {
-                return Err(format!("timed out after {timeout:?} waiting for: {script}"));
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        self.wait_until(script, timeout)
     }
 
-    /// Wait until `script` (a function body, as [`Session::wait_for`]'s) returns a truthy value,
-    /// checked in the page itself at once and then at each change of the document (a
-    /// `MutationObserver`): no clock and no polling, on either side, so the page's own changes
+    /// Wait until `script` (a function body) returns a truthy value, checked in the page itself
+    /// at once, then at each change of the document (a `MutationObserver`) and at each of the
+    /// page's animation frames (what changes no node: the address, an input's value, an image
+    /// that finished loading): no timer on either side, so the page's own changes and frames
     /// drive the wait and the harness takes no time on its main thread meanwhile. `timeout` is
     /// a hang guard (WebDriver's script timeout), not a timing. Its value.
     pub fn wait_until(&self, script: &str, timeout: Duration) -> Result<Value, String> {
@@ -165,8 +157,12 @@ impl Session {
              const check = () => {{ try {{ return (() => {{ {script} }})(); }} catch (e) {{ return null; }} }};
              const first = check();
              if (first) return done(first);
-             const watch = new MutationObserver(() => {{ const v = check(); if (v) {{ watch.disconnect(); done(v); }} }});
-             watch.observe(document, {{subtree: true, childList: true, attributes: true, characterData: true}});"
+             let over = false;
+             const settle = () => {{ if (over) return; const v = check(); if (v) {{ over = true; watch.disconnect(); done(v); }} }};
+             const watch = new MutationObserver(settle);
+             watch.observe(document, {{subtree: true, childList: true, attributes: true, characterData: true}});
+             const frame = () => {{ settle(); if (!over) requestAnimationFrame(frame); }};
+             requestAnimationFrame(frame);"
         );
         self.cmd("POST", "/execute/async", Some(json!({"script": body, "args": []})))
             .map_err(|e| format!("no change of the page made this true within {timeout:?} ({e}): {script}"))
