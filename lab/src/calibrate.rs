@@ -56,7 +56,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     let bytes = std::fs::read(&a.model).with_context(|| format!("reading {}", a.model.display()))?;
     let (mut model, meta) = weights::from_bytes(&bytes, None).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
     // The held-out figures below are the diagnosis's own "before", with reference logs or not.
-    let cfg = a.config().for_model(&meta, true).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
+    let cfg = a.config().for_model(&meta).map_err(|e| anyhow!("{}: {e}", a.model.display()))?;
     let context = cfg.context;
     let d = crate::diagnose::run_diagnosis(&a.model, &a.real, a.sim.as_deref(), cfg.clone(), 0, false)?;
     let logs = crate::diagnose::named_logs(&a.real, &model.scaling.servo_ranges())?;
@@ -68,7 +68,7 @@ pub fn run(args: Args) -> Result<ExitCode> {
     print_round(&rounds[0], before_mm);
     // Later rounds as the first was set: with reference logs, their correction is in place and
     // the surrogate's own error is no bar to clear; without, it stays one.
-    let later = d.config.clone();
+    let later = diagnose::DiagnoseConfig { own_rmse_mm: d.config.own_rmse_mm.filter(|_| a.sim.is_none()), ..d.config.clone() };
     while !rounds.last().is_some_and(|r| r.added.is_empty()) && rounds.len() < args.rounds.max(1) {
         let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", a.real.display()))?;
         let again = crate::diagnose::diagnose_stages(&model, trials, None, later.clone(), false);

@@ -94,7 +94,7 @@ pub fn named_logs(dir: &Path, ranges: &catheter_core::log::ServoRanges) -> Resul
 pub fn run_diagnosis(model_path: &Path, real: &Path, sim: Option<&Path>, cfg: DiagnoseConfig, grey_box_epochs: usize, quiet: bool) -> Result<Diagnosis> {
     let start = Instant::now();
     let (model, _, meta) = crate::lstm::load_model_with_meta(model_path)?;
-    let cfg = cfg.for_model(&meta, sim.is_some()).map_err(|e| anyhow!("{}: {e}", model_path.display()))?;
+    let cfg = cfg.for_model(&meta).map_err(|e| anyhow!("{}: {e}", model_path.display()))?;
     let ranges = model.scaling.servo_ranges();
     let logs = named_logs(real, &ranges)?;
     let trials = diagnose::check_inputs(&model, &logs).map_err(|e| anyhow!("{}: {e}", real.display()))?;

@@ -7,7 +7,8 @@
 //! - On a rig with a latency of two steps, the page's diagnosis of the session names it, with
 //!   the parameter and the shrink `catheter diagnose` gives on the recording (against the
 //!   reference logs `catheter collect --protocol test --seed 2` writes); on the nominal
-//!   virtual rig it names nothing.
+//!   virtual rig it names nothing (`none`, or `cannot_tell` for a candidate below the
+//!   surrogate's own error, where three held-out trials are too few for the sign test).
 //!
 //! `cargo xtask test` runs it with `--ignored`, setting CATHETER_DIST and E2E_OUT.
 
@@ -112,6 +113,10 @@ fn session(effects: &str, eps: &str, shot: &str) -> (Value, Value) {
     std::fs::write(out.join(shot), s.screenshot().unwrap()).unwrap();
     // The CLI on the same trials.
     let n = copy_trials(rec.path(), &long, 2 * catheter_core::surrogate::WINDOW);
+    // Kept with the screenshots: a diagnosis that surprises can be run again on the same rows.
+    let kept = env_path("E2E_OUT").join("sessions").join(effects.replace([',', ':', '='], "-"));
+    let _ = std::fs::remove_dir_all(&kept);
+    copy_trials(&long, &kept, 1);
     let reference = dir.path().join("ref");
     catheter(&["collect", "--protocol", "test", "--seed", "2", "--out", reference.to_str().unwrap()]);
     let json = dir.path().join("d.json");
@@ -150,6 +155,10 @@ fn the_shadow_is_validate_and_the_session_diagnosis_names_the_rigs_latency() {
     assert_eq!(page["verdict"], "latency", "{page}");
     assert_eq!(got["verdict"], "latency");
     let (page, got) = nominal.join().expect("the nominal rig's session");
-    assert_eq!(page["verdict"], "none", "the nominal virtual rig: {page}");
-    assert_eq!(got["verdict"], "none");
+    // Nothing named: `none`, or `cannot_tell` where a candidate removes less than the
+    // surrogate's own error on its rig and three held-out trials are too few for the sign test
+    // (the session's runs regulate, motion the reference logs do not hold).
+    assert!(["none", "cannot_tell"].contains(&page["verdict"].as_str().unwrap()), "the nominal virtual rig: {page}");
+    assert_eq!(got["verdict"], page["verdict"]);
+    assert!(got["calibrated"].is_null(), "nothing put in place on the nominal rig: {}", got["calibrated"]);
 }

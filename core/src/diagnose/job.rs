@@ -130,7 +130,7 @@ fn run_inner(
     };
     let start = now_s();
     // A stateful model runs as its file says (context and start), as `catheter diagnose` runs it.
-    let cfg = DiagnoseConfig::default().for_model(&meta, reference.is_some()).map_err(|e| format!("the surrogate: {e}"))?;
+    let cfg = DiagnoseConfig::default().for_model(&meta).map_err(|e| format!("the surrogate: {e}"))?;
     let mut d = Diagnoser::new(&model, trials, reference, cfg);
     let mut timings = Vec::new();
     let mut k = 0;

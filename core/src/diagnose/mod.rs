@@ -63,9 +63,10 @@ pub struct DiagnoseConfig {
     /// prediction and kept while the operators are fitted (not written for the warm-up).
     #[serde(skip_serializing_if = "is_warmup")]
     pub start: Start,
-    /// The surrogate's own error on its own rig, mm (its file's validation RMSE): without
-    /// reference logs, an effect that removes less of the squared error than that could be
-    /// the surrogate's own deficit, and the verdict says it cannot tell.
+    /// The surrogate's own error on its own rig, mm (its file's validation RMSE): where nothing
+    /// else vouches for an effect (no reference logs, or held-out trials too few for the sign
+    /// test), one that removes less of the squared error than that could be the surrogate's
+    /// own deficit, and the verdict says it cannot tell.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub own_rmse_mm: Option<f64>,
 }
@@ -95,10 +96,11 @@ impl Default for DiagnoseConfig {
 
 impl DiagnoseConfig {
     /// This configuration for the model file whose metadata is `meta`: its context and start
-    /// as the file says, and, without reference logs, the file's own validation RMSE (the bar
-    /// an effect must clear to be told from the surrogate's own deficit) unless one is set.
-    pub fn for_model(self, meta: &crate::surrogate::weights::FileMeta, has_reference: bool) -> Result<DiagnoseConfig, crate::model_file::ModelFileError> {
-        let own_rmse_mm = if has_reference { self.own_rmse_mm } else { self.own_rmse_mm.or(meta.own_rmse_mm()) };
+    /// as the file says, and the file's own validation RMSE (the bar an effect must clear to
+    /// be told from the surrogate's own deficit where nothing else tells them apart) unless one
+    /// is set.
+    pub fn for_model(self, meta: &crate::surrogate::weights::FileMeta) -> Result<DiagnoseConfig, crate::model_file::ModelFileError> {
+        let own_rmse_mm = self.own_rmse_mm.or(meta.own_rmse_mm());
         Ok(DiagnoseConfig { context: crate::surrogate::trial::context_of(meta)?, start: crate::surrogate::trial::start_of(meta)?, own_rmse_mm, ..self })
     }
 }
@@ -636,13 +638,20 @@ impl Diagnoser {
         // The first round's winner: the best candidate, a lag below one period aside, if it
         // passes (the first effect the rounds put in place).
         let winner = effects.iter().find(|e| !sub_period(e)).filter(|e| e.passes).cloned();
-        // Without reference logs the surrogate's own deficit reads as an effect: one that
-        // explains less of the squared error than the surrogate's own error on its own rig
-        // cannot be told from it.
-        let cannot_tell = match (&winner, self.has_reference, self.cfg.own_rmse_mm) {
-            (Some(w), false, Some(own)) if mse0 - sq(w.rmse_after_mm) < sq(own) => Some(format!(
+        // Without reference logs the surrogate's own deficit reads as an effect; with them, so
+        // it does on motion they do not hold (a session's few runs), where the held-out trials
+        // are too few for the sign test to vouch for it. There, one that explains less of the
+        // squared error than the surrogate's own error on its own rig cannot be told from it.
+        let few = ctx.held.len() < SIGN_TEST_MIN_TRIALS;
+        let why = if !self.has_reference {
+            "without reference logs (--sim)".to_string()
+        } else {
+            format!("on {} held-out trials (the sign test needs {SIGN_TEST_MIN_TRIALS})", ctx.held.len())
+        };
+        let cannot_tell = match (&winner, self.cfg.own_rmse_mm) {
+            (Some(w), Some(own)) if (!self.has_reference || few) && mse0 - sq(w.rmse_after_mm) < sq(own) => Some(format!(
                 "{} {} removes {:.3} mm^2 of the squared error, less than the surrogate's own error on its own rig ({own:.3} mm, {:.3} mm^2): \
-                 without reference logs (--sim) that may be the surrogate's own deficit",
+                 {why} that may be the surrogate's own deficit",
                 w.name,
                 report::params_text(&w.params),
                 mse0 - sq(w.rmse_after_mm),
@@ -726,7 +735,7 @@ fn rank(ctx: &Context, fits: &[Fitted], sign_test: bool) -> (Vec<EffectFit>, f64
             trial_t: j.trial_t,
             trials_improved: j.trials_improved,
             sign_p: j.sign_p,
-            passes: j.score < -STRONG_EVIDENCE && (!sign_test || ctx.held.len() < SIGN_TEST_MIN_TRIALS || j.sign_p < SIGN_TEST_P),
+            passes: j.score < -STRONG_EVIDENCE && (!sign_test || consistent(ctx.held.len(), j)),
             operator: op.clone(),
         })
         .collect();
@@ -744,8 +753,21 @@ fn rank(ctx: &Context, fits: &[Fitted], sign_test: bool) -> (Vec<EffectFit>, f64
 pub const SIGN_TEST_P: f64 = 0.005;
 
 /// Fewest held-out trials the sign test needs to reach [`SIGN_TEST_P`] at all (all 8
-/// improved: 0.004); with fewer, the BIC alone judges.
+/// improved: 0.004); with fewer, every held-out trial the candidate changes must improve.
 pub const SIGN_TEST_MIN_TRIALS: usize = 8;
+
+/// Whether a candidate improves the `held` held-out trials consistently enough to be named on
+/// real logs: the sign test at [`SIGN_TEST_P`] where there are [`SIGN_TEST_MIN_TRIALS`] or
+/// more; with fewer (a session of a few runs), the strictest the test can ask: every trial it
+/// changes improved. A lag of 0.01 s on a nominal rig's five runs lowered one of three
+/// held-out trials and passed the BIC alone.
+fn consistent(held: usize, j: &Judged) -> bool {
+    if held >= SIGN_TEST_MIN_TRIALS {
+        j.sign_p < SIGN_TEST_P
+    } else {
+        j.trials_improved >= 1.0
+    }
+}
 
 /// `P(X >= k)` for `X ~ Binomial(n, 1/2)`: the sign test's p-value of `k` of `n` trials improved.
 pub fn sign_test_p(k: usize, n: usize) -> f64 {
@@ -930,13 +952,13 @@ mod tests {
         let meta =
             |entries: &[(&str, &str)]| crate::surrogate::weights::FileMeta { entries: entries.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect() };
         let file = meta(&[("context", "trial"), ("trial_start", "estimate"), ("provenance", r#"{"best_val_rmse_mm": 0.3}"#)]);
-        let cfg = super::DiagnoseConfig::default().for_model(&file, false).unwrap();
+        let cfg = super::DiagnoseConfig::default().for_model(&file).unwrap();
         assert_eq!((cfg.context, cfg.start, cfg.own_rmse_mm), (Context::Trial, Start::Estimate, Some(0.3)));
-        // With reference logs the surrogate's own error is measured there, not read from the file.
-        assert_eq!(super::DiagnoseConfig::default().for_model(&file, true).unwrap().own_rmse_mm, None);
-        let plain = super::DiagnoseConfig::default().for_model(&meta(&[]), false).unwrap();
+        let set = super::DiagnoseConfig { own_rmse_mm: Some(0.5), ..Default::default() };
+        assert_eq!(set.for_model(&file).unwrap().own_rmse_mm, Some(0.5), "a bar that is set is kept");
+        let plain = super::DiagnoseConfig::default().for_model(&meta(&[])).unwrap();
         assert_eq!((plain.context, plain.start, plain.own_rmse_mm), (Context::Window, Start::Warmup, None));
-        let bad = super::DiagnoseConfig::default().for_model(&meta(&[("trial_start", "sometime")]), false).unwrap_err();
+        let bad = super::DiagnoseConfig::default().for_model(&meta(&[("trial_start", "sometime")])).unwrap_err();
         assert!(bad.to_string().contains("trial_start"), "{bad}");
     }
 }
