@@ -115,6 +115,9 @@ pub struct Config {
     /// A model set (`catheter train set`) the page offers in place of the shipped one, served
     /// at `/models/` ([`MODEL_SET_FILES`]).
     pub models: Option<PathBuf>,
+    /// A board's servos' own speed, deg/s (`--servo-speed-deg-s`), stated in `hello`; the
+    /// virtual rig states its twin's.
+    pub servo_speed_deg_s: Option<f64>,
 }
 
 /// The files of a model set the bridge serves at `/models/NAME`.

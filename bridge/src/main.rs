@@ -102,6 +102,11 @@ struct Args {
     /// --slow). Only for a rig whose whole range is safe to sweep at that speed.
     #[arg(long, value_name = "DEG")]
     collect_step_deg: Option<f64>,
+    /// A real board's servos' own no-load speed, deg/s (their datasheet's: 0.15 s per 60 deg is
+    /// 400). Stated in hello, so that a diagnosis of the logs can fit a latency below one
+    /// period on servos that slew. The virtual rig states its twin's (--rig-params sets it).
+    #[arg(long, value_name = "DEG_PER_S")]
+    servo_speed_deg_s: Option<f64>,
     /// A model set made by catheter train set (or cargo xtask train-all --data): the page this
     /// bridge serves runs its surrogate, DQN and TD3 instead of the shipped ones.
     #[arg(long, value_name = "DIR")]
@@ -185,6 +190,13 @@ fn config(a: &Args) -> Result<Config, String> {
         Some(p) => catheter_twin::rig::geometry::RigGeometry::read(p).map_err(|e| format!("--rig-params: {e}"))?,
         None => Default::default(),
     };
+    let servo_speed_deg_s = match (a.servo_speed_deg_s, &a.rig) {
+        (Some(_), RigSpec::Virtual) => {
+            return Err("--servo-speed-deg-s is a real board's: the virtual rig's servos are its twin's (servos.speed_deg_s in --rig-params)".into())
+        }
+        (Some(v), _) if !(v.is_finite() && v > 0.0) => return Err(format!("--servo-speed-deg-s {v}: must be a positive speed")),
+        (v, _) => v,
+    };
     let mut limits = default_limits();
     if let Some(d) = a.collect_step_deg {
         if !(d.is_finite() && d >= limits.max_step_deg) {
@@ -240,6 +252,7 @@ fn config(a: &Args) -> Result<Config, String> {
         state_file,
         first_move_auto: a.first_move == "auto",
         models: a.models.clone(),
+        servo_speed_deg_s,
     })
 }
 

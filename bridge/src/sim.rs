@@ -756,6 +756,7 @@ fn world(cfg: &SimConfig) -> World {
         state_period_s: wire::STATE_PERIOD_S,
         first_move: wire::FirstMovePolicy::Ask,
         models: None,
+        servo_speed_deg_s: None,
         pulse_range_us: [(574.1, 2425.9); 3],
         outside_factory_limits: Vec::new(),
     };

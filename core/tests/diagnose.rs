@@ -175,6 +175,28 @@ fn a_latency_below_one_period_is_reported_as_a_lag_not_named() {
 }
 
 #[test]
+fn with_the_servo_speed_known_a_latency_below_one_period_is_named_with_its_delay() {
+    // The twin's servos' speed, as its collect.json records it.
+    // With the stateful surrogate, as catheter diagnose runs by default.
+    let speed = catheter_core::rig::RigParams::default().servo1.speed_deg_s;
+    let (model, meta) = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm_trial.safetensors"), None).unwrap();
+    // Both rigs are the twin's, with the same servos.
+    let cfg = DiagnoseConfig { servo_speed_deg_s: Some(speed), reference_servo_speed_deg_s: Some(speed), ..Default::default() }.for_model(&meta).unwrap();
+    let real = common::named_logs(50, 3, "hysteresis,latency:steps=0.6");
+    let reference = common::named_logs(50, 2, "nominal");
+    let d = diagnose::diagnose(&model, &real, Some(&reference), cfg.clone()).unwrap();
+    assert_eq!(d.verdict, "latency", "{:#?}", d.effects);
+    assert!((param(&d, "steps") - 0.6).abs() <= 0.25 * 0.6, "{:?}", d.verdict_params);
+    assert_eq!(param(&d, "servo_speed_deg_s"), speed);
+    assert!(d.sub_period_lag.is_none());
+    // Without the speed the same logs give the lag, reported and not named.
+    let unknown =
+        diagnose::diagnose(&model, &real, Some(&reference), DiagnoseConfig { servo_speed_deg_s: None, reference_servo_speed_deg_s: None, ..cfg }).unwrap();
+    assert_eq!(unknown.verdict, diagnose::CANNOT_TELL, "{:#?}", unknown.effects);
+    assert!(unknown.sub_period_lag.is_some());
+}
+
+#[test]
 fn a_dead_band_wider_than_six_degrees_is_named_with_its_width() {
     // 8 deg: the band that moves the tip 0.5 mm RMS over the test protocol (a band bites only
     // where the commands change by less than it).

@@ -63,13 +63,41 @@ pub struct Inputs {
     /// Focal length of the camera in plate mm, to express lens distortion as a normalised k1.
     #[arg(long, default_value_t = 83.0)]
     pub focal_mm: f64,
+    /// The rig's servo speed, deg/s [default: servos.speed_deg_s of --rig-params, else the
+    /// speed the --real folder's collect.json records (the twin's; a rig's from its bridge)].
+    /// Known, a latency is fitted on servos that slew at it and is named below one sampling
+    /// period too; unknown, such a latency is only reported as a lag the surrogate's own
+    /// cannot be told from. The --sim logs' servo speed is the one their collect.json
+    /// records: without it their own lag is not taken out first, and the rig's latency may
+    /// take it up.
+    #[arg(long, value_name = "DEG_PER_S")]
+    pub servo_speed_deg_s: Option<f64>,
+    /// The rig's geometry (as catheter collect --rig-params), for its servo speed.
+    #[arg(long, value_name = "FILE", value_parser = crate::parse_rig_geometry)]
+    pub rig_params: Option<catheter_core::rig::geometry::RigGeometry>,
 }
 
 impl Inputs {
     /// The diagnosis's settings.
     pub fn config(&self) -> DiagnoseConfig {
-        DiagnoseConfig { seed: self.seed, focal_mm: self.focal_mm, ..Default::default() }
+        DiagnoseConfig {
+            seed: self.seed,
+            focal_mm: self.focal_mm,
+            servo_speed_deg_s: self
+                .servo_speed_deg_s
+                .or_else(|| self.rig_params.as_ref().and_then(|g| g.servos.speed_deg_s))
+                .or_else(|| recorded_speed(&self.real)),
+            reference_servo_speed_deg_s: self.sim.as_deref().and_then(recorded_speed),
+            ..Default::default()
+        }
     }
+}
+
+/// The servo speed the `collect.json` of the logs in `dir` records, deg/s, if it does.
+fn recorded_speed(dir: &Path) -> Option<f64> {
+    let path = dir.join("collect.json");
+    let text = std::fs::read_to_string(&path).ok()?;
+    catheter_wire::reports::parse::<catheter_wire::reports::CollectRecord>(&path.display().to_string(), &text).ok()?.servo_speed_deg_s()
 }
 
 /// Read every trial log of `dir` with its file name, its angles checked against `ranges` (the

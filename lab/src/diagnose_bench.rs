@@ -60,6 +60,11 @@ pub struct Args {
     /// below one period, where a lag is reported rather than a latency named).
     #[arg(long, value_delimiter = ',', default_value = "1,2,3")]
     latency_periods: Vec<f64>,
+    /// Give the diagnosis the rigs' servo speed (the twin's servos', as a rig's collect.json
+    /// states it): a latency below one period is then fitted on slewing servos and must be
+    /// named, its delay within 25 %; without it, reporting the lag is the right answer.
+    #[arg(long)]
+    known_servo_speed: bool,
     /// Size of each effect of the pairs, mm.
     #[arg(long, default_value_t = 0.5)]
     pair_size_mm: f64,
@@ -304,18 +309,19 @@ fn score(c: &Case, d: &Diagnosis, floor_rmse: f64, size_mm: f64) -> Value {
             "gap_shrink": if gap_shrink.is_finite() { json!(gap_shrink) } else { Value::Null },
         }));
     }
-    // A latency below one period is reported as a lag, not named (the bench's rigs give no
-    // servo speed): that report is its right answer.
+    // Without the servo speed, a latency below one period is reported as a lag, not named:
+    // that report is its right answer. With it, the latency is named as any effect.
     let sub_period_lag = d.sub_period_lag.is_some();
+    let lag_reported = d.config.servo_speed_deg_s.is_none();
     // Found: a latency below one period reported as such (with no other cause named), any
     // other effect named.
     let found = |w: &Effect, among: &[&str]| match w {
-        Effect::Latency { steps } if *steps < 1.0 => sub_period_lag,
+        Effect::Latency { steps } if *steps < 1.0 && lag_reported => sub_period_lag,
         _ => among.contains(&w.name()),
     };
     let named = match c.withheld.as_slice() {
         [] => d.verdict == "none",
-        [w @ Effect::Latency { steps }] if *steps < 1.0 => found(w, &[]) && d.verdict == diagnose::CANNOT_TELL,
+        [w @ Effect::Latency { steps }] if *steps < 1.0 && lag_reported => found(w, &[]) && d.verdict == diagnose::CANNOT_TELL,
         [w] => d.verdict == w.name(),
         // Both among the first three effects named, round after round.
         _ => c.withheld.iter().all(|w| found(w, &named_all[..named_all.len().min(3)])),
@@ -428,7 +434,8 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut summary = Vec::new();
     for &context in &a.surrogates {
         let m = models(&a, context)?;
-        let (rows, diag_s) = run_cases(&m, &all_cases, &mut logs)?;
+        let speed = a.known_servo_speed.then(|| catheter_core::rig::RigParams::default().servo1.speed_deg_s);
+        let (rows, diag_s) = run_cases(&m, &all_cases, &mut logs, speed)?;
         let r = crate::diagnose_bench_report::summarise(&a.sizes_mm, &names, context, &rows);
         print!("{}", r.text);
         print!("{}", crate::diagnose_bench_report::whole_periods(&a.latency_periods, &rows));
@@ -458,7 +465,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
 }
 
 /// Diagnose every case with one surrogate's models; the rows and the mean seconds per diagnosis.
-fn run_cases(m: &Models, cases: &[Case], logs: &mut Logs) -> Result<(Vec<Value>, f64)> {
+fn run_cases(m: &Models, cases: &[Case], logs: &mut Logs, servo_speed_deg_s: Option<f64>) -> Result<(Vec<Value>, f64)> {
     let bar = ProgressBar::new(cases.len() as u64).with_style(
         ProgressStyle::with_template(&format!("{} surrogate [{{bar:30}}] {{pos}}/{{len}} {{msg}} {{elapsed}} (eta {{eta}})", m.context)).expect("template"),
     );
@@ -475,7 +482,13 @@ fn run_cases(m: &Models, cases: &[Case], logs: &mut Logs) -> Result<(Vec<Value>,
         } else {
             ("shipped", &m.shipped)
         };
-        let cfg = DiagnoseConfig { seed: 1 + c.seed, context: m.context, ..DiagnoseConfig::default() };
+        let cfg = DiagnoseConfig {
+            seed: 1 + c.seed,
+            context: m.context,
+            servo_speed_deg_s,
+            reference_servo_speed_deg_s: servo_speed_deg_s,
+            ..DiagnoseConfig::default()
+        };
         let real_seed = FIRST_REAL_SEED + c.seed;
         let real = protocol::collect_named(ProtocolSet::Test, ProtocolSet::Test.default_trials(), real_seed, &with(&base, &c.withheld));
         let floor = logs.get(&base, real_seed).to_vec();

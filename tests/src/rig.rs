@@ -33,6 +33,7 @@ pub fn config(rig: bridge::RigSpec, tracker: bridge::TrackerSpec) -> bridge::Con
         state_file: None,
         first_move_auto: false,
         models: None,
+        servo_speed_deg_s: None,
     }
 }
 

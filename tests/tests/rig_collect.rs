@@ -90,6 +90,8 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
     assert!(o.status.success(), "{}", text(&o));
     let m = manifest(&out);
     assert!(m["complete"] == true && m["stopped"].is_null() && m["plant"] == "rig" && m["slowed_to_step_deg"].is_null(), "{m}");
+    // The twin's servos are slower than the collection's limit (60 deg per 100 ms): theirs.
+    assert_eq!(m["servo_speed_deg_s"], catheter_core::rig::RigParams::default().servo1.speed_deg_s, "{m}");
     let files = csvs(&out);
     assert_eq!(files.len(), 4);
     assert_eq!(std::fs::read(&files[0]).unwrap(), first, "a finished trial was rewritten");
@@ -204,6 +206,8 @@ async fn a_protocol_too_fast_for_the_bridge_is_refused_or_slowed_and_a_lost_tip_
     assert!(o.status.success() && t.contains("no fresh tip") && t.contains("running it again"), "{t}");
     let m = manifest(&out);
     assert_eq!((m["slowed_to_step_deg"].as_f64(), m["complete"].as_bool()), (Some(5.0), Some(true)), "{m}");
+    // A bare board's servos state no speed (no --servo-speed-deg-s): none is recorded.
+    assert!(m.get("servo_speed_deg_s").is_none(), "{m}");
     for f in csvs(&out) {
         let log = TrialLog::parse("slow.csv", &std::fs::read_to_string(&f).unwrap()).unwrap();
         assert_eq!(log.samples.len(), 80);

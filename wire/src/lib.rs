@@ -23,7 +23,7 @@ pub use server::{
 };
 
 /// The protocol's version, sent in `hello`.
-pub const PROTOCOL: u32 = 3;
+pub const PROTOCOL: u32 = 4;
 
 /// The largest message the bridge reads, bytes; a longer one is answered `too_large` and
 /// ignored (frames over [`MAX_FRAME_BYTES`] close the socket).

@@ -102,6 +102,9 @@ pub struct TwinCollect {
     /// Whether the set is one session without resets (the hard sets); absent in older records.
     #[serde(default)]
     pub session: bool,
+    /// The speed the twin's servos slew at, deg/s (its geometry's); absent in older records.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub servo_speed_deg_s: Option<f64>,
     /// The trial logs.
     pub trials: Vec<CollectedTrial>,
     /// Their rows in all.
@@ -142,6 +145,21 @@ pub struct RigCollect {
     pub complete: bool,
     /// Why the collection stopped before its end, if it did.
     pub stopped: Option<String>,
+    /// The speed the servos slewed at, deg/s, where the bridge states it (its `hello`): the
+    /// servos' own, or the board's speed limit during the collection where that is slower.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub servo_speed_deg_s: Option<f64>,
+}
+
+impl CollectRecord {
+    /// The speed the servos of the rig that made the logs slew at, deg/s, where the record
+    /// states it.
+    pub fn servo_speed_deg_s(&self) -> Option<f64> {
+        match self {
+            CollectRecord::Twin(t) => t.servo_speed_deg_s,
+            CollectRecord::Rig(r) => r.servo_speed_deg_s,
+        }
+    }
 }
 
 /// A collection's `collect.json`: on the twin or on a rig, told apart by the rig's
@@ -434,6 +452,7 @@ mod tests {
             samples: 3,
             complete: false,
             stopped: None,
+            servo_speed_deg_s: None,
         };
         let text = serde_json::to_string(&CollectRecord::Rig(rig.clone())).unwrap();
         assert!(text.contains(r#""max_steps":null"#) && text.contains(r#""stopped":null"#), "{text}");

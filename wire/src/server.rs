@@ -127,6 +127,10 @@ pub struct Hello {
     pub first_move: FirstMovePolicy,
     /// The hash of the model set it serves with the page, if any.
     pub models: Option<String>,
+    /// The servos' own speed, deg/s, where the bridge knows it (the virtual rig's twin; a
+    /// board's `--servo-speed-deg-s`); the board's speed limit (`limits`) may slow them more.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub servo_speed_deg_s: Option<f64>,
     /// The pulse widths each servo's range takes (Servo1, Servo2, Servo3), us.
     pub pulse_range_us: [(f64, f64); 3],
     /// The servos whose range lies outside a Maestro's factory limits, as sentences.

@@ -49,6 +49,9 @@ pub struct Context {
     /// `prior` in place and kept for every candidate, so that a fit does not jump where
     /// another history would win.
     pub histories: Option<Vec<usize>>,
+    /// The rig's servo speed where it is known, deg/s: the latency is then fitted on servos
+    /// that slew at it ([`operators::slewed_delay`]).
+    pub servo_speed_deg_s: Option<f64>,
 }
 
 /// The mid-range of a servo from the model's input scaling (the neutral pulse of a hobby servo).
@@ -63,8 +66,18 @@ impl Context {
     pub fn predicted(predictor: Predictor, trials: Vec<Trial>, fit: Vec<usize>, held: Vec<usize>, prior: Vec<Operator>) -> Self {
         let all: Vec<usize> = (0..trials.len()).collect();
         let cmds: Vec<Vec<[f64; 3]>> = trials.iter().map(|t| t.cmd_deg.clone()).collect();
-        let mut ctx =
-            Context { predictor, trials, base: Vec::new(), response: [Vec::new(), Vec::new()], fit, held, correlation_samples: 1.0, prior, histories: None };
+        let mut ctx = Context {
+            predictor,
+            trials,
+            base: Vec::new(),
+            response: [Vec::new(), Vec::new()],
+            fit,
+            held,
+            correlation_samples: 1.0,
+            prior,
+            histories: None,
+            servo_speed_deg_s: None,
+        };
         if !ctx.predictor.start().estimates_history() {
             ctx.base = ctx.predict_commands(&all, &cmds);
             return ctx;
@@ -249,10 +262,13 @@ fn linear_sse(ctx: &Context, change: impl Fn(&Trial) -> [Vec<f64>; 2]) -> f64 {
 }
 
 /// The change of each servo's command a command operator makes on a trial.
-fn command_delta(kind: CommandKind, servo: Option<ServoId>, theta: f64, mid_deg: f64, t: &Trial) -> [Vec<f64>; 2] {
+fn command_delta(kind: CommandKind, servo: Option<ServoId>, theta: f64, mid_deg: f64, speed_deg_s: Option<f64>, t: &Trial) -> [Vec<f64>; 2] {
     match (kind, servo) {
         (CommandKind::Latency, _) | (_, None) => {
-            let d = operators::delay(&t.t_s, &t.cmd_deg, theta);
+            let d = match speed_deg_s {
+                Some(v) => operators::slewed_delay(&t.t_s, &t.cmd_deg, theta, v),
+                None => operators::delay(&t.t_s, &t.cmd_deg, theta),
+            };
             [d.iter().zip(&t.cmd_deg).map(|(a, b)| a[0] - b[0]).collect(), d.iter().zip(&t.cmd_deg).map(|(a, b)| a[2] - b[2]).collect()]
         }
         (k, Some(s)) => {
@@ -280,7 +296,7 @@ pub fn linear_fit(ctx: &Context, kind: CommandKind, servo: Option<ServoId>) -> V
     let scan: Vec<(f64, f64)> = (0..=n)
         .map(|g| {
             let theta = lo + step * g as f64;
-            (linear_sse(ctx, |t| command_delta(kind, servo, theta, mid_deg, t)), theta)
+            (linear_sse(ctx, |t| command_delta(kind, servo, theta, mid_deg, ctx.servo_speed_deg_s, t)), theta)
         })
         .collect();
     let mut minima: Vec<(f64, f64)> =
@@ -299,7 +315,8 @@ pub fn polish(ctx: &Context, kind: CommandKind, servo: Option<ServoId>, theta0: 
 }
 
 fn op_of(ctx: &Context, kind: CommandKind, servo: Option<ServoId>, theta: f64) -> Operator {
-    Operator::Command { kind, servo, theta, mid_deg: servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0) }
+    let mid_deg = servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0);
+    Operator::Command { kind, servo, theta, mid_deg, speed_deg_s: ctx.servo_speed_deg_s.filter(|_| kind == CommandKind::Latency) }
 }
 
 /// The fitting trials' SSE with the operator in place, on the exact surrogate.

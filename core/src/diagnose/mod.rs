@@ -69,6 +69,18 @@ pub struct DiagnoseConfig {
     /// own deficit, and the verdict says it cannot tell.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub own_rmse_mm: Option<f64>,
+    /// The rig's servo speed, deg/s, where it is known (its `collect.json`, its geometry, the
+    /// bridge's `hello`): the latency is then fitted on servos that slew at that speed and is
+    /// named below one period too; unknown, a latency below one period is only reported
+    /// ([`Diagnosis::sub_period_lag`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub servo_speed_deg_s: Option<f64>,
+    /// The servo speed of the reference logs' rig, deg/s, where it is known: their latency
+    /// (the surrogate's own lag, the correction) is then fitted on servos that slew at it.
+    /// Known for the rig and not for its reference, the surrogate's own lag is left to the
+    /// rig's latency to take up.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference_servo_speed_deg_s: Option<f64>,
 }
 
 fn is_window(c: &ModelContext) -> bool {
@@ -90,6 +102,8 @@ impl Default for DiagnoseConfig {
             context: ModelContext::Window,
             start: Start::Warmup,
             own_rmse_mm: None,
+            servo_speed_deg_s: None,
+            reference_servo_speed_deg_s: None,
         }
     }
 }
@@ -117,9 +131,11 @@ pub const SUB_PERIOD_STEPS: f64 = 0.75;
 /// the sign test does not pass it.
 pub const SUB_PERIOD_SHRINK: f64 = 0.1;
 
-/// Whether `e` is a latency below one period ([`SUB_PERIOD_STEPS`]).
+/// Whether `e` is a latency below one period ([`SUB_PERIOD_STEPS`]) on servos of unknown speed
+/// (with the speed known it is fitted on slewing servos and named).
 fn sub_period(e: &EffectFit) -> bool {
-    e.name == "latency" && e.params.get("steps").and_then(serde_json::Value::as_f64).is_some_and(|s| s < SUB_PERIOD_STEPS)
+    let slewed = matches!(e.operator, Operator::Command { speed_deg_s: Some(_), .. });
+    e.name == "latency" && !slewed && e.params.get("steps").and_then(serde_json::Value::as_f64).is_some_and(|s| s < SUB_PERIOD_STEPS)
 }
 
 /// Fewest trials a diagnosis accepts: two to fit and two to judge.
@@ -504,7 +520,8 @@ impl Diagnoser {
             };
             let (f, h) = split(trials.len(), &self.cfg);
             let prior = if self.round.is_none() { Vec::new() } else { self.prior() };
-            let ctx = Context::new(self.predictor.clone(), trials, f, h, prior);
+            let mut ctx = Context::new(self.predictor.clone(), trials, f, h, prior);
+            ctx.servo_speed_deg_s = if self.round.is_none() { self.cfg.reference_servo_speed_deg_s } else { self.cfg.servo_speed_deg_s };
             match self.round {
                 None => self.reference = Some(ctx),
                 Some(0) => self.ctx = Some(ctx),
@@ -575,8 +592,13 @@ impl Diagnoser {
         match candidate {
             Candidate::Latency => {
                 let op = fit::fit_command(ctx, CommandKind::Latency, &[None]);
-                let Operator::Command { theta, .. } = op else { unreachable!() };
-                (name, params(&[("s", theta), ("steps", theta / median_interval_s(&ctx.trials))]), 1, op)
+                let Operator::Command { theta, speed_deg_s, .. } = op else { unreachable!() };
+                let mut p = params(&[("s", theta), ("steps", theta / median_interval_s(&ctx.trials))]);
+                if let Some(v) = speed_deg_s {
+                    // Known, not fitted: no parameter of the candidate's.
+                    p.insert("servo_speed_deg_s".into(), serde_json::json!(round6(v)));
+                }
+                (name, p, 1, op)
             }
             Candidate::Servo(kind) => {
                 let op = best_servo(kind);

@@ -97,7 +97,7 @@ impl Randomization {
                     Some(ServoId::S3) => mid_deg[1],
                     _ => mid_deg[0],
                 };
-                Operator::Command { kind: r.kind, servo: r.servo, theta, mid_deg: mid }
+                Operator::Command { kind: r.kind, servo: r.servo, theta, mid_deg: mid, speed_deg_s: None }
             })
             .collect();
         let names = operators.iter().map(|o| format!("{o:?}")).collect();

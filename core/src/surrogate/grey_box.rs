@@ -89,11 +89,11 @@ fn chain_of(widths_deg: [f64; 2], spare: bool) -> Calibration {
         } else {
             (CommandKind::Backlash, format!("play servo=1 deg={}", widths_deg[0]))
         };
-        c.operators.push(Operator::Command { kind, servo: Some(ServoId::S1), theta: widths_deg[0], mid_deg: 0.0 });
+        c.operators.push(Operator::Command { kind, servo: Some(ServoId::S1), theta: widths_deg[0], mid_deg: 0.0, speed_deg_s: None });
         c.names.push(name);
     }
     if widths_deg[1] > 0.0 {
-        c.operators.push(Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S3), theta: widths_deg[1], mid_deg: 0.0 });
+        c.operators.push(Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S3), theta: widths_deg[1], mid_deg: 0.0, speed_deg_s: None });
         c.names.push(format!("play servo=3 deg={}", widths_deg[1]));
     }
     c

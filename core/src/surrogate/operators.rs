@@ -114,6 +114,61 @@ pub fn delay(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64) -> Vec<[f64; 3]> {
         .collect()
 }
 
+/// Every column delayed by `d_s` seconds on servos that slew at `speed_deg_s`: each command
+/// moved by how far a servo of that speed, reached by it `d_s` late, stands from one reached
+/// on time, where the rig reads the tip (at the next row's time). Row `k`'s command is sent at
+/// `t_k` and the tip read at `t_{k+1}`; a servo moves toward its latest command at the speed,
+/// from the first command. At `d_s = 0` the commands are unchanged; a whole period on servos
+/// that reach each command within it is [`delay`]'s; below one period the servo catches up
+/// with a slow command within the period and falls behind a fast one, as the rig does.
+pub fn slewed_delay(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64, speed_deg_s: f64) -> Vec<[f64; 3]> {
+    let n = t_s.len();
+    if n == 0 || d_s <= 0.0 {
+        return cmd.to_vec();
+    }
+    let period = |k: usize| {
+        if k + 1 < n {
+            t_s[k + 1] - t_s[k]
+        } else if n > 1 {
+            t_s[k] - t_s[k - 1]
+        } else {
+            0.1
+        }
+    };
+    let read: Vec<f64> = (0..n).map(|k| t_s[k] + period(k)).collect();
+    let on_time = slewed_at(t_s, cmd, 0.0, speed_deg_s, &read);
+    let late = slewed_at(t_s, cmd, d_s, speed_deg_s, &read);
+    (0..n).map(|k| core::array::from_fn(|c| cmd[k][c] + late[k][c] - on_time[k][c])).collect()
+}
+
+/// Where servos that slew at `speed_deg_s` toward commands `cmd` sent at `t_s` and arriving
+/// `d_s` later stand at the (ascending) times `read_s`.
+fn slewed_at(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64, speed_deg_s: f64, read_s: &[f64]) -> Vec<[f64; 3]> {
+    let (mut pos, mut target, mut now) = (cmd[0], cmd[0], t_s[0] + d_s);
+    let mut next = 1;
+    let advance = |pos: &mut [f64; 3], target: &[f64; 3], from: f64, to: f64| {
+        let reach = speed_deg_s * (to - from).max(0.0);
+        for c in 0..3 {
+            pos[c] += (target[c] - pos[c]).clamp(-reach, reach);
+        }
+    };
+    read_s
+        .iter()
+        .map(|&r| {
+            // The commands that arrive before this read, each slewed toward in turn.
+            while next < t_s.len() && t_s[next] + d_s <= r {
+                let at = t_s[next] + d_s;
+                advance(&mut pos, &target, now, at);
+                (now, target) = (at, cmd[next]);
+                next += 1;
+            }
+            advance(&mut pos, &target, now, r);
+            now = now.max(r);
+            pos
+        })
+        .collect()
+}
+
 /// The quarter turn `J p = (-p_y, p_x)`.
 pub fn quarter_turn(p: [f64; 2]) -> [f64; 2] {
     [-p[1], p[0]]
@@ -194,6 +249,10 @@ pub enum Operator {
         theta: f64,
         /// The servo's mid-range (gain), deg.
         mid_deg: f64,
+        /// The latency on servos known to slew at this speed, deg/s ([`slewed_delay`]);
+        /// `None`: a plain delay of the commands ([`delay`]).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        speed_deg_s: Option<f64>,
     },
     /// Prandtl-Ishlinskii hysteresis on each servo's command: weights per threshold.
     Hysteresis {
@@ -217,12 +276,15 @@ impl Operator {
     /// Commands `cmd` at times `t_s` with the operator in place (command operators only).
     pub fn commands(&self, t_s: &[f64], cmd: &[[f64; 3]]) -> Option<Vec<[f64; 3]>> {
         match self {
-            Operator::Command { kind, servo, theta, mid_deg } => Some(match (kind, servo) {
+            Operator::Command { kind, servo, theta, mid_deg, speed_deg_s } => Some(match (kind, servo) {
                 (CommandKind::CoupledPlay, _) => {
                     let z = play(&servo_sequence(cmd, ServoId::S1), *theta);
                     cmd.iter().zip(z).map(|(u, z)| [u[0], u[1] + z - u[0], u[2]]).collect()
                 }
-                (CommandKind::Latency, _) | (_, None) => delay(t_s, cmd, *theta),
+                (CommandKind::Latency, _) | (_, None) => match speed_deg_s {
+                    Some(v) => slewed_delay(t_s, cmd, *theta, *v),
+                    None => delay(t_s, cmd, *theta),
+                },
                 (k, Some(s)) => {
                     let u = servo_sequence(cmd, *s);
                     let z = command_change(*k, &u, *theta, *mid_deg);
@@ -322,6 +384,24 @@ mod tests {
         assert_eq!(d[0], cmd[0]);
         assert_eq!(d[1], cmd[0]);
         assert!((d[2][0] - 0.5).abs() < 1e-12 && (d[3][2] - 15.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_slewed_delay_falls_behind_only_where_the_servo_cannot_catch_up() {
+        let t: Vec<f64> = (0..6).map(|k| 0.1 * k as f64).collect();
+        // A 2 deg step (reached in 5 ms at 400 deg/s) and a 30 deg one (75 ms) on Servo1.
+        let cmd: Vec<[f64; 3]> = [0.0, 0.0, 2.0, 2.0, 32.0, 32.0].iter().map(|&u| [u, 180.0 + u, 10.0]).collect();
+        assert_eq!(slewed_delay(&t, &cmd, 0.0, 400.0), cmd, "no delay, no change");
+        let d = slewed_delay(&t, &cmd, 0.05, 400.0);
+        // 50 ms late, the small step is still reached within the period; the large one is 50 %
+        // short of where the on-time servo stands (30 deg at 0.1 s; the late one 20 deg).
+        assert!((d[2][0] - 2.0).abs() < 1e-9, "{:?}", d[2]);
+        assert!((d[4][0] - 22.0).abs() < 1e-9 && (d[4][1] - 202.0).abs() < 1e-9, "{:?}", d[4]);
+        assert!((d[5][0] - 32.0).abs() < 1e-9 && d.iter().all(|c| c[2] == 10.0));
+        // A whole period on servos that reach every command within it is the plain delay.
+        let whole = slewed_delay(&t, &cmd, 0.1, 4000.0);
+        let plain = delay(&t, &cmd, 0.1);
+        assert!(whole.iter().zip(&plain).all(|(a, b)| (0..3).all(|c| (a[c] - b[c]).abs() < 1e-6)), "{whole:?} against {plain:?}");
     }
 
     #[test]

@@ -319,8 +319,8 @@ mod tests {
     fn calibrated(mut s: Surrogate) -> Surrogate {
         s.calibration = Calibration {
             operators: vec![
-                Operator::Command { kind: CommandKind::Latency, servo: None, theta: 0.2, mid_deg: 0.0 },
-                Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S1), theta: 3.0, mid_deg: -45.0 },
+                Operator::Command { kind: CommandKind::Latency, servo: None, theta: 0.2, mid_deg: 0.0, speed_deg_s: None },
+                Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S1), theta: 3.0, mid_deg: -45.0, speed_deg_s: None },
                 Operator::Position { kind: PositionKind::Offset, theta: vec![0.4, -0.3], centre_mm: [0.0, 0.0] },
             ],
             names: vec!["latency".into(), "backlash".into(), "camera_offset".into()],

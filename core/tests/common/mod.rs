@@ -105,8 +105,8 @@ pub fn calibration() -> catheter_core::surrogate::calibration::Calibration {
     use catheter_core::surrogate::operators::PositionKind;
     catheter_core::surrogate::calibration::Calibration {
         operators: vec![
-            Operator::Command { kind: CommandKind::Latency, servo: None, theta: 0.2, mid_deg: 0.0 },
-            Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S1), theta: 4.0, mid_deg: -45.0 },
+            Operator::Command { kind: CommandKind::Latency, servo: None, theta: 0.2, mid_deg: 0.0, speed_deg_s: None },
+            Operator::Command { kind: CommandKind::Backlash, servo: Some(ServoId::S1), theta: 4.0, mid_deg: -45.0, speed_deg_s: None },
             Operator::Position { kind: PositionKind::Scale, theta: vec![0.03, -0.2, 0.1], centre_mm: [0.0, 0.0] },
         ],
         names: vec!["latency".into(), "backlash".into(), "camera_scale".into()],
