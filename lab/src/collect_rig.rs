@@ -199,9 +199,12 @@ pub fn run(a: &Args, n: usize) -> Result<ExitCode> {
         samples: 0,
         complete: false,
         stopped: None,
-        // The board's speed limit follows the collection's rate limit and may hold the servos
-        // below their own speed.
-        servo_speed_deg_s: c.hello.servo_speed_deg_s.map(|v| v.min(limits.collect_step_deg / limits.window_s)),
+        // A Maestro's speed limit (the virtual rig's too) follows the collection's rate limit
+        // and may hold the servos below their own speed.
+        servo_speed_deg_s: c.hello.servo_speed_deg_s.map(|v| match c.hello.rig {
+            catheter_wire::Rig::Ascii { .. } => v,
+            _ => v.min(limits.collect_step_deg / limits.window_s),
+        }),
     };
     let csvs = || -> Result<usize> { Ok(std::fs::read_dir(dir)?.filter_map(|e| e.ok()).filter(|e| e.path().extension().is_some_and(|x| x == "csv")).count()) };
     let (started_unix_s, kept) = if a.resume {

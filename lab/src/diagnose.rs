@@ -63,16 +63,17 @@ pub struct Inputs {
     /// Focal length of the camera in plate mm, to express lens distortion as a normalised k1.
     #[arg(long, default_value_t = 83.0)]
     pub focal_mm: f64,
-    /// The rig's servo speed, deg/s [default: servos.speed_deg_s of --rig-params, else the
-    /// speed the --real folder's collect.json records (the twin's; a rig's from its bridge)].
-    /// Known, a latency is fitted on servos that slew at it and is named below one sampling
-    /// period too; unknown, such a latency is only reported as a lag the surrogate's own
-    /// cannot be told from. The --sim logs' servo speed is the one their collect.json
-    /// records: without it their own lag is not taken out first, and the rig's latency may
-    /// take it up.
-    #[arg(long, value_name = "DEG_PER_S")]
-    pub servo_speed_deg_s: Option<f64>,
-    /// The rig's geometry (as catheter collect --rig-params), for its servo speed.
+    /// Fit the latency on servos that slew at the rig's speed, so that one below a sampling
+    /// period is named too (without, it is reported as a lag the surrogate's own cannot be
+    /// told from): a speed in deg/s, or `recorded`: the one the --real folder's collect.json
+    /// records (the twin's servos; a rig's from its bridge), else servos.speed_deg_s of
+    /// --rig-params. Only where the --sim logs' collect.json records theirs too (their own lag
+    /// is taken out first), or without --sim. Not the default: it costs the hysteresis
+    /// (docs/diagnosis.md, "Latency, in whole periods and below one").
+    #[arg(long, value_name = "DEG_PER_S|recorded", value_parser = speed_arg)]
+    pub servo_speed_deg_s: Option<SpeedArg>,
+    /// The rig's geometry (as catheter collect --rig-params), for its servo speed
+    /// (`--servo-speed-deg-s recorded`).
     #[arg(long, value_name = "FILE", value_parser = crate::parse_rig_geometry)]
     pub rig_params: Option<catheter_core::rig::geometry::RigGeometry>,
 }
@@ -83,21 +84,40 @@ impl Inputs {
         DiagnoseConfig {
             seed: self.seed,
             focal_mm: self.focal_mm,
-            servo_speed_deg_s: self
-                .servo_speed_deg_s
-                .or_else(|| self.rig_params.as_ref().and_then(|g| g.servos.speed_deg_s))
-                .or_else(|| recorded_speed(&self.real)),
+            // The record's speed includes the board's speed limit, which the geometry's does not.
+            servo_speed_deg_s: self.servo_speed_deg_s.and_then(|a| match a {
+                SpeedArg::Given(v) => Some(v),
+                SpeedArg::Recorded => recorded_speed(&self.real).or_else(|| self.rig_params.as_ref().and_then(|g| g.servos.speed_deg_s)),
+            }),
             reference_servo_speed_deg_s: self.sim.as_deref().and_then(recorded_speed),
             ..Default::default()
         }
     }
 }
 
+/// `--servo-speed-deg-s`: a speed, or the one the logs record.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SpeedArg {
+    /// This speed, deg/s.
+    Given(f64),
+    /// The logs' record's (or the geometry's).
+    Recorded,
+}
+
+fn speed_arg(s: &str) -> Result<SpeedArg, String> {
+    match s.parse::<f64>() {
+        _ if s == "recorded" => Ok(SpeedArg::Recorded),
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(SpeedArg::Given(v)),
+        _ => Err(format!("{s}: a speed in deg/s (a positive number) or `recorded`")),
+    }
+}
+
 /// The servo speed the `collect.json` of the logs in `dir` records, deg/s, if it does.
-fn recorded_speed(dir: &Path) -> Option<f64> {
+pub(crate) fn recorded_speed(dir: &Path) -> Option<f64> {
     let path = dir.join("collect.json");
     let text = std::fs::read_to_string(&path).ok()?;
-    catheter_wire::reports::parse::<catheter_wire::reports::CollectRecord>(&path.display().to_string(), &text).ok()?.servo_speed_deg_s()
+    let v = catheter_wire::reports::parse::<catheter_wire::reports::CollectRecord>(&path.display().to_string(), &text).ok()?.servo_speed_deg_s()?;
+    (v.is_finite() && v > 0.0).then_some(v)
 }
 
 /// Read every trial log of `dir` with its file name, its angles checked against `ranges` (the

@@ -431,13 +431,28 @@ fn diagnose_names_a_latency_writes_json_and_report_and_refuses_bad_logs() {
     let d: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("d.json")).unwrap()).unwrap();
     assert_eq!(d["verdict"], "latency");
     assert!((d["verdict_params"]["steps"].as_f64().unwrap() - 2.0).abs() < 0.5);
-    // The servos' speed the twin's collect.json records is the diagnosis's: its latency is
-    // fitted on servos that slew at it.
+    // The twin's collect.json records its servos' speed; the latency is fitted on servos that
+    // slew only when asked.
     let record: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("real").join("collect.json")).unwrap()).unwrap();
     assert!(record["servo_speed_deg_s"].as_f64().is_some_and(|v| v > 0.0), "{record}");
-    assert_eq!(d["config"]["servo_speed_deg_s"], record["servo_speed_deg_s"]);
-    assert_eq!(d["config"]["reference_servo_speed_deg_s"], record["servo_speed_deg_s"], "the same twin's servos");
-    assert_eq!(d["verdict_params"]["servo_speed_deg_s"], record["servo_speed_deg_s"]);
+    assert!(d["config"].get("servo_speed_deg_s").is_none() && d["verdict_params"].get("servo_speed_deg_s").is_none(), "{}", d["config"]);
+    let o = catheter()
+        .current_dir(root)
+        .args(["diagnose", "--grey-box-epochs", "0", "--servo-speed-deg-s", "recorded", "--real"])
+        .arg(p("real"))
+        .arg("--sim")
+        .arg(p("sim"))
+        .arg("--json")
+        .arg(p("slewed.json"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let slewed: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("slewed.json")).unwrap()).unwrap();
+    assert_eq!(slewed["config"]["servo_speed_deg_s"], record["servo_speed_deg_s"]);
+    assert_eq!(slewed["config"]["reference_servo_speed_deg_s"], record["servo_speed_deg_s"], "the --sim folder's record");
+    assert_eq!((&slewed["verdict"], &slewed["verdict_params"]["servo_speed_deg_s"]), (&"latency".into(), &record["servo_speed_deg_s"]));
+    let o = catheter().args(["diagnose", "--servo-speed-deg-s", "fast", "--real"]).arg(p("real")).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("a positive number) or `recorded`"), "{}", String::from_utf8_lossy(&o.stderr));
     for key in ["baseline_rmse_mm", "regions", "effects", "verdict_params", "grey_box"] {
         assert!(!d[key].is_null(), "{key}");
     }

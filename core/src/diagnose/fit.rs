@@ -265,10 +265,8 @@ fn linear_sse(ctx: &Context, change: impl Fn(&Trial) -> [Vec<f64>; 2]) -> f64 {
 fn command_delta(kind: CommandKind, servo: Option<ServoId>, theta: f64, mid_deg: f64, speed_deg_s: Option<f64>, t: &Trial) -> [Vec<f64>; 2] {
     match (kind, servo) {
         (CommandKind::Latency, _) | (_, None) => {
-            let d = match speed_deg_s {
-                Some(v) => operators::slewed_delay(&t.t_s, &t.cmd_deg, theta, v),
-                None => operators::delay(&t.t_s, &t.cmd_deg, theta),
-            };
+            let op = Operator::Command { kind, servo, theta, mid_deg, speed_deg_s };
+            let d = op.commands(&t.t_s, &t.cmd_deg).expect("a command operator");
             [d.iter().zip(&t.cmd_deg).map(|(a, b)| a[0] - b[0]).collect(), d.iter().zip(&t.cmd_deg).map(|(a, b)| a[2] - b[2]).collect()]
         }
         (k, Some(s)) => {

@@ -116,7 +116,8 @@ fn run_inner(
     if req.real.is_empty() {
         return Err("choose the rig's trial logs (CSV) first".into());
     }
-    if req.reference_twin && req.reference.as_ref().is_none_or(Vec::is_empty) {
+    let made_reference = req.reference_twin && req.reference.as_ref().is_none_or(Vec::is_empty);
+    if made_reference {
         progress("making the reference logs on the nominal twin (catheter collect --protocol test --seed 2)");
         let n = ProtocolSet::Test.default_trials();
         req.reference = Some(as_written(protocol::collect_as_files(ProtocolSet::Test, n, 2, &Effects::nominal())));
@@ -130,7 +131,12 @@ fn run_inner(
     };
     let start = now_s();
     // A stateful model runs as its file says (context and start), as `catheter diagnose` runs it.
-    let cfg = DiagnoseConfig::default().for_model(&meta).map_err(|e| format!("the surrogate: {e}"))?;
+    let mut cfg = DiagnoseConfig::default().for_model(&meta).map_err(|e| format!("the surrogate: {e}"))?;
+    if made_reference {
+        // The reference logs made here are the nominal twin's, whose servos' speed is known
+        // (as catheter collect records it).
+        cfg.reference_servo_speed_deg_s = Some(crate::rig::RigParams::default().servo1.speed_deg_s);
+    }
     let mut d = Diagnoser::new(&model, trials, reference, cfg);
     let mut timings = Vec::new();
     let mut k = 0;

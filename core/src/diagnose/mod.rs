@@ -500,6 +500,14 @@ impl Diagnoser {
         })
     }
 
+    /// Whether the latency is fitted on slewing servos: the rig's servo speed is known and,
+    /// with reference logs, theirs too (with the rig's alone, the rig's latency took up the
+    /// surrogate's own lag, which a plain delay on the reference logs leaves: 3 and 2 false
+    /// alarms in 10 null cases of the bench).
+    fn slewing(&self) -> bool {
+        self.cfg.servo_speed_deg_s.is_some() && (!self.has_reference || self.cfg.reference_servo_speed_deg_s.is_some())
+    }
+
     /// The prior operators of real round `r`: earlier winners, then the reference's correction,
     /// then the model's calibration.
     fn prior(&self) -> Vec<Operator> {
@@ -521,7 +529,8 @@ impl Diagnoser {
             let (f, h) = split(trials.len(), &self.cfg);
             let prior = if self.round.is_none() { Vec::new() } else { self.prior() };
             let mut ctx = Context::new(self.predictor.clone(), trials, f, h, prior);
-            ctx.servo_speed_deg_s = if self.round.is_none() { self.cfg.reference_servo_speed_deg_s } else { self.cfg.servo_speed_deg_s };
+            let speed = if self.round.is_none() { self.cfg.reference_servo_speed_deg_s } else { self.cfg.servo_speed_deg_s };
+            ctx.servo_speed_deg_s = speed.filter(|_| self.slewing());
             match self.round {
                 None => self.reference = Some(ctx),
                 Some(0) => self.ctx = Some(ctx),

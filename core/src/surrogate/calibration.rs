@@ -71,6 +71,18 @@ mod tests {
         for n in 1..=40 {
             assert_eq!(c.commands(&t[..n], &cmd[..n])[n - 1], whole[n - 1], "a prefix gives the same last command");
         }
+        // So does a latency below one period on slewing servos, on a log's uneven times.
+        let slewed = Calibration {
+            operators: vec![Operator::Command { kind: CommandKind::Latency, servo: None, theta: 0.06, mid_deg: 0.0, speed_deg_s: Some(150.0) }],
+            names: vec!["latency".into()],
+        };
+        let jittered: Vec<f64> = (0..40).map(|k| 0.1 * k as f64 + 0.013 * (1.7 * k as f64).sin()).collect();
+        let big: Vec<[f64; 3]> = cmd.iter().map(|c| [c[0] * 3.0, c[1] * 3.0, c[2]]).collect();
+        let all = slewed.commands(&jittered, &big);
+        assert_ne!(all, big, "a step of 30 deg is not reached in the period's last 40 ms");
+        for n in 1..=40 {
+            assert_eq!(slewed.commands(&jittered[..n], &big[..n])[n - 1], all[n - 1], "a prefix gives the same last command");
+        }
         // Two steps of delay, then the play of 4 deg on Servo1 (Servo2 follows it).
         assert_eq!(whole[0], cmd[0]);
         assert!((whole[10][2] - cmd[8][2]).abs() < 1e-9);

@@ -116,34 +116,29 @@ pub fn delay(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64) -> Vec<[f64; 3]> {
 
 /// Every column delayed by `d_s` seconds on servos that slew at `speed_deg_s`: each command
 /// moved by how far a servo of that speed, reached by it `d_s` late, stands from one reached
-/// on time, where the rig reads the tip (at the next row's time). Row `k`'s command is sent at
-/// `t_k` and the tip read at `t_{k+1}`; a servo moves toward its latest command at the speed,
-/// from the first command. At `d_s = 0` the commands are unchanged; a whole period on servos
-/// that reach each command within it is [`delay`]'s; below one period the servo catches up
-/// with a slow command within the period and falls behind a fast one, as the rig does.
+/// on time, where the rig reads the tip (one period after sending, the period the row before
+/// took: row `k` depends on rows up to `k` only, so a plant applies it step by step). A
+/// servo moves toward its latest command at the speed, from the first command. At `d_s = 0`
+/// the commands are unchanged; a whole period on servos that reach each command within it is
+/// [`delay`]'s; below one period the servo catches up with a slow command within the period
+/// and falls behind a fast one, as the rig does. A speed that is not positive and finite
+/// gives the plain [`delay`].
 pub fn slewed_delay(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64, speed_deg_s: f64) -> Vec<[f64; 3]> {
-    let n = t_s.len();
-    if n == 0 || d_s <= 0.0 {
+    if !(speed_deg_s.is_finite() && speed_deg_s > 0.0) {
+        return delay(t_s, cmd, d_s);
+    }
+    if t_s.is_empty() || d_s <= 0.0 {
         return cmd.to_vec();
     }
-    let period = |k: usize| {
-        if k + 1 < n {
-            t_s[k + 1] - t_s[k]
-        } else if n > 1 {
-            t_s[k] - t_s[k - 1]
-        } else {
-            0.1
-        }
-    };
-    let read: Vec<f64> = (0..n).map(|k| t_s[k] + period(k)).collect();
-    let on_time = slewed_at(t_s, cmd, 0.0, speed_deg_s, &read);
-    let late = slewed_at(t_s, cmd, d_s, speed_deg_s, &read);
-    (0..n).map(|k| core::array::from_fn(|c| cmd[k][c] + late[k][c] - on_time[k][c])).collect()
+    let on_time = slewed_at(t_s, cmd, 0.0, speed_deg_s);
+    let late = slewed_at(t_s, cmd, d_s, speed_deg_s);
+    (0..t_s.len()).map(|k| core::array::from_fn(|c| cmd[k][c] + late[k][c] - on_time[k][c])).collect()
 }
 
 /// Where servos that slew at `speed_deg_s` toward commands `cmd` sent at `t_s` and arriving
-/// `d_s` later stand at the (ascending) times `read_s`.
-fn slewed_at(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64, speed_deg_s: f64, read_s: &[f64]) -> Vec<[f64; 3]> {
+/// `d_s` later stand when row `k`'s tip is read (`t_k` plus the period before it; the first
+/// row's at its start, where every servo is at its command).
+fn slewed_at(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64, speed_deg_s: f64) -> Vec<[f64; 3]> {
     let (mut pos, mut target, mut now) = (cmd[0], cmd[0], t_s[0] + d_s);
     let mut next = 1;
     let advance = |pos: &mut [f64; 3], target: &[f64; 3], from: f64, to: f64| {
@@ -152,18 +147,18 @@ fn slewed_at(t_s: &[f64], cmd: &[[f64; 3]], d_s: f64, speed_deg_s: f64, read_s: 
             pos[c] += (target[c] - pos[c]).clamp(-reach, reach);
         }
     };
-    read_s
-        .iter()
-        .map(|&r| {
-            // The commands that arrive before this read, each slewed toward in turn.
-            while next < t_s.len() && t_s[next] + d_s <= r {
+    (0..t_s.len())
+        .map(|k| {
+            let read = if k == 0 { t_s[0] } else { t_s[k] + (t_s[k] - t_s[k - 1]) };
+            // The commands up to row k that arrive before this read, each slewed toward in turn.
+            while next <= k && t_s[next] + d_s < read {
                 let at = t_s[next] + d_s;
                 advance(&mut pos, &target, now, at);
                 (now, target) = (at, cmd[next]);
                 next += 1;
             }
-            advance(&mut pos, &target, now, r);
-            now = now.max(r);
+            advance(&mut pos, &target, now, read);
+            now = now.max(read);
             pos
         })
         .collect()
