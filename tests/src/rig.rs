@@ -46,14 +46,15 @@ pub async fn bridge_on_a_bare_maestro(dir: &std::path::Path) -> (bridge::Bridge,
     let (master, slave) = serialport::TTYPort::pair().expect("a pty");
     std::os::unix::fs::symlink(serialport::SerialPort::name(&slave).expect("its name"), &link).expect("a link to it");
     let board = bridge::virtual_rig::VirtualBoard::spawn(master, BoardKind::Maestro, Calibration::default(), bridge::virtual_rig::MaestroSettings::widened());
-    let udp = std::net::UdpSocket::bind("127.0.0.1:0").expect("a free port");
-    let tracker = udp.local_addr().expect("its address");
-    drop(udp);
+    // The bridge binds the tracker's socket on a port the system picks, and says which: a port
+    // found free here and bound again there could be taken in between by a test beside it.
+    let any: std::net::SocketAddr = "127.0.0.1:0".parse().expect("an address");
     let cfg = bridge::Config {
         first_move_auto: true,
-        ..config(bridge::RigSpec::Board(BoardKind::Maestro, link.display().to_string()), bridge::TrackerSpec::Udp(tracker))
+        ..config(bridge::RigSpec::Board(BoardKind::Maestro, link.display().to_string()), bridge::TrackerSpec::Udp(any))
     };
     let b = bridge::start(cfg, tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("a free port")).await.expect("the bridge starts");
+    let tracker = b.tracker_addr;
     (b, board, tracker)
 }
 
