@@ -151,10 +151,13 @@ fn the_shadow_is_validate_and_the_session_diagnosis_names_the_rigs_latency() {
     // of rows enough for the diagnosis either way).
     let lagging = std::thread::spawn(|| session("hysteresis,latency:steps=2", "0.02", "shadow-latency.png"));
     let nominal = std::thread::spawn(|| session("nominal", "0.001", "shadow-nominal.png"));
-    let (page, got) = lagging.join().expect("the lagging rig's session");
+    // Both joined before either is judged: a session that panics leaves the other's bridge and
+    // browser to end with it, not running on after the test (they had slowed CI's next runs).
+    let (lagging, nominal) = (lagging.join(), nominal.join());
+    let (page, got) = lagging.expect("the lagging rig's session");
     assert_eq!(page["verdict"], "latency", "{page}");
     assert_eq!(got["verdict"], "latency");
-    let (page, got) = nominal.join().expect("the nominal rig's session");
+    let (page, got) = nominal.expect("the nominal rig's session");
     // Nothing named: `none`, or `cannot_tell` where a candidate removes less than the
     // surrogate's own error on its rig and three held-out trials are too few for the sign test
     // (the session's runs regulate, motion the reference logs do not hold).
