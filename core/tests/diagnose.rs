@@ -178,7 +178,7 @@ fn a_latency_below_one_period_is_reported_as_a_lag_not_named() {
 fn with_the_servo_speed_known_a_latency_below_one_period_is_named_with_its_delay() {
     // The twin's servos' speed, as its collect.json records it.
     // With the stateful surrogate, as catheter diagnose runs by default.
-    let speed = catheter_core::rig::RigParams::default().servo1.speed_deg_s;
+    let speed = catheter_core::rig::RigParams::default().servo_speed_deg_s();
     let (model, meta) = catheter_core::surrogate::weights::from_bytes(include_bytes!("../../models/lstm_trial.safetensors"), None).unwrap();
     // Both rigs are the twin's, with the same servos.
     let cfg = DiagnoseConfig { servo_speed_deg_s: Some(speed), reference_servo_speed_deg_s: Some(speed), ..Default::default() }.for_model(&meta).unwrap();

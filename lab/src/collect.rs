@@ -159,7 +159,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
         rig_params: geometry.to_json(),
         repeats: a.repeats,
         session: a.protocol.in_session(),
-        servo_speed_deg_s: Some(rig.servo1.speed_deg_s),
+        servo_speed_deg_s: Some(rig.servo_speed_deg_s()),
         trials: names,
         samples,
     };

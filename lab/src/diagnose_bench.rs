@@ -434,7 +434,7 @@ pub fn run(a: Args) -> Result<ExitCode> {
     let mut summary = Vec::new();
     for &context in &a.surrogates {
         let m = models(&a, context)?;
-        let speed = a.known_servo_speed.then(|| catheter_core::rig::RigParams::default().servo1.speed_deg_s);
+        let speed = a.known_servo_speed.then(|| catheter_core::rig::RigParams::default().servo_speed_deg_s());
         let (rows, diag_s) = run_cases(&m, &all_cases, &mut logs, speed)?;
         let r = crate::diagnose_bench_report::summarise(&a.sizes_mm, &names, context, &rows);
         print!("{}", r.text);

@@ -77,7 +77,7 @@ async fn hello_auth_and_the_state_stream() {
     assert_eq!(c.hello["protocol"], catheter_wire::PROTOCOL);
     assert_eq!(c.hello["rig"]["kind"], "virtual");
     assert_eq!(c.hello["limits"]["max_step_deg"], 5.0);
-    assert_eq!(c.hello["servo_speed_deg_s"], catheter_core::rig::RigParams::default().servo1.speed_deg_s, "the virtual rig states its twin's servo speed");
+    assert_eq!(c.hello["servo_speed_deg_s"], catheter_core::rig::RigParams::default().servo_speed_deg_s(), "the virtual rig states its twin's servo speed");
     assert!(c.hello["session"].as_str().unwrap().starts_with("session-"));
     assert_eq!(c.ask(json!({"op": "command", "seq": 1, "servo1": 0, "servo3": 0})).await["code"], "not_authed");
     assert_eq!(c.ask(json!({"op": "auth", "token": "wrong", "role": "control"})).await["code"], "bad_token");

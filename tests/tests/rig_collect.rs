@@ -91,7 +91,7 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
     let m = manifest(&out);
     assert!(m["complete"] == true && m["stopped"].is_null() && m["plant"] == "rig" && m["slowed_to_step_deg"].is_null(), "{m}");
     // The twin's servos are slower than the collection's limit (60 deg per 100 ms): theirs.
-    assert_eq!(m["servo_speed_deg_s"], catheter_core::rig::RigParams::default().servo1.speed_deg_s, "{m}");
+    assert_eq!(m["servo_speed_deg_s"], catheter_core::rig::RigParams::default().servo_speed_deg_s(), "{m}");
     let files = csvs(&out);
     assert_eq!(files.len(), 4);
     assert_eq!(std::fs::read(&files[0]).unwrap(), first, "a finished trial was rewritten");

@@ -321,7 +321,7 @@ fn hello(cfg: &Config, kind: &BoardKind, session: String, models: Option<String>
         state_period_s: wire::STATE_PERIOD_S,
         first_move: if cfg.first_move_auto { wire::FirstMovePolicy::Auto } else { wire::FirstMovePolicy::Ask },
         models,
-        servo_speed_deg_s: cfg.servo_speed_deg_s.or_else(|| (cfg.rig == RigSpec::Virtual).then(|| cfg.geometry.params().servo1.speed_deg_s)),
+        servo_speed_deg_s: cfg.servo_speed_deg_s.or_else(|| (cfg.rig == RigSpec::Virtual).then(|| cfg.geometry.params().servo_speed_deg_s())),
         pulse_range_us: [0, 1, 2].map(|i| board::pulse_range_us(cfg.calibration.channels()[i], cfg.limits.board_ranges_deg()[i])),
         outside_factory_limits: if *kind == BoardKind::Maestro {
             board::outside_factory_limits(&cfg.calibration, cfg.limits.board_ranges_deg())

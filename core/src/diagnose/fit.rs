@@ -261,11 +261,11 @@ fn linear_sse(ctx: &Context, change: impl Fn(&Trial) -> [Vec<f64>; 2]) -> f64 {
     s
 }
 
-/// The change of each servo's command a command operator makes on a trial.
-fn command_delta(kind: CommandKind, servo: Option<ServoId>, theta: f64, mid_deg: f64, speed_deg_s: Option<f64>, t: &Trial) -> [Vec<f64>; 2] {
+/// The change of each servo's command the command operator `op` makes on a trial.
+fn command_delta(op: &Operator, t: &Trial) -> [Vec<f64>; 2] {
+    let Operator::Command { kind, servo, theta, mid_deg, .. } = *op else { unreachable!("a command operator") };
     match (kind, servo) {
         (CommandKind::Latency, _) | (_, None) => {
-            let op = Operator::Command { kind, servo, theta, mid_deg, speed_deg_s };
             let d = op.commands(&t.t_s, &t.cmd_deg).expect("a command operator");
             [d.iter().zip(&t.cmd_deg).map(|(a, b)| a[0] - b[0]).collect(), d.iter().zip(&t.cmd_deg).map(|(a, b)| a[2] - b[2]).collect()]
         }
@@ -288,13 +288,13 @@ pub const EXACT_CHECKS: usize = 3;
 /// The linearised grid search of a one-parameter command operator: its local minima, best
 /// first, at most [`EXACT_CHECKS`] of them, as (linearised SSE, parameter).
 pub fn linear_fit(ctx: &Context, kind: CommandKind, servo: Option<ServoId>) -> Vec<(f64, f64)> {
-    let mid_deg = servo.map(|s| mid_range_deg(&ctx.predictor, s)).unwrap_or(0.0);
     let (lo, hi, step) = kind.grid();
     let n = ((hi - lo) / step).round() as usize;
     let scan: Vec<(f64, f64)> = (0..=n)
         .map(|g| {
             let theta = lo + step * g as f64;
-            (linear_sse(ctx, |t| command_delta(kind, servo, theta, mid_deg, ctx.servo_speed_deg_s, t)), theta)
+            let op = op_of(ctx, kind, servo, theta);
+            (linear_sse(ctx, |t| command_delta(&op, t)), theta)
         })
         .collect();
     let mut minima: Vec<(f64, f64)> =

@@ -135,7 +135,7 @@ fn run_inner(
     if made_reference {
         // The reference logs made here are the nominal twin's, whose servos' speed is known
         // (as catheter collect records it).
-        cfg.reference_servo_speed_deg_s = Some(crate::rig::RigParams::default().servo1.speed_deg_s);
+        cfg.reference_servo_speed_deg_s = Some(crate::rig::RigParams::default().servo_speed_deg_s());
     }
     let mut d = Diagnoser::new(&model, trials, reference, cfg);
     let mut timings = Vec::new();

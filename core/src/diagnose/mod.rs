@@ -69,10 +69,10 @@ pub struct DiagnoseConfig {
     /// own deficit, and the verdict says it cannot tell.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub own_rmse_mm: Option<f64>,
-    /// The rig's servo speed, deg/s, where it is known (its `collect.json`, its geometry, the
-    /// bridge's `hello`): the latency is then fitted on servos that slew at that speed and is
-    /// named below one period too; unknown, a latency below one period is only reported
-    /// ([`Diagnosis::sub_period_lag`]).
+    /// The rig's servo speed, deg/s, where it is given (`catheter diagnose
+    /// --servo-speed-deg-s`: a speed, or the one its `collect.json` records): the latency is
+    /// then fitted on servos that slew at that speed and is named below one period too;
+    /// without it, a latency below one period is only reported ([`Diagnosis::sub_period_lag`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub servo_speed_deg_s: Option<f64>,
     /// The servo speed of the reference logs' rig, deg/s, where it is known: their latency

@@ -158,7 +158,6 @@ pub fn body(d: &Diagnosis) -> String {
     if let Some(why) = &d.cannot_tell {
         let _ = write!(s, r#"<p class="note">{}</p>"#, esc(why));
     }
-
     let _ = write!(
         s,
         "<p>Held-out RMSE {:.3} mm before, {:.3} mm with the effect added ({} trials fitted the candidates, {} judged them; {} samples{}).</p>",
@@ -385,7 +384,6 @@ pub fn text(d: &Diagnosis) -> String {
     if let Some(why) = &d.cannot_tell {
         let _ = writeln!(s, "  {why}");
     }
-
     for (i, e) in d.further.iter().enumerate() {
         let _ =
             writeln!(s, "then, with the earlier ones in place (round {}): {} {} (RMSE to {:.3} mm)", i + 2, e.name, params_text(&e.params), e.rmse_after_mm);

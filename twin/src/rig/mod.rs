@@ -139,6 +139,12 @@ impl RigParams {
         RigParams::default().and_effects(effects)
     }
 
+    /// The speed the servos slew at, deg/s (a geometry sets both servos' alike): what a
+    /// collection on this rig records.
+    pub fn servo_speed_deg_s(&self) -> f64 {
+        self.servo1.speed_deg_s
+    }
+
     /// The latency as whole control periods and the sub-steps of the period after them.
     fn latency_split(&self) -> (usize, usize) {
         let n = (PERIOD_S / self.substep_s).round() as usize;
