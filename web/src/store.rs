@@ -181,8 +181,9 @@ impl Page {
             Action::Mounted => {
                 self.ensure(&mut out);
                 // Opened on the rig from the bridge's URL (it holds the token): connect. The run
-                // itself waits for the visitor's click.
-                if self.session.setup.plant == PlantKind::Rig && !self.rig.url.is_empty() && !self.rig.token.is_empty() {
+                // itself waits for the visitor's click. Never under a set the link does not name
+                // (the session's error says so): the rig is driven by the link's set or not at all.
+                if self.rig_link_ready() {
                     self.connect(&mut out);
                 }
             }
@@ -312,6 +313,12 @@ impl Page {
         out.effects.extend([Effect::ShowLink(self.current_link()), Effect::NextFrame]);
     }
 
+    /// The page may open its bridge connection: on the rig, with the bridge's URL and token, and
+    /// on the set the link names (on the rig, the session's only error is another set's link).
+    fn rig_link_ready(&self) -> bool {
+        self.session.setup.plant == PlantKind::Rig && self.session.error.is_none() && !self.rig.url.is_empty() && !self.rig.token.is_empty()
+    }
+
     fn connect(&mut self, out: &mut Reduced) {
         self.rig.connecting();
         out.effects.push(Effect::OpenSocket(self.rig.url.clone()));
@@ -330,7 +337,7 @@ impl Page {
         s.rebuild(&self.models);
         s.playing = s.error.is_none() && !s.idle();
         out.effects.push(Effect::ShowLink(self.current_link()));
-        if to_rig && matches!(self.rig.conn, Conn::Closed(None)) && !self.rig.url.is_empty() && !self.rig.token.is_empty() {
+        if to_rig && matches!(self.rig.conn, Conn::Closed(None)) && self.rig_link_ready() {
             self.connect(out);
         }
         self.ensure(out);

@@ -294,6 +294,28 @@ fn the_reducer_plays_a_link_to_the_runners_fingerprint() {
     assert_eq!(expected(shown.split_once('#').unwrap().1).0, fp[0]);
 }
 
+/// A rig link of a set the page does not have (yet: the bridge's set is still loading) takes
+/// no control of the rig; the link of the set it has does.
+#[wasm_bindgen_test]
+fn a_rig_link_of_another_set_does_not_connect() {
+    use catheter_core::link::PlantKind;
+    use web::rig::{Conn, RigLink};
+    use web::store::{Action, Effect, Page};
+    let models = models();
+    let open = |set: Option<String>| {
+        let setup = Setup { plant: PlantKind::Rig, models: set, ..Default::default() };
+        let session = web::session::Session::new(setup, &models);
+        let mut page = Page::new(models.clone(), session, RigLink::new("ws://rig/ws".into(), "tok".into()), "http://page/".into());
+        let opened = page.reduce(Action::Mounted).effects.contains(&Effect::OpenSocket("ws://rig/ws".into()));
+        (opened, page.rig.conn.clone(), page.session.error.clone())
+    };
+    let (opened, conn, error) = open(Some("0123456789abcdef".into()));
+    assert!(!opened && conn == Conn::Closed(None), "{conn:?}");
+    assert!(error.is_some_and(|e| e.contains("0123456789abcdef")));
+    let (opened, conn, _) = open(Some(shipped_hash()));
+    assert!(opened && conn == Conn::Connecting, "{conn:?}");
+}
+
 /// The page's rig loop driven by a bridge made of messages: it authenticates, brings the rig
 /// to the start until the tip rests, runs one command per state, records the run, and ends
 /// it; an e-stop ends a second run at once.
