@@ -265,6 +265,27 @@ impl Client {
         panic!("no state of the next {frames} satisfied the test; last: {last}");
     }
 
+    /// States until a run's first step (within `secs` of states): the board's targets rested
+    /// for most of the settle time ([`catheter_core::rig_loop::SETTLE_MS`], on the bridge's
+    /// clock), then changed. A move to the start changes them every period; a collection's
+    /// trial and a controller's episode both rest at their start first. The state of that step.
+    pub async fn until_a_run_steps(&mut self, secs: f64) -> Value {
+        let rest_s = 0.9 * catheter_core::rig_loop::SETTLE_MS / 1000.0;
+        let (mut held, mut since) = (Value::Null, f64::NEG_INFINITY);
+        let frames = (secs / catheter_wire::STATE_PERIOD_S).ceil() as usize + QUEUED_STATES;
+        for _ in 0..frames {
+            let s = self.state().await;
+            let t = s["t_s"].as_f64().expect("a state's t_s");
+            if s["targets_deg"] != held {
+                if !held.is_null() && t - since >= rest_s {
+                    return s;
+                }
+                (held, since) = (s["targets_deg"].clone(), t);
+            }
+        }
+        panic!("no run stepped within {frames} states");
+    }
+
     /// Let `n` state frames go by; the last.
     pub async fn states(&mut self, n: usize) -> Value {
         let mut s = Value::Null;

@@ -46,6 +46,19 @@ async fn finished(dir: &Path, n: usize, within: Duration) {
     panic!("collect.json did not list {n} trials within {within:?}");
 }
 
+/// Wait until a trial in progress (its `.csv.part`) holds `rows` rows.
+async fn partial(dir: &Path, rows: usize, within: Duration) {
+    let t0 = Instant::now();
+    while t0.elapsed() < within {
+        let parts = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.path().to_string_lossy().ends_with(".csv.part"));
+        if parts.filter_map(|e| std::fs::read_to_string(e.path()).ok()).any(|t| t.lines().count() > rows) {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("no trial in progress held {rows} rows within {within:?}");
+}
+
 fn csvs(dir: &Path) -> Vec<std::path::PathBuf> {
     let mut v: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "csv")).collect();
     v.sort();
@@ -81,7 +94,8 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
     // among the logs.
     let mut child = collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume", "--arm"]].concat()).spawn().unwrap();
     finished(&out, kept + 1, Duration::from_secs(60)).await;
-    tokio::time::sleep(Duration::from_millis(2500)).await;
+    // Three rows into the next trial.
+    partial(&out, 3, Duration::from_secs(60)).await;
     child.kill().unwrap();
     child.wait().unwrap();
     assert_eq!(csvs(&out).len(), kept + 1);
@@ -145,6 +159,47 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
     assert!(!o.status.success() && text(&o).contains("0123456789abcdef"), "{}", text(&o));
 }
 
+/// The lines a child writes to its standard error, as it writes them.
+struct Said(tokio::sync::mpsc::UnboundedReceiver<String>);
+
+impl Said {
+    /// The first line (from now on) for which `pred` holds; panics if the child closes its
+    /// standard error first.
+    async fn until(&mut self, pred: impl Fn(&str) -> bool) -> String {
+        while let Some(l) = self.0.recv().await {
+            if pred(&l) {
+                return l;
+            }
+        }
+        panic!("the command ended without the line the test waits for");
+    }
+
+    /// The lines left, once the child has closed its standard error.
+    async fn rest(&mut self) -> String {
+        let mut t = String::new();
+        while let Some(l) = self.0.recv().await {
+            t.push_str(&l);
+            t.push('\n');
+        }
+        t
+    }
+}
+
+/// Start `c` with its standard error read line by line as it comes (its standard output is
+/// not read: null).
+fn spawn_saying(mut c: Command) -> (std::process::Child, Said) {
+    use std::io::BufRead;
+    let mut child = c.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("catheter runs");
+    let err = child.stderr.take().unwrap();
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    std::thread::spawn(move || {
+        for l in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    (child, Said(rx))
+}
+
 /// `catheter ARGS`, on a blocking thread.
 async fn catheter(args: &[&str]) -> Output {
     let mut c = Command::new(catheter_binary());
@@ -154,13 +209,13 @@ async fn catheter(args: &[&str]) -> Output {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_protocol_too_fast_for_the_bridge_is_refused_or_slowed_and_a_lost_tip_redoes_the_trial() {
-    // A Maestro on a pty without a twin, and a tracker this test feeds, with a gap of 3 s.
+    // A Maestro on a pty without a twin, and a tracker this test feeds, with a gap.
     let dir = tempfile::tempdir().unwrap();
     let (b, _board, tracker) = tests::rig::bridge_on_a_bare_maestro(dir.path()).await;
     let addr = b.addr.to_string();
     let out = dir.path().join("slow");
-    // Trials of 8 s, long enough that the gap falls within the first one's steps, however late
-    // the observer below reads the states; the second is a sine too fast for the bridge.
+    // Trials of 8 s, long enough that the gap falls within the trials' steps, however late the
+    // observer below reads the states; the second is a sine too fast for the bridge.
     let plan = ["--protocol", "train", "--trials", "2", "--max-steps", "80", "--seed", "5"];
     // The bridge's collection limit is the controllers' 5 deg per 100 ms: refused, with the way
     // out.
@@ -180,30 +235,20 @@ async fn a_protocol_too_fast_for_the_bridge_is_refused_or_slowed_and_a_lost_tip_
             tokio::time::sleep(Duration::from_millis(33)).await;
         }
     });
-    let running = tokio::spawn(run(collect_cmd(&addr, &out, &[&plan[..], &["--slow"]].concat())));
-    // During the first trial's steps (a sweep: the targets change every step, after a second
-    // at rest at its start), the tracker loses the tip for 3 s.
+    let (mut child, mut said) = spawn_saying(collect_cmd(&addr, &out, &[&plan[..], &["--slow"]].concat()));
+    // From the first trial's first step (a sweep: the targets change every step, after a second
+    // at rest at its start), the tracker loses the tip until the collection says so.
     let mut obs = Client::authed(&addr, "observe").await;
     obs.state_until(30.0, |s| s["collecting"] == true && s["safety"] == "armed").await;
-    let (mut held, mut since) = (Value::Null, 0.0);
-    loop {
-        let s = obs.state().await;
-        let t = s["t_s"].as_f64().unwrap();
-        if s["targets_deg"] != held {
-            if t - since > 0.9 && !held.is_null() {
-                break;
-            }
-            (held, since) = (s["targets_deg"].clone(), t);
-        }
-    }
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    obs.until_a_run_steps(30.0).await;
     gap.store(true, std::sync::atomic::Ordering::Relaxed);
-    tokio::time::sleep(Duration::from_millis(3000)).await;
+    let line = said.until(|l| l.contains("no fresh tip")).await;
     gap.store(false, std::sync::atomic::Ordering::Relaxed);
-    let o = running.await.unwrap();
+    assert!(line.contains("running it again"), "{line}");
+    let status = tokio::task::spawn_blocking(move || child.wait().unwrap()).await.unwrap();
+    let t = said.rest().await;
     feed.abort();
-    let t = text(&o);
-    assert!(o.status.success() && t.contains("no fresh tip") && t.contains("running it again"), "{t}");
+    assert!(status.success(), "{line}\n{t}");
     let m = manifest(&out);
     assert_eq!((m["slowed_to_step_deg"].as_f64(), m["complete"].as_bool()), (Some(5.0), Some(true)), "{m}");
     // A bare board's servos state no speed (no --servo-speed-deg-s): none is recorded.
