@@ -5,7 +5,7 @@
 use base64::Engine;
 use serde_json::{json, Value};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The key under which WebDriver names an element reference.
 pub const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
@@ -14,10 +14,6 @@ pub const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
 pub struct Driver {
     child: Child,
     http: Http,
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("a free port on loopback")
 }
 
 /// The driver's HTTP endpoint.
@@ -51,24 +47,37 @@ impl Http {
 }
 
 impl Driver {
-    /// Start `/usr/bin/chromedriver` on a free loopback port and wait until it is ready.
+    /// Start `/usr/bin/chromedriver` on a loopback port it picks itself (`--port=0`: no port
+    /// found free and then taken by another process) and read that port from its first lines.
     pub fn start() -> Result<Driver, String> {
-        let port = free_port();
-        let child = Command::new("/usr/bin/chromedriver")
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
+        use std::io::BufRead;
+        let mut child = Command::new("/usr/bin/chromedriver")
+            .arg("--port=0")
+            .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
             .map_err(|e| format!("cannot start /usr/bin/chromedriver (cargo xtask test installs Debian's chromium-driver): {e}"))?;
-        let d = Driver { child, http: Http::new(port) };
-        let t = Instant::now();
-        while t.elapsed() < Duration::from_secs(20) {
-            if d.http.call("GET", "/status", None).is_ok_and(|v| v["value"]["ready"] == true) {
-                return Ok(d);
+        let mut lines = std::io::BufReader::new(child.stdout.take().expect("piped")).lines();
+        let mut said = Vec::new();
+        let port = loop {
+            let Some(Ok(l)) = lines.next() else {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(format!("chromedriver stopped before it named its port: {}", said.join(" / ")));
+            };
+            if let Some(p) = l.split_once("started successfully on port ").and_then(|(_, p)| p.trim_end_matches('.').parse::<u16>().ok()) {
+                break p;
             }
-            std::thread::sleep(Duration::from_millis(100));
+            said.push(l);
+        };
+        // The rest of what it prints, read so that it never waits on a full pipe.
+        std::thread::spawn(move || lines.for_each(drop));
+        let d = Driver { child, http: Http::new(port) };
+        let v = d.http.call("GET", "/status", None)?;
+        if v["value"]["ready"] != true {
+            return Err(format!("chromedriver says it is not ready: {v}"));
         }
-        Err("chromedriver did not become ready in 20 s".into())
+        Ok(d)
     }
 
     /// A new headless Chromium session of `width` x `height` pixels.
