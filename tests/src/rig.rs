@@ -265,17 +265,24 @@ impl Client {
         panic!("no state of the next {frames} satisfied the test; last: {last}");
     }
 
-    /// States until a run's first step (within `secs` of states): the board's targets rested
-    /// for most of the settle time ([`catheter_core::rig_loop::SETTLE_MS`], on the bridge's
-    /// clock), then changed. A move to the start changes them every period; a collection's
-    /// trial and a controller's episode both rest at their start first. The state of that step.
+    /// States until a run steps (within `secs` of states): with a controller connected and the
+    /// bridge armed, the board's targets rested for most of the settle time ([`catheter_core::rig_loop::SETTLE_MS`], on
+    /// the bridge's clock), then changed. A move to the start changes them every period; a
+    /// controller's episode and a collection's trial both rest at their start first, and their
+    /// first step that moves the targets ends the rest (a collection's second: its first command
+    /// is its start). Rests without a controller or while not armed (before a first move, on
+    /// hold) do not count. The state of that step.
     pub async fn until_a_run_steps(&mut self, secs: f64) -> Value {
         let rest_s = 0.9 * catheter_core::rig_loop::SETTLE_MS / 1000.0;
-        let (mut held, mut since) = (Value::Null, f64::NEG_INFINITY);
+        let (mut held, mut since) = (Value::Null, f64::INFINITY);
         let frames = (secs / catheter_wire::STATE_PERIOD_S).ceil() as usize + QUEUED_STATES;
         for _ in 0..frames {
             let s = self.state().await;
             let t = s["t_s"].as_f64().expect("a state's t_s");
+            if s["safety"] != "armed" || s["controller"] != true {
+                (held, since) = (Value::Null, f64::INFINITY);
+                continue;
+            }
             if s["targets_deg"] != held {
                 if !held.is_null() && t - since >= rest_s {
                     return s;

@@ -57,21 +57,43 @@ impl Driver {
             .stderr(Stdio::null())
             .spawn()
             .map_err(|e| format!("cannot start /usr/bin/chromedriver (cargo xtask test installs Debian's chromium-driver): {e}"))?;
-        let mut lines = std::io::BufReader::new(child.stdout.take().expect("piped")).lines();
-        let mut said = Vec::new();
-        let port = loop {
-            let Some(Ok(l)) = lines.next() else {
+        // Its lines on a thread, the rest of them read there too, so that it never waits on a
+        // full pipe; the port within 20 s, or what it printed instead.
+        let out = child.stdout.take().expect("piped");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for l in std::io::BufReader::new(out).lines().map_while(Result::ok) {
+                let _ = tx.send(l);
+            }
+        });
+        let port = (|| {
+            let mut said = Vec::new();
+            loop {
+                let l = rx.recv_timeout(Duration::from_secs(20)).map_err(|e| {
+                    let why = if matches!(e, std::sync::mpsc::RecvTimeoutError::Timeout) {
+                        "did not name its port in 20 s"
+                    } else {
+                        "stopped before it named its port"
+                    };
+                    format!("chromedriver {why}: {}", said.join(" / "))
+                })?;
+                if l.contains("started successfully") {
+                    return l
+                        .split_once(" on port ")
+                        .and_then(|(_, p)| p.trim_end_matches('.').parse::<u16>().ok())
+                        .ok_or_else(|| format!("chromedriver started but named no port (one from before --port=0 named it?): {l}"));
+                }
+                said.push(l);
+            }
+        })();
+        let port = match port {
+            Ok(p) => p,
+            Err(e) => {
                 let _ = child.kill();
                 let _ = child.wait();
-                return Err(format!("chromedriver stopped before it named its port: {}", said.join(" / ")));
-            };
-            if let Some(p) = l.split_once("started successfully on port ").and_then(|(_, p)| p.trim_end_matches('.').parse::<u16>().ok()) {
-                break p;
+                return Err(e);
             }
-            said.push(l);
         };
-        // The rest of what it prints, read so that it never waits on a full pipe.
-        std::thread::spawn(move || lines.for_each(drop));
         let d = Driver { child, http: Http::new(port) };
         let v = d.http.call("GET", "/status", None)?;
         if v["value"]["ready"] != true {

@@ -22,6 +22,15 @@ fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
+/// Wait until the run of `catheter` steps on the rig ([`Client::until_a_run_steps`]); if the
+/// command ends first, panic with what it said.
+async fn stepping(obs: &mut Client, run: &mut tokio::task::JoinHandle<Output>) {
+    tokio::select! {
+        _ = obs.until_a_run_steps(30.0) => {}
+        o = run => panic!("catheter ended before its run stepped: {}", text(&o.unwrap())),
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn eval_on_the_rig_runs_td3_and_the_first_move_is_the_users_to_allow() {
     let dir = tempfile::tempdir().unwrap();
@@ -53,13 +62,12 @@ async fn an_estop_or_a_bridge_that_goes_away_stops_the_run_and_keeps_what_ran() 
         let json = dir.path().join(format!("eval-{kill}.json"));
         let addr = p.addr.clone();
         let j = json.clone();
-        let run = tokio::spawn(async move {
+        let mut run = tokio::spawn(async move {
             catheter(&addr, &["eval", "regulation", "--plant", "rig", "--agent", "td3", "--episodes", "3", "--json", j.to_str().unwrap()]).await
         });
         // Let it run into its first episode (five of its steps, the bridge's periods), then stop it.
         let mut obs = Client::authed(&p.addr, "observe").await;
-        obs.state_until(20.0, |s| s["safety"] == "armed").await;
-        obs.until_a_run_steps(30.0).await;
+        stepping(&mut obs, &mut run).await;
         obs.states(5).await;
         if kill {
             p.child.kill().unwrap();
@@ -97,9 +105,9 @@ async fn a_stale_tracker_stops_the_run_with_what_it_says() {
         }
     });
     let a = addr.clone();
-    let run = tokio::spawn(async move { catheter(&a, &["eval", "regulation", "--plant", "rig", "--agent", "td3", "--episodes", "1"]).await });
+    let mut run = tokio::spawn(async move { catheter(&a, &["eval", "regulation", "--plant", "rig", "--agent", "td3", "--episodes", "1"]).await });
     let mut obs = Client::authed(&addr, "observe").await;
-    obs.until_a_run_steps(30.0).await;
+    stepping(&mut obs, &mut run).await;
     feeding.store(false, std::sync::atomic::Ordering::Relaxed);
     let o = run.await.unwrap();
     feed.await.unwrap();

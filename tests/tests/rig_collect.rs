@@ -92,7 +92,7 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
     assert!(!o.status.success() && text(&o).contains("--arm"), "{}", text(&o));
     // 2. Resumed, released, and interrupted itself during a trial: no partial trial is left
     // among the logs.
-    let mut child = collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume", "--arm"]].concat()).spawn().unwrap();
+    let mut child = collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume", "--arm"]].concat()).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     finished(&out, kept + 1, Duration::from_secs(60)).await;
     // Three rows into the next trial.
     partial(&out, 3, Duration::from_secs(60)).await;
@@ -163,15 +163,17 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
 struct Said(tokio::sync::mpsc::UnboundedReceiver<String>);
 
 impl Said {
-    /// The first line (from now on) for which `pred` holds; panics if the child closes its
-    /// standard error first.
+    /// The first line not read yet for which `pred` holds; panics with the lines it read if
+    /// the child closes its standard error first.
     async fn until(&mut self, pred: impl Fn(&str) -> bool) -> String {
+        let mut read = Vec::new();
         while let Some(l) = self.0.recv().await {
             if pred(&l) {
                 return l;
             }
+            read.push(l);
         }
-        panic!("the command ended without the line the test waits for");
+        panic!("the command ended without the line the test waits for:\n{}", read.join("\n"));
     }
 
     /// The lines left, once the child has closed its standard error.
@@ -227,7 +229,8 @@ async fn a_protocol_too_fast_for_the_bridge_is_refused_or_slowed_and_a_lost_tip_
     let feed = tokio::spawn(async move {
         let s = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(90) {
+        // Until the test stops it.
+        loop {
             if !g.load(std::sync::atomic::Ordering::Relaxed) {
                 let m = json!({"t_s": t0.elapsed().as_secs_f64(), "x_mm": 20.0 + t0.elapsed().as_secs_f64(), "y_mm": -5.0}).to_string();
                 let _ = s.send_to(m.as_bytes(), tracker).await;
@@ -236,8 +239,8 @@ async fn a_protocol_too_fast_for_the_bridge_is_refused_or_slowed_and_a_lost_tip_
         }
     });
     let (mut child, mut said) = spawn_saying(collect_cmd(&addr, &out, &[&plan[..], &["--slow"]].concat()));
-    // From the first trial's first step (a sweep: the targets change every step, after a second
-    // at rest at its start), the tracker loses the tip until the collection says so.
+    // From the first trial's steps (a sweep: the targets change every step, after a second at
+    // rest at its start), the tracker loses the tip until the collection says so.
     let mut obs = Client::authed(&addr, "observe").await;
     obs.state_until(30.0, |s| s["collecting"] == true && s["safety"] == "armed").await;
     obs.until_a_run_steps(30.0).await;

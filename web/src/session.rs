@@ -75,15 +75,8 @@ impl Session {
         self.runs.clear();
         self.error = None;
         self.owed_steps = 0.0;
-        // Never another set's run under this link's name (a link without `models=` ran the
-        // shipped set).
-        let shipped = crate::shipped_set_hash();
-        let wanted = self.setup.models.clone().unwrap_or_else(|| shipped.clone());
-        let here = models.set_hash.clone().unwrap_or_default();
-        if wanted != here {
-            let has = if here == shipped { "the shipped set".to_string() } else { format!("the set {here}") };
-            let ran = if wanted == shipped { "the shipped model set".to_string() } else { format!("the model set {wanted}") };
-            self.error = Some(format!("this link ran {ran}, which this page does not have (it has {has}): open the link on a page with that set"));
+        if let Some(e) = self.other_set(models) {
+            self.error = Some(e);
             return;
         }
         if self.setup.plant == PlantKind::Rig {
@@ -101,6 +94,20 @@ impl Session {
                 None => {}
             }
         }
+    }
+
+    /// Why the link's runs cannot run on `models`: it names another set (a link without
+    /// `models=` ran the shipped set). Never another set's run under this link's name, in the
+    /// page or on the rig.
+    pub fn other_set(&self, models: &Models) -> Option<String> {
+        let shipped = crate::shipped_set_hash();
+        let wanted = self.setup.models.clone().unwrap_or_else(|| shipped.clone());
+        let here = models.set_hash.clone().unwrap_or_default();
+        (wanted != here).then(|| {
+            let has = if here == shipped { "the shipped set".to_string() } else { format!("the set {here}") };
+            let ran = if wanted == shipped { "the shipped model set".to_string() } else { format!("the model set {wanted}") };
+            format!("this link ran {ran}, which this page does not have (it has {has}): open the link on a page with that set")
+        })
     }
 
     /// Step every run that can step, once; the number of runs that stepped (env steps taken).

@@ -57,6 +57,9 @@ pub enum Action {
         /// Since the frame before, ms (`None`: the first of a run of frames).
         gap_ms: Option<f64>,
     },
+    /// The page knows its set: the bridge that served it offers none, or its set did not load
+    /// (a set that loads starts another playground). A rig link connects now.
+    SetSettled,
     /// Connect to the bridge at (url, token).
     Connect(String, String),
     /// E-stop the rig.
@@ -140,6 +143,9 @@ pub struct Page {
     timing_from_next: bool,
     /// Counts the changes the screen has not shown (see [`PageRef`]).
     generation: u64,
+    /// The page does not know its set yet: the bridge's may still be loading (see
+    /// [`Action::SetSettled`]).
+    pub set_pending: bool,
 }
 
 impl Page {
@@ -161,6 +167,7 @@ impl Page {
             first_frame_seen: false,
             timing_from_next: false,
             generation: 0,
+            set_pending: false,
         }
     }
 
@@ -180,12 +187,9 @@ impl Page {
         match action {
             Action::Mounted => {
                 self.ensure(&mut out);
-                // Opened on the rig from the bridge's URL (it holds the token): connect. The run
-                // itself waits for the visitor's click. Never under a set the link does not name
-                // (the session's error says so): the rig is driven by the link's set or not at all.
-                if self.rig_link_ready() {
-                    self.connect(&mut out);
-                }
+                // Opened on the rig from the bridge's URL (it holds the token): connect, once the
+                // page knows its set. The run itself waits for the visitor's click.
+                self.auto_connect(&mut out);
             }
             Action::Unmounted => {
                 self.session.playing = false;
@@ -241,6 +245,10 @@ impl Page {
                 }
             }
             Action::Frame { now_ms, gap_ms } => self.frame(now_ms, gap_ms, &mut out),
+            Action::SetSettled => {
+                self.set_pending = false;
+                self.auto_connect(&mut out);
+            }
             Action::Connect(url, token) => {
                 self.rig.url = url;
                 self.rig.token = token;
@@ -313,10 +321,19 @@ impl Page {
         out.effects.extend([Effect::ShowLink(self.current_link()), Effect::NextFrame]);
     }
 
-    /// The page may open its bridge connection: on the rig, with the bridge's URL and token, and
-    /// on the set the link names (on the rig, the session's only error is another set's link).
-    fn rig_link_ready(&self) -> bool {
-        self.session.setup.plant == PlantKind::Rig && self.session.error.is_none() && !self.rig.url.is_empty() && !self.rig.token.is_empty()
+    /// Open the bridge connection of itself, unless open or failed: on the rig, with the bridge's
+    /// URL and token, once the page has its set (the bridge's may still be loading) and on the set
+    /// the link names. By hand ([`Action::Connect`]) it connects anyway, to watch and e-stop; a run
+    /// under another set's link is refused ([`Action::Play`]).
+    fn auto_connect(&mut self, out: &mut Reduced) {
+        let ready = self.session.setup.plant == PlantKind::Rig
+            && !self.set_pending
+            && self.session.other_set(&self.models).is_none()
+            && !self.rig.url.is_empty()
+            && !self.rig.token.is_empty();
+        if ready && matches!(self.rig.conn, Conn::Closed(None)) {
+            self.connect(out);
+        }
     }
 
     fn connect(&mut self, out: &mut Reduced) {
@@ -331,15 +348,12 @@ impl Page {
             self.shadow = Shadow::new(&self.models);
             self.replay = None;
         }
-        let to_rig = setup.plant == PlantKind::Rig;
         let s = &mut self.session;
         s.setup = setup;
         s.rebuild(&self.models);
         s.playing = s.error.is_none() && !s.idle();
         out.effects.push(Effect::ShowLink(self.current_link()));
-        if to_rig && matches!(self.rig.conn, Conn::Closed(None)) && self.rig_link_ready() {
-            self.connect(out);
-        }
+        self.auto_connect(out);
         self.ensure(out);
     }
 
@@ -349,6 +363,9 @@ impl Page {
             s.playing = false;
             if !on {
                 self.rig.drive = Drive::Idle;
+            } else if let Some(e) = s.other_set(&self.models) {
+                // Never another set's run on the rig under this link's name.
+                s.error = Some(e);
             } else {
                 match self.rig.begin() {
                     Ok(()) => s.playing = true,

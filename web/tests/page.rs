@@ -294,26 +294,56 @@ fn the_reducer_plays_a_link_to_the_runners_fingerprint() {
     assert_eq!(expected(shown.split_once('#').unwrap().1).0, fp[0]);
 }
 
-/// A rig link of a set the page does not have (yet: the bridge's set is still loading) takes
-/// no control of the rig; the link of the set it has does.
+/// A rig link takes control of the rig only once the page knows its set (the bridge's may
+/// still be loading), and never under another set's name: connected by hand (to watch and
+/// e-stop), a run is refused.
 #[wasm_bindgen_test]
-fn a_rig_link_of_another_set_does_not_connect() {
+fn a_rig_link_connects_once_its_set_is_known_and_never_runs_another_set() {
     use catheter_core::link::PlantKind;
-    use web::rig::{Conn, RigLink};
+    use catheter_wire::{Role, ServerMsg};
+    use web::rig::{Conn, Drive, RigLink};
     use web::store::{Action, Effect, Page};
     let models = models();
-    let open = |set: Option<String>| {
+    let socket = Effect::OpenSocket("ws://rig/ws".into());
+    let page = |set: Option<String>, pending: bool| {
         let setup = Setup { plant: PlantKind::Rig, models: set, ..Default::default() };
         let session = web::session::Session::new(setup, &models);
         let mut page = Page::new(models.clone(), session, RigLink::new("ws://rig/ws".into(), "tok".into()), "http://page/".into());
-        let opened = page.reduce(Action::Mounted).effects.contains(&Effect::OpenSocket("ws://rig/ws".into()));
-        (opened, page.rig.conn.clone(), page.session.error.clone())
+        page.set_pending = pending;
+        page
     };
-    let (opened, conn, error) = open(Some("0123456789abcdef".into()));
-    assert!(!opened && conn == Conn::Closed(None), "{conn:?}");
-    assert!(error.is_some_and(|e| e.contains("0123456789abcdef")));
-    let (opened, conn, _) = open(Some(shipped_hash()));
-    assert!(opened && conn == Conn::Connecting, "{conn:?}");
+    // The shipped set's link, the bridge's answer still to come: it connects once it has come.
+    let mut p = page(None, true);
+    assert!(!p.reduce(Action::Mounted).effects.contains(&socket));
+    assert_eq!(p.rig.conn, Conn::Closed(None));
+    assert!(p.reduce(Action::SetSettled).effects.contains(&socket));
+    assert_eq!(p.rig.conn, Conn::Connecting);
+    assert!(!p.reduce(Action::SetSettled).effects.contains(&socket), "one connection");
+    // Settled before the playground mounted: at once, once.
+    let mut p = page(Some(shipped_hash()), false);
+    let (a, b) = (p.reduce(Action::SetSettled).effects, p.reduce(Action::Mounted).effects);
+    assert_eq!(a.iter().chain(&b).filter(|e| **e == socket).count(), 1);
+    // Another set's link: no connection of itself, even once settled.
+    let mut p = page(Some("0123456789abcdef".into()), false);
+    assert!(!p.reduce(Action::Mounted).effects.contains(&socket) && !p.reduce(Action::SetSettled).effects.contains(&socket));
+    assert!(p.session.error.as_deref().is_some_and(|e| e.contains("0123456789abcdef")));
+    // By hand it connects as the controller (the e-stop and the rig's state are there), but
+    // runs nothing; the same page on the shipped set's link runs.
+    let controlling = |p: &mut Page| {
+        assert!(p.reduce(Action::Connect("ws://rig/ws".into(), "tok".into())).effects.contains(&socket));
+        p.reduce(Action::SocketOpened);
+        p.reduce(Action::Heard(Box::new(Ok(ServerMsg::Authed { role: Role::Control, client: 1 })), 0.0));
+        assert_eq!(p.rig.conn, Conn::Open(Role::Control));
+    };
+    controlling(&mut p);
+    p.session.error = None;
+    p.reduce(Action::Play(true));
+    assert!(!p.session.playing && p.rig.drive == Drive::Idle, "{:?}", p.rig.drive);
+    assert!(p.session.error.as_deref().is_some_and(|e| e.contains("0123456789abcdef")));
+    let mut p = page(None, false);
+    controlling(&mut p);
+    p.reduce(Action::Play(true));
+    assert!(p.session.playing && p.rig.drive == Drive::ToStart(None), "{:?}", p.rig.drive);
 }
 
 /// The page's rig loop driven by a bridge made of messages: it authenticates, brings the rig

@@ -35,8 +35,10 @@ pub fn app() -> Html {
     let shipped = use_memo((), |_| model_set::shipped().map(Rc::new));
     let running = use_state(|| None::<Rc<Running>>);
     let load_error = use_state(|| None::<String>);
+    // Until the server has said whether it offers a set, the page does not know its set.
+    let set_pending = use_state(|| true);
     {
-        let (running, load_error) = (running.clone(), load_error.clone());
+        let (running, load_error, set_pending) = (running.clone(), load_error.clone(), set_pending.clone());
         use_effect_with((), move |_| {
             wasm_bindgen_futures::spawn_local(async move {
                 match model_set::served().await {
@@ -44,6 +46,7 @@ pub fn app() -> Html {
                     Ok(None) => {}
                     Err(e) => load_error.set(Some(format!("The model set the bridge offers did not load ({e}); the page runs the shipped set."))),
                 }
+                set_pending.set(false);
             });
         });
     }
@@ -93,7 +96,7 @@ pub fn app() -> Html {
         </div>
     };
     let key = set.hash();
-    html! { <Playground key={key} set={SetRef(set)} chosen_here={chosen_here}>{bar}</Playground> }
+    html! { <Playground key={key} set={SetRef(set)} chosen_here={chosen_here} set_pending={*set_pending && running.is_none()}>{bar}</Playground> }
 }
 
 /// The page's address without its fragment or query.
@@ -157,6 +160,8 @@ pub struct PlaygroundProps {
     pub set: SetRef,
     /// The set was chosen in the page: the setup moves to it (its links name it).
     pub chosen_here: bool,
+    /// The server has not yet said whether it offers a set ([`Action::SetSettled`] once it has).
+    pub set_pending: bool,
     /// Shown under the lede (the model-set bar).
     pub children: Html,
 }
@@ -167,12 +172,22 @@ pub struct PlaygroundProps {
 pub fn playground(p: &PlaygroundProps) -> Html {
     let update = use_force_update();
     let store = {
-        let (models, chosen_here) = (p.set.0.models.clone(), p.chosen_here);
+        let (models, chosen_here, set_pending) = (p.set.0.models.clone(), p.chosen_here, p.set_pending);
         use_memo((), move |_| {
             let session = opening_session(&models, chosen_here);
-            Store::new(Page::new(models, session, RigLink::default(), page_base()), Box::new(Browser(update)))
+            let mut page = Page::new(models, session, RigLink::default(), page_base());
+            page.set_pending = set_pending;
+            Store::new(page, Box::new(Browser(update)))
         })
     };
+    {
+        let store = (*store).clone();
+        use_effect_with(p.set_pending, move |pending| {
+            if !*pending {
+                store.dispatch(Action::SetSettled);
+            }
+        });
+    }
     let outline = {
         let models = p.set.0.models.clone();
         use_memo((), move |_| settled_outline_mm(&mut models.surrogate_plant(), 40))
