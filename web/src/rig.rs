@@ -239,6 +239,16 @@ impl RigLink {
         }
     }
 
+    /// Stop the run on the rig where it stands (pause, a step, reset, another setup): the
+    /// bridge holds the last targets, the run's recording closes.
+    pub fn stop(&mut self, session: &mut Session) {
+        if matches!(self.drive, Drive::Running(_)) && self.record && self.bridge_records() {
+            self.send(ClientMsg::Record { on: false });
+        }
+        self.drive = Drive::Idle;
+        session.playing = false;
+    }
+
     /// Start a run of the session's setup: first to its start.
     pub fn begin(&mut self) -> Result<(), String> {
         if !self.controls() {

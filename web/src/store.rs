@@ -14,7 +14,7 @@ use catheter_core::runner::Models;
 use catheter_core::tasks;
 use catheter_wire::{ClientMsg, ServerMsg};
 
-use crate::rig::{Conn, Drive, RigLink, Socket, SocketEvent};
+use crate::rig::{Conn, RigLink, Socket, SocketEvent};
 use crate::run_loop::{self, RunLoop, BURST_MS, MAX_SPEED_REDRAW_MS};
 use crate::session::Session;
 use crate::shadow::Shadow;
@@ -205,15 +205,17 @@ impl Page {
             }
             Action::Play(on) => self.play(on, &mut out),
             Action::Step => {
-                let s = &mut self.session;
-                s.playing = false;
-                // On the rig a step is one period of the bridge's loop: run or pause it there.
-                if s.setup.plant != PlantKind::Rig {
-                    s.step();
+                // On the rig a step is one period of the bridge's loop: the run stops where it
+                // stands (run it again to go on).
+                if self.session.setup.plant == PlantKind::Rig {
+                    self.rig.stop(&mut self.session);
+                } else {
+                    self.session.playing = false;
+                    self.session.step();
                 }
             }
             Action::Reset => {
-                self.session.playing = false;
+                self.rig.stop(&mut self.session);
                 self.session.rebuild(&self.models);
             }
             Action::Share => {
@@ -342,7 +344,7 @@ impl Page {
     }
 
     fn restart(&mut self, setup: Setup, out: &mut Reduced) {
-        self.rig.drive = Drive::Idle;
+        self.rig.stop(&mut self.session);
         if setup.plant != self.session.setup.plant || setup.recording != self.session.setup.recording {
             // Another plant, or another recording: another session for the shadow.
             self.shadow = Shadow::new(&self.models);
@@ -362,7 +364,10 @@ impl Page {
         if s.setup.plant == PlantKind::Rig {
             s.playing = false;
             if !on {
-                self.rig.drive = Drive::Idle;
+                self.rig.stop(s);
+            } else if self.set_pending {
+                // The bridge's set may replace this one (and this playground) at any moment.
+                self.rig.error = Some("the page is still asking its bridge for its model set: run again in a moment".into());
             } else if let Some(e) = s.other_set(&self.models) {
                 // Never another set's run on the rig under this link's name.
                 s.error = Some(e);

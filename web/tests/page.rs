@@ -344,6 +344,20 @@ fn a_rig_link_connects_once_its_set_is_known_and_never_runs_another_set() {
     controlling(&mut p);
     p.reduce(Action::Play(true));
     assert!(p.session.playing && p.rig.drive == Drive::ToStart(None), "{:?}", p.rig.drive);
+    // Reset and Step stop the run on the rig where it stands.
+    for stop in [Action::Reset, Action::Step] {
+        p.reduce(stop);
+        assert!(!p.session.playing && p.rig.drive == Drive::Idle, "{:?}", p.rig.drive);
+        p.reduce(Action::Play(true));
+        assert_eq!(p.rig.drive, Drive::ToStart(None));
+    }
+    // Connected by hand before the bridge has said which set it serves: no run yet (the page
+    // may start again on the bridge's set).
+    let mut p = page(None, true);
+    controlling(&mut p);
+    p.reduce(Action::Play(true));
+    assert!(!p.session.playing && p.rig.drive == Drive::Idle, "{:?}", p.rig.drive);
+    assert!(p.rig.error.as_deref().is_some_and(|e| e.contains("model set")), "{:?}", p.rig.error);
 }
 
 /// The page's rig loop driven by a bridge made of messages: it authenticates, brings the rig

@@ -37,24 +37,32 @@ pub fn app() -> Html {
     let load_error = use_state(|| None::<String>);
     // Until the server has said whether it offers a set, the page does not know its set.
     let set_pending = use_state(|| true);
+    // A set chosen in the page before the server answered stays chosen.
+    let chosen = use_mut_ref(|| false);
+    // The bridge's address and token as the page was opened (a later link in the address bar
+    // has no token), for every playground the page starts.
+    let rig_address = use_memo((), |_| crate::rig::default_address());
     {
-        let (running, load_error, set_pending) = (running.clone(), load_error.clone(), set_pending.clone());
+        let (running, load_error, set_pending, chosen) = (running.clone(), load_error.clone(), set_pending.clone(), chosen.clone());
         use_effect_with((), move |_| {
             wasm_bindgen_futures::spawn_local(async move {
-                match model_set::served().await {
-                    Ok(Some(set)) => running.set(Some(Rc::new(Running { set: Rc::new(set), chosen_here: false }))),
-                    Ok(None) => {}
-                    Err(e) => load_error.set(Some(format!("The model set the bridge offers did not load ({e}); the page runs the shipped set."))),
+                let served = model_set::served().await;
+                if !*chosen.borrow() {
+                    match served {
+                        Ok(Some(set)) => running.set(Some(Rc::new(Running { set: Rc::new(set), chosen_here: false }))),
+                        Ok(None) => {}
+                        Err(e) => load_error.set(Some(format!("The model set the bridge offers did not load ({e}); the page runs the shipped set."))),
+                    }
                 }
                 set_pending.set(false);
             });
         });
     }
     let on_files = {
-        let (running, load_error) = (running.clone(), load_error.clone());
+        let (running, load_error, chosen) = (running.clone(), load_error.clone(), chosen.clone());
         Callback::from(move |e: Event| {
             let files = e.target().and_then(|t| t.dyn_into::<web_sys::HtmlInputElement>().ok()).and_then(|i| i.files());
-            let (running, load_error) = (running.clone(), load_error.clone());
+            let (running, load_error, chosen) = (running.clone(), load_error.clone(), chosen.clone());
             wasm_bindgen_futures::spawn_local(async move {
                 let loaded = model_set::read_files(files).await.and_then(|f| {
                     let names = f.iter().map(|(n, _)| n.clone()).collect();
@@ -62,6 +70,7 @@ pub fn app() -> Html {
                 });
                 match loaded {
                     Ok(set) => {
+                        *chosen.borrow_mut() = true;
                         load_error.set(None);
                         running.set(Some(Rc::new(Running { set: Rc::new(set), chosen_here: true })));
                     }
@@ -75,8 +84,9 @@ pub fn app() -> Html {
         Err(e) => return html! { <main><p id="load-error" class="error">{format!("The shipped models did not load: {e}")}</p></main> },
     };
     let on_shipped = {
-        let (running, load_error, shipped) = (running.clone(), load_error.clone(), shipped.clone());
+        let (running, load_error, shipped, chosen) = (running.clone(), load_error.clone(), shipped.clone(), chosen.clone());
         Callback::from(move |_: MouseEvent| {
+            *chosen.borrow_mut() = true;
             load_error.set(None);
             running.set(Some(Rc::new(Running { set: shipped.clone(), chosen_here: true })));
         })
@@ -96,7 +106,11 @@ pub fn app() -> Html {
         </div>
     };
     let key = set.hash();
-    html! { <Playground key={key} set={SetRef(set)} chosen_here={chosen_here} set_pending={*set_pending && running.is_none()}>{bar}</Playground> }
+    html! {
+        <Playground key={key} set={SetRef(set)} chosen_here={chosen_here} set_pending={*set_pending && running.is_none()} rig_address={rig_address}>
+            {bar}
+        </Playground>
+    }
 }
 
 /// The page's address without its fragment or query.
@@ -162,6 +176,8 @@ pub struct PlaygroundProps {
     pub chosen_here: bool,
     /// The server has not yet said whether it offers a set ([`Action::SetSettled`] once it has).
     pub set_pending: bool,
+    /// The bridge's websocket URL and token, from the address the page was opened at.
+    pub rig_address: Rc<(String, String)>,
     /// Shown under the lede (the model-set bar).
     pub children: Html,
 }
@@ -172,10 +188,10 @@ pub struct PlaygroundProps {
 pub fn playground(p: &PlaygroundProps) -> Html {
     let update = use_force_update();
     let store = {
-        let (models, chosen_here, set_pending) = (p.set.0.models.clone(), p.chosen_here, p.set_pending);
+        let (models, chosen_here, set_pending, (url, token)) = (p.set.0.models.clone(), p.chosen_here, p.set_pending, (*p.rig_address).clone());
         use_memo((), move |_| {
             let session = opening_session(&models, chosen_here);
-            let mut page = Page::new(models, session, RigLink::default(), page_base());
+            let mut page = Page::new(models, session, RigLink::new(url, token), page_base());
             page.set_pending = set_pending;
             Store::new(page, Box::new(Browser(update)))
         })
