@@ -32,31 +32,16 @@ fn manifest(dir: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("collect.json")).unwrap()).unwrap()
 }
 
-/// Wait until collect.json lists `n` finished trials.
-async fn finished(dir: &Path, n: usize, within: Duration) {
-    let t0 = Instant::now();
-    while t0.elapsed() < within {
-        if let Ok(t) = std::fs::read_to_string(dir.join("collect.json")) {
-            if serde_json::from_str::<Value>(&t).is_ok_and(|v| v["trials"].as_array().is_some_and(|a| a.len() >= n)) {
-                return;
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("collect.json did not list {n} trials within {within:?}");
+/// The finished trials collect.json lists (0 before it is written).
+fn listed(dir: &Path) -> usize {
+    let v = std::fs::read_to_string(dir.join("collect.json")).ok().and_then(|t| serde_json::from_str::<Value>(&t).ok());
+    v.and_then(|v| v["trials"].as_array().map(Vec::len)).unwrap_or(0)
 }
 
-/// Wait until a trial in progress (its `.csv.part`) holds `rows` rows.
-async fn partial(dir: &Path, rows: usize, within: Duration) {
-    let t0 = Instant::now();
-    while t0.elapsed() < within {
-        let parts = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.path().to_string_lossy().ends_with(".csv.part"));
-        if parts.filter_map(|e| std::fs::read_to_string(e.path()).ok()).any(|t| t.lines().count() > rows) {
-            return;
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    panic!("no trial in progress held {rows} rows within {within:?}");
+/// The rows a trial in progress (its `.csv.part`) holds, 0 if none is.
+fn rows_in_progress(dir: &Path) -> usize {
+    let parts = std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.path().to_string_lossy().ends_with(".csv.part"));
+    parts.filter_map(|e| std::fs::read_to_string(e.path()).ok()).map(|t| t.lines().count().saturating_sub(1)).max().unwrap_or(0)
 }
 
 fn csvs(dir: &Path) -> Vec<std::path::PathBuf> {
@@ -76,8 +61,9 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
     // to go on.
     let child = collect_cmd(&p.addr, &out, &PLAN);
     let running = tokio::spawn(run(child));
-    finished(&out, 1, Duration::from_secs(60)).await;
+    // The files looked at once per state of the bridge's (its clock, not a timer).
     let mut obs = Client::authed(&p.addr, "observe").await;
+    obs.state_until(60.0, |_| listed(&out) >= 1).await;
     assert_eq!(obs.ask(json!({"op": "estop"})).await["op"], "estopped");
     let o = running.await.unwrap();
     let t = text(&o);
@@ -93,9 +79,10 @@ async fn collect_on_the_virtual_rig_is_the_protocol_stops_on_an_estop_and_resume
     // 2. Resumed, released, and interrupted itself during a trial: no partial trial is left
     // among the logs.
     let mut child = collect_cmd(&p.addr, &out, &[&PLAN[..], &["--resume", "--arm"]].concat()).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
-    finished(&out, kept + 1, Duration::from_secs(60)).await;
+    let mut obs = Client::authed(&p.addr, "observe").await;
+    obs.state_until(60.0, |_| listed(&out) > kept).await;
     // Three rows into the next trial.
-    partial(&out, 3, Duration::from_secs(60)).await;
+    obs.state_until(60.0, |_| rows_in_progress(&out) >= 3).await;
     child.kill().unwrap();
     child.wait().unwrap();
     assert_eq!(csvs(&out).len(), kept + 1);
