@@ -114,9 +114,7 @@ fn speed_arg(s: &str) -> Result<SpeedArg, String> {
 
 /// The servo speed the `collect.json` of the logs in `dir` records, deg/s, if it does.
 pub(crate) fn recorded_speed(dir: &Path) -> Option<f64> {
-    let path = dir.join("collect.json");
-    let text = std::fs::read_to_string(&path).ok()?;
-    let v = catheter_wire::reports::parse::<catheter_wire::reports::CollectRecord>(&path.display().to_string(), &text).ok()?.servo_speed_deg_s()?;
+    let v = crate::subcommand::read_report::<catheter_wire::reports::CollectRecord>(&dir.join("collect.json")).ok()?.servo_speed_deg_s()?;
     (v.is_finite() && v > 0.0).then_some(v)
 }
 
