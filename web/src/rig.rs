@@ -103,13 +103,6 @@ pub fn default_address() -> (String, String) {
     (if host.is_empty() { String::new() } else { format!("{scheme}://{host}/ws") }, token)
 }
 
-impl Default for RigLink {
-    fn default() -> Self {
-        let (url, token) = default_address();
-        RigLink::new(url, token)
-    }
-}
-
 impl RigLink {
     /// A link to the bridge at `url` (not yet connected).
     pub fn new(url: String, token: String) -> RigLink {

@@ -325,8 +325,9 @@ impl Page {
 
     /// Open the bridge connection of itself, unless open or failed: on the rig, with the bridge's
     /// URL and token, once the page has its set (the bridge's may still be loading) and on the set
-    /// the link names. By hand ([`Action::Connect`]) it connects anyway, to watch and e-stop; a run
-    /// under another set's link is refused ([`Action::Play`]).
+    /// the link names. By hand ([`Action::Connect`]) it connects anyway, as the controller (to arm,
+    /// make the first move and e-stop); a run under another set's link is refused
+    /// ([`Action::Play`]).
     fn auto_connect(&mut self, out: &mut Reduced) {
         let ready = self.session.setup.plant == PlantKind::Rig
             && !self.set_pending
